@@ -1,0 +1,16 @@
+//! # bridge — from cameras to browsers
+//!
+//! The native half of bodycap. It owns everything the solver may not do: it
+//! talks to devices, keeps time, spawns threads and opens sockets. It only
+//! orchestrates: every computation on the data is a `solver` call.
+//!
+//! | module | what it does |
+//! |---|---|
+//! | [`source`] | frame-set sources (the synthetic capture) publishing encoded [`solver::wire`] messages |
+//! | [`server`] | HTTP for the web app and the WebSocket stream, one bounded queue per client |
+
+pub mod server;
+pub mod source;
+
+pub use server::{RunningServer, ServeConfig, serve};
+pub use source::{SourceKind, SourceStats};

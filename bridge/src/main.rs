@@ -1,0 +1,77 @@
+//! `bodycap`: the bridge's command line.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use bridge::{ServeConfig, SourceKind};
+use clap::{Parser, Subcommand};
+
+/// bodycap — video-based human body capture.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Serve the web app and stream frame sets to every browser that connects.
+    Serve(ServeArgs),
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Address to listen on (port 0 picks a free port).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    listen: SocketAddr,
+    /// Port to listen on; overrides the port of --listen.
+    #[arg(long)]
+    port: Option<u16>,
+    /// Frame source: `synthetic` (the built-in virtual capture).
+    #[arg(long, default_value = "synthetic")]
+    source: SourceKind,
+    /// Frame rate of the source, frames per second.
+    #[arg(long, default_value_t = 25.0)]
+    fps: f64,
+    /// Directory holding the built web app (index.html and pkg/).
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/dist"))]
+    web_dir: PathBuf,
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Serve(args) => serve(args),
+    }
+}
+
+fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    let mut listen = args.listen;
+    if let Some(port) = args.port {
+        listen.set_port(port);
+    }
+    let config =
+        ServeConfig { listen, web_dir: args.web_dir, source: args.source, frame_rate_hz: args.fps };
+    let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
+    runtime.block_on(async {
+        let server = bridge::serve(config).await?;
+        tracing::info!("serving the app at http://{}/", server.local_addr);
+        println!("bodycap: open http://{}/ in a browser (Ctrl-C stops)", server.local_addr);
+        let ctrl_c = async {
+            if let Err(error) = tokio::signal::ctrl_c().await {
+                tracing::error!(%error, "cannot listen for Ctrl-C; stop the process another way");
+                std::future::pending::<()>().await;
+            }
+            tracing::info!("Ctrl-C: shutting down");
+        };
+        server.serve_until(ctrl_c).await.context("the server failed")
+    })
+}

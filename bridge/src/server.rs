@@ -1,0 +1,322 @@
+//! The HTTP and WebSocket server.
+//!
+//! - `GET /` and every other path: the web app's static files (`index.html`,
+//!   `pkg/web.js`, `pkg/web_bg.wasm`) from the web directory.
+//! - `GET /ws`: the stream. On connect the server sends StreamInfo, then every
+//!   frame set the source publishes, through a bounded per-client queue that
+//!   drops the oldest set when the client falls behind. Client messages are
+//!   [`solver::wire::ClientMessage`]s; anything else gets an Error reply or a
+//!   close with a reason (see the limits in [`solver::wire`]), and never
+//!   affects other clients.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use axum::Router;
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{ConnectInfo, State};
+use axum::response::Response;
+use axum::routing::get;
+use solver::wire::{
+    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode,
+    MAX_CLIENT_MESSAGE_BYTES, MAX_CLOSE_REASON_BYTES, ServerMessage, WireError, truncate_utf8,
+};
+use tokio::sync::{broadcast, oneshot};
+use tower_http::services::ServeDir;
+
+use crate::source::{RunningSource, SourceError, SourceKind};
+
+/// Largest WebSocket message the transport buffers before it gives up on the
+/// connection, bytes. Messages between [`MAX_CLIENT_MESSAGE_BYTES`] and this
+/// get a close with a reason; larger ones end the connection at once.
+const TRANSPORT_MESSAGE_LIMIT_BYTES: usize = 1 << 20;
+
+/// Settings of `bodycap serve`.
+#[derive(Clone, Debug)]
+pub struct ServeConfig {
+    /// Address to listen on; port 0 picks a free port.
+    pub listen: SocketAddr,
+    /// Directory with `index.html` and `pkg/` (built by `cargo xtask`).
+    pub web_dir: PathBuf,
+    /// The source of frame sets.
+    pub source: SourceKind,
+    /// Frame rate of the source, frames per second.
+    pub frame_rate_hz: f64,
+}
+
+/// Why the server could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The web app is missing.
+    #[error(
+        "no web app at {}: index.html is missing (build it with `cargo xtask run`, or pass --web-dir)",
+        .0.display()
+    )]
+    WebAppMissing(PathBuf),
+    /// The frame rate is not usable.
+    #[error("frame rate {0} frames/s is not in (0, 1000]")]
+    BadFrameRate(f64),
+    /// The listening socket could not be opened.
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The source could not start.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+}
+
+/// Counters over all clients.
+#[derive(Debug, Default)]
+pub struct ServerStats {
+    /// Clients connected now.
+    pub clients: AtomicU64,
+    /// Frame sets sent, all clients together.
+    pub frame_sets_sent: AtomicU64,
+    /// Frame sets dropped from client queues, all clients together.
+    pub frame_sets_dropped: AtomicU64,
+    /// Client messages refused (malformed, unknown, oversized, text).
+    pub messages_refused: AtomicU64,
+}
+
+struct AppState {
+    source: RunningSource,
+    stats: Arc<ServerStats>,
+}
+
+/// A server that is accepting connections.
+pub struct RunningServer {
+    /// The address it listens on.
+    pub local_addr: SocketAddr,
+    /// Counters.
+    pub stats: Arc<ServerStats>,
+    shutdown: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+impl RunningServer {
+    /// Stops accepting, closes every connection and waits for the server task.
+    pub async fn shutdown(mut self) -> std::io::Result<()> {
+        if let Some(shutdown) = self.shutdown.take() {
+            let _ = shutdown.send(());
+        }
+        self.task.await.unwrap_or_else(|error| Err(std::io::Error::other(error)))
+    }
+
+    /// Serves until `signal` completes, then shuts down as [`Self::shutdown`];
+    /// returns early if the server fails.
+    pub async fn serve_until(
+        mut self,
+        signal: impl Future<Output = ()>,
+    ) -> std::io::Result<()> {
+        tokio::select! {
+            result = &mut self.task => {
+                result.unwrap_or_else(|error| Err(std::io::Error::other(error)))
+            }
+            () = signal => self.shutdown().await,
+        }
+    }
+}
+
+/// Starts the source and the server; returns once the socket listens.
+pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
+    if !config.web_dir.join("index.html").is_file() {
+        return Err(ServeError::WebAppMissing(config.web_dir));
+    }
+    if !(config.frame_rate_hz > 0.0 && config.frame_rate_hz <= 1000.0) {
+        return Err(ServeError::BadFrameRate(config.frame_rate_hz));
+    }
+    let listener = tokio::net::TcpListener::bind(config.listen)
+        .await
+        .map_err(|source| ServeError::Bind { addr: config.listen, source })?;
+    let local_addr =
+        listener.local_addr().map_err(|source| ServeError::Bind { addr: config.listen, source })?;
+    let source = RunningSource::start(config.source, config.frame_rate_hz)?;
+    let stats = Arc::new(ServerStats::default());
+    let state = Arc::new(AppState { source, stats: Arc::clone(&stats) });
+    let app = Router::new()
+        .route("/ws", get(stream_handler))
+        .fallback_service(ServeDir::new(&config.web_dir))
+        .with_state(state);
+    let (shutdown, shutdown_signal) = oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        axum::serve(listener, app.into_make_service_with_connect_info::<SocketAddr>())
+            .with_graceful_shutdown(async {
+                let _ = shutdown_signal.await;
+            })
+            .await
+    });
+    Ok(RunningServer { local_addr, stats, shutdown: Some(shutdown), task })
+}
+
+async fn stream_handler(
+    upgrade: WebSocketUpgrade,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    State(state): State<Arc<AppState>>,
+) -> Response {
+    upgrade
+        .max_message_size(TRANSPORT_MESSAGE_LIMIT_BYTES)
+        .max_frame_size(TRANSPORT_MESSAGE_LIMIT_BYTES)
+        .on_upgrade(move |socket| async move {
+            state.stats.clients.fetch_add(1, Ordering::Relaxed);
+            tracing::info!(%peer, "client connected");
+            let outcome = run_client(socket, &state).await;
+            state.stats.clients.fetch_sub(1, Ordering::Relaxed);
+            match outcome {
+                Ok(reason) => tracing::info!(%peer, reason, "client left"),
+                Err(error) => tracing::info!(%peer, %error, "client connection ended"),
+            }
+        })
+}
+
+/// What one client asked for.
+struct ClientPreferences {
+    min_interval_us: u64,
+    last_sent_us: Option<u64>,
+}
+
+impl ClientPreferences {
+    fn wants(&mut self, capture_time_us: u64) -> bool {
+        let due =
+            self.last_sent_us.is_none_or(|last| capture_time_us >= last + self.min_interval_us);
+        if due {
+            self.last_sent_us = Some(capture_time_us);
+        }
+        due
+    }
+}
+
+/// Slack when pacing a client to its requested rate, so that a set arriving a
+/// little early is not skipped (fraction of the requested interval).
+const RATE_SLACK: f64 = 0.1;
+
+async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static str, axum::Error> {
+    let mut frames = state.source.frames.subscribe();
+    socket.send(Message::Binary(state.source.stream_info.clone())).await?;
+    let mut preferences = ClientPreferences { min_interval_us: 0, last_sent_us: None };
+    loop {
+        tokio::select! {
+            published = frames.recv() => match published {
+                Ok(published) => {
+                    if preferences.wants(published.capture_time_us) {
+                        socket.send(Message::Binary(published.message)).await?;
+                        state.stats.frame_sets_sent.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Err(broadcast::error::RecvError::Lagged(count)) => {
+                    state.stats.frame_sets_dropped.fetch_add(count, Ordering::Relaxed);
+                }
+                Err(broadcast::error::RecvError::Closed) => {
+                    close(&mut socket, 1001, "the source stopped").await;
+                    return Ok("source stopped");
+                }
+            },
+            incoming = socket.recv() => {
+                let Some(incoming) = incoming else { return Ok("closed by client") };
+                match handle_incoming(incoming?, &mut preferences) {
+                    Reply::Nothing => {}
+                    Reply::Send(message) => send_server_message(&mut socket, &message).await?,
+                    Reply::Refuse { code, message, close_with } => {
+                        state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(?code, message, "refused a client message");
+                        if let Some(close_code) = close_with {
+                            if close_code != CLOSE_MESSAGE_TOO_BIG {
+                                let error = ServerMessage::Error { code, message: message.clone() };
+                                send_server_message(&mut socket, &error).await?;
+                            }
+                            close(&mut socket, close_code, &message).await;
+                            return Ok("closed by server after a refused message");
+                        }
+                        send_server_message(&mut socket, &ServerMessage::Error { code, message })
+                            .await?;
+                    }
+                    Reply::Closed => return Ok("closed by client"),
+                }
+            }
+        }
+    }
+}
+
+enum Reply {
+    Nothing,
+    Send(ServerMessage),
+    Refuse { code: ErrorCode, message: String, close_with: Option<u16> },
+    Closed,
+}
+
+fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Reply {
+    let bytes = match incoming {
+        Message::Binary(bytes) => bytes,
+        Message::Text(text) => {
+            if text.len() > MAX_CLIENT_MESSAGE_BYTES {
+                return too_big(text.len());
+            }
+            return Reply::Refuse {
+                code: ErrorCode::NotBinary,
+                message: "text messages are not part of the bodycap protocol; \
+                          send binary messages as solver::wire specifies"
+                    .into(),
+                close_with: None,
+            };
+        }
+        Message::Ping(_) | Message::Pong(_) => return Reply::Nothing,
+        Message::Close(_) => return Reply::Closed,
+    };
+    if bytes.len() > MAX_CLIENT_MESSAGE_BYTES {
+        return too_big(bytes.len());
+    }
+    match ClientMessage::decode(&bytes) {
+        Ok(ClientMessage::Ping { nonce }) => Reply::Send(ServerMessage::Pong { nonce }),
+        Ok(ClientMessage::Subscribe { max_frame_rate_hz }) => {
+            preferences.min_interval_us = if max_frame_rate_hz > 0.0 {
+                (1e6 / f64::from(max_frame_rate_hz) * (1.0 - RATE_SLACK)) as u64
+            } else {
+                0
+            };
+            Reply::Nothing
+        }
+        Err(error @ WireError::UnsupportedVersion { .. }) => Reply::Refuse {
+            code: error.code(),
+            message: error.to_string(),
+            close_with: Some(CLOSE_PROTOCOL_ERROR),
+        },
+        Err(error) => Reply::Refuse { code: error.code(), message: error.to_string(), close_with: None },
+    }
+}
+
+fn too_big(length: usize) -> Reply {
+    Reply::Refuse {
+        code: ErrorCode::TooLarge,
+        message: format!(
+            "message of {length} bytes exceeds the {MAX_CLIENT_MESSAGE_BYTES}-byte limit"
+        ),
+        close_with: Some(CLOSE_MESSAGE_TOO_BIG),
+    }
+}
+
+async fn send_server_message(
+    socket: &mut WebSocket,
+    message: &ServerMessage,
+) -> Result<(), axum::Error> {
+    match message.encode() {
+        Ok(bytes) => socket.send(Message::Binary(bytes.into())).await,
+        Err(error) => {
+            tracing::error!(%error, "cannot encode a reply");
+            Ok(())
+        }
+    }
+}
+
+/// How long a close handshake may take before the connection is dropped.
+const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
+
+async fn close(socket: &mut WebSocket, code: u16, reason: &str) {
+    let frame = CloseFrame { code, reason: truncate_utf8(reason, MAX_CLOSE_REASON_BYTES).into() };
+    let _ = tokio::time::timeout(CLOSE_TIMEOUT, socket.send(Message::Close(Some(frame)))).await;
+}

@@ -1,0 +1,209 @@
+//! Frame-set sources.
+//!
+//! A source runs on its own named thread, produces synchronized frame sets at
+//! its frame rate and publishes each one, encoded once as a
+//! [`solver::wire::ServerMessage::FrameSet`], on a broadcast channel. The
+//! channel keeps the newest few sets only: a receiver that falls behind loses
+//! the oldest ones (and sees the gap in the sequence numbers), so a slow client
+//! can never stall the source.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use bytes::Bytes;
+use solver::synth::{SynthConfig, SyntheticScene};
+use solver::wire::{CameraImage, FrameSet, ServerMessage, StreamInfo, WireError};
+use tokio::sync::broadcast;
+
+/// Frame sets a client may fall behind before it loses the oldest.
+pub const CLIENT_QUEUE_FRAME_SETS: usize = 4;
+
+/// Which source feeds the stream.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SourceKind {
+    /// The built-in synthetic capture of `solver::synth`.
+    #[default]
+    Synthetic,
+}
+
+impl std::str::FromStr for SourceKind {
+    type Err = String;
+
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        match name {
+            "synthetic" => Ok(Self::Synthetic),
+            other => Err(format!("unknown source {other:?}; available: synthetic")),
+        }
+    }
+}
+
+/// One published frame set.
+#[derive(Clone, Debug)]
+pub struct PublishedFrameSet {
+    /// The set's sequence number.
+    pub sequence: u64,
+    /// Capture time, microseconds since the stream started.
+    pub capture_time_us: u64,
+    /// The encoded wire message.
+    pub message: Bytes,
+}
+
+/// Counters a running source keeps.
+#[derive(Debug, Default)]
+pub struct SourceStats {
+    /// Frame sets produced.
+    pub produced: AtomicU64,
+    /// Frame sets that could not be produced on time (the source fell behind
+    /// its frame rate and skipped a slot).
+    pub late: AtomicU64,
+}
+
+/// Why a source could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The stream description could not be encoded.
+    #[error("cannot describe the stream: {0}")]
+    Wire(#[from] WireError),
+    /// The source thread could not be started.
+    #[error("cannot start the source thread: {0}")]
+    Thread(#[from] std::io::Error),
+}
+
+/// A running source.
+pub struct RunningSource {
+    /// The encoded StreamInfo message, sent first to every client.
+    pub stream_info: Bytes,
+    /// The nominal frame rate, frames per second.
+    pub frame_rate_hz: f64,
+    /// Where frame sets are published.
+    pub frames: broadcast::Sender<PublishedFrameSet>,
+    /// Counters.
+    pub stats: Arc<SourceStats>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl RunningSource {
+    /// Starts the source on its own thread.
+    pub fn start(kind: SourceKind, frame_rate_hz: f64) -> Result<Self, SourceError> {
+        match kind {
+            SourceKind::Synthetic => {
+                let config = SynthConfig { frame_rate_hz, ..SynthConfig::default() };
+                Self::start_synthetic(SyntheticScene::new(config))
+            }
+        }
+    }
+
+    fn start_synthetic(mut scene: SyntheticScene) -> Result<Self, SourceError> {
+        let frame_rate_hz = scene.config().frame_rate_hz;
+        let stream_info = ServerMessage::StreamInfo(StreamInfo {
+            source: "synthetic".into(),
+            frame_rate_hz,
+            cameras: scene.cameras().to_vec(),
+        })
+        .encode()?;
+        let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAME_SETS);
+        let stats = Arc::new(SourceStats::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (frames, stats, stop) = (frames.clone(), Arc::clone(&stats), Arc::clone(&stop));
+            std::thread::Builder::new().name("synthetic-source".into()).spawn(move || {
+                let period = Duration::from_secs_f64(1.0 / frame_rate_hz);
+                let started = Instant::now();
+                let mut next_slot = started;
+                let mut sequence = 0_u64;
+                while !stop.load(Ordering::Relaxed) {
+                    let capture_time_us = (next_slot - started).as_micros() as u64;
+                    let images = scene.render_frame(sequence);
+                    let frame_set = ServerMessage::FrameSet(FrameSet {
+                        sequence,
+                        capture_time_us,
+                        images: images
+                            .into_iter()
+                            .enumerate()
+                            .map(|(index, image)| CameraImage { camera_index: index as u8, image })
+                            .collect(),
+                    });
+                    match frame_set.encode() {
+                        Ok(message) => {
+                            // No receiver is not an error: nobody is watching yet.
+                            let _ = frames.send(PublishedFrameSet {
+                                sequence,
+                                capture_time_us,
+                                message: message.into(),
+                            });
+                            stats.produced.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(error) => tracing::error!(%error, sequence, "cannot encode frame set"),
+                    }
+                    sequence += 1;
+                    next_slot += period;
+                    let now = Instant::now();
+                    if now > next_slot + period {
+                        // Fell behind by more than a frame: skip the missed slots.
+                        let missed = ((now - next_slot).as_secs_f64() * frame_rate_hz) as u64;
+                        stats.late.fetch_add(missed, Ordering::Relaxed);
+                        sequence += missed;
+                        next_slot += period * missed as u32;
+                    }
+                    if let Some(wait) = next_slot.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+            })?
+        };
+        Ok(Self {
+            stream_info: stream_info.into(),
+            frame_rate_hz,
+            frames,
+            stats,
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for RunningSource {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take()
+            && thread.join().is_err()
+        {
+            tracing::error!("the source thread panicked");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn synthetic_source_publishes_decodable_triplets_in_order() {
+        let source = RunningSource::start(SourceKind::Synthetic, 50.0).expect("starts");
+        let mut frames = source.frames.subscribe();
+        let info = ServerMessage::decode(&source.stream_info).expect("stream info decodes");
+        let ServerMessage::StreamInfo(info) = info else { panic!("not a StreamInfo") };
+        assert_eq!(info.cameras.len(), 3);
+
+        let mut last_sequence = None;
+        for _ in 0..5 {
+            let published = frames.blocking_recv().expect("source runs");
+            let Ok(ServerMessage::FrameSet(set)) = ServerMessage::decode(&published.message) else {
+                panic!("frame set does not decode");
+            };
+            assert_eq!(set.sequence, published.sequence);
+            assert_eq!(set.images.len(), 3);
+            assert!(last_sequence.is_none_or(|last| set.sequence > last));
+            last_sequence = Some(set.sequence);
+        }
+    }
+
+    #[test]
+    fn unknown_source_names_are_explained() {
+        let error = "webcam".parse::<SourceKind>().expect_err("not a source");
+        assert!(error.contains("synthetic"), "{error}");
+    }
+}

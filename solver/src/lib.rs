@@ -1,0 +1,28 @@
+//! # solver — the bodycap method as a library
+//!
+//! Every stage of Fua, Gruen, Plänkers, D'Apuzzo and Thalmann (1998) is a pure
+//! function here: no I/O beyond byte slices, no threads, and the same code runs
+//! natively (in the `bodycap` bridge) and in the browser (compiled to
+//! `wasm32-unknown-unknown`).
+//!
+//! Modules in pipeline order:
+//!
+//! | module | stage |
+//! |---|---|
+//! | [`image`] | 8-bit grey images as they come from a camera |
+//! | [`camera`] | camera model: interior and exterior orientation, projection |
+//! | [`synth`] | the synthetic capture with exactly known truth |
+//! | [`wire`] | the binary messages between bridge and browser |
+//!
+//! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
+
+pub mod camera;
+pub mod image;
+pub mod synth;
+pub mod wire;
+
+pub use camera::{Camera, WorldFromCamera};
+pub use image::GrayImage;
+
+#[cfg(all(test, target_arch = "wasm32"))]
+wasm_bindgen_test::wasm_bindgen_test_configure!(run_in_browser);

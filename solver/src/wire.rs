@@ -1,0 +1,808 @@
+//! The wire format between the bridge and the browser, version 1.
+//!
+//! Every message is one binary WebSocket message. Integers are little-endian,
+//! floats are IEEE 754 little-endian, and a *string* is a `u16` byte length
+//! followed by that many bytes of UTF-8 (at most [`MAX_STRING_BYTES`]).
+//! Bytes left over after a message's last field make the message malformed.
+//!
+//! ## Header (8 bytes, every message)
+//!
+//! | offset | type | field |
+//! |---|---|---|
+//! | 0 | `[u8; 4]` | magic `"BCAP"` |
+//! | 4 | `u16` | protocol version, [`VERSION`] |
+//! | 6 | `u16` | message kind |
+//!
+//! ## Server → client
+//!
+//! **`0x0001` StreamInfo** — sent first on every connection and again when the
+//! source changes.
+//! `source: string`, `frame_rate_hz: f64`, `camera_count: u8` (1 to
+//! [`MAX_CAMERAS`]), then per camera: `name: string`, `width_px: u16`,
+//! `height_px: u16`, `principal_distance_px: f64`, `principal_point_px: f64 × 2`
+//! (u₀, v₀), `world_from_camera` rotation as a unit quaternion `f64 × 4`
+//! (w, x, y, z) and translation `f64 × 3` (metres). Conventions as in
+//! [`crate::camera`].
+//!
+//! **`0x0002` FrameSet** — one synchronized set of images (a triplet for three
+//! cameras).
+//! `sequence: u64` (counts every set the source produced, so a gap seen by a
+//! client is the number of sets dropped for it), `capture_time_us: u64`
+//! (microseconds since the stream started), `image_count: u8`, then per image:
+//! `camera_index: u8` (into StreamInfo's cameras), `pixel_format: u8`
+//! (`1` = 8-bit grey), `width_px: u16`, `height_px: u16`, and
+//! `width_px × height_px` pixel bytes, row-major, top row first.
+//!
+//! **`0x0003` Error** — the reply to a message the server could not accept.
+//! `code: u16` ([`ErrorCode`]), `message: string` (for people).
+//!
+//! **`0x0004` Pong** — the reply to Ping. `nonce: u64`, echoed.
+//!
+//! ## Client → server
+//!
+//! **`0x0101` Subscribe** — `max_frame_rate_hz: f32`; the server sends this
+//! client at most that many frame sets per second (`0` = every set).
+//!
+//! **`0x0102` Ping** — `nonce: u64`.
+//!
+//! ## Limits and errors
+//!
+//! A client message longer than [`MAX_CLIENT_MESSAGE_BYTES`] is answered by a
+//! close with code 1009 (message too big) and a reason. A malformed message, an
+//! unknown kind or a text message is answered by an Error message and the
+//! connection stays open; a message of another protocol version is answered by
+//! an Error and a close with code 1002 (protocol error).
+
+use nalgebra::{Isometry3, Point2, Quaternion, Translation3, UnitQuaternion};
+use thiserror::Error;
+
+use crate::camera::{Camera, WorldFromCamera};
+use crate::image::GrayImage;
+
+/// The four bytes every message starts with.
+pub const MAGIC: [u8; 4] = *b"BCAP";
+/// The protocol version this module speaks.
+pub const VERSION: u16 = 1;
+/// Size of the header, bytes.
+pub const HEADER_BYTES: usize = 8;
+/// Longest string field, bytes of UTF-8.
+pub const MAX_STRING_BYTES: usize = 1024;
+/// Most cameras in one stream.
+pub const MAX_CAMERAS: usize = 16;
+/// Longest message a server accepts from a client, bytes.
+pub const MAX_CLIENT_MESSAGE_BYTES: usize = 4096;
+/// WebSocket close code for a message over the size limit (RFC 6455).
+pub const CLOSE_MESSAGE_TOO_BIG: u16 = 1009;
+/// WebSocket close code for a protocol error (RFC 6455).
+pub const CLOSE_PROTOCOL_ERROR: u16 = 1002;
+/// Longest close reason, bytes: a close frame's payload is at most 125 bytes,
+/// two of them the code (RFC 6455, section 5.5).
+pub const MAX_CLOSE_REASON_BYTES: usize = 123;
+
+/// Message kinds (header field).
+pub mod kind {
+    /// Server → client: stream description.
+    pub const STREAM_INFO: u16 = 0x0001;
+    /// Server → client: one synchronized set of images.
+    pub const FRAME_SET: u16 = 0x0002;
+    /// Server → client: a request was refused.
+    pub const ERROR: u16 = 0x0003;
+    /// Server → client: reply to a ping.
+    pub const PONG: u16 = 0x0004;
+    /// Client → server: delivery preferences.
+    pub const SUBSCRIBE: u16 = 0x0101;
+    /// Client → server: liveness check.
+    pub const PING: u16 = 0x0102;
+}
+
+/// Pixel format codes.
+pub mod pixel_format {
+    /// 8-bit grey, one byte per pixel.
+    pub const GRAY8: u8 = 1;
+}
+
+/// Why a message could not be encoded or decoded.
+#[derive(Debug, Error, PartialEq)]
+pub enum WireError {
+    /// The message ended inside a field.
+    #[error("message truncated: {field} needs {needed} bytes at offset {offset}, {available} left")]
+    Truncated {
+        /// The field being read.
+        field: &'static str,
+        /// Offset of the field, bytes from the start of the message.
+        offset: usize,
+        /// Bytes the field needs.
+        needed: usize,
+        /// Bytes that were left.
+        available: usize,
+    },
+    /// The first four bytes are not `"BCAP"`.
+    #[error("not a bodycap message: magic {found:02x?}, expected \"BCAP\"")]
+    BadMagic {
+        /// The bytes found.
+        found: [u8; 4],
+    },
+    /// The header names a protocol version this module does not speak.
+    #[error("protocol version {found} is not supported; this end speaks version {VERSION}")]
+    UnsupportedVersion {
+        /// The version in the header.
+        found: u16,
+    },
+    /// The header names a kind not defined for this direction.
+    #[error("unknown message kind 0x{kind:04x}")]
+    UnknownKind {
+        /// The kind in the header.
+        kind: u16,
+    },
+    /// A field holds a value outside its range.
+    #[error("invalid {field}: {reason}")]
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Bytes follow the message's last field.
+    #[error("{extra} unexpected bytes after the end of the message")]
+    TrailingBytes {
+        /// How many.
+        extra: usize,
+    },
+}
+
+impl WireError {
+    /// The error code to put in an Error reply about this error.
+    #[must_use]
+    pub fn code(&self) -> ErrorCode {
+        match self {
+            Self::UnsupportedVersion { .. } => ErrorCode::UnsupportedVersion,
+            Self::UnknownKind { .. } => ErrorCode::UnknownKind,
+            Self::Truncated { .. }
+            | Self::BadMagic { .. }
+            | Self::Invalid { .. }
+            | Self::TrailingBytes { .. } => ErrorCode::Malformed,
+        }
+    }
+}
+
+/// Error codes of the Error message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorCode {
+    /// The message could not be parsed.
+    Malformed,
+    /// The message is of another protocol version.
+    UnsupportedVersion,
+    /// The message kind is unknown.
+    UnknownKind,
+    /// The message is over the size limit.
+    TooLarge,
+    /// A text message was sent; the protocol is binary.
+    NotBinary,
+    /// A code this end does not know (from a newer peer).
+    Other(u16),
+}
+
+impl ErrorCode {
+    fn to_u16(self) -> u16 {
+        match self {
+            Self::Malformed => 1,
+            Self::UnsupportedVersion => 2,
+            Self::UnknownKind => 3,
+            Self::TooLarge => 4,
+            Self::NotBinary => 5,
+            Self::Other(code) => code,
+        }
+    }
+
+    fn from_u16(code: u16) -> Self {
+        match code {
+            1 => Self::Malformed,
+            2 => Self::UnsupportedVersion,
+            3 => Self::UnknownKind,
+            4 => Self::TooLarge,
+            5 => Self::NotBinary,
+            other => Self::Other(other),
+        }
+    }
+}
+
+/// Description of a stream: where it comes from and the cameras' calibration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StreamInfo {
+    /// Human-readable source name ("synthetic", a device path, a recording).
+    pub source: String,
+    /// Nominal frame rate, frames per second.
+    pub frame_rate_hz: f64,
+    /// The cameras, in the order `camera_index` refers to.
+    pub cameras: Vec<Camera>,
+}
+
+/// One camera's image within a frame set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraImage {
+    /// Index into [`StreamInfo::cameras`].
+    pub camera_index: u8,
+    /// The image.
+    pub image: GrayImage,
+}
+
+/// One synchronized set of images.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameSet {
+    /// Number of sets the source produced before this one.
+    pub sequence: u64,
+    /// Capture time, microseconds since the stream started.
+    pub capture_time_us: u64,
+    /// One image per camera that delivered.
+    pub images: Vec<CameraImage>,
+}
+
+/// A message from the bridge to a client.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ServerMessage {
+    /// Stream description.
+    StreamInfo(StreamInfo),
+    /// One synchronized set of images.
+    FrameSet(FrameSet),
+    /// A request was refused.
+    Error {
+        /// What kind of problem.
+        code: ErrorCode,
+        /// Explanation for people.
+        message: String,
+    },
+    /// Reply to [`ClientMessage::Ping`].
+    Pong {
+        /// The ping's nonce.
+        nonce: u64,
+    },
+}
+
+/// A message from a client to the bridge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ClientMessage {
+    /// Delivery preferences.
+    Subscribe {
+        /// Most frame sets per second to send this client; 0 = all.
+        max_frame_rate_hz: f32,
+    },
+    /// Liveness check, answered by a Pong.
+    Ping {
+        /// Echoed in the Pong.
+        nonce: u64,
+    },
+}
+
+/// The fixed header of every message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Header {
+    /// Protocol version.
+    pub version: u16,
+    /// Message kind, see [`kind`].
+    pub kind: u16,
+}
+
+impl Header {
+    /// Reads and checks the header: magic, then version.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        let mut reader = Reader::new(bytes);
+        let header = reader.header()?;
+        Ok(header)
+    }
+}
+
+impl ServerMessage {
+    /// Encodes the message; fails only when a value does not fit its field.
+    pub fn encode(&self) -> Result<Vec<u8>, WireError> {
+        let mut writer = Writer::default();
+        match self {
+            Self::StreamInfo(info) => {
+                writer.header(kind::STREAM_INFO);
+                writer.string("source", &info.source)?;
+                writer.f64(info.frame_rate_hz);
+                writer.count("camera_count", info.cameras.len(), 1, MAX_CAMERAS)?;
+                for camera in &info.cameras {
+                    writer.camera(camera)?;
+                }
+            }
+            Self::FrameSet(frame_set) => {
+                writer.header(kind::FRAME_SET);
+                writer.u64(frame_set.sequence);
+                writer.u64(frame_set.capture_time_us);
+                writer.count("image_count", frame_set.images.len(), 0, MAX_CAMERAS)?;
+                for camera_image in &frame_set.images {
+                    writer.u8(camera_image.camera_index);
+                    writer.u8(pixel_format::GRAY8);
+                    writer.dimension("width_px", camera_image.image.width())?;
+                    writer.dimension("height_px", camera_image.image.height())?;
+                    writer.bytes(camera_image.image.pixels());
+                }
+            }
+            Self::Error { code, message } => {
+                writer.header(kind::ERROR);
+                writer.u16(code.to_u16());
+                writer.string("message", truncate_utf8(message, MAX_STRING_BYTES))?;
+            }
+            Self::Pong { nonce } => {
+                writer.header(kind::PONG);
+                writer.u64(*nonce);
+            }
+        }
+        Ok(writer.finish())
+    }
+
+    /// Decodes one message from the server.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        let mut reader = Reader::new(bytes);
+        let header = reader.header()?;
+        let message = match header.kind {
+            kind::STREAM_INFO => {
+                let source = reader.string("source")?;
+                let frame_rate_hz = reader.f64("frame_rate_hz")?;
+                let camera_count = reader.count("camera_count", 1, MAX_CAMERAS)?;
+                let cameras =
+                    (0..camera_count).map(|_| reader.camera()).collect::<Result<_, _>>()?;
+                Self::StreamInfo(StreamInfo { source, frame_rate_hz, cameras })
+            }
+            kind::FRAME_SET => {
+                let sequence = reader.u64("sequence")?;
+                let capture_time_us = reader.u64("capture_time_us")?;
+                let image_count = reader.count("image_count", 0, MAX_CAMERAS)?;
+                let images =
+                    (0..image_count).map(|_| reader.camera_image()).collect::<Result<_, _>>()?;
+                Self::FrameSet(FrameSet { sequence, capture_time_us, images })
+            }
+            kind::ERROR => {
+                let code = ErrorCode::from_u16(reader.u16("code")?);
+                let message = reader.string("message")?;
+                Self::Error { code, message }
+            }
+            kind::PONG => Self::Pong { nonce: reader.u64("nonce")? },
+            other => return Err(WireError::UnknownKind { kind: other }),
+        };
+        reader.finish()?;
+        Ok(message)
+    }
+}
+
+impl ClientMessage {
+    /// Encodes the message.
+    #[must_use]
+    pub fn encode(&self) -> Vec<u8> {
+        let mut writer = Writer::default();
+        match self {
+            Self::Subscribe { max_frame_rate_hz } => {
+                writer.header(kind::SUBSCRIBE);
+                writer.bytes(&max_frame_rate_hz.to_le_bytes());
+            }
+            Self::Ping { nonce } => {
+                writer.header(kind::PING);
+                writer.u64(*nonce);
+            }
+        }
+        writer.finish()
+    }
+
+    /// Decodes one message from a client.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        let mut reader = Reader::new(bytes);
+        let header = reader.header()?;
+        let message = match header.kind {
+            kind::SUBSCRIBE => {
+                let rate = f32::from_le_bytes(reader.array("max_frame_rate_hz")?);
+                if !(rate.is_finite() && rate >= 0.0) {
+                    return Err(WireError::Invalid {
+                        field: "max_frame_rate_hz",
+                        reason: format!("{rate} is not a finite rate ≥ 0"),
+                    });
+                }
+                Self::Subscribe { max_frame_rate_hz: rate }
+            }
+            kind::PING => Self::Ping { nonce: reader.u64("nonce")? },
+            other => return Err(WireError::UnknownKind { kind: other }),
+        };
+        reader.finish()?;
+        Ok(message)
+    }
+}
+
+/// The longest prefix of `text` of at most `max_bytes` bytes that ends on a
+/// character boundary.
+#[must_use]
+pub fn truncate_utf8(text: &str, max_bytes: usize) -> &str {
+    if text.len() <= max_bytes {
+        return text;
+    }
+    let end = (0..=max_bytes).rev().find(|&i| text.is_char_boundary(i)).unwrap_or(0);
+    &text[..end]
+}
+
+#[derive(Default)]
+struct Writer {
+    bytes: Vec<u8>,
+}
+
+impl Writer {
+    fn header(&mut self, kind: u16) {
+        self.bytes.extend_from_slice(&MAGIC);
+        self.u16(VERSION);
+        self.u16(kind);
+    }
+
+    fn u8(&mut self, value: u8) {
+        self.bytes.push(value);
+    }
+
+    fn u16(&mut self, value: u16) {
+        self.bytes.extend_from_slice(&value.to_le_bytes());
+    }
+
+    fn u64(&mut self, value: u64) {
+        self.bytes.extend_from_slice(&value.to_le_bytes());
+    }
+
+    fn f64(&mut self, value: f64) {
+        self.bytes.extend_from_slice(&value.to_le_bytes());
+    }
+
+    fn bytes(&mut self, bytes: &[u8]) {
+        self.bytes.extend_from_slice(bytes);
+    }
+
+    fn string(&mut self, field: &'static str, text: &str) -> Result<(), WireError> {
+        if text.len() > MAX_STRING_BYTES {
+            return Err(WireError::Invalid {
+                field,
+                reason: format!("{} bytes exceed the {MAX_STRING_BYTES}-byte limit", text.len()),
+            });
+        }
+        self.u16(text.len() as u16);
+        self.bytes(text.as_bytes());
+        Ok(())
+    }
+
+    fn count(
+        &mut self,
+        field: &'static str,
+        count: usize,
+        min: usize,
+        max: usize,
+    ) -> Result<(), WireError> {
+        if !(min..=max).contains(&count) {
+            return Err(WireError::Invalid {
+                field,
+                reason: format!("{count} is outside {min}..={max}"),
+            });
+        }
+        self.u8(count as u8);
+        Ok(())
+    }
+
+    fn dimension(&mut self, field: &'static str, pixels: u32) -> Result<(), WireError> {
+        let value = u16::try_from(pixels).map_err(|_| WireError::Invalid {
+            field,
+            reason: format!("{pixels} px does not fit 16 bits"),
+        })?;
+        self.u16(value);
+        Ok(())
+    }
+
+    fn camera(&mut self, camera: &Camera) -> Result<(), WireError> {
+        self.string("camera name", &camera.name)?;
+        self.dimension("width_px", camera.width_px)?;
+        self.dimension("height_px", camera.height_px)?;
+        self.f64(camera.principal_distance_px);
+        self.f64(camera.principal_point_px.x);
+        self.f64(camera.principal_point_px.y);
+        let isometry = &camera.world_from_camera.0;
+        let q = isometry.rotation.quaternion();
+        for value in [q.w, q.i, q.j, q.k] {
+            self.f64(value);
+        }
+        for value in isometry.translation.vector.iter() {
+            self.f64(*value);
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> Vec<u8> {
+        self.bytes
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    offset: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn new(bytes: &'a [u8]) -> Self {
+        Self { bytes, offset: 0 }
+    }
+
+    fn take(&mut self, field: &'static str, needed: usize) -> Result<&'a [u8], WireError> {
+        let available = self.bytes.len() - self.offset;
+        if needed > available {
+            return Err(WireError::Truncated { field, offset: self.offset, needed, available });
+        }
+        let slice = &self.bytes[self.offset..self.offset + needed];
+        self.offset += needed;
+        Ok(slice)
+    }
+
+    fn array<const N: usize>(&mut self, field: &'static str) -> Result<[u8; N], WireError> {
+        let slice = self.take(field, N)?;
+        let mut array = [0; N];
+        array.copy_from_slice(slice);
+        Ok(array)
+    }
+
+    fn header(&mut self) -> Result<Header, WireError> {
+        let magic = self.array::<4>("magic")?;
+        if magic != MAGIC {
+            return Err(WireError::BadMagic { found: magic });
+        }
+        let version = self.u16("version")?;
+        if version != VERSION {
+            return Err(WireError::UnsupportedVersion { found: version });
+        }
+        let kind = self.u16("kind")?;
+        Ok(Header { version, kind })
+    }
+
+    fn u8(&mut self, field: &'static str) -> Result<u8, WireError> {
+        Ok(self.array::<1>(field)?[0])
+    }
+
+    fn u16(&mut self, field: &'static str) -> Result<u16, WireError> {
+        Ok(u16::from_le_bytes(self.array(field)?))
+    }
+
+    fn u64(&mut self, field: &'static str) -> Result<u64, WireError> {
+        Ok(u64::from_le_bytes(self.array(field)?))
+    }
+
+    fn f64(&mut self, field: &'static str) -> Result<f64, WireError> {
+        let value = f64::from_le_bytes(self.array(field)?);
+        if !value.is_finite() {
+            return Err(WireError::Invalid { field, reason: format!("{value} is not finite") });
+        }
+        Ok(value)
+    }
+
+    fn string(&mut self, field: &'static str) -> Result<String, WireError> {
+        let length = usize::from(self.u16(field)?);
+        if length > MAX_STRING_BYTES {
+            return Err(WireError::Invalid {
+                field,
+                reason: format!("{length} bytes exceed the {MAX_STRING_BYTES}-byte limit"),
+            });
+        }
+        let bytes = self.take(field, length)?;
+        String::from_utf8(bytes.to_vec())
+            .map_err(|error| WireError::Invalid { field, reason: format!("not UTF-8: {error}") })
+    }
+
+    fn count(&mut self, field: &'static str, min: usize, max: usize) -> Result<usize, WireError> {
+        let count = usize::from(self.u8(field)?);
+        if !(min..=max).contains(&count) {
+            return Err(WireError::Invalid {
+                field,
+                reason: format!("{count} is outside {min}..={max}"),
+            });
+        }
+        Ok(count)
+    }
+
+    fn camera(&mut self) -> Result<Camera, WireError> {
+        let name = self.string("camera name")?;
+        let width_px = u32::from(self.u16("width_px")?);
+        let height_px = u32::from(self.u16("height_px")?);
+        let principal_distance_px = self.f64("principal_distance_px")?;
+        if principal_distance_px <= 0.0 {
+            return Err(WireError::Invalid {
+                field: "principal_distance_px",
+                reason: format!("{principal_distance_px} is not positive"),
+            });
+        }
+        let principal_point_px = Point2::new(self.f64("u0")?, self.f64("v0")?);
+        let (w, x, y, z) = (self.f64("qw")?, self.f64("qx")?, self.f64("qy")?, self.f64("qz")?);
+        let quaternion = Quaternion::new(w, x, y, z);
+        let norm = quaternion.norm();
+        if (norm - 1.0).abs() > 1e-6 {
+            return Err(WireError::Invalid {
+                field: "world_from_camera rotation",
+                reason: format!("quaternion norm {norm} is not 1"),
+            });
+        }
+        let translation = Translation3::new(self.f64("tx")?, self.f64("ty")?, self.f64("tz")?);
+        Ok(Camera {
+            name,
+            width_px,
+            height_px,
+            principal_distance_px,
+            principal_point_px,
+            world_from_camera: WorldFromCamera(Isometry3::from_parts(
+                translation,
+                UnitQuaternion::new_unchecked(quaternion),
+            )),
+        })
+    }
+
+    fn camera_image(&mut self) -> Result<CameraImage, WireError> {
+        let camera_index = self.u8("camera_index")?;
+        let format = self.u8("pixel_format")?;
+        if format != pixel_format::GRAY8 {
+            return Err(WireError::Invalid {
+                field: "pixel_format",
+                reason: format!("{format} is not a known format (1 = 8-bit grey)"),
+            });
+        }
+        let width_px = u32::from(self.u16("width_px")?);
+        let height_px = u32::from(self.u16("height_px")?);
+        let pixels = self.take("pixels", width_px as usize * height_px as usize)?.to_vec();
+        let image = GrayImage::from_pixels(width_px, height_px, pixels)
+            .map_err(|error| WireError::Invalid { field: "pixels", reason: error.to_string() })?;
+        Ok(CameraImage { camera_index, image })
+    }
+
+    fn finish(&self) -> Result<(), WireError> {
+        match self.bytes.len() - self.offset {
+            0 => Ok(()),
+            extra => Err(WireError::TrailingBytes { extra }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::*;
+    use crate::synth::{SynthConfig, SyntheticScene};
+
+    fn small_scene() -> SyntheticScene {
+        SyntheticScene::new(SynthConfig { width_px: 64, height_px: 48, ..SynthConfig::default() })
+    }
+
+    fn server_messages() -> Vec<ServerMessage> {
+        let mut scene = small_scene();
+        let images = scene.render_frame(2);
+        vec![
+            ServerMessage::StreamInfo(StreamInfo {
+                source: "synthetic ✓".into(),
+                frame_rate_hz: 25.0,
+                cameras: scene.cameras().to_vec(),
+            }),
+            ServerMessage::FrameSet(FrameSet {
+                sequence: 2,
+                capture_time_us: 80_000,
+                images: images
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, image)| CameraImage { camera_index: i as u8, image })
+                    .collect(),
+            }),
+            ServerMessage::Error { code: ErrorCode::UnknownKind, message: "no".into() },
+            ServerMessage::Error { code: ErrorCode::Other(77), message: String::new() },
+            ServerMessage::Pong { nonce: u64::MAX },
+        ]
+    }
+
+    #[test]
+    fn server_messages_round_trip() {
+        for message in server_messages() {
+            let bytes = message.encode().expect("encodable");
+            let decoded = ServerMessage::decode(&bytes).expect("decodable");
+            match (&message, &decoded) {
+                (ServerMessage::StreamInfo(a), ServerMessage::StreamInfo(b)) => {
+                    assert_eq!(a.source, b.source);
+                    for (ca, cb) in a.cameras.iter().zip(&b.cameras) {
+                        assert_eq!(ca.name, cb.name);
+                        let error = ca.world_from_camera.0.inverse() * cb.world_from_camera.0;
+                        assert!(error.translation.vector.norm() < 1e-12);
+                        assert!(error.rotation.angle() < 1e-12);
+                    }
+                }
+                _ => assert_eq!(message, decoded),
+            }
+        }
+    }
+
+    #[test]
+    fn client_messages_round_trip() {
+        for message in
+            [ClientMessage::Subscribe { max_frame_rate_hz: 12.5 }, ClientMessage::Ping { nonce: 7 }]
+        {
+            assert_eq!(ClientMessage::decode(&message.encode()), Ok(message));
+        }
+    }
+
+    #[test]
+    fn every_truncation_is_an_error_not_a_panic() {
+        for message in server_messages() {
+            let bytes = message.encode().expect("encodable");
+            for length in 0..bytes.len() {
+                assert!(ServerMessage::decode(&bytes[..length]).is_err(), "prefix {length}");
+            }
+        }
+        let ping = ClientMessage::Ping { nonce: 1 }.encode();
+        for length in 0..ping.len() {
+            assert!(matches!(
+                ClientMessage::decode(&ping[..length]),
+                Err(WireError::Truncated { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn header_problems_are_named() {
+        let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
+        bytes[0] = b'X';
+        assert!(matches!(ClientMessage::decode(&bytes), Err(WireError::BadMagic { .. })));
+
+        let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
+        bytes[4..6].copy_from_slice(&9_u16.to_le_bytes());
+        let error = ClientMessage::decode(&bytes).expect_err("version 9");
+        assert_eq!(error, WireError::UnsupportedVersion { found: 9 });
+        assert_eq!(error.code(), ErrorCode::UnsupportedVersion);
+
+        let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
+        bytes[6..8].copy_from_slice(&0x0fff_u16.to_le_bytes());
+        assert_eq!(ClientMessage::decode(&bytes), Err(WireError::UnknownKind { kind: 0x0fff }));
+
+        // Server kinds are unknown to the server's decoder and vice versa.
+        let pong = ServerMessage::Pong { nonce: 3 }.encode().expect("encodable");
+        assert!(matches!(ClientMessage::decode(&pong), Err(WireError::UnknownKind { .. })));
+
+        let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
+        bytes.push(0);
+        assert_eq!(ClientMessage::decode(&bytes), Err(WireError::TrailingBytes { extra: 1 }));
+    }
+
+    #[test]
+    fn invalid_values_are_rejected() {
+        let mut bytes = ClientMessage::Subscribe { max_frame_rate_hz: 1.0 }.encode();
+        bytes[8..12].copy_from_slice(&f32::NAN.to_le_bytes());
+        assert!(matches!(ClientMessage::decode(&bytes), Err(WireError::Invalid { .. })));
+
+        let too_long = ServerMessage::StreamInfo(StreamInfo {
+            source: "x".repeat(MAX_STRING_BYTES + 1),
+            frame_rate_hz: 25.0,
+            cameras: small_scene().cameras().to_vec(),
+        });
+        assert!(matches!(too_long.encode(), Err(WireError::Invalid { field: "source", .. })));
+
+        let no_cameras =
+            ServerMessage::StreamInfo(StreamInfo { source: String::new(), frame_rate_hz: 25.0, cameras: vec![] });
+        assert!(no_cameras.encode().is_err());
+    }
+
+    #[test]
+    fn long_error_messages_are_cut_on_a_character_boundary() {
+        let message = ServerMessage::Error { code: ErrorCode::Malformed, message: "é".repeat(600) };
+        let bytes = message.encode().expect("encodable");
+        let ServerMessage::Error { message, .. } = ServerMessage::decode(&bytes).expect("ok") else {
+            panic!("decoded another kind");
+        };
+        assert_eq!(message.len(), MAX_STRING_BYTES);
+    }
+
+    #[test]
+    fn a_default_triplet_has_the_documented_size() {
+        let mut scene = SyntheticScene::new(SynthConfig::default());
+        let images = scene.render_frame(0);
+        let frame_set = ServerMessage::FrameSet(FrameSet {
+            sequence: 0,
+            capture_time_us: 0,
+            images: images
+                .into_iter()
+                .enumerate()
+                .map(|(i, image)| CameraImage { camera_index: i as u8, image })
+                .collect(),
+        });
+        let bytes = frame_set.encode().expect("encodable");
+        assert_eq!(bytes.len(), HEADER_BYTES + 8 + 8 + 1 + 3 * (6 + 768 * 576));
+    }
+}

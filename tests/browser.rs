@@ -1,0 +1,114 @@
+//! End-to-end in a real browser: a bridge on a free loopback port, headless
+//! Debian Chromium through chromedriver, the built web app.
+//!
+//! These tests need the wasm app built (`cargo xtask test` builds it first and
+//! runs them); plain `cargo test` skips them as ignored.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, bail, ensure};
+use bodycap_tests::bridge::{built_web_dir, start};
+use bodycap_tests::chrome::{self, ChromeDriver, Graphics};
+use bodycap_tests::pixels::Picture;
+use fantoccini::{Client, Locator};
+
+/// Frame sets the page must have received before the screenshot.
+const REQUIRED_FRAME_SETS: u64 = 50;
+/// Longest wait for them (2 s at 25 frames/s, plus a slow start).
+const ARRIVAL_TIMEOUT: Duration = Duration::from_secs(90);
+/// Frustum colours of cameras 0, 1, 2 as the 3-D view draws them (sRGB bytes).
+const FRUSTUM_COLOURS: [[u8; 3]; 3] = [[255, 140, 26], [26, 204, 255], [242, 51, 217]];
+
+async fn status(client: &Client, name: &str) -> anyhow::Result<String> {
+    Ok(chrome::attribute(client, "status", name).await?.unwrap_or_default())
+}
+
+async fn wait_for_frame_sets(client: &Client) -> anyhow::Result<()> {
+    let started = Instant::now();
+    loop {
+        let received: u64 = status(client, "data-received").await?.parse().unwrap_or(0);
+        if received >= REQUIRED_FRAME_SETS {
+            return Ok(());
+        }
+        if started.elapsed() > ARRIVAL_TIMEOUT {
+            let text = client.find(Locator::Id("status")).await?.text().await?;
+            bail!("only {received} frame sets after {ARRIVAL_TIMEOUT:?}; status: {text}");
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> {
+    let web_dir = built_web_dir();
+    ensure!(
+        web_dir.join("pkg/web_bg.wasm").is_file(),
+        "the web app is not built in {}; run `cargo xtask test`",
+        web_dir.display()
+    );
+    let server = start(&web_dir, 25.0).await?;
+    let driver = ChromeDriver::start()?;
+    let client = driver.session(graphics).await?;
+    let outcome = async {
+        client.goto(&format!("http://{}/{query}", server.local_addr)).await?;
+        wait_for_frame_sets(&client).await?;
+
+        let backend = status(&client, "data-backend").await?;
+        let expected = match graphics {
+            Graphics::WebGpu => "WebGPU",
+            Graphics::WebGl2 => "WebGL2",
+        };
+        ensure!(backend == expected, "the page draws with {backend:?}, expected {expected}");
+        ensure!(status(&client, "data-scene-ok").await? == "true", "the 3-D view reports a problem");
+        let fps = status(&client, "data-fps").await?;
+        let dropped = status(&client, "data-dropped").await?;
+        let received = status(&client, "data-received").await?;
+        println!(
+            "browser e2e ({expected}): {fps} frame sets/s received, {dropped} dropped, {received} total"
+        );
+
+        for index in 0..3 {
+            let canvas = client
+                .find(Locator::Id(&format!("camera-{index}")))
+                .await
+                .with_context(|| format!("no canvas for camera {index}"))?;
+            let shot = Picture::from_png(&canvas.screenshot().await?)?;
+            let blobs = shot.bright_blobs(110, 2);
+            let background = shot.median_luma();
+            ensure!(
+                blobs >= 10 && blobs <= 20,
+                "camera {index} shows {blobs} bright targets, expected the 14 markers"
+            );
+            ensure!(background < 60, "camera {index} background is not dark: median {background}");
+        }
+
+        let view = client.find(Locator::Id("view3d")).await?;
+        let shot = Picture::from_png(&view.screenshot().await?)?;
+        let drawn = shot.fraction_unlike_corner(12);
+        ensure!(drawn > 0.005, "the 3-D canvas is blank ({:.3}% drawn)", 100.0 * drawn);
+        for (index, colour) in FRUSTUM_COLOURS.iter().enumerate() {
+            let pixels = shot.count_colour(*colour, 40);
+            ensure!(pixels >= 20, "camera {index}'s frustum is not drawn ({pixels} pixels)");
+        }
+
+        let console = chrome::console(&client).await?;
+        let errors = chrome::errors(&console);
+        ensure!(errors.is_empty(), "console errors: {errors:#?}");
+        anyhow::Ok(())
+    }
+    .await;
+    let _ = client.close().await;
+    server.shutdown().await?;
+    outcome
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn live_stream_in_chromium_with_webgpu() -> anyhow::Result<()> {
+    check_live_page(Graphics::WebGpu, "").await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn live_stream_in_chromium_forcing_webgl2() -> anyhow::Result<()> {
+    check_live_page(Graphics::WebGl2, "?backend=webgl2").await
+}

@@ -1,0 +1,246 @@
+//! The bridge's stream over a real WebSocket: what a client receives, and how
+//! the bridge answers bad input without failing anyone else.
+
+use std::time::Duration;
+
+use anyhow::{Context as _, bail};
+use bodycap_tests::bridge::{ScratchWebDir, start};
+use futures_util::{SinkExt as _, StreamExt as _};
+use solver::wire::{
+    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode, MAX_CLIENT_MESSAGE_BYTES,
+    ServerMessage,
+};
+use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+use tokio_tungstenite::tungstenite::Message;
+
+type Socket = tokio_tungstenite::WebSocketStream<
+    tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
+>;
+
+const PATIENCE: Duration = Duration::from_secs(10);
+
+async fn connect(addr: std::net::SocketAddr) -> anyhow::Result<Socket> {
+    let (socket, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws")).await?;
+    Ok(socket)
+}
+
+/// The next bodycap message, skipping frame sets when `skip_frames`.
+async fn next_message(socket: &mut Socket, skip_frames: bool) -> anyhow::Result<ServerMessage> {
+    loop {
+        let message = tokio::time::timeout(PATIENCE, socket.next())
+            .await
+            .context("no message within the patience")?
+            .context("stream ended")??;
+        match message {
+            Message::Binary(bytes) => {
+                let decoded = ServerMessage::decode(&bytes)?;
+                if skip_frames && matches!(decoded, ServerMessage::FrameSet(_)) {
+                    continue;
+                }
+                return Ok(decoded);
+            }
+            Message::Ping(_) | Message::Pong(_) => {}
+            other => bail!("unexpected {other:?}"),
+        }
+    }
+}
+
+/// The close frame the server sends next, skipping other messages.
+async fn next_close(socket: &mut Socket) -> anyhow::Result<(u16, String)> {
+    loop {
+        let message = tokio::time::timeout(PATIENCE, socket.next())
+            .await
+            .context("no close within the patience")?
+            .context("stream ended without a close frame")??;
+        if let Message::Close(frame) = message {
+            let frame = frame.context("close without a code")?;
+            return Ok((u16::from(frame.code), frame.reason.to_string()));
+        }
+    }
+}
+
+async fn ping(socket: &mut Socket, nonce: u64) -> anyhow::Result<()> {
+    socket.send(Message::Binary(ClientMessage::Ping { nonce }.encode().into())).await?;
+    match next_message(socket, true).await? {
+        ServerMessage::Pong { nonce: echoed } if echoed == nonce => Ok(()),
+        other => bail!("expected Pong {nonce}, got {other:?}"),
+    }
+}
+
+async fn expect_error(socket: &mut Socket, expected: ErrorCode) -> anyhow::Result<String> {
+    match next_message(socket, true).await? {
+        ServerMessage::Error { code, message } if code == expected => Ok(message),
+        other => bail!("expected an Error {expected:?}, got {other:?}"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clients_get_stream_info_then_ordered_triplets() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("ordered")?;
+    let server = start(web.path(), 25.0).await?;
+    let mut socket = connect(server.local_addr).await?;
+
+    let ServerMessage::StreamInfo(info) = next_message(&mut socket, false).await? else {
+        bail!("the first message is not StreamInfo");
+    };
+    assert_eq!(info.source, "synthetic");
+    assert_eq!(info.cameras.len(), 3);
+    let mut last = None;
+    for _ in 0..10 {
+        let ServerMessage::FrameSet(set) = next_message(&mut socket, false).await? else {
+            bail!("expected frame sets after StreamInfo");
+        };
+        assert_eq!(set.images.len(), 3);
+        for (index, camera_image) in set.images.iter().enumerate() {
+            assert_eq!(usize::from(camera_image.camera_index), index);
+            assert_eq!((camera_image.image.width(), camera_image.image.height()), (768, 576));
+        }
+        if let Some((sequence, time_us)) = last {
+            assert!(set.sequence > sequence && set.capture_time_us > time_us);
+        }
+        last = Some((set.sequence, set.capture_time_us));
+    }
+    server.shutdown().await?;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_is_answered_and_other_clients_keep_streaming() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("bad-input")?;
+    let server = start(web.path(), 25.0).await?;
+    let mut watcher = connect(server.local_addr).await?;
+    let mut abuser = connect(server.local_addr).await?;
+
+    // Malformed: not a bodycap message at all.
+    abuser.send(Message::Binary(b"hello, bridge".to_vec().into())).await?;
+    let message = expect_error(&mut abuser, ErrorCode::Malformed).await?;
+    assert!(message.contains("magic"), "{message}");
+    // Truncated Ping.
+    let truncated = ClientMessage::Ping { nonce: 1 }.encode();
+    abuser.send(Message::Binary(truncated[..truncated.len() - 3].to_vec().into())).await?;
+    let message = expect_error(&mut abuser, ErrorCode::Malformed).await?;
+    assert!(message.contains("nonce"), "{message}");
+    // Unknown kind.
+    let mut unknown = ClientMessage::Ping { nonce: 1 }.encode();
+    unknown[6..8].copy_from_slice(&0x0777_u16.to_le_bytes());
+    abuser.send(Message::Binary(unknown.into())).await?;
+    let message = expect_error(&mut abuser, ErrorCode::UnknownKind).await?;
+    assert!(message.contains("0x0777"), "{message}");
+    // Text.
+    abuser.send(Message::Text("{\"hello\": 1}".into())).await?;
+    expect_error(&mut abuser, ErrorCode::NotBinary).await?;
+    // After all that the connection still works.
+    ping(&mut abuser, 42).await?;
+
+    // Oversized: a close with code 1009 and a reason that names the limit.
+    let mut oversized = connect(server.local_addr).await?;
+    let big = vec![0_u8; 4 * MAX_CLIENT_MESSAGE_BYTES];
+    oversized.send(Message::Binary(big.into())).await?;
+    let (code, reason) = next_close(&mut oversized).await?;
+    assert_eq!(code, CLOSE_MESSAGE_TOO_BIG);
+    assert!(reason.contains(&MAX_CLIENT_MESSAGE_BYTES.to_string()), "{reason}");
+
+    // Far beyond the transport limit: the connection ends, nothing else does.
+    let mut huge = connect(server.local_addr).await?;
+    let _ = huge.send(Message::Binary(vec![0_u8; 3 << 20].into())).await;
+    let ended = tokio::time::timeout(PATIENCE, async {
+        while let Some(Ok(_)) = huge.next().await {}
+    })
+    .await;
+    assert!(ended.is_ok(), "the server kept a connection that sent 3 MiB");
+
+    // Another protocol version: an Error, then a close with 1002.
+    let mut future = connect(server.local_addr).await?;
+    let mut newer = ClientMessage::Ping { nonce: 1 }.encode();
+    newer[4..6].copy_from_slice(&2_u16.to_le_bytes());
+    future.send(Message::Binary(newer.into())).await?;
+    let message = expect_error(&mut future, ErrorCode::UnsupportedVersion).await?;
+    assert!(message.contains("version 2"), "{message}");
+    assert_eq!(next_close(&mut future).await?.0, CLOSE_PROTOCOL_ERROR);
+
+    // The well-behaved client was served all along and still is.
+    let mut frame_sets = 0;
+    while frame_sets < 5 {
+        if let ServerMessage::FrameSet(_) = next_message(&mut watcher, false).await? {
+            frame_sets += 1;
+        }
+    }
+    ping(&mut watcher, 7).await?;
+    assert!(server.stats.messages_refused.load(std::sync::atomic::Ordering::Relaxed) >= 6);
+    server.shutdown().await?;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_does_not_read_does_not_stall_the_others() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("slow")?;
+    let server = start(web.path(), 25.0).await?;
+    let stalled = connect(server.local_addr).await?;
+    let mut watcher = connect(server.local_addr).await?;
+    let mut sequences = Vec::new();
+    while sequences.len() < 40 {
+        if let ServerMessage::FrameSet(set) = next_message(&mut watcher, false).await? {
+            sequences.push(set.sequence);
+        }
+    }
+    // The watcher saw (nearly) every set even though the other client's
+    // queue overflowed long ago (40 sets ≈ 53 MB unread).
+    let span = sequences[sequences.len() - 1] - sequences[0] + 1;
+    assert!(span <= 48, "the watcher missed {} of {span} sets", span - 40);
+    drop(stalled);
+    server.shutdown().await?;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn subscribe_limits_a_clients_frame_rate() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("rate")?;
+    let server = start(web.path(), 25.0).await?;
+    let mut socket = connect(server.local_addr).await?;
+    let rate = ClientMessage::Subscribe { max_frame_rate_hz: 5.0 };
+    socket.send(Message::Binary(rate.encode().into())).await?;
+    ping(&mut socket, 1).await?; // the subscription is in effect after the Pong
+    let mut times_us = Vec::new();
+    while times_us.len() < 6 {
+        if let ServerMessage::FrameSet(set) = next_message(&mut socket, false).await? {
+            times_us.push(set.capture_time_us);
+        }
+    }
+    for pair in times_us[1..].windows(2) {
+        assert!(pair[1] - pair[0] >= 180_000, "sets {pair:?} µs are closer than 5 Hz allows");
+    }
+    server.shutdown().await?;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_web_app_is_served_over_http() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("http")?;
+    let server = start(web.path(), 25.0).await?;
+    let addr = server.local_addr;
+    let get = |path: &'static str| async move {
+        let mut stream = tokio::net::TcpStream::connect(addr).await?;
+        let request = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+        stream.write_all(request.as_bytes()).await?;
+        let mut response = String::new();
+        stream.read_to_string(&mut response).await?;
+        anyhow::Ok(response)
+    };
+    let index = get("/").await?;
+    assert!(index.starts_with("HTTP/1.1 200"), "{index}");
+    assert!(index.contains("<title>test</title>"));
+    let missing = get("/no-such-file.js").await?;
+    assert!(missing.starts_with("HTTP/1.1 404"), "{missing}");
+    server.shutdown().await?;
+    Ok(())
+}
+
+#[tokio::test]
+async fn a_missing_web_app_is_explained() {
+    let missing = std::env::temp_dir().join("bodycap-no-web-app-here");
+    let Err(error) = start(&missing, 25.0).await else {
+        panic!("served a directory without index.html");
+    };
+    let text = error.to_string();
+    assert!(text.contains("index.html") && text.contains("cargo xtask run"), "{text}");
+}

@@ -1,0 +1,55 @@
+//! A bridge on a free loopback port, run in the test process.
+
+use std::net::{Ipv4Addr, SocketAddr};
+use std::path::{Path, PathBuf};
+
+use bridge::{RunningServer, ServeConfig, SourceKind};
+
+/// The web app built by `cargo xtask` (`BODYCAP_WEB_DIR` overrides).
+#[must_use]
+pub fn built_web_dir() -> PathBuf {
+    std::env::var_os("BODYCAP_WEB_DIR").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/dist"),
+        PathBuf::from,
+    )
+}
+
+/// Starts a bridge with the synthetic source at `frame_rate_hz`, serving
+/// `web_dir`, on 127.0.0.1 with a port the system picks.
+pub async fn start(web_dir: &Path, frame_rate_hz: f64) -> anyhow::Result<RunningServer> {
+    let config = ServeConfig {
+        listen: SocketAddr::from((Ipv4Addr::LOCALHOST, 0)),
+        web_dir: web_dir.to_owned(),
+        source: SourceKind::Synthetic,
+        frame_rate_hz,
+    };
+    Ok(bridge::serve(config).await?)
+}
+
+/// A directory holding a minimal `index.html`, for tests that only use the
+/// stream; removed when dropped.
+pub struct ScratchWebDir {
+    path: PathBuf,
+}
+
+impl ScratchWebDir {
+    /// Creates a fresh directory under the system's temporary directory.
+    pub fn new(name: &str) -> anyhow::Result<Self> {
+        let path = std::env::temp_dir().join(format!("bodycap-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&path)?;
+        std::fs::write(path.join("index.html"), "<!doctype html><title>test</title>")?;
+        Ok(Self { path })
+    }
+
+    /// Its path.
+    #[must_use]
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for ScratchWebDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.path);
+    }
+}

@@ -1,0 +1,11 @@
+//! Helpers shared by bodycap's cross-crate and browser tests.
+//!
+//! | module | what it gives a test |
+//! |---|---|
+//! | [`bridge`] | a bridge serving on a free loopback port, in process |
+//! | [`chrome`] | chromedriver and a headless Chromium session, with its console |
+//! | [`pixels`] | screenshot analysis: bright blobs, colours, blankness |
+
+pub mod bridge;
+pub mod chrome;
+pub mod pixels;

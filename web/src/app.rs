@@ -1,0 +1,423 @@
+//! Page state, the animation loop and the status line.
+//!
+//! Data flows one way: the [`Stream`] delivers decoded messages into [`App`];
+//! the animation loop (`requestAnimationFrame`) paints the newest frame set,
+//! draws the 3-D view and refreshes the status line. Painting only the newest
+//! set keeps the page responsive when sets arrive faster than it can draw.
+
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::rc::{Rc, Weak};
+
+use solver::wire::{ClientMessage, FrameSet, ServerMessage, StreamInfo};
+use wasm_bindgen::JsCast as _;
+use wasm_bindgen::prelude::*;
+use web_sys::{Document, HtmlCanvasElement, HtmlElement, MouseEvent, WheelEvent, Window};
+
+use crate::camera_views::CameraView;
+use crate::orbit::Orbit;
+use crate::scene::{BackendChoice, Scene};
+use crate::stream::{Stream, StreamEvent};
+
+/// Window over which the received frame rate is measured, milliseconds.
+const RATE_WINDOW_MS: f64 = 2000.0;
+/// Least time between two status-line updates, milliseconds.
+const STATUS_INTERVAL_MS: f64 = 250.0;
+/// Wait before reconnecting after the bridge went away, milliseconds.
+const RECONNECT_DELAY_MS: i32 = 2000;
+
+/// Counts of what arrived.
+#[derive(Default)]
+struct ReceiveStats {
+    received: u64,
+    dropped: u64,
+    last_sequence: Option<u64>,
+    arrivals_ms: VecDeque<f64>,
+    bad_messages: u64,
+}
+
+impl ReceiveStats {
+    fn record(&mut self, sequence: u64, now_ms: f64) {
+        self.received += 1;
+        if let Some(last) = self.last_sequence {
+            if sequence > last {
+                self.dropped += sequence - last - 1;
+            }
+        }
+        self.last_sequence = Some(sequence);
+        self.arrivals_ms.push_back(now_ms);
+        while self.arrivals_ms.front().is_some_and(|&t| now_ms - t > RATE_WINDOW_MS) {
+            self.arrivals_ms.pop_front();
+        }
+    }
+
+    /// Frame sets per second over the last [`RATE_WINDOW_MS`].
+    fn rate_hz(&self, now_ms: f64) -> f64 {
+        let recent = self.arrivals_ms.iter().filter(|&&t| now_ms - t <= RATE_WINDOW_MS).count();
+        match self.arrivals_ms.front() {
+            Some(&first) if recent > 1 => {
+                let span_ms = (now_ms - first).clamp(1.0, RATE_WINDOW_MS);
+                (recent as f64 - 1.0) * 1000.0 / span_ms
+            }
+            _ => 0.0,
+        }
+    }
+}
+
+enum Connection {
+    Connecting,
+    Open,
+    Closed(String),
+}
+
+/// The whole page.
+pub struct App {
+    window: Window,
+    document: Document,
+    status: HtmlElement,
+    camera_container: HtmlElement,
+    canvas_3d: HtmlCanvasElement,
+    bridge_url: String,
+    max_frame_rate_hz: Option<f32>,
+    views: Vec<CameraView>,
+    scene: Option<Scene>,
+    scene_problem: Option<String>,
+    orbit: Orbit,
+    dragging: bool,
+    stream: Option<Stream>,
+    connection: Connection,
+    stream_info: Option<StreamInfo>,
+    latest: Option<FrameSet>,
+    latest_painted: bool,
+    stats: ReceiveStats,
+    last_status_ms: f64,
+}
+
+fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsValue> {
+    document
+        .get_element_by_id(id)
+        .ok_or_else(|| JsValue::from_str(&format!("the page has no element #{id}")))?
+        .dyn_into::<T>()
+        .map_err(|_| JsValue::from_str(&format!("#{id} is not the expected kind of element")))
+}
+
+fn js_error(value: &JsValue) -> String {
+    value.as_string().unwrap_or_else(|| format!("{value:?}"))
+}
+
+impl App {
+    /// Finds the page's elements, connects to the bridge, starts the 3-D view
+    /// and the animation loop.
+    pub async fn launch() -> Result<(), String> {
+        let window = web_sys::window().ok_or("no window")?;
+        let document = window.document().ok_or("no document")?;
+        let location = window.location();
+        let params = web_sys::UrlSearchParams::new_with_str(&location.search().map_err(|e| js_error(&e))?)
+            .map_err(|e| js_error(&e))?;
+        let default_url = {
+            let scheme = if location.protocol().map_err(|e| js_error(&e))? == "https:" {
+                "wss"
+            } else {
+                "ws"
+            };
+            format!("{scheme}://{}/ws", location.host().map_err(|e| js_error(&e))?)
+        };
+        let bridge_url = params.get("bridge").unwrap_or(default_url);
+        let choice = match params.get("backend").as_deref() {
+            Some("webgl2" | "webgl" | "gl") => BackendChoice::WebGl2,
+            Some("webgpu") => BackendChoice::WebGpu,
+            _ => BackendChoice::Auto,
+        };
+        let max_frame_rate_hz = params.get("fps").and_then(|text| text.parse::<f32>().ok());
+
+        let status: HtmlElement = element(&document, "status").map_err(|e| js_error(&e))?;
+        let camera_container: HtmlElement = element(&document, "cameras").map_err(|e| js_error(&e))?;
+        let canvas_3d: HtmlCanvasElement = element(&document, "view3d").map_err(|e| js_error(&e))?;
+        fit_canvas(&window, &canvas_3d);
+
+        let app = Rc::new(RefCell::new(Self {
+            window: window.clone(),
+            document,
+            status,
+            camera_container,
+            canvas_3d: canvas_3d.clone(),
+            bridge_url,
+            max_frame_rate_hz,
+            views: Vec::new(),
+            scene: None,
+            scene_problem: None,
+            orbit: Orbit::default(),
+            dragging: false,
+            stream: None,
+            connection: Connection::Connecting,
+            stream_info: None,
+            latest: None,
+            latest_painted: true,
+            stats: ReceiveStats::default(),
+            last_status_ms: f64::NEG_INFINITY,
+        }));
+        connect(&app);
+        install_orbit_controls(&app, &canvas_3d).map_err(|e| js_error(&e))?;
+        start_animation_loop(&app).map_err(|e| js_error(&e))?;
+
+        match Scene::new(canvas_3d, choice).await {
+            Ok(mut scene) => {
+                let mut app = app.borrow_mut();
+                if let Some(info) = &app.stream_info {
+                    scene.set_cameras(&info.cameras);
+                }
+                app.scene = Some(scene);
+            }
+            Err(error) => {
+                app.borrow_mut().scene_problem = Some(error.to_string());
+                return Err(format!("the 3-D view is unavailable: {error}"));
+            }
+        }
+        Ok(())
+    }
+
+    fn on_stream_event(&mut self, event: StreamEvent) {
+        match event {
+            StreamEvent::Opened => {
+                self.connection = Connection::Open;
+                if let (Some(rate), Some(stream)) = (self.max_frame_rate_hz, &self.stream) {
+                    if let Err(error) =
+                        stream.send(&ClientMessage::Subscribe { max_frame_rate_hz: rate })
+                    {
+                        web_sys::console::warn_1(&error);
+                    }
+                }
+            }
+            StreamEvent::Message(ServerMessage::StreamInfo(info)) => self.set_stream_info(info),
+            StreamEvent::Message(ServerMessage::FrameSet(frame_set)) => {
+                self.stats.record(frame_set.sequence, self.now_ms());
+                self.latest = Some(frame_set);
+                self.latest_painted = false;
+            }
+            StreamEvent::Message(ServerMessage::Error { code, message }) => {
+                web_sys::console::warn_1(&format!("bridge refused a message ({code:?}): {message}").into());
+            }
+            StreamEvent::Message(ServerMessage::Pong { .. }) => {}
+            StreamEvent::BadMessage(error) => {
+                self.stats.bad_messages += 1;
+                web_sys::console::warn_1(&format!("bodycap: undecodable message: {error}").into());
+            }
+            StreamEvent::Closed { code, reason } => {
+                let why = if reason.is_empty() { format!("code {code}") } else { reason };
+                self.connection = Connection::Closed(why);
+                self.stream = None;
+            }
+        }
+    }
+
+    fn set_stream_info(&mut self, info: StreamInfo) {
+        while let Some(child) = self.camera_container.first_child() {
+            let _ = self.camera_container.remove_child(&child);
+        }
+        self.views = info
+            .cameras
+            .iter()
+            .enumerate()
+            .filter_map(|(index, camera)| {
+                CameraView::create(
+                    &self.document,
+                    &self.camera_container,
+                    index,
+                    &camera.name,
+                    camera.width_px,
+                    camera.height_px,
+                )
+                .map_err(|error| web_sys::console::warn_1(&error))
+                .ok()
+            })
+            .collect();
+        if let Some(scene) = &mut self.scene {
+            scene.set_cameras(&info.cameras);
+        }
+        self.stats.last_sequence = None;
+        self.stream_info = Some(info);
+    }
+
+    fn now_ms(&self) -> f64 {
+        self.window.performance().map_or(0.0, |performance| performance.now())
+    }
+
+    fn animation_frame(&mut self) {
+        if !self.latest_painted {
+            if let Some(frame_set) = &self.latest {
+                for camera_image in &frame_set.images {
+                    if let Some(view) = self.views.get_mut(usize::from(camera_image.camera_index)) {
+                        if let Err(error) = view.paint(&camera_image.image) {
+                            web_sys::console::warn_1(&error);
+                        }
+                    }
+                }
+            }
+            self.latest_painted = true;
+        }
+        let (width, height) = fit_canvas(&self.window, &self.canvas_3d);
+        if let Some(scene) = &mut self.scene {
+            scene.resize(width, height);
+            if let Err(error) = scene.render(&self.orbit) {
+                self.scene_problem = Some(error.to_string());
+            }
+        }
+        let now_ms = self.now_ms();
+        if now_ms - self.last_status_ms >= STATUS_INTERVAL_MS {
+            self.last_status_ms = now_ms;
+            self.update_status(now_ms);
+        }
+    }
+
+    fn update_status(&self, now_ms: f64) {
+        let backend = match (&self.scene, &self.scene_problem) {
+            (Some(scene), None) => scene.backend().label().to_owned(),
+            (_, Some(problem)) => format!("3-D view unavailable ({problem})"),
+            (None, None) => "starting graphics".to_owned(),
+        };
+        let connection = match &self.connection {
+            Connection::Connecting => format!("connecting to {}", self.bridge_url),
+            Connection::Open => match &self.stream_info {
+                Some(info) => format!("live: {} · {} cameras", info.source, info.cameras.len()),
+                None => "connected".to_owned(),
+            },
+            Connection::Closed(why) => format!("disconnected ({why}); retrying"),
+        };
+        let rate_hz = self.stats.rate_hz(now_ms);
+        let text = format!(
+            "{backend} · {connection} · {rate_hz:.1} frames/s received · {} dropped · {} total",
+            self.stats.dropped, self.stats.received
+        );
+        self.status.set_text_content(Some(&text));
+        let attributes = [
+            ("data-backend", self.scene.as_ref().map_or("", |s| s.backend().label()).to_owned()),
+            ("data-connected", matches!(self.connection, Connection::Open).to_string()),
+            ("data-received", self.stats.received.to_string()),
+            ("data-dropped", self.stats.dropped.to_string()),
+            ("data-fps", format!("{rate_hz:.2}")),
+            ("data-bad-messages", self.stats.bad_messages.to_string()),
+            ("data-scene-ok", (self.scene.is_some() && self.scene_problem.is_none()).to_string()),
+        ];
+        for (name, value) in attributes {
+            let _ = self.status.set_attribute(name, &value);
+        }
+    }
+}
+
+/// Sizes the canvas's drawing buffer to its displayed size in device pixels.
+fn fit_canvas(window: &Window, canvas: &HtmlCanvasElement) -> (u32, u32) {
+    let ratio = window.device_pixel_ratio().max(1.0);
+    let width = (f64::from(canvas.client_width()) * ratio).round() as u32;
+    let height = (f64::from(canvas.client_height()) * ratio).round() as u32;
+    if width > 0 && height > 0 && (canvas.width(), canvas.height()) != (width, height) {
+        canvas.set_width(width);
+        canvas.set_height(height);
+    }
+    (canvas.width(), canvas.height())
+}
+
+fn connect(app: &Rc<RefCell<App>>) {
+    let weak = Rc::downgrade(app);
+    let url = app.borrow().bridge_url.clone();
+    app.borrow_mut().connection = Connection::Connecting;
+    let handler = move |event: StreamEvent| {
+        let Some(app) = weak.upgrade() else { return };
+        let closed = matches!(event, StreamEvent::Closed { .. });
+        app.borrow_mut().on_stream_event(event);
+        if closed {
+            schedule_reconnect(&app);
+        }
+    };
+    match Stream::connect(&url, handler) {
+        Ok(stream) => app.borrow_mut().stream = Some(stream),
+        Err(error) => {
+            app.borrow_mut().connection = Connection::Closed(js_error(&error));
+            schedule_reconnect(app);
+        }
+    }
+}
+
+fn schedule_reconnect(app: &Rc<RefCell<App>>) {
+    let weak: Weak<RefCell<App>> = Rc::downgrade(app);
+    let retry = Closure::once_into_js(move || {
+        if let Some(app) = weak.upgrade() {
+            connect(&app);
+        }
+    });
+    let window = app.borrow().window.clone();
+    if let Err(error) = window.set_timeout_with_callback_and_timeout_and_arguments_0(
+        retry.unchecked_ref(),
+        RECONNECT_DELAY_MS,
+    ) {
+        web_sys::console::warn_1(&error);
+    }
+}
+
+fn start_animation_loop(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
+    type Callback = Closure<dyn FnMut()>;
+    let slot: Rc<RefCell<Option<Callback>>> = Rc::new(RefCell::new(None));
+    let weak = Rc::downgrade(app);
+    let window = app.borrow().window.clone();
+    let next = Rc::clone(&slot);
+    *slot.borrow_mut() = Some(Closure::new(move || {
+        let Some(app) = weak.upgrade() else { return };
+        app.borrow_mut().animation_frame();
+        if let Some(callback) = next.borrow().as_ref() {
+            let _ = app.borrow().window.request_animation_frame(callback.as_ref().unchecked_ref());
+        }
+    }));
+    let first = slot.borrow();
+    let callback = first.as_ref().ok_or_else(|| JsValue::from_str("no animation callback"))?;
+    window.request_animation_frame(callback.as_ref().unchecked_ref())?;
+    Ok(())
+}
+
+fn install_orbit_controls(app: &Rc<RefCell<App>>, canvas: &HtmlCanvasElement) -> Result<(), JsValue> {
+    let window = app.borrow().window.clone();
+    let on_down = {
+        let weak = Rc::downgrade(app);
+        Closure::<dyn FnMut(MouseEvent)>::new(move |_event: MouseEvent| {
+            if let Some(app) = weak.upgrade() {
+                app.borrow_mut().dragging = true;
+            }
+        })
+    };
+    let on_up = {
+        let weak = Rc::downgrade(app);
+        Closure::<dyn FnMut(MouseEvent)>::new(move |_event: MouseEvent| {
+            if let Some(app) = weak.upgrade() {
+                app.borrow_mut().dragging = false;
+            }
+        })
+    };
+    let on_move = {
+        let weak = Rc::downgrade(app);
+        Closure::<dyn FnMut(MouseEvent)>::new(move |event: MouseEvent| {
+            if let Some(app) = weak.upgrade() {
+                let mut app = app.borrow_mut();
+                if app.dragging {
+                    app.orbit.drag(event.movement_x() as f32, event.movement_y() as f32);
+                }
+            }
+        })
+    };
+    let on_wheel = {
+        let weak = Rc::downgrade(app);
+        Closure::<dyn FnMut(WheelEvent)>::new(move |event: WheelEvent| {
+            event.prevent_default();
+            if let Some(app) = weak.upgrade() {
+                app.borrow_mut().orbit.zoom((event.delta_y() / 100.0) as f32);
+            }
+        })
+    };
+    canvas.add_event_listener_with_callback("mousedown", on_down.as_ref().unchecked_ref())?;
+    window.add_event_listener_with_callback("mouseup", on_up.as_ref().unchecked_ref())?;
+    window.add_event_listener_with_callback("mousemove", on_move.as_ref().unchecked_ref())?;
+    canvas.add_event_listener_with_callback("wheel", on_wheel.as_ref().unchecked_ref())?;
+    // The listeners live as long as the page.
+    on_down.forget();
+    on_up.forget();
+    on_move.forget();
+    on_wheel.forget();
+    Ok(())
+}

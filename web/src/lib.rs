@@ -1,0 +1,38 @@
+//! # web — the bodycap browser app
+//!
+//! Compiled to `wasm32-unknown-unknown` only; natively this crate is empty.
+//! It connects to a bridge over WebSocket, decodes [`solver::wire`] messages,
+//! paints the camera images and draws the rig in 3-D with wgpu (WebGPU where
+//! the browser offers it, WebGL2 otherwise).
+//!
+//! | module | what it does |
+//! |---|---|
+//! | [`app`] | page state, the animation loop, the status line |
+//! | [`stream`] | the WebSocket connection to the bridge |
+//! | [`camera_views`] | one 2-D canvas per camera |
+//! | [`scene`] | the wgpu 3-D view: ground grid and camera frustums |
+//! | [`orbit`] | the orbiting viewpoint of the 3-D view |
+//!
+//! URL parameters: `bridge=ws://HOST:PORT/ws` (default: the page's own host),
+//! `backend=webgpu|webgl2` (default: WebGPU when available), `fps=N` (ask the
+//! bridge for at most N frame sets per second).
+#![cfg(target_arch = "wasm32")]
+
+pub mod app;
+pub mod camera_views;
+pub mod orbit;
+pub mod scene;
+pub mod stream;
+
+use wasm_bindgen::prelude::*;
+
+/// Entry point, run once when the module is instantiated.
+#[wasm_bindgen(start)]
+pub fn start() {
+    console_error_panic_hook::set_once();
+    wasm_bindgen_futures::spawn_local(async {
+        if let Err(error) = app::App::launch().await {
+            web_sys::console::error_1(&format!("bodycap: {error}").into());
+        }
+    });
+}

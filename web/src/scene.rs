@@ -1,0 +1,392 @@
+//! The wgpu 3-D view: a ground grid, the world axes and one frustum per camera.
+//!
+//! Everything is drawn as coloured line segments (`LineList`) with one uniform,
+//! the clip-from-world matrix of the [`Orbit`] viewpoint.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+use solver::Camera;
+use wgpu::util::DeviceExt as _;
+
+use crate::orbit::Orbit;
+
+/// Which browser graphics API the renderer runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// WebGPU.
+    WebGpu,
+    /// WebGL2 (wgpu's GL backend).
+    WebGl2,
+}
+
+impl Backend {
+    /// The name shown in the status line.
+    #[must_use]
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::WebGpu => "WebGPU",
+            Self::WebGl2 => "WebGL2",
+        }
+    }
+}
+
+/// Which backends the page may use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// WebGPU when the browser offers it, WebGL2 otherwise.
+    Auto,
+    /// WebGL2 only.
+    WebGl2,
+    /// WebGPU only.
+    WebGpu,
+}
+
+/// Half the side of the ground grid, metres.
+const GRID_HALF_EXTENT_M: f32 = 4.0;
+/// Spacing of the grid lines, metres.
+const GRID_SPACING_M: f32 = 0.5;
+/// Depth at which a frustum's image rectangle is drawn, metres.
+const FRUSTUM_DEPTH_M: f64 = 0.6;
+/// Background colour of the 3-D view (linear RGB).
+const CLEAR_COLOUR: wgpu::Color = wgpu::Color { r: 0.02, g: 0.025, b: 0.035, a: 1.0 };
+/// Frustum colours, by camera index.
+const CAMERA_COLOURS: [[f32; 3]; 6] = [
+    [1.0, 0.55, 0.1],
+    [0.1, 0.8, 1.0],
+    [0.95, 0.2, 0.85],
+    [0.4, 1.0, 0.3],
+    [1.0, 1.0, 0.2],
+    [0.6, 0.5, 1.0],
+];
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Vertex {
+    position_in_world: [f32; 3],
+    colour: [f32; 3],
+}
+
+const SHADER: &str = r"
+struct Uniforms { clip_from_world: mat4x4<f32> };
+@group(0) @binding(0) var<uniform> uniforms: Uniforms;
+
+struct VertexOut {
+    @builtin(position) position: vec4<f32>,
+    @location(0) colour: vec3<f32>,
+};
+
+@vertex
+fn vs_main(@location(0) position_in_world: vec3<f32>, @location(1) colour: vec3<f32>) -> VertexOut {
+    var out: VertexOut;
+    out.position = uniforms.clip_from_world * vec4<f32>(position_in_world, 1.0);
+    out.colour = colour;
+    return out;
+}
+
+@fragment
+fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+    return vec4<f32>(in.colour, 1.0);
+}
+";
+
+/// The 3-D view.
+pub struct Scene {
+    backend: Backend,
+    surface: wgpu::Surface<'static>,
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    config: wgpu::SurfaceConfiguration,
+    pipeline: wgpu::RenderPipeline,
+    uniforms: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    static_lines: wgpu::Buffer,
+    static_vertex_count: u32,
+    camera_lines: Option<(wgpu::Buffer, u32)>,
+}
+
+/// Why the 3-D view could not start.
+#[derive(Debug)]
+pub struct SceneError(pub String);
+
+impl std::fmt::Display for SceneError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl Scene {
+    /// Creates the surface on `canvas`, then the adapter and device.
+    pub async fn new(
+        canvas: web_sys::HtmlCanvasElement,
+        choice: BackendChoice,
+    ) -> Result<Self, SceneError> {
+        let backends = match choice {
+            BackendChoice::Auto => wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL,
+            BackendChoice::WebGl2 => wgpu::Backends::GL,
+            BackendChoice::WebGpu => wgpu::Backends::BROWSER_WEBGPU,
+        };
+        let instance = wgpu::util::new_instance_with_webgpu_detection(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        })
+        .await;
+        let (width, height) = (canvas.width().max(1), canvas.height().max(1));
+        let surface = instance
+            .create_surface(wgpu::SurfaceTarget::Canvas(canvas))
+            .map_err(|error| SceneError(format!("cannot draw on the 3-D canvas: {error}")))?;
+        let adapter = instance
+            .request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::default(),
+                force_fallback_adapter: false,
+                compatible_surface: Some(&surface),
+                apply_limit_buckets: false,
+            })
+            .await
+            .map_err(|error| SceneError(format!("no graphics adapter: {error}")))?;
+        let backend = match adapter.get_info().backend {
+            wgpu::Backend::Gl => Backend::WebGl2,
+            _ => Backend::WebGpu,
+        };
+        let required_limits = match backend {
+            Backend::WebGl2 => wgpu::Limits::downlevel_webgl2_defaults(),
+            Backend::WebGpu => wgpu::Limits::downlevel_defaults(),
+        }
+        .using_resolution(adapter.limits());
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("bodycap"),
+                required_limits,
+                ..wgpu::DeviceDescriptor::default()
+            })
+            .await
+            .map_err(|error| SceneError(format!("cannot open the graphics device: {error}")))?;
+        device.on_uncaptured_error(Arc::new(|error| {
+            web_sys::console::error_1(&format!("bodycap: graphics error: {error}").into());
+        }));
+        let mut config = surface
+            .get_default_config(&adapter, width, height)
+            .ok_or_else(|| SceneError("the canvas does not support this adapter".into()))?;
+        // Prefer a non-sRGB view so the colours above are shown as written.
+        let capabilities = surface.get_capabilities(&adapter);
+        if let Some(format) = capabilities.formats.iter().find(|format| !format.is_srgb()) {
+            config.format = *format;
+        }
+        surface.configure(&device, &config);
+
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("lines"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
+        let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("clip_from_world"),
+            size: size_of::<[f32; 16]>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("uniforms"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            }],
+        });
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("uniforms"),
+            layout: &bind_group_layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: uniforms.as_entire_binding() }],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("lines"),
+            bind_group_layouts: &[Some(&bind_group_layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("lines"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some("vs_main"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: size_of::<Vertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::LineList,
+                ..wgpu::PrimitiveState::default()
+            },
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shader,
+                entry_point: Some("fs_main"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: config.format,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let static_vertices = grid_and_axes();
+        let static_lines = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("grid"),
+            contents: bytemuck::cast_slice(&static_vertices),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        Ok(Self {
+            backend,
+            surface,
+            device,
+            queue,
+            config,
+            pipeline,
+            uniforms,
+            bind_group,
+            static_lines,
+            static_vertex_count: static_vertices.len() as u32,
+            camera_lines: None,
+        })
+    }
+
+    /// The backend in use.
+    #[must_use]
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Replaces the camera frustums.
+    pub fn set_cameras(&mut self, cameras: &[Camera]) {
+        let vertices: Vec<Vertex> = cameras
+            .iter()
+            .enumerate()
+            .flat_map(|(index, camera)| frustum(camera, CAMERA_COLOURS[index % CAMERA_COLOURS.len()]))
+            .collect();
+        self.camera_lines = (!vertices.is_empty()).then(|| {
+            let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("frustums"),
+                contents: bytemuck::cast_slice(&vertices),
+                usage: wgpu::BufferUsages::VERTEX,
+            });
+            (buffer, vertices.len() as u32)
+        });
+    }
+
+    /// Matches the drawing buffer to `width × height` device pixels; zero sizes
+    /// (a hidden canvas) are ignored.
+    pub fn resize(&mut self, width: u32, height: u32) {
+        if width == 0 || height == 0 || (width, height) == (self.config.width, self.config.height) {
+            return;
+        }
+        self.config.width = width;
+        self.config.height = height;
+        self.surface.configure(&self.device, &self.config);
+    }
+
+    /// Draws one frame seen from `orbit`.
+    pub fn render(&mut self, orbit: &Orbit) -> Result<(), SceneError> {
+        let frame = match self.surface.get_current_texture() {
+            wgpu::CurrentSurfaceTexture::Success(frame)
+            | wgpu::CurrentSurfaceTexture::Suboptimal(frame) => frame,
+            wgpu::CurrentSurfaceTexture::Timeout | wgpu::CurrentSurfaceTexture::Occluded => {
+                return Ok(());
+            }
+            wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
+                self.surface.configure(&self.device, &self.config);
+                return Ok(());
+            }
+            other => return Err(SceneError(format!("cannot get a frame to draw: {other:?}"))),
+        };
+        let aspect = self.config.width as f32 / self.config.height as f32;
+        let clip_from_world = orbit.clip_from_world(aspect).to_cols_array();
+        self.queue.write_buffer(&self.uniforms, 0, bytemuck::cast_slice(&clip_from_world));
+        let view = frame.texture.create_view(&wgpu::TextureViewDescriptor::default());
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("scene"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(CLEAR_COLOUR),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &self.bind_group, &[]);
+            pass.set_vertex_buffer(0, self.static_lines.slice(..));
+            pass.draw(0..self.static_vertex_count, 0..1);
+            if let Some((buffer, count)) = &self.camera_lines {
+                pass.set_vertex_buffer(0, buffer.slice(..));
+                pass.draw(0..*count, 0..1);
+            }
+        }
+        self.queue.submit([encoder.finish()]);
+        self.queue.present(frame);
+        Ok(())
+    }
+}
+
+fn line(from: [f32; 3], to: [f32; 3], colour: [f32; 3]) -> [Vertex; 2] {
+    [Vertex { position_in_world: from, colour }, Vertex { position_in_world: to, colour }]
+}
+
+/// The ground grid on `z = 0` and the world axes (x red, y green, z blue, 1 m).
+fn grid_and_axes() -> Vec<Vertex> {
+    let grey = [0.28, 0.3, 0.34];
+    let steps = (2.0 * GRID_HALF_EXTENT_M / GRID_SPACING_M).round() as i32;
+    let mut vertices = Vec::new();
+    for step in 0..=steps {
+        let offset = -GRID_HALF_EXTENT_M + step as f32 * GRID_SPACING_M;
+        let (lo, hi) = (-GRID_HALF_EXTENT_M, GRID_HALF_EXTENT_M);
+        vertices.extend(line([offset, lo, 0.0], [offset, hi, 0.0], grey));
+        vertices.extend(line([lo, offset, 0.0], [hi, offset, 0.0], grey));
+    }
+    let origin = [0.0, 0.0, 0.001];
+    vertices.extend(line(origin, [1.0, 0.0, 0.001], [1.0, 0.2, 0.2]));
+    vertices.extend(line(origin, [0.0, 1.0, 0.001], [0.2, 1.0, 0.2]));
+    vertices.extend(line(origin, [0.0, 0.0, 1.0], [0.3, 0.5, 1.0]));
+    vertices
+}
+
+/// A camera's frustum: edges from the projection centre to the image corners
+/// at [`FRUSTUM_DEPTH_M`], the image rectangle, and a tick marking image "up".
+fn frustum(camera: &Camera, colour: [f32; 3]) -> Vec<Vertex> {
+    let to_f32 = |p: solver::camera::Point3<f64>| [p.x as f32, p.y as f32, p.z as f32];
+    let centre = to_f32(camera.world_from_camera.centre_in_world());
+    let corners = camera.image_corners_in_world(FRUSTUM_DEPTH_M).map(to_f32);
+    let mut vertices = Vec::with_capacity(20);
+    for (index, corner) in corners.iter().enumerate() {
+        vertices.extend(line(centre, *corner, colour));
+        vertices.extend(line(*corner, corners[(index + 1) % 4], colour));
+    }
+    // Image up: a triangle tip above the top edge.
+    let [top_left, top_right, ..] = corners;
+    let mid_top = std::array::from_fn::<f32, 3, _>(|i| (top_left[i] + top_right[i]) / 2.0);
+    let centre_of_image =
+        std::array::from_fn::<f32, 3, _>(|i| corners.iter().map(|c| c[i]).sum::<f32>() / 4.0);
+    let tip = std::array::from_fn::<f32, 3, _>(|i| mid_top[i] + 0.35 * (mid_top[i] - centre_of_image[i]));
+    vertices.extend(line(top_left, tip, colour));
+    vertices.extend(line(tip, top_right, colour));
+    vertices
+}

@@ -1,0 +1,300 @@
+//! `cargo xtask`: build orchestration for bodycap.
+//!
+//! - `cargo xtask run [FLAGS…]` builds the web app and the bridge, then runs
+//!   `bodycap serve FLAGS…` (default: http://127.0.0.1:8080, synthetic source).
+//! - `cargo xtask test` runs every test: native unit and integration tests,
+//!   the solver's tests compiled to wasm in headless Chromium, and the
+//!   browser end-to-end tests.
+//! - `cargo xtask build` builds the web app into `target/dist` only.
+//! - `cargo xtask lint` checks formatting and runs clippy natively and for wasm.
+//!
+//! Each installs what it lacks where it can (the wasm32 target through rustup;
+//! Chromium, chromedriver and libclang through apt-get when running as root)
+//! and otherwise stops with the exact command to run. The JS glue is made by
+//! the `wasm-bindgen-cli-support` library, so nothing is downloaded at build
+//! time.
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context as _, bail};
+
+const WASM_TARGET: &str = "wasm32-unknown-unknown";
+/// Must equal the `wasm-bindgen` version in the workspace (a mismatch fails
+/// with a schema-version error).
+const WASM_BINDGEN_VERSION: &str = "0.2.130";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+const CHROMIUM: &str = "/usr/bin/chromium";
+
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args_os().skip(1);
+    let task = args.next().and_then(|arg| arg.into_string().ok()).unwrap_or_default();
+    let rest: Vec<OsString> = args.collect();
+    let xtask = Xtask::new()?;
+    match task.as_str() {
+        "run" => xtask.run(&rest),
+        "test" => xtask.test(),
+        "build" => xtask.build_web().map(|_| ()),
+        "lint" => xtask.lint(),
+        _ => {
+            eprintln!(
+                "usage: cargo xtask <task>\n\n\
+                 tasks:\n  \
+                 run [FLAGS…]  build the app and bridge, serve at http://127.0.0.1:8080\n                \
+                 (FLAGS go to `bodycap serve`, e.g. --port 9000 --source synthetic --fps 25)\n  \
+                 test          run every test (native, wasm in Chromium, browser end-to-end)\n  \
+                 build         build the web app into target/dist\n  \
+                 lint          rustfmt check and clippy (native and wasm)"
+            );
+            if task.is_empty() || task == "help" || task == "--help" {
+                Ok(())
+            } else {
+                bail!("unknown task {task:?}")
+            }
+        }
+    }
+}
+
+struct Xtask {
+    root: PathBuf,
+    cargo: OsString,
+}
+
+impl Xtask {
+    fn new() -> anyhow::Result<Self> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .parent()
+            .context("xtask lives one level below the workspace root")?
+            .to_owned();
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        Ok(Self { root, cargo })
+    }
+
+    fn cargo(&self) -> Command {
+        let mut command = Command::new(&self.cargo);
+        command.current_dir(&self.root);
+        command
+    }
+
+    fn dist_dir(&self) -> PathBuf {
+        self.root.join("target/dist")
+    }
+
+    fn run(&self, flags: &[OsString]) -> anyhow::Result<()> {
+        ensure_wasm_target(&self.root)?;
+        ensure_system_packages(&[SystemPackage::LIBCLANG])?;
+        let dist = self.build_web()?;
+        step("building the bridge (release)");
+        run(self.cargo().args(["build", "--release", "--package", "bridge", "--bin", "bodycap"]))?;
+        let bodycap = self.root.join("target/release/bodycap");
+        let mut command = Command::new(&bodycap);
+        command.current_dir(&self.root).arg("serve");
+        if !flags.iter().any(|flag| flag.to_str().is_some_and(|f| f.starts_with("--web-dir"))) {
+            command.arg("--web-dir").arg(&dist);
+        }
+        command.args(flags);
+        step(&format!("starting {}", bodycap.display()));
+        run(&mut command)
+    }
+
+    fn test(&self) -> anyhow::Result<()> {
+        let started = Instant::now();
+        ensure_wasm_target(&self.root)?;
+        ensure_system_packages(&[
+            SystemPackage::CHROMIUM,
+            SystemPackage::CHROMEDRIVER,
+            SystemPackage::LIBCLANG,
+        ])?;
+        let runner = self.ensure_wasm_bindgen_test_runner()?;
+        let dist = self.build_web()?;
+
+        step("native unit and integration tests");
+        run(self.cargo().args(["test", "--release", "--workspace", "--exclude", "web"]))?;
+
+        step("solver tests compiled to wasm, in headless Chromium");
+        run(self
+            .cargo()
+            .args(["test", "--release", "--package", "solver", "--target", WASM_TARGET])
+            .env("CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER", &runner)
+            .env("CHROMEDRIVER", CHROMEDRIVER)
+            .env("WASM_BINDGEN_TEST_TIMEOUT", "300"))?;
+
+        step("browser end-to-end tests (WebGPU and WebGL2)");
+        run(self
+            .cargo()
+            .args(["test", "--release", "--package", "bodycap-tests", "--test", "browser"])
+            .args(["--", "--ignored", "--test-threads=1", "--nocapture"])
+            .env("BODYCAP_WEB_DIR", &dist)
+            .env("CHROMEDRIVER", CHROMEDRIVER)
+            .env("CHROMIUM", CHROMIUM))?;
+
+        step(&format!("all tests passed in {:.0} s", started.elapsed().as_secs_f64()));
+        Ok(())
+    }
+
+    fn lint(&self) -> anyhow::Result<()> {
+        ensure_wasm_target(&self.root)?;
+        step("rustfmt");
+        run(self.cargo().args(["fmt", "--all", "--", "--check"]))?;
+        step("clippy (native)");
+        run(self.cargo().args([
+            "clippy",
+            "--release",
+            "--workspace",
+            "--exclude",
+            "web",
+            "--all-targets",
+            "--",
+            "-D",
+            "warnings",
+        ]))?;
+        step("clippy (wasm)");
+        run(self.cargo().args([
+            "clippy",
+            "--release",
+            "--package",
+            "web",
+            "--package",
+            "solver",
+            "--target",
+            WASM_TARGET,
+            "--",
+            "-D",
+            "warnings",
+        ]))?;
+        Ok(())
+    }
+
+    /// Builds the web app into `target/dist` (index.html, pkg/web.js,
+    /// pkg/web_bg.wasm) and returns that directory.
+    fn build_web(&self) -> anyhow::Result<PathBuf> {
+        ensure_wasm_target(&self.root)?;
+        step("building the web app (wasm, release)");
+        run(self.cargo().args(["build", "--release", "--package", "web", "--target", WASM_TARGET]))?;
+        let wasm = self.root.join("target").join(WASM_TARGET).join("release/web.wasm");
+        let dist = self.dist_dir();
+        let pkg = dist.join("pkg");
+        std::fs::create_dir_all(&pkg).with_context(|| format!("cannot create {}", pkg.display()))?;
+        wasm_bindgen_cli_support::Bindgen::new()
+            .input_path(&wasm)
+            .web(true)?
+            .typescript(false)
+            .omit_default_module_path(false)
+            .generate(&pkg)
+            .with_context(|| format!("wasm-bindgen failed on {}", wasm.display()))?;
+        std::fs::copy(self.root.join("index.html"), dist.join("index.html"))
+            .context("cannot copy index.html into target/dist")?;
+        let size = std::fs::metadata(pkg.join("web_bg.wasm")).map(|m| m.len()).unwrap_or(0);
+        println!("web app: {} ({:.2} MB of wasm)", dist.display(), size as f64 / 1e6);
+        Ok(dist)
+    }
+
+    /// `wasm-bindgen-test-runner` of the pinned version, built once into
+    /// `target/tools` (about 3 minutes the first time).
+    fn ensure_wasm_bindgen_test_runner(&self) -> anyhow::Result<PathBuf> {
+        let tools = self.root.join("target/tools");
+        let runner = tools.join("bin/wasm-bindgen-test-runner");
+        let installed = Command::new(&runner)
+            .arg("--version")
+            .output()
+            .ok()
+            .is_some_and(|out| String::from_utf8_lossy(&out.stdout).contains(WASM_BINDGEN_VERSION));
+        if !installed {
+            step(&format!("building wasm-bindgen-test-runner {WASM_BINDGEN_VERSION} (once)"));
+            run(self.cargo().args(["install", "wasm-bindgen-cli", "--version"]).args([
+                format!("={WASM_BINDGEN_VERSION}").as_str(),
+                "--root",
+                tools.to_str().context("target path is not UTF-8")?,
+            ]))?;
+        }
+        Ok(runner)
+    }
+}
+
+fn step(message: &str) {
+    println!("\n==> {message}");
+}
+
+fn run(command: &mut Command) -> anyhow::Result<()> {
+    let status = command
+        .status()
+        .with_context(|| format!("cannot start {:?}", command.get_program()))?;
+    if !status.success() {
+        bail!("{command:?} failed ({status})");
+    }
+    Ok(())
+}
+
+fn ensure_wasm_target(root: &Path) -> anyhow::Result<()> {
+    let sysroot = Command::new("rustc")
+        .current_dir(root)
+        .args(["--print", "sysroot"])
+        .output()
+        .context("cannot run rustc")?;
+    let sysroot = PathBuf::from(String::from_utf8_lossy(&sysroot.stdout).trim());
+    if sysroot.join("lib/rustlib").join(WASM_TARGET).is_dir() {
+        return Ok(());
+    }
+    step(&format!("installing the {WASM_TARGET} target"));
+    let added = Command::new("rustup")
+        .current_dir(root)
+        .args(["target", "add", WASM_TARGET])
+        .status()
+        .is_ok_and(|status| status.success());
+    if !added {
+        bail!(
+            "the {WASM_TARGET} target is missing and rustup could not add it; run:\n    \
+             rustup target add {WASM_TARGET}"
+        );
+    }
+    Ok(())
+}
+
+/// A Debian package the tasks need, and how to tell it is there.
+struct SystemPackage {
+    name: &'static str,
+    present: fn() -> bool,
+}
+
+impl SystemPackage {
+    const CHROMIUM: Self = Self { name: "chromium", present: || Path::new(CHROMIUM).is_file() };
+    const CHROMEDRIVER: Self =
+        Self { name: "chromium-driver", present: || Path::new(CHROMEDRIVER).is_file() };
+    /// For the `v4l` crate's bindings to `<linux/videodev2.h>` (bindgen).
+    const LIBCLANG: Self = Self {
+        name: "libclang-dev",
+        present: || {
+            Command::new("ldconfig").arg("-p").output().is_ok_and(|out| {
+                String::from_utf8_lossy(&out.stdout).contains("libclang")
+            })
+        },
+    };
+}
+
+fn ensure_system_packages(packages: &[SystemPackage]) -> anyhow::Result<()> {
+    let missing: Vec<&str> =
+        packages.iter().filter(|package| !(package.present)()).map(|package| package.name).collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    let list = missing.join(" ");
+    let is_root = Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|out| String::from_utf8_lossy(&out.stdout).trim() == "0");
+    if !is_root {
+        bail!("missing system packages; run:\n    sudo apt-get update && sudo apt-get install -y {list}");
+    }
+    step(&format!("installing {list} with apt-get"));
+    run(Command::new("apt-get").args(["update", "-qq"]))?;
+    run(Command::new("apt-get")
+        .args(["install", "-y", "-qq"])
+        .args(&missing)
+        .env("DEBIAN_FRONTEND", "noninteractive"))?;
+    if let Some(package) = packages.iter().find(|package| !(package.present)()) {
+        bail!("apt-get installed {list}, but {} is still missing", package.name);
+    }
+    Ok(())
+}
