@@ -24,8 +24,9 @@ async fn connect(addr: std::net::SocketAddr) -> anyhow::Result<Socket> {
     Ok(socket)
 }
 
-/// The next bodycap message, skipping frame sets when `skip_frames`.
-async fn next_message(socket: &mut Socket, skip_frames: bool) -> anyhow::Result<ServerMessage> {
+/// The next bodycap message; when `skip_stream`, the next reply (neither
+/// StreamInfo nor FrameSet).
+async fn next_message(socket: &mut Socket, skip_stream: bool) -> anyhow::Result<ServerMessage> {
     loop {
         let message = tokio::time::timeout(PATIENCE, socket.next())
             .await
@@ -34,7 +35,9 @@ async fn next_message(socket: &mut Socket, skip_frames: bool) -> anyhow::Result<
         match message {
             Message::Binary(bytes) => {
                 let decoded = ServerMessage::decode(&bytes)?;
-                if skip_frames && matches!(decoded, ServerMessage::FrameSet(_)) {
+                let is_stream =
+                    matches!(decoded, ServerMessage::FrameSet(_) | ServerMessage::StreamInfo(_));
+                if skip_stream && is_stream {
                     continue;
                 }
                 return Ok(decoded);
