@@ -15,7 +15,7 @@ use fantoccini::{Client, Locator};
 /// Frame sets the page must have received before the screenshot.
 const REQUIRED_FRAME_SETS: u64 = 50;
 /// Longest wait for them (2 s at 25 frames/s, plus a slow start).
-const ARRIVAL_TIMEOUT: Duration = Duration::from_secs(90);
+const ARRIVAL_TIMEOUT: Duration = Duration::from_secs(60);
 /// Frustum colours of cameras 0, 1, 2 as the 3-D view draws them (sRGB bytes).
 const FRUSTUM_COLOURS: [[u8; 3]; 3] = [[255, 140, 26], [26, 204, 255], [242, 51, 217]];
 
@@ -32,7 +32,11 @@ async fn wait_for_frame_sets(client: &Client) -> anyhow::Result<()> {
         }
         if started.elapsed() > ARRIVAL_TIMEOUT {
             let text = client.find(Locator::Id("status")).await?.text().await?;
-            bail!("only {received} frame sets after {ARRIVAL_TIMEOUT:?}; status: {text}");
+            let console = chrome::console(client).await.unwrap_or_default();
+            bail!(
+                "only {received} frame sets after {ARRIVAL_TIMEOUT:?}; status: {text}; \
+                 console: {console:#?}"
+            );
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
@@ -62,8 +66,11 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         let fps = status(&client, "data-fps").await?;
         let dropped = status(&client, "data-dropped").await?;
         let received = status(&client, "data-received").await?;
+        let work_ms = status(&client, "data-frame-work-ms").await?;
+        let work_max_ms = status(&client, "data-frame-work-max-ms").await?;
         println!(
-            "browser e2e ({expected}): {fps} frame sets/s received, {dropped} dropped, {received} total"
+            "browser e2e ({expected}): {fps} frame sets/s received, {dropped} dropped, \
+             {received} total; page work per animation frame {work_ms} ms mean, {work_max_ms} ms max"
         );
 
         for index in 0..3 {

@@ -12,15 +12,18 @@ use serde_json::json;
 /// How Chromium draws.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Graphics {
-    /// WebGPU on SwiftShader's Vulkan (the four flags that make a WebGPU
-    /// canvas draw headless; see the project's toolchain notes).
+    /// WebGPU on SwiftShader's Vulkan (with the ANGLE flag of every run, the
+    /// four flags that make a WebGPU canvas draw headless).
     WebGpu,
     /// No WebGPU: WebGL2 through ANGLE on SwiftShader.
     WebGl2,
 }
 
-/// Flags every headless run needs on these machines (root, closed network).
-const BASE_ARGS: [&str; 8] = [
+/// Flags every headless run needs on these machines (root, closed network),
+/// and ANGLE on SwiftShader named outright: left to fall back to software GL
+/// by itself, Chromium composites the camera canvases so slowly that the page
+/// receives about 6 of 25 frame sets per second (measured); named, it keeps up.
+const BASE_ARGS: [&str; 9] = [
     "--headless=new",
     "--no-sandbox",
     "--disable-quic",
@@ -29,10 +32,10 @@ const BASE_ARGS: [&str; 8] = [
     "--disable-component-update",
     "--disable-sync",
     "--window-size=1280,1000",
-];
-const WEBGPU_ARGS: [&str; 4] = [
-    "--enable-unsafe-webgpu",
     "--use-angle=swiftshader",
+];
+const WEBGPU_ARGS: [&str; 3] = [
+    "--enable-unsafe-webgpu",
     "--enable-features=Vulkan",
     "--use-vulkan=swiftshader",
 ];

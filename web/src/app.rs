@@ -19,6 +19,11 @@ use crate::orbit::Orbit;
 use crate::scene::{BackendChoice, Scene};
 use crate::stream::{Stream, StreamEvent};
 
+thread_local! {
+    /// The page's one app; it lives as long as the page does.
+    static APP: RefCell<Option<Rc<RefCell<App>>>> = const { RefCell::new(None) };
+}
+
 /// Window over which the received frame rate is measured, milliseconds.
 const RATE_WINDOW_MS: f64 = 2000.0;
 /// Least time between two status-line updates, milliseconds.
@@ -91,6 +96,28 @@ pub struct App {
     latest_painted: bool,
     stats: ReceiveStats,
     last_status_ms: f64,
+    frame_work_ms: FrameTimes,
+}
+
+/// Exponentially weighted mean and the maximum of the page's per-frame work.
+#[derive(Default)]
+struct FrameTimes {
+    mean_ms: f64,
+    max_ms: f64,
+}
+
+impl FrameTimes {
+    /// Weight of the newest frame in the running mean.
+    const SMOOTHING: f64 = 0.05;
+
+    fn record(&mut self, work_ms: f64) {
+        self.mean_ms = if self.mean_ms == 0.0 {
+            work_ms
+        } else {
+            self.mean_ms + Self::SMOOTHING * (work_ms - self.mean_ms)
+        };
+        self.max_ms = self.max_ms.max(work_ms);
+    }
 }
 
 fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsValue> {
@@ -155,7 +182,9 @@ impl App {
             latest_painted: true,
             stats: ReceiveStats::default(),
             last_status_ms: f64::NEG_INFINITY,
+            frame_work_ms: FrameTimes::default(),
         }));
+        APP.with(|slot| *slot.borrow_mut() = Some(Rc::clone(&app)));
         connect(&app);
         install_orbit_controls(&app, &canvas_3d).map_err(|e| js_error(&e))?;
         start_animation_loop(&app).map_err(|e| js_error(&e))?;
@@ -243,6 +272,7 @@ impl App {
     }
 
     fn animation_frame(&mut self) {
+        let started_ms = self.now_ms();
         if !self.latest_painted {
             if let Some(frame_set) = &self.latest {
                 for camera_image in &frame_set.images {
@@ -263,6 +293,7 @@ impl App {
             }
         }
         let now_ms = self.now_ms();
+        self.frame_work_ms.record(now_ms - started_ms);
         if now_ms - self.last_status_ms >= STATUS_INTERVAL_MS {
             self.last_status_ms = now_ms;
             self.update_status(now_ms);
@@ -296,6 +327,8 @@ impl App {
             ("data-dropped", self.stats.dropped.to_string()),
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
+            ("data-frame-work-ms", format!("{:.2}", self.frame_work_ms.mean_ms)),
+            ("data-frame-work-max-ms", format!("{:.2}", self.frame_work_ms.max_ms)),
             ("data-scene-ok", (self.scene.is_some() && self.scene_problem.is_none()).to_string()),
         ];
         for (name, value) in attributes {
