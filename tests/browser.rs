@@ -15,12 +15,14 @@ use fantoccini::{Client, Locator};
 /// Frame sets the page must have received before the screenshot.
 const REQUIRED_FRAME_SETS: u64 = 50;
 /// Longest wait for them (2 s at 25 frames/s, plus a slow start).
-const ARRIVAL_TIMEOUT: Duration = Duration::from_secs(60);
+const ARRIVAL_TIMEOUT: Duration = Duration::from_mins(1);
 /// Frustum colours of cameras 0, 1, 2 as the 3-D view draws them (sRGB bytes).
 const FRUSTUM_COLOURS: [[u8; 3]; 3] = [[255, 140, 26], [26, 204, 255], [242, 51, 217]];
 
 async fn status(client: &Client, name: &str) -> anyhow::Result<String> {
-    Ok(chrome::attribute(client, "status", name).await?.unwrap_or_default())
+    Ok(chrome::attribute(client, "status", name)
+        .await?
+        .unwrap_or_default())
 }
 
 async fn wait_for_frame_sets(client: &Client) -> anyhow::Result<()> {
@@ -82,7 +84,7 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
             let blobs = shot.bright_blobs(110, 2);
             let background = shot.median_luma();
             ensure!(
-                blobs >= 10 && blobs <= 20,
+                (10..=20).contains(&blobs),
                 "camera {index} shows {blobs} bright targets, expected the 14 markers"
             );
             ensure!(background < 60, "camera {index} background is not dark: median {background}");

@@ -7,15 +7,14 @@ use anyhow::{Context as _, bail};
 use bodycap_tests::bridge::{ScratchWebDir, start};
 use futures_util::{SinkExt as _, StreamExt as _};
 use solver::wire::{
-    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode, MAX_CLIENT_MESSAGE_BYTES,
-    ServerMessage,
+    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode,
+    MAX_CLIENT_MESSAGE_BYTES, ServerMessage,
 };
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 use tokio_tungstenite::tungstenite::Message;
 
-type Socket = tokio_tungstenite::WebSocketStream<
-    tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
->;
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 const PATIENCE: Duration = Duration::from_secs(10);
 
@@ -25,7 +24,7 @@ async fn connect(addr: std::net::SocketAddr) -> anyhow::Result<Socket> {
 }
 
 /// The next bodycap message; when `skip_stream`, the next reply (neither
-/// StreamInfo nor FrameSet).
+/// `StreamInfo` nor `FrameSet`).
 async fn next_message(socket: &mut Socket, skip_stream: bool) -> anyhow::Result<ServerMessage> {
     loop {
         let message = tokio::time::timeout(PATIENCE, socket.next())
@@ -35,8 +34,10 @@ async fn next_message(socket: &mut Socket, skip_stream: bool) -> anyhow::Result<
         match message {
             Message::Binary(bytes) => {
                 let decoded = ServerMessage::decode(&bytes)?;
-                let is_stream =
-                    matches!(decoded, ServerMessage::FrameSet(_) | ServerMessage::StreamInfo(_));
+                let is_stream = matches!(
+                    decoded,
+                    ServerMessage::FrameSet(_) | ServerMessage::StreamInfo(_)
+                );
                 if skip_stream && is_stream {
                     continue;
                 }
@@ -63,7 +64,11 @@ async fn next_close(socket: &mut Socket) -> anyhow::Result<(u16, String)> {
 }
 
 async fn ping(socket: &mut Socket, nonce: u64) -> anyhow::Result<()> {
-    socket.send(Message::Binary(ClientMessage::Ping { nonce }.encode().into())).await?;
+    socket
+        .send(Message::Binary(
+            ClientMessage::Ping { nonce }.encode().into(),
+        ))
+        .await?;
     match next_message(socket, true).await? {
         ServerMessage::Pong { nonce: echoed } if echoed == nonce => Ok(()),
         other => bail!("expected Pong {nonce}, got {other:?}"),
@@ -96,7 +101,10 @@ async fn clients_get_stream_info_then_ordered_triplets() -> anyhow::Result<()> {
         assert_eq!(set.images.len(), 3);
         for (index, camera_image) in set.images.iter().enumerate() {
             assert_eq!(usize::from(camera_image.camera_index), index);
-            assert_eq!((camera_image.image.width(), camera_image.image.height()), (768, 576));
+            assert_eq!(
+                (camera_image.image.width(), camera_image.image.height()),
+                (768, 576)
+            );
         }
         if let Some((sequence, time_us)) = last {
             assert!(set.sequence > sequence && set.capture_time_us > time_us);
@@ -115,12 +123,18 @@ async fn bad_input_is_answered_and_other_clients_keep_streaming() -> anyhow::Res
     let mut abuser = connect(server.local_addr).await?;
 
     // Malformed: not a bodycap message at all.
-    abuser.send(Message::Binary(b"hello, bridge".to_vec().into())).await?;
+    abuser
+        .send(Message::Binary(b"hello, bridge".to_vec().into()))
+        .await?;
     let message = expect_error(&mut abuser, ErrorCode::Malformed).await?;
     assert!(message.contains("magic"), "{message}");
     // Truncated Ping.
     let truncated = ClientMessage::Ping { nonce: 1 }.encode();
-    abuser.send(Message::Binary(truncated[..truncated.len() - 3].to_vec().into())).await?;
+    abuser
+        .send(Message::Binary(
+            truncated[..truncated.len() - 3].to_vec().into(),
+        ))
+        .await?;
     let message = expect_error(&mut abuser, ErrorCode::Malformed).await?;
     assert!(message.contains("nonce"), "{message}");
     // Unknown kind.
@@ -141,7 +155,10 @@ async fn bad_input_is_answered_and_other_clients_keep_streaming() -> anyhow::Res
     oversized.send(Message::Binary(big.into())).await?;
     let (code, reason) = next_close(&mut oversized).await?;
     assert_eq!(code, CLOSE_MESSAGE_TOO_BIG);
-    assert!(reason.contains(&MAX_CLIENT_MESSAGE_BYTES.to_string()), "{reason}");
+    assert!(
+        reason.contains(&MAX_CLIENT_MESSAGE_BYTES.to_string()),
+        "{reason}"
+    );
 
     // Far beyond the transport limit: the connection ends, nothing else does.
     let mut huge = connect(server.local_addr).await?;
@@ -150,7 +167,10 @@ async fn bad_input_is_answered_and_other_clients_keep_streaming() -> anyhow::Res
         while let Some(Ok(_)) = huge.next().await {}
     })
     .await;
-    assert!(ended.is_ok(), "the server kept a connection that sent 3 MiB");
+    assert!(
+        ended.is_ok(),
+        "the server kept a connection that sent 3 MiB"
+    );
 
     // Another protocol version: an Error, then a close with 1002.
     let mut future = connect(server.local_addr).await?;
@@ -169,7 +189,13 @@ async fn bad_input_is_answered_and_other_clients_keep_streaming() -> anyhow::Res
         }
     }
     ping(&mut watcher, 7).await?;
-    assert!(server.stats.messages_refused.load(std::sync::atomic::Ordering::Relaxed) >= 6);
+    assert!(
+        server
+            .stats
+            .messages_refused
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 6
+    );
     server.shutdown().await?;
     Ok(())
 }
@@ -189,7 +215,11 @@ async fn a_client_that_does_not_read_does_not_stall_the_others() -> anyhow::Resu
     // The watcher saw (nearly) every set even though the other client's
     // queue overflowed long ago (40 sets ≈ 53 MB unread).
     let span = sequences[sequences.len() - 1] - sequences[0] + 1;
-    assert!(span <= 48, "the watcher missed {} of {span} sets", span - 40);
+    assert!(
+        span <= 48,
+        "the watcher missed {} of {span} sets",
+        span - 40
+    );
     drop(stalled);
     server.shutdown().await?;
     Ok(())
@@ -200,7 +230,9 @@ async fn subscribe_limits_a_clients_frame_rate() -> anyhow::Result<()> {
     let web = ScratchWebDir::new("rate")?;
     let server = start(web.path(), 25.0).await?;
     let mut socket = connect(server.local_addr).await?;
-    let rate = ClientMessage::Subscribe { max_frame_rate_hz: 5.0 };
+    let rate = ClientMessage::Subscribe {
+        max_frame_rate_hz: 5.0,
+    };
     socket.send(Message::Binary(rate.encode().into())).await?;
     ping(&mut socket, 1).await?; // the subscription is in effect after the Pong
     let mut times_us = Vec::new();
@@ -210,7 +242,10 @@ async fn subscribe_limits_a_clients_frame_rate() -> anyhow::Result<()> {
         }
     }
     for pair in times_us[1..].windows(2) {
-        assert!(pair[1] - pair[0] >= 180_000, "sets {pair:?} µs are closer than 5 Hz allows");
+        assert!(
+            pair[1] - pair[0] >= 180_000,
+            "sets {pair:?} µs are closer than 5 Hz allows"
+        );
     }
     server.shutdown().await?;
     Ok(())
@@ -223,7 +258,8 @@ async fn the_web_app_is_served_over_http() -> anyhow::Result<()> {
     let addr = server.local_addr;
     let get = |path: &'static str| async move {
         let mut stream = tokio::net::TcpStream::connect(addr).await?;
-        let request = format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+        let request =
+            format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
         stream.write_all(request.as_bytes()).await?;
         let mut response = String::new();
         stream.read_to_string(&mut response).await?;
@@ -245,5 +281,8 @@ async fn a_missing_web_app_is_explained() {
         panic!("served a directory without index.html");
     };
     let text = error.to_string();
-    assert!(text.contains("index.html") && text.contains("cargo xtask run"), "{text}");
+    assert!(
+        text.contains("index.html") && text.contains("cargo xtask run"),
+        "{text}"
+    );
 }

@@ -58,13 +58,20 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     if let Some(port) = args.port {
         listen.set_port(port);
     }
-    let config =
-        ServeConfig { listen, web_dir: args.web_dir, source: args.source, frame_rate_hz: args.fps };
+    let config = ServeConfig {
+        listen,
+        web_dir: args.web_dir,
+        source: args.source,
+        frame_rate_hz: args.fps,
+    };
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async {
         let server = bridge::serve(config).await?;
         tracing::info!("serving the app at http://{}/", server.local_addr);
-        println!("bodycap: open http://{}/ in a browser (Ctrl-C stops)", server.local_addr);
+        println!(
+            "bodycap: open http://{}/ in a browser (Ctrl-C stops)",
+            server.local_addr
+        );
         let ctrl_c = async {
             if let Err(error) = tokio::signal::ctrl_c().await {
                 tracing::error!(%error, "cannot listen for Ctrl-C; stop the process another way");
@@ -72,6 +79,9 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             }
             tracing::info!("Ctrl-C: shutting down");
         };
-        server.serve_until(ctrl_c).await.context("the server failed")
+        server
+            .serve_until(ctrl_c)
+            .await
+            .context("the server failed")
     })
 }

@@ -2,7 +2,7 @@
 //!
 //! - `GET /` and every other path: the web app's static files (`index.html`,
 //!   `pkg/web.js`, `pkg/web_bg.wasm`) from the web directory.
-//! - `GET /ws`: the stream. On connect the server sends StreamInfo, then every
+//! - `GET /ws`: the stream. On connect the server sends `StreamInfo`, then every
 //!   frame set the source publishes, through a bounded per-client queue that
 //!   drops the oldest set when the client falls behind. Client messages are
 //!   [`solver::wire::ClientMessage`]s; anything else gets an Error reply or a
@@ -106,15 +106,14 @@ impl RunningServer {
         if let Some(shutdown) = self.shutdown.take() {
             let _ = shutdown.send(());
         }
-        self.task.await.unwrap_or_else(|error| Err(std::io::Error::other(error)))
+        self.task
+            .await
+            .unwrap_or_else(|error| Err(std::io::Error::other(error)))
     }
 
     /// Serves until `signal` completes, then shuts down as [`Self::shutdown`];
     /// returns early if the server fails.
-    pub async fn serve_until(
-        mut self,
-        signal: impl Future<Output = ()>,
-    ) -> std::io::Result<()> {
+    pub async fn serve_until(mut self, signal: impl Future<Output = ()>) -> std::io::Result<()> {
         tokio::select! {
             result = &mut self.task => {
                 result.unwrap_or_else(|error| Err(std::io::Error::other(error)))
@@ -134,25 +133,41 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     }
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
-        .map_err(|source| ServeError::Bind { addr: config.listen, source })?;
-    let local_addr =
-        listener.local_addr().map_err(|source| ServeError::Bind { addr: config.listen, source })?;
+        .map_err(|source| ServeError::Bind {
+            addr: config.listen,
+            source,
+        })?;
+    let local_addr = listener.local_addr().map_err(|source| ServeError::Bind {
+        addr: config.listen,
+        source,
+    })?;
     let source = RunningSource::start(config.source, config.frame_rate_hz)?;
     let stats = Arc::new(ServerStats::default());
-    let state = Arc::new(AppState { source, stats: Arc::clone(&stats) });
+    let state = Arc::new(AppState {
+        source,
+        stats: Arc::clone(&stats),
+    });
     let app = Router::new()
         .route("/ws", get(stream_handler))
         .fallback_service(ServeDir::new(&config.web_dir))
         .with_state(state);
     let (shutdown, shutdown_signal) = oneshot::channel::<()>();
     let task = tokio::spawn(async move {
-        axum::serve(listener, app.into_make_service_with_connect_info::<SocketAddr>())
-            .with_graceful_shutdown(async {
-                let _ = shutdown_signal.await;
-            })
-            .await
+        axum::serve(
+            listener,
+            app.into_make_service_with_connect_info::<SocketAddr>(),
+        )
+        .with_graceful_shutdown(async {
+            let _ = shutdown_signal.await;
+        })
+        .await
     });
-    Ok(RunningServer { local_addr, stats, shutdown: Some(shutdown), task })
+    Ok(RunningServer {
+        local_addr,
+        stats,
+        shutdown: Some(shutdown),
+        task,
+    })
 }
 
 async fn stream_handler(
@@ -183,8 +198,9 @@ struct ClientPreferences {
 
 impl ClientPreferences {
     fn wants(&mut self, capture_time_us: u64) -> bool {
-        let due =
-            self.last_sent_us.is_none_or(|last| capture_time_us >= last + self.min_interval_us);
+        let due = self
+            .last_sent_us
+            .is_none_or(|last| capture_time_us >= last + self.min_interval_us);
         if due {
             self.last_sent_us = Some(capture_time_us);
         }
@@ -198,8 +214,13 @@ const RATE_SLACK: f64 = 0.1;
 
 async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static str, axum::Error> {
     let mut frames = state.source.frames.subscribe();
-    socket.send(Message::Binary(state.source.stream_info.clone())).await?;
-    let mut preferences = ClientPreferences { min_interval_us: 0, last_sent_us: None };
+    socket
+        .send(Message::Binary(state.source.stream_info.clone()))
+        .await?;
+    let mut preferences = ClientPreferences {
+        min_interval_us: 0,
+        last_sent_us: None,
+    };
     loop {
         tokio::select! {
             published = frames.recv() => match published {
@@ -246,7 +267,11 @@ async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static 
 enum Reply {
     Nothing,
     Send(ServerMessage),
-    Refuse { code: ErrorCode, message: String, close_with: Option<u16> },
+    Refuse {
+        code: ErrorCode,
+        message: String,
+        close_with: Option<u16>,
+    },
     Closed,
 }
 
@@ -286,7 +311,11 @@ fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Re
             message: error.to_string(),
             close_with: Some(CLOSE_PROTOCOL_ERROR),
         },
-        Err(error) => Reply::Refuse { code: error.code(), message: error.to_string(), close_with: None },
+        Err(error) => Reply::Refuse {
+            code: error.code(),
+            message: error.to_string(),
+            close_with: None,
+        },
     }
 }
 
@@ -317,6 +346,9 @@ async fn send_server_message(
 const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
 
 async fn close(socket: &mut WebSocket, code: u16, reason: &str) {
-    let frame = CloseFrame { code, reason: truncate_utf8(reason, MAX_CLOSE_REASON_BYTES).into() };
+    let frame = CloseFrame {
+        code,
+        reason: truncate_utf8(reason, MAX_CLOSE_REASON_BYTES).into(),
+    };
     let _ = tokio::time::timeout(CLOSE_TIMEOUT, socket.send(Message::Close(Some(frame)))).await;
 }

@@ -73,7 +73,7 @@ pub enum SourceError {
 
 /// A running source.
 pub struct RunningSource {
-    /// The encoded StreamInfo message, sent first to every client.
+    /// The encoded `StreamInfo` message, sent first to every client.
     pub stream_info: Bytes,
     /// The nominal frame rate, frames per second.
     pub frame_rate_hz: f64,
@@ -90,7 +90,10 @@ impl RunningSource {
     pub fn start(kind: SourceKind, frame_rate_hz: f64) -> Result<Self, SourceError> {
         match kind {
             SourceKind::Synthetic => {
-                let config = SynthConfig { frame_rate_hz, ..SynthConfig::default() };
+                let config = SynthConfig {
+                    frame_rate_hz,
+                    ..SynthConfig::default()
+                };
                 Self::start_synthetic(SyntheticScene::new(config))
             }
         }
@@ -109,50 +112,9 @@ impl RunningSource {
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let (frames, stats, stop) = (frames.clone(), Arc::clone(&stats), Arc::clone(&stop));
-            std::thread::Builder::new().name("synthetic-source".into()).spawn(move || {
-                let period = Duration::from_secs_f64(1.0 / frame_rate_hz);
-                let started = Instant::now();
-                let mut next_slot = started;
-                let mut sequence = 0_u64;
-                while !stop.load(Ordering::Relaxed) {
-                    let capture_time_us = (next_slot - started).as_micros() as u64;
-                    let images = scene.render_frame(sequence);
-                    let frame_set = ServerMessage::FrameSet(FrameSet {
-                        sequence,
-                        capture_time_us,
-                        images: images
-                            .into_iter()
-                            .enumerate()
-                            .map(|(index, image)| CameraImage { camera_index: index as u8, image })
-                            .collect(),
-                    });
-                    match frame_set.encode() {
-                        Ok(message) => {
-                            // No receiver is not an error: nobody is watching yet.
-                            let _ = frames.send(PublishedFrameSet {
-                                sequence,
-                                capture_time_us,
-                                message: message.into(),
-                            });
-                            stats.produced.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Err(error) => tracing::error!(%error, sequence, "cannot encode frame set"),
-                    }
-                    sequence += 1;
-                    next_slot += period;
-                    let now = Instant::now();
-                    if now > next_slot + period {
-                        // Fell behind by more than a frame: skip the missed slots.
-                        let missed = ((now - next_slot).as_secs_f64() * frame_rate_hz) as u64;
-                        stats.late.fetch_add(missed, Ordering::Relaxed);
-                        sequence += missed;
-                        next_slot += period * missed as u32;
-                    }
-                    if let Some(wait) = next_slot.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
-                    }
-                }
-            })?
+            std::thread::Builder::new()
+                .name("synthetic-source".into())
+                .spawn(move || run_synthetic(&mut scene, &frames, &stats, &stop))?
         };
         Ok(Self {
             stream_info: stream_info.into(),
@@ -162,6 +124,65 @@ impl RunningSource {
             stop,
             thread: Some(thread),
         })
+    }
+}
+
+/// Renders and publishes frame sets at the scene's frame rate until `stop`.
+/// Capture times are the nominal slot times, so they are exact multiples of
+/// the frame period even when the thread wakes late.
+fn run_synthetic(
+    scene: &mut SyntheticScene,
+    frames: &broadcast::Sender<PublishedFrameSet>,
+    stats: &SourceStats,
+    stop: &AtomicBool,
+) {
+    let frame_rate_hz = scene.config().frame_rate_hz;
+    let period = Duration::from_secs_f64(1.0 / frame_rate_hz);
+    let started = Instant::now();
+    let mut next_slot = started;
+    let mut sequence = 0_u64;
+    while !stop.load(Ordering::Relaxed) {
+        let capture_time_us = (next_slot - started).as_micros() as u64;
+        let images = scene.render_frame(sequence);
+        let frame_set = ServerMessage::FrameSet(FrameSet {
+            sequence,
+            capture_time_us,
+            images: images
+                .into_iter()
+                .enumerate()
+                .map(|(index, image)| CameraImage {
+                    camera_index: index as u8,
+                    image,
+                })
+                .collect(),
+        });
+        match frame_set.encode() {
+            Ok(message) => {
+                // No receiver is not an error: nobody is watching yet.
+                let _ = frames.send(PublishedFrameSet {
+                    sequence,
+                    capture_time_us,
+                    message: message.into(),
+                });
+                stats.produced.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(error) => {
+                tracing::error!(%error, sequence, "cannot encode frame set");
+            }
+        }
+        sequence += 1;
+        next_slot += period;
+        let now = Instant::now();
+        if now > next_slot + period {
+            // Fell behind by more than a frame: skip the missed slots.
+            let missed = ((now - next_slot).as_secs_f64() * frame_rate_hz) as u64;
+            stats.late.fetch_add(missed, Ordering::Relaxed);
+            sequence += missed;
+            next_slot += period * missed as u32;
+        }
+        if let Some(wait) = next_slot.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
     }
 }
 
@@ -185,7 +206,9 @@ mod tests {
         let source = RunningSource::start(SourceKind::Synthetic, 50.0).expect("starts");
         let mut frames = source.frames.subscribe();
         let info = ServerMessage::decode(&source.stream_info).expect("stream info decodes");
-        let ServerMessage::StreamInfo(info) = info else { panic!("not a StreamInfo") };
+        let ServerMessage::StreamInfo(info) = info else {
+            panic!("not a StreamInfo")
+        };
         assert_eq!(info.cameras.len(), 3);
 
         let mut last_sequence = None;

@@ -21,8 +21,8 @@
 //! with principal distance `c` and principal point `(u₀, v₀)`, both in pixels.
 //! Lens distortion and affinity extend this model in the photogrammetric core.
 
-pub use nalgebra::{Point2, Point3};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+pub use nalgebra::{Point2, Point3};
 
 /// The rigid transform that maps camera-frame coordinates into the world frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -82,7 +82,10 @@ impl Camera {
     /// camera (or on its principal plane).
     #[must_use]
     pub fn project(&self, point_in_world: &Point3<f64>) -> Option<Point2<f64>> {
-        let point_in_camera = self.world_from_camera.0.inverse_transform_point(point_in_world);
+        let point_in_camera = self
+            .world_from_camera
+            .0
+            .inverse_transform_point(point_in_world);
         if point_in_camera.z <= f64::EPSILON {
             return None;
         }
@@ -110,7 +113,10 @@ impl Camera {
     /// top-left, top-right, bottom-right, bottom-left (pixel-edge corners).
     #[must_use]
     pub fn image_corners_in_world(&self, depth_m: f64) -> [Point3<f64>; 4] {
-        let (w, h) = (f64::from(self.width_px) - 0.5, f64::from(self.height_px) - 0.5);
+        let (w, h) = (
+            f64::from(self.width_px) - 0.5,
+            f64::from(self.height_px) - 0.5,
+        );
         [(-0.5, -0.5), (w, -0.5), (w, h), (-0.5, h)]
             .map(|(u, v)| self.back_project(&Point2::new(u, v), depth_m))
     }
@@ -141,10 +147,14 @@ mod tests {
     #[test]
     fn look_at_puts_the_target_on_the_principal_point_and_up_is_up() {
         let camera = camera();
-        let uv = camera.project(&Point3::new(0.0, 0.0, 1.0)).expect("target is in front");
+        let uv = camera
+            .project(&Point3::new(0.0, 0.0, 1.0))
+            .expect("target is in front");
         assert!((uv - camera.principal_point_px).norm() < 1e-9);
         // A point above the target appears higher in the image (smaller v).
-        let above = camera.project(&Point3::new(0.0, 0.0, 1.5)).expect("in front");
+        let above = camera
+            .project(&Point3::new(0.0, 0.0, 1.5))
+            .expect("in front");
         assert!(above.y < uv.y);
     }
 

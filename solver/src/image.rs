@@ -35,16 +35,29 @@ impl GrayImage {
     /// A black image.
     #[must_use]
     pub fn new(width: u32, height: u32) -> Self {
-        Self { width, height, pixels: vec![0; width as usize * height as usize] }
+        Self {
+            width,
+            height,
+            pixels: vec![0; width as usize * height as usize],
+        }
     }
 
     /// An image from a row-major pixel buffer of exactly `width × height` bytes.
     pub fn from_pixels(width: u32, height: u32, pixels: Vec<u8>) -> Result<Self, ImageError> {
         let expected = width as usize * height as usize;
         if pixels.len() != expected {
-            return Err(ImageError::SizeMismatch { width, height, expected, actual: pixels.len() });
+            return Err(ImageError::SizeMismatch {
+                width,
+                height,
+                expected,
+                actual: pixels.len(),
+            });
         }
-        Ok(Self { width, height, pixels })
+        Ok(Self {
+            width,
+            height,
+            pixels,
+        })
     }
 
     /// Width in pixels.
@@ -89,7 +102,12 @@ mod tests {
     fn from_pixels_checks_the_length() {
         assert_eq!(
             GrayImage::from_pixels(3, 2, vec![0; 5]),
-            Err(ImageError::SizeMismatch { width: 3, height: 2, expected: 6, actual: 5 })
+            Err(ImageError::SizeMismatch {
+                width: 3,
+                height: 2,
+                expected: 6,
+                actual: 5
+            })
         );
         let image = GrayImage::from_pixels(3, 2, vec![0, 1, 2, 3, 4, 5]).expect("6 bytes fit 3×2");
         assert_eq!(image.get(2, 1), Some(5));

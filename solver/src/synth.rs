@@ -125,7 +125,11 @@ impl SyntheticScene {
             })
             .collect();
         let noise = SmallRng::seed_from_u64(config.seed);
-        Self { config, cameras, noise }
+        Self {
+            config,
+            cameras,
+            noise,
+        }
     }
 
     /// The settings this scene was made with.
@@ -156,7 +160,11 @@ impl SyntheticScene {
         let bob = 0.02 * (2.0 * phase).cos();
         let sway = 0.03 * phase.sin();
         let leg = |side: f64, height: f64, reach: f64| {
-            Point3::new(side * 0.11 + sway, -side * swing * reach, height + bob * height)
+            Point3::new(
+                side * 0.11 + sway,
+                -side * swing * reach,
+                height + bob * height,
+            )
         };
         let arm = |side: f64, height: f64, reach: f64| {
             Point3::new(side * 0.21 + sway, side * swing * reach, height + bob)
@@ -183,16 +191,25 @@ impl SyntheticScene {
     pub fn render_frame(&mut self, index: u64) -> Vec<GrayImage> {
         let targets = self.targets_at(self.frame_time_s(index));
         let cameras = self.cameras.clone();
-        cameras.iter().map(|camera| self.render_view(camera, &targets)).collect()
+        cameras
+            .iter()
+            .map(|camera| self.render_view(camera, &targets))
+            .collect()
     }
 
     fn render_view(&mut self, camera: &Camera, targets_in_world: &[Point3<f64>]) -> GrayImage {
         let config = &self.config;
         let mut radiance = vec![config.background_grey as f32; camera.pixel_count()];
         for target in targets_in_world {
-            let Some(uv) = camera.project(target) else { continue };
-            let depth_m =
-                camera.world_from_camera.0.inverse_transform_point(target).z.max(f64::EPSILON);
+            let Some(uv) = camera.project(target) else {
+                continue;
+            };
+            let depth_m = camera
+                .world_from_camera
+                .0
+                .inverse_transform_point(target)
+                .z
+                .max(f64::EPSILON);
             let diameter_px = camera.principal_distance_px * config.target_diameter_m / depth_m;
             let sigma_px = (diameter_px / 4.0).max(config.min_spot_sigma_px);
             splat_gaussian(&mut radiance, camera, uv, sigma_px, config.target_peak_grey);
@@ -294,7 +311,11 @@ mod tests {
             // Far from every target, the image is background plus noise.
             let mean = image.pixels().iter().map(|&p| f64::from(p)).sum::<f64>()
                 / image.pixels().len() as f64;
-            assert!((19.0..25.0).contains(&mean), "{}: mean grey {mean}", camera.name);
+            assert!(
+                (19.0..25.0).contains(&mean),
+                "{}: mean grey {mean}",
+                camera.name
+            );
         }
     }
 
@@ -302,7 +323,11 @@ mod tests {
     fn targets_move_between_frames() {
         let scene = SyntheticScene::new(SynthConfig::default());
         let (a, b) = (scene.targets_at(0.0), scene.targets_at(0.3));
-        let moved = a.iter().zip(&b).filter(|(p, q)| (*p - *q).norm() > 0.05).count();
+        let moved = a
+            .iter()
+            .zip(&b)
+            .filter(|(p, q)| (*p - *q).norm() > 0.05)
+            .count();
         assert!(moved >= 8, "only {moved} targets moved by more than 5 cm");
     }
 

@@ -15,7 +15,7 @@
 //!
 //! ## Server → client
 //!
-//! **`0x0001` StreamInfo** — sent first on every connection and again when the
+//! **`0x0001` `StreamInfo`** — sent first on every connection and again when the
 //! source changes.
 //! `source: string`, `frame_rate_hz: f64`, `camera_count: u8` (1 to
 //! [`MAX_CAMERAS`]), then per camera: `name: string`, `width_px: u16`,
@@ -24,26 +24,26 @@
 //! (w, x, y, z) and translation `f64 × 3` (metres). Conventions as in
 //! [`crate::camera`].
 //!
-//! **`0x0002` FrameSet** — one synchronized set of images (a triplet for three
+//! **`0x0002` `FrameSet`** — one synchronized set of images (a triplet for three
 //! cameras).
 //! `sequence: u64` (counts every set the source produced, so a gap seen by a
 //! client is the number of sets dropped for it), `capture_time_us: u64`
 //! (microseconds since the stream started), `image_count: u8`, then per image:
-//! `camera_index: u8` (into StreamInfo's cameras), `pixel_format: u8`
+//! `camera_index: u8` (into the `StreamInfo` cameras), `pixel_format: u8`
 //! (`1` = 8-bit grey), `width_px: u16`, `height_px: u16`, and
 //! `width_px × height_px` pixel bytes, row-major, top row first.
 //!
-//! **`0x0003` Error** — the reply to a message the server could not accept.
+//! **`0x0003` `Error`** — the reply to a message the server could not accept.
 //! `code: u16` ([`ErrorCode`]), `message: string` (for people).
 //!
-//! **`0x0004` Pong** — the reply to Ping. `nonce: u64`, echoed.
+//! **`0x0004` `Pong`** — the reply to Ping. `nonce: u64`, echoed.
 //!
 //! ## Client → server
 //!
-//! **`0x0101` Subscribe** — `max_frame_rate_hz: f32`; the server sends this
+//! **`0x0101` `Subscribe`** — `max_frame_rate_hz: f32`; the server sends this
 //! client at most that many frame sets per second (`0` = every set).
 //!
-//! **`0x0102` Ping** — `nonce: u64`.
+//! **`0x0102` `Ping`** — `nonce: u64`.
 //!
 //! ## Limits and errors
 //!
@@ -340,24 +340,36 @@ impl ServerMessage {
                 let source = reader.string("source")?;
                 let frame_rate_hz = reader.f64("frame_rate_hz")?;
                 let camera_count = reader.count("camera_count", 1, MAX_CAMERAS)?;
-                let cameras =
-                    (0..camera_count).map(|_| reader.camera()).collect::<Result<_, _>>()?;
-                Self::StreamInfo(StreamInfo { source, frame_rate_hz, cameras })
+                let cameras = (0..camera_count)
+                    .map(|_| reader.camera())
+                    .collect::<Result<_, _>>()?;
+                Self::StreamInfo(StreamInfo {
+                    source,
+                    frame_rate_hz,
+                    cameras,
+                })
             }
             kind::FRAME_SET => {
                 let sequence = reader.u64("sequence")?;
                 let capture_time_us = reader.u64("capture_time_us")?;
                 let image_count = reader.count("image_count", 0, MAX_CAMERAS)?;
-                let images =
-                    (0..image_count).map(|_| reader.camera_image()).collect::<Result<_, _>>()?;
-                Self::FrameSet(FrameSet { sequence, capture_time_us, images })
+                let images = (0..image_count)
+                    .map(|_| reader.camera_image())
+                    .collect::<Result<_, _>>()?;
+                Self::FrameSet(FrameSet {
+                    sequence,
+                    capture_time_us,
+                    images,
+                })
             }
             kind::ERROR => {
                 let code = ErrorCode::from_u16(reader.u16("code")?);
                 let message = reader.string("message")?;
                 Self::Error { code, message }
             }
-            kind::PONG => Self::Pong { nonce: reader.u64("nonce")? },
+            kind::PONG => Self::Pong {
+                nonce: reader.u64("nonce")?,
+            },
             other => return Err(WireError::UnknownKind { kind: other }),
         };
         reader.finish()?;
@@ -396,9 +408,13 @@ impl ClientMessage {
                         reason: format!("{rate} is not a finite rate ≥ 0"),
                     });
                 }
-                Self::Subscribe { max_frame_rate_hz: rate }
+                Self::Subscribe {
+                    max_frame_rate_hz: rate,
+                }
             }
-            kind::PING => Self::Ping { nonce: reader.u64("nonce")? },
+            kind::PING => Self::Ping {
+                nonce: reader.u64("nonce")?,
+            },
             other => return Err(WireError::UnknownKind { kind: other }),
         };
         reader.finish()?;
@@ -413,7 +429,10 @@ pub fn truncate_utf8(text: &str, max_bytes: usize) -> &str {
     if text.len() <= max_bytes {
         return text;
     }
-    let end = (0..=max_bytes).rev().find(|&i| text.is_char_boundary(i)).unwrap_or(0);
+    let end = (0..=max_bytes)
+        .rev()
+        .find(|&i| text.is_char_boundary(i))
+        .unwrap_or(0);
     &text[..end]
 }
 
@@ -453,7 +472,10 @@ impl Writer {
         if text.len() > MAX_STRING_BYTES {
             return Err(WireError::Invalid {
                 field,
-                reason: format!("{} bytes exceed the {MAX_STRING_BYTES}-byte limit", text.len()),
+                reason: format!(
+                    "{} bytes exceed the {MAX_STRING_BYTES}-byte limit",
+                    text.len()
+                ),
             });
         }
         self.u16(text.len() as u16);
@@ -523,7 +545,12 @@ impl<'a> Reader<'a> {
     fn take(&mut self, field: &'static str, needed: usize) -> Result<&'a [u8], WireError> {
         let available = self.bytes.len() - self.offset;
         if needed > available {
-            return Err(WireError::Truncated { field, offset: self.offset, needed, available });
+            return Err(WireError::Truncated {
+                field,
+                offset: self.offset,
+                needed,
+                available,
+            });
         }
         let slice = &self.bytes[self.offset..self.offset + needed];
         self.offset += needed;
@@ -565,7 +592,10 @@ impl<'a> Reader<'a> {
     fn f64(&mut self, field: &'static str) -> Result<f64, WireError> {
         let value = f64::from_le_bytes(self.array(field)?);
         if !value.is_finite() {
-            return Err(WireError::Invalid { field, reason: format!("{value} is not finite") });
+            return Err(WireError::Invalid {
+                field,
+                reason: format!("{value} is not finite"),
+            });
         }
         Ok(value)
     }
@@ -579,8 +609,10 @@ impl<'a> Reader<'a> {
             });
         }
         let bytes = self.take(field, length)?;
-        String::from_utf8(bytes.to_vec())
-            .map_err(|error| WireError::Invalid { field, reason: format!("not UTF-8: {error}") })
+        String::from_utf8(bytes.to_vec()).map_err(|error| WireError::Invalid {
+            field,
+            reason: format!("not UTF-8: {error}"),
+        })
     }
 
     fn count(&mut self, field: &'static str, min: usize, max: usize) -> Result<usize, WireError> {
@@ -606,7 +638,12 @@ impl<'a> Reader<'a> {
             });
         }
         let principal_point_px = Point2::new(self.f64("u0")?, self.f64("v0")?);
-        let (w, x, y, z) = (self.f64("qw")?, self.f64("qx")?, self.f64("qy")?, self.f64("qz")?);
+        let (w, x, y, z) = (
+            self.f64("qw")?,
+            self.f64("qx")?,
+            self.f64("qy")?,
+            self.f64("qz")?,
+        );
         let quaternion = Quaternion::new(w, x, y, z);
         let norm = quaternion.norm();
         if (norm - 1.0).abs() > 1e-6 {
@@ -640,10 +677,19 @@ impl<'a> Reader<'a> {
         }
         let width_px = u32::from(self.u16("width_px")?);
         let height_px = u32::from(self.u16("height_px")?);
-        let pixels = self.take("pixels", width_px as usize * height_px as usize)?.to_vec();
-        let image = GrayImage::from_pixels(width_px, height_px, pixels)
-            .map_err(|error| WireError::Invalid { field: "pixels", reason: error.to_string() })?;
-        Ok(CameraImage { camera_index, image })
+        let pixels = self
+            .take("pixels", width_px as usize * height_px as usize)?
+            .to_vec();
+        let image = GrayImage::from_pixels(width_px, height_px, pixels).map_err(|error| {
+            WireError::Invalid {
+                field: "pixels",
+                reason: error.to_string(),
+            }
+        })?;
+        Ok(CameraImage {
+            camera_index,
+            image,
+        })
     }
 
     fn finish(&self) -> Result<(), WireError> {
@@ -663,7 +709,11 @@ mod tests {
     use crate::synth::{SynthConfig, SyntheticScene};
 
     fn small_scene() -> SyntheticScene {
-        SyntheticScene::new(SynthConfig { width_px: 64, height_px: 48, ..SynthConfig::default() })
+        SyntheticScene::new(SynthConfig {
+            width_px: 64,
+            height_px: 48,
+            ..SynthConfig::default()
+        })
     }
 
     fn server_messages() -> Vec<ServerMessage> {
@@ -681,11 +731,20 @@ mod tests {
                 images: images
                     .into_iter()
                     .enumerate()
-                    .map(|(i, image)| CameraImage { camera_index: i as u8, image })
+                    .map(|(i, image)| CameraImage {
+                        camera_index: i as u8,
+                        image,
+                    })
                     .collect(),
             }),
-            ServerMessage::Error { code: ErrorCode::UnknownKind, message: "no".into() },
-            ServerMessage::Error { code: ErrorCode::Other(77), message: String::new() },
+            ServerMessage::Error {
+                code: ErrorCode::UnknownKind,
+                message: "no".into(),
+            },
+            ServerMessage::Error {
+                code: ErrorCode::Other(77),
+                message: String::new(),
+            },
             ServerMessage::Pong { nonce: u64::MAX },
         ]
     }
@@ -712,9 +771,12 @@ mod tests {
 
     #[test]
     fn client_messages_round_trip() {
-        for message in
-            [ClientMessage::Subscribe { max_frame_rate_hz: 12.5 }, ClientMessage::Ping { nonce: 7 }]
-        {
+        for message in [
+            ClientMessage::Subscribe {
+                max_frame_rate_hz: 12.5,
+            },
+            ClientMessage::Ping { nonce: 7 },
+        ] {
             assert_eq!(ClientMessage::decode(&message.encode()), Ok(message));
         }
     }
@@ -724,7 +786,10 @@ mod tests {
         for message in server_messages() {
             let bytes = message.encode().expect("encodable");
             for length in 0..bytes.len() {
-                assert!(ServerMessage::decode(&bytes[..length]).is_err(), "prefix {length}");
+                assert!(
+                    ServerMessage::decode(&bytes[..length]).is_err(),
+                    "prefix {length}"
+                );
             }
         }
         let ping = ClientMessage::Ping { nonce: 1 }.encode();
@@ -740,7 +805,10 @@ mod tests {
     fn header_problems_are_named() {
         let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
         bytes[0] = b'X';
-        assert!(matches!(ClientMessage::decode(&bytes), Err(WireError::BadMagic { .. })));
+        assert!(matches!(
+            ClientMessage::decode(&bytes),
+            Err(WireError::BadMagic { .. })
+        ));
 
         let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
         bytes[4..6].copy_from_slice(&9_u16.to_le_bytes());
@@ -750,40 +818,70 @@ mod tests {
 
         let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
         bytes[6..8].copy_from_slice(&0x0fff_u16.to_le_bytes());
-        assert_eq!(ClientMessage::decode(&bytes), Err(WireError::UnknownKind { kind: 0x0fff }));
+        assert_eq!(
+            ClientMessage::decode(&bytes),
+            Err(WireError::UnknownKind { kind: 0x0fff })
+        );
 
         // Server kinds are unknown to the server's decoder and vice versa.
-        let pong = ServerMessage::Pong { nonce: 3 }.encode().expect("encodable");
-        assert!(matches!(ClientMessage::decode(&pong), Err(WireError::UnknownKind { .. })));
+        let pong = ServerMessage::Pong { nonce: 3 }
+            .encode()
+            .expect("encodable");
+        assert!(matches!(
+            ClientMessage::decode(&pong),
+            Err(WireError::UnknownKind { .. })
+        ));
 
         let mut bytes = ClientMessage::Ping { nonce: 1 }.encode();
         bytes.push(0);
-        assert_eq!(ClientMessage::decode(&bytes), Err(WireError::TrailingBytes { extra: 1 }));
+        assert_eq!(
+            ClientMessage::decode(&bytes),
+            Err(WireError::TrailingBytes { extra: 1 })
+        );
     }
 
     #[test]
     fn invalid_values_are_rejected() {
-        let mut bytes = ClientMessage::Subscribe { max_frame_rate_hz: 1.0 }.encode();
+        let mut bytes = ClientMessage::Subscribe {
+            max_frame_rate_hz: 1.0,
+        }
+        .encode();
         bytes[8..12].copy_from_slice(&f32::NAN.to_le_bytes());
-        assert!(matches!(ClientMessage::decode(&bytes), Err(WireError::Invalid { .. })));
+        assert!(matches!(
+            ClientMessage::decode(&bytes),
+            Err(WireError::Invalid { .. })
+        ));
 
         let too_long = ServerMessage::StreamInfo(StreamInfo {
             source: "x".repeat(MAX_STRING_BYTES + 1),
             frame_rate_hz: 25.0,
             cameras: small_scene().cameras().to_vec(),
         });
-        assert!(matches!(too_long.encode(), Err(WireError::Invalid { field: "source", .. })));
+        assert!(matches!(
+            too_long.encode(),
+            Err(WireError::Invalid {
+                field: "source",
+                ..
+            })
+        ));
 
-        let no_cameras =
-            ServerMessage::StreamInfo(StreamInfo { source: String::new(), frame_rate_hz: 25.0, cameras: vec![] });
+        let no_cameras = ServerMessage::StreamInfo(StreamInfo {
+            source: String::new(),
+            frame_rate_hz: 25.0,
+            cameras: vec![],
+        });
         assert!(no_cameras.encode().is_err());
     }
 
     #[test]
     fn long_error_messages_are_cut_on_a_character_boundary() {
-        let message = ServerMessage::Error { code: ErrorCode::Malformed, message: "é".repeat(600) };
+        let message = ServerMessage::Error {
+            code: ErrorCode::Malformed,
+            message: "é".repeat(600),
+        };
         let bytes = message.encode().expect("encodable");
-        let ServerMessage::Error { message, .. } = ServerMessage::decode(&bytes).expect("ok") else {
+        let ServerMessage::Error { message, .. } = ServerMessage::decode(&bytes).expect("ok")
+        else {
             panic!("decoded another kind");
         };
         assert_eq!(message.len(), MAX_STRING_BYTES);
@@ -799,7 +897,10 @@ mod tests {
             images: images
                 .into_iter()
                 .enumerate()
-                .map(|(i, image)| CameraImage { camera_index: i as u8, image })
+                .map(|(i, image)| CameraImage {
+                    camera_index: i as u8,
+                    image,
+                })
                 .collect(),
         });
         let bytes = frame_set.encode().expect("encodable");

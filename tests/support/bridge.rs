@@ -37,7 +37,10 @@ impl ScratchWebDir {
     pub fn new(name: &str) -> anyhow::Result<Self> {
         let path = std::env::temp_dir().join(format!("bodycap-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&path)?;
-        std::fs::write(path.join("index.html"), "<!doctype html><title>test</title>")?;
+        std::fs::write(
+            path.join("index.html"),
+            "<!doctype html><title>test</title>",
+        )?;
         Ok(Self { path })
     }
 

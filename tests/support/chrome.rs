@@ -1,4 +1,4 @@
-//! chromedriver and a headless Debian Chromium, driven over WebDriver.
+//! `chromedriver` and a headless Debian Chromium, driven over WebDriver.
 
 use std::net::{Ipv4Addr, TcpListener, TcpStream};
 use std::path::PathBuf;
@@ -55,7 +55,9 @@ impl ChromeDriver {
     /// on a free port and waits until it accepts connections.
     pub fn start() -> anyhow::Result<Self> {
         let path = executable("CHROMEDRIVER", "/usr/bin/chromedriver");
-        let port = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))?.local_addr()?.port();
+        let port = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))?
+            .local_addr()?
+            .port();
         let child = Command::new(&path)
             .arg(format!("--port={port}"))
             .stdout(Stdio::null())
@@ -80,8 +82,11 @@ impl ChromeDriver {
 
     /// Opens a browser session.
     pub async fn session(&self, graphics: Graphics) -> anyhow::Result<Client> {
-        let profile = std::env::temp_dir()
-            .join(format!("bodycap-chrome-{}-{}", std::process::id(), self.port));
+        let profile = std::env::temp_dir().join(format!(
+            "bodycap-chrome-{}-{}",
+            std::process::id(),
+            self.port
+        ));
         let mut args: Vec<String> = BASE_ARGS.iter().map(|&arg| arg.to_owned()).collect();
         args.push(format!("--user-data-dir={}", profile.display()));
         if graphics == Graphics::WebGpu {
@@ -122,11 +127,17 @@ impl fantoccini::wd::WebDriverCompatibleCommand for GetBrowserLog {
         base_url: &url::Url,
         session_id: Option<&str>,
     ) -> Result<url::Url, url::ParseError> {
-        base_url.join(&format!("session/{}/se/log", session_id.unwrap_or_default()))
+        base_url.join(&format!(
+            "session/{}/se/log",
+            session_id.unwrap_or_default()
+        ))
     }
 
     fn method_and_body(&self, _request_url: &url::Url) -> (http::Method, Option<String>) {
-        (http::Method::POST, Some(json!({ "type": "browser" }).to_string()))
+        (
+            http::Method::POST,
+            Some(json!({ "type": "browser" }).to_string()),
+        )
     }
 }
 
@@ -144,7 +155,10 @@ pub struct ConsoleEntry {
 /// errors the page itself recorded in `window.__bodycapErrors`.
 pub async fn console(client: &Client) -> anyhow::Result<Vec<ConsoleEntry>> {
     let mut entries = Vec::new();
-    let log = client.issue_cmd(GetBrowserLog).await.context("cannot read the console log")?;
+    let log = client
+        .issue_cmd(GetBrowserLog)
+        .await
+        .context("cannot read the console log")?;
     for entry in log.as_array().into_iter().flatten() {
         entries.push(ConsoleEntry {
             level: entry["level"].as_str().unwrap_or("?").to_owned(),
@@ -158,7 +172,9 @@ pub async fn console(client: &Client) -> anyhow::Result<Vec<ConsoleEntry>> {
     for message in recorded.as_array().into_iter().flatten() {
         entries.push(ConsoleEntry {
             level: "SEVERE".into(),
-            message: message.as_str().map_or_else(|| message.to_string(), str::to_owned),
+            message: message
+                .as_str()
+                .map_or_else(|| message.to_string(), str::to_owned),
         });
     }
     Ok(entries)
@@ -167,7 +183,10 @@ pub async fn console(client: &Client) -> anyhow::Result<Vec<ConsoleEntry>> {
 /// The errors among `entries`.
 #[must_use]
 pub fn errors(entries: &[ConsoleEntry]) -> Vec<&ConsoleEntry> {
-    entries.iter().filter(|entry| entry.level == "SEVERE").collect()
+    entries
+        .iter()
+        .filter(|entry| entry.level == "SEVERE")
+        .collect()
 }
 
 /// Reads an attribute of the element with `id`, `None` when absent.

@@ -2,6 +2,18 @@
 
 use anyhow::{Context as _, bail};
 
+/// The eight neighbours of a pixel, `(dx, dy)`.
+const NEIGHBOURS: [(isize, isize); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
 /// An RGBA8 picture.
 pub struct Picture {
     /// Width, pixels.
@@ -24,16 +36,22 @@ impl Picture {
         let (width, height) = (info.width as usize, info.height as usize);
         let rgba = match info.color_type {
             png::ColorType::Rgba => buffer,
-            png::ColorType::Rgb => {
-                buffer.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], u8::MAX]).collect()
-            }
+            png::ColorType::Rgb => buffer
+                .chunks_exact(3)
+                .flat_map(|p| [p[0], p[1], p[2], u8::MAX])
+                .collect(),
             png::ColorType::Grayscale => buffer.iter().flat_map(|&g| [g, g, g, u8::MAX]).collect(),
-            png::ColorType::GrayscaleAlpha => {
-                buffer.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0], p[1]]).collect()
-            }
+            png::ColorType::GrayscaleAlpha => buffer
+                .chunks_exact(2)
+                .flat_map(|p| [p[0], p[0], p[0], p[1]])
+                .collect(),
             png::ColorType::Indexed => bail!("indexed PNG left after expansion"),
         };
-        Ok(Self { width, height, rgba })
+        Ok(Self {
+            width,
+            height,
+            rgba,
+        })
     }
 
     /// The pixel at `(x, y)` as `[r, g, b]`.
@@ -64,14 +82,17 @@ impl Picture {
             let mut size = 0;
             while let Some(index) = stack.pop() {
                 size += 1;
-                let (x, y) = ((index % self.width) as isize, (index / self.width) as isize);
-                for (dx, dy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
-                    let (nx, ny) = (x + dx, y + dy);
-                    if nx < 0 || ny < 0 || nx >= self.width as isize || ny >= self.height as isize {
+                let (x, y) = (index % self.width, index / self.width);
+                for (dx, dy) in NEIGHBOURS {
+                    let (Some(nx), Some(ny)) = (x.checked_add_signed(dx), y.checked_add_signed(dy))
+                    else {
+                        continue;
+                    };
+                    if nx >= self.width || ny >= self.height {
                         continue;
                     }
-                    let neighbour = ny as usize * self.width + nx as usize;
-                    if !seen[neighbour] && self.luma(nx as usize, ny as usize) > threshold {
+                    let neighbour = ny * self.width + nx;
+                    if !seen[neighbour] && self.luma(nx, ny) > threshold {
                         seen[neighbour] = true;
                         stack.push(neighbour);
                     }
@@ -136,7 +157,11 @@ mod tests {
         for &(x, y) in lit {
             rgba[4 * (y * width + x)..4 * (y * width + x) + 3].copy_from_slice(&[250, 250, 250]);
         }
-        Picture { width, height, rgba }
+        Picture {
+            width,
+            height,
+            rgba,
+        }
     }
 
     #[test]
@@ -152,7 +177,7 @@ mod tests {
     #[test]
     fn blankness_and_colours_are_measured() {
         let mut blank = picture(4, 4, &[]);
-        assert_eq!(blank.fraction_unlike_corner(5), 0.0);
+        assert!(blank.fraction_unlike_corner(5).abs() < f64::EPSILON);
         blank.rgba[4 * 5..4 * 5 + 3].copy_from_slice(&[255, 140, 26]);
         assert!((blank.fraction_unlike_corner(5) - 1.0 / 16.0).abs() < 1e-12);
         assert_eq!(blank.count_colour([250, 145, 30], 10), 1);

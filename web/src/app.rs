@@ -44,21 +44,29 @@ struct ReceiveStats {
 impl ReceiveStats {
     fn record(&mut self, sequence: u64, now_ms: f64) {
         self.received += 1;
-        if let Some(last) = self.last_sequence {
-            if sequence > last {
-                self.dropped += sequence - last - 1;
-            }
+        if let Some(last) = self.last_sequence
+            && sequence > last
+        {
+            self.dropped += sequence - last - 1;
         }
         self.last_sequence = Some(sequence);
         self.arrivals_ms.push_back(now_ms);
-        while self.arrivals_ms.front().is_some_and(|&t| now_ms - t > RATE_WINDOW_MS) {
+        while self
+            .arrivals_ms
+            .front()
+            .is_some_and(|&t| now_ms - t > RATE_WINDOW_MS)
+        {
             self.arrivals_ms.pop_front();
         }
     }
 
     /// Frame sets per second over the last [`RATE_WINDOW_MS`].
     fn rate_hz(&self, now_ms: f64) -> f64 {
-        let recent = self.arrivals_ms.iter().filter(|&&t| now_ms - t <= RATE_WINDOW_MS).count();
+        let recent = self
+            .arrivals_ms
+            .iter()
+            .filter(|&&t| now_ms - t <= RATE_WINDOW_MS)
+            .count();
         match self.arrivals_ms.front() {
             Some(&first) if recent > 1 => {
                 let span_ms = (now_ms - first).clamp(1.0, RATE_WINDOW_MS);
@@ -139,15 +147,19 @@ impl App {
         let window = web_sys::window().ok_or("no window")?;
         let document = window.document().ok_or("no document")?;
         let location = window.location();
-        let params = web_sys::UrlSearchParams::new_with_str(&location.search().map_err(|e| js_error(&e))?)
-            .map_err(|e| js_error(&e))?;
+        let params =
+            web_sys::UrlSearchParams::new_with_str(&location.search().map_err(|e| js_error(&e))?)
+                .map_err(|e| js_error(&e))?;
         let default_url = {
             let scheme = if location.protocol().map_err(|e| js_error(&e))? == "https:" {
                 "wss"
             } else {
                 "ws"
             };
-            format!("{scheme}://{}/ws", location.host().map_err(|e| js_error(&e))?)
+            format!(
+                "{scheme}://{}/ws",
+                location.host().map_err(|e| js_error(&e))?
+            )
         };
         let bridge_url = params.get("bridge").unwrap_or(default_url);
         let choice = match params.get("backend").as_deref() {
@@ -158,8 +170,10 @@ impl App {
         let max_frame_rate_hz = params.get("fps").and_then(|text| text.parse::<f32>().ok());
 
         let status: HtmlElement = element(&document, "status").map_err(|e| js_error(&e))?;
-        let camera_container: HtmlElement = element(&document, "cameras").map_err(|e| js_error(&e))?;
-        let canvas_3d: HtmlCanvasElement = element(&document, "view3d").map_err(|e| js_error(&e))?;
+        let camera_container: HtmlElement =
+            element(&document, "cameras").map_err(|e| js_error(&e))?;
+        let canvas_3d: HtmlCanvasElement =
+            element(&document, "view3d").map_err(|e| js_error(&e))?;
         fit_canvas(&window, &canvas_3d);
 
         let app = Rc::new(RefCell::new(Self {
@@ -209,12 +223,12 @@ impl App {
         match event {
             StreamEvent::Opened => {
                 self.connection = Connection::Open;
-                if let (Some(rate), Some(stream)) = (self.max_frame_rate_hz, &self.stream) {
-                    if let Err(error) =
-                        stream.send(&ClientMessage::Subscribe { max_frame_rate_hz: rate })
-                    {
-                        web_sys::console::warn_1(&error);
-                    }
+                if let (Some(rate), Some(stream)) = (self.max_frame_rate_hz, &self.stream)
+                    && let Err(error) = stream.send(&ClientMessage::Subscribe {
+                        max_frame_rate_hz: rate,
+                    })
+                {
+                    web_sys::console::warn_1(&error);
                 }
             }
             StreamEvent::Message(ServerMessage::StreamInfo(info)) => self.set_stream_info(info),
@@ -224,7 +238,9 @@ impl App {
                 self.latest_painted = false;
             }
             StreamEvent::Message(ServerMessage::Error { code, message }) => {
-                web_sys::console::warn_1(&format!("bridge refused a message ({code:?}): {message}").into());
+                web_sys::console::warn_1(
+                    &format!("bridge refused a message ({code:?}): {message}").into(),
+                );
             }
             StreamEvent::Message(ServerMessage::Pong { .. }) => {}
             StreamEvent::BadMessage(error) => {
@@ -232,7 +248,11 @@ impl App {
                 web_sys::console::warn_1(&format!("bodycap: undecodable message: {error}").into());
             }
             StreamEvent::Closed { code, reason } => {
-                let why = if reason.is_empty() { format!("code {code}") } else { reason };
+                let why = if reason.is_empty() {
+                    format!("code {code}")
+                } else {
+                    reason
+                };
                 self.connection = Connection::Closed(why);
                 self.stream = None;
             }
@@ -268,7 +288,9 @@ impl App {
     }
 
     fn now_ms(&self) -> f64 {
-        self.window.performance().map_or(0.0, |performance| performance.now())
+        self.window
+            .performance()
+            .map_or(0.0, |performance| performance.now())
     }
 
     fn animation_frame(&mut self) {
@@ -276,10 +298,10 @@ impl App {
         if !self.latest_painted {
             if let Some(frame_set) = &self.latest {
                 for camera_image in &frame_set.images {
-                    if let Some(view) = self.views.get_mut(usize::from(camera_image.camera_index)) {
-                        if let Err(error) = view.paint(&camera_image.image) {
-                            web_sys::console::warn_1(&error);
-                        }
+                    if let Some(view) = self.views.get_mut(usize::from(camera_image.camera_index))
+                        && let Err(error) = view.paint(&camera_image.image)
+                    {
+                        web_sys::console::warn_1(&error);
                     }
                 }
             }
@@ -321,15 +343,33 @@ impl App {
         );
         self.status.set_text_content(Some(&text));
         let attributes = [
-            ("data-backend", self.scene.as_ref().map_or("", |s| s.backend().label()).to_owned()),
-            ("data-connected", matches!(self.connection, Connection::Open).to_string()),
+            (
+                "data-backend",
+                self.scene
+                    .as_ref()
+                    .map_or("", |s| s.backend().label())
+                    .to_owned(),
+            ),
+            (
+                "data-connected",
+                matches!(self.connection, Connection::Open).to_string(),
+            ),
             ("data-received", self.stats.received.to_string()),
             ("data-dropped", self.stats.dropped.to_string()),
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
-            ("data-frame-work-ms", format!("{:.2}", self.frame_work_ms.mean_ms)),
-            ("data-frame-work-max-ms", format!("{:.2}", self.frame_work_ms.max_ms)),
-            ("data-scene-ok", (self.scene.is_some() && self.scene_problem.is_none()).to_string()),
+            (
+                "data-frame-work-ms",
+                format!("{:.2}", self.frame_work_ms.mean_ms),
+            ),
+            (
+                "data-frame-work-max-ms",
+                format!("{:.2}", self.frame_work_ms.max_ms),
+            ),
+            (
+                "data-scene-ok",
+                (self.scene.is_some() && self.scene_problem.is_none()).to_string(),
+            ),
         ];
         for (name, value) in attributes {
             let _ = self.status.set_attribute(name, &value);
@@ -396,16 +436,24 @@ fn start_animation_loop(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         let Some(app) = weak.upgrade() else { return };
         app.borrow_mut().animation_frame();
         if let Some(callback) = next.borrow().as_ref() {
-            let _ = app.borrow().window.request_animation_frame(callback.as_ref().unchecked_ref());
+            let _ = app
+                .borrow()
+                .window
+                .request_animation_frame(callback.as_ref().unchecked_ref());
         }
     }));
     let first = slot.borrow();
-    let callback = first.as_ref().ok_or_else(|| JsValue::from_str("no animation callback"))?;
+    let callback = first
+        .as_ref()
+        .ok_or_else(|| JsValue::from_str("no animation callback"))?;
     window.request_animation_frame(callback.as_ref().unchecked_ref())?;
     Ok(())
 }
 
-fn install_orbit_controls(app: &Rc<RefCell<App>>, canvas: &HtmlCanvasElement) -> Result<(), JsValue> {
+fn install_orbit_controls(
+    app: &Rc<RefCell<App>>,
+    canvas: &HtmlCanvasElement,
+) -> Result<(), JsValue> {
     let window = app.borrow().window.clone();
     let on_down = {
         let weak = Rc::downgrade(app);
@@ -429,7 +477,8 @@ fn install_orbit_controls(app: &Rc<RefCell<App>>, canvas: &HtmlCanvasElement) ->
             if let Some(app) = weak.upgrade() {
                 let mut app = app.borrow_mut();
                 if app.dragging {
-                    app.orbit.drag(event.movement_x() as f32, event.movement_y() as f32);
+                    app.orbit
+                        .drag(event.movement_x() as f32, event.movement_y() as f32);
                 }
             }
         })
@@ -439,7 +488,9 @@ fn install_orbit_controls(app: &Rc<RefCell<App>>, canvas: &HtmlCanvasElement) ->
         Closure::<dyn FnMut(WheelEvent)>::new(move |event: WheelEvent| {
             event.prevent_default();
             if let Some(app) = weak.upgrade() {
-                app.borrow_mut().orbit.zoom((event.delta_y() / 100.0) as f32);
+                app.borrow_mut()
+                    .orbit
+                    .zoom((event.delta_y() / 100.0) as f32);
             }
         })
     };

@@ -37,7 +37,11 @@ impl CameraView {
             .get_context("2d")?
             .ok_or_else(|| JsValue::from_str("the browser gave no 2-D canvas context"))?
             .dyn_into()?;
-        Ok(Self { canvas, context, rgba: Vec::new() })
+        Ok(Self {
+            canvas,
+            context,
+            rgba: Vec::new(),
+        })
     }
 
     /// Paints `image`, resizing the canvas if the image size changed.

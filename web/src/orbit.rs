@@ -57,7 +57,8 @@ impl Orbit {
     pub fn clip_from_world(&self, aspect: f32) -> Mat4 {
         let view = rh::view::look_at_mat4(self.eye_in_world(), self.target_in_world, Vec3::Z);
         // wgpu's clip space has depth in [0, 1] and y up, as Direct3D's.
-        let projection = rh::proj::directx::perspective(self.fov_y_rad, aspect.max(1e-3), 0.05, 100.0);
+        let projection =
+            rh::proj::directx::perspective(self.fov_y_rad, aspect.max(1e-3), 0.05, 100.0);
         projection * view
     }
 
@@ -70,7 +71,7 @@ impl Orbit {
 
     /// Zooms by a wheel movement (positive = away), in wheel "lines".
     pub fn zoom(&mut self, wheel_lines: f32) {
-        self.distance_m =
-            (self.distance_m * 1.1_f32.powf(wheel_lines)).clamp(DISTANCE_RANGE_M.0, DISTANCE_RANGE_M.1);
+        self.distance_m = (self.distance_m * 1.1_f32.powf(wheel_lines))
+            .clamp(DISTANCE_RANGE_M.0, DISTANCE_RANGE_M.1);
     }
 }

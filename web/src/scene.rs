@@ -49,7 +49,12 @@ const GRID_SPACING_M: f32 = 0.5;
 /// Depth at which a frustum's image rectangle is drawn, metres.
 const FRUSTUM_DEPTH_M: f64 = 0.6;
 /// Background colour of the 3-D view (linear RGB).
-const CLEAR_COLOUR: wgpu::Color = wgpu::Color { r: 0.02, g: 0.025, b: 0.035, a: 1.0 };
+const CLEAR_COLOUR: wgpu::Color = wgpu::Color {
+    r: 0.02,
+    g: 0.025,
+    b: 0.035,
+    a: 1.0,
+};
 /// Frustum colours, by camera index.
 const CAMERA_COLOURS: [[f32; 3]; 6] = [
     [1.0, 0.55, 0.1],
@@ -174,71 +179,7 @@ impl Scene {
         }
         surface.configure(&device, &config);
 
-        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("lines"),
-            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
-        });
-        let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("clip_from_world"),
-            size: size_of::<[f32; 16]>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("uniforms"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
-        });
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("uniforms"),
-            layout: &bind_group_layout,
-            entries: &[wgpu::BindGroupEntry { binding: 0, resource: uniforms.as_entire_binding() }],
-        });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("lines"),
-            bind_group_layouts: &[Some(&bind_group_layout)],
-            immediate_size: 0,
-        });
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("lines"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_main"),
-                compilation_options: wgpu::PipelineCompilationOptions::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: size_of::<Vertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::LineList,
-                ..wgpu::PrimitiveState::default()
-            },
-            depth_stencil: None,
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_main"),
-                compilation_options: wgpu::PipelineCompilationOptions::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: config.format,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let (pipeline, uniforms, bind_group) = line_pipeline(&device, config.format);
         let static_vertices = grid_and_axes();
         let static_lines = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("grid"),
@@ -271,14 +212,18 @@ impl Scene {
         let vertices: Vec<Vertex> = cameras
             .iter()
             .enumerate()
-            .flat_map(|(index, camera)| frustum(camera, CAMERA_COLOURS[index % CAMERA_COLOURS.len()]))
+            .flat_map(|(index, camera)| {
+                frustum(camera, CAMERA_COLOURS[index % CAMERA_COLOURS.len()])
+            })
             .collect();
         self.camera_lines = (!vertices.is_empty()).then(|| {
-            let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("frustums"),
-                contents: bytemuck::cast_slice(&vertices),
-                usage: wgpu::BufferUsages::VERTEX,
-            });
+            let buffer = self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("frustums"),
+                    contents: bytemuck::cast_slice(&vertices),
+                    usage: wgpu::BufferUsages::VERTEX,
+                });
             (buffer, vertices.len() as u32)
         });
     }
@@ -306,15 +251,22 @@ impl Scene {
                 self.surface.configure(&self.device, &self.config);
                 return Ok(());
             }
-            other => return Err(SceneError(format!("cannot get a frame to draw: {other:?}"))),
+            other @ wgpu::CurrentSurfaceTexture::Validation => {
+                return Err(SceneError(format!("cannot get a frame to draw: {other:?}")));
+            }
         };
         let aspect = self.config.width as f32 / self.config.height as f32;
         let clip_from_world = orbit.clip_from_world(aspect).to_cols_array();
-        self.queue.write_buffer(&self.uniforms, 0, bytemuck::cast_slice(&clip_from_world));
-        let view = frame.texture.create_view(&wgpu::TextureViewDescriptor::default());
+        self.queue
+            .write_buffer(&self.uniforms, 0, bytemuck::cast_slice(&clip_from_world));
+        let view = frame
+            .texture
+            .create_view(&wgpu::TextureViewDescriptor::default());
         let mut encoder = self
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("frame"),
+            });
         {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("scene"),
@@ -347,8 +299,94 @@ impl Scene {
     }
 }
 
+/// The pipeline that draws coloured line lists, its uniform buffer (the
+/// clip-from-world matrix) and the bind group that holds it.
+fn line_pipeline(
+    device: &wgpu::Device,
+    format: wgpu::TextureFormat,
+) -> (wgpu::RenderPipeline, wgpu::Buffer, wgpu::BindGroup) {
+    let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("lines"),
+        source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+    });
+    let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("clip_from_world"),
+        size: size_of::<[f32; 16]>() as u64,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let bind_group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("uniforms"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        }],
+    });
+    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("uniforms"),
+        layout: &bind_group_layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: uniforms.as_entire_binding(),
+        }],
+    });
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("lines"),
+        bind_group_layouts: &[Some(&bind_group_layout)],
+        immediate_size: 0,
+    });
+    let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("lines"),
+        layout: Some(&layout),
+        vertex: wgpu::VertexState {
+            module: &shader,
+            entry_point: Some("vs_main"),
+            compilation_options: wgpu::PipelineCompilationOptions::default(),
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: size_of::<Vertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
+            })],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::LineList,
+            ..wgpu::PrimitiveState::default()
+        },
+        depth_stencil: None,
+        multisample: wgpu::MultisampleState::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: &shader,
+            entry_point: Some("fs_main"),
+            compilation_options: wgpu::PipelineCompilationOptions::default(),
+            targets: &[Some(wgpu::ColorTargetState {
+                format,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    });
+    (pipeline, uniforms, bind_group)
+}
+
 fn line(from: [f32; 3], to: [f32; 3], colour: [f32; 3]) -> [Vertex; 2] {
-    [Vertex { position_in_world: from, colour }, Vertex { position_in_world: to, colour }]
+    [
+        Vertex {
+            position_in_world: from,
+            colour,
+        },
+        Vertex {
+            position_in_world: to,
+            colour,
+        },
+    ]
 }
 
 /// The ground grid on `z = 0` and the world axes (x red, y green, z blue, 1 m).
@@ -382,10 +420,11 @@ fn frustum(camera: &Camera, colour: [f32; 3]) -> Vec<Vertex> {
     }
     // Image up: a triangle tip above the top edge.
     let [top_left, top_right, ..] = corners;
-    let mid_top = std::array::from_fn::<f32, 3, _>(|i| (top_left[i] + top_right[i]) / 2.0);
+    let mid_top = std::array::from_fn::<f32, 3, _>(|i| f32::midpoint(top_left[i], top_right[i]));
     let centre_of_image =
         std::array::from_fn::<f32, 3, _>(|i| corners.iter().map(|c| c[i]).sum::<f32>() / 4.0);
-    let tip = std::array::from_fn::<f32, 3, _>(|i| mid_top[i] + 0.35 * (mid_top[i] - centre_of_image[i]));
+    let tip =
+        std::array::from_fn::<f32, 3, _>(|i| mid_top[i] + 0.35 * (mid_top[i] - centre_of_image[i]));
     vertices.extend(line(top_left, tip, colour));
     vertices.extend(line(tip, top_right, colour));
     vertices

@@ -1,7 +1,7 @@
 //! `cargo xtask`: build orchestration for bodycap.
 //!
 //! - `cargo xtask run [FLAGS…]` builds the web app and the bridge, then runs
-//!   `bodycap serve FLAGS…` (default: http://127.0.0.1:8080, synthetic source).
+//!   `bodycap serve FLAGS…` (default: <http://127.0.0.1:8080>, synthetic source).
 //! - `cargo xtask test` runs every test: native unit and integration tests,
 //!   the solver's tests compiled to wasm in headless Chromium, and the
 //!   browser end-to-end tests.
@@ -30,7 +30,10 @@ const CHROMIUM: &str = "/usr/bin/chromium";
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args_os().skip(1);
-    let task = args.next().and_then(|arg| arg.into_string().ok()).unwrap_or_default();
+    let task = args
+        .next()
+        .and_then(|arg| arg.into_string().ok())
+        .unwrap_or_default();
     let rest: Vec<OsString> = args.collect();
     let xtask = Xtask::new()?;
     match task.as_str() {
@@ -87,11 +90,21 @@ impl Xtask {
         ensure_system_packages(&[SystemPackage::LIBCLANG])?;
         let dist = self.build_web()?;
         step("building the bridge (release)");
-        run(self.cargo().args(["build", "--release", "--package", "bridge", "--bin", "bodycap"]))?;
+        run(self.cargo().args([
+            "build",
+            "--release",
+            "--package",
+            "bridge",
+            "--bin",
+            "bodycap",
+        ]))?;
         let bodycap = self.root.join("target/release/bodycap");
         let mut command = Command::new(&bodycap);
         command.current_dir(&self.root).arg("serve");
-        if !flags.iter().any(|flag| flag.to_str().is_some_and(|f| f.starts_with("--web-dir"))) {
+        if !flags
+            .iter()
+            .any(|flag| flag.to_str().is_some_and(|f| f.starts_with("--web-dir")))
+        {
             command.arg("--web-dir").arg(&dist);
         }
         command.args(flags);
@@ -111,12 +124,21 @@ impl Xtask {
         let dist = self.build_web()?;
 
         step("native unit and integration tests");
-        run(self.cargo().args(["test", "--release", "--workspace", "--exclude", "web"]))?;
+        run(self
+            .cargo()
+            .args(["test", "--release", "--workspace", "--exclude", "web"]))?;
 
         step("solver tests compiled to wasm, in headless Chromium");
         run(self
             .cargo()
-            .args(["test", "--release", "--package", "solver", "--target", WASM_TARGET])
+            .args([
+                "test",
+                "--release",
+                "--package",
+                "solver",
+                "--target",
+                WASM_TARGET,
+            ])
             .env("CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER", &runner)
             .env("CHROMEDRIVER", CHROMEDRIVER)
             .env("WASM_BINDGEN_TEST_TIMEOUT", "300"))?;
@@ -124,13 +146,23 @@ impl Xtask {
         step("browser end-to-end tests (WebGPU and WebGL2)");
         run(self
             .cargo()
-            .args(["test", "--release", "--package", "bodycap-tests", "--test", "browser"])
+            .args([
+                "test",
+                "--release",
+                "--package",
+                "bodycap-tests",
+                "--test",
+                "browser",
+            ])
             .args(["--", "--ignored", "--test-threads=1", "--nocapture"])
             .env("BODYCAP_WEB_DIR", &dist)
             .env("CHROMEDRIVER", CHROMEDRIVER)
             .env("CHROMIUM", CHROMIUM))?;
 
-        step(&format!("all tests passed in {:.0} s", started.elapsed().as_secs_f64()));
+        step(&format!(
+            "all tests passed in {:.0} s",
+            started.elapsed().as_secs_f64()
+        ));
         Ok(())
     }
 
@@ -167,16 +199,28 @@ impl Xtask {
         Ok(())
     }
 
-    /// Builds the web app into `target/dist` (index.html, pkg/web.js,
-    /// pkg/web_bg.wasm) and returns that directory.
+    /// Builds the web app into `target/dist` (`index.html`, `pkg/web.js`,
+    /// `pkg/web_bg.wasm`) and returns that directory.
     fn build_web(&self) -> anyhow::Result<PathBuf> {
         ensure_wasm_target(&self.root)?;
         step("building the web app (wasm, release)");
-        run(self.cargo().args(["build", "--release", "--package", "web", "--target", WASM_TARGET]))?;
-        let wasm = self.root.join("target").join(WASM_TARGET).join("release/web.wasm");
+        run(self.cargo().args([
+            "build",
+            "--release",
+            "--package",
+            "web",
+            "--target",
+            WASM_TARGET,
+        ]))?;
+        let wasm = self
+            .root
+            .join("target")
+            .join(WASM_TARGET)
+            .join("release/web.wasm");
         let dist = self.dist_dir();
         let pkg = dist.join("pkg");
-        std::fs::create_dir_all(&pkg).with_context(|| format!("cannot create {}", pkg.display()))?;
+        std::fs::create_dir_all(&pkg)
+            .with_context(|| format!("cannot create {}", pkg.display()))?;
         wasm_bindgen_cli_support::Bindgen::new()
             .input_path(&wasm)
             .web(true)?
@@ -186,8 +230,12 @@ impl Xtask {
             .with_context(|| format!("wasm-bindgen failed on {}", wasm.display()))?;
         std::fs::copy(self.root.join("index.html"), dist.join("index.html"))
             .context("cannot copy index.html into target/dist")?;
-        let size = std::fs::metadata(pkg.join("web_bg.wasm")).map(|m| m.len()).unwrap_or(0);
-        println!("web app: {} ({:.2} MB of wasm)", dist.display(), size as f64 / 1e6);
+        let size = std::fs::metadata(pkg.join("web_bg.wasm")).map_or(0, |m| m.len());
+        println!(
+            "web app: {} ({:.2} MB of wasm)",
+            dist.display(),
+            size as f64 / 1e6
+        );
         Ok(dist)
     }
 
@@ -202,12 +250,17 @@ impl Xtask {
             .ok()
             .is_some_and(|out| String::from_utf8_lossy(&out.stdout).contains(WASM_BINDGEN_VERSION));
         if !installed {
-            step(&format!("building wasm-bindgen-test-runner {WASM_BINDGEN_VERSION} (once)"));
-            run(self.cargo().args(["install", "wasm-bindgen-cli", "--version"]).args([
-                format!("={WASM_BINDGEN_VERSION}").as_str(),
-                "--root",
-                tools.to_str().context("target path is not UTF-8")?,
-            ]))?;
+            step(&format!(
+                "building wasm-bindgen-test-runner {WASM_BINDGEN_VERSION} (once)"
+            ));
+            run(self
+                .cargo()
+                .args(["install", "wasm-bindgen-cli", "--version"])
+                .args([
+                    format!("={WASM_BINDGEN_VERSION}").as_str(),
+                    "--root",
+                    tools.to_str().context("target path is not UTF-8")?,
+                ]))?;
         }
         Ok(runner)
     }
@@ -220,7 +273,7 @@ fn step(message: &str) {
 fn run(command: &mut Command) -> anyhow::Result<()> {
     let status = command
         .status()
-        .with_context(|| format!("cannot start {:?}", command.get_program()))?;
+        .with_context(|| format!("cannot start {}", command.get_program().display()))?;
     if !status.success() {
         bail!("{command:?} failed ({status})");
     }
@@ -259,23 +312,32 @@ struct SystemPackage {
 }
 
 impl SystemPackage {
-    const CHROMIUM: Self = Self { name: "chromium", present: || Path::new(CHROMIUM).is_file() };
-    const CHROMEDRIVER: Self =
-        Self { name: "chromium-driver", present: || Path::new(CHROMEDRIVER).is_file() };
+    const CHROMIUM: Self = Self {
+        name: "chromium",
+        present: || Path::new(CHROMIUM).is_file(),
+    };
+    const CHROMEDRIVER: Self = Self {
+        name: "chromium-driver",
+        present: || Path::new(CHROMEDRIVER).is_file(),
+    };
     /// For the `v4l` crate's bindings to `<linux/videodev2.h>` (bindgen).
     const LIBCLANG: Self = Self {
         name: "libclang-dev",
         present: || {
-            Command::new("ldconfig").arg("-p").output().is_ok_and(|out| {
-                String::from_utf8_lossy(&out.stdout).contains("libclang")
-            })
+            Command::new("ldconfig")
+                .arg("-p")
+                .output()
+                .is_ok_and(|out| String::from_utf8_lossy(&out.stdout).contains("libclang"))
         },
     };
 }
 
 fn ensure_system_packages(packages: &[SystemPackage]) -> anyhow::Result<()> {
-    let missing: Vec<&str> =
-        packages.iter().filter(|package| !(package.present)()).map(|package| package.name).collect();
+    let missing: Vec<&str> = packages
+        .iter()
+        .filter(|package| !(package.present)())
+        .map(|package| package.name)
+        .collect();
     if missing.is_empty() {
         return Ok(());
     }
@@ -285,7 +347,9 @@ fn ensure_system_packages(packages: &[SystemPackage]) -> anyhow::Result<()> {
         .output()
         .is_ok_and(|out| String::from_utf8_lossy(&out.stdout).trim() == "0");
     if !is_root {
-        bail!("missing system packages; run:\n    sudo apt-get update && sudo apt-get install -y {list}");
+        bail!(
+            "missing system packages; run:\n    sudo apt-get update && sudo apt-get install -y {list}"
+        );
     }
     step(&format!("installing {list} with apt-get"));
     run(Command::new("apt-get").args(["update", "-qq"]))?;
@@ -294,7 +358,10 @@ fn ensure_system_packages(packages: &[SystemPackage]) -> anyhow::Result<()> {
         .args(&missing)
         .env("DEBIAN_FRONTEND", "noninteractive"))?;
     if let Some(package) = packages.iter().find(|package| !(package.present)()) {
-        bail!("apt-get installed {list}, but {} is still missing", package.name);
+        bail!(
+            "apt-get installed {list}, but {} is still missing",
+            package.name
+        );
     }
     Ok(())
 }
