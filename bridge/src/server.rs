@@ -24,7 +24,7 @@ use solver::wire::{
     CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode,
     MAX_CLIENT_MESSAGE_BYTES, MAX_CLOSE_REASON_BYTES, ServerMessage, WireError, truncate_utf8,
 };
-use tokio::sync::{broadcast, oneshot};
+use tokio::sync::{broadcast, mpsc, watch};
 use tower_http::services::ServeDir;
 
 use crate::source::{RunningSource, SourceError, SourceKind};
@@ -88,6 +88,11 @@ pub struct ServerStats {
 struct AppState {
     source: RunningSource,
     stats: Arc<ServerStats>,
+    /// Becomes `true` when the server shuts down, so clients get a close frame.
+    stopping: watch::Receiver<bool>,
+    /// Held by every task that holds the state; its receiver learns when the
+    /// last one is gone.
+    _alive: mpsc::Sender<()>,
 }
 
 /// A server that is accepting connections.
@@ -96,19 +101,19 @@ pub struct RunningServer {
     pub local_addr: SocketAddr,
     /// Counters.
     pub stats: Arc<ServerStats>,
-    shutdown: Option<oneshot::Sender<()>>,
+    stopping: watch::Sender<bool>,
+    all_gone: mpsc::Receiver<()>,
     task: tokio::task::JoinHandle<std::io::Result<()>>,
 }
 
 impl RunningServer {
     /// Stops accepting, closes every connection and waits for the server task.
     pub async fn shutdown(mut self) -> std::io::Result<()> {
-        if let Some(shutdown) = self.shutdown.take() {
-            let _ = shutdown.send(());
-        }
-        self.task
-            .await
-            .unwrap_or_else(|error| Err(std::io::Error::other(error)))
+        self.stopping.send_replace(true);
+        let served = (&mut self.task).await;
+        // Let every client finish its close handshake before the runtime goes.
+        let _ = tokio::time::timeout(2 * CLOSE_TIMEOUT, self.all_gone.recv()).await;
+        served.unwrap_or_else(|error| Err(std::io::Error::other(error)))
     }
 
     /// Serves until `signal` completes, then shuts down as [`Self::shutdown`];
@@ -143,29 +148,34 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     })?;
     let source = RunningSource::start(config.source, config.frame_rate_hz)?;
     let stats = Arc::new(ServerStats::default());
+    let (stopping, stopping_signal) = watch::channel(false);
+    let (alive, all_gone) = mpsc::channel(1);
     let state = Arc::new(AppState {
         source,
         stats: Arc::clone(&stats),
+        stopping: stopping_signal.clone(),
+        _alive: alive,
     });
     let app = Router::new()
         .route("/ws", get(stream_handler))
         .fallback_service(ServeDir::new(&config.web_dir))
         .with_state(state);
-    let (shutdown, shutdown_signal) = oneshot::channel::<()>();
     let task = tokio::spawn(async move {
         axum::serve(
             listener,
             app.into_make_service_with_connect_info::<SocketAddr>(),
         )
         .with_graceful_shutdown(async {
-            let _ = shutdown_signal.await;
+            let mut stopping = stopping_signal;
+            let _ = stopping.wait_for(|&stop| stop).await;
         })
         .await
     });
     Ok(RunningServer {
         local_addr,
         stats,
-        shutdown: Some(shutdown),
+        stopping,
+        all_gone,
         task,
     })
 }
@@ -217,12 +227,18 @@ async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static 
     socket
         .send(Message::Binary(state.source.stream_info.clone()))
         .await?;
+    let mut stopping = state.stopping.clone();
     let mut preferences = ClientPreferences {
         min_interval_us: 0,
         last_sent_us: None,
     };
     loop {
         tokio::select! {
+            // The only change ever made is to `true`.
+            Ok(()) = stopping.changed() => {
+                close(&mut socket, CLOSE_GOING_AWAY, "the bridge is shutting down").await;
+                return Ok("server shutdown");
+            }
             published = frames.recv() => match published {
                 Ok(published) => {
                     if preferences.wants(published.capture_time_us) {
@@ -234,7 +250,7 @@ async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static 
                     state.stats.frame_sets_dropped.fetch_add(count, Ordering::Relaxed);
                 }
                 Err(broadcast::error::RecvError::Closed) => {
-                    close(&mut socket, 1001, "the source stopped").await;
+                    close(&mut socket, CLOSE_GOING_AWAY, "the source stopped").await;
                     return Ok("source stopped");
                 }
             },
@@ -341,6 +357,9 @@ async fn send_server_message(
         }
     }
 }
+
+/// WebSocket close code for an endpoint going away (RFC 6455).
+const CLOSE_GOING_AWAY: u16 = 1001;
 
 /// How long a close handshake may take before the connection is dropped.
 const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);

@@ -230,11 +230,12 @@ impl Xtask {
             .with_context(|| format!("wasm-bindgen failed on {}", wasm.display()))?;
         std::fs::copy(self.root.join("index.html"), dist.join("index.html"))
             .context("cannot copy index.html into target/dist")?;
-        let size = std::fs::metadata(pkg.join("web_bg.wasm")).map_or(0, |m| m.len());
+        let (raw, gzipped) = sizes(&pkg.join("web_bg.wasm"))?;
         println!(
-            "web app: {} ({:.2} MB of wasm)",
+            "web app: {} (wasm {:.2} MB, {:.2} MB gzipped)",
             dist.display(),
-            size as f64 / 1e6
+            raw as f64 / 1e6,
+            gzipped as f64 / 1e6
         );
         Ok(dist)
     }
@@ -264,6 +265,16 @@ impl Xtask {
         }
         Ok(runner)
     }
+}
+
+/// Size of a file in bytes, raw and gzipped at the default level (what a web
+/// server with compression sends).
+fn sizes(path: &Path) -> anyhow::Result<(usize, usize)> {
+    use std::io::Write as _;
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut encoder = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    encoder.write_all(&bytes)?;
+    Ok((bytes.len(), encoder.finish()?.len()))
 }
 
 fn step(message: &str) {

@@ -1,0 +1,119 @@
+//! The `bodycap` command line as a user runs it.
+
+use std::io::{BufRead as _, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use futures_util::StreamExt as _;
+use solver::wire::ServerMessage;
+use tokio_tungstenite::tungstenite::Message;
+
+fn bodycap() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bodycap"))
+}
+
+fn scratch_web_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("bodycap-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    std::fs::write(dir.join("index.html"), "<!doctype html><title>cli</title>").expect("write");
+    dir
+}
+
+#[test]
+fn serve_without_a_web_app_says_how_to_build_it() {
+    let output = bodycap()
+        .args(["serve", "--port", "0", "--web-dir", "/nonexistent/bodycap"])
+        .output()
+        .expect("bodycap runs");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("index.html") && stderr.contains("cargo xtask run"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn bad_flags_are_named() {
+    let web = scratch_web_dir("flags");
+    let output = bodycap()
+        .args(["serve", "--port", "0", "--source", "webcam", "--web-dir"])
+        .arg(&web)
+        .output()
+        .expect("bodycap runs");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("webcam") && stderr.contains("synthetic"),
+        "{stderr}"
+    );
+
+    let output = bodycap()
+        .args(["serve", "--port", "0", "--fps", "0", "--web-dir"])
+        .arg(&web)
+        .output()
+        .expect("bodycap runs");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("frame rate 0"), "{stderr}");
+}
+
+#[tokio::test]
+async fn ctrl_c_closes_clients_with_a_reason_and_exits_cleanly() {
+    let web = scratch_web_dir("sigint");
+    let mut child = bodycap()
+        .args(["serve", "--port", "0", "--web-dir"])
+        .arg(&web)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("bodycap starts");
+    let stdout = child.stdout.take().expect("piped stdout");
+    let line = tokio::task::spawn_blocking(move || {
+        let mut line = String::new();
+        BufReader::new(stdout).read_line(&mut line).map(|_| line)
+    })
+    .await
+    .expect("reader thread")
+    .expect("a line on stdout");
+    let url = line
+        .split_whitespace()
+        .find(|word| word.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no URL in {line:?}"))
+        .replace("http://", "ws://");
+    let (mut socket, _) = tokio_tungstenite::connect_async(format!("{url}ws"))
+        .await
+        .expect("websocket connects");
+    let Some(Ok(Message::Binary(first))) = socket.next().await else {
+        panic!("no first message");
+    };
+    assert!(matches!(
+        ServerMessage::decode(&first),
+        Ok(ServerMessage::StreamInfo(_))
+    ));
+
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    assert!(status.expect("kill runs").success());
+    let close = tokio::time::timeout(Duration::from_secs(10), async {
+        while let Some(Ok(message)) = socket.next().await {
+            if let Message::Close(frame) = message {
+                return frame;
+            }
+        }
+        None
+    })
+    .await
+    .expect("closed within 10 s")
+    .expect("a close frame");
+    assert_eq!(u16::from(close.code), 1001);
+    assert!(close.reason.contains("shutting down"), "{}", close.reason);
+    drop(socket);
+
+    let exit = tokio::task::spawn_blocking(move || child.wait())
+        .await
+        .expect("waiter")
+        .expect("exit");
+    assert!(exit.success(), "bodycap exited with {exit}");
+}
