@@ -16,6 +16,8 @@ use fantoccini::{Client, Locator};
 const REQUIRED_FRAME_SETS: u64 = 50;
 /// Longest wait for them (2 s at 25 frames/s, plus a slow start).
 const ARRIVAL_TIMEOUT: Duration = Duration::from_mins(1);
+/// How long the delivered frame rate is measured for.
+const DELIVERY_SAMPLE: Duration = Duration::from_secs(4);
 /// Frustum colours of cameras 0, 1, 2 as the 3-D view draws them (sRGB bytes).
 const FRUSTUM_COLOURS: [[u8; 3]; 3] = [[255, 140, 26], [26, 204, 255], [242, 51, 217]];
 
@@ -65,13 +67,21 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         };
         ensure!(backend == expected, "the page draws with {backend:?}, expected {expected}");
         ensure!(status(&client, "data-scene-ok").await? == "true", "the 3-D view reports a problem");
+        // Delivered rate over a steady stretch, measured here rather than by
+        // the page, so that the start-up burst does not count.
+        let count = |text: String| text.parse::<f64>().unwrap_or(0.0);
+        let (first, started) = (count(status(&client, "data-received").await?), Instant::now());
+        tokio::time::sleep(DELIVERY_SAMPLE).await;
+        let last = count(status(&client, "data-received").await?);
+        let delivered_hz = (last - first) / started.elapsed().as_secs_f64();
         let fps = status(&client, "data-fps").await?;
         let dropped = status(&client, "data-dropped").await?;
         let received = status(&client, "data-received").await?;
         let work_ms = status(&client, "data-frame-work-ms").await?;
         let work_max_ms = status(&client, "data-frame-work-max-ms").await?;
         println!(
-            "browser e2e ({expected}): {fps} frame sets/s received, {dropped} dropped, \
+            "browser e2e ({expected}): {delivered_hz:.1} frame sets/s delivered over \
+             {DELIVERY_SAMPLE:?} (status line: {fps}), {dropped} dropped, \
              {received} total; page work per animation frame {work_ms} ms mean, {work_max_ms} ms max"
         );
 
