@@ -6,9 +6,13 @@
 //!
 //! | module | what it does |
 //! |---|---|
+//! | [`commands`] | the offline commands (`bodycap detect`, …) |
+//! | [`image_io`] | 8-bit grey TIFF, PNG and PGM files |
 //! | [`source`] | frame-set sources (the synthetic capture) publishing encoded [`solver::wire`] messages |
 //! | [`server`] | HTTP for the web app and the WebSocket stream, one bounded queue per client |
 
+pub mod commands;
+pub mod image_io;
 pub mod server;
 pub mod source;
 

@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// Serve the web app and stream frame sets to every browser that connects.
     Serve(ServeArgs),
+    /// Detect targets in 8-bit grey images (TIFF, PNG, PGM); JSON or OpenPTV output.
+    Detect(bridge::commands::detect::DetectArgs),
 }
 
 #[derive(clap::Args)]
@@ -50,6 +52,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Serve(args) => serve(args),
+        Command::Detect(args) => bridge::commands::detect::run(&args),
     }
 }
 
@@ -66,22 +69,29 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     };
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async {
+        // Listen before announcing the address, so that a Ctrl-C right after
+        // the announcement already shuts down cleanly.
+        let stop = stop_signal()?;
         let server = bridge::serve(config).await?;
         tracing::info!("serving the app at http://{}/", server.local_addr);
         println!(
             "bodycap: open http://{}/ in a browser (Ctrl-C stops)",
             server.local_addr
         );
-        let ctrl_c = async {
-            if let Err(error) = tokio::signal::ctrl_c().await {
-                tracing::error!(%error, "cannot listen for Ctrl-C; stop the process another way");
-                std::future::pending::<()>().await;
-            }
-            tracing::info!("Ctrl-C: shutting down");
-        };
-        server
-            .serve_until(ctrl_c)
-            .await
-            .context("the server failed")
+        server.serve_until(stop).await.context("the server failed")
+    })
+}
+
+/// Completes on Ctrl-C (SIGINT) or SIGTERM; the handlers are installed when
+/// this returns.
+fn stop_signal() -> anyhow::Result<impl Future<Output = ()>> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut interrupt = signal(SignalKind::interrupt()).context("cannot listen for Ctrl-C")?;
+    let mut terminate = signal(SignalKind::terminate()).context("cannot listen for SIGTERM")?;
+    Ok(async move {
+        tokio::select! {
+            _ = interrupt.recv() => tracing::info!("Ctrl-C: shutting down"),
+            _ = terminate.recv() => tracing::info!("SIGTERM: shutting down"),
+        }
     })
 }

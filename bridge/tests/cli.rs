@@ -1,4 +1,5 @@
 //! The `bodycap` command line as a user runs it.
+#![allow(clippy::expect_used, reason = "test code: a failed set-up should stop the test")]
 
 use std::io::{BufRead as _, BufReader};
 use std::process::{Command, Stdio};

@@ -10,14 +10,20 @@
 //! | module | stage |
 //! |---|---|
 //! | [`image`] | 8-bit grey images as they come from a camera |
-//! | [`camera`] | camera model: interior and exterior orientation, projection |
+//! | [`camera`] | camera model: collinearity, Brown distortion, affinity, Jacobians |
+//! | [`rig`] | the calibrated cameras of a capture and their JSON calibration file |
+//! | [`detect`] | target detection: high-pass, threshold, regions, centroids |
+//! | [`intersect`] | forward intersection of rays with a precision per point |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`wire`] | the binary messages between bridge and browser |
 //!
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
 
 pub mod camera;
+pub mod detect;
 pub mod image;
+pub mod intersect;
+pub mod rig;
 pub mod synth;
 pub mod wire;
 

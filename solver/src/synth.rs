@@ -24,7 +24,7 @@ use nalgebra::{Point2, Point3};
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::camera::{Camera, WorldFromCamera};
+use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::image::GrayImage;
 
 /// Settings of the synthetic capture. Every field carries its unit.
@@ -115,10 +115,12 @@ impl SyntheticScene {
                     name: name.to_owned(),
                     width_px: config.width_px,
                     height_px: config.height_px,
-                    principal_distance_px: config.principal_distance_px,
-                    principal_point_px: Point2::new(
-                        (f64::from(config.width_px) - 1.0) / 2.0,
-                        (f64::from(config.height_px) - 1.0) / 2.0,
+                    interior: Interior::pinhole(
+                        config.principal_distance_px,
+                        Point2::new(
+                            (f64::from(config.width_px) - 1.0) / 2.0,
+                            (f64::from(config.height_px) - 1.0) / 2.0,
+                        ),
                     ),
                     world_from_camera: WorldFromCamera::look_at(eye, look_at)?,
                 })
@@ -204,13 +206,9 @@ impl SyntheticScene {
             let Some(uv) = camera.project(target) else {
                 continue;
             };
-            let depth_m = camera
-                .world_from_camera
-                .0
-                .inverse_transform_point(target)
-                .z
-                .max(f64::EPSILON);
-            let diameter_px = camera.principal_distance_px * config.target_diameter_m / depth_m;
+            let depth_m = camera.point_in_camera(target).z.max(f64::EPSILON);
+            let diameter_px =
+                camera.interior.principal_distance_px * config.target_diameter_m / depth_m;
             let sigma_px = (diameter_px / 4.0).max(config.min_spot_sigma_px);
             splat_gaussian(&mut radiance, camera, uv, sigma_px, config.target_peak_grey);
         }
@@ -225,6 +223,104 @@ impl SyntheticScene {
         GrayImage::from_pixels(camera.width_px, camera.height_px, pixels)
             .unwrap_or_else(|_| GrayImage::new(camera.width_px, camera.height_px))
     }
+}
+
+/// Settings of [`spot_field`]: round Gaussian spots on a sloped background.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpotField {
+    /// Image width, pixels.
+    pub width_px: u32,
+    /// Image height, pixels.
+    pub height_px: u32,
+    /// Number of spots, placed on a jittered grid so that none touch.
+    pub spot_count: usize,
+    /// Spot standard deviation, pixels.
+    pub sigma_px: f64,
+    /// Spot peak above the background, grey levels.
+    pub peak_grey: f64,
+    /// Background at the left edge, grey levels; it rises by
+    /// `background_slope_grey_per_px` per column.
+    pub background_grey: f64,
+    /// Background slope, grey levels per pixel.
+    pub background_slope_grey_per_px: f64,
+    /// Read noise standard deviation, grey levels.
+    pub read_noise_grey: f64,
+    /// Seed of the generator.
+    pub seed: u64,
+}
+
+impl Default for SpotField {
+    fn default() -> Self {
+        Self {
+            width_px: 768,
+            height_px: 576,
+            spot_count: 60,
+            sigma_px: 1.5,
+            peak_grey: 150.0,
+            background_grey: 30.0,
+            background_slope_grey_per_px: 0.02,
+            read_noise_grey: 2.0,
+            seed: 7,
+        }
+    }
+}
+
+/// An image of well-separated spots with exactly known centres (image
+/// coordinates), for testing and benchmarking detection.
+#[must_use]
+pub fn spot_field(settings: &SpotField) -> (GrayImage, Vec<Point2<f64>>) {
+    use rand::Rng as _;
+    let mut rng = SmallRng::seed_from_u64(settings.seed);
+    let (width, height) = (f64::from(settings.width_px), f64::from(settings.height_px));
+    let margin = 6.0 * settings.sigma_px + 4.0;
+    let columns = ((settings.spot_count as f64 * width / height).sqrt().ceil() as usize).max(1);
+    let rows = settings.spot_count.div_ceil(columns);
+    let (step_x, step_y) = (
+        (width - 2.0 * margin) / columns as f64,
+        (height - 2.0 * margin) / rows.max(1) as f64,
+    );
+    let mut centres = Vec::with_capacity(settings.spot_count);
+    for index in 0..settings.spot_count {
+        let (column, row) = ((index % columns) as f64, (index / columns) as f64);
+        let jitter = 0.25 * step_x.min(step_y);
+        centres.push(Point2::new(
+            margin + (column + 0.5) * step_x + jitter * (rng.random::<f64>() - 0.5),
+            margin + (row + 0.5) * step_y + jitter * (rng.random::<f64>() - 0.5),
+        ));
+    }
+    let camera_like = Camera {
+        name: String::new(),
+        width_px: settings.width_px,
+        height_px: settings.height_px,
+        interior: Interior::pinhole(1.0, Point2::origin()),
+        world_from_camera: WorldFromCamera(nalgebra::Isometry3::identity()),
+    };
+    let mut radiance: Vec<f32> = (0..camera_like.pixel_count())
+        .map(|index| {
+            let column = (index % settings.width_px as usize) as f64;
+            (settings.background_grey + settings.background_slope_grey_per_px * column) as f32
+        })
+        .collect();
+    for centre in &centres {
+        splat_gaussian(
+            &mut radiance,
+            &camera_like,
+            *centre,
+            settings.sigma_px,
+            settings.peak_grey,
+        );
+    }
+    let noise = Normal::new(0.0_f32, settings.read_noise_grey as f32).ok();
+    let pixels = radiance
+        .into_iter()
+        .map(|value| {
+            let n = noise.map_or(0.0, |n| n.sample(&mut rng));
+            (value + n).round().clamp(0.0, 255.0) as u8
+        })
+        .collect();
+    let image = GrayImage::from_pixels(settings.width_px, settings.height_px, pixels)
+        .unwrap_or_else(|_| GrayImage::new(settings.width_px, settings.height_px));
+    (image, centres)
 }
 
 /// Spot radius in standard deviations beyond which its contribution is below

@@ -19,9 +19,10 @@
 //! source changes.
 //! `source: string`, `frame_rate_hz: f64`, `camera_count: u8` (1 to
 //! [`MAX_CAMERAS`]), then per camera: `name: string`, `width_px: u16`,
-//! `height_px: u16`, `principal_distance_px: f64`, `principal_point_px: f64 × 2`
-//! (u₀, v₀), `world_from_camera` rotation as a unit quaternion `f64 × 4`
-//! (w, x, y, z) and translation `f64 × 3` (metres). Conventions as in
+//! `height_px: u16`, the interior orientation `f64 × 10` in the order of
+//! [`crate::camera::INTERIOR_PARAMETERS`] (c, u₀, v₀ in pixels; k₁, k₂, k₃, p₁,
+//! p₂, b₁, b₂ dimensionless), `world_from_camera` rotation as a unit quaternion
+//! `f64 × 4` (w, x, y, z) and translation `f64 × 3` (metres). Conventions as in
 //! [`crate::camera`].
 //!
 //! **`0x0002` `FrameSet`** — one synchronized set of images (a triplet for three
@@ -53,10 +54,10 @@
 //! connection stays open; a message of another protocol version is answered by
 //! an Error and a close with code 1002 (protocol error).
 
-use nalgebra::{Isometry3, Point2, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use thiserror::Error;
 
-use crate::camera::{Camera, WorldFromCamera};
+use crate::camera::{Camera, INTERIOR_PARAMETERS, Interior, WorldFromCamera};
 use crate::image::GrayImage;
 
 /// The four bytes every message starts with.
@@ -513,9 +514,9 @@ impl Writer {
         self.string("camera name", &camera.name)?;
         self.dimension("width_px", camera.width_px)?;
         self.dimension("height_px", camera.height_px)?;
-        self.f64(camera.principal_distance_px);
-        self.f64(camera.principal_point_px.x);
-        self.f64(camera.principal_point_px.y);
+        for value in camera.interior.to_array() {
+            self.f64(value);
+        }
         let isometry = &camera.world_from_camera.0;
         let q = isometry.rotation.quaternion();
         for value in [q.w, q.i, q.j, q.k] {
@@ -630,14 +631,20 @@ impl<'a> Reader<'a> {
         let name = self.string("camera name")?;
         let width_px = u32::from(self.u16("width_px")?);
         let height_px = u32::from(self.u16("height_px")?);
-        let principal_distance_px = self.f64("principal_distance_px")?;
-        if principal_distance_px <= 0.0 {
+        let mut interior = [0.0; 10];
+        for (value, name) in interior.iter_mut().zip(INTERIOR_PARAMETERS) {
+            *value = self.f64(name)?;
+        }
+        let interior = Interior::from_array(interior);
+        if interior.principal_distance_px <= 0.0 {
             return Err(WireError::Invalid {
-                field: "principal_distance_px",
-                reason: format!("{principal_distance_px} is not positive"),
+                field: "c",
+                reason: format!(
+                    "principal distance {} is not positive",
+                    interior.principal_distance_px
+                ),
             });
         }
-        let principal_point_px = Point2::new(self.f64("u0")?, self.f64("v0")?);
         let (w, x, y, z) = (
             self.f64("qw")?,
             self.f64("qx")?,
@@ -657,8 +664,7 @@ impl<'a> Reader<'a> {
             name,
             width_px,
             height_px,
-            principal_distance_px,
-            principal_point_px,
+            interior,
             world_from_camera: WorldFromCamera(Isometry3::from_parts(
                 translation,
                 UnitQuaternion::new_unchecked(quaternion),

@@ -412,7 +412,13 @@ fn grid_and_axes() -> Vec<Vertex> {
 fn frustum(camera: &Camera, colour: [f32; 3]) -> Vec<Vertex> {
     let to_f32 = |p: solver::camera::Point3<f64>| [p.x as f32, p.y as f32, p.z as f32];
     let centre = to_f32(camera.world_from_camera.centre_in_world());
-    let corners = camera.image_corners_in_world(FRUSTUM_DEPTH_M).map(to_f32);
+    let Some(corners) = camera.image_corners_in_world(FRUSTUM_DEPTH_M) else {
+        web_sys::console::warn_1(
+            &format!("camera {}: its distortion model cannot be inverted at the image corners; no frustum drawn", camera.name).into(),
+        );
+        return Vec::new();
+    };
+    let corners = corners.map(to_f32);
     let mut vertices = Vec::with_capacity(20);
     for (index, corner) in corners.iter().enumerate() {
         vertices.extend(line(centre, *corner, colour));

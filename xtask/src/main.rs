@@ -41,6 +41,7 @@ fn main() -> anyhow::Result<()> {
         "test" => xtask.test(),
         "build" => xtask.build_web().map(|_| ()),
         "lint" => xtask.lint(),
+        "bench-detect" => xtask.bench_detect(),
         _ => {
             eprintln!(
                 "usage: cargo xtask <task>\n\n\
@@ -49,7 +50,8 @@ fn main() -> anyhow::Result<()> {
                  (FLAGS go to `bodycap serve`, e.g. --port 9000 --source synthetic --fps 25)\n  \
                  test          run every test (native, wasm in Chromium, browser end-to-end)\n  \
                  build         build the web app into target/dist\n  \
-                 lint          rustfmt check and clippy (native and wasm)"
+                 lint          rustfmt check and clippy (native and wasm)\n  \
+                 bench-detect  detection benchmark, then OpenCV on the same frames"
             );
             if task.is_empty() || task == "help" || task == "--help" {
                 Ok(())
@@ -197,6 +199,35 @@ impl Xtask {
             "warnings",
         ]))?;
         Ok(())
+    }
+
+    /// The detection benchmark, then OpenCV (one thread) on the same frames,
+    /// so that the ratio is measured in one run.
+    fn bench_detect(&self) -> anyhow::Result<()> {
+        let frames = self.root.join("target/bench-frames");
+        step("criterion: solver detection benchmark");
+        run(self
+            .cargo()
+            .args(["bench", "--package", "solver", "--bench", "detect"])
+            .env("BODYCAP_BENCH_FRAMES", &frames))?;
+        let venv = self.root.join("target/opencv-venv");
+        let python = venv.join("bin/python");
+        if !python.is_file() {
+            step("a Python environment with opencv-python-headless (once)");
+            run(Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
+            run(Command::new(&python).args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "opencv-python-headless",
+                "numpy",
+            ]))?;
+        }
+        step("OpenCV on the same frames (one thread)");
+        run(Command::new(&python)
+            .arg(self.root.join("solver/benches/opencv_detect.py"))
+            .arg(&frames))
     }
 
     /// Builds the web app into `target/dist` (`index.html`, `pkg/web.js`,

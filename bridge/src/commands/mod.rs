@@ -1,0 +1,4 @@
+//! The offline commands of `bodycap`, one module each; `main.rs` parses the
+//! arguments and calls them.
+
+pub mod detect;

@@ -1,0 +1,133 @@
+//! Reading and writing 8-bit grey images: TIFF, PNG and PGM.
+//!
+//! OpenPTV names its images `camN.NNNNN` without an extension, so the format
+//! is recognised from the file's first bytes, not its name.
+
+use std::path::{Path, PathBuf};
+
+use solver::GrayImage;
+
+/// Why an image could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageIoError {
+    /// The file could not be read.
+    #[error("{}: {source}", .path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The bytes are not an image in a supported format.
+    #[error("{}: {source}", .path.display())]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: image::ImageError,
+    },
+    /// The image is not 8-bit grey.
+    #[error("{}: {found} image; bodycap reads 8-bit grey images (convert it, e.g. to 8-bit grey PNG)", .path.display())]
+    NotGray8 {
+        /// The file.
+        path: PathBuf,
+        /// What it is.
+        found: String,
+    },
+}
+
+/// Reads an 8-bit grey TIFF, PNG or PGM file.
+pub fn read_gray8(path: &Path) -> Result<GrayImage, ImageIoError> {
+    let bytes = std::fs::read(path).map_err(|source| ImageIoError::Io {
+        path: path.into(),
+        source,
+    })?;
+    decode_gray8(&bytes, path)
+}
+
+/// Decodes an 8-bit grey TIFF, PNG or PGM held in memory; `path` names it in
+/// errors.
+pub fn decode_gray8(bytes: &[u8], path: &Path) -> Result<GrayImage, ImageIoError> {
+    let decoded = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|source| ImageIoError::Io {
+            path: path.into(),
+            source,
+        })?
+        .decode()
+        .map_err(|source| ImageIoError::Decode {
+            path: path.into(),
+            source,
+        })?;
+    let image::DynamicImage::ImageLuma8(gray) = decoded else {
+        return Err(ImageIoError::NotGray8 {
+            path: path.into(),
+            found: format!("{:?}", decoded.color()),
+        });
+    };
+    let (width, height) = gray.dimensions();
+    GrayImage::from_pixels(width, height, gray.into_raw()).map_err(|error| ImageIoError::NotGray8 {
+        path: path.into(),
+        found: error.to_string(),
+    })
+}
+
+/// Writes an 8-bit grey PNG.
+pub fn write_png(image: &GrayImage, path: &Path) -> Result<(), ImageIoError> {
+    image::save_buffer_with_format(
+        path,
+        image.pixels(),
+        image.width(),
+        image.height(),
+        image::ExtendedColorType::L8,
+        image::ImageFormat::Png,
+    )
+    .map_err(|source| ImageIoError::Decode {
+        path: path.into(),
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("bodycap-image-io-{}-{name}", std::process::id()))
+    }
+
+    #[test]
+    fn png_round_trip_and_pgm() {
+        let image = GrayImage::from_pixels(3, 2, vec![0, 10, 20, 30, 40, 250]).expect("sized");
+        let path = temp("a.png");
+        write_png(&image, &path).expect("writes");
+        assert_eq!(read_gray8(&path).expect("reads"), image);
+        let _ = std::fs::remove_file(&path);
+
+        let mut pgm = b"P5\n3 2\n255\n".to_vec();
+        pgm.extend_from_slice(image.pixels());
+        assert_eq!(decode_gray8(&pgm, Path::new("x.pgm")).expect("pgm"), image);
+    }
+
+    #[test]
+    fn bad_files_are_named_and_explained() {
+        let error = read_gray8(Path::new("/nonexistent/cam1.10001")).expect_err("missing");
+        assert!(error.to_string().contains("/nonexistent/cam1.10001"));
+
+        let error = decode_gray8(b"not an image", Path::new("junk.png")).expect_err("junk");
+        assert!(error.to_string().contains("junk.png"), "{error}");
+
+        let mut rgb = b"P6\n1 1\n255\n".to_vec();
+        rgb.extend_from_slice(&[1, 2, 3]);
+        let error = decode_gray8(&rgb, Path::new("colour.ppm")).expect_err("rgb");
+        assert!(error.to_string().contains("8-bit grey"), "{error}");
+
+        let mut sixteen = b"P5\n1 1\n65535\n".to_vec();
+        sixteen.extend_from_slice(&[1, 2]);
+        let error = decode_gray8(&sixteen, Path::new("deep.pgm")).expect_err("16-bit");
+        assert!(error.to_string().contains("8-bit grey"), "{error}");
+
+        let truncated = b"P5\n4 4\n255\n\x01\x02";
+        assert!(decode_gray8(truncated, Path::new("short.pgm")).is_err());
+    }
+}

@@ -1,0 +1,997 @@
+//! Target detection: high-pass filter, threshold, connected regions, centroid
+//! (section 2.3 of the paper).
+//!
+//! Retro-reflective targets are small bright blobs on a darker, uneven
+//! background. Detection subtracts a local mean (a box high-pass), then grows
+//! regions from local maxima above a grey threshold and reports each region's
+//! intensity-weighted centroid.
+//!
+//! ## OpenPTV-compatible mode
+//!
+//! [`openptv_highpass`] and [`detect_openptv`] reproduce OpenPTV 0.3.2
+//! (`preprocess_image` with `lowpass_dim = 25`, then `target_recognition` after
+//! H.-G. Maas, 1990) exactly, integer arithmetic included:
+//!
+//! - **High-pass**: a box mean `B` of side `n = 2·25 + 1` is subtracted,
+//!   `hp = max(image − B, 0)`. Rows first: at column `j` the half-width is
+//!   `h = min(25, distance to the nearer edge)`, `R = ⌊S · n / (2h + 1)⌋` with
+//!   `S` the sum over `j − h … j + h`. Then columns over `R`: `C` sums rows
+//!   `i − h … i + h` and `B = ⌊⌊C / n⌋ / (2h + 1)⌋`, except that near the bottom
+//!   edge OpenPTV divides by `2h + 3` (its own quirk, kept for parity).
+//! - **Peaks** are scanned in row-major order over rows `1 … H − 2` and columns
+//!   `1 … W − 2` on a working copy `M` of `hp` whose accepted pixels are zeroed
+//!   at once: a peak is `M(p) > thr` and `M(p) ≥` each of its 8 neighbours.
+//! - **Growth** (4-connected, inside the same area): a neighbour `p` of an
+//!   accepted pixel `q` joins when `M(p) > thr`, `hp(p) ≤ hp(q) + disco` and
+//!   every 4-neighbour of `p` has `hp ≤ hp(q) + disco`.
+//! - **Filters**: pixel count and extents within their inclusive limits,
+//!   `Σ hp > sumg_min`.
+//! - **Position**: `x = Σ j · (hp − thr) / Σ (hp − thr)`, likewise `y`, in this
+//!   crate's image coordinates (OpenPTV reports these plus ½).
+//!
+//! [`write_openptv_targets`] and [`read_openptv_targets`] handle OpenPTV's
+//! `_targets` text files.
+
+use std::fmt::Write as _;
+
+use nalgebra::Point2;
+use thiserror::Error;
+
+use crate::image::GrayImage;
+
+/// One detected target.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Target {
+    /// Centroid, image coordinates (pixels; `(0, 0)` is the centre of the
+    /// top-left pixel).
+    pub position_px: Point2<f64>,
+    /// Number of pixels in the region.
+    pub pixel_count: u32,
+    /// Width of the region's bounding box, pixels.
+    pub extent_x_px: u32,
+    /// Height of the region's bounding box, pixels.
+    pub extent_y_px: u32,
+    /// Sum of the high-passed grey values over the region.
+    pub sum_grey: u32,
+    /// Which lines of the frame the target was found on.
+    pub field: Field,
+}
+
+/// The lines an image was taken from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Field {
+    /// A whole (progressive) frame.
+    #[default]
+    Frame,
+    /// The even lines 0, 2, 4 … of an interlaced frame.
+    Even,
+    /// The odd lines 1, 3, 5 … of an interlaced frame.
+    Odd,
+}
+
+/// OpenPTV's `targ_rec.par` settings for one camera.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OpenPtvTargetParams {
+    /// Grey threshold on the high-passed image (strict: `hp > threshold`).
+    pub threshold_grey: u8,
+    /// Largest allowed grey step between a pixel and the one it grows from
+    /// (`disco`), grey levels.
+    pub discontinuity_grey: u16,
+    /// Fewest pixels in a target.
+    pub min_pixels: u32,
+    /// Most pixels in a target.
+    pub max_pixels: u32,
+    /// Smallest bounding-box width, pixels.
+    pub min_extent_x_px: u32,
+    /// Largest bounding-box width, pixels.
+    pub max_extent_x_px: u32,
+    /// Smallest bounding-box height, pixels.
+    pub min_extent_y_px: u32,
+    /// Largest bounding-box height, pixels.
+    pub max_extent_y_px: u32,
+    /// A target's `Σ hp` must exceed this (strict).
+    pub min_sum_grey: u32,
+}
+
+/// OpenPTV's high-pass half-width (`lowpass_dim`), pixels.
+pub const OPENPTV_HIGHPASS_HALF_WIDTH_PX: usize = 25;
+
+/// Why OpenPTV parameters or target files could not be read.
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum OpenPtvFileError {
+    /// A line is missing or not a number.
+    #[error("{file}, line {line}: {reason}")]
+    Line {
+        /// Which file kind.
+        file: &'static str,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl OpenPtvTargetParams {
+    /// Reads `targ_rec.par` (one value per line: the thresholds of every
+    /// camera, then disco, min/max pixels, min/max x extent, min/max y
+    /// extent, `sumg_min`, cross size) for the camera at `camera_index`
+    /// (0-based) of `camera_count`.
+    pub fn from_targ_rec_par(
+        text: &str,
+        camera_count: usize,
+        camera_index: usize,
+    ) -> Result<Self, OpenPtvFileError> {
+        let values: Vec<&str> = text
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .collect();
+        let number = |index: usize| -> Result<u32, OpenPtvFileError> {
+            let text = values.get(index).ok_or_else(|| OpenPtvFileError::Line {
+                file: "targ_rec.par",
+                line: index + 1,
+                reason: format!("missing; expected {camera_count} thresholds and 9 more values"),
+            })?;
+            text.parse::<u32>().map_err(|error| OpenPtvFileError::Line {
+                file: "targ_rec.par",
+                line: index + 1,
+                reason: format!("{text:?} is not a non-negative integer: {error}"),
+            })
+        };
+        if camera_index >= camera_count {
+            return Err(OpenPtvFileError::Line {
+                file: "targ_rec.par",
+                line: 1,
+                reason: format!("camera {camera_index} asked for, only {camera_count} cameras"),
+            });
+        }
+        let threshold = number(camera_index)?;
+        let threshold_grey = u8::try_from(threshold).map_err(|_| OpenPtvFileError::Line {
+            file: "targ_rec.par",
+            line: camera_index + 1,
+            reason: format!("threshold {threshold} exceeds 255"),
+        })?;
+        let base = camera_count;
+        let discontinuity = number(base)?;
+        Ok(Self {
+            threshold_grey,
+            discontinuity_grey: u16::try_from(discontinuity).unwrap_or(u16::MAX),
+            min_pixels: number(base + 1)?,
+            max_pixels: number(base + 2)?,
+            min_extent_x_px: number(base + 3)?,
+            max_extent_x_px: number(base + 4)?,
+            min_extent_y_px: number(base + 5)?,
+            max_extent_y_px: number(base + 6)?,
+            min_sum_grey: number(base + 7)?,
+        })
+    }
+}
+
+/// OpenPTV's box high-pass, bit for bit (see the module documentation).
+#[must_use]
+pub fn openptv_highpass(image: &GrayImage, half_width_px: usize) -> GrayImage {
+    let (width, height) = (image.width() as usize, image.height() as usize);
+    let n = 2 * half_width_px as u64 + 1;
+    let pixels = image.pixels();
+    // Row pass: R = ⌊S · n / (2h + 1)⌋, with prefix sums per row.
+    let mut rows = vec![0_u32; width * height];
+    let mut prefix = vec![0_u64; width + 1];
+    for (row_in, row_out) in pixels.chunks_exact(width).zip(rows.chunks_exact_mut(width)) {
+        for (j, &value) in row_in.iter().enumerate() {
+            prefix[j + 1] = prefix[j] + u64::from(value);
+        }
+        for (j, out) in row_out.iter_mut().enumerate() {
+            let h = half_width_px.min(j).min(width - 1 - j);
+            let sum = prefix[j + h + 1] - prefix[j - h];
+            *out = (sum * n / (2 * h as u64 + 1)) as u32;
+        }
+    }
+    // Column pass over R, with running prefix sums per column.
+    let mut column_prefix = vec![0_u64; (height + 1) * width];
+    for i in 0..height {
+        for j in 0..width {
+            column_prefix[(i + 1) * width + j] =
+                column_prefix[i * width + j] + u64::from(rows[i * width + j]);
+        }
+    }
+    let mut highpass = vec![0_u8; width * height];
+    for i in 0..height {
+        let to_bottom = height - 1 - i;
+        let (h, divisor) = if i < half_width_px && i <= to_bottom {
+            (i, 2 * i as u64 + 1)
+        } else if to_bottom < half_width_px {
+            // OpenPTV's quirk: the bottom rows divide by two rows more than
+            // they sum.
+            (to_bottom, 2 * to_bottom as u64 + 3)
+        } else {
+            (half_width_px, n)
+        };
+        for j in 0..width {
+            let sum = column_prefix[(i + h + 1) * width + j] - column_prefix[(i - h) * width + j];
+            let mean = sum / n / divisor;
+            let value = u64::from(pixels[i * width + j]);
+            highpass[i * width + j] = value.saturating_sub(mean) as u8;
+        }
+    }
+    GrayImage::from_pixels(image.width(), image.height(), highpass)
+        .unwrap_or_else(|_| GrayImage::new(image.width(), image.height()))
+}
+
+/// OpenPTV's target recognition on a high-passed image, bit for bit (see the
+/// module documentation). Targets are sorted by `y`.
+#[must_use]
+pub fn detect_openptv(highpass: &GrayImage, params: &OpenPtvTargetParams) -> Vec<Target> {
+    let mut targets = Vec::new();
+    grow_regions(
+        highpass,
+        params.threshold_grey,
+        params.discontinuity_grey,
+        |region, _| {
+            if let Some(target) = region.target(params) {
+                targets.push(target);
+            }
+        },
+    );
+    openptv_sort_by_y(&mut targets);
+    targets
+}
+
+/// OpenPTV's sort of targets by `y`: Hoare's quicksort with the middle element
+/// as pivot, comparing OpenPTV's `y` (ours + ½). It is not stable; repeating
+/// it exactly makes targets with equal `y` come out in OpenPTV's order.
+fn openptv_sort_by_y(targets: &mut [Target]) {
+    fn key(target: &Target) -> f64 {
+        target.position_px.y + 0.5
+    }
+    fn sort(targets: &mut [Target], left: usize, right: usize) {
+        let (mut i, mut j) = (left as isize, right as isize);
+        let pivot = key(&targets[usize::midpoint(left, right)]);
+        loop {
+            while key(&targets[i as usize]) < pivot && i < right as isize {
+                i += 1;
+            }
+            while pivot < key(&targets[j as usize]) && j > left as isize {
+                j -= 1;
+            }
+            if i <= j {
+                targets.swap(i as usize, j as usize);
+                i += 1;
+                j -= 1;
+            }
+            if i > j {
+                break;
+            }
+        }
+        if (left as isize) < j {
+            sort(targets, left, j as usize);
+        }
+        if i < right as isize {
+            sort(targets, i as usize, right);
+        }
+    }
+    if targets.len() > 1 {
+        sort(targets, 0, targets.len() - 1);
+    }
+}
+
+/// Maas' region growing (see the module documentation): calls `on_region`
+/// with every region's statistics and its pixels' indices, in the order the
+/// peaks are met.
+fn grow_regions(
+    highpass: &GrayImage,
+    threshold: u8,
+    discontinuity: u16,
+    mut on_region: impl FnMut(&RegionStats, &[usize]),
+) {
+    let (width, height) = (highpass.width() as usize, highpass.height() as usize);
+    if width < 3 || height < 3 {
+        return;
+    }
+    let hp = highpass.pixels();
+    let mut taken = hp.to_vec();
+    let disco = u32::from(discontinuity);
+    let mut members: Vec<usize> = Vec::new();
+    for i in 1..height - 1 {
+        for j in 1..width - 1 {
+            let index = i * width + j;
+            let peak = taken[index];
+            if peak <= threshold {
+                continue;
+            }
+            let is_peak = [
+                index - width - 1,
+                index - width,
+                index - width + 1,
+                index - 1,
+                index + 1,
+                index + width - 1,
+                index + width,
+                index + width + 1,
+            ]
+            .iter()
+            .all(|&neighbour| peak >= taken[neighbour]);
+            if !is_peak {
+                continue;
+            }
+            let mut region = RegionStats::new(j, i);
+            region.add(j, i, peak, threshold);
+            taken[index] = 0;
+            members.clear();
+            members.push(index);
+            // `members` doubles as the FIFO queue: everything before `next`
+            // has had its neighbours examined.
+            let mut next = 0;
+            while next < members.len() {
+                let q = members[next];
+                next += 1;
+                let (qx, qy) = (q % width, q / width);
+                let reference = u32::from(hp[q]) + disco;
+                for (nx, ny) in [(qx - 1, qy), (qx + 1, qy), (qx, qy - 1), (qx, qy + 1)] {
+                    if nx < 1 || ny < 1 || nx > width - 2 || ny > height - 2 {
+                        continue;
+                    }
+                    let neighbour = ny * width + nx;
+                    let value = taken[neighbour];
+                    let grows = value > threshold
+                        && u32::from(hp[neighbour]) <= reference
+                        && [
+                            neighbour - width,
+                            neighbour + width,
+                            neighbour - 1,
+                            neighbour + 1,
+                        ]
+                        .iter()
+                        .all(|&around| u32::from(hp[around]) <= reference);
+                    if grows {
+                        region.add(nx, ny, value, threshold);
+                        taken[neighbour] = 0;
+                        members.push(neighbour);
+                    }
+                }
+            }
+            on_region(&region, &members);
+        }
+    }
+}
+
+/// Running sums over a growing region.
+struct RegionStats {
+    pixel_count: u32,
+    sum_grey: u32,
+    weight: f64,
+    weighted_x: f64,
+    weighted_y: f64,
+    min: (usize, usize),
+    max: (usize, usize),
+}
+
+impl RegionStats {
+    fn new(x: usize, y: usize) -> Self {
+        Self {
+            pixel_count: 0,
+            sum_grey: 0,
+            weight: 0.0,
+            weighted_x: 0.0,
+            weighted_y: 0.0,
+            min: (x, y),
+            max: (x, y),
+        }
+    }
+
+    fn add(&mut self, x: usize, y: usize, value: u8, threshold: u8) {
+        let weight = f64::from(value - threshold);
+        self.pixel_count += 1;
+        self.sum_grey += u32::from(value);
+        self.weight += weight;
+        self.weighted_x += x as f64 * weight;
+        self.weighted_y += y as f64 * weight;
+        self.min = (self.min.0.min(x), self.min.1.min(y));
+        self.max = (self.max.0.max(x), self.max.1.max(y));
+    }
+
+    /// The thresholded, intensity-weighted centroid (OpenPTV's estimate).
+    fn centroid(&self) -> Point2<f64> {
+        if self.weight > 0.0 {
+            Point2::new(self.weighted_x / self.weight, self.weighted_y / self.weight)
+        } else {
+            Point2::new(self.min.0 as f64, self.min.1 as f64)
+        }
+    }
+
+    fn target(&self, params: &OpenPtvTargetParams) -> Option<Target> {
+        let extent_x_px = (self.max.0 - self.min.0 + 1) as u32;
+        let extent_y_px = (self.max.1 - self.min.1 + 1) as u32;
+        let keep = (params.min_pixels..=params.max_pixels).contains(&self.pixel_count)
+            && (params.min_extent_x_px..=params.max_extent_x_px).contains(&extent_x_px)
+            && (params.min_extent_y_px..=params.max_extent_y_px).contains(&extent_y_px)
+            && self.sum_grey > params.min_sum_grey
+            && self.weight > 0.0;
+        keep.then(|| Target {
+            position_px: self.centroid(),
+            pixel_count: self.pixel_count,
+            extent_x_px,
+            extent_y_px,
+            sum_grey: self.sum_grey,
+            field: Field::Frame,
+        })
+    }
+}
+
+/// Settings of the default detector. Every field carries its unit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DetectConfig {
+    /// Half-width of the box mean subtracted as background, pixels: well
+    /// above a target's radius, well below the scale of lighting changes.
+    pub background_half_width_px: usize,
+    /// Grey threshold on the background-subtracted image (strict).
+    pub threshold_grey: u8,
+    /// Largest grey step between a pixel and the one it grows from; smaller
+    /// values split touching targets sooner.
+    pub discontinuity_grey: u16,
+    /// Fewest pixels above the threshold in a target.
+    pub min_pixels: u32,
+    /// Most pixels above the threshold in a target.
+    pub max_pixels: u32,
+    /// Smallest sum of background-subtracted grey values over a target.
+    pub min_sum_grey: u32,
+    /// Half-size of the square window of the sub-pixel centroid, pixels
+    /// (about 3σ of the largest spot expected).
+    pub centroid_radius_px: usize,
+    /// Standard deviation of the centroid's Gaussian weighting window,
+    /// pixels: best near the spots' own σ; any value leaves symmetric spots
+    /// unbiased.
+    pub centroid_sigma_px: f64,
+    /// Treat the even and odd lines as two fields (interlaced video), each
+    /// detected on its own.
+    pub interlaced: bool,
+}
+
+impl Default for DetectConfig {
+    fn default() -> Self {
+        Self {
+            background_half_width_px: 12,
+            threshold_grey: 20,
+            discontinuity_grey: 60,
+            min_pixels: 2,
+            max_pixels: 4000,
+            min_sum_grey: 80,
+            centroid_radius_px: 4,
+            centroid_sigma_px: 1.5,
+            interlaced: false,
+        }
+    }
+}
+
+/// Most re-centrings of the default centroid.
+const MAX_CENTROID_ITERATIONS: usize = 8;
+/// The default centroid stops when it moves less than this, pixels.
+const CENTROID_CONVERGENCE_PX: f64 = 1e-3;
+
+/// Detects targets with the default estimator: background-subtracted regions
+/// found as in OpenPTV, then each position refined by an iterated
+/// Gaussian-weighted centroid over a square window, after subtracting the
+/// local background measured on a ring around the window.
+///
+/// The thresholded centroid (OpenPTV's) only sees the pixels above the
+/// threshold, so it cuts each spot's tails where the pixel grid happens to
+/// put them and pulls estimates towards pixel centres. The windowed centroid
+/// keeps the tails; its Gaussian weights (σ [`DetectConfig::centroid_sigma_px`])
+/// keep the background noise out, and re-centring the window on each new
+/// estimate removes the window's own pull. Pixels of other regions are left
+/// out. Targets are sorted by `y`; with [`DetectConfig::interlaced`] each
+/// field is detected separately and positions are given in frame coordinates.
+#[must_use]
+pub fn detect(image: &GrayImage, config: &DetectConfig) -> Vec<Target> {
+    let mut targets = if config.interlaced {
+        let mut targets = Vec::new();
+        for (parity, field) in [(0, Field::Even), (1, Field::Odd)] {
+            let lines = field_lines(image, parity);
+            targets.extend(
+                detect_progressive(&lines, config)
+                    .into_iter()
+                    .map(|mut target| {
+                        target.position_px.y = 2.0 * target.position_px.y + f64::from(parity);
+                        target.extent_y_px *= 2;
+                        target.field = field;
+                        target
+                    }),
+            );
+        }
+        targets
+    } else {
+        detect_progressive(image, config)
+    };
+    targets.sort_by(|a, b| a.position_px.y.total_cmp(&b.position_px.y));
+    targets
+}
+
+/// Every other line of `image`, starting at line `parity`.
+fn field_lines(image: &GrayImage, parity: u32) -> GrayImage {
+    let width = image.width() as usize;
+    let pixels: Vec<u8> = image
+        .pixels()
+        .chunks_exact(width.max(1))
+        .skip(parity as usize)
+        .step_by(2)
+        .flatten()
+        .copied()
+        .collect();
+    let height = (pixels.len() / width.max(1)) as u32;
+    GrayImage::from_pixels(image.width(), height, pixels)
+        .unwrap_or_else(|_| GrayImage::new(image.width(), 0))
+}
+
+fn detect_progressive(image: &GrayImage, config: &DetectConfig) -> Vec<Target> {
+    let (width, height) = (image.width() as usize, image.height() as usize);
+    let residual = background_residual(image, config.background_half_width_px);
+    let positive: Vec<u8> = residual.iter().map(|&r| r.clamp(0, 255) as u8).collect();
+    let Ok(positive) = GrayImage::from_pixels(image.width(), image.height(), positive) else {
+        return Vec::new();
+    };
+    let mut regions = Vec::new();
+    let mut owner = vec![u32::MAX; width * height];
+    grow_regions(
+        &positive,
+        config.threshold_grey,
+        config.discontinuity_grey,
+        |region, members| {
+            let id = regions.len() as u32;
+            for &index in members {
+                owner[index] = id;
+            }
+            regions.push((
+                region.pixel_count,
+                region.sum_grey,
+                region.min,
+                region.max,
+                region.centroid(),
+            ));
+        },
+    );
+    let radius = config.centroid_radius_px as isize;
+    let mut targets = Vec::new();
+    for (id, (pixel_count, sum_grey, min, max, start)) in regions.into_iter().enumerate() {
+        if !(config.min_pixels..=config.max_pixels).contains(&pixel_count)
+            || sum_grey < config.min_sum_grey
+        {
+            continue;
+        }
+        let mut centre = start;
+        for _ in 0..MAX_CENTROID_ITERATIONS {
+            let owned_by_other =
+                |index: usize| owner[index] != u32::MAX && owner[index] != id as u32;
+            let (cx, cy) = (centre.x.round() as isize, centre.y.round() as isize);
+            // Local background: the mean over a two-pixel ring just outside
+            // the window. The box mean under a spot is raised by the spot's
+            // own light; left in, that offset pulls the centroid towards the
+            // window's centre, i.e. towards a pixel centre.
+            let (mut ring_sum, mut ring_count) = (0.0, 0.0);
+            let outer = radius + 2;
+            for y in (cy - outer).max(0)..=(cy + outer).min(height as isize - 1) {
+                for x in (cx - outer).max(0)..=(cx + outer).min(width as isize - 1) {
+                    let ring_distance = (x - cx).abs().max((y - cy).abs());
+                    let index = y as usize * width + x as usize;
+                    if ring_distance > radius && !owned_by_other(index) && owner[index] != id as u32
+                    {
+                        ring_sum += f64::from(residual[index]);
+                        ring_count += 1.0;
+                    }
+                }
+            }
+            let background = if ring_count > 0.0 {
+                ring_sum / ring_count
+            } else {
+                0.0
+            };
+            // Gaussian-weighted centroid: the window's weights follow a
+            // Gaussian around the current estimate, so that background noise
+            // far from the spot hardly counts (a matched filter); iterated,
+            // its fixed point is the centre of any symmetric spot.
+            let inv_two_sigma_sq =
+                1.0 / (2.0 * config.centroid_sigma_px * config.centroid_sigma_px);
+            let (mut weight, mut sum_x, mut sum_y) = (0.0, 0.0, 0.0);
+            for y in (cy - radius).max(0)..=(cy + radius).min(height as isize - 1) {
+                let dy = y as f64 - centre.y;
+                for x in (cx - radius).max(0)..=(cx + radius).min(width as isize - 1) {
+                    let index = y as usize * width + x as usize;
+                    if owned_by_other(index) {
+                        continue;
+                    }
+                    let dx = x as f64 - centre.x;
+                    let window = (-(dx * dx + dy * dy) * inv_two_sigma_sq).exp();
+                    let w = (f64::from(residual[index]) - background) * window;
+                    weight += w;
+                    sum_x += w * x as f64;
+                    sum_y += w * y as f64;
+                }
+            }
+            if weight <= 0.0 {
+                break;
+            }
+            let previous = centre;
+            centre = Point2::new(sum_x / weight, sum_y / weight);
+            if (centre - previous).norm() < CENTROID_CONVERGENCE_PX {
+                break;
+            }
+        }
+        targets.push(Target {
+            position_px: centre,
+            pixel_count,
+            extent_x_px: (max.0 - min.0 + 1) as u32,
+            extent_y_px: (max.1 - min.1 + 1) as u32,
+            sum_grey,
+            field: Field::Frame,
+        });
+    }
+    targets
+}
+
+/// `image − box mean` (signed, rounded), the mean over the window of
+/// half-width `half_width_px` clipped to the image.
+fn background_residual(image: &GrayImage, half_width_px: usize) -> Vec<i16> {
+    let (width, height) = (image.width() as usize, image.height() as usize);
+    let pixels = image.pixels();
+    // Integral image, (width + 1) × (height + 1).
+    let stride = width + 1;
+    let mut integral = vec![0_u32; stride * (height + 1)];
+    for i in 0..height {
+        let mut row_sum = 0_u32;
+        for j in 0..width {
+            row_sum += u32::from(pixels[i * width + j]);
+            integral[(i + 1) * stride + j + 1] = integral[i * stride + j + 1] + row_sum;
+        }
+    }
+    let mut residual = vec![0_i16; width * height];
+    for i in 0..height {
+        let (top, bottom) = (
+            i.saturating_sub(half_width_px),
+            (i + half_width_px + 1).min(height),
+        );
+        for j in 0..width {
+            let (left, right) = (
+                j.saturating_sub(half_width_px),
+                (j + half_width_px + 1).min(width),
+            );
+            let sum = integral[bottom * stride + right] + integral[top * stride + left]
+                - integral[top * stride + right]
+                - integral[bottom * stride + left];
+            let count = ((bottom - top) * (right - left)) as u32;
+            let mean = (sum + count / 2) / count;
+            residual[i * width + j] = i16::from(pixels[i * width + j]) - mean as i16;
+        }
+    }
+    residual
+}
+
+/// OpenPTV's `_targets` text: the count, then one line per target
+/// `pnr x y n_pixels n_x n_y sum_grey tnr` with OpenPTV's coordinates (ours
+/// plus ½) and `tnr = -1`.
+#[must_use]
+pub fn write_openptv_targets(targets: &[Target]) -> String {
+    let mut text = format!("{}\n", targets.len());
+    for (number, target) in targets.iter().enumerate() {
+        let _ = writeln!(
+            text,
+            "{:4} {:9.4} {:9.4} {:5} {:5} {:5} {:5} {:5}",
+            number,
+            target.position_px.x + 0.5,
+            target.position_px.y + 0.5,
+            target.pixel_count,
+            target.extent_x_px,
+            target.extent_y_px,
+            target.sum_grey,
+            -1
+        );
+    }
+    text
+}
+
+/// Reads OpenPTV's `_targets` text (see [`write_openptv_targets`]).
+pub fn read_openptv_targets(text: &str) -> Result<Vec<Target>, OpenPtvFileError> {
+    let bad = |line: usize, reason: String| OpenPtvFileError::Line {
+        file: "_targets",
+        line,
+        reason,
+    };
+    let mut lines = text.lines().enumerate();
+    let (_, first) = lines.next().ok_or_else(|| bad(1, "empty file".into()))?;
+    let count: usize = first
+        .trim()
+        .parse()
+        .map_err(|e| bad(1, format!("{first:?} is not a count: {e}")))?;
+    let mut targets = Vec::with_capacity(count);
+    for (index, line) in lines.filter(|(_, l)| !l.trim().is_empty()) {
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        if fields.len() != 8 {
+            return Err(bad(
+                index + 1,
+                format!("{} fields, expected 8", fields.len()),
+            ));
+        }
+        let float = |k: usize| -> Result<f64, OpenPtvFileError> {
+            fields[k]
+                .parse()
+                .map_err(|e| bad(index + 1, format!("field {}: {e}", k + 1)))
+        };
+        let integer = |k: usize| -> Result<u32, OpenPtvFileError> {
+            fields[k]
+                .parse()
+                .map_err(|e| bad(index + 1, format!("field {}: {e}", k + 1)))
+        };
+        targets.push(Target {
+            position_px: Point2::new(float(1)? - 0.5, float(2)? - 0.5),
+            pixel_count: integer(3)?,
+            extent_x_px: integer(4)?,
+            extent_y_px: integer(5)?,
+            sum_grey: integer(6)?,
+            field: Field::Frame,
+        });
+    }
+    if targets.len() != count {
+        return Err(bad(
+            1,
+            format!("announces {count} targets, holds {}", targets.len()),
+        ));
+    }
+    Ok(targets)
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::*;
+
+    const PARAMS: OpenPtvTargetParams = OpenPtvTargetParams {
+        threshold_grey: 9,
+        discontinuity_grey: 100,
+        min_pixels: 4,
+        max_pixels: 500,
+        min_extent_x_px: 2,
+        max_extent_x_px: 100,
+        min_extent_y_px: 2,
+        max_extent_y_px: 100,
+        min_sum_grey: 150,
+    };
+
+    /// A box mean computed the slow, obvious way, with OpenPTV's rules.
+    fn reference_highpass(image: &GrayImage, half: usize) -> Vec<u8> {
+        let (w, hgt) = (image.width() as usize, image.height() as usize);
+        let n = (2 * half + 1) as u64;
+        let px = |i: usize, j: usize| u64::from(image.pixels()[i * w + j]);
+        let mut rows = vec![0_u64; w * hgt];
+        for i in 0..hgt {
+            for j in 0..w {
+                let h = half.min(j).min(w - 1 - j);
+                let s: u64 = (j - h..=j + h).map(|c| px(i, c)).sum();
+                rows[i * w + j] = s * n / (2 * h as u64 + 1);
+            }
+        }
+        let mut out = vec![0_u8; w * hgt];
+        for i in 0..hgt {
+            let bottom = hgt - 1 - i;
+            let (h, div) = if i < half && i <= bottom {
+                (i, 2 * i as u64 + 1)
+            } else if bottom < half {
+                (bottom, 2 * bottom as u64 + 3)
+            } else {
+                (half, n)
+            };
+            for j in 0..w {
+                let c: u64 = (i - h..=i + h).map(|r| rows[r * w + j]).sum();
+                out[i * w + j] = px(i, j).saturating_sub(c / n / div) as u8;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn highpass_matches_the_direct_definition() {
+        let (w, h) = (61_u32, 57_u32);
+        let pixels = (0..w * h)
+            .map(|k| ((k * 37 + k / 7 * 11) % 251) as u8)
+            .collect();
+        let image = GrayImage::from_pixels(w, h, pixels).expect("sized");
+        let fast = openptv_highpass(&image, 25);
+        assert_eq!(fast.pixels(), reference_highpass(&image, 25).as_slice());
+    }
+
+    #[test]
+    fn flat_images_have_no_highpass_except_the_bottom_quirk() {
+        let image = GrayImage::from_pixels(80, 80, vec![100; 6400]).expect("sized");
+        let hp = openptv_highpass(&image, 25);
+        assert!(hp.pixels()[..79 * 80 - 25 * 80].iter().all(|&v| v == 0));
+        // The last row divides one row's sum by three: 100 − 33 = 67.
+        assert_eq!(hp.get(40, 79), Some(67));
+    }
+
+    fn image_with_blobs(blobs: &[(f64, f64, f64)]) -> GrayImage {
+        let (w, h) = (64_u32, 48_u32);
+        let mut pixels = vec![0_u8; (w * h) as usize];
+        for (k, p) in pixels.iter_mut().enumerate() {
+            let (x, y) = ((k % w as usize) as f64, (k / w as usize) as f64);
+            let value: f64 = blobs
+                .iter()
+                .map(|(bx, by, peak)| peak * (-((x - bx).powi(2) + (y - by).powi(2)) / 2.0).exp())
+                .sum();
+            *p = value.round().min(255.0) as u8;
+        }
+        GrayImage::from_pixels(w, h, pixels).expect("sized")
+    }
+
+    #[test]
+    fn detects_blobs_with_weighted_centroids_sorted_by_y() {
+        let image = image_with_blobs(&[(40.3, 30.6, 200.0), (12.0, 10.0, 120.0)]);
+        let targets = detect_openptv(&image, &PARAMS);
+        assert_eq!(targets.len(), 2);
+        assert!(targets[0].position_px.y < targets[1].position_px.y);
+        assert!((targets[0].position_px - Point2::new(12.0, 10.0)).norm() < 0.05);
+        assert!((targets[1].position_px - Point2::new(40.3, 30.6)).norm() < 0.1);
+        assert!(
+            targets
+                .iter()
+                .all(|t| t.pixel_count >= 4 && t.sum_grey > 150)
+        );
+    }
+
+    #[test]
+    fn filters_reject_small_and_faint_regions() {
+        let image = image_with_blobs(&[(30.0, 20.0, 14.0)]);
+        assert!(
+            detect_openptv(&image, &PARAMS).is_empty(),
+            "Σhp below sumg_min"
+        );
+        let strict = OpenPtvTargetParams {
+            min_pixels: 200,
+            ..PARAMS
+        };
+        let image = image_with_blobs(&[(30.0, 20.0, 200.0)]);
+        assert!(detect_openptv(&image, &strict).is_empty(), "too few pixels");
+        assert!(detect_openptv(&GrayImage::new(2, 2), &PARAMS).is_empty());
+    }
+
+    #[test]
+    fn targets_file_round_trips_and_errors_are_located() {
+        let image = image_with_blobs(&[(40.3, 30.6, 200.0), (12.0, 10.0, 120.0)]);
+        let targets = detect_openptv(&image, &PARAMS);
+        let text = write_openptv_targets(&targets);
+        let read = read_openptv_targets(&text).expect("parses");
+        for (a, b) in targets.iter().zip(&read) {
+            assert!((a.position_px - b.position_px).norm() < 1e-4);
+            assert_eq!((a.pixel_count, a.sum_grey), (b.pixel_count, b.sum_grey));
+        }
+        assert!(matches!(
+            read_openptv_targets("3\n   0 1.0 2.0 4 2 2 200 -1\n"),
+            Err(OpenPtvFileError::Line { line: 1, .. })
+        ));
+        assert!(matches!(
+            read_openptv_targets("1\n   0 1.0 x 4 2 2 200 -1\n"),
+            Err(OpenPtvFileError::Line { line: 2, .. })
+        ));
+    }
+
+    #[test]
+    fn targ_rec_par_is_read_per_camera() {
+        let text = "9\n9\n9\n11\n100\n4\n500\n2\n100\n2\n100\n150\n2\n";
+        let params = OpenPtvTargetParams::from_targ_rec_par(text, 4, 3).expect("parses");
+        assert_eq!(
+            params,
+            OpenPtvTargetParams {
+                threshold_grey: 11,
+                ..PARAMS
+            }
+        );
+        let error = OpenPtvTargetParams::from_targ_rec_par("9\n9\n", 4, 0).expect_err("short");
+        assert!(error.to_string().contains("line 5"), "{error}");
+    }
+
+    /// Spots of σ = 1.5 px and the given peak at random sub-pixel positions on
+    /// a sloped background, with Gaussian read noise of 2 grey levels.
+    fn noisy_spots(seed: u64, peak: f64) -> (GrayImage, Vec<Point2<f64>>) {
+        use rand::{Rng as _, SeedableRng as _};
+        use rand_distr::Distribution as _;
+        let (w, h) = (256_usize, 192_usize);
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+        let mut truth = Vec::new();
+        for row in 0..5 {
+            for column in 0..7 {
+                truth.push(Point2::new(
+                    20.0 + 35.0 * f64::from(column) + rng.random::<f64>(),
+                    20.0 + 35.0 * f64::from(row) + rng.random::<f64>(),
+                ));
+            }
+        }
+        let noise = rand_distr::Normal::new(0.0, 2.0).expect("valid sigma");
+        let pixels = (0..w * h)
+            .map(|k| {
+                let (x, y) = ((k % w) as f64, (k / w) as f64);
+                let spots: f64 = truth
+                    .iter()
+                    .map(|c| peak * (-((x - c.x).powi(2) + (y - c.y).powi(2)) / 4.5).exp())
+                    .sum();
+                (30.0 + 0.05 * x + spots + noise.sample(&mut rng))
+                    .round()
+                    .clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        (
+            GrayImage::from_pixels(w as u32, h as u32, pixels).expect("sized"),
+            truth,
+        )
+    }
+
+    fn rms_error(targets: &[Target], truth: &[Point2<f64>]) -> f64 {
+        assert_eq!(targets.len(), truth.len(), "every spot found once");
+        let sum: f64 = truth
+            .iter()
+            .map(|t| {
+                targets
+                    .iter()
+                    .map(|d| (d.position_px - t).norm_squared())
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .sum();
+        (sum / truth.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn default_centroid_is_within_five_hundredths_of_a_pixel_and_beats_openptvs() {
+        let (mut ours, mut thresholded) = (0.0, 0.0);
+        for seed in 0..4 {
+            let (image, truth) = noisy_spots(seed, 120.0);
+            ours += rms_error(&detect(&image, &DetectConfig::default()), &truth).powi(2);
+            let hp = openptv_highpass(&image, OPENPTV_HIGHPASS_HALF_WIDTH_PX);
+            let openptv = OpenPtvTargetParams {
+                threshold_grey: 20,
+                ..PARAMS
+            };
+            thresholded += rms_error(&detect_openptv(&hp, &openptv), &truth).powi(2);
+        }
+        let (ours, thresholded) = ((ours / 4.0).sqrt(), (thresholded / 4.0).sqrt());
+        println!("centroid RMS: default {ours:.4} px, thresholded (OpenPTV) {thresholded:.4} px");
+        assert!(ours <= 0.05, "default centroid RMS {ours:.4} px");
+        assert!(
+            ours < thresholded,
+            "default {ours:.4} px vs thresholded {thresholded:.4} px"
+        );
+    }
+
+    #[test]
+    fn interlaced_frames_are_detected_per_field_in_frame_coordinates() {
+        // A spot drawn only on the even lines (its odd-line copy 6 px right):
+        // the two fields of an interlaced frame of a moving target.
+        let (w, h) = (96_usize, 64_usize);
+        let spot = |x: f64, y: f64, cx: f64, cy: f64| {
+            200.0 * (-((x - cx).powi(2) + (y - cy).powi(2)) / 8.0).exp()
+        };
+        let pixels = (0..w * h)
+            .map(|k| {
+                let (x, y) = ((k % w) as f64, (k / w) as f64);
+                let value = if (k / w) % 2 == 0 {
+                    spot(x, y, 40.0, 30.0)
+                } else {
+                    spot(x, y, 46.0, 31.0)
+                };
+                (20.0 + value).round() as u8
+            })
+            .collect();
+        let image = GrayImage::from_pixels(w as u32, h as u32, pixels).expect("sized");
+        let config = DetectConfig {
+            interlaced: true,
+            ..DetectConfig::default()
+        };
+        let targets = detect(&image, &config);
+        assert_eq!(targets.len(), 2, "{targets:?}");
+        let even = targets
+            .iter()
+            .find(|t| t.field == Field::Even)
+            .expect("even field");
+        let odd = targets
+            .iter()
+            .find(|t| t.field == Field::Odd)
+            .expect("odd field");
+        assert!((even.position_px.x - 40.0).abs() < 0.1 && (even.position_px.y - 30.0).abs() < 0.3);
+        assert!((odd.position_px.x - 46.0).abs() < 0.1 && (odd.position_px.y - 31.0).abs() < 0.3);
+    }
+}
