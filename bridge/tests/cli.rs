@@ -1,5 +1,8 @@
 //! The `bodycap` command line as a user runs it.
-#![allow(clippy::expect_used, reason = "test code: a failed set-up should stop the test")]
+#![allow(
+    clippy::expect_used,
+    reason = "test code: a failed set-up should stop the test"
+)]
 
 use std::io::{BufRead as _, BufReader};
 use std::process::{Command, Stdio};

@@ -10,8 +10,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use solver::detect::{
-    DetectConfig, OPENPTV_HIGHPASS_HALF_WIDTH_PX, OpenPtvTargetParams, detect, detect_openptv,
-    openptv_highpass,
+    DetectConfig, Detector, OPENPTV_HIGHPASS_HALF_WIDTH_PX, OpenPtvTargetParams, detect,
+    detect_openptv, openptv_highpass,
 };
 use solver::synth::{SpotField, spot_field};
 
@@ -88,8 +88,9 @@ fn detection(c: &mut Criterion) {
             rms_px(&detect_openptv(&hp, &OPENPTV_PARAMS), &centres)
         );
         group.throughput(Throughput::Bytes(u64::from(width * height)));
+        let mut detector = Detector::new(DetectConfig::default());
         group.bench_function(format!("default/{width}x{height}"), |b| {
-            b.iter(|| detect(black_box(&image), &DetectConfig::default()));
+            b.iter(|| detector.detect(black_box(&image)));
         });
         group.bench_function(format!("openptv/{width}x{height}"), |b| {
             b.iter(|| {

@@ -45,13 +45,18 @@ def common(image):
     hp = high_pass(image)
     _, binary = cv2.threshold(hp, THRESHOLD_GREY, 255, cv2.THRESH_BINARY)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
-    weights = hp.astype(np.float64).ravel()
-    flat = labels.ravel()
-    ys, xs = np.indices(hp.shape)
-    total = np.bincount(flat, weights, count)
-    sx = np.bincount(flat, weights * xs.ravel(), count)
-    sy = np.bincount(flat, weights * ys.ravel(), count)
-    return [(sx[k] / total[k], sy[k] / total[k]) for k in range(1, count) if stats[k, 4] >= 2]
+    centres = []
+    for k in range(1, count):
+        x, y, w, h, area = stats[k]
+        if area < 2:
+            continue
+        # Intensity-weighted centroid over the component's own pixels.
+        mask = labels[y : y + h, x : x + w] == k
+        weights = hp[y : y + h, x : x + w].astype(np.float64) * mask
+        total = weights.sum()
+        ys, xs = np.mgrid[y : y + h, x : x + w]
+        centres.append(((weights * xs).sum() / total, (weights * ys).sum() / total))
+    return centres
 
 
 def rms(found, truth):

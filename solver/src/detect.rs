@@ -221,19 +221,149 @@ pub fn openptv_highpass(image: &GrayImage, half_width_px: usize) -> GrayImage {
 /// module documentation). Targets are sorted by `y`.
 #[must_use]
 pub fn detect_openptv(highpass: &GrayImage, params: &OpenPtvTargetParams) -> Vec<Target> {
-    let mut targets = Vec::new();
-    grow_regions(
-        highpass,
+    let (width, height) = (highpass.width() as usize, highpass.height() as usize);
+    if width < 3 || height < 3 {
+        return Vec::new();
+    }
+    let mut candidates = Vec::new();
+    candidates_above(
+        highpass.pixels(),
+        width,
+        height,
         params.threshold_grey,
-        params.discontinuity_grey,
-        |region, _| {
-            if let Some(target) = region.target(params) {
-                targets.push(target);
-            }
-        },
+        &mut candidates,
     );
+    let mut labels = vec![0; width * height];
+    let mut touched = Vec::new();
+    let grower = RegionGrower {
+        highpass: highpass.pixels(),
+        width,
+        height,
+        threshold: params.threshold_grey,
+        discontinuity: u32::from(params.discontinuity_grey),
+    };
+    let regions = grower.grow(&candidates, &mut labels, &mut touched);
+    let mut targets: Vec<Target> = regions
+        .iter()
+        .filter_map(|region| region.target(params))
+        .collect();
     openptv_sort_by_y(&mut targets);
     targets
+}
+
+/// Pixels of `highpass` above `threshold`, row-major, inside the search area
+/// (one pixel in from the border). Chunks are skipped by their (vectorised)
+/// maximum, so the cost is one pass over the bytes plus the hits.
+fn candidates_above(
+    highpass: &[u8],
+    width: usize,
+    height: usize,
+    threshold: u8,
+    candidates: &mut Vec<usize>,
+) {
+    /// Pixels per chunk tested at once.
+    const CHUNK: usize = 64;
+    candidates.clear();
+    for y in 1..height.saturating_sub(1) {
+        let row = &highpass[y * width + 1..(y + 1) * width - 1];
+        for (chunk_index, chunk) in row.chunks(CHUNK).enumerate() {
+            if chunk.iter().fold(0, |m, &v| m.max(v)) <= threshold {
+                continue;
+            }
+            let start = y * width + 1 + chunk_index * CHUNK;
+            for (offset, &v) in chunk.iter().enumerate() {
+                if v > threshold {
+                    candidates.push(start + offset);
+                }
+            }
+        }
+    }
+}
+
+/// Maas' region growing over a high-passed image (see the module
+/// documentation). OpenPTV's working copy `M` is `hp` with taken pixels
+/// zeroed; here a pixel is taken when its label is not 0, which reads the
+/// same: `M(p) > thr` ⇔ untaken and `hp(p) > thr`.
+struct RegionGrower<'a> {
+    highpass: &'a [u8],
+    width: usize,
+    height: usize,
+    threshold: u8,
+    discontinuity: u32,
+}
+
+impl RegionGrower<'_> {
+    /// Grows a region from every candidate that is a peak when its turn
+    /// comes, in the candidates' (row-major) order. Region `k` (0-based)
+    /// labels its pixels `k + 1`; every labelled pixel is appended to
+    /// `touched`.
+    fn grow(
+        &self,
+        candidates: &[usize],
+        labels: &mut [u32],
+        touched: &mut Vec<usize>,
+    ) -> Vec<RegionStats> {
+        let (width, height, hp) = (self.width, self.height, self.highpass);
+        let mut regions = Vec::new();
+        let mut queue: Vec<usize> = Vec::new();
+        for &index in candidates {
+            if labels[index] != 0 {
+                continue;
+            }
+            let peak = hp[index];
+            let seen = |n: usize| if labels[n] != 0 { 0 } else { hp[n] };
+            let is_peak = [
+                index - width - 1,
+                index - width,
+                index - width + 1,
+                index - 1,
+                index + 1,
+                index + width - 1,
+                index + width,
+                index + width + 1,
+            ]
+            .iter()
+            .all(|&n| peak >= seen(n));
+            if !is_peak {
+                continue;
+            }
+            let id = regions.len() as u32 + 1;
+            let mut region = RegionStats::new(index % width, index / width);
+            region.add(index % width, index / width, peak, self.threshold);
+            labels[index] = id;
+            touched.push(index);
+            queue.clear();
+            queue.push(index);
+            let mut next = 0;
+            while next < queue.len() {
+                let q = queue[next];
+                next += 1;
+                let (qx, qy) = (q % width, q / width);
+                let reference = u32::from(hp[q]) + self.discontinuity;
+                for (nx, ny) in [(qx - 1, qy), (qx + 1, qy), (qx, qy - 1), (qx, qy + 1)] {
+                    if nx < 1 || ny < 1 || nx > width - 2 || ny > height - 2 {
+                        continue;
+                    }
+                    let n = ny * width + nx;
+                    let value = hp[n];
+                    let grows = labels[n] == 0
+                        && value > self.threshold
+                        && u32::from(value) <= reference
+                        && [n - width, n + width, n - 1, n + 1]
+                            .iter()
+                            .all(|&around| u32::from(hp[around]) <= reference);
+                    if grows {
+                        region.add(nx, ny, value, self.threshold);
+                        labels[n] = id;
+                        touched.push(n);
+                        queue.push(n);
+                    }
+                }
+            }
+            regions.push(region);
+        }
+        regions
+    }
 }
 
 /// OpenPTV's sort of targets by `y`: Hoare's quicksort with the middle element
@@ -271,86 +401,6 @@ fn openptv_sort_by_y(targets: &mut [Target]) {
     }
     if targets.len() > 1 {
         sort(targets, 0, targets.len() - 1);
-    }
-}
-
-/// Maas' region growing (see the module documentation): calls `on_region`
-/// with every region's statistics and its pixels' indices, in the order the
-/// peaks are met.
-fn grow_regions(
-    highpass: &GrayImage,
-    threshold: u8,
-    discontinuity: u16,
-    mut on_region: impl FnMut(&RegionStats, &[usize]),
-) {
-    let (width, height) = (highpass.width() as usize, highpass.height() as usize);
-    if width < 3 || height < 3 {
-        return;
-    }
-    let hp = highpass.pixels();
-    let mut taken = hp.to_vec();
-    let disco = u32::from(discontinuity);
-    let mut members: Vec<usize> = Vec::new();
-    for i in 1..height - 1 {
-        for j in 1..width - 1 {
-            let index = i * width + j;
-            let peak = taken[index];
-            if peak <= threshold {
-                continue;
-            }
-            let is_peak = [
-                index - width - 1,
-                index - width,
-                index - width + 1,
-                index - 1,
-                index + 1,
-                index + width - 1,
-                index + width,
-                index + width + 1,
-            ]
-            .iter()
-            .all(|&neighbour| peak >= taken[neighbour]);
-            if !is_peak {
-                continue;
-            }
-            let mut region = RegionStats::new(j, i);
-            region.add(j, i, peak, threshold);
-            taken[index] = 0;
-            members.clear();
-            members.push(index);
-            // `members` doubles as the FIFO queue: everything before `next`
-            // has had its neighbours examined.
-            let mut next = 0;
-            while next < members.len() {
-                let q = members[next];
-                next += 1;
-                let (qx, qy) = (q % width, q / width);
-                let reference = u32::from(hp[q]) + disco;
-                for (nx, ny) in [(qx - 1, qy), (qx + 1, qy), (qx, qy - 1), (qx, qy + 1)] {
-                    if nx < 1 || ny < 1 || nx > width - 2 || ny > height - 2 {
-                        continue;
-                    }
-                    let neighbour = ny * width + nx;
-                    let value = taken[neighbour];
-                    let grows = value > threshold
-                        && u32::from(hp[neighbour]) <= reference
-                        && [
-                            neighbour - width,
-                            neighbour + width,
-                            neighbour - 1,
-                            neighbour + 1,
-                        ]
-                        .iter()
-                        .all(|&around| u32::from(hp[around]) <= reference);
-                    if grows {
-                        region.add(nx, ny, value, threshold);
-                        taken[neighbour] = 0;
-                        members.push(neighbour);
-                    }
-                }
-            }
-            on_region(&region, &members);
-        }
     }
 }
 
@@ -420,9 +470,11 @@ impl RegionStats {
 /// Settings of the default detector. Every field carries its unit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DetectConfig {
-    /// Half-width of the box mean subtracted as background, pixels: well
-    /// above a target's radius, well below the scale of lighting changes.
-    pub background_half_width_px: usize,
+    /// Side of the blocks over which the background is averaged, pixels; a
+    /// pixel's background is the mean over its block and the eight around it,
+    /// a window of three blocks square: well above a target's size, well below
+    /// the scale of lighting changes.
+    pub background_block_px: usize,
     /// Grey threshold on the background-subtracted image (strict).
     pub threshold_grey: u8,
     /// Largest grey step between a pixel and the one it grows from; smaller
@@ -449,7 +501,7 @@ pub struct DetectConfig {
 impl Default for DetectConfig {
     fn default() -> Self {
         Self {
-            background_half_width_px: 12,
+            background_block_px: 16,
             threshold_grey: 20,
             discontinuity_grey: 60,
             min_pixels: 2,
@@ -465,7 +517,7 @@ impl Default for DetectConfig {
 /// Most re-centrings of the default centroid.
 const MAX_CENTROID_ITERATIONS: usize = 8;
 /// The default centroid stops when it moves less than this, pixels.
-const CENTROID_CONVERGENCE_PX: f64 = 1e-3;
+const CENTROID_CONVERGENCE_PX: f64 = 2e-3;
 
 /// Detects targets with the default estimator: background-subtracted regions
 /// found as in OpenPTV, then each position refined by an iterated
@@ -482,27 +534,288 @@ const CENTROID_CONVERGENCE_PX: f64 = 1e-3;
 /// field is detected separately and positions are given in frame coordinates.
 #[must_use]
 pub fn detect(image: &GrayImage, config: &DetectConfig) -> Vec<Target> {
-    let mut targets = if config.interlaced {
-        let mut targets = Vec::new();
-        for (parity, field) in [(0, Field::Even), (1, Field::Odd)] {
-            let lines = field_lines(image, parity);
-            targets.extend(
-                detect_progressive(&lines, config)
-                    .into_iter()
-                    .map(|mut target| {
-                        target.position_px.y = 2.0 * target.position_px.y + f64::from(parity);
-                        target.extent_y_px *= 2;
-                        target.field = field;
-                        target
-                    }),
-            );
+    Detector::new(*config).detect(image)
+}
+
+/// The default detector with its scratch memory, for detecting image after
+/// image without allocating (see [`detect`] for the method).
+///
+/// Cost per image: one pass over the bytes for the block means, one
+/// (vectorised) comparison pass for candidate pixels, then work proportional
+/// to the pixels of the targets only.
+#[derive(Clone, Debug)]
+pub struct Detector {
+    config: DetectConfig,
+    width: usize,
+    /// Per pixel: 0, or the 1-based region that took it; reset after each image.
+    labels: Vec<u32>,
+    /// Pixels labelled in the current image.
+    touched: Vec<usize>,
+    /// Above-threshold pixels, row-major.
+    candidates: Vec<usize>,
+    /// Background per block, grey levels.
+    background: Vec<u8>,
+    block_sums: Vec<u32>,
+    block_counts: Vec<u32>,
+    /// Column sums over one row of blocks.
+    column_sums: Vec<u16>,
+    /// The background of one row of blocks, expanded to one value per column.
+    background_row: Vec<u8>,
+    /// `image − background`, saturated at 0.
+    highpass: Vec<u8>,
+}
+
+impl Detector {
+    /// A detector with `config`.
+    #[must_use]
+    pub fn new(config: DetectConfig) -> Self {
+        Self {
+            config,
+            width: 0,
+            labels: Vec::new(),
+            touched: Vec::new(),
+            candidates: Vec::new(),
+            background: Vec::new(),
+            block_sums: Vec::new(),
+            block_counts: Vec::new(),
+            column_sums: Vec::new(),
+            background_row: Vec::new(),
+            highpass: Vec::new(),
         }
+    }
+
+    /// The settings.
+    #[must_use]
+    pub fn config(&self) -> &DetectConfig {
+        &self.config
+    }
+
+    /// Detects the targets of one image (see [`detect`]).
+    pub fn detect(&mut self, image: &GrayImage) -> Vec<Target> {
+        let mut targets =
+            if self.config.interlaced {
+                let mut targets = Vec::new();
+                for (parity, field) in [(0, Field::Even), (1, Field::Odd)] {
+                    let lines = field_lines(image, parity);
+                    targets.extend(self.detect_progressive(&lines).into_iter().map(
+                        |mut target| {
+                            target.position_px.y = 2.0 * target.position_px.y + f64::from(parity);
+                            target.extent_y_px *= 2;
+                            target.field = field;
+                            target
+                        },
+                    ));
+                }
+                targets
+            } else {
+                self.detect_progressive(image)
+            };
+        targets.sort_by(|a, b| a.position_px.y.total_cmp(&b.position_px.y));
         targets
-    } else {
-        detect_progressive(image, config)
-    };
-    targets.sort_by(|a, b| a.position_px.y.total_cmp(&b.position_px.y));
-    targets
+    }
+
+    fn detect_progressive(&mut self, image: &GrayImage) -> Vec<Target> {
+        let (width, height) = (image.width() as usize, image.height() as usize);
+        if width < 3 || height < 3 {
+            return Vec::new();
+        }
+        if self.labels.len() != width * height {
+            self.labels = vec![0; width * height];
+        }
+        self.width = width;
+        let block = self.config.background_block_px.max(1);
+        let blocks_x = width.div_ceil(block);
+        self.block_background(image, block, blocks_x);
+        self.subtract_background(image, block, blocks_x);
+        candidates_above(
+            &self.highpass,
+            width,
+            height,
+            self.config.threshold_grey,
+            &mut self.candidates,
+        );
+        let grower = RegionGrower {
+            highpass: &self.highpass,
+            width,
+            height,
+            threshold: self.config.threshold_grey,
+            discontinuity: u32::from(self.config.discontinuity_grey),
+        };
+        let regions = grower.grow(&self.candidates, &mut self.labels, &mut self.touched);
+        let targets = regions
+            .iter()
+            .enumerate()
+            .filter(|(_, region)| {
+                (self.config.min_pixels..=self.config.max_pixels).contains(&region.pixel_count)
+                    && region.sum_grey >= self.config.min_sum_grey
+            })
+            .map(|(index, region)| Target {
+                position_px: self.refine_centroid(image, index as u32 + 1, region.centroid()),
+                pixel_count: region.pixel_count,
+                extent_x_px: (region.max.0 - region.min.0 + 1) as u32,
+                extent_y_px: (region.max.1 - region.min.1 + 1) as u32,
+                sum_grey: region.sum_grey,
+                field: Field::Frame,
+            })
+            .collect();
+        for &index in &self.touched {
+            self.labels[index] = 0;
+        }
+        self.touched.clear();
+        targets
+    }
+
+    /// Background per block: the mean grey over the block and its eight
+    /// neighbours (a window of three blocks square), so that one spot raises
+    /// it by little. Column sums over each row of blocks first (vertical,
+    /// vectorised adds), then each block sums its columns.
+    fn block_background(&mut self, image: &GrayImage, block: usize, blocks_x: usize) {
+        let (width, height) = (image.width() as usize, image.height() as usize);
+        let blocks_y = height.div_ceil(block);
+        self.block_sums.clear();
+        self.block_counts.clear();
+        // u16 column sums hold up to 257 rows of 255.
+        let rows_per_pass = block.min(257);
+        for band in image.pixels().chunks(width * block) {
+            let rows = band.len() / width;
+            let mut block_row_sums = vec![0_u32; blocks_x];
+            for pass in band.chunks(width * rows_per_pass) {
+                self.column_sums.clear();
+                self.column_sums.resize(width, 0);
+                for row in pass.chunks_exact(width) {
+                    for (sum, &value) in self.column_sums.iter_mut().zip(row) {
+                        *sum += u16::from(value);
+                    }
+                }
+                for (total, columns) in block_row_sums
+                    .iter_mut()
+                    .zip(self.column_sums.chunks(block))
+                {
+                    *total += columns.iter().map(|&c| u32::from(c)).sum::<u32>();
+                }
+            }
+            for (bx, total) in block_row_sums.into_iter().enumerate() {
+                self.block_sums.push(total);
+                let columns = (width - bx * block).min(block);
+                self.block_counts.push((columns * rows) as u32);
+            }
+        }
+        self.background.clear();
+        for by in 0..blocks_y {
+            for bx in 0..blocks_x {
+                let (mut sum, mut count) = (0_u64, 0_u64);
+                for ny in by.saturating_sub(1)..=(by + 1).min(blocks_y - 1) {
+                    for nx in bx.saturating_sub(1)..=(bx + 1).min(blocks_x - 1) {
+                        sum += u64::from(self.block_sums[ny * blocks_x + nx]);
+                        count += u64::from(self.block_counts[ny * blocks_x + nx]);
+                    }
+                }
+                self.background
+                    .push(((sum + count / 2) / count.max(1)) as u8);
+            }
+        }
+    }
+
+    /// `highpass = max(image − background, 0)`, one row of blocks at a time.
+    fn subtract_background(&mut self, image: &GrayImage, block: usize, blocks_x: usize) {
+        let width = image.width() as usize;
+        self.highpass.resize(image.pixels().len(), 0);
+        for (by, (band_in, band_out)) in image
+            .pixels()
+            .chunks(width * block)
+            .zip(self.highpass.chunks_mut(width * block))
+            .enumerate()
+        {
+            self.background_row.clear();
+            for bx in 0..blocks_x {
+                let columns = (width - bx * block).min(block);
+                let level = self.background[by * blocks_x + bx];
+                self.background_row
+                    .extend(std::iter::repeat_n(level, columns));
+            }
+            for (row_in, row_out) in band_in
+                .chunks_exact(width)
+                .zip(band_out.chunks_exact_mut(width))
+            {
+                for ((out, &value), &level) in
+                    row_out.iter_mut().zip(row_in).zip(&self.background_row)
+                {
+                    *out = value.saturating_sub(level);
+                }
+            }
+        }
+    }
+
+    /// The Gaussian-weighted centroid of region `id`, started at `start`.
+    fn refine_centroid(&self, image: &GrayImage, id: u32, start: Point2<f64>) -> Point2<f64> {
+        let (width, height) = (image.width() as usize, image.height() as isize);
+        let pixels = image.pixels();
+        let radius = self.config.centroid_radius_px as isize;
+        let inv_two_sigma_sq =
+            1.0 / (2.0 * self.config.centroid_sigma_px * self.config.centroid_sigma_px);
+        let (width_i, labels) = (width as isize, &self.labels);
+        let other = |index: usize| labels[index] != 0 && labels[index] != id;
+        let mut centre = start;
+        let mut gx = vec![0.0; 2 * radius as usize + 1];
+        let mut gy = vec![0.0; 2 * radius as usize + 1];
+        let mut background = None;
+        for _ in 0..MAX_CENTROID_ITERATIONS {
+            let (cx, cy) = (centre.x.round() as isize, centre.y.round() as isize);
+            // Local background: the mean over a two-pixel ring just outside
+            // the first window, without any region's pixels.
+            let background = *background.get_or_insert_with(|| {
+                let (mut ring_sum, mut ring_count) = (0_u32, 0_u32);
+                let outer = radius + 2;
+                for y in (cy - outer).max(0)..=(cy + outer).min(height - 1) {
+                    let row = y as usize * width;
+                    for x in (cx - outer).max(0)..=(cx + outer).min(width_i - 1) {
+                        let index = row + x as usize;
+                        if (x - cx).abs().max((y - cy).abs()) > radius && labels[index] == 0 {
+                            ring_sum += u32::from(pixels[index]);
+                            ring_count += 1;
+                        }
+                    }
+                }
+                f64::from(ring_sum) / f64::from(ring_count.max(1))
+            });
+            let (x0, x1) = ((cx - radius).max(0), (cx + radius).min(width_i - 1));
+            let (y0, y1) = ((cy - radius).max(0), (cy + radius).min(height - 1));
+            for (k, x) in (x0..=x1).enumerate() {
+                let d = x as f64 - centre.x;
+                gx[k] = (-d * d * inv_two_sigma_sq).exp();
+            }
+            for (k, y) in (y0..=y1).enumerate() {
+                let d = y as f64 - centre.y;
+                gy[k] = (-d * d * inv_two_sigma_sq).exp();
+            }
+            let (mut weight, mut sum_x, mut sum_y) = (0.0, 0.0, 0.0);
+            for (ky, y) in (y0..=y1).enumerate() {
+                let row = y as usize * width;
+                let (mut row_weight, mut row_x) = (0.0, 0.0);
+                for (kx, x) in (x0..=x1).enumerate() {
+                    let index = row + x as usize;
+                    if other(index) {
+                        continue;
+                    }
+                    let w = (f64::from(pixels[index]) - background) * gx[kx];
+                    row_weight += w;
+                    row_x += w * x as f64;
+                }
+                weight += row_weight * gy[ky];
+                sum_x += row_x * gy[ky];
+                sum_y += row_weight * gy[ky] * y as f64;
+            }
+            if weight <= 0.0 {
+                break;
+            }
+            let previous = centre;
+            centre = Point2::new(sum_x / weight, sum_y / weight);
+            if (centre - previous).norm() < CENTROID_CONVERGENCE_PX {
+                break;
+            }
+        }
+        centre
+    }
 }
 
 /// Every other line of `image`, starting at line `parity`.
@@ -519,148 +832,6 @@ fn field_lines(image: &GrayImage, parity: u32) -> GrayImage {
     let height = (pixels.len() / width.max(1)) as u32;
     GrayImage::from_pixels(image.width(), height, pixels)
         .unwrap_or_else(|_| GrayImage::new(image.width(), 0))
-}
-
-fn detect_progressive(image: &GrayImage, config: &DetectConfig) -> Vec<Target> {
-    let (width, height) = (image.width() as usize, image.height() as usize);
-    let residual = background_residual(image, config.background_half_width_px);
-    let positive: Vec<u8> = residual.iter().map(|&r| r.clamp(0, 255) as u8).collect();
-    let Ok(positive) = GrayImage::from_pixels(image.width(), image.height(), positive) else {
-        return Vec::new();
-    };
-    let mut regions = Vec::new();
-    let mut owner = vec![u32::MAX; width * height];
-    grow_regions(
-        &positive,
-        config.threshold_grey,
-        config.discontinuity_grey,
-        |region, members| {
-            let id = regions.len() as u32;
-            for &index in members {
-                owner[index] = id;
-            }
-            regions.push((
-                region.pixel_count,
-                region.sum_grey,
-                region.min,
-                region.max,
-                region.centroid(),
-            ));
-        },
-    );
-    let radius = config.centroid_radius_px as isize;
-    let mut targets = Vec::new();
-    for (id, (pixel_count, sum_grey, min, max, start)) in regions.into_iter().enumerate() {
-        if !(config.min_pixels..=config.max_pixels).contains(&pixel_count)
-            || sum_grey < config.min_sum_grey
-        {
-            continue;
-        }
-        let mut centre = start;
-        for _ in 0..MAX_CENTROID_ITERATIONS {
-            let owned_by_other =
-                |index: usize| owner[index] != u32::MAX && owner[index] != id as u32;
-            let (cx, cy) = (centre.x.round() as isize, centre.y.round() as isize);
-            // Local background: the mean over a two-pixel ring just outside
-            // the window. The box mean under a spot is raised by the spot's
-            // own light; left in, that offset pulls the centroid towards the
-            // window's centre, i.e. towards a pixel centre.
-            let (mut ring_sum, mut ring_count) = (0.0, 0.0);
-            let outer = radius + 2;
-            for y in (cy - outer).max(0)..=(cy + outer).min(height as isize - 1) {
-                for x in (cx - outer).max(0)..=(cx + outer).min(width as isize - 1) {
-                    let ring_distance = (x - cx).abs().max((y - cy).abs());
-                    let index = y as usize * width + x as usize;
-                    if ring_distance > radius && !owned_by_other(index) && owner[index] != id as u32
-                    {
-                        ring_sum += f64::from(residual[index]);
-                        ring_count += 1.0;
-                    }
-                }
-            }
-            let background = if ring_count > 0.0 {
-                ring_sum / ring_count
-            } else {
-                0.0
-            };
-            // Gaussian-weighted centroid: the window's weights follow a
-            // Gaussian around the current estimate, so that background noise
-            // far from the spot hardly counts (a matched filter); iterated,
-            // its fixed point is the centre of any symmetric spot.
-            let inv_two_sigma_sq =
-                1.0 / (2.0 * config.centroid_sigma_px * config.centroid_sigma_px);
-            let (mut weight, mut sum_x, mut sum_y) = (0.0, 0.0, 0.0);
-            for y in (cy - radius).max(0)..=(cy + radius).min(height as isize - 1) {
-                let dy = y as f64 - centre.y;
-                for x in (cx - radius).max(0)..=(cx + radius).min(width as isize - 1) {
-                    let index = y as usize * width + x as usize;
-                    if owned_by_other(index) {
-                        continue;
-                    }
-                    let dx = x as f64 - centre.x;
-                    let window = (-(dx * dx + dy * dy) * inv_two_sigma_sq).exp();
-                    let w = (f64::from(residual[index]) - background) * window;
-                    weight += w;
-                    sum_x += w * x as f64;
-                    sum_y += w * y as f64;
-                }
-            }
-            if weight <= 0.0 {
-                break;
-            }
-            let previous = centre;
-            centre = Point2::new(sum_x / weight, sum_y / weight);
-            if (centre - previous).norm() < CENTROID_CONVERGENCE_PX {
-                break;
-            }
-        }
-        targets.push(Target {
-            position_px: centre,
-            pixel_count,
-            extent_x_px: (max.0 - min.0 + 1) as u32,
-            extent_y_px: (max.1 - min.1 + 1) as u32,
-            sum_grey,
-            field: Field::Frame,
-        });
-    }
-    targets
-}
-
-/// `image − box mean` (signed, rounded), the mean over the window of
-/// half-width `half_width_px` clipped to the image.
-fn background_residual(image: &GrayImage, half_width_px: usize) -> Vec<i16> {
-    let (width, height) = (image.width() as usize, image.height() as usize);
-    let pixels = image.pixels();
-    // Integral image, (width + 1) × (height + 1).
-    let stride = width + 1;
-    let mut integral = vec![0_u32; stride * (height + 1)];
-    for i in 0..height {
-        let mut row_sum = 0_u32;
-        for j in 0..width {
-            row_sum += u32::from(pixels[i * width + j]);
-            integral[(i + 1) * stride + j + 1] = integral[i * stride + j + 1] + row_sum;
-        }
-    }
-    let mut residual = vec![0_i16; width * height];
-    for i in 0..height {
-        let (top, bottom) = (
-            i.saturating_sub(half_width_px),
-            (i + half_width_px + 1).min(height),
-        );
-        for j in 0..width {
-            let (left, right) = (
-                j.saturating_sub(half_width_px),
-                (j + half_width_px + 1).min(width),
-            );
-            let sum = integral[bottom * stride + right] + integral[top * stride + left]
-                - integral[top * stride + right]
-                - integral[bottom * stride + left];
-            let count = ((bottom - top) * (right - left)) as u32;
-            let mean = (sum + count / 2) / count;
-            residual[i * width + j] = i16::from(pixels[i * width + j]) - mean as i16;
-        }
-    }
-    residual
 }
 
 /// OpenPTV's `_targets` text: the count, then one line per target
