@@ -11,20 +11,20 @@ use solver::GrayImage;
 #[derive(Debug, thiserror::Error)]
 pub enum ImageIoError {
     /// The file could not be read.
-    #[error("{}: {source}", .path.display())]
+    #[error("{}: {cause}", .path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, so not also a `source`).
+        cause: std::io::Error,
     },
     /// The bytes are not an image in a supported format.
-    #[error("{}: {source}", .path.display())]
+    #[error("{}: {cause}", .path.display())]
     Decode {
         /// The file.
         path: PathBuf,
-        /// The cause.
-        source: image::ImageError,
+        /// The cause (in the message, so not also a `source`).
+        cause: image::ImageError,
     },
     /// The image is not 8-bit grey.
     #[error("{}: {found} image; bodycap reads 8-bit grey images (convert it, e.g. to 8-bit grey PNG)", .path.display())]
@@ -38,9 +38,9 @@ pub enum ImageIoError {
 
 /// Reads an 8-bit grey TIFF, PNG or PGM file.
 pub fn read_gray8(path: &Path) -> Result<GrayImage, ImageIoError> {
-    let bytes = std::fs::read(path).map_err(|source| ImageIoError::Io {
+    let bytes = std::fs::read(path).map_err(|cause| ImageIoError::Io {
         path: path.into(),
-        source,
+        cause,
     })?;
     decode_gray8(&bytes, path)
 }
@@ -50,14 +50,14 @@ pub fn read_gray8(path: &Path) -> Result<GrayImage, ImageIoError> {
 pub fn decode_gray8(bytes: &[u8], path: &Path) -> Result<GrayImage, ImageIoError> {
     let decoded = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|source| ImageIoError::Io {
+        .map_err(|cause| ImageIoError::Io {
             path: path.into(),
-            source,
+            cause,
         })?
         .decode()
-        .map_err(|source| ImageIoError::Decode {
+        .map_err(|cause| ImageIoError::Decode {
             path: path.into(),
-            source,
+            cause,
         })?;
     let image::DynamicImage::ImageLuma8(gray) = decoded else {
         return Err(ImageIoError::NotGray8 {
@@ -82,9 +82,9 @@ pub fn write_png(image: &GrayImage, path: &Path) -> Result<(), ImageIoError> {
         image::ExtendedColorType::L8,
         image::ImageFormat::Png,
     )
-    .map_err(|source| ImageIoError::Decode {
+    .map_err(|cause| ImageIoError::Decode {
         path: path.into(),
-        source,
+        cause,
     })
 }
 

@@ -60,12 +60,12 @@ pub enum ServeError {
     #[error("frame rate {0} frames/s is not in (0, 1000]")]
     BadFrameRate(f64),
     /// The listening socket could not be opened.
-    #[error("cannot listen on {addr}: {source}")]
+    #[error("cannot listen on {addr}: {cause}")]
     Bind {
         /// The address.
         addr: SocketAddr,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, so not also a `source`).
+        cause: std::io::Error,
     },
     /// The source could not start.
     #[error(transparent)]
@@ -138,13 +138,13 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     }
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
-        .map_err(|source| ServeError::Bind {
+        .map_err(|cause| ServeError::Bind {
             addr: config.listen,
-            source,
+            cause,
         })?;
-    let local_addr = listener.local_addr().map_err(|source| ServeError::Bind {
+    let local_addr = listener.local_addr().map_err(|cause| ServeError::Bind {
         addr: config.listen,
-        source,
+        cause,
     })?;
     let source = RunningSource::start(config.source, config.frame_rate_hz)?;
     let stats = Arc::new(ServerStats::default());
