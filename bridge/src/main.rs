@@ -3,6 +3,8 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
+use std::io::Write as _;
+
 use anyhow::Context as _;
 use bridge::{ServeConfig, SourceKind};
 use clap::{Parser, Subcommand};
@@ -55,7 +57,10 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run() -> anyhow::Result<()> {
+    // Logs go to standard error: standard output carries results (JSON from
+    // `detect`, the address from `serve`).
     tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
@@ -86,7 +91,10 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         let stop = stop_signal()?;
         let server = bridge::serve(config).await?;
         tracing::info!("serving the app at http://{}/", server.local_addr);
-        println!(
+        // A closed standard output (a pipe whose reader left) must not stop
+        // the server, so the error is ignored rather than panicking.
+        let _ = writeln!(
+            std::io::stdout(),
             "bodycap: open http://{}/ in a browser (Ctrl-C stops)",
             server.local_addr
         );

@@ -369,5 +369,16 @@ async fn close(socket: &mut WebSocket, code: u16, reason: &str) {
         code,
         reason: truncate_utf8(reason, MAX_CLOSE_REASON_BYTES).into(),
     };
-    let _ = tokio::time::timeout(CLOSE_TIMEOUT, socket.send(Message::Close(Some(frame)))).await;
+    // The closing handshake (RFC 6455, 7.1.1): send our close frame, then read
+    // until the client's answers, so that neither end sees a reset.
+    let handshake = async {
+        socket.send(Message::Close(Some(frame))).await?;
+        while let Some(message) = socket.recv().await {
+            if matches!(message?, Message::Close(_)) {
+                break;
+            }
+        }
+        Ok::<(), axum::Error>(())
+    };
+    let _ = tokio::time::timeout(CLOSE_TIMEOUT, handshake).await;
 }

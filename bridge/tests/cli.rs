@@ -73,13 +73,20 @@ async fn ctrl_c_closes_clients_with_a_reason_and_exits_cleanly() {
         .spawn()
         .expect("bodycap starts");
     let stdout = child.stdout.take().expect("piped stdout");
-    let line = tokio::task::spawn_blocking(move || {
-        let mut line = String::new();
-        BufReader::new(stdout).read_line(&mut line).map(|_| line)
-    })
-    .await
-    .expect("reader thread")
-    .expect("a line on stdout");
+    // Read the first line, then keep draining standard output as a terminal
+    // would, so the server never writes into a closed pipe.
+    let (line_sender, line_receiver) = tokio::sync::oneshot::channel();
+    std::thread::Builder::new()
+        .name("stdout-reader".into())
+        .spawn(move || {
+            let mut reader = BufReader::new(stdout);
+            let mut line = String::new();
+            let _ = reader.read_line(&mut line);
+            let _ = line_sender.send(line);
+            let _ = std::io::copy(&mut reader, &mut std::io::sink());
+        })
+        .expect("reader thread");
+    let line = line_receiver.await.expect("a line on stdout");
     let url = line
         .split_whitespace()
         .find(|word| word.starts_with("http://"))
