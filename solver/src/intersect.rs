@@ -91,6 +91,10 @@ pub enum IntersectError {
     BehindCamera(usize),
 }
 
+/// Smallest ratio of Cholesky pivots (squared) of the normal matrix accepted:
+/// rays closer to parallel than about 0.001° are refused.
+const DEGENERATE_PIVOT_RATIO: f64 = 1e-10;
+
 /// Intersects `rays` (see the module documentation).
 pub fn intersect(rays: &[Ray]) -> Result<Intersection, IntersectError> {
     if rays.len() < 2 {
@@ -118,13 +122,14 @@ pub fn intersect(rays: &[Ray]) -> Result<Intersection, IntersectError> {
                 normal += weight * projector;
                 rhs += weight * (projector * ray.origin_in_world.coords);
             }
-            let covariance = normal.try_inverse().ok_or(IntersectError::Degenerate)?;
-            // Relative conditioning: rays within ~0.01° of parallel are refused.
-            let eigen = normal.symmetric_eigenvalues();
-            if eigen.min() <= eigen.max() * 1e-10 {
+            let cholesky = normal.cholesky().ok_or(IntersectError::Degenerate)?;
+            // Relative conditioning from the Cholesky pivots: nearly parallel
+            // rays leave one pivot near zero.
+            let pivots = cholesky.l_dirty().diagonal().map(|p| p * p);
+            if pivots.min() <= pivots.max() * DEGENERATE_PIVOT_RATIO {
                 return Err(IntersectError::Degenerate);
             }
-            Ok((Point3::from(covariance * rhs), covariance))
+            Ok((Point3::from(cholesky.solve(&rhs)), cholesky.inverse()))
         };
     let (first, _) = solve(&|_| 1.0)?;
     let along = |k: usize, point: &Point3<f64>| {

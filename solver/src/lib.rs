@@ -13,6 +13,7 @@
 //! | [`camera`] | camera model: collinearity, Brown distortion, affinity, Jacobians |
 //! | [`rig`] | the calibrated cameras of a capture and their JSON calibration file |
 //! | [`detect`] | target detection: high-pass, threshold, regions, centroids |
+//! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`wire`] | the binary messages between bridge and browser |
@@ -20,6 +21,7 @@
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
 
 pub mod camera;
+pub mod correspond;
 pub mod detect;
 pub mod image;
 pub mod intersect;
