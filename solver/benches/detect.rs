@@ -13,7 +13,7 @@ use solver::detect::{
     DetectConfig, Detector, OPENPTV_HIGHPASS_HALF_WIDTH_PX, OpenPtvTargetParams, detect,
     detect_openptv, openptv_highpass,
 };
-use solver::synth::{SpotField, spot_field};
+use solver::synth::{SpotField, nearest_rms_px, spot_field};
 
 const SIZES: [(u32, u32); 3] = [(768, 576), (1280, 720), (1920, 1080)];
 
@@ -51,16 +51,8 @@ fn write_frame(dir: &str, image: &solver::GrayImage, centres: &[nalgebra::Point2
 }
 
 fn rms_px(found: &[solver::detect::Target], centres: &[nalgebra::Point2<f64>]) -> f64 {
-    let sum: f64 = centres
-        .iter()
-        .map(|c| {
-            found
-                .iter()
-                .map(|t| (t.position_px - c).norm_squared())
-                .fold(f64::INFINITY, f64::min)
-        })
-        .sum();
-    (sum / centres.len() as f64).sqrt()
+    let positions: Vec<_> = found.iter().map(|t| t.position_px).collect();
+    nearest_rms_px(&positions, centres)
 }
 
 fn detection(c: &mut Criterion) {

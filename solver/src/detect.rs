@@ -1057,67 +1057,39 @@ mod tests {
         assert!(error.to_string().contains("line 5"), "{error}");
     }
 
-    /// Spots of σ = 1.5 px and the given peak at random sub-pixel positions on
-    /// a sloped background, with Gaussian read noise of 2 grey levels.
-    fn noisy_spots(seed: u64, peak: f64) -> (GrayImage, Vec<Point2<f64>>) {
-        use rand::{Rng as _, SeedableRng as _};
-        use rand_distr::Distribution as _;
-        let (w, h) = (256_usize, 192_usize);
-        let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
-        let mut truth = Vec::new();
-        for row in 0..5 {
-            for column in 0..7 {
-                truth.push(Point2::new(
-                    20.0 + 35.0 * f64::from(column) + rng.random::<f64>(),
-                    20.0 + 35.0 * f64::from(row) + rng.random::<f64>(),
-                ));
-            }
-        }
-        let noise = rand_distr::Normal::new(0.0, 2.0).expect("valid sigma");
-        let pixels = (0..w * h)
-            .map(|k| {
-                let (x, y) = ((k % w) as f64, (k / w) as f64);
-                let spots: f64 = truth
-                    .iter()
-                    .map(|c| peak * (-((x - c.x).powi(2) + (y - c.y).powi(2)) / 4.5).exp())
-                    .sum();
-                (30.0 + 0.05 * x + spots + noise.sample(&mut rng))
-                    .round()
-                    .clamp(0.0, 255.0) as u8
-            })
-            .collect();
-        (
-            GrayImage::from_pixels(w as u32, h as u32, pixels).expect("sized"),
-            truth,
-        )
-    }
-
-    fn rms_error(targets: &[Target], truth: &[Point2<f64>]) -> f64 {
-        assert_eq!(targets.len(), truth.len(), "every spot found once");
-        let sum: f64 = truth
-            .iter()
-            .map(|t| {
-                targets
-                    .iter()
-                    .map(|d| (d.position_px - t).norm_squared())
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .sum();
-        (sum / truth.len() as f64).sqrt()
+    /// 35 spots of σ = 1.5 px and peak 120 on a sloped background with read
+    /// noise 2 grey levels, and the detector's RMS error on them.
+    fn centroid_rms(seed: u64, detector: impl Fn(&GrayImage) -> Vec<Target>) -> f64 {
+        let (image, truth) = crate::synth::spot_field(&crate::synth::SpotField {
+            width_px: 256,
+            height_px: 192,
+            spot_count: 35,
+            peak_grey: 120.0,
+            seed,
+            ..crate::synth::SpotField::default()
+        });
+        let found = detector(&image);
+        assert_eq!(found.len(), truth.len(), "every spot found once");
+        let positions: Vec<Point2<f64>> = found.iter().map(|t| t.position_px).collect();
+        crate::synth::nearest_rms_px(&positions, &truth)
     }
 
     #[test]
     fn default_centroid_is_within_five_hundredths_of_a_pixel_and_beats_openptvs() {
         let (mut ours, mut thresholded) = (0.0, 0.0);
         for seed in 0..4 {
-            let (image, truth) = noisy_spots(seed, 120.0);
-            ours += rms_error(&detect(&image, &DetectConfig::default()), &truth).powi(2);
-            let hp = openptv_highpass(&image, OPENPTV_HIGHPASS_HALF_WIDTH_PX);
-            let openptv = OpenPtvTargetParams {
-                threshold_grey: 20,
-                ..PARAMS
-            };
-            thresholded += rms_error(&detect_openptv(&hp, &openptv), &truth).powi(2);
+            ours += centroid_rms(seed, |image| detect(image, &DetectConfig::default())).powi(2);
+            thresholded += centroid_rms(seed, |image| {
+                let hp = openptv_highpass(image, OPENPTV_HIGHPASS_HALF_WIDTH_PX);
+                detect_openptv(
+                    &hp,
+                    &OpenPtvTargetParams {
+                        threshold_grey: 20,
+                        ..PARAMS
+                    },
+                )
+            })
+            .powi(2);
         }
         let (ours, thresholded) = ((ours / 4.0).sqrt(), (thresholded / 4.0).sqrt());
         println!("centroid RMS: default {ours:.4} px, thresholded (OpenPTV) {thresholded:.4} px");

@@ -323,6 +323,23 @@ pub fn spot_field(settings: &SpotField) -> (GrayImage, Vec<Point2<f64>>) {
     (image, centres)
 }
 
+/// The RMS distance from each true position to the nearest found one, pixels
+/// (infinite when nothing was found): the accuracy of a detector on a
+/// [`spot_field`].
+#[must_use]
+pub fn nearest_rms_px(found: &[Point2<f64>], truth: &[Point2<f64>]) -> f64 {
+    let sum: f64 = truth
+        .iter()
+        .map(|t| {
+            found
+                .iter()
+                .map(|f| (f - t).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .sum();
+    (sum / truth.len().max(1) as f64).sqrt()
+}
+
 /// Spot radius in standard deviations beyond which its contribution is below
 /// a tenth of a grey level for any peak up to 255.
 const SPOT_EXTENT_SIGMAS: f64 = 4.0;
