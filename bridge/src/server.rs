@@ -156,6 +156,11 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
         stopping: stopping_signal.clone(),
         _alive: alive,
     });
+    tokio::spawn(log_counters(
+        Arc::clone(&stats),
+        Arc::clone(&state.source.stats),
+        stopping_signal.clone(),
+    ));
     let app = Router::new()
         .route("/ws", get(stream_handler))
         .fallback_service(ServeDir::new(&config.web_dir))
@@ -178,6 +183,34 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
         all_gone,
         task,
     })
+}
+
+/// How often the counters are logged.
+const COUNTER_LOG_INTERVAL: Duration = Duration::from_secs(10);
+
+/// Logs the stream's counters every [`COUNTER_LOG_INTERVAL`] until the server
+/// stops.
+async fn log_counters(
+    server: Arc<ServerStats>,
+    source: Arc<crate::source::SourceStats>,
+    mut stopping: watch::Receiver<bool>,
+) {
+    let mut ticks = tokio::time::interval(COUNTER_LOG_INTERVAL);
+    ticks.tick().await;
+    loop {
+        tokio::select! {
+            _ = ticks.tick() => tracing::info!(
+                clients = server.clients.load(Ordering::Relaxed),
+                produced = source.produced.load(Ordering::Relaxed),
+                late = source.late.load(Ordering::Relaxed),
+                sent = server.frame_sets_sent.load(Ordering::Relaxed),
+                dropped = server.frame_sets_dropped.load(Ordering::Relaxed),
+                refused = server.messages_refused.load(Ordering::Relaxed),
+                "stream counters (frame sets; dropped = lost from slow clients' queues)"
+            ),
+            _ = stopping.changed() => return,
+        }
+    }
 }
 
 async fn stream_handler(
