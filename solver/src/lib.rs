@@ -15,6 +15,7 @@
 //! | [`detect`] | target detection: high-pass, threshold, regions, centroids |
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
+//! | [`track`] | 3-D tracking over three frames, with gaps bridged |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`wire`] | the binary messages between bridge and browser |
 //!
@@ -27,6 +28,7 @@ pub mod image;
 pub mod intersect;
 pub mod rig;
 pub mod synth;
+pub mod track;
 pub mod wire;
 
 pub use camera::{Camera, WorldFromCamera};

@@ -192,10 +192,16 @@ impl SyntheticScene {
     /// Renders frame `index` for every camera (images in camera order).
     pub fn render_frame(&mut self, index: u64) -> Vec<GrayImage> {
         let targets = self.targets_at(self.frame_time_s(index));
+        self.render_points(&targets)
+    }
+
+    /// Renders targets at `points_in_world` for every camera (images in camera
+    /// order), with this scene's optics and noise.
+    pub fn render_points(&mut self, points_in_world: &[Point3<f64>]) -> Vec<GrayImage> {
         let cameras = self.cameras.clone();
         cameras
             .iter()
-            .map(|camera| self.render_view(camera, &targets))
+            .map(|camera| self.render_view(camera, points_in_world))
             .collect()
     }
 
