@@ -8,11 +8,13 @@
 //! |---|---|
 //! | [`commands`] | the offline commands (`bodycap detect`, …) |
 //! | [`image_io`] | 8-bit grey TIFF, PNG and PGM files |
+//! | [`recording`] | the capture directory format (images + an append-only index) |
 //! | [`source`] | frame-set sources (the synthetic capture) publishing encoded [`solver::wire`] messages |
 //! | [`server`] | HTTP for the web app and the WebSocket stream, one bounded queue per client |
 
 pub mod commands;
 pub mod image_io;
+pub mod recording;
 pub mod server;
 pub mod source;
 

@@ -23,6 +23,10 @@ enum Command {
     Serve(ServeArgs),
     /// Detect targets in 8-bit grey images (TIFF, PNG, PGM); JSON or OpenPTV output.
     Detect(bridge::commands::detect::DetectArgs),
+    /// Write the synthetic capture with its exact truth (rig.json, truth.json).
+    Synth(bridge::commands::synth::SynthArgs),
+    /// 3-D points and trajectories from a capture: detect, correspond, intersect, track.
+    Reconstruct(bridge::commands::reconstruct::ReconstructArgs),
 }
 
 #[derive(clap::Args)]
@@ -70,6 +74,8 @@ fn run() -> anyhow::Result<()> {
     match cli.command {
         Command::Serve(args) => serve(args),
         Command::Detect(args) => bridge::commands::detect::run(&args),
+        Command::Synth(args) => bridge::commands::synth::run(&args),
+        Command::Reconstruct(args) => bridge::commands::reconstruct::run(&args).map(|_| ()),
     }
 }
 

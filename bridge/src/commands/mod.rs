@@ -2,3 +2,5 @@
 //! arguments and calls them.
 
 pub mod detect;
+pub mod reconstruct;
+pub mod synth;

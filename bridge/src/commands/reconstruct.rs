@@ -1,0 +1,311 @@
+//! `bodycap reconstruct`: 3-D points per frame and trajectories from a
+//! capture and its calibration — detect → correspond → intersect → track.
+//!
+//! Writes to `--out` (default `CAPTURE/reconstruction`):
+//!
+//! - `points.json`: `{"format": "bodycap-points", "version": 1, "frames":
+//!   [{"sequence": 0, "points": [{"position_m": [x, y, z], "sigma_m": …,
+//!   "ray_rms_m": …, "targets": [index or null per camera]}]}]}` — the
+//!   target indices refer to each image's targets sorted by `y` (as `bodycap
+//!   detect` lists them);
+//! - `trajectories.csv`: `trajectory,frame,sequence,x_m,y_m,z_m`, one row per
+//!   point of a trajectory;
+//! - `trajectories.json`: `{"format": "bodycap-trajectories", "version": 1,
+//!   "trajectories": [{"start_frame": 0, "points_m": [[x, y, z] or null, …]}]}`.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context as _, bail};
+use serde::Serialize;
+use solver::correspond::{CorrespondConfig, correspond};
+use solver::detect::{DetectConfig, Detector};
+use solver::rig::Rig;
+use solver::track::{TrackConfig, Trajectory, track};
+
+use crate::recording::Capture;
+
+/// Arguments of `bodycap reconstruct`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ReconstructArgs {
+    /// The capture directory.
+    pub capture: PathBuf,
+    /// Calibration file (JSON, `solver::rig` format).
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// Output directory (default: CAPTURE/reconstruction).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Epipolar band half-width and confirmation radius, pixels.
+    #[arg(long, default_value_t = 1.5)]
+    pub tolerance_px: f64,
+    /// Largest marker speed, m/s.
+    #[arg(long, default_value_t = TrackConfig::default().max_velocity_m_per_s)]
+    pub max_velocity: f64,
+    /// Largest marker acceleration, m/s².
+    #[arg(long, default_value_t = TrackConfig::default().max_acceleration_m_per_s2)]
+    pub max_acceleration: f64,
+}
+
+#[derive(Serialize)]
+struct PointsFile {
+    format: &'static str,
+    version: u32,
+    frames: Vec<PointsFrame>,
+}
+
+#[derive(Serialize)]
+struct PointsFrame {
+    sequence: u64,
+    points: Vec<PointRecord>,
+}
+
+#[derive(Serialize)]
+struct PointRecord {
+    position_m: [f64; 3],
+    sigma_m: f64,
+    ray_rms_m: f64,
+    targets: Vec<Option<usize>>,
+}
+
+#[derive(Serialize)]
+struct TrajectoriesFile {
+    format: &'static str,
+    version: u32,
+    trajectories: Vec<TrajectoryRecord>,
+}
+
+#[derive(Serialize)]
+struct TrajectoryRecord {
+    start_frame: usize,
+    points_m: Vec<Option<[f64; 3]>>,
+}
+
+/// What a reconstruction found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    /// Frame sets processed.
+    pub frames: usize,
+    /// Mean targets per view and frame.
+    pub mean_targets_per_view: Vec<f64>,
+    /// Mean 3-D points per frame.
+    pub mean_points_per_frame: f64,
+    /// Mean RMS distance of a point to its rays, metres.
+    pub mean_ray_rms_m: f64,
+    /// Trajectories of two or more points.
+    pub trajectories: usize,
+    /// Their mean length, frames with a point.
+    pub mean_trajectory_length: f64,
+    /// Where the files went.
+    pub out: PathBuf,
+}
+
+/// Per-frame results before tracking.
+struct FramePoints {
+    points: Vec<Vec<solver::camera::Point3<f64>>>,
+    file: PointsFile,
+    target_counts: Vec<usize>,
+    ray_rms_sum_m: f64,
+    point_count: usize,
+}
+
+/// Runs the command; progress and the summary go to standard error.
+pub fn run(args: &ReconstructArgs) -> anyhow::Result<Summary> {
+    let (capture, rig) = open(args)?;
+    let reconstructed = points_per_frame(&capture, &rig, args)?;
+    let track_config = TrackConfig {
+        frame_interval_s: 1.0 / capture.header.frame_rate_hz,
+        max_velocity_m_per_s: args.max_velocity,
+        max_acceleration_m_per_s2: args.max_acceleration,
+        ..TrackConfig::default()
+    };
+    let tracks = track(&reconstructed.points, &track_config)?;
+    let long: Vec<&Trajectory> = tracks
+        .trajectories
+        .iter()
+        .filter(|t| t.len_seen() >= 2)
+        .collect();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.capture.join("reconstruction"));
+    write_outputs(&out, &capture, &reconstructed.file, &long)?;
+
+    let frames = capture.frames.len();
+    let summary = Summary {
+        frames,
+        mean_targets_per_view: reconstructed
+            .target_counts
+            .iter()
+            .map(|&n| n as f64 / frames.max(1) as f64)
+            .collect(),
+        mean_points_per_frame: reconstructed.point_count as f64 / frames.max(1) as f64,
+        mean_ray_rms_m: reconstructed.ray_rms_sum_m / reconstructed.point_count.max(1) as f64,
+        trajectories: long.len(),
+        mean_trajectory_length: long.iter().map(|t| t.len_seen()).sum::<usize>() as f64
+            / long.len().max(1) as f64,
+        out,
+    };
+    eprintln!(
+        "reconstruct: {} frame sets; targets per view {:?}; {:.1} points per frame; \
+         mean ray residual {:.2} mm; {} trajectories, mean length {:.1} frames; {} gaps bridged; \
+         files in {}",
+        summary.frames,
+        summary
+            .mean_targets_per_view
+            .iter()
+            .map(|n| (n * 10.0).round() / 10.0)
+            .collect::<Vec<_>>(),
+        summary.mean_points_per_frame,
+        summary.mean_ray_rms_m * 1e3,
+        summary.trajectories,
+        summary.mean_trajectory_length,
+        tracks.gaps_bridged,
+        summary.out.display()
+    );
+    Ok(summary)
+}
+
+/// The capture and a calibration that fits it.
+fn open(args: &ReconstructArgs) -> anyhow::Result<(Capture, Rig)> {
+    let capture = Capture::open(&args.capture)?;
+    for (line, reason) in &capture.skipped {
+        eprintln!("reconstruct: frames.jsonl line {line} skipped: {reason}");
+    }
+    let text = std::fs::read_to_string(&args.calib)
+        .with_context(|| format!("cannot read {}", args.calib.display()))?;
+    let rig = Rig::from_json(&text).with_context(|| args.calib.display().to_string())?;
+    if rig.cameras.len() != capture.header.cameras.len() {
+        bail!(
+            "{} calibrates {} cameras, the capture has {}",
+            args.calib.display(),
+            rig.cameras.len(),
+            capture.header.cameras.len()
+        );
+    }
+    for (calibrated, recorded) in rig.cameras.iter().zip(&capture.header.cameras) {
+        if (calibrated.width_px, calibrated.height_px) != (recorded.width_px, recorded.height_px) {
+            bail!(
+                "camera {}: calibrated for {}×{} px, recorded at {}×{}",
+                recorded.name,
+                calibrated.width_px,
+                calibrated.height_px,
+                recorded.width_px,
+                recorded.height_px
+            );
+        }
+    }
+    Ok((capture, rig))
+}
+
+/// Detect, correspond and intersect every frame set.
+fn points_per_frame(
+    capture: &Capture,
+    rig: &Rig,
+    args: &ReconstructArgs,
+) -> anyhow::Result<FramePoints> {
+    let mut detectors: Vec<Detector> = rig
+        .cameras
+        .iter()
+        .map(|_| Detector::new(DetectConfig::default()))
+        .collect();
+    let config = CorrespondConfig {
+        tolerance_px: args.tolerance_px,
+        ..CorrespondConfig::default()
+    };
+    let mut result = FramePoints {
+        points: Vec::with_capacity(capture.frames.len()),
+        file: PointsFile {
+            format: "bodycap-points",
+            version: 1,
+            frames: Vec::new(),
+        },
+        target_counts: vec![0; rig.cameras.len()],
+        ray_rms_sum_m: 0.0,
+        point_count: 0,
+    };
+    for (index, record) in capture.frames.iter().enumerate() {
+        let images = capture.images(index)?;
+        let targets: Vec<Vec<_>> = detectors
+            .iter_mut()
+            .zip(&images)
+            .map(|(detector, image)| {
+                detector
+                    .detect(image)
+                    .iter()
+                    .map(|t| t.position_px)
+                    .collect()
+            })
+            .collect();
+        for (count, list) in result.target_counts.iter_mut().zip(&targets) {
+            *count += list.len();
+        }
+        let found = correspond(&rig.cameras, &targets, &config)?;
+        let mut points = Vec::with_capacity(found.points.len());
+        let mut records = Vec::with_capacity(found.points.len());
+        for matched in found.points {
+            let p = matched.intersection.point_in_world;
+            result.ray_rms_sum_m += matched.intersection.ray_rms_m;
+            result.point_count += 1;
+            points.push(p);
+            records.push(PointRecord {
+                position_m: [p.x, p.y, p.z],
+                sigma_m: matched.intersection.sigma_m(),
+                ray_rms_m: matched.intersection.ray_rms_m,
+                targets: matched.targets,
+            });
+        }
+        result.file.frames.push(PointsFrame {
+            sequence: record.sequence,
+            points: records,
+        });
+        result.points.push(points);
+        if (index + 1) % 25 == 0 || index + 1 == capture.frames.len() {
+            eprintln!(
+                "reconstruct: {}/{} frame sets",
+                index + 1,
+                capture.frames.len()
+            );
+        }
+    }
+    Ok(result)
+}
+
+fn write_outputs(
+    out: &std::path::Path,
+    capture: &Capture,
+    points: &PointsFile,
+    trajectories: &[&Trajectory],
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let write = |name: &str, text: String| {
+        std::fs::write(out.join(name), text)
+            .with_context(|| format!("cannot write {}", out.join(name).display()))
+    };
+    write("points.json", serde_json::to_string(points)?)?;
+    let mut csv = String::from("trajectory,frame,sequence,x_m,y_m,z_m\n");
+    let mut file = TrajectoriesFile {
+        format: "bodycap-trajectories",
+        version: 1,
+        trajectories: Vec::new(),
+    };
+    for (id, trajectory) in trajectories.iter().enumerate() {
+        for (offset, point) in trajectory.points.iter().enumerate() {
+            if let Some(p) = point {
+                let frame = trajectory.start_frame + offset;
+                let sequence = capture.frames[frame].sequence;
+                let _ = writeln!(csv, "{id},{frame},{sequence},{},{},{}", p.x, p.y, p.z);
+            }
+        }
+        file.trajectories.push(TrajectoryRecord {
+            start_frame: trajectory.start_frame,
+            points_m: trajectory
+                .points
+                .iter()
+                .map(|p| p.map(|p| [p.x, p.y, p.z]))
+                .collect(),
+        });
+    }
+    write("trajectories.csv", csv)?;
+    write("trajectories.json", serde_json::to_string(&file)?)
+}

@@ -1,0 +1,293 @@
+//! The capture (recording) format, version 1: a directory.
+//!
+//! ```text
+//! CAPTURE/
+//!   capture.json     {"format": "bodycap-capture", "version": 1,
+//!                     "frame_rate_hz": 25.0,
+//!                     "cameras": [{"name": "left", "width_px": 768, "height_px": 576}, …]}
+//!   frames.jsonl     one line per frame set, appended as it is written:
+//!                    {"sequence": 0, "capture_time_us": 0, "images": ["cam1/000000.png", …]}
+//!   cam1/000000.png  8-bit grey PNG, one folder per camera (1-based, capture order)
+//! ```
+//!
+//! `capture.json` is written first, each frame set's images before its line,
+//! so a capture cut short (a crash, a full disk) keeps every frame set whose
+//! line is complete; a torn last line is skipped and reported.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+use serde::{Deserialize, Serialize};
+use solver::GrayImage;
+
+use crate::image_io::{read_gray8, write_png};
+
+/// The `format` field of `capture.json`.
+pub const FORMAT: &str = "bodycap-capture";
+/// The version written and read.
+pub const VERSION: u32 = 1;
+
+/// One camera of a capture.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CaptureCamera {
+    /// Name ("left").
+    pub name: String,
+    /// Image width, pixels.
+    pub width_px: u32,
+    /// Image height, pixels.
+    pub height_px: u32,
+}
+
+/// `capture.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CaptureHeader {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// Always [`VERSION`].
+    pub version: u32,
+    /// Nominal frame rate, frames per second.
+    pub frame_rate_hz: f64,
+    /// The cameras, in capture order.
+    pub cameras: Vec<CaptureCamera>,
+}
+
+/// One line of `frames.jsonl`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameRecord {
+    /// Frame set number from the source.
+    pub sequence: u64,
+    /// Capture time, microseconds since the capture started.
+    pub capture_time_us: u64,
+    /// Image paths relative to the capture directory, in camera order.
+    pub images: Vec<String>,
+}
+
+/// Writes a capture directory.
+pub struct CaptureWriter {
+    dir: PathBuf,
+    cameras: Vec<CaptureCamera>,
+    index: std::fs::File,
+}
+
+impl CaptureWriter {
+    /// Creates `dir` (which must not hold a capture yet) and its header.
+    pub fn create(
+        dir: &Path,
+        frame_rate_hz: f64,
+        cameras: Vec<CaptureCamera>,
+    ) -> anyhow::Result<Self> {
+        if dir.join("capture.json").exists() {
+            bail!(
+                "{} already holds a capture; choose another directory",
+                dir.display()
+            );
+        }
+        for index in 1..=cameras.len() {
+            let folder = dir.join(format!("cam{index}"));
+            std::fs::create_dir_all(&folder)
+                .with_context(|| format!("cannot create {}", folder.display()))?;
+        }
+        let header = CaptureHeader {
+            format: FORMAT.into(),
+            version: VERSION,
+            frame_rate_hz,
+            cameras,
+        };
+        std::fs::write(
+            dir.join("capture.json"),
+            serde_json::to_string_pretty(&header)?,
+        )
+        .with_context(|| format!("cannot write {}", dir.join("capture.json").display()))?;
+        let index = std::fs::File::create(dir.join("frames.jsonl"))
+            .with_context(|| format!("cannot create {}", dir.join("frames.jsonl").display()))?;
+        Ok(Self {
+            dir: dir.to_owned(),
+            cameras: header.cameras,
+            index,
+        })
+    }
+
+    /// Appends one frame set (one image per camera, in camera order).
+    pub fn append(
+        &mut self,
+        sequence: u64,
+        capture_time_us: u64,
+        images: &[GrayImage],
+    ) -> anyhow::Result<()> {
+        if images.len() != self.cameras.len() {
+            bail!(
+                "frame set {sequence}: {} images for {} cameras",
+                images.len(),
+                self.cameras.len()
+            );
+        }
+        let mut names = Vec::with_capacity(images.len());
+        for (index, image) in images.iter().enumerate() {
+            let name = format!("cam{}/{sequence:06}.png", index + 1);
+            write_png(image, &self.dir.join(&name))?;
+            names.push(name);
+        }
+        let record = FrameRecord {
+            sequence,
+            capture_time_us,
+            images: names,
+        };
+        writeln!(self.index, "{}", serde_json::to_string(&record)?)
+            .and_then(|()| self.index.flush())
+            .with_context(|| {
+                format!(
+                    "cannot append to {}",
+                    self.dir.join("frames.jsonl").display()
+                )
+            })?;
+        Ok(())
+    }
+}
+
+/// A capture directory opened for reading.
+#[derive(Debug)]
+pub struct Capture {
+    /// The directory.
+    pub dir: PathBuf,
+    /// `capture.json`.
+    pub header: CaptureHeader,
+    /// Every complete line of `frames.jsonl`.
+    pub frames: Vec<FrameRecord>,
+    /// Lines that could not be read (a torn last line after a crash), with
+    /// the reason.
+    pub skipped: Vec<(usize, String)>,
+}
+
+impl Capture {
+    /// Opens `dir`.
+    pub fn open(dir: &Path) -> anyhow::Result<Self> {
+        let header_path = dir.join("capture.json");
+        let text = std::fs::read_to_string(&header_path).with_context(|| {
+            format!(
+                "{} is not a capture: cannot read capture.json",
+                dir.display()
+            )
+        })?;
+        let header: CaptureHeader = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a bodycap capture header", header_path.display()))?;
+        if header.format != FORMAT || header.version != VERSION {
+            bail!(
+                "{}: {} version {}; this build reads {FORMAT} version {VERSION}",
+                header_path.display(),
+                header.format,
+                header.version
+            );
+        }
+        let index_path = dir.join("frames.jsonl");
+        let index = std::fs::read_to_string(&index_path)
+            .with_context(|| format!("cannot read {}", index_path.display()))?;
+        let (mut frames, mut skipped) = (Vec::new(), Vec::new());
+        for (number, line) in index
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+        {
+            match serde_json::from_str::<FrameRecord>(line) {
+                Ok(record) if record.images.len() == header.cameras.len() => frames.push(record),
+                Ok(record) => skipped.push((
+                    number + 1,
+                    format!(
+                        "{} images for {} cameras",
+                        record.images.len(),
+                        header.cameras.len()
+                    ),
+                )),
+                Err(error) => skipped.push((number + 1, error.to_string())),
+            }
+        }
+        Ok(Self {
+            dir: dir.to_owned(),
+            header,
+            frames,
+            skipped,
+        })
+    }
+
+    /// Reads the images of frame set `index` (position in [`Self::frames`]).
+    pub fn images(&self, index: usize) -> anyhow::Result<Vec<GrayImage>> {
+        let record = self.frames.get(index).context("frame index out of range")?;
+        let mut images = Vec::with_capacity(record.images.len());
+        for (name, camera) in record.images.iter().zip(&self.header.cameras) {
+            let image = read_gray8(&self.dir.join(name))?;
+            if (image.width(), image.height()) != (camera.width_px, camera.height_px) {
+                bail!(
+                    "{}: {}×{} px, but camera {} is {}×{}",
+                    name,
+                    image.width(),
+                    image.height(),
+                    camera.name,
+                    camera.width_px,
+                    camera.height_px
+                );
+            }
+            images.push(image);
+        }
+        Ok(images)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_a_torn_last_line_is_skipped() {
+        let dir = std::env::temp_dir().join(format!("bodycap-recording-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cameras = vec![
+            CaptureCamera {
+                name: "a".into(),
+                width_px: 4,
+                height_px: 3,
+            },
+            CaptureCamera {
+                name: "b".into(),
+                width_px: 4,
+                height_px: 3,
+            },
+        ];
+        let mut writer = CaptureWriter::create(&dir, 25.0, cameras).expect("creates");
+        let image = GrayImage::from_pixels(4, 3, (0..12).collect()).expect("sized");
+        writer
+            .append(0, 0, &[image.clone(), image.clone()])
+            .expect("appends");
+        writer
+            .append(1, 40_000, &[image.clone(), image.clone()])
+            .expect("appends");
+        assert!(
+            writer
+                .append(2, 80_000, std::slice::from_ref(&image))
+                .is_err(),
+            "one image for two cameras"
+        );
+        drop(writer);
+        let mut index = std::fs::OpenOptions::new()
+            .append(true)
+            .open(dir.join("frames.jsonl"))
+            .expect("index");
+        write!(index, "{{\"sequence\": 2, \"capture_ti").expect("torn line");
+        drop(index);
+
+        let capture = Capture::open(&dir).expect("opens");
+        assert_eq!(capture.frames.len(), 2);
+        assert_eq!(capture.skipped.len(), 1);
+        assert_eq!(
+            capture.images(1).expect("reads"),
+            vec![image.clone(), image]
+        );
+        assert!(
+            CaptureWriter::create(&dir, 25.0, vec![]).is_err(),
+            "refuses to overwrite"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

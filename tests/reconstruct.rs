@@ -1,0 +1,123 @@
+//! The command-line path from a synthetic capture to trajectories, checked
+//! against the capture's exact truth: `bodycap synth`, then `bodycap
+//! reconstruct` (in process, through the same functions the binary calls).
+
+use bodycap_tests::bridge::ScratchWebDir;
+use bridge::commands::reconstruct::{self, ReconstructArgs};
+use bridge::commands::synth::{self, SynthArgs};
+use nalgebra::Point3;
+use serde_json::Value;
+
+fn points_of(value: &Value) -> Vec<Point3<f64>> {
+    value
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|p| {
+            let c = p.as_array()?;
+            Some(Point3::new(
+                c.first()?.as_f64()?,
+                c.get(1)?.as_f64()?,
+                c.get(2)?.as_f64()?,
+            ))
+        })
+        .collect()
+}
+
+#[test]
+fn synthetic_capture_reconstructs_to_its_truth() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("reconstruct")?;
+    let capture = scratch.path().join("capture");
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames: 40,
+        fps: 25.0,
+        seed: 3,
+    })?;
+    let summary = reconstruct::run(&ReconstructArgs {
+        capture: capture.clone(),
+        calib: capture.join("rig.json"),
+        out: None,
+        tolerance_px: 1.5,
+        max_velocity: 6.0,
+        max_acceleration: 40.0,
+    })?;
+    assert_eq!(summary.frames, 40);
+
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(capture.join("truth.json"))?)?;
+    let found: Value =
+        serde_json::from_str(&std::fs::read_to_string(summary.out.join("points.json"))?)?;
+    let truth_frames = truth["frames"].as_array().expect("frames");
+    let found_frames = found["frames"].as_array().expect("frames");
+    assert_eq!(truth_frames.len(), found_frames.len());
+    let (mut markers, mut matched, mut sum_sq) = (0_u32, 0_u32, 0.0);
+    for (t, f) in truth_frames.iter().zip(found_frames) {
+        let reconstructed: Vec<Point3<f64>> = f["points"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .flat_map(|p| points_of(&Value::Array(vec![p["position_m"].clone()])))
+            .collect();
+        for marker in points_of(&t["markers_m"]) {
+            markers += 1;
+            let nearest = reconstructed
+                .iter()
+                .map(|p| (p - marker).norm())
+                .fold(f64::INFINITY, f64::min);
+            if nearest < 0.005 {
+                matched += 1;
+                sum_sq += nearest * nearest;
+            }
+        }
+    }
+    let found_ratio = f64::from(matched) / f64::from(markers);
+    let rms_mm = (sum_sq / f64::from(matched)).sqrt() * 1e3;
+    println!(
+        "reconstruct: {matched} of {markers} true markers found within 5 mm, RMS {rms_mm:.3} mm, \
+         {} trajectories of mean length {:.1}",
+        summary.trajectories, summary.mean_trajectory_length
+    );
+    // Where two markers' spots merge in a view the point is missing for a few
+    // frames; everything else is found, sub-millimetre.
+    assert!(found_ratio >= 0.95, "found {found_ratio:.3}");
+    assert!(rms_mm < 1.0, "3-D RMS {rms_mm:.3} mm");
+    assert!(
+        (14..=20).contains(&summary.trajectories),
+        "{} trajectories",
+        summary.trajectories
+    );
+    assert!(summary.mean_trajectory_length > 30.0);
+    let csv = std::fs::read_to_string(summary.out.join("trajectories.csv"))?;
+    assert!(csv.starts_with("trajectory,frame,sequence,x_m,y_m,z_m\n"));
+    Ok(())
+}
+
+#[test]
+fn a_calibration_of_another_rig_is_refused() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("reconstruct-mismatch")?;
+    let capture = scratch.path().join("capture");
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames: 2,
+        fps: 25.0,
+        seed: 1,
+    })?;
+    let mut rig = solver::rig::Rig::from_json(&std::fs::read_to_string(capture.join("rig.json"))?)?;
+    rig.cameras.pop();
+    let calib = scratch.path().join("two-cameras.json");
+    std::fs::write(&calib, rig.to_json()?)?;
+    let error = reconstruct::run(&ReconstructArgs {
+        capture,
+        calib,
+        out: None,
+        tolerance_px: 1.5,
+        max_velocity: 6.0,
+        max_acceleration: 40.0,
+    })
+    .expect_err("two cameras for a three-camera capture");
+    assert!(
+        error.to_string().contains("calibrates 2 cameras"),
+        "{error}"
+    );
+    Ok(())
+}
