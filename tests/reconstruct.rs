@@ -8,6 +8,19 @@ use bridge::commands::synth::{self, SynthArgs};
 use nalgebra::Point3;
 use serde_json::Value;
 
+fn synth_args() -> SynthArgs {
+    SynthArgs {
+        out: std::path::PathBuf::new(),
+        frames: 1,
+        fps: 25.0,
+        seed: 1,
+        bar: false,
+        bar_length: 0.5,
+        interlaced: false,
+        k1: 0.0,
+    }
+}
+
 fn points_of(value: &Value) -> Vec<Point3<f64>> {
     value
         .as_array()
@@ -31,8 +44,8 @@ fn synthetic_capture_reconstructs_to_its_truth() -> anyhow::Result<()> {
     synth::run(&SynthArgs {
         out: capture.clone(),
         frames: 40,
-        fps: 25.0,
         seed: 3,
+        ..synth_args()
     })?;
     let summary = reconstruct::run(&ReconstructArgs {
         capture: capture.clone(),
@@ -99,8 +112,7 @@ fn a_calibration_of_another_rig_is_refused() -> anyhow::Result<()> {
     synth::run(&SynthArgs {
         out: capture.clone(),
         frames: 2,
-        fps: 25.0,
-        seed: 1,
+        ..synth_args()
     })?;
     let mut rig = solver::rig::Rig::from_json(&std::fs::read_to_string(capture.join("rig.json"))?)?;
     rig.cameras.pop();
@@ -119,5 +131,50 @@ fn a_calibration_of_another_rig_is_refused() -> anyhow::Result<()> {
         error.to_string().contains("calibrates 2 cameras"),
         "{error}"
     );
+    Ok(())
+}
+
+#[test]
+fn a_bar_seen_through_distorting_lenses_keeps_its_length() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("reconstruct-bar")?;
+    let capture = scratch.path().join("bar");
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames: 30,
+        bar: true,
+        k1: -0.15,
+        ..synth_args()
+    })?;
+    let summary = reconstruct::run(&ReconstructArgs {
+        capture: capture.clone(),
+        calib: capture.join("rig.json"),
+        out: None,
+        tolerance_px: 1.5,
+        max_velocity: 6.0,
+        max_acceleration: 40.0,
+    })?;
+    let found: Value =
+        serde_json::from_str(&std::fs::read_to_string(summary.out.join("points.json"))?)?;
+    let lengths: Vec<f64> = found["frames"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|frame| {
+            let points: Vec<Point3<f64>> = frame["points"]
+                .as_array()?
+                .iter()
+                .flat_map(|p| points_of(&Value::Array(vec![p["position_m"].clone()])))
+                .collect();
+            (points.len() == 2).then(|| (points[0] - points[1]).norm())
+        })
+        .collect();
+    assert_eq!(lengths.len(), 30, "both bar targets in every frame");
+    let worst_mm = lengths
+        .iter()
+        .map(|l| (l - 0.5).abs() * 1e3)
+        .fold(0.0, f64::max);
+    println!("bar length: worst error {worst_mm:.3} mm over 30 frames");
+    assert!(worst_mm < 1.0, "bar length off by {worst_mm:.3} mm");
+    assert_eq!(summary.trajectories, 2);
     Ok(())
 }

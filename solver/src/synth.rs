@@ -24,7 +24,7 @@ use nalgebra::{Point2, Point3};
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::camera::{Camera, Interior, WorldFromCamera};
+use crate::camera::{Camera, Distortion, Interior, WorldFromCamera};
 use crate::image::GrayImage;
 
 /// Settings of the synthetic capture. Every field carries its unit.
@@ -48,6 +48,16 @@ pub struct SynthConfig {
     pub background_grey: f64,
     /// Read noise standard deviation, grey levels.
     pub read_noise_grey: f64,
+    /// Photon (shot) noise: variance per grey level of signal above the
+    /// background (the inverse gain, grey levels per photo-electron).
+    pub shot_noise_grey_per_grey: f64,
+    /// Lens distortion of every camera (rendered and in the exact calibration).
+    pub distortion: Distortion,
+    /// Render interlaced frames: the odd lines are exposed half a frame
+    /// interval after the even lines, as a PAL camera does.
+    pub interlaced: bool,
+    /// Length of the calibration bar, metres (distance of its two targets).
+    pub bar_length_m: f64,
     /// Period of one walking cycle, seconds.
     pub gait_period_s: f64,
     /// Seed of the noise generator; the same seed gives the same images.
@@ -66,6 +76,10 @@ impl Default for SynthConfig {
             target_peak_grey: 220.0,
             background_grey: 20.0,
             read_noise_grey: 2.0,
+            shot_noise_grey_per_grey: 0.25,
+            distortion: Distortion::NONE,
+            interlaced: false,
+            bar_length_m: 0.5,
             gait_period_s: 1.2,
             seed: 1998,
         }
@@ -115,13 +129,16 @@ impl SyntheticScene {
                     name: name.to_owned(),
                     width_px: config.width_px,
                     height_px: config.height_px,
-                    interior: Interior::pinhole(
-                        config.principal_distance_px,
-                        Point2::new(
-                            (f64::from(config.width_px) - 1.0) / 2.0,
-                            (f64::from(config.height_px) - 1.0) / 2.0,
-                        ),
-                    ),
+                    interior: Interior {
+                        distortion: config.distortion,
+                        ..Interior::pinhole(
+                            config.principal_distance_px,
+                            Point2::new(
+                                (f64::from(config.width_px) - 1.0) / 2.0,
+                                (f64::from(config.height_px) - 1.0) / 2.0,
+                            ),
+                        )
+                    },
                     world_from_camera: WorldFromCamera::look_at(eye, look_at)?,
                 })
             })
@@ -191,38 +208,120 @@ impl SyntheticScene {
 
     /// Renders frame `index` for every camera (images in camera order).
     pub fn render_frame(&mut self, index: u64) -> Vec<GrayImage> {
-        let targets = self.targets_at(self.frame_time_s(index));
-        self.render_points(&targets)
+        let time_s = self.frame_time_s(index);
+        let even = self.targets_at(time_s);
+        if self.config.interlaced {
+            let odd = self.targets_at(time_s + self.field_interval_s());
+            self.render_fields(&even, &odd)
+        } else {
+            self.render_points(&even)
+        }
+    }
+
+    /// Time between the even and the odd field of an interlaced frame, seconds.
+    #[must_use]
+    pub fn field_interval_s(&self) -> f64 {
+        0.5 / self.config.frame_rate_hz
     }
 
     /// Renders targets at `points_in_world` for every camera (images in camera
     /// order), with this scene's optics and noise.
     pub fn render_points(&mut self, points_in_world: &[Point3<f64>]) -> Vec<GrayImage> {
+        self.render_fields(points_in_world, points_in_world)
+    }
+
+    /// Renders the even lines from `even_in_world` and the odd lines from
+    /// `odd_in_world` (an interlaced frame when they differ).
+    fn render_fields(
+        &mut self,
+        even_in_world: &[Point3<f64>],
+        odd_in_world: &[Point3<f64>],
+    ) -> Vec<GrayImage> {
         let cameras = self.cameras.clone();
         cameras
             .iter()
-            .map(|camera| self.render_view(camera, points_in_world))
+            .map(|camera| self.render_view(camera, even_in_world, odd_in_world))
             .collect()
     }
 
-    fn render_view(&mut self, camera: &Camera, targets_in_world: &[Point3<f64>]) -> GrayImage {
+    /// The two targets of the calibration bar in frame `index` of a bar
+    /// sequence, world frame, metres, exactly [`SynthConfig::bar_length_m`]
+    /// apart. The bar's centre sweeps the capture volume (±0.6 m across, ±0.4
+    /// m deep, 0.3–1.7 m high) on a Lissajous path while it turns through
+    /// every direction, so that a few hundred frames cover the images.
+    #[must_use]
+    pub fn bar_at(&self, index: u64) -> [Point3<f64>; 2] {
+        let t = index as f64 / self.config.frame_rate_hz;
+        let centre = Point3::new(
+            0.6 * (TAU * t / 7.3).sin(),
+            0.4 * (TAU * t / 5.1).sin(),
+            1.0 + 0.7 * (TAU * t / 4.3).sin(),
+        );
+        let azimuth = TAU * t / 3.7;
+        let elevation = 1.2 * (TAU * t / 6.1).sin();
+        let direction = nalgebra::Vector3::new(
+            elevation.cos() * azimuth.cos(),
+            elevation.cos() * azimuth.sin(),
+            elevation.sin(),
+        );
+        let half = 0.5 * self.config.bar_length_m * direction;
+        [centre - half, centre + half]
+    }
+
+    /// Renders frame `index` of the calibration bar sequence.
+    pub fn render_bar_frame(&mut self, index: u64) -> Vec<GrayImage> {
+        let bar = self.bar_at(index);
+        self.render_points(&bar)
+    }
+
+    fn render_view(
+        &mut self,
+        camera: &Camera,
+        even_in_world: &[Point3<f64>],
+        odd_in_world: &[Point3<f64>],
+    ) -> GrayImage {
         let config = &self.config;
-        let mut radiance = vec![config.background_grey as f32; camera.pixel_count()];
-        for target in targets_in_world {
-            let Some(uv) = camera.project(target) else {
-                continue;
-            };
-            let depth_m = camera.point_in_camera(target).z.max(f64::EPSILON);
-            let diameter_px =
-                camera.interior.principal_distance_px * config.target_diameter_m / depth_m;
-            let sigma_px = (diameter_px / 4.0).max(config.min_spot_sigma_px);
-            splat_gaussian(&mut radiance, camera, uv, sigma_px, config.target_peak_grey);
+        let background = config.background_grey as f32;
+        let splat_all = |targets: &[Point3<f64>]| {
+            let mut radiance = vec![background; camera.pixel_count()];
+            for target in targets {
+                let Some(uv) = camera.project(target) else {
+                    continue;
+                };
+                let depth_m = camera.point_in_camera(target).z.max(f64::EPSILON);
+                let diameter_px =
+                    camera.interior.principal_distance_px * config.target_diameter_m / depth_m;
+                let sigma_px = (diameter_px / 4.0).max(config.min_spot_sigma_px);
+                splat_gaussian(&mut radiance, camera, uv, sigma_px, config.target_peak_grey);
+            }
+            radiance
+        };
+        let mut radiance = splat_all(even_in_world);
+        if odd_in_world != even_in_world {
+            let odd = splat_all(odd_in_world);
+            let width = camera.width_px as usize;
+            for (row, (even_row, odd_row)) in radiance
+                .chunks_exact_mut(width)
+                .zip(odd.chunks_exact(width))
+                .enumerate()
+            {
+                if row % 2 == 1 {
+                    even_row.copy_from_slice(odd_row);
+                }
+            }
         }
-        let read_noise = Normal::new(0.0_f32, config.read_noise_grey as f32).ok();
+        let standard_normal = Normal::new(0.0_f32, 1.0).ok();
+        let (read_variance, shot) = (
+            (config.read_noise_grey * config.read_noise_grey) as f32,
+            config.shot_noise_grey_per_grey as f32,
+        );
         let pixels = radiance
             .into_iter()
             .map(|value| {
-                let noise = read_noise.map_or(0.0, |n| n.sample(&mut self.noise));
+                // Read noise everywhere, photon noise on the signal above the
+                // background (its variance grows with the signal).
+                let sigma = (read_variance + shot * (value - background).max(0.0)).sqrt();
+                let noise = standard_normal.map_or(0.0, |n| sigma * n.sample(&mut self.noise));
                 (value + noise).round().clamp(0.0, 255.0) as u8
             })
             .collect();
@@ -455,5 +554,99 @@ mod tests {
         let mut first = SyntheticScene::new(SynthConfig::default());
         let mut second = SyntheticScene::new(SynthConfig::default());
         assert_eq!(first.render_frame(3), second.render_frame(3));
+    }
+
+    #[test]
+    fn distorted_cameras_render_spots_at_their_distorted_projections() {
+        let distortion = Distortion {
+            k1: -0.25,
+            k2: 0.1,
+            ..Distortion::NONE
+        };
+        let mut scene = SyntheticScene::new(SynthConfig {
+            distortion,
+            ..SynthConfig::default()
+        });
+        let images = scene.render_frame(4);
+        let targets = scene.targets_at(scene.frame_time_s(4));
+        let camera = &scene.cameras()[0];
+        assert_eq!(camera.interior.distortion, distortion);
+        for target in &targets {
+            let uv = camera.project(target).expect("in front");
+            let peak = images[0]
+                .get(uv.x.round() as u32, uv.y.round() as u32)
+                .expect("inside");
+            assert!(peak > 120, "spot at the distorted position {uv}: {peak}");
+        }
+    }
+
+    #[test]
+    fn interlaced_frames_show_the_odd_field_half_a_frame_later() {
+        let config = SynthConfig {
+            interlaced: true,
+            read_noise_grey: 0.0,
+            ..SynthConfig::default()
+        };
+        let mut scene = SyntheticScene::new(config);
+        // At frame 15 the legs swing fastest.
+        let frame = 15;
+        let images = scene.render_frame(frame);
+        let camera = &scene.cameras()[0];
+        let later = scene.frame_time_s(frame) + scene.field_interval_s();
+        // The marker that moves most in this image between the fields.
+        let (even, odd) = scene
+            .targets_at(scene.frame_time_s(frame))
+            .iter()
+            .zip(scene.targets_at(later).iter())
+            .filter_map(|(a, b)| Some((camera.project(a)?, camera.project(b)?)))
+            .max_by(|p, q| (p.0 - p.1).norm().total_cmp(&(q.0 - q.1).norm()))
+            .expect("markers in view");
+        assert!(
+            (even - odd).norm() > 1.5,
+            "a marker must move between fields"
+        );
+        // Detected field by field, each field's target sits where its own
+        // exposure time puts it.
+        let config = crate::detect::DetectConfig {
+            interlaced: true,
+            ..Default::default()
+        };
+        let targets = crate::detect::detect(&images[0], &config);
+        let nearest = |field: crate::detect::Field, uv: Point2<f64>| {
+            targets
+                .iter()
+                .filter(|t| t.field == field)
+                .map(|t| (t.position_px - uv).norm())
+                .fold(f64::INFINITY, f64::min)
+        };
+        assert!(nearest(crate::detect::Field::Even, even) < 0.3);
+        assert!(nearest(crate::detect::Field::Odd, odd) < 0.3);
+    }
+
+    #[test]
+    fn the_bar_keeps_its_length_and_sweeps_the_images() {
+        let scene = SyntheticScene::new(SynthConfig::default());
+        let mut covered = vec![[false; 9]; 3];
+        for index in 0..500 {
+            let [a, b] = scene.bar_at(index);
+            assert!(((a - b).norm() - 0.5).abs() < 1e-12);
+            for (camera, cells) in scene.cameras().iter().zip(&mut covered) {
+                for end in [a, b] {
+                    let uv = camera.project(&end).expect("in front");
+                    let (u, v) = (uv.x / 768.0 * 3.0, uv.y / 576.0 * 3.0);
+                    if (0.0..3.0).contains(&u) && (0.0..3.0).contains(&v) {
+                        cells[(v as usize) * 3 + u as usize] = true;
+                    }
+                }
+            }
+        }
+        for (camera, cells) in scene.cameras().iter().zip(&covered) {
+            let count = cells.iter().filter(|&&c| c).count();
+            assert!(
+                count >= 7,
+                "{} sees the bar in {count} of 9 image cells",
+                camera.name
+            );
+        }
     }
 }

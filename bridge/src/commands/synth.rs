@@ -8,10 +8,14 @@
 //!   `{"format": "bodycap-truth", "version": 1, "frame_rate_hz": 25.0,
 //!     "marker_names": ["head", …],
 //!     "frames": [{"sequence": 0, "time_s": 0.0, "markers_m": [[x, y, z], …]}]}`,
-//!   marker `k` of every frame being `marker_names[k]`, world frame, metres.
+//!   marker `k` of every frame being `marker_names[k]`, world frame, metres
+//!   (with `--bar`: `bar_a`, `bar_b` and `"bar_length_m"`); with
+//!   `--interlaced` the markers are those of the even field, the odd field
+//!   being exposed half a frame interval later.
 //!
-//! The scene is the walking stand-in of [`solver::synth`]; joint angles and
-//! body dimensions join the truth file with the articulated body model.
+//! The scene is the walking stand-in of [`solver::synth`] or, with `--bar`,
+//! the calibration bar sequence; joint angles and body dimensions join the
+//! truth file with the articulated body model.
 
 use std::path::PathBuf;
 
@@ -37,6 +41,19 @@ pub struct SynthArgs {
     /// Seed of the image noise.
     #[arg(long, default_value_t = 1998)]
     pub seed: u64,
+    /// Write the calibration bar sequence (two targets `--bar-length` apart
+    /// moved through the volume) instead of the walking figure.
+    #[arg(long)]
+    pub bar: bool,
+    /// Bar length, metres.
+    #[arg(long, default_value_t = 0.5)]
+    pub bar_length: f64,
+    /// Interlaced frames: odd lines exposed half a frame interval later.
+    #[arg(long)]
+    pub interlaced: bool,
+    /// Radial distortion k1 of every camera (normalised coordinates).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub k1: f64,
 }
 
 #[derive(Serialize)]
@@ -45,6 +62,8 @@ struct Truth {
     version: u32,
     frame_rate_hz: f64,
     marker_names: &'static [&'static str],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    bar_length_m: Option<f64>,
     frames: Vec<TruthFrame>,
 }
 
@@ -55,14 +74,26 @@ struct TruthFrame {
     markers_m: Vec<[f64; 3]>,
 }
 
+/// Marker names of the bar sequence.
+const BAR_NAMES: [&str; 2] = ["bar_a", "bar_b"];
+
 /// Runs the command; progress goes to standard error.
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     if !(args.fps > 0.0 && args.fps.is_finite()) {
         anyhow::bail!("--fps {} is not a positive frame rate", args.fps);
     }
+    if !(args.bar_length > 0.0 && args.bar_length.is_finite()) {
+        anyhow::bail!("--bar-length {} is not a positive length", args.bar_length);
+    }
     let mut scene = SyntheticScene::new(SynthConfig {
         frame_rate_hz: args.fps,
         seed: args.seed,
+        interlaced: args.interlaced,
+        bar_length_m: args.bar_length,
+        distortion: solver::camera::Distortion {
+            k1: args.k1,
+            ..solver::camera::Distortion::NONE
+        },
         ..SynthConfig::default()
     });
     let cameras = scene
@@ -84,21 +115,28 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         format: "bodycap-truth",
         version: 1,
         frame_rate_hz: args.fps,
-        marker_names: &TARGET_NAMES,
+        marker_names: if args.bar { &BAR_NAMES } else { &TARGET_NAMES },
+        bar_length_m: args.bar.then_some(args.bar_length),
         frames: Vec::new(),
     };
     for sequence in 0..args.frames {
         let time_s = scene.frame_time_s(sequence);
-        let images = scene.render_frame(sequence);
+        let (images, markers) = if args.bar {
+            (
+                scene.render_bar_frame(sequence),
+                scene.bar_at(sequence).to_vec(),
+            )
+        } else {
+            (
+                scene.render_frame(sequence),
+                scene.targets_at(time_s).to_vec(),
+            )
+        };
         writer.append(sequence, (time_s * 1e6).round() as u64, &images)?;
         truth.frames.push(TruthFrame {
             sequence,
             time_s,
-            markers_m: scene
-                .targets_at(time_s)
-                .iter()
-                .map(|p| [p.x, p.y, p.z])
-                .collect(),
+            markers_m: markers.iter().map(|p| [p.x, p.y, p.z]).collect(),
         });
         if (sequence + 1) % 25 == 0 || sequence + 1 == args.frames {
             eprintln!("synth: {}/{} frame sets", sequence + 1, args.frames);
