@@ -17,6 +17,9 @@ fn synth_args() -> SynthArgs {
         bar: false,
         bar_length: 0.5,
         interlaced: false,
+        cameras: 3,
+        width: 768,
+        height: 576,
         k1: 0.0,
     }
 }
@@ -176,5 +179,30 @@ fn a_bar_seen_through_distorting_lenses_keeps_its_length() -> anyhow::Result<()>
     println!("bar length: worst error {worst_mm:.3} mm over 30 frames");
     assert!(worst_mm < 1.0, "bar length off by {worst_mm:.3} mm");
     assert_eq!(summary.trajectories, 2);
+    Ok(())
+}
+
+#[test]
+fn four_hd_cameras_work_the_same_way() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("reconstruct-four")?;
+    let capture = scratch.path().join("four");
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames: 10,
+        cameras: 4,
+        width: 1280,
+        height: 720,
+        ..synth_args()
+    })?;
+    let summary = reconstruct::run(&ReconstructArgs {
+        capture: capture.clone(),
+        calib: capture.join("rig.json"),
+        out: None,
+        tolerance_px: 1.5,
+        max_velocity: 6.0,
+        max_acceleration: 40.0,
+    })?;
+    assert_eq!(summary.mean_targets_per_view.len(), 4);
+    assert!(summary.mean_points_per_frame >= 13.0, "{summary:?}");
     Ok(())
 }

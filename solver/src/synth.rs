@@ -36,6 +36,8 @@ pub struct SynthConfig {
     pub height_px: u32,
     /// Frame rate, frames per second (PAL: 25).
     pub frame_rate_hz: f64,
+    /// Number of cameras (3: the paper's left, right and bottom).
+    pub camera_count: usize,
     /// Principal distance, pixels.
     pub principal_distance_px: f64,
     /// Target (marker) diameter, metres.
@@ -70,6 +72,7 @@ impl Default for SynthConfig {
             width_px: 768,
             height_px: 576,
             frame_rate_hz: 25.0,
+            camera_count: 3,
             principal_distance_px: 800.0,
             target_diameter_m: 0.025,
             min_spot_sigma_px: 1.0,
@@ -104,6 +107,35 @@ pub const TARGET_NAMES: [&str; 14] = [
     "sternum",
 ];
 
+/// Where the cameras stand: the paper's left, right and bottom for three;
+/// otherwise `count` cameras on an arc of 140° in front of the person,
+/// 3.8 m away, alternately at 1.4 m and 0.4 m height.
+fn camera_placements(count: usize) -> Vec<(String, Point3<f64>)> {
+    if count == 3 {
+        return vec![
+            ("left".into(), Point3::new(-1.3, -3.6, 1.4)),
+            ("right".into(), Point3::new(1.3, -3.6, 1.4)),
+            ("bottom".into(), Point3::new(0.0, -3.4, 0.25)),
+        ];
+    }
+    let arc = 140_f64.to_radians();
+    (0..count)
+        .map(|k| {
+            let fraction = if count > 1 {
+                k as f64 / (count - 1) as f64
+            } else {
+                0.5
+            };
+            let angle = -std::f64::consts::FRAC_PI_2 + arc * (fraction - 0.5);
+            let height = if k % 2 == 0 { 1.4 } else { 0.4 };
+            (
+                format!("cam{}", k + 1),
+                Point3::new(3.8 * angle.cos(), 3.8 * angle.sin(), height),
+            )
+        })
+        .collect()
+}
+
 /// A virtual capture: the rig and the moving targets.
 #[derive(Clone, Debug)]
 pub struct SyntheticScene {
@@ -117,16 +149,11 @@ impl SyntheticScene {
     #[must_use]
     pub fn new(config: SynthConfig) -> Self {
         let look_at = Point3::new(0.0, 0.0, 1.0);
-        let placements = [
-            ("left", Point3::new(-1.3, -3.6, 1.4)),
-            ("right", Point3::new(1.3, -3.6, 1.4)),
-            ("bottom", Point3::new(0.0, -3.4, 0.25)),
-        ];
-        let cameras = placements
+        let cameras = camera_placements(config.camera_count)
             .into_iter()
             .filter_map(|(name, eye)| {
                 Some(Camera {
-                    name: name.to_owned(),
+                    name,
                     width_px: config.width_px,
                     height_px: config.height_px,
                     interior: Interior {
@@ -647,6 +674,26 @@ mod tests {
                 "{} sees the bar in {count} of 9 image cells",
                 camera.name
             );
+        }
+    }
+
+    #[test]
+    fn other_rigs_see_every_target() {
+        for count in [2, 4, 6] {
+            let scene = SyntheticScene::new(SynthConfig {
+                camera_count: count,
+                width_px: 1280,
+                height_px: 720,
+                principal_distance_px: 1100.0,
+                ..SynthConfig::default()
+            });
+            assert_eq!(scene.cameras().len(), count);
+            for camera in scene.cameras() {
+                for target in scene.targets_at(0.3) {
+                    let uv = camera.project(&target).expect("in front");
+                    assert!((0.0..1280.0).contains(&uv.x) && (0.0..720.0).contains(&uv.y));
+                }
+            }
         }
     }
 }

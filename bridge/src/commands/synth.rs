@@ -51,6 +51,16 @@ pub struct SynthArgs {
     /// Interlaced frames: odd lines exposed half a frame interval later.
     #[arg(long)]
     pub interlaced: bool,
+    /// Number of cameras (3: the paper's left, right and bottom; otherwise on
+    /// an arc in front of the person).
+    #[arg(long, default_value_t = 3)]
+    pub cameras: usize,
+    /// Image width, pixels (the principal distance scales with it).
+    #[arg(long, default_value_t = 768)]
+    pub width: u32,
+    /// Image height, pixels.
+    #[arg(long, default_value_t = 576)]
+    pub height: u32,
     /// Radial distortion k1 of every camera (normalised coordinates).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub k1: f64,
@@ -82,6 +92,20 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     if !(args.fps > 0.0 && args.fps.is_finite()) {
         anyhow::bail!("--fps {} is not a positive frame rate", args.fps);
     }
+    if args.cameras < 2 || args.cameras > solver::wire::MAX_CAMERAS {
+        anyhow::bail!(
+            "--cameras {}: between 2 and {} cameras",
+            args.cameras,
+            solver::wire::MAX_CAMERAS
+        );
+    }
+    if args.width < 16 || args.height < 16 || args.width > 8192 || args.height > 8192 {
+        anyhow::bail!(
+            "--width {} --height {}: each between 16 and 8192 px",
+            args.width,
+            args.height
+        );
+    }
     if !(args.bar_length > 0.0 && args.bar_length.is_finite()) {
         anyhow::bail!("--bar-length {} is not a positive length", args.bar_length);
     }
@@ -90,6 +114,11 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         seed: args.seed,
         interlaced: args.interlaced,
         bar_length_m: args.bar_length,
+        camera_count: args.cameras,
+        width_px: args.width,
+        height_px: args.height,
+        principal_distance_px: SynthConfig::default().principal_distance_px * f64::from(args.width)
+            / f64::from(SynthConfig::default().width_px),
         distortion: solver::camera::Distortion {
             k1: args.k1,
             ..solver::camera::Distortion::NONE
