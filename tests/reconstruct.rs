@@ -21,6 +21,8 @@ fn synth_args() -> SynthArgs {
         width: 768,
         height: 576,
         k1: 0.0,
+        bvh: None,
+        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
     }
 }
 
@@ -204,5 +206,34 @@ fn four_hd_cameras_work_the_same_way() -> anyhow::Result<()> {
     })?;
     assert_eq!(summary.mean_targets_per_view.len(), 4);
     assert!(summary.mean_points_per_frame >= 13.0, "{summary:?}");
+    Ok(())
+}
+
+#[test]
+fn a_cmu_walk_reconstructs_to_its_truth() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("reconstruct-bvh")?;
+    let capture = scratch.path().join("walk");
+    let bvh = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/cmu/131_01.bvh");
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames: 25,
+        bvh: Some(bvh),
+        ..synth_args()
+    })?;
+    let summary = reconstruct::run(&ReconstructArgs {
+        capture: capture.clone(),
+        calib: capture.join("rig.json"),
+        out: None,
+        tolerance_px: 1.5,
+        max_velocity: 6.0,
+        max_acceleration: 40.0,
+    })?;
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(capture.join("truth.json"))?)?;
+    assert_eq!(truth["marker_names"].as_array().map(Vec::len), Some(21));
+    println!("CMU walk: {summary:?}");
+    // 21 joint markers; where two project onto each other in a view a few
+    // frames lose a point.
+    assert!(summary.mean_points_per_frame >= 18.0, "{summary:?}");
+    assert!(summary.mean_ray_rms_m < 0.001, "{summary:?}");
     Ok(())
 }

@@ -16,11 +16,13 @@
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
+//! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`wire`] | the binary messages between bridge and browser |
 //!
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
 
+pub mod bvh;
 pub mod camera;
 pub mod correspond;
 pub mod detect;

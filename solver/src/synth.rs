@@ -20,10 +20,11 @@
 
 use std::f64::consts::TAU;
 
-use nalgebra::{Point2, Point3};
+use nalgebra::{Point2, Point3, Vector3};
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 
+use crate::bvh::Motion;
 use crate::camera::{Camera, Distortion, Interior, WorldFromCamera};
 use crate::image::GrayImage;
 
@@ -136,12 +137,37 @@ fn camera_placements(count: usize) -> Vec<(String, Point3<f64>)> {
         .collect()
 }
 
+/// Who moves in front of the cameras.
+#[derive(Clone, Debug)]
+enum Performer {
+    /// The procedural stick figure walking on the spot.
+    Walking,
+    /// Markers on the joints of a recorded motion.
+    Recorded {
+        motion: Motion,
+        /// Joints that carry a marker.
+        markers: Vec<usize>,
+        /// Added to every position so the path is centred on the origin.
+        shift: Vector3<f64>,
+    },
+}
+
+/// Shortest distance of a joint from its parent for it to carry a marker,
+/// metres: joints closer than this coincide with their parent's marker.
+const MIN_MARKER_SPACING_M: f64 = 0.05;
+
+/// Where the middle of a recorded performance's path is put, metres along
+/// world `y` (away from the cameras): beyond the rig's aim point, so that a
+/// performer walking towards the cameras stays in view to the end.
+const RECORDED_PATH_CENTRE_Y_M: f64 = 0.8;
+
 /// A virtual capture: the rig and the moving targets.
 #[derive(Clone, Debug)]
 pub struct SyntheticScene {
     config: SynthConfig,
     cameras: Vec<Camera>,
     noise: SmallRng,
+    performer: Performer,
 }
 
 impl SyntheticScene {
@@ -175,6 +201,66 @@ impl SyntheticScene {
             config,
             cameras,
             noise,
+            performer: Performer::Walking,
+        }
+    }
+
+    /// The rig filming markers on the joints of `motion` (every joint at least
+    /// 5 cm from its parent carries one), its path centred across the volume
+    /// and [`RECORDED_PATH_CENTRE_Y_M`] deep.
+    #[must_use]
+    pub fn with_motion(config: SynthConfig, motion: Motion) -> Self {
+        let markers: Vec<usize> = motion
+            .joints
+            .iter()
+            .enumerate()
+            .filter(|(_, joint)| {
+                joint.offset.norm() * motion.metres_per_unit >= MIN_MARKER_SPACING_M
+            })
+            .map(|(index, _)| index)
+            .collect();
+        let (first, last) = (
+            motion.joint_positions(0),
+            motion.joint_positions(usize::MAX),
+        );
+        let shift = match (first.first(), last.first()) {
+            (Some(a), Some(b)) => Vector3::new(
+                -f64::midpoint(a.x, b.x),
+                RECORDED_PATH_CENTRE_Y_M - f64::midpoint(a.y, b.y),
+                0.0,
+            ),
+            _ => Vector3::zeros(),
+        };
+        Self {
+            performer: Performer::Recorded {
+                motion,
+                markers,
+                shift,
+            },
+            ..Self::new(config)
+        }
+    }
+
+    /// How long the performance lasts, seconds (`None`: for ever).
+    #[must_use]
+    pub fn duration_s(&self) -> Option<f64> {
+        match &self.performer {
+            Performer::Walking => None,
+            Performer::Recorded { motion, .. } => Some(motion.duration_s()),
+        }
+    }
+
+    /// The names of the targets, in the order of [`Self::targets_at`].
+    #[must_use]
+    pub fn target_names(&self) -> Vec<String> {
+        match &self.performer {
+            Performer::Walking => TARGET_NAMES.iter().map(|&n| n.to_owned()).collect(),
+            Performer::Recorded {
+                motion, markers, ..
+            } => markers
+                .iter()
+                .map(|&j| motion.joints[j].name.clone())
+                .collect(),
         }
     }
 
@@ -197,9 +283,24 @@ impl SyntheticScene {
     }
 
     /// The true target positions at time `time_s`, world frame, metres, in the
-    /// order of [`TARGET_NAMES`].
+    /// order of [`Self::target_names`].
     #[must_use]
-    pub fn targets_at(&self, time_s: f64) -> [Point3<f64>; 14] {
+    pub fn targets_at(&self, time_s: f64) -> Vec<Point3<f64>> {
+        match &self.performer {
+            Performer::Walking => self.walking_targets_at(time_s).to_vec(),
+            Performer::Recorded {
+                motion,
+                markers,
+                shift,
+            } => {
+                let joints = motion.joint_positions_at(time_s);
+                markers.iter().map(|&j| joints[j] + shift).collect()
+            }
+        }
+    }
+
+    /// The stick figure's markers at `time_s`, in the order of [`TARGET_NAMES`].
+    fn walking_targets_at(&self, time_s: f64) -> [Point3<f64>; 14] {
         let phase = TAU * time_s / self.config.gait_period_s;
         let swing = phase.sin();
         // Legs and arms swing in opposition; the body bobs twice per cycle.
@@ -286,7 +387,7 @@ impl SyntheticScene {
         );
         let azimuth = TAU * t / 3.7;
         let elevation = 1.2 * (TAU * t / 6.1).sin();
-        let direction = nalgebra::Vector3::new(
+        let direction = Vector3::new(
             elevation.cos() * azimuth.cos(),
             elevation.cos() * azimuth.sin(),
             elevation.sin(),
@@ -695,5 +796,52 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_cmu_walk_drives_the_markers() {
+        #[allow(clippy::disallowed_methods, reason = "test data")]
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/data/cmu/131_01.bvh"
+        ))
+        .expect("test data");
+        let motion = Motion::parse(&text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses");
+        let frames = motion.frames.len();
+        let mut scene = SyntheticScene::with_motion(SynthConfig::default(), motion);
+        let names = scene.target_names();
+        assert_eq!(names.len(), 21, "{names:?}");
+        assert!(names.iter().any(|n| n == "Head") && names.iter().any(|n| n == "LeftAnkle"));
+        assert!((scene.duration_s().expect("finite") - frames as f64 / 120.0).abs() < 0.01);
+        // Bones keep their length through the walk (to interpolation between
+        // the 120 Hz frames): ankle to toe.
+        let (ankle, toe) = (
+            names.iter().position(|n| n == "LeftAnkle").expect("ankle"),
+            names.iter().position(|n| n == "LeftToe").expect("toe"),
+        );
+        let lengths: Vec<f64> = (0..8)
+            .map(|k| {
+                let p = scene.targets_at(f64::from(k));
+                (p[ankle] - p[toe]).norm()
+            })
+            .collect();
+        assert!(
+            lengths.iter().all(|l| (l - lengths[0]).abs() < 1e-5),
+            "{lengths:?}"
+        );
+        // Every marker stays in view of every camera, and renders.
+        for k in 0..40 {
+            let time_s = f64::from(k) * 0.2;
+            for camera in scene.cameras() {
+                for p in scene.targets_at(time_s) {
+                    let uv = camera.project(&p).expect("in front");
+                    assert!(
+                        (0.0..768.0).contains(&uv.x) && (0.0..576.0).contains(&uv.y),
+                        "{uv} at {time_s} s"
+                    );
+                }
+            }
+        }
+        assert_eq!(scene.render_frame(10).len(), 3);
     }
 }

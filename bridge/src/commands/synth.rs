@@ -22,7 +22,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use serde::Serialize;
 use solver::rig::Rig;
-use solver::synth::{SynthConfig, SyntheticScene, TARGET_NAMES};
+use solver::synth::{SynthConfig, SyntheticScene};
 
 use crate::recording::{CaptureCamera, CaptureWriter};
 
@@ -61,6 +61,13 @@ pub struct SynthArgs {
     /// Image height, pixels.
     #[arg(long, default_value_t = 576)]
     pub height: u32,
+    /// Drive the markers by a BVH motion (one marker per joint) instead of the
+    /// procedural walk.
+    #[arg(long)]
+    pub bvh: Option<PathBuf>,
+    /// Metres per BVH unit (default: the CMU database's).
+    #[arg(long, default_value_t = solver::bvh::CMU_METRES_PER_UNIT)]
+    pub bvh_scale: f64,
     /// Radial distortion k1 of every camera (normalised coordinates).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub k1: f64,
@@ -71,7 +78,7 @@ struct Truth {
     format: &'static str,
     version: u32,
     frame_rate_hz: f64,
-    marker_names: &'static [&'static str],
+    marker_names: Vec<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     bar_length_m: Option<f64>,
     frames: Vec<TruthFrame>,
@@ -87,8 +94,8 @@ struct TruthFrame {
 /// Marker names of the bar sequence.
 const BAR_NAMES: [&str; 2] = ["bar_a", "bar_b"];
 
-/// Runs the command; progress goes to standard error.
-pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
+/// The scene the arguments describe (checked).
+fn scene(args: &SynthArgs) -> anyhow::Result<SyntheticScene> {
     if !(args.fps > 0.0 && args.fps.is_finite()) {
         anyhow::bail!("--fps {} is not a positive frame rate", args.fps);
     }
@@ -109,7 +116,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     if !(args.bar_length > 0.0 && args.bar_length.is_finite()) {
         anyhow::bail!("--bar-length {} is not a positive length", args.bar_length);
     }
-    let mut scene = SyntheticScene::new(SynthConfig {
+    let config = SynthConfig {
         frame_rate_hz: args.fps,
         seed: args.seed,
         interlaced: args.interlaced,
@@ -124,7 +131,41 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             ..solver::camera::Distortion::NONE
         },
         ..SynthConfig::default()
-    });
+    };
+    let scene = match &args.bvh {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let motion = solver::bvh::Motion::parse(&text, args.bvh_scale)
+                .with_context(|| path.display().to_string())?;
+            SyntheticScene::with_motion(config, motion)
+        }
+        None => SyntheticScene::new(config),
+    };
+    Ok(scene)
+}
+
+/// Frame sets to write: as asked, but no more than a recorded motion lasts.
+fn frame_count(scene: &SyntheticScene, args: &SynthArgs) -> u64 {
+    match scene.duration_s() {
+        Some(duration_s) if !args.bar => {
+            let available = (duration_s * args.fps).floor() as u64;
+            if args.frames > available {
+                eprintln!(
+                    "synth: the motion lasts {duration_s:.2} s: {available} frame sets, not {}",
+                    args.frames
+                );
+            }
+            args.frames.min(available)
+        }
+        _ => args.frames,
+    }
+}
+
+/// Runs the command; progress goes to standard error.
+pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
+    let mut scene = scene(args)?;
+    let frames = frame_count(&scene, args);
     let cameras = scene
         .cameras()
         .iter()
@@ -144,11 +185,15 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         format: "bodycap-truth",
         version: 1,
         frame_rate_hz: args.fps,
-        marker_names: if args.bar { &BAR_NAMES } else { &TARGET_NAMES },
+        marker_names: if args.bar {
+            BAR_NAMES.iter().map(|&n| n.to_owned()).collect()
+        } else {
+            scene.target_names()
+        },
         bar_length_m: args.bar.then_some(args.bar_length),
         frames: Vec::new(),
     };
-    for sequence in 0..args.frames {
+    for sequence in 0..frames {
         let time_s = scene.frame_time_s(sequence);
         let (images, markers) = if args.bar {
             (
@@ -156,10 +201,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
                 scene.bar_at(sequence).to_vec(),
             )
         } else {
-            (
-                scene.render_frame(sequence),
-                scene.targets_at(time_s).to_vec(),
-            )
+            (scene.render_frame(sequence), scene.targets_at(time_s))
         };
         writer.append(sequence, (time_s * 1e6).round() as u64, &images)?;
         truth.frames.push(TruthFrame {
@@ -167,15 +209,15 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             time_s,
             markers_m: markers.iter().map(|p| [p.x, p.y, p.z]).collect(),
         });
-        if (sequence + 1) % 25 == 0 || sequence + 1 == args.frames {
-            eprintln!("synth: {}/{} frame sets", sequence + 1, args.frames);
+        if (sequence + 1) % 25 == 0 || sequence + 1 == frames {
+            eprintln!("synth: {}/{} frame sets", sequence + 1, frames);
         }
     }
     std::fs::write(args.out.join("truth.json"), serde_json::to_string(&truth)?)
         .with_context(|| format!("cannot write {}", args.out.join("truth.json").display()))?;
     eprintln!(
         "synth: wrote {} frame sets of {} cameras, rig.json and truth.json to {}",
-        args.frames,
+        frames,
         rig.cameras.len(),
         args.out.display()
     );
