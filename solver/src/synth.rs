@@ -800,13 +800,12 @@ mod tests {
 
     #[test]
     fn a_cmu_walk_drives_the_markers() {
-        #[allow(clippy::disallowed_methods, reason = "test data")]
-        let text = std::fs::read_to_string(concat!(
+        // Embedded, so that the test also runs in wasm (no file system there).
+        let text = include_str!(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../tests/data/cmu/131_01.bvh"
-        ))
-        .expect("test data");
-        let motion = Motion::parse(&text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses");
+        ));
+        let motion = Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses");
         let frames = motion.frames.len();
         let mut scene = SyntheticScene::with_motion(SynthConfig::default(), motion);
         let names = scene.target_names();
