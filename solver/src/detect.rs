@@ -561,9 +561,16 @@ pub struct Detector {
     column_sums: Vec<u16>,
     /// The background of one row of blocks, expanded to one value per column.
     background_row: Vec<u8>,
-    /// `image − background`, saturated at 0.
+    /// `image − background`, saturated at 0; candidates are collected in the
+    /// same pass.
     highpass: Vec<u8>,
+    /// `exp(−d² / 2σ²)` of the centroid window at `d = k / GAUSSIAN_LUT_STEPS_PER_PX`.
+    gaussian_lut: Vec<f64>,
 }
+
+/// Resolution of the centroid's Gaussian weight table, steps per pixel: the
+/// weights' error stays below 0.5 % inside the window.
+const GAUSSIAN_LUT_STEPS_PER_PX: f64 = 256.0;
 
 impl Detector {
     /// A detector with `config`.
@@ -581,6 +588,7 @@ impl Detector {
             column_sums: Vec::new(),
             background_row: Vec::new(),
             highpass: Vec::new(),
+            gaussian_lut: gaussian_table(config.centroid_radius_px, config.centroid_sigma_px),
         }
     }
 
@@ -627,13 +635,6 @@ impl Detector {
         let blocks_x = width.div_ceil(block);
         self.block_background(image, block, blocks_x);
         self.subtract_background(image, block, blocks_x);
-        candidates_above(
-            &self.highpass,
-            width,
-            height,
-            self.config.threshold_grey,
-            &mut self.candidates,
-        );
         let grower = RegionGrower {
             highpass: &self.highpass,
             width,
@@ -718,8 +719,12 @@ impl Detector {
 
     /// `highpass = max(image − background, 0)`, one row of blocks at a time.
     fn subtract_background(&mut self, image: &GrayImage, block: usize, blocks_x: usize) {
-        let width = image.width() as usize;
+        /// Pixels per chunk tested at once for candidates.
+        const CHUNK: usize = 64;
+        let (width, height) = (image.width() as usize, image.height() as usize);
+        let threshold = self.config.threshold_grey;
         self.highpass.resize(image.pixels().len(), 0);
+        self.candidates.clear();
         for (by, (band_in, band_out)) in image
             .pixels()
             .chunks(width * block)
@@ -733,14 +738,35 @@ impl Detector {
                 self.background_row
                     .extend(std::iter::repeat_n(level, columns));
             }
-            for (row_in, row_out) in band_in
+            for (row_in_band, (row_in, row_out)) in band_in
                 .chunks_exact(width)
                 .zip(band_out.chunks_exact_mut(width))
+                .enumerate()
             {
-                for ((out, &value), &level) in
-                    row_out.iter_mut().zip(row_in).zip(&self.background_row)
+                let y = by * block + row_in_band;
+                let searched = y >= 1 && y + 1 < height;
+                for (chunk_index, ((out, values), levels)) in row_out
+                    .chunks_mut(CHUNK)
+                    .zip(row_in.chunks(CHUNK))
+                    .zip(self.background_row.chunks(CHUNK))
+                    .enumerate()
                 {
-                    *out = value.saturating_sub(level);
+                    let mut maximum = 0;
+                    for ((o, &value), &level) in out.iter_mut().zip(values).zip(levels) {
+                        *o = value.saturating_sub(level);
+                        maximum = maximum.max(*o);
+                    }
+                    if !searched || maximum <= threshold {
+                        continue;
+                    }
+                    // Candidates one pixel in from the border, row-major.
+                    let start = chunk_index * CHUNK;
+                    for (offset, &v) in out.iter().enumerate() {
+                        let x = start + offset;
+                        if v > threshold && x >= 1 && x + 1 < width {
+                            self.candidates.push(y * width + x);
+                        }
+                    }
                 }
             }
         }
@@ -751,8 +777,11 @@ impl Detector {
         let (width, height) = (image.width() as usize, image.height() as isize);
         let pixels = image.pixels();
         let radius = self.config.centroid_radius_px as isize;
-        let inv_two_sigma_sq =
-            1.0 / (2.0 * self.config.centroid_sigma_px * self.config.centroid_sigma_px);
+        let lut = &self.gaussian_lut;
+        let weight_at = |d: f64| -> f64 {
+            let slot = (d.abs() * GAUSSIAN_LUT_STEPS_PER_PX + 0.5) as usize;
+            lut.get(slot).copied().unwrap_or(0.0)
+        };
         let (width_i, labels) = (width as isize, &self.labels);
         let other = |index: usize| labels[index] != 0 && labels[index] != id;
         let mut centre = start;
@@ -781,12 +810,10 @@ impl Detector {
             let (x0, x1) = ((cx - radius).max(0), (cx + radius).min(width_i - 1));
             let (y0, y1) = ((cy - radius).max(0), (cy + radius).min(height - 1));
             for (k, x) in (x0..=x1).enumerate() {
-                let d = x as f64 - centre.x;
-                gx[k] = (-d * d * inv_two_sigma_sq).exp();
+                gx[k] = weight_at(x as f64 - centre.x);
             }
             for (k, y) in (y0..=y1).enumerate() {
-                let d = y as f64 - centre.y;
-                gy[k] = (-d * d * inv_two_sigma_sq).exp();
+                gy[k] = weight_at(y as f64 - centre.y);
             }
             let (mut weight, mut sum_x, mut sum_y) = (0.0, 0.0, 0.0);
             for (ky, y) in (y0..=y1).enumerate() {
@@ -816,6 +843,19 @@ impl Detector {
         }
         centre
     }
+}
+
+/// `exp(−d² / 2σ²)` for `d` from 0 to two pixels beyond `radius_px`, in steps
+/// of `1 / GAUSSIAN_LUT_STEPS_PER_PX`.
+fn gaussian_table(radius_px: usize, sigma_px: f64) -> Vec<f64> {
+    let inv_two_sigma_sq = 1.0 / (2.0 * sigma_px * sigma_px);
+    let len = ((radius_px as f64 + 2.0) * GAUSSIAN_LUT_STEPS_PER_PX) as usize + 1;
+    (0..len)
+        .map(|k| {
+            let d = k as f64 / GAUSSIAN_LUT_STEPS_PER_PX;
+            (-d * d * inv_two_sigma_sq).exp()
+        })
+        .collect()
 }
 
 /// Every other line of `image`, starting at line `parity`.
