@@ -26,6 +26,18 @@ fn synth_args() -> SynthArgs {
     }
 }
 
+/// `bodycap reconstruct CAPTURE --calib CAPTURE/rig.json` with the defaults.
+fn reconstruct_args(capture: &std::path::Path) -> ReconstructArgs {
+    ReconstructArgs {
+        capture: capture.to_owned(),
+        calib: capture.join("rig.json"),
+        out: None,
+        tolerance_px: 1.5,
+        max_velocity: 6.0,
+        max_acceleration: 40.0,
+    }
+}
+
 fn points_of(value: &Value) -> Vec<Point3<f64>> {
     value
         .as_array()
@@ -52,14 +64,7 @@ fn synthetic_capture_reconstructs_to_its_truth() -> anyhow::Result<()> {
         seed: 3,
         ..synth_args()
     })?;
-    let summary = reconstruct::run(&ReconstructArgs {
-        capture: capture.clone(),
-        calib: capture.join("rig.json"),
-        out: None,
-        tolerance_px: 1.5,
-        max_velocity: 6.0,
-        max_acceleration: 40.0,
-    })?;
+    let summary = reconstruct::run(&reconstruct_args(&capture))?;
     assert_eq!(summary.frames, 40);
 
     let truth: Value = serde_json::from_str(&std::fs::read_to_string(capture.join("truth.json"))?)?;
@@ -124,12 +129,8 @@ fn a_calibration_of_another_rig_is_refused() -> anyhow::Result<()> {
     let calib = scratch.path().join("two-cameras.json");
     std::fs::write(&calib, rig.to_json()?)?;
     let error = reconstruct::run(&ReconstructArgs {
-        capture,
         calib,
-        out: None,
-        tolerance_px: 1.5,
-        max_velocity: 6.0,
-        max_acceleration: 40.0,
+        ..reconstruct_args(&capture)
     })
     .expect_err("two cameras for a three-camera capture");
     assert!(
@@ -150,14 +151,7 @@ fn a_bar_seen_through_distorting_lenses_keeps_its_length() -> anyhow::Result<()>
         k1: -0.15,
         ..synth_args()
     })?;
-    let summary = reconstruct::run(&ReconstructArgs {
-        capture: capture.clone(),
-        calib: capture.join("rig.json"),
-        out: None,
-        tolerance_px: 1.5,
-        max_velocity: 6.0,
-        max_acceleration: 40.0,
-    })?;
+    let summary = reconstruct::run(&reconstruct_args(&capture))?;
     let found: Value =
         serde_json::from_str(&std::fs::read_to_string(summary.out.join("points.json"))?)?;
     let lengths: Vec<f64> = found["frames"]
@@ -196,14 +190,7 @@ fn four_hd_cameras_work_the_same_way() -> anyhow::Result<()> {
         height: 720,
         ..synth_args()
     })?;
-    let summary = reconstruct::run(&ReconstructArgs {
-        capture: capture.clone(),
-        calib: capture.join("rig.json"),
-        out: None,
-        tolerance_px: 1.5,
-        max_velocity: 6.0,
-        max_acceleration: 40.0,
-    })?;
+    let summary = reconstruct::run(&reconstruct_args(&capture))?;
     assert_eq!(summary.mean_targets_per_view.len(), 4);
     assert!(summary.mean_points_per_frame >= 13.0, "{summary:?}");
     Ok(())
@@ -220,14 +207,7 @@ fn a_cmu_walk_reconstructs_to_its_truth() -> anyhow::Result<()> {
         bvh: Some(bvh),
         ..synth_args()
     })?;
-    let summary = reconstruct::run(&ReconstructArgs {
-        capture: capture.clone(),
-        calib: capture.join("rig.json"),
-        out: None,
-        tolerance_px: 1.5,
-        max_velocity: 6.0,
-        max_acceleration: 40.0,
-    })?;
+    let summary = reconstruct::run(&reconstruct_args(&capture))?;
     let truth: Value = serde_json::from_str(&std::fs::read_to_string(capture.join("truth.json"))?)?;
     assert_eq!(truth["marker_names"].as_array().map(Vec::len), Some(21));
     println!("CMU walk: {summary:?}");
