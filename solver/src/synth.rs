@@ -61,6 +61,9 @@ pub struct SynthConfig {
     pub interlaced: bool,
     /// Length of the calibration bar, metres (distance of its two targets).
     pub bar_length_m: f64,
+    /// Radius of the capsule around each bone of a recorded motion, metres:
+    /// the body that hides markers from cameras (0 = no occlusion).
+    pub limb_radius_m: f64,
     /// Period of one walking cycle, seconds.
     pub gait_period_s: f64,
     /// Seed of the noise generator; the same seed gives the same images.
@@ -84,6 +87,7 @@ impl Default for SynthConfig {
             distortion: Distortion::NONE,
             interlaced: false,
             bar_length_m: 0.5,
+            limb_radius_m: 0.05,
             gait_period_s: 1.2,
             seed: 1998,
         }
@@ -337,13 +341,94 @@ impl SyntheticScene {
     /// Renders frame `index` for every camera (images in camera order).
     pub fn render_frame(&mut self, index: u64) -> Vec<GrayImage> {
         let time_s = self.frame_time_s(index);
-        let even = self.targets_at(time_s);
-        if self.config.interlaced {
-            let odd = self.targets_at(time_s + self.field_interval_s());
-            self.render_fields(&even, &odd)
+        let odd_time_s = if self.config.interlaced {
+            time_s + self.field_interval_s()
         } else {
-            self.render_points(&even)
-        }
+            time_s
+        };
+        let (even, odd) = (self.targets_at(time_s), self.targets_at(odd_time_s));
+        let (even_seen, odd_seen) = (self.visibility_at(time_s), self.visibility_at(odd_time_s));
+        let cameras = self.cameras.clone();
+        let seen = |points: &[Point3<f64>], visible: &[bool]| -> Vec<Point3<f64>> {
+            points
+                .iter()
+                .zip(visible)
+                .filter(|(_, v)| **v)
+                .map(|(p, _)| *p)
+                .collect()
+        };
+        cameras
+            .iter()
+            .enumerate()
+            .map(|(c, camera)| {
+                let even = seen(&even, &even_seen[c]);
+                let odd = seen(&odd, &odd_seen[c]);
+                self.render_view(camera, &even, &odd)
+            })
+            .collect()
+    }
+
+    /// Per camera, per target (in the order of [`Self::targets_at`]): whether
+    /// the camera sees the target at `time_s`. For a recorded motion each bone
+    /// is a capsule of radius [`SynthConfig::limb_radius_m`]; a marker is
+    /// hidden when its line of sight passes through a capsule of a bone that
+    /// does not end at its own joint. The procedural walker has no body: every
+    /// camera sees every target.
+    #[must_use]
+    pub fn visibility_at(&self, time_s: f64) -> Vec<Vec<bool>> {
+        let targets = self.targets_at(time_s);
+        let Performer::Recorded {
+            motion,
+            markers,
+            shift,
+        } = &self.performer
+        else {
+            return vec![vec![true; targets.len()]; self.cameras.len()];
+        };
+        let radius = self.config.limb_radius_m;
+        let joints: Vec<Point3<f64>> = motion
+            .joint_positions_at(time_s)
+            .into_iter()
+            .map(|p| p + shift)
+            .collect();
+        let bones: Vec<(usize, usize)> = motion
+            .joints
+            .iter()
+            .enumerate()
+            .filter_map(|(child, joint)| {
+                let parent = joint.parent?;
+                (joint.offset.norm() * motion.metres_per_unit >= MIN_MARKER_SPACING_M)
+                    .then_some((parent, child))
+            })
+            .collect();
+        self.cameras
+            .iter()
+            .map(|camera| {
+                let eye = camera.world_from_camera.centre_in_world();
+                markers
+                    .iter()
+                    .zip(&targets)
+                    .map(|(&joint, target)| {
+                        radius <= 0.0
+                            || !bones.iter().any(|&(a, b)| {
+                                // Bones that end at the marker's joint carry it.
+                                if a == joint || b == joint {
+                                    return false;
+                                }
+                                // The last stretch of the sight line, within two
+                                // radii of the marker, runs inside its own limb.
+                                let toward = eye - target;
+                                let length = toward.norm();
+                                if length <= 2.0 * radius {
+                                    return false;
+                                }
+                                let start = target + toward * (2.0 * radius / length);
+                                segment_distance(&start, &eye, &joints[a], &joints[b]) < radius
+                            })
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     /// Time between the even and the odd field of an interlaced frame, seconds.
@@ -571,6 +656,31 @@ pub fn nearest_rms_px(found: &[Point2<f64>], truth: &[Point2<f64>]) -> f64 {
         })
         .sum();
     (sum / truth.len().max(1) as f64).sqrt()
+}
+
+/// The shortest distance between segments `p0 p1` and `q0 q1`, metres.
+fn segment_distance(p0: &Point3<f64>, p1: &Point3<f64>, q0: &Point3<f64>, q1: &Point3<f64>) -> f64 {
+    let (u, v, w) = (p1 - p0, q1 - q0, p0 - q0);
+    let (a, b, c, d, e) = (u.dot(&u), u.dot(&v), v.dot(&v), u.dot(&w), v.dot(&w));
+    let denominator = a * c - b * b;
+    let mut s = if denominator > f64::EPSILON {
+        ((b * e - c * d) / denominator).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut t = if c > f64::EPSILON {
+        ((b * s + e) / c).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    // Re-project s for the clamped t.
+    if a > f64::EPSILON {
+        s = ((b * t - d) / a).clamp(0.0, 1.0);
+    }
+    if c > f64::EPSILON {
+        t = ((b * s + e) / c).clamp(0.0, 1.0);
+    }
+    ((p0 + u * s) - (q0 + v * t)).norm()
 }
 
 /// Spot radius in standard deviations beyond which its contribution is below
@@ -842,5 +952,70 @@ mod tests {
             }
         }
         assert_eq!(scene.render_frame(10).len(), 3);
+    }
+
+    #[test]
+    fn segment_distance_is_the_closest_approach() {
+        let o = Point3::origin();
+        let x = Point3::new(1.0, 0.0, 0.0);
+        assert!(
+            (segment_distance(
+                &o,
+                &x,
+                &Point3::new(0.5, 1.0, -1.0),
+                &Point3::new(0.5, 1.0, 1.0)
+            ) - 1.0)
+                .abs()
+                < 1e-12
+        );
+        assert!(
+            (segment_distance(
+                &o,
+                &x,
+                &Point3::new(2.0, 0.0, 0.0),
+                &Point3::new(3.0, 0.0, 0.0)
+            ) - 1.0)
+                .abs()
+                < 1e-12
+        );
+        assert!(
+            segment_distance(
+                &o,
+                &x,
+                &Point3::new(0.5, -1.0, 0.0),
+                &Point3::new(0.5, 1.0, 0.0)
+            ) < 1e-12
+        );
+    }
+
+    #[test]
+    fn the_body_hides_some_markers_from_some_cameras() {
+        let text = include_str!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/data/cmu/131_01.bvh"
+        ));
+        let motion = Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses");
+        let scene = SyntheticScene::with_motion(SynthConfig::default(), motion);
+        let (mut hidden, mut total) = (0, 0);
+        for k in 0..40 {
+            for camera in scene.visibility_at(f64::from(k) * 0.2) {
+                hidden += camera.iter().filter(|v| !**v).count();
+                total += camera.len();
+            }
+        }
+        let fraction = f64::from(hidden as u32) / f64::from(total as u32);
+        println!("occlusion: {hidden} of {total} marker views hidden");
+        assert!(
+            (0.01..0.4).contains(&fraction),
+            "{hidden} of {total} marker views hidden"
+        );
+        let open = SyntheticScene::with_motion(
+            SynthConfig {
+                limb_radius_m: 0.0,
+                ..SynthConfig::default()
+            },
+            Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses"),
+        );
+        assert!(open.visibility_at(1.0).iter().flatten().all(|v| *v));
     }
 }

@@ -7,8 +7,10 @@
 //! - `truth.json`: the true 3-D markers per frame set,
 //!   `{"format": "bodycap-truth", "version": 1, "frame_rate_hz": 25.0,
 //!     "marker_names": ["head", …],
-//!     "frames": [{"sequence": 0, "time_s": 0.0, "markers_m": [[x, y, z], …]}]}`,
-//!   marker `k` of every frame being `marker_names[k]`, world frame, metres
+//!     "frames": [{"sequence": 0, "time_s": 0.0, "markers_m": [[x, y, z], …],
+//!                 "visible": [[true, …], …]}]}`,
+//!   marker `k` of every frame being `marker_names[k]`, world frame, metres;
+//!   `visible[c][k]`: camera `c` sees marker `k` (not hidden by the body)
 //!   (with `--bar`: `bar_a`, `bar_b` and `"bar_length_m"`); with
 //!   `--interlaced` the markers are those of the even field, the odd field
 //!   being exposed half a frame interval later.
@@ -89,6 +91,8 @@ struct TruthFrame {
     sequence: u64,
     time_s: f64,
     markers_m: Vec<[f64; 3]>,
+    /// Per camera, per marker: seen (not hidden by the body).
+    visible: Vec<Vec<bool>>,
 }
 
 /// Marker names of the bar sequence.
@@ -195,19 +199,24 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     };
     for sequence in 0..frames {
         let time_s = scene.frame_time_s(sequence);
-        let (images, markers) = if args.bar {
-            (
-                scene.render_bar_frame(sequence),
-                scene.bar_at(sequence).to_vec(),
-            )
+        let (images, markers, visible) = if args.bar {
+            let bar = scene.bar_at(sequence).to_vec();
+            let all = vec![vec![true; bar.len()]; scene.cameras().len()];
+            (scene.render_bar_frame(sequence), bar, all)
         } else {
-            (scene.render_frame(sequence), scene.targets_at(time_s))
+            let visible = scene.visibility_at(time_s);
+            (
+                scene.render_frame(sequence),
+                scene.targets_at(time_s),
+                visible,
+            )
         };
         writer.append(sequence, (time_s * 1e6).round() as u64, &images)?;
         truth.frames.push(TruthFrame {
             sequence,
             time_s,
             markers_m: markers.iter().map(|p| [p.x, p.y, p.z]).collect(),
+            visible,
         });
         if (sequence + 1) % 25 == 0 || sequence + 1 == frames {
             eprintln!("synth: {}/{} frame sets", sequence + 1, frames);
