@@ -561,8 +561,7 @@ pub struct Detector {
     column_sums: Vec<u16>,
     /// The background of one row of blocks, expanded to one value per column.
     background_row: Vec<u8>,
-    /// `image − background`, saturated at 0; candidates are collected in the
-    /// same pass.
+    /// `image − background`, saturated at 0.
     highpass: Vec<u8>,
     /// `exp(−d² / 2σ²)` of the centroid window at `d = k / GAUSSIAN_LUT_STEPS_PER_PX`.
     gaussian_lut: Vec<f64>,
@@ -635,6 +634,13 @@ impl Detector {
         let blocks_x = width.div_ceil(block);
         self.block_background(image, block, blocks_x);
         self.subtract_background(image, block, blocks_x);
+        candidates_above(
+            &self.highpass,
+            width,
+            height,
+            self.config.threshold_grey,
+            &mut self.candidates,
+        );
         let grower = RegionGrower {
             highpass: &self.highpass,
             width,
@@ -719,12 +725,8 @@ impl Detector {
 
     /// `highpass = max(image − background, 0)`, one row of blocks at a time.
     fn subtract_background(&mut self, image: &GrayImage, block: usize, blocks_x: usize) {
-        /// Pixels per chunk tested at once for candidates.
-        const CHUNK: usize = 64;
-        let (width, height) = (image.width() as usize, image.height() as usize);
-        let threshold = self.config.threshold_grey;
+        let width = image.width() as usize;
         self.highpass.resize(image.pixels().len(), 0);
-        self.candidates.clear();
         for (by, (band_in, band_out)) in image
             .pixels()
             .chunks(width * block)
@@ -738,35 +740,14 @@ impl Detector {
                 self.background_row
                     .extend(std::iter::repeat_n(level, columns));
             }
-            for (row_in_band, (row_in, row_out)) in band_in
+            for (row_in, row_out) in band_in
                 .chunks_exact(width)
                 .zip(band_out.chunks_exact_mut(width))
-                .enumerate()
             {
-                let y = by * block + row_in_band;
-                let searched = y >= 1 && y + 1 < height;
-                for (chunk_index, ((out, values), levels)) in row_out
-                    .chunks_mut(CHUNK)
-                    .zip(row_in.chunks(CHUNK))
-                    .zip(self.background_row.chunks(CHUNK))
-                    .enumerate()
+                for ((out, &value), &level) in
+                    row_out.iter_mut().zip(row_in).zip(&self.background_row)
                 {
-                    let mut maximum = 0;
-                    for ((o, &value), &level) in out.iter_mut().zip(values).zip(levels) {
-                        *o = value.saturating_sub(level);
-                        maximum = maximum.max(*o);
-                    }
-                    if !searched || maximum <= threshold {
-                        continue;
-                    }
-                    // Candidates one pixel in from the border, row-major.
-                    let start = chunk_index * CHUNK;
-                    for (offset, &v) in out.iter().enumerate() {
-                        let x = start + offset;
-                        if v > threshold && x >= 1 && x + 1 < width {
-                            self.candidates.push(y * width + x);
-                        }
-                    }
+                    *out = value.saturating_sub(level);
                 }
             }
         }

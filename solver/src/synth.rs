@@ -908,14 +908,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_cmu_walk_drives_the_markers() {
-        // Embedded, so that the test also runs in wasm (no file system there).
+    /// The CMU walk of `tests/data/cmu`, embedded so that the tests also run
+    /// in wasm (no file system there).
+    fn cmu_walk() -> Motion {
         let text = include_str!(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../tests/data/cmu/131_01.bvh"
         ));
-        let motion = Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses");
+        Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses")
+    }
+
+    #[test]
+    fn a_cmu_walk_drives_the_markers() {
+        let motion = cmu_walk();
         let frames = motion.frames.len();
         let mut scene = SyntheticScene::with_motion(SynthConfig::default(), motion);
         let names = scene.target_names();
@@ -990,11 +995,7 @@ mod tests {
 
     #[test]
     fn the_body_hides_some_markers_from_some_cameras() {
-        let text = include_str!(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../tests/data/cmu/131_01.bvh"
-        ));
-        let motion = Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses");
+        let motion = cmu_walk();
         let scene = SyntheticScene::with_motion(SynthConfig::default(), motion);
         let (mut hidden, mut total) = (0, 0);
         for k in 0..40 {
@@ -1014,7 +1015,7 @@ mod tests {
                 limb_radius_m: 0.0,
                 ..SynthConfig::default()
             },
-            Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses"),
+            cmu_walk(),
         );
         assert!(open.visibility_at(1.0).iter().flatten().all(|v| *v));
     }

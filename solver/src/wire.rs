@@ -283,15 +283,6 @@ pub struct Header {
     pub kind: u16,
 }
 
-impl Header {
-    /// Reads and checks the header: magic, then version.
-    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
-        let mut reader = Reader::new(bytes);
-        let header = reader.header()?;
-        Ok(header)
-    }
-}
-
 impl ServerMessage {
     /// Encodes the message; fails only when a value does not fit its field.
     pub fn encode(&self) -> Result<Vec<u8>, WireError> {
