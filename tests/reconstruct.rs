@@ -2,6 +2,7 @@
 //! against the capture's exact truth: `bodycap synth`, then `bodycap
 //! reconstruct` (in process, through the same functions the binary calls).
 
+use anyhow::Context as _;
 use bodycap_tests::bridge::ScratchWebDir;
 use bridge::commands::reconstruct::{self, ReconstructArgs};
 use bridge::commands::synth::{self, SynthArgs};
@@ -204,7 +205,7 @@ fn a_cmu_walk_reconstructs_to_its_truth() -> anyhow::Result<()> {
     synth::run(&SynthArgs {
         out: capture.clone(),
         frames: 25,
-        bvh: Some(bvh),
+        bvh: Some(bvh.clone()),
         ..synth_args()
     })?;
     let summary = reconstruct::run(&reconstruct_args(&capture))?;
@@ -215,5 +216,61 @@ fn a_cmu_walk_reconstructs_to_its_truth() -> anyhow::Result<()> {
     // frames lose a point.
     assert!(summary.mean_points_per_frame >= 18.0, "{summary:?}");
     assert!(summary.mean_ray_rms_m < 0.001, "{summary:?}");
+    truth_joint_angles_pose_the_markers(&truth, &bvh)?;
+    Ok(())
+}
+
+/// The truth's skeleton and joint angles put every marker where the truth
+/// says, relative to the root marker (the root's path is in the markers).
+fn truth_joint_angles_pose_the_markers(truth: &Value, bvh: &std::path::Path) -> anyhow::Result<()> {
+    let motion = solver::bvh::Motion::parse(
+        &std::fs::read_to_string(bvh)?,
+        solver::bvh::CMU_METRES_PER_UNIT,
+    )?;
+    let skeleton = truth["skeleton"].as_array().context("skeleton")?;
+    assert_eq!(skeleton.len(), motion.joints.len());
+    let names: Vec<&str> = truth["marker_names"]
+        .as_array()
+        .context("names")?
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    let joint_of = |name: &str| motion.joints.iter().position(|j| j.name == name);
+    for (joint, entry) in motion.joints.iter().zip(skeleton) {
+        let length = entry["bone_length_m"].as_f64().context("length")?;
+        assert!((length - joint.offset.norm() * motion.metres_per_unit).abs() < 1e-12);
+    }
+    for frame in truth["frames"].as_array().context("frames")? {
+        // Only the root's translation comes from the file; every rotation
+        // from the truth.
+        let time_s = frame["time_s"].as_f64().context("time")?;
+        let mut values = motion.channels_at(time_s);
+        let angles = frame["joint_angles_deg"].as_array().context("angles")?;
+        for (joint, joint_angles) in motion.joints.iter().zip(angles) {
+            let rotations = joint.channels.iter().enumerate().filter(|(_, c)| {
+                !matches!(
+                    c,
+                    solver::bvh::Channel::XPosition
+                        | solver::bvh::Channel::YPosition
+                        | solver::bvh::Channel::ZPosition
+                )
+            });
+            for ((k, _), angle) in rotations.zip(joint_angles.as_array().context("joint")?) {
+                values[joint.first_channel + k] = angle.as_f64().context("angle")?;
+            }
+        }
+        let posed = motion.joint_positions_for(&values);
+        let markers = points_of(&frame["markers_m"]);
+        let root = joint_of(names[0]).context("root marker")?;
+        for (name, marker) in names.iter().zip(&markers) {
+            let joint = joint_of(name).context("marker joint")?;
+            let expected = posed[joint] - posed[root];
+            let found = marker - markers[0];
+            assert!(
+                (expected - found).norm() < 1e-9,
+                "{name} at {time_s} s: {expected} vs {found}"
+            );
+        }
+    }
     Ok(())
 }

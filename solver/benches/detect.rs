@@ -84,6 +84,15 @@ fn detection(c: &mut Criterion) {
         group.bench_function(format!("default/{width}x{height}"), |b| {
             b.iter(|| detector.detect(black_box(&image)));
         });
+        // The floor: one vectorised read of every byte (a maximum).
+        group.bench_function(format!("one-pass/{width}x{height}"), |b| {
+            b.iter(|| {
+                black_box(&image)
+                    .pixels()
+                    .iter()
+                    .fold(0_u8, |m, &v| m.max(v))
+            });
+        });
         group.bench_function(format!("openptv/{width}x{height}"), |b| {
             b.iter(|| {
                 let hp = openptv_highpass(black_box(&image), OPENPTV_HIGHPASS_HALF_WIDTH_PX);

@@ -200,12 +200,58 @@ impl Motion {
     /// sequence), this crate's world frame (`z` up), metres.
     #[must_use]
     pub fn joint_positions(&self, index: usize) -> Vec<Point3<f64>> {
-        let Some(values) = self
+        match self
             .frames
             .get(index.min(self.frames.len().saturating_sub(1)))
-        else {
-            return vec![Point3::origin(); self.joints.len()];
+        {
+            Some(values) => self.joint_positions_for(values),
+            None => vec![Point3::origin(); self.joints.len()],
+        }
+    }
+
+    /// The channel values at time `time_s` (clamped to the sequence):
+    /// linear between frames, rotations along the shorter way round.
+    #[must_use]
+    pub fn channels_at(&self, time_s: f64) -> Vec<f64> {
+        let last = self.frames.len().saturating_sub(1);
+        let position = (time_s / self.frame_time_s).clamp(0.0, last as f64);
+        let index = (position.floor() as usize).min(last);
+        let fraction = position - index as f64;
+        let (Some(a), Some(b)) = (
+            self.frames.get(index),
+            self.frames.get((index + 1).min(last)),
+        ) else {
+            return Vec::new();
         };
+        let mut kinds = vec![false; a.len()];
+        for joint in &self.joints {
+            for (k, channel) in joint.channels.iter().enumerate() {
+                if let Some(is_rotation) = kinds.get_mut(joint.first_channel + k) {
+                    *is_rotation = matches!(
+                        channel,
+                        Channel::XRotation | Channel::YRotation | Channel::ZRotation
+                    );
+                }
+            }
+        }
+        a.iter()
+            .zip(b)
+            .zip(kinds)
+            .map(|((&p, &q), is_rotation)| {
+                let step = if is_rotation {
+                    (q - p + 180.0).rem_euclid(360.0) - 180.0
+                } else {
+                    q - p
+                };
+                p + step * fraction
+            })
+            .collect()
+    }
+
+    /// World positions of every joint for one frame's channel `values`, this
+    /// crate's world frame (`z` up), metres.
+    #[must_use]
+    pub fn joint_positions_for(&self, values: &[f64]) -> Vec<Point3<f64>> {
         let mut world: Vec<Matrix4<f64>> = Vec::with_capacity(self.joints.len());
         for joint in &self.joints {
             let mut translation = joint.offset;
@@ -242,17 +288,11 @@ impl Motion {
             .collect()
     }
 
-    /// Joint positions at time `time_s`, linearly interpolated between frames.
+    /// Joint positions at time `time_s`: the skeleton posed with the channel
+    /// values interpolated by [`Self::channels_at`].
     #[must_use]
     pub fn joint_positions_at(&self, time_s: f64) -> Vec<Point3<f64>> {
-        let position = (time_s / self.frame_time_s).max(0.0);
-        let index = position.floor() as usize;
-        let fraction = position - index as f64;
-        let (a, b) = (self.joint_positions(index), self.joint_positions(index + 1));
-        a.iter()
-            .zip(&b)
-            .map(|(p, q)| p + (q - p) * fraction)
-            .collect()
+        self.joint_positions_for(&self.channels_at(time_s))
     }
 }
 
@@ -324,8 +364,24 @@ mod tests {
             "{}",
             p[2]
         );
+        // Halfway in time is halfway in angle: 45°.
         let halfway = motion.joint_positions_at(0.25);
-        assert!((halfway[2] - Point3::new(0.1, 0.0, 0.7)).norm() < 1e-12);
+        let (sin, cos) = 45_f64.to_radians().sin_cos();
+        let expected = Point3::new(0.2 * sin, 0.0, 0.8 - 0.2 * cos);
+        assert!((halfway[2] - expected).norm() < 1e-12, "{}", halfway[2]);
+    }
+
+    #[test]
+    fn rotations_interpolate_the_short_way_round() {
+        let text = TWO_JOINTS.replace("0 0 0 0 0 0\n0 10", "0 0 0 170 0 0\n0 10");
+        let text = text.replace("90 0 0\n", "-170 0 0\n");
+        let motion = Motion::parse(&text, 1.0).expect("parses");
+        let halfway = motion.channels_at(0.25);
+        assert!((halfway[6].abs() - 180.0).abs() < 1e-9, "{}", halfway[6]);
+        // Positions interpolate plainly; times beyond the ends clamp.
+        assert!((halfway[1] - 10.0).abs() < 1e-12);
+        assert_eq!(motion.channels_at(-1.0), motion.frames[0]);
+        assert_eq!(motion.channels_at(9.0), motion.frames[1]);
     }
 
     #[test]

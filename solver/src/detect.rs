@@ -226,13 +226,8 @@ pub fn detect_openptv(highpass: &GrayImage, params: &OpenPtvTargetParams) -> Vec
         return Vec::new();
     }
     let mut candidates = Vec::new();
-    candidates_above(
-        highpass.pixels(),
-        width,
-        height,
-        params.threshold_grey,
-        &mut candidates,
-    );
+    let limits = vec![params.threshold_grey; width];
+    candidates_above(highpass.pixels(), width, &limits, height, &mut candidates);
     let mut labels = vec![0; width * height];
     let mut touched = Vec::new();
     let grower = RegionGrower {
@@ -251,32 +246,125 @@ pub fn detect_openptv(highpass: &GrayImage, params: &OpenPtvTargetParams) -> Vec
     targets
 }
 
-/// Pixels of `highpass` above `threshold`, row-major, inside the search area
-/// (one pixel in from the border). Chunks are skipped by their (vectorised)
-/// maximum, so the cost is one pass over the bytes plus the hits.
+/// Pixels above their limit, row-major, inside the search area (one pixel in
+/// from the border): `limits` holds one row of per-column limits for each band
+/// of `band_rows` image rows. Chunks are skipped by a vectorised test
+/// (`OR` of the saturated differences), so the cost is one pass over the bytes
+/// plus the hits.
 fn candidates_above(
-    highpass: &[u8],
+    pixels: &[u8],
     width: usize,
-    height: usize,
-    threshold: u8,
+    limits: &[u8],
+    band_rows: usize,
     candidates: &mut Vec<usize>,
 ) {
-    /// Pixels per chunk tested at once.
-    const CHUNK: usize = 64;
     candidates.clear();
+    let height = pixels.len() / width.max(1);
     for y in 1..height.saturating_sub(1) {
-        let row = &highpass[y * width + 1..(y + 1) * width - 1];
-        for (chunk_index, chunk) in row.chunks(CHUNK).enumerate() {
-            if chunk.iter().fold(0, |m, &v| m.max(v)) <= threshold {
-                continue;
-            }
-            let start = y * width + 1 + chunk_index * CHUNK;
-            for (offset, &v) in chunk.iter().enumerate() {
-                if v > threshold {
-                    candidates.push(start + offset);
-                }
+        let start = y * width;
+        let row = &pixels[start..start + width];
+        let band = y / band_rows.max(1);
+        let limit_row = &limits[band * width..(band + 1) * width];
+        let before = candidates.len();
+        let chunks = row.chunks_exact(SCAN_CHUNK);
+        let limit_chunks = limit_row.chunks_exact(SCAN_CHUNK);
+        let (tail, limit_tail) = (chunks.remainder(), limit_chunks.remainder());
+        for (chunk_index, (chunk, limit)) in chunks.zip(limit_chunks).enumerate() {
+            if let (Ok(chunk), Ok(limit)) = (chunk.try_into(), limit.try_into()) {
+                push_chunk_above(chunk, limit, start + chunk_index * SCAN_CHUNK, candidates);
             }
         }
+        if !tail.is_empty() {
+            // Padded with pixels that are never above their limit.
+            let (mut chunk, mut limit) = ([0_u8; SCAN_CHUNK], [u8::MAX; SCAN_CHUNK]);
+            chunk[..tail.len()].copy_from_slice(tail);
+            limit[..tail.len()].copy_from_slice(limit_tail);
+            push_chunk_above(&chunk, &limit, start + row.len() - tail.len(), candidates);
+        }
+        // Whole rows were scanned (so that rows of a multiple of 64 pixels
+        // have no tail); the border columns leave the few hits here.
+        if candidates.len() > before {
+            let (first, last) = (start, start + width - 1);
+            let mut kept = before;
+            for k in before..candidates.len() {
+                let index = candidates[k];
+                if index != first && index != last {
+                    candidates[kept] = index;
+                    kept += 1;
+                }
+            }
+            candidates.truncate(kept);
+        }
+    }
+}
+
+/// Pixels per chunk of the candidate scan, tested at once.
+const SCAN_CHUNK: usize = 64;
+
+/// Appends the index of every pixel of a chunk above its limit. Fixed-size
+/// saturated subtractions and `OR`s test the chunk in a few vector
+/// instructions; only chunks with a hit look at their nonzero bytes.
+#[inline]
+fn push_chunk_above(
+    chunk: &[u8; SCAN_CHUNK],
+    limit: &[u8; SCAN_CHUNK],
+    first_index: usize,
+    candidates: &mut Vec<usize>,
+) {
+    let mut excess = [0_u8; SCAN_CHUNK];
+    for k in 0..SCAN_CHUNK {
+        excess[k] = chunk[k].saturating_sub(limit[k]);
+    }
+    let mut any = [0_u8; 16];
+    for k in 0..16 {
+        any[k] = excess[k] | excess[k + 16] | excess[k + 32] | excess[k + 48];
+    }
+    if u128::from_ne_bytes(any) == 0 {
+        return;
+    }
+    for piece in 0..SCAN_CHUNK / 16 {
+        let mut bytes = [0_u8; 16];
+        bytes.copy_from_slice(&excess[piece * 16..piece * 16 + 16]);
+        let mut bits = u128::from_le_bytes(bytes);
+        while bits != 0 {
+            let byte = bits.trailing_zeros() / 8;
+            candidates.push(first_index + piece * 16 + byte as usize);
+            bits &= !(0xff_u128 << (byte * 8));
+        }
+    }
+}
+
+/// High-passed grey values, read by index (with the pixel's row `y`, which
+/// callers know without a division).
+trait Highpass {
+    fn at(&self, index: usize, y: usize) -> u8;
+}
+
+/// A high-passed image held in memory (OpenPTV mode).
+impl Highpass for &[u8] {
+    #[inline]
+    fn at(&self, index: usize, _y: usize) -> u8 {
+        self[index]
+    }
+}
+
+/// `max(image − background, 0)` computed where it is read: the default mode
+/// never writes a high-passed image, since region growing reads only the
+/// pixels around targets.
+struct BackgroundSubtracted<'a> {
+    pixels: &'a [u8],
+    width: usize,
+    /// Background per pixel of one row, one row per band of blocks.
+    background_rows: &'a [u8],
+    /// Per image row: the offset of its band's row in `background_rows`.
+    band_offset: &'a [usize],
+}
+
+impl Highpass for BackgroundSubtracted<'_> {
+    #[inline]
+    fn at(&self, index: usize, y: usize) -> u8 {
+        let level = self.background_rows[index - y * self.width + self.band_offset[y]];
+        self.pixels[index].saturating_sub(level)
     }
 }
 
@@ -284,15 +372,15 @@ fn candidates_above(
 /// documentation). OpenPTV's working copy `M` is `hp` with taken pixels
 /// zeroed; here a pixel is taken when its label is not 0, which reads the
 /// same: `M(p) > thr` ⇔ untaken and `hp(p) > thr`.
-struct RegionGrower<'a> {
-    highpass: &'a [u8],
+struct RegionGrower<H> {
+    highpass: H,
     width: usize,
     height: usize,
     threshold: u8,
     discontinuity: u32,
 }
 
-impl RegionGrower<'_> {
+impl<H: Highpass> RegionGrower<H> {
     /// Grows a region from every candidate that is a peak when its turn
     /// comes, in the candidates' (row-major) order. Region `k` (0-based)
     /// labels its pixels `k + 1`; every labelled pixel is appended to
@@ -303,60 +391,67 @@ impl RegionGrower<'_> {
         labels: &mut [u32],
         touched: &mut Vec<usize>,
     ) -> Vec<RegionStats> {
-        let (width, height, hp) = (self.width, self.height, self.highpass);
+        let (width, height, hp) = (self.width, self.height, &self.highpass);
         let mut regions = Vec::new();
-        let mut queue: Vec<usize> = Vec::new();
+        let mut queue: Vec<(usize, usize)> = Vec::new();
         for &index in candidates {
             if labels[index] != 0 {
                 continue;
             }
-            let peak = hp[index];
-            let seen = |n: usize| if labels[n] != 0 { 0 } else { hp[n] };
+            let (x, y) = (index % width, index / width);
+            let peak = hp.at(index, y);
+            let seen = |n: usize, ny: usize| if labels[n] != 0 { 0 } else { hp.at(n, ny) };
             let is_peak = [
-                index - width - 1,
-                index - width,
-                index - width + 1,
-                index - 1,
-                index + 1,
-                index + width - 1,
-                index + width,
-                index + width + 1,
+                (index - width - 1, y - 1),
+                (index - width, y - 1),
+                (index - width + 1, y - 1),
+                (index - 1, y),
+                (index + 1, y),
+                (index + width - 1, y + 1),
+                (index + width, y + 1),
+                (index + width + 1, y + 1),
             ]
             .iter()
-            .all(|&n| peak >= seen(n));
+            .all(|&(n, ny)| peak >= seen(n, ny));
             if !is_peak {
                 continue;
             }
             let id = regions.len() as u32 + 1;
-            let mut region = RegionStats::new(index % width, index / width);
-            region.add(index % width, index / width, peak, self.threshold);
+            let mut region = RegionStats::new(x, y);
+            region.add(x, y, peak, self.threshold);
             labels[index] = id;
             touched.push(index);
             queue.clear();
-            queue.push(index);
+            queue.push((x, y));
             let mut next = 0;
             while next < queue.len() {
-                let q = queue[next];
+                let (qx, qy) = queue[next];
                 next += 1;
-                let (qx, qy) = (q % width, q / width);
-                let reference = u32::from(hp[q]) + self.discontinuity;
+                let reference = u32::from(hp.at(qy * width + qx, qy)) + self.discontinuity;
                 for (nx, ny) in [(qx - 1, qy), (qx + 1, qy), (qx, qy - 1), (qx, qy + 1)] {
                     if nx < 1 || ny < 1 || nx > width - 2 || ny > height - 2 {
                         continue;
                     }
                     let n = ny * width + nx;
-                    let value = hp[n];
-                    let grows = labels[n] == 0
-                        && value > self.threshold
+                    if labels[n] != 0 {
+                        continue;
+                    }
+                    let value = hp.at(n, ny);
+                    let grows = value > self.threshold
                         && u32::from(value) <= reference
-                        && [n - width, n + width, n - 1, n + 1]
-                            .iter()
-                            .all(|&around| u32::from(hp[around]) <= reference);
+                        && [
+                            (n - width, ny - 1),
+                            (n + width, ny + 1),
+                            (n - 1, ny),
+                            (n + 1, ny),
+                        ]
+                        .iter()
+                        .all(|&(around, ay)| u32::from(hp.at(around, ay)) <= reference);
                     if grows {
                         region.add(nx, ny, value, self.threshold);
                         labels[n] = id;
                         touched.push(n);
-                        queue.push(n);
+                        queue.push((nx, ny));
                     }
                 }
             }
@@ -514,6 +609,15 @@ impl Default for DetectConfig {
     }
 }
 
+/// Most taps of the centroid window per axis (`2 · radius + 1`); larger radii
+/// keep the thresholded centroid.
+const MAX_CENTROID_TAPS: usize = 33;
+/// Over-relaxation of each re-centring. For a Gaussian spot of σₛ under a
+/// window of `σ_w`, one step shrinks the error by `r = σₛ² / (σₛ² + σ_w²)`
+/// (½ for matched σ); stepping `ω` times as far shrinks it by
+/// `|1 − ω (1 − r)|`, which is below 1 for any `r` when `ω < 2`, and a
+/// quarter for `ω = 1.5` at `r = ½`. The fixed point is the same.
+const CENTROID_OVER_RELAXATION: f64 = 1.5;
 /// Most re-centrings of the default centroid.
 const MAX_CENTROID_ITERATIONS: usize = 8;
 /// The default centroid stops when it moves less than this, pixels.
@@ -540,9 +644,10 @@ pub fn detect(image: &GrayImage, config: &DetectConfig) -> Vec<Target> {
 /// The default detector with its scratch memory, for detecting image after
 /// image without allocating (see [`detect`] for the method).
 ///
-/// Cost per image: one pass over the bytes for the block means, one
-/// (vectorised) comparison pass for candidate pixels, then work proportional
-/// to the pixels of the targets only.
+/// Cost per image: block means over a quarter of the rows, one vectorised
+/// comparison of every pixel with its block's limit (background + threshold),
+/// then work proportional to the pixels of the targets only: the high-passed
+/// value is computed where region growing reads it, never written out.
 #[derive(Clone, Debug)]
 pub struct Detector {
     config: DetectConfig,
@@ -559,13 +664,23 @@ pub struct Detector {
     block_counts: Vec<u32>,
     /// Column sums over one row of blocks.
     column_sums: Vec<u16>,
-    /// The background of one row of blocks, expanded to one value per column.
-    background_row: Vec<u8>,
-    /// `image − background`, saturated at 0.
-    highpass: Vec<u8>,
+    /// The background of each row of blocks, expanded to one value per column.
+    background_rows: Vec<u8>,
+    /// `background_rows + threshold`, saturated: a pixel above its limit is a
+    /// candidate.
+    limit_rows: Vec<u8>,
+    /// Per image row: the offset of its band's row in `background_rows`.
+    band_offset: Vec<usize>,
+    /// Background-subtracted values around the target being refined.
+    centroid_window: Vec<f64>,
     /// `exp(−d² / 2σ²)` of the centroid window at `d = k / GAUSSIAN_LUT_STEPS_PER_PX`.
     gaussian_lut: Vec<f64>,
 }
+
+/// The background is averaged over every this many rows: the lighting varies
+/// over tens of pixels, so a quarter of the rows measure it as well as all of
+/// them, at a quarter of the reading.
+const BACKGROUND_ROW_STEP: usize = 4;
 
 /// Resolution of the centroid's Gaussian weight table, steps per pixel: the
 /// weights' error stays below 0.5 % inside the window.
@@ -585,8 +700,10 @@ impl Detector {
             block_sums: Vec::new(),
             block_counts: Vec::new(),
             column_sums: Vec::new(),
-            background_row: Vec::new(),
-            highpass: Vec::new(),
+            background_rows: Vec::new(),
+            limit_rows: Vec::new(),
+            band_offset: Vec::new(),
+            centroid_window: Vec::new(),
             gaussian_lut: gaussian_table(config.centroid_radius_px, config.centroid_sigma_px),
         }
     }
@@ -633,28 +750,34 @@ impl Detector {
         let block = self.config.background_block_px.max(1);
         let blocks_x = width.div_ceil(block);
         self.block_background(image, block, blocks_x);
-        self.subtract_background(image, block, blocks_x);
+        self.expand_background(width, height, block, blocks_x);
         candidates_above(
-            &self.highpass,
+            image.pixels(),
             width,
-            height,
-            self.config.threshold_grey,
+            &self.limit_rows,
+            block,
             &mut self.candidates,
         );
         let grower = RegionGrower {
-            highpass: &self.highpass,
+            highpass: BackgroundSubtracted {
+                pixels: image.pixels(),
+                width,
+                background_rows: &self.background_rows,
+                band_offset: &self.band_offset,
+            },
             width,
             height,
             threshold: self.config.threshold_grey,
             discontinuity: u32::from(self.config.discontinuity_grey),
         };
         let regions = grower.grow(&self.candidates, &mut self.labels, &mut self.touched);
+        let config = self.config;
         let targets = regions
             .iter()
             .enumerate()
             .filter(|(_, region)| {
-                (self.config.min_pixels..=self.config.max_pixels).contains(&region.pixel_count)
-                    && region.sum_grey >= self.config.min_sum_grey
+                (config.min_pixels..=config.max_pixels).contains(&region.pixel_count)
+                    && region.sum_grey >= config.min_sum_grey
             })
             .map(|(index, region)| Target {
                 position_px: self.refine_centroid(image, index as u32 + 1, region.centroid()),
@@ -674,26 +797,35 @@ impl Detector {
 
     /// Background per block: the mean grey over the block and its eight
     /// neighbours (a window of three blocks square), so that one spot raises
-    /// it by little. Column sums over each row of blocks first (vertical,
+    /// it by little, sampled on every [`BACKGROUND_ROW_STEP`]-th row (a
+    /// 16-pixel block still averages 9 × 4 × 16 = 576 pixels). Column sums over each row of blocks first (vertical,
     /// vectorised adds), then each block sums its columns.
     fn block_background(&mut self, image: &GrayImage, block: usize, blocks_x: usize) {
         let (width, height) = (image.width() as usize, image.height() as usize);
         let blocks_y = height.div_ceil(block);
         self.block_sums.clear();
+        self.block_sums.resize(blocks_x * blocks_y, 0);
         self.block_counts.clear();
-        // u16 column sums hold up to 257 rows of 255.
-        let rows_per_pass = block.min(257);
-        for band in image.pixels().chunks(width * block) {
-            let rows = band.len() / width;
-            let mut block_row_sums = vec![0_u32; blocks_x];
-            for pass in band.chunks(width * rows_per_pass) {
+        self.block_counts.resize(blocks_x * blocks_y, 0);
+        for (by, band) in image.pixels().chunks(width * block).enumerate() {
+            let block_row_sums = &mut self.block_sums[by * blocks_x..(by + 1) * blocks_x];
+            let mut rows = band.chunks_exact(width).step_by(BACKGROUND_ROW_STEP);
+            let mut sampled_rows = 0;
+            loop {
+                // u16 column sums hold up to 257 rows of 255.
                 self.column_sums.clear();
                 self.column_sums.resize(width, 0);
-                for row in pass.chunks_exact(width) {
+                let mut pass_rows = 0;
+                for row in rows.by_ref().take(257) {
                     for (sum, &value) in self.column_sums.iter_mut().zip(row) {
                         *sum += u16::from(value);
                     }
+                    pass_rows += 1;
                 }
+                if pass_rows == 0 {
+                    break;
+                }
+                sampled_rows += pass_rows;
                 for (total, columns) in block_row_sums
                     .iter_mut()
                     .zip(self.column_sums.chunks(block))
@@ -701,61 +833,73 @@ impl Detector {
                     *total += columns.iter().map(|&c| u32::from(c)).sum::<u32>();
                 }
             }
-            for (bx, total) in block_row_sums.into_iter().enumerate() {
-                self.block_sums.push(total);
-                let columns = (width - bx * block).min(block);
-                self.block_counts.push((columns * rows) as u32);
+            for (bx, count) in self.block_counts[by * blocks_x..(by + 1) * blocks_x]
+                .iter_mut()
+                .enumerate()
+            {
+                *count = ((width - bx * block).min(block) * sampled_rows) as u32;
             }
         }
+        // The 3 × 3 block window: vertical sums of three block rows, then
+        // horizontal sums of three; one float division per block.
         self.background.clear();
         for by in 0..blocks_y {
+            let rows = by.saturating_sub(1)..=(by + 1).min(blocks_y - 1);
+            let column_total = |bx: usize| {
+                rows.clone().fold((0_u32, 0_u32), |(sum, count), ny| {
+                    let index = ny * blocks_x + bx;
+                    (
+                        sum + self.block_sums[index],
+                        count + self.block_counts[index],
+                    )
+                })
+            };
+            let (mut left, mut centre) = ((0, 0), column_total(0));
             for bx in 0..blocks_x {
-                let (mut sum, mut count) = (0_u64, 0_u64);
-                for ny in by.saturating_sub(1)..=(by + 1).min(blocks_y - 1) {
-                    for nx in bx.saturating_sub(1)..=(bx + 1).min(blocks_x - 1) {
-                        sum += u64::from(self.block_sums[ny * blocks_x + nx]);
-                        count += u64::from(self.block_counts[ny * blocks_x + nx]);
-                    }
-                }
+                let right = if bx + 1 < blocks_x {
+                    column_total(bx + 1)
+                } else {
+                    (0, 0)
+                };
+                let sum = left.0 + centre.0 + right.0;
+                let count = (left.1 + centre.1 + right.1).max(1);
                 self.background
-                    .push(((sum + count / 2) / count.max(1)) as u8);
+                    .push((sum as f32 / count as f32 + 0.5) as u8);
+                (left, centre) = (centre, right);
             }
         }
     }
 
-    /// `highpass = max(image − background, 0)`, one row of blocks at a time.
-    fn subtract_background(&mut self, image: &GrayImage, block: usize, blocks_x: usize) {
-        let width = image.width() as usize;
-        self.highpass.resize(image.pixels().len(), 0);
-        for (by, (band_in, band_out)) in image
-            .pixels()
-            .chunks(width * block)
-            .zip(self.highpass.chunks_mut(width * block))
-            .enumerate()
-        {
-            self.background_row.clear();
-            for bx in 0..blocks_x {
+    /// The block backgrounds expanded to one value per column for each row of
+    /// blocks, the candidates' limits, and each row's band offset.
+    fn expand_background(&mut self, width: usize, height: usize, block: usize, blocks_x: usize) {
+        self.background_rows.clear();
+        for levels in self.background.chunks(blocks_x) {
+            for (bx, &level) in levels.iter().enumerate() {
                 let columns = (width - bx * block).min(block);
-                let level = self.background[by * blocks_x + bx];
-                self.background_row
+                self.background_rows
                     .extend(std::iter::repeat_n(level, columns));
             }
-            for (row_in, row_out) in band_in
-                .chunks_exact(width)
-                .zip(band_out.chunks_exact_mut(width))
-            {
-                for ((out, &value), &level) in
-                    row_out.iter_mut().zip(row_in).zip(&self.background_row)
-                {
-                    *out = value.saturating_sub(level);
-                }
-            }
         }
+        let threshold = self.config.threshold_grey;
+        self.limit_rows.clear();
+        self.limit_rows.extend(
+            self.background_rows
+                .iter()
+                .map(|&level| level.saturating_add(threshold)),
+        );
+        self.band_offset.clear();
+        self.band_offset
+            .extend((0..height).map(|y| (y / block) * width));
     }
 
     /// The Gaussian-weighted centroid of region `id`, started at `start`.
-    fn refine_centroid(&self, image: &GrayImage, id: u32, start: Point2<f64>) -> Point2<f64> {
-        let (width, height) = (image.width() as usize, image.height() as isize);
+    ///
+    /// The background-subtracted values (other regions' pixels zeroed) are
+    /// read once into a window one pixel wider than the centroid's on each
+    /// side, so that re-centring by up to a pixel costs no image reads.
+    fn refine_centroid(&mut self, image: &GrayImage, id: u32, start: Point2<f64>) -> Point2<f64> {
+        let (width, height) = (image.width() as isize, image.height() as isize);
         let pixels = image.pixels();
         let radius = self.config.centroid_radius_px as isize;
         let lut = &self.gaussian_lut;
@@ -763,61 +907,95 @@ impl Detector {
             let slot = (d.abs() * GAUSSIAN_LUT_STEPS_PER_PX + 0.5) as usize;
             lut.get(slot).copied().unwrap_or(0.0)
         };
-        let (width_i, labels) = (width as isize, &self.labels);
-        let other = |index: usize| labels[index] != 0 && labels[index] != id;
+        let labels = &self.labels;
+        let (cx0, cy0) = (start.x.round() as isize, start.y.round() as isize);
+        // Local background: the mean over a two-pixel ring just outside the
+        // first window, without any region's pixels.
+        let (mut ring_sum, mut ring_count) = (0_u32, 0_u32);
+        let outer = radius + 2;
+        let (x0, x1) = ((cx0 - outer).max(0), (cx0 + outer).min(width - 1));
+        for y in (cy0 - outer).max(0)..=(cy0 + outer).min(height - 1) {
+            let row = (y * width) as usize;
+            let mut add = |xs: std::ops::RangeInclusive<isize>| {
+                for x in xs {
+                    let index = row + x as usize;
+                    if labels[index] == 0 {
+                        ring_sum += u32::from(pixels[index]);
+                        ring_count += 1;
+                    }
+                }
+            };
+            if (y - cy0).abs() > radius {
+                add(x0..=x1);
+            } else {
+                add(x0..=(cx0 - radius - 1).min(x1));
+                add((cx0 + radius + 1).max(x0)..=x1);
+            }
+        }
+        let background = f64::from(ring_sum) / f64::from(ring_count.max(1));
+        // The cached window: side `2 · (radius + 1) + 1`, centred on
+        // (cx0, cy0); pixels outside the image or of other regions are 0.
+        let cached = radius + 1;
+        let side = (2 * cached + 1) as usize;
+        let window = &mut self.centroid_window;
+        window.clear();
+        window.resize(side * side, 0.0);
+        for (wy, y) in (cy0 - cached..=cy0 + cached).enumerate() {
+            if !(0..height).contains(&y) {
+                continue;
+            }
+            for (wx, x) in (cx0 - cached..=cx0 + cached).enumerate() {
+                if !(0..width).contains(&x) {
+                    continue;
+                }
+                let index = (y * width + x) as usize;
+                let label = labels[index];
+                if label == 0 || label == id {
+                    window[wy * side + wx] = f64::from(pixels[index]) - background;
+                }
+            }
+        }
+        let taps = (2 * radius + 1) as usize;
+        let (mut gx, mut gy) = ([0.0; MAX_CENTROID_TAPS], [0.0; MAX_CENTROID_TAPS]);
         let mut centre = start;
-        let mut gx = vec![0.0; 2 * radius as usize + 1];
-        let mut gy = vec![0.0; 2 * radius as usize + 1];
-        let mut background = None;
         for _ in 0..MAX_CENTROID_ITERATIONS {
             let (cx, cy) = (centre.x.round() as isize, centre.y.round() as isize);
-            // Local background: the mean over a two-pixel ring just outside
-            // the first window, without any region's pixels.
-            let background = *background.get_or_insert_with(|| {
-                let (mut ring_sum, mut ring_count) = (0_u32, 0_u32);
-                let outer = radius + 2;
-                for y in (cy - outer).max(0)..=(cy + outer).min(height - 1) {
-                    let row = y as usize * width;
-                    for x in (cx - outer).max(0)..=(cx + outer).min(width_i - 1) {
-                        let index = row + x as usize;
-                        if (x - cx).abs().max((y - cy).abs()) > radius && labels[index] == 0 {
-                            ring_sum += u32::from(pixels[index]);
-                            ring_count += 1;
-                        }
-                    }
-                }
-                f64::from(ring_sum) / f64::from(ring_count.max(1))
-            });
-            let (x0, x1) = ((cx - radius).max(0), (cx + radius).min(width_i - 1));
-            let (y0, y1) = ((cy - radius).max(0), (cy + radius).min(height - 1));
-            for (k, x) in (x0..=x1).enumerate() {
-                gx[k] = weight_at(x as f64 - centre.x);
+            if (cx - cx0).abs() > 1 || (cy - cy0).abs() > 1 || taps > MAX_CENTROID_TAPS {
+                // Moved beyond the cache (a blend of two spots): keep the
+                // last estimate inside it.
+                break;
             }
-            for (k, y) in (y0..=y1).enumerate() {
-                gy[k] = weight_at(y as f64 - centre.y);
+            // Weights per column, and per column times its window offset.
+            let (mut gx_k, mut gy_k) = ([0.0; MAX_CENTROID_TAPS], [0.0; MAX_CENTROID_TAPS]);
+            for k in 0..taps {
+                let offset = k as isize - radius;
+                gx[k] = weight_at((cx + offset) as f64 - centre.x);
+                gy[k] = weight_at((cy + offset) as f64 - centre.y);
+                gx_k[k] = gx[k] * k as f64;
+                gy_k[k] = gy[k] * k as f64;
             }
-            let (mut weight, mut sum_x, mut sum_y) = (0.0, 0.0, 0.0);
-            for (ky, y) in (y0..=y1).enumerate() {
-                let row = y as usize * width;
+            let (ox, oy) = ((cx - cx0 + 1) as usize, (cy - cy0 + 1) as usize);
+            let (mut weight, mut moment_x, mut moment_y) = (0.0, 0.0, 0.0);
+            for ky in 0..taps {
+                let row = &window[(oy + ky) * side + ox..(oy + ky) * side + ox + taps];
                 let (mut row_weight, mut row_x) = (0.0, 0.0);
-                for (kx, x) in (x0..=x1).enumerate() {
-                    let index = row + x as usize;
-                    if other(index) {
-                        continue;
-                    }
-                    let w = (f64::from(pixels[index]) - background) * gx[kx];
-                    row_weight += w;
-                    row_x += w * x as f64;
+                for ((&value, &wx), &wx_k) in row.iter().zip(&gx[..taps]).zip(&gx_k[..taps]) {
+                    row_weight += value * wx;
+                    row_x += value * wx_k;
                 }
                 weight += row_weight * gy[ky];
-                sum_x += row_x * gy[ky];
-                sum_y += row_weight * gy[ky] * y as f64;
+                moment_x += row_x * gy[ky];
+                moment_y += row_weight * gy_k[ky];
             }
             if weight <= 0.0 {
                 break;
             }
             let previous = centre;
-            centre = Point2::new(sum_x / weight, sum_y / weight);
+            let estimate = Point2::new(
+                (cx - radius) as f64 + moment_x / weight,
+                (cy - radius) as f64 + moment_y / weight,
+            );
+            centre = previous + (estimate - previous) * CENTROID_OVER_RELAXATION;
             if (centre - previous).norm() < CENTROID_CONVERGENCE_PX {
                 break;
             }

@@ -268,6 +268,17 @@ impl SyntheticScene {
         }
     }
 
+    /// The recorded motion driving the markers, if any: its skeleton gives
+    /// the true body dimensions and [`Motion::channels_at`] the true joint
+    /// angles at any time (the procedural walker has neither).
+    #[must_use]
+    pub fn motion(&self) -> Option<&Motion> {
+        match &self.performer {
+            Performer::Walking => None,
+            Performer::Recorded { motion, .. } => Some(motion),
+        }
+    }
+
     /// The settings this scene was made with.
     #[must_use]
     pub fn config(&self) -> &SynthConfig {

@@ -14,15 +14,23 @@
 //!   (with `--bar`: `bar_a`, `bar_b` and `"bar_length_m"`); with
 //!   `--interlaced` the markers are those of the even field, the odd field
 //!   being exposed half a frame interval later.
+//! - with `--bvh`, the body's truth too: `"skeleton": [{"name": "LeftUpLeg",
+//!   "parent": 0, "bone_length_m": 0.41, "rotation_channels": ["Zrotation",
+//!   "Xrotation", "Yrotation"]}, …]` (the BVH hierarchy in file order, parent
+//!   `null` for the root; `bone_length_m` the distance to the parent: the body
+//!   dimensions) and per frame `"joint_angles_deg": [[…], …]`, per joint its
+//!   rotation channels' values in that order, degrees, BVH convention (each
+//!   channel a rotation about the joint's local axis, applied in the listed
+//!   order), interpolated to the frame's time exactly as the markers are.
 //!
-//! The scene is the walking stand-in of [`solver::synth`] or, with `--bar`,
-//! the calibration bar sequence; joint angles and body dimensions join the
-//! truth file with the articulated body model.
+//! The scene is the walking stand-in of [`solver::synth`] (markers only), a
+//! recorded BVH motion, or with `--bar` the calibration bar sequence.
 
 use std::path::PathBuf;
 
 use anyhow::Context as _;
 use serde::Serialize;
+use solver::bvh::{Channel, Motion};
 use solver::rig::Rig;
 use solver::synth::{SynthConfig, SyntheticScene};
 
@@ -83,7 +91,65 @@ struct Truth {
     marker_names: Vec<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     bar_length_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    skeleton: Option<Vec<TruthJoint>>,
     frames: Vec<TruthFrame>,
+}
+
+/// One joint of a recorded motion's skeleton.
+#[derive(Serialize)]
+struct TruthJoint {
+    name: String,
+    parent: Option<usize>,
+    bone_length_m: f64,
+    rotation_channels: Vec<&'static str>,
+}
+
+impl TruthJoint {
+    fn skeleton(motion: &Motion) -> Vec<Self> {
+        motion
+            .joints
+            .iter()
+            .map(|joint| Self {
+                name: joint.name.clone(),
+                parent: joint.parent,
+                bone_length_m: joint.offset.norm() * motion.metres_per_unit,
+                rotation_channels: joint
+                    .channels
+                    .iter()
+                    .filter_map(|channel| match channel {
+                        Channel::XRotation => Some("Xrotation"),
+                        Channel::YRotation => Some("Yrotation"),
+                        Channel::ZRotation => Some("Zrotation"),
+                        _ => None,
+                    })
+                    .collect(),
+            })
+            .collect()
+    }
+}
+
+/// Per joint, its rotation channels' values at `time_s`, degrees.
+fn joint_angles_deg(motion: &Motion, time_s: f64) -> Vec<Vec<f64>> {
+    let values = motion.channels_at(time_s);
+    motion
+        .joints
+        .iter()
+        .map(|joint| {
+            joint
+                .channels
+                .iter()
+                .enumerate()
+                .filter(|(_, channel)| {
+                    matches!(
+                        channel,
+                        Channel::XRotation | Channel::YRotation | Channel::ZRotation
+                    )
+                })
+                .map(|(k, _)| values.get(joint.first_channel + k).copied().unwrap_or(0.0))
+                .collect()
+        })
+        .collect()
 }
 
 #[derive(Serialize)]
@@ -93,6 +159,8 @@ struct TruthFrame {
     markers_m: Vec<[f64; 3]>,
     /// Per camera, per marker: seen (not hidden by the body).
     visible: Vec<Vec<bool>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    joint_angles_deg: Option<Vec<Vec<f64>>>,
 }
 
 /// Marker names of the bar sequence.
@@ -140,8 +208,8 @@ fn scene(args: &SynthArgs) -> anyhow::Result<SyntheticScene> {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("cannot read {}", path.display()))?;
-            let motion = solver::bvh::Motion::parse(&text, args.bvh_scale)
-                .with_context(|| path.display().to_string())?;
+            let motion =
+                Motion::parse(&text, args.bvh_scale).with_context(|| path.display().to_string())?;
             SyntheticScene::with_motion(config, motion)
         }
         None => SyntheticScene::new(config),
@@ -195,6 +263,10 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             scene.target_names()
         },
         bar_length_m: args.bar.then_some(args.bar_length),
+        skeleton: scene
+            .motion()
+            .filter(|_| !args.bar)
+            .map(TruthJoint::skeleton),
         frames: Vec::new(),
     };
     for sequence in 0..frames {
@@ -217,6 +289,10 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             time_s,
             markers_m: markers.iter().map(|p| [p.x, p.y, p.z]).collect(),
             visible,
+            joint_angles_deg: scene
+                .motion()
+                .filter(|_| !args.bar)
+                .map(|motion| joint_angles_deg(motion, time_s)),
         });
         if (sequence + 1) % 25 == 0 || sequence + 1 == frames {
             eprintln!("synth: {}/{} frame sets", sequence + 1, frames);
