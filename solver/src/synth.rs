@@ -16,7 +16,9 @@
 //!
 //! The targets stand in for markers on a person: fourteen points on a stick
 //! figure that walks on the spot, so their paths are smooth and known in
-//! closed form ([`SyntheticScene::targets_at`]).
+//! closed form ([`SyntheticScene::targets_at`]), or the joints of a recorded
+//! BVH motion ([`SyntheticScene::with_motion`]). Either body hides markers
+//! behind its limbs, each bone a capsule ([`SyntheticScene::visibility_at`]).
 
 use std::f64::consts::TAU;
 
@@ -110,6 +112,25 @@ pub const TARGET_NAMES: [&str; 14] = [
     "left_ankle",
     "right_ankle",
     "sternum",
+];
+
+/// The stick figure's bones, as pairs of [`TARGET_NAMES`] indices: the
+/// capsules that hide its markers.
+pub const WALKER_BONES: [(usize, usize); 14] = [
+    (0, 13),
+    (13, 1),
+    (13, 2),
+    (1, 3),
+    (2, 4),
+    (3, 5),
+    (4, 6),
+    (13, 7),
+    (13, 8),
+    (7, 8),
+    (7, 9),
+    (8, 10),
+    (9, 11),
+    (10, 12),
 ];
 
 /// Where the cameras stand: the paper's left, right and bottom for three;
@@ -380,38 +401,47 @@ impl SyntheticScene {
     }
 
     /// Per camera, per target (in the order of [`Self::targets_at`]): whether
-    /// the camera sees the target at `time_s`. For a recorded motion each bone
-    /// is a capsule of radius [`SynthConfig::limb_radius_m`]; a marker is
-    /// hidden when its line of sight passes through a capsule of a bone that
-    /// does not end at its own joint. The procedural walker has no body: every
-    /// camera sees every target.
+    /// the camera sees the target at `time_s`. Each bone (of a recorded
+    /// motion, or [`WALKER_BONES`] of the stick figure) is a capsule of radius
+    /// [`SynthConfig::limb_radius_m`]; a marker is hidden when its line of
+    /// sight passes through a capsule of a bone that does not end at its own
+    /// joint.
     #[must_use]
     pub fn visibility_at(&self, time_s: f64) -> Vec<Vec<bool>> {
         let targets = self.targets_at(time_s);
-        let Performer::Recorded {
-            motion,
-            markers,
-            shift,
-        } = &self.performer
-        else {
-            return vec![vec![true; targets.len()]; self.cameras.len()];
-        };
         let radius = self.config.limb_radius_m;
-        let joints: Vec<Point3<f64>> = motion
-            .joint_positions_at(time_s)
-            .into_iter()
-            .map(|p| p + shift)
-            .collect();
-        let bones: Vec<(usize, usize)> = motion
-            .joints
-            .iter()
-            .enumerate()
-            .filter_map(|(child, joint)| {
-                let parent = joint.parent?;
-                (joint.offset.norm() * motion.metres_per_unit >= MIN_MARKER_SPACING_M)
-                    .then_some((parent, child))
-            })
-            .collect();
+        // Joint positions, bones as joint pairs, and each target's joint.
+        let (joints, bones, markers): (Vec<Point3<f64>>, Vec<(usize, usize)>, Vec<usize>) =
+            match &self.performer {
+                Performer::Walking => (
+                    targets.clone(),
+                    WALKER_BONES.to_vec(),
+                    (0..targets.len()).collect(),
+                ),
+                Performer::Recorded {
+                    motion,
+                    markers,
+                    shift,
+                } => (
+                    motion
+                        .joint_positions_at(time_s)
+                        .into_iter()
+                        .map(|p| p + shift)
+                        .collect(),
+                    motion
+                        .joints
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(child, joint)| {
+                            let parent = joint.parent?;
+                            (joint.offset.norm() * motion.metres_per_unit
+                                >= MIN_MARKER_SPACING_M)
+                                .then_some((parent, child))
+                        })
+                        .collect(),
+                    markers.clone(),
+                ),
+            };
         self.cameras
             .iter()
             .map(|camera| {
@@ -766,9 +796,11 @@ mod tests {
         let mut scene = SyntheticScene::new(SynthConfig::default());
         let images = scene.render_frame(7);
         let targets = scene.targets_at(scene.frame_time_s(7));
+        let visible = scene.visibility_at(scene.frame_time_s(7));
         assert_eq!(images.len(), 3);
-        for (camera, image) in scene.cameras().iter().zip(&images) {
-            for target in &targets {
+        for ((camera, image), seen) in scene.cameras().iter().zip(&images).zip(&visible) {
+            let shown = targets.iter().zip(seen).filter(|(_, seen)| **seen);
+            for (target, _) in shown {
                 let uv = camera.project(target).expect("in front");
                 let peak = image
                     .get(uv.x.round() as u32, uv.y.round() as u32)
@@ -818,9 +850,11 @@ mod tests {
         });
         let images = scene.render_frame(4);
         let targets = scene.targets_at(scene.frame_time_s(4));
+        let visible = scene.visibility_at(scene.frame_time_s(4));
         let camera = &scene.cameras()[0];
         assert_eq!(camera.interior.distortion, distortion);
-        for target in &targets {
+        let shown = targets.iter().zip(&visible[0]).filter(|(_, seen)| **seen);
+        for (target, _) in shown {
             let uv = camera.project(target).expect("in front");
             let peak = images[0]
                 .get(uv.x.round() as u32, uv.y.round() as u32)
@@ -1029,5 +1063,21 @@ mod tests {
             cmu_walk(),
         );
         assert!(open.visibility_at(1.0).iter().flatten().all(|v| *v));
+    }
+
+    #[test]
+    fn the_stick_figure_hides_markers_behind_its_limbs() {
+        let scene = SyntheticScene::new(SynthConfig::default());
+        let period_s = scene.config().gait_period_s;
+        let (mut hidden, mut total) = (0, 0);
+        for k in 0..50 {
+            let time_s = period_s * f64::from(k) / 50.0;
+            for camera in scene.visibility_at(time_s) {
+                hidden += camera.iter().filter(|v| !**v).count();
+                total += camera.len();
+            }
+        }
+        println!("stick figure: {hidden} of {total} marker views hidden");
+        assert!(hidden > 0 && hidden * 5 < total, "{hidden} of {total}");
     }
 }
