@@ -434,8 +434,7 @@ impl SyntheticScene {
                         .enumerate()
                         .filter_map(|(child, joint)| {
                             let parent = joint.parent?;
-                            (joint.offset.norm() * motion.metres_per_unit
-                                >= MIN_MARKER_SPACING_M)
+                            (joint.offset.norm() * motion.metres_per_unit >= MIN_MARKER_SPACING_M)
                                 .then_some((parent, child))
                         })
                         .collect(),

@@ -5,9 +5,12 @@
 //!
 //! - `points.json`: `{"format": "bodycap-points", "version": 1, "frames":
 //!   [{"sequence": 0, "points": [{"position_m": [x, y, z], "sigma_m": …,
-//!   "ray_rms_m": …, "targets": [index or null per camera]}]}]}` — the
+//!   "ray_rms_m": …, "targets": [index or null per camera]}],
+//!   "unmatched": [[index, …] per camera], "ambiguous_pairs": 0}]}` — the
 //!   target indices refer to each image's targets sorted by `y` (as `bodycap
-//!   detect` lists them);
+//!   detect` lists them); `unmatched` are the targets in no point, kept for
+//!   inspection, and `ambiguous_pairs` the two-view pairs refused because a
+//!   target had several candidates;
 //! - `trajectories.csv`: `trajectory,frame,sequence,x_m,y_m,z_m`, one row per
 //!   point of a trajectory;
 //! - `trajectories.json`: `{"format": "bodycap-trajectories", "version": 1,
@@ -58,6 +61,8 @@ struct PointsFile {
 struct PointsFrame {
     sequence: u64,
     points: Vec<PointRecord>,
+    unmatched: Vec<Vec<usize>>,
+    ambiguous_pairs: usize,
 }
 
 #[derive(Serialize)]
@@ -92,6 +97,10 @@ pub struct Summary {
     pub mean_points_per_frame: f64,
     /// Mean RMS distance of a point to its rays, metres.
     pub mean_ray_rms_m: f64,
+    /// Targets left in no point, all views and frames.
+    pub unmatched_targets: usize,
+    /// Two-view pairs refused as ambiguous, all frames.
+    pub ambiguous_pairs: usize,
     /// Trajectories of two or more points.
     pub trajectories: usize,
     /// Their mean length, frames with a point.
@@ -107,6 +116,8 @@ struct FramePoints {
     target_counts: Vec<usize>,
     ray_rms_sum_m: f64,
     point_count: usize,
+    unmatched_targets: usize,
+    ambiguous_pairs: usize,
 }
 
 /// Runs the command; progress and the summary go to standard error.
@@ -141,6 +152,8 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<Summary> {
             .collect(),
         mean_points_per_frame: reconstructed.point_count as f64 / frames.max(1) as f64,
         mean_ray_rms_m: reconstructed.ray_rms_sum_m / reconstructed.point_count.max(1) as f64,
+        unmatched_targets: reconstructed.unmatched_targets,
+        ambiguous_pairs: reconstructed.ambiguous_pairs,
         trajectories: long.len(),
         mean_trajectory_length: long.iter().map(|t| t.len_seen()).sum::<usize>() as f64
             / long.len().max(1) as f64,
@@ -148,8 +161,8 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<Summary> {
     };
     eprintln!(
         "reconstruct: {} frame sets; targets per view {:?}; {:.1} points per frame; \
-         mean ray residual {:.2} mm; {} trajectories, mean length {:.1} frames; {} gaps bridged; \
-         files in {}",
+         mean ray residual {:.2} mm; {} targets unmatched, {} ambiguous pairs; \
+         {} trajectories, mean length {:.1} frames; {} gaps bridged; files in {}",
         summary.frames,
         summary
             .mean_targets_per_view
@@ -158,6 +171,8 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<Summary> {
             .collect::<Vec<_>>(),
         summary.mean_points_per_frame,
         summary.mean_ray_rms_m * 1e3,
+        summary.unmatched_targets,
+        summary.ambiguous_pairs,
         summary.trajectories,
         summary.mean_trajectory_length,
         tracks.gaps_bridged,
@@ -223,6 +238,8 @@ fn points_per_frame(
         target_counts: vec![0; rig.cameras.len()],
         ray_rms_sum_m: 0.0,
         point_count: 0,
+        unmatched_targets: 0,
+        ambiguous_pairs: 0,
     };
     for (index, record) in capture.frames.iter().enumerate() {
         let images = capture.images(index)?;
@@ -241,6 +258,8 @@ fn points_per_frame(
             *count += list.len();
         }
         let found = correspond(&rig.cameras, &targets, &config)?;
+        result.unmatched_targets += found.unmatched.iter().map(Vec::len).sum::<usize>();
+        result.ambiguous_pairs += found.ambiguous_pairs;
         let mut points = Vec::with_capacity(found.points.len());
         let mut records = Vec::with_capacity(found.points.len());
         for matched in found.points {
@@ -258,6 +277,8 @@ fn points_per_frame(
         result.file.frames.push(PointsFrame {
             sequence: record.sequence,
             points: records,
+            unmatched: found.unmatched,
+            ambiguous_pairs: found.ambiguous_pairs,
         });
         result.points.push(points);
         if (index + 1) % 25 == 0 || index + 1 == capture.frames.len() {
