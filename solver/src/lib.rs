@@ -15,6 +15,7 @@
 //! | [`detect`] | target detection: high-pass, threshold, regions, centroids |
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
+//! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`synth`] | the synthetic capture with exactly known truth |
@@ -22,6 +23,7 @@
 //!
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
 
+pub mod bundle;
 pub mod bvh;
 pub mod camera;
 pub mod correspond;

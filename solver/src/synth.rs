@@ -68,6 +68,10 @@ pub struct SynthConfig {
     pub limb_radius_m: f64,
     /// Period of one walking cycle, seconds.
     pub gait_period_s: f64,
+    /// Distance of every camera from the centre of the volume `(0, 0, 1)`,
+    /// metres, along its usual direction; `None`: the paper's placements
+    /// (about 3.8 m).
+    pub camera_distance_m: Option<f64>,
     /// Seed of the noise generator; the same seed gives the same images.
     pub seed: u64,
 }
@@ -91,6 +95,7 @@ impl Default for SynthConfig {
             bar_length_m: 0.5,
             limb_radius_m: 0.05,
             gait_period_s: 1.2,
+            camera_distance_m: None,
             seed: 1998,
         }
     }
@@ -203,6 +208,10 @@ impl SyntheticScene {
         let cameras = camera_placements(config.camera_count)
             .into_iter()
             .filter_map(|(name, eye)| {
+                let eye = match config.camera_distance_m {
+                    Some(distance) => look_at + (eye - look_at).try_normalize(1e-9)? * distance,
+                    None => eye,
+                };
                 Some(Camera {
                     name,
                     width_px: config.width_px,
@@ -411,36 +420,35 @@ impl SyntheticScene {
         let targets = self.targets_at(time_s);
         let radius = self.config.limb_radius_m;
         // Joint positions, bones as joint pairs, and each target's joint.
-        let (joints, bones, markers): (Vec<Point3<f64>>, Vec<(usize, usize)>, Vec<usize>) =
-            match &self.performer {
-                Performer::Walking => (
-                    targets.clone(),
-                    WALKER_BONES.to_vec(),
-                    (0..targets.len()).collect(),
-                ),
-                Performer::Recorded {
-                    motion,
-                    markers,
-                    shift,
-                } => (
-                    motion
-                        .joint_positions_at(time_s)
-                        .into_iter()
-                        .map(|p| p + shift)
-                        .collect(),
-                    motion
-                        .joints
-                        .iter()
-                        .enumerate()
-                        .filter_map(|(child, joint)| {
-                            let parent = joint.parent?;
-                            (joint.offset.norm() * motion.metres_per_unit >= MIN_MARKER_SPACING_M)
-                                .then_some((parent, child))
-                        })
-                        .collect(),
-                    markers.clone(),
-                ),
-            };
+        let (joints, bones, markers) = match &self.performer {
+            Performer::Walking => (
+                targets.clone(),
+                WALKER_BONES.to_vec(),
+                (0..targets.len()).collect::<Vec<usize>>(),
+            ),
+            Performer::Recorded {
+                motion,
+                markers,
+                shift,
+            } => (
+                motion
+                    .joint_positions_at(time_s)
+                    .into_iter()
+                    .map(|p| p + shift)
+                    .collect::<Vec<_>>(),
+                motion
+                    .joints
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(child, joint)| {
+                        let parent = joint.parent?;
+                        (joint.offset.norm() * motion.metres_per_unit >= MIN_MARKER_SPACING_M)
+                            .then_some((parent, child))
+                    })
+                    .collect::<Vec<_>>(),
+                markers.clone(),
+            ),
+        };
         self.cameras
             .iter()
             .map(|camera| {

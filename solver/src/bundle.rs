@@ -1,0 +1,1447 @@
+//! Self-calibrating bundle adjustment with a reference bar (section 2.2 of
+//! the paper, after Maas 1998).
+//!
+//! ## Unknowns
+//!
+//! Per camera 16 parameters: the pose increment `(δθ, δt)` of
+//! [`crate::camera`] (`R ← R · exp([δθ]×)`, `t ← t + δt`) and the ten interior
+//! parameters in the order of [`crate::camera::INTERIOR_PARAMETERS`]; groups of
+//! them are free or fixed ([`ParameterGroups`]). Per 3-D point its world
+//! position. The datum: the reference camera's exterior orientation is fixed
+//! (origin and axes), the bar fixes the scale.
+//!
+//! ## Observations
+//!
+//! - image coordinates `(u, v)` of a point in a camera, a-priori σ
+//!   [`BundleConfig::image_sigma_px`] per coordinate:
+//!   `e = (u, v) − project(camera, point)`;
+//! - for each bar, its length: `e = L − |A − B|`, σ
+//!   [`BundleConfig::bar_length_sigma_m`]; `∂|A − B|/∂A = dᵀ`,
+//!   `∂|A − B|/∂B = −dᵀ` with `d = (A − B)/|A − B|`.
+//!
+//! ## Solution
+//!
+//! Levenberg–Marquardt on the normal equations `(JᵀWJ + λD) δ = JᵀWe`
+//! (`D` the diagonal of `JᵀWJ`). The points are grouped in blocks — a bar's
+//! two ends (6 unknowns, coupled by the length), or a lone tie point (3) —
+//! so the normal matrix is
+//!
+//! ```text
+//! | U   W |   camera × camera (dense, 16 n)   camera × block
+//! | Wᵀ  V |   V block diagonal (6 × 6 per block)
+//! ```
+//!
+//! and the blocks are eliminated (Schur complement): `S = U − W V⁻¹ Wᵀ`,
+//! `S δ_cam = g_cam − W V⁻¹ g_pt`, then `δ_b = V_b⁻¹ (g_b − W_bᵀ δ_cam)` per
+//! block. The cost of an iteration is linear in the number of bar positions;
+//! only `S` (16 n square) is solved densely.
+//!
+//! ## Robustness
+//!
+//! Image residuals are weighted by Huber's loss at
+//! [`BundleConfig::huber_threshold`] σ (iteratively reweighted). After
+//! convergence, an observation whose residual exceeds
+//! [`BundleConfig::rejection_threshold`] times the robust scale of all
+//! residuals (their median over `√(2 ln 2)`, the median of a 2-D Gaussian's
+//! radius) is rejected and the adjustment repeated; a point left in fewer than
+//! two views drops out with its bar. Everything rejected is reported.
+//!
+//! ## Precision
+//!
+//! With `σ₀² = cost / redundancy` (a posteriori variance of unit weight) the
+//! camera parameters' covariance is `σ₀² S⁻¹` at the solution.
+
+use nalgebra::{
+    DMatrix, DVector, Point2, Point3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3,
+};
+use thiserror::Error;
+
+use crate::camera::{Camera, Interior};
+
+/// Unknowns per camera: 6 pose + 10 interior.
+pub const CAMERA_PARAMETERS: usize = 16;
+
+/// Names of a camera's unknowns, in their order.
+pub const CAMERA_PARAMETER_NAMES: [&str; CAMERA_PARAMETERS] = [
+    "rx", "ry", "rz", "tx", "ty", "tz", "c", "u0", "v0", "k1", "k2", "k3", "p1", "p2", "b1", "b2",
+];
+
+type CameraMatrix = SMatrix<f64, CAMERA_PARAMETERS, CAMERA_PARAMETERS>;
+type CameraVector = SVector<f64, CAMERA_PARAMETERS>;
+type CameraBlock = SMatrix<f64, CAMERA_PARAMETERS, 6>;
+type BlockMatrix = SMatrix<f64, 6, 6>;
+type BlockVector = SVector<f64, 6>;
+
+/// One image observation: camera `camera` sees point `point` at `uv_px`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// Index into the cameras.
+    pub camera: usize,
+    /// Index into the points.
+    pub point: usize,
+    /// Measured image coordinates, pixels.
+    pub uv_px: Point2<f64>,
+}
+
+/// Which parameter groups are adjusted (`true`) or held (`false`), for every
+/// camera alike.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[allow(
+    clippy::struct_excessive_bools,
+    reason = "each group is free or held on its own, as the user names them"
+)]
+pub struct ParameterGroups {
+    /// Rotation and projection centre (never for the reference camera).
+    pub exterior: bool,
+    /// Principal distance `c`.
+    pub principal_distance: bool,
+    /// Principal point `(u₀, v₀)`.
+    pub principal_point: bool,
+    /// Radial distortion `k₁, k₂`.
+    pub radial: bool,
+    /// Radial distortion `k₃` (weakly determined by a bar: held by default).
+    pub radial_k3: bool,
+    /// Decentring distortion `p₁, p₂`.
+    pub decentring: bool,
+    /// Affinity and shear `b₁, b₂` (held by default).
+    pub affinity: bool,
+}
+
+/// The group names accepted by [`ParameterGroups::with_fixed`].
+pub const GROUP_NAMES: [&str; 7] = [
+    "exterior",
+    "principal-distance",
+    "principal-point",
+    "radial",
+    "k3",
+    "decentring",
+    "affinity",
+];
+
+impl Default for ParameterGroups {
+    fn default() -> Self {
+        Self {
+            exterior: true,
+            principal_distance: true,
+            principal_point: true,
+            radial: true,
+            radial_k3: false,
+            decentring: true,
+            affinity: false,
+        }
+    }
+}
+
+impl ParameterGroups {
+    /// Everything interior held: only poses (and points) adjusted, for
+    /// cameras whose intrinsics are known.
+    pub const EXTERIOR_ONLY: Self = Self {
+        exterior: true,
+        principal_distance: false,
+        principal_point: false,
+        radial: false,
+        radial_k3: false,
+        decentring: false,
+        affinity: false,
+    };
+
+    /// These groups with the ones named in `names` held (see [`GROUP_NAMES`];
+    /// `interior` holds every interior group).
+    ///
+    /// # Errors
+    /// An unknown name, with the accepted ones.
+    pub fn with_fixed<'a>(
+        mut self,
+        names: impl IntoIterator<Item = &'a str>,
+    ) -> Result<Self, BundleError> {
+        for name in names {
+            match name.trim() {
+                "" => {}
+                "exterior" => self.exterior = false,
+                "principal-distance" => self.principal_distance = false,
+                "principal-point" => self.principal_point = false,
+                "radial" => self.radial = false,
+                "k3" => self.radial_k3 = false,
+                "decentring" => self.decentring = false,
+                "affinity" => self.affinity = false,
+                "interior" => {
+                    self = Self {
+                        exterior: self.exterior,
+                        ..Self::EXTERIOR_ONLY
+                    };
+                }
+                other => return Err(BundleError::UnknownGroup(other.to_owned())),
+            }
+        }
+        Ok(self)
+    }
+
+    /// Per camera unknown: adjusted or not.
+    fn mask(self, reference: bool) -> [bool; CAMERA_PARAMETERS] {
+        let exterior = self.exterior && !reference;
+        [
+            exterior,
+            exterior,
+            exterior,
+            exterior,
+            exterior,
+            exterior,
+            self.principal_distance,
+            self.principal_point,
+            self.principal_point,
+            self.radial,
+            self.radial,
+            self.radial_k3,
+            self.decentring,
+            self.decentring,
+            self.affinity,
+            self.affinity,
+        ]
+    }
+}
+
+/// Settings of [`adjust`]. Units as named.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BundleConfig {
+    /// A-priori σ of an image coordinate, pixels.
+    pub image_sigma_px: f64,
+    /// A-priori σ of the bar's length, metres.
+    pub bar_length_sigma_m: f64,
+    /// Free and held parameter groups.
+    pub free: ParameterGroups,
+    /// The camera whose exterior orientation defines the world frame.
+    pub reference_camera: usize,
+    /// Most Levenberg–Marquardt iterations per round.
+    pub max_iterations: usize,
+    /// Huber threshold on a residual's length, in a-priori σ.
+    pub huber_threshold: f64,
+    /// Rejection threshold, in robust σ of all residuals.
+    pub rejection_threshold: f64,
+    /// Most rounds of rejection and re-adjustment.
+    pub max_rejection_rounds: usize,
+    /// Converged when the cost falls by less than this fraction.
+    pub cost_tolerance: f64,
+}
+
+impl Default for BundleConfig {
+    fn default() -> Self {
+        Self {
+            image_sigma_px: 0.5,
+            bar_length_sigma_m: 1e-4,
+            free: ParameterGroups::default(),
+            reference_camera: 0,
+            max_iterations: 100,
+            huber_threshold: 3.0,
+            rejection_threshold: 5.0,
+            max_rejection_rounds: 4,
+            cost_tolerance: 1e-10,
+        }
+    }
+}
+
+/// What to adjust: cameras and points (initial approximations), the image
+/// observations, and the bars as pairs of point indices of length
+/// `bar_length_m`.
+#[derive(Clone, Debug)]
+pub struct BundleProblem {
+    /// Cameras, initial approximations.
+    pub cameras: Vec<Camera>,
+    /// 3-D points, world frame, metres, initial approximations.
+    pub points: Vec<Point3<f64>>,
+    /// Image observations.
+    pub observations: Vec<Observation>,
+    /// Bars: indices of their two end points.
+    pub bars: Vec<[usize; 2]>,
+    /// The bar's known length, metres.
+    pub bar_length_m: f64,
+}
+
+/// Why the adjustment could not run.
+#[derive(Debug, Error, PartialEq)]
+pub enum BundleError {
+    /// No camera or no observation.
+    #[error("nothing to adjust: {0}")]
+    Empty(&'static str),
+    /// An index beyond the cameras or points.
+    #[error("observation {observation}: {what} index {index} out of range")]
+    IndexOutOfRange {
+        /// The observation.
+        observation: usize,
+        /// "camera" or "point".
+        what: &'static str,
+        /// The index given.
+        index: usize,
+    },
+    /// A bar whose ends are not two distinct points, or a point in two bars.
+    #[error("bar {bar}: {reason}")]
+    BadBar {
+        /// The bar.
+        bar: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A value that is not finite.
+    #[error("{0} is not finite")]
+    NonFinite(String),
+    /// The bar length is not a positive length.
+    #[error("the bar length {0} m is not positive")]
+    BadBarLength(f64),
+    /// A camera without enough observations to determine its unknowns.
+    #[error(
+        "camera {camera} ({name}) has {observations} observations: too few for its {unknowns} free parameters"
+    )]
+    CameraUnderdetermined {
+        /// The camera.
+        camera: usize,
+        /// Its name.
+        name: String,
+        /// Its (active) observations.
+        observations: usize,
+        /// Its free parameters.
+        unknowns: usize,
+    },
+    /// Fewer observations than unknowns overall.
+    #[error("{observations} observations for {unknowns} unknowns: more bar positions are needed")]
+    TooFewObservations {
+        /// Scalar observations.
+        observations: usize,
+        /// Unknowns.
+        unknowns: usize,
+    },
+    /// No bar: the scale is undefined.
+    #[error("no bar seen in two or more views: the scale is undefined")]
+    NoScale,
+    /// An unknown parameter group name.
+    #[error(
+        "unknown parameter group {0:?}; groups: exterior, principal-distance, principal-point, radial, k3, decentring, affinity, interior"
+    )]
+    UnknownGroup(String),
+    /// The reference camera index is out of range.
+    #[error("reference camera {0} out of range")]
+    BadReference(usize),
+}
+
+/// How the adjustment ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Termination {
+    /// The cost stopped falling.
+    Converged,
+    /// [`BundleConfig::max_iterations`] reached.
+    MaxIterations,
+    /// No step lowered the cost (damping at its limit).
+    NoProgress,
+    /// The reduced camera system could not be factored even with damping:
+    /// the geometry leaves some parameters undetermined.
+    Singular,
+}
+
+/// One iteration, as handed to the progress callback.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IterationReport {
+    /// Rejection round (0 first).
+    pub round: usize,
+    /// Iteration within the round (1 first).
+    pub iteration: usize,
+    /// Robust cost after the iteration (weighted squared residuals).
+    pub cost: f64,
+    /// RMS of the image residuals per coordinate, pixels.
+    pub rms_px: f64,
+    /// The damping λ.
+    pub damping: f64,
+    /// Whether the step was taken.
+    pub accepted: bool,
+}
+
+/// Results per camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraReport {
+    /// Active observations.
+    pub observations: usize,
+    /// Rejected observations.
+    pub rejected: usize,
+    /// RMS of the residuals per coordinate, pixels.
+    pub rms_px: f64,
+    /// Standard deviation of each unknown in the order of
+    /// [`CAMERA_PARAMETER_NAMES`] (rad, m, px, dimensionless), `None` where
+    /// held.
+    pub sigmas: [Option<f64>; CAMERA_PARAMETERS],
+}
+
+/// The adjusted cameras and points with the adjustment's report.
+#[derive(Clone, Debug)]
+pub struct BundleSolution {
+    /// Cameras after adjustment.
+    pub cameras: Vec<Camera>,
+    /// Points after adjustment (those dropped keep their last estimate).
+    pub points: Vec<Point3<f64>>,
+    /// Report.
+    pub report: BundleReport,
+}
+
+/// What the adjustment did and how well it fits.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BundleReport {
+    /// How it ended (last round).
+    pub termination: Termination,
+    /// Iterations over all rounds.
+    pub iterations: usize,
+    /// Rejection rounds run.
+    pub rounds: usize,
+    /// Final robust cost.
+    pub cost: f64,
+    /// A-posteriori σ of unit weight (1 when the a-priori σ were right).
+    pub sigma0: f64,
+    /// Per camera.
+    pub cameras: Vec<CameraReport>,
+    /// Rejected observations (indices into the problem's observations).
+    pub rejected_observations: Vec<usize>,
+    /// Bars dropped (an end left in fewer than two views).
+    pub dropped_bars: Vec<usize>,
+    /// Adjusted length of each bar, metres (`NaN` for dropped bars).
+    pub bar_lengths_m: Vec<f64>,
+    /// Image residuals `(u, v)` of every observation, pixels (after the
+    /// adjustment; rejected ones included).
+    pub residuals_px: Vec<Vector2<f64>>,
+}
+
+/// A point block: one bar (two points) or one lone point.
+#[derive(Clone, Debug)]
+struct Block {
+    points: [Option<usize>; 2],
+    bar: Option<usize>,
+    /// Cameras observing the block, sorted, unique.
+    cameras: Vec<usize>,
+    active: bool,
+}
+
+/// The linearised system at the current estimate.
+struct Normals {
+    u: Vec<CameraMatrix>,
+    g_camera: Vec<CameraVector>,
+    v: Vec<BlockMatrix>,
+    g_block: Vec<BlockVector>,
+    /// Per block, per camera slot (parallel to `Block::cameras`).
+    w: Vec<Vec<CameraBlock>>,
+}
+
+/// State of the unknowns.
+#[derive(Clone)]
+struct Estimate {
+    cameras: Vec<Camera>,
+    points: Vec<Point3<f64>>,
+}
+
+/// Checks and prepares a problem; blocks of points.
+fn validate(problem: &BundleProblem, config: &BundleConfig) -> Result<Vec<Block>, BundleError> {
+    if problem.cameras.is_empty() {
+        return Err(BundleError::Empty("no cameras"));
+    }
+    if problem.observations.is_empty() {
+        return Err(BundleError::Empty("no observations"));
+    }
+    if config.reference_camera >= problem.cameras.len() {
+        return Err(BundleError::BadReference(config.reference_camera));
+    }
+    if !(problem.bar_length_m > 0.0 && problem.bar_length_m.is_finite()) {
+        return Err(BundleError::BadBarLength(problem.bar_length_m));
+    }
+    for (index, camera) in problem.cameras.iter().enumerate() {
+        let pose = camera.world_from_camera.0;
+        let finite = camera.interior.to_array().iter().all(|v| v.is_finite())
+            && pose.translation.vector.iter().all(|v| v.is_finite())
+            && pose.rotation.coords.iter().all(|v| v.is_finite());
+        if !finite {
+            return Err(BundleError::NonFinite(format!(
+                "camera {index} ({})",
+                camera.name
+            )));
+        }
+    }
+    for (index, point) in problem.points.iter().enumerate() {
+        if !point.coords.iter().all(|v| v.is_finite()) {
+            return Err(BundleError::NonFinite(format!("point {index}")));
+        }
+    }
+    for (index, observation) in problem.observations.iter().enumerate() {
+        if observation.camera >= problem.cameras.len() {
+            return Err(BundleError::IndexOutOfRange {
+                observation: index,
+                what: "camera",
+                index: observation.camera,
+            });
+        }
+        if observation.point >= problem.points.len() {
+            return Err(BundleError::IndexOutOfRange {
+                observation: index,
+                what: "point",
+                index: observation.point,
+            });
+        }
+        if !(observation.uv_px.x.is_finite() && observation.uv_px.y.is_finite()) {
+            return Err(BundleError::NonFinite(format!("observation {index}")));
+        }
+    }
+    if problem.bars.is_empty() {
+        return Err(BundleError::NoScale);
+    }
+    let mut block_of_point = vec![None; problem.points.len()];
+    let mut blocks = Vec::new();
+    for (bar, &[a, b]) in problem.bars.iter().enumerate() {
+        if a == b || a >= problem.points.len() || b >= problem.points.len() {
+            return Err(BundleError::BadBar {
+                bar,
+                reason: format!("ends {a} and {b} are not two of the points"),
+            });
+        }
+        for end in [a, b] {
+            if block_of_point[end].is_some() {
+                return Err(BundleError::BadBar {
+                    bar,
+                    reason: format!("point {end} is already the end of another bar"),
+                });
+            }
+            block_of_point[end] = Some((blocks.len(), usize::from(end == b)));
+        }
+        blocks.push(Block {
+            points: [Some(a), Some(b)],
+            bar: Some(bar),
+            cameras: Vec::new(),
+            active: true,
+        });
+    }
+    for (point, slot) in block_of_point.iter_mut().enumerate() {
+        if slot.is_none() {
+            *slot = Some((blocks.len(), 0));
+            blocks.push(Block {
+                points: [Some(point), None],
+                bar: None,
+                cameras: Vec::new(),
+                active: true,
+            });
+        }
+    }
+    for observation in &problem.observations {
+        if let Some((block, _)) = block_of_point[observation.point] {
+            blocks[block].cameras.push(observation.camera);
+        }
+    }
+    for block in &mut blocks {
+        block.cameras.sort_unstable();
+        block.cameras.dedup();
+    }
+    Ok(blocks)
+}
+
+/// Adjusts `problem`; `progress` hears of every iteration.
+///
+/// # Errors
+/// Input that cannot be adjusted (see [`BundleError`]); a geometry that does
+/// not converge is a [`Termination`] in the report, not an error.
+#[allow(
+    clippy::too_many_lines,
+    reason = "the rounds of adjustment and rejection read best in one place"
+)]
+pub fn adjust(
+    problem: &BundleProblem,
+    config: &BundleConfig,
+    progress: &mut dyn FnMut(&IterationReport),
+) -> Result<BundleSolution, BundleError> {
+    let mut blocks = validate(problem, config)?;
+    let masks: Vec<[bool; CAMERA_PARAMETERS]> = (0..problem.cameras.len())
+        .map(|c| config.free.mask(c == config.reference_camera))
+        .collect();
+    // Slot of each point within its block.
+    let mut slot_of_point = vec![(0, 0); problem.points.len()];
+    for (index, block) in blocks.iter().enumerate() {
+        for (slot, point) in block.points.iter().enumerate() {
+            if let Some(point) = point {
+                slot_of_point[*point] = (index, slot);
+            }
+        }
+    }
+    let mut active = vec![true; problem.observations.len()];
+    let mut estimate = Estimate {
+        cameras: problem.cameras.clone(),
+        points: problem.points.clone(),
+    };
+    let mut rejected: Vec<usize> = Vec::new();
+    let mut dropped_bars: Vec<usize> = Vec::new();
+    let mut termination = Termination::Converged;
+    let mut iterations = 0;
+    let mut rounds = 0;
+    let mut last_system = None;
+    for round in 0..=config.max_rejection_rounds {
+        rounds = round + 1;
+        drop_weak_blocks(problem, &mut blocks, &mut active, &mut dropped_bars);
+        check_counts(problem, &blocks, &active, &masks)?;
+        let weights = Weights::new(config);
+        let mut damping = 1e-4;
+        let mut cost = total_cost(problem, &estimate, &blocks, &active, &weights);
+        termination = Termination::MaxIterations;
+        for iteration in 1..=config.max_iterations {
+            iterations += 1;
+            let normals = linearise(
+                problem,
+                &estimate,
+                &blocks,
+                &slot_of_point,
+                &active,
+                &masks,
+                &weights,
+            );
+            let mut accepted = false;
+            let mut tries = 0;
+            loop {
+                tries += 1;
+                let Some(step) = solve_step(&normals, &blocks, &masks, damping) else {
+                    damping *= 10.0;
+                    if damping > 1e16 {
+                        termination = Termination::Singular;
+                        break;
+                    }
+                    continue;
+                };
+                let candidate = apply_step(&estimate, &blocks, &step);
+                let candidate_cost = total_cost(problem, &candidate, &blocks, &active, &weights);
+                if candidate_cost.is_finite() && candidate_cost < cost {
+                    let relative = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
+                    estimate = candidate;
+                    cost = candidate_cost;
+                    damping = (damping / 3.0).max(1e-12);
+                    accepted = true;
+                    if relative < config.cost_tolerance {
+                        termination = Termination::Converged;
+                    }
+                    break;
+                }
+                damping *= 4.0;
+                if damping > 1e16 || tries > 30 {
+                    termination = Termination::NoProgress;
+                    break;
+                }
+            }
+            progress(&IterationReport {
+                round,
+                iteration,
+                cost,
+                rms_px: image_rms_px(problem, &estimate, &active, None),
+                damping,
+                accepted,
+            });
+            if !accepted {
+                // No step helps: the current estimate is the minimum.
+                if termination == Termination::NoProgress {
+                    termination = Termination::Converged;
+                }
+                break;
+            }
+            if termination == Termination::Converged {
+                break;
+            }
+        }
+        last_system = Some(linearise(
+            problem,
+            &estimate,
+            &blocks,
+            &slot_of_point,
+            &active,
+            &masks,
+            &Weights::new(config),
+        ));
+        // Rejection against the robust scale of the residuals.
+        let lengths: Vec<f64> = problem
+            .observations
+            .iter()
+            .zip(&active)
+            .filter(|(_, a)| **a)
+            .filter_map(|(o, _)| residual_px(&estimate, o).map(|r| r.norm()))
+            .collect();
+        let scale = median(&lengths) / (2.0 * std::f64::consts::LN_2).sqrt();
+        let limit = config.rejection_threshold * scale.max(1e-9);
+        let mut newly = 0;
+        for (index, observation) in problem.observations.iter().enumerate() {
+            if active[index] && residual_px(&estimate, observation).is_none_or(|r| r.norm() > limit)
+            {
+                active[index] = false;
+                rejected.push(index);
+                newly += 1;
+            }
+        }
+        if newly == 0 || termination == Termination::Singular {
+            break;
+        }
+    }
+    let cost = total_cost(problem, &estimate, &blocks, &active, &Weights::new(config));
+    let unknowns: usize = masks
+        .iter()
+        .map(|m| m.iter().filter(|f| **f).count())
+        .sum::<usize>()
+        + blocks
+            .iter()
+            .filter(|b| b.active)
+            .map(|b| 3 * b.points.iter().flatten().count())
+            .sum::<usize>();
+    let scalar_observations = 2 * active.iter().filter(|a| **a).count()
+        + blocks
+            .iter()
+            .filter(|b| b.active && b.bar.is_some())
+            .count();
+    let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
+    let sigma0 = (cost / redundancy as f64).sqrt();
+    let covariance = last_system
+        .as_ref()
+        .and_then(|normals| camera_covariance(normals, &blocks));
+    let cameras = (0..problem.cameras.len())
+        .map(|c| {
+            let count = |want: bool| {
+                problem
+                    .observations
+                    .iter()
+                    .zip(&active)
+                    .filter(|(o, a)| o.camera == c && **a == want)
+                    .count()
+            };
+            let mut sigmas = [None; CAMERA_PARAMETERS];
+            if let Some(covariance) = &covariance {
+                for (k, sigma) in sigmas.iter_mut().enumerate() {
+                    if masks[c][k] {
+                        let variance =
+                            covariance[(c * CAMERA_PARAMETERS + k, c * CAMERA_PARAMETERS + k)];
+                        *sigma = Some(sigma0 * variance.max(0.0).sqrt());
+                    }
+                }
+            }
+            CameraReport {
+                observations: count(true),
+                rejected: count(false),
+                rms_px: image_rms_px(problem, &estimate, &active, Some(c)),
+                sigmas,
+            }
+        })
+        .collect();
+    let bar_lengths_m = blocks
+        .iter()
+        .filter_map(|block| {
+            let bar = block.bar?;
+            let length = match block.points {
+                [Some(a), Some(b)] if block.active => {
+                    (estimate.points[a] - estimate.points[b]).norm()
+                }
+                _ => f64::NAN,
+            };
+            Some((bar, length))
+        })
+        .fold(
+            vec![f64::NAN; problem.bars.len()],
+            |mut lengths, (bar, length)| {
+                lengths[bar] = length;
+                lengths
+            },
+        );
+    let residuals_px = problem
+        .observations
+        .iter()
+        .map(|o| residual_px(&estimate, o).unwrap_or_else(|| Vector2::repeat(f64::NAN)))
+        .collect();
+    rejected.sort_unstable();
+    dropped_bars.sort_unstable();
+    Ok(BundleSolution {
+        cameras: estimate.cameras,
+        points: estimate.points,
+        report: BundleReport {
+            termination,
+            iterations,
+            rounds,
+            cost,
+            sigma0,
+            cameras,
+            rejected_observations: rejected,
+            dropped_bars,
+            bar_lengths_m,
+            residuals_px,
+        },
+    })
+}
+
+/// Inverse variances and the robust threshold.
+struct Weights {
+    image: f64,
+    bar: f64,
+    huber: f64,
+}
+
+impl Weights {
+    fn new(config: &BundleConfig) -> Self {
+        Self {
+            image: 1.0 / (config.image_sigma_px * config.image_sigma_px),
+            bar: 1.0 / (config.bar_length_sigma_m * config.bar_length_sigma_m),
+            huber: config.huber_threshold,
+        }
+    }
+
+    /// Huber's `ρ(s²)` for a residual of `s` σ, and its IRLS weight `ρ'`.
+    fn huber(&self, s2: f64) -> (f64, f64) {
+        let s = s2.sqrt();
+        if s <= self.huber {
+            (s2, 1.0)
+        } else {
+            (
+                2.0 * self.huber * s - self.huber * self.huber,
+                self.huber / s,
+            )
+        }
+    }
+}
+
+/// Blocks with an end seen in fewer than two active views drop out, with
+/// their observations.
+fn drop_weak_blocks(
+    problem: &BundleProblem,
+    blocks: &mut [Block],
+    active: &mut [bool],
+    dropped_bars: &mut Vec<usize>,
+) {
+    let mut views = vec![0_usize; problem.points.len()];
+    for (observation, _) in problem
+        .observations
+        .iter()
+        .zip(&*active)
+        .filter(|(_, a)| **a)
+    {
+        views[observation.point] += 1;
+    }
+    let mut dropped_points = vec![false; problem.points.len()];
+    for block in blocks.iter_mut().filter(|b| b.active) {
+        if block.points.iter().flatten().any(|&p| views[p] < 2) {
+            block.active = false;
+            if let Some(bar) = block.bar {
+                dropped_bars.push(bar);
+            }
+            for &p in block.points.iter().flatten() {
+                dropped_points[p] = true;
+            }
+        }
+    }
+    for (observation, flag) in problem.observations.iter().zip(active.iter_mut()) {
+        if dropped_points[observation.point] {
+            *flag = false;
+        }
+    }
+}
+
+/// Enough observations for every camera and overall.
+fn check_counts(
+    problem: &BundleProblem,
+    blocks: &[Block],
+    active: &[bool],
+    masks: &[[bool; CAMERA_PARAMETERS]],
+) -> Result<(), BundleError> {
+    if !blocks.iter().any(|b| b.active && b.bar.is_some()) {
+        return Err(BundleError::NoScale);
+    }
+    let mut unknowns = 0;
+    for (c, camera) in problem.cameras.iter().enumerate() {
+        let free = masks[c].iter().filter(|f| **f).count();
+        let observations = problem
+            .observations
+            .iter()
+            .zip(active)
+            .filter(|(o, a)| o.camera == c && **a)
+            .count();
+        if 2 * observations < free + 1 {
+            return Err(BundleError::CameraUnderdetermined {
+                camera: c,
+                name: camera.name.clone(),
+                observations,
+                unknowns: free,
+            });
+        }
+        unknowns += free;
+    }
+    unknowns += blocks
+        .iter()
+        .filter(|b| b.active)
+        .map(|b| 3 * b.points.iter().flatten().count())
+        .sum::<usize>();
+    let observations = 2 * active.iter().filter(|a| **a).count()
+        + blocks
+            .iter()
+            .filter(|b| b.active && b.bar.is_some())
+            .count();
+    if observations <= unknowns {
+        return Err(BundleError::TooFewObservations {
+            observations,
+            unknowns,
+        });
+    }
+    Ok(())
+}
+
+/// `(u, v)` measured minus projected, pixels; `None` behind the camera.
+fn residual_px(estimate: &Estimate, observation: &Observation) -> Option<Vector2<f64>> {
+    let camera = &estimate.cameras[observation.camera];
+    let projected = camera.project(&estimate.points[observation.point])?;
+    Some(observation.uv_px - projected)
+}
+
+/// RMS per coordinate of the active image residuals (of one camera).
+fn image_rms_px(
+    problem: &BundleProblem,
+    estimate: &Estimate,
+    active: &[bool],
+    camera: Option<usize>,
+) -> f64 {
+    let (sum, count) = problem
+        .observations
+        .iter()
+        .zip(active)
+        .filter(|(o, a)| **a && camera.is_none_or(|c| o.camera == c))
+        .filter_map(|(o, _)| residual_px(estimate, o))
+        .fold((0.0, 0_usize), |(s, n), r| (s + r.norm_squared(), n + 1));
+    (sum / (2 * count.max(1)) as f64).sqrt()
+}
+
+/// The robust cost: image terms through Huber, bar terms squared; a point
+/// behind a camera costs infinity.
+fn total_cost(
+    problem: &BundleProblem,
+    estimate: &Estimate,
+    blocks: &[Block],
+    active: &[bool],
+    weights: &Weights,
+) -> f64 {
+    let mut cost = 0.0;
+    for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
+        match residual_px(estimate, observation) {
+            Some(r) => cost += weights.huber(r.norm_squared() * weights.image).0,
+            None => return f64::INFINITY,
+        }
+    }
+    for block in blocks.iter().filter(|b| b.active) {
+        if let (Some(_), [Some(a), Some(b)]) = (block.bar, block.points) {
+            let e = problem.bar_length_m - (estimate.points[a] - estimate.points[b]).norm();
+            cost += e * e * weights.bar;
+        }
+    }
+    cost
+}
+
+/// Builds the normal equations at `estimate`.
+fn linearise(
+    problem: &BundleProblem,
+    estimate: &Estimate,
+    blocks: &[Block],
+    slot_of_point: &[(usize, usize)],
+    active: &[bool],
+    masks: &[[bool; CAMERA_PARAMETERS]],
+    weights: &Weights,
+) -> Normals {
+    let camera_count = problem.cameras.len();
+    let mut normals = Normals {
+        u: vec![CameraMatrix::zeros(); camera_count],
+        g_camera: vec![CameraVector::zeros(); camera_count],
+        v: vec![BlockMatrix::zeros(); blocks.len()],
+        g_block: vec![BlockVector::zeros(); blocks.len()],
+        w: blocks
+            .iter()
+            .map(|b| vec![CameraBlock::zeros(); b.cameras.len()])
+            .collect(),
+    };
+    for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
+        let (block_index, slot) = slot_of_point[observation.point];
+        let block = &blocks[block_index];
+        if !block.active {
+            continue;
+        }
+        let camera = &estimate.cameras[observation.camera];
+        let Some(projection) = camera.project_with_jacobians(&estimate.points[observation.point])
+        else {
+            continue;
+        };
+        let e = observation.uv_px - projection.uv_px;
+        let weight = weights.image * weights.huber(e.norm_squared() * weights.image).1;
+        let mut j_camera = SMatrix::<f64, 2, CAMERA_PARAMETERS>::zeros();
+        j_camera
+            .fixed_view_mut::<2, 6>(0, 0)
+            .copy_from(&projection.d_pose);
+        j_camera
+            .fixed_view_mut::<2, 10>(0, 6)
+            .copy_from(&projection.d_interior);
+        for (k, free) in masks[observation.camera].iter().enumerate() {
+            if !free {
+                j_camera.column_mut(k).fill(0.0);
+            }
+        }
+        let j_point = projection.d_point;
+        let c = observation.camera;
+        let jt_w = j_camera.transpose() * weight;
+        normals.u[c] += jt_w * j_camera;
+        normals.g_camera[c] += jt_w * e;
+        let camera_slot = block.cameras.binary_search(&c).unwrap_or(0);
+        let mut w_view =
+            normals.w[block_index][camera_slot].fixed_view_mut::<CAMERA_PARAMETERS, 3>(0, 3 * slot);
+        w_view += jt_w * j_point;
+        let jp_w = j_point.transpose() * weight;
+        let mut v_view = normals.v[block_index].fixed_view_mut::<3, 3>(3 * slot, 3 * slot);
+        v_view += jp_w * j_point;
+        let mut g_view = normals.g_block[block_index].fixed_rows_mut::<3>(3 * slot);
+        g_view += jp_w * e;
+    }
+    for (index, block) in blocks.iter().enumerate() {
+        if !block.active {
+            continue;
+        }
+        match (block.bar, block.points) {
+            (Some(_), [Some(a), Some(b)]) => {
+                let (length, d) =
+                    bar_length_with_jacobian(&estimate.points[a], &estimate.points[b]);
+                let e = problem.bar_length_m - length;
+                let mut j = BlockVector::zeros();
+                j.fixed_rows_mut::<3>(0).copy_from(&d);
+                j.fixed_rows_mut::<3>(3).copy_from(&(-d));
+                normals.v[index] += j * j.transpose() * weights.bar;
+                normals.g_block[index] += j * (e * weights.bar);
+            }
+            _ => {
+                // A lone point: its unused half is the identity.
+                normals.v[index]
+                    .fixed_view_mut::<3, 3>(3, 3)
+                    .copy_from(&nalgebra::Matrix3::identity());
+            }
+        }
+    }
+    for (c, mask) in masks.iter().enumerate() {
+        for (k, free) in mask.iter().enumerate() {
+            if !free {
+                normals.u[c][(k, k)] = 1.0;
+            }
+        }
+    }
+    for (index, block) in blocks.iter().enumerate() {
+        if !block.active {
+            normals.v[index] = BlockMatrix::identity();
+            normals.g_block[index] = BlockVector::zeros();
+            for w in &mut normals.w[index] {
+                *w = CameraBlock::zeros();
+            }
+        }
+    }
+    normals
+}
+
+/// `|A − B|` and its derivative with respect to `A`, `d = (A − B)/|A − B|`
+/// (that with respect to `B` is `−d`).
+fn bar_length_with_jacobian(a: &Point3<f64>, b: &Point3<f64>) -> (f64, Vector3<f64>) {
+    let difference = a - b;
+    let length = difference.norm().max(f64::MIN_POSITIVE);
+    (length, difference / length)
+}
+
+/// A step of the unknowns: per camera, per block.
+struct Step {
+    cameras: Vec<CameraVector>,
+    blocks: Vec<BlockVector>,
+}
+
+/// The reduced camera system `S` and its right-hand side, with damping
+/// `λ` applied as `λ · diag` to `U` and every `V_b`.
+fn reduced_system(
+    normals: &Normals,
+    blocks: &[Block],
+    damping: f64,
+) -> Option<(DMatrix<f64>, DVector<f64>, Vec<BlockMatrix>)> {
+    let camera_count = normals.u.len();
+    let n = camera_count * CAMERA_PARAMETERS;
+    let mut s = DMatrix::<f64>::zeros(n, n);
+    let mut rhs = DVector::<f64>::zeros(n);
+    for c in 0..camera_count {
+        let mut u = normals.u[c];
+        for k in 0..CAMERA_PARAMETERS {
+            u[(k, k)] += damping * u[(k, k)].clamp(1e-6, 1e32);
+        }
+        s.view_mut(
+            (c * CAMERA_PARAMETERS, c * CAMERA_PARAMETERS),
+            (CAMERA_PARAMETERS, CAMERA_PARAMETERS),
+        )
+        .copy_from(&u);
+        rhs.rows_mut(c * CAMERA_PARAMETERS, CAMERA_PARAMETERS)
+            .copy_from(&normals.g_camera[c]);
+    }
+    let mut v_inverses = Vec::with_capacity(blocks.len());
+    for (index, block) in blocks.iter().enumerate() {
+        let mut v = normals.v[index];
+        for k in 0..6 {
+            v[(k, k)] += damping * v[(k, k)].clamp(1e-6, 1e32);
+        }
+        let v_inverse = v.cholesky()?.inverse();
+        let ws = &normals.w[index];
+        let y: Vec<CameraBlock> = ws.iter().map(|w| w * v_inverse).collect();
+        let y_g = v_inverse * normals.g_block[index];
+        for (i, &ci) in block.cameras.iter().enumerate() {
+            let correction = ws[i] * y_g;
+            let mut rows = rhs.rows_mut(ci * CAMERA_PARAMETERS, CAMERA_PARAMETERS);
+            rows -= correction;
+            for (j, &cj) in block.cameras.iter().enumerate().skip(i) {
+                let product = y[i] * ws[j].transpose();
+                let mut target = s.view_mut(
+                    (ci * CAMERA_PARAMETERS, cj * CAMERA_PARAMETERS),
+                    (CAMERA_PARAMETERS, CAMERA_PARAMETERS),
+                );
+                target -= product;
+                if ci != cj {
+                    let mut mirror = s.view_mut(
+                        (cj * CAMERA_PARAMETERS, ci * CAMERA_PARAMETERS),
+                        (CAMERA_PARAMETERS, CAMERA_PARAMETERS),
+                    );
+                    mirror -= product.transpose();
+                }
+            }
+        }
+        v_inverses.push(v_inverse);
+    }
+    Some((s, rhs, v_inverses))
+}
+
+/// Solves one damped step; `None` when a system is not positive definite.
+fn solve_step(
+    normals: &Normals,
+    blocks: &[Block],
+    masks: &[[bool; CAMERA_PARAMETERS]],
+    damping: f64,
+) -> Option<Step> {
+    let (s, rhs, v_inverses) = reduced_system(normals, blocks, damping)?;
+    let delta = s.cholesky()?.solve(&rhs);
+    let cameras: Vec<CameraVector> = (0..normals.u.len())
+        .map(|c| {
+            let mut step: CameraVector = delta
+                .fixed_rows::<CAMERA_PARAMETERS>(c * CAMERA_PARAMETERS)
+                .into();
+            for (k, free) in masks[c].iter().enumerate() {
+                if !free {
+                    step[k] = 0.0;
+                }
+            }
+            step
+        })
+        .collect();
+    let blocks_step = blocks
+        .iter()
+        .enumerate()
+        .map(|(index, block)| {
+            let mut g = normals.g_block[index];
+            for (slot, &c) in block.cameras.iter().enumerate() {
+                g -= normals.w[index][slot].transpose() * cameras[c];
+            }
+            v_inverses[index] * g
+        })
+        .collect();
+    if !delta.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some(Step {
+        cameras,
+        blocks: blocks_step,
+    })
+}
+
+/// The estimate moved by `step`.
+fn apply_step(estimate: &Estimate, blocks: &[Block], step: &Step) -> Estimate {
+    let mut next = estimate.clone();
+    for (camera, delta) in next.cameras.iter_mut().zip(&step.cameras) {
+        let pose = &mut camera.world_from_camera.0;
+        let rotation_step =
+            UnitQuaternion::from_scaled_axis(Vector3::new(delta[0], delta[1], delta[2]));
+        pose.rotation *= rotation_step;
+        pose.translation.vector += Vector3::new(delta[3], delta[4], delta[5]);
+        let mut interior = camera.interior.to_array();
+        for (value, d) in interior.iter_mut().zip(delta.fixed_rows::<10>(6).iter()) {
+            *value += d;
+        }
+        camera.interior = Interior::from_array(interior);
+    }
+    for (block, delta) in blocks.iter().zip(&step.blocks) {
+        if !block.active {
+            continue;
+        }
+        for (slot, point) in block.points.iter().enumerate() {
+            if let Some(point) = point {
+                next.points[*point] += delta.fixed_rows::<3>(3 * slot).into_owned();
+            }
+        }
+    }
+    next
+}
+
+/// `S⁻¹` at the solution (undamped), for the camera parameters' precision.
+fn camera_covariance(normals: &Normals, blocks: &[Block]) -> Option<DMatrix<f64>> {
+    let (s, _, _) = reduced_system(normals, blocks, 0.0)?;
+    s.cholesky().map(|c| c.inverse())
+}
+
+/// The median (0 for none).
+fn median(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_unstable_by(f64::total_cmp);
+    sorted[sorted.len() / 2]
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use rand::{Rng, SeedableRng, rngs::SmallRng};
+    use rand_distr::{Distribution, Normal};
+
+    use super::*;
+    use crate::synth::{SynthConfig, SyntheticScene};
+
+    /// The synthetic rig and `positions` bar positions observed with
+    /// `noise_px` Gaussian noise, a fraction `outliers` of them moved
+    /// anywhere in the image; start values perturbed from the truth.
+    fn bar_problem(
+        positions: u64,
+        noise_px: f64,
+        outliers: f64,
+        seed: u64,
+    ) -> (BundleProblem, Vec<Camera>) {
+        let scene = SyntheticScene::new(SynthConfig {
+            camera_distance_m: Some(2.0),
+            ..SynthConfig::default()
+        });
+        let truth = scene.cameras().to_vec();
+        let mut rng = SmallRng::seed_from_u64(seed);
+        let noise = Normal::new(0.0, noise_px).expect("σ");
+        let mut problem = BundleProblem {
+            cameras: Vec::new(),
+            points: Vec::new(),
+            observations: Vec::new(),
+            bars: Vec::new(),
+            bar_length_m: scene.config().bar_length_m,
+        };
+        for index in 0..positions {
+            let ends = scene.bar_at(index * 3);
+            let first = problem.points.len();
+            for end in ends {
+                let point = problem.points.len();
+                for (c, camera) in truth.iter().enumerate() {
+                    let Some(uv) = camera.project(&end) else {
+                        continue;
+                    };
+                    let inside = (0.0..f64::from(camera.width_px)).contains(&uv.x)
+                        && (0.0..f64::from(camera.height_px)).contains(&uv.y);
+                    if !inside {
+                        continue;
+                    }
+                    let mut uv = uv + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+                    if rng.random::<f64>() < outliers {
+                        uv = Point2::new(
+                            rng.random::<f64>() * f64::from(camera.width_px),
+                            rng.random::<f64>() * f64::from(camera.height_px),
+                        );
+                    }
+                    problem.observations.push(Observation {
+                        camera: c,
+                        point,
+                        uv_px: uv,
+                    });
+                }
+                let offset = Vector3::new(rng.random(), rng.random(), rng.random()) * 0.02;
+                problem.points.push(end + offset);
+            }
+            problem.bars.push([first, first + 1]);
+        }
+        problem.cameras = truth
+            .iter()
+            .enumerate()
+            .map(|(c, camera)| {
+                let mut start = camera.clone();
+                if c != 0 {
+                    start.world_from_camera.0.translation.vector += Vector3::new(0.05, -0.04, 0.03);
+                    start.world_from_camera.0.rotation *=
+                        UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015));
+                }
+                start.interior.principal_distance_px *= 1.0 + 0.03 * (c as f64 - 1.0);
+                start.interior.principal_point_px += Vector2::new(4.0, -3.0);
+                start
+            })
+            .collect();
+        (problem, truth)
+    }
+
+    fn check_against_truth(
+        solution: &BundleSolution,
+        truth: &[Camera],
+        noise_px: f64,
+        config_sigma_px: f64,
+    ) {
+        for (found, true_camera) in solution.cameras.iter().zip(truth) {
+            let c_error = (found.interior.principal_distance_px
+                - true_camera.interior.principal_distance_px)
+                .abs()
+                / true_camera.interior.principal_distance_px;
+            let centre_error = (found.world_from_camera.centre_in_world()
+                - true_camera.world_from_camera.centre_in_world())
+            .norm();
+            let report = &solution.report.cameras
+                [truth.iter().position(|t| t.name == found.name).unwrap_or(0)];
+            println!(
+                "{}: principal distance error {:.4} % (σ {:.4} %), centre error {:.3} mm (σ {:?} mm)",
+                found.name,
+                c_error * 100.0,
+                report.sigmas[6].unwrap_or(0.0) / true_camera.interior.principal_distance_px
+                    * 100.0,
+                centre_error * 1e3,
+                report.sigmas[3..6]
+                    .iter()
+                    .map(|s| s.unwrap_or(0.0) * 1e3)
+                    .collect::<Vec<_>>()
+            );
+            assert!(
+                c_error < 1e-3,
+                "{}: principal distance off by {c_error}",
+                found.name
+            );
+            assert!(
+                centre_error < 1e-3,
+                "{}: centre off by {centre_error} m",
+                found.name
+            );
+        }
+        let lengths: Vec<f64> = solution
+            .report
+            .bar_lengths_m
+            .iter()
+            .copied()
+            .filter(|l| l.is_finite())
+            .collect();
+        let mean = lengths.iter().sum::<f64>() / lengths.len() as f64;
+        let spread =
+            (lengths.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lengths.len() as f64).sqrt();
+        println!("bar {:.3} mm ± {:.4} %", mean * 1e3, spread / 0.5 * 100.0);
+        assert!(spread / 0.5 < 5e-4, "bar spread {spread} m");
+        // The residuals' RMS is below the noise by the share of the
+        // observations spent on the unknowns; σ₀ corrects for it.
+        let noise_estimate_px = solution.report.sigma0 * config_sigma_px;
+        println!("image noise estimate {noise_estimate_px:.4} px");
+        assert!(
+            (noise_estimate_px - noise_px).abs() < 0.1 * noise_px,
+            "noise estimate {noise_estimate_px} px for noise {noise_px} px"
+        );
+        for camera in &solution.report.cameras {
+            assert!(camera.rms_px < noise_px, "RMS {} px", camera.rms_px);
+        }
+    }
+
+    #[test]
+    fn a_bar_sequence_recovers_the_cameras() {
+        let (problem, truth) = bar_problem(300, 0.1, 0.0, 1);
+        let config = BundleConfig {
+            image_sigma_px: 0.1,
+            ..BundleConfig::default()
+        };
+        let mut iterations = 0;
+        let solution = adjust(&problem, &config, &mut |_| iterations += 1).expect("adjusts");
+        println!(
+            "{:?} after {iterations} iterations, σ₀ {}",
+            solution.report.termination, solution.report.sigma0
+        );
+        assert_eq!(solution.report.termination, Termination::Converged);
+        assert!(solution.report.rejected_observations.is_empty());
+        check_against_truth(&solution, &truth, 0.1, config.image_sigma_px);
+        // The a-priori σ was right: σ₀ near 1, and the sigmas are small.
+        assert!(
+            (solution.report.sigma0 - 1.0).abs() < 0.1,
+            "σ₀ {}",
+            solution.report.sigma0
+        );
+        let c_sigma = solution.report.cameras[1].sigmas[6].expect("c free");
+        assert!(c_sigma > 0.0 && c_sigma < 0.5, "σ(c) {c_sigma} px");
+        assert!(
+            solution.report.cameras[0].sigmas[0].is_none(),
+            "reference pose held"
+        );
+    }
+
+    #[test]
+    fn wrong_detections_are_rejected_and_reported() {
+        let (problem, truth) = bar_problem(300, 0.1, 0.05, 2);
+        let config = BundleConfig {
+            image_sigma_px: 0.1,
+            ..BundleConfig::default()
+        };
+        let solution = adjust(&problem, &config, &mut |_| {}).expect("adjusts");
+        let rejected = solution.report.rejected_observations.len();
+        println!("rejected {rejected} of {}", problem.observations.len());
+        assert!(rejected as f64 > 0.04 * problem.observations.len() as f64);
+        check_against_truth(&solution, &truth, 0.1, config.image_sigma_px);
+    }
+
+    #[test]
+    fn the_bar_length_jacobian_matches_central_differences() {
+        let (a, b) = (Point3::new(0.3, -0.2, 1.1), Point3::new(-0.1, 0.25, 0.9));
+        let (_, d) = bar_length_with_jacobian(&a, &b);
+        let h = 1e-6;
+        for k in 0..3 {
+            let mut step = Vector3::zeros();
+            step[k] = h;
+            let numeric = (bar_length_with_jacobian(&(a + step), &b).0
+                - bar_length_with_jacobian(&(a - step), &b).0)
+                / (2.0 * h);
+            assert!((numeric - d[k]).abs() < 1e-8);
+            let numeric_b = (bar_length_with_jacobian(&a, &(b + step)).0
+                - bar_length_with_jacobian(&a, &(b - step)).0)
+                / (2.0 * h);
+            assert!((numeric_b + d[k]).abs() < 1e-8);
+        }
+    }
+
+    #[test]
+    fn bad_problems_are_refused_with_the_reason() {
+        let (problem, _) = bar_problem(20, 0.1, 0.0, 3);
+        let config = BundleConfig::default();
+        let no_bar = BundleProblem {
+            bars: Vec::new(),
+            ..problem.clone()
+        };
+        assert_eq!(
+            adjust(&no_bar, &config, &mut |_| {}).err(),
+            Some(BundleError::NoScale)
+        );
+        let zero = BundleProblem {
+            bar_length_m: 0.0,
+            ..problem.clone()
+        };
+        assert_eq!(
+            adjust(&zero, &config, &mut |_| {}).err(),
+            Some(BundleError::BadBarLength(0.0))
+        );
+        let few = BundleProblem {
+            observations: problem.observations[..12].to_vec(),
+            ..problem.clone()
+        };
+        let error = adjust(&few, &config, &mut |_| {}).expect_err("too few");
+        assert!(
+            matches!(
+                error,
+                BundleError::CameraUnderdetermined { .. }
+                    | BundleError::TooFewObservations { .. }
+                    | BundleError::NoScale
+            ),
+            "{error}"
+        );
+        let mut nan = problem.clone();
+        nan.observations[3].uv_px.x = f64::NAN;
+        assert_eq!(
+            adjust(&nan, &config, &mut |_| {}).err(),
+            Some(BundleError::NonFinite("observation 3".into()))
+        );
+        assert!(matches!(
+            ParameterGroups::default().with_fixed(["lens"]),
+            Err(BundleError::UnknownGroup(_))
+        ));
+    }
+}
