@@ -15,6 +15,7 @@
 //! | [`detect`] | target detection: high-pass, threshold, regions, centroids |
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
+//! | [`orient`] | initial approximations: relative orientation, resection |
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
@@ -30,6 +31,7 @@ pub mod correspond;
 pub mod detect;
 pub mod image;
 pub mod intersect;
+pub mod orient;
 pub mod rig;
 pub mod synth;
 pub mod track;
