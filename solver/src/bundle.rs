@@ -101,7 +101,9 @@ pub struct ParameterGroups {
     pub radial: bool,
     /// Radial distortion `k₃` (weakly determined by a bar: held by default).
     pub radial_k3: bool,
-    /// Decentring distortion `p₁, p₂`.
+    /// Decentring distortion `p₁, p₂` (held by default: small in today's
+    /// lenses, and a bar alone ties it to the principal point and the
+    /// cameras' depth).
     pub decentring: bool,
     /// Affinity and shear `b₁, b₂` (held by default).
     pub affinity: bool,
@@ -126,7 +128,7 @@ impl Default for ParameterGroups {
             principal_point: true,
             radial: true,
             radial_k3: false,
-            decentring: true,
+            decentring: false,
             affinity: false,
         }
     }
@@ -168,6 +170,42 @@ impl ParameterGroups {
                     self = Self {
                         exterior: self.exterior,
                         ..Self::EXTERIOR_ONLY
+                    };
+                }
+                other => return Err(BundleError::UnknownGroup(other.to_owned())),
+            }
+        }
+        Ok(self)
+    }
+
+    /// These groups with the ones named in `names` freed (see
+    /// [`GROUP_NAMES`]; `interior` frees every interior group).
+    ///
+    /// # Errors
+    /// An unknown name, with the accepted ones.
+    pub fn with_free<'a>(
+        mut self,
+        names: impl IntoIterator<Item = &'a str>,
+    ) -> Result<Self, BundleError> {
+        for name in names {
+            match name.trim() {
+                "" => {}
+                "exterior" => self.exterior = true,
+                "principal-distance" => self.principal_distance = true,
+                "principal-point" => self.principal_point = true,
+                "radial" => self.radial = true,
+                "k3" => self.radial_k3 = true,
+                "decentring" => self.decentring = true,
+                "affinity" => self.affinity = true,
+                "interior" => {
+                    self = Self {
+                        exterior: self.exterior,
+                        principal_distance: true,
+                        principal_point: true,
+                        radial: true,
+                        radial_k3: true,
+                        decentring: true,
+                        affinity: true,
                     };
                 }
                 other => return Err(BundleError::UnknownGroup(other.to_owned())),
@@ -656,7 +694,12 @@ pub fn adjust(
             .filter(|(_, a)| **a)
             .filter_map(|(o, _)| residual_px(&estimate, o).map(|r| r.norm()))
             .collect();
-        let scale = median(&lengths) / (2.0 * std::f64::consts::LN_2).sqrt();
+        // Residuals are smaller than the noise by the share of the
+        // observations spent on the unknowns: undo that for the scale.
+        let (scalar, unknowns) = counts(&blocks, &active, &masks);
+        let redundancy_share =
+            (scalar.saturating_sub(unknowns).max(1) as f64 / scalar.max(1) as f64).sqrt();
+        let scale = median(&lengths) / (2.0 * std::f64::consts::LN_2).sqrt() / redundancy_share;
         let limit = config.rejection_threshold * scale.max(1e-9);
         let mut newly = 0;
         for (index, observation) in problem.observations.iter().enumerate() {
@@ -672,20 +715,7 @@ pub fn adjust(
         }
     }
     let cost = total_cost(problem, &estimate, &blocks, &active, &Weights::new(config));
-    let unknowns: usize = masks
-        .iter()
-        .map(|m| m.iter().filter(|f| **f).count())
-        .sum::<usize>()
-        + blocks
-            .iter()
-            .filter(|b| b.active)
-            .map(|b| 3 * b.points.iter().flatten().count())
-            .sum::<usize>();
-    let scalar_observations = 2 * active.iter().filter(|a| **a).count()
-        + blocks
-            .iter()
-            .filter(|b| b.active && b.bar.is_some())
-            .count();
+    let (scalar_observations, unknowns) = counts(&blocks, &active, &masks);
     let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt();
     let covariance = last_system
@@ -827,6 +857,29 @@ fn drop_weak_blocks(
             *flag = false;
         }
     }
+}
+
+/// Scalar observations and unknowns of the active problem.
+fn counts(
+    blocks: &[Block],
+    active: &[bool],
+    masks: &[[bool; CAMERA_PARAMETERS]],
+) -> (usize, usize) {
+    let unknowns = masks
+        .iter()
+        .map(|m| m.iter().filter(|f| **f).count())
+        .sum::<usize>()
+        + blocks
+            .iter()
+            .filter(|b| b.active)
+            .map(|b| 3 * b.points.iter().flatten().count())
+            .sum::<usize>();
+    let observations = 2 * active.iter().filter(|a| **a).count()
+        + blocks
+            .iter()
+            .filter(|b| b.active && b.bar.is_some())
+            .count();
+    (observations, unknowns)
 }
 
 /// Enough observations for every camera and overall.
@@ -1222,8 +1275,22 @@ mod tests {
             bars: Vec::new(),
             bar_length_m: scene.config().bar_length_m,
         };
-        for index in 0..positions {
-            let ends = scene.bar_at(index * 3);
+        // The first `positions` frames (every third) that two or more
+        // cameras see whole.
+        let seen_whole = |ends: &[Point3<f64>; 2], camera: &Camera| {
+            ends.iter().all(|end| {
+                camera.project(end).is_some_and(|uv| {
+                    (0.0..f64::from(camera.width_px)).contains(&uv.x)
+                        && (0.0..f64::from(camera.height_px)).contains(&uv.y)
+                })
+            })
+        };
+        let chosen: Vec<[Point3<f64>; 2]> = (0..)
+            .map(|index| scene.bar_at(index * 3))
+            .filter(|ends| truth.iter().filter(|c| seen_whole(ends, c)).count() >= 2)
+            .take(positions as usize)
+            .collect();
+        for ends in chosen {
             let first = problem.points.len();
             for end in ends {
                 let point = problem.points.len();

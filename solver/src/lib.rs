@@ -16,6 +16,7 @@
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
 //! | [`orient`] | initial approximations: relative orientation, resection |
+//! | [`calibrate`] | system calibration from a moving bar: initial values, adjustment, report |
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
@@ -26,6 +27,7 @@
 
 pub mod bundle;
 pub mod bvh;
+pub mod calibrate;
 pub mod camera;
 pub mod correspond;
 pub mod detect;

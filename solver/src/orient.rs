@@ -411,8 +411,9 @@ mod tests {
         // Truth: x_b = R_bᵀ (R_a x_a + t_a − t_b).
         let (pa, pb) = (a.world_from_camera.0, b.world_from_camera.0);
         let true_rotation = pb.rotation.inverse() * pa.rotation;
-        let true_t =
-            (pb.rotation.inverse() * (pa.translation.vector - pb.translation.vector)).normalize();
+        let true_t = (pb.rotation.inverse() * (pa.translation.vector - pb.translation.vector))
+            .try_normalize(1e-12)
+            .expect("baseline");
         let difference = (rotation.matrix() - true_rotation.to_rotation_matrix().matrix()).norm();
         assert!(difference < 1e-9, "{difference}");
         assert!((t - true_t).norm() < 1e-9, "{t} vs {true_t}");
