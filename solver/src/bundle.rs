@@ -435,6 +435,9 @@ pub struct BundleReport {
     pub rejected_observations: Vec<usize>,
     /// Bars dropped (an end left in fewer than two views).
     pub dropped_bars: Vec<usize>,
+    /// Points dropped (left in fewer than two views, or an end of a dropped
+    /// bar), sorted.
+    pub dropped_points: Vec<usize>,
     /// Adjusted length of each bar, metres (`NaN` for dropped bars).
     pub bar_lengths_m: Vec<f64>,
     /// Image residuals `(u, v)` of every observation, pixels (after the
@@ -775,6 +778,12 @@ pub fn adjust(
         .collect();
     rejected.sort_unstable();
     dropped_bars.sort_unstable();
+    let mut dropped_points: Vec<usize> = blocks
+        .iter()
+        .filter(|b| !b.active)
+        .flat_map(|b| b.points.iter().flatten().copied())
+        .collect();
+    dropped_points.sort_unstable();
     Ok(BundleSolution {
         cameras: estimate.cameras,
         points: estimate.points,
@@ -787,6 +796,7 @@ pub fn adjust(
             cameras,
             rejected_observations: rejected,
             dropped_bars,
+            dropped_points,
             bar_lengths_m,
             residuals_px,
         },

@@ -74,6 +74,10 @@ pub struct BarObservations {
     pub cameras: Vec<ImageSize>,
     /// Per frame, per camera.
     pub frames: Vec<Vec<Option<[Point2<f64>; 2]>>>,
+    /// Tie points of unknown position (background points, reference points):
+    /// per point, per camera its image position or `None`; those seen in two
+    /// or more views join the adjustment.
+    pub tie_points: Vec<Vec<Option<Point2<f64>>>>,
 }
 
 /// How the world frame is placed after the adjustment.
@@ -81,17 +85,17 @@ pub struct BarObservations {
 pub enum WorldFrame {
     /// The first camera's frame (`x` right, `y` down, `z` forward).
     FirstCamera,
-    /// `origin` at the origin, `x_axis` on the `+x` axis, `plane` in the
-    /// `x-y` plane on the side of `+y`, `z` up (right-handed); the three points
-    /// as adjusted, in the first camera's frame (e.g. bar ends laid on the
-    /// floor).
+    /// Three tie points (indices into [`BarObservations::tie_points`]), as
+    /// adjusted: `origin` at the origin, `x_axis` on the `+x` axis, `plane` in
+    /// the `x-y` plane on the side of `+y`, `z` up (right-handed) — e.g. marks
+    /// on the floor, as Argus' axis points.
     ThreePoints {
         /// The origin.
-        origin: Point3<f64>,
+        origin: usize,
         /// A point on `+x`.
-        x_axis: Point3<f64>,
+        x_axis: usize,
         /// A point in the `x-y` plane, `+y` side.
-        plane: Point3<f64>,
+        plane: usize,
     },
 }
 
@@ -211,9 +215,23 @@ pub enum CalibrateError {
         /// Cameras.
         cameras: usize,
     },
-    /// The three reference points do not span a plane.
+    /// The three reference points of the world frame are (nearly) on one line.
     #[error("the three reference points of the world frame are (nearly) on one line")]
     DegenerateWorldFrame,
+    /// A reference point of the world frame is not among the adjusted tie
+    /// points.
+    #[error(
+        "reference point {0} of the world frame was not seen in two views (or is not a tie point)"
+    )]
+    ReferencePointMissing(usize),
+    /// A tie point with the wrong number of views or a non-finite coordinate.
+    #[error("tie point {point}: {reason}")]
+    BadTiePoint {
+        /// The point.
+        point: usize,
+        /// What is wrong.
+        reason: String,
+    },
     /// The adjustment refused the problem.
     #[error("bundle adjustment: {0}")]
     Bundle(#[from] BundleError),
@@ -265,6 +283,9 @@ pub struct Calibration {
     pub cameras: Vec<Camera>,
     /// The adjusted bar ends per frame used (world frame), in frame order.
     pub bar_ends: Vec<(usize, [Point3<f64>; 2])>,
+    /// The adjusted tie points (world frame); `None` for those seen in fewer
+    /// than two views or rejected.
+    pub tie_points: Vec<Option<Point3<f64>>>,
     /// Quality.
     pub report: CalibrationReport,
 }
@@ -570,6 +591,8 @@ pub fn calibrate(
         problem.bars.push([base, base + 1]);
         frame_of_bar.push(frame.index);
     }
+    let bar_points = problem.points.len();
+    let tie_point_index = add_tie_points(observations, &mut problem)?;
     let unknowns = camera_count * 16 + 6;
     if 2 * problem.bars.len() * 3 < unknowns {
         return Err(CalibrateError::TooFewPositions {
@@ -612,6 +635,16 @@ pub fn calibrate(
         plane,
     } = &config.world
     {
+        let adjusted = |tie: usize| -> Result<Point3<f64>, CalibrateError> {
+            let point = tie_point_index
+                .get(tie)
+                .copied()
+                .flatten()
+                .filter(|&p| solution.report.dropped_points.binary_search(&p).is_err())
+                .ok_or(CalibrateError::ReferencePointMissing(tie))?;
+            Ok(world_from_old * solution.points[point])
+        };
+        let (origin, x_axis, plane) = (adjusted(*origin)?, adjusted(*x_axis)?, adjusted(*plane)?);
         let x = (x_axis - origin).try_normalize(1e-9);
         let in_plane = plane - origin;
         let z = x.and_then(|x| x.cross(&in_plane).try_normalize(1e-9));
@@ -652,9 +685,18 @@ pub fn calibrate(
         })
         .collect();
 
+    let tie_points = tie_point_index
+        .iter()
+        .map(|index| {
+            index
+                .filter(|&p| solution.report.dropped_points.binary_search(&p).is_err())
+                .map(|p| world_from_old * solution.points[p])
+        })
+        .collect();
     let report = quality_report(
         observations,
         &problem,
+        bar_points,
         &solution.report,
         frames.len(),
         frames_skipped,
@@ -664,8 +706,58 @@ pub fn calibrate(
     Ok(Calibration {
         cameras,
         bar_ends,
+        tie_points,
         report,
     })
+}
+
+/// Triangulates the tie points seen by two or more cameras and adds them to
+/// the problem; per tie point its index among the problem's points.
+fn add_tie_points(
+    observations: &BarObservations,
+    problem: &mut BundleProblem,
+) -> Result<Vec<Option<usize>>, CalibrateError> {
+    let camera_count = problem.cameras.len();
+    let mut indices = Vec::with_capacity(observations.tie_points.len());
+    for (index, views) in observations.tie_points.iter().enumerate() {
+        if views.len() != camera_count {
+            return Err(CalibrateError::BadTiePoint {
+                point: index,
+                reason: format!("{} views for {camera_count} cameras", views.len()),
+            });
+        }
+        if views
+            .iter()
+            .flatten()
+            .any(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
+            return Err(CalibrateError::BadTiePoint {
+                point: index,
+                reason: "a coordinate is not finite".into(),
+            });
+        }
+        let seen: Vec<(&Camera, Point2<f64>)> = views
+            .iter()
+            .zip(&problem.cameras)
+            .filter_map(|(view, camera)| Some((camera, (*view)?)))
+            .collect();
+        let point = (seen.len() >= 2).then(|| triangulate(&seen)).flatten();
+        indices.push(point.map(|point| {
+            let point_index = problem.points.len();
+            problem.points.push(point);
+            for (camera, view) in views.iter().enumerate() {
+                if let Some(uv) = view {
+                    problem.observations.push(Observation {
+                        camera,
+                        point: point_index,
+                        uv_px: *uv,
+                    });
+                }
+            }
+            point_index
+        }));
+    }
+    Ok(indices)
 }
 
 /// Fewest frames the first pair must share.
@@ -1205,6 +1297,7 @@ fn golden_section(mut low: f64, mut high: f64, f: impl Fn(f64) -> f64) -> f64 {
 fn quality_report(
     observations: &BarObservations,
     problem: &BundleProblem,
+    bar_points: usize,
     bundle: &BundleReport,
     frames_used: usize,
     frames_skipped: usize,
@@ -1225,7 +1318,9 @@ fn quality_report(
                 if observation.camera != c || rejected.contains(&index) {
                     continue;
                 }
-                frames.insert(observation.point / 2);
+                if observation.point < bar_points {
+                    frames.insert(observation.point / 2);
+                }
                 let column = (observation.uv_px.x / f64::from(size.width_px) * COVERAGE_COLUMNS as f64)
                     .clamp(0.0, COVERAGE_COLUMNS as f64 - 1.0) as usize;
                 let row = (observation.uv_px.y / f64::from(size.height_px) * COVERAGE_ROWS as f64)
@@ -1381,7 +1476,37 @@ mod tests {
                     .collect()
             })
             .collect();
+        // Three marks on a table 0.6 m high (origin, +x, +y) and a few
+        // background points, as tie points.
+        let marks = [
+            Point3::new(0.0, 0.0, TABLE_HEIGHT_M),
+            Point3::new(0.7, 0.0, TABLE_HEIGHT_M),
+            Point3::new(0.0, 0.5, TABLE_HEIGHT_M),
+            Point3::new(-0.5, 0.6, 1.6),
+            Point3::new(0.5, 0.5, 1.4),
+            Point3::new(0.3, -0.3, 0.5),
+        ];
+        let tie_points = marks
+            .iter()
+            .map(|mark| {
+                truth
+                    .iter()
+                    .map(|camera| {
+                        let uv = camera.project(mark)?;
+                        let inside = (0.0..f64::from(camera.width_px)).contains(&uv.x)
+                            && (0.0..f64::from(camera.height_px)).contains(&uv.y);
+                        inside.then(|| {
+                            uv + nalgebra::Vector2::new(
+                                noise.sample(&mut rng),
+                                noise.sample(&mut rng),
+                            )
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
         let observations = BarObservations {
+            tie_points,
             cameras: truth
                 .iter()
                 .map(|c| ImageSize {
@@ -1393,6 +1518,60 @@ mod tests {
             frames,
         };
         (observations, truth)
+    }
+
+    const TABLE_HEIGHT_M: f64 = 0.6;
+
+    #[test]
+    fn three_marks_set_the_world_frame() {
+        let (observations, truth) = bar_sequence(150, 0.1, 0.0);
+        let calibration = calibrate(
+            &observations,
+            &CalibrateConfig {
+                world: WorldFrame::ThreePoints {
+                    origin: 0,
+                    x_axis: 1,
+                    plane: 2,
+                },
+                ..config()
+            },
+            &mut |_| {},
+        )
+        .expect("calibrates");
+        // The marks' frame is the truth's world frame raised by the table;
+        // a mark's 0.1 px noise tilts the axes by about 1 mrad over the
+        // marks' 0.7 m, which moves cameras 2 m away by a few millimetres.
+        for (found, camera) in calibration.cameras.iter().zip(&truth) {
+            let expected =
+                camera.world_from_camera.centre_in_world() - Vector3::new(0.0, 0.0, TABLE_HEIGHT_M);
+            let error = (found.world_from_camera.centre_in_world() - expected).norm();
+            println!(
+                "{}: centre {error:.4} m from the truth in the marks' frame",
+                found.name
+            );
+            assert!(error < 8e-3, "{}: {error} m", found.name);
+        }
+        let origin = calibration.tie_points[0].expect("origin adjusted");
+        assert!(origin.coords.norm() < 1e-9);
+        let plane = calibration.tie_points[2].expect("plane point");
+        assert!(plane.z.abs() < 1e-9 && plane.y > 0.0);
+        // A mark seen by fewer than two cameras cannot set the frame.
+        let mut unseen = observations.clone();
+        unseen.tie_points[1] = vec![None, None, None];
+        let error = calibrate(
+            &unseen,
+            &CalibrateConfig {
+                world: WorldFrame::ThreePoints {
+                    origin: 0,
+                    x_axis: 1,
+                    plane: 2,
+                },
+                ..config()
+            },
+            &mut |_| {},
+        )
+        .expect_err("unseen mark");
+        assert_eq!(error, CalibrateError::ReferencePointMissing(1));
     }
 
     fn config() -> CalibrateConfig {
