@@ -698,8 +698,7 @@ pub fn calibrate(
         &problem,
         bar_points,
         &solution.report,
-        frames.len(),
-        frames_skipped,
+        (frames.len(), frames_skipped),
         initialisation,
         config.bar_length_m,
     );
@@ -1299,8 +1298,7 @@ fn quality_report(
     problem: &BundleProblem,
     bar_points: usize,
     bundle: &BundleReport,
-    frames_used: usize,
-    frames_skipped: usize,
+    (frames_used, frames_skipped): (usize, usize),
     initialisation: String,
     bar_length_m: f64,
 ) -> CalibrationReport {
