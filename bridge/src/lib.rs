@@ -7,11 +7,13 @@
 //! | module | what it does |
 //! |---|---|
 //! | [`commands`] | the offline commands (`bodycap detect`, …) |
+//! | [`calib_files`] | calibration files by extension: bodycap JSON, Anipose / Pose2Sim TOML, OpenCV-style JSON |
 //! | [`image_io`] | 8-bit grey TIFF, PNG and PGM files |
 //! | [`recording`] | the capture directory format (images + an append-only index) |
 //! | [`source`] | frame-set sources (the synthetic capture) publishing encoded [`solver::wire`] messages |
 //! | [`server`] | HTTP for the web app and the WebSocket stream, one bounded queue per client |
 
+pub mod calib_files;
 pub mod commands;
 pub mod image_io;
 pub mod recording;

@@ -27,6 +27,10 @@ enum Command {
     Synth(bridge::commands::synth::SynthArgs),
     /// 3-D points and trajectories from a capture: detect, correspond, intersect, track.
     Reconstruct(bridge::commands::reconstruct::ReconstructArgs),
+    /// Calibrate the cameras from a moving reference bar (capture or easyWand/Argus CSV).
+    Calibrate(bridge::commands::calibrate::CalibrateArgs),
+    /// Convert a calibration between bodycap JSON, Anipose/Pose2Sim TOML and OpenCV-style JSON.
+    Convert(bridge::commands::convert::ConvertArgs),
 }
 
 #[derive(clap::Args)]
@@ -76,6 +80,8 @@ fn run() -> anyhow::Result<()> {
         Command::Detect(args) => bridge::commands::detect::run(&args),
         Command::Synth(args) => bridge::commands::synth::run(&args),
         Command::Reconstruct(args) => bridge::commands::reconstruct::run(&args).map(|_| ()),
+        Command::Calibrate(args) => bridge::commands::calibrate::run(&args).map(|_| ()),
+        Command::Convert(args) => bridge::commands::convert::run(&args),
     }
 }
 

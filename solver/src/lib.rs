@@ -12,6 +12,7 @@
 //! | [`image`] | 8-bit grey images as they come from a camera |
 //! | [`camera`] | camera model: collinearity, Brown distortion, affinity, Jacobians |
 //! | [`rig`] | the calibrated cameras of a capture and their JSON calibration file |
+//! | [`rig_formats`] | Anipose / Pose2Sim TOML and OpenCV-style calibration files |
 //! | [`detect`] | target detection: high-pass, threshold, regions, centroids |
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
@@ -35,6 +36,7 @@ pub mod image;
 pub mod intersect;
 pub mod orient;
 pub mod rig;
+pub mod rig_formats;
 pub mod synth;
 pub mod track;
 pub mod wire;

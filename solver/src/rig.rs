@@ -83,6 +83,9 @@ pub enum RigFileError {
         /// The version found.
         found: u32,
     },
+    /// Another tool's file that could not be read.
+    #[error("calibration file: {0}")]
+    Other(String),
     /// A value out of range.
     #[error("calibration file: camera {camera:?}: {field}: {reason}")]
     Invalid {

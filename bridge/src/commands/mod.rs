@@ -1,6 +1,8 @@
 //! The offline commands of `bodycap`, one module each; `main.rs` parses the
 //! arguments and calls them.
 
+pub mod calibrate;
+pub mod convert;
 pub mod detect;
 pub mod reconstruct;
 pub mod synth;

@@ -187,9 +187,7 @@ fn open(args: &ReconstructArgs) -> anyhow::Result<(Capture, Rig)> {
     for (line, reason) in &capture.skipped {
         eprintln!("reconstruct: frames.jsonl line {line} skipped: {reason}");
     }
-    let text = std::fs::read_to_string(&args.calib)
-        .with_context(|| format!("cannot read {}", args.calib.display()))?;
-    let rig = Rig::from_json(&text).with_context(|| args.calib.display().to_string())?;
+    let rig = crate::calib_files::read_rig(&args.calib)?;
     if rig.cameras.len() != capture.header.cameras.len() {
         bail!(
             "{} calibrates {} cameras, the capture has {}",

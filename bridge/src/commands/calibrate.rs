@@ -1,0 +1,638 @@
+//! `bodycap calibrate`: calibrated cameras from a moving reference bar.
+//!
+//! Input is either
+//!
+//! - a capture directory of a bar sequence (the [`crate::recording`] format):
+//!   every frame set is detected ([`solver::detect`]) and each view with
+//!   exactly two targets is a bar observation; or
+//! - a wand CSV as easyWand and Argus read it: a header row, then one row per
+//!   frame with columns `pt1_cam1_X, pt1_cam1_Y, …, pt1_camN_Y, pt2_cam1_X, …,
+//!   pt2_camN_Y` in pixels, `NaN` (or empty) where a camera did not see an end.
+//!   DLTdv, easyWand and Argus measure `y` up from the image's bottom edge
+//!   (`--csv-origin bottom-left`, the default: `v = height − y`); with
+//!   `--csv-origin top-left` the values are taken as this project's image
+//!   coordinates. Image sizes come with `--image-size WxH` (one for all
+//!   cameras, or one per camera).
+//!
+//! Tie points (`--tie-points`) and axis points (`--axes`: origin, a point on
+//! `+x`, a point in the `x-y` plane, in that order) come as CSV with columns
+//! `cam1_X, cam1_Y, …, camN_Y`, one row per point, in the input's pixel
+//! convention.
+//!
+//! Writes the calibration ([`solver::rig`] JSON) to `--out`, with
+//! `--export FILE` also as Anipose/Pose2Sim TOML (`.toml`) or OpenCV-style
+//! JSON (`.opencv.json`); prints one progress line per iteration and the
+//! report on standard error (`--report FILE` also writes it as JSON).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+use serde::Serialize;
+use solver::bundle::{BundleConfig, CAMERA_PARAMETER_NAMES, ParameterGroups};
+use solver::calibrate::{
+    BarObservations, CalibrateConfig, Calibration, ImageSize, WorldFrame, calibrate,
+};
+use solver::camera::Point2;
+use solver::detect::{DetectConfig, Detector};
+use solver::rig::Rig;
+
+use crate::recording::Capture;
+
+/// Arguments of `bodycap calibrate`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// A capture directory of a bar sequence, or a wand CSV (easyWand, Argus).
+    pub input: PathBuf,
+    /// The bar's length (distance between its two targets), metres.
+    #[arg(long)]
+    pub bar_length: f64,
+    /// Where to write the calibration (bodycap JSON).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Parameter groups to hold, comma separated: exterior,
+    /// principal-distance, principal-point, radial, k3, decentring, affinity,
+    /// interior.
+    #[arg(long, value_delimiter = ',')]
+    pub fix: Vec<String>,
+    /// Parameter groups to adjust besides the default ones (principal
+    /// distance, principal point, radial k1 k2), same names as `--fix`.
+    #[arg(long, value_delimiter = ',')]
+    pub free: Vec<String>,
+    /// Known intrinsics: a calibration file (bodycap JSON, Anipose/Pose2Sim
+    /// TOML, OpenCV-style JSON) whose interior orientations are used and held
+    /// (free them again with `--free`).
+    #[arg(long)]
+    pub intrinsics: Option<PathBuf>,
+    /// Image size per camera for a CSV input, `WxH` (one for all cameras, or
+    /// one per camera, comma separated).
+    #[arg(long, value_delimiter = ',')]
+    pub image_size: Vec<String>,
+    /// Pixel origin of CSV coordinates.
+    #[arg(long, value_enum, default_value_t = CsvOrigin::BottomLeft)]
+    pub csv_origin: CsvOrigin,
+    /// Background tie points (CSV `cam1_X, cam1_Y, …`), adjusted with the bar.
+    #[arg(long)]
+    pub tie_points: Option<PathBuf>,
+    /// Three axis points (CSV `cam1_X, cam1_Y, …`: origin, a point on +x, a
+    /// point in the x-y plane) that set the world frame (z up); without them
+    /// the world frame is the first camera's.
+    #[arg(long)]
+    pub axes: Option<PathBuf>,
+    /// A-priori standard deviation of an image coordinate, pixels.
+    #[arg(long, default_value_t = 0.5)]
+    pub image_sigma: f64,
+    /// Also write the calibration in another format: `.toml` (Anipose,
+    /// Pose2Sim) or `.opencv.json` (OpenCV-style matrices); repeatable.
+    #[arg(long)]
+    pub export: Vec<PathBuf>,
+    /// Also write the report as JSON.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// Where CSV pixel coordinates start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CsvOrigin {
+    /// `y` up from the bottom edge (DLTdv, easyWand, Argus).
+    BottomLeft,
+    /// This project's image coordinates (`v` down from the top pixel's centre).
+    TopLeft,
+}
+
+/// Runs the command; returns the calibration (for tests).
+pub fn run(args: &CalibrateArgs) -> anyhow::Result<Calibration> {
+    if !(args.bar_length > 0.0 && args.bar_length.is_finite()) {
+        bail!(
+            "--bar-length {} is not a positive length in metres",
+            args.bar_length
+        );
+    }
+    if !(args.image_sigma > 0.0 && args.image_sigma.is_finite()) {
+        bail!(
+            "--image-sigma {} is not a positive number of pixels",
+            args.image_sigma
+        );
+    }
+    let (observations, world) = read_input(args)?;
+    let config = config_for(args, observations.cameras.len(), world)?;
+    eprintln!(
+        "calibrate: {} frames, {} cameras, {} tie points; bar {} m",
+        observations.frames.len(),
+        observations.cameras.len(),
+        observations.tie_points.len(),
+        args.bar_length
+    );
+    let calibration = calibrate(&observations, &config, &mut |step| {
+        eprintln!(
+            "calibrate: pass {} iteration {:>2}: cost {:.4e}, RMS {:.4} px, damping {:.1e}{}",
+            step.round + 1,
+            step.iteration,
+            step.cost,
+            step.rms_px,
+            step.damping,
+            if step.accepted { "" } else { " (step refused)" }
+        );
+    })?;
+    let rig = Rig {
+        cameras: calibration.cameras.clone(),
+    };
+    std::fs::write(&args.out, rig.to_json()?)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    for path in &args.export {
+        crate::calib_files::write_rig(path, &rig)?;
+    }
+    eprint!("{}", report_text(&calibration, args.bar_length));
+    if let Some(path) = &args.report {
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&ReportFile::new(&calibration))?,
+        )
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    eprintln!("calibrate: wrote {}", args.out.display());
+    Ok(calibration)
+}
+
+/// The bar observations with the tie and axis points, and the world frame.
+fn read_input(args: &CalibrateArgs) -> anyhow::Result<(BarObservations, WorldFrame)> {
+    let mut observations = if args.input.is_dir() {
+        bar_observations_from_capture(&args.input)?
+    } else {
+        let sizes = image_sizes(&args.image_size)?;
+        read_wand_csv(&args.input, &sizes, args.csv_origin)?
+    };
+    let origin = args.csv_origin;
+    if let Some(path) = &args.tie_points {
+        observations
+            .tie_points
+            .extend(read_points_csv(path, &observations.cameras, origin)?);
+    }
+    let mut world = WorldFrame::FirstCamera;
+    if let Some(path) = &args.axes {
+        let axes = read_points_csv(path, &observations.cameras, origin)?;
+        if axes.len() != 3 {
+            bail!(
+                "{}: {} points; the axes need exactly three (origin, +x, plane)",
+                path.display(),
+                axes.len()
+            );
+        }
+        let first = observations.tie_points.len();
+        observations.tie_points.extend(axes);
+        world = WorldFrame::ThreePoints {
+            origin: first,
+            x_axis: first + 1,
+            plane: first + 2,
+        };
+    }
+    Ok((observations, world))
+}
+
+/// The calibration settings of the arguments.
+fn config_for(
+    args: &CalibrateArgs,
+    camera_count: usize,
+    world: WorldFrame,
+) -> anyhow::Result<CalibrateConfig> {
+    let known_interiors = match &args.intrinsics {
+        Some(path) => {
+            let rig = crate::calib_files::read_rig(path)?;
+            if rig.cameras.len() != camera_count {
+                bail!(
+                    "{} has {} cameras, the input {camera_count}",
+                    path.display(),
+                    rig.cameras.len()
+                );
+            }
+            Some(rig.cameras.iter().map(|c| c.interior).collect())
+        }
+        None => None,
+    };
+    let free = if known_interiors.is_some() {
+        ParameterGroups::EXTERIOR_ONLY
+    } else {
+        ParameterGroups::default()
+    }
+    .with_free(args.free.iter().map(String::as_str))?
+    .with_fixed(args.fix.iter().map(String::as_str))?;
+    Ok(CalibrateConfig {
+        bar_length_m: args.bar_length,
+        bundle: BundleConfig {
+            image_sigma_px: args.image_sigma,
+            free,
+            ..BundleConfig::default()
+        },
+        known_interiors,
+        world,
+        ..CalibrateConfig::default()
+    })
+}
+
+/// The report in words and tables.
+fn report_text(calibration: &Calibration, bar_length_m: f64) -> String {
+    let report = &calibration.report;
+    let mut text = String::new();
+    let _ = writeln!(text, "calibrate: {}", report.initialisation);
+    let _ = writeln!(
+        text,
+        "calibrate: {} frames used, {} skipped (seen by fewer than two cameras); {} iterations, {:?}; σ₀ {:.3}",
+        report.frames_used,
+        report.frames_skipped,
+        report.bundle.iterations,
+        report.bundle.termination,
+        report.bundle.sigma0
+    );
+    let _ = writeln!(
+        text,
+        "calibrate: bar length {:.3} mm ± {:.3} mm ({:.3} % of {:.1} mm: the wand score)",
+        report.bar_mean_m * 1e3,
+        report.bar_spread_m * 1e3,
+        report.bar_spread_m / bar_length_m * 100.0,
+        bar_length_m * 1e3
+    );
+    let _ = writeln!(
+        text,
+        "calibrate: {:<10} {:>6} {:>9} {:>9} {:>8}  {:>10} {:>9} {:>9} {:>10} {:>10}",
+        "camera", "frames", "RMS px", "coverage", "rejected", "c px", "u0 px", "v0 px", "k1", "k2"
+    );
+    for (quality, (camera, bundle)) in report
+        .cameras
+        .iter()
+        .zip(calibration.cameras.iter().zip(&report.bundle.cameras))
+    {
+        let interior = &camera.interior;
+        let sigma =
+            |k: usize| bundle.sigmas[k].map_or_else(|| "held".to_owned(), |s| format!("±{s:.2e}"));
+        let _ = writeln!(
+            text,
+            "calibrate: {:<10} {:>6} {:>9.4} {:>8.0}% {:>8}  {:>10.2} {:>9.2} {:>9.2} {:>10.5} {:>10.5}",
+            quality.name,
+            quality.frames,
+            quality.rms_px,
+            quality.coverage * 100.0,
+            quality.rejected,
+            interior.principal_distance_px,
+            interior.principal_point_px.x,
+            interior.principal_point_px.y,
+            interior.distortion.k1,
+            interior.distortion.k2
+        );
+        let _ = writeln!(
+            text,
+            "calibrate: {:<10} {:>46}  {:>10} {:>9} {:>9} {:>10} {:>10}",
+            "",
+            "σ",
+            sigma(6),
+            sigma(7),
+            sigma(8),
+            sigma(9),
+            sigma(10)
+        );
+    }
+    if !report.bundle.rejected_observations.is_empty() {
+        let _ = writeln!(
+            text,
+            "calibrate: {} observations rejected as wrong detections, {} bar positions dropped",
+            report.bundle.rejected_observations.len(),
+            report.bundle.dropped_bars.len()
+        );
+    }
+    for warning in &report.warnings {
+        let _ = writeln!(text, "calibrate: warning: {warning}");
+    }
+    text
+}
+
+/// The report as JSON.
+#[derive(Serialize)]
+struct ReportFile {
+    format: &'static str,
+    version: u32,
+    initialisation: String,
+    frames_used: usize,
+    frames_skipped: usize,
+    iterations: usize,
+    termination: String,
+    sigma0: f64,
+    bar_mean_m: f64,
+    bar_spread_m: f64,
+    cameras: Vec<CameraReportFile>,
+    rejected_observations: Vec<usize>,
+    dropped_bars: Vec<usize>,
+    warnings: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct CameraReportFile {
+    name: String,
+    frames: usize,
+    rms_px: f64,
+    coverage: f64,
+    rejected: usize,
+    /// Standard deviations by parameter name (held ones left out).
+    sigmas: std::collections::BTreeMap<&'static str, f64>,
+}
+
+impl ReportFile {
+    fn new(calibration: &Calibration) -> Self {
+        let report = &calibration.report;
+        Self {
+            format: "bodycap-calibration-report",
+            version: 1,
+            initialisation: report.initialisation.clone(),
+            frames_used: report.frames_used,
+            frames_skipped: report.frames_skipped,
+            iterations: report.bundle.iterations,
+            termination: format!("{:?}", report.bundle.termination),
+            sigma0: report.bundle.sigma0,
+            bar_mean_m: report.bar_mean_m,
+            bar_spread_m: report.bar_spread_m,
+            cameras: report
+                .cameras
+                .iter()
+                .zip(&report.bundle.cameras)
+                .map(|(quality, bundle)| CameraReportFile {
+                    name: quality.name.clone(),
+                    frames: quality.frames,
+                    rms_px: quality.rms_px,
+                    coverage: quality.coverage,
+                    rejected: quality.rejected,
+                    sigmas: CAMERA_PARAMETER_NAMES
+                        .iter()
+                        .zip(&bundle.sigmas)
+                        .filter_map(|(name, sigma)| Some((*name, (*sigma)?)))
+                        .collect(),
+                })
+                .collect(),
+            rejected_observations: report.bundle.rejected_observations.clone(),
+            dropped_bars: report.bundle.dropped_bars.clone(),
+            warnings: report.warnings.clone(),
+        }
+    }
+}
+
+/// Detects every frame set of a capture; views with exactly two targets are
+/// bar observations.
+fn bar_observations_from_capture(dir: &Path) -> anyhow::Result<BarObservations> {
+    let capture = Capture::open(dir)?;
+    for (line, reason) in &capture.skipped {
+        eprintln!("calibrate: frames.jsonl line {line} skipped: {reason}");
+    }
+    let cameras: Vec<ImageSize> = capture
+        .header
+        .cameras
+        .iter()
+        .map(|c| ImageSize {
+            name: c.name.clone(),
+            width_px: c.width_px,
+            height_px: c.height_px,
+        })
+        .collect();
+    let mut detectors: Vec<Detector> = cameras
+        .iter()
+        .map(|_| Detector::new(DetectConfig::default()))
+        .collect();
+    let mut frames = Vec::with_capacity(capture.frames.len());
+    let mut other_counts = vec![0_usize; cameras.len()];
+    for index in 0..capture.frames.len() {
+        let images = match capture.images(index) {
+            Ok(images) => images,
+            Err(error) => {
+                eprintln!("calibrate: frame set {index} skipped: {error:#}");
+                continue;
+            }
+        };
+        let views = images
+            .iter()
+            .zip(&mut detectors)
+            .enumerate()
+            .map(|(camera, (image, detector))| {
+                let targets = detector.detect(image);
+                if let [a, b] = targets.as_slice() {
+                    Some([a.position_px, b.position_px])
+                } else {
+                    other_counts[camera] += 1;
+                    None
+                }
+            })
+            .collect();
+        frames.push(views);
+        if (index + 1) % 50 == 0 || index + 1 == capture.frames.len() {
+            eprintln!(
+                "calibrate: detected {}/{} frame sets",
+                index + 1,
+                capture.frames.len()
+            );
+        }
+    }
+    for (camera, count) in cameras.iter().zip(&other_counts) {
+        if *count > 0 {
+            eprintln!(
+                "calibrate: {}: {count} views without exactly two targets left out",
+                camera.name
+            );
+        }
+    }
+    Ok(BarObservations {
+        cameras,
+        frames,
+        tie_points: Vec::new(),
+    })
+}
+
+/// `--image-size` values: `WxH` each.
+fn image_sizes(values: &[String]) -> anyhow::Result<Vec<(u32, u32)>> {
+    if values.is_empty() {
+        bail!("a CSV input needs --image-size WxH (one for all cameras, or one per camera)");
+    }
+    values
+        .iter()
+        .map(|value| {
+            let (w, h) = value
+                .split_once(['x', 'X'])
+                .with_context(|| format!("--image-size {value:?}: expected WxH, e.g. 1280x720"))?;
+            let parse = |s: &str| -> anyhow::Result<u32> {
+                let n: u32 = s.trim().parse().with_context(|| {
+                    format!("--image-size {value:?}: {s:?} is not a pixel count")
+                })?;
+                if n == 0 {
+                    bail!("--image-size {value:?}: a side of 0 px");
+                }
+                Ok(n)
+            };
+            Ok((parse(w)?, parse(h)?))
+        })
+        .collect()
+}
+
+/// One CSV number: `NaN`, empty or missing is `None`.
+fn csv_number(
+    field: Option<&str>,
+    path: &Path,
+    line: usize,
+    column: usize,
+) -> anyhow::Result<Option<f64>> {
+    let Some(field) = field.map(str::trim) else {
+        return Ok(None);
+    };
+    if field.is_empty() || field.eq_ignore_ascii_case("nan") {
+        return Ok(None);
+    }
+    let value: f64 = field.parse().with_context(|| {
+        format!(
+            "{}:{line}: column {}: {field:?} is not a number",
+            path.display(),
+            column + 1
+        )
+    })?;
+    if !value.is_finite() {
+        bail!(
+            "{}:{line}: column {}: {field:?} is not finite",
+            path.display(),
+            column + 1
+        );
+    }
+    Ok(Some(value))
+}
+
+/// Image coordinates of a CSV point.
+fn csv_point(x: f64, y: f64, height_px: u32, origin: CsvOrigin) -> Point2<f64> {
+    match origin {
+        CsvOrigin::BottomLeft => Point2::new(x, f64::from(height_px) - y),
+        CsvOrigin::TopLeft => Point2::new(x, y),
+    }
+}
+
+/// Reads a wand CSV (see the module documentation).
+fn read_wand_csv(
+    path: &Path,
+    sizes: &[(u32, u32)],
+    origin: CsvOrigin,
+) -> anyhow::Result<BarObservations> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines.next().with_context(|| {
+        format!(
+            "{}: empty file; expected a header pt1_cam1_X, …",
+            path.display()
+        )
+    })?;
+    let columns = header.split(',').count();
+    if columns == 0 || columns % 4 != 0 || !header.to_ascii_lowercase().contains("pt1_cam1_x") {
+        bail!(
+            "{}:1: expected the header pt1_cam1_X, pt1_cam1_Y, …, pt2_camN_Y (4 columns per camera), found {columns} columns",
+            path.display()
+        );
+    }
+    let camera_count = columns / 4;
+    let sizes = per_camera_sizes(sizes, camera_count)?;
+    let cameras: Vec<ImageSize> = sizes
+        .iter()
+        .enumerate()
+        .map(|(k, &(width_px, height_px))| ImageSize {
+            name: format!("cam{}", k + 1),
+            width_px,
+            height_px,
+        })
+        .collect();
+    let mut frames = Vec::new();
+    for (line_index, line) in lines {
+        let line_number = line_index + 1;
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != columns {
+            bail!(
+                "{}:{line_number}: {} columns, the header has {columns}",
+                path.display(),
+                fields.len()
+            );
+        }
+        let mut views = Vec::with_capacity(camera_count);
+        for (camera, &(_, height_px)) in sizes.iter().enumerate() {
+            let mut ends = [None, None];
+            for (end, slot) in ends.iter_mut().enumerate() {
+                let column = end * 2 * camera_count + 2 * camera;
+                let x = csv_number(fields.get(column).copied(), path, line_number, column)?;
+                let y = csv_number(
+                    fields.get(column + 1).copied(),
+                    path,
+                    line_number,
+                    column + 1,
+                )?;
+                *slot = x.zip(y).map(|(x, y)| csv_point(x, y, height_px, origin));
+            }
+            views.push(match ends {
+                [Some(a), Some(b)] => Some([a, b]),
+                _ => None,
+            });
+        }
+        frames.push(views);
+    }
+    Ok(BarObservations {
+        cameras,
+        frames,
+        tie_points: Vec::new(),
+    })
+}
+
+/// One size per camera from `--image-size`.
+fn per_camera_sizes(sizes: &[(u32, u32)], camera_count: usize) -> anyhow::Result<Vec<(u32, u32)>> {
+    match sizes.len() {
+        1 => Ok(vec![sizes[0]; camera_count]),
+        n if n == camera_count => Ok(sizes.to_vec()),
+        n => bail!(
+            "--image-size given {n} times for {camera_count} cameras: give one for all or one per camera"
+        ),
+    }
+}
+
+/// Reads a point CSV (`cam1_X, cam1_Y, …`), one row per point.
+fn read_points_csv(
+    path: &Path,
+    cameras: &[ImageSize],
+    origin: CsvOrigin,
+) -> anyhow::Result<Vec<Vec<Option<Point2<f64>>>>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut points = Vec::new();
+    for (line_index, line) in text.lines().enumerate() {
+        let line_number = line_index + 1;
+        if line.trim().is_empty() || line.to_ascii_lowercase().contains("cam1_x") {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != 2 * cameras.len() {
+            bail!(
+                "{}:{line_number}: {} columns for {} cameras (cam1_X, cam1_Y, …)",
+                path.display(),
+                fields.len(),
+                cameras.len()
+            );
+        }
+        let mut views = Vec::with_capacity(cameras.len());
+        for (camera, size) in cameras.iter().enumerate() {
+            let x = csv_number(
+                fields.get(2 * camera).copied(),
+                path,
+                line_number,
+                2 * camera,
+            )?;
+            let y = csv_number(
+                fields.get(2 * camera + 1).copied(),
+                path,
+                line_number,
+                2 * camera + 1,
+            )?;
+            views.push(
+                x.zip(y)
+                    .map(|(x, y)| csv_point(x, y, size.height_px, origin)),
+            );
+        }
+        points.push(views);
+    }
+    Ok(points)
+}
