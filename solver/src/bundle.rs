@@ -294,6 +294,42 @@ pub struct BundleProblem {
     pub bar_length_m: f64,
 }
 
+impl BundleProblem {
+    /// The problem of a bar sequence: per position its two ends (start
+    /// values) and per camera the ends' image positions in the same order
+    /// (`None`: not seen); point `2k` and `2k + 1` are position `k`'s ends.
+    #[must_use]
+    pub fn from_bar_views(
+        cameras: Vec<Camera>,
+        views: &[Vec<Option<[Point2<f64>; 2]>>],
+        ends: &[[Point3<f64>; 2]],
+        bar_length_m: f64,
+    ) -> Self {
+        let mut problem = Self {
+            cameras,
+            points: Vec::with_capacity(2 * ends.len()),
+            observations: Vec::new(),
+            bars: Vec::with_capacity(ends.len()),
+            bar_length_m,
+        };
+        for (position, (frame, start)) in views.iter().zip(ends).enumerate() {
+            let base = 2 * position;
+            problem.points.extend(start);
+            for (camera, view) in frame.iter().enumerate() {
+                for (end, uv) in view.iter().flatten().enumerate() {
+                    problem.observations.push(Observation {
+                        camera,
+                        point: base + end,
+                        uv_px: *uv,
+                    });
+                }
+            }
+            problem.bars.push([base, base + 1]);
+        }
+        problem
+    }
+}
+
 /// Why the adjustment could not run.
 #[derive(Debug, Error, PartialEq)]
 pub enum BundleError {
@@ -1257,16 +1293,15 @@ mod tests {
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
     use rand::{Rng, SeedableRng, rngs::SmallRng};
-    use rand_distr::{Distribution, Normal};
 
     use super::*;
-    use crate::synth::{SynthConfig, SyntheticScene};
+    use crate::synth::{BarRecordingSettings, SynthConfig, SyntheticScene};
 
     /// The synthetic rig and `positions` bar positions observed with
     /// `noise_px` Gaussian noise, a fraction `outliers` of them moved
     /// anywhere in the image; start values perturbed from the truth.
     fn bar_problem(
-        positions: u64,
+        positions: usize,
         noise_px: f64,
         outliers: f64,
         seed: u64,
@@ -1276,61 +1311,27 @@ mod tests {
             ..SynthConfig::default()
         });
         let truth = scene.cameras().to_vec();
+        let recording = scene.bar_recording(&BarRecordingSettings {
+            positions,
+            noise_px,
+            outlier_fraction: outliers,
+            seed,
+            ..BarRecordingSettings::default()
+        });
         let mut rng = SmallRng::seed_from_u64(seed);
-        let noise = Normal::new(0.0, noise_px).expect("σ");
-        let mut problem = BundleProblem {
-            cameras: Vec::new(),
-            points: Vec::new(),
-            observations: Vec::new(),
-            bars: Vec::new(),
-            bar_length_m: scene.config().bar_length_m,
-        };
-        // The first `positions` frames (every third) that two or more
-        // cameras see whole.
-        let seen_whole = |ends: &[Point3<f64>; 2], camera: &Camera| {
-            ends.iter().all(|end| {
-                camera.project(end).is_some_and(|uv| {
-                    (0.0..f64::from(camera.width_px)).contains(&uv.x)
-                        && (0.0..f64::from(camera.height_px)).contains(&uv.y)
-                })
+        let starts: Vec<[Point3<f64>; 2]> = recording
+            .ends
+            .iter()
+            .map(|ends| {
+                ends.map(|end| end + Vector3::new(rng.random(), rng.random(), rng.random()) * 0.02)
             })
-        };
-        let chosen: Vec<[Point3<f64>; 2]> = (0..)
-            .map(|index| scene.bar_at(index * 3))
-            .filter(|ends| truth.iter().filter(|c| seen_whole(ends, c)).count() >= 2)
-            .take(positions as usize)
             .collect();
-        for ends in chosen {
-            let first = problem.points.len();
-            for end in ends {
-                let point = problem.points.len();
-                for (c, camera) in truth.iter().enumerate() {
-                    let Some(uv) = camera.project(&end) else {
-                        continue;
-                    };
-                    let inside = (0.0..f64::from(camera.width_px)).contains(&uv.x)
-                        && (0.0..f64::from(camera.height_px)).contains(&uv.y);
-                    if !inside {
-                        continue;
-                    }
-                    let mut uv = uv + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
-                    if rng.random::<f64>() < outliers {
-                        uv = Point2::new(
-                            rng.random::<f64>() * f64::from(camera.width_px),
-                            rng.random::<f64>() * f64::from(camera.height_px),
-                        );
-                    }
-                    problem.observations.push(Observation {
-                        camera: c,
-                        point,
-                        uv_px: uv,
-                    });
-                }
-                let offset = Vector3::new(rng.random(), rng.random(), rng.random()) * 0.02;
-                problem.points.push(end + offset);
-            }
-            problem.bars.push([first, first + 1]);
-        }
+        let mut problem = BundleProblem::from_bar_views(
+            Vec::new(),
+            &recording.views,
+            &starts,
+            scene.config().bar_length_m,
+        );
         problem.cameras = truth
             .iter()
             .enumerate()

@@ -565,32 +565,16 @@ pub fn calibrate(
     let cameras: Vec<Camera> = cameras.into_iter().flatten().collect();
 
     // 5. The adjustment, exterior and principal distance first.
-    let mut problem = BundleProblem {
-        cameras,
-        points: Vec::new(),
-        observations: Vec::new(),
-        bars: Vec::new(),
-        bar_length_m: config.bar_length_m,
-    };
-    let mut frame_of_bar = Vec::new();
-    for (frame, r) in frames.iter().zip(&reconstructed) {
-        let Some(ends) = r.ends else { continue };
-        let base = problem.points.len();
-        problem.points.extend(ends);
-        for (camera, view) in r.ordered.iter().enumerate() {
-            if let Some(view) = view {
-                for (end, uv) in view.iter().enumerate() {
-                    problem.observations.push(Observation {
-                        camera,
-                        point: base + end,
-                        uv_px: *uv,
-                    });
-                }
-            }
-        }
-        problem.bars.push([base, base + 1]);
-        frame_of_bar.push(frame.index);
-    }
+    let kept: Vec<(usize, &Reconstructed, [Point3<f64>; 2])> = frames
+        .iter()
+        .zip(&reconstructed)
+        .filter_map(|(frame, r)| Some((frame.index, r, r.ends?)))
+        .collect();
+    let frame_of_bar: Vec<usize> = kept.iter().map(|(index, _, _)| *index).collect();
+    let views: Vec<Vec<Option<[Point2<f64>; 2]>>> =
+        kept.iter().map(|(_, r, _)| r.ordered.clone()).collect();
+    let ends: Vec<[Point3<f64>; 2]> = kept.iter().map(|(_, _, ends)| *ends).collect();
+    let mut problem = BundleProblem::from_bar_views(cameras, &views, &ends, config.bar_length_m);
     let bar_points = problem.points.len();
     let tie_point_index = add_tie_points(observations, &mut problem)?;
     let unknowns = camera_count * 16 + 6;
@@ -1409,13 +1393,13 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     use super::*;
-    use crate::synth::{SynthConfig, SyntheticScene};
+    use crate::synth::{BarRecordingSettings, SynthConfig, SyntheticScene};
 
     /// The acceptance rig: three cameras 2 m from the volume, `positions` bar
     /// positions with `noise_px` noise, a fraction `outliers` of the targets
     /// moved anywhere; the ends in random order in each view.
     fn bar_sequence(
-        positions: u64,
+        positions: usize,
         noise_px: f64,
         outliers: f64,
     ) -> (BarObservations, Vec<Camera>) {
@@ -1424,52 +1408,23 @@ mod tests {
             ..SynthConfig::default()
         });
         let truth = scene.cameras().to_vec();
+        let recording = scene.bar_recording(&BarRecordingSettings {
+            positions,
+            noise_px,
+            outlier_fraction: outliers,
+            ..BarRecordingSettings::default()
+        });
         let mut rng = SmallRng::seed_from_u64(11);
         let noise = Normal::new(0.0, noise_px).expect("σ");
-        // The first `positions` frames (every third) that two or more
-        // cameras see whole: the bar waved until that many were recorded.
-        let seen_whole = |ends: &[Point3<f64>; 2], camera: &Camera| {
-            ends.iter().all(|end| {
-                camera.project(end).is_some_and(|uv| {
-                    (0.0..f64::from(camera.width_px)).contains(&uv.x)
-                        && (0.0..f64::from(camera.height_px)).contains(&uv.y)
-                })
-            })
-        };
-        let frames = (0..)
-            .map(|index| scene.bar_at(index * 3))
-            .filter(|ends| truth.iter().filter(|c| seen_whole(ends, c)).count() >= 2)
-            .take(positions as usize)
-            .collect::<Vec<_>>()
+        // The detector does not know which end is which.
+        let frames = recording
+            .views
             .into_iter()
-            .map(|ends| {
-                truth
-                    .iter()
-                    .map(|camera| {
-                        let mut view = [Point2::origin(); 2];
-                        for (slot, end) in view.iter_mut().zip(ends) {
-                            let uv = camera.project(&end)?;
-                            let inside = (0.0..f64::from(camera.width_px)).contains(&uv.x)
-                                && (0.0..f64::from(camera.height_px)).contains(&uv.y);
-                            if !inside {
-                                return None;
-                            }
-                            *slot = uv
-                                + nalgebra::Vector2::new(
-                                    noise.sample(&mut rng),
-                                    noise.sample(&mut rng),
-                                );
-                            if rng.random::<f64>() < outliers {
-                                *slot = Point2::new(
-                                    rng.random::<f64>() * f64::from(camera.width_px),
-                                    rng.random::<f64>() * f64::from(camera.height_px),
-                                );
-                            }
-                        }
-                        if rng.random::<bool>() {
-                            view.swap(0, 1);
-                        }
-                        Some(view)
+            .map(|views| {
+                views
+                    .into_iter()
+                    .map(|view| {
+                        view.map(|[a, b]| if rng.random::<bool>() { [b, a] } else { [a, b] })
                     })
                     .collect()
             })

@@ -22,8 +22,8 @@
 
 use std::f64::consts::TAU;
 
-use nalgebra::{Point2, Point3, Vector3};
-use rand::{SeedableRng, rngs::SmallRng};
+use nalgebra::{Point2, Point3, Vector2, Vector3};
+use rand::{Rng, SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 
 use crate::bvh::Motion;
@@ -529,6 +529,62 @@ impl SyntheticScene {
         [centre - half, centre + half]
     }
 
+    /// The bar sequence as the cameras' detections would report it, without
+    /// rendering: the first `settings.positions` frames (every
+    /// `settings.frame_step`-th) that two or more cameras see whole, each end
+    /// projected with Gaussian noise of `settings.noise_px` per coordinate; a
+    /// fraction `settings.outlier_fraction` of the ends is replaced by a point
+    /// anywhere in the image (a wrong detection).
+    #[must_use]
+    pub fn bar_recording(&self, settings: &BarRecordingSettings) -> BarRecording {
+        let mut rng = SmallRng::seed_from_u64(settings.seed);
+        let noise = Normal::new(0.0, settings.noise_px.max(0.0)).ok();
+        let inside = |camera: &Camera, end: &Point3<f64>| {
+            camera.project(end).filter(|uv| {
+                (0.0..f64::from(camera.width_px)).contains(&uv.x)
+                    && (0.0..f64::from(camera.height_px)).contains(&uv.y)
+            })
+        };
+        let mut recording = BarRecording::default();
+        let step = settings.frame_step.max(1);
+        // Bounded: a rig that never sees the bar ends the search.
+        for index in (0..settings.positions.saturating_mul(50) as u64).map(|k| k * step) {
+            if recording.ends.len() >= settings.positions {
+                break;
+            }
+            let ends = self.bar_at(index);
+            let views: Vec<Option<[Point2<f64>; 2]>> = self
+                .cameras
+                .iter()
+                .map(|camera| Some([inside(camera, &ends[0])?, inside(camera, &ends[1])?]))
+                .collect();
+            if views.iter().flatten().count() < 2 {
+                continue;
+            }
+            let views = views
+                .into_iter()
+                .zip(&self.cameras)
+                .map(|(view, camera)| {
+                    view.map(|ends| {
+                        ends.map(|uv| {
+                            if rng.random::<f64>() < settings.outlier_fraction {
+                                return Point2::new(
+                                    rng.random::<f64>() * f64::from(camera.width_px),
+                                    rng.random::<f64>() * f64::from(camera.height_px),
+                                );
+                            }
+                            let mut jitter = || noise.map_or(0.0, |n| n.sample(&mut rng));
+                            uv + Vector2::new(jitter(), jitter())
+                        })
+                    })
+                })
+                .collect();
+            recording.views.push(views);
+            recording.ends.push(ends);
+        }
+        recording
+    }
+
     /// Renders frame `index` of the calibration bar sequence.
     pub fn render_bar_frame(&mut self, index: u64) -> Vec<GrayImage> {
         let bar = self.bar_at(index);
@@ -629,6 +685,43 @@ impl Default for SpotField {
             seed: 7,
         }
     }
+}
+
+/// Settings of [`SyntheticScene::bar_recording`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BarRecordingSettings {
+    /// Bar positions to record.
+    pub positions: usize,
+    /// Frames between positions considered.
+    pub frame_step: u64,
+    /// Standard deviation of the image noise, pixels per coordinate.
+    pub noise_px: f64,
+    /// Fraction of ends replaced by a wrong detection.
+    pub outlier_fraction: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+impl Default for BarRecordingSettings {
+    fn default() -> Self {
+        Self {
+            positions: 300,
+            frame_step: 3,
+            noise_px: 0.1,
+            outlier_fraction: 0.0,
+            seed: 11,
+        }
+    }
+}
+
+/// A recorded bar sequence with its truth.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BarRecording {
+    /// Per position, per camera: the two ends in the order of `ends`, or
+    /// `None` where the camera does not see both.
+    pub views: Vec<Vec<Option<[Point2<f64>; 2]>>>,
+    /// The true ends per position, world frame, metres.
+    pub ends: Vec<[Point3<f64>; 2]>,
 }
 
 /// An image of well-separated spots with exactly known centres (image
