@@ -66,9 +66,8 @@ pub const CAMERA_PARAMETER_NAMES: [&str; CAMERA_PARAMETERS] = [
     "rx", "ry", "rz", "tx", "ty", "tz", "c", "u0", "v0", "k1", "k2", "k3", "p1", "p2", "b1", "b2",
 ];
 
-type CameraMatrix = SMatrix<f64, CAMERA_PARAMETERS, CAMERA_PARAMETERS>;
+/// A camera's full parameter vector (all 16, fixed ones zero in a step).
 type CameraVector = SVector<f64, CAMERA_PARAMETERS>;
-type CameraBlock = SMatrix<f64, CAMERA_PARAMETERS, 6>;
 type BlockMatrix = SMatrix<f64, 6, 6>;
 type BlockVector = SVector<f64, 6>;
 
@@ -272,7 +271,7 @@ impl Default for BundleConfig {
             huber_threshold: 3.0,
             rejection_threshold: 5.0,
             max_rejection_rounds: 4,
-            cost_tolerance: 1e-10,
+            cost_tolerance: 1e-8,
         }
     }
 }
@@ -491,14 +490,39 @@ struct Block {
     active: bool,
 }
 
-/// The linearised system at the current estimate.
-struct Normals {
-    u: Vec<CameraMatrix>,
-    g_camera: Vec<CameraVector>,
+/// Per camera, the free parameters (indices into the 16) in the order of
+/// the compact unknowns: the normal equations carry only these, `P` per
+/// camera (the most any camera has; unused slots are held at 0).
+struct Layout {
+    columns: Vec<Vec<usize>>,
+}
+
+impl Layout {
+    fn new(masks: &[[bool; CAMERA_PARAMETERS]]) -> Self {
+        Self {
+            columns: masks
+                .iter()
+                .map(|mask| (0..CAMERA_PARAMETERS).filter(|&k| mask[k]).collect())
+                .collect(),
+        }
+    }
+
+    /// The most free parameters of any camera.
+    fn width(&self) -> usize {
+        self.columns.iter().map(Vec::len).max().unwrap_or(0)
+    }
+}
+
+/// The linearised system at the current estimate, `P` unknowns per camera.
+struct Normals<const P: usize> {
+    u: Vec<SMatrix<f64, P, P>>,
+    g_camera: Vec<SVector<f64, P>>,
     v: Vec<BlockMatrix>,
     g_block: Vec<BlockVector>,
-    /// Per block, per camera slot (parallel to `Block::cameras`).
-    w: Vec<Vec<CameraBlock>>,
+    /// Per block, per camera slot (parallel to `Block::cameras`), flat:
+    /// block `b`'s start is `w_start[b]`.
+    w: Vec<SMatrix<f64, P, 6>>,
+    w_start: Vec<usize>,
 }
 
 /// State of the unknowns.
@@ -614,19 +638,40 @@ fn validate(problem: &BundleProblem, config: &BundleConfig) -> Result<Vec<Block>
 /// # Errors
 /// Input that cannot be adjusted (see [`BundleError`]); a geometry that does
 /// not converge is a [`Termination`] in the report, not an error.
-#[allow(
-    clippy::too_many_lines,
-    reason = "the rounds of adjustment and rejection read best in one place"
-)]
 pub fn adjust(
     problem: &BundleProblem,
     config: &BundleConfig,
     progress: &mut dyn FnMut(&IterationReport),
 ) -> Result<BundleSolution, BundleError> {
-    let mut blocks = validate(problem, config)?;
+    let blocks = validate(problem, config)?;
     let masks: Vec<[bool; CAMERA_PARAMETERS]> = (0..problem.cameras.len())
         .map(|c| config.free.mask(c == config.reference_camera))
         .collect();
+    // The normal equations are sized at compile time: the smallest of a few
+    // widths that holds every camera's free parameters.
+    match Layout::new(&masks).width() {
+        0..=5 => adjust_sized::<5>(problem, config, progress, blocks, &masks),
+        6 => adjust_sized::<6>(problem, config, progress, blocks, &masks),
+        7..=8 => adjust_sized::<8>(problem, config, progress, blocks, &masks),
+        9..=11 => adjust_sized::<11>(problem, config, progress, blocks, &masks),
+        12..=13 => adjust_sized::<13>(problem, config, progress, blocks, &masks),
+        _ => adjust_sized::<16>(problem, config, progress, blocks, &masks),
+    }
+}
+
+/// [`adjust`] with `P` compact unknowns per camera.
+#[allow(
+    clippy::too_many_lines,
+    reason = "the rounds of adjustment and rejection read best in one place"
+)]
+fn adjust_sized<const P: usize>(
+    problem: &BundleProblem,
+    config: &BundleConfig,
+    progress: &mut dyn FnMut(&IterationReport),
+    mut blocks: Vec<Block>,
+    masks: &[[bool; CAMERA_PARAMETERS]],
+) -> Result<BundleSolution, BundleError> {
+    let layout = Layout::new(masks);
     // Slot of each point within its block.
     let mut slot_of_point = vec![(0, 0); problem.points.len()];
     for (index, block) in blocks.iter().enumerate() {
@@ -650,27 +695,27 @@ pub fn adjust(
     for round in 0..=config.max_rejection_rounds {
         rounds = round + 1;
         drop_weak_blocks(problem, &mut blocks, &mut active, &mut dropped_bars);
-        check_counts(problem, &blocks, &active, &masks)?;
+        check_counts(problem, &blocks, &active, masks)?;
         let weights = Weights::new(config);
         let mut damping = 1e-4;
         let mut cost = total_cost(problem, &estimate, &blocks, &active, &weights);
         termination = Termination::MaxIterations;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
-            let normals = linearise(
+            let normals = linearise::<P>(
                 problem,
                 &estimate,
                 &blocks,
                 &slot_of_point,
                 &active,
-                &masks,
+                &layout,
                 &weights,
             );
             let mut accepted = false;
             let mut tries = 0;
             loop {
                 tries += 1;
-                let Some(step) = solve_step(&normals, &blocks, &masks, damping) else {
+                let Some(step) = solve_step(&normals, &blocks, &layout, damping) else {
                     damping *= 10.0;
                     if damping > 1e16 {
                         termination = Termination::Singular;
@@ -716,13 +761,13 @@ pub fn adjust(
                 break;
             }
         }
-        last_system = Some(linearise(
+        last_system = Some(linearise::<P>(
             problem,
             &estimate,
             &blocks,
             &slot_of_point,
             &active,
-            &masks,
+            &layout,
             &Weights::new(config),
         ));
         // Rejection against the robust scale of the residuals.
@@ -735,7 +780,7 @@ pub fn adjust(
             .collect();
         // Residuals are smaller than the noise by the share of the
         // observations spent on the unknowns: undo that for the scale.
-        let (scalar, unknowns) = counts(&blocks, &active, &masks);
+        let (scalar, unknowns) = counts(&blocks, &active, masks);
         let redundancy_share =
             (scalar.saturating_sub(unknowns).max(1) as f64 / scalar.max(1) as f64).sqrt();
         let scale = median(&lengths) / (2.0 * std::f64::consts::LN_2).sqrt() / redundancy_share;
@@ -754,7 +799,7 @@ pub fn adjust(
         }
     }
     let cost = total_cost(problem, &estimate, &blocks, &active, &Weights::new(config));
-    let (scalar_observations, unknowns) = counts(&blocks, &active, &masks);
+    let (scalar_observations, unknowns) = counts(&blocks, &active, masks);
     let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt();
     let covariance = last_system
@@ -772,12 +817,9 @@ pub fn adjust(
             };
             let mut sigmas = [None; CAMERA_PARAMETERS];
             if let Some(covariance) = &covariance {
-                for (k, sigma) in sigmas.iter_mut().enumerate() {
-                    if masks[c][k] {
-                        let variance =
-                            covariance[(c * CAMERA_PARAMETERS + k, c * CAMERA_PARAMETERS + k)];
-                        *sigma = Some(sigma0 * variance.max(0.0).sqrt());
-                    }
+                for (slot, &k) in layout.columns[c].iter().enumerate() {
+                    let variance = covariance[(c * P + slot, c * P + slot)];
+                    sigmas[k] = Some(sigma0 * variance.max(0.0).sqrt());
                 }
             }
             CameraReport {
@@ -1026,25 +1068,30 @@ fn total_cost(
 }
 
 /// Builds the normal equations at `estimate`.
-fn linearise(
+fn linearise<const P: usize>(
     problem: &BundleProblem,
     estimate: &Estimate,
     blocks: &[Block],
     slot_of_point: &[(usize, usize)],
     active: &[bool],
-    masks: &[[bool; CAMERA_PARAMETERS]],
+    layout: &Layout,
     weights: &Weights,
-) -> Normals {
+) -> Normals<P> {
     let camera_count = problem.cameras.len();
-    let mut normals = Normals {
-        u: vec![CameraMatrix::zeros(); camera_count],
-        g_camera: vec![CameraVector::zeros(); camera_count],
+    let mut w_start = Vec::with_capacity(blocks.len() + 1);
+    let mut total = 0;
+    for block in blocks {
+        w_start.push(total);
+        total += block.cameras.len();
+    }
+    w_start.push(total);
+    let mut normals = Normals::<P> {
+        u: vec![SMatrix::<f64, P, P>::zeros(); camera_count],
+        g_camera: vec![SVector::<f64, P>::zeros(); camera_count],
         v: vec![BlockMatrix::zeros(); blocks.len()],
         g_block: vec![BlockVector::zeros(); blocks.len()],
-        w: blocks
-            .iter()
-            .map(|b| vec![CameraBlock::zeros(); b.cameras.len()])
-            .collect(),
+        w: vec![SMatrix::<f64, P, 6>::zeros(); total],
+        w_start,
     };
     for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
         let (block_index, slot) = slot_of_point[observation.point];
@@ -1059,26 +1106,24 @@ fn linearise(
         };
         let e = observation.uv_px - projection.uv_px;
         let weight = weights.image * weights.huber(e.norm_squared() * weights.image).1;
-        let mut j_camera = SMatrix::<f64, 2, CAMERA_PARAMETERS>::zeros();
-        j_camera
-            .fixed_view_mut::<2, 6>(0, 0)
-            .copy_from(&projection.d_pose);
-        j_camera
-            .fixed_view_mut::<2, 10>(0, 6)
-            .copy_from(&projection.d_interior);
-        for (k, free) in masks[observation.camera].iter().enumerate() {
-            if !free {
-                j_camera.column_mut(k).fill(0.0);
-            }
+        let c = observation.camera;
+        // The free columns of [∂/∂pose | ∂/∂interior].
+        let mut j_camera = SMatrix::<f64, 2, P>::zeros();
+        for (slot, &k) in layout.columns[c].iter().enumerate() {
+            let column = if k < 6 {
+                projection.d_pose.column(k)
+            } else {
+                projection.d_interior.column(k - 6)
+            };
+            j_camera.set_column(slot, &column);
         }
         let j_point = projection.d_point;
-        let c = observation.camera;
         let jt_w = j_camera.transpose() * weight;
         normals.u[c] += jt_w * j_camera;
         normals.g_camera[c] += jt_w * e;
         let camera_slot = block.cameras.binary_search(&c).unwrap_or(0);
-        let mut w_view =
-            normals.w[block_index][camera_slot].fixed_view_mut::<CAMERA_PARAMETERS, 3>(0, 3 * slot);
+        let mut w_view = normals.w[normals.w_start[block_index] + camera_slot]
+            .fixed_view_mut::<P, 3>(0, 3 * slot);
         w_view += jt_w * j_point;
         let jp_w = j_point.transpose() * weight;
         let mut v_view = normals.v[block_index].fixed_view_mut::<3, 3>(3 * slot, 3 * slot);
@@ -1109,19 +1154,19 @@ fn linearise(
             }
         }
     }
-    for (c, mask) in masks.iter().enumerate() {
-        for (k, free) in mask.iter().enumerate() {
-            if !free {
-                normals.u[c][(k, k)] = 1.0;
-            }
+    // Unused slots are held at zero by an identity row.
+    for (c, columns) in layout.columns.iter().enumerate() {
+        for slot in columns.len()..P {
+            normals.u[c][(slot, slot)] = 1.0;
         }
     }
     for (index, block) in blocks.iter().enumerate() {
         if !block.active {
             normals.v[index] = BlockMatrix::identity();
             normals.g_block[index] = BlockVector::zeros();
-            for w in &mut normals.w[index] {
-                *w = CameraBlock::zeros();
+            let range = normals.w_start[index]..normals.w_start[index + 1];
+            for w in &mut normals.w[range] {
+                *w = SMatrix::<f64, P, 6>::zeros();
             }
         }
     }
@@ -1143,82 +1188,111 @@ struct Step {
 }
 
 /// The reduced camera system `S` and its right-hand side, with damping
-/// `λ` applied as `λ · diag` to `U` and every `V_b`.
-fn reduced_system(
-    normals: &Normals,
+/// `λ` applied as `λ · diag` to `U` and every `V_b`; with each block's
+/// `V_b⁻¹` for the back-substitution.
+fn reduced_system<const P: usize>(
+    normals: &Normals<P>,
     blocks: &[Block],
     damping: f64,
 ) -> Option<(DMatrix<f64>, DVector<f64>, Vec<BlockMatrix>)> {
     let camera_count = normals.u.len();
-    let n = camera_count * CAMERA_PARAMETERS;
-    let mut s = DMatrix::<f64>::zeros(n, n);
-    let mut rhs = DVector::<f64>::zeros(n);
+    // S in P × P blocks: camera i, camera j at i · n + j.
+    let mut s_blocks: Vec<SMatrix<f64, P, P>> = vec![SMatrix::zeros(); camera_count * camera_count];
+    let mut rhs_blocks: Vec<SVector<f64, P>> = normals.g_camera.clone();
     for c in 0..camera_count {
         let mut u = normals.u[c];
-        for k in 0..CAMERA_PARAMETERS {
+        for k in 0..P {
             u[(k, k)] += damping * u[(k, k)].clamp(1e-6, 1e32);
         }
-        s.view_mut(
-            (c * CAMERA_PARAMETERS, c * CAMERA_PARAMETERS),
-            (CAMERA_PARAMETERS, CAMERA_PARAMETERS),
-        )
-        .copy_from(&u);
-        rhs.rows_mut(c * CAMERA_PARAMETERS, CAMERA_PARAMETERS)
-            .copy_from(&normals.g_camera[c]);
+        s_blocks[c * camera_count + c] = u;
     }
     let mut v_inverses = Vec::with_capacity(blocks.len());
+    let mut y: Vec<SMatrix<f64, P, 6>> = Vec::with_capacity(camera_count);
     for (index, block) in blocks.iter().enumerate() {
         let mut v = normals.v[index];
         for k in 0..6 {
             v[(k, k)] += damping * v[(k, k)].clamp(1e-6, 1e32);
         }
-        let v_inverse = v.cholesky()?.inverse();
-        let ws = &normals.w[index];
-        let y: Vec<CameraBlock> = ws.iter().map(|w| w * v_inverse).collect();
-        let y_g = v_inverse * normals.g_block[index];
+        // V = L Lᵀ: W V⁻¹ Wᵀ = Z Zᵀ with Z = W L⁻ᵀ.
+        let l_inverse = cholesky_factor_inverse(&v)?;
+        let l_inverse_t = l_inverse.transpose();
+        let ws = &normals.w[normals.w_start[index]..normals.w_start[index + 1]];
+        y.clear();
+        y.extend(ws.iter().map(|w| w * l_inverse_t));
+        let h = l_inverse * normals.g_block[index];
         for (i, &ci) in block.cameras.iter().enumerate() {
-            let correction = ws[i] * y_g;
-            let mut rows = rhs.rows_mut(ci * CAMERA_PARAMETERS, CAMERA_PARAMETERS);
-            rows -= correction;
+            rhs_blocks[ci] -= y[i] * h;
             for (j, &cj) in block.cameras.iter().enumerate().skip(i) {
-                let product = y[i] * ws[j].transpose();
-                let mut target = s.view_mut(
-                    (ci * CAMERA_PARAMETERS, cj * CAMERA_PARAMETERS),
-                    (CAMERA_PARAMETERS, CAMERA_PARAMETERS),
-                );
-                target -= product;
+                let product = y[i] * y[j].transpose();
+                s_blocks[ci * camera_count + cj] -= product;
                 if ci != cj {
-                    let mut mirror = s.view_mut(
-                        (cj * CAMERA_PARAMETERS, ci * CAMERA_PARAMETERS),
-                        (CAMERA_PARAMETERS, CAMERA_PARAMETERS),
-                    );
-                    mirror -= product.transpose();
+                    s_blocks[cj * camera_count + ci] -= product.transpose();
                 }
             }
         }
-        v_inverses.push(v_inverse);
+        v_inverses.push(l_inverse_t * l_inverse);
     }
+    let n = camera_count * P;
+    let s = DMatrix::<f64>::from_fn(n, n, |r, c| {
+        s_blocks[(r / P) * camera_count + c / P][(r % P, c % P)]
+    });
+    let rhs = DVector::<f64>::from_fn(n, |r, _| rhs_blocks[r / P][r % P]);
     Some((s, rhs, v_inverses))
 }
 
+/// `L⁻¹` of the Cholesky factor `V = L Lᵀ` of a 6 × 6 block (fixed loops:
+/// the blocks are many and small); `None` unless positive definite.
+fn cholesky_factor_inverse(v: &BlockMatrix) -> Option<BlockMatrix> {
+    let mut l = BlockMatrix::zeros();
+    for j in 0..6 {
+        let mut diagonal = v[(j, j)];
+        for k in 0..j {
+            diagonal -= l[(j, k)] * l[(j, k)];
+        }
+        if !(diagonal > 0.0 && diagonal.is_finite()) {
+            return None;
+        }
+        let pivot = diagonal.sqrt();
+        l[(j, j)] = pivot;
+        for i in j + 1..6 {
+            let mut value = v[(i, j)];
+            for k in 0..j {
+                value -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = value / pivot;
+        }
+    }
+    // Forward substitution of the identity, column by column.
+    let mut inverse = BlockMatrix::zeros();
+    for column in 0..6 {
+        for i in column..6 {
+            let mut value = if i == column { 1.0 } else { 0.0 };
+            for k in column..i {
+                value -= l[(i, k)] * inverse[(k, column)];
+            }
+            inverse[(i, column)] = value / l[(i, i)];
+        }
+    }
+    Some(inverse)
+}
+
 /// Solves one damped step; `None` when a system is not positive definite.
-fn solve_step(
-    normals: &Normals,
+fn solve_step<const P: usize>(
+    normals: &Normals<P>,
     blocks: &[Block],
-    masks: &[[bool; CAMERA_PARAMETERS]],
+    layout: &Layout,
     damping: f64,
 ) -> Option<Step> {
     let (s, rhs, v_inverses) = reduced_system(normals, blocks, damping)?;
     let delta = s.cholesky()?.solve(&rhs);
-    let cameras: Vec<CameraVector> = (0..normals.u.len())
+    if !delta.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let compact: Vec<SVector<f64, P>> = (0..normals.u.len())
         .map(|c| {
-            let mut step: CameraVector = delta
-                .fixed_rows::<CAMERA_PARAMETERS>(c * CAMERA_PARAMETERS)
-                .into();
-            for (k, free) in masks[c].iter().enumerate() {
-                if !free {
-                    step[k] = 0.0;
-                }
+            let mut step: SVector<f64, P> = delta.fixed_rows::<P>(c * P).into();
+            for slot in layout.columns[c].len()..P {
+                step[slot] = 0.0;
             }
             step
         })
@@ -1228,15 +1302,24 @@ fn solve_step(
         .enumerate()
         .map(|(index, block)| {
             let mut g = normals.g_block[index];
+            let ws = &normals.w[normals.w_start[index]..normals.w_start[index + 1]];
             for (slot, &c) in block.cameras.iter().enumerate() {
-                g -= normals.w[index][slot].transpose() * cameras[c];
+                g -= ws[slot].transpose() * compact[c];
             }
             v_inverses[index] * g
         })
         .collect();
-    if !delta.iter().all(|v| v.is_finite()) {
-        return None;
-    }
+    let cameras = compact
+        .iter()
+        .zip(&layout.columns)
+        .map(|(step, columns)| {
+            let mut full = CameraVector::zeros();
+            for (slot, &k) in columns.iter().enumerate() {
+                full[k] = step[slot];
+            }
+            full
+        })
+        .collect();
     Some(Step {
         cameras,
         blocks: blocks_step,
@@ -1272,7 +1355,10 @@ fn apply_step(estimate: &Estimate, blocks: &[Block], step: &Step) -> Estimate {
 }
 
 /// `S⁻¹` at the solution (undamped), for the camera parameters' precision.
-fn camera_covariance(normals: &Normals, blocks: &[Block]) -> Option<DMatrix<f64>> {
+fn camera_covariance<const P: usize>(
+    normals: &Normals<P>,
+    blocks: &[Block],
+) -> Option<DMatrix<f64>> {
     let (s, _, _) = reduced_system(normals, blocks, 0.0)?;
     s.cholesky().map(|c| c.inverse())
 }
@@ -1456,6 +1542,16 @@ mod tests {
         println!("rejected {rejected} of {}", problem.observations.len());
         assert!(rejected as f64 > 0.04 * problem.observations.len() as f64);
         check_against_truth(&solution, &truth, 0.1, config.image_sigma_px);
+    }
+
+    #[test]
+    fn the_block_factor_inverse_inverts() {
+        let a = BlockMatrix::from_fn(|r, c| ((r * 7 + c * 3) % 5) as f64 - 2.0);
+        let v = a * a.transpose() + BlockMatrix::identity() * 0.5;
+        let l_inverse = cholesky_factor_inverse(&v).expect("positive definite");
+        let v_inverse = l_inverse.transpose() * l_inverse;
+        assert!((v_inverse * v - BlockMatrix::identity()).norm() < 1e-9);
+        assert!(cholesky_factor_inverse(&(-v)).is_none());
     }
 
     #[test]

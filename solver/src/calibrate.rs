@@ -433,13 +433,24 @@ pub fn calibrate(
             ),
         )
     };
-    let pair_setup = |relative_c: f64| -> Option<(Vec<Camera>, f64, f64)> {
+    // The search scores a spread subset of the frames: enough for the
+    // length's constancy, and the cost stays flat in the sequence's length.
+    let stride = (correspondences.len() / 2).div_ceil(SEARCH_FRAMES).max(1);
+    let search_pairs: Vec<(Point2<f64>, Point2<f64>)> = correspondences
+        .chunks_exact(2)
+        .step_by(stride)
+        .flatten()
+        .copied()
+        .collect();
+    let pair_setup = |relative_c: f64,
+                      pairs: &[(Point2<f64>, Point2<f64>)]|
+     -> Option<(Vec<Camera>, f64, f64)> {
         let (ia, ib) = (
             nominal_interior(first, relative_c),
             nominal_interior(second, relative_c),
         );
         relative_pair(
-            &correspondences,
+            pairs,
             &fundamental,
             [
                 camera_with(&observations.cameras[first], ia),
@@ -449,17 +460,18 @@ pub fn calibrate(
         )
     };
     let (pair_cameras, relative_c, length_cv) = if config.known_interiors.is_some() {
-        let (cameras, cv, _) =
-            pair_setup(1.0).ok_or_else(|| CalibrateError::NoRelativeOrientation {
+        let (cameras, cv, _) = pair_setup(1.0, &correspondences).ok_or_else(|| {
+            CalibrateError::NoRelativeOrientation {
                 first: name(first),
                 second: name(second),
                 inliers: inlier_count,
                 frames: pair_frames.len(),
                 hint: "the essential matrix has no solution in front of both cameras",
-            })?;
+            }
+        })?;
         (cameras, 1.0, cv)
     } else {
-        let cv_of = |c: f64| pair_setup(c).map_or(f64::INFINITY, |s| s.1);
+        let cv_of = |c: f64| pair_setup(c, &search_pairs).map_or(f64::INFINITY, |s| s.1);
         let grid: Vec<f64> = (0..=40)
             .map(|k| MIN_RELATIVE_C * (MAX_RELATIVE_C / MIN_RELATIVE_C).powf(f64::from(k) / 40.0))
             .collect();
@@ -475,14 +487,15 @@ pub fn calibrate(
             grid[(best + 1).min(grid.len() - 1)],
         );
         let relative_c = golden_section(low.ln(), high.ln(), |x| cv_of(x.exp())).exp();
-        let (cameras, cv, _) =
-            pair_setup(relative_c).ok_or_else(|| CalibrateError::NoRelativeOrientation {
+        let (cameras, cv, _) = pair_setup(relative_c, &correspondences).ok_or_else(|| {
+            CalibrateError::NoRelativeOrientation {
                 first: name(first),
                 second: name(second),
                 inliers: inlier_count,
                 frames: pair_frames.len(),
                 hint: "no principal distance gives the bar a constant length",
-            })?;
+            }
+        })?;
         (cameras, relative_c, cv)
     };
     let mut cameras: Vec<Option<Camera>> = vec![None; camera_count];
@@ -742,6 +755,9 @@ fn add_tie_points(
     }
     Ok(indices)
 }
+
+/// Frames the principal distance search scores (at most).
+const SEARCH_FRAMES: usize = 120;
 
 /// Fewest frames the first pair must share.
 const MIN_PAIR_FRAMES: usize = 12;
@@ -1060,15 +1076,19 @@ fn triangulate(views: &[(&Camera, Point2<f64>)]) -> Option<Point3<f64>> {
 }
 
 /// Triangulates every frame that two or more of the initialised cameras see,
-/// ordering each view's ends consistently: the pairing of the first two
-/// views with the smaller reprojection error, then each further view's
-/// nearer pairing.
+/// ordering each view's ends consistently: every way of pairing the views'
+/// ends with the first view's (up to [`EXHAUSTIVE_VIEWS`] views; beyond, view
+/// by view) is triangulated from all views and the one that reprojects best
+/// is kept — two views alone cannot tell a swap when the bar lies along their
+/// epipolar lines, a third can. A view far off every pairing (a wrong
+/// detection) is left out of the triangulation and left to the adjustment.
 fn triangulate_frames(
     frames: &[UsableFrame],
     cameras: &[Option<Camera>],
     reconstructed: &mut [Reconstructed],
     threshold_px: f64,
 ) {
+    let cap_px = 20.0 * threshold_px;
     for (frame, result) in frames.iter().zip(reconstructed.iter_mut()) {
         let seen: Vec<(usize, &Camera, [Point2<f64>; 2])> = frame
             .views
@@ -1079,53 +1099,80 @@ fn triangulate_frames(
         if seen.len() < 2 {
             continue;
         }
-        let (c0, cam0, v0) = seen[0];
-        let (c1, cam1, v1) = seen[1];
-        let mut best: Option<(f64, [Point3<f64>; 2], bool)> = None;
-        for swap in [false, true] {
-            let v1 = if swap { [v1[1], v1[0]] } else { v1 };
-            let ends: Vec<Point3<f64>> = (0..2)
-                .filter_map(|k| triangulate(&[(cam0, v0[k]), (cam1, v1[k])]))
-                .collect();
-            if ends.len() != 2 {
-                continue;
-            }
-            let error = (0..2)
-                .map(|k| {
-                    reprojection_px(cam0, &ends[k], &v0[k])
-                        + reprojection_px(cam1, &ends[k], &v1[k])
+        let pairing = |swaps: u32| -> Vec<[Point2<f64>; 2]> {
+            seen.iter()
+                .enumerate()
+                .map(|(k, &(_, _, v))| {
+                    if k > 0 && swaps & (1 << (k - 1)) != 0 {
+                        [v[1], v[0]]
+                    } else {
+                        v
+                    }
                 })
-                .sum::<f64>();
-            if best.as_ref().is_none_or(|b| error < b.0) {
-                best = Some((error, [ends[0], ends[1]], swap));
+                .collect()
+        };
+        // Both ends from all views of a pairing, with its capped error.
+        let solve = |views: &[[Point2<f64>; 2]]| -> Option<(f64, [Point3<f64>; 2])> {
+            let mut ends = [Point3::origin(); 2];
+            let mut error = 0.0;
+            for (k, end) in ends.iter_mut().enumerate() {
+                let rays: Vec<(&Camera, Point2<f64>)> = seen
+                    .iter()
+                    .zip(views)
+                    .map(|(&(_, camera, _), view)| (camera, view[k]))
+                    .collect();
+                *end = triangulate(&rays)?;
+                error += rays
+                    .iter()
+                    .map(|(camera, uv)| reprojection_px(camera, end, uv).min(cap_px))
+                    .sum::<f64>();
             }
+            Some((error, ends))
+        };
+        let mut best: Option<(f64, Vec<[Point2<f64>; 2]>)> = None;
+        if seen.len() <= EXHAUSTIVE_VIEWS {
+            for swaps in 0..(1_u32 << (seen.len() - 1)) {
+                let views = pairing(swaps);
+                if let Some((error, _)) = solve(&views)
+                    && best.as_ref().is_none_or(|b| error < b.0)
+                {
+                    best = Some((error, views));
+                }
+            }
+        } else {
+            // View by view: the better pairing of each against the ends so far.
+            let mut views = pairing(0);
+            for k in 1..seen.len() {
+                let mut trial = views.clone();
+                trial[k] = [views[k][1], views[k][0]];
+                let score = |v: &[[Point2<f64>; 2]]| solve(&v[..=k]).map_or(f64::INFINITY, |s| s.0);
+                if score(&trial) < score(&views) {
+                    views = trial;
+                }
+            }
+            best = solve(&views).map(|(error, _)| (error, views));
         }
-        let Some((_, first_ends, swap)) = best else {
+        let Some((_, views)) = best else {
+            continue;
+        };
+        let Some((_, first_ends)) = solve(&views) else {
             continue;
         };
         let mut ordered = vec![None; frame.views.len()];
-        ordered[c0] = Some(v0);
-        ordered[c1] = Some(if swap { [v1[1], v1[0]] } else { v1 });
-        for &(c, camera, v) in &seen[2..] {
-            let straight = reprojection_px(camera, &first_ends[0], &v[0])
-                + reprojection_px(camera, &first_ends[1], &v[1]);
-            let swapped = reprojection_px(camera, &first_ends[0], &v[1])
-                + reprojection_px(camera, &first_ends[1], &v[0]);
-            ordered[c] = Some(if swapped < straight { [v[1], v[0]] } else { v });
+        for (&(c, _, _), view) in seen.iter().zip(&views) {
+            ordered[c] = Some(*view);
         }
-        // All views together; views far off (wrong detections) are left to
-        // the adjustment's rejection.
+        // Again without the views far off.
         let ends: Vec<Point3<f64>> = (0..2)
             .filter_map(|k| {
-                let views: Vec<(&Camera, Point2<f64>)> = seen
+                let rays: Vec<(&Camera, Point2<f64>)> = seen
                     .iter()
-                    .filter_map(|&(c, camera, _)| Some((camera, ordered[c]?[k])))
-                    .filter(|(camera, uv)| {
-                        reprojection_px(camera, &first_ends[k], uv) < 20.0 * threshold_px
-                    })
+                    .zip(&views)
+                    .map(|(&(_, camera, _), view)| (camera, view[k]))
+                    .filter(|(camera, uv)| reprojection_px(camera, &first_ends[k], uv) < cap_px)
                     .collect();
-                if views.len() >= 2 {
-                    triangulate(&views)
+                if rays.len() >= 2 {
+                    triangulate(&rays)
                 } else {
                     Some(first_ends[k])
                 }
@@ -1137,6 +1184,9 @@ fn triangulate_frames(
         }
     }
 }
+
+/// Up to this many views every pairing of the ends is tried.
+const EXHAUSTIVE_VIEWS: usize = 6;
 
 /// Distance of `point`'s projection from `uv`, pixels (infinite behind).
 fn reprojection_px(camera: &Camera, point: &Point3<f64>, uv: &Point2<f64>) -> f64 {
@@ -1258,7 +1308,7 @@ fn golden_section(mut low: f64, mut high: f64, f: impl Fn(f64) -> f64) -> f64 {
     let mut x1 = high - ratio * (high - low);
     let mut x2 = low + ratio * (high - low);
     let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..40 {
+    for _ in 0..30 {
         if f1 < f2 {
             high = x2;
             x2 = x1;

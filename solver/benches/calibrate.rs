@@ -1,0 +1,308 @@
+//! System calibration speed: three cameras 2 m from the volume, 200, 500
+//! and 1000 bar positions with 0.1 px noise.
+//!
+//! - `bundle/N`: the bundle adjustment alone, from a start perturbed from the
+//!   truth (5 cm, 1–2°, 3 % principal distance, 2 cm per point), free:
+//!   exterior, principal distance, principal point, k1, k2;
+//! - `calibrate/N`: the whole chain from unordered detections (relative
+//!   orientation, principal distance search, resection, two adjustments).
+//!
+//! Before timing, each size is solved once and its iterations, time per
+//! iteration and peak heap memory (counted by the bench's allocator) are
+//! printed. With
+//! `BODYCAP_BENCH_BUNDLE=DIR` the bundle problems are written there as JSON
+//! for `solver/benches/bundle_reference.py`, which solves the same problems
+//! from the same start with scipy and with Ceres through pycolmap (`cargo
+//! xtask bench-calibrate` runs both).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::fmt::Write as _;
+use std::hint::black_box;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Point3, UnitQuaternion, Vector2, Vector3};
+use rand::{Rng, SeedableRng, rngs::SmallRng};
+use solver::bundle::{BundleConfig, BundleProblem, adjust};
+use solver::calibrate::{BarObservations, CalibrateConfig, ImageSize, calibrate};
+use solver::camera::Camera;
+use solver::synth::{BarRecordingSettings, SynthConfig, SyntheticScene};
+
+const SIZES: [usize; 3] = [200, 500, 1000];
+const NOISE_PX: f64 = 0.1;
+
+/// The bundle problem (perturbed start) and the unordered detections of `positions`.
+fn problems(positions: usize) -> (BundleProblem, BarObservations) {
+    let scene = SyntheticScene::new(SynthConfig {
+        camera_distance_m: Some(2.0),
+        ..SynthConfig::default()
+    });
+    let recording = scene.bar_recording(&BarRecordingSettings {
+        positions,
+        noise_px: NOISE_PX,
+        // Every frame: 1000 positions fit in the path's first minutes.
+        frame_step: 1,
+        ..BarRecordingSettings::default()
+    });
+    let mut rng = SmallRng::seed_from_u64(5);
+    let starts: Vec<[Point3<f64>; 2]> = recording
+        .ends
+        .iter()
+        .map(|ends| {
+            ends.map(|end| end + Vector3::new(rng.random(), rng.random(), rng.random()) * 0.02)
+        })
+        .collect();
+    let cameras: Vec<Camera> = scene
+        .cameras()
+        .iter()
+        .enumerate()
+        .map(|(c, camera)| {
+            let mut start = camera.clone();
+            if c != 0 {
+                start.world_from_camera.0.translation.vector += Vector3::new(0.05, -0.04, 0.03);
+                start.world_from_camera.0.rotation *=
+                    UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015));
+            }
+            start.interior.principal_distance_px *= 1.0 + 0.03 * (c as f64 - 1.0);
+            start.interior.principal_point_px += Vector2::new(4.0, -3.0);
+            start
+        })
+        .collect();
+    let problem = BundleProblem::from_bar_views(
+        cameras,
+        &recording.views,
+        &starts,
+        scene.config().bar_length_m,
+    );
+    let observations = BarObservations {
+        cameras: scene
+            .cameras()
+            .iter()
+            .map(|c| ImageSize {
+                name: c.name.clone(),
+                width_px: c.width_px,
+                height_px: c.height_px,
+            })
+            .collect(),
+        frames: recording
+            .views
+            .iter()
+            .map(|views| {
+                views
+                    .iter()
+                    .map(|view| {
+                        view.map(|[a, b]| if rng.random::<bool>() { [b, a] } else { [a, b] })
+                    })
+                    .collect()
+            })
+            .collect(),
+        tie_points: Vec::new(),
+    };
+    (problem, observations)
+}
+
+fn bundle_config() -> BundleConfig {
+    BundleConfig {
+        image_sigma_px: NOISE_PX,
+        ..BundleConfig::default()
+    }
+}
+
+/// Counts the bytes allocated, to report the peak memory of a solve.
+struct CountingAllocator;
+
+static ALLOCATED_BYTES: AtomicUsize = AtomicUsize::new(0);
+static PEAK_BYTES: AtomicUsize = AtomicUsize::new(0);
+
+#[allow(
+    unsafe_code,
+    reason = "a counting wrapper around the system allocator, to report peak memory"
+)]
+// SAFETY: every call is forwarded unchanged to the system allocator; the
+// counters only observe sizes.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: the caller's contract is the system allocator's.
+        let pointer = unsafe { System.alloc(layout) };
+        if !pointer.is_null() {
+            let now = ALLOCATED_BYTES.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
+            PEAK_BYTES.fetch_max(now, Ordering::Relaxed);
+        }
+        pointer
+    }
+
+    unsafe fn dealloc(&self, pointer: *mut u8, layout: Layout) {
+        // SAFETY: the caller's contract is the system allocator's.
+        unsafe { System.dealloc(pointer, layout) };
+        ALLOCATED_BYTES.fetch_sub(layout.size(), Ordering::Relaxed);
+    }
+
+    unsafe fn realloc(&self, pointer: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        // SAFETY: the caller's contract is the system allocator's.
+        let moved = unsafe { System.realloc(pointer, layout, new_size) };
+        if !moved.is_null() {
+            let now = if new_size >= layout.size() {
+                ALLOCATED_BYTES.fetch_add(new_size - layout.size(), Ordering::Relaxed) + new_size
+                    - layout.size()
+            } else {
+                ALLOCATED_BYTES.fetch_sub(layout.size() - new_size, Ordering::Relaxed)
+            };
+            PEAK_BYTES.fetch_max(now, Ordering::Relaxed);
+        }
+        moved
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+/// Peak heap memory `work` adds, kibibytes.
+fn peak_kib(work: impl FnOnce()) -> usize {
+    let before = ALLOCATED_BYTES.load(Ordering::Relaxed);
+    PEAK_BYTES.store(before, Ordering::Relaxed);
+    work();
+    (PEAK_BYTES.load(Ordering::Relaxed) - before) / 1024
+}
+
+/// The problem as JSON for the reference script.
+fn problem_json(problem: &BundleProblem) -> String {
+    let mut text = String::from("{\"bar_length_m\": ");
+    let _ = write!(
+        text,
+        "{}, \"image_sigma_px\": {NOISE_PX}, \"bar_sigma_m\": {}, \"cameras\": [",
+        problem.bar_length_m,
+        bundle_config().bar_length_sigma_m
+    );
+    for (k, camera) in problem.cameras.iter().enumerate() {
+        let pose = camera.world_from_camera.0;
+        let q = pose.rotation.quaternion();
+        let i = &camera.interior;
+        let _ = write!(
+            text,
+            "{}{{\"c\": {}, \"u0\": {}, \"v0\": {}, \"k1\": {}, \"k2\": {}, \"rotation_wxyz\": [{}, {}, {}, {}], \"centre_m\": [{}, {}, {}]}}",
+            if k > 0 { ", " } else { "" },
+            i.principal_distance_px,
+            i.principal_point_px.x,
+            i.principal_point_px.y,
+            i.distortion.k1,
+            i.distortion.k2,
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+            pose.translation.vector.x,
+            pose.translation.vector.y,
+            pose.translation.vector.z
+        );
+    }
+    text.push_str("], \"points_m\": [");
+    for (k, p) in problem.points.iter().enumerate() {
+        let _ = write!(
+            text,
+            "{}[{}, {}, {}]",
+            if k > 0 { ", " } else { "" },
+            p.x,
+            p.y,
+            p.z
+        );
+    }
+    text.push_str("], \"observations\": [");
+    for (k, o) in problem.observations.iter().enumerate() {
+        let _ = write!(
+            text,
+            "{}[{}, {}, {}, {}]",
+            if k > 0 { ", " } else { "" },
+            o.camera,
+            o.point,
+            o.uv_px.x,
+            o.uv_px.y
+        );
+    }
+    text.push_str("], \"bars\": [");
+    for (k, [a, b]) in problem.bars.iter().enumerate() {
+        let _ = write!(text, "{}[{a}, {b}]", if k > 0 { ", " } else { "" });
+    }
+    text.push_str("]}");
+    text
+}
+
+#[allow(
+    clippy::disallowed_methods,
+    reason = "the bench hands its problems to the reference script"
+)]
+fn export(dir: &str, positions: usize, problem: &BundleProblem) {
+    let path = std::path::Path::new(dir).join(format!("bundle_{positions}.json"));
+    let written =
+        std::fs::create_dir_all(dir).and_then(|()| std::fs::write(&path, problem_json(problem)));
+    if let Err(error) = written {
+        eprintln!("cannot write {}: {error}", path.display());
+    }
+}
+
+#[allow(
+    clippy::disallowed_methods,
+    reason = "the bench times one solve with the wall clock before criterion's runs"
+)]
+fn calibration(c: &mut Criterion) {
+    let export_dir = std::env::var("BODYCAP_BENCH_BUNDLE").ok();
+    let mut group = c.benchmark_group("calibration");
+    group.sample_size(20);
+    for positions in SIZES {
+        let (problem, observations) = problems(positions);
+        if let Some(dir) = &export_dir {
+            export(dir, positions, &problem);
+        }
+        let config = bundle_config();
+        let start = Instant::now();
+        let mut iterations = 0_u32;
+        let Ok(solution) = adjust(&problem, &config, &mut |_| iterations += 1) else {
+            eprintln!("bundle {positions}: the adjustment refused the problem");
+            continue;
+        };
+        let elapsed = start.elapsed().as_secs_f64();
+        let peak = peak_kib(|| {
+            black_box(adjust(&problem, &config, &mut |_| {}).ok());
+        });
+        println!(
+            "bodycap bundle {positions}: {} observations, {iterations} iterations ({:?}), {:.2} ms, {:.3} ms per iteration, σ₀ {:.3}, peak heap {peak} KiB",
+            problem.observations.len(),
+            solution.report.termination,
+            elapsed * 1e3,
+            elapsed * 1e3 / f64::from(iterations.max(1)),
+            solution.report.sigma0,
+        );
+        let calibrate_config = CalibrateConfig {
+            bar_length_m: problem.bar_length_m,
+            bundle: config,
+            ..CalibrateConfig::default()
+        };
+        let mut calibrate_iterations = 0;
+        let start = Instant::now();
+        let mut calibrated = None;
+        let peak = peak_kib(|| {
+            calibrated = calibrate(&observations, &calibrate_config, &mut |step| {
+                calibrate_iterations += 1;
+                if std::env::var_os("BODYCAP_BENCH_VERBOSE").is_some() {
+                    println!("  {step:?}");
+                }
+            })
+            .ok();
+        });
+        println!(
+            "bodycap calibrate {positions}: {:.1} ms, {calibrate_iterations} iterations in both passes, {}, peak heap {peak} KiB",
+            start.elapsed().as_secs_f64() * 1e3,
+            calibrated.map_or_else(|| "failed".to_owned(), |c| c.report.initialisation)
+        );
+        group.bench_function(format!("bundle/{positions}"), |b| {
+            b.iter(|| adjust(black_box(&problem), &config, &mut |_| {}));
+        });
+        group.bench_function(format!("calibrate/{positions}"), |b| {
+            b.iter(|| calibrate(black_box(&observations), &calibrate_config, &mut |_| {}));
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, calibration);
+criterion_main!(benches);
