@@ -271,7 +271,7 @@ impl Default for BundleConfig {
             huber_threshold: 3.0,
             rejection_threshold: 5.0,
             max_rejection_rounds: 4,
-            cost_tolerance: 1e-8,
+            cost_tolerance: 1e-6,
         }
     }
 }
@@ -702,6 +702,8 @@ fn adjust_sized<const P: usize>(
         termination = Termination::MaxIterations;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
+            // One system alive at a time.
+            drop(last_system.take());
             let normals = linearise::<P>(
                 problem,
                 &estimate,
@@ -742,6 +744,9 @@ fn adjust_sized<const P: usize>(
                     break;
                 }
             }
+            // On convergence the last step is tiny: these normals serve for
+            // the precision without linearising again.
+            last_system = Some(normals);
             progress(&IterationReport {
                 round,
                 iteration,
@@ -761,15 +766,17 @@ fn adjust_sized<const P: usize>(
                 break;
             }
         }
-        last_system = Some(linearise::<P>(
-            problem,
-            &estimate,
-            &blocks,
-            &slot_of_point,
-            &active,
-            &layout,
-            &Weights::new(config),
-        ));
+        if termination != Termination::Converged {
+            last_system = Some(linearise::<P>(
+                problem,
+                &estimate,
+                &blocks,
+                &slot_of_point,
+                &active,
+                &layout,
+                &weights,
+            ));
+        }
         // Rejection against the robust scale of the residuals.
         let lengths: Vec<f64> = problem
             .observations
