@@ -265,11 +265,24 @@ fn calibration(c: &mut Criterion) {
             black_box(adjust(&problem, &config, &mut |_| {}).ok());
         });
         println!(
-            "bodycap bundle {positions}: {} observations, {iterations} iterations ({:?}), {:.2} ms, {:.3} ms per iteration, σ₀ {:.3}, peak heap {peak} KiB",
+            "bodycap bundle {positions}: {} observations, {iterations} iterations ({:?}), {:.2} ms, {:.3} ms per iteration, RMS {:.4} px, σ₀ {:.3}, peak heap {peak} KiB",
             problem.observations.len(),
             solution.report.termination,
             elapsed * 1e3,
             elapsed * 1e3 / f64::from(iterations.max(1)),
+            (solution
+                .report
+                .cameras
+                .iter()
+                .map(|c| c.rms_px * c.rms_px * c.observations as f64)
+                .sum::<f64>()
+                / solution
+                    .report
+                    .cameras
+                    .iter()
+                    .map(|c| c.observations as f64)
+                    .sum::<f64>())
+            .sqrt(),
             solution.report.sigma0,
         );
         let calibrate_config = CalibrateConfig {

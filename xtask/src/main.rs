@@ -42,6 +42,7 @@ fn main() -> anyhow::Result<()> {
         "build" => xtask.build_web().map(|_| ()),
         "lint" => xtask.lint(),
         "bench-detect" => xtask.bench_detect(),
+        "bench-calibrate" => xtask.bench_calibrate(),
         _ => {
             eprintln!(
                 "usage: cargo xtask <task>\n\n\
@@ -51,7 +52,8 @@ fn main() -> anyhow::Result<()> {
                  test          run every test (native, wasm in Chromium, browser end-to-end)\n  \
                  build         build the web app into target/dist\n  \
                  lint          rustfmt check and clippy (native and wasm)\n  \
-                 bench-detect  detection benchmark, then OpenCV on the same frames"
+                 bench-detect  detection benchmark, then OpenCV on the same frames\n  \
+                 bench-calibrate  calibration benchmark, then scipy and Ceres (pycolmap) on the same problems"
             );
             if task.is_empty() || task == "help" || task == "--help" {
                 Ok(())
@@ -210,24 +212,61 @@ impl Xtask {
             .cargo()
             .args(["bench", "--package", "solver", "--bench", "detect"])
             .env("BODYCAP_BENCH_FRAMES", &frames))?;
-        let venv = self.root.join("target/opencv-venv");
-        let python = venv.join("bin/python");
-        if !python.is_file() {
-            step("a Python environment with opencv-python-headless (once)");
-            run(Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
-            run(Command::new(&python).args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "opencv-python-headless",
-                "numpy",
-            ]))?;
-        }
+        let python = self.python_env(&["opencv-python-headless", "numpy"])?;
         step("OpenCV on the same frames (one thread)");
         run(Command::new(&python)
             .arg(self.root.join("solver/benches/opencv_detect.py"))
             .arg(&frames))
+    }
+
+    /// The calibration benchmark, then the same bundle problems through scipy
+    /// and Ceres (pycolmap), so that the ratios are measured in one run.
+    fn bench_calibrate(&self) -> anyhow::Result<()> {
+        let problems = self.root.join("target/bench-bundle");
+        step("criterion: solver calibration benchmark");
+        run(self
+            .cargo()
+            .args(["bench", "--package", "solver", "--bench", "calibrate"])
+            .env("BODYCAP_BENCH_BUNDLE", &problems))?;
+        let python = self.python_env(&["scipy", "pycolmap", "numpy"])?;
+        step("scipy least_squares and Ceres (pycolmap) on the same problems (one thread)");
+        run(Command::new(&python)
+            .arg(self.root.join("solver/benches/bundle_reference.py"))
+            .arg(&problems)
+            .env("OMP_NUM_THREADS", "1"))
+    }
+
+    /// The benchmarks' Python environment under `target/`, with `packages`
+    /// installed (once each).
+    fn python_env(&self, packages: &[&str]) -> anyhow::Result<PathBuf> {
+        let venv = self.root.join("target/opencv-venv");
+        let python = venv.join("bin/python");
+        if !python.is_file() {
+            step("a Python environment for the reference benchmarks (once)");
+            run(Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
+        }
+        let missing: Vec<&str> = packages
+            .iter()
+            .copied()
+            .filter(|package| {
+                let module = match *package {
+                    "opencv-python-headless" => "cv2",
+                    other => other,
+                };
+                !Command::new(&python)
+                    .args(["-c", &format!("import {module}")])
+                    .stderr(std::process::Stdio::null())
+                    .status()
+                    .is_ok_and(|s| s.success())
+            })
+            .collect();
+        if !missing.is_empty() {
+            step(&format!("pip install {}", missing.join(" ")));
+            run(Command::new(&python)
+                .args(["-m", "pip", "install", "--quiet"])
+                .args(&missing))?;
+        }
+        Ok(python)
     }
 
     /// Builds the web app into `target/dist` (`index.html`, `pkg/web.js`,
