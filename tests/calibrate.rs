@@ -30,21 +30,12 @@ fn calibrate_args(input: &Path, out: PathBuf) -> CalibrateArgs {
     }
 }
 
-/// Principal distance error (fraction) and centre error (m) of each camera,
-/// the truth moved into its first camera's frame (the default world frame).
+/// Per camera: name, principal distance error (fraction), centre error (m).
 fn errors(found: &[Camera], truth: &[Camera]) -> Vec<(String, f64, f64)> {
-    let first_from_world = truth[0].world_from_camera.0.inverse();
-    found
-        .iter()
-        .zip(truth)
-        .map(|(f, t)| {
-            let c = (f.interior.principal_distance_px - t.interior.principal_distance_px).abs()
-                / t.interior.principal_distance_px;
-            let centre = (f.world_from_camera.centre_in_world()
-                - first_from_world * t.world_from_camera.centre_in_world())
-            .norm();
-            (f.name.clone(), c, centre)
-        })
+    solver::calibrate::errors_against_truth(found, truth)
+        .into_iter()
+        .zip(found)
+        .map(|((c, centre), camera)| (camera.name.clone(), c, centre))
         .collect()
 }
 

@@ -22,11 +22,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::{Point3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use solver::bundle::{BundleConfig, BundleProblem, adjust};
 use solver::calibrate::{BarObservations, CalibrateConfig, ImageSize, calibrate};
-use solver::camera::Camera;
 use solver::synth::{BarRecordingSettings, SynthConfig, SyntheticScene};
 
 const SIZES: [usize; 3] = [200, 500, 1000];
@@ -53,22 +52,7 @@ fn problems(positions: usize) -> (BundleProblem, BarObservations) {
             ends.map(|end| end + Vector3::new(rng.random(), rng.random(), rng.random()) * 0.02)
         })
         .collect();
-    let cameras: Vec<Camera> = scene
-        .cameras()
-        .iter()
-        .enumerate()
-        .map(|(c, camera)| {
-            let mut start = camera.clone();
-            if c != 0 {
-                start.world_from_camera.0.translation.vector += Vector3::new(0.05, -0.04, 0.03);
-                start.world_from_camera.0.rotation *=
-                    UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015));
-            }
-            start.interior.principal_distance_px *= 1.0 + 0.03 * (c as f64 - 1.0);
-            start.interior.principal_point_px += Vector2::new(4.0, -3.0);
-            start
-        })
-        .collect();
+    let cameras = scene.rough_cameras();
     let problem = BundleProblem::from_bar_views(
         cameras,
         &recording.views,
@@ -76,27 +60,8 @@ fn problems(positions: usize) -> (BundleProblem, BarObservations) {
         scene.config().bar_length_m,
     );
     let observations = BarObservations {
-        cameras: scene
-            .cameras()
-            .iter()
-            .map(|c| ImageSize {
-                name: c.name.clone(),
-                width_px: c.width_px,
-                height_px: c.height_px,
-            })
-            .collect(),
-        frames: recording
-            .views
-            .iter()
-            .map(|views| {
-                views
-                    .iter()
-                    .map(|view| {
-                        view.map(|[a, b]| if rng.random::<bool>() { [b, a] } else { [a, b] })
-                    })
-                    .collect()
-            })
-            .collect(),
+        cameras: scene.cameras().iter().map(ImageSize::from).collect(),
+        frames: recording.unordered_views(5),
         tie_points: Vec::new(),
     };
     (problem, observations)

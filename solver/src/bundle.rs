@@ -152,29 +152,10 @@ impl ParameterGroups {
     /// # Errors
     /// An unknown name, with the accepted ones.
     pub fn with_fixed<'a>(
-        mut self,
+        self,
         names: impl IntoIterator<Item = &'a str>,
     ) -> Result<Self, BundleError> {
-        for name in names {
-            match name.trim() {
-                "" => {}
-                "exterior" => self.exterior = false,
-                "principal-distance" => self.principal_distance = false,
-                "principal-point" => self.principal_point = false,
-                "radial" => self.radial = false,
-                "k3" => self.radial_k3 = false,
-                "decentring" => self.decentring = false,
-                "affinity" => self.affinity = false,
-                "interior" => {
-                    self = Self {
-                        exterior: self.exterior,
-                        ..Self::EXTERIOR_ONLY
-                    };
-                }
-                other => return Err(BundleError::UnknownGroup(other.to_owned())),
-            }
-        }
-        Ok(self)
+        self.with_groups(names, false)
     }
 
     /// These groups with the ones named in `names` freed (see
@@ -183,28 +164,37 @@ impl ParameterGroups {
     /// # Errors
     /// An unknown name, with the accepted ones.
     pub fn with_free<'a>(
+        self,
+        names: impl IntoIterator<Item = &'a str>,
+    ) -> Result<Self, BundleError> {
+        self.with_groups(names, true)
+    }
+
+    /// The groups named in `names` set to `free`.
+    fn with_groups<'a>(
         mut self,
         names: impl IntoIterator<Item = &'a str>,
+        free: bool,
     ) -> Result<Self, BundleError> {
         for name in names {
             match name.trim() {
                 "" => {}
-                "exterior" => self.exterior = true,
-                "principal-distance" => self.principal_distance = true,
-                "principal-point" => self.principal_point = true,
-                "radial" => self.radial = true,
-                "k3" => self.radial_k3 = true,
-                "decentring" => self.decentring = true,
-                "affinity" => self.affinity = true,
+                "exterior" => self.exterior = free,
+                "principal-distance" => self.principal_distance = free,
+                "principal-point" => self.principal_point = free,
+                "radial" => self.radial = free,
+                "k3" => self.radial_k3 = free,
+                "decentring" => self.decentring = free,
+                "affinity" => self.affinity = free,
                 "interior" => {
                     self = Self {
                         exterior: self.exterior,
-                        principal_distance: true,
-                        principal_point: true,
-                        radial: true,
-                        radial_k3: true,
-                        decentring: true,
-                        affinity: true,
+                        principal_distance: free,
+                        principal_point: free,
+                        radial: free,
+                        radial_k3: free,
+                        decentring: free,
+                        affinity: free,
                     };
                 }
                 other => return Err(BundleError::UnknownGroup(other.to_owned())),
@@ -1425,21 +1415,7 @@ mod tests {
             &starts,
             scene.config().bar_length_m,
         );
-        problem.cameras = truth
-            .iter()
-            .enumerate()
-            .map(|(c, camera)| {
-                let mut start = camera.clone();
-                if c != 0 {
-                    start.world_from_camera.0.translation.vector += Vector3::new(0.05, -0.04, 0.03);
-                    start.world_from_camera.0.rotation *=
-                        UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015));
-                }
-                start.interior.principal_distance_px *= 1.0 + 0.03 * (c as f64 - 1.0);
-                start.interior.principal_point_px += Vector2::new(4.0, -3.0);
-                start
-            })
-            .collect();
+        problem.cameras = scene.rough_cameras();
         (problem, truth)
     }
 

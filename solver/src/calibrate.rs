@@ -52,7 +52,7 @@ use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::intersect::{Ray, intersect};
 use crate::orient::{
     decompose_essential, decompose_projection, essential_from_fundamental, fundamental_eight_point,
-    intrinsic_matrix, resect_dlt, sampson_px2,
+    homography_dlt, intrinsic_matrix, resect_dlt, sampson_px2,
 };
 
 /// A camera's name and image size.
@@ -64,6 +64,16 @@ pub struct ImageSize {
     pub width_px: u32,
     /// Image height, pixels.
     pub height_px: u32,
+}
+
+impl From<&Camera> for ImageSize {
+    fn from(camera: &Camera) -> Self {
+        Self {
+            name: camera.name.clone(),
+            width_px: camera.width_px,
+            height_px: camera.height_px,
+        }
+    }
 }
 
 /// The bar's image positions: per frame, per camera, its two targets (either
@@ -288,6 +298,29 @@ pub struct Calibration {
     pub tie_points: Vec<Option<Point3<f64>>>,
     /// Quality.
     pub report: CalibrationReport,
+}
+
+/// How far `found` cameras are from `truth`, the truth moved into its first
+/// camera's frame (the default world frame): per camera the principal
+/// distance's relative error and the projection centre's distance, metres.
+#[must_use]
+pub fn errors_against_truth(found: &[Camera], truth: &[Camera]) -> Vec<(f64, f64)> {
+    let Some(first) = truth.first() else {
+        return Vec::new();
+    };
+    let first_from_world = first.world_from_camera.0.inverse();
+    found
+        .iter()
+        .zip(truth)
+        .map(|(f, t)| {
+            let c = (f.interior.principal_distance_px - t.interior.principal_distance_px).abs()
+                / t.interior.principal_distance_px;
+            let centre = (f.world_from_camera.centre_in_world()
+                - first_from_world * t.world_from_camera.centre_in_world())
+            .norm();
+            (c, centre)
+        })
+        .collect()
 }
 
 /// A frame's two ends in one view and in another.
@@ -849,27 +882,14 @@ fn fundamental_ransac(
         return (None, vec![false; frames.len()], vec![false; frames.len()]);
     }
     for _ in 0..config.ransac_samples {
-        let mut picks = [0_usize; 4];
-        for k in 0..4 {
-            loop {
-                let candidate = rng.random_range(0..frames.len());
-                if !picks[..k].contains(&candidate) {
-                    picks[k] = candidate;
-                    break;
-                }
-            }
-        }
+        let picks: [usize; 4] = distinct_sample(rng, frames.len());
         for combination in 0..16_u32 {
             let pairs: Vec<(Point2<f64>, Point2<f64>)> = picks
                 .iter()
                 .enumerate()
                 .flat_map(|(k, &frame)| {
                     let (a, b) = frames[frame];
-                    let b = if combination & (1 << k) != 0 {
-                        [b[1], b[0]]
-                    } else {
-                        b
-                    };
+                    let b = swapped_if(b, combination & (1 << k) != 0);
                     [(a[0], b[0]), (a[1], b[1])]
                 })
                 .collect();
@@ -912,6 +932,26 @@ fn fundamental_ransac(
     (Some(f), swaps, flags)
 }
 
+/// `K` distinct indices below `len` (`len ≥ K`), uniformly.
+fn distinct_sample<const K: usize>(rng: &mut SmallRng, len: usize) -> [usize; K] {
+    let mut picks = [0_usize; K];
+    for k in 0..K {
+        loop {
+            let candidate = rng.random_range(0..len);
+            if !picks[..k].contains(&candidate) {
+                picks[k] = candidate;
+                break;
+            }
+        }
+    }
+    picks
+}
+
+/// The pair in the other order where `swap`.
+fn swapped_if<T: Copy>([a, b]: [T; 2], swap: bool) -> [T; 2] {
+    if swap { [b, a] } else { [a, b] }
+}
+
 /// Whether a homography explains the correspondences about as well as the
 /// fundamental matrix: the points lie in one plane.
 fn is_planar(pairs: &[(Point2<f64>, Point2<f64>)], f: &Matrix3<f64>) -> bool {
@@ -941,56 +981,6 @@ fn is_planar(pairs: &[(Point2<f64>, Point2<f64>)], f: &Matrix3<f64>) -> bool {
 /// A homography explaining the pairs within this many pixels (median)
 /// means a planar bar sequence.
 const PLANAR_TRANSFER_PX: f64 = 1.0;
-
-/// The homography `b ≅ H a` of four or more pairs (normalised DLT).
-fn homography_dlt(pairs: &[(Point2<f64>, Point2<f64>)]) -> Option<Matrix3<f64>> {
-    if pairs.len() < 4 {
-        return None;
-    }
-    let centre = |points: &mut dyn Iterator<Item = Point2<f64>>| -> Option<Matrix3<f64>> {
-        let points: Vec<Point2<f64>> = points.collect();
-        let n = points.len() as f64;
-        let mean = points
-            .iter()
-            .fold(Vector3::zeros(), |s, p| s + Vector3::new(p.x, p.y, 0.0))
-            / n;
-        let spread = points
-            .iter()
-            .map(|p| ((p.x - mean.x).powi(2) + (p.y - mean.y).powi(2)).sqrt())
-            .sum::<f64>()
-            / n;
-        (spread > f64::EPSILON).then(|| {
-            let s = std::f64::consts::SQRT_2 / spread;
-            Matrix3::new(s, 0.0, -s * mean.x, 0.0, s, -s * mean.y, 0.0, 0.0, 1.0)
-        })
-    };
-    let ta = centre(&mut pairs.iter().map(|p| p.0))?;
-    let tb = centre(&mut pairs.iter().map(|p| p.1))?;
-    let mut normal = nalgebra::SMatrix::<f64, 9, 9>::zeros();
-    for (a, b) in pairs {
-        let a = ta * Vector3::new(a.x, a.y, 1.0);
-        let b = tb * Vector3::new(b.x, b.y, 1.0);
-        let rows = [
-            [0.0, 0.0, 0.0, -a.x, -a.y, -1.0, b.y * a.x, b.y * a.y, b.y],
-            [a.x, a.y, 1.0, 0.0, 0.0, 0.0, -b.x * a.x, -b.x * a.y, -b.x],
-        ];
-        for row in rows {
-            let row = nalgebra::SVector::<f64, 9>::from_column_slice(&row);
-            normal += row * row.transpose();
-        }
-    }
-    let eigen = nalgebra::SymmetricEigen::new(nalgebra::DMatrix::from_column_slice(
-        9,
-        9,
-        normal.as_slice(),
-    ));
-    let h = eigen
-        .eigenvectors
-        .column(eigen.eigenvalues.argmin().0)
-        .into_owned();
-    let h = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
-    Some(tb.try_inverse()? * h * ta)
-}
 
 /// The pair's cameras (first at the origin) for their interiors, scaled so
 /// that the mean bar length is `bar_length_m`, with the bar lengths'
@@ -1244,27 +1234,14 @@ fn resect_ransac(
     };
     let mut best: Option<(Camera, usize)> = None;
     for _ in 0..config.ransac_samples {
-        let mut picks = [0_usize; 3];
-        for k in 0..3 {
-            loop {
-                let candidate = rng.random_range(0..samples.len());
-                if !picks[..k].contains(&candidate) {
-                    picks[k] = candidate;
-                    break;
-                }
-            }
-        }
+        let picks: [usize; 3] = distinct_sample(rng, samples.len());
         for combination in 0..8_u32 {
             let observed: Vec<(Point3<f64>, Point2<f64>)> = picks
                 .iter()
                 .enumerate()
                 .flat_map(|(k, &s)| {
                     let (ends, view) = samples[s];
-                    let view = if combination & (1 << k) != 0 {
-                        [view[1], view[0]]
-                    } else {
-                        view
-                    };
+                    let view = swapped_if(view, combination & (1 << k) != 0);
                     [(ends[0], view[0]), (ends[1], view[1])]
                 })
                 .collect();
@@ -1466,19 +1443,7 @@ mod tests {
         });
         let mut rng = SmallRng::seed_from_u64(11);
         let noise = Normal::new(0.0, noise_px).expect("σ");
-        // The detector does not know which end is which.
-        let frames = recording
-            .views
-            .into_iter()
-            .map(|views| {
-                views
-                    .into_iter()
-                    .map(|view| {
-                        view.map(|[a, b]| if rng.random::<bool>() { [b, a] } else { [a, b] })
-                    })
-                    .collect()
-            })
-            .collect();
+        let frames = recording.unordered_views(11);
         // Three marks on a table 0.6 m high (origin, +x, +y) and a few
         // background points, as tie points.
         let marks = [
@@ -1510,14 +1475,7 @@ mod tests {
             .collect();
         let observations = BarObservations {
             tie_points,
-            cameras: truth
-                .iter()
-                .map(|c| ImageSize {
-                    name: c.name.clone(),
-                    width_px: c.width_px,
-                    height_px: c.height_px,
-                })
-                .collect(),
+            cameras: truth.iter().map(ImageSize::from).collect(),
             frames,
         };
         (observations, truth)
@@ -1588,30 +1546,6 @@ mod tests {
         }
     }
 
-    /// Principal distance errors (fractions) and centre errors (m), truth
-    /// moved into the first camera's frame.
-    fn errors(found: &[Camera], truth: &[Camera]) -> Vec<(f64, f64)> {
-        let first_from_world = truth[0].world_from_camera.0.inverse();
-        found
-            .iter()
-            .zip(truth)
-            .map(|(f, t)| {
-                let c = (f.interior.principal_distance_px - t.interior.principal_distance_px).abs()
-                    / t.interior.principal_distance_px;
-                let centre = (f.world_from_camera.centre_in_world()
-                    - first_from_world * t.world_from_camera.centre_in_world())
-                .norm();
-                println!(
-                    "{}: principal distance {:.4} %, centre {:.3} mm",
-                    f.name,
-                    c * 100.0,
-                    centre * 1e3
-                );
-                (c, centre)
-            })
-            .collect()
-    }
-
     fn check(calibration: &Calibration, truth: &[Camera]) {
         let report = &calibration.report;
         println!("{}", report.initialisation);
@@ -1623,7 +1557,16 @@ mod tests {
             report.bundle.rejected_observations.len(),
             report.warnings
         );
-        for (c, centre) in errors(&calibration.cameras, truth) {
+        for ((c, centre), camera) in errors_against_truth(&calibration.cameras, truth)
+            .into_iter()
+            .zip(truth)
+        {
+            println!(
+                "{}: principal distance {:.4} %, centre {:.3} mm",
+                camera.name,
+                c * 100.0,
+                centre * 1e3
+            );
             assert!(c < 1e-3, "principal distance off by {c}");
             assert!(centre < 1e-3, "centre off by {centre} m");
         }

@@ -75,6 +75,30 @@ fn smallest_eigenvector<const N: usize>(m: SMatrix<f64, N, N>) -> SMatrix<f64, N
     SMatrix::<f64, N, 1>::from_iterator(eigen.eigenvectors.column(smallest).iter().copied())
 }
 
+/// The 3 × 3 matrix `M` (row-major, up to scale) that minimises
+/// `Σ |row · vec(M)|²` over the rows `rows(a, b)` of the Hartley-normalised
+/// pairs, with the normalisations `(T_a, T_b)`.
+fn normalised_null_matrix<const R: usize>(
+    pairs: &[(Point2<f64>, Point2<f64>)],
+    rows: impl Fn(&Vector3<f64>, &Vector3<f64>) -> [[f64; 9]; R],
+) -> Option<(Matrix3<f64>, Matrix3<f64>, Matrix3<f64>)> {
+    let ta = normalisation(pairs.iter().map(|p| p.0))?;
+    let tb = normalisation(pairs.iter().map(|p| p.1))?;
+    let mut normal = SMatrix::<f64, 9, 9>::zeros();
+    for (a, b) in pairs {
+        for row in rows(&apply(&ta, a), &apply(&tb, b)) {
+            let row = SMatrix::<f64, 9, 1>::from_column_slice(&row);
+            normal += row * row.transpose();
+        }
+    }
+    let m = smallest_eigenvector(normal);
+    Some((
+        Matrix3::new(m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]),
+        ta,
+        tb,
+    ))
+}
+
 /// The fundamental matrix of eight or more correspondences `(a, b)` (pixels,
 /// `bᵀ F a = 0`), rank 2, `|F| = 1`; `None` when there are fewer than eight or
 /// they are degenerate.
@@ -83,12 +107,8 @@ pub fn fundamental_eight_point(pairs: &[(Point2<f64>, Point2<f64>)]) -> Option<M
     if pairs.len() < 8 {
         return None;
     }
-    let ta = normalisation(pairs.iter().map(|p| p.0))?;
-    let tb = normalisation(pairs.iter().map(|p| p.1))?;
-    let mut normal = SMatrix::<f64, 9, 9>::zeros();
-    for (a, b) in pairs {
-        let (a, b) = (apply(&ta, a), apply(&tb, b));
-        let row = SMatrix::<f64, 9, 1>::from_column_slice(&[
+    let (f, ta, tb) = normalised_null_matrix(pairs, |a, b| {
+        [[
             b.x * a.x,
             b.x * a.y,
             b.x,
@@ -98,11 +118,8 @@ pub fn fundamental_eight_point(pairs: &[(Point2<f64>, Point2<f64>)]) -> Option<M
             a.x,
             a.y,
             1.0,
-        ]);
-        normal += row * row.transpose();
-    }
-    let f = smallest_eigenvector(normal);
-    let f = Matrix3::new(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8]);
+        ]]
+    })?;
     let mut svd = f.svd(true, true);
     svd.singular_values[2] = 0.0;
     let f = svd.recompose().ok()?;
@@ -225,6 +242,22 @@ pub fn decompose_essential(
             (rotation, t, in_front)
         })
         .max_by_key(|(_, _, in_front)| *in_front)
+}
+
+/// The homography `b ≅ H a` of four or more pairs (normalised DLT); `None`
+/// when degenerate.
+#[must_use]
+pub fn homography_dlt(pairs: &[(Point2<f64>, Point2<f64>)]) -> Option<Matrix3<f64>> {
+    if pairs.len() < 4 {
+        return None;
+    }
+    let (h, ta, tb) = normalised_null_matrix(pairs, |a, b| {
+        [
+            [0.0, 0.0, 0.0, -a.x, -a.y, -1.0, b.y * a.x, b.y * a.y, b.y],
+            [a.x, a.y, 1.0, 0.0, 0.0, 0.0, -b.x * a.x, -b.x * a.y, -b.x],
+        ]
+    })?;
+    Some(tb.try_inverse()? * h * ta)
 }
 
 /// The projection matrix `x ≅ P X` of six or more correspondences of world
@@ -417,6 +450,24 @@ mod tests {
         let difference = (rotation.matrix() - true_rotation.to_rotation_matrix().matrix()).norm();
         assert!(difference < 1e-9, "{difference}");
         assert!((t - true_t).norm() < 1e-9, "{t} vs {true_t}");
+    }
+
+    #[test]
+    fn a_plane_maps_through_its_homography() {
+        let (scene, points) = scene_points();
+        let (a, b) = (&scene.cameras()[0], &scene.cameras()[1]);
+        let pairs: Vec<_> = points
+            .iter()
+            .map(|p| Point3::new(p.x, 0.2, p.z))
+            .filter_map(|p| Some((a.project(&p)?, b.project(&p)?)))
+            .collect();
+        let h = homography_dlt(&pairs).expect("H");
+        for (x, y) in &pairs {
+            let mapped = h * Vector3::new(x.x, x.y, 1.0);
+            let mapped = Point2::new(mapped.x / mapped.z, mapped.y / mapped.z);
+            assert!((mapped - y).norm() < 1e-6, "{mapped} vs {y}");
+        }
+        assert!(homography_dlt(&pairs[..3]).is_none());
     }
 
     #[test]

@@ -298,6 +298,31 @@ impl SyntheticScene {
         }
     }
 
+    /// The cameras as a rough initial guess of them: every camera but the
+    /// first moved by 7 cm and turned by 1.6°, every principal distance off by
+    /// up to 3 % and every principal point by 5 px — the start a bundle
+    /// adjustment's tests and benchmarks take.
+    #[must_use]
+    pub fn rough_cameras(&self) -> Vec<Camera> {
+        self.cameras
+            .iter()
+            .enumerate()
+            .map(|(c, camera)| {
+                let mut start = camera.clone();
+                if c != 0 {
+                    start.world_from_camera.0.translation.vector += Vector3::new(0.05, -0.04, 0.03);
+                    start.world_from_camera.0.rotation *=
+                        nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(
+                            0.01, -0.02, 0.015,
+                        ));
+                }
+                start.interior.principal_distance_px *= 1.0 + 0.03 * (c as f64 - 1.0);
+                start.interior.principal_point_px += Vector2::new(4.0, -3.0);
+                start
+            })
+            .collect()
+    }
+
     /// The recorded motion driving the markers, if any: its skeleton gives
     /// the true body dimensions and [`Motion::channels_at`] the true joint
     /// angles at any time (the procedural walker has neither).
@@ -722,6 +747,26 @@ pub struct BarRecording {
     pub views: Vec<Vec<Option<[Point2<f64>; 2]>>>,
     /// The true ends per position, world frame, metres.
     pub ends: Vec<[Point3<f64>; 2]>,
+}
+
+impl BarRecording {
+    /// The views as a detector reports them: in each, the two ends in a
+    /// random order (seeded).
+    #[must_use]
+    pub fn unordered_views(&self, seed: u64) -> Vec<Vec<Option<[Point2<f64>; 2]>>> {
+        let mut rng = SmallRng::seed_from_u64(seed);
+        self.views
+            .iter()
+            .map(|views| {
+                views
+                    .iter()
+                    .map(|view| {
+                        view.map(|[a, b]| if rng.random::<bool>() { [b, a] } else { [a, b] })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
 }
 
 /// An image of well-separated spots with exactly known centres (image
