@@ -20,12 +20,14 @@
 //! | [`calibrate`] | system calibration from a moving bar: initial values, adjustment, report |
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
+//! | [`body`] | the articulated body model: skeleton of DOFs about local z, one ellipsoid per bone |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`wire`] | the binary messages between bridge and browser |
 //!
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
 
+pub mod body;
 pub mod bundle;
 pub mod bvh;
 pub mod calibrate;
