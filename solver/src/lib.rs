@@ -21,6 +21,7 @@
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
 //! | [`body`] | the articulated body model: skeleton of DOFs about local z, one ellipsoid per bone |
+//! | [`fit`] | the weighted, robust least-squares fit of the body to observations (markers) |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`wire`] | the binary messages between bridge and browser |
@@ -34,6 +35,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod correspond;
 pub mod detect;
+pub mod fit;
 pub mod image;
 pub mod intersect;
 pub mod orient;

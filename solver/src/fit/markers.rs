@@ -1,0 +1,310 @@
+//! Tracked markers as observations of the fit (section 5.2: "tracked markers
+//! enter the same way with much higher weight"): a marker fixed on a bone at
+//! a known point of the bone's joint frame, observed as a 3-D point.
+//!
+//! Residual per coordinate: `(x_obs − x(S)) / σ`, `x(S)` the marker's world
+//! position, with the Jacobian of [`BodyModel::point_jacobian`].
+
+use nalgebra::{Point3, Vector3};
+
+use super::{BodyState, ObservationType, Residual};
+use crate::body::{BodyModel, Kinematics};
+
+/// A marker on a bone.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Marker {
+    /// Its name.
+    pub name: String,
+    /// The joint whose bone carries it.
+    pub joint: usize,
+    /// Where, in the joint's frame, metres.
+    pub local_m: Point3<f64>,
+}
+
+/// The markers of a capture and where they sit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MarkerSet {
+    /// The markers, in the order of the observations.
+    pub markers: Vec<Marker>,
+}
+
+impl MarkerSet {
+    /// A full-body set for `model`: on every bone of the standard body,
+    /// markers on its ellipsoid's surface at a third and two thirds of its
+    /// length (front, side and back), 60 for the standard model.
+    #[must_use]
+    pub fn standard(model: &BodyModel) -> Self {
+        let shape = &model.standard_shape;
+        let mut markers = Vec::new();
+        for (index, joint) in model.joints.iter().enumerate() {
+            let (length, width) = (shape[joint.length], shape[joint.width]);
+            // Three on the neck, head and hands, four on every other bone
+            // (16 bones: 60 markers).
+            let placements: &[(f64, f64, f64)] = match joint.name.as_str() {
+                "Neck" | "Head" | "LeftHand" | "RightHand" => {
+                    &[(1.0, 0.0, 0.35), (0.0, 1.0, 0.65), (-0.7, -0.7, 0.9)]
+                }
+                _ => &[
+                    (1.0, 0.0, 0.3),
+                    (-1.0, 0.0, 0.3),
+                    (0.0, 1.0, 0.7),
+                    (0.0, -1.0, 0.7),
+                ],
+            };
+            for (k, &(x, y, along)) in placements.iter().enumerate() {
+                markers.push(Marker {
+                    name: format!("{}{}", joint.name, k + 1),
+                    joint: index,
+                    local_m: Point3::new(x * width, y * width, along * length),
+                });
+            }
+        }
+        Self { markers }
+    }
+
+    /// The markers' world positions on a body in `state`.
+    #[must_use]
+    pub fn positions(&self, model: &BodyModel, state: &BodyState) -> Vec<Point3<f64>> {
+        let kinematics = model.forward(&state.shape, &state.pose);
+        self.markers
+            .iter()
+            .map(|m| kinematics.world_from_joint[m.joint] * m.local_m)
+            .collect()
+    }
+
+    /// An automatic start for a person standing roughly upright: the
+    /// standard body, turned about the vertical and moved so that its markers
+    /// best match the observed ones (those present).
+    #[must_use]
+    pub fn initial_state(&self, model: &BodyModel, observed: &[Option<Point3<f64>>]) -> BodyState {
+        let mut state = BodyState::standard(model);
+        let rest = self.positions(model, &state);
+        let pairs: Vec<(Point3<f64>, Point3<f64>)> = rest
+            .iter()
+            .zip(observed)
+            .filter_map(|(r, o)| Some((*r, (*o)?)))
+            .collect();
+        if pairs.is_empty() {
+            return state;
+        }
+        let count = pairs.len() as f64;
+        let rest_centre: Vector3<f64> =
+            pairs.iter().map(|(r, _)| r.coords).sum::<Vector3<f64>>() / count;
+        let observed_centre: Vector3<f64> =
+            pairs.iter().map(|(_, o)| o.coords).sum::<Vector3<f64>>() / count;
+        // The rotation about z that best maps the centred rest markers onto
+        // the observed ones.
+        let (mut sine, mut cosine) = (0.0, 0.0);
+        for (r, o) in &pairs {
+            let (a, b) = (r.coords - rest_centre, o.coords - observed_centre);
+            sine += a.x * b.y - a.y * b.x;
+            cosine += a.x * b.x + a.y * b.y;
+        }
+        let heading = sine.atan2(cosine);
+        let turned_centre =
+            nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), heading) * rest_centre;
+        let translation = observed_centre - turned_centre;
+        for (k, dof) in model.dofs.iter().enumerate() {
+            match (dof.name.as_str(), dof.kind) {
+                ("Hips.heading", _) => state.pose[k] = heading,
+                (_, crate::body::DofKind::Translation(axis)) => {
+                    state.pose[k] = translation.dot(&axis.unit());
+                }
+                _ => {}
+            }
+        }
+        state
+    }
+}
+
+/// Observed marker positions (`None`: not seen this frame) with their σ.
+#[derive(Clone, Copy, Debug)]
+pub struct MarkerObservations<'a> {
+    /// Where the markers sit.
+    pub set: &'a MarkerSet,
+    /// Per marker, its observed world position, metres.
+    pub positions: &'a [Option<Point3<f64>>],
+    /// A-priori σ per coordinate, metres.
+    pub sigma_m: f64,
+}
+
+impl ObservationType for MarkerObservations<'_> {
+    fn name(&self) -> &'static str {
+        "markers"
+    }
+
+    fn residuals(
+        &self,
+        model: &BodyModel,
+        _state: &BodyState,
+        kinematics: &Kinematics,
+        out: &mut Vec<Residual>,
+    ) {
+        let n_pose = model.dofs.len();
+        for (marker, observed) in self.set.markers.iter().zip(self.positions) {
+            let Some(observed) = observed else {
+                continue;
+            };
+            let jacobian = model.point_jacobian(kinematics, marker.joint, &marker.local_m);
+            for axis in 0..3 {
+                let mut gradient = Vec::new();
+                for k in 0..n_pose {
+                    let d = jacobian.d_pose[(axis, k)];
+                    if d != 0.0 {
+                        gradient.push((k, d / self.sigma_m));
+                    }
+                }
+                for q in 0..jacobian.d_shape.ncols() {
+                    let d = jacobian.d_shape[(axis, q)];
+                    if d != 0.0 {
+                        gradient.push((n_pose + q, d / self.sigma_m));
+                    }
+                }
+                out.push(Residual {
+                    value: (observed[axis] - jacobian.position[axis]) / self.sigma_m,
+                    gradient,
+                });
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use rand::{Rng, SeedableRng, rngs::SmallRng};
+    use rand_distr::{Distribution, Normal};
+
+    use super::super::{FitConfig, fit};
+    use super::*;
+    use crate::body::DofKind;
+
+    /// A walking-like pose: every rotation within ±0.6 rad of rest (inside
+    /// its limits), the body turned and moved.
+    fn random_state(model: &BodyModel, seed: u64) -> BodyState {
+        let mut rng = SmallRng::seed_from_u64(seed);
+        let mut state = BodyState::standard(model);
+        for (k, dof) in model.dofs.iter().enumerate() {
+            let (low, high) = dof.limits;
+            state.pose[k] = match dof.kind {
+                DofKind::Translation(_) => rng.random_range(-0.5..0.5),
+                DofKind::Rotation(_) => rng.random_range(low.max(-0.6)..high.min(0.6)),
+            };
+        }
+        state.pose[model.dof_index("Hips.z").expect("z")] += 0.95;
+        for value in &mut state.shape {
+            *value *= rng.random_range(0.93..1.07);
+        }
+        state
+    }
+
+    #[test]
+    fn markers_recover_pose_and_bone_lengths() {
+        let model = BodyModel::standard();
+        let set = MarkerSet::standard(&model);
+        assert_eq!(set.markers.len(), 60);
+        let noise = Normal::new(0.0, 0.0005).expect("σ");
+        let mut rng = SmallRng::seed_from_u64(4);
+        let (mut angle_sq, mut angles) = (0.0, 0);
+        for seed in 0..5 {
+            let truth = random_state(&model, seed);
+            let observed: Vec<Option<Point3<f64>>> = set
+                .positions(&model, &truth)
+                .into_iter()
+                .map(|p| {
+                    Some(
+                        p + Vector3::new(
+                            noise.sample(&mut rng),
+                            noise.sample(&mut rng),
+                            noise.sample(&mut rng),
+                        ),
+                    )
+                })
+                .collect();
+            let start = set.initial_state(&model, &observed);
+            let observations = MarkerObservations {
+                set: &set,
+                positions: &observed,
+                sigma_m: 0.0005,
+            };
+            let solution =
+                fit(&model, &start, &[&observations], &FitConfig::default()).expect("fits");
+            for (k, dof) in model.dofs.iter().enumerate() {
+                if matches!(dof.kind, DofKind::Rotation(_))
+                    && !solution.report.undetermined_dofs.contains(&k)
+                {
+                    let error = (solution.state.pose[k] - truth.pose[k]).to_degrees();
+                    angle_sq += error * error;
+                    angles += 1;
+                }
+            }
+            // Bones between two marked joints: within 1 %.
+            for joint in &model.joints {
+                if !model
+                    .joints
+                    .iter()
+                    .any(|j| j.parent.is_some_and(|p| model.joints[p].name == joint.name))
+                {
+                    continue;
+                }
+                let q = joint.length;
+                let error = (solution.state.shape[q] - truth.shape[q]).abs() / truth.shape[q];
+                assert!(
+                    error < 0.01,
+                    "{}: length off by {:.2} %",
+                    joint.name,
+                    error * 100.0
+                );
+            }
+            println!(
+                "seed {seed}: {:?} after {} iterations; undetermined {:?}",
+                solution.report.termination,
+                solution.report.iterations,
+                solution
+                    .report
+                    .undetermined_dofs
+                    .iter()
+                    .map(|&k| model.dofs[k].name.as_str())
+                    .collect::<Vec<_>>()
+            );
+        }
+        let rms = (angle_sq / f64::from(angles)).sqrt();
+        println!("joint-angle RMS {rms:.3}° over {angles} angles");
+        assert!(rms < 1.0, "joint-angle RMS {rms}°");
+    }
+
+    #[test]
+    fn missing_markers_are_skipped_and_an_empty_frame_is_refused() {
+        let model = BodyModel::standard();
+        let set = MarkerSet::standard(&model);
+        let truth = random_state(&model, 9);
+        let mut observed: Vec<Option<Point3<f64>>> = set
+            .positions(&model, &truth)
+            .into_iter()
+            .map(Some)
+            .collect();
+        for k in (0..observed.len()).step_by(5) {
+            observed[k] = None;
+        }
+        let observations = MarkerObservations {
+            set: &set,
+            positions: &observed,
+            sigma_m: 0.0005,
+        };
+        let start = set.initial_state(&model, &observed);
+        let solution = fit(&model, &start, &[&observations], &FitConfig::default()).expect("fits");
+        assert_eq!(solution.report.cost_by_type[0].1, 3 * (60 - 12));
+        let none = vec![None; 60];
+        let empty = MarkerObservations {
+            set: &set,
+            positions: &none,
+            sigma_m: 0.0005,
+        };
+        assert_eq!(
+            fit(&model, &start, &[&empty], &FitConfig::default()).err(),
+            Some(super::super::FitError::NoObservations)
+        );
+    }
+}

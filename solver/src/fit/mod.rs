@@ -1,0 +1,388 @@
+//! The least-squares fit of the body model to observations (section 5.1 of
+//! the paper).
+//!
+//! ## Framework
+//!
+//! Observations of several types each give residuals `v = obs − f(S)` with an
+//! a-priori σ per type; the weights are homogenised by Eq. 7,
+//! `p_i / p_j = σ_j² / σ_i²`, i.e. every residual is divided by its σ, and the
+//! joint minimum of Eq. 8, `Σ_type vᵀ P v`, is found by Gauss–Newton with
+//! Levenberg–Marquardt damping on the normal equations. Each type is one file
+//! implementing [`ObservationType`]: it writes its residuals (already divided
+//! by σ) and their gradients with respect to the state. Residuals beyond
+//! [`FitConfig::huber_threshold`] σ are down-weighted by Huber's loss,
+//! iteratively reweighted.
+//!
+//! ## State
+//!
+//! `S_body = [S_motion, S_skel]`: the pose (one value per DOF of
+//! [`crate::body::BodyModel`]) then the shape; the shape is adjusted or held
+//! ([`FitConfig::fit_shape`]). Weak priors keep what the observations cannot
+//! determine where it started: every shape value near the standard body
+//! (σ [`FitConfig::shape_prior_fraction`] of its value) and every angle near
+//! its start (σ [`FitConfig::pose_prior_rad`]). The report names the DOFs and
+//! shape values the observations themselves leave undetermined (their
+//! information is below [`UNDETERMINED_INFORMATION`] of the prior's).
+//! Angles are kept inside their anatomical limits.
+
+pub mod markers;
+
+use nalgebra::{DMatrix, DVector};
+use thiserror::Error;
+
+use crate::body::{BodyModel, Kinematics};
+
+/// A body's state: shape and pose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BodyState {
+    /// Shape values, metres ([`BodyModel::shape_names`]).
+    pub shape: Vec<f64>,
+    /// Pose values, radians or metres ([`BodyModel::dofs`]).
+    pub pose: Vec<f64>,
+}
+
+impl BodyState {
+    /// The standard body at rest.
+    #[must_use]
+    pub fn standard(model: &BodyModel) -> Self {
+        Self {
+            shape: model.standard_shape.clone(),
+            pose: model.rest_pose(),
+        }
+    }
+}
+
+/// One residual, divided by its σ, with its gradient: `(state index, ∂r/∂s)`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Residual {
+    /// `(obs − f(S)) / σ`.
+    pub value: f64,
+    /// Nonzero entries of `∂f/∂S / σ` (the Jacobian of the model, not of the
+    /// residual).
+    pub gradient: Vec<(usize, f64)>,
+}
+
+/// An observation type: residuals of the state, already divided by the
+/// type's σ (Eq. 7).
+pub trait ObservationType {
+    /// A name for the report.
+    fn name(&self) -> &str;
+    /// Appends this type's residuals at the state `state` (posed as
+    /// `kinematics`); gradients index the state vector `[pose | shape]`.
+    fn residuals(
+        &self,
+        model: &BodyModel,
+        state: &BodyState,
+        kinematics: &Kinematics,
+        out: &mut Vec<Residual>,
+    );
+}
+
+/// Settings of [`fit`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FitConfig {
+    /// Adjust the shape (else hold it).
+    pub fit_shape: bool,
+    /// Most iterations.
+    pub max_iterations: usize,
+    /// Converged when the cost falls by less than this fraction.
+    pub cost_tolerance: f64,
+    /// Huber threshold, in σ.
+    pub huber_threshold: f64,
+    /// σ of the shape prior, as a fraction of the standard value.
+    pub shape_prior_fraction: f64,
+    /// σ of the pose prior (towards the start), radians or metres.
+    pub pose_prior_rad: f64,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        Self {
+            fit_shape: true,
+            max_iterations: 50,
+            cost_tolerance: 1e-10,
+            huber_threshold: 3.0,
+            shape_prior_fraction: 0.3,
+            pose_prior_rad: 3.0,
+        }
+    }
+}
+
+/// Information below this fraction of the prior's leaves an unknown
+/// undetermined by the observations.
+pub const UNDETERMINED_INFORMATION: f64 = 1.0;
+
+/// Why a fit could not run.
+#[derive(Debug, Error, PartialEq)]
+pub enum FitError {
+    /// A start state of the wrong size or not finite.
+    #[error("start state: {0}")]
+    BadStart(String),
+    /// No residual at all.
+    #[error("no observations to fit")]
+    NoObservations,
+}
+
+/// How a fit ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FitTermination {
+    /// The cost stopped falling.
+    Converged,
+    /// [`FitConfig::max_iterations`] reached.
+    MaxIterations,
+    /// No step lowered the cost.
+    NoProgress,
+}
+
+/// What a fit did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitReport {
+    /// How it ended.
+    pub termination: FitTermination,
+    /// Iterations.
+    pub iterations: usize,
+    /// Per observation type: name, residual count, cost (Σ r², σ units).
+    pub cost_by_type: Vec<(String, usize, f64)>,
+    /// Standard deviation of each pose value (a posteriori).
+    pub pose_sigmas: Vec<f64>,
+    /// Standard deviation of each shape value (`None` where held).
+    pub shape_sigmas: Vec<Option<f64>>,
+    /// DOFs the observations leave undetermined (held by the prior).
+    pub undetermined_dofs: Vec<usize>,
+    /// Shape values the observations leave undetermined.
+    pub undetermined_shape: Vec<usize>,
+}
+
+/// The fitted state and its report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitSolution {
+    /// The state found.
+    pub state: BodyState,
+    /// The report.
+    pub report: FitReport,
+}
+
+/// The residuals of every type and of the priors, with `(type, count)`
+/// spans.
+fn all_residuals(
+    model: &BodyModel,
+    state: &BodyState,
+    start: &BodyState,
+    observations: &[&dyn ObservationType],
+    config: &FitConfig,
+) -> (Vec<Residual>, Vec<usize>) {
+    let kinematics = model.forward(&state.shape, &state.pose);
+    let mut residuals = Vec::new();
+    let mut counts = Vec::with_capacity(observations.len());
+    for observation in observations {
+        let before = residuals.len();
+        observation.residuals(model, state, &kinematics, &mut residuals);
+        counts.push(residuals.len() - before);
+    }
+    let n_pose = model.dofs.len();
+    for (k, (value, start_value)) in state.pose.iter().zip(&start.pose).enumerate() {
+        let sigma = config.pose_prior_rad;
+        residuals.push(Residual {
+            value: (start_value - value) / sigma,
+            gradient: vec![(k, 1.0 / sigma)],
+        });
+    }
+    if config.fit_shape {
+        for (q, (value, standard)) in state.shape.iter().zip(&model.standard_shape).enumerate() {
+            let sigma = (config.shape_prior_fraction * standard.abs()).max(1e-3);
+            residuals.push(Residual {
+                value: (standard - value) / sigma,
+                gradient: vec![(n_pose + q, 1.0 / sigma)],
+            });
+        }
+    }
+    (residuals, counts)
+}
+
+/// The robust cost of residuals (observation residuals through Huber, the
+/// priors plain).
+fn cost_of(residuals: &[Residual], observed: usize, huber: f64) -> f64 {
+    residuals
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let s = r.value.abs();
+            if k < observed && s > huber {
+                2.0 * huber * s - huber * huber
+            } else {
+                r.value * r.value
+            }
+        })
+        .sum()
+}
+
+/// Fits the body to `observations` from `start` (see the module
+/// documentation).
+///
+/// # Errors
+/// A start state of the wrong size or with values that are not finite, or
+/// observations that give no residual.
+#[allow(
+    clippy::too_many_lines,
+    reason = "one Levenberg–Marquardt loop with its report"
+)]
+pub fn fit(
+    model: &BodyModel,
+    start: &BodyState,
+    observations: &[&dyn ObservationType],
+    config: &FitConfig,
+) -> Result<FitSolution, FitError> {
+    let (n_pose, n_shape) = (model.dofs.len(), model.standard_shape.len());
+    if start.pose.len() != n_pose || start.shape.len() != n_shape {
+        return Err(FitError::BadStart(format!(
+            "{} pose and {} shape values for a model of {n_pose} and {n_shape}",
+            start.pose.len(),
+            start.shape.len()
+        )));
+    }
+    if !start.pose.iter().chain(&start.shape).all(|v| v.is_finite()) {
+        return Err(FitError::BadStart("a value is not finite".into()));
+    }
+    let n = n_pose + if config.fit_shape { n_shape } else { 0 };
+    let mut state = start.clone();
+    let (mut residuals, mut counts) = all_residuals(model, &state, start, observations, config);
+    let mut observed: usize = counts.iter().sum();
+    if observed == 0 {
+        return Err(FitError::NoObservations);
+    }
+    let mut cost = cost_of(&residuals, observed, config.huber_threshold);
+    let mut damping = 1e-3;
+    let mut termination = FitTermination::MaxIterations;
+    let mut iterations = 0;
+    let normals =
+        |residuals: &[Residual], observed: usize| -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
+            let mut h = DMatrix::<f64>::zeros(n, n);
+            let mut g = DVector::<f64>::zeros(n);
+            // Information from the observations alone, for the report.
+            let mut observed_information = DVector::<f64>::zeros(n);
+            for (k, r) in residuals.iter().enumerate() {
+                let s = r.value.abs();
+                let weight = if k < observed && s > config.huber_threshold {
+                    config.huber_threshold / s
+                } else {
+                    1.0
+                };
+                let entries: Vec<(usize, f64)> =
+                    r.gradient.iter().copied().filter(|(i, _)| *i < n).collect();
+                for &(i, gi) in &entries {
+                    g[i] += weight * gi * r.value;
+                    if k < observed {
+                        observed_information[i] += gi * gi;
+                    }
+                    for &(j, gj) in &entries {
+                        h[(i, j)] += weight * gi * gj;
+                    }
+                }
+            }
+            (h, g, observed_information)
+        };
+    for _ in 0..config.max_iterations {
+        iterations += 1;
+        let (h, g, _) = normals(&residuals, observed);
+        let mut accepted = false;
+        for _ in 0..30 {
+            let mut damped = h.clone();
+            for i in 0..n {
+                damped[(i, i)] += damping * h[(i, i)].max(1e-9);
+            }
+            let Some(cholesky) = damped.cholesky() else {
+                damping *= 10.0;
+                continue;
+            };
+            let step = cholesky.solve(&g);
+            let mut candidate = state.clone();
+            for (k, value) in candidate.pose.iter_mut().enumerate() {
+                let (low, high) = model.dofs[k].limits;
+                *value = (*value + step[k]).clamp(low, high);
+            }
+            if config.fit_shape {
+                for (q, value) in candidate.shape.iter_mut().enumerate() {
+                    *value = (*value + step[n_pose + q]).max(1e-3);
+                }
+            }
+            let (candidate_residuals, candidate_counts) =
+                all_residuals(model, &candidate, start, observations, config);
+            let candidate_observed: usize = candidate_counts.iter().sum();
+            let candidate_cost = cost_of(
+                &candidate_residuals,
+                candidate_observed,
+                config.huber_threshold,
+            );
+            if candidate_cost.is_finite() && candidate_cost < cost {
+                let relative = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
+                state = candidate;
+                residuals = candidate_residuals;
+                counts = candidate_counts;
+                observed = candidate_observed;
+                cost = candidate_cost;
+                damping = (damping / 3.0).max(1e-12);
+                accepted = true;
+                if relative < config.cost_tolerance {
+                    termination = FitTermination::Converged;
+                }
+                break;
+            }
+            damping *= 4.0;
+        }
+        if !accepted {
+            termination = FitTermination::Converged;
+            break;
+        }
+        if termination == FitTermination::Converged {
+            break;
+        }
+    }
+    // Precision and what the observations determine, at the solution.
+    let (h, _, information) = normals(&residuals, observed);
+    let redundancy = residuals.len().saturating_sub(n).max(1);
+    let sigma0 = (cost / redundancy as f64).sqrt().max(f64::MIN_POSITIVE);
+    let covariance = h.clone().cholesky().map(|c| c.inverse());
+    let sigma_of = |i: usize| {
+        covariance
+            .as_ref()
+            .map_or(f64::NAN, |c| sigma0 * c[(i, i)].max(0.0).sqrt())
+    };
+    let prior_information = |i: usize| -> f64 {
+        if i < n_pose {
+            1.0 / (config.pose_prior_rad * config.pose_prior_rad)
+        } else {
+            let standard = model.standard_shape[i - n_pose];
+            let sigma = (config.shape_prior_fraction * standard.abs()).max(1e-3);
+            1.0 / (sigma * sigma)
+        }
+    };
+    let undetermined = |i: usize| information[i] < UNDETERMINED_INFORMATION * prior_information(i);
+    let mut cost_by_type = Vec::with_capacity(observations.len());
+    let mut start_index = 0;
+    for (observation, &count) in observations.iter().zip(&counts) {
+        let type_cost = residuals[start_index..start_index + count]
+            .iter()
+            .map(|r| r.value * r.value)
+            .sum();
+        cost_by_type.push((observation.name().to_owned(), count, type_cost));
+        start_index += count;
+    }
+    Ok(FitSolution {
+        report: FitReport {
+            termination,
+            iterations,
+            cost_by_type,
+            pose_sigmas: (0..n_pose).map(sigma_of).collect(),
+            shape_sigmas: (0..n_shape)
+                .map(|q| config.fit_shape.then(|| sigma_of(n_pose + q)))
+                .collect(),
+            undetermined_dofs: (0..n_pose).filter(|&k| undetermined(k)).collect(),
+            undetermined_shape: if config.fit_shape {
+                (0..n_shape).filter(|&q| undetermined(n_pose + q)).collect()
+            } else {
+                Vec::new()
+            },
+        },
+        state,
+    })
+}
