@@ -22,6 +22,7 @@
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
 //! | [`body`] | the articulated body model: skeleton of DOFs about local z, one ellipsoid per bone |
 //! | [`fit`] | the weighted, robust least-squares fit of the body to observations (markers) |
+//! | [`export`] | the fitted skeleton and motion as BVH |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`wire`] | the binary messages between bridge and browser |
@@ -35,6 +36,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod correspond;
 pub mod detect;
+pub mod export;
 pub mod fit;
 pub mod image;
 pub mod intersect;
