@@ -23,7 +23,9 @@
 //! its start (σ [`FitConfig::pose_prior_rad`]). The report names the DOFs and
 //! shape values the observations themselves leave undetermined (their
 //! information is below [`UNDETERMINED_INFORMATION`] of the prior's).
-//! Angles are kept inside their anatomical limits.
+//! Angles are kept inside their anatomical limits: a step is clamped to them,
+//! and a DOF at a limit that the next step would push beyond is held there
+//! for that step (an active set), so that the fit does not crawl along it.
 
 pub mod markers;
 
@@ -100,13 +102,16 @@ impl Default for FitConfig {
         Self {
             fit_shape: true,
             max_iterations: 50,
-            cost_tolerance: 1e-10,
+            cost_tolerance: 1e-7,
             huber_threshold: 3.0,
             shape_prior_fraction: 0.3,
             pose_prior_rad: 3.0,
         }
     }
 }
+
+/// A DOF this close to a limit (radians or metres) counts as at it.
+const LIMIT_SLACK: f64 = 1e-9;
 
 /// Information below this fraction of the prior's leaves an unknown
 /// undetermined by the observations.
@@ -283,7 +288,21 @@ pub fn fit(
         };
     for _ in 0..config.max_iterations {
         iterations += 1;
-        let (h, g, _) = normals(&residuals, observed);
+        let (mut h, mut g, _) = normals(&residuals, observed);
+        // Active set: a DOF at a limit that the step would push beyond stays
+        // there (projecting such steps crawls).
+        for (k, dof) in model.dofs.iter().enumerate() {
+            let (low, high) = dof.limits;
+            let value = state.pose[k];
+            let pinned = (value <= low + LIMIT_SLACK && g[k] < 0.0)
+                || (value >= high - LIMIT_SLACK && g[k] > 0.0);
+            if pinned {
+                h.row_mut(k).fill(0.0);
+                h.column_mut(k).fill(0.0);
+                h[(k, k)] = 1.0;
+                g[k] = 0.0;
+            }
+        }
         let mut accepted = false;
         for _ in 0..30 {
             let mut damped = h.clone();
