@@ -22,11 +22,14 @@
 //! (σ [`FitConfig::shape_prior_fraction`] of its value) and every angle near
 //! its start (σ [`FitConfig::pose_prior_rad`]). The report names the DOFs and
 //! shape values the observations themselves leave undetermined (their
-//! information is below [`UNDETERMINED_INFORMATION`] of the prior's).
+//! information is below [`UNDETERMINED_INFORMATION`] of the prior's, or an
+//! angle's a-posteriori σ is above [`FitConfig::determined_sigma_rad`] — a
+//! twist about the axis of a cylindrically symmetric limb, say).
 //! Angles are kept inside their anatomical limits: a step is clamped to them,
 //! and a DOF at a limit that the next step would push beyond is held there
 //! for that step (an active set), so that the fit does not crawl along it.
 
+pub mod attractors;
 pub mod markers;
 
 use nalgebra::{DMatrix, DVector};
@@ -95,6 +98,9 @@ pub struct FitConfig {
     pub shape_prior_fraction: f64,
     /// σ of the pose prior (towards the start), radians or metres.
     pub pose_prior_rad: f64,
+    /// A DOF whose a-posteriori σ exceeds this (radians) counts as
+    /// undetermined by the observations.
+    pub determined_sigma_rad: f64,
 }
 
 impl Default for FitConfig {
@@ -106,6 +112,7 @@ impl Default for FitConfig {
             huber_threshold: 3.0,
             shape_prior_fraction: 0.3,
             pose_prior_rad: 3.0,
+            determined_sigma_rad: 5_f64.to_radians(),
         }
     }
 }
@@ -395,7 +402,13 @@ pub fn fit(
             shape_sigmas: (0..n_shape)
                 .map(|q| config.fit_shape.then(|| sigma_of(n_pose + q)))
                 .collect(),
-            undetermined_dofs: (0..n_pose).filter(|&k| undetermined(k)).collect(),
+            undetermined_dofs: (0..n_pose)
+                .filter(|&k| {
+                    undetermined(k)
+                        || (matches!(model.dofs[k].kind, crate::body::DofKind::Rotation(_))
+                            && sigma_of(k) > config.determined_sigma_rad)
+                })
+                .collect(),
             undetermined_shape: if config.fit_shape {
                 (0..n_shape).filter(|&q| undetermined(n_pose + q)).collect()
             } else {
