@@ -1,12 +1,14 @@
 //! Body fit speed: one frame of the standard 39-DOF body with its 60 markers
 //! (0.5 mm noise), pose and shape adjusted, from the automatic upright start
-//! and from the previous frame's solution (warm start).
+//! and from the previous frame's solution (warm start); and one frame of
+//! 3000 stereo attractors from the previous frame's solution.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point3, Vector3};
 use solver::body::{BodyModel, DofKind};
+use solver::fit::attractors::AttractorObservations;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
 use solver::fit::{BodyState, FitConfig, fit};
 
@@ -59,6 +61,42 @@ fn fitting(c: &mut Criterion) {
     });
     group.bench_function("markers-60/warm-start", |b| {
         b.iter(|| fit(&model, black_box(&warm), &[&observations], &config));
+    });
+    // 3000 attractors on the body's surface (3 mm noise), fitted from the
+    // previous frame's state.
+    let kinematics = model.forward(&truth.shape, &truth.pose);
+    let mut points = Vec::new();
+    for (j, joint) in model.joints.iter().enumerate() {
+        let (l, w) = (0.5 * truth.shape[joint.length], truth.shape[joint.width]);
+        for k in 0..188 {
+            let f = f64::from(k);
+            let (theta, t) = (f * 2.399, ((f * 0.618).fract() - 0.5) * 1.8);
+            let radial = (1.0 - t * t).sqrt() * w;
+            let jitter = 0.003 * (f * 1.7).sin();
+            let local = Point3::new(
+                (radial + jitter) * theta.cos(),
+                (radial + jitter) * theta.sin(),
+                l + t * l,
+            );
+            points.push(kinematics.world_from_joint[j] * local);
+        }
+    }
+    let attractors = AttractorObservations {
+        points: &points,
+        sigma_m: 0.003,
+        max_value: 4.0,
+        cutoff_sigma: 4.0,
+    };
+    if let Ok(solution) = fit(&model, &warm, &[&attractors], &config) {
+        println!(
+            "bodycap fit: {} attractors from the previous frame: {:?} after {} iterations",
+            points.len(),
+            solution.report.termination,
+            solution.report.iterations
+        );
+    }
+    group.bench_function(format!("attractors-{}/warm-start", points.len()), |b| {
+        b.iter(|| fit(&model, black_box(&warm), &[&attractors], &config));
     });
     group.finish();
 }

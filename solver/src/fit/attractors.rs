@@ -1,18 +1,21 @@
 //! Stereo attractor points as observations of the fit (section 5.2, Eq. 9).
 //!
 //! An attractor `x` (world) is written, at every iteration, against the
-//! ellipsoid whose Eq. 9 gives the smallest `|ε|` (scaled by the limb's
-//! standard half width, so the nearest surface) — in the joint frame of bone
-//! `j`, `u = R_jᵀ (x − p_j)` and
+//! ellipsoid whose equation gives the smallest `|ε|` (in distance: the
+//! nearest surface) — in the joint frame of bone `j`, `u = R_jᵀ (x − p_j)`
+//! and, with `E` the left side of Eq. 9,
 //!
 //! ```text
-//! E(u) = (u_x/ω)² + (u_y/ω)² + ((u_z − l)/l)²,   1 − E = ε
+//! E(u) = (u_x/ω)² + (u_y/ω)² + ((u_z − l)/l)²,   1 − √E = ε
 //! ```
 //!
-//! (`l` half the bone's length, `ω` its half width). The residual is scaled
-//! by `ω₀/2` (the standard body's half width of that limb, a constant),
-//! which makes it about the distance to the surface near the side of the
-//! limb (`E ≈ 1 + 2d/ω`), so that one σ in metres
+//! (`l` half the bone's length, `ω` its half width). `√E` has the same zero
+//! set as Eq. 9 but grows linearly with the distance on both sides — for a
+//! sphere `ω (√E − 1)` is the distance itself — where `E − 1` is bounded
+//! inside the limb and quadratic outside, so that a thin limb cannot swallow
+//! points by swelling. The residual is scaled by `ω₀` (the standard body's
+//! half width of the limb, a constant), about the distance to the surface
+//! beside the limb, so that one σ in metres
 //! ([`AttractorObservations::sigma_m`]) weights every limb alike (Eq. 7).
 //! Points with `E` above [`AttractorObservations::max_value`] for every
 //! ellipsoid, and residuals beyond [`AttractorObservations::cutoff_sigma`],
@@ -23,8 +26,8 @@
 //! `∂u/∂θ = −R_jᵀ (a × (x − p))`; for a root translation `e`,
 //! `∂u/∂t = −R_jᵀ e`; for an offset's shape value, `−R_jᵀ` times the
 //! offset's world direction — the negatives of a point fixed at `u`
-//! ([`BodyModel::point_jacobian`]); and `E` depends on the bone's own length
-//! and width directly.
+//! ([`BodyModel::point_jacobian`]); `E` depends on the bone's own length
+//! and width directly; and `∂√E = ∂E / 2√E`.
 
 use nalgebra::{Point3, Vector3};
 
@@ -50,7 +53,9 @@ pub struct AttractorObservations<'a> {
     pub cutoff_sigma: f64,
 }
 
-/// Fits with attractors in stages of narrowing outlier cutoffs
+/// Fits with attractors in stages: the pose alone first (shape held, widest
+/// cutoff: a limb's width is only worth adjusting once the points it should
+/// carry are its own), then pose and shape with narrowing outlier cutoffs
 /// (`cutoffs_sigma`, widest first), each stage starting from the last.
 ///
 /// # Errors
@@ -63,8 +68,26 @@ pub fn fit_annealed(
     cutoffs_sigma: &[f64],
     config: &super::FitConfig,
 ) -> Result<super::FitSolution, super::FitError> {
+    // The pose first with the shape held: a limb's width is only worth
+    // adjusting once the points it should carry are its own.
     let mut state = start.clone();
     let mut last = None;
+    if config.fit_shape {
+        let first = AttractorObservations {
+            cutoff_sigma: cutoffs_sigma
+                .first()
+                .copied()
+                .unwrap_or(observations.cutoff_sigma),
+            ..*observations
+        };
+        let mut all: Vec<&dyn ObservationType> = vec![&first];
+        all.extend_from_slice(others);
+        let pose_only = super::FitConfig {
+            fit_shape: false,
+            ..*config
+        };
+        state = super::fit(model, &state, &all, &pose_only)?.state;
+    }
     for &cutoff in cutoffs_sigma {
         let stage = AttractorObservations {
             cutoff_sigma: cutoff,
@@ -94,7 +117,7 @@ impl AttractorObservations<'_> {
         // The smallest |ε| of Eq. 9, in distance (scaled by the limb's
         // standard half width): the surface nearest the point.
         let distance = |j: usize, value: f64| {
-            (1.0 - value).abs() * model.standard_shape[model.joints[j].width]
+            (1.0 - value.max(0.0).sqrt()).abs() * model.standard_shape[model.joints[j].width]
         };
         (0..model.joints.len())
             .map(|j| {
@@ -135,8 +158,11 @@ impl ObservationType for AttractorObservations<'_> {
             let half_length = 0.5 * shape[joint.length];
             let half_width = shape[joint.width];
             // A constant weight per limb (its standard half width), so that
-            // the cost is Eq. 9's with Eq. 7's weights.
-            let scale = 0.5 * model.standard_shape[joint.width] / self.sigma_m;
+            // one σ in metres weights every limb alike (Eq. 7).
+            let scale = model.standard_shape[joint.width] / self.sigma_m;
+            let root = value.max(1e-12).sqrt();
+            // ∂√E = ∂E / 2√E.
+            let chain = scale / (2.0 * root);
             // ∂E/∂u.
             let d_e_du = Vector3::new(
                 2.0 * u.x / (half_width * half_width),
@@ -147,8 +173,8 @@ impl ObservationType for AttractorObservations<'_> {
             let fixed = model.point_jacobian(kinematics, j, &u);
             let to_local = kinematics.world_from_joint[j].rotation.inverse();
             let mut gradient = Vec::new();
-            // The model value f = E (the residual is scale · (1 − f)), so the
-            // gradient entries are scale · ∂E/∂s.
+            // The model value is f = scale · √E (the residual scale · (1 − √E)),
+            // so the gradient entries are scale · ∂E/∂s / 2√E.
             for k in 0..n_pose {
                 let column = Vector3::new(
                     fixed.d_pose[(0, k)],
@@ -157,7 +183,7 @@ impl ObservationType for AttractorObservations<'_> {
                 );
                 if column != Vector3::zeros() {
                     let d = -d_e_du.dot(&(to_local * column));
-                    gradient.push((k, scale * d));
+                    gradient.push((k, chain * d));
                 }
             }
             let mut shape_gradient = vec![0.0; shape.len()];
@@ -178,10 +204,10 @@ impl ObservationType for AttractorObservations<'_> {
             shape_gradient[joint.width] += -2.0 * (u.x * u.x + u.y * u.y) / half_width.powi(3);
             for (q, d) in shape_gradient.into_iter().enumerate() {
                 if d != 0.0 {
-                    gradient.push((n_pose + q, scale * d));
+                    gradient.push((n_pose + q, chain * d));
                 }
             }
-            let residual = scale * (1.0 - value);
+            let residual = scale * (1.0 - root);
             if residual.abs() > self.cutoff_sigma {
                 // Saturated: an outlier costs the same wherever it is, so
                 // that pushing points beyond the cutoff gains nothing.
@@ -204,7 +230,12 @@ mod tests {
     #[cfg(target_arch = "wasm32")]
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
+    use rand::{Rng, SeedableRng, rngs::SmallRng};
+    use rand_distr::{Distribution, Normal};
+
+    use super::super::FitConfig;
     use super::*;
+    use crate::body::DofKind;
 
     #[test]
     fn the_residual_gradient_matches_central_differences() {
@@ -252,6 +283,118 @@ mod tests {
             assert!(
                 (numeric - found).abs() < 1e-4 * (1.0 + found.abs()),
                 "state {index}: numeric {numeric} analytic {found}"
+            );
+        }
+    }
+    /// Points on the ellipsoids of `state`, `per_bone` each.
+    fn surface_points(
+        model: &BodyModel,
+        state: &BodyState,
+        per_bone: usize,
+        rng: &mut SmallRng,
+    ) -> Vec<Point3<f64>> {
+        let kinematics = model.forward(&state.shape, &state.pose);
+        let mut points = Vec::new();
+        for (j, joint) in model.joints.iter().enumerate() {
+            let (l, w) = (0.5 * state.shape[joint.length], state.shape[joint.width]);
+            for _ in 0..per_bone {
+                let theta: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                let t: f64 = rng.random_range(-0.9..0.9);
+                let radial = (1.0 - t * t).sqrt() * w;
+                let local = Point3::new(radial * theta.cos(), radial * theta.sin(), l + t * l);
+                points.push(kinematics.world_from_joint[j] * local);
+            }
+        }
+        points
+    }
+
+    #[test]
+    fn stereo_attractors_with_outliers_recover_pose_and_widths() {
+        let model = BodyModel::standard();
+        let mut rng = SmallRng::seed_from_u64(21);
+        let mut truth = BodyState::standard(&model);
+        for (k, dof) in model.dofs.iter().enumerate() {
+            let (low, high) = dof.limits;
+            truth.pose[k] = match dof.kind {
+                DofKind::Translation(_) => rng.random_range(-0.02..0.02),
+                DofKind::Rotation(_) => rng.random_range(low.max(-0.15)..high.min(0.15)),
+            };
+        }
+        for value in &mut truth.shape {
+            *value *= rng.random_range(0.96..1.04);
+        }
+        let noise = Normal::new(0.0, 0.003).expect("σ");
+        let mut points = surface_points(&model, &truth, 190, &mut rng);
+        for p in &mut points {
+            *p += Vector3::new(
+                noise.sample(&mut rng),
+                noise.sample(&mut rng),
+                noise.sample(&mut rng),
+            );
+        }
+        // 30 % outliers anywhere around the body.
+        let inliers = points.len();
+        for _ in 0..inliers * 3 / 7 {
+            points.push(Point3::new(
+                rng.random_range(-0.8..0.8),
+                rng.random_range(-0.8..0.8),
+                rng.random_range(-1.0..0.8),
+            ));
+        }
+        let observations = AttractorObservations {
+            points: &points,
+            sigma_m: 0.003,
+            max_value: 4.0,
+            cutoff_sigma: f64::INFINITY,
+        };
+        // From the standard body at rest: no hint of the pose.
+        let start = BodyState::standard(&model);
+        let solution = fit_annealed(
+            &model,
+            &start,
+            &observations,
+            &[],
+            &[30.0, 10.0, 4.0],
+            &FitConfig::default(),
+        )
+        .expect("fits");
+        let (mut squared, mut count) = (0.0, 0);
+        for (k, dof) in model.dofs.iter().enumerate() {
+            if matches!(dof.kind, DofKind::Rotation(_))
+                && !solution.report.undetermined_dofs.contains(&k)
+            {
+                let error = (solution.state.pose[k] - truth.pose[k]).to_degrees();
+                squared += error * error;
+                count += 1;
+            }
+        }
+        let rms = (squared / f64::from(count)).sqrt();
+        let width_errors: Vec<f64> = model
+            .joints
+            .iter()
+            .map(|j| {
+                (solution.state.shape[j.width] - truth.shape[j.width]).abs() / truth.shape[j.width]
+            })
+            .collect();
+        println!(
+            "attractors: {:?} after {} iterations, angle RMS {rms:.2}° over {count} DOFs, worst width {:.1} %; undetermined {:?}",
+            solution.report.termination,
+            solution.report.iterations,
+            width_errors.iter().fold(0.0_f64, |a, &b| a.max(b)) * 100.0,
+            solution
+                .report
+                .undetermined_dofs
+                .iter()
+                .map(|&k| model.dofs[k].name.as_str())
+                .collect::<Vec<_>>()
+        );
+        assert!(rms < 3.0, "joint-angle RMS {rms}°");
+        for (joint, error) in model.joints.iter().zip(&width_errors) {
+            assert!(
+                *error < 0.05,
+                "{}: width off by {:.1} %",
+                joint.name,
+                error * 100.0
             );
         }
     }
