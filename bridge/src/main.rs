@@ -29,6 +29,8 @@ enum Command {
     Reconstruct(bridge::commands::reconstruct::ReconstructArgs),
     /// Calibrate the cameras from a moving reference bar (capture or easyWand/Argus CSV).
     Calibrate(bridge::commands::calibrate::CalibrateArgs),
+    /// Fit the body model to marker trajectories (TRC) and write BVH.
+    Fit(bridge::commands::fit::FitArgs),
     /// Convert a calibration between bodycap JSON, Anipose/Pose2Sim TOML and OpenCV-style JSON.
     Convert(bridge::commands::convert::ConvertArgs),
 }
@@ -82,6 +84,7 @@ fn run() -> anyhow::Result<()> {
         Command::Reconstruct(args) => bridge::commands::reconstruct::run(&args).map(|_| ()),
         Command::Calibrate(args) => bridge::commands::calibrate::run(&args).map(|_| ()),
         Command::Convert(args) => bridge::commands::convert::run(&args),
+        Command::Fit(args) => bridge::commands::fit::run(&args).map(|_| ()),
     }
 }
 

@@ -25,6 +25,7 @@
 //! | [`export`] | the fitted skeleton and motion as BVH |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`synth`] | the synthetic capture with exactly known truth |
+//! | [`trc`] | OpenSim TRC marker trajectories |
 //! | [`wire`] | the binary messages between bridge and browser |
 //!
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
@@ -45,6 +46,7 @@ pub mod rig;
 pub mod rig_formats;
 pub mod synth;
 pub mod track;
+pub mod trc;
 pub mod wire;
 
 pub use camera::{Camera, WorldFromCamera};

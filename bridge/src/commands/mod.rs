@@ -4,5 +4,6 @@
 pub mod calibrate;
 pub mod convert;
 pub mod detect;
+pub mod fit;
 pub mod reconstruct;
 pub mod synth;

@@ -6,6 +6,8 @@
 //! position, with the Jacobian of [`BodyModel::point_jacobian`].
 
 use nalgebra::{Point3, Vector3};
+use serde::Deserialize;
+use thiserror::Error;
 
 use super::{BodyState, ObservationType, Residual};
 use crate::body::{BodyModel, Kinematics};
@@ -28,7 +30,109 @@ pub struct MarkerSet {
     pub markers: Vec<Marker>,
 }
 
+/// Why a marker set file could not be read.
+#[derive(Debug, Error)]
+pub enum MarkerSetError {
+    /// Not JSON of the marker set's shape.
+    #[error("marker set: {0}")]
+    Json(#[from] serde_json::Error),
+    /// Another format or version.
+    #[error("marker set: format {0:?}, expected \"bodycap-markerset\" version 1")]
+    Format(String),
+    /// A marker on a bone the model does not have, or a repeated name.
+    #[error("marker set: marker {marker:?}: {reason}")]
+    Marker {
+        /// The marker.
+        marker: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MarkerSetFile {
+    format: String,
+    version: u32,
+    markers: Vec<MarkerFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MarkerFile {
+    name: String,
+    joint: String,
+    offset_m: [f64; 3],
+}
+
 impl MarkerSet {
+    /// Reads a marker set file: `{"format": "bodycap-markerset", "version":
+    /// 1, "markers": [{"name": "LASI", "joint": "Hips", "offset_m": [x, y,
+    /// z]}, …]}`, each offset in the joint's frame ([`crate::body`]: `z` along
+    /// the bone, `x` the flexion axis), metres.
+    ///
+    /// # Errors
+    /// Another shape or format, a joint the model does not have, a repeated
+    /// name, an offset that is not finite.
+    pub fn from_json(text: &str, model: &BodyModel) -> Result<Self, MarkerSetError> {
+        let file: MarkerSetFile = serde_json::from_str(text)?;
+        if file.format != "bodycap-markerset" || file.version != 1 {
+            return Err(MarkerSetError::Format(format!(
+                "{} {}",
+                file.format, file.version
+            )));
+        }
+        let mut markers: Vec<Marker> = Vec::with_capacity(file.markers.len());
+        for marker in file.markers {
+            let invalid = |reason: String| MarkerSetError::Marker {
+                marker: marker.name.clone(),
+                reason,
+            };
+            let Some(joint) = model.joint_index(&marker.joint) else {
+                let names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+                return Err(invalid(format!(
+                    "unknown bone {:?}; bones: {}",
+                    marker.joint,
+                    names.join(", ")
+                )));
+            };
+            if !marker.offset_m.iter().all(|v| v.is_finite()) {
+                return Err(invalid("offset_m is not finite".into()));
+            }
+            if markers.iter().any(|m| m.name == marker.name) {
+                return Err(invalid("named twice".into()));
+            }
+            markers.push(Marker {
+                name: marker.name.clone(),
+                joint,
+                local_m: Point3::from(marker.offset_m),
+            });
+        }
+        Ok(Self { markers })
+    }
+
+    /// The marker set as a file [`Self::from_json`] reads.
+    #[must_use]
+    pub fn to_json(&self, model: &BodyModel) -> String {
+        let markers: Vec<serde_json::Value> = self
+            .markers
+            .iter()
+            .map(|m| {
+                serde_json::json!({
+                    "name": m.name,
+                    "joint": model.joints[m.joint].name,
+                    "offset_m": [m.local_m.x, m.local_m.y, m.local_m.z],
+                })
+            })
+            .collect();
+        serde_json::to_string_pretty(&serde_json::json!({
+            "format": "bodycap-markerset",
+            "version": 1,
+            "markers": markers,
+        }))
+        .unwrap_or_default()
+    }
+
     /// A full-body set for `model`: on every bone of the standard body,
     /// markers on its ellipsoid's surface at a third and two thirds of its
     /// length (front, side and back), 60 for the standard model.
@@ -273,6 +377,29 @@ mod tests {
         let rms = (angle_sq / f64::from(angles)).sqrt();
         println!("joint-angle RMS {rms:.3}° over {angles} angles");
         assert!(rms < 1.0, "joint-angle RMS {rms}°");
+    }
+
+    #[test]
+    fn marker_set_files_round_trip_and_name_their_errors() {
+        let model = BodyModel::standard();
+        let set = MarkerSet::standard(&model);
+        let text = set.to_json(&model);
+        assert_eq!(MarkerSet::from_json(&text, &model).expect("reads"), set);
+        let unknown = text.replacen("\"Hips\"", "\"Tail\"", 1);
+        let error = MarkerSet::from_json(&unknown, &model)
+            .expect_err("unknown bone")
+            .to_string();
+        assert!(
+            error.contains("Tail") && error.contains("LeftUpLeg"),
+            "{error}"
+        );
+        let twice = text.replacen("\"Hips2\"", "\"Hips1\"", 1);
+        assert!(
+            MarkerSet::from_json(&twice, &model)
+                .expect_err("twice")
+                .to_string()
+                .contains("twice")
+        );
     }
 
     #[test]

@@ -1,0 +1,242 @@
+//! `bodycap fit`: joint angles and body dimensions from marker trajectories,
+//! written as BVH (and CSV of joint angles in degrees).
+//!
+//! Input: an OpenSim TRC file and a marker set file ([`solver::fit::markers`]
+//! JSON: per marker its bone and its offset in the bone's frame). Markers of
+//! the TRC that the set does not name are ignored; markers of the set that
+//! the TRC lacks are missing in every frame.
+//!
+//! Shape and motion: the body's dimensions are fitted on the first frames
+//! (pose and shape free) and averaged, then every frame is fitted with that
+//! shape held, each from the previous frame's pose (the first from the
+//! automatic upright start). Frames with fewer than [`MIN_MARKERS`] markers
+//! keep the previous pose and are reported.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context as _, bail};
+use solver::body::BodyModel;
+use solver::camera::Point3;
+use solver::export::to_bvh;
+use solver::fit::markers::{MarkerObservations, MarkerSet};
+use solver::fit::{BodyState, FitConfig, fit};
+use solver::trc::read_trc;
+
+/// Arguments of `bodycap fit`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct FitArgs {
+    /// Marker trajectories: an OpenSim TRC file.
+    pub input: PathBuf,
+    /// The marker set (bodycap-markerset JSON): each marker's bone and offset.
+    #[arg(long)]
+    pub markers: PathBuf,
+    /// The BVH to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the joint angles as CSV (degrees; translations in metres).
+    #[arg(long)]
+    pub angles: Option<PathBuf>,
+    /// The TRC's up axis: `y` (OpenSim) or `z`.
+    #[arg(long, default_value = "y")]
+    pub up: String,
+    /// A-priori σ of a marker coordinate, metres.
+    #[arg(long, default_value_t = 0.002)]
+    pub sigma: f64,
+    /// Frames whose fits set the body's dimensions.
+    #[arg(long, default_value_t = 10)]
+    pub shape_frames: usize,
+}
+
+/// Fewest markers for a frame to be fitted.
+pub const MIN_MARKERS: usize = 6;
+
+/// What the command did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitSummary {
+    /// Frames written.
+    pub frames: usize,
+    /// Frames that kept the previous pose (too few markers).
+    pub skipped: Vec<usize>,
+    /// RMS marker residual over the fitted frames, metres.
+    pub rms_m: f64,
+    /// The fitted shape.
+    pub shape: Vec<f64>,
+    /// The fitted poses, one per frame.
+    pub poses: Vec<Vec<f64>>,
+}
+
+/// Runs the command; progress goes to standard error.
+pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
+    let y_up = match args.up.as_str() {
+        "y" | "Y" => true,
+        "z" | "Z" => false,
+        other => bail!("--up {other:?}: y or z"),
+    };
+    if !(args.sigma > 0.0 && args.sigma.is_finite()) {
+        bail!("--sigma {} is not a positive length", args.sigma);
+    }
+    let model = BodyModel::standard();
+    let (set, observed, data_rate_hz) = read_observed(args, &model, y_up)?;
+    let config = FitConfig::default();
+    // 1. The body's dimensions from the first frames.
+    let mut shapes = Vec::new();
+    for positions in observed
+        .iter()
+        .filter(|p| p.iter().flatten().count() >= MIN_MARKERS)
+        .take(args.shape_frames.max(1))
+    {
+        let observations = MarkerObservations {
+            set: &set,
+            positions,
+            sigma_m: args.sigma,
+        };
+        let start = set.initial_state(&model, positions);
+        shapes.push(fit(&model, &start, &[&observations], &config)?.state.shape);
+    }
+    if shapes.is_empty() {
+        bail!("no frame has {MIN_MARKERS} or more of the marker set's markers");
+    }
+    let shape: Vec<f64> = (0..model.standard_shape.len())
+        .map(|q| shapes.iter().map(|s| s[q]).sum::<f64>() / shapes.len() as f64)
+        .collect();
+    // 2. Every frame with that shape, warm started.
+    let held = FitConfig {
+        fit_shape: false,
+        ..config
+    };
+    let mut poses = Vec::with_capacity(observed.len());
+    let mut skipped = Vec::new();
+    let mut previous: Option<BodyState> = None;
+    let (mut squared, mut count) = (0.0, 0_usize);
+    for (index, positions) in observed.iter().enumerate() {
+        if positions.iter().flatten().count() < MIN_MARKERS {
+            skipped.push(index);
+            poses.push(
+                previous
+                    .as_ref()
+                    .map_or_else(|| model.rest_pose(), |s| s.pose.clone()),
+            );
+            continue;
+        }
+        let start = previous.clone().unwrap_or_else(|| BodyState {
+            shape: shape.clone(),
+            ..set.initial_state(&model, positions)
+        });
+        let observations = MarkerObservations {
+            set: &set,
+            positions,
+            sigma_m: args.sigma,
+        };
+        let solution = fit(&model, &start, &[&observations], &held)?;
+        let fitted = set.positions(&model, &solution.state);
+        for (found, seen) in fitted.iter().zip(positions) {
+            if let Some(seen) = seen {
+                squared += (found - seen).norm_squared();
+                count += 1;
+            }
+        }
+        poses.push(solution.state.pose.clone());
+        previous = Some(solution.state);
+        if (index + 1) % 100 == 0 || index + 1 == observed.len() {
+            eprintln!("fit: {}/{} frames", index + 1, observed.len());
+        }
+    }
+    let frame_time_s = 1.0 / data_rate_hz;
+    std::fs::write(&args.out, to_bvh(&model, &shape, &poses, frame_time_s))
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    if let Some(path) = &args.angles {
+        write_angles(path, &model, &poses, frame_time_s)?;
+    }
+    let rms_m = (squared / (3 * count.max(1)) as f64).sqrt();
+    eprintln!(
+        "fit: {} frames, {} kept the previous pose; marker RMS {:.2} mm; wrote {}",
+        poses.len(),
+        skipped.len(),
+        rms_m * 1e3,
+        args.out.display()
+    );
+    Ok(FitSummary {
+        frames: poses.len(),
+        skipped,
+        rms_m,
+        shape,
+        poses,
+    })
+}
+
+/// The marker set and, per frame, the set's markers in the world frame
+/// (`None` where missing), with the TRC's frame rate.
+#[allow(clippy::type_complexity, reason = "three results of one read")]
+fn read_observed(
+    args: &FitArgs,
+    model: &BodyModel,
+    y_up: bool,
+) -> anyhow::Result<(MarkerSet, Vec<Vec<Option<Point3<f64>>>>, f64)> {
+    let set_text = std::fs::read_to_string(&args.markers)
+        .with_context(|| format!("cannot read {}", args.markers.display()))?;
+    let set = MarkerSet::from_json(&set_text, model)
+        .with_context(|| args.markers.display().to_string())?;
+    let trc_text = std::fs::read_to_string(&args.input)
+        .with_context(|| format!("cannot read {}", args.input.display()))?;
+    let trc = read_trc(&trc_text).with_context(|| args.input.display().to_string())?;
+    if trc.frames.is_empty() {
+        bail!("{}: no frames", args.input.display());
+    }
+    // Columns of the set's markers in the TRC.
+    let columns: Vec<Option<usize>> = set
+        .markers
+        .iter()
+        .map(|m| trc.names.iter().position(|n| *n == m.name))
+        .collect();
+    let absent: Vec<&str> = set
+        .markers
+        .iter()
+        .zip(&columns)
+        .filter(|(_, c)| c.is_none())
+        .map(|(m, _)| m.name.as_str())
+        .collect();
+    if absent.len() == set.markers.len() {
+        bail!(
+            "none of the marker set's markers is in {} (it has {})",
+            args.input.display(),
+            trc.names.join(", ")
+        );
+    }
+    if !absent.is_empty() {
+        eprintln!("fit: markers missing from the TRC: {}", absent.join(", "));
+    }
+    let world = trc.to_world(y_up);
+    let observed: Vec<Vec<Option<Point3<f64>>>> = world
+        .iter()
+        .map(|frame| columns.iter().map(|c| c.and_then(|c| frame[c])).collect())
+        .collect();
+    Ok((set, observed, trc.data_rate_hz))
+}
+
+/// Joint angles as CSV: degrees, translations in metres.
+fn write_angles(
+    path: &std::path::Path,
+    model: &BodyModel,
+    poses: &[Vec<f64>],
+    frame_time_s: f64,
+) -> anyhow::Result<()> {
+    let mut text = String::from("frame,time_s");
+    for dof in &model.dofs {
+        let _ = write!(text, ",{}", dof.name);
+    }
+    text.push('\n');
+    for (index, pose) in poses.iter().enumerate() {
+        let _ = write!(text, "{index},{:.6}", index as f64 * frame_time_s);
+        for (dof, value) in model.dofs.iter().zip(pose) {
+            let shown = match dof.kind {
+                solver::body::DofKind::Rotation(_) => value.to_degrees(),
+                solver::body::DofKind::Translation(_) => *value,
+            };
+            let _ = write!(text, ",{shown:.4}");
+        }
+        text.push('\n');
+    }
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

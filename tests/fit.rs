@@ -1,0 +1,203 @@
+//! `bodycap fit` end to end: a TRC of the standard body's 60 markers (y up,
+//! millimetres, 0.5 mm noise) walking through random smooth poses, fitted
+//! back to joint angles and dimensions, the BVH read back.
+
+use std::fmt::Write as _;
+
+use bodycap_tests::bridge::ScratchWebDir;
+use bridge::commands::fit::{self, FitArgs};
+use solver::body::{BodyModel, DofKind};
+use solver::fit::BodyState;
+use solver::fit::markers::MarkerSet;
+
+/// The truth: `frames` smooth poses and a body 4 % taller than standard.
+fn truth(model: &BodyModel, frames: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let shape: Vec<f64> = model.standard_shape.iter().map(|v| v * 1.04).collect();
+    let poses = (0..frames)
+        .map(|f| {
+            let t = f as f64 / 25.0;
+            model
+                .dofs
+                .iter()
+                .enumerate()
+                .map(|(k, dof)| {
+                    let phase = (k as f64 * 0.77).sin() * 3.0;
+                    let wave = (std::f64::consts::TAU * t / 1.3 + phase).sin();
+                    match dof.kind {
+                        DofKind::Translation(_) if dof.name == "Hips.z" => 0.95,
+                        DofKind::Translation(_) => 0.3 * wave,
+                        DofKind::Rotation(_) => {
+                            let (low, high) = dof.limits;
+                            (0.35 * wave).clamp(low + 0.05, high - 0.05)
+                        }
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    (shape, poses)
+}
+
+fn trc_text(model: &BodyModel, set: &MarkerSet, shape: &[f64], poses: &[Vec<f64>]) -> String {
+    let mut text = String::from("PathFileType\t4\t(X/Y/Z)\tsynthetic.trc\n");
+    text.push_str("DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n");
+    let _ = writeln!(
+        text,
+        "25\t25\t{}\t{}\tmm\t25\t1\t{}",
+        poses.len(),
+        set.markers.len(),
+        poses.len()
+    );
+    text.push_str("Frame#\tTime");
+    for marker in &set.markers {
+        let _ = write!(text, "\t{}\t\t", marker.name);
+    }
+    text.push_str("\n\t");
+    for k in 1..=set.markers.len() {
+        let _ = write!(text, "\tX{k}\tY{k}\tZ{k}");
+    }
+    text.push('\n');
+    for (f, pose) in poses.iter().enumerate() {
+        let state = BodyState {
+            shape: shape.to_vec(),
+            pose: pose.clone(),
+        };
+        let _ = write!(text, "{}\t{:.4}", f + 1, f as f64 / 25.0);
+        for (m, p) in set.positions(model, &state).iter().enumerate() {
+            // Deterministic 0.5 mm noise; y up: (x, z, −y).
+            let n = |axis: usize| 0.0005 * ((f * 131 + m * 17 + axis * 7) as f64).sin();
+            let _ = write!(
+                text,
+                "\t{:.3}\t{:.3}\t{:.3}",
+                (p.x + n(0)) * 1e3,
+                (p.z + n(1)) * 1e3,
+                (-p.y + n(2)) * 1e3
+            );
+        }
+        text.push('\n');
+    }
+    text
+}
+
+fn args(dir: &std::path::Path) -> FitArgs {
+    FitArgs {
+        input: dir.join("walk.trc"),
+        markers: dir.join("markers.json"),
+        out: dir.join("motion.bvh"),
+        angles: Some(dir.join("angles.csv")),
+        up: "y".into(),
+        sigma: 0.0005,
+        shape_frames: 10,
+    }
+}
+
+#[test]
+fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("fit-trc")?;
+    let model = BodyModel::standard();
+    let set = MarkerSet::standard(&model);
+    let (shape, poses) = truth(&model, 40);
+    std::fs::write(
+        scratch.path().join("walk.trc"),
+        trc_text(&model, &set, &shape, &poses),
+    )?;
+    std::fs::write(scratch.path().join("markers.json"), set.to_json(&model))?;
+    let summary = fit::run(&args(scratch.path()))?;
+    assert_eq!(summary.frames, 40);
+    assert!(summary.skipped.is_empty());
+    println!("fit: marker RMS {:.3} mm", summary.rms_m * 1e3);
+    assert!(summary.rms_m < 0.001);
+    let (mut squared, mut count) = (0.0, 0);
+    for (found, true_pose) in summary.poses.iter().zip(&poses) {
+        for (k, dof) in model.dofs.iter().enumerate() {
+            if matches!(dof.kind, DofKind::Rotation(_)) {
+                squared += (found[k] - true_pose[k]).to_degrees().powi(2);
+                count += 1;
+            }
+        }
+    }
+    let rms = (squared / f64::from(count)).sqrt();
+    println!("fit: joint-angle RMS {rms:.3}° over {count} angles");
+    assert!(rms < 1.0, "joint-angle RMS {rms}°");
+    for joint in &model.joints {
+        let has_child = model
+            .joints
+            .iter()
+            .any(|j| j.parent.is_some_and(|p| model.joints[p].name == joint.name));
+        if has_child {
+            let error =
+                (summary.shape[joint.length] - shape[joint.length]).abs() / shape[joint.length];
+            assert!(
+                error < 0.01,
+                "{}: length off by {:.2} %",
+                joint.name,
+                error * 100.0
+            );
+        }
+    }
+    // The BVH plays back to the fitted joint positions.
+    let bvh = solver::bvh::Motion::parse(
+        &std::fs::read_to_string(scratch.path().join("motion.bvh"))?,
+        solver::export::BVH_METRES_PER_UNIT,
+    )?;
+    assert_eq!(bvh.frames.len(), 40);
+    for (f, pose) in summary.poses.iter().enumerate().step_by(7) {
+        let ours = model.joint_positions(&summary.shape, pose);
+        let played = bvh.joint_positions(f);
+        for (index, joint) in model.joints.iter().enumerate() {
+            let b = bvh
+                .joints
+                .iter()
+                .position(|j| j.name == joint.name)
+                .expect("joint");
+            assert!(
+                (played[b] - ours[index]).norm() < 1e-3,
+                "frame {f} {}",
+                joint.name
+            );
+        }
+    }
+    let csv = std::fs::read_to_string(scratch.path().join("angles.csv"))?;
+    assert!(csv.starts_with("frame,time_s,Hips.heading"));
+    assert_eq!(csv.lines().count(), 41);
+    Ok(())
+}
+
+#[test]
+fn bad_inputs_are_named() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("fit-bad")?;
+    let model = BodyModel::standard();
+    let set = MarkerSet::standard(&model);
+    let (shape, poses) = truth(&model, 3);
+    std::fs::write(
+        scratch.path().join("walk.trc"),
+        trc_text(&model, &set, &shape, &poses),
+    )?;
+    let message = |args: &FitArgs| fit::run(args).map(|_| ()).expect_err("refused").to_string();
+    std::fs::write(
+        scratch.path().join("markers.json"),
+        set.to_json(&model).replacen("\"Hips\"", "\"Tail\"", 1),
+    )?;
+    let error = format!(
+        "{:#}",
+        fit::run(&args(scratch.path()))
+            .map(|_| ())
+            .expect_err("unknown bone")
+    );
+    assert!(error.contains("Tail"), "{error}");
+    std::fs::write(
+        scratch.path().join("markers.json"),
+        set.to_json(&model).replace("\"name\": \"", "\"name\": \"X"),
+    )?;
+    assert!(message(&args(scratch.path())).contains("none of the marker set"));
+    std::fs::write(scratch.path().join("markers.json"), set.to_json(&model))?;
+    std::fs::write(scratch.path().join("walk.trc"), "")?;
+    let error = format!(
+        "{:#}",
+        fit::run(&args(scratch.path()))
+            .map(|_| ())
+            .expect_err("empty")
+    );
+    assert!(error.contains("TRC"), "{error}");
+    Ok(())
+}
