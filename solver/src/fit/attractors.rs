@@ -169,44 +169,33 @@ impl ObservationType for AttractorObservations<'_> {
                 2.0 * u.y / (half_width * half_width),
                 2.0 * (u.z - half_length) / (half_length * half_length),
             );
-            // ∂u/∂state = −R_jᵀ ∂x_fixed/∂state for a point fixed at u.
-            let fixed = model.point_jacobian(kinematics, j, &u);
+            // ∂u/∂state = −R_jᵀ ∂x_fixed/∂state for a point fixed at u (see
+            // the module documentation), walked up the chain of joints.
             let to_local = kinematics.world_from_joint[j].rotation.inverse();
-            let mut gradient = Vec::new();
-            // The model value is f = scale · √E (the residual scale · (1 − √E)),
-            // so the gradient entries are scale · ∂E/∂s / 2√E.
-            for k in 0..n_pose {
-                let column = Vector3::new(
-                    fixed.d_pose[(0, k)],
-                    fixed.d_pose[(1, k)],
-                    fixed.d_pose[(2, k)],
-                );
-                if column != Vector3::zeros() {
-                    let d = -d_e_du.dot(&(to_local * column));
-                    gradient.push((k, chain * d));
+            let mut gradient = Vec::with_capacity(24);
+            let mut current = Some(j);
+            while let Some(c) = current {
+                let chain_joint = &model.joints[c];
+                for &k in &chain_joint.dofs {
+                    let (axis, pivot) = kinematics.dof_axes[k];
+                    let column = match model.dofs[k].kind {
+                        crate::body::DofKind::Rotation(_) => axis.cross(&(point - pivot)),
+                        crate::body::DofKind::Translation(_) => axis,
+                    };
+                    gradient.push((k, -chain * d_e_du.dot(&(to_local * column))));
                 }
-            }
-            let mut shape_gradient = vec![0.0; shape.len()];
-            for (q, slot) in shape_gradient.iter_mut().enumerate() {
-                let column = Vector3::new(
-                    fixed.d_shape[(0, q)],
-                    fixed.d_shape[(1, q)],
-                    fixed.d_shape[(2, q)],
-                );
-                if column != Vector3::zeros() {
-                    *slot -= d_e_du.dot(&(to_local * column));
+                for (q, v) in &chain_joint.offset {
+                    let column = kinematics.parent_rotation[c] * v;
+                    gradient.push((n_pose + q, -chain * d_e_du.dot(&(to_local * column))));
                 }
+                current = chain_joint.parent;
             }
             // E's own dependence on the bone's length (l = L/2) and width.
             let z_over_l = u.z / half_length;
-            shape_gradient[joint.length] +=
-                0.5 * 2.0 * (z_over_l - 1.0) * (-u.z / (half_length * half_length));
-            shape_gradient[joint.width] += -2.0 * (u.x * u.x + u.y * u.y) / half_width.powi(3);
-            for (q, d) in shape_gradient.into_iter().enumerate() {
-                if d != 0.0 {
-                    gradient.push((n_pose + q, chain * d));
-                }
-            }
+            let d_length = (z_over_l - 1.0) * (-u.z / (half_length * half_length));
+            let d_width = -2.0 * (u.x * u.x + u.y * u.y) / half_width.powi(3);
+            gradient.push((n_pose + joint.length, chain * d_length));
+            gradient.push((n_pose + joint.width, chain * d_width));
             let residual = scale * (1.0 - root);
             if residual.abs() > self.cutoff_sigma {
                 // Saturated: an outlier costs the same wherever it is, so

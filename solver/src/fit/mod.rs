@@ -279,15 +279,17 @@ pub fn fit(
                 } else {
                     1.0
                 };
-                let entries: Vec<(usize, f64)> =
-                    r.gradient.iter().copied().filter(|(i, _)| *i < n).collect();
-                for &(i, gi) in &entries {
+                let entries = || r.gradient.iter().filter(|(i, _)| *i < n);
+                for &(i, gi) in entries() {
                     g[i] += weight * gi * r.value;
                     if k < observed {
                         observed_information[i] += gi * gi;
                     }
-                    for &(j, gj) in &entries {
-                        h[(i, j)] += weight * gi * gj;
+                    let scaled = weight * gi;
+                    // Column-major: h[(j, i)] for j along the column.
+                    let mut column = h.column_mut(i);
+                    for &(j, gj) in entries() {
+                        column[j] += scaled * gj;
                     }
                 }
             }
