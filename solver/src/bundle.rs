@@ -977,7 +977,6 @@ fn check_counts(
     if !blocks.iter().any(|b| b.active && b.bar.is_some()) {
         return Err(BundleError::NoScale);
     }
-    let mut unknowns = 0;
     for (c, camera) in problem.cameras.iter().enumerate() {
         let free = masks[c].iter().filter(|f| **f).count();
         let observations = problem
@@ -994,18 +993,8 @@ fn check_counts(
                 unknowns: free,
             });
         }
-        unknowns += free;
     }
-    unknowns += blocks
-        .iter()
-        .filter(|b| b.active)
-        .map(|b| 3 * b.points.iter().flatten().count())
-        .sum::<usize>();
-    let observations = 2 * active.iter().filter(|a| **a).count()
-        + blocks
-            .iter()
-            .filter(|b| b.active && b.bar.is_some())
-            .count();
+    let (observations, unknowns) = counts(blocks, active, masks);
     if observations <= unknowns {
         return Err(BundleError::TooFewObservations {
             observations,
