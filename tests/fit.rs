@@ -157,6 +157,39 @@ fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
             );
         }
     }
+    // For the independent reader (`tests/bvh_independent.py`, run by
+    // `cargo xtask test`): the BVH and every joint's expected position in BVH
+    // axes (x, z, −y) and units.
+    if let Some(dir) = std::env::var_os("BODYCAP_BVH_CHECK_DIR") {
+        let dir = std::path::PathBuf::from(dir);
+        std::fs::create_dir_all(&dir)?;
+        std::fs::copy(scratch.path().join("motion.bvh"), dir.join("motion.bvh"))?;
+        let unit = solver::export::BVH_METRES_PER_UNIT;
+        let frames: Vec<serde_json::Value> = summary
+            .poses
+            .iter()
+            .map(|pose| {
+                let positions = model.joint_positions(&summary.shape, pose);
+                serde_json::Value::Object(
+                    model
+                        .joints
+                        .iter()
+                        .zip(&positions)
+                        .map(|(joint, p)| {
+                            (
+                                joint.name.clone(),
+                                serde_json::json!([p.x / unit, p.z / unit, -p.y / unit]),
+                            )
+                        })
+                        .collect(),
+                )
+            })
+            .collect();
+        std::fs::write(
+            dir.join("expected.json"),
+            serde_json::json!({"metres_per_unit": unit, "frames": frames}).to_string(),
+        )?;
+    }
     let csv = std::fs::read_to_string(scratch.path().join("angles.csv"))?;
     assert!(csv.starts_with("frame,time_s,Hips.heading"));
     assert_eq!(csv.lines().count(), 41);

@@ -128,9 +128,17 @@ impl Xtask {
         let dist = self.build_web()?;
 
         step("native unit and integration tests");
+        let bvh_check = self.root.join("target/bvh-check");
         run(self
             .cargo()
-            .args(["test", "--release", "--workspace", "--exclude", "web"]))?;
+            .args(["test", "--release", "--workspace", "--exclude", "web"])
+            .env("BODYCAP_BVH_CHECK_DIR", &bvh_check))?;
+
+        step("the fitted BVH through an independent reader (PyPI bvhio)");
+        let python = self.python_env(&["bvhio"])?;
+        run(Command::new(&python)
+            .arg(self.root.join("tests/bvh_independent.py"))
+            .arg(&bvh_check))?;
 
         step("solver tests compiled to wasm, in headless Chromium");
         run(self
