@@ -6,10 +6,11 @@
 //! the TRC that the set does not name are ignored; markers of the set that
 //! the TRC lacks are missing in every frame.
 //!
-//! Shape and motion: the body's dimensions are fitted on the first frames
-//! (pose and shape free) and averaged, then every frame is fitted with that
-//! shape held, each from the previous frame's pose (the first from the
-//! automatic upright start). Frames with fewer than [`MIN_MARKERS`] markers
+//! Shape and motion: one set of body dimensions and a pose per frame are
+//! adjusted together over the first `--shape-frames` frames
+//! ([`solver::fit::sequence`]), then every frame is fitted with that shape
+//! held, each from the previous frame's pose (the first from the automatic
+//! upright start). Frames with fewer than [`MIN_MARKERS`] markers
 //! keep the previous pose and are reported.
 
 use std::fmt::Write as _;
@@ -20,7 +21,8 @@ use solver::body::BodyModel;
 use solver::camera::Point3;
 use solver::export::to_bvh;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
-use solver::fit::{BodyState, FitConfig, fit};
+use solver::fit::sequence::fit_sequence;
+use solver::fit::{BodyState, FitConfig, ObservationType, fit};
 use solver::trc::read_trc;
 
 /// Arguments of `bodycap fit`.
@@ -79,27 +81,33 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     let model = BodyModel::standard();
     let (set, observed, data_rate_hz) = read_observed(args, &model, y_up)?;
     let config = FitConfig::default();
-    // 1. The body's dimensions from the first frames.
-    let mut shapes = Vec::new();
-    for positions in observed
+    // 1. The body's dimensions: one shape and a pose per frame adjusted
+    //    together over the first frames.
+    let chosen: Vec<&Vec<Option<Point3<f64>>>> = observed
         .iter()
         .filter(|p| p.iter().flatten().count() >= MIN_MARKERS)
         .take(args.shape_frames.max(1))
-    {
-        let observations = MarkerObservations {
+        .collect();
+    if chosen.is_empty() {
+        bail!("no frame has {MIN_MARKERS} or more of the marker set's markers");
+    }
+    let shape_observations: Vec<MarkerObservations<'_>> = chosen
+        .iter()
+        .map(|positions| MarkerObservations {
             set: &set,
             positions,
             sigma_m: args.sigma,
-        };
-        let start = set.initial_state(&model, positions);
-        shapes.push(fit(&model, &start, &[&observations], &config)?.state.shape);
-    }
-    if shapes.is_empty() {
-        bail!("no frame has {MIN_MARKERS} or more of the marker set's markers");
-    }
-    let shape: Vec<f64> = (0..model.standard_shape.len())
-        .map(|q| shapes.iter().map(|s| s[q]).sum::<f64>() / shapes.len() as f64)
+        })
         .collect();
+    let per_frame: Vec<Vec<&dyn ObservationType>> = shape_observations
+        .iter()
+        .map(|o| vec![o as &dyn ObservationType])
+        .collect();
+    let starts: Vec<Vec<f64>> = chosen
+        .iter()
+        .map(|positions| set.initial_state(&model, positions).pose)
+        .collect();
+    let shape = fit_sequence(&model, &model.standard_shape, &starts, &per_frame, &config)?.shape;
     // 2. Every frame with that shape, warm started.
     let held = FitConfig {
         fit_shape: false,

@@ -31,6 +31,7 @@
 
 pub mod attractors;
 pub mod markers;
+pub mod sequence;
 
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
@@ -176,7 +177,7 @@ pub struct FitSolution {
 
 /// The residuals of every type and of the priors, with `(type, count)`
 /// spans.
-fn all_residuals(
+pub(crate) fn all_residuals(
     model: &BodyModel,
     state: &BodyState,
     start: &BodyState,
@@ -213,7 +214,7 @@ fn all_residuals(
 
 /// The robust cost of residuals (observation residuals through Huber, the
 /// priors plain).
-fn cost_of(residuals: &[Residual], observed: usize, huber: f64) -> f64 {
+pub(crate) fn cost_of(residuals: &[Residual], observed: usize, huber: f64) -> f64 {
     residuals
         .iter()
         .enumerate()
@@ -226,6 +227,42 @@ fn cost_of(residuals: &[Residual], observed: usize, huber: f64) -> f64 {
             }
         })
         .sum()
+}
+
+/// The normal equations `(H, g)` of `residuals` over the first `n`
+/// unknowns (the first `observed` residuals Huber-weighted at `huber` σ), with
+/// the information the observations alone give each unknown.
+pub(crate) fn normal_equations(
+    residuals: &[Residual],
+    observed: usize,
+    n: usize,
+    huber: f64,
+) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
+    let mut h = DMatrix::<f64>::zeros(n, n);
+    let mut g = DVector::<f64>::zeros(n);
+    let mut observed_information = DVector::<f64>::zeros(n);
+    for (k, r) in residuals.iter().enumerate() {
+        let s = r.value.abs();
+        let weight = if k < observed && s > huber {
+            huber / s
+        } else {
+            1.0
+        };
+        let entries = || r.gradient.iter().filter(|(i, _)| *i < n);
+        for &(i, gi) in entries() {
+            g[i] += weight * gi * r.value;
+            if k < observed {
+                observed_information[i] += gi * gi;
+            }
+            let scaled = weight * gi;
+            // Column-major: h[(j, i)] for j along the column.
+            let mut column = h.column_mut(i);
+            for &(j, gj) in entries() {
+                column[j] += scaled * gj;
+            }
+        }
+    }
+    (h, g, observed_information)
 }
 
 /// Fits the body to `observations` from `start` (see the module
@@ -266,35 +303,9 @@ pub fn fit(
     let mut damping = 1e-3;
     let mut termination = FitTermination::MaxIterations;
     let mut iterations = 0;
-    let normals =
-        |residuals: &[Residual], observed: usize| -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
-            let mut h = DMatrix::<f64>::zeros(n, n);
-            let mut g = DVector::<f64>::zeros(n);
-            // Information from the observations alone, for the report.
-            let mut observed_information = DVector::<f64>::zeros(n);
-            for (k, r) in residuals.iter().enumerate() {
-                let s = r.value.abs();
-                let weight = if k < observed && s > config.huber_threshold {
-                    config.huber_threshold / s
-                } else {
-                    1.0
-                };
-                let entries = || r.gradient.iter().filter(|(i, _)| *i < n);
-                for &(i, gi) in entries() {
-                    g[i] += weight * gi * r.value;
-                    if k < observed {
-                        observed_information[i] += gi * gi;
-                    }
-                    let scaled = weight * gi;
-                    // Column-major: h[(j, i)] for j along the column.
-                    let mut column = h.column_mut(i);
-                    for &(j, gj) in entries() {
-                        column[j] += scaled * gj;
-                    }
-                }
-            }
-            (h, g, observed_information)
-        };
+    let normals = |residuals: &[Residual], observed: usize| {
+        normal_equations(residuals, observed, n, config.huber_threshold)
+    };
     for _ in 0..config.max_iterations {
         iterations += 1;
         let (mut h, mut g, _) = normals(&residuals, observed);

@@ -1,0 +1,391 @@
+//! Shape and motion together (sections 4.2.2 and 6): one set of body
+//! dimensions shared by every frame of a sequence and a pose per frame, in
+//! one adjustment.
+//!
+//! The normal equations have an arrow structure — each frame's pose block
+//! couples only to itself and to the shape —
+//!
+//! ```text
+//! | H_ss   H_s1  H_s2  … |   shape
+//! | H_1s   H_11          |   frame 1's pose
+//! | H_2s         H_22    |   frame 2's pose
+//! ```
+//!
+//! so the poses are eliminated frame by frame (Schur complement):
+//! `(H_ss − Σ H_sf H_ff⁻¹ H_fs) δ_s = g_s − Σ H_sf H_ff⁻¹ g_f`, then
+//! `δ_f = H_ff⁻¹ (g_f − H_fs δ_s)`. The cost of an iteration is linear in the
+//! number of frames. The shape prior enters once, each frame's pose prior
+//! (towards its start) per frame; damping, limits and Huber weights are those
+//! of [`super::fit`].
+
+use nalgebra::{DMatrix, DVector};
+
+use super::{
+    BodyState, FitConfig, FitError, FitTermination, ObservationType, Residual, all_residuals,
+    cost_of, normal_equations,
+};
+use crate::body::BodyModel;
+
+/// The result of [`fit_sequence`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SequenceSolution {
+    /// The shared shape.
+    pub shape: Vec<f64>,
+    /// One pose per frame.
+    pub poses: Vec<Vec<f64>>,
+    /// How it ended.
+    pub termination: FitTermination,
+    /// Iterations.
+    pub iterations: usize,
+    /// Final cost (Σ r², σ units, Huber-weighted).
+    pub cost: f64,
+}
+
+/// Per frame its residuals and observation count at a state.
+fn frame_residuals(
+    model: &BodyModel,
+    shape: &[f64],
+    pose: &[f64],
+    start_pose: &[f64],
+    observations: &[&dyn ObservationType],
+    frame_config: &FitConfig,
+) -> (Vec<Residual>, usize) {
+    let state = BodyState {
+        shape: shape.to_vec(),
+        pose: pose.to_vec(),
+    };
+    let start = BodyState {
+        shape: shape.to_vec(),
+        pose: start_pose.to_vec(),
+    };
+    let (residuals, counts) = all_residuals(model, &state, &start, observations, frame_config);
+    (residuals, counts.iter().sum())
+}
+
+/// The shape prior's residuals (once per sequence).
+fn shape_prior(model: &BodyModel, shape: &[f64], config: &FitConfig) -> Vec<Residual> {
+    let n_pose = model.dofs.len();
+    shape
+        .iter()
+        .zip(&model.standard_shape)
+        .enumerate()
+        .map(|(q, (value, standard))| {
+            let sigma = (config.shape_prior_fraction * standard.abs()).max(1e-3);
+            Residual {
+                value: (standard - value) / sigma,
+                gradient: vec![(n_pose + q, 1.0 / sigma)],
+            }
+        })
+        .collect()
+}
+
+/// Fits one shape and a pose per frame to `frames` (each frame's
+/// observation types) from `shape` and `start_poses`.
+///
+/// # Errors
+/// Start poses that do not match the frames or the model, or no frame with
+/// an observation.
+#[allow(
+    clippy::too_many_lines,
+    reason = "one Levenberg–Marquardt loop over the arrow-shaped system"
+)]
+pub fn fit_sequence(
+    model: &BodyModel,
+    shape: &[f64],
+    start_poses: &[Vec<f64>],
+    frames: &[Vec<&dyn ObservationType>],
+    config: &FitConfig,
+) -> Result<SequenceSolution, FitError> {
+    let (n_pose, n_shape) = (model.dofs.len(), model.standard_shape.len());
+    if start_poses.len() != frames.len()
+        || shape.len() != n_shape
+        || start_poses.iter().any(|p| p.len() != n_pose)
+    {
+        return Err(FitError::BadStart(format!(
+            "{} start poses and {} shape values for {} frames of a model of {n_pose} DOFs and {n_shape} shape values",
+            start_poses.len(),
+            shape.len(),
+            frames.len()
+        )));
+    }
+    let frame_config = FitConfig {
+        fit_shape: false,
+        ..*config
+    };
+    let n = n_pose + n_shape;
+    let evaluate = |shape: &[f64], poses: &[Vec<f64>]| -> (Vec<(Vec<Residual>, usize)>, f64) {
+        let per_frame: Vec<(Vec<Residual>, usize)> = poses
+            .iter()
+            .zip(start_poses)
+            .zip(frames)
+            .map(|((pose, start), observations)| {
+                frame_residuals(model, shape, pose, start, observations, &frame_config)
+            })
+            .collect();
+        let cost = per_frame
+            .iter()
+            .map(|(r, observed)| cost_of(r, *observed, config.huber_threshold))
+            .sum::<f64>()
+            + cost_of(
+                &shape_prior(model, shape, config),
+                0,
+                config.huber_threshold,
+            );
+        (per_frame, cost)
+    };
+    let mut shape = shape.to_vec();
+    let mut poses = start_poses.to_vec();
+    let (mut per_frame, mut cost) = evaluate(&shape, &poses);
+    if per_frame.iter().all(|(_, observed)| *observed == 0) {
+        return Err(FitError::NoObservations);
+    }
+    let mut damping = 1e-3;
+    let mut termination = FitTermination::MaxIterations;
+    let mut iterations = 0;
+    for _ in 0..config.max_iterations {
+        iterations += 1;
+        // Per frame: H_ff, H_fs, g_f; the shape block accumulates.
+        let mut h_ss = DMatrix::<f64>::zeros(n_shape, n_shape);
+        let mut g_s = DVector::<f64>::zeros(n_shape);
+        let (prior_h, prior_g, _) = normal_equations(
+            &shape_prior(model, &shape, config),
+            0,
+            n,
+            config.huber_threshold,
+        );
+        h_ss += prior_h.view((n_pose, n_pose), (n_shape, n_shape));
+        g_s += prior_g.rows(n_pose, n_shape);
+        let blocks: Vec<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> = per_frame
+            .iter()
+            .map(|(residuals, observed)| {
+                let (h, g, _) = normal_equations(residuals, *observed, n, config.huber_threshold);
+                h_ss += h.view((n_pose, n_pose), (n_shape, n_shape));
+                g_s += g.rows(n_pose, n_shape);
+                (
+                    h.view((0, 0), (n_pose, n_pose)).into_owned(),
+                    h.view((0, n_pose), (n_pose, n_shape)).into_owned(),
+                    g.rows(0, n_pose).into_owned(),
+                )
+            })
+            .collect();
+        let mut accepted = false;
+        for _ in 0..30 {
+            let damp = |m: &DMatrix<f64>| {
+                let mut m = m.clone();
+                for i in 0..m.nrows() {
+                    m[(i, i)] += damping * m[(i, i)].max(1e-9);
+                }
+                m
+            };
+            // Eliminate the poses.
+            let mut reduced = damp(&h_ss);
+            let mut rhs = g_s.clone();
+            let mut factors = Vec::with_capacity(blocks.len());
+            let mut singular = false;
+            for (h_ff, h_fs, g_f) in &blocks {
+                let Some(cholesky) = damp(h_ff).cholesky() else {
+                    singular = true;
+                    break;
+                };
+                let x = cholesky.solve(h_fs);
+                let y = cholesky.solve(g_f);
+                reduced -= h_fs.transpose() * &x;
+                rhs -= h_fs.transpose() * &y;
+                factors.push((x, y));
+            }
+            let step_shape = if singular {
+                None
+            } else {
+                reduced.cholesky().map(|c| c.solve(&rhs))
+            };
+            let Some(step_shape) = step_shape else {
+                damping *= 10.0;
+                continue;
+            };
+            let candidate_shape: Vec<f64> = shape
+                .iter()
+                .zip(step_shape.iter())
+                .map(|(v, d)| (v + d).max(1e-3))
+                .collect();
+            let candidate_poses: Vec<Vec<f64>> = poses
+                .iter()
+                .zip(&factors)
+                .map(|(pose, (x, y))| {
+                    let step = y - x * &step_shape;
+                    pose.iter()
+                        .zip(step.iter())
+                        .zip(&model.dofs)
+                        .map(|((v, d), dof)| (v + d).clamp(dof.limits.0, dof.limits.1))
+                        .collect()
+                })
+                .collect();
+            let (candidate_frames, candidate_cost) = evaluate(&candidate_shape, &candidate_poses);
+            if candidate_cost.is_finite() && candidate_cost < cost {
+                let relative = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
+                shape = candidate_shape;
+                poses = candidate_poses;
+                per_frame = candidate_frames;
+                cost = candidate_cost;
+                damping = (damping / 3.0).max(1e-12);
+                accepted = true;
+                if relative < config.cost_tolerance {
+                    termination = FitTermination::Converged;
+                }
+                break;
+            }
+            damping *= 4.0;
+        }
+        if !accepted {
+            termination = FitTermination::Converged;
+            break;
+        }
+        if termination == FitTermination::Converged {
+            break;
+        }
+    }
+    Ok(SequenceSolution {
+        shape,
+        poses,
+        termination,
+        iterations,
+        cost,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use nalgebra::{Point3, Vector3};
+    use rand::{Rng, SeedableRng, rngs::SmallRng};
+    use rand_distr::{Distribution, Normal};
+
+    use super::*;
+    use crate::body::DofKind;
+    use crate::fit::markers::{MarkerObservations, MarkerSet};
+
+    type Truth = (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<Option<Point3<f64>>>>);
+
+    /// A body 7 % off the standard, `frames` random poses, their markers
+    /// with 0.5 mm noise.
+    fn sequence_truth(model: &BodyModel, set: &MarkerSet, frames: usize) -> Truth {
+        let mut rng = SmallRng::seed_from_u64(8);
+        let truth_shape: Vec<f64> = model
+            .standard_shape
+            .iter()
+            .map(|v| v * rng.random_range(0.93..1.07))
+            .collect();
+        let truth_poses: Vec<Vec<f64>> = (0..frames)
+            .map(|_| {
+                model
+                    .dofs
+                    .iter()
+                    .map(|dof| match dof.kind {
+                        DofKind::Translation(_) if dof.name == "Hips.z" => 0.95,
+                        DofKind::Translation(_) => rng.random_range(-0.3..0.3),
+                        DofKind::Rotation(_) => {
+                            let (low, high) = dof.limits;
+                            rng.random_range(low.max(-0.5)..high.min(0.5))
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let noise = Normal::new(0.0, 0.0005).expect("σ");
+        let observed: Vec<Vec<Option<Point3<f64>>>> = truth_poses
+            .iter()
+            .map(|pose| {
+                let state = BodyState {
+                    shape: truth_shape.clone(),
+                    pose: pose.clone(),
+                };
+                set.positions(model, &state)
+                    .into_iter()
+                    .map(|p| {
+                        Some(
+                            p + Vector3::new(
+                                noise.sample(&mut rng),
+                                noise.sample(&mut rng),
+                                noise.sample(&mut rng),
+                            ),
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        (truth_shape, truth_poses, observed)
+    }
+
+    #[test]
+    fn one_shape_and_every_pose_come_from_a_sequence() {
+        let model = BodyModel::standard();
+        let set = MarkerSet::standard(&model);
+        let (truth_shape, truth_poses, observed) = sequence_truth(&model, &set, 12);
+        let observations: Vec<MarkerObservations<'_>> = observed
+            .iter()
+            .map(|positions| MarkerObservations {
+                set: &set,
+                positions,
+                sigma_m: 0.0005,
+            })
+            .collect();
+        let frames_observations: Vec<Vec<&dyn ObservationType>> = observations
+            .iter()
+            .map(|o| vec![o as &dyn ObservationType])
+            .collect();
+        let starts: Vec<Vec<f64>> = observed
+            .iter()
+            .map(|positions| set.initial_state(&model, positions).pose)
+            .collect();
+        let solution = fit_sequence(
+            &model,
+            &model.standard_shape,
+            &starts,
+            &frames_observations,
+            &FitConfig::default(),
+        )
+        .expect("fits");
+        println!(
+            "sequence: {:?} after {} iterations",
+            solution.termination, solution.iterations
+        );
+        let (mut squared, mut count) = (0.0, 0);
+        for (found, truth) in solution.poses.iter().zip(&truth_poses) {
+            for (k, dof) in model.dofs.iter().enumerate() {
+                if matches!(dof.kind, DofKind::Rotation(_)) {
+                    squared += (found[k] - truth[k]).to_degrees().powi(2);
+                    count += 1;
+                }
+            }
+        }
+        let rms = (squared / f64::from(count)).sqrt();
+        let mut worst: f64 = 0.0;
+        for joint in &model.joints {
+            let has_child = model
+                .joints
+                .iter()
+                .any(|j| j.parent.is_some_and(|p| model.joints[p].name == joint.name));
+            if has_child {
+                let q = joint.length;
+                worst = worst.max((solution.shape[q] - truth_shape[q]).abs() / truth_shape[q]);
+            }
+        }
+        println!(
+            "sequence: joint-angle RMS {rms:.3}°, worst bone length {:.3} %",
+            worst * 100.0
+        );
+        assert!(rms < 1.0, "joint-angle RMS {rms}°");
+        assert!(worst < 0.005, "bone length off by {:.2} %", worst * 100.0);
+        assert!(
+            fit_sequence(
+                &model,
+                &model.standard_shape,
+                &starts[..3],
+                &frames_observations,
+                &FitConfig::default()
+            )
+            .is_err()
+        );
+    }
+}
