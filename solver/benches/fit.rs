@@ -1,7 +1,8 @@
 //! Body fit speed: one frame of the standard 39-DOF body with its 60 markers
 //! (0.5 mm noise), pose and shape adjusted, from the automatic upright start
 //! and from the previous frame's solution (warm start); and one frame of
-//! 3000 stereo attractors from the previous frame's solution.
+//! 3000 stereo attractors from the previous frame's solution; and a
+//! 1000-frame sequence adjusted as one (shared shape, a pose per frame).
 
 use std::hint::black_box;
 
@@ -10,7 +11,8 @@ use nalgebra::{Point3, Vector3};
 use solver::body::{BodyModel, DofKind};
 use solver::fit::attractors::AttractorObservations;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
-use solver::fit::{BodyState, FitConfig, fit};
+use solver::fit::sequence::fit_sequence;
+use solver::fit::{BodyState, FitConfig, ObservationType, fit};
 
 /// A pose with every rotation half a radian or less from rest.
 fn pose(model: &BodyModel) -> BodyState {
@@ -97,6 +99,59 @@ fn fitting(c: &mut Criterion) {
     }
     group.bench_function(format!("attractors-{}/warm-start", points.len()), |b| {
         b.iter(|| fit(&model, black_box(&warm), &[&attractors], &config));
+    });
+    group.finish();
+
+    // A 1000-frame sequence: one shape and every pose together.
+    let frames = 1000;
+    let sequence: Vec<Vec<Option<Point3<f64>>>> = (0..frames)
+        .map(|f| {
+            let mut state = truth.clone();
+            for (k, value) in state.pose.iter_mut().enumerate() {
+                let (low, high) = model.dofs[k].limits;
+                *value = (*value + 0.2 * (f64::from(f) * 0.05 + k as f64).sin()).clamp(low, high);
+            }
+            set.positions(&model, &state)
+                .into_iter()
+                .map(Some)
+                .collect()
+        })
+        .collect();
+    let observations: Vec<MarkerObservations<'_>> = sequence
+        .iter()
+        .map(|positions| MarkerObservations {
+            set: &set,
+            positions,
+            sigma_m: 0.0005,
+        })
+        .collect();
+    let per_frame: Vec<Vec<&dyn ObservationType>> = observations
+        .iter()
+        .map(|o| vec![o as &dyn ObservationType])
+        .collect();
+    let starts: Vec<Vec<f64>> = sequence
+        .iter()
+        .map(|positions| set.initial_state(&model, positions).pose)
+        .collect();
+    if let Ok(solution) = fit_sequence(&model, &model.standard_shape, &starts, &per_frame, &config)
+    {
+        println!(
+            "bodycap fit: {frames}-frame sequence: {:?} after {} iterations",
+            solution.termination, solution.iterations
+        );
+    }
+    let mut group = c.benchmark_group("fit-sequence");
+    group.sample_size(10);
+    group.bench_function(format!("markers-60/{frames}-frames"), |b| {
+        b.iter(|| {
+            fit_sequence(
+                &model,
+                &model.standard_shape,
+                black_box(&starts),
+                &per_frame,
+                &config,
+            )
+        });
     });
     group.finish();
 }
