@@ -101,8 +101,14 @@ fn fitting(c: &mut Criterion) {
         b.iter(|| fit(&model, black_box(&warm), &[&attractors], &config));
     });
     group.finish();
+}
 
-    // A 1000-frame sequence: one shape and every pose together.
+/// A 1000-frame sequence: one shape and every pose together.
+fn sequence_fitting(c: &mut Criterion) {
+    let model = BodyModel::standard();
+    let set = MarkerSet::standard(&model);
+    let truth = pose(&model);
+    let config = FitConfig::default();
     let frames = 1000;
     let sequence: Vec<Vec<Option<Point3<f64>>>> = (0..frames)
         .map(|f| {
@@ -156,5 +162,5 @@ fn fitting(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, fitting);
+criterion_group!(benches, fitting, sequence_fitting);
 criterion_main!(benches);
