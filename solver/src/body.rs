@@ -454,7 +454,9 @@ impl BodyModel {
             parent_rotation.push(parent.rotation.to_rotation_matrix());
             world_from_joint.push(Isometry3::from_parts(
                 origin.translation,
-                UnitQuaternion::from_matrix(&rotation),
+                // A product of rotations: orthonormal to rounding, so the
+                // direct conversion (not the iterative one) serves.
+                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation)),
             ));
         }
         Kinematics {

@@ -105,27 +105,73 @@ pub fn fit_annealed(
     }
 }
 
+/// Per joint, its ellipsoid's centre in the world, its largest semi-axis and
+/// its standard half width: `√E ≥ |x − centre| / largest`, so a point's
+/// distance measure to it is at least `(|x − c| / largest − 1) · ω₀` — a
+/// bound that skips most ellipsoids in the nearest search.
+struct Bounds {
+    joints: Vec<(Point3<f64>, f64, f64)>,
+}
+
+impl Bounds {
+    fn new(model: &BodyModel, shape: &[f64], kinematics: &Kinematics) -> Self {
+        Self {
+            joints: model
+                .joints
+                .iter()
+                .enumerate()
+                .map(|(j, joint)| {
+                    let half_length = 0.5 * shape[joint.length];
+                    let centre =
+                        kinematics.world_from_joint[j] * Point3::new(0.0, 0.0, half_length);
+                    (
+                        centre,
+                        half_length.max(shape[joint.width]),
+                        model.standard_shape[joint.width],
+                    )
+                })
+                .collect(),
+        }
+    }
+}
+
 impl AttractorObservations<'_> {
-    /// The ellipsoid (joint) with the smallest Eq. 9 value for `point`, with
-    /// the point in its frame and the value.
+    /// The ellipsoid (joint) with the smallest distance measure `|1 − √E| ω₀`
+    /// for `point` (the nearest surface), with the point in its frame and
+    /// `E`. Ellipsoids whose bound cannot beat the best so far are skipped.
     fn nearest(
         model: &BodyModel,
         shape: &[f64],
         kinematics: &Kinematics,
+        bounds: &Bounds,
         point: &Point3<f64>,
     ) -> Option<(usize, Point3<f64>, f64)> {
-        // The smallest |ε| of Eq. 9, in distance (scaled by the limb's
-        // standard half width): the surface nearest the point.
-        let distance = |j: usize, value: f64| {
-            (1.0 - value.max(0.0).sqrt()).abs() * model.standard_shape[model.joints[j].width]
+        let bound = |j: usize| {
+            let (centre, largest, w0) = bounds.joints[j];
+            ((point - centre).norm() / largest - 1.0).max(0.0) * w0
         };
-        (0..model.joints.len())
-            .map(|j| {
-                let local = kinematics.world_from_joint[j].inverse_transform_point(point);
-                (j, local, model.ellipsoid(shape, j, &local))
-            })
-            .filter(|(_, _, value)| value.is_finite())
-            .min_by(|a, b| distance(a.0, a.2).total_cmp(&distance(b.0, b.2)))
+        let measure = |j: usize| {
+            let local = kinematics.world_from_joint[j].inverse_transform_point(point);
+            let value = model.ellipsoid(shape, j, &local);
+            let distance = (1.0 - value.max(0.0).sqrt()).abs() * bounds.joints[j].2;
+            (local, value, distance)
+        };
+        // The most promising ellipsoid first, then only those whose bound
+        // can still beat it.
+        let first = (0..bounds.joints.len()).min_by(|&a, &b| bound(a).total_cmp(&bound(b)))?;
+        let (local, value, distance) = measure(first);
+        let mut best: Option<(usize, Point3<f64>, f64, f64)> =
+            value.is_finite().then_some((first, local, value, distance));
+        for j in 0..bounds.joints.len() {
+            if j == first || best.as_ref().is_some_and(|b| bound(j) >= b.3) {
+                continue;
+            }
+            let (local, value, distance) = measure(j);
+            if value.is_finite() && best.as_ref().is_none_or(|b| distance < b.3) {
+                best = Some((j, local, value, distance));
+            }
+        }
+        best.map(|(j, local, value, _)| (j, local, value))
     }
 }
 
@@ -143,8 +189,10 @@ impl ObservationType for AttractorObservations<'_> {
     ) {
         let n_pose = model.dofs.len();
         let shape = &state.shape;
+        let bounds = Bounds::new(model, shape, kinematics);
         for point in self.points {
-            let Some((j, u, value)) = Self::nearest(model, shape, kinematics, point) else {
+            let Some((j, u, value)) = Self::nearest(model, shape, kinematics, &bounds, point)
+            else {
                 continue;
             };
             if value > self.max_value {

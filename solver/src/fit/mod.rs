@@ -255,11 +255,19 @@ pub(crate) fn normal_equations(
                 observed_information[i] += gi * gi;
             }
             let scaled = weight * gi;
-            // Column-major: h[(j, i)] for j along the column.
+            // The lower triangle only (h[(j, i)], j ≥ i, down column i):
+            // mirrored below.
             let mut column = h.column_mut(i);
             for &(j, gj) in entries() {
-                column[j] += scaled * gj;
+                if j >= i {
+                    column[j] += scaled * gj;
+                }
             }
+        }
+    }
+    for c in 0..n {
+        for r in 0..c {
+            h[(r, c)] = h[(c, r)];
         }
     }
     (h, g, observed_information)
