@@ -57,6 +57,7 @@ use nalgebra::{
 use thiserror::Error;
 
 use crate::camera::{Camera, Interior};
+use crate::damping::{Damping, Verdict};
 
 /// Unknowns per camera: 6 pose + 10 interior.
 pub const CAMERA_PARAMETERS: usize = 16;
@@ -687,8 +688,8 @@ fn adjust_sized<const P: usize>(
         drop_weak_blocks(problem, &mut blocks, &mut active, &mut dropped_bars);
         check_counts(problem, &blocks, &active, masks)?;
         let weights = Weights::new(config);
-        let mut damping = 1e-4;
-        let mut cost = total_cost(problem, &estimate, &blocks, &active, &weights);
+        let mut damping = Damping::new(1e-4);
+        let (mut cost, mut rms_px) = total_cost(problem, &estimate, &blocks, &active, &weights);
         termination = Termination::MaxIterations;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
@@ -707,29 +708,29 @@ fn adjust_sized<const P: usize>(
             let mut tries = 0;
             loop {
                 tries += 1;
-                let Some(step) = solve_step(&normals, &blocks, &layout, damping) else {
-                    damping *= 10.0;
-                    if damping > 1e16 {
+                let Some(step) = solve_step(&normals, &blocks, &layout, damping.lambda) else {
+                    damping.lambda *= 10.0;
+                    if damping.lambda > 1e16 {
                         termination = Termination::Singular;
                         break;
                     }
                     continue;
                 };
                 let candidate = apply_step(&estimate, &blocks, &step);
-                let candidate_cost = total_cost(problem, &candidate, &blocks, &active, &weights);
-                if candidate_cost.is_finite() && candidate_cost < cost {
-                    let relative = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
+                let (candidate_cost, candidate_rms_px) =
+                    total_cost(problem, &candidate, &blocks, &active, &weights);
+                if let Verdict::Accepted { converged } =
+                    damping.judge(cost, candidate_cost, config.cost_tolerance)
+                {
                     estimate = candidate;
-                    cost = candidate_cost;
-                    damping = (damping / 3.0).max(1e-12);
+                    (cost, rms_px) = (candidate_cost, candidate_rms_px);
                     accepted = true;
-                    if relative < config.cost_tolerance {
+                    if converged {
                         termination = Termination::Converged;
                     }
                     break;
                 }
-                damping *= 4.0;
-                if damping > 1e16 || tries > 30 {
+                if damping.lambda > 1e16 || tries > 30 {
                     termination = Termination::NoProgress;
                     break;
                 }
@@ -741,8 +742,8 @@ fn adjust_sized<const P: usize>(
                 round,
                 iteration,
                 cost,
-                rms_px: image_rms_px(problem, &estimate, &active, None),
-                damping,
+                rms_px,
+                damping: damping.lambda,
                 accepted,
             });
             if !accepted {
@@ -795,7 +796,7 @@ fn adjust_sized<const P: usize>(
             break;
         }
     }
-    let cost = total_cost(problem, &estimate, &blocks, &active, &Weights::new(config));
+    let (cost, _) = total_cost(problem, &estimate, &blocks, &active, &Weights::new(config));
     let (scalar_observations, unknowns) = counts(&blocks, &active, masks);
     let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt();
@@ -822,7 +823,7 @@ fn adjust_sized<const P: usize>(
             CameraReport {
                 observations: count(true),
                 rejected: count(false),
-                rms_px: image_rms_px(problem, &estimate, &active, Some(c)),
+                rms_px: image_rms_px(problem, &estimate, &active, c),
                 sigmas,
             }
         })
@@ -1011,37 +1012,42 @@ fn residual_px(estimate: &Estimate, observation: &Observation) -> Option<Vector2
     Some(observation.uv_px - projected)
 }
 
-/// RMS per coordinate of the active image residuals (of one camera).
+/// RMS per coordinate of one camera's active image residuals.
 fn image_rms_px(
     problem: &BundleProblem,
     estimate: &Estimate,
     active: &[bool],
-    camera: Option<usize>,
+    camera: usize,
 ) -> f64 {
     let (sum, count) = problem
         .observations
         .iter()
         .zip(active)
-        .filter(|(o, a)| **a && camera.is_none_or(|c| o.camera == c))
+        .filter(|(o, a)| **a && o.camera == camera)
         .filter_map(|(o, _)| residual_px(estimate, o))
         .fold((0.0, 0_usize), |(s, n), r| (s + r.norm_squared(), n + 1));
     (sum / (2 * count.max(1)) as f64).sqrt()
 }
 
-/// The robust cost: image terms through Huber, bar terms squared; a point
-/// behind a camera costs infinity.
+/// The robust cost (image terms through Huber, bar terms squared; a point
+/// behind a camera costs infinity) and the RMS of the image residuals per
+/// coordinate, pixels, from the same pass.
 fn total_cost(
     problem: &BundleProblem,
     estimate: &Estimate,
     blocks: &[Block],
     active: &[bool],
     weights: &Weights,
-) -> f64 {
-    let mut cost = 0.0;
+) -> (f64, f64) {
+    let (mut cost, mut squared, mut count) = (0.0, 0.0, 0_usize);
     for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
         match residual_px(estimate, observation) {
-            Some(r) => cost += weights.huber(r.norm_squared() * weights.image).0,
-            None => return f64::INFINITY,
+            Some(r) => {
+                cost += weights.huber(r.norm_squared() * weights.image).0;
+                squared += r.norm_squared();
+                count += 1;
+            }
+            None => return (f64::INFINITY, f64::INFINITY),
         }
     }
     for block in blocks.iter().filter(|b| b.active) {
@@ -1050,7 +1056,7 @@ fn total_cost(
             cost += e * e * weights.bar;
         }
     }
-    cost
+    (cost, (squared / (2 * count.max(1)) as f64).sqrt())
 }
 
 /// Builds the normal equations at `estimate`.

@@ -36,6 +36,7 @@ pub mod bvh;
 pub mod calibrate;
 pub mod camera;
 pub mod correspond;
+mod damping;
 pub mod detect;
 pub mod export;
 pub mod fit;

@@ -37,6 +37,7 @@ use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
 use crate::body::{BodyModel, Kinematics};
+use crate::damping::{Damping, Verdict};
 
 /// A body's state: shape and pose.
 #[derive(Clone, Debug, PartialEq)]
@@ -308,7 +309,7 @@ pub fn fit(
         return Err(FitError::NoObservations);
     }
     let mut cost = cost_of(&residuals, observed, config.huber_threshold);
-    let mut damping = 1e-3;
+    let mut damping = Damping::new(1e-3);
     let mut termination = FitTermination::MaxIterations;
     let mut iterations = 0;
     let normals = |residuals: &[Residual], observed: usize| {
@@ -333,12 +334,8 @@ pub fn fit(
         }
         let mut accepted = false;
         for _ in 0..30 {
-            let mut damped = h.clone();
-            for i in 0..n {
-                damped[(i, i)] += damping * h[(i, i)].max(1e-9);
-            }
-            let Some(cholesky) = damped.cholesky() else {
-                damping *= 10.0;
+            let Some(cholesky) = damping.damped(&h).cholesky() else {
+                damping.lambda *= 10.0;
                 continue;
             };
             let step = cholesky.solve(&g);
@@ -360,21 +357,20 @@ pub fn fit(
                 candidate_observed,
                 config.huber_threshold,
             );
-            if candidate_cost.is_finite() && candidate_cost < cost {
-                let relative = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
+            if let Verdict::Accepted { converged } =
+                damping.judge(cost, candidate_cost, config.cost_tolerance)
+            {
                 state = candidate;
                 residuals = candidate_residuals;
                 counts = candidate_counts;
                 observed = candidate_observed;
                 cost = candidate_cost;
-                damping = (damping / 3.0).max(1e-12);
                 accepted = true;
-                if relative < config.cost_tolerance {
+                if converged {
                     termination = FitTermination::Converged;
                 }
                 break;
             }
-            damping *= 4.0;
         }
         if !accepted {
             termination = FitTermination::Converged;

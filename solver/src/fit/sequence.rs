@@ -25,6 +25,7 @@ use super::{
     cost_of, normal_equations,
 };
 use crate::body::BodyModel;
+use crate::damping::{Damping, Verdict};
 
 /// The result of [`fit_sequence`].
 #[derive(Clone, Debug, PartialEq)]
@@ -139,7 +140,7 @@ pub fn fit_sequence(
     if per_frame.iter().all(|(_, observed)| *observed == 0) {
         return Err(FitError::NoObservations);
     }
-    let mut damping = 1e-3;
+    let mut damping = Damping::new(1e-3);
     let mut termination = FitTermination::MaxIterations;
     let mut iterations = 0;
     for _ in 0..config.max_iterations {
@@ -170,13 +171,7 @@ pub fn fit_sequence(
             .collect();
         let mut accepted = false;
         for _ in 0..30 {
-            let damp = |m: &DMatrix<f64>| {
-                let mut m = m.clone();
-                for i in 0..m.nrows() {
-                    m[(i, i)] += damping * m[(i, i)].max(1e-9);
-                }
-                m
-            };
+            let damp = |m: &DMatrix<f64>| damping.damped(m);
             // Eliminate the poses.
             let mut reduced = damp(&h_ss);
             let mut rhs = g_s.clone();
@@ -199,7 +194,7 @@ pub fn fit_sequence(
                 reduced.cholesky().map(|c| c.solve(&rhs))
             };
             let Some(step_shape) = step_shape else {
-                damping *= 10.0;
+                damping.lambda *= 10.0;
                 continue;
             };
             let candidate_shape: Vec<f64> = shape
@@ -220,20 +215,19 @@ pub fn fit_sequence(
                 })
                 .collect();
             let (candidate_frames, candidate_cost) = evaluate(&candidate_shape, &candidate_poses);
-            if candidate_cost.is_finite() && candidate_cost < cost {
-                let relative = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
+            if let Verdict::Accepted { converged } =
+                damping.judge(cost, candidate_cost, config.cost_tolerance)
+            {
                 shape = candidate_shape;
                 poses = candidate_poses;
                 per_frame = candidate_frames;
                 cost = candidate_cost;
-                damping = (damping / 3.0).max(1e-12);
                 accepted = true;
-                if relative < config.cost_tolerance {
+                if converged {
                     termination = FitTermination::Converged;
                 }
                 break;
             }
-            damping *= 4.0;
         }
         if !accepted {
             termination = FitTermination::Converged;
