@@ -11,8 +11,7 @@ use nalgebra::{Point3, Vector3};
 use solver::body::{BodyModel, DofKind};
 use solver::fit::attractors::AttractorObservations;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
-use solver::fit::sequence::fit_sequence;
-use solver::fit::{BodyState, FitConfig, ObservationType, fit};
+use solver::fit::{BodyState, FitConfig, fit};
 
 /// A pose with every rotation half a radian or less from rest.
 fn pose(model: &BodyModel) -> BodyState {
@@ -123,24 +122,7 @@ fn sequence_fitting(c: &mut Criterion) {
                 .collect()
         })
         .collect();
-    let observations: Vec<MarkerObservations<'_>> = sequence
-        .iter()
-        .map(|positions| MarkerObservations {
-            set: &set,
-            positions,
-            sigma_m: 0.0005,
-        })
-        .collect();
-    let per_frame: Vec<Vec<&dyn ObservationType>> = observations
-        .iter()
-        .map(|o| vec![o as &dyn ObservationType])
-        .collect();
-    let starts: Vec<Vec<f64>> = sequence
-        .iter()
-        .map(|positions| set.initial_state(&model, positions).pose)
-        .collect();
-    if let Ok(solution) = fit_sequence(&model, &model.standard_shape, &starts, &per_frame, &config)
-    {
+    if let Ok(solution) = set.fit_sequence(&model, &sequence, 0.0005, &config) {
         println!(
             "bodycap fit: {frames}-frame sequence: {:?} after {} iterations",
             solution.termination, solution.iterations
@@ -149,15 +131,7 @@ fn sequence_fitting(c: &mut Criterion) {
     let mut group = c.benchmark_group("fit-sequence");
     group.sample_size(10);
     group.bench_function(format!("markers-60/{frames}-frames"), |b| {
-        b.iter(|| {
-            fit_sequence(
-                &model,
-                &model.standard_shape,
-                black_box(&starts),
-                &per_frame,
-                &config,
-            )
-        });
+        b.iter(|| set.fit_sequence(&model, black_box(&sequence), 0.0005, &config));
     });
     group.finish();
 }

@@ -21,8 +21,7 @@ use solver::body::BodyModel;
 use solver::camera::Point3;
 use solver::export::to_bvh;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
-use solver::fit::sequence::fit_sequence;
-use solver::fit::{BodyState, FitConfig, ObservationType, fit};
+use solver::fit::{BodyState, FitConfig, fit};
 use solver::trc::read_trc;
 
 /// Arguments of `bodycap fit`.
@@ -83,31 +82,18 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     let config = FitConfig::default();
     // 1. The body's dimensions: one shape and a pose per frame adjusted
     //    together over the first frames.
-    let chosen: Vec<&Vec<Option<Point3<f64>>>> = observed
+    let chosen: Vec<Vec<Option<Point3<f64>>>> = observed
         .iter()
         .filter(|p| p.iter().flatten().count() >= MIN_MARKERS)
         .take(args.shape_frames.max(1))
+        .cloned()
         .collect();
     if chosen.is_empty() {
         bail!("no frame has {MIN_MARKERS} or more of the marker set's markers");
     }
-    let shape_observations: Vec<MarkerObservations<'_>> = chosen
-        .iter()
-        .map(|positions| MarkerObservations {
-            set: &set,
-            positions,
-            sigma_m: args.sigma,
-        })
-        .collect();
-    let per_frame: Vec<Vec<&dyn ObservationType>> = shape_observations
-        .iter()
-        .map(|o| vec![o as &dyn ObservationType])
-        .collect();
-    let starts: Vec<Vec<f64>> = chosen
-        .iter()
-        .map(|positions| set.initial_state(&model, positions).pose)
-        .collect();
-    let shape = fit_sequence(&model, &model.standard_shape, &starts, &per_frame, &config)?.shape;
+    let shape = set
+        .fit_sequence(&model, &chosen, args.sigma, &config)?
+        .shape;
     // 2. Every frame with that shape, warm started.
     let held = FitConfig {
         fit_shape: false,

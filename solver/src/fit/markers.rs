@@ -166,6 +166,39 @@ impl MarkerSet {
         Self { markers }
     }
 
+    /// Shape and motion from marker frames: one shape and a pose per frame
+    /// adjusted together ([`super::sequence::fit_sequence`]), each frame
+    /// started from the automatic upright start of its markers, the shape from
+    /// the standard body.
+    ///
+    /// # Errors
+    /// As [`super::sequence::fit_sequence`].
+    pub fn fit_sequence(
+        &self,
+        model: &BodyModel,
+        frames: &[Vec<Option<Point3<f64>>>],
+        sigma_m: f64,
+        config: &super::FitConfig,
+    ) -> Result<super::sequence::SequenceSolution, super::FitError> {
+        let observations: Vec<MarkerObservations<'_>> = frames
+            .iter()
+            .map(|positions| MarkerObservations {
+                set: self,
+                positions,
+                sigma_m,
+            })
+            .collect();
+        let per_frame: Vec<Vec<&dyn ObservationType>> = observations
+            .iter()
+            .map(|o| vec![o as &dyn ObservationType])
+            .collect();
+        let starts: Vec<Vec<f64>> = frames
+            .iter()
+            .map(|positions| self.initial_state(model, positions).pose)
+            .collect();
+        super::sequence::fit_sequence(model, &model.standard_shape, &starts, &per_frame, config)
+    }
+
     /// The markers' world positions on a body in `state`.
     #[must_use]
     pub fn positions(&self, model: &BodyModel, state: &BodyState) -> Vec<Point3<f64>> {

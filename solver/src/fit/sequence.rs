@@ -257,7 +257,7 @@ mod tests {
 
     use super::*;
     use crate::body::DofKind;
-    use crate::fit::markers::{MarkerObservations, MarkerSet};
+    use crate::fit::markers::MarkerSet;
 
     type Truth = (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<Option<Point3<f64>>>>);
 
@@ -316,30 +316,9 @@ mod tests {
         let model = BodyModel::standard();
         let set = MarkerSet::standard(&model);
         let (truth_shape, truth_poses, observed) = sequence_truth(&model, &set, 12);
-        let observations: Vec<MarkerObservations<'_>> = observed
-            .iter()
-            .map(|positions| MarkerObservations {
-                set: &set,
-                positions,
-                sigma_m: 0.0005,
-            })
-            .collect();
-        let frames_observations: Vec<Vec<&dyn ObservationType>> = observations
-            .iter()
-            .map(|o| vec![o as &dyn ObservationType])
-            .collect();
-        let starts: Vec<Vec<f64>> = observed
-            .iter()
-            .map(|positions| set.initial_state(&model, positions).pose)
-            .collect();
-        let solution = fit_sequence(
-            &model,
-            &model.standard_shape,
-            &starts,
-            &frames_observations,
-            &FitConfig::default(),
-        )
-        .expect("fits");
+        let solution = set
+            .fit_sequence(&model, &observed, 0.0005, &FitConfig::default())
+            .expect("fits");
         println!(
             "sequence: {:?} after {} iterations",
             solution.termination, solution.iterations
@@ -371,15 +350,17 @@ mod tests {
         );
         assert!(rms < 1.0, "joint-angle RMS {rms}°");
         assert!(worst < 0.005, "bone length off by {:.2} %", worst * 100.0);
-        assert!(
+        // Start poses that do not match the frames are refused.
+        let frames: Vec<Vec<&dyn ObservationType>> = vec![Vec::new(); 2];
+        assert!(matches!(
             fit_sequence(
                 &model,
                 &model.standard_shape,
-                &starts[..3],
-                &frames_observations,
+                &[model.rest_pose()],
+                &frames,
                 &FitConfig::default()
-            )
-            .is_err()
-        );
+            ),
+            Err(FitError::BadStart(_))
+        ));
     }
 }
