@@ -327,6 +327,9 @@ pub fn errors_against_truth(found: &[Camera], truth: &[Camera]) -> Vec<(f64, f64
 type ViewPair = ([Point2<f64>; 2], [Point2<f64>; 2]);
 /// A frame's two ends in the world and in one view.
 type EndsSeen = ([Point3<f64>; 2], [Point2<f64>; 2]);
+/// A pairing of every view's ends: its capped reprojection error, the views
+/// in that order and the ends triangulated from them.
+type ScoredPairing = (f64, Vec<[Point2<f64>; 2]>, [Point3<f64>; 2]);
 /// World points with their image points.
 type PointMatches = Vec<(Point3<f64>, Point2<f64>)>;
 
@@ -1119,14 +1122,14 @@ fn triangulate_frames(
             }
             Some((error, ends))
         };
-        let mut best: Option<(f64, Vec<[Point2<f64>; 2]>)> = None;
+        let mut best: Option<ScoredPairing> = None;
         if seen.len() <= EXHAUSTIVE_VIEWS {
             for swaps in 0..(1_u32 << (seen.len() - 1)) {
                 let views = pairing(swaps);
-                if let Some((error, _)) = solve(&views)
+                if let Some((error, ends)) = solve(&views)
                     && best.as_ref().is_none_or(|b| error < b.0)
                 {
-                    best = Some((error, views));
+                    best = Some((error, views, ends));
                 }
             }
         } else {
@@ -1140,12 +1143,9 @@ fn triangulate_frames(
                     views = trial;
                 }
             }
-            best = solve(&views).map(|(error, _)| (error, views));
+            best = solve(&views).map(|(error, ends)| (error, views, ends));
         }
-        let Some((_, views)) = best else {
-            continue;
-        };
-        let Some((_, first_ends)) = solve(&views) else {
+        let Some((_, views, first_ends)) = best else {
             continue;
         };
         let mut ordered = vec![None; frame.views.len()];

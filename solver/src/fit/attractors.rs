@@ -138,18 +138,19 @@ impl Bounds {
 impl AttractorObservations<'_> {
     /// The ellipsoid (joint) with the smallest distance measure `|1 − √E| ω₀`
     /// for `point` (the nearest surface), with the point in its frame and
-    /// `E`. Ellipsoids whose bound cannot beat the best so far are skipped.
+    /// `E`. Ellipsoids whose bound cannot beat the best so far are skipped;
+    /// `scratch` (one slot per joint) holds the bounds.
     fn nearest(
         model: &BodyModel,
         shape: &[f64],
         kinematics: &Kinematics,
         bounds: &Bounds,
         point: &Point3<f64>,
+        scratch: &mut [f64],
     ) -> Option<(usize, Point3<f64>, f64)> {
-        let bound = |j: usize| {
-            let (centre, largest, w0) = bounds.joints[j];
-            ((point - centre).norm() / largest - 1.0).max(0.0) * w0
-        };
+        for (slot, (centre, largest, w0)) in scratch.iter_mut().zip(&bounds.joints) {
+            *slot = ((point - centre).norm() / largest - 1.0).max(0.0) * w0;
+        }
         let measure = |j: usize| {
             let local = kinematics.world_from_joint[j].inverse_transform_point(point);
             let value = model.ellipsoid(shape, j, &local);
@@ -158,12 +159,12 @@ impl AttractorObservations<'_> {
         };
         // The most promising ellipsoid first, then only those whose bound
         // can still beat it.
-        let first = (0..bounds.joints.len()).min_by(|&a, &b| bound(a).total_cmp(&bound(b)))?;
+        let first = (0..scratch.len()).min_by(|&a, &b| scratch[a].total_cmp(&scratch[b]))?;
         let (local, value, distance) = measure(first);
         let mut best: Option<(usize, Point3<f64>, f64, f64)> =
             value.is_finite().then_some((first, local, value, distance));
-        for j in 0..bounds.joints.len() {
-            if j == first || best.as_ref().is_some_and(|b| bound(j) >= b.3) {
+        for (j, &bound) in scratch.iter().enumerate() {
+            if j == first || best.as_ref().is_some_and(|b| bound >= b.3) {
                 continue;
             }
             let (local, value, distance) = measure(j);
@@ -190,8 +191,10 @@ impl ObservationType for AttractorObservations<'_> {
         let n_pose = model.dofs.len();
         let shape = &state.shape;
         let bounds = Bounds::new(model, shape, kinematics);
+        let mut scratch = vec![0.0; bounds.joints.len()];
         for point in self.points {
-            let Some((j, u, value)) = Self::nearest(model, shape, kinematics, &bounds, point)
+            let Some((j, u, value)) =
+                Self::nearest(model, shape, kinematics, &bounds, point, &mut scratch)
             else {
                 continue;
             };
