@@ -221,7 +221,13 @@ fn calibration(c: &mut Criterion) {
         let config = bundle_config();
         let start = Instant::now();
         let mut iterations = 0_u32;
-        let Ok(solution) = adjust(&problem, &config, &mut |_| iterations += 1) else {
+        let verbose = std::env::var_os("BODYCAP_BENCH_VERBOSE").is_some();
+        let Ok(solution) = adjust(&problem, &config, &mut |report| {
+            iterations += 1;
+            if verbose {
+                println!("  {report:?}");
+            }
+        }) else {
             eprintln!("bundle {positions}: the adjustment refused the problem");
             continue;
         };

@@ -52,7 +52,7 @@
 //! camera parameters' covariance is `σ₀² S⁻¹` at the solution.
 
 use nalgebra::{
-    DMatrix, DVector, Point2, Point3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3,
+    DMatrix, DVector, Matrix2, Point2, Point3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3,
 };
 use thiserror::Error;
 
@@ -687,9 +687,11 @@ fn adjust_sized<const P: usize>(
         rounds = round + 1;
         drop_weak_blocks(problem, &mut blocks, &mut active, &mut dropped_bars);
         check_counts(problem, &blocks, &active, masks)?;
-        let weights = Weights::new(config);
+        let mut weights = Weights::new(config);
         let mut damping = Damping::new(1e-4);
-        let (mut cost, mut rms_px) = total_cost(problem, &estimate, &blocks, &active, &weights);
+        let mut residuals = Residuals::of(problem, &estimate, &blocks, &active, &weights);
+        weights.adapt(&residuals, config);
+        let mut cost = residuals.cost(&weights);
         termination = Termination::MaxIterations;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
@@ -717,13 +719,19 @@ fn adjust_sized<const P: usize>(
                     continue;
                 };
                 let candidate = apply_step(&estimate, &blocks, &step);
-                let (candidate_cost, candidate_rms_px) =
-                    total_cost(problem, &candidate, &blocks, &active, &weights);
+                let candidate_residuals =
+                    Residuals::of(problem, &candidate, &blocks, &active, &weights);
+                let candidate_cost = candidate_residuals.cost(&weights);
                 if let Verdict::Accepted { converged } =
                     damping.judge(cost, candidate_cost, config.cost_tolerance)
                 {
+                    // Close to the minimum the IRLS weights have settled:
+                    // from here on Newton's Hessian of the Huber cost.
+                    weights.newton |= cost - candidate_cost < NEWTON_NEAR * cost;
                     estimate = candidate;
-                    (cost, rms_px) = (candidate_cost, candidate_rms_px);
+                    residuals = candidate_residuals;
+                    weights.adapt(&residuals, config);
+                    cost = residuals.cost(&weights);
                     accepted = true;
                     if converged {
                         termination = Termination::Converged;
@@ -742,7 +750,7 @@ fn adjust_sized<const P: usize>(
                 round,
                 iteration,
                 cost,
-                rms_px,
+                rms_px: residuals.rms_px,
                 damping: damping.lambda,
                 accepted,
             });
@@ -796,7 +804,8 @@ fn adjust_sized<const P: usize>(
             break;
         }
     }
-    let (cost, _) = total_cost(problem, &estimate, &blocks, &active, &Weights::new(config));
+    let cost = Residuals::of(problem, &estimate, &blocks, &active, &Weights::new(config))
+        .cost(&Weights::new(config));
     let (scalar_observations, unknowns) = counts(&blocks, &active, masks);
     let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt();
@@ -879,11 +888,34 @@ fn adjust_sized<const P: usize>(
     })
 }
 
+/// A step that lowers the cost by less than this fraction is close enough to
+/// the minimum for Newton's Hessian of the Huber cost.
+const NEWTON_NEAR: f64 = 0.1;
+
 /// Inverse variances and the robust threshold.
+///
+/// The Huber threshold is `huber_threshold` times the larger of the
+/// a-priori σ and the robust σ of the current residuals (their median
+/// length over `√(2 ln 2)`, that of a 2-D normal), after Huber's proposal 2
+/// of estimating the scale with the fit: from a start whose residuals are
+/// all large, a threshold at the a-priori σ would down-weight every
+/// observation and the first steps would solve a distorted problem.
+///
+/// Far from the minimum each residual beyond the threshold enters the
+/// normal equations with its IRLS weight `ρ' = h / s` (Ceres' choice for
+/// a loss with `ρ'' < 0`); that fixed point converges only linearly, at the
+/// share of each point's information that comes from such residuals. Near
+/// the minimum (`newton`) they enter with Newton's Hessian of the Huber
+/// cost instead, `ρ' Jᵀ (I − r̂ r̂ᵀ) J` (the cone has no curvature along the
+/// residual): the last iterations then converge quadratically. Far from
+/// it that Hessian lets large residuals pull freely, so it waits until a
+/// step lowers the cost by less than [`NEWTON_NEAR`].
 struct Weights {
     image: f64,
     bar: f64,
+    /// Huber threshold on a residual's length, a-priori σ.
     huber: f64,
+    newton: bool,
 }
 
 impl Weights {
@@ -892,7 +924,29 @@ impl Weights {
             image: 1.0 / (config.image_sigma_px * config.image_sigma_px),
             bar: 1.0 / (config.bar_length_sigma_m * config.bar_length_sigma_m),
             huber: config.huber_threshold,
+            newton: false,
         }
+    }
+
+    /// The threshold at `residuals`' robust scale, never below the
+    /// configured one.
+    fn adapt(&mut self, residuals: &Residuals, config: &BundleConfig) {
+        self.huber = config.huber_threshold * residuals.robust_scale().max(1.0);
+    }
+
+    /// The 2 × 2 weight of image residual `e` (pixels) in the normal
+    /// equations, and the scalar weight of its gradient `ρ'/σ²`.
+    fn image_weights(&self, e: &Vector2<f64>) -> (Matrix2<f64>, f64) {
+        let s2 = e.norm_squared() * self.image;
+        let weight = self.image * self.huber(s2).1;
+        if !self.newton || s2.sqrt() <= self.huber {
+            return (Matrix2::identity() * weight, weight);
+        }
+        let radial = e / e.norm();
+        (
+            (Matrix2::identity() - radial * radial.transpose()) * weight,
+            weight,
+        )
     }
 
     /// Huber's `ρ(s²)` for a residual of `s` σ, and its IRLS weight `ρ'`.
@@ -1029,34 +1083,74 @@ fn image_rms_px(
     (sum / (2 * count.max(1)) as f64).sqrt()
 }
 
-/// The robust cost (image terms through Huber, bar terms squared; a point
-/// behind a camera costs infinity) and the RMS of the image residuals per
-/// coordinate, pixels, from the same pass.
-fn total_cost(
-    problem: &BundleProblem,
-    estimate: &Estimate,
-    blocks: &[Block],
-    active: &[bool],
-    weights: &Weights,
-) -> (f64, f64) {
-    let (mut cost, mut squared, mut count) = (0.0, 0.0, 0_usize);
-    for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
-        match residual_px(estimate, observation) {
-            Some(r) => {
-                cost += weights.huber(r.norm_squared() * weights.image).0;
-                squared += r.norm_squared();
-                count += 1;
+/// The residuals of one estimate: each active image residual's squared
+/// length in a-priori σ² (infinite behind a camera), the weighted bar-length
+/// cost, and the RMS of the image residuals per coordinate, pixels.
+struct Residuals {
+    image_s2: Vec<f64>,
+    bar_cost: f64,
+    rms_px: f64,
+}
+
+impl Residuals {
+    fn of(
+        problem: &BundleProblem,
+        estimate: &Estimate,
+        blocks: &[Block],
+        active: &[bool],
+        weights: &Weights,
+    ) -> Self {
+        let mut image_s2 = Vec::with_capacity(problem.observations.len());
+        let mut squared_px = 0.0;
+        for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
+            let s2 = residual_px(estimate, observation).map_or(f64::INFINITY, |r| {
+                squared_px += r.norm_squared();
+                r.norm_squared() * weights.image
+            });
+            image_s2.push(s2);
+        }
+        let mut bar_cost = 0.0;
+        for block in blocks.iter().filter(|b| b.active) {
+            if let (Some(_), [Some(a), Some(b)]) = (block.bar, block.points) {
+                let e = problem.bar_length_m - (estimate.points[a] - estimate.points[b]).norm();
+                bar_cost += e * e * weights.bar;
             }
-            None => return (f64::INFINITY, f64::INFINITY),
+        }
+        let rms_px = (squared_px / (2 * image_s2.len().max(1)) as f64).sqrt();
+        Self {
+            image_s2,
+            bar_cost,
+            rms_px,
         }
     }
-    for block in blocks.iter().filter(|b| b.active) {
-        if let (Some(_), [Some(a), Some(b)]) = (block.bar, block.points) {
-            let e = problem.bar_length_m - (estimate.points[a] - estimate.points[b]).norm();
-            cost += e * e * weights.bar;
-        }
+
+    /// The robust cost: image terms through Huber at `weights`' threshold,
+    /// bar terms squared; infinite when a point is behind a camera.
+    fn cost(&self, weights: &Weights) -> f64 {
+        self.image_s2
+            .iter()
+            .map(|&s2| {
+                if s2.is_finite() {
+                    weights.huber(s2).0
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .sum::<f64>()
+            + self.bar_cost
     }
-    (cost, (squared / (2 * count.max(1)) as f64).sqrt())
+
+    /// The robust σ of the image residuals, a-priori σ: their median length
+    /// over `√(2 ln 2)`.
+    fn robust_scale(&self) -> f64 {
+        let mut lengths: Vec<f64> = self.image_s2.iter().map(|s2| s2.sqrt()).collect();
+        if lengths.is_empty() {
+            return 0.0;
+        }
+        let middle = lengths.len() / 2;
+        let (_, median, _) = lengths.select_nth_unstable_by(middle, f64::total_cmp);
+        *median / (2.0 * std::f64::consts::LN_2).sqrt()
+    }
 }
 
 /// Builds the normal equations at `estimate`.
@@ -1097,7 +1191,7 @@ fn linearise<const P: usize>(
             continue;
         };
         let e = observation.uv_px - projection.uv_px;
-        let weight = weights.image * weights.huber(e.norm_squared() * weights.image).1;
+        let (hessian_weight, weight) = weights.image_weights(&e);
         let c = observation.camera;
         // The free columns of [∂/∂pose | ∂/∂interior].
         let mut j_camera = SMatrix::<f64, 2, P>::zeros();
@@ -1110,18 +1204,18 @@ fn linearise<const P: usize>(
             j_camera.set_column(slot, &column);
         }
         let j_point = projection.d_point;
-        let jt_w = j_camera.transpose() * weight;
+        let jt_w = j_camera.transpose() * hessian_weight;
         normals.u[c] += jt_w * j_camera;
-        normals.g_camera[c] += jt_w * e;
+        normals.g_camera[c] += j_camera.transpose() * (e * weight);
         let camera_slot = block.cameras.binary_search(&c).unwrap_or(0);
         let mut w_view = normals.w[normals.w_start[block_index] + camera_slot]
             .fixed_view_mut::<P, 3>(0, 3 * slot);
         w_view += jt_w * j_point;
-        let jp_w = j_point.transpose() * weight;
+        let jp_w = j_point.transpose() * hessian_weight;
         let mut v_view = normals.v[block_index].fixed_view_mut::<3, 3>(3 * slot, 3 * slot);
         v_view += jp_w * j_point;
         let mut g_view = normals.g_block[block_index].fixed_rows_mut::<3>(3 * slot);
-        g_view += jp_w * e;
+        g_view += j_point.transpose() * (e * weight);
     }
     for (index, block) in blocks.iter().enumerate() {
         if !block.active {
@@ -1179,57 +1273,107 @@ struct Step {
     blocks: Vec<BlockVector>,
 }
 
+/// Blocks per matrix product of the Schur update: 64 blocks of 3 cameras
+/// × 11 parameters are 100 KiB of `Y`, which stays in cache.
+const SCHUR_BATCH_BLOCKS: usize = 64;
+
 /// The reduced camera system `S` and its right-hand side, with damping
 /// `λ` applied as `λ · diag` to `U` and every `V_b`; with each block's
 /// `V_b⁻¹` for the back-substitution.
+///
+/// Per block, with `V_b = L Lᵀ` and `Y_b = W_b L⁻ᵀ` (the block's `W` with
+/// a row per camera unknown, zero for the cameras that do not see it),
+/// `S −= Y_b Y_bᵀ` and `g −= Y_b (L⁻¹ g_b)`. The `Y_b` of a batch of blocks
+/// stand side by side, so that the update is one matrix product (the
+/// `matrixmultiply` kernels of nalgebra, vectorised for the CPU they run
+/// on) instead of many small ones.
 fn reduced_system<const P: usize>(
     normals: &Normals<P>,
     blocks: &[Block],
     damping: f64,
 ) -> Option<(DMatrix<f64>, DVector<f64>, Vec<BlockMatrix>)> {
     let camera_count = normals.u.len();
-    // S in P × P blocks: camera i, camera j at i · n + j.
-    let mut s_blocks: Vec<SMatrix<f64, P, P>> = vec![SMatrix::zeros(); camera_count * camera_count];
-    let mut rhs_blocks: Vec<SVector<f64, P>> = normals.g_camera.clone();
-    for c in 0..camera_count {
-        let mut u = normals.u[c];
+    let n = camera_count * P;
+    let mut s = DMatrix::<f64>::zeros(n, n);
+    for (c, u) in normals.u.iter().enumerate() {
+        let mut u = *u;
         for k in 0..P {
             u[(k, k)] += damping * u[(k, k)].clamp(1e-6, 1e32);
         }
-        s_blocks[c * camera_count + c] = u;
+        s.fixed_view_mut::<P, P>(c * P, c * P).copy_from(&u);
     }
+    let mut rhs = DVector::<f64>::from_fn(n, |r, _| normals.g_camera[r / P][r % P]);
+    let mut y_batch = DMatrix::<f64>::zeros(n, 6 * SCHUR_BATCH_BLOCKS);
+    let mut h_batch = DVector::<f64>::zeros(6 * SCHUR_BATCH_BLOCKS);
+    let mut filled = 0;
     let mut v_inverses = Vec::with_capacity(blocks.len());
-    let mut y: Vec<SMatrix<f64, P, 6>> = Vec::with_capacity(camera_count);
     for (index, block) in blocks.iter().enumerate() {
         let mut v = normals.v[index];
         for k in 0..6 {
             v[(k, k)] += damping * v[(k, k)].clamp(1e-6, 1e32);
         }
-        // V = L Lᵀ: W V⁻¹ Wᵀ = Z Zᵀ with Z = W L⁻ᵀ.
         let l_inverse = cholesky_factor_inverse(&v)?;
-        let l_inverse_t = l_inverse.transpose();
         let ws = &normals.w[normals.w_start[index]..normals.w_start[index + 1]];
-        y.clear();
-        y.extend(ws.iter().map(|w| w * l_inverse_t));
-        let h = l_inverse * normals.g_block[index];
-        for (i, &ci) in block.cameras.iter().enumerate() {
-            rhs_blocks[ci] -= y[i] * h;
-            for (j, &cj) in block.cameras.iter().enumerate().skip(i) {
-                let product = y[i] * y[j].transpose();
-                s_blocks[ci * camera_count + cj] -= product;
-                if ci != cj {
-                    s_blocks[cj * camera_count + ci] -= product.transpose();
-                }
-            }
+        let mut columns = y_batch.columns_mut(6 * filled, 6);
+        columns.fill(0.0);
+        for (w, &c) in ws.iter().zip(&block.cameras) {
+            columns
+                .fixed_view_mut::<P, 6>(c * P, 0)
+                .copy_from(&times_lower_transpose(w, &l_inverse));
         }
-        v_inverses.push(l_inverse_t * l_inverse);
+        h_batch
+            .fixed_rows_mut::<6>(6 * filled)
+            .copy_from(&(l_inverse * normals.g_block[index]));
+        v_inverses.push(l_inverse.transpose() * l_inverse);
+        filled += 1;
+        if filled == SCHUR_BATCH_BLOCKS {
+            subtract_batch(&mut s, &mut rhs, &y_batch, &h_batch, filled);
+            filled = 0;
+        }
     }
-    let n = camera_count * P;
-    let s = DMatrix::<f64>::from_fn(n, n, |r, c| {
-        s_blocks[(r / P) * camera_count + c / P][(r % P, c % P)]
-    });
-    let rhs = DVector::<f64>::from_fn(n, |r, _| rhs_blocks[r / P][r % P]);
+    subtract_batch(&mut s, &mut rhs, &y_batch, &h_batch, filled);
     Some((s, rhs, v_inverses))
+}
+
+/// `S −= Y Yᵀ`, `g −= Y h` over the first `filled` blocks of a batch.
+fn subtract_batch(
+    s: &mut DMatrix<f64>,
+    rhs: &mut DVector<f64>,
+    y_batch: &DMatrix<f64>,
+    h_batch: &DVector<f64>,
+    filled: usize,
+) {
+    if filled == 0 {
+        return;
+    }
+    let (n, columns) = (y_batch.nrows(), 6 * filled);
+    let y = y_batch.columns(0, columns);
+    // Yᵀ without a copy: the same column-major data read with swapped strides.
+    let y_transpose = nalgebra::DMatrixView::from_slice_with_strides(
+        &y_batch.as_slice()[..n * columns],
+        columns,
+        n,
+        n,
+        1,
+    );
+    s.gemm(-1.0, &y, &y_transpose, 1.0);
+    rhs.gemv(-1.0, &y, &h_batch.rows(0, columns), 1.0);
+}
+
+/// `W L⁻ᵀ` for a lower-triangular `L⁻¹`: column `k` is
+/// `Σ_{m ≤ k} L⁻¹[k, m] · W[:, m]`.
+fn times_lower_transpose<const P: usize>(
+    w: &SMatrix<f64, P, 6>,
+    l_inverse: &BlockMatrix,
+) -> SMatrix<f64, P, 6> {
+    let mut y = SMatrix::<f64, P, 6>::zeros();
+    for k in 0..6 {
+        let mut column = y.column_mut(k);
+        for m in 0..=k {
+            column.axpy(l_inverse[(k, m)], &w.column(m), 1.0);
+        }
+    }
+    y
 }
 
 /// `L⁻¹` of the Cholesky factor `V = L Lᵀ` of a 6 × 6 block (fixed loops:
@@ -1530,6 +1674,61 @@ mod tests {
         let v_inverse = l_inverse.transpose() * l_inverse;
         assert!((v_inverse * v - BlockMatrix::identity()).norm() < 1e-9);
         assert!(cholesky_factor_inverse(&(-v)).is_none());
+    }
+
+    #[test]
+    fn the_newton_weight_is_the_huber_cost_hessian() {
+        // Cost of residual e: ρ(e) = huber(w |e|²); gradient ∇ρ/2 = ρ' w e
+        // (the weight applied to e), Hessian ∇²ρ/2 = the 2 × 2 weight.
+        let config = BundleConfig {
+            image_sigma_px: 0.2,
+            ..BundleConfig::default()
+        };
+        let mut weights = Weights::new(&config);
+        let half_gradient = |weights: &Weights, e: Vector2<f64>| e * weights.image_weights(&e).1;
+        for (e, newton) in [
+            (Vector2::new(0.1, -0.05), false),
+            (Vector2::new(0.1, -0.05), true),
+            (Vector2::new(1.3, 0.7), true),
+            (Vector2::new(-2.0, 0.4), true),
+        ] {
+            weights.newton = newton;
+            let (hessian, _) = weights.image_weights(&e);
+            let h = 1e-7;
+            for k in 0..2 {
+                let mut step = Vector2::zeros();
+                step[k] = h;
+                let numeric = (half_gradient(&weights, e + step)
+                    - half_gradient(&weights, e - step))
+                    / (2.0 * h);
+                let analytic = hessian.column(k);
+                assert!(
+                    (numeric - analytic).norm() < 1e-5 * analytic.norm().max(1.0),
+                    "e {e:?}, column {k}: {numeric:?} vs {analytic:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_robust_scale_of_normal_residuals_is_their_sigma() {
+        let mut rng = SmallRng::seed_from_u64(3);
+        let sigma = 1.7;
+        let image_s2: Vec<f64> = (0..20_000)
+            .map(|_| {
+                let e: Vector2<f64> = Vector2::new(
+                    rng.sample(rand_distr::StandardNormal),
+                    rng.sample(rand_distr::StandardNormal),
+                ) * sigma;
+                e.norm_squared()
+            })
+            .collect();
+        let residuals = Residuals {
+            image_s2,
+            bar_cost: 0.0,
+            rms_px: 0.0,
+        };
+        assert!((residuals.robust_scale() - sigma).abs() < 0.03 * sigma);
     }
 
     #[test]
