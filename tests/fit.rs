@@ -85,7 +85,7 @@ fn args(dir: &std::path::Path) -> FitArgs {
         markers: dir.join("markers.json"),
         out: dir.join("motion.bvh"),
         angles: Some(dir.join("angles.csv")),
-        up: "y".into(),
+        up: None,
         sigma: 0.0005,
         shape_frames: 10,
     }
@@ -193,6 +193,91 @@ fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
     let csv = std::fs::read_to_string(scratch.path().join("angles.csv"))?;
     assert!(csv.starts_with("frame,time_s,Hips.heading"));
     assert_eq!(csv.lines().count(), 41);
+    Ok(())
+}
+
+/// The truth's markers as C3D (z up, millimetres), through the solver's
+/// writer; read back by the `c3dio` parser.
+fn c3d_file(
+    model: &BodyModel,
+    set: &MarkerSet,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+) -> anyhow::Result<Vec<u8>> {
+    let frames = poses
+        .iter()
+        .enumerate()
+        .map(|(f, pose)| {
+            let state = BodyState {
+                shape: shape.to_vec(),
+                pose: pose.clone(),
+            };
+            let markers = set
+                .positions(model, &state)
+                .iter()
+                .enumerate()
+                .map(|(m, p)| {
+                    let n = |axis: usize| 0.0005 * ((f * 131 + m * 17 + axis * 7) as f64).sin();
+                    // One marker hidden in every fifth frame.
+                    (f % 5 != 0 || m != 3).then(|| p + nalgebra::Vector3::new(n(0), n(1), n(2)))
+                })
+                .collect();
+            (f as f64 / 25.0, markers)
+        })
+        .collect();
+    let trajectories = solver::trc::MarkerTrajectories {
+        data_rate_hz: 25.0,
+        names: set.markers.iter().map(|m| m.name.clone()).collect(),
+        frames,
+    };
+    Ok(solver::c3d::write_c3d(&trajectories)?)
+}
+
+#[test]
+fn a_c3d_fits_like_a_trc() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("fit-c3d")?;
+    let model = BodyModel::standard();
+    let set = MarkerSet::standard(&model);
+    let (shape, poses) = truth(&model, 20);
+    std::fs::write(
+        scratch.path().join("walk.c3d"),
+        c3d_file(&model, &set, &shape, &poses)?,
+    )?;
+    std::fs::write(scratch.path().join("markers.json"), set.to_json(&model))?;
+    let summary = fit::run(&FitArgs {
+        input: scratch.path().join("walk.c3d"),
+        ..args(scratch.path())
+    })?;
+    assert_eq!(summary.frames, 20);
+    let (mut squared, mut count) = (0.0, 0);
+    for (found, true_pose) in summary.poses.iter().zip(&poses) {
+        for (k, dof) in model.dofs.iter().enumerate() {
+            if matches!(dof.kind, DofKind::Rotation(_)) {
+                squared += (found[k] - true_pose[k]).to_degrees().powi(2);
+                count += 1;
+            }
+        }
+    }
+    let rms = (squared / f64::from(count)).sqrt();
+    println!("fit from C3D: joint-angle RMS {rms:.3}° over {count} angles");
+    assert!(rms < 1.0, "joint-angle RMS {rms}°");
+    // A file that is not C3D, and one of another extension, are named.
+    std::fs::write(scratch.path().join("broken.c3d"), b"not a c3d file")?;
+    let broken = FitArgs {
+        input: scratch.path().join("broken.c3d"),
+        ..args(scratch.path())
+    };
+    let error = format!("{:#}", fit::run(&broken).map(|_| ()).expect_err("broken"));
+    assert!(
+        error.contains("broken.c3d") && error.contains("C3D"),
+        "{error}"
+    );
+    let other = FitArgs {
+        input: scratch.path().join("walk.csv"),
+        ..args(scratch.path())
+    };
+    let error = format!("{:#}", fit::run(&other).map(|_| ()).expect_err("csv"));
+    assert!(error.contains(".trc") && error.contains(".c3d"), "{error}");
     Ok(())
 }
 

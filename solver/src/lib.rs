@@ -33,6 +33,7 @@
 pub mod body;
 pub mod bundle;
 pub mod bvh;
+pub mod c3d;
 pub mod calibrate;
 pub mod camera;
 pub mod correspond;

@@ -4,16 +4,16 @@
 //! `Frame# Time x y z …`, tab separated, empty where a marker is missing.
 //!
 //! [`read_trc`] returns the positions in metres in the file's own axes;
-//! [`TrcMarkers::to_world`] turns them into this crate's world (`z` up) from a
+//! [`MarkerTrajectories::to_world`] turns them into this crate's world (`z` up) from a
 //! `y`-up file (OpenSim's convention: `x` forward, `y` up, `z` right; mapped
 //! to `x_w = x`, `y_w = −z`, `z_w = y`).
 
 use nalgebra::Point3;
 use thiserror::Error;
 
-/// Marker trajectories read from a TRC file.
+/// Marker trajectories read from a TRC or C3D file ([`crate::c3d`]).
 #[derive(Clone, Debug, PartialEq)]
-pub struct TrcMarkers {
+pub struct MarkerTrajectories {
     /// Frames per second.
     pub data_rate_hz: f64,
     /// Marker names, in column order.
@@ -33,7 +33,7 @@ pub struct TrcError {
     pub reason: String,
 }
 
-impl TrcMarkers {
+impl MarkerTrajectories {
     /// The positions in this crate's world frame, for a file whose up axis
     /// is `y` (`y_up = true`, OpenSim) or `z`.
     #[must_use]
@@ -55,7 +55,7 @@ impl TrcMarkers {
 /// # Errors
 /// A missing or malformed header, units other than mm, cm or m, a row with
 /// a value that is not a number, or a marker with only some coordinates.
-pub fn read_trc(text: &str) -> Result<TrcMarkers, TrcError> {
+pub fn read_trc(text: &str) -> Result<MarkerTrajectories, TrcError> {
     let lines: Vec<&str> = text.lines().collect();
     let error = |line: usize, reason: String| TrcError { line, reason };
     if lines.len() < 5 || !lines[0].starts_with("PathFileType") {
@@ -133,7 +133,7 @@ pub fn read_trc(text: &str) -> Result<TrcMarkers, TrcError> {
         }
         frames.push((time, markers));
     }
-    Ok(TrcMarkers {
+    Ok(MarkerTrajectories {
         data_rate_hz,
         names,
         frames,

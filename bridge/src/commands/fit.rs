@@ -1,10 +1,11 @@
 //! `bodycap fit`: joint angles and body dimensions from marker trajectories,
 //! written as BVH (and CSV of joint angles in degrees).
 //!
-//! Input: an OpenSim TRC file and a marker set file ([`solver::fit::markers`]
+//! Input: marker trajectories — an OpenSim TRC file or a C3D file (Vicon,
+//! Qualisys; by extension) — and a marker set file ([`solver::fit::markers`]
 //! JSON: per marker its bone and its offset in the bone's frame). Markers of
-//! the TRC that the set does not name are ignored; markers of the set that
-//! the TRC lacks are missing in every frame.
+//! the input that the set does not name are ignored; markers of the set that
+//! the input lacks are missing in every frame.
 //!
 //! Shape and motion: one set of body dimensions and a pose per frame are
 //! adjusted together over the first `--shape-frames` frames
@@ -18,6 +19,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use solver::body::BodyModel;
+use solver::c3d::read_c3d;
 use solver::camera::Point3;
 use solver::export::to_bvh;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
@@ -27,7 +29,7 @@ use solver::trc::read_trc;
 /// Arguments of `bodycap fit`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct FitArgs {
-    /// Marker trajectories: an OpenSim TRC file.
+    /// Marker trajectories: an OpenSim TRC file (`.trc`) or a C3D file (`.c3d`).
     pub input: PathBuf,
     /// The marker set (bodycap-markerset JSON): each marker's bone and offset.
     #[arg(long)]
@@ -38,9 +40,10 @@ pub struct FitArgs {
     /// Also write the joint angles as CSV (degrees; translations in metres).
     #[arg(long)]
     pub angles: Option<PathBuf>,
-    /// The TRC's up axis: `y` (OpenSim) or `z`.
-    #[arg(long, default_value = "y")]
-    pub up: String,
+    /// The input's up axis, `y` or `z` (default: `y` for TRC, OpenSim's
+    /// convention; `z` for C3D, Vicon's and Qualisys').
+    #[arg(long)]
+    pub up: Option<String>,
     /// A-priori σ of a marker coordinate, metres.
     #[arg(long, default_value_t = 0.002)]
     pub sigma: f64,
@@ -69,16 +72,18 @@ pub struct FitSummary {
 
 /// Runs the command; progress goes to standard error.
 pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
-    let y_up = match args.up.as_str() {
-        "y" | "Y" => true,
-        "z" | "Z" => false,
-        other => bail!("--up {other:?}: y or z"),
+    let format = InputFormat::of(&args.input)?;
+    let y_up = match args.up.as_deref() {
+        None => format == InputFormat::Trc,
+        Some("y" | "Y") => true,
+        Some("z" | "Z") => false,
+        Some(other) => bail!("--up {other:?}: y or z"),
     };
     if !(args.sigma > 0.0 && args.sigma.is_finite()) {
         bail!("--sigma {} is not a positive length", args.sigma);
     }
     let model = BodyModel::standard();
-    let (set, observed, data_rate_hz) = read_observed(args, &model, y_up)?;
+    let (set, observed, data_rate_hz) = read_observed(args, &model, format, y_up)?;
     let config = FitConfig::default();
     // 1. The body's dimensions: one shape and a pose per frame adjusted
     //    together over the first frames.
@@ -159,21 +164,52 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     })
 }
 
+/// The kinds of marker input, by file extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum InputFormat {
+    Trc,
+    C3d,
+}
+
+impl InputFormat {
+    fn of(path: &std::path::Path) -> anyhow::Result<Self> {
+        let extension = path.extension().map(|e| e.to_string_lossy().to_lowercase());
+        match extension.as_deref() {
+            Some("trc") => Ok(Self::Trc),
+            Some("c3d") => Ok(Self::C3d),
+            _ => bail!(
+                "{}: expected marker trajectories as .trc (OpenSim) or .c3d (Vicon, Qualisys)",
+                path.display()
+            ),
+        }
+    }
+}
+
 /// The marker set and, per frame, the set's markers in the world frame
-/// (`None` where missing), with the TRC's frame rate.
+/// (`None` where missing), with the input's frame rate.
 #[allow(clippy::type_complexity, reason = "three results of one read")]
 fn read_observed(
     args: &FitArgs,
     model: &BodyModel,
+    format: InputFormat,
     y_up: bool,
 ) -> anyhow::Result<(MarkerSet, Vec<Vec<Option<Point3<f64>>>>, f64)> {
     let set_text = std::fs::read_to_string(&args.markers)
         .with_context(|| format!("cannot read {}", args.markers.display()))?;
     let set = MarkerSet::from_json(&set_text, model)
         .with_context(|| args.markers.display().to_string())?;
-    let trc_text = std::fs::read_to_string(&args.input)
-        .with_context(|| format!("cannot read {}", args.input.display()))?;
-    let trc = read_trc(&trc_text).with_context(|| args.input.display().to_string())?;
+    let trc = match format {
+        InputFormat::Trc => {
+            let text = std::fs::read_to_string(&args.input)
+                .with_context(|| format!("cannot read {}", args.input.display()))?;
+            read_trc(&text).with_context(|| args.input.display().to_string())?
+        }
+        InputFormat::C3d => {
+            let bytes = std::fs::read(&args.input)
+                .with_context(|| format!("cannot read {}", args.input.display()))?;
+            read_c3d(&bytes).with_context(|| args.input.display().to_string())?
+        }
+    };
     if trc.frames.is_empty() {
         bail!("{}: no frames", args.input.display());
     }
@@ -198,7 +234,7 @@ fn read_observed(
         );
     }
     if !absent.is_empty() {
-        eprintln!("fit: markers missing from the TRC: {}", absent.join(", "));
+        eprintln!("fit: markers missing from the input: {}", absent.join(", "));
     }
     let world = trc.to_world(y_up);
     let observed: Vec<Vec<Option<Point3<f64>>>> = world
