@@ -31,6 +31,7 @@
 
 pub mod attractors;
 pub mod markers;
+pub mod retarget;
 pub mod sequence;
 
 use nalgebra::{DMatrix, DVector};
