@@ -212,6 +212,16 @@ impl ObservationType for AttractorObservations<'_> {
             // one σ in metres weights every limb alike (Eq. 7).
             let scale = model.standard_shape[joint.width] / self.sigma_m;
             let root = value.max(1e-12).sqrt();
+            let residual = scale * (1.0 - root);
+            if residual.abs() > self.cutoff_sigma {
+                // Saturated: an outlier costs the same wherever it is, so
+                // that pushing points beyond the cutoff gains nothing.
+                out.push(Residual {
+                    value: self.cutoff_sigma.copysign(residual),
+                    gradient: Vec::new(),
+                });
+                continue;
+            }
             // ∂√E = ∂E / 2√E.
             let chain = scale / (2.0 * root);
             // ∂E/∂u.
@@ -247,16 +257,6 @@ impl ObservationType for AttractorObservations<'_> {
             let d_width = -2.0 * (u.x * u.x + u.y * u.y) / half_width.powi(3);
             gradient.push((n_pose + joint.length, chain * d_length));
             gradient.push((n_pose + joint.width, chain * d_width));
-            let residual = scale * (1.0 - root);
-            if residual.abs() > self.cutoff_sigma {
-                // Saturated: an outlier costs the same wherever it is, so
-                // that pushing points beyond the cutoff gains nothing.
-                out.push(Residual {
-                    value: self.cutoff_sigma.copysign(residual),
-                    gradient: Vec::new(),
-                });
-                continue;
-            }
             out.push(Residual {
                 value: residual,
                 gradient,

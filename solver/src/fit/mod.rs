@@ -93,8 +93,14 @@ pub struct FitConfig {
     pub fit_shape: bool,
     /// Most iterations.
     pub max_iterations: usize,
-    /// Converged when the cost falls by less than this fraction.
+    /// Converged when the cost falls by less than this fraction…
     pub cost_tolerance: f64,
+    /// … or by less than this much (the cost is in σ² units: a step that
+    /// lowers it by `δ` moved the unknowns by about `√(2δ)` of their σ
+    /// along it, so `0.01` stops once the steps are a seventh of the
+    /// precision — the saturating attractor cost otherwise crawls on for
+    /// iterations that change nothing that can be measured).
+    pub cost_tolerance_sigma2: f64,
     /// Huber threshold, in σ.
     pub huber_threshold: f64,
     /// σ of the shape prior, as a fraction of the standard value.
@@ -112,11 +118,20 @@ impl Default for FitConfig {
             fit_shape: true,
             max_iterations: 50,
             cost_tolerance: 1e-7,
+            cost_tolerance_sigma2: 1e-2,
             huber_threshold: 3.0,
             shape_prior_fraction: 0.3,
             pose_prior_rad: 3.0,
             determined_sigma_rad: 5_f64.to_radians(),
         }
+    }
+}
+
+impl FitConfig {
+    /// The relative tolerance at `cost`: the larger of the two.
+    pub(crate) fn tolerance_at(&self, cost: f64) -> f64 {
+        self.cost_tolerance
+            .max(self.cost_tolerance_sigma2 / cost.max(f64::MIN_POSITIVE))
     }
 }
 
@@ -234,15 +249,27 @@ pub(crate) fn cost_of(residuals: &[Residual], observed: usize, huber: f64) -> f6
 /// The normal equations `(H, g)` of `residuals` over the first `n`
 /// unknowns (the first `observed` residuals Huber-weighted at `huber` σ), with
 /// the information the observations alone give each unknown.
+///
+/// Residuals of one bone share their gradient's pattern (the chain of DOFs
+/// above it): each pattern's `Jᵀ J` is summed densely in its own small
+/// matrix and added into `H` once, which keeps the inner loop contiguous.
 pub(crate) fn normal_equations(
     residuals: &[Residual],
     observed: usize,
     n: usize,
     huber: f64,
 ) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
+    /// A gradient pattern and its `Jᵀ J`, lower triangle, row-major.
+    struct Pattern {
+        indices: Vec<usize>,
+        sum: Vec<f64>,
+    }
     let mut h = DMatrix::<f64>::zeros(n, n);
     let mut g = DVector::<f64>::zeros(n);
     let mut observed_information = DVector::<f64>::zeros(n);
+    let mut patterns: Vec<Pattern> = Vec::new();
+    let mut last = 0;
+    let (mut indices, mut values) = (Vec::new(), Vec::new());
     for (k, r) in residuals.iter().enumerate() {
         let s = r.value.abs();
         let weight = if k < observed && s > huber {
@@ -250,21 +277,53 @@ pub(crate) fn normal_equations(
         } else {
             1.0
         };
-        let entries = || r.gradient.iter().filter(|(i, _)| *i < n);
-        for &(i, gi) in entries() {
+        indices.clear();
+        values.clear();
+        for &(i, gi) in r.gradient.iter().filter(|(i, _)| *i < n) {
+            indices.push(i);
+            values.push(gi);
             g[i] += weight * gi * r.value;
             if k < observed {
                 observed_information[i] += gi * gi;
             }
-            let scaled = weight * gi;
-            // The lower triangle only (h[(j, i)], j ≥ i, down column i):
-            // mirrored below.
-            let mut column = h.column_mut(i);
-            for &(j, gj) in entries() {
-                if j >= i {
-                    column[j] += scaled * gj;
-                }
+        }
+        if indices.is_empty() {
+            continue;
+        }
+        let found = if patterns.get(last).is_some_and(|p| p.indices == indices) {
+            last
+        } else if let Some(p) = patterns.iter().position(|p| p.indices == indices) {
+            p
+        } else {
+            patterns.push(Pattern {
+                indices: indices.clone(),
+                sum: vec![0.0; indices.len() * (indices.len() + 1) / 2],
+            });
+            patterns.len() - 1
+        };
+        last = found;
+        let sum = &mut patterns[found].sum;
+        let mut at = 0;
+        for (a, &va) in values.iter().enumerate() {
+            let scaled = weight * va;
+            for (slot, &vb) in sum[at..=at + a].iter_mut().zip(&values[..=a]) {
+                *slot += scaled * vb;
             }
+            at += a + 1;
+        }
+    }
+    // Into the lower triangle of H (column-major `h[(row, column)]` at
+    // `column · n + row`, row ≥ column), then mirrored.
+    let h_data = h.as_mut_slice();
+    for pattern in &patterns {
+        let mut at = 0;
+        for (a, &ia) in pattern.indices.iter().enumerate() {
+            for (b, &ib) in pattern.indices[..=a].iter().enumerate() {
+                // A repeated index gets the pair from both sides.
+                let twice = if ia == ib && a != b { 2.0 } else { 1.0 };
+                h_data[ia.min(ib) * n + ia.max(ib)] += twice * pattern.sum[at + b];
+            }
+            at += a + 1;
         }
     }
     for c in 0..n {
@@ -359,7 +418,7 @@ pub fn fit(
                 config.huber_threshold,
             );
             if let Verdict::Accepted { converged } =
-                damping.judge(cost, candidate_cost, config.cost_tolerance)
+                damping.judge(cost, candidate_cost, config.tolerance_at(cost))
             {
                 state = candidate;
                 residuals = candidate_residuals;

@@ -216,7 +216,7 @@ pub fn fit_sequence(
                 .collect();
             let (candidate_frames, candidate_cost) = evaluate(&candidate_shape, &candidate_poses);
             if let Verdict::Accepted { converged } =
-                damping.judge(cost, candidate_cost, config.cost_tolerance)
+                damping.judge(cost, candidate_cost, config.tolerance_at(cost))
             {
                 shape = candidate_shape;
                 poses = candidate_poses;
