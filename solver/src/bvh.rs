@@ -339,6 +339,18 @@ fn parse_motion(
     Ok((frame_time_s, frames))
 }
 
+/// The CMU walk of `tests/data/cmu`, embedded so that tests also run in
+/// wasm (no file system there).
+#[cfg(test)]
+#[allow(clippy::expect_used, reason = "test data that parses")]
+pub(crate) fn cmu_walk() -> Motion {
+    let text = include_str!(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tests/data/cmu/131_01.bvh"
+    ));
+    Motion::parse(text, CMU_METRES_PER_UNIT).expect("parses")
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]

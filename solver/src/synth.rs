@@ -1098,15 +1098,7 @@ mod tests {
         }
     }
 
-    /// The CMU walk of `tests/data/cmu`, embedded so that the tests also run
-    /// in wasm (no file system there).
-    fn cmu_walk() -> Motion {
-        let text = include_str!(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../tests/data/cmu/131_01.bvh"
-        ));
-        Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses")
-    }
+    use crate::bvh::cmu_walk;
 
     #[test]
     fn a_cmu_walk_drives_the_markers() {

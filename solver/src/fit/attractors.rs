@@ -105,6 +105,66 @@ pub fn fit_annealed(
     }
 }
 
+/// Headings tried by [`initial_state`], radians.
+const START_HEADINGS: usize = 8;
+
+/// An automatic start for a person standing roughly upright among
+/// `observations`' points, with no hint of where they face: the standard
+/// body at rest with its hips at the points' median, turned to each of
+/// eight headings and fitted (pose only, widest `cutoff_sigma`, a few
+/// iterations); the heading whose fit costs least wins. The median ignores
+/// the outliers a stereo cloud has.
+///
+/// # Errors
+/// As [`super::fit`].
+pub fn initial_state(
+    model: &BodyModel,
+    observations: &AttractorObservations<'_>,
+    cutoff_sigma: f64,
+    config: &super::FitConfig,
+) -> Result<BodyState, super::FitError> {
+    let median = |axis: usize| {
+        let mut values: Vec<f64> = observations.points.iter().map(|p| p[axis]).collect();
+        if values.is_empty() {
+            return 0.0;
+        }
+        let middle = values.len() / 2;
+        *values.select_nth_unstable_by(middle, f64::total_cmp).1
+    };
+    let centre = Vector3::new(median(0), median(1), median(2));
+    let wide = AttractorObservations {
+        cutoff_sigma,
+        ..*observations
+    };
+    let pose_only = super::FitConfig {
+        fit_shape: false,
+        max_iterations: 25,
+        ..*config
+    };
+    let mut best: Option<(f64, BodyState)> = None;
+    for k in 0..START_HEADINGS {
+        let mut state = BodyState::standard(model);
+        for (index, dof) in model.dofs.iter().enumerate() {
+            match (dof.name.as_str(), dof.kind) {
+                ("Hips.heading", _) => {
+                    state.pose[index] = std::f64::consts::TAU * k as f64 / START_HEADINGS as f64;
+                }
+                (_, crate::body::DofKind::Translation(axis)) => {
+                    state.pose[index] = centre.dot(&axis.unit());
+                }
+                _ => {}
+            }
+        }
+        let solution = super::fit(model, &state, &[&wide], &pose_only)?;
+        let cost: f64 = solution.report.cost_by_type.iter().map(|(_, _, c)| c).sum();
+        if best.as_ref().is_none_or(|(b, _)| cost < *b) {
+            best = Some((cost, solution.state));
+        }
+    }
+    best.map(|(_, state)| state)
+        .ok_or(super::FitError::NoObservations)
+}
+
 /// Per joint, its ellipsoid's centre in the world, its largest semi-axis and
 /// its standard half width: `√E ≥ |x − centre| / largest`, so a point's
 /// distance measure to it is at least `(|x − c| / largest − 1) · ω₀` — a
@@ -348,6 +408,33 @@ mod tests {
         points
     }
 
+    /// A stereo-like cloud of `state`: 190 surface points per bone with
+    /// 3 mm noise, and 30 % outliers anywhere in a box about `box_centre`.
+    fn stereo_cloud(
+        model: &BodyModel,
+        state: &BodyState,
+        box_centre: &Vector3<f64>,
+        rng: &mut SmallRng,
+    ) -> Vec<Point3<f64>> {
+        let noise = Normal::new(0.0, 0.003).expect("σ");
+        let mut points = surface_points(model, state, 190, rng);
+        for p in &mut points {
+            *p += Vector3::from_fn(|_, _| noise.sample(rng));
+        }
+        let inliers = points.len();
+        for _ in 0..inliers * 3 / 7 {
+            points.push(Point3::from(
+                box_centre
+                    + Vector3::new(
+                        rng.random_range(-0.8..0.8),
+                        rng.random_range(-0.8..0.8),
+                        rng.random_range(-1.0..0.8),
+                    ),
+            ));
+        }
+        points
+    }
+
     #[test]
     fn stereo_attractors_with_outliers_recover_pose_and_widths() {
         let model = BodyModel::standard();
@@ -363,24 +450,7 @@ mod tests {
         for value in &mut truth.shape {
             *value *= rng.random_range(0.96..1.04);
         }
-        let noise = Normal::new(0.0, 0.003).expect("σ");
-        let mut points = surface_points(&model, &truth, 190, &mut rng);
-        for p in &mut points {
-            *p += Vector3::new(
-                noise.sample(&mut rng),
-                noise.sample(&mut rng),
-                noise.sample(&mut rng),
-            );
-        }
-        // 30 % outliers anywhere around the body.
-        let inliers = points.len();
-        for _ in 0..inliers * 3 / 7 {
-            points.push(Point3::new(
-                rng.random_range(-0.8..0.8),
-                rng.random_range(-0.8..0.8),
-                rng.random_range(-1.0..0.8),
-            ));
-        }
+        let points = stereo_cloud(&model, &truth, &Vector3::zeros(), &mut rng);
         let observations = AttractorObservations {
             points: &points,
             sigma_m: 0.003,
@@ -437,5 +507,112 @@ mod tests {
                 error * 100.0
             );
         }
+    }
+
+    /// The attractor acceptance on CMU-driven truth: the walk retargeted
+    /// onto the model, 3 mm surface noise and 30 % outliers, tracked frame by
+    /// frame from an automatic start (no hint of pose or heading). The
+    /// capture begins as captures do, with the person standing: a lead-in
+    /// from the rest pose (where the walk starts, facing its way) into the
+    /// walk's first frame.
+    #[test]
+    fn attractors_track_a_retargeted_cmu_walk() {
+        use super::super::retarget::{CMU_JOINTS, retarget};
+        let model = BodyModel::standard();
+        let motion = crate::bvh::cmu_walk();
+        // 15 frames a second for a second and a half.
+        let frames: Vec<usize> = (0..24).map(|k| 100 + 8 * k).collect();
+        let mut truth = retarget(&model, &motion, CMU_JOINTS, &frames, 8).expect("retargets");
+        let first = truth.poses[0].clone();
+        let mut standing = model.rest_pose();
+        for (k, dof) in model.dofs.iter().enumerate() {
+            if dof.name == "Hips.heading" || matches!(dof.kind, DofKind::Translation(_)) {
+                standing[k] = first[k];
+            }
+        }
+        let lead_in = 6;
+        let blended: Vec<Vec<f64>> = (0..lead_in)
+            .map(|step| {
+                let t = f64::from(step) / f64::from(lead_in);
+                standing
+                    .iter()
+                    .zip(&first)
+                    .map(|(s, w)| s + t * (w - s))
+                    .collect()
+            })
+            .collect();
+        truth.poses.splice(0..0, blended);
+        // The walk's angles on a body within 4 % of the standard one (the
+        // clip's own proportions differ from the model's by up to a third in
+        // the trunk, where its segments are cut differently).
+        for (q, value) in truth.shape.iter_mut().enumerate() {
+            *value = model.standard_shape[q] * (1.0 + 0.04 * (q as f64 * 1.7).sin());
+        }
+        let mut rng = SmallRng::seed_from_u64(31);
+        let config = FitConfig::default();
+        let (mut squared, mut count) = (0.0, 0);
+        let mut state: Option<BodyState> = None;
+        let mut undetermined_seen = std::collections::BTreeSet::new();
+        for pose in &truth.poses {
+            let truth_state = BodyState {
+                shape: truth.shape.clone(),
+                pose: pose.clone(),
+            };
+            // The box follows the walker (its hips).
+            let hips = model.joint_positions(&truth_state.shape, &truth_state.pose)[0].coords;
+            let points = stereo_cloud(&model, &truth_state, &hips, &mut rng);
+            let observations = AttractorObservations {
+                points: &points,
+                sigma_m: 0.003,
+                max_value: 4.0,
+                cutoff_sigma: f64::INFINITY,
+            };
+            let start = match state.take() {
+                Some(previous) => previous,
+                None => initial_state(&model, &observations, 30.0, &config).expect("starts"),
+            };
+            let solution = fit_annealed(
+                &model,
+                &start,
+                &observations,
+                &[],
+                &[30.0, 10.0, 4.0],
+                &config,
+            )
+            .expect("fits");
+            for (k, dof) in model.dofs.iter().enumerate() {
+                if !matches!(dof.kind, DofKind::Rotation(_)) {
+                    continue;
+                }
+                if solution.report.undetermined_dofs.contains(&k) {
+                    undetermined_seen.insert(dof.name.clone());
+                    continue;
+                }
+                let mut error = (solution.state.pose[k] - pose[k]).to_degrees();
+                if dof.name == "Hips.heading" {
+                    error = (error + 180.0).rem_euclid(360.0) - 180.0;
+                }
+                squared += error * error;
+                count += 1;
+            }
+            state = Some(solution.state);
+        }
+        let rms = (squared / f64::from(count)).sqrt();
+        let fitted = state.expect("fitted").shape;
+        let worst_width = model
+            .joints
+            .iter()
+            .map(|j| (fitted[j.width] - truth.shape[j.width]).abs() / truth.shape[j.width])
+            .fold(0.0_f64, f64::max);
+        println!(
+            "CMU-driven attractors: angle RMS {rms:.2}° over {count} determined angles, worst width {:.1} %; undetermined somewhere: {undetermined_seen:?}",
+            worst_width * 100.0
+        );
+        assert!(rms <= 3.0, "joint-angle RMS {rms}°");
+        assert!(
+            worst_width < 0.05,
+            "worst width off by {:.1} %",
+            worst_width * 100.0
+        );
     }
 }

@@ -105,6 +105,11 @@ pub struct FitConfig {
     pub huber_threshold: f64,
     /// σ of the shape prior, as a fraction of the standard value.
     pub shape_prior_fraction: f64,
+    /// Bounds of every shape value, as fractions of the standard value:
+    /// anatomical limits for the dimensions, as the joints have them for
+    /// the angles (a limb swollen far beyond them would gather stray points
+    /// on its surface).
+    pub shape_bounds_fraction: (f64, f64),
     /// σ of the pose prior (towards the start), radians or metres.
     pub pose_prior_rad: f64,
     /// A DOF whose a-posteriori σ exceeds this (radians) counts as
@@ -121,6 +126,7 @@ impl Default for FitConfig {
             cost_tolerance_sigma2: 1e-2,
             huber_threshold: 3.0,
             shape_prior_fraction: 0.3,
+            shape_bounds_fraction: (0.5, 1.6),
             pose_prior_rad: 3.0,
             determined_sigma_rad: 5_f64.to_radians(),
         }
@@ -128,6 +134,13 @@ impl Default for FitConfig {
 }
 
 impl FitConfig {
+    /// Shape value `q` held inside its bounds.
+    pub(crate) fn bounded_shape(&self, model: &BodyModel, q: usize, value: f64) -> f64 {
+        let standard = model.standard_shape[q].abs();
+        let (low, high) = self.shape_bounds_fraction;
+        value.clamp((low * standard).max(1e-3), (high * standard).max(1e-3))
+    }
+
     /// The relative tolerance at `cost`: the larger of the two.
     pub(crate) fn tolerance_at(&self, cost: f64) -> f64 {
         self.cost_tolerance
@@ -406,7 +419,7 @@ pub fn fit(
             }
             if config.fit_shape {
                 for (q, value) in candidate.shape.iter_mut().enumerate() {
-                    *value = (*value + step[n_pose + q]).max(1e-3);
+                    *value = config.bounded_shape(model, q, *value + step[n_pose + q]);
                 }
             }
             let (candidate_residuals, candidate_counts) =

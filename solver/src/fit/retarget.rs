@@ -204,15 +204,7 @@ mod tests {
     use super::*;
     use crate::body::DofKind;
 
-    /// The CMU walk of `tests/data/cmu`, embedded so that the test also runs
-    /// in wasm.
-    fn cmu_walk() -> Motion {
-        let text = include_str!(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../tests/data/cmu/131_01.bvh"
-        ));
-        Motion::parse(text, crate::bvh::CMU_METRES_PER_UNIT).expect("parses")
-    }
+    use crate::bvh::cmu_walk;
 
     /// The body-fit acceptance with markers on truth driven by a CMU clip:
     /// the walk retargeted onto the model, its standard 60 markers with

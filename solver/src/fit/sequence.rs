@@ -200,8 +200,14 @@ pub fn fit_sequence(
             let candidate_shape: Vec<f64> = shape
                 .iter()
                 .zip(step_shape.iter())
-                .map(|(v, d)| (v + d).max(1e-3))
+                .enumerate()
+                .map(|(q, (v, d))| config.bounded_shape(model, q, v + d))
                 .collect();
+            // The poses follow the shape step as taken (inside the bounds).
+            let step_shape = DVector::from_iterator(
+                candidate_shape.len(),
+                candidate_shape.iter().zip(&shape).map(|(c, v)| c - v),
+            );
             let candidate_poses: Vec<Vec<f64>> = poses
                 .iter()
                 .zip(&factors)
