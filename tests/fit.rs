@@ -39,6 +39,17 @@ fn truth(model: &BodyModel, frames: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
 }
 
 fn trc_text(model: &BodyModel, set: &MarkerSet, shape: &[f64], poses: &[Vec<f64>]) -> String {
+    trc_text_with_noise(model, set, shape, poses, 0.0005)
+}
+
+/// [`trc_text`] with deterministic noise of amplitude `noise_m`.
+fn trc_text_with_noise(
+    model: &BodyModel,
+    set: &MarkerSet,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+    noise_m: f64,
+) -> String {
     let mut text = String::from("PathFileType\t4\t(X/Y/Z)\tsynthetic.trc\n");
     text.push_str("DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n");
     let _ = writeln!(
@@ -64,8 +75,8 @@ fn trc_text(model: &BodyModel, set: &MarkerSet, shape: &[f64], poses: &[Vec<f64>
         };
         let _ = write!(text, "{}\t{:.4}", f + 1, f as f64 / 25.0);
         for (m, p) in set.positions(model, &state).iter().enumerate() {
-            // Deterministic 0.5 mm noise; y up: (x, z, −y).
-            let n = |axis: usize| 0.0005 * ((f * 131 + m * 17 + axis * 7) as f64).sin();
+            // Deterministic noise; y up: (x, z, −y).
+            let n = |axis: usize| noise_m * ((f * 131 + m * 17 + axis * 7) as f64).sin();
             let _ = write!(
                 text,
                 "\t{:.3}\t{:.3}\t{:.3}",
@@ -88,6 +99,7 @@ fn args(dir: &std::path::Path) -> FitArgs {
         up: None,
         sigma: 0.0005,
         shape_frames: 10,
+        smoothness: None,
     }
 }
 
@@ -278,6 +290,64 @@ fn a_c3d_fits_like_a_trc() -> anyhow::Result<()> {
     };
     let error = format!("{:#}", fit::run(&other).map(|_| ()).expect_err("csv"));
     assert!(error.contains(".trc") && error.contains(".c3d"), "{error}");
+    Ok(())
+}
+
+/// RMS of the rotations' errors, degrees.
+fn angle_rms_deg(model: &BodyModel, found: &[Vec<f64>], truth: &[Vec<f64>]) -> f64 {
+    let (mut squared, mut count) = (0.0, 0);
+    for (found, true_pose) in found.iter().zip(truth) {
+        for (k, dof) in model.dofs.iter().enumerate() {
+            if matches!(dof.kind, DofKind::Rotation(_)) {
+                squared += (found[k] - true_pose[k]).to_degrees().powi(2);
+                count += 1;
+            }
+        }
+    }
+    (squared / f64::from(count)).sqrt()
+}
+
+#[test]
+fn smoothness_steadies_noisy_markers() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("fit-smooth")?;
+    let model = BodyModel::standard();
+    let set = MarkerSet::standard(&model);
+    let (shape, poses) = truth(&model, 40);
+    std::fs::write(
+        scratch.path().join("walk.trc"),
+        trc_text_with_noise(&model, &set, &shape, &poses, 0.008),
+    )?;
+    std::fs::write(scratch.path().join("markers.json"), set.to_json(&model))?;
+    let noisy = FitArgs {
+        sigma: 0.008,
+        ..args(scratch.path())
+    };
+    let rough = fit::run(&noisy)?;
+    let smooth = fit::run(&FitArgs {
+        smoothness: Some(1.5),
+        ..noisy.clone()
+    })?;
+    let (rough_rms, smooth_rms) = (
+        angle_rms_deg(&model, &rough.poses, &poses),
+        angle_rms_deg(&model, &smooth.poses, &poses),
+    );
+    println!(
+        "8 mm markers: joint-angle RMS {rough_rms:.2}° frame by frame, {smooth_rms:.2}° smoothed"
+    );
+    assert!(
+        smooth_rms < 0.8 * rough_rms,
+        "{smooth_rms}° vs {rough_rms}°"
+    );
+    let error = format!(
+        "{:#}",
+        fit::run(&FitArgs {
+            smoothness: Some(-1.0),
+            ..noisy
+        })
+        .map(|_| ())
+        .expect_err("negative")
+    );
+    assert!(error.contains("--smoothness"), "{error}");
     Ok(())
 }
 

@@ -13,6 +13,10 @@
 //! held, each from the previous frame's pose (the first from the automatic
 //! upright start). Frames with fewer than [`MIN_MARKERS`] markers
 //! keep the previous pose and are reported.
+//!
+//! Temporal smoothness (`--smoothness σ`): after the tracking pass, the
+//! poses' second differences are added to the cost
+//! ([`solver::fit::sequence::smooth_poses`]).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -22,8 +26,9 @@ use solver::body::BodyModel;
 use solver::c3d::read_c3d;
 use solver::camera::Point3;
 use solver::export::to_bvh;
-use solver::fit::markers::{MarkerObservations, MarkerSet};
-use solver::fit::{BodyState, FitConfig, fit};
+use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
+use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
+use solver::fit::{FitConfig, ObservationType};
 use solver::trc::read_trc;
 
 /// Arguments of `bodycap fit`.
@@ -50,6 +55,12 @@ pub struct FitArgs {
     /// Frames whose fits set the body's dimensions.
     #[arg(long, default_value_t = 10)]
     pub shape_frames: usize,
+    /// Temporal smoothness: σ of a frame's departure from constant angular
+    /// velocity, degrees (the root's translation takes the same value in
+    /// radians as metres: 1° is 17 mm). Off by default; 1–3° steadies noisy
+    /// markers without visible lag.
+    #[arg(long)]
+    pub smoothness: Option<f64>,
 }
 
 /// Fewest markers for a frame to be fitted.
@@ -82,6 +93,11 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     if !(args.sigma > 0.0 && args.sigma.is_finite()) {
         bail!("--sigma {} is not a positive length", args.sigma);
     }
+    if let Some(smoothness) = args.smoothness
+        && !(smoothness > 0.0 && smoothness.is_finite())
+    {
+        bail!("--smoothness {smoothness} is not a positive angle in degrees");
+    }
     let model = BodyModel::standard();
     let (set, observed, data_rate_hz) = read_observed(args, &model, format, y_up)?;
     let config = FitConfig::default();
@@ -104,42 +120,48 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         fit_shape: false,
         ..config
     };
-    let mut poses = Vec::with_capacity(observed.len());
-    let mut skipped = Vec::new();
-    let mut previous: Option<BodyState> = None;
-    let (mut squared, mut count) = (0.0, 0_usize);
-    for (index, positions) in observed.iter().enumerate() {
-        if positions.iter().flatten().count() < MIN_MARKERS {
-            skipped.push(index);
-            poses.push(
-                previous
-                    .as_ref()
-                    .map_or_else(|| model.rest_pose(), |s| s.pose.clone()),
-            );
-            continue;
-        }
-        let start = previous.clone().unwrap_or_else(|| BodyState {
-            shape: shape.clone(),
-            ..set.initial_state(&model, positions)
-        });
-        let observations = MarkerObservations {
-            set: &set,
-            positions,
-            sigma_m: args.sigma,
-        };
-        let solution = fit(&model, &start, &[&observations], &held)?;
-        let fitted = set.positions(&model, &solution.state);
-        for (found, seen) in fitted.iter().zip(positions) {
-            if let Some(seen) = seen {
-                squared += (found - seen).norm_squared();
-                count += 1;
+    let Tracked { mut poses, skipped } = set.track(
+        &model,
+        &shape,
+        &observed,
+        args.sigma,
+        MIN_MARKERS,
+        &held,
+        &mut |done, frames| {
+            if done % 100 == 0 || done == frames {
+                eprintln!("fit: {done}/{frames} frames");
             }
-        }
-        poses.push(solution.state.pose.clone());
-        previous = Some(solution.state);
-        if (index + 1) % 100 == 0 || index + 1 == observed.len() {
-            eprintln!("fit: {}/{} frames", index + 1, observed.len());
-        }
+        },
+    )?;
+    if let Some(smoothness_deg) = args.smoothness {
+        let observations: Vec<MarkerObservations<'_>> = observed
+            .iter()
+            .map(|positions| MarkerObservations {
+                set: &set,
+                positions,
+                sigma_m: args.sigma,
+            })
+            .collect();
+        let frames: Vec<Vec<&dyn ObservationType>> = observations
+            .iter()
+            .enumerate()
+            .map(|(k, o)| {
+                if skipped.contains(&k) {
+                    Vec::new()
+                } else {
+                    vec![o as &dyn ObservationType]
+                }
+            })
+            .collect();
+        smooth_poses(
+            &model,
+            &shape,
+            &frames,
+            &mut poses,
+            smoothness_deg.to_radians(),
+            &held,
+            &mut |sweep| eprintln!("fit: smoothing sweep {}/{SMOOTHING_SWEEPS}", sweep + 1),
+        )?;
     }
     let frame_time_s = 1.0 / data_rate_hz;
     std::fs::write(&args.out, to_bvh(&model, &shape, &poses, frame_time_s))
@@ -147,7 +169,8 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     if let Some(path) = &args.angles {
         write_angles(path, &model, &poses, frame_time_s)?;
     }
-    let rms_m = (squared / (3 * count.max(1)) as f64).sqrt();
+    // Per coordinate.
+    let rms_m = set.rms_m(&model, &shape, &poses, &observed) / 3_f64.sqrt();
     eprintln!(
         "fit: {} frames, {} kept the previous pose; marker RMS {:.2} mm; wrote {}",
         poses.len(),

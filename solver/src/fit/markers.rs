@@ -199,6 +199,87 @@ impl MarkerSet {
         super::sequence::fit_sequence(model, &model.standard_shape, &starts, &per_frame, config)
     }
 
+    /// Motion with a known shape: every frame fitted with `shape` held, each
+    /// from the previous frame's pose (the first from the automatic upright
+    /// start). Frames with fewer than `min_markers` markers keep the previous
+    /// pose (the rest pose before any) and are listed as skipped; `progress`
+    /// hears `(frames done, frames)`.
+    ///
+    /// # Errors
+    /// As [`super::fit`].
+    #[allow(clippy::too_many_arguments, reason = "the fit's inputs, named")]
+    pub fn track(
+        &self,
+        model: &BodyModel,
+        shape: &[f64],
+        frames: &[Vec<Option<Point3<f64>>>],
+        sigma_m: f64,
+        min_markers: usize,
+        config: &super::FitConfig,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Tracked, super::FitError> {
+        let held = super::FitConfig {
+            fit_shape: false,
+            ..*config
+        };
+        let mut tracked = Tracked {
+            poses: Vec::with_capacity(frames.len()),
+            skipped: Vec::new(),
+        };
+        let mut previous: Option<BodyState> = None;
+        for (index, positions) in frames.iter().enumerate() {
+            if positions.iter().flatten().count() < min_markers {
+                tracked.skipped.push(index);
+                tracked.poses.push(
+                    previous
+                        .as_ref()
+                        .map_or_else(|| model.rest_pose(), |s| s.pose.clone()),
+                );
+            } else {
+                let start = previous.take().unwrap_or_else(|| BodyState {
+                    shape: shape.to_vec(),
+                    ..self.initial_state(model, positions)
+                });
+                let observations = MarkerObservations {
+                    set: self,
+                    positions,
+                    sigma_m,
+                };
+                let solution = super::fit(model, &start, &[&observations], &held)?;
+                tracked.poses.push(solution.state.pose.clone());
+                previous = Some(solution.state);
+            }
+            progress(index + 1, frames.len());
+        }
+        Ok(tracked)
+    }
+
+    /// RMS distance of the seen markers from the body of `shape` in `poses`,
+    /// metres.
+    #[must_use]
+    pub fn rms_m(
+        &self,
+        model: &BodyModel,
+        shape: &[f64],
+        poses: &[Vec<f64>],
+        frames: &[Vec<Option<Point3<f64>>>],
+    ) -> f64 {
+        let (mut squared, mut count) = (0.0, 0_usize);
+        for (pose, positions) in poses.iter().zip(frames) {
+            let state = BodyState {
+                shape: shape.to_vec(),
+                pose: pose.clone(),
+            };
+            for (found, seen) in self.positions(model, &state).iter().zip(positions) {
+                if let Some(seen) = seen {
+                    squared += (found - seen).norm_squared();
+                    count += 1;
+                }
+            }
+        }
+        (squared / count.max(1) as f64).sqrt()
+    }
+
     /// The markers' world positions on a body in `state`.
     #[must_use]
     pub fn positions(&self, model: &BodyModel, state: &BodyState) -> Vec<Point3<f64>> {
@@ -252,6 +333,15 @@ impl MarkerSet {
         }
         state
     }
+}
+
+/// The result of [`MarkerSet::track`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tracked {
+    /// One pose per frame.
+    pub poses: Vec<Vec<f64>>,
+    /// Frames with too few markers, which kept the previous pose.
+    pub skipped: Vec<usize>,
 }
 
 /// Observed marker positions (`None`: not seen this frame) with their σ.

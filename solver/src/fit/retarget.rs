@@ -16,8 +16,8 @@
 use nalgebra::Point3;
 use thiserror::Error;
 
-use super::markers::{Marker, MarkerObservations, MarkerSet};
-use super::{BodyState, FitConfig, FitError, fit};
+use super::markers::{Marker, MarkerSet};
+use super::{FitConfig, FitError};
 use crate::body::BodyModel;
 use crate::bvh::Motion;
 
@@ -158,37 +158,20 @@ pub fn retarget(
     }
     let shape_set = &observed[..shape_frames.clamp(1, observed.len())];
     let shape = set.fit_sequence(model, shape_set, sigma_m, &config)?.shape;
-    let held = FitConfig {
-        fit_shape: false,
-        ..config
-    };
-    let mut poses = Vec::with_capacity(observed.len());
-    let mut previous: Option<BodyState> = None;
-    let (mut squared, mut count) = (0.0, 0_usize);
-    for positions in &observed {
-        let start = previous.take().unwrap_or_else(|| BodyState {
-            shape: shape.clone(),
-            ..set.initial_state(model, positions)
-        });
-        let observations = MarkerObservations {
-            set: &set,
-            positions,
-            sigma_m,
-        };
-        let solution = fit(model, &start, &[&observations], &held)?;
-        for (found, seen) in set.positions(model, &solution.state).iter().zip(positions) {
-            if let Some(seen) = seen {
-                squared += (found - seen).norm_squared();
-                count += 1;
-            }
-        }
-        poses.push(solution.state.pose.clone());
-        previous = Some(solution.state);
-    }
+    let tracked = set.track(
+        model,
+        &shape,
+        &observed,
+        sigma_m,
+        1,
+        &config,
+        &mut |_, _| {},
+    )?;
+    let rms_m = set.rms_m(model, &shape, &tracked.poses, &observed);
     Ok(Retargeted {
         shape,
-        poses,
-        rms_m: (squared / count.max(1) as f64).sqrt(),
+        poses: tracked.poses,
+        rms_m,
     })
 }
 
@@ -201,6 +184,7 @@ mod tests {
     use rand::{SeedableRng, rngs::SmallRng};
     use rand_distr::{Distribution, Normal};
 
+    use super::super::BodyState;
     use super::*;
     use crate::body::DofKind;
 

@@ -252,6 +252,85 @@ pub fn fit_sequence(
     })
 }
 
+/// Sweeps of [`smooth_poses`].
+pub const SMOOTHING_SWEEPS: usize = 4;
+
+/// Temporal smoothness: `poses` (one per frame, each fitted to `frames`'
+/// observations with `shape` held) adjusted so that the second differences
+/// `Σ_k |θ_{k+1} − 2θ_k + θ_{k−1}|² / σ²` join the cost — steady motion costs
+/// nothing, so it does not pull towards standing still.
+///
+/// Minimised frame by frame in [`SMOOTHING_SWEEPS`] sweeps: with its
+/// neighbours held, frame `k`'s share of the sum is `W |θ_k − c_k|²`, `c_k`
+/// the weighted mean of what each second difference it appears in asks of
+/// it (`(θ_{k−1} + θ_{k+1})/2` with weight 4, `2θ_{k−1} − θ_{k−2}` and
+/// `2θ_{k+1} − θ_{k+2}` with weight 1, those that exist): the fit's pose
+/// prior centred at `c_k` with σ `σ/√W`. Frames with no observations keep
+/// their pose. `progress` hears of each sweep.
+///
+/// # Errors
+/// As [`super::fit`].
+pub fn smooth_poses(
+    model: &BodyModel,
+    shape: &[f64],
+    frames: &[Vec<&dyn ObservationType>],
+    poses: &mut [Vec<f64>],
+    sigma_rad: f64,
+    config: &FitConfig,
+    progress: &mut dyn FnMut(usize),
+) -> Result<(), FitError> {
+    let count = poses.len().min(frames.len());
+    let held = FitConfig {
+        fit_shape: false,
+        ..*config
+    };
+    for sweep in 0..SMOOTHING_SWEEPS {
+        for k in 0..count {
+            if frames[k].is_empty() {
+                continue;
+            }
+            // (weight, target) of each second difference with frame k in it.
+            let mix = |a: &[f64], b: &[f64], wa: f64, wb: f64| -> Vec<f64> {
+                a.iter().zip(b).map(|(x, y)| wa * x + wb * y).collect()
+            };
+            let mut wishes: Vec<(f64, Vec<f64>)> = Vec::with_capacity(3);
+            if k >= 1 && k + 1 < count {
+                wishes.push((4.0, mix(&poses[k - 1], &poses[k + 1], 0.5, 0.5)));
+            }
+            if k >= 2 {
+                wishes.push((1.0, mix(&poses[k - 1], &poses[k - 2], 2.0, -1.0)));
+            }
+            if k + 2 < count {
+                wishes.push((1.0, mix(&poses[k + 1], &poses[k + 2], 2.0, -1.0)));
+            }
+            let weight: f64 = wishes.iter().map(|(w, _)| w).sum();
+            if weight <= 0.0 {
+                continue;
+            }
+            let mut centre = vec![0.0; poses[k].len()];
+            for (w, target) in &wishes {
+                for (c, t) in centre.iter_mut().zip(target) {
+                    *c += w / weight * t;
+                }
+            }
+            for (c, dof) in centre.iter_mut().zip(&model.dofs) {
+                *c = c.clamp(dof.limits.0, dof.limits.1);
+            }
+            let start = BodyState {
+                shape: shape.to_vec(),
+                pose: centre,
+            };
+            let smoothed = FitConfig {
+                pose_prior_rad: sigma_rad / weight.sqrt(),
+                ..held
+            };
+            poses[k] = super::fit(model, &start, &frames[k], &smoothed)?.state.pose;
+        }
+        progress(sweep);
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]
