@@ -100,6 +100,8 @@ fn args(dir: &std::path::Path) -> FitArgs {
         sigma: 0.0005,
         shape_frames: 10,
         smoothness: None,
+        static_trial: None,
+        markers_out: None,
     }
 }
 
@@ -348,6 +350,75 @@ fn smoothness_steadies_noisy_markers() -> anyhow::Result<()> {
         .expect_err("negative")
     );
     assert!(error.contains("--smoothness"), "{error}");
+    Ok(())
+}
+
+#[test]
+fn a_static_trial_fits_the_markers_offsets() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("fit-static")?;
+    let model = BodyModel::standard();
+    let nominal = MarkerSet::standard(&model);
+    // Where the markers really sit: up to 15 mm off the marker set's.
+    let mut placed = nominal.clone();
+    for (m, marker) in placed.markers.iter_mut().enumerate() {
+        let k = m as f64;
+        marker.local_m +=
+            nalgebra::Vector3::new((k * 1.3).sin(), (k * 2.1).cos(), (k * 0.7).sin()) * 0.015;
+    }
+    let (shape, poses) = truth(&model, 40);
+    let mut standing = model.rest_pose();
+    for (k, dof) in model.dofs.iter().enumerate() {
+        match dof.name.as_str() {
+            "Hips.heading" => standing[k] = 0.3,
+            "Hips.z" => standing[k] = 0.95,
+            _ => {}
+        }
+    }
+    std::fs::write(
+        scratch.path().join("walk.trc"),
+        trc_text(&model, &placed, &shape, &poses),
+    )?;
+    std::fs::write(
+        scratch.path().join("static.trc"),
+        trc_text(&model, &placed, &shape, &[standing]),
+    )?;
+    std::fs::write(scratch.path().join("markers.json"), nominal.to_json(&model))?;
+    let naive = fit::run(&args(scratch.path()))?;
+    let calibrated = fit::run(&FitArgs {
+        static_trial: Some(scratch.path().join("static.trc")),
+        markers_out: Some(scratch.path().join("calibrated.json")),
+        ..args(scratch.path())
+    })?;
+    let (naive_rms, rms) = (
+        angle_rms_deg(&model, &naive.poses, &poses),
+        angle_rms_deg(&model, &calibrated.poses, &poses),
+    );
+    println!(
+        "markers 15 mm off: joint-angle RMS {naive_rms:.2}° with the nominal set, {rms:.2}° with a static trial"
+    );
+    assert!(
+        rms <= 1.0 && rms < 0.5 * naive_rms,
+        "{rms}° vs {naive_rms}°"
+    );
+    let written = MarkerSet::from_json(
+        &std::fs::read_to_string(scratch.path().join("calibrated.json"))?,
+        &model,
+    )?;
+    let offset_rms = (written
+        .markers
+        .iter()
+        .zip(&placed.markers)
+        .map(|(a, b)| (a.local_m - b.local_m).norm_squared())
+        .sum::<f64>()
+        / written.markers.len() as f64)
+        .sqrt();
+    println!("offsets within {:.1} mm RMS", offset_rms * 1e3);
+    // Along a bone, its length and its markers' offsets trade off: millimetres stay.
+    assert!(
+        offset_rms < 0.008,
+        "offsets off by {:.1} mm RMS",
+        offset_rms * 1e3
+    );
     Ok(())
 }
 

@@ -14,6 +14,10 @@
 //! upright start). Frames with fewer than [`MIN_MARKERS`] markers
 //! keep the previous pose and are reported.
 //!
+//! Markers whose placement is only roughly known (`--static TRIAL`): a
+//! static trial standing at rest fixes each bone's frame and the offsets are
+//! fitted with the shape ([`MarkerSet::fit_sequence_with_offsets`]).
+//!
 //! Temporal smoothness (`--smoothness σ`): after the tracking pass, the
 //! poses' second differences are added to the cost
 //! ([`solver::fit::sequence::smooth_poses`]).
@@ -55,6 +59,14 @@ pub struct FitArgs {
     /// Frames whose fits set the body's dimensions.
     #[arg(long, default_value_t = 10)]
     pub shape_frames: usize,
+    /// A static trial (TRC or C3D, the same markers) of the subject standing
+    /// in the model's rest pose, arms down: the markers' offsets on their
+    /// bones are then fitted too, the marker set's serving as the start.
+    #[arg(long = "static")]
+    pub static_trial: Option<PathBuf>,
+    /// Write the marker set with the offsets used (fitted with `--static`).
+    #[arg(long)]
+    pub markers_out: Option<PathBuf>,
     /// Temporal smoothness: σ of a frame's departure from constant angular
     /// velocity, degrees (the root's translation takes the same value in
     /// radians as metres: 1° is 17 mm). Off by default; 1–3° steadies noisy
@@ -62,6 +74,9 @@ pub struct FitArgs {
     #[arg(long)]
     pub smoothness: Option<f64>,
 }
+
+/// Most rounds of the offsets' fit with `--static`.
+pub const OFFSET_ROUNDS: usize = 100;
 
 /// Fewest markers for a frame to be fitted.
 pub const MIN_MARKERS: usize = 6;
@@ -83,13 +98,6 @@ pub struct FitSummary {
 
 /// Runs the command; progress goes to standard error.
 pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
-    let format = InputFormat::of(&args.input)?;
-    let y_up = match args.up.as_deref() {
-        None => format == InputFormat::Trc,
-        Some("y" | "Y") => true,
-        Some("z" | "Z") => false,
-        Some(other) => bail!("--up {other:?}: y or z"),
-    };
     if !(args.sigma > 0.0 && args.sigma.is_finite()) {
         bail!("--sigma {} is not a positive length", args.sigma);
     }
@@ -99,7 +107,8 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         bail!("--smoothness {smoothness} is not a positive angle in degrees");
     }
     let model = BodyModel::standard();
-    let (set, observed, data_rate_hz) = read_observed(args, &model, format, y_up)?;
+    let mut set = read_set(&args.markers, &model)?;
+    let (observed, data_rate_hz) = read_observed(&args.input, &set, args.up.as_deref())?;
     let config = FitConfig::default();
     // 1. The body's dimensions: one shape and a pose per frame adjusted
     //    together over the first frames.
@@ -112,9 +121,11 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     if chosen.is_empty() {
         bail!("no frame has {MIN_MARKERS} or more of the marker set's markers");
     }
-    let shape = set
-        .fit_sequence(&model, &chosen, args.sigma, &config)?
-        .shape;
+    let shape = fit_shape(args, &model, &mut set, &chosen, &config)?;
+    if let Some(path) = &args.markers_out {
+        std::fs::write(path, set.to_json(&model))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     // 2. Every frame with that shape, warm started.
     let held = FitConfig {
         fit_shape: false,
@@ -208,39 +219,99 @@ impl InputFormat {
     }
 }
 
-/// The marker set and, per frame, the set's markers in the world frame
-/// (`None` where missing), with the input's frame rate.
-#[allow(clippy::type_complexity, reason = "three results of one read")]
-fn read_observed(
+/// The body's dimensions over the `chosen` frames, and with `--static` the
+/// markers' offsets in `set`.
+fn fit_shape(
     args: &FitArgs,
     model: &BodyModel,
-    format: InputFormat,
-    y_up: bool,
-) -> anyhow::Result<(MarkerSet, Vec<Vec<Option<Point3<f64>>>>, f64)> {
-    let set_text = std::fs::read_to_string(&args.markers)
-        .with_context(|| format!("cannot read {}", args.markers.display()))?;
-    let set = MarkerSet::from_json(&set_text, model)
-        .with_context(|| args.markers.display().to_string())?;
-    let trc = match format {
+    set: &mut MarkerSet,
+    chosen: &[Vec<Option<Point3<f64>>>],
+    config: &FitConfig,
+) -> anyhow::Result<Vec<f64>> {
+    match &args.static_trial {
+        None => Ok(set.fit_sequence(model, chosen, args.sigma, config)?.shape),
+        Some(path) => {
+            // Offsets too, from the static trial standing at rest.
+            let (trial, _) = read_observed(path, set, args.up.as_deref())?;
+            let Some(standing) = trial
+                .iter()
+                .find(|p| p.iter().flatten().count() >= MIN_MARKERS)
+            else {
+                bail!(
+                    "{}: no frame has {MIN_MARKERS} or more of the marker set's markers",
+                    path.display()
+                );
+            };
+            let (calibrated, solution) = set.fit_sequence_with_offsets(
+                model,
+                standing,
+                &model.rest_pose(),
+                chosen,
+                args.sigma,
+                config,
+                OFFSET_ROUNDS,
+            )?;
+            let moved = calibrated
+                .markers
+                .iter()
+                .zip(&set.markers)
+                .map(|(a, b)| (a.local_m - b.local_m).norm())
+                .fold(0.0_f64, f64::max);
+            eprintln!(
+                "fit: marker offsets from {}: moved up to {:.1} mm from the marker set's",
+                path.display(),
+                moved * 1e3
+            );
+            *set = calibrated;
+            Ok(solution.shape)
+        }
+    }
+}
+
+/// Per frame, per marker of the set, its world position or `None`.
+type MarkerFrames = Vec<Vec<Option<Point3<f64>>>>;
+
+/// The marker set file.
+fn read_set(path: &std::path::Path, model: &BodyModel) -> anyhow::Result<MarkerSet> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    MarkerSet::from_json(&text, model).with_context(|| path.display().to_string())
+}
+
+/// Per frame, `set`'s markers of the trajectories file `path` in the world
+/// frame (`None` where missing), with its frame rate.
+fn read_observed(
+    path: &std::path::Path,
+    set: &MarkerSet,
+    up: Option<&str>,
+) -> anyhow::Result<(MarkerFrames, f64)> {
+    let format = InputFormat::of(path)?;
+    let y_up = match up {
+        None => format == InputFormat::Trc,
+        Some("y" | "Y") => true,
+        Some("z" | "Z") => false,
+        Some(other) => bail!("--up {other:?}: y or z"),
+    };
+    let trajectories = match format {
         InputFormat::Trc => {
-            let text = std::fs::read_to_string(&args.input)
-                .with_context(|| format!("cannot read {}", args.input.display()))?;
-            read_trc(&text).with_context(|| args.input.display().to_string())?
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            read_trc(&text).with_context(|| path.display().to_string())?
         }
         InputFormat::C3d => {
-            let bytes = std::fs::read(&args.input)
-                .with_context(|| format!("cannot read {}", args.input.display()))?;
-            read_c3d(&bytes).with_context(|| args.input.display().to_string())?
+            let bytes =
+                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+            read_c3d(&bytes).with_context(|| path.display().to_string())?
         }
     };
-    if trc.frames.is_empty() {
-        bail!("{}: no frames", args.input.display());
+    if trajectories.frames.is_empty() {
+        bail!("{}: no frames", path.display());
     }
-    // Columns of the set's markers in the TRC.
+    // Columns of the set's markers in the file.
     let columns: Vec<Option<usize>> = set
         .markers
         .iter()
-        .map(|m| trc.names.iter().position(|n| *n == m.name))
+        .map(|m| trajectories.names.iter().position(|n| *n == m.name))
         .collect();
     let absent: Vec<&str> = set
         .markers
@@ -252,19 +323,23 @@ fn read_observed(
     if absent.len() == set.markers.len() {
         bail!(
             "none of the marker set's markers is in {} (it has {})",
-            args.input.display(),
-            trc.names.join(", ")
+            path.display(),
+            trajectories.names.join(", ")
         );
     }
     if !absent.is_empty() {
-        eprintln!("fit: markers missing from the input: {}", absent.join(", "));
+        eprintln!(
+            "fit: markers missing from {}: {}",
+            path.display(),
+            absent.join(", ")
+        );
     }
-    let world = trc.to_world(y_up);
-    let observed: Vec<Vec<Option<Point3<f64>>>> = world
+    let world = trajectories.to_world(y_up);
+    let observed = world
         .iter()
         .map(|frame| columns.iter().map(|c| c.and_then(|c| frame[c])).collect())
         .collect();
-    Ok((set, observed, trc.data_rate_hz))
+    Ok((observed, trajectories.data_rate_hz))
 }
 
 /// Joint angles as CSV: degrees, translations in metres.

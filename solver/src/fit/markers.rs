@@ -180,14 +180,7 @@ impl MarkerSet {
         sigma_m: f64,
         config: &super::FitConfig,
     ) -> Result<super::sequence::SequenceSolution, super::FitError> {
-        let observations: Vec<MarkerObservations<'_>> = frames
-            .iter()
-            .map(|positions| MarkerObservations {
-                set: self,
-                positions,
-                sigma_m,
-            })
-            .collect();
+        let observations = self.per_frame_observations(frames, sigma_m);
         let per_frame: Vec<Vec<&dyn ObservationType>> = observations
             .iter()
             .map(|o| vec![o as &dyn ObservationType])
@@ -197,6 +190,134 @@ impl MarkerSet {
             .map(|positions| self.initial_state(model, positions).pose)
             .collect();
         super::sequence::fit_sequence(model, &model.standard_shape, &starts, &per_frame, config)
+    }
+
+    /// Shape, motion and the markers' offsets on their bones together, for
+    /// markers whose placement is only roughly known — the way OpenSim's
+    /// marker placement and Vicon's subject calibration treat them, from a
+    /// static trial in a known pose.
+    ///
+    /// Markers alone cannot tell a bone's frame from its markers' placement:
+    /// turning a bone's offsets and its angles in every frame by the same
+    /// rotation changes no marker. The static trial (`static_frame`, the
+    /// subject standing in `reference_pose` — the model's rest pose, arms
+    /// down, is the usual choice) fixes that: it joins the sequence as one
+    /// more frame whose angles are held at the reference ([`ReferencePose`];
+    /// its root is free). The cost is then lowered in turn over shape and
+    /// poses ([`super::sequence::fit_sequence`]) and over the offsets — each
+    /// marker's in closed form, the mean over the frames that see it of its
+    /// position in its bone's frame, `R_jᵀ (x − p_j)` — until no offset
+    /// moves by more than 0.1 mm (at most `rounds` rounds). Both halves lower
+    /// the same cost, so the rounds converge.
+    ///
+    /// # Errors
+    /// A reference pose of the wrong size, or as
+    /// [`super::sequence::fit_sequence`].
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the trial, the motion and the fit's settings"
+    )]
+    pub fn fit_sequence_with_offsets(
+        &self,
+        model: &BodyModel,
+        static_frame: &[Option<Point3<f64>>],
+        reference_pose: &[f64],
+        frames: &[Vec<Option<Point3<f64>>>],
+        sigma_m: f64,
+        config: &super::FitConfig,
+        rounds: usize,
+    ) -> Result<(Self, super::sequence::SequenceSolution), super::FitError> {
+        if reference_pose.len() != model.dofs.len() {
+            return Err(super::FitError::BadStart(format!(
+                "a reference pose of {} values for a model of {} DOFs",
+                reference_pose.len(),
+                model.dofs.len()
+            )));
+        }
+        let reference = ReferencePose {
+            pose: reference_pose,
+            sigma_rad: 1e-3,
+        };
+        let all: Vec<Vec<Option<Point3<f64>>>> = std::iter::once(static_frame.to_vec())
+            .chain(frames.iter().cloned())
+            .collect();
+        let mut set = self.clone();
+        let mut shape = model.standard_shape.clone();
+        let mut poses: Vec<Vec<f64>> = all
+            .iter()
+            .map(|positions| set.initial_state(model, positions).pose)
+            .collect();
+        for (k, dof) in model.dofs.iter().enumerate() {
+            if !ReferencePose::is_root(dof) {
+                poses[0][k] = reference_pose[k];
+            }
+        }
+        let mut solution = None;
+        for _ in 0..rounds.max(1) {
+            let observations = set.per_frame_observations(&all, sigma_m);
+            let per_frame: Vec<Vec<&dyn ObservationType>> = observations
+                .iter()
+                .enumerate()
+                .map(|(f, o)| {
+                    let mut types: Vec<&dyn ObservationType> = vec![o];
+                    if f == 0 {
+                        types.push(&reference);
+                    }
+                    types
+                })
+                .collect();
+            let fitted = super::sequence::fit_sequence(model, &shape, &poses, &per_frame, config)?;
+            shape.clone_from(&fitted.shape);
+            poses.clone_from(&fitted.poses);
+            let kinematics: Vec<Kinematics> = poses
+                .iter()
+                .map(|pose| model.forward(&shape, pose))
+                .collect();
+            let mut largest_move: f64 = 0.0;
+            for (m, marker) in set.markers.iter_mut().enumerate() {
+                let (mut sum, mut seen) = (Vector3::zeros(), 0_usize);
+                for (frame, posed) in all.iter().zip(&kinematics) {
+                    if let Some(Some(x)) = frame.get(m) {
+                        sum += posed.world_from_joint[marker.joint]
+                            .inverse_transform_point(x)
+                            .coords;
+                        seen += 1;
+                    }
+                }
+                if seen > 0 {
+                    // Over-relaxed: the rounds creep along the valley where a
+                    // bone's length and its markers' offsets trade off.
+                    let offset = Point3::from(sum / seen as f64);
+                    let step = (offset - marker.local_m) * OFFSET_OVER_RELAXATION;
+                    largest_move = largest_move.max(step.norm());
+                    marker.local_m += step;
+                }
+            }
+            solution = Some(fitted);
+            if largest_move < 1e-4 {
+                break;
+            }
+        }
+        let mut solution = solution.ok_or(super::FitError::NoObservations)?;
+        // The motion frames only.
+        solution.poses.remove(0);
+        Ok((set, solution))
+    }
+
+    /// One [`MarkerObservations`] per frame.
+    fn per_frame_observations<'a>(
+        &'a self,
+        frames: &'a [Vec<Option<Point3<f64>>>],
+        sigma_m: f64,
+    ) -> Vec<MarkerObservations<'a>> {
+        frames
+            .iter()
+            .map(|positions| MarkerObservations {
+                set: self,
+                positions,
+                sigma_m,
+            })
+            .collect()
     }
 
     /// Motion with a known shape: every frame fitted with `shape` held, each
@@ -332,6 +453,52 @@ impl MarkerSet {
             }
         }
         state
+    }
+}
+
+/// Over-relaxation of the offsets' closed-form update in
+/// [`MarkerSet::fit_sequence_with_offsets`].
+const OFFSET_OVER_RELAXATION: f64 = 1.8;
+
+/// A pose held by a prior: every angle near `pose` (σ `sigma_rad`), the
+/// root (heading and translation) free — a static trial's known posture.
+#[derive(Clone, Copy, Debug)]
+pub struct ReferencePose<'a> {
+    /// The posture, one value per DOF.
+    pub pose: &'a [f64],
+    /// σ of each angle about it, radians.
+    pub sigma_rad: f64,
+}
+
+impl ReferencePose<'_> {
+    /// The DOFs the reference leaves free: the heading and the root's
+    /// translation.
+    fn is_root(dof: &crate::body::Dof) -> bool {
+        dof.name == "Hips.heading" || matches!(dof.kind, crate::body::DofKind::Translation(_))
+    }
+}
+
+impl ObservationType for ReferencePose<'_> {
+    fn name(&self) -> &'static str {
+        "reference pose"
+    }
+
+    fn residuals(
+        &self,
+        model: &BodyModel,
+        state: &BodyState,
+        _kinematics: &Kinematics,
+        out: &mut Vec<Residual>,
+    ) {
+        for (k, dof) in model.dofs.iter().enumerate() {
+            if Self::is_root(dof) {
+                continue;
+            }
+            out.push(Residual {
+                value: (self.pose[k] - state.pose[k]) / self.sigma_rad,
+                gradient: vec![(k, 1.0 / self.sigma_rad)],
+            });
+        }
     }
 }
 
@@ -500,6 +667,102 @@ mod tests {
         let rms = (angle_sq / f64::from(angles)).sqrt();
         println!("joint-angle RMS {rms:.3}° over {angles} angles");
         assert!(rms < 1.0, "joint-angle RMS {rms}°");
+    }
+
+    #[test]
+    fn unknown_offsets_are_found_with_the_motion() {
+        let model = BodyModel::standard();
+        let nominal = MarkerSet::standard(&model);
+        // The real placement: every marker up to 15 mm off the nominal one.
+        let mut placed = nominal.clone();
+        for (m, marker) in placed.markers.iter_mut().enumerate() {
+            let k = m as f64;
+            marker.local_m +=
+                Vector3::new((k * 1.3).sin(), (k * 2.1).cos(), (k * 0.7).sin()) * 0.015;
+        }
+        let shape = random_state(&model, 0).shape;
+        let poses: Vec<Vec<f64>> = (0..12)
+            .map(|seed| random_state(&model, seed).pose)
+            .collect();
+        let noise = Normal::new(0.0, 0.0005).expect("σ");
+        let mut rng = SmallRng::seed_from_u64(12);
+        let frames: Vec<Vec<Option<Point3<f64>>>> = poses
+            .iter()
+            .map(|pose| {
+                let state = BodyState {
+                    shape: shape.clone(),
+                    pose: pose.clone(),
+                };
+                placed
+                    .positions(&model, &state)
+                    .into_iter()
+                    .map(|p| Some(p + Vector3::from_fn(|_, _| noise.sample(&mut rng))))
+                    .collect()
+            })
+            .collect();
+        let config = FitConfig::default();
+        let angle_rms = |found: &[Vec<f64>]| {
+            let (mut squared, mut count) = (0.0, 0);
+            for (f, t) in found.iter().zip(&poses) {
+                for (k, dof) in model.dofs.iter().enumerate() {
+                    if matches!(dof.kind, DofKind::Rotation(_)) {
+                        squared += (f[k] - t[k]).to_degrees().powi(2);
+                        count += 1;
+                    }
+                }
+            }
+            (squared / f64::from(count)).sqrt()
+        };
+        let naive = nominal
+            .fit_sequence(&model, &frames, 0.0005, &config)
+            .expect("fits");
+        // The static trial: standing at rest, turned and moved.
+        let mut standing = model.rest_pose();
+        standing[model.dof_index("Hips.heading").expect("heading")] = 0.4;
+        standing[model.dof_index("Hips.x").expect("x")] = 0.3;
+        standing[model.dof_index("Hips.z").expect("z")] = 0.95;
+        let static_frame: Vec<Option<Point3<f64>>> = placed
+            .positions(
+                &model,
+                &BodyState {
+                    shape: shape.clone(),
+                    pose: standing,
+                },
+            )
+            .into_iter()
+            .map(|p| Some(p + Vector3::from_fn(|_, _| noise.sample(&mut rng))))
+            .collect();
+        let (found, solution) = nominal
+            .fit_sequence_with_offsets(
+                &model,
+                &static_frame,
+                &model.rest_pose(),
+                &frames,
+                0.0005,
+                &config,
+                100,
+            )
+            .expect("fits");
+        let offset_rms = (found
+            .markers
+            .iter()
+            .zip(&placed.markers)
+            .map(|(a, b)| (a.local_m - b.local_m).norm_squared())
+            .sum::<f64>()
+            / found.markers.len() as f64)
+            .sqrt();
+        let (naive_rms, rms) = (angle_rms(&naive.poses), angle_rms(&solution.poses));
+        println!(
+            "offsets 15 mm off: joint-angle RMS {naive_rms:.2}° with the nominal set, {rms:.2}° with the offsets fitted (offsets within {:.1} mm RMS)",
+            offset_rms * 1e3
+        );
+        assert!(rms <= 1.0, "joint-angle RMS {rms}°");
+        assert!(rms < 0.5 * naive_rms);
+        assert!(
+            offset_rms < 0.005,
+            "offsets off by {:.1} mm RMS",
+            offset_rms * 1e3
+        );
     }
 
     #[test]
