@@ -125,6 +125,78 @@ fn pair(points: &[Point3<f64>], predicted: &[Point3<f64>], gate_m: f64) -> Vec<O
     marker_of
 }
 
+/// Step 1: the body fitted to unlabelled `points`, from each heading; the
+/// best heading's pairs (per point its marker) and state.
+fn fit_unlabelled(
+    model: &BodyModel,
+    set: &MarkerSet,
+    points: &[Point3<f64>],
+    config: &LabelConfig,
+) -> Result<(Vec<Option<usize>>, BodyState), FitError> {
+    let fit_config = FitConfig::default();
+    // 1. The first frame, unlabelled, from each heading.
+    let rest = BodyState::standard(model);
+    let rest_centre = centroid(&set.positions(model, &rest));
+    let centre = centroid(points);
+    let mut best: Option<(f64, Vec<Option<usize>>, BodyState)> = None;
+    for k in 0..HEADINGS {
+        let mut state = rest.clone();
+        let heading = std::f64::consts::TAU * k as f64 / HEADINGS as f64;
+        let turned = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), heading)
+            * rest_centre.coords;
+        for (index, dof) in model.dofs.iter().enumerate() {
+            match (dof.name.as_str(), dof.kind) {
+                ("Hips.heading", _) => state.pose[index] = heading,
+                (_, crate::body::DofKind::Translation(axis)) => {
+                    state.pose[index] = (centre.coords - turned).dot(&axis.unit());
+                }
+                _ => {}
+            }
+        }
+        let mut pairs = Vec::new();
+        for round in 0..config.rounds.max(1) {
+            // Wide gate first: the start is only roughly placed.
+            let gate = if round == 0 {
+                4.0 * config.gate_m
+            } else {
+                config.gate_m
+            };
+            pairs = pair(points, &set.positions(model, &state), gate);
+            let mut positions = vec![None; set.markers.len()];
+            for (point, marker) in points.iter().zip(&pairs) {
+                if let Some(m) = marker {
+                    positions[*m] = Some(*point);
+                }
+            }
+            if positions.iter().flatten().count() < 3 {
+                break;
+            }
+            let observations = MarkerObservations {
+                set,
+                positions: &positions,
+                sigma_m: config.sigma_m,
+            };
+            state = fit(model, &state, &[&observations], &fit_config)?.state;
+        }
+        let predicted = set.positions(model, &state);
+        // Unpaired points cost the gate: more pairs, closer, win.
+        let score: f64 = points
+            .iter()
+            .zip(&pairs)
+            .map(|(point, marker)| {
+                marker.map_or(config.gate_m * config.gate_m, |m| {
+                    (point - predicted[m]).norm_squared()
+                })
+            })
+            .sum();
+        if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
+            best = Some((score, pairs, state));
+        }
+    }
+    best.map(|(_, pairs, state)| (pairs, state))
+        .ok_or(FitError::NoObservations)
+}
+
 /// Labels `trajectories` (over `frames` frames) with `set`'s markers (see
 /// the module documentation).
 ///
@@ -159,66 +231,7 @@ pub fn label(
         .collect();
     let points: Vec<Point3<f64>> = present.iter().map(|(_, p)| *p).collect();
     let fit_config = FitConfig::default();
-    // 1. The first frame, unlabelled, from each heading.
-    let rest = BodyState::standard(model);
-    let rest_centre = centroid(&set.positions(model, &rest));
-    let centre = centroid(&points);
-    let mut best: Option<(f64, Vec<Option<usize>>, BodyState)> = None;
-    for k in 0..HEADINGS {
-        let mut state = rest.clone();
-        let heading = std::f64::consts::TAU * k as f64 / HEADINGS as f64;
-        let turned = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), heading)
-            * rest_centre.coords;
-        for (index, dof) in model.dofs.iter().enumerate() {
-            match (dof.name.as_str(), dof.kind) {
-                ("Hips.heading", _) => state.pose[index] = heading,
-                (_, crate::body::DofKind::Translation(axis)) => {
-                    state.pose[index] = (centre.coords - turned).dot(&axis.unit());
-                }
-                _ => {}
-            }
-        }
-        let mut pairs = Vec::new();
-        for round in 0..config.rounds.max(1) {
-            // Wide gate first: the start is only roughly placed.
-            let gate = if round == 0 {
-                4.0 * config.gate_m
-            } else {
-                config.gate_m
-            };
-            pairs = pair(&points, &set.positions(model, &state), gate);
-            let mut positions = vec![None; set.markers.len()];
-            for (point, marker) in points.iter().zip(&pairs) {
-                if let Some(m) = marker {
-                    positions[*m] = Some(*point);
-                }
-            }
-            if positions.iter().flatten().count() < 3 {
-                break;
-            }
-            let observations = MarkerObservations {
-                set,
-                positions: &positions,
-                sigma_m: config.sigma_m,
-            };
-            state = fit(model, &state, &[&observations], &fit_config)?.state;
-        }
-        let predicted = set.positions(model, &state);
-        // Unpaired points cost the gate: more pairs, closer, win.
-        let score: f64 = points
-            .iter()
-            .zip(&pairs)
-            .map(|(point, marker)| {
-                marker.map_or(config.gate_m * config.gate_m, |m| {
-                    (point - predicted[m]).norm_squared()
-                })
-            })
-            .sum();
-        if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
-            best = Some((score, pairs, state));
-        }
-    }
-    let (_, pairs, state) = best.ok_or(FitError::NoObservations)?;
+    let (pairs, state) = fit_unlabelled(model, set, &points, config)?;
     // 2. The first frame's pairs name their trajectories.
     let mut marker_of = vec![None; trajectories.len()];
     let predicted = set.positions(model, &state);
