@@ -220,6 +220,84 @@ fn a_cmu_walk_reconstructs_to_its_truth() -> anyhow::Result<()> {
     Ok(())
 }
 
+#[test]
+fn the_walkers_reconstruction_fits_the_body() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("reconstruct-fit")?;
+    let capture = scratch.path().join("walk");
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames: 25,
+        ..synth_args()
+    })?;
+    reconstruct::run(&reconstruct_args(&capture))?;
+    let truth: Value = serde_json::from_str(&std::fs::read_to_string(capture.join("truth.json"))?)?;
+    our_reconstruction_fits_the_body(&capture, &truth)
+}
+
+/// `bodycap fit` on the reconstruction's anonymous trajectories with the
+/// capture's marker set (the scene's joints on the model's bones): the
+/// fitted body puts its markers where the truth has the scene's joints.
+fn our_reconstruction_fits_the_body(
+    capture: &std::path::Path,
+    truth: &Value,
+) -> anyhow::Result<()> {
+    use bridge::commands::fit::{self, FitArgs};
+    let out = capture.join("motion.bvh");
+    let summary = fit::run(&FitArgs {
+        input: capture.join("reconstruction/trajectories.json"),
+        markers: capture.join("markers.json"),
+        out: out.clone(),
+        angles: None,
+        up: None,
+        sigma: 0.01,
+        shape_frames: 10,
+        static_trial: None,
+        markers_out: None,
+        smoothness: None,
+    })?;
+    let model = solver::body::BodyModel::standard();
+    let set = solver::fit::markers::MarkerSet::from_json(
+        &std::fs::read_to_string(capture.join("markers.json"))?,
+        &model,
+    )?;
+    let names: Vec<&str> = truth["marker_names"]
+        .as_array()
+        .context("names")?
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    let (mut squared, mut count) = (0.0, 0);
+    for (frame, pose) in truth["frames"]
+        .as_array()
+        .context("frames")?
+        .iter()
+        .zip(&summary.poses)
+    {
+        let markers = points_of(&frame["markers_m"]);
+        let state = solver::fit::BodyState {
+            shape: summary.shape.clone(),
+            pose: pose.clone(),
+        };
+        for (marker, fitted) in set.markers.iter().zip(set.positions(&model, &state)) {
+            let k = names
+                .iter()
+                .position(|n| *n == marker.name)
+                .context("marker in truth")?;
+            squared += (fitted - markers[k]).norm_squared();
+            count += 1;
+        }
+    }
+    let rms = (squared / f64::from(count)).sqrt();
+    println!(
+        "reconstruction → fit: the body's markers within {:.1} mm RMS of the clip's joints",
+        rms * 1e3
+    );
+    assert_eq!(summary.frames, 25);
+    assert!(rms < 0.025, "{rms} m");
+    assert!(out.exists());
+    Ok(())
+}
+
 /// The truth's skeleton and joint angles put every marker where the truth
 /// says, relative to the root marker (the root's path is in the markers).
 fn truth_joint_angles_pose_the_markers(truth: &Value, bvh: &std::path::Path) -> anyhow::Result<()> {

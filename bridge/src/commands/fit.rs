@@ -1,8 +1,10 @@
 //! `bodycap fit`: joint angles and body dimensions from marker trajectories,
 //! written as BVH (and CSV of joint angles in degrees).
 //!
-//! Input: marker trajectories — an OpenSim TRC file or a C3D file (Vicon,
-//! Qualisys; by extension) — and a marker set file ([`solver::fit::markers`]
+//! Input: marker trajectories — an OpenSim TRC file, a C3D file (Vicon,
+//! Qualisys), or our own reconstruction's `trajectories.json` (anonymous
+//! tracks, named by the body model: [`solver::fit::labelling`]); by
+//! extension — and a marker set file ([`solver::fit::markers`]
 //! JSON: per marker its bone and its offset in the bone's frame). Markers of
 //! the input that the set does not name are ignored; markers of the set that
 //! the input lacks are missing in every frame.
@@ -26,10 +28,12 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
+use serde::Deserialize;
 use solver::body::BodyModel;
 use solver::c3d::read_c3d;
 use solver::camera::Point3;
 use solver::export::to_bvh;
+use solver::fit::labelling::{LabelConfig, Trajectory, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
 use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
 use solver::fit::{FitConfig, ObservationType};
@@ -38,7 +42,9 @@ use solver::trc::read_trc;
 /// Arguments of `bodycap fit`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct FitArgs {
-    /// Marker trajectories: an OpenSim TRC file (`.trc`) or a C3D file (`.c3d`).
+    /// Marker trajectories: an OpenSim TRC file (`.trc`), a C3D file
+    /// (`.c3d`), or the `trajectories.json` of `bodycap reconstruct`
+    /// (anonymous tracks, named by the body model with the marker set).
     pub input: PathBuf,
     /// The marker set (bodycap-markerset JSON): each marker's bone and offset.
     #[arg(long)]
@@ -198,11 +204,93 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     })
 }
 
+/// `trajectories.json` of `bodycap reconstruct`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrajectoriesFile {
+    format: String,
+    version: u32,
+    frame_rate_hz: f64,
+    frames: usize,
+    trajectories: Vec<TrajectoryRecord>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrajectoryRecord {
+    start_frame: usize,
+    points_m: Vec<Option<[f64; 3]>>,
+}
+
+/// Our own reconstruction: its anonymous trajectories named with `set`
+/// by the body model ([`solver::fit::labelling`]); world frame already.
+fn read_reconstruction(
+    path: &std::path::Path,
+    set: &MarkerSet,
+) -> anyhow::Result<(MarkerFrames, f64)> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let file: TrajectoriesFile =
+        serde_json::from_str(&text).with_context(|| path.display().to_string())?;
+    if file.format != "bodycap-trajectories" || file.version != 1 {
+        bail!(
+            "{}: format {:?} version {}, expected bodycap-trajectories version 1",
+            path.display(),
+            file.format,
+            file.version
+        );
+    }
+    if !(file.frame_rate_hz > 0.0 && file.frame_rate_hz.is_finite()) {
+        bail!(
+            "{}: frame_rate_hz {} is not a rate",
+            path.display(),
+            file.frame_rate_hz
+        );
+    }
+    let trajectories: Vec<Trajectory> = file
+        .trajectories
+        .into_iter()
+        .map(|t| Trajectory {
+            start_frame: t.start_frame,
+            points: t
+                .points_m
+                .into_iter()
+                .map(|p| {
+                    p.filter(|p| p.iter().all(|v| v.is_finite()))
+                        .map(Point3::from)
+                })
+                .collect(),
+        })
+        .collect();
+    let model = BodyModel::standard();
+    let labels = label(
+        &model,
+        set,
+        &trajectories,
+        file.frames,
+        &LabelConfig::default(),
+    )
+    .with_context(|| format!("{}: cannot name the trajectories", path.display()))?;
+    let named = labels.marker_of.iter().flatten().count();
+    eprintln!(
+        "fit: named {named} of {} trajectories with the marker set (from frame {}, {:.1} mm RMS)",
+        trajectories.len(),
+        labels.first_frame,
+        labels.first_rms_m * 1e3
+    );
+    Ok((
+        labels.marker_frames(&trajectories, set.markers.len(), file.frames),
+        file.frame_rate_hz,
+    ))
+}
+
 /// The kinds of marker input, by file extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum InputFormat {
     Trc,
     C3d,
+    /// `bodycap reconstruct`'s `trajectories.json`: anonymous tracks.
+    Trajectories,
 }
 
 impl InputFormat {
@@ -211,8 +299,9 @@ impl InputFormat {
         match extension.as_deref() {
             Some("trc") => Ok(Self::Trc),
             Some("c3d") => Ok(Self::C3d),
+            Some("json") => Ok(Self::Trajectories),
             _ => bail!(
-                "{}: expected marker trajectories as .trc (OpenSim) or .c3d (Vicon, Qualisys)",
+                "{}: expected marker trajectories as .trc (OpenSim), .c3d (Vicon, Qualisys) or bodycap reconstruct's trajectories.json",
                 path.display()
             ),
         }
@@ -303,6 +392,7 @@ fn read_observed(
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
             read_c3d(&bytes).with_context(|| path.display().to_string())?
         }
+        InputFormat::Trajectories => return read_reconstruction(path, set),
     };
     if trajectories.frames.is_empty() {
         bail!("{}: no frames", path.display());

@@ -14,7 +14,9 @@
 //! - `trajectories.csv`: `trajectory,frame,sequence,x_m,y_m,z_m`, one row per
 //!   point of a trajectory;
 //! - `trajectories.json`: `{"format": "bodycap-trajectories", "version": 1,
-//!   "trajectories": [{"start_frame": 0, "points_m": [[x, y, z] or null, …]}]}`.
+//!   "frame_rate_hz": 25.0, "frames": 50,
+//!   "trajectories": [{"start_frame": 0, "points_m": [[x, y, z] or null, …]}]}`
+//!   (`bodycap fit` reads it, naming the trajectories with a marker set).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -77,6 +79,8 @@ struct PointRecord {
 struct TrajectoriesFile {
     format: &'static str,
     version: u32,
+    frame_rate_hz: f64,
+    frames: usize,
     trajectories: Vec<TrajectoryRecord>,
 }
 
@@ -306,6 +310,8 @@ fn write_outputs(
     let mut file = TrajectoriesFile {
         format: "bodycap-trajectories",
         version: 1,
+        frame_rate_hz: capture.header.frame_rate_hz,
+        frames: capture.frames.len(),
         trajectories: Vec::new(),
     };
     for (id, trajectory) in trajectories.iter().enumerate() {

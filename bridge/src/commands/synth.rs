@@ -4,6 +4,9 @@
 //!
 //! - the capture in the [`crate::recording`] format;
 //! - `rig.json`: the exact calibration ([`solver::rig`] format);
+//! - `markers.json` (not with `--bar`): the targets as a marker set of the
+//!   body model, for `bodycap fit` (the stick figure's joints, or a CMU
+//!   clip's);
 //! - `truth.json`: the true 3-D markers per frame set,
 //!   `{"format": "bodycap-truth", "version": 1, "frame_rate_hz": 25.0,
 //!     "marker_names": ["head", …],
@@ -30,7 +33,9 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use serde::Serialize;
+use solver::body::BodyModel;
 use solver::bvh::{Channel, Motion};
+use solver::fit::retarget::{CMU_JOINTS, Place, WALKER_JOINTS, paired_markers};
 use solver::rig::Rig;
 use solver::synth::{SynthConfig, SyntheticScene};
 
@@ -234,6 +239,33 @@ fn frame_count(scene: &SyntheticScene, args: &SynthArgs) -> u64 {
     }
 }
 
+/// `markers.json`: the scene's targets as a marker set of the body model,
+/// for `bodycap fit` — the stick figure's joints, or a CMU clip's
+/// ([`solver::fit::retarget`]); a clip of another skeleton gets none.
+fn write_marker_set(scene: &SyntheticScene, out: &std::path::Path) -> anyhow::Result<()> {
+    let model = BodyModel::standard();
+    let set = match scene.motion() {
+        None => paired_markers(&model, WALKER_JOINTS, None).ok(),
+        Some(motion) => {
+            // The pairs whose clip joint carries a target.
+            let targets = scene.target_names();
+            let pairs: Vec<(&str, Place, &str)> = CMU_JOINTS
+                .iter()
+                .copied()
+                .filter(|(_, _, theirs)| targets.iter().any(|t| t == theirs))
+                .collect();
+            paired_markers(&model, &pairs, Some((motion, 0))).ok()
+        }
+    };
+    if let Some(set) = set {
+        std::fs::write(out.join("markers.json"), set.to_json(&model))
+            .with_context(|| format!("cannot write {}", out.join("markers.json").display()))
+    } else {
+        eprintln!("synth: the clip's skeleton is not CMU's: no markers.json");
+        Ok(())
+    }
+}
+
 /// Runs the command; progress goes to standard error.
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     let mut scene = scene(args)?;
@@ -253,6 +285,9 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     };
     std::fs::write(args.out.join("rig.json"), rig.to_json()?)
         .with_context(|| format!("cannot write {}", args.out.join("rig.json").display()))?;
+    if !args.bar {
+        write_marker_set(&scene, &args.out)?;
+    }
     let mut truth = Truth {
         format: "bodycap-truth",
         version: 1,

@@ -7,11 +7,15 @@
 //!    close to the upright start) is fitted with the points
 //!    unlabelled: from the standard body standing at the points' centroid,
 //!    turned to each of [`HEADINGS`] headings, each point is given to the
-//!    nearest marker the body predicts (one point per marker, nearest pairs
+//!    nearest marker the body predicts — the body scaled to the points'
+//!    height — (one point per marker, nearest pairs
 //!    first, none beyond [`LabelConfig::gate_m`]), the body is fitted to those
 //!    pairs, and the two alternate ([`LabelConfig::rounds`] times); the
 //!    heading whose pairs lie closest wins.
-//! 2. Its pairs name those trajectories.
+//! 2. One frame cannot tell a body standing still from its mirror image
+//!    facing the other way: the [`MIRROR_CANDIDATES`] best pairings are
+//!    tracked through the sequence (where knees and elbows bend one way
+//!    only) and the one the body follows closest names those trajectories.
 //! 3. The named trajectories are fitted through the sequence (shape held)
 //!    and each trajectory still unnamed takes the marker it stays nearest to
 //!    (median distance over its frames, within the gate) among those whose
@@ -26,6 +30,10 @@ use crate::body::BodyModel;
 
 /// Headings tried for the first fit.
 pub const HEADINGS: usize = 8;
+
+/// The first fit's best pairings tracked through the sequence to choose
+/// between a body and its mirror image.
+pub const MIRROR_CANDIDATES: usize = 3;
 
 /// Settings of [`label`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,7 +50,7 @@ impl Default for LabelConfig {
     fn default() -> Self {
         Self {
             gate_m: 0.08,
-            rounds: 6,
+            rounds: 8,
             sigma_m: 0.01,
         }
     }
@@ -125,20 +133,38 @@ fn pair(points: &[Point3<f64>], predicted: &[Point3<f64>], gate_m: f64) -> Vec<O
     marker_of
 }
 
-/// Step 1: the body fitted to unlabelled `points`, from each heading; the
-/// best heading's pairs (per point its marker) and state.
+/// Per point its marker, and the body fitted to those pairs.
+type Pairing = (Vec<Option<usize>>, BodyState);
+
+/// Step 1: the body fitted to unlabelled `points`, from each heading; per
+/// distinct pairing (per point its marker) the fitted state, best first.
 fn fit_unlabelled(
     model: &BodyModel,
     set: &MarkerSet,
     points: &[Point3<f64>],
     config: &LabelConfig,
-) -> Result<(Vec<Option<usize>>, BodyState), FitError> {
+) -> Result<Vec<Pairing>, FitError> {
     let fit_config = FitConfig::default();
     // 1. The first frame, unlabelled, from each heading.
-    let rest = BodyState::standard(model);
+    // The standard body scaled to the points' height (a child and a tall
+    // adult differ by more than the pairing's gate).
+    let mut rest = BodyState::standard(model);
+    let height = |points: &[Point3<f64>]| {
+        let (low, high) = points
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.z), h.max(p.z)));
+        high - low
+    };
+    let (standard_height, seen_height) = (height(&set.positions(model, &rest)), height(points));
+    if standard_height > 0.0 && seen_height > 0.0 {
+        let scale = (seen_height / standard_height).clamp(0.6, 1.4);
+        for value in &mut rest.shape {
+            *value *= scale;
+        }
+    }
     let rest_centre = centroid(&set.positions(model, &rest));
     let centre = centroid(points);
-    let mut best: Option<(f64, Vec<Option<usize>>, BodyState)> = None;
+    let mut candidates: Vec<(f64, Vec<Option<usize>>, BodyState)> = Vec::new();
     for k in 0..HEADINGS {
         let mut state = rest.clone();
         let heading = std::f64::consts::TAU * k as f64 / HEADINGS as f64;
@@ -155,12 +181,8 @@ fn fit_unlabelled(
         }
         let mut pairs = Vec::new();
         for round in 0..config.rounds.max(1) {
-            // Wide gate first: the start is only roughly placed.
-            let gate = if round == 0 {
-                4.0 * config.gate_m
-            } else {
-                config.gate_m
-            };
+            // Wide gate first, narrowing: the start is only roughly placed.
+            let gate = config.gate_m * (4.0 - 0.75 * round as f64).max(1.0);
             pairs = pair(points, &set.positions(model, &state), gate);
             let mut positions = vec![None; set.markers.len()];
             for (point, marker) in points.iter().zip(&pairs) {
@@ -189,12 +211,15 @@ fn fit_unlabelled(
                 })
             })
             .sum();
-        if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
-            best = Some((score, pairs, state));
+        if !candidates.iter().any(|(_, p, _)| *p == pairs) {
+            candidates.push((score, pairs, state));
         }
     }
-    best.map(|(_, pairs, state)| (pairs, state))
-        .ok_or(FitError::NoObservations)
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(candidates
+        .into_iter()
+        .map(|(_, pairs, state)| (pairs, state))
+        .collect())
 }
 
 /// Labels `trajectories` (over `frames` frames) with `set`'s markers (see
@@ -231,7 +256,42 @@ pub fn label(
         .collect();
     let points: Vec<Point3<f64>> = present.iter().map(|(_, p)| *p).collect();
     let fit_config = FitConfig::default();
-    let (pairs, state) = fit_unlabelled(model, set, &points, config)?;
+    // One frame cannot tell a body standing still from its mirror image
+    // facing the other way (joint centres in a plane): the best pairings
+    // are tracked through the sequence, where knees and elbows bend only
+    // one way, and the one that follows it closest wins.
+    let mut best: Option<(f64, Vec<Option<usize>>, BodyState)> = None;
+    for (pairs, state) in fit_unlabelled(model, set, &points, config)?
+        .into_iter()
+        .take(MIRROR_CANDIDATES)
+    {
+        let mut named = vec![None; trajectories.len()];
+        for ((t, _), marker) in present.iter().zip(&pairs) {
+            named[*t] = *marker;
+        }
+        let frames_of = Labels {
+            marker_of: named,
+            first_frame,
+            first_rms_m: 0.0,
+        }
+        .marker_frames(trajectories, set.markers.len(), frames);
+        let Ok(tracked) = set.track(
+            model,
+            &state.shape,
+            &frames_of,
+            config.sigma_m,
+            3,
+            &fit_config,
+            &mut |_, _| {},
+        ) else {
+            continue;
+        };
+        let rms = set.rms_m(model, &state.shape, &tracked.poses, &frames_of);
+        if best.as_ref().is_none_or(|(b, _, _)| rms < *b) {
+            best = Some((rms, pairs, state));
+        }
+    }
+    let (_, pairs, state) = best.ok_or(FitError::NoObservations)?;
     // 2. The first frame's pairs name their trajectories.
     let mut marker_of = vec![None; trajectories.len()];
     let predicted = set.positions(model, &state);
@@ -244,30 +304,57 @@ pub fn label(
         }
     }
     // 3. The rest by where the named ones put the body in their frames.
+    name_the_rest(
+        model,
+        set,
+        trajectories,
+        frames,
+        &state.shape,
+        &mut marker_of,
+        config,
+    )?;
+    Ok(Labels {
+        marker_of,
+        first_frame,
+        first_rms_m: (squared / count.max(1) as f64).sqrt(),
+    })
+}
+
+/// Step 3: each trajectory still unnamed takes the marker it stays nearest
+/// to on the body tracked by the named ones (see the module documentation).
+fn name_the_rest(
+    model: &BodyModel,
+    set: &MarkerSet,
+    trajectories: &[Trajectory],
+    frames: usize,
+    shape: &[f64],
+    marker_of: &mut [Option<usize>],
+    config: &LabelConfig,
+) -> Result<(), FitError> {
     let unnamed: Vec<usize> = (0..trajectories.len())
         .filter(|&t| marker_of[t].is_none())
         .collect();
     if !unnamed.is_empty() {
         let partial = Labels {
-            marker_of: marker_of.clone(),
-            first_frame,
+            marker_of: marker_of.to_vec(),
+            first_frame: 0,
             first_rms_m: 0.0,
         };
         let named = partial.marker_frames(trajectories, set.markers.len(), frames);
         let tracked = set.track(
             model,
-            &state.shape,
+            shape,
             &named,
             config.sigma_m,
             3,
-            &fit_config,
+            &FitConfig::default(),
             &mut |_, _| {},
         )?;
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         for &t in &unnamed {
             let trajectory = &trajectories[t];
             for m in 0..set.markers.len() {
-                if holders_overlap(trajectories, &marker_of, m, trajectory) {
+                if holders_overlap(trajectories, marker_of, m, trajectory) {
                     continue;
                 }
                 let mut distances: Vec<f64> = (0..frames)
@@ -275,7 +362,7 @@ pub fn label(
                     .filter_map(|f| {
                         let point = trajectory.at(f)?;
                         let body = BodyState {
-                            shape: state.shape.clone(),
+                            shape: shape.to_vec(),
                             pose: tracked.poses[f].clone(),
                         };
                         Some((point - set.positions(model, &body)[m]).norm())
@@ -294,17 +381,13 @@ pub fn label(
         candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
         for (_, t, m) in candidates {
             if marker_of[t].is_none()
-                && !holders_overlap(trajectories, &marker_of, m, &trajectories[t])
+                && !holders_overlap(trajectories, marker_of, m, &trajectories[t])
             {
                 marker_of[t] = Some(m);
             }
         }
     }
-    Ok(Labels {
-        marker_of,
-        first_frame,
-        first_rms_m: (squared / count.max(1) as f64).sqrt(),
-    })
+    Ok(())
 }
 
 /// Whether a trajectory already named `marker` is seen in a frame where

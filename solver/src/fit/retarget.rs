@@ -50,6 +50,75 @@ pub const CMU_JOINTS: &[(&str, Place, &str)] = &[
     ("RightFoot", Place::End, "RightToe"),
 ];
 
+/// The stick figure of [`crate::synth`]'s walking scene
+/// ([`crate::synth::TARGET_NAMES`]; its sternum has no joint of the model
+/// to sit on and is left out).
+pub const WALKER_JOINTS: &[(&str, Place, &str)] = &[
+    ("Head", Place::End, "head"),
+    ("LeftArm", Place::Centre, "left_shoulder"),
+    ("RightArm", Place::Centre, "right_shoulder"),
+    ("LeftForeArm", Place::Centre, "left_elbow"),
+    ("RightForeArm", Place::Centre, "right_elbow"),
+    ("LeftHand", Place::Centre, "left_wrist"),
+    ("RightHand", Place::Centre, "right_wrist"),
+    ("LeftUpLeg", Place::Centre, "left_hip"),
+    ("RightUpLeg", Place::Centre, "right_hip"),
+    ("LeftLeg", Place::Centre, "left_knee"),
+    ("RightLeg", Place::Centre, "right_knee"),
+    ("LeftFoot", Place::Centre, "left_ankle"),
+    ("RightFoot", Place::Centre, "right_ankle"),
+];
+
+/// The marker set of `pairs`: per pair a marker named after the other
+/// skeleton's joint, at the model joint's centre or along its bone — at the
+/// other skeleton's bone length in `clip`'s frame when given (from the joint
+/// paired with this one's centre), else at the standard bone's.
+///
+/// # Errors
+/// A pair naming a joint the model (or the clip, when given) lacks.
+pub fn paired_markers(
+    model: &BodyModel,
+    pairs: &[(&str, Place, &str)],
+    clip: Option<(&Motion, usize)>,
+) -> Result<MarkerSet, RetargetError> {
+    let unknown = |name: &str, side| RetargetError::UnknownJoint {
+        name: name.to_owned(),
+        side,
+    };
+    let clip_index =
+        |name: &str| clip.and_then(|(motion, _)| motion.joints.iter().position(|j| j.name == name));
+    let mut markers = Vec::with_capacity(pairs.len());
+    for &(ours, place, theirs) in pairs {
+        let joint = model
+            .joint_index(ours)
+            .ok_or_else(|| unknown(ours, "model"))?;
+        if clip.is_some() && clip_index(theirs).is_none() {
+            return Err(unknown(theirs, "clip"));
+        }
+        let standard = model.standard_shape[model.joints[joint].length];
+        let along = match place {
+            Place::Centre => 0.0,
+            Place::End => match (clip, clip_index(theirs)) {
+                (Some((motion, frame)), Some(end)) => pairs
+                    .iter()
+                    .find(|&&(o, p, _)| o == ours && p == Place::Centre)
+                    .and_then(|&(_, _, centre)| clip_index(centre))
+                    .map_or(standard, |centre| {
+                        let positions = motion.joint_positions(frame);
+                        (positions[end] - positions[centre]).norm()
+                    }),
+                _ => standard,
+            },
+        };
+        markers.push(Marker {
+            name: theirs.to_owned(),
+            joint,
+            local_m: Point3::new(0.0, 0.0, along),
+        });
+    }
+    Ok(MarkerSet { markers })
+}
+
 /// Why a clip could not be retargeted.
 #[derive(Debug, Error, PartialEq)]
 pub enum RetargetError {
@@ -100,48 +169,18 @@ pub fn retarget(
     frames: &[usize],
     shape_frames: usize,
 ) -> Result<Retargeted, RetargetError> {
-    let unknown = |name: &str, side| RetargetError::UnknownJoint {
-        name: name.to_owned(),
-        side,
-    };
-    let mut markers = Vec::with_capacity(pairs.len());
-    let mut clip_joints = Vec::with_capacity(pairs.len());
-    for &(ours, place, theirs) in pairs {
-        let joint = model
-            .joint_index(ours)
-            .ok_or_else(|| unknown(ours, "model"))?;
-        let clip = motion
-            .joints
-            .iter()
-            .position(|j| j.name == theirs)
-            .ok_or_else(|| unknown(theirs, "clip"))?;
-        let along = match place {
-            Place::Centre => 0.0,
-            // The clip's own bone length: from the clip joint paired with
-            // this joint's centre, in the first frame.
-            Place::End => pairs
-                .iter()
-                .find(|&&(o, p, _)| o == ours && p == Place::Centre)
-                .and_then(|&(_, _, centre)| motion.joints.iter().position(|j| j.name == centre))
-                .map_or(model.standard_shape[model.joints[joint].length], |centre| {
-                    let positions = motion.joint_positions(frames.first().copied().unwrap_or(0));
-                    (positions[clip] - positions[centre]).norm()
-                }),
-        };
-        markers.push(Marker {
-            name: format!("{ours}<{theirs}"),
-            joint,
-            local_m: Point3::new(0.0, 0.0, along),
-        });
-        clip_joints.push(clip);
-    }
-    let set = MarkerSet { markers };
     if let Some(&frame) = frames.iter().find(|&&f| f >= motion.frames.len()) {
         return Err(RetargetError::Frame {
             frame,
             frames: motion.frames.len(),
         });
     }
+    let first = frames.first().copied().unwrap_or(0);
+    let set = paired_markers(model, pairs, Some((motion, first)))?;
+    let clip_joints: Vec<usize> = pairs
+        .iter()
+        .filter_map(|&(_, _, theirs)| motion.joints.iter().position(|j| j.name == theirs))
+        .collect();
     let observed: Vec<Vec<Option<Point3<f64>>>> = frames
         .iter()
         .map(|&f| {
