@@ -291,8 +291,9 @@ impl ObservationType for AttractorObservations<'_> {
                 2.0 * (u.z - half_length) / (half_length * half_length),
             );
             // ∂u/∂state = −R_jᵀ ∂x_fixed/∂state for a point fixed at u (see
-            // the module documentation), walked up the chain of joints.
-            let to_local = kinematics.world_from_joint[j].rotation.inverse();
+            // the module documentation), walked up the chain of joints:
+            // ∂E/∂u · R_jᵀ c = (R_j ∂E/∂u) · c, one rotation per point.
+            let d_e_dx = kinematics.world_from_joint[j].rotation * d_e_du;
             let mut gradient = Vec::with_capacity(24);
             let mut current = Some(j);
             while let Some(c) = current {
@@ -303,11 +304,11 @@ impl ObservationType for AttractorObservations<'_> {
                         crate::body::DofKind::Rotation(_) => axis.cross(&(point - pivot)),
                         crate::body::DofKind::Translation(_) => axis,
                     };
-                    gradient.push((k, -chain * d_e_du.dot(&(to_local * column))));
+                    gradient.push((k, -chain * d_e_dx.dot(&column)));
                 }
                 for (q, v) in &chain_joint.offset {
                     let column = kinematics.parent_rotation[c] * v;
-                    gradient.push((n_pose + q, -chain * d_e_du.dot(&(to_local * column))));
+                    gradient.push((n_pose + q, -chain * d_e_dx.dot(&column)));
                 }
                 current = chain_joint.parent;
             }

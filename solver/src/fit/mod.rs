@@ -458,11 +458,20 @@ pub fn fit(
     let (h, _, information) = normals(&residuals, observed);
     let redundancy = residuals.len().saturating_sub(n).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt().max(f64::MIN_POSITIVE);
-    let covariance = h.clone().cholesky().map(|c| c.inverse());
+    // Only the variances: with H = L Lᵀ, (H⁻¹)_ii = |column i of L⁻¹|².
+    let variances: Option<Vec<f64>> = h.clone().cholesky().and_then(|c| {
+        let l_inverse = c.l().solve_lower_triangular(&DMatrix::identity(n, n))?;
+        Some(
+            l_inverse
+                .column_iter()
+                .map(|column| column.norm_squared())
+                .collect(),
+        )
+    });
     let sigma_of = |i: usize| {
-        covariance
+        variances
             .as_ref()
-            .map_or(f64::NAN, |c| sigma0 * c[(i, i)].max(0.0).sqrt())
+            .map_or(f64::NAN, |v| sigma0 * v[i].max(0.0).sqrt())
     };
     let prior_information = |i: usize| -> f64 {
         if i < n_pose {
