@@ -145,7 +145,8 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         MIN_MARKERS,
         &held,
         &mut |done, frames| {
-            if done % 100 == 0 || done == frames {
+            // About a hundred lines however long the take.
+            if done % frames.div_ceil(100).max(1) == 0 || done == frames {
                 eprintln!("fit: {done}/{frames} frames");
             }
         },
