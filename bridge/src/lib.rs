@@ -6,16 +6,20 @@
 //!
 //! | module | what it does |
 //! |---|---|
+//! | [`access`] | tokens, roles and the Origin check of the stream |
 //! | [`commands`] | the offline commands (`bodycap detect`, …) |
 //! | [`calib_files`] | calibration files by extension: bodycap JSON, Anipose / Pose2Sim TOML, OpenCV-style JSON |
 //! | [`image_io`] | 8-bit grey TIFF, PNG and PGM files |
+//! | [`recorder`] | recording the live stream, lossless and crash-safe |
 //! | [`recording`] | the capture directory format (images + an append-only index) |
 //! | [`source`] | frame-set sources (the synthetic capture) publishing encoded [`solver::wire`] messages |
 //! | [`server`] | HTTP for the web app and the WebSocket stream, one bounded queue per client |
 
+pub mod access;
 pub mod calib_files;
 pub mod commands;
 pub mod image_io;
+pub mod recorder;
 pub mod recording;
 pub mod server;
 pub mod source;

@@ -37,7 +37,8 @@ enum Command {
 
 #[derive(clap::Args)]
 struct ServeArgs {
-    /// Address to listen on (port 0 picks a free port).
+    /// Address to listen on (port 0 picks a free port). Beyond loopback the
+    /// stream needs a token, printed at start with the URLs to open.
     #[arg(long, default_value = "127.0.0.1:8080")]
     listen: SocketAddr,
     /// Port to listen on; overrides the port of --listen.
@@ -49,6 +50,10 @@ struct ServeArgs {
     /// Frame rate of the source, frames per second.
     #[arg(long, default_value_t = 25.0)]
     fps: f64,
+    /// Record every frame set under DIR (a capture directory `rec-…` per
+    /// recording), from the start; operators can stop and restart it.
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
     /// Directory holding the built web app (index.html and pkg/).
     #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/dist"))]
     web_dir: PathBuf,
@@ -93,11 +98,15 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     if let Some(port) = args.port {
         listen.set_port(port);
     }
+    let access = bridge::access::Access::for_address(&listen)
+        .context("cannot draw the access tokens from the system's random source")?;
     let config = ServeConfig {
         listen,
         web_dir: args.web_dir,
         source: args.source,
         frame_rate_hz: args.fps,
+        access: access.clone(),
+        recordings: args.record,
     };
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async {
@@ -108,11 +117,19 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         tracing::info!("serving the app at http://{}/", server.local_addr);
         // A closed standard output (a pipe whose reader left) must not stop
         // the server, so the error is ignored rather than panicking.
-        let _ = writeln!(
-            std::io::stdout(),
-            "bodycap: open http://{}/ in a browser (Ctrl-C stops)",
-            server.local_addr
-        );
+        let _ = match access.tokens() {
+            None => writeln!(
+                std::io::stdout(),
+                "bodycap: open http://{}/ in a browser (Ctrl-C stops)",
+                server.local_addr
+            ),
+            Some((operator, viewer)) => writeln!(
+                std::io::stdout(),
+                "bodycap: open http://{0}/?token={operator} in a browser (Ctrl-C stops); \
+                 viewers (watch only): http://{0}/?token={viewer}",
+                server.local_addr
+            ),
+        };
         server.serve_until(stop).await.context("the server failed")
     })
 }

@@ -2,13 +2,16 @@
 //!
 //! - `GET /` and every other path: the web app's static files (`index.html`,
 //!   `pkg/web.js`, `pkg/web_bg.wasm`) from the web directory.
-//! - `GET /ws`: the stream. On connect the server sends `StreamInfo`, then every
+//! - `GET /ws?token=…`: the stream ([`crate::access`]: a token where the
+//!   bridge listens beyond loopback, and no cross-origin pages; refusals are
+//!   HTTP 401 / 403 with the reason). On connect the server sends `StreamInfo`, then every
 //!   frame set the source publishes, through a bounded per-client queue that
 //!   drops the oldest set when the client falls behind. Client messages are
 //!   [`solver::wire::ClientMessage`]s; anything else gets an Error reply or a
 //!   close with a reason (see the limits in [`solver::wire`]), and never
 //!   affects other clients.
 
+use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -17,8 +20,9 @@ use std::time::Duration;
 
 use axum::Router;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{ConnectInfo, State};
-use axum::response::Response;
+use axum::extract::{ConnectInfo, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse as _, Response};
 use axum::routing::get;
 use solver::wire::{
     CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode,
@@ -27,6 +31,8 @@ use solver::wire::{
 use tokio::sync::{broadcast, mpsc, watch};
 use tower_http::services::ServeDir;
 
+use crate::access::{Access, Denied, Role, check_origin};
+use crate::recorder::Recording;
 use crate::source::{RunningSource, SourceError, SourceKind};
 
 /// Largest WebSocket message the transport buffers before it gives up on the
@@ -45,6 +51,11 @@ pub struct ServeConfig {
     pub source: SourceKind,
     /// Frame rate of the source, frames per second.
     pub frame_rate_hz: f64,
+    /// Who may connect ([`Access::for_address`] for the usual rule).
+    pub access: Access,
+    /// Where recordings go (`--record DIR`); recording starts at launch and
+    /// operators may stop it and start new ones. `None`: no recording.
+    pub recordings: Option<PathBuf>,
 }
 
 /// Why the server could not start.
@@ -70,6 +81,9 @@ pub enum ServeError {
     /// The source could not start.
     #[error(transparent)]
     Source(#[from] SourceError),
+    /// The recording could not start.
+    #[error("cannot record: {0}")]
+    Recording(String),
 }
 
 /// Counters over all clients.
@@ -81,12 +95,17 @@ pub struct ServerStats {
     pub frame_sets_sent: AtomicU64,
     /// Frame sets dropped from client queues, all clients together.
     pub frame_sets_dropped: AtomicU64,
-    /// Client messages refused (malformed, unknown, oversized, text).
+    /// Client messages refused (malformed, unknown, oversized, text, or an
+    /// operator's command from a viewer).
     pub messages_refused: AtomicU64,
+    /// Connections refused (no or a wrong token, cross-origin).
+    pub connections_refused: AtomicU64,
 }
 
 struct AppState {
     source: RunningSource,
+    access: Access,
+    recorder: Arc<RecorderControl>,
     stats: Arc<ServerStats>,
     /// Becomes `true` when the server shuts down, so clients get a close frame.
     stopping: watch::Receiver<bool>,
@@ -99,6 +118,7 @@ struct AppState {
 pub struct RunningServer {
     /// The address it listens on.
     pub local_addr: SocketAddr,
+    state: Arc<AppState>,
     /// Counters.
     pub stats: Arc<ServerStats>,
     stopping: watch::Sender<bool>,
@@ -107,13 +127,29 @@ pub struct RunningServer {
 }
 
 impl RunningServer {
-    /// Stops accepting, closes every connection and waits for the server task.
+    /// Stops accepting, closes every connection, closes the recording (every
+    /// queued set written) and waits for the server task.
     pub async fn shutdown(mut self) -> std::io::Result<()> {
         self.stopping.send_replace(true);
         let served = (&mut self.task).await;
+        let state = Arc::clone(&self.state);
+        let closed = tokio::task::spawn_blocking(move || state.recorder.stop(&state.source)).await;
+        if let Ok(Err(error)) = closed {
+            tracing::error!(
+                error = format!("{error:#}"),
+                "the recording did not close cleanly"
+            );
+        }
         // Let every client finish its close handshake before the runtime goes.
+        drop(self.state);
         let _ = tokio::time::timeout(2 * CLOSE_TIMEOUT, self.all_gone.recv()).await;
         served.unwrap_or_else(|error| Err(std::io::Error::other(error)))
+    }
+
+    /// The running recording's directory, if one runs.
+    #[must_use]
+    pub fn recording_dir(&self) -> Option<PathBuf> {
+        self.state.recorder.status().1
     }
 
     /// Serves until `signal` completes, then shuts down as [`Self::shutdown`];
@@ -150,8 +186,19 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     let stats = Arc::new(ServerStats::default());
     let (stopping, stopping_signal) = watch::channel(false);
     let (alive, all_gone) = mpsc::channel(1);
+    let recorder = Arc::new(RecorderControl {
+        base: config.recordings,
+        running: std::sync::Mutex::new(None),
+    });
+    if recorder.base.is_some() {
+        recorder
+            .start(&source)
+            .map_err(|error| ServeError::Recording(format!("{error:#}")))?;
+    }
     let state = Arc::new(AppState {
         source,
+        access: config.access,
+        recorder: Arc::clone(&recorder),
         stats: Arc::clone(&stats),
         stopping: stopping_signal.clone(),
         _alive: alive,
@@ -164,7 +211,7 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     let app = Router::new()
         .route("/ws", get(stream_handler))
         .fallback_service(ServeDir::new(&config.web_dir))
-        .with_state(state);
+        .with_state(Arc::clone(&state));
     let task = tokio::spawn(async move {
         axum::serve(
             listener,
@@ -178,6 +225,7 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     });
     Ok(RunningServer {
         local_addr,
+        state: Arc::clone(&state),
         stats,
         stopping,
         all_gone,
@@ -217,14 +265,34 @@ async fn stream_handler(
     upgrade: WebSocketUpgrade,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
     State(state): State<Arc<AppState>>,
+    Query(query): Query<HashMap<String, String>>,
+    headers: HeaderMap,
 ) -> Response {
+    let header = |name: header::HeaderName| headers.get(name).and_then(|v| v.to_str().ok());
+    let role = check_origin(header(header::ORIGIN), header(header::HOST))
+        .and_then(|()| state.access.role_of(query.get("token").map(String::as_str)));
+    let role = match role {
+        Ok(role) => role,
+        Err(denied) => {
+            state
+                .stats
+                .connections_refused
+                .fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(%peer, %denied, "connection refused");
+            let status = match denied {
+                Denied::CrossOrigin { .. } => StatusCode::FORBIDDEN,
+                Denied::NoToken | Denied::WrongToken => StatusCode::UNAUTHORIZED,
+            };
+            return (status, denied.to_string()).into_response();
+        }
+    };
     upgrade
         .max_message_size(TRANSPORT_MESSAGE_LIMIT_BYTES)
         .max_frame_size(TRANSPORT_MESSAGE_LIMIT_BYTES)
         .on_upgrade(move |socket| async move {
             state.stats.clients.fetch_add(1, Ordering::Relaxed);
-            tracing::info!(%peer, "client connected");
-            let outcome = run_client(socket, &state).await;
+            tracing::info!(%peer, ?role, "client connected");
+            let outcome = run_client(socket, &state, role).await;
             state.stats.clients.fetch_sub(1, Ordering::Relaxed);
             match outcome {
                 Ok(reason) => tracing::info!(%peer, reason, "client left"),
@@ -255,7 +323,11 @@ impl ClientPreferences {
 /// little early is not skipped (fraction of the requested interval).
 const RATE_SLACK: f64 = 0.1;
 
-async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static str, axum::Error> {
+async fn run_client(
+    mut socket: WebSocket,
+    state: &AppState,
+    role: Role,
+) -> Result<&'static str, axum::Error> {
     let mut frames = state.source.frames.subscribe();
     socket
         .send(Message::Binary(state.source.stream_info.clone()))
@@ -292,6 +364,13 @@ async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static 
                 match handle_incoming(incoming?, &mut preferences) {
                     Reply::Nothing => {}
                     Reply::Send(message) => send_server_message(&mut socket, &message).await?,
+                    Reply::Command(command) => {
+                        let reply = operate(state, role, command);
+                        if matches!(reply, ServerMessage::Error { .. }) {
+                            state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
+                        }
+                        send_server_message(&mut socket, &reply).await?;
+                    }
                     Reply::Refuse { code, message, close_with } => {
                         state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
                         tracing::warn!(?code, message, "refused a client message");
@@ -316,6 +395,8 @@ async fn run_client(mut socket: WebSocket, state: &AppState) -> Result<&'static 
 enum Reply {
     Nothing,
     Send(ServerMessage),
+    /// Needs the operator's role.
+    Command(OperatorCommand),
     Refuse {
         code: ErrorCode,
         message: String,
@@ -347,6 +428,8 @@ fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Re
     }
     match ClientMessage::decode(&bytes) {
         Ok(ClientMessage::Ping { nonce }) => Reply::Send(ServerMessage::Pong { nonce }),
+        Ok(ClientMessage::StartRecording) => Reply::Command(OperatorCommand::StartRecording),
+        Ok(ClientMessage::StopRecording) => Reply::Command(OperatorCommand::StopRecording),
         Ok(ClientMessage::Subscribe { max_frame_rate_hz }) => {
             preferences.min_interval_us = if max_frame_rate_hz > 0.0 {
                 (1e6 / f64::from(max_frame_rate_hz) * (1.0 - RATE_SLACK)) as u64
@@ -365,6 +448,112 @@ fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Re
             message: error.to_string(),
             close_with: None,
         },
+    }
+}
+
+/// Commands only operators may give.
+#[derive(Clone, Copy, Debug)]
+enum OperatorCommand {
+    StartRecording,
+    StopRecording,
+}
+
+/// Carries out `command` for a client of `role`: the recorder's status, or
+/// an error saying why not.
+fn operate(state: &AppState, role: Role, command: OperatorCommand) -> ServerMessage {
+    if role != Role::Operator {
+        return ServerMessage::Error {
+            code: ErrorCode::Forbidden,
+            message:
+                "viewers watch only: starting and stopping recordings needs the operator token"
+                    .into(),
+        };
+    }
+    if state.recorder.base.is_none() {
+        return ServerMessage::Error {
+            code: ErrorCode::Unavailable,
+            message: "this bridge was started without --record DIR: it has nowhere to record"
+                .into(),
+        };
+    }
+    let outcome = match command {
+        OperatorCommand::StartRecording => state.recorder.start(&state.source),
+        // Closing waits for the queued sets to reach the disk (at most a
+        // few seconds of video); only this client's task waits.
+        OperatorCommand::StopRecording => state.recorder.stop(&state.source),
+    };
+    match outcome {
+        Ok(()) => state.recorder.status_message(),
+        Err(error) => ServerMessage::Error {
+            code: ErrorCode::Unavailable,
+            message: format!("{error:#}"),
+        },
+    }
+}
+
+/// The recorder of a server: where recordings go and the running one.
+struct RecorderControl {
+    base: Option<PathBuf>,
+    running: std::sync::Mutex<Option<Recording>>,
+}
+
+impl RecorderControl {
+    /// Starts a recording unless one runs.
+    fn start(&self, source: &RunningSource) -> anyhow::Result<()> {
+        let Some(base) = &self.base else {
+            anyhow::bail!("no recordings directory");
+        };
+        let mut running = self
+            .running
+            .lock()
+            .map_err(|_| anyhow::anyhow!("the recorder's lock is poisoned"))?;
+        if running.is_some() {
+            return Ok(());
+        }
+        let (recording, feed) =
+            Recording::start(base, source.frame_rate_hz, source.cameras.clone())?;
+        *source
+            .recorder
+            .lock()
+            .map_err(|_| anyhow::anyhow!("the source's recorder lock is poisoned"))? = Some(feed);
+        *running = Some(recording);
+        Ok(())
+    }
+
+    /// Stops the running recording, if any, once every queued set is written.
+    fn stop(&self, source: &RunningSource) -> anyhow::Result<()> {
+        // The source lets go of its feed first, so the writer's queue ends.
+        if let Ok(mut feed) = source.recorder.lock() {
+            feed.take();
+        }
+        let recording = self.running.lock().ok().and_then(|mut r| r.take());
+        recording.map_or(Ok(()), Recording::finish)
+    }
+
+    /// (frame sets written, lost, directory) of the running recording.
+    fn status(&self) -> (Option<(u64, u64)>, Option<PathBuf>) {
+        let running = self.running.lock().ok();
+        let recording = running.as_ref().and_then(|r| r.as_ref());
+        (
+            recording.map(|r| {
+                (
+                    r.counters.written.load(Ordering::Relaxed),
+                    r.counters.lost.load(Ordering::Relaxed),
+                )
+            }),
+            recording.map(|r| r.dir.clone()),
+        )
+    }
+
+    fn status_message(&self) -> ServerMessage {
+        let (counts, dir) = self.status();
+        let (written, lost) = counts.unwrap_or((0, 0));
+        ServerMessage::RecordingStatus {
+            recording: dir.is_some(),
+            frame_sets_written: written,
+            frame_sets_lost: lost,
+            directory: dir.map(|d| d.display().to_string()).unwrap_or_default(),
+        }
     }
 }
 

@@ -7,15 +7,19 @@
 //! the oldest ones (and sees the gap in the sequence numbers), so a slow client
 //! can never stall the source.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use bytes::Bytes;
+use solver::image::GrayImage;
 use solver::synth::{SynthConfig, SyntheticScene};
 use solver::wire::{CameraImage, FrameSet, ServerMessage, StreamInfo, WireError};
 use tokio::sync::broadcast;
+
+use crate::recorder::{RecordedSet, RecorderFeed};
+use crate::recording::CaptureCamera;
 
 /// Frame sets a client may fall behind before it loses the oldest.
 pub const CLIENT_QUEUE_FRAME_SETS: usize = 4;
@@ -81,6 +85,10 @@ pub struct RunningSource {
     pub frames: broadcast::Sender<PublishedFrameSet>,
     /// Counters.
     pub stats: Arc<SourceStats>,
+    /// The running recording's feed, if any: every set goes there first.
+    pub recorder: Arc<Mutex<Option<RecorderFeed>>>,
+    /// The cameras, as a recording's header names them.
+    pub cameras: Vec<CaptureCamera>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
@@ -110,20 +118,58 @@ impl RunningSource {
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAME_SETS);
         let stats = Arc::new(SourceStats::default());
         let stop = Arc::new(AtomicBool::new(false));
+        let recorder: Arc<Mutex<Option<RecorderFeed>>> = Arc::new(Mutex::new(None));
+        let cameras = scene
+            .cameras()
+            .iter()
+            .map(|c| CaptureCamera {
+                name: c.name.clone(),
+                width_px: c.width_px,
+                height_px: c.height_px,
+            })
+            .collect();
         let thread = {
-            let (frames, stats, stop) = (frames.clone(), Arc::clone(&stats), Arc::clone(&stop));
+            let outputs = Outputs {
+                frames: frames.clone(),
+                recorder: Arc::clone(&recorder),
+            };
+            let (stats, stop) = (Arc::clone(&stats), Arc::clone(&stop));
             std::thread::Builder::new()
                 .name("synthetic-source".into())
-                .spawn(move || run_synthetic(&mut scene, &frames, &stats, &stop))?
+                .spawn(move || run_synthetic(&mut scene, &outputs, &stats, &stop))?
         };
         Ok(Self {
             stream_info: stream_info.into(),
             frame_rate_hz,
             frames,
             stats,
+            recorder,
+            cameras,
             stop,
             thread: Some(thread),
         })
+    }
+}
+
+/// Where a source's sets go: the recorder (when one runs) and the clients.
+struct Outputs {
+    frames: broadcast::Sender<PublishedFrameSet>,
+    recorder: Arc<Mutex<Option<RecorderFeed>>>,
+}
+
+impl Outputs {
+    /// Hands the set to the recorder (a copy, only while recording).
+    fn record(&self, sequence: u64, capture_time_us: u64, images: &[GrayImage]) {
+        // A poisoned lock means a panic elsewhere; recording stops, the
+        // stream goes on.
+        let feed = self.recorder.lock().ok().and_then(|guard| guard.clone());
+        if let Some(feed) = feed {
+            feed.offer(RecordedSet {
+                sequence,
+                capture_time_us,
+                images: images.to_vec(),
+            });
+        }
     }
 }
 
@@ -132,10 +178,11 @@ impl RunningSource {
 /// the frame period even when the thread wakes late.
 fn run_synthetic(
     scene: &mut SyntheticScene,
-    frames: &broadcast::Sender<PublishedFrameSet>,
+    outputs: &Outputs,
     stats: &SourceStats,
     stop: &AtomicBool,
 ) {
+    let frames = &outputs.frames;
     let frame_rate_hz = scene.config().frame_rate_hz;
     let period = Duration::from_secs_f64(1.0 / frame_rate_hz);
     let started = Instant::now();
@@ -144,6 +191,7 @@ fn run_synthetic(
     while !stop.load(Ordering::Relaxed) {
         let capture_time_us = (next_slot - started).as_micros() as u64;
         let images = scene.render_frame(sequence);
+        outputs.record(sequence, capture_time_us, &images);
         let frame_set = ServerMessage::FrameSet(FrameSet {
             sequence,
             capture_time_us,

@@ -90,10 +90,16 @@ pub mod kind {
     pub const ERROR: u16 = 0x0003;
     /// Server → client: reply to a ping.
     pub const PONG: u16 = 0x0004;
+    /// Server → client: the recorder's state.
+    pub const RECORDING_STATUS: u16 = 0x0005;
     /// Client → server: delivery preferences.
     pub const SUBSCRIBE: u16 = 0x0101;
     /// Client → server: liveness check.
     pub const PING: u16 = 0x0102;
+    /// Client → server (operators only): start recording.
+    pub const START_RECORDING: u16 = 0x0103;
+    /// Client → server (operators only): stop recording.
+    pub const STOP_RECORDING: u16 = 0x0104;
 }
 
 /// Pixel format codes.
@@ -179,6 +185,12 @@ pub enum ErrorCode {
     TooLarge,
     /// A text message was sent; the protocol is binary.
     NotBinary,
+    /// The client's role does not allow the request (a viewer's operator
+    /// command).
+    Forbidden,
+    /// The request cannot be met (recording with no recordings directory,
+    /// a disk that refuses the files).
+    Unavailable,
     /// A code this end does not know (from a newer peer).
     Other(u16),
 }
@@ -191,6 +203,8 @@ impl ErrorCode {
             Self::UnknownKind => 3,
             Self::TooLarge => 4,
             Self::NotBinary => 5,
+            Self::Forbidden => 6,
+            Self::Unavailable => 7,
             Self::Other(code) => code,
         }
     }
@@ -202,6 +216,8 @@ impl ErrorCode {
             3 => Self::UnknownKind,
             4 => Self::TooLarge,
             5 => Self::NotBinary,
+            6 => Self::Forbidden,
+            7 => Self::Unavailable,
             other => Self::Other(other),
         }
     }
@@ -257,6 +273,17 @@ pub enum ServerMessage {
         /// The ping's nonce.
         nonce: u64,
     },
+    /// The recorder's state, sent to the operator who started or stopped it.
+    RecordingStatus {
+        /// Whether a recording is running.
+        recording: bool,
+        /// Frame sets written to it so far.
+        frame_sets_written: u64,
+        /// Frame sets the recorder could not keep up with.
+        frame_sets_lost: u64,
+        /// Its directory on the bridge's machine ("" when none).
+        directory: String,
+    },
 }
 
 /// A message from a client to the bridge.
@@ -272,6 +299,10 @@ pub enum ClientMessage {
         /// Echoed in the Pong.
         nonce: u64,
     },
+    /// Start recording every frame set (operators only).
+    StartRecording,
+    /// Stop recording (operators only).
+    StopRecording,
 }
 
 /// The fixed header of every message.
@@ -319,6 +350,18 @@ impl ServerMessage {
                 writer.header(kind::PONG);
                 writer.u64(*nonce);
             }
+            Self::RecordingStatus {
+                recording,
+                frame_sets_written,
+                frame_sets_lost,
+                directory,
+            } => {
+                writer.header(kind::RECORDING_STATUS);
+                writer.u8(u8::from(*recording));
+                writer.u64(*frame_sets_written);
+                writer.u64(*frame_sets_lost);
+                writer.string("directory", directory)?;
+            }
         }
         Ok(writer.finish())
     }
@@ -362,6 +405,21 @@ impl ServerMessage {
             kind::PONG => Self::Pong {
                 nonce: reader.u64("nonce")?,
             },
+            kind::RECORDING_STATUS => Self::RecordingStatus {
+                recording: match reader.u8("recording")? {
+                    0 => false,
+                    1 => true,
+                    other => {
+                        return Err(WireError::Invalid {
+                            field: "recording",
+                            reason: format!("{other} is not 0 or 1"),
+                        });
+                    }
+                },
+                frame_sets_written: reader.u64("frame_sets_written")?,
+                frame_sets_lost: reader.u64("frame_sets_lost")?,
+                directory: reader.string("directory")?,
+            },
             other => return Err(WireError::UnknownKind { kind: other }),
         };
         reader.finish()?;
@@ -383,6 +441,8 @@ impl ClientMessage {
                 writer.header(kind::PING);
                 writer.u64(*nonce);
             }
+            Self::StartRecording => writer.header(kind::START_RECORDING),
+            Self::StopRecording => writer.header(kind::STOP_RECORDING),
         }
         writer.finish()
     }
@@ -407,6 +467,8 @@ impl ClientMessage {
             kind::PING => Self::Ping {
                 nonce: reader.u64("nonce")?,
             },
+            kind::START_RECORDING => Self::StartRecording,
+            kind::STOP_RECORDING => Self::StopRecording,
             other => return Err(WireError::UnknownKind { kind: other }),
         };
         reader.finish()?;
@@ -743,6 +805,16 @@ mod tests {
                 message: String::new(),
             },
             ServerMessage::Pong { nonce: u64::MAX },
+            ServerMessage::RecordingStatus {
+                recording: true,
+                frame_sets_written: 1234,
+                frame_sets_lost: 0,
+                directory: "/tmp/recordings/rec-1".into(),
+            },
+            ServerMessage::Error {
+                code: ErrorCode::Forbidden,
+                message: "viewers may not record".into(),
+            },
         ]
     }
 
@@ -773,6 +845,8 @@ mod tests {
                 max_frame_rate_hz: 12.5,
             },
             ClientMessage::Ping { nonce: 7 },
+            ClientMessage::StartRecording,
+            ClientMessage::StopRecording,
         ] {
             assert_eq!(ClientMessage::decode(&message.encode()), Ok(message));
         }

@@ -3,6 +3,7 @@
 use std::net::{Ipv4Addr, SocketAddr};
 use std::path::{Path, PathBuf};
 
+use bridge::access::Access;
 use bridge::{RunningServer, ServeConfig, SourceKind};
 
 /// The web app built by `cargo xtask` (`BODYCAP_WEB_DIR` overrides).
@@ -17,11 +18,22 @@ pub fn built_web_dir() -> PathBuf {
 /// Starts a bridge with the synthetic source at `frame_rate_hz`, serving
 /// `web_dir`, on 127.0.0.1 with a port the system picks.
 pub async fn start(web_dir: &Path, frame_rate_hz: f64) -> anyhow::Result<RunningServer> {
+    start_with_access(web_dir, frame_rate_hz, Access::open()).await
+}
+
+/// [`start`] requiring `access`'s tokens.
+pub async fn start_with_access(
+    web_dir: &Path,
+    frame_rate_hz: f64,
+    access: Access,
+) -> anyhow::Result<RunningServer> {
     let config = ServeConfig {
         listen: SocketAddr::from((Ipv4Addr::LOCALHOST, 0)),
         web_dir: web_dir.to_owned(),
         source: SourceKind::Synthetic,
         frame_rate_hz,
+        access,
+        recordings: None,
     };
     Ok(bridge::serve(config).await?)
 }

@@ -156,8 +156,13 @@ impl App {
             } else {
                 "ws"
             };
+            // A bridge beyond loopback wants the token of the page's URL.
+            let token = params
+                .get("token")
+                .map(|t| format!("?token={}", String::from(js_sys::encode_uri_component(&t))))
+                .unwrap_or_default();
             format!(
-                "{scheme}://{}/ws",
+                "{scheme}://{}/ws{token}",
                 location.host().map_err(|e| js_error(&e))?
             )
         };
@@ -242,7 +247,9 @@ impl App {
                     &format!("bridge refused a message ({code:?}): {message}").into(),
                 );
             }
-            StreamEvent::Message(ServerMessage::Pong { .. }) => {}
+            StreamEvent::Message(
+                ServerMessage::Pong { .. } | ServerMessage::RecordingStatus { .. },
+            ) => {}
             StreamEvent::BadMessage(error) => {
                 self.stats.bad_messages += 1;
                 web_sys::console::warn_1(&format!("bodycap: undecodable message: {error}").into());

@@ -14,6 +14,7 @@
 //! | [`orbit`] | the orbiting viewpoint of the 3-D view |
 //!
 //! URL parameters: `bridge=ws://HOST:PORT/ws` (default: the page's own host),
+//! `token=…` (passed on to the bridge's stream; needed beyond loopback),
 //! `backend=webgpu|webgl2` (default: WebGPU when available), `fps=N` (ask the
 //! bridge for at most N frame sets per second).
 #![cfg(target_arch = "wasm32")]
