@@ -50,6 +50,10 @@ struct ServeArgs {
     /// Frame rate of the source, frames per second.
     #[arg(long, default_value_t = 25.0)]
     fps: f64,
+    /// Replay a capture directory (a recording) at its recorded speed,
+    /// looping, instead of --source.
+    #[arg(long, value_name = "REC")]
+    replay: Option<PathBuf>,
     /// Record every frame set under DIR (a capture directory `rec-…` per
     /// recording), from the start; operators can stop and restart it.
     #[arg(long, value_name = "DIR")]
@@ -103,7 +107,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let config = ServeConfig {
         listen,
         web_dir: args.web_dir,
-        source: args.source,
+        source: args.replay.map_or(args.source, SourceKind::Replay),
         frame_rate_hz: args.fps,
         access: access.clone(),
         recordings: args.record,

@@ -20,7 +20,9 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 
 use anyhow::Context as _;
+use solver::camera::Camera;
 use solver::image::GrayImage;
+use solver::rig::Rig;
 
 use crate::recording::{CaptureCamera, CaptureWriter};
 
@@ -77,8 +79,8 @@ pub struct Recording {
 
 impl Recording {
     /// Creates a fresh capture directory under `base` (`rec-<seconds since
-    /// 1970>`, numbered if taken) and starts its writer; the feed goes to
-    /// the source.
+    /// 1970>`, numbered if taken) with the stream's `calibration` as its
+    /// `rig.json`, and starts its writer; the feed goes to the source.
     ///
     /// # Errors
     /// The directory or its header cannot be written.
@@ -86,6 +88,7 @@ impl Recording {
         base: &Path,
         frame_rate_hz: f64,
         cameras: Vec<CaptureCamera>,
+        calibration: &[Camera],
     ) -> anyhow::Result<(Self, RecorderFeed)> {
         std::fs::create_dir_all(base)
             .with_context(|| format!("cannot create {}", base.display()))?;
@@ -103,6 +106,12 @@ impl Recording {
             .find(|dir| !dir.exists())
             .context("no free recording name")?;
         let writer = CaptureWriter::create(&dir, frame_rate_hz, cameras)?;
+        // The stream's calibration, so that a replay describes its cameras.
+        let rig = Rig {
+            cameras: calibration.to_vec(),
+        };
+        std::fs::write(dir.join("rig.json"), rig.to_json()?)
+            .with_context(|| format!("cannot write {}", dir.join("rig.json").display()))?;
         let (sender, receiver) = sync_channel(RECORDER_QUEUE_FRAME_SETS);
         let counters = Arc::new(RecordingCounters::default());
         let thread = {
@@ -174,7 +183,7 @@ mod tests {
             };
             2
         ];
-        let (recording, feed) = Recording::start(&base, 25.0, cameras)?;
+        let (recording, feed) = Recording::start(&base, 25.0, cameras, &[])?;
         for sequence in 0..20 {
             let image = GrayImage::from_pixels(8, 4, vec![sequence as u8; 32])?;
             feed.offer(RecordedSet {

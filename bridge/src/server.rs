@@ -510,8 +510,12 @@ impl RecorderControl {
         if running.is_some() {
             return Ok(());
         }
-        let (recording, feed) =
-            Recording::start(base, source.frame_rate_hz, source.cameras.clone())?;
+        let (recording, feed) = Recording::start(
+            base,
+            source.frame_rate_hz,
+            source.cameras.clone(),
+            &source.calibration,
+        )?;
         *source
             .recorder
             .lock()

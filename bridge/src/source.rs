@@ -7,29 +7,36 @@
 //! the oldest ones (and sees the gap in the sequence numbers), so a slow client
 //! can never stall the source.
 
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use bytes::Bytes;
+use nalgebra::Isometry3;
+use solver::camera::{Camera, Interior, Point2, WorldFromCamera};
 use solver::image::GrayImage;
+use solver::rig::Rig;
 use solver::synth::{SynthConfig, SyntheticScene};
 use solver::wire::{CameraImage, FrameSet, ServerMessage, StreamInfo, WireError};
 use tokio::sync::broadcast;
 
 use crate::recorder::{RecordedSet, RecorderFeed};
-use crate::recording::CaptureCamera;
+use crate::recording::{Capture, CaptureCamera};
 
 /// Frame sets a client may fall behind before it loses the oldest.
 pub const CLIENT_QUEUE_FRAME_SETS: usize = 4;
 
 /// Which source feeds the stream.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub enum SourceKind {
     /// The built-in synthetic capture of `solver::synth`.
     #[default]
     Synthetic,
+    /// A capture directory (a recording, `bodycap synth`'s output) played at
+    /// its recorded speed, over and over.
+    Replay(PathBuf),
 }
 
 impl std::str::FromStr for SourceKind {
@@ -73,6 +80,9 @@ pub enum SourceError {
     /// The source thread could not be started.
     #[error("cannot start the source thread: {0}")]
     Thread(#[from] std::io::Error),
+    /// The capture to replay could not be opened.
+    #[error("cannot replay: {0}")]
+    Replay(String),
 }
 
 /// A running source.
@@ -85,6 +95,8 @@ pub struct RunningSource {
     pub frames: broadcast::Sender<PublishedFrameSet>,
     /// Counters.
     pub stats: Arc<SourceStats>,
+    /// The cameras' calibration, as the stream describes it.
+    pub calibration: Vec<Camera>,
     /// The running recording's feed, if any: every set goes there first.
     pub recorder: Arc<Mutex<Option<RecorderFeed>>>,
     /// The cameras, as a recording's header names them.
@@ -102,25 +114,55 @@ impl RunningSource {
                     frame_rate_hz,
                     ..SynthConfig::default()
                 };
-                Self::start_synthetic(SyntheticScene::new(config))
+                let mut scene = SyntheticScene::new(config);
+                let cameras = scene.cameras().to_vec();
+                Self::spawn(
+                    "synthetic".into(),
+                    frame_rate_hz,
+                    cameras,
+                    move |outputs, stats, stop| {
+                        run_synthetic(&mut scene, outputs, stats, stop);
+                    },
+                )
+            }
+            SourceKind::Replay(dir) => {
+                let capture =
+                    Capture::open(&dir).map_err(|e| SourceError::Replay(format!("{e:#}")))?;
+                if capture.frames.is_empty() {
+                    return Err(SourceError::Replay(format!(
+                        "{}: no frame sets",
+                        dir.display()
+                    )));
+                }
+                let calibration = replay_calibration(&capture);
+                Self::spawn(
+                    format!("replay of {}", dir.display()),
+                    capture.header.frame_rate_hz,
+                    calibration,
+                    move |outputs, stats, stop| run_replay(&capture, outputs, stats, stop),
+                )
             }
         }
     }
 
-    fn start_synthetic(mut scene: SyntheticScene) -> Result<Self, SourceError> {
-        let frame_rate_hz = scene.config().frame_rate_hz;
+    /// Describes the stream and runs `produce` on the source thread.
+    fn spawn(
+        name: String,
+        frame_rate_hz: f64,
+        calibration: Vec<Camera>,
+        produce: impl FnOnce(&Outputs, &SourceStats, &AtomicBool) + Send + 'static,
+    ) -> Result<Self, SourceError> {
         let stream_info = ServerMessage::StreamInfo(StreamInfo {
-            source: "synthetic".into(),
+            source: name,
             frame_rate_hz,
-            cameras: scene.cameras().to_vec(),
+            cameras: calibration.clone(),
         })
         .encode()?;
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAME_SETS);
         let stats = Arc::new(SourceStats::default());
         let stop = Arc::new(AtomicBool::new(false));
         let recorder: Arc<Mutex<Option<RecorderFeed>>> = Arc::new(Mutex::new(None));
-        let cameras = scene
-            .cameras()
+        let cameras = calibration
             .iter()
             .map(|c| CaptureCamera {
                 name: c.name.clone(),
@@ -135,19 +177,49 @@ impl RunningSource {
             };
             let (stats, stop) = (Arc::clone(&stats), Arc::clone(&stop));
             std::thread::Builder::new()
-                .name("synthetic-source".into())
-                .spawn(move || run_synthetic(&mut scene, &outputs, &stats, &stop))?
+                .name("source".into())
+                .spawn(move || produce(&outputs, &stats, &stop))?
         };
         Ok(Self {
             stream_info: stream_info.into(),
             frame_rate_hz,
             frames,
             stats,
+            calibration,
             recorder,
             cameras,
             stop,
             thread: Some(thread),
         })
+    }
+}
+
+/// A capture's calibration: its `rig.json` when it has one (recordings and
+/// `bodycap synth` write it), else nominal cameras of its image sizes.
+fn replay_calibration(capture: &Capture) -> Vec<Camera> {
+    let rig = std::fs::read_to_string(capture.dir.join("rig.json"))
+        .ok()
+        .and_then(|text| Rig::from_json(&text).ok())
+        .filter(|rig| rig.cameras.len() == capture.header.cameras.len());
+    match rig {
+        Some(rig) => rig.cameras,
+        None => capture
+            .header
+            .cameras
+            .iter()
+            .map(|c| Camera {
+                name: c.name.clone(),
+                width_px: c.width_px,
+                height_px: c.height_px,
+                // Uncalibrated: a principal distance of one image width, at
+                // the origin looking along +z.
+                interior: Interior::pinhole(
+                    f64::from(c.width_px),
+                    Point2::new(f64::from(c.width_px) / 2.0, f64::from(c.height_px) / 2.0),
+                ),
+                world_from_camera: WorldFromCamera(Isometry3::identity()),
+            })
+            .collect(),
     }
 }
 
@@ -182,7 +254,6 @@ fn run_synthetic(
     stats: &SourceStats,
     stop: &AtomicBool,
 ) {
-    let frames = &outputs.frames;
     let frame_rate_hz = scene.config().frame_rate_hz;
     let period = Duration::from_secs_f64(1.0 / frame_rate_hz);
     let started = Instant::now();
@@ -192,32 +263,7 @@ fn run_synthetic(
         let capture_time_us = (next_slot - started).as_micros() as u64;
         let images = scene.render_frame(sequence);
         outputs.record(sequence, capture_time_us, &images);
-        let frame_set = ServerMessage::FrameSet(FrameSet {
-            sequence,
-            capture_time_us,
-            images: images
-                .into_iter()
-                .enumerate()
-                .map(|(index, image)| CameraImage {
-                    camera_index: index as u8,
-                    image,
-                })
-                .collect(),
-        });
-        match frame_set.encode() {
-            Ok(message) => {
-                // No receiver is not an error: nobody is watching yet.
-                let _ = frames.send(PublishedFrameSet {
-                    sequence,
-                    capture_time_us,
-                    message: message.into(),
-                });
-                stats.produced.fetch_add(1, Ordering::Relaxed);
-            }
-            Err(error) => {
-                tracing::error!(%error, sequence, "cannot encode frame set");
-            }
-        }
+        publish(outputs, stats, sequence, capture_time_us, images);
         sequence += 1;
         next_slot += period;
         let now = Instant::now();
@@ -230,6 +276,81 @@ fn run_synthetic(
         }
         if let Some(wait) = next_slot.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
+        }
+    }
+}
+
+/// Plays `capture` at its recorded speed, from the start again at its end,
+/// until `stop`; sequence numbers and capture times keep counting up.
+fn run_replay(capture: &Capture, outputs: &Outputs, stats: &SourceStats, stop: &AtomicBool) {
+    let first_us = capture.frames.first().map_or(0, |f| f.capture_time_us);
+    let last_us = capture.frames.last().map_or(0, |f| f.capture_time_us);
+    let period_us = (1e6 / capture.header.frame_rate_hz.max(1e-3)) as u64;
+    // One loop lasts the recording plus one frame period.
+    let loop_us = last_us - first_us + period_us;
+    let started = Instant::now();
+    let mut sequence = 0_u64;
+    for round in 0_u64.. {
+        for (index, record) in capture.frames.iter().enumerate() {
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            let capture_time_us = round * loop_us + record.capture_time_us - first_us;
+            let due = started + Duration::from_micros(capture_time_us);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            match capture.images(index) {
+                Ok(images) => {
+                    outputs.record(sequence, capture_time_us, &images);
+                    publish(outputs, stats, sequence, capture_time_us, images);
+                }
+                Err(error) => {
+                    stats.late.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(
+                        error = format!("{error:#}"),
+                        index,
+                        "cannot read a recorded frame set"
+                    );
+                }
+            }
+            sequence += 1;
+        }
+    }
+}
+
+/// Encodes a set once and publishes it to every client.
+fn publish(
+    outputs: &Outputs,
+    stats: &SourceStats,
+    sequence: u64,
+    capture_time_us: u64,
+    images: Vec<GrayImage>,
+) {
+    let frame_set = ServerMessage::FrameSet(FrameSet {
+        sequence,
+        capture_time_us,
+        images: images
+            .into_iter()
+            .enumerate()
+            .map(|(index, image)| CameraImage {
+                camera_index: index as u8,
+                image,
+            })
+            .collect(),
+    });
+    match frame_set.encode() {
+        Ok(message) => {
+            // No receiver is not an error: nobody is watching yet.
+            let _ = outputs.frames.send(PublishedFrameSet {
+                sequence,
+                capture_time_us,
+                message: message.into(),
+            });
+            stats.produced.fetch_add(1, Ordering::Relaxed);
+        }
+        Err(error) => {
+            tracing::error!(%error, sequence, "cannot encode frame set");
         }
     }
 }

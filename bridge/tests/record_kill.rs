@@ -1,11 +1,14 @@
 //! A recording bridge killed outright (SIGKILL) keeps every frame set it
-//! wrote more than a second before, readable as a capture.
+//! wrote more than a second before, readable as a capture, and replays.
 
 use std::io::{BufRead as _, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use bridge::SourceKind;
 use bridge::recording::Capture;
+use bridge::source::RunningSource;
+use solver::wire::ServerMessage;
 
 #[test]
 fn a_recording_killed_with_sigkill_keeps_its_frames() -> anyhow::Result<()> {
@@ -70,6 +73,33 @@ fn a_recording_killed_with_sigkill_keeps_its_frames() -> anyhow::Result<()> {
     for index in 0..capture.frames.len() {
         assert_eq!(capture.images(index)?.len(), 3);
     }
+    // Replayed at its recorded speed, with its cameras' calibration.
+    let replay = RunningSource::start(SourceKind::Replay(dir.clone()), 25.0)?;
+    let ServerMessage::StreamInfo(info) = ServerMessage::decode(&replay.stream_info)? else {
+        anyhow::bail!("no stream info");
+    };
+    assert_eq!(info.cameras.len(), 3);
+    assert!(info.cameras[0].interior.principal_distance_px > 100.0);
+    let mut frames = replay.frames.subscribe();
+    let started = Instant::now();
+    let mut last = None;
+    for _ in 0..10 {
+        let published = frames.blocking_recv()?;
+        let ServerMessage::FrameSet(set) = ServerMessage::decode(&published.message)? else {
+            anyhow::bail!("not a frame set");
+        };
+        assert_eq!(set.images.len(), 3);
+        assert_eq!(set.images[0].image.width(), info.cameras[0].width_px);
+        assert!(last.is_none_or(|l| set.sequence == l + 1));
+        last = Some(set.sequence);
+    }
+    // Ten sets at 25 frames/s take a good part of 0.4 s.
+    assert!(
+        started.elapsed() >= Duration::from_millis(250),
+        "{:?}",
+        started.elapsed()
+    );
+    drop(replay);
     let _ = std::fs::remove_dir_all(&scratch);
     Ok(())
 }
