@@ -33,6 +33,8 @@ enum Command {
     Fit(bridge::commands::fit::FitArgs),
     /// Convert a calibration between bodycap JSON, Anipose/Pose2Sim TOML and OpenCV-style JSON.
     Convert(bridge::commands::convert::ConvertArgs),
+    /// List the video (V4L2) cameras and their formats.
+    Devices,
 }
 
 #[derive(clap::Args)]
@@ -94,6 +96,13 @@ fn run() -> anyhow::Result<()> {
         Command::Calibrate(args) => bridge::commands::calibrate::run(&args).map(|_| ()),
         Command::Convert(args) => bridge::commands::convert::run(&args),
         Command::Fit(args) => bridge::commands::fit::run(&args).map(|_| ()),
+        Command::Devices => {
+            print!(
+                "{}",
+                bridge::cameras::report(&bridge::cameras::list_devices())
+            );
+            Ok(())
+        }
     }
 }
 
