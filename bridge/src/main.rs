@@ -52,6 +52,16 @@ struct ServeArgs {
     /// Frame rate of the source, frames per second.
     #[arg(long, default_value_t = 25.0)]
     fps: f64,
+    /// A V4L2 camera (repeat for each: `--camera /dev/video0 --camera
+    /// /dev/video2 …`), instead of --source; `bodycap devices` lists them.
+    #[arg(long = "camera", value_name = "DEVICE")]
+    cameras: Vec<PathBuf>,
+    /// Camera image width, pixels.
+    #[arg(long, default_value_t = 768)]
+    width: u32,
+    /// Camera image height, pixels.
+    #[arg(long, default_value_t = 576)]
+    height: u32,
     /// Replay a capture directory (a recording) at its recorded speed,
     /// looping, instead of --source.
     #[arg(long, value_name = "REC")]
@@ -116,7 +126,16 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let config = ServeConfig {
         listen,
         web_dir: args.web_dir,
-        source: args.replay.map_or(args.source, SourceKind::Replay),
+        source: match (args.replay, args.cameras.is_empty()) {
+            (Some(_), false) => anyhow::bail!("--replay and --camera: one source at a time"),
+            (Some(recording), true) => SourceKind::Replay(recording),
+            (None, false) => SourceKind::Cameras {
+                paths: args.cameras,
+                width: args.width,
+                height: args.height,
+            },
+            (None, true) => args.source,
+        },
         frame_rate_hz: args.fps,
         access: access.clone(),
         recordings: args.record,

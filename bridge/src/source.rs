@@ -37,6 +37,16 @@ pub enum SourceKind {
     /// A capture directory (a recording, `bodycap synth`'s output) played at
     /// its recorded speed, over and over.
     Replay(PathBuf),
+    /// V4L2 cameras (Linux), free running, grouped into sets by their
+    /// timestamps ([`crate::triplets`]).
+    Cameras {
+        /// Device paths, in camera order.
+        paths: Vec<PathBuf>,
+        /// Image width, pixels.
+        width: u32,
+        /// Image height, pixels.
+        height: u32,
+    },
 }
 
 impl std::str::FromStr for SourceKind {
@@ -69,6 +79,8 @@ pub struct SourceStats {
     /// Frame sets that could not be produced on time (the source fell behind
     /// its frame rate and skipped a slot).
     pub late: AtomicU64,
+    /// Cameras that stopped delivering mid-capture.
+    pub cameras_lost: AtomicU64,
 }
 
 /// Why a source could not start.
@@ -83,6 +95,9 @@ pub enum SourceError {
     /// The capture to replay could not be opened.
     #[error("cannot replay: {0}")]
     Replay(String),
+    /// A camera could not be opened.
+    #[error("camera: {0}")]
+    Camera(String),
 }
 
 /// A running source.
@@ -142,6 +157,11 @@ impl RunningSource {
                     move |outputs, stats, stop| run_replay(&capture, outputs, stats, stop),
                 )
             }
+            SourceKind::Cameras {
+                paths,
+                width,
+                height,
+            } => start_cameras(&paths, width, height, frame_rate_hz),
         }
     }
 
@@ -263,7 +283,13 @@ fn run_synthetic(
         let capture_time_us = (next_slot - started).as_micros() as u64;
         let images = scene.render_frame(sequence);
         outputs.record(sequence, capture_time_us, &images);
-        publish(outputs, stats, sequence, capture_time_us, images);
+        publish(
+            outputs,
+            stats,
+            sequence,
+            capture_time_us,
+            images.into_iter().enumerate(),
+        );
         sequence += 1;
         next_slot += period;
         let now = Instant::now();
@@ -303,7 +329,13 @@ fn run_replay(capture: &Capture, outputs: &Outputs, stats: &SourceStats, stop: &
             match capture.images(index) {
                 Ok(images) => {
                     outputs.record(sequence, capture_time_us, &images);
-                    publish(outputs, stats, sequence, capture_time_us, images);
+                    publish(
+                        outputs,
+                        stats,
+                        sequence,
+                        capture_time_us,
+                        images.into_iter().enumerate(),
+                    );
                 }
                 Err(error) => {
                     stats.late.fetch_add(1, Ordering::Relaxed);
@@ -325,14 +357,13 @@ fn publish(
     stats: &SourceStats,
     sequence: u64,
     capture_time_us: u64,
-    images: Vec<GrayImage>,
+    images: impl IntoIterator<Item = (usize, GrayImage)>,
 ) {
     let frame_set = ServerMessage::FrameSet(FrameSet {
         sequence,
         capture_time_us,
         images: images
             .into_iter()
-            .enumerate()
             .map(|(index, image)| CameraImage {
                 camera_index: index as u8,
                 image,
@@ -353,6 +384,144 @@ fn publish(
             tracing::error!(%error, sequence, "cannot encode frame set");
         }
     }
+}
+
+/// Opens the cameras and starts the source: one thread per camera reading
+/// frames, the source thread grouping them into sets and publishing them.
+#[cfg(target_os = "linux")]
+fn start_cameras(
+    paths: &[PathBuf],
+    width: u32,
+    height: u32,
+    frame_rate_hz: f64,
+) -> Result<RunningSource, SourceError> {
+    use crate::cameras::CameraStream;
+    if paths.is_empty() {
+        return Err(SourceError::Camera("no camera named".into()));
+    }
+    let mut streams = Vec::with_capacity(paths.len());
+    for path in paths {
+        streams.push(
+            CameraStream::open(path, width, height, frame_rate_hz)
+                .map_err(|e| SourceError::Camera(format!("{e:#}")))?,
+        );
+    }
+    // Uncalibrated until a calibration is loaded: nominal cameras.
+    let calibration = paths
+        .iter()
+        .map(|path| Camera {
+            name: path.display().to_string(),
+            width_px: width,
+            height_px: height,
+            interior: Interior::pinhole(
+                f64::from(width),
+                Point2::new(f64::from(width) / 2.0, f64::from(height) / 2.0),
+            ),
+            world_from_camera: WorldFromCamera(Isometry3::identity()),
+        })
+        .collect();
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    RunningSource::spawn(
+        format!("cameras {}", names.join(", ")),
+        frame_rate_hz,
+        calibration,
+        move |outputs, stats, stop| {
+            run_cameras(streams, &names, frame_rate_hz, outputs, stats, stop);
+        },
+    )
+}
+
+#[cfg(not(target_os = "linux"))]
+fn start_cameras(
+    _paths: &[PathBuf],
+    _width: u32,
+    _height: u32,
+    _frame_rate_hz: f64,
+) -> Result<RunningSource, SourceError> {
+    Err(SourceError::Camera("V4L2 cameras need Linux".into()))
+}
+
+/// Reads every camera on its own thread and publishes the grouped sets until
+/// `stop`; a camera that fails is reported and the others go on.
+#[cfg(target_os = "linux")]
+fn run_cameras(
+    streams: Vec<crate::cameras::CameraStream>,
+    names: &[String],
+    frame_rate_hz: f64,
+    outputs: &Outputs,
+    stats: &SourceStats,
+    stop: &AtomicBool,
+) {
+    use crate::triplets::{Grouper, TimedFrame};
+    let (sender, receiver) = std::sync::mpsc::channel();
+    let stop_readers = Arc::new(AtomicBool::new(false));
+    let mut readers = Vec::new();
+    for (camera, mut stream) in streams.into_iter().enumerate() {
+        let (sender, stop_readers) = (sender.clone(), Arc::clone(&stop_readers));
+        let reader = std::thread::Builder::new()
+            .name(format!("camera-{camera}"))
+            .spawn(move || {
+                while !stop_readers.load(Ordering::Relaxed) {
+                    let frame = stream.next_frame();
+                    let failed = frame.is_err();
+                    if sender.send((camera, frame)).is_err() || failed {
+                        return;
+                    }
+                }
+            });
+        match reader {
+            Ok(reader) => readers.push(reader),
+            Err(error) => tracing::error!(%error, camera, "cannot start a camera thread"),
+        }
+    }
+    drop(sender);
+    let mut grouper = Grouper::new(names.len(), frame_rate_hz);
+    let (mut first_us, mut sequence) = (None, 0_u64);
+    while !stop.load(Ordering::Relaxed) {
+        let Ok((camera, frame)) = receiver.recv_timeout(Duration::from_millis(200)) else {
+            continue;
+        };
+        match frame {
+            Ok((image, capture_time_us)) => {
+                for set in grouper.push(
+                    camera,
+                    TimedFrame {
+                        capture_time_us,
+                        image,
+                    },
+                ) {
+                    let start = *first_us.get_or_insert(set.capture_time_us);
+                    let time_us = set.capture_time_us.saturating_sub(start);
+                    let images: Vec<GrayImage> =
+                        set.images.iter().map(|(_, i)| i.clone()).collect();
+                    outputs.record(sequence, time_us, &images);
+                    publish(outputs, stats, sequence, time_us, set.images);
+                    sequence += 1;
+                }
+            }
+            Err(error) => {
+                stats.cameras_lost.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(
+                    camera = names[camera],
+                    error = format!("{error:#}"),
+                    "a camera stopped; the others go on (and a recording keeps what it has)"
+                );
+                grouper.remove_camera(camera);
+            }
+        }
+    }
+    stop_readers.store(true, Ordering::Relaxed);
+    drop(receiver);
+    for reader in readers {
+        let _ = reader.join();
+    }
+    let grouped = grouper.stats();
+    tracing::info!(
+        sets = grouped.sets,
+        dropped = grouped.dropped_frames,
+        skew_max_us = ?grouped.skew_max_us,
+        "cameras closed"
+    );
 }
 
 impl Drop for RunningSource {
@@ -391,6 +560,23 @@ mod tests {
             assert!(last_sequence.is_none_or(|last| set.sequence > last));
             last_sequence = Some(set.sequence);
         }
+    }
+
+    #[test]
+    fn a_missing_camera_is_named() {
+        let missing = PathBuf::from("/dev/video-none");
+        let error = RunningSource::start(
+            SourceKind::Cameras {
+                paths: vec![missing],
+                width: 640,
+                height: 480,
+            },
+            25.0,
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+        assert!(error.contains("/dev/video-none"), "{error}");
     }
 
     #[test]

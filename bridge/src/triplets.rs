@@ -20,8 +20,9 @@ pub struct TimedFrame {
 pub struct GroupedSet {
     /// The set's time: the median of its frames', microseconds.
     pub capture_time_us: u64,
-    /// One image per camera, in camera order.
-    pub images: Vec<GrayImage>,
+    /// One image per present camera: `(camera index, image)`, in camera
+    /// order.
+    pub images: Vec<(usize, GrayImage)>,
 }
 
 /// Counters of a [`Grouper`].
@@ -41,6 +42,8 @@ pub struct GroupingStats {
 /// Groups frames as they arrive (see the module documentation).
 pub struct Grouper {
     tolerance_us: u64,
+    /// Cameras still delivering (one that vanished no longer holds sets up).
+    present: Vec<bool>,
     /// Most frames a camera may wait for the others (two seconds' worth).
     max_waiting: usize,
     queues: Vec<std::collections::VecDeque<TimedFrame>>,
@@ -56,12 +59,24 @@ impl Grouper {
             tolerance_us: (0.5e6 / frame_rate_hz.max(1e-3)) as u64,
             max_waiting: (2.0 * frame_rate_hz).ceil().max(2.0) as usize,
             queues: vec![std::collections::VecDeque::new(); cameras],
+            present: vec![true; cameras],
             skew_sum_us: vec![0.0; cameras],
             stats: GroupingStats {
                 skew_mean_us: vec![0.0; cameras],
                 skew_max_us: vec![0; cameras],
                 ..GroupingStats::default()
             },
+        }
+    }
+
+    /// Camera `camera` is gone (unplugged, failed): the others' sets go on
+    /// without it.
+    pub fn remove_camera(&mut self, camera: usize) {
+        if let Some(present) = self.present.get_mut(camera) {
+            *present = false;
+        }
+        if let Some(queue) = self.queues.get_mut(camera) {
+            queue.clear();
         }
     }
 
@@ -74,6 +89,9 @@ impl Grouper {
     /// Takes camera `camera`'s next frame; the sets it completes, oldest
     /// first.
     pub fn push(&mut self, camera: usize, frame: TimedFrame) -> Vec<GroupedSet> {
+        if !self.present.get(camera).copied().unwrap_or(false) {
+            return Vec::new();
+        }
         let Some(queue) = self.queues.get_mut(camera) else {
             return Vec::new();
         };
@@ -84,13 +102,25 @@ impl Grouper {
             self.stats.dropped_frames += 1;
         }
         let mut sets = Vec::new();
-        while self.queues.iter().all(|q| !q.is_empty()) {
-            let fronts: Vec<u64> = self
+        let present = self.present.clone();
+        if !present.contains(&true) {
+            return Vec::new();
+        }
+        while self
+            .queues
+            .iter()
+            .zip(&present)
+            .all(|(q, &p)| !p || !q.is_empty())
+        {
+            // (camera, time) of each present camera's oldest frame.
+            let fronts: Vec<(usize, u64)> = self
                 .queues
                 .iter()
-                .filter_map(|q| q.front().map(|f| f.capture_time_us))
+                .enumerate()
+                .filter(|(c, _)| present[*c])
+                .filter_map(|(c, q)| q.front().map(|f| (c, f.capture_time_us)))
                 .collect();
-            let newest = fronts.iter().copied().max().unwrap_or(0);
+            let newest = fronts.iter().map(|&(_, t)| t).max().unwrap_or(0);
             // A front older than the newest by more than the tolerance can
             // never be in a complete set: its set's other frames are gone.
             let mut dropped = false;
@@ -107,17 +137,15 @@ impl Grouper {
             if dropped {
                 continue;
             }
-            let mut times = fronts.clone();
+            let mut times: Vec<u64> = fronts.iter().map(|&(_, t)| t).collect();
             times.sort_unstable();
             let median = times[times.len() / 2];
-            let images = self
-                .queues
-                .iter_mut()
-                .filter_map(std::collections::VecDeque::pop_front)
-                .map(|f| f.image)
+            let images = fronts
+                .iter()
+                .filter_map(|&(c, _)| Some((c, self.queues[c].pop_front()?.image)))
                 .collect();
             self.stats.sets += 1;
-            for (camera, &time) in fronts.iter().enumerate() {
+            for &(camera, time) in &fronts {
                 let offset = time.abs_diff(median);
                 self.skew_sum_us[camera] += offset as f64;
                 self.stats.skew_mean_us[camera] = self.skew_sum_us[camera] / self.stats.sets as f64;
@@ -170,6 +198,25 @@ mod tests {
         );
         // The median of (0, 3, 1) ms offsets is 1 ms: camera 1 is 2 ms late.
         assert_eq!(stats.skew_max_us, vec![1_000, 2_000, 0]);
+    }
+
+    #[test]
+    fn the_others_go_on_when_a_camera_vanishes() {
+        let mut grouper = Grouper::new(3, 25.0);
+        let mut sets = Vec::new();
+        for k in 0..6_u64 {
+            let t = k * 40_000;
+            sets.extend(grouper.push(0, frame(t)));
+            sets.extend(grouper.push(1, frame(t)));
+            if k == 3 {
+                grouper.remove_camera(2);
+            }
+            sets.extend(grouper.push(2, frame(t)));
+        }
+        assert_eq!(sets.len(), 6);
+        assert_eq!(sets[2].images.len(), 3);
+        let cameras: Vec<usize> = sets[5].images.iter().map(|(c, _)| *c).collect();
+        assert_eq!(cameras, vec![0, 1]);
     }
 
     #[test]
