@@ -56,12 +56,13 @@ struct ServeArgs {
     /// /dev/video2 …`), instead of --source; `bodycap devices` lists them.
     #[arg(long = "camera", value_name = "DEVICE")]
     cameras: Vec<PathBuf>,
-    /// Camera image width, pixels.
-    #[arg(long, default_value_t = 768)]
-    width: u32,
-    /// Camera image height, pixels.
-    #[arg(long, default_value_t = 576)]
-    height: u32,
+    /// Image width, pixels (cameras: 768 unless given; the synthetic
+    /// capture: its own unless given).
+    #[arg(long)]
+    width: Option<u32>,
+    /// Image height, pixels (as --width).
+    #[arg(long)]
+    height: Option<u32>,
     /// Replay a capture directory (a recording) at its recorded speed,
     /// looping, instead of --source.
     #[arg(long, value_name = "REC")]
@@ -131,10 +132,15 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             (Some(recording), true) => SourceKind::Replay(recording),
             (None, false) => SourceKind::Cameras {
                 paths: args.cameras,
-                width: args.width,
-                height: args.height,
+                width: args.width.unwrap_or(768),
+                height: args.height.unwrap_or(576),
             },
-            (None, true) => args.source,
+            (None, true) => match (args.source, args.width, args.height) {
+                (SourceKind::Synthetic, Some(width), Some(height)) => {
+                    SourceKind::SyntheticSized { width, height }
+                }
+                (source, _, _) => source,
+            },
         },
         frame_rate_hz: args.fps,
         access: access.clone(),

@@ -477,18 +477,27 @@ fn operate(state: &AppState, role: Role, command: OperatorCommand) -> ServerMess
         };
     }
     let outcome = match command {
-        OperatorCommand::StartRecording => state.recorder.start(&state.source),
+        OperatorCommand::StartRecording => state
+            .recorder
+            .start(&state.source)
+            .map(|()| state.recorder.status_message()),
         // Closing waits for the queued sets to reach the disk (at most a
-        // few seconds of video); only this client's task waits.
-        OperatorCommand::StopRecording => state.recorder.stop(&state.source),
+        // few seconds of video); only this client's task waits. The status
+        // is the closed recording's final account.
+        OperatorCommand::StopRecording => state.recorder.stop(&state.source).map(|last| {
+            let (written, lost, dir) = last.unwrap_or((0, 0, PathBuf::new()));
+            ServerMessage::RecordingStatus {
+                recording: false,
+                frame_sets_written: written,
+                frame_sets_lost: lost,
+                directory: dir.display().to_string(),
+            }
+        }),
     };
-    match outcome {
-        Ok(()) => state.recorder.status_message(),
-        Err(error) => ServerMessage::Error {
-            code: ErrorCode::Unavailable,
-            message: format!("{error:#}"),
-        },
-    }
+    outcome.unwrap_or_else(|error| ServerMessage::Error {
+        code: ErrorCode::Unavailable,
+        message: format!("{error:#}"),
+    })
 }
 
 /// The recorder of a server: where recordings go and the running one.
@@ -524,14 +533,23 @@ impl RecorderControl {
         Ok(())
     }
 
-    /// Stops the running recording, if any, once every queued set is written.
-    fn stop(&self, source: &RunningSource) -> anyhow::Result<()> {
+    /// Stops the running recording, if any, once every queued set is
+    /// written; its final (sets written, lost, directory).
+    fn stop(&self, source: &RunningSource) -> anyhow::Result<Option<(u64, u64, PathBuf)>> {
         // The source lets go of its feed first, so the writer's queue ends.
         if let Ok(mut feed) = source.recorder.lock() {
             feed.take();
         }
-        let recording = self.running.lock().ok().and_then(|mut r| r.take());
-        recording.map_or(Ok(()), Recording::finish)
+        let Some(recording) = self.running.lock().ok().and_then(|mut r| r.take()) else {
+            return Ok(None);
+        };
+        let (counters, dir) = (Arc::clone(&recording.counters), recording.dir.clone());
+        recording.finish()?;
+        Ok(Some((
+            counters.written.load(Ordering::Relaxed),
+            counters.lost.load(Ordering::Relaxed),
+            dir,
+        )))
     }
 
     /// (frame sets written, lost, directory) of the running recording.

@@ -34,6 +34,13 @@ pub enum SourceKind {
     /// The built-in synthetic capture of `solver::synth`.
     #[default]
     Synthetic,
+    /// The synthetic capture at another image size (load tests).
+    SyntheticSized {
+        /// Image width, pixels.
+        width: u32,
+        /// Image height, pixels.
+        height: u32,
+    },
     /// A capture directory (a recording, `bodycap synth`'s output) played at
     /// its recorded speed, over and over.
     Replay(PathBuf),
@@ -123,10 +130,21 @@ pub struct RunningSource {
 impl RunningSource {
     /// Starts the source on its own thread.
     pub fn start(kind: SourceKind, frame_rate_hz: f64) -> Result<Self, SourceError> {
+        let synthetic_size = match kind {
+            SourceKind::Synthetic => Some((
+                SynthConfig::default().width_px,
+                SynthConfig::default().height_px,
+            )),
+            SourceKind::SyntheticSized { width, height } => Some((width, height)),
+            _ => None,
+        };
         match kind {
-            SourceKind::Synthetic => {
+            SourceKind::Synthetic | SourceKind::SyntheticSized { .. } => {
+                let (width_px, height_px) = synthetic_size.unwrap_or((768, 576));
                 let config = SynthConfig {
                     frame_rate_hz,
+                    width_px,
+                    height_px,
                     ..SynthConfig::default()
                 };
                 let mut scene = SyntheticScene::new(config);
@@ -135,8 +153,8 @@ impl RunningSource {
                     "synthetic".into(),
                     frame_rate_hz,
                     cameras,
-                    move |outputs, stats, stop| {
-                        run_synthetic(&mut scene, outputs, stats, stop);
+                    move |outputs, stats, stop, started| {
+                        run_synthetic(&mut scene, outputs, stats, stop, started);
                     },
                 )
             }
@@ -154,7 +172,9 @@ impl RunningSource {
                     format!("replay of {}", dir.display()),
                     capture.header.frame_rate_hz,
                     calibration,
-                    move |outputs, stats, stop| run_replay(&capture, outputs, stats, stop),
+                    move |outputs, stats, stop, started| {
+                        run_replay(&capture, outputs, stats, stop, started);
+                    },
                 )
             }
             SourceKind::Cameras {
@@ -170,11 +190,19 @@ impl RunningSource {
         name: String,
         frame_rate_hz: f64,
         calibration: Vec<Camera>,
-        produce: impl FnOnce(&Outputs, &SourceStats, &AtomicBool) + Send + 'static,
+        produce: impl FnOnce(&Outputs, &SourceStats, &AtomicBool, Instant) + Send + 'static,
     ) -> Result<Self, SourceError> {
+        // `capture_time_us = 0`, on both clocks.
+        let (started, started_unix_us) = (
+            Instant::now(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_micros() as u64),
+        );
         let stream_info = ServerMessage::StreamInfo(StreamInfo {
             source: name,
             frame_rate_hz,
+            started_unix_us,
             cameras: calibration.clone(),
         })
         .encode()?;
@@ -198,7 +226,7 @@ impl RunningSource {
             let (stats, stop) = (Arc::clone(&stats), Arc::clone(&stop));
             std::thread::Builder::new()
                 .name("source".into())
-                .spawn(move || produce(&outputs, &stats, &stop))?
+                .spawn(move || produce(&outputs, &stats, &stop, started))?
         };
         Ok(Self {
             stream_info: stream_info.into(),
@@ -273,10 +301,10 @@ fn run_synthetic(
     outputs: &Outputs,
     stats: &SourceStats,
     stop: &AtomicBool,
+    started: Instant,
 ) {
     let frame_rate_hz = scene.config().frame_rate_hz;
     let period = Duration::from_secs_f64(1.0 / frame_rate_hz);
-    let started = Instant::now();
     let mut next_slot = started;
     let mut sequence = 0_u64;
     while !stop.load(Ordering::Relaxed) {
@@ -308,13 +336,18 @@ fn run_synthetic(
 
 /// Plays `capture` at its recorded speed, from the start again at its end,
 /// until `stop`; sequence numbers and capture times keep counting up.
-fn run_replay(capture: &Capture, outputs: &Outputs, stats: &SourceStats, stop: &AtomicBool) {
+fn run_replay(
+    capture: &Capture,
+    outputs: &Outputs,
+    stats: &SourceStats,
+    stop: &AtomicBool,
+    started: Instant,
+) {
     let first_us = capture.frames.first().map_or(0, |f| f.capture_time_us);
     let last_us = capture.frames.last().map_or(0, |f| f.capture_time_us);
     let period_us = (1e6 / capture.header.frame_rate_hz.max(1e-3)) as u64;
     // One loop lasts the recording plus one frame period.
     let loop_us = last_us - first_us + period_us;
-    let started = Instant::now();
     let mut sequence = 0_u64;
     for round in 0_u64.. {
         for (index, record) in capture.frames.iter().enumerate() {
@@ -425,8 +458,16 @@ fn start_cameras(
         format!("cameras {}", names.join(", ")),
         frame_rate_hz,
         calibration,
-        move |outputs, stats, stop| {
-            run_cameras(streams, &names, frame_rate_hz, outputs, stats, stop);
+        move |outputs, stats, stop, started| {
+            run_cameras(
+                streams,
+                &names,
+                frame_rate_hz,
+                outputs,
+                stats,
+                stop,
+                started,
+            );
         },
     )
 }
@@ -451,6 +492,7 @@ fn run_cameras(
     outputs: &Outputs,
     stats: &SourceStats,
     stop: &AtomicBool,
+    started: Instant,
 ) {
     use crate::triplets::{Grouper, TimedFrame};
     let (sender, receiver) = std::sync::mpsc::channel();
@@ -490,7 +532,12 @@ fn run_cameras(
                         image,
                     },
                 ) {
-                    let start = *first_us.get_or_insert(set.capture_time_us);
+                    // The driver's clock placed on the stream's by the first
+                    // set (taken as captured when it arrived).
+                    let start = *first_us.get_or_insert_with(|| {
+                        set.capture_time_us
+                            .saturating_sub(started.elapsed().as_micros() as u64)
+                    });
                     let time_us = set.capture_time_us.saturating_sub(start);
                     let images: Vec<GrayImage> =
                         set.images.iter().map(|(_, i)| i.clone()).collect();

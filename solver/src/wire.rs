@@ -230,6 +230,9 @@ pub struct StreamInfo {
     pub source: String,
     /// Nominal frame rate, frames per second.
     pub frame_rate_hz: f64,
+    /// Wall-clock time of `capture_time_us = 0`, microseconds since 1970
+    /// (the bridge's clock): frames placed in real time, latency measured.
+    pub started_unix_us: u64,
     /// The cameras, in the order `camera_index` refers to.
     pub cameras: Vec<Camera>,
 }
@@ -323,6 +326,7 @@ impl ServerMessage {
                 writer.header(kind::STREAM_INFO);
                 writer.string("source", &info.source)?;
                 writer.f64(info.frame_rate_hz);
+                writer.u64(info.started_unix_us);
                 writer.count("camera_count", info.cameras.len(), 1, MAX_CAMERAS)?;
                 for camera in &info.cameras {
                     writer.camera(camera)?;
@@ -374,6 +378,7 @@ impl ServerMessage {
             kind::STREAM_INFO => {
                 let source = reader.string("source")?;
                 let frame_rate_hz = reader.f64("frame_rate_hz")?;
+                let started_unix_us = reader.u64("started_unix_us")?;
                 let camera_count = reader.count("camera_count", 1, MAX_CAMERAS)?;
                 let cameras = (0..camera_count)
                     .map(|_| reader.camera())
@@ -381,6 +386,7 @@ impl ServerMessage {
                 Self::StreamInfo(StreamInfo {
                     source,
                     frame_rate_hz,
+                    started_unix_us,
                     cameras,
                 })
             }
@@ -424,6 +430,22 @@ impl ServerMessage {
         };
         reader.finish()?;
         Ok(message)
+    }
+}
+
+impl ServerMessage {
+    /// The sequence number and capture time of a `FrameSet` message without
+    /// decoding its images (`None` for the other kinds): for monitors that
+    /// only count and time the stream.
+    pub fn peek_frame_set(bytes: &[u8]) -> Result<Option<(u64, u64)>, WireError> {
+        let mut reader = Reader::new(bytes);
+        if reader.header()?.kind != kind::FRAME_SET {
+            return Ok(None);
+        }
+        Ok(Some((
+            reader.u64("sequence")?,
+            reader.u64("capture_time_us")?,
+        )))
     }
 }
 
@@ -782,6 +804,7 @@ mod tests {
             ServerMessage::StreamInfo(StreamInfo {
                 source: "synthetic ✓".into(),
                 frame_rate_hz: 25.0,
+                started_unix_us: 1_765_000_000_000_000,
                 cameras: scene.cameras().to_vec(),
             }),
             ServerMessage::FrameSet(FrameSet {
@@ -836,6 +859,21 @@ mod tests {
                 _ => assert_eq!(message, decoded),
             }
         }
+    }
+
+    #[test]
+    fn a_frame_sets_header_is_read_without_its_images() {
+        for message in server_messages() {
+            let bytes = message.encode().expect("encodable");
+            let peeked = ServerMessage::peek_frame_set(&bytes).expect("peeks");
+            match message {
+                ServerMessage::FrameSet(set) => {
+                    assert_eq!(peeked, Some((set.sequence, set.capture_time_us)));
+                }
+                _ => assert_eq!(peeked, None),
+            }
+        }
+        assert!(ServerMessage::peek_frame_set(&[1, 2, 3]).is_err());
     }
 
     #[test]
@@ -926,6 +964,7 @@ mod tests {
         let too_long = ServerMessage::StreamInfo(StreamInfo {
             source: "x".repeat(MAX_STRING_BYTES + 1),
             frame_rate_hz: 25.0,
+            started_unix_us: 1_765_000_000_000_000,
             cameras: small_scene().cameras().to_vec(),
         });
         assert!(matches!(
@@ -939,6 +978,7 @@ mod tests {
         let no_cameras = ServerMessage::StreamInfo(StreamInfo {
             source: String::new(),
             frame_rate_hz: 25.0,
+            started_unix_us: 1_765_000_000_000_000,
             cameras: vec![],
         });
         assert!(no_cameras.encode().is_err());
