@@ -121,17 +121,8 @@ fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
     assert!(summary.skipped.is_empty());
     println!("fit: marker RMS {:.3} mm", summary.rms_m * 1e3);
     assert!(summary.rms_m < 0.001);
-    let (mut squared, mut count) = (0.0, 0);
-    for (found, true_pose) in summary.poses.iter().zip(&poses) {
-        for (k, dof) in model.dofs.iter().enumerate() {
-            if matches!(dof.kind, DofKind::Rotation(_)) {
-                squared += (found[k] - true_pose[k]).to_degrees().powi(2);
-                count += 1;
-            }
-        }
-    }
-    let rms = (squared / f64::from(count)).sqrt();
-    println!("fit: joint-angle RMS {rms:.3}° over {count} angles");
+    let rms = angle_rms_deg(&model, &summary.poses, &poses);
+    println!("fit: joint-angle RMS {rms:.3}°");
     assert!(rms < 1.0, "joint-angle RMS {rms}°");
     for joint in &model.joints {
         let has_child = model
@@ -263,17 +254,8 @@ fn a_c3d_fits_like_a_trc() -> anyhow::Result<()> {
         ..args(scratch.path())
     })?;
     assert_eq!(summary.frames, 20);
-    let (mut squared, mut count) = (0.0, 0);
-    for (found, true_pose) in summary.poses.iter().zip(&poses) {
-        for (k, dof) in model.dofs.iter().enumerate() {
-            if matches!(dof.kind, DofKind::Rotation(_)) {
-                squared += (found[k] - true_pose[k]).to_degrees().powi(2);
-                count += 1;
-            }
-        }
-    }
-    let rms = (squared / f64::from(count)).sqrt();
-    println!("fit from C3D: joint-angle RMS {rms:.3}° over {count} angles");
+    let rms = angle_rms_deg(&model, &summary.poses, &poses);
+    println!("fit from C3D: joint-angle RMS {rms:.3}°");
     assert!(rms < 1.0, "joint-angle RMS {rms}°");
     // A file that is not C3D, and one of another extension, are named.
     std::fs::write(scratch.path().join("broken.c3d"), b"not a c3d file")?;

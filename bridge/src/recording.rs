@@ -40,6 +40,16 @@ pub struct CaptureCamera {
     pub height_px: u32,
 }
 
+impl From<&solver::camera::Camera> for CaptureCamera {
+    fn from(camera: &solver::camera::Camera) -> Self {
+        Self {
+            name: camera.name.clone(),
+            width_px: camera.width_px,
+            height_px: camera.height_px,
+        }
+    }
+}
+
 /// `capture.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

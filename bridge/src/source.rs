@@ -210,14 +210,7 @@ impl RunningSource {
         let stats = Arc::new(SourceStats::default());
         let stop = Arc::new(AtomicBool::new(false));
         let recorder: Arc<Mutex<Option<RecorderFeed>>> = Arc::new(Mutex::new(None));
-        let cameras = calibration
-            .iter()
-            .map(|c| CaptureCamera {
-                name: c.name.clone(),
-                width_px: c.width_px,
-                height_px: c.height_px,
-            })
-            .collect();
+        let cameras = calibration.iter().map(CaptureCamera::from).collect();
         let thread = {
             let outputs = Outputs {
                 frames: frames.clone(),
@@ -278,6 +271,24 @@ struct Outputs {
 }
 
 impl Outputs {
+    /// A complete set: to the recorder, then to the clients.
+    fn emit(
+        &self,
+        stats: &SourceStats,
+        sequence: u64,
+        capture_time_us: u64,
+        images: Vec<GrayImage>,
+    ) {
+        self.record(sequence, capture_time_us, &images);
+        publish(
+            self,
+            stats,
+            sequence,
+            capture_time_us,
+            images.into_iter().enumerate(),
+        );
+    }
+
     /// Hands the set to the recorder (a copy, only while recording).
     fn record(&self, sequence: u64, capture_time_us: u64, images: &[GrayImage]) {
         // A poisoned lock means a panic elsewhere; recording stops, the
@@ -309,14 +320,11 @@ fn run_synthetic(
     let mut sequence = 0_u64;
     while !stop.load(Ordering::Relaxed) {
         let capture_time_us = (next_slot - started).as_micros() as u64;
-        let images = scene.render_frame(sequence);
-        outputs.record(sequence, capture_time_us, &images);
-        publish(
-            outputs,
+        outputs.emit(
             stats,
             sequence,
             capture_time_us,
-            images.into_iter().enumerate(),
+            scene.render_frame(sequence),
         );
         sequence += 1;
         next_slot += period;
@@ -360,16 +368,7 @@ fn run_replay(
                 std::thread::sleep(wait);
             }
             match capture.images(index) {
-                Ok(images) => {
-                    outputs.record(sequence, capture_time_us, &images);
-                    publish(
-                        outputs,
-                        stats,
-                        sequence,
-                        capture_time_us,
-                        images.into_iter().enumerate(),
-                    );
-                }
+                Ok(images) => outputs.emit(stats, sequence, capture_time_us, images),
                 Err(error) => {
                     stats.late.fetch_add(1, Ordering::Relaxed);
                     tracing::warn!(

@@ -270,15 +270,7 @@ fn write_marker_set(scene: &SyntheticScene, out: &std::path::Path) -> anyhow::Re
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     let mut scene = scene(args)?;
     let frames = frame_count(&scene, args);
-    let cameras = scene
-        .cameras()
-        .iter()
-        .map(|c| CaptureCamera {
-            name: c.name.clone(),
-            width_px: c.width_px,
-            height_px: c.height_px,
-        })
-        .collect();
+    let cameras = scene.cameras().iter().map(CaptureCamera::from).collect();
     let mut writer = CaptureWriter::create(&args.out, args.fps, cameras)?;
     let rig = Rig {
         cameras: scene.cameras().to_vec(),
