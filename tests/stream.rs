@@ -418,3 +418,55 @@ async fn an_operator_stops_and_restarts_the_recording() -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn eight_clients_two_slow_and_one_sending_garbage() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("stream-eight")?;
+    let server = start(web.path(), 25.0).await?;
+    let addr = server.local_addr;
+    // Two clients that read one message a second, and one that sends
+    // garbage before it reads.
+    let mut slow = Vec::new();
+    for _ in 0..2 {
+        slow.push(connect(addr).await?);
+    }
+    let mut rude = connect(addr).await?;
+    rude.send(Message::Binary(vec![0xde, 0xad, 0xbe, 0xef].into()))
+        .await?;
+    let slow_readers = tokio::spawn(async move {
+        for _ in 0..3 {
+            for socket in &mut slow {
+                let _ = next_message(socket, false).await;
+            }
+            tokio::time::sleep(Duration::from_secs(1)).await;
+        }
+        slow
+    });
+    // Five fast readers each count 40 sets and the span they came from.
+    let mut fast = Vec::new();
+    for _ in 0..5 {
+        fast.push(tokio::spawn(async move {
+            let mut socket = connect(addr).await?;
+            let mut sequences = Vec::new();
+            while sequences.len() < 40 {
+                if let ServerMessage::FrameSet(set) = next_message(&mut socket, false).await? {
+                    sequences.push(set.sequence);
+                }
+            }
+            Ok::<u64, anyhow::Error>(sequences[39] - sequences[0] + 1)
+        }));
+    }
+    for reader in fast {
+        let span = reader.await??;
+        assert!(
+            span <= 44,
+            "a fast client missed {} of {span} sets",
+            span - 40
+        );
+    }
+    expect_error(&mut rude, ErrorCode::Malformed).await?;
+    ping(&mut rude, 9).await?;
+    let _slow = slow_readers.await?;
+    server.shutdown().await?;
+    Ok(())
+}
