@@ -352,3 +352,51 @@ fn truth_joint_angles_pose_the_markers(truth: &Value, bvh: &std::path::Path) -> 
     }
     Ok(())
 }
+
+#[test]
+fn image_folders_import_as_captures() -> anyhow::Result<()> {
+    use bridge::commands::import::{self, ImportArgs};
+    let scratch = ScratchWebDir::new("import")?;
+    // OpenPTV's layout: the cavity images, camN.1000K side by side.
+    let cavity = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/openptv_cavity/img");
+    let summary = import::run(&ImportArgs {
+        images: cavity,
+        out: scratch.path().join("cavity"),
+        fps: 25.0,
+    })?;
+    assert_eq!((summary.cameras, summary.frame_sets), (4, 2));
+    let capture = bridge::recording::Capture::open(&scratch.path().join("cavity"))?;
+    assert_eq!(capture.frames.len(), 2);
+    assert_eq!(capture.images(1)?.len(), 4);
+    // A folder per camera, one camera short of a frame.
+    let folders = scratch.path().join("folders");
+    for camera in 1..=3 {
+        let dir = folders.join(format!("cam{camera}"));
+        std::fs::create_dir_all(&dir)?;
+        for frame in 0..if camera == 3 { 2 } else { 3 } {
+            let image = solver::image::GrayImage::from_pixels(8, 6, vec![frame * 10 + camera; 48])?;
+            bridge::image_io::write_png(&image, &dir.join(format!("{frame:04}.png")))?;
+        }
+    }
+    let summary = import::run(&ImportArgs {
+        images: folders,
+        out: scratch.path().join("from-folders"),
+        fps: 30.0,
+    })?;
+    assert_eq!((summary.cameras, summary.frame_sets), (3, 2));
+    assert_eq!(summary.incomplete, vec![2]);
+    let capture = bridge::recording::Capture::open(&scratch.path().join("from-folders"))?;
+    assert_eq!(capture.images(1)?[2].pixels()[0], 13);
+    // An empty folder is explained.
+    let empty = scratch.path().join("empty");
+    std::fs::create_dir_all(&empty)?;
+    let error = import::run(&ImportArgs {
+        images: empty,
+        out: scratch.path().join("none"),
+        fps: 25.0,
+    })
+    .expect_err("no images")
+    .to_string();
+    assert!(error.contains("no images found"), "{error}");
+    Ok(())
+}

@@ -35,6 +35,8 @@ enum Command {
     Convert(bridge::commands::convert::ConvertArgs),
     /// List the video (V4L2) cameras and their formats.
     Devices,
+    /// Turn an image-folder sequence (OpenPTV camN.FRAME, or a folder per camera) into a capture.
+    Import(bridge::commands::import::ImportArgs),
 }
 
 #[derive(clap::Args)]
@@ -107,6 +109,7 @@ fn run() -> anyhow::Result<()> {
         Command::Calibrate(args) => bridge::commands::calibrate::run(&args).map(|_| ()),
         Command::Convert(args) => bridge::commands::convert::run(&args),
         Command::Fit(args) => bridge::commands::fit::run(&args).map(|_| ()),
+        Command::Import(args) => bridge::commands::import::run(&args).map(|_| ()),
         Command::Devices => {
             print!(
                 "{}",

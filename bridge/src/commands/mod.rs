@@ -5,5 +5,6 @@ pub mod calibrate;
 pub mod convert;
 pub mod detect;
 pub mod fit;
+pub mod import;
 pub mod reconstruct;
 pub mod synth;
