@@ -4,6 +4,7 @@
 
 use std::fmt::Write as _;
 
+use anyhow::Context as _;
 use bodycap_tests::bridge::ScratchWebDir;
 use bridge::commands::fit::{self, FitArgs};
 use solver::body::{BodyModel, DofKind};
@@ -256,6 +257,23 @@ fn a_c3d_fits_like_a_trc() -> anyhow::Result<()> {
     assert_eq!(summary.frames, 20);
     let rms = angle_rms_deg(&model, &summary.poses, &poses);
     println!("fit from C3D: joint-angle RMS {rms:.3}°");
+    // The angles as JSON too, in degrees.
+    fit::run(&FitArgs {
+        input: scratch.path().join("walk.c3d"),
+        angles: Some(scratch.path().join("angles.json")),
+        ..args(scratch.path())
+    })?;
+    let angles: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+        scratch.path().join("angles.json"),
+    )?)?;
+    assert_eq!(angles["format"], "bodycap-joint-angles");
+    let knee = model.dof_index("LeftLeg.flex").context("knee")?;
+    assert_eq!(angles["dofs"][knee]["unit"], "deg");
+    let written = angles["frames"][5][knee].as_f64().context("angle")?;
+    assert!(
+        (written - summary.poses[5][knee].to_degrees()).abs() < 0.5,
+        "{written}"
+    );
     assert!(rms < 1.0, "joint-angle RMS {rms}°");
     // A file that is not C3D, and one of another extension, are named.
     std::fs::write(scratch.path().join("broken.c3d"), b"not a c3d file")?;

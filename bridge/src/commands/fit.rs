@@ -1,5 +1,5 @@
 //! `bodycap fit`: joint angles and body dimensions from marker trajectories,
-//! written as BVH (and CSV of joint angles in degrees).
+//! written as BVH (and the joint angles in degrees as CSV or JSON).
 //!
 //! Input: marker trajectories — an OpenSim TRC file, a C3D file (Vicon,
 //! Qualisys), or our own reconstruction's `trajectories.json` (anonymous
@@ -52,7 +52,8 @@ pub struct FitArgs {
     /// The BVH to write.
     #[arg(long)]
     pub out: PathBuf,
-    /// Also write the joint angles as CSV (degrees; translations in metres).
+    /// Also write the joint angles (degrees; translations in metres): CSV,
+    /// or JSON when the name ends in `.json`.
     #[arg(long)]
     pub angles: Option<PathBuf>,
     /// The input's up axis, `y` or `z` (default: `y` for TRC, OpenSim's
@@ -433,13 +434,56 @@ fn read_observed(
     Ok((observed, trajectories.data_rate_hz))
 }
 
-/// Joint angles as CSV: degrees, translations in metres.
+/// Joint angles as CSV — `frame,time_s,<DOF>…` — or, for a `.json` path,
+/// `{"format": "bodycap-joint-angles", "version": 1, "frame_time_s": …,
+/// "dofs": [{"name": "LeftLeg.flex", "unit": "deg"}, …], "frames": [[…], …]}`:
+/// degrees, translations in metres.
 fn write_angles(
     path: &std::path::Path,
     model: &BodyModel,
     poses: &[Vec<f64>],
     frame_time_s: f64,
 ) -> anyhow::Result<()> {
+    let shown = |dof: &solver::body::Dof, value: f64| match dof.kind {
+        solver::body::DofKind::Rotation(_) => value.to_degrees(),
+        solver::body::DofKind::Translation(_) => value,
+    };
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+    {
+        let dofs: Vec<serde_json::Value> = model
+            .dofs
+            .iter()
+            .map(|dof| {
+                let unit = match dof.kind {
+                    solver::body::DofKind::Rotation(_) => "deg",
+                    solver::body::DofKind::Translation(_) => "m",
+                };
+                serde_json::json!({"name": dof.name, "unit": unit})
+            })
+            .collect();
+        let frames: Vec<Vec<f64>> = poses
+            .iter()
+            .map(|pose| {
+                model
+                    .dofs
+                    .iter()
+                    .zip(pose)
+                    .map(|(d, v)| shown(d, *v))
+                    .collect()
+            })
+            .collect();
+        let text = serde_json::to_string(&serde_json::json!({
+            "format": "bodycap-joint-angles",
+            "version": 1,
+            "frame_time_s": frame_time_s,
+            "dofs": dofs,
+            "frames": frames,
+        }))?;
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        return Ok(());
+    }
     let mut text = String::from("frame,time_s");
     for dof in &model.dofs {
         let _ = write!(text, ",{}", dof.name);
@@ -448,11 +492,7 @@ fn write_angles(
     for (index, pose) in poses.iter().enumerate() {
         let _ = write!(text, "{index},{:.6}", index as f64 * frame_time_s);
         for (dof, value) in model.dofs.iter().zip(pose) {
-            let shown = match dof.kind {
-                solver::body::DofKind::Rotation(_) => value.to_degrees(),
-                solver::body::DofKind::Translation(_) => *value,
-            };
-            let _ = write!(text, ",{shown:.4}");
+            let _ = write!(text, ",{:.4}", shown(dof, *value));
         }
         text.push('\n');
     }
