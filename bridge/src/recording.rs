@@ -40,6 +40,25 @@ pub struct CaptureCamera {
     pub height_px: u32,
 }
 
+impl CaptureCamera {
+    /// Reads an 8-bit grey image of this camera, which must have its size.
+    pub fn read_image(&self, path: &Path) -> anyhow::Result<GrayImage> {
+        let image = read_gray8(path)?;
+        if (image.width(), image.height()) != (self.width_px, self.height_px) {
+            bail!(
+                "{}: {}×{} px, but camera {} is {}×{}",
+                path.display(),
+                image.width(),
+                image.height(),
+                self.name,
+                self.width_px,
+                self.height_px
+            );
+        }
+        Ok(image)
+    }
+}
+
 impl From<&solver::camera::Camera> for CaptureCamera {
     fn from(camera: &solver::camera::Camera) -> Self {
         Self {
@@ -227,19 +246,7 @@ impl Capture {
         let record = self.frames.get(index).context("frame index out of range")?;
         let mut images = Vec::with_capacity(record.images.len());
         for (name, camera) in record.images.iter().zip(&self.header.cameras) {
-            let image = read_gray8(&self.dir.join(name))?;
-            if (image.width(), image.height()) != (camera.width_px, camera.height_px) {
-                bail!(
-                    "{}: {}×{} px, but camera {} is {}×{}",
-                    name,
-                    image.width(),
-                    image.height(),
-                    camera.name,
-                    camera.width_px,
-                    camera.height_px
-                );
-            }
-            images.push(image);
+            images.push(camera.read_image(&self.dir.join(name))?);
         }
         Ok(images)
     }

@@ -149,7 +149,7 @@ impl RunningServer {
     /// The running recording's directory, if one runs.
     #[must_use]
     pub fn recording_dir(&self) -> Option<PathBuf> {
-        self.state.recorder.status().1
+        self.state.recorder.account().map(|(_, _, dir)| dir)
     }
 
     /// Serves until `signal` completes, then shuts down as [`Self::shutdown`];
@@ -480,19 +480,14 @@ fn operate(state: &AppState, role: Role, command: OperatorCommand) -> ServerMess
         OperatorCommand::StartRecording => state
             .recorder
             .start(&state.source)
-            .map(|()| state.recorder.status_message()),
+            .map(|()| recording_status(true, state.recorder.account())),
         // Closing waits for the queued sets to reach the disk (at most a
         // few seconds of video); only this client's task waits. The status
         // is the closed recording's final account.
-        OperatorCommand::StopRecording => state.recorder.stop(&state.source).map(|last| {
-            let (written, lost, dir) = last.unwrap_or((0, 0, PathBuf::new()));
-            ServerMessage::RecordingStatus {
-                recording: false,
-                frame_sets_written: written,
-                frame_sets_lost: lost,
-                directory: dir.display().to_string(),
-            }
-        }),
+        OperatorCommand::StopRecording => state
+            .recorder
+            .stop(&state.source)
+            .map(|last| recording_status(false, last)),
     };
     outcome.unwrap_or_else(|error| ServerMessage::Error {
         code: ErrorCode::Unavailable,
@@ -553,29 +548,26 @@ impl RecorderControl {
     }
 
     /// (frame sets written, lost, directory) of the running recording.
-    fn status(&self) -> (Option<(u64, u64)>, Option<PathBuf>) {
-        let running = self.running.lock().ok();
-        let recording = running.as_ref().and_then(|r| r.as_ref());
-        (
-            recording.map(|r| {
-                (
-                    r.counters.written.load(Ordering::Relaxed),
-                    r.counters.lost.load(Ordering::Relaxed),
-                )
-            }),
-            recording.map(|r| r.dir.clone()),
-        )
+    fn account(&self) -> Option<(u64, u64, PathBuf)> {
+        let running = self.running.lock().ok()?;
+        running.as_ref().map(|r| {
+            (
+                r.counters.written.load(Ordering::Relaxed),
+                r.counters.lost.load(Ordering::Relaxed),
+                r.dir.clone(),
+            )
+        })
     }
+}
 
-    fn status_message(&self) -> ServerMessage {
-        let (counts, dir) = self.status();
-        let (written, lost) = counts.unwrap_or((0, 0));
-        ServerMessage::RecordingStatus {
-            recording: dir.is_some(),
-            frame_sets_written: written,
-            frame_sets_lost: lost,
-            directory: dir.map(|d| d.display().to_string()).unwrap_or_default(),
-        }
+/// A [`ServerMessage::RecordingStatus`] from a recording's account.
+fn recording_status(recording: bool, account: Option<(u64, u64, PathBuf)>) -> ServerMessage {
+    let (written, lost, dir) = account.unwrap_or((0, 0, PathBuf::new()));
+    ServerMessage::RecordingStatus {
+        recording,
+        frame_sets_written: written,
+        frame_sets_lost: lost,
+        directory: dir.display().to_string(),
     }
 }
 

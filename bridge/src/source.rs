@@ -130,34 +130,17 @@ pub struct RunningSource {
 impl RunningSource {
     /// Starts the source on its own thread.
     pub fn start(kind: SourceKind, frame_rate_hz: f64) -> Result<Self, SourceError> {
-        let synthetic_size = match kind {
-            SourceKind::Synthetic => Some((
-                SynthConfig::default().width_px,
-                SynthConfig::default().height_px,
-            )),
-            SourceKind::SyntheticSized { width, height } => Some((width, height)),
-            _ => None,
+        let synthetic = SynthConfig {
+            frame_rate_hz,
+            ..SynthConfig::default()
         };
         match kind {
-            SourceKind::Synthetic | SourceKind::SyntheticSized { .. } => {
-                let (width_px, height_px) = synthetic_size.unwrap_or((768, 576));
-                let config = SynthConfig {
-                    frame_rate_hz,
-                    width_px,
-                    height_px,
-                    ..SynthConfig::default()
-                };
-                let mut scene = SyntheticScene::new(config);
-                let cameras = scene.cameras().to_vec();
-                Self::spawn(
-                    "synthetic".into(),
-                    frame_rate_hz,
-                    cameras,
-                    move |outputs, stats, stop, started| {
-                        run_synthetic(&mut scene, outputs, stats, stop, started);
-                    },
-                )
-            }
+            SourceKind::Synthetic => Self::start_synthetic(synthetic),
+            SourceKind::SyntheticSized { width, height } => Self::start_synthetic(SynthConfig {
+                width_px: width,
+                height_px: height,
+                ..synthetic
+            }),
             SourceKind::Replay(dir) => {
                 let capture =
                     Capture::open(&dir).map_err(|e| SourceError::Replay(format!("{e:#}")))?;
@@ -183,6 +166,20 @@ impl RunningSource {
                 height,
             } => start_cameras(&paths, width, height, frame_rate_hz),
         }
+    }
+
+    fn start_synthetic(config: SynthConfig) -> Result<Self, SourceError> {
+        let frame_rate_hz = config.frame_rate_hz;
+        let mut scene = SyntheticScene::new(config);
+        let cameras = scene.cameras().to_vec();
+        Self::spawn(
+            "synthetic".into(),
+            frame_rate_hz,
+            cameras,
+            move |outputs, stats, stop, started| {
+                run_synthetic(&mut scene, outputs, stats, stop, started);
+            },
+        )
     }
 
     /// Describes the stream and runs `produce` on the source thread.

@@ -112,6 +112,15 @@ pub struct Dof {
     pub limits: (f64, f64),
 }
 
+impl Dof {
+    /// Whether it places the body rather than postures it: the root's
+    /// heading or one of its translations.
+    #[must_use]
+    pub fn places_the_body(&self) -> bool {
+        self.name == "Hips.heading" || matches!(self.kind, DofKind::Translation(_))
+    }
+}
+
 /// One joint with its bone.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Joint {

@@ -804,8 +804,8 @@ fn adjust_sized<const P: usize>(
             break;
         }
     }
-    let cost = Residuals::of(problem, &estimate, &blocks, &active, &Weights::new(config))
-        .cost(&Weights::new(config));
+    let a_priori = Weights::new(config);
+    let cost = Residuals::of(problem, &estimate, &blocks, &active, &a_priori).cost(&a_priori);
     let (scalar_observations, unknowns) = counts(&blocks, &active, masks);
     let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt();

@@ -136,20 +136,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     for (sequence, frame) in complete.iter().enumerate() {
         let mut images = Vec::with_capacity(layout.len());
         for (files, camera) in layout.iter().zip(&cameras) {
-            let path = &files[frame];
-            let image = read_gray8(path)?;
-            if (image.width(), image.height()) != (camera.width_px, camera.height_px) {
-                bail!(
-                    "{}: {}×{} px, but {}'s first image is {}×{}",
-                    path.display(),
-                    image.width(),
-                    image.height(),
-                    camera.name,
-                    camera.width_px,
-                    camera.height_px
-                );
-            }
-            images.push(image);
+            images.push(camera.read_image(&files[frame])?);
         }
         let time_us = (sequence as f64 * 1e6 / args.fps).round() as u64;
         writer.append(sequence as u64, time_us, &images)?;

@@ -144,17 +144,11 @@ pub fn initial_state(
     let mut best: Option<(f64, BodyState)> = None;
     for k in 0..START_HEADINGS {
         let mut state = BodyState::standard(model);
-        for (index, dof) in model.dofs.iter().enumerate() {
-            match (dof.name.as_str(), dof.kind) {
-                ("Hips.heading", _) => {
-                    state.pose[index] = std::f64::consts::TAU * k as f64 / START_HEADINGS as f64;
-                }
-                (_, crate::body::DofKind::Translation(axis)) => {
-                    state.pose[index] = centre.dot(&axis.unit());
-                }
-                _ => {}
-            }
-        }
+        state.place(
+            model,
+            std::f64::consts::TAU * k as f64 / START_HEADINGS as f64,
+            &centre,
+        );
         let solution = super::fit(model, &state, &[&wide], &pose_only)?;
         let cost: f64 = solution.report.cost_by_type.iter().map(|(_, _, c)| c).sum();
         if best.as_ref().is_none_or(|(b, _)| cost < *b) {
@@ -527,7 +521,7 @@ mod tests {
         let first = truth.poses[0].clone();
         let mut standing = model.rest_pose();
         for (k, dof) in model.dofs.iter().enumerate() {
-            if dof.name == "Hips.heading" || matches!(dof.kind, DofKind::Translation(_)) {
+            if dof.places_the_body() {
                 standing[k] = first[k];
             }
         }

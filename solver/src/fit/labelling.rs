@@ -170,15 +170,7 @@ fn fit_unlabelled(
         let heading = std::f64::consts::TAU * k as f64 / HEADINGS as f64;
         let turned = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), heading)
             * rest_centre.coords;
-        for (index, dof) in model.dofs.iter().enumerate() {
-            match (dof.name.as_str(), dof.kind) {
-                ("Hips.heading", _) => state.pose[index] = heading,
-                (_, crate::body::DofKind::Translation(axis)) => {
-                    state.pose[index] = (centre.coords - turned).dot(&axis.unit());
-                }
-                _ => {}
-            }
-        }
+        state.place(model, heading, &(centre.coords - turned));
         let mut pairs = Vec::new();
         for round in 0..config.rounds.max(1) {
             // Wide gate first, narrowing: the start is only roughly placed.

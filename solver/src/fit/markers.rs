@@ -248,7 +248,7 @@ impl MarkerSet {
             .map(|positions| set.initial_state(model, positions).pose)
             .collect();
         for (k, dof) in model.dofs.iter().enumerate() {
-            if !ReferencePose::is_root(dof) {
+            if !dof.places_the_body() {
                 poses[0][k] = reference_pose[k];
             }
         }
@@ -442,16 +442,7 @@ impl MarkerSet {
         let heading = sine.atan2(cosine);
         let turned_centre =
             nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), heading) * rest_centre;
-        let translation = observed_centre - turned_centre;
-        for (k, dof) in model.dofs.iter().enumerate() {
-            match (dof.name.as_str(), dof.kind) {
-                ("Hips.heading", _) => state.pose[k] = heading,
-                (_, crate::body::DofKind::Translation(axis)) => {
-                    state.pose[k] = translation.dot(&axis.unit());
-                }
-                _ => {}
-            }
-        }
+        state.place(model, heading, &(observed_centre - turned_centre));
         state
     }
 }
@@ -470,14 +461,6 @@ pub struct ReferencePose<'a> {
     pub sigma_rad: f64,
 }
 
-impl ReferencePose<'_> {
-    /// The DOFs the reference leaves free: the heading and the root's
-    /// translation.
-    fn is_root(dof: &crate::body::Dof) -> bool {
-        dof.name == "Hips.heading" || matches!(dof.kind, crate::body::DofKind::Translation(_))
-    }
-}
-
 impl ObservationType for ReferencePose<'_> {
     fn name(&self) -> &'static str {
         "reference pose"
@@ -491,7 +474,7 @@ impl ObservationType for ReferencePose<'_> {
         out: &mut Vec<Residual>,
     ) {
         for (k, dof) in model.dofs.iter().enumerate() {
-            if Self::is_root(dof) {
+            if dof.places_the_body() {
                 continue;
             }
             out.push(Residual {

@@ -59,6 +59,18 @@ impl BodyState {
             pose: model.rest_pose(),
         }
     }
+
+    /// The body turned to `heading` (radians about `z`) with its root at
+    /// `translation` (world, metres); its posture unchanged.
+    pub fn place(&mut self, model: &BodyModel, heading: f64, translation: &nalgebra::Vector3<f64>) {
+        for (value, dof) in self.pose.iter_mut().zip(&model.dofs) {
+            match dof.kind {
+                crate::body::DofKind::Translation(axis) => *value = translation.dot(&axis.unit()),
+                crate::body::DofKind::Rotation(_) if dof.places_the_body() => *value = heading,
+                crate::body::DofKind::Rotation(_) => {}
+            }
+        }
+    }
 }
 
 /// One residual, divided by its σ, with its gradient: `(state index, ∂r/∂s)`.
