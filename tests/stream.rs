@@ -7,8 +7,8 @@ use anyhow::{Context as _, bail};
 use bodycap_tests::bridge::{ScratchWebDir, start};
 use futures_util::{SinkExt as _, StreamExt as _};
 use solver::wire::{
-    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode,
-    MAX_CLIENT_MESSAGE_BYTES, ServerMessage,
+    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode, ImageDelivery,
+    MAX_CLIENT_MESSAGE_BYTES, PlaybackCommand, ServerMessage,
 };
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 use tokio_tungstenite::tungstenite::Message;
@@ -24,8 +24,8 @@ async fn connect(addr: std::net::SocketAddr) -> anyhow::Result<Socket> {
     Ok(socket)
 }
 
-/// The next bodycap message; when `skip_stream`, the next reply (neither
-/// `StreamInfo` nor `FrameSet`).
+/// The next bodycap message; when `skip_stream`, the next reply (none of
+/// `StreamInfo`, `FrameSet`, `PreviewSet`, `TargetSet`).
 async fn next_message(socket: &mut Socket, skip_stream: bool) -> anyhow::Result<ServerMessage> {
     loop {
         let message = tokio::time::timeout(PATIENCE, socket.next())
@@ -37,7 +37,10 @@ async fn next_message(socket: &mut Socket, skip_stream: bool) -> anyhow::Result<
                 let decoded = ServerMessage::decode(&bytes)?;
                 let is_stream = matches!(
                     decoded,
-                    ServerMessage::FrameSet(_) | ServerMessage::StreamInfo(_)
+                    ServerMessage::FrameSet(_)
+                        | ServerMessage::StreamInfo(_)
+                        | ServerMessage::PreviewSet(_)
+                        | ServerMessage::TargetSet(_)
                 );
                 if skip_stream && is_stream {
                     continue;
@@ -176,7 +179,7 @@ async fn bad_input_is_answered_and_other_clients_keep_streaming() -> anyhow::Res
     // Another protocol version: an Error, then a close with 1002.
     let mut future = connect(server.local_addr).await?;
     let mut newer = ClientMessage::Ping { nonce: 1 }.encode();
-    newer[4..6].copy_from_slice(&2_u16.to_le_bytes());
+    newer[4..6].copy_from_slice(&(solver::wire::VERSION + 1).to_le_bytes());
     future.send(Message::Binary(newer.into())).await?;
     let message = expect_error(&mut future, ErrorCode::UnsupportedVersion).await?;
     assert!(message.contains("version 2"), "{message}");
@@ -231,9 +234,7 @@ async fn subscribe_limits_a_clients_frame_rate() -> anyhow::Result<()> {
     let web = ScratchWebDir::new("rate")?;
     let server = start(web.path(), 25.0).await?;
     let mut socket = connect(server.local_addr).await?;
-    let rate = ClientMessage::Subscribe {
-        max_frame_rate_hz: 5.0,
-    };
+    let rate = ClientMessage::subscribe_all(5.0);
     socket.send(Message::Binary(rate.encode().into())).await?;
     ping(&mut socket, 1).await?; // the subscription is in effect after the Pong
     let mut times_us = Vec::new();
@@ -467,6 +468,384 @@ async fn eight_clients_two_slow_and_one_sending_garbage() -> anyhow::Result<()> 
     expect_error(&mut rude, ErrorCode::Malformed).await?;
     ping(&mut rude, 9).await?;
     let _slow = slow_readers.await?;
+    server.shutdown().await?;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_on_a_slow_link_gets_previews_and_the_bridges_targets() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("stream-preview")?;
+    let server = start(web.path(), 25.0).await?;
+    let mut full = connect(server.local_addr).await?;
+    let mut slow_link = connect(server.local_addr).await?;
+    let preview = ClientMessage::Subscribe {
+        max_frame_rate_hz: 0.0,
+        images: ImageDelivery::Preview {
+            downscale: 4,
+            jpeg_quality: 70,
+        },
+        targets: true,
+    };
+    slow_link
+        .send(Message::Binary(preview.encode().into()))
+        .await?;
+    ping(&mut slow_link, 1).await?;
+    // Six sets as the slow link sees them: targets, then the preview.
+    let mut seen = Vec::new();
+    while seen.len() < 6 {
+        match next_message(&mut slow_link, false).await? {
+            ServerMessage::TargetSet(targets) => {
+                let ServerMessage::PreviewSet(preview) =
+                    next_message(&mut slow_link, false).await?
+                else {
+                    bail!("a TargetSet not followed by its PreviewSet");
+                };
+                assert_eq!(preview.sequence, targets.sequence);
+                seen.push((targets, preview));
+            }
+            ServerMessage::FrameSet(_) => bail!("full images for a preview subscriber"),
+            _ => {}
+        }
+    }
+    // The full-image client's sets of the same numbers.
+    let mut full_sets = std::collections::HashMap::new();
+    let last = seen.last().map_or(0, |(t, _)| t.sequence);
+    while full_sets.len() < 200 {
+        if let ServerMessage::FrameSet(set) = next_message(&mut full, false).await? {
+            let sequence = set.sequence;
+            full_sets.insert(sequence, set);
+            if sequence >= last {
+                break;
+            }
+        }
+    }
+    let mut compared = 0;
+    for (targets, preview) in &seen {
+        let raw_bytes: usize = 3 * 768 * 576;
+        let preview_bytes: usize = preview.images.iter().map(|i| i.jpeg.len()).sum();
+        assert!(
+            preview_bytes * 30 < raw_bytes,
+            "preview {preview_bytes} bytes vs {raw_bytes} raw"
+        );
+        for image in &preview.images {
+            assert_eq!(
+                (image.width_px, image.height_px, image.downscale),
+                (192, 144, 4)
+            );
+            assert_eq!(&image.jpeg[..2], &[0xff, 0xd8], "a JPEG stream");
+        }
+        // The targets are the detector's on the full images.
+        let Some(set) = full_sets.get(&targets.sequence) else {
+            continue;
+        };
+        for (camera, image) in targets.cameras.iter().zip(&set.images) {
+            let native =
+                solver::detect::detect(&image.image, &solver::detect::DetectConfig::default());
+            assert!(!native.is_empty());
+            assert_eq!(camera.targets.len(), native.len());
+            for (sent, detected) in camera.targets.iter().zip(&native) {
+                assert_eq!(
+                    (sent.x_px, sent.y_px),
+                    (detected.position_px.x, detected.position_px.y)
+                );
+            }
+        }
+        compared += 1;
+    }
+    assert!(compared >= 3, "only {compared} sets seen by both clients");
+    // Targets only, no images.
+    let targets_only = ClientMessage::Subscribe {
+        max_frame_rate_hz: 0.0,
+        images: ImageDelivery::None,
+        targets: true,
+    };
+    slow_link
+        .send(Message::Binary(targets_only.encode().into()))
+        .await?;
+    ping(&mut slow_link, 2).await?;
+    for _ in 0..3 {
+        assert!(matches!(
+            next_message(&mut slow_link, false).await?,
+            ServerMessage::TargetSet(_)
+        ));
+    }
+    server.shutdown().await?;
+    Ok(())
+}
+
+/// A bridge recording from the start; after `seconds` the operator stops
+/// it. The server and the recording's name.
+async fn server_with_a_recording(
+    web: &ScratchWebDir,
+    seconds: f64,
+    access: bridge::access::Access,
+) -> anyhow::Result<(bridge::RunningServer, String, std::path::PathBuf)> {
+    let recordings = web.path().join("recordings");
+    let server = bridge::serve(bridge::ServeConfig {
+        listen: std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, 0)),
+        web_dir: web.path().to_owned(),
+        source: bridge::SourceKind::Synthetic,
+        frame_rate_hz: 25.0,
+        access,
+        recordings: Some(recordings),
+    })
+    .await?;
+    let dir = server.recording_dir().context("recording from the start")?;
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let name = dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .context("recording name")?
+        .to_owned();
+    Ok((server, name, dir))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("stream-playback")?;
+    let (server, name, dir) =
+        server_with_a_recording(&web, 1.2, bridge::access::Access::open()).await?;
+    let mut operator = connect(server.local_addr).await?;
+    assert!(matches!(
+        command(&mut operator, ClientMessage::StopRecording).await?,
+        ServerMessage::RecordingStatus {
+            recording: false,
+            ..
+        }
+    ));
+    let capture = bridge::recording::Capture::open(&dir)?;
+    let count = capture.frames.len();
+    assert!(count >= 20, "{count} sets in 1.2 s");
+
+    let mut viewer = connect(server.local_addr).await?;
+    let ServerMessage::RecordingList(list) =
+        command(&mut viewer, ClientMessage::ListRecordings).await?
+    else {
+        bail!("no recording list");
+    };
+    assert_eq!(list.len(), 1);
+    assert_eq!(
+        (list[0].name.as_str(), list[0].frame_sets),
+        (name.as_str(), count as u64)
+    );
+    assert_eq!(list[0].camera_count, 3);
+
+    // Nothing outside the library opens.
+    for bad in ["../recordings", "/etc", "missing"] {
+        let open = ClientMessage::OpenRecording { name: bad.into() };
+        viewer.send(Message::Binary(open.encode().into())).await?;
+        let message = expect_error(&mut viewer, ErrorCode::Unavailable).await?;
+        assert!(
+            message.contains(bad) || message.contains("recording"),
+            "{message}"
+        );
+    }
+    // Playback commands need an open recording.
+    viewer
+        .send(Message::Binary(
+            ClientMessage::Playback(PlaybackCommand::Pause)
+                .encode()
+                .into(),
+        ))
+        .await?;
+    expect_error(&mut viewer, ErrorCode::Unavailable).await?;
+
+    let open = ClientMessage::OpenRecording { name: name.clone() };
+    viewer.send(Message::Binary(open.encode().into())).await?;
+    // Its StreamInfo, then the first set.
+    loop {
+        match next_message(&mut viewer, false).await? {
+            ServerMessage::StreamInfo(info) if info.source.starts_with("recording") => {
+                assert!(info.source.contains(&name));
+                break;
+            }
+            _ => {}
+        }
+    }
+    let ServerMessage::FrameSet(first) = next_message(&mut viewer, false).await? else {
+        bail!("the recording's first set");
+    };
+    assert_eq!(first.sequence, 0);
+    assert_eq!(first.images[0].image, capture.images(0)?[0]);
+    assert!(matches!(
+        next_message(&mut viewer, false).await?,
+        ServerMessage::PlaybackStatus {
+            position: 0,
+            playing: true,
+            ..
+        }
+    ));
+
+    /// The set a command shows, then the status it answers.
+    async fn shown(
+        viewer: &mut Socket,
+        command: PlaybackCommand,
+    ) -> anyhow::Result<(Option<u64>, u64, bool)> {
+        viewer
+            .send(Message::Binary(
+                ClientMessage::Playback(command).encode().into(),
+            ))
+            .await?;
+        let mut set = None;
+        loop {
+            match next_message(viewer, false).await? {
+                ServerMessage::FrameSet(frame_set) => set = Some(frame_set.sequence),
+                ServerMessage::PlaybackStatus {
+                    position, playing, ..
+                } => {
+                    return Ok((set, position, playing));
+                }
+                ServerMessage::Error { message, .. } => bail!("{message}"),
+                _ => {}
+            }
+        }
+    }
+    let (_, _, playing) = shown(&mut viewer, PlaybackCommand::Pause).await?;
+    assert!(!playing);
+    assert_eq!(
+        shown(&mut viewer, PlaybackCommand::Seek(5)).await?,
+        (Some(5), 5, false)
+    );
+    assert_eq!(
+        shown(&mut viewer, PlaybackCommand::Step(-2)).await?,
+        (Some(3), 3, false)
+    );
+    assert_eq!(
+        shown(&mut viewer, PlaybackCommand::Step(-100)).await?,
+        (Some(0), 0, false)
+    );
+    let last = count as u64 - 1;
+    assert_eq!(
+        shown(&mut viewer, PlaybackCommand::Step(1000)).await?,
+        (Some(last), last, false)
+    );
+    viewer
+        .send(Message::Binary(
+            ClientMessage::Playback(PlaybackCommand::Seek(last + 1))
+                .encode()
+                .into(),
+        ))
+        .await?;
+    let message = expect_error(&mut viewer, ErrorCode::Malformed).await?;
+    assert!(message.contains(&last.to_string()), "{message}");
+
+    // Play from the end starts again at 0 and plays every set at the
+    // recorded speed, pausing on the last.
+    assert_eq!(
+        shown(&mut viewer, PlaybackCommand::Seek(last - 10))
+            .await?
+            .1,
+        last - 10
+    );
+    let started = std::time::Instant::now();
+    viewer
+        .send(Message::Binary(
+            ClientMessage::Playback(PlaybackCommand::Play)
+                .encode()
+                .into(),
+        ))
+        .await?;
+    let mut played = Vec::new();
+    loop {
+        match next_message(&mut viewer, false).await? {
+            ServerMessage::FrameSet(set) => played.push(set.sequence),
+            ServerMessage::PlaybackStatus {
+                playing: false,
+                position,
+                ..
+            } => {
+                assert_eq!(position, last);
+                break;
+            }
+            _ => {}
+        }
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    assert_eq!(played, (last - 9..=last).collect::<Vec<_>>());
+    // Ten recorded intervals at 25 frames/s.
+    assert!(
+        (0.3..2.0).contains(&elapsed),
+        "{elapsed} s for 10 sets at 25 Hz"
+    );
+
+    // Back to live: a fresh StreamInfo of the synthetic source.
+    viewer
+        .send(Message::Binary(ClientMessage::WatchLive.encode().into()))
+        .await?;
+    loop {
+        if let ServerMessage::StreamInfo(info) = next_message(&mut viewer, false).await? {
+            assert_eq!(info.source, "synthetic");
+            break;
+        }
+    }
+    assert!(matches!(
+        next_message(&mut viewer, false).await?,
+        ServerMessage::FrameSet(_)
+    ));
+    server.shutdown().await?;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_changes_the_source_everyone_watches() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("stream-change-source")?;
+    let access = bridge::access::Access::with_tokens("op".into(), "view".into());
+    let (server, name, first_recording) = server_with_a_recording(&web, 0.8, access).await?;
+    let addr = server.local_addr;
+    let (mut viewer, _) =
+        tokio_tungstenite::connect_async(format!("ws://{addr}/ws?token=view")).await?;
+    let (mut operator, _) =
+        tokio_tungstenite::connect_async(format!("ws://{addr}/ws?token=op")).await?;
+    let change = ClientMessage::ChangeSource {
+        recording: Some(name.clone()),
+    };
+    viewer.send(Message::Binary(change.encode().into())).await?;
+    expect_error(&mut viewer, ErrorCode::Forbidden).await?;
+    operator
+        .send(Message::Binary(change.encode().into()))
+        .await?;
+    for socket in [&mut viewer, &mut operator] {
+        loop {
+            if let ServerMessage::StreamInfo(info) = next_message(socket, false).await?
+                && info.source.starts_with("replay")
+            {
+                assert!(info.source.contains(&name), "{}", info.source);
+                break;
+            }
+        }
+        assert!(matches!(
+            next_message(socket, false).await?,
+            ServerMessage::FrameSet(_)
+        ));
+    }
+    // The recording was closed on the old source and a new one started.
+    let second_recording = server.recording_dir().context("still recording")?;
+    assert_ne!(second_recording, first_recording);
+    assert!(
+        bridge::recording::Capture::open(&first_recording)?
+            .frames
+            .len()
+            >= 10
+    );
+
+    let back = ClientMessage::ChangeSource { recording: None };
+    operator.send(Message::Binary(back.encode().into())).await?;
+    loop {
+        if let ServerMessage::StreamInfo(info) = next_message(&mut viewer, false).await?
+            && info.source == "synthetic"
+        {
+            break;
+        }
+    }
+    let missing = ClientMessage::ChangeSource {
+        recording: Some("no-such".into()),
+    };
+    operator
+        .send(Message::Binary(missing.encode().into()))
+        .await?;
+    let message = expect_error(&mut operator, ErrorCode::Unavailable).await?;
+    assert!(message.contains("no-such"), "{message}");
+    ping(&mut viewer, 3).await?;
     server.shutdown().await?;
     Ok(())
 }

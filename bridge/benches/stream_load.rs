@@ -1,7 +1,13 @@
 //! Load benchmark of the bridge: `bodycap serve` (its own process) streaming
-//! the synthetic capture at 3 × 1280 × 720, 30 frames/s, recording every set,
-//! to 8 loopback clients — 6 reading as fast as they can, 2 reading one set
-//! every 100 ms — for 60 s (`BODYCAP_LOAD_SECONDS` to change).
+//! 3 × 1280 × 720 at 30 frames/s, recording every set, to 8 loopback clients
+//! — 6 reading as fast as they can, 2 reading one set every 100 ms — for 60 s
+//! (`BODYCAP_LOAD_SECONDS` to change).
+//!
+//! The source is a replay of a synthetic capture written first by `bodycap
+//! synth` (3 s, looped): like cameras, whose frames arrive by DMA, it costs
+//! the bridge only reading the images, not rendering them, so the figures are
+//! the bridge's own. (`BODYCAP_LOAD_SOURCE=synthetic` renders live instead;
+//! on two cores the renderer alone falls short of 30 frames/s at this size.)
 //!
 //! Prints per client the delivered frame rate, its share of the sets the
 //! source produced, and its
@@ -135,10 +141,24 @@ fn main() -> anyhow::Result<()> {
     std::fs::create_dir_all(&web)?;
     std::fs::write(web.join("index.html"), "<!doctype html><title>load</title>")?;
     let record = std::env::var("BODYCAP_LOAD_RECORD").map_or(true, |v| v != "0");
+    let live = std::env::var("BODYCAP_LOAD_SOURCE").is_ok_and(|v| v == "synthetic");
     let mut command = Command::new(env!("CARGO_BIN_EXE_bodycap"));
-    command
-        .args(["serve", "--listen", "127.0.0.1:0", "--fps", "30"])
-        .args(["--width", "1280", "--height", "720"]);
+    command.args(["serve", "--listen", "127.0.0.1:0", "--fps", "30"]);
+    if live {
+        command.args(["--width", "1280", "--height", "720"]);
+    } else {
+        let capture = scratch.join("source");
+        let status = Command::new(env!("CARGO_BIN_EXE_bodycap"))
+            .args(["synth", "--frames", "90", "--fps", "30"])
+            .args(["--width", "1280", "--height", "720", "--out"])
+            .arg(&capture)
+            .stdout(Stdio::null())
+            .status()?;
+        if !status.success() {
+            bail!("bodycap synth failed: {status}");
+        }
+        command.arg("--replay").arg(&capture);
+    }
     if record {
         command.arg("--record").arg(scratch.join("recordings"));
     }

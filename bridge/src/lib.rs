@@ -22,6 +22,7 @@ pub mod calib_files;
 pub mod cameras;
 pub mod commands;
 pub mod image_io;
+pub mod products;
 pub mod recorder;
 pub mod recording;
 pub mod server;

@@ -252,9 +252,116 @@ impl Capture {
     }
 }
 
+/// A directory of recordings (`--record DIR`): each capture directory in it
+/// is one recording, named by its directory's name.
+#[derive(Clone, Debug)]
+pub struct Library {
+    /// The directory.
+    pub dir: PathBuf,
+}
+
+impl Library {
+    /// The recordings in it, newest (last modified) first; directories that
+    /// are not captures are left out, at most
+    /// [`solver::wire::MAX_RECORDINGS_LISTED`].
+    pub fn list(&self) -> anyhow::Result<Vec<solver::wire::RecordingSummary>> {
+        let entries = std::fs::read_dir(&self.dir)
+            .with_context(|| format!("cannot list the recordings in {}", self.dir.display()))?;
+        let mut found = Vec::new();
+        for entry in entries.flatten() {
+            let path = entry.path();
+            let Some(name) = path.file_name().and_then(|n| n.to_str()).map(str::to_owned) else {
+                continue;
+            };
+            if !path.join("capture.json").is_file() {
+                continue;
+            }
+            let Ok(capture) = Capture::open(&path) else {
+                continue;
+            };
+            let modified = std::fs::metadata(path.join("frames.jsonl"))
+                .and_then(|m| m.modified())
+                .ok();
+            let span_us = match (capture.frames.first(), capture.frames.last()) {
+                (Some(first), Some(last)) => last.capture_time_us - first.capture_time_us,
+                _ => 0,
+            };
+            found.push((
+                modified,
+                solver::wire::RecordingSummary {
+                    name,
+                    frame_sets: capture.frames.len() as u64,
+                    duration_s: span_us as f64 * 1e-6,
+                    frame_rate_hz: capture.header.frame_rate_hz,
+                    camera_count: capture.header.cameras.len().min(255) as u8,
+                },
+            ));
+        }
+        found.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| b.1.name.cmp(&a.1.name)));
+        found.truncate(solver::wire::MAX_RECORDINGS_LISTED);
+        Ok(found.into_iter().map(|(_, summary)| summary).collect())
+    }
+
+    /// The directory of the recording `name`: one plain component naming a
+    /// capture in the library (so no name reaches outside it).
+    pub fn resolve(&self, name: &str) -> anyhow::Result<PathBuf> {
+        let mut components = Path::new(name).components();
+        let plain = matches!(
+            (components.next(), components.next()),
+            (Some(std::path::Component::Normal(_)), None)
+        );
+        if !plain {
+            bail!("{name:?} is not a recording's name (one directory name, as the list gives it)");
+        }
+        let dir = self.dir.join(name);
+        if !dir.join("capture.json").is_file() {
+            bail!("no recording {name:?} in {}", self.dir.display());
+        }
+        Ok(dir)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_library_lists_its_captures_and_resolves_only_their_names() {
+        let base = std::env::temp_dir().join(format!("bodycap-library-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        let camera = CaptureCamera {
+            name: "a".into(),
+            width_px: 4,
+            height_px: 3,
+        };
+        let image = GrayImage::from_pixels(4, 3, vec![9; 12]).expect("sized");
+        let mut writer =
+            CaptureWriter::create(&base.join("rec-1"), 25.0, vec![camera]).expect("creates");
+        for k in 0..3 {
+            writer
+                .append(k, k * 40_000, std::slice::from_ref(&image))
+                .expect("appends");
+        }
+        std::fs::create_dir_all(base.join("not-a-capture")).expect("dir");
+        let library = Library { dir: base.clone() };
+        let list = library.list().expect("lists");
+        assert_eq!(list.len(), 1);
+        assert_eq!(list[0].name, "rec-1");
+        assert_eq!(list[0].frame_sets, 3);
+        assert!((list[0].duration_s - 0.08).abs() < 1e-9);
+        assert_eq!(library.resolve("rec-1").expect("found"), base.join("rec-1"));
+        for bad in [
+            "../rec-1",
+            "rec-1/..",
+            "/etc",
+            "",
+            "not-a-capture",
+            "missing",
+        ] {
+            assert!(library.resolve(bad).is_err(), "{bad:?}");
+        }
+        let _ = std::fs::remove_dir_all(&base);
+    }
 
     #[test]
     fn round_trip_and_a_torn_last_line_is_skipped() {

@@ -10,6 +10,15 @@
 //!   [`solver::wire::ClientMessage`]s; anything else gets an Error reply or a
 //!   close with a reason (see the limits in [`solver::wire`]), and never
 //!   affects other clients.
+//!
+//! Each client chooses what it receives of each set (`Subscribe`): the full
+//! images, JPEG previews, the targets detected in the bridge, at most so
+//! many sets a second ([`crate::products`] makes previews and targets once
+//! per set for all who ask). A client may also leave the live stream to watch
+//! a recording of the library (the `--record` directory, or the one holding
+//! the `--replay` recording) on its own, playing, pausing, stepping and
+//! seeking, without touching what the others see. Operators may start and
+//! stop recordings and change the source everyone watches.
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -24,15 +33,20 @@ use axum::extract::{ConnectInfo, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse as _, Response};
 use axum::routing::get;
+use bytes::Bytes;
+use solver::GrayImage;
 use solver::wire::{
-    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, ClientMessage, ErrorCode,
-    MAX_CLIENT_MESSAGE_BYTES, MAX_CLOSE_REASON_BYTES, ServerMessage, WireError, truncate_utf8,
+    CLOSE_MESSAGE_TOO_BIG, CLOSE_PROTOCOL_ERROR, CameraImage, ClientMessage, ErrorCode, FrameSet,
+    ImageDelivery, MAX_CLIENT_MESSAGE_BYTES, MAX_CLOSE_REASON_BYTES, PlaybackCommand,
+    ServerMessage, WireError, truncate_utf8,
 };
 use tokio::sync::{broadcast, mpsc, watch};
 use tower_http::services::ServeDir;
 
 use crate::access::{Access, Denied, Role, check_origin};
+use crate::products::{Product, ProductCache};
 use crate::recorder::Recording;
+use crate::recording::{Capture, Library};
 use crate::source::{RunningSource, SourceError, SourceKind};
 
 /// Largest WebSocket message the transport buffers before it gives up on the
@@ -103,7 +117,14 @@ pub struct ServerStats {
 }
 
 struct AppState {
-    source: RunningSource,
+    /// The live source; replaced when an operator changes it.
+    sources: watch::Sender<Arc<RunningSource>>,
+    /// The source the bridge was started with.
+    home_source: SourceKind,
+    frame_rate_hz: f64,
+    /// Where recordings are listed and opened from.
+    library: Option<Library>,
+    products: ProductCache,
     access: Access,
     recorder: Arc<RecorderControl>,
     stats: Arc<ServerStats>,
@@ -133,7 +154,11 @@ impl RunningServer {
         self.stopping.send_replace(true);
         let served = (&mut self.task).await;
         let state = Arc::clone(&self.state);
-        let closed = tokio::task::spawn_blocking(move || state.recorder.stop(&state.source)).await;
+        let closed = tokio::task::spawn_blocking(move || {
+            let source = state.sources.borrow().clone();
+            state.recorder.stop(&source)
+        })
+        .await;
         if let Ok(Err(error)) = closed {
             tracing::error!(
                 error = format!("{error:#}"),
@@ -182,6 +207,13 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
         addr: config.listen,
         cause,
     })?;
+    let library = match (&config.recordings, &config.source) {
+        (Some(dir), _) => Some(dir.clone()),
+        (None, SourceKind::Replay(recording)) => recording.parent().map(PathBuf::from),
+        (None, _) => None,
+    }
+    .map(|dir| Library { dir });
+    let home_source = config.source.clone();
     let source = RunningSource::start(config.source, config.frame_rate_hz)?;
     let stats = Arc::new(ServerStats::default());
     let (stopping, stopping_signal) = watch::channel(false);
@@ -196,7 +228,11 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
             .map_err(|error| ServeError::Recording(format!("{error:#}")))?;
     }
     let state = Arc::new(AppState {
-        source,
+        sources: watch::Sender::new(Arc::new(source)),
+        home_source,
+        frame_rate_hz: config.frame_rate_hz,
+        library,
+        products: ProductCache::default(),
         access: config.access,
         recorder: Arc::clone(&recorder),
         stats: Arc::clone(&stats),
@@ -205,7 +241,7 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     });
     tokio::spawn(log_counters(
         Arc::clone(&stats),
-        Arc::clone(&state.source.stats),
+        state.sources.subscribe(),
         stopping_signal.clone(),
     ));
     let app = Router::new()
@@ -240,12 +276,13 @@ const COUNTER_LOG_INTERVAL: Duration = Duration::from_secs(10);
 /// stops.
 async fn log_counters(
     server: Arc<ServerStats>,
-    source: Arc<crate::source::SourceStats>,
+    sources: watch::Receiver<Arc<RunningSource>>,
     mut stopping: watch::Receiver<bool>,
 ) {
     let mut ticks = tokio::time::interval(COUNTER_LOG_INTERVAL);
     ticks.tick().await;
     loop {
+        let source = Arc::clone(&sources.borrow().stats);
         tokio::select! {
             _ = ticks.tick() => tracing::info!(
                 clients = server.clients.load(Ordering::Relaxed),
@@ -292,7 +329,7 @@ async fn stream_handler(
         .on_upgrade(move |socket| async move {
             state.stats.clients.fetch_add(1, Ordering::Relaxed);
             tracing::info!(%peer, ?role, "client connected");
-            let outcome = run_client(socket, &state, role).await;
+            let outcome = run_client(socket, Arc::clone(&state), role).await;
             state.stats.clients.fetch_sub(1, Ordering::Relaxed);
             match outcome {
                 Ok(reason) => tracing::info!(%peer, reason, "client left"),
@@ -305,6 +342,8 @@ async fn stream_handler(
 struct ClientPreferences {
     min_interval_us: u64,
     last_sent_us: Option<u64>,
+    images: ImageDelivery,
+    targets: bool,
 }
 
 impl ClientPreferences {
@@ -317,37 +356,113 @@ impl ClientPreferences {
         }
         due
     }
+
+    /// The products to make of each set, in the order they are sent:
+    /// targets first, so a viewer can draw them on the images they belong to.
+    fn products(&self) -> Vec<Product> {
+        let mut products = Vec::new();
+        if self.targets {
+            products.push(Product::Targets);
+        }
+        if let ImageDelivery::Preview {
+            downscale,
+            jpeg_quality,
+        } = self.images
+        {
+            products.push(Product::Preview {
+                downscale,
+                jpeg_quality,
+            });
+        }
+        products
+    }
 }
 
 /// Slack when pacing a client to its requested rate, so that a set arriving a
 /// little early is not skipped (fraction of the requested interval).
 const RATE_SLACK: f64 = 0.1;
 
+/// A client's own playback of a recording.
+struct Playback {
+    name: String,
+    capture: Arc<Capture>,
+    /// Index of the set shown last.
+    position: usize,
+    playing: bool,
+    /// When the next set is due, while playing.
+    due: tokio::time::Instant,
+}
+
+impl Playback {
+    /// Time from set `index` to the next one, as recorded.
+    fn interval_after(&self, index: usize) -> Duration {
+        let frames = &self.capture.frames;
+        match (frames.get(index), frames.get(index + 1)) {
+            (Some(a), Some(b)) => {
+                Duration::from_micros(b.capture_time_us.saturating_sub(a.capture_time_us))
+            }
+            _ => Duration::ZERO,
+        }
+    }
+
+    fn status(&self) -> ServerMessage {
+        ServerMessage::PlaybackStatus {
+            name: self.name.clone(),
+            position: self.position as u64,
+            frame_sets: self.capture.frames.len() as u64,
+            playing: self.playing,
+        }
+    }
+}
+
+/// Why a client's request could not be met: its Error reply.
+fn refusal(code: ErrorCode, message: impl Into<String>) -> ServerMessage {
+    ServerMessage::Error {
+        code,
+        message: message.into(),
+    }
+}
+
 async fn run_client(
     mut socket: WebSocket,
-    state: &AppState,
+    state: Arc<AppState>,
     role: Role,
 ) -> Result<&'static str, axum::Error> {
-    let mut frames = state.source.frames.subscribe();
-    socket
-        .send(Message::Binary(state.source.stream_info.clone()))
-        .await?;
+    let mut sources = state.sources.subscribe();
+    let mut frames = {
+        let source = sources.borrow_and_update().clone();
+        socket
+            .send(Message::Binary(source.stream_info.clone()))
+            .await?;
+        source.frames.subscribe()
+    };
     let mut stopping = state.stopping.clone();
     let mut preferences = ClientPreferences {
         min_interval_us: 0,
         last_sent_us: None,
+        images: ImageDelivery::Full,
+        targets: false,
     };
+    let mut playback: Option<Playback> = None;
     loop {
+        let next_due = playback.as_ref().and_then(|p| p.playing.then_some(p.due));
         tokio::select! {
             // The only change ever made is to `true`.
             Ok(()) = stopping.changed() => {
                 close(&mut socket, CLOSE_GOING_AWAY, "the bridge is shutting down").await;
                 return Ok("server shutdown");
             }
-            published = frames.recv() => match published {
+            Ok(()) = sources.changed() => {
+                let source = sources.borrow_and_update().clone();
+                frames = source.frames.subscribe();
+                if playback.is_none() {
+                    socket.send(Message::Binary(source.stream_info.clone())).await?;
+                }
+            }
+            published = frames.recv(), if playback.is_none() => match published {
                 Ok(published) => {
                     if preferences.wants(published.capture_time_us) {
-                        socket.send(Message::Binary(published.message)).await?;
+                        deliver_live(&mut socket, &state, &preferences, &published).await?;
                         state.stats.frame_sets_sent.fetch_add(1, Ordering::Relaxed);
                     }
                 }
@@ -355,21 +470,47 @@ async fn run_client(
                     state.stats.frame_sets_dropped.fetch_add(count, Ordering::Relaxed);
                 }
                 Err(broadcast::error::RecvError::Closed) => {
+                    // A source an operator replaced ends; the new one is
+                    // already in `sources`.
+                    if sources.has_changed().unwrap_or(false) {
+                        continue;
+                    }
                     close(&mut socket, CLOSE_GOING_AWAY, "the source stopped").await;
                     return Ok("source stopped");
                 }
             },
+            () = sleep_until_due(next_due) => {
+                if let Some(playback) = playback.as_mut() {
+                    advance(&mut socket, &preferences, playback).await?;
+                }
+            }
             incoming = socket.recv() => {
                 let Some(incoming) = incoming else { return Ok("closed by client") };
                 match handle_incoming(incoming?, &mut preferences) {
                     Reply::Nothing => {}
                     Reply::Send(message) => send_server_message(&mut socket, &message).await?,
                     Reply::Command(command) => {
-                        let reply = operate(state, role, command);
-                        if matches!(reply, ServerMessage::Error { .. }) {
-                            state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
+                        let shared = Arc::clone(&state);
+                        let reply = tokio::task::spawn_blocking(move || operate(&shared, role, command))
+                            .await
+                            .unwrap_or_else(|error| {
+                                Some(refusal(ErrorCode::Unavailable, format!("the command failed: {error}")))
+                            });
+                        if let Some(reply) = reply {
+                            if matches!(reply, ServerMessage::Error { .. }) {
+                                state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
+                            }
+                            send_server_message(&mut socket, &reply).await?;
                         }
-                        send_server_message(&mut socket, &reply).await?;
+                    }
+                    Reply::Watch(request) => {
+                        let leaving_playback = matches!(request, WatchRequest::Live) && playback.is_some();
+                        watch_request(&mut socket, &state, &preferences, &mut playback, request).await?;
+                        if leaving_playback {
+                            // Fresh from the newest set, not the queue left behind.
+                            let source = sources.borrow_and_update().clone();
+                            frames = source.frames.subscribe();
+                        }
                     }
                     Reply::Refuse { code, message, close_with } => {
                         state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
@@ -392,17 +533,277 @@ async fn run_client(
     }
 }
 
+/// Sleeps until `due`, or forever when there is nothing due.
+async fn sleep_until_due(due: Option<tokio::time::Instant>) {
+    match due {
+        Some(due) => tokio::time::sleep_until(due).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Sends a live set as the client asked: targets, then the full images or a
+/// preview (shared with every other client asking the same).
+async fn deliver_live(
+    socket: &mut WebSocket,
+    state: &AppState,
+    preferences: &ClientPreferences,
+    published: &crate::source::PublishedFrameSet,
+) -> Result<(), axum::Error> {
+    for product in preferences.products() {
+        match state
+            .products
+            .get(
+                product,
+                published.sequence,
+                published.capture_time_us,
+                &published.images,
+            )
+            .await
+        {
+            Ok(bytes) => socket.send(Message::Binary(bytes)).await?,
+            Err(error) => {
+                tracing::warn!(%error, sequence = published.sequence, "a product was not sent");
+            }
+        }
+    }
+    if preferences.images == ImageDelivery::Full {
+        socket
+            .send(Message::Binary(published.message.clone()))
+            .await?;
+    }
+    Ok(())
+}
+
+/// Reads set `index` of a recording and makes what the client asked for of
+/// it, in sending order (on a blocking thread: it reads files).
+async fn recorded_messages(
+    capture: &Arc<Capture>,
+    index: usize,
+    preferences: &ClientPreferences,
+) -> Result<Vec<Bytes>, String> {
+    let capture = Arc::clone(capture);
+    let products = preferences.products();
+    let full = preferences.images == ImageDelivery::Full;
+    tokio::task::spawn_blocking(move || {
+        let images = capture.images(index).map_err(|e| format!("{e:#}"))?;
+        let first_us = capture.frames.first().map_or(0, |f| f.capture_time_us);
+        let time_us = capture
+            .frames
+            .get(index)
+            .map_or(0, |f| f.capture_time_us.saturating_sub(first_us));
+        let sequence = index as u64;
+        let images: Vec<(u8, GrayImage)> = images
+            .into_iter()
+            .enumerate()
+            .map(|(camera, image)| (camera as u8, image))
+            .collect();
+        let mut messages = Vec::new();
+        for product in products {
+            messages.push(
+                crate::products::make(product, sequence, time_us, &images)
+                    .map_err(|e| e.to_string())?,
+            );
+        }
+        if full {
+            let set = ServerMessage::FrameSet(FrameSet {
+                sequence,
+                capture_time_us: time_us,
+                images: images
+                    .into_iter()
+                    .map(|(camera_index, image)| CameraImage {
+                        camera_index,
+                        image,
+                    })
+                    .collect(),
+            });
+            messages.push(set.encode().map_err(|e| e.to_string())?.into());
+        }
+        Ok(messages)
+    })
+    .await
+    .map_err(|error| error.to_string())?
+}
+
+/// Shows set `index` of the client's recording.
+async fn show(
+    socket: &mut WebSocket,
+    preferences: &ClientPreferences,
+    playback: &mut Playback,
+    index: usize,
+) -> Result<(), axum::Error> {
+    playback.position = index;
+    match recorded_messages(&playback.capture, index, preferences).await {
+        Ok(messages) => {
+            for message in messages {
+                socket.send(Message::Binary(message)).await?;
+            }
+            Ok(())
+        }
+        Err(error) => {
+            let message = format!("recording {}: set {index}: {error}", playback.name);
+            send_server_message(socket, &refusal(ErrorCode::Unavailable, message)).await
+        }
+    }
+}
+
+/// The next set of a playing recording, or the end: paused on the last set.
+async fn advance(
+    socket: &mut WebSocket,
+    preferences: &ClientPreferences,
+    playback: &mut Playback,
+) -> Result<(), axum::Error> {
+    let next = playback.position + 1;
+    if next >= playback.capture.frames.len() {
+        playback.playing = false;
+        return send_server_message(socket, &playback.status()).await;
+    }
+    playback.due += playback.interval_after(next);
+    show(socket, preferences, playback, next).await
+}
+
+/// Lists, opens and plays recordings for one client.
+async fn watch_request(
+    socket: &mut WebSocket,
+    state: &AppState,
+    preferences: &ClientPreferences,
+    playback: &mut Option<Playback>,
+    request: WatchRequest,
+) -> Result<(), axum::Error> {
+    let no_library = || {
+        refusal(
+            ErrorCode::Unavailable,
+            "this bridge has no recordings to show: start it with --record DIR (or --replay REC)",
+        )
+    };
+    match request {
+        WatchRequest::List => {
+            let reply = match state.library.clone() {
+                None => no_library(),
+                Some(library) => tokio::task::spawn_blocking(move || library.list())
+                    .await
+                    .map_err(anyhow::Error::from)
+                    .and_then(|listed| listed)
+                    .map_or_else(
+                        |e| refusal(ErrorCode::Unavailable, format!("{e:#}")),
+                        ServerMessage::RecordingList,
+                    ),
+            };
+            send_server_message(socket, &reply).await
+        }
+        WatchRequest::Open(name) => {
+            let Some(library) = state.library.clone() else {
+                return send_server_message(socket, &no_library()).await;
+            };
+            let opened = {
+                let name = name.clone();
+                tokio::task::spawn_blocking(move || {
+                    let dir = library.resolve(&name)?;
+                    let capture = Capture::open(&dir)?;
+                    if capture.frames.is_empty() {
+                        anyhow::bail!("recording {name:?} has no complete frame set");
+                    }
+                    let info = crate::source::capture_stream_info(&capture, &name)?;
+                    Ok((capture, info))
+                })
+                .await
+                .map_err(anyhow::Error::from)
+                .and_then(|opened| opened)
+            };
+            let (capture, info) = match opened {
+                Ok(opened) => opened,
+                Err(error) => {
+                    let reply = refusal(ErrorCode::Unavailable, format!("{error:#}"));
+                    return send_server_message(socket, &reply).await;
+                }
+            };
+            socket.send(Message::Binary(info)).await?;
+            let mut opened = Playback {
+                name,
+                capture: Arc::new(capture),
+                position: 0,
+                playing: true,
+                due: tokio::time::Instant::now(),
+            };
+            opened.due += opened.interval_after(0);
+            show(socket, preferences, &mut opened, 0).await?;
+            send_server_message(socket, &opened.status()).await?;
+            *playback = Some(opened);
+            Ok(())
+        }
+        WatchRequest::Control(command) => {
+            let Some(playback) = playback.as_mut() else {
+                let reply = refusal(
+                    ErrorCode::Unavailable,
+                    "no recording is open: send OpenRecording first",
+                );
+                return send_server_message(socket, &reply).await;
+            };
+            let last = playback.capture.frames.len() - 1;
+            match command {
+                PlaybackCommand::Play => {
+                    if !playback.playing {
+                        playback.playing = true;
+                        if playback.position >= last {
+                            show(socket, preferences, playback, 0).await?;
+                        }
+                        playback.due = tokio::time::Instant::now()
+                            + playback.interval_after(playback.position);
+                    }
+                }
+                PlaybackCommand::Pause => playback.playing = false,
+                PlaybackCommand::Step(sets) => {
+                    playback.playing = false;
+                    let target = (playback.position as i64)
+                        .saturating_add(sets)
+                        .clamp(0, last as i64) as usize;
+                    show(socket, preferences, playback, target).await?;
+                }
+                PlaybackCommand::Seek(index) => {
+                    if index > last as u64 {
+                        let reply = refusal(
+                            ErrorCode::Malformed,
+                            format!(
+                                "seek to set {index}: recording {} has sets 0 to {last}",
+                                playback.name
+                            ),
+                        );
+                        return send_server_message(socket, &reply).await;
+                    }
+                    playback.playing = false;
+                    show(socket, preferences, playback, index as usize).await?;
+                }
+            }
+            send_server_message(socket, &playback.status()).await
+        }
+        WatchRequest::Live => {
+            *playback = None;
+            let info = state.sources.borrow().stream_info.clone();
+            socket.send(Message::Binary(info)).await
+        }
+    }
+}
+
 enum Reply {
     Nothing,
     Send(ServerMessage),
     /// Needs the operator's role.
     Command(OperatorCommand),
+    /// About what this client watches.
+    Watch(WatchRequest),
     Refuse {
         code: ErrorCode,
         message: String,
         close_with: Option<u16>,
     },
     Closed,
+}
+
+/// A client's request about what it watches (any role).
+enum WatchRequest {
+    List,
+    Open(String),
+    Control(PlaybackCommand),
+    Live,
 }
 
 fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Reply {
@@ -430,12 +831,25 @@ fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Re
         Ok(ClientMessage::Ping { nonce }) => Reply::Send(ServerMessage::Pong { nonce }),
         Ok(ClientMessage::StartRecording) => Reply::Command(OperatorCommand::StartRecording),
         Ok(ClientMessage::StopRecording) => Reply::Command(OperatorCommand::StopRecording),
-        Ok(ClientMessage::Subscribe { max_frame_rate_hz }) => {
+        Ok(ClientMessage::ChangeSource { recording }) => {
+            Reply::Command(OperatorCommand::ChangeSource(recording))
+        }
+        Ok(ClientMessage::ListRecordings) => Reply::Watch(WatchRequest::List),
+        Ok(ClientMessage::OpenRecording { name }) => Reply::Watch(WatchRequest::Open(name)),
+        Ok(ClientMessage::Playback(command)) => Reply::Watch(WatchRequest::Control(command)),
+        Ok(ClientMessage::WatchLive) => Reply::Watch(WatchRequest::Live),
+        Ok(ClientMessage::Subscribe {
+            max_frame_rate_hz,
+            images,
+            targets,
+        }) => {
             preferences.min_interval_us = if max_frame_rate_hz > 0.0 {
                 (1e6 / f64::from(max_frame_rate_hz) * (1.0 - RATE_SLACK)) as u64
             } else {
                 0
             };
+            preferences.images = images;
+            preferences.targets = targets;
             Reply::Nothing
         }
         Err(error @ WireError::UnsupportedVersion { .. }) => Reply::Refuse {
@@ -452,47 +866,82 @@ fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Re
 }
 
 /// Commands only operators may give.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 enum OperatorCommand {
     StartRecording,
     StopRecording,
+    /// A recording of the library to replay to everyone, or `None` for the
+    /// bridge's own source.
+    ChangeSource(Option<String>),
 }
 
-/// Carries out `command` for a client of `role`: the recorder's status, or
-/// an error saying why not.
-fn operate(state: &AppState, role: Role, command: OperatorCommand) -> ServerMessage {
+/// Carries out `command` for a client of `role` (on a blocking thread: it
+/// waits for disks and threads): the reply, if any, or an error saying why
+/// not. A changed source needs no reply: every client gets its `StreamInfo`.
+fn operate(state: &AppState, role: Role, command: OperatorCommand) -> Option<ServerMessage> {
     if role != Role::Operator {
-        return ServerMessage::Error {
-            code: ErrorCode::Forbidden,
-            message:
-                "viewers watch only: starting and stopping recordings needs the operator token"
-                    .into(),
-        };
+        return Some(refusal(
+            ErrorCode::Forbidden,
+            "viewers watch only: recording and changing the source need the operator token",
+        ));
     }
-    if state.recorder.base.is_none() {
-        return ServerMessage::Error {
-            code: ErrorCode::Unavailable,
-            message: "this bridge was started without --record DIR: it has nowhere to record"
-                .into(),
-        };
-    }
+    let source = state.sources.borrow().clone();
     let outcome = match command {
+        OperatorCommand::ChangeSource(recording) => {
+            return change_source(state, recording.as_deref())
+                .err()
+                .map(|error| refusal(ErrorCode::Unavailable, format!("{error:#}")));
+        }
+        _ if state.recorder.base.is_none() => {
+            return Some(refusal(
+                ErrorCode::Unavailable,
+                "this bridge was started without --record DIR: it has nowhere to record",
+            ));
+        }
         OperatorCommand::StartRecording => state
             .recorder
-            .start(&state.source)
+            .start(&source)
             .map(|()| recording_status(true, state.recorder.account())),
         // Closing waits for the queued sets to reach the disk (at most a
-        // few seconds of video); only this client's task waits. The status
-        // is the closed recording's final account.
+        // few seconds of video). The status is the closed recording's final
+        // account.
         OperatorCommand::StopRecording => state
             .recorder
-            .stop(&state.source)
+            .stop(&source)
             .map(|last| recording_status(false, last)),
     };
-    outcome.unwrap_or_else(|error| ServerMessage::Error {
-        code: ErrorCode::Unavailable,
-        message: format!("{error:#}"),
-    })
+    Some(outcome.unwrap_or_else(|error| refusal(ErrorCode::Unavailable, format!("{error:#}"))))
+}
+
+/// Replaces the live source: the recording `name` of the library replayed,
+/// or the bridge's own source. A running recording is closed on the old
+/// source and a new one started on the new.
+fn change_source(state: &AppState, name: Option<&str>) -> anyhow::Result<()> {
+    let kind = match name {
+        None => state.home_source.clone(),
+        Some(name) => {
+            let library = state.library.as_ref().ok_or_else(|| {
+                anyhow::anyhow!("this bridge has no recordings: start it with --record DIR")
+            })?;
+            SourceKind::Replay(library.resolve(name)?)
+        }
+    };
+    let started = RunningSource::start(kind, state.frame_rate_hz)?;
+    let current = state.sources.borrow().clone();
+    let was_recording = state.recorder.stop(&current)?.is_some();
+    drop(current);
+    let replaced = state.sources.send_replace(Arc::new(started));
+    tracing::info!(
+        source = name.unwrap_or("the bridge's own"),
+        "an operator changed the source"
+    );
+    if was_recording {
+        let source = state.sources.borrow().clone();
+        state.recorder.start(&source)?;
+    }
+    // The old source's thread stops when the last client lets go of it.
+    drop(replaced);
+    Ok(())
 }
 
 /// The recorder of a server: where recordings go and the running one.

@@ -76,6 +76,8 @@ pub struct PublishedFrameSet {
     pub capture_time_us: u64,
     /// The encoded wire message.
     pub message: Bytes,
+    /// The images, each with its camera index (for previews and targets).
+    pub images: Arc<Vec<(u8, GrayImage)>>,
 }
 
 /// Counters a running source keeps.
@@ -230,6 +232,22 @@ impl RunningSource {
             thread: Some(thread),
         })
     }
+}
+
+/// The `StreamInfo` of a capture a client watches as the recording `name`
+/// (its capture times counted from now).
+pub fn capture_stream_info(capture: &Capture, name: &str) -> Result<Bytes, WireError> {
+    let now_unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    Ok(ServerMessage::StreamInfo(StreamInfo {
+        source: format!("recording {name}"),
+        frame_rate_hz: capture.header.frame_rate_hz,
+        started_unix_us: now_unix_us,
+        cameras: replay_calibration(capture),
+    })
+    .encode()?
+    .into())
 }
 
 /// A capture's calibration: its `rig.json` when it has one (recordings and
@@ -388,7 +406,7 @@ fn publish(
     capture_time_us: u64,
     images: impl IntoIterator<Item = (usize, GrayImage)>,
 ) {
-    let frame_set = ServerMessage::FrameSet(FrameSet {
+    let frame_set = FrameSet {
         sequence,
         capture_time_us,
         images: images
@@ -398,14 +416,24 @@ fn publish(
                 image,
             })
             .collect(),
-    });
+    };
+    let frame_set = ServerMessage::FrameSet(frame_set);
     match frame_set.encode() {
         Ok(message) => {
+            let ServerMessage::FrameSet(frame_set) = frame_set else {
+                return;
+            };
+            let images = frame_set
+                .images
+                .into_iter()
+                .map(|c| (c.camera_index, c.image))
+                .collect();
             // No receiver is not an error: nobody is watching yet.
             let _ = outputs.frames.send(PublishedFrameSet {
                 sequence,
                 capture_time_us,
                 message: message.into(),
+                images: Arc::new(images),
             });
             stats.produced.fetch_add(1, Ordering::Relaxed);
         }

@@ -1,4 +1,4 @@
-//! The wire format between the bridge and the browser, version 1.
+//! The wire format between the bridge and the browser, version 2.
 //!
 //! Every message is one binary WebSocket message. Integers are little-endian,
 //! floats are IEEE 754 little-endian, and a *string* is a `u16` byte length
@@ -39,12 +39,67 @@
 //!
 //! **`0x0004` `Pong`** — the reply to Ping. `nonce: u64`, echoed.
 //!
+//! **`0x0005` `RecordingStatus`** — the recorder's state, the reply to Start /
+//! StopRecording. `recording: u8` (0 or 1), `frame_sets_written: u64`,
+//! `frame_sets_lost: u64`, `directory: string`.
+//!
+//! **`0x0006` `PreviewSet`** — a frame set as compressed, possibly reduced
+//! images, for viewers on slow links (instead of `FrameSet`, when asked for).
+//! `sequence: u64`, `capture_time_us: u64`, `image_count: u8`, then per
+//! image: `camera_index: u8`, `pixel_format: u8` (`2` = baseline JPEG, grey),
+//! `downscale: u8` (the preview is the image reduced by this factor, so a
+//! preview pixel (x, y) covers image pixels `downscale·x … downscale·x +
+//! downscale − 1`), `width_px: u16`, `height_px: u16` (of the preview),
+//! `byte_count: u32` (at most [`MAX_PREVIEW_BYTES`]) and the JPEG stream.
+//!
+//! **`0x0007` `TargetSet`** — the targets the bridge detected in a frame set
+//! (`solver::detect` with its default settings), in full-image pixel
+//! coordinates whatever the preview's size. `sequence: u64`,
+//! `capture_time_us: u64`, `camera_count: u8`, then per camera:
+//! `camera_index: u8`, `target_count: u32` (at most
+//! [`MAX_TARGETS_PER_CAMERA`]), and per target `x_px: f64`, `y_px: f64`,
+//! `pixel_count: u32`.
+//!
+//! **`0x0008` `RecordingList`** — the reply to ListRecordings.
+//! `count: u16` (at most [`MAX_RECORDINGS_LISTED`]), then per recording:
+//! `name: string`, `frame_sets: u64`, `duration_s: f64`, `frame_rate_hz: f64`,
+//! `camera_count: u8`.
+//!
+//! **`0x0009` `PlaybackStatus`** — where this client's private playback of a
+//! recording stands, after every Open, Playback command and at its end.
+//! `name: string`, `position: u64` (index of the set shown last),
+//! `frame_sets: u64`, `playing: u8` (0 or 1).
+//!
 //! ## Client → server
 //!
 //! **`0x0101` `Subscribe`** — `max_frame_rate_hz: f32`; the server sends this
 //! client at most that many frame sets per second (`0` = every set).
+//! `images: u8` (`0` = none, `1` = full `FrameSet`s, `2` = `PreviewSet`s),
+//! `downscale: u8` (1 to [`MAX_PREVIEW_DOWNSCALE`]; 1 when not a preview),
+//! `jpeg_quality: u8` (1 to 100; 0 when not a preview), `targets: u8` (1 =
+//! also send a `TargetSet` before each set's images).
 //!
 //! **`0x0102` `Ping`** — `nonce: u64`.
+//!
+//! **`0x0103` `StartRecording`**, **`0x0104` `StopRecording`** — operators
+//! only; no fields.
+//!
+//! **`0x0105` `ListRecordings`** — no fields.
+//!
+//! **`0x0106` `OpenRecording`** — `name: string` (as RecordingList names it).
+//! This client leaves the live stream and watches the recording alone: a
+//! `StreamInfo` for it, then its sets at recorded speed, paused at the end.
+//!
+//! **`0x0107` `Playback`** — `command: u8` (`0` play, `1` pause, `2` step,
+//! `3` seek), `value: i64` (step: sets to move, negative backwards; seek: the
+//! set's index; 0 otherwise). Stepping and seeking pause the playback.
+//!
+//! **`0x0108` `WatchLive`** — back to the live stream (a fresh `StreamInfo`).
+//!
+//! **`0x0109` `ChangeSource`** — operators only: `recording: string`, the
+//! recording to replay to every client, or `""` for the source the bridge
+//! was started with. Every client gets a new `StreamInfo`; a running
+//! recording is closed and a new one started on the new source.
 //!
 //! ## Limits and errors
 //!
@@ -63,7 +118,7 @@ use crate::image::GrayImage;
 /// The four bytes every message starts with.
 pub const MAGIC: [u8; 4] = *b"BCAP";
 /// The protocol version this module speaks.
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 /// Size of the header, bytes.
 pub const HEADER_BYTES: usize = 8;
 /// Longest string field, bytes of UTF-8.
@@ -79,6 +134,14 @@ pub const CLOSE_PROTOCOL_ERROR: u16 = 1002;
 /// Longest close reason, bytes: a close frame's payload is at most 125 bytes,
 /// two of them the code (RFC 6455, section 5.5).
 pub const MAX_CLOSE_REASON_BYTES: usize = 123;
+/// Largest JPEG stream of one preview image, bytes.
+pub const MAX_PREVIEW_BYTES: usize = 16 << 20;
+/// Largest reduction factor of a preview.
+pub const MAX_PREVIEW_DOWNSCALE: u8 = 8;
+/// Most targets sent for one camera image.
+pub const MAX_TARGETS_PER_CAMERA: usize = 65_535;
+/// Most recordings in one RecordingList.
+pub const MAX_RECORDINGS_LISTED: usize = 1000;
 
 /// Message kinds (header field).
 pub mod kind {
@@ -92,6 +155,14 @@ pub mod kind {
     pub const PONG: u16 = 0x0004;
     /// Server → client: the recorder's state.
     pub const RECORDING_STATUS: u16 = 0x0005;
+    /// Server → client: a frame set as compressed previews.
+    pub const PREVIEW_SET: u16 = 0x0006;
+    /// Server → client: the targets detected in a frame set.
+    pub const TARGET_SET: u16 = 0x0007;
+    /// Server → client: the recordings that can be opened.
+    pub const RECORDING_LIST: u16 = 0x0008;
+    /// Server → client: the state of this client's playback.
+    pub const PLAYBACK_STATUS: u16 = 0x0009;
     /// Client → server: delivery preferences.
     pub const SUBSCRIBE: u16 = 0x0101;
     /// Client → server: liveness check.
@@ -100,12 +171,24 @@ pub mod kind {
     pub const START_RECORDING: u16 = 0x0103;
     /// Client → server (operators only): stop recording.
     pub const STOP_RECORDING: u16 = 0x0104;
+    /// Client → server: list the recordings.
+    pub const LIST_RECORDINGS: u16 = 0x0105;
+    /// Client → server: watch a recording alone.
+    pub const OPEN_RECORDING: u16 = 0x0106;
+    /// Client → server: play, pause, step or seek the open recording.
+    pub const PLAYBACK: u16 = 0x0107;
+    /// Client → server: back to the live stream.
+    pub const WATCH_LIVE: u16 = 0x0108;
+    /// Client → server (operators only): change every client's source.
+    pub const CHANGE_SOURCE: u16 = 0x0109;
 }
 
 /// Pixel format codes.
 pub mod pixel_format {
     /// 8-bit grey, one byte per pixel.
     pub const GRAY8: u8 = 1;
+    /// A baseline JPEG stream of a grey image.
+    pub const JPEG: u8 = 2;
 }
 
 /// Why a message could not be encoded or decoded.
@@ -257,6 +340,78 @@ pub struct FrameSet {
     pub images: Vec<CameraImage>,
 }
 
+/// One camera's compressed preview within a [`PreviewSet`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PreviewImage {
+    /// Index into [`StreamInfo::cameras`].
+    pub camera_index: u8,
+    /// The image was reduced by this factor (1 = full size).
+    pub downscale: u8,
+    /// Preview width, pixels.
+    pub width_px: u32,
+    /// Preview height, pixels.
+    pub height_px: u32,
+    /// The JPEG stream.
+    pub jpeg: Vec<u8>,
+}
+
+/// A frame set as compressed previews.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PreviewSet {
+    /// As [`FrameSet::sequence`].
+    pub sequence: u64,
+    /// As [`FrameSet::capture_time_us`].
+    pub capture_time_us: u64,
+    /// One preview per camera that delivered.
+    pub images: Vec<PreviewImage>,
+}
+
+/// One detected target, full-image pixel coordinates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WireTarget {
+    /// Centroid column, pixels (`0` is the centre of the left column).
+    pub x_px: f64,
+    /// Centroid row, pixels (`0` is the centre of the top row).
+    pub y_px: f64,
+    /// Pixels in the target's region.
+    pub pixel_count: u32,
+}
+
+/// The targets detected in one camera's image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraTargets {
+    /// Index into [`StreamInfo::cameras`].
+    pub camera_index: u8,
+    /// The targets, in the detector's order.
+    pub targets: Vec<WireTarget>,
+}
+
+/// The targets detected in one frame set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TargetSet {
+    /// As [`FrameSet::sequence`].
+    pub sequence: u64,
+    /// As [`FrameSet::capture_time_us`].
+    pub capture_time_us: u64,
+    /// One entry per camera image of the set.
+    pub cameras: Vec<CameraTargets>,
+}
+
+/// A recording the bridge can play.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordingSummary {
+    /// Its name (the directory's), as OpenRecording takes it.
+    pub name: String,
+    /// Complete frame sets in it.
+    pub frame_sets: u64,
+    /// From its first set to its last, seconds.
+    pub duration_s: f64,
+    /// Its recorded frame rate, frames per second.
+    pub frame_rate_hz: f64,
+    /// Its cameras.
+    pub camera_count: u8,
+}
+
 /// A message from the bridge to a client.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ServerMessage {
@@ -287,15 +442,65 @@ pub enum ServerMessage {
         /// Its directory on the bridge's machine ("" when none).
         directory: String,
     },
+    /// A frame set as compressed previews.
+    PreviewSet(PreviewSet),
+    /// The targets detected in a frame set.
+    TargetSet(TargetSet),
+    /// The recordings that can be opened, newest first.
+    RecordingList(Vec<RecordingSummary>),
+    /// The state of this client's playback of a recording.
+    PlaybackStatus {
+        /// The recording.
+        name: String,
+        /// Index of the set shown last.
+        position: u64,
+        /// Sets in the recording.
+        frame_sets: u64,
+        /// Whether it plays on.
+        playing: bool,
+    },
+}
+
+/// How a client wants each frame set's images.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImageDelivery {
+    /// No images (targets only, or nothing).
+    None,
+    /// Every image as it was captured ([`FrameSet`]).
+    Full,
+    /// Reduced JPEG previews ([`PreviewSet`]).
+    Preview {
+        /// Reduction factor, 1 to [`MAX_PREVIEW_DOWNSCALE`].
+        downscale: u8,
+        /// JPEG quality, 1 to 100.
+        jpeg_quality: u8,
+    },
+}
+
+/// What a client asks of its open recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlaybackCommand {
+    /// Play on at the recorded speed (from the start again after the end).
+    Play,
+    /// Hold the current set.
+    Pause,
+    /// Move by this many sets (negative: back) and pause.
+    Step(i64),
+    /// Go to the set of this index and pause.
+    Seek(u64),
 }
 
 /// A message from a client to the bridge.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum ClientMessage {
     /// Delivery preferences.
     Subscribe {
         /// Most frame sets per second to send this client; 0 = all.
         max_frame_rate_hz: f32,
+        /// How the images come.
+        images: ImageDelivery,
+        /// Whether the bridge's detected targets come too.
+        targets: bool,
     },
     /// Liveness check, answered by a Pong.
     Ping {
@@ -306,6 +511,35 @@ pub enum ClientMessage {
     StartRecording,
     /// Stop recording (operators only).
     StopRecording,
+    /// Ask for the recordings.
+    ListRecordings,
+    /// Watch a recording alone.
+    OpenRecording {
+        /// Its name, as the RecordingList gives it.
+        name: String,
+    },
+    /// Play, pause, step or seek the open recording.
+    Playback(PlaybackCommand),
+    /// Back to the live stream.
+    WatchLive,
+    /// Replay a recording to every client, or (`None`) go back to the
+    /// bridge's own source (operators only).
+    ChangeSource {
+        /// The recording's name.
+        recording: Option<String>,
+    },
+}
+
+impl ClientMessage {
+    /// A subscription to every full frame set, the default.
+    #[must_use]
+    pub fn subscribe_all(max_frame_rate_hz: f32) -> Self {
+        Self::Subscribe {
+            max_frame_rate_hz,
+            images: ImageDelivery::Full,
+            targets: false,
+        }
+    }
 }
 
 /// The fixed header of every message.
@@ -366,6 +600,68 @@ impl ServerMessage {
                 writer.u64(*frame_sets_lost);
                 writer.string("directory", directory)?;
             }
+            Self::PreviewSet(set) => {
+                writer.header(kind::PREVIEW_SET);
+                writer.u64(set.sequence);
+                writer.u64(set.capture_time_us);
+                writer.count("image_count", set.images.len(), 0, MAX_CAMERAS)?;
+                for image in &set.images {
+                    writer.u8(image.camera_index);
+                    writer.u8(pixel_format::JPEG);
+                    writer.u8(image.downscale);
+                    writer.dimension("width_px", image.width_px)?;
+                    writer.dimension("height_px", image.height_px)?;
+                    writer.length("byte_count", image.jpeg.len(), MAX_PREVIEW_BYTES)?;
+                    writer.bytes(&image.jpeg);
+                }
+            }
+            Self::TargetSet(set) => {
+                writer.header(kind::TARGET_SET);
+                writer.u64(set.sequence);
+                writer.u64(set.capture_time_us);
+                writer.count("camera_count", set.cameras.len(), 0, MAX_CAMERAS)?;
+                for camera in &set.cameras {
+                    writer.u8(camera.camera_index);
+                    writer.length("target_count", camera.targets.len(), MAX_TARGETS_PER_CAMERA)?;
+                    for target in &camera.targets {
+                        writer.f64(target.x_px);
+                        writer.f64(target.y_px);
+                        writer.u32(target.pixel_count);
+                    }
+                }
+            }
+            Self::RecordingList(recordings) => {
+                writer.header(kind::RECORDING_LIST);
+                if recordings.len() > MAX_RECORDINGS_LISTED {
+                    return Err(WireError::Invalid {
+                        field: "count",
+                        reason: format!(
+                            "{} recordings exceed the {MAX_RECORDINGS_LISTED} a list holds",
+                            recordings.len()
+                        ),
+                    });
+                }
+                writer.u16(recordings.len() as u16);
+                for recording in recordings {
+                    writer.string("name", &recording.name)?;
+                    writer.u64(recording.frame_sets);
+                    writer.f64(recording.duration_s);
+                    writer.f64(recording.frame_rate_hz);
+                    writer.u8(recording.camera_count);
+                }
+            }
+            Self::PlaybackStatus {
+                name,
+                position,
+                frame_sets,
+                playing,
+            } => {
+                writer.header(kind::PLAYBACK_STATUS);
+                writer.string("name", name)?;
+                writer.u64(*position);
+                writer.u64(*frame_sets);
+                writer.u8(u8::from(*playing));
+            }
         }
         Ok(writer.finish())
     }
@@ -412,19 +708,81 @@ impl ServerMessage {
                 nonce: reader.u64("nonce")?,
             },
             kind::RECORDING_STATUS => Self::RecordingStatus {
-                recording: match reader.u8("recording")? {
-                    0 => false,
-                    1 => true,
-                    other => {
-                        return Err(WireError::Invalid {
-                            field: "recording",
-                            reason: format!("{other} is not 0 or 1"),
-                        });
-                    }
-                },
+                recording: reader.flag("recording")?,
                 frame_sets_written: reader.u64("frame_sets_written")?,
                 frame_sets_lost: reader.u64("frame_sets_lost")?,
                 directory: reader.string("directory")?,
+            },
+            kind::PREVIEW_SET => {
+                let sequence = reader.u64("sequence")?;
+                let capture_time_us = reader.u64("capture_time_us")?;
+                let image_count = reader.count("image_count", 0, MAX_CAMERAS)?;
+                let images = (0..image_count)
+                    .map(|_| reader.preview_image())
+                    .collect::<Result<_, _>>()?;
+                Self::PreviewSet(PreviewSet {
+                    sequence,
+                    capture_time_us,
+                    images,
+                })
+            }
+            kind::TARGET_SET => {
+                let sequence = reader.u64("sequence")?;
+                let capture_time_us = reader.u64("capture_time_us")?;
+                let camera_count = reader.count("camera_count", 0, MAX_CAMERAS)?;
+                let mut cameras = Vec::with_capacity(camera_count);
+                for _ in 0..camera_count {
+                    let camera_index = reader.u8("camera_index")?;
+                    let count = reader.length("target_count", MAX_TARGETS_PER_CAMERA)?;
+                    // 20 bytes a target: a count the message cannot hold is
+                    // refused before anything is allocated for it.
+                    reader.ensure("targets", count * 20)?;
+                    let targets = (0..count)
+                        .map(|_| {
+                            Ok(WireTarget {
+                                x_px: reader.f64("x_px")?,
+                                y_px: reader.f64("y_px")?,
+                                pixel_count: reader.u32("pixel_count")?,
+                            })
+                        })
+                        .collect::<Result<_, WireError>>()?;
+                    cameras.push(CameraTargets {
+                        camera_index,
+                        targets,
+                    });
+                }
+                Self::TargetSet(TargetSet {
+                    sequence,
+                    capture_time_us,
+                    cameras,
+                })
+            }
+            kind::RECORDING_LIST => {
+                let count = usize::from(reader.u16("count")?);
+                if count > MAX_RECORDINGS_LISTED {
+                    return Err(WireError::Invalid {
+                        field: "count",
+                        reason: format!("{count} exceeds {MAX_RECORDINGS_LISTED}"),
+                    });
+                }
+                let recordings = (0..count)
+                    .map(|_| {
+                        Ok(RecordingSummary {
+                            name: reader.string("name")?,
+                            frame_sets: reader.u64("frame_sets")?,
+                            duration_s: reader.f64("duration_s")?,
+                            frame_rate_hz: reader.f64("frame_rate_hz")?,
+                            camera_count: reader.u8("camera_count")?,
+                        })
+                    })
+                    .collect::<Result<_, WireError>>()?;
+                Self::RecordingList(recordings)
+            }
+            kind::PLAYBACK_STATUS => Self::PlaybackStatus {
+                name: reader.string("name")?,
+                position: reader.u64("position")?,
+                frame_sets: reader.u64("frame_sets")?,
+                playing: reader.flag("playing")?,
             },
             other => return Err(WireError::UnknownKind { kind: other }),
         };
@@ -455,9 +813,22 @@ impl ClientMessage {
     pub fn encode(&self) -> Vec<u8> {
         let mut writer = Writer::default();
         match self {
-            Self::Subscribe { max_frame_rate_hz } => {
+            Self::Subscribe {
+                max_frame_rate_hz,
+                images,
+                targets,
+            } => {
                 writer.header(kind::SUBSCRIBE);
                 writer.bytes(&max_frame_rate_hz.to_le_bytes());
+                let (tag, downscale, jpeg_quality) = match *images {
+                    ImageDelivery::None => (0, 1, 0),
+                    ImageDelivery::Full => (1, 1, 0),
+                    ImageDelivery::Preview {
+                        downscale,
+                        jpeg_quality,
+                    } => (2, downscale, jpeg_quality),
+                };
+                writer.bytes(&[tag, downscale, jpeg_quality, u8::from(*targets)]);
             }
             Self::Ping { nonce } => {
                 writer.header(kind::PING);
@@ -465,6 +836,27 @@ impl ClientMessage {
             }
             Self::StartRecording => writer.header(kind::START_RECORDING),
             Self::StopRecording => writer.header(kind::STOP_RECORDING),
+            Self::ListRecordings => writer.header(kind::LIST_RECORDINGS),
+            Self::OpenRecording { name } => {
+                writer.header(kind::OPEN_RECORDING);
+                writer.string_cut(name);
+            }
+            Self::Playback(command) => {
+                writer.header(kind::PLAYBACK);
+                let (tag, value) = match *command {
+                    PlaybackCommand::Play => (0, 0),
+                    PlaybackCommand::Pause => (1, 0),
+                    PlaybackCommand::Step(sets) => (2, sets),
+                    PlaybackCommand::Seek(index) => (3, i64::try_from(index).unwrap_or(i64::MAX)),
+                };
+                writer.u8(tag);
+                writer.bytes(&i64::to_le_bytes(value));
+            }
+            Self::WatchLive => writer.header(kind::WATCH_LIVE),
+            Self::ChangeSource { recording } => {
+                writer.header(kind::CHANGE_SOURCE);
+                writer.string_cut(recording.as_deref().unwrap_or(""));
+            }
         }
         writer.finish()
     }
@@ -482,8 +874,43 @@ impl ClientMessage {
                         reason: format!("{rate} is not a finite rate ≥ 0"),
                     });
                 }
+                let tag = reader.u8("images")?;
+                let downscale = reader.u8("downscale")?;
+                let jpeg_quality = reader.u8("jpeg_quality")?;
+                let images = match tag {
+                    0 => ImageDelivery::None,
+                    1 => ImageDelivery::Full,
+                    2 => {
+                        if !(1..=MAX_PREVIEW_DOWNSCALE).contains(&downscale) {
+                            return Err(WireError::Invalid {
+                                field: "downscale",
+                                reason: format!(
+                                    "{downscale} is outside 1..={MAX_PREVIEW_DOWNSCALE}"
+                                ),
+                            });
+                        }
+                        if !(1..=100).contains(&jpeg_quality) {
+                            return Err(WireError::Invalid {
+                                field: "jpeg_quality",
+                                reason: format!("{jpeg_quality} is outside 1..=100"),
+                            });
+                        }
+                        ImageDelivery::Preview {
+                            downscale,
+                            jpeg_quality,
+                        }
+                    }
+                    other => {
+                        return Err(WireError::Invalid {
+                            field: "images",
+                            reason: format!("{other} is not 0 (none), 1 (full) or 2 (preview)"),
+                        });
+                    }
+                };
                 Self::Subscribe {
                     max_frame_rate_hz: rate,
+                    images,
+                    targets: reader.flag("targets")?,
                 }
             }
             kind::PING => Self::Ping {
@@ -491,6 +918,47 @@ impl ClientMessage {
             },
             kind::START_RECORDING => Self::StartRecording,
             kind::STOP_RECORDING => Self::StopRecording,
+            kind::LIST_RECORDINGS => Self::ListRecordings,
+            kind::OPEN_RECORDING => Self::OpenRecording {
+                name: reader.string("name")?,
+            },
+            kind::PLAYBACK => {
+                let tag = reader.u8("command")?;
+                let value = i64::from_le_bytes(reader.array("value")?);
+                Self::Playback(match (tag, value) {
+                    (0, 0) => PlaybackCommand::Play,
+                    (1, 0) => PlaybackCommand::Pause,
+                    (2, sets) => PlaybackCommand::Step(sets),
+                    (3, index) if index >= 0 => PlaybackCommand::Seek(index as u64),
+                    (0 | 1, other) => {
+                        return Err(WireError::Invalid {
+                            field: "value",
+                            reason: format!("{other}: play and pause take 0"),
+                        });
+                    }
+                    (3, index) => {
+                        return Err(WireError::Invalid {
+                            field: "value",
+                            reason: format!("seek to {index}: an index is ≥ 0"),
+                        });
+                    }
+                    (other, _) => {
+                        return Err(WireError::Invalid {
+                            field: "command",
+                            reason: format!(
+                                "{other} is not 0 (play), 1 (pause), 2 (step) or 3 (seek)"
+                            ),
+                        });
+                    }
+                })
+            }
+            kind::WATCH_LIVE => Self::WatchLive,
+            kind::CHANGE_SOURCE => {
+                let name = reader.string("recording")?;
+                Self::ChangeSource {
+                    recording: (!name.is_empty()).then_some(name),
+                }
+            }
             other => return Err(WireError::UnknownKind { kind: other }),
         };
         reader.finish()?;
@@ -530,6 +998,30 @@ impl Writer {
 
     fn u16(&mut self, value: u16) {
         self.bytes.extend_from_slice(&value.to_le_bytes());
+    }
+
+    fn u32(&mut self, value: u32) {
+        self.bytes.extend_from_slice(&value.to_le_bytes());
+    }
+
+    /// A `u32` count or byte length of at most `max`.
+    fn length(&mut self, field: &'static str, length: usize, max: usize) -> Result<(), WireError> {
+        if length > max {
+            return Err(WireError::Invalid {
+                field,
+                reason: format!("{length} exceeds {max}"),
+            });
+        }
+        self.u32(length as u32);
+        Ok(())
+    }
+
+    /// A string cut to [`MAX_STRING_BYTES`] on a character boundary (client
+    /// messages cannot fail to encode).
+    fn string_cut(&mut self, text: &str) {
+        let text = truncate_utf8(text, MAX_STRING_BYTES);
+        self.u16(text.len() as u16);
+        self.bytes(text.as_bytes());
     }
 
     fn u64(&mut self, value: u64) {
@@ -661,6 +1153,48 @@ impl<'a> Reader<'a> {
         Ok(u16::from_le_bytes(self.array(field)?))
     }
 
+    fn u32(&mut self, field: &'static str) -> Result<u32, WireError> {
+        Ok(u32::from_le_bytes(self.array(field)?))
+    }
+
+    /// A `u32` count or byte length of at most `max`.
+    fn length(&mut self, field: &'static str, max: usize) -> Result<usize, WireError> {
+        let length = self.u32(field)? as usize;
+        if length > max {
+            return Err(WireError::Invalid {
+                field,
+                reason: format!("{length} exceeds {max}"),
+            });
+        }
+        Ok(length)
+    }
+
+    /// Fails unless `needed` more bytes follow.
+    fn ensure(&self, field: &'static str, needed: usize) -> Result<(), WireError> {
+        let available = self.bytes.len() - self.offset;
+        if needed > available {
+            return Err(WireError::Truncated {
+                field,
+                offset: self.offset,
+                needed,
+                available,
+            });
+        }
+        Ok(())
+    }
+
+    /// A `u8` that must be 0 or 1.
+    fn flag(&mut self, field: &'static str) -> Result<bool, WireError> {
+        match self.u8(field)? {
+            0 => Ok(false),
+            1 => Ok(true),
+            other => Err(WireError::Invalid {
+                field,
+                reason: format!("{other} is not 0 or 1"),
+            }),
+        }
+    }
+
     fn u64(&mut self, field: &'static str) -> Result<u64, WireError> {
         Ok(u64::from_le_bytes(self.array(field)?))
     }
@@ -773,6 +1307,35 @@ impl<'a> Reader<'a> {
         })
     }
 
+    fn preview_image(&mut self) -> Result<PreviewImage, WireError> {
+        let camera_index = self.u8("camera_index")?;
+        let format = self.u8("pixel_format")?;
+        if format != pixel_format::JPEG {
+            return Err(WireError::Invalid {
+                field: "pixel_format",
+                reason: format!("{format} is not a preview format (2 = JPEG)"),
+            });
+        }
+        let downscale = self.u8("downscale")?;
+        if !(1..=MAX_PREVIEW_DOWNSCALE).contains(&downscale) {
+            return Err(WireError::Invalid {
+                field: "downscale",
+                reason: format!("{downscale} is outside 1..={MAX_PREVIEW_DOWNSCALE}"),
+            });
+        }
+        let width_px = u32::from(self.u16("width_px")?);
+        let height_px = u32::from(self.u16("height_px")?);
+        let byte_count = self.length("byte_count", MAX_PREVIEW_BYTES)?;
+        let jpeg = self.take("jpeg", byte_count)?.to_vec();
+        Ok(PreviewImage {
+            camera_index,
+            downscale,
+            width_px,
+            height_px,
+            jpeg,
+        })
+    }
+
     fn finish(&self) -> Result<(), WireError> {
         match self.bytes.len() - self.offset {
             0 => Ok(()),
@@ -838,6 +1401,49 @@ mod tests {
                 code: ErrorCode::Forbidden,
                 message: "viewers may not record".into(),
             },
+            ServerMessage::PreviewSet(PreviewSet {
+                sequence: 9,
+                capture_time_us: 360_000,
+                images: vec![PreviewImage {
+                    camera_index: 1,
+                    downscale: 2,
+                    width_px: 32,
+                    height_px: 24,
+                    jpeg: vec![0xff, 0xd8, 0xff, 0xd9],
+                }],
+            }),
+            ServerMessage::TargetSet(TargetSet {
+                sequence: 9,
+                capture_time_us: 360_000,
+                cameras: vec![
+                    CameraTargets {
+                        camera_index: 0,
+                        targets: vec![WireTarget {
+                            x_px: 12.25,
+                            y_px: 40.125,
+                            pixel_count: 31,
+                        }],
+                    },
+                    CameraTargets {
+                        camera_index: 2,
+                        targets: vec![],
+                    },
+                ],
+            }),
+            ServerMessage::RecordingList(vec![RecordingSummary {
+                name: "rec-1765000000".into(),
+                frame_sets: 250,
+                duration_s: 9.96,
+                frame_rate_hz: 25.0,
+                camera_count: 3,
+            }]),
+            ServerMessage::RecordingList(vec![]),
+            ServerMessage::PlaybackStatus {
+                name: "rec-1".into(),
+                position: 17,
+                frame_sets: 250,
+                playing: false,
+            },
         ]
     }
 
@@ -879,15 +1485,111 @@ mod tests {
     #[test]
     fn client_messages_round_trip() {
         for message in [
+            ClientMessage::subscribe_all(12.5),
             ClientMessage::Subscribe {
-                max_frame_rate_hz: 12.5,
+                max_frame_rate_hz: 0.0,
+                images: ImageDelivery::Preview {
+                    downscale: 4,
+                    jpeg_quality: 70,
+                },
+                targets: true,
+            },
+            ClientMessage::Subscribe {
+                max_frame_rate_hz: 5.0,
+                images: ImageDelivery::None,
+                targets: true,
             },
             ClientMessage::Ping { nonce: 7 },
             ClientMessage::StartRecording,
             ClientMessage::StopRecording,
+            ClientMessage::ListRecordings,
+            ClientMessage::OpenRecording {
+                name: "rec-1765000000".into(),
+            },
+            ClientMessage::Playback(PlaybackCommand::Play),
+            ClientMessage::Playback(PlaybackCommand::Pause),
+            ClientMessage::Playback(PlaybackCommand::Step(-3)),
+            ClientMessage::Playback(PlaybackCommand::Seek(120)),
+            ClientMessage::WatchLive,
+            ClientMessage::ChangeSource { recording: None },
+            ClientMessage::ChangeSource {
+                recording: Some("rec-2".into()),
+            },
         ] {
             assert_eq!(ClientMessage::decode(&message.encode()), Ok(message));
         }
+    }
+
+    #[test]
+    fn bad_subscriptions_and_playback_commands_are_named() {
+        let preview = |downscale, jpeg_quality| {
+            ClientMessage::Subscribe {
+                max_frame_rate_hz: 0.0,
+                images: ImageDelivery::Preview {
+                    downscale,
+                    jpeg_quality,
+                },
+                targets: false,
+            }
+            .encode()
+        };
+        for (bytes, field) in [
+            (preview(0, 80), "downscale"),
+            (preview(MAX_PREVIEW_DOWNSCALE + 1, 80), "downscale"),
+            (preview(2, 0), "jpeg_quality"),
+            (preview(2, 101), "jpeg_quality"),
+        ] {
+            assert!(
+                matches!(ClientMessage::decode(&bytes), Err(WireError::Invalid { field: f, .. }) if f == field),
+                "{field}"
+            );
+        }
+        let mut bytes = ClientMessage::subscribe_all(0.0).encode();
+        bytes[12] = 3;
+        assert!(matches!(
+            ClientMessage::decode(&bytes),
+            Err(WireError::Invalid {
+                field: "images",
+                ..
+            })
+        ));
+        let mut bytes = ClientMessage::Playback(PlaybackCommand::Seek(1)).encode();
+        bytes[9..17].copy_from_slice(&(-1_i64).to_le_bytes());
+        assert!(matches!(
+            ClientMessage::decode(&bytes),
+            Err(WireError::Invalid { field: "value", .. })
+        ));
+        bytes[8] = 9;
+        assert!(matches!(
+            ClientMessage::decode(&bytes),
+            Err(WireError::Invalid {
+                field: "command",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn a_target_count_the_message_cannot_hold_is_refused_before_allocating() {
+        let mut bytes = ServerMessage::TargetSet(TargetSet {
+            sequence: 0,
+            capture_time_us: 0,
+            cameras: vec![CameraTargets {
+                camera_index: 0,
+                targets: vec![],
+            }],
+        })
+        .encode()
+        .expect("encodable");
+        let count_at = bytes.len() - 4;
+        bytes[count_at..].copy_from_slice(&60_000_u32.to_le_bytes());
+        assert!(matches!(
+            ServerMessage::decode(&bytes),
+            Err(WireError::Truncated {
+                field: "targets",
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -951,10 +1653,7 @@ mod tests {
 
     #[test]
     fn invalid_values_are_rejected() {
-        let mut bytes = ClientMessage::Subscribe {
-            max_frame_rate_hz: 1.0,
-        }
-        .encode();
+        let mut bytes = ClientMessage::subscribe_all(1.0).encode();
         bytes[8..12].copy_from_slice(&f32::NAN.to_le_bytes());
         assert!(matches!(
             ClientMessage::decode(&bytes),

@@ -229,9 +229,7 @@ impl App {
             StreamEvent::Opened => {
                 self.connection = Connection::Open;
                 if let (Some(rate), Some(stream)) = (self.max_frame_rate_hz, &self.stream)
-                    && let Err(error) = stream.send(&ClientMessage::Subscribe {
-                        max_frame_rate_hz: rate,
-                    })
+                    && let Err(error) = stream.send(&ClientMessage::subscribe_all(rate))
                 {
                     web_sys::console::warn_1(&error);
                 }
@@ -248,7 +246,12 @@ impl App {
                 );
             }
             StreamEvent::Message(
-                ServerMessage::Pong { .. } | ServerMessage::RecordingStatus { .. },
+                ServerMessage::Pong { .. }
+                | ServerMessage::RecordingStatus { .. }
+                | ServerMessage::PreviewSet(_)
+                | ServerMessage::TargetSet(_)
+                | ServerMessage::RecordingList(_)
+                | ServerMessage::PlaybackStatus { .. },
             ) => {}
             StreamEvent::BadMessage(error) => {
                 self.stats.bad_messages += 1;
