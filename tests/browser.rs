@@ -7,7 +7,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail, ensure};
-use bodycap_tests::bridge::{built_web_dir, start};
+use bodycap_tests::bridge::{built_web_dir, start, start_recording};
 use bodycap_tests::chrome::{self, ChromeDriver, Graphics};
 use bodycap_tests::pixels::Picture;
 use fantoccini::{Client, Locator};
@@ -130,4 +130,191 @@ async fn live_stream_in_chromium_with_webgpu() -> anyhow::Result<()> {
 #[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
 async fn live_stream_in_chromium_forcing_webgl2() -> anyhow::Result<()> {
     check_live_page(Graphics::WebGl2, "?backend=webgl2").await
+}
+
+/// Colour of the rings the camera views draw round detected targets.
+const TARGET_RING: [u8; 3] = [0x35, 0xe0, 0x6f];
+
+/// Pixels brighter than 70 in every channel and nearly grey: the targets
+/// (reduced previews make them dimmer), not the green rings round them.
+fn grey_bright_pixels(shot: &Picture) -> usize {
+    (0..shot.height)
+        .flat_map(|y| (0..shot.width).map(move |x| (x, y)))
+        .filter(|&(x, y)| {
+            let rgb = shot.rgb(x, y);
+            let (low, high) = (
+                rgb.iter().min().copied().unwrap_or(0),
+                rgb.iter().max().copied().unwrap_or(0),
+            );
+            low > 70 && high - low < 30
+        })
+        .count()
+}
+
+/// Polls status attribute `name` until `done` accepts it.
+async fn wait_for_status(
+    client: &Client,
+    name: &str,
+    what: &str,
+    done: impl Fn(&str) -> bool,
+) -> anyhow::Result<String> {
+    let started = Instant::now();
+    loop {
+        let value = status(client, name).await?;
+        if done(&value) {
+            return Ok(value);
+        }
+        if started.elapsed() > ARRIVAL_TIMEOUT {
+            let notice = client.find(Locator::Id("notice")).await?.text().await?;
+            let console = chrome::console(client).await.unwrap_or_default();
+            bail!(
+                "{what}: {name} is {value:?} after {ARRIVAL_TIMEOUT:?}; notice: {notice}; console: {console:#?}"
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+}
+
+/// The slow link's view: 3 × 14 targets drawn as rings over grey previews.
+async fn check_preview_view(client: &Client) -> anyhow::Result<()> {
+    let targets: usize = status(client, "data-targets").await?.parse().unwrap_or(0);
+    ensure!(
+        (30..=60).contains(&targets),
+        "{targets} targets drawn on 3 cameras, expected 3 × 14"
+    );
+    let canvas = client.find(Locator::Id("camera-0")).await?;
+    let shot = Picture::from_png(&canvas.screenshot().await?)?;
+    // The targets' grey-white pixels (the green rings are not grey).
+    let grey_bright = grey_bright_pixels(&shot);
+    ensure!(
+        grey_bright >= 14,
+        "the preview shows {grey_bright} bright target pixels"
+    );
+    let rings = shot.count_colour(TARGET_RING, 60);
+    ensure!(
+        rings >= 100,
+        "the target rings are not drawn ({rings} pixels)"
+    );
+    Ok(())
+}
+
+/// Stops the recording the bridge started with, lists it, watches it,
+/// pauses and steps it from the page's controls.
+async fn watch_and_step_the_recording(client: &Client) -> anyhow::Result<()> {
+    // Stop the recording the bridge started with, list it, watch it.
+    client
+        .find(Locator::Id("record-stop"))
+        .await?
+        .click()
+        .await?;
+    let started = Instant::now();
+    while !client
+        .find(Locator::Id("notice"))
+        .await?
+        .text()
+        .await?
+        .contains("recorded")
+    {
+        ensure!(
+            started.elapsed() < ARRIVAL_TIMEOUT,
+            "no word from the recorder"
+        );
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+    client
+        .find(Locator::Id("list-recordings"))
+        .await?
+        .click()
+        .await?;
+    let watch = Locator::Css("#recordings button[data-action=watch]");
+    let started = Instant::now();
+    let button = loop {
+        if let Ok(button) = client.find(watch).await {
+            break button;
+        }
+        ensure!(started.elapsed() < ARRIVAL_TIMEOUT, "no recording listed");
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    };
+    button.click().await?;
+    wait_for_status(client, "data-source", "opening the recording", |s| {
+        s.starts_with("recording ")
+    })
+    .await?;
+    client.find(Locator::Id("pause")).await?.click().await?;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let before: u64 = status(client, "data-playback-position").await?.parse()?;
+    let forward = if before == 0 {
+        "step-forward"
+    } else {
+        "step-back"
+    };
+    client.find(Locator::Id(forward)).await?.click().await?;
+    let expected = if before == 0 { 1 } else { before - 1 };
+    wait_for_status(client, "data-playback-position", "stepping", |p| {
+        p == expected.to_string()
+    })
+    .await?;
+    let label = client
+        .find(Locator::Id("playback-label"))
+        .await?
+        .text()
+        .await?;
+    ensure!(
+        label.contains(&format!("set {expected} of")) && label.contains("paused"),
+        "{label}"
+    );
+    // The stepped set is drawn, targets and all.
+    let canvas = client.find(Locator::Id("camera-1")).await?;
+    let shot = Picture::from_png(&canvas.screenshot().await?)?;
+    let grey_bright = grey_bright_pixels(&shot);
+    ensure!(
+        grey_bright >= 14,
+        "the recorded set is not drawn ({grey_bright} target pixels)"
+    );
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn previews_targets_and_a_recording_stepped_in_chromium() -> anyhow::Result<()> {
+    let web_dir = built_web_dir();
+    ensure!(
+        web_dir.join("pkg/web_bg.wasm").is_file(),
+        "the web app is not built in {}; run `cargo xtask test`",
+        web_dir.display()
+    );
+    let recordings =
+        std::env::temp_dir().join(format!("bodycap-browser-rec-{}", std::process::id()));
+    let server = start_recording(
+        &web_dir,
+        25.0,
+        bridge::access::Access::open(),
+        Some(recordings.clone()),
+    )
+    .await?;
+    let driver = ChromeDriver::start()?;
+    let client = driver.session(Graphics::WebGl2).await?;
+    let outcome = async {
+        // A slow link's view: half-size JPEG previews and the bridge's targets.
+        client
+            .goto(&format!(
+                "http://{}/?preview=2&targets=1&backend=webgl2",
+                server.local_addr
+            ))
+            .await?;
+        wait_for_frame_sets(&client).await?;
+        check_preview_view(&client).await?;
+        watch_and_step_the_recording(&client).await?;
+        client.find(Locator::Id("live")).await?.click().await?;
+        wait_for_status(&client, "data-source", "back to live", |s| s == "synthetic").await?;
+        let console = chrome::console(&client).await?;
+        let errors = chrome::errors(&console);
+        ensure!(errors.is_empty(), "console errors: {errors:#?}");
+        anyhow::Ok(())
+    }
+    .await;
+    let _ = client.close().await;
+    server.shutdown().await?;
+    let _ = std::fs::remove_dir_all(&recordings);
+    outcome
 }

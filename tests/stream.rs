@@ -379,14 +379,12 @@ async fn tokens_roles_and_origins_are_enforced() -> anyhow::Result<()> {
 async fn an_operator_stops_and_restarts_the_recording() -> anyhow::Result<()> {
     let web = ScratchWebDir::new("stream-record")?;
     let recordings = web.path().join("recordings");
-    let server = bridge::serve(bridge::ServeConfig {
-        listen: std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, 0)),
-        web_dir: web.path().to_owned(),
-        source: bridge::SourceKind::Synthetic,
-        frame_rate_hz: 25.0,
-        access: bridge::access::Access::open(),
-        recordings: Some(recordings.clone()),
-    })
+    let server = bodycap_tests::bridge::start_recording(
+        web.path(),
+        25.0,
+        bridge::access::Access::open(),
+        Some(recordings.clone()),
+    )
     .await?;
     let first = server.recording_dir().context("recording from the start")?;
     let mut operator = connect(server.local_addr).await?;
@@ -581,15 +579,8 @@ async fn server_with_a_recording(
     access: bridge::access::Access,
 ) -> anyhow::Result<(bridge::RunningServer, String, std::path::PathBuf)> {
     let recordings = web.path().join("recordings");
-    let server = bridge::serve(bridge::ServeConfig {
-        listen: std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, 0)),
-        web_dir: web.path().to_owned(),
-        source: bridge::SourceKind::Synthetic,
-        frame_rate_hz: 25.0,
-        access,
-        recordings: Some(recordings),
-    })
-    .await?;
+    let server =
+        bodycap_tests::bridge::start_recording(web.path(), 25.0, access, Some(recordings)).await?;
     let dir = server.recording_dir().context("recording from the start")?;
     tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
     let name = dir
@@ -598,6 +589,113 @@ async fn server_with_a_recording(
         .context("recording name")?
         .to_owned();
     Ok((server, name, dir))
+}
+
+/// The set a command shows, then the status it answers.
+async fn shown(
+    viewer: &mut Socket,
+    command: PlaybackCommand,
+) -> anyhow::Result<(Option<u64>, u64, bool)> {
+    viewer
+        .send(Message::Binary(
+            ClientMessage::Playback(command).encode().into(),
+        ))
+        .await?;
+    let mut set = None;
+    loop {
+        match next_message(viewer, false).await? {
+            ServerMessage::FrameSet(frame_set) => set = Some(frame_set.sequence),
+            ServerMessage::PlaybackStatus {
+                position, playing, ..
+            } => {
+                return Ok((set, position, playing));
+            }
+            ServerMessage::Error { message, .. } => bail!("{message}"),
+            _ => {}
+        }
+    }
+}
+
+/// The list names the one recording; nothing outside the library opens, and
+/// playback commands need an open recording.
+async fn check_listing(viewer: &mut Socket, name: &str, count: usize) -> anyhow::Result<()> {
+    let ServerMessage::RecordingList(list) = command(viewer, ClientMessage::ListRecordings).await?
+    else {
+        bail!("no recording list");
+    };
+    assert_eq!(list.len(), 1);
+    assert_eq!(
+        (list[0].name.as_str(), list[0].frame_sets),
+        (name, count as u64)
+    );
+    assert_eq!(list[0].camera_count, 3);
+
+    // Nothing outside the library opens.
+    for bad in ["../recordings", "/etc", "missing"] {
+        let open = ClientMessage::OpenRecording { name: bad.into() };
+        viewer.send(Message::Binary(open.encode().into())).await?;
+        let message = expect_error(viewer, ErrorCode::Unavailable).await?;
+        assert!(
+            message.contains(bad) || message.contains("recording"),
+            "{message}"
+        );
+    }
+    // Playback commands need an open recording.
+    viewer
+        .send(Message::Binary(
+            ClientMessage::Playback(PlaybackCommand::Pause)
+                .encode()
+                .into(),
+        ))
+        .await?;
+    expect_error(viewer, ErrorCode::Unavailable).await?;
+    Ok(())
+}
+
+/// Playing from near the end shows every remaining set at the recorded
+/// speed and pauses on the last.
+async fn check_playing_to_the_end(viewer: &mut Socket, last: u64) -> anyhow::Result<()> {
+    // Ten sets before the end: the ten that follow, at the recorded speed.
+    assert_eq!(
+        shown(viewer, PlaybackCommand::Seek(last - 10)).await?.1,
+        last - 10
+    );
+    let started = std::time::Instant::now();
+    viewer
+        .send(Message::Binary(
+            ClientMessage::Playback(PlaybackCommand::Play)
+                .encode()
+                .into(),
+        ))
+        .await?;
+    let mut played = Vec::new();
+    loop {
+        match next_message(viewer, false).await? {
+            ServerMessage::FrameSet(set) => played.push(set.sequence),
+            ServerMessage::PlaybackStatus {
+                playing: false,
+                position,
+                ..
+            } => {
+                assert_eq!(position, last);
+                break;
+            }
+            _ => {}
+        }
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    assert_eq!(played, (last - 9..=last).collect::<Vec<_>>());
+    // Ten recorded intervals at 25 frames/s.
+    assert!(
+        (0.3..2.0).contains(&elapsed),
+        "{elapsed} s for 10 sets at 25 Hz"
+    );
+    // Play at the end starts again from the first set.
+    let (first, _, playing) = shown(viewer, PlaybackCommand::Play).await?;
+    assert_eq!((first, playing), (Some(0), true));
+    let (_, _, playing) = shown(viewer, PlaybackCommand::Pause).await?;
+    assert!(!playing);
+    Ok(())
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -618,37 +716,7 @@ async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> 
     assert!(count >= 20, "{count} sets in 1.2 s");
 
     let mut viewer = connect(server.local_addr).await?;
-    let ServerMessage::RecordingList(list) =
-        command(&mut viewer, ClientMessage::ListRecordings).await?
-    else {
-        bail!("no recording list");
-    };
-    assert_eq!(list.len(), 1);
-    assert_eq!(
-        (list[0].name.as_str(), list[0].frame_sets),
-        (name.as_str(), count as u64)
-    );
-    assert_eq!(list[0].camera_count, 3);
-
-    // Nothing outside the library opens.
-    for bad in ["../recordings", "/etc", "missing"] {
-        let open = ClientMessage::OpenRecording { name: bad.into() };
-        viewer.send(Message::Binary(open.encode().into())).await?;
-        let message = expect_error(&mut viewer, ErrorCode::Unavailable).await?;
-        assert!(
-            message.contains(bad) || message.contains("recording"),
-            "{message}"
-        );
-    }
-    // Playback commands need an open recording.
-    viewer
-        .send(Message::Binary(
-            ClientMessage::Playback(PlaybackCommand::Pause)
-                .encode()
-                .into(),
-        ))
-        .await?;
-    expect_error(&mut viewer, ErrorCode::Unavailable).await?;
+    check_listing(&mut viewer, &name, count).await?;
 
     let open = ClientMessage::OpenRecording { name: name.clone() };
     viewer.send(Message::Binary(open.encode().into())).await?;
@@ -676,30 +744,6 @@ async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> 
         }
     ));
 
-    /// The set a command shows, then the status it answers.
-    async fn shown(
-        viewer: &mut Socket,
-        command: PlaybackCommand,
-    ) -> anyhow::Result<(Option<u64>, u64, bool)> {
-        viewer
-            .send(Message::Binary(
-                ClientMessage::Playback(command).encode().into(),
-            ))
-            .await?;
-        let mut set = None;
-        loop {
-            match next_message(viewer, false).await? {
-                ServerMessage::FrameSet(frame_set) => set = Some(frame_set.sequence),
-                ServerMessage::PlaybackStatus {
-                    position, playing, ..
-                } => {
-                    return Ok((set, position, playing));
-                }
-                ServerMessage::Error { message, .. } => bail!("{message}"),
-                _ => {}
-            }
-        }
-    }
     let (_, _, playing) = shown(&mut viewer, PlaybackCommand::Pause).await?;
     assert!(!playing);
     assert_eq!(
@@ -729,44 +773,7 @@ async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> 
     let message = expect_error(&mut viewer, ErrorCode::Malformed).await?;
     assert!(message.contains(&last.to_string()), "{message}");
 
-    // Play from the end starts again at 0 and plays every set at the
-    // recorded speed, pausing on the last.
-    assert_eq!(
-        shown(&mut viewer, PlaybackCommand::Seek(last - 10))
-            .await?
-            .1,
-        last - 10
-    );
-    let started = std::time::Instant::now();
-    viewer
-        .send(Message::Binary(
-            ClientMessage::Playback(PlaybackCommand::Play)
-                .encode()
-                .into(),
-        ))
-        .await?;
-    let mut played = Vec::new();
-    loop {
-        match next_message(&mut viewer, false).await? {
-            ServerMessage::FrameSet(set) => played.push(set.sequence),
-            ServerMessage::PlaybackStatus {
-                playing: false,
-                position,
-                ..
-            } => {
-                assert_eq!(position, last);
-                break;
-            }
-            _ => {}
-        }
-    }
-    let elapsed = started.elapsed().as_secs_f64();
-    assert_eq!(played, (last - 9..=last).collect::<Vec<_>>());
-    // Ten recorded intervals at 25 frames/s.
-    assert!(
-        (0.3..2.0).contains(&elapsed),
-        "{elapsed} s for 10 sets at 25 Hz"
-    );
+    check_playing_to_the_end(&mut viewer, last).await?;
 
     // Back to live: a fresh StreamInfo of the synthetic source.
     viewer

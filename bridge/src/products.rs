@@ -157,7 +157,7 @@ pub fn reduce(image: &GrayImage, factor: u32) -> GrayImage {
     let mut sums = vec![0_u32; width as usize];
     let mut pixels = Vec::with_capacity(width as usize * height as usize);
     for block_row in 0..height as usize {
-        sums.iter_mut().for_each(|s| *s = 0);
+        sums.fill(0);
         let mut counted_rows = 0;
         for row in block_row * f..((block_row + 1) * f).min(rows) {
             counted_rows += 1;
@@ -184,8 +184,11 @@ const CACHED_SETS: usize = 16;
 /// asks first.
 #[derive(Default)]
 pub struct ProductCache {
-    entries: Mutex<VecDeque<(u64, Product, Arc<OnceCell<Bytes>>)>>,
+    entries: Mutex<VecDeque<CachedProduct>>,
 }
+
+/// A set's number, a product and the cell it is (being) made into.
+type CachedProduct = (u64, Product, Arc<OnceCell<Bytes>>);
 
 impl ProductCache {
     /// `product` of set `sequence`, made on a blocking thread from `images`

@@ -490,16 +490,7 @@ async fn run_client(
                     Reply::Nothing => {}
                     Reply::Send(message) => send_server_message(&mut socket, &message).await?,
                     Reply::Command(command) => {
-                        let shared = Arc::clone(&state);
-                        let reply = tokio::task::spawn_blocking(move || operate(&shared, role, command))
-                            .await
-                            .unwrap_or_else(|error| {
-                                Some(refusal(ErrorCode::Unavailable, format!("the command failed: {error}")))
-                            });
-                        if let Some(reply) = reply {
-                            if matches!(reply, ServerMessage::Error { .. }) {
-                                state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
-                            }
+                        if let Some(reply) = run_command(&state, role, command).await {
                             send_server_message(&mut socket, &reply).await?;
                         }
                     }
@@ -531,6 +522,27 @@ async fn run_client(
             }
         }
     }
+}
+
+/// [`operate`] on a blocking thread; a refusal is counted.
+async fn run_command(
+    state: &Arc<AppState>,
+    role: Role,
+    command: OperatorCommand,
+) -> Option<ServerMessage> {
+    let shared = Arc::clone(state);
+    let reply = tokio::task::spawn_blocking(move || operate(&shared, role, command))
+        .await
+        .unwrap_or_else(|error| {
+            Some(refusal(
+                ErrorCode::Unavailable,
+                format!("the command failed: {error}"),
+            ))
+        });
+    if matches!(reply, Some(ServerMessage::Error { .. })) {
+        state.stats.messages_refused.fetch_add(1, Ordering::Relaxed);
+    }
+    reply
 }
 
 /// Sleeps until `due`, or forever when there is nothing due.
@@ -694,86 +706,10 @@ async fn watch_request(
             let Some(library) = state.library.clone() else {
                 return send_server_message(socket, &no_library()).await;
             };
-            let opened = {
-                let name = name.clone();
-                tokio::task::spawn_blocking(move || {
-                    let dir = library.resolve(&name)?;
-                    let capture = Capture::open(&dir)?;
-                    if capture.frames.is_empty() {
-                        anyhow::bail!("recording {name:?} has no complete frame set");
-                    }
-                    let info = crate::source::capture_stream_info(&capture, &name)?;
-                    Ok((capture, info))
-                })
-                .await
-                .map_err(anyhow::Error::from)
-                .and_then(|opened| opened)
-            };
-            let (capture, info) = match opened {
-                Ok(opened) => opened,
-                Err(error) => {
-                    let reply = refusal(ErrorCode::Unavailable, format!("{error:#}"));
-                    return send_server_message(socket, &reply).await;
-                }
-            };
-            socket.send(Message::Binary(info)).await?;
-            let mut opened = Playback {
-                name,
-                capture: Arc::new(capture),
-                position: 0,
-                playing: true,
-                due: tokio::time::Instant::now(),
-            };
-            opened.due += opened.interval_after(0);
-            show(socket, preferences, &mut opened, 0).await?;
-            send_server_message(socket, &opened.status()).await?;
-            *playback = Some(opened);
-            Ok(())
+            open_recording(socket, preferences, playback, library, name).await
         }
         WatchRequest::Control(command) => {
-            let Some(playback) = playback.as_mut() else {
-                let reply = refusal(
-                    ErrorCode::Unavailable,
-                    "no recording is open: send OpenRecording first",
-                );
-                return send_server_message(socket, &reply).await;
-            };
-            let last = playback.capture.frames.len() - 1;
-            match command {
-                PlaybackCommand::Play => {
-                    if !playback.playing {
-                        playback.playing = true;
-                        if playback.position >= last {
-                            show(socket, preferences, playback, 0).await?;
-                        }
-                        playback.due = tokio::time::Instant::now()
-                            + playback.interval_after(playback.position);
-                    }
-                }
-                PlaybackCommand::Pause => playback.playing = false,
-                PlaybackCommand::Step(sets) => {
-                    playback.playing = false;
-                    let target = (playback.position as i64)
-                        .saturating_add(sets)
-                        .clamp(0, last as i64) as usize;
-                    show(socket, preferences, playback, target).await?;
-                }
-                PlaybackCommand::Seek(index) => {
-                    if index > last as u64 {
-                        let reply = refusal(
-                            ErrorCode::Malformed,
-                            format!(
-                                "seek to set {index}: recording {} has sets 0 to {last}",
-                                playback.name
-                            ),
-                        );
-                        return send_server_message(socket, &reply).await;
-                    }
-                    playback.playing = false;
-                    show(socket, preferences, playback, index as usize).await?;
-                }
-            }
-            send_server_message(socket, &playback.status()).await
+            control_playback(socket, preferences, playback.as_mut(), command).await
         }
         WatchRequest::Live => {
             *playback = None;
@@ -781,6 +717,104 @@ async fn watch_request(
             socket.send(Message::Binary(info)).await
         }
     }
+}
+
+/// Opens recording `name` of `library` for this client alone and shows its
+/// first set, playing.
+async fn open_recording(
+    socket: &mut WebSocket,
+    preferences: &ClientPreferences,
+    playback: &mut Option<Playback>,
+    library: Library,
+    name: String,
+) -> Result<(), axum::Error> {
+    let opened = {
+        let name = name.clone();
+        tokio::task::spawn_blocking(move || {
+            let dir = library.resolve(&name)?;
+            let capture = Capture::open(&dir)?;
+            if capture.frames.is_empty() {
+                anyhow::bail!("recording {name:?} has no complete frame set");
+            }
+            let info = crate::source::capture_stream_info(&capture, &name)?;
+            Ok((capture, info))
+        })
+        .await
+        .map_err(anyhow::Error::from)
+        .and_then(|opened| opened)
+    };
+    let (capture, info) = match opened {
+        Ok(opened) => opened,
+        Err(error) => {
+            let reply = refusal(ErrorCode::Unavailable, format!("{error:#}"));
+            return send_server_message(socket, &reply).await;
+        }
+    };
+    socket.send(Message::Binary(info)).await?;
+    let mut opened = Playback {
+        name,
+        capture: Arc::new(capture),
+        position: 0,
+        playing: true,
+        due: tokio::time::Instant::now(),
+    };
+    opened.due += opened.interval_after(0);
+    show(socket, preferences, &mut opened, 0).await?;
+    send_server_message(socket, &opened.status()).await?;
+    *playback = Some(opened);
+    Ok(())
+}
+
+/// Carries out a playback command on the client's open recording.
+async fn control_playback(
+    socket: &mut WebSocket,
+    preferences: &ClientPreferences,
+    playback: Option<&mut Playback>,
+    command: PlaybackCommand,
+) -> Result<(), axum::Error> {
+    let Some(playback) = playback else {
+        let reply = refusal(
+            ErrorCode::Unavailable,
+            "no recording is open: send OpenRecording first",
+        );
+        return send_server_message(socket, &reply).await;
+    };
+    let last = playback.capture.frames.len() - 1;
+    match command {
+        PlaybackCommand::Play => {
+            if !playback.playing {
+                playback.playing = true;
+                if playback.position >= last {
+                    show(socket, preferences, playback, 0).await?;
+                }
+                playback.due =
+                    tokio::time::Instant::now() + playback.interval_after(playback.position);
+            }
+        }
+        PlaybackCommand::Pause => playback.playing = false,
+        PlaybackCommand::Step(sets) => {
+            playback.playing = false;
+            let target = (playback.position as i64)
+                .saturating_add(sets)
+                .clamp(0, last as i64) as usize;
+            show(socket, preferences, playback, target).await?;
+        }
+        PlaybackCommand::Seek(index) => {
+            if index > last as u64 {
+                let reply = refusal(
+                    ErrorCode::Malformed,
+                    format!(
+                        "seek to set {index}: recording {} has sets 0 to {last}",
+                        playback.name
+                    ),
+                );
+                return send_server_message(socket, &reply).await;
+            }
+            playback.playing = false;
+            show(socket, preferences, playback, index as usize).await?;
+        }
+    }
+    send_server_message(socket, &playback.status()).await
 }
 
 enum Reply {

@@ -37,10 +37,10 @@
 //! **`0x0003` `Error`** — the reply to a message the server could not accept.
 //! `code: u16` ([`ErrorCode`]), `message: string` (for people).
 //!
-//! **`0x0004` `Pong`** — the reply to Ping. `nonce: u64`, echoed.
+//! **`0x0004` `Pong`** — the reply to `Ping`. `nonce: u64`, echoed.
 //!
 //! **`0x0005` `RecordingStatus`** — the recorder's state, the reply to Start /
-//! StopRecording. `recording: u8` (0 or 1), `frame_sets_written: u64`,
+//! `StopRecording`. `recording: u8` (0 or 1), `frame_sets_written: u64`,
 //! `frame_sets_lost: u64`, `directory: string`.
 //!
 //! **`0x0006` `PreviewSet`** — a frame set as compressed, possibly reduced
@@ -60,13 +60,13 @@
 //! [`MAX_TARGETS_PER_CAMERA`]), and per target `x_px: f64`, `y_px: f64`,
 //! `pixel_count: u32`.
 //!
-//! **`0x0008` `RecordingList`** — the reply to ListRecordings.
+//! **`0x0008` `RecordingList`** — the reply to `ListRecordings`.
 //! `count: u16` (at most [`MAX_RECORDINGS_LISTED`]), then per recording:
 //! `name: string`, `frame_sets: u64`, `duration_s: f64`, `frame_rate_hz: f64`,
 //! `camera_count: u8`.
 //!
 //! **`0x0009` `PlaybackStatus`** — where this client's private playback of a
-//! recording stands, after every Open, Playback command and at its end.
+//! recording stands, after every Open, `Playback` command and at its end.
 //! `name: string`, `position: u64` (index of the set shown last),
 //! `frame_sets: u64`, `playing: u8` (0 or 1).
 //!
@@ -86,7 +86,7 @@
 //!
 //! **`0x0105` `ListRecordings`** — no fields.
 //!
-//! **`0x0106` `OpenRecording`** — `name: string` (as RecordingList names it).
+//! **`0x0106` `OpenRecording`** — `name: string` (as `RecordingList` names it).
 //! This client leaves the live stream and watches the recording alone: a
 //! `StreamInfo` for it, then its sets at recorded speed, paused at the end.
 //!
@@ -105,9 +105,9 @@
 //!
 //! A client message longer than [`MAX_CLIENT_MESSAGE_BYTES`] is answered by a
 //! close with code 1009 (message too big) and a reason. A malformed message, an
-//! unknown kind or a text message is answered by an Error message and the
+//! unknown kind or a text message is answered by an `Error` message and the
 //! connection stays open; a message of another protocol version is answered by
-//! an Error and a close with code 1002 (protocol error).
+//! an `Error` and a close with code 1002 (protocol error).
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use thiserror::Error;
@@ -140,7 +140,7 @@ pub const MAX_PREVIEW_BYTES: usize = 16 << 20;
 pub const MAX_PREVIEW_DOWNSCALE: u8 = 8;
 /// Most targets sent for one camera image.
 pub const MAX_TARGETS_PER_CAMERA: usize = 65_535;
-/// Most recordings in one RecordingList.
+/// Most recordings in one `RecordingList`.
 pub const MAX_RECORDINGS_LISTED: usize = 1000;
 
 /// Message kinds (header field).
@@ -241,7 +241,7 @@ pub enum WireError {
 }
 
 impl WireError {
-    /// The error code to put in an Error reply about this error.
+    /// The error code to put in an `Error` reply about this error.
     #[must_use]
     pub fn code(&self) -> ErrorCode {
         match self {
@@ -255,7 +255,7 @@ impl WireError {
     }
 }
 
-/// Error codes of the Error message.
+/// Codes of the `Error` message.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ErrorCode {
     /// The message could not be parsed.
@@ -400,7 +400,7 @@ pub struct TargetSet {
 /// A recording the bridge can play.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RecordingSummary {
-    /// Its name (the directory's), as OpenRecording takes it.
+    /// Its name (the directory's), as `OpenRecording` takes it.
     pub name: String,
     /// Complete frame sets in it.
     pub frame_sets: u64,
@@ -502,9 +502,9 @@ pub enum ClientMessage {
         /// Whether the bridge's detected targets come too.
         targets: bool,
     },
-    /// Liveness check, answered by a Pong.
+    /// Liveness check, answered by a `Pong`.
     Ping {
-        /// Echoed in the Pong.
+        /// Echoed in the `Pong`.
         nonce: u64,
     },
     /// Start recording every frame set (operators only).
@@ -515,7 +515,7 @@ pub enum ClientMessage {
     ListRecordings,
     /// Watch a recording alone.
     OpenRecording {
-        /// Its name, as the RecordingList gives it.
+        /// Its name, as the `RecordingList` gives it.
         name: String,
     },
     /// Play, pause, step or seek the open recording.
@@ -600,36 +600,8 @@ impl ServerMessage {
                 writer.u64(*frame_sets_lost);
                 writer.string("directory", directory)?;
             }
-            Self::PreviewSet(set) => {
-                writer.header(kind::PREVIEW_SET);
-                writer.u64(set.sequence);
-                writer.u64(set.capture_time_us);
-                writer.count("image_count", set.images.len(), 0, MAX_CAMERAS)?;
-                for image in &set.images {
-                    writer.u8(image.camera_index);
-                    writer.u8(pixel_format::JPEG);
-                    writer.u8(image.downscale);
-                    writer.dimension("width_px", image.width_px)?;
-                    writer.dimension("height_px", image.height_px)?;
-                    writer.length("byte_count", image.jpeg.len(), MAX_PREVIEW_BYTES)?;
-                    writer.bytes(&image.jpeg);
-                }
-            }
-            Self::TargetSet(set) => {
-                writer.header(kind::TARGET_SET);
-                writer.u64(set.sequence);
-                writer.u64(set.capture_time_us);
-                writer.count("camera_count", set.cameras.len(), 0, MAX_CAMERAS)?;
-                for camera in &set.cameras {
-                    writer.u8(camera.camera_index);
-                    writer.length("target_count", camera.targets.len(), MAX_TARGETS_PER_CAMERA)?;
-                    for target in &camera.targets {
-                        writer.f64(target.x_px);
-                        writer.f64(target.y_px);
-                        writer.u32(target.pixel_count);
-                    }
-                }
-            }
+            Self::PreviewSet(set) => writer.preview_set(set)?,
+            Self::TargetSet(set) => writer.target_set(set)?,
             Self::RecordingList(recordings) => {
                 writer.header(kind::RECORDING_LIST);
                 if recordings.len() > MAX_RECORDINGS_LISTED {
@@ -713,71 +685,9 @@ impl ServerMessage {
                 frame_sets_lost: reader.u64("frame_sets_lost")?,
                 directory: reader.string("directory")?,
             },
-            kind::PREVIEW_SET => {
-                let sequence = reader.u64("sequence")?;
-                let capture_time_us = reader.u64("capture_time_us")?;
-                let image_count = reader.count("image_count", 0, MAX_CAMERAS)?;
-                let images = (0..image_count)
-                    .map(|_| reader.preview_image())
-                    .collect::<Result<_, _>>()?;
-                Self::PreviewSet(PreviewSet {
-                    sequence,
-                    capture_time_us,
-                    images,
-                })
-            }
-            kind::TARGET_SET => {
-                let sequence = reader.u64("sequence")?;
-                let capture_time_us = reader.u64("capture_time_us")?;
-                let camera_count = reader.count("camera_count", 0, MAX_CAMERAS)?;
-                let mut cameras = Vec::with_capacity(camera_count);
-                for _ in 0..camera_count {
-                    let camera_index = reader.u8("camera_index")?;
-                    let count = reader.length("target_count", MAX_TARGETS_PER_CAMERA)?;
-                    // 20 bytes a target: a count the message cannot hold is
-                    // refused before anything is allocated for it.
-                    reader.ensure("targets", count * 20)?;
-                    let targets = (0..count)
-                        .map(|_| {
-                            Ok(WireTarget {
-                                x_px: reader.f64("x_px")?,
-                                y_px: reader.f64("y_px")?,
-                                pixel_count: reader.u32("pixel_count")?,
-                            })
-                        })
-                        .collect::<Result<_, WireError>>()?;
-                    cameras.push(CameraTargets {
-                        camera_index,
-                        targets,
-                    });
-                }
-                Self::TargetSet(TargetSet {
-                    sequence,
-                    capture_time_us,
-                    cameras,
-                })
-            }
-            kind::RECORDING_LIST => {
-                let count = usize::from(reader.u16("count")?);
-                if count > MAX_RECORDINGS_LISTED {
-                    return Err(WireError::Invalid {
-                        field: "count",
-                        reason: format!("{count} exceeds {MAX_RECORDINGS_LISTED}"),
-                    });
-                }
-                let recordings = (0..count)
-                    .map(|_| {
-                        Ok(RecordingSummary {
-                            name: reader.string("name")?,
-                            frame_sets: reader.u64("frame_sets")?,
-                            duration_s: reader.f64("duration_s")?,
-                            frame_rate_hz: reader.f64("frame_rate_hz")?,
-                            camera_count: reader.u8("camera_count")?,
-                        })
-                    })
-                    .collect::<Result<_, WireError>>()?;
-                Self::RecordingList(recordings)
-            }
+            kind::PREVIEW_SET => Self::PreviewSet(reader.preview_set()?),
+            kind::TARGET_SET => Self::TargetSet(reader.target_set()?),
+            kind::RECORDING_LIST => Self::RecordingList(reader.recording_list()?),
             kind::PLAYBACK_STATUS => Self::PlaybackStatus {
                 name: reader.string("name")?,
                 position: reader.u64("position")?,
@@ -1095,6 +1005,40 @@ impl Writer {
         Ok(())
     }
 
+    fn preview_set(&mut self, set: &PreviewSet) -> Result<(), WireError> {
+        self.header(kind::PREVIEW_SET);
+        self.u64(set.sequence);
+        self.u64(set.capture_time_us);
+        self.count("image_count", set.images.len(), 0, MAX_CAMERAS)?;
+        for image in &set.images {
+            self.u8(image.camera_index);
+            self.u8(pixel_format::JPEG);
+            self.u8(image.downscale);
+            self.dimension("width_px", image.width_px)?;
+            self.dimension("height_px", image.height_px)?;
+            self.length("byte_count", image.jpeg.len(), MAX_PREVIEW_BYTES)?;
+            self.bytes(&image.jpeg);
+        }
+        Ok(())
+    }
+
+    fn target_set(&mut self, set: &TargetSet) -> Result<(), WireError> {
+        self.header(kind::TARGET_SET);
+        self.u64(set.sequence);
+        self.u64(set.capture_time_us);
+        self.count("camera_count", set.cameras.len(), 0, MAX_CAMERAS)?;
+        for camera in &set.cameras {
+            self.u8(camera.camera_index);
+            self.length("target_count", camera.targets.len(), MAX_TARGETS_PER_CAMERA)?;
+            for target in &camera.targets {
+                self.f64(target.x_px);
+                self.f64(target.y_px);
+                self.u32(target.pixel_count);
+            }
+        }
+        Ok(())
+    }
+
     fn finish(self) -> Vec<u8> {
         self.bytes
     }
@@ -1305,6 +1249,73 @@ impl<'a> Reader<'a> {
             camera_index,
             image,
         })
+    }
+
+    fn preview_set(&mut self) -> Result<PreviewSet, WireError> {
+        let sequence = self.u64("sequence")?;
+        let capture_time_us = self.u64("capture_time_us")?;
+        let image_count = self.count("image_count", 0, MAX_CAMERAS)?;
+        let images = (0..image_count)
+            .map(|_| self.preview_image())
+            .collect::<Result<_, _>>()?;
+        Ok(PreviewSet {
+            sequence,
+            capture_time_us,
+            images,
+        })
+    }
+
+    fn target_set(&mut self) -> Result<TargetSet, WireError> {
+        let sequence = self.u64("sequence")?;
+        let capture_time_us = self.u64("capture_time_us")?;
+        let camera_count = self.count("camera_count", 0, MAX_CAMERAS)?;
+        let mut cameras = Vec::with_capacity(camera_count);
+        for _ in 0..camera_count {
+            let camera_index = self.u8("camera_index")?;
+            let count = self.length("target_count", MAX_TARGETS_PER_CAMERA)?;
+            // 20 bytes a target: a count the message cannot hold is refused
+            // before anything is allocated for it.
+            self.ensure("targets", count * 20)?;
+            let targets = (0..count)
+                .map(|_| {
+                    Ok(WireTarget {
+                        x_px: self.f64("x_px")?,
+                        y_px: self.f64("y_px")?,
+                        pixel_count: self.u32("pixel_count")?,
+                    })
+                })
+                .collect::<Result<_, WireError>>()?;
+            cameras.push(CameraTargets {
+                camera_index,
+                targets,
+            });
+        }
+        Ok(TargetSet {
+            sequence,
+            capture_time_us,
+            cameras,
+        })
+    }
+
+    fn recording_list(&mut self) -> Result<Vec<RecordingSummary>, WireError> {
+        let count = usize::from(self.u16("count")?);
+        if count > MAX_RECORDINGS_LISTED {
+            return Err(WireError::Invalid {
+                field: "count",
+                reason: format!("{count} exceeds {MAX_RECORDINGS_LISTED}"),
+            });
+        }
+        (0..count)
+            .map(|_| {
+                Ok(RecordingSummary {
+                    name: self.string("name")?,
+                    frame_sets: self.u64("frame_sets")?,
+                    duration_s: self.f64("duration_s")?,
+                    frame_rate_hz: self.f64("frame_rate_hz")?,
+                    camera_count: self.u8("camera_count")?,
+                })
+            })
+            .collect()
     }
 
     fn preview_image(&mut self) -> Result<PreviewImage, WireError> {

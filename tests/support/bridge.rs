@@ -27,13 +27,24 @@ pub async fn start_with_access(
     frame_rate_hz: f64,
     access: Access,
 ) -> anyhow::Result<RunningServer> {
+    start_recording(web_dir, frame_rate_hz, access, None).await
+}
+
+/// [`start_with_access`], recording from the start into `recordings` (a
+/// `rec-…` directory per recording) when given.
+pub async fn start_recording(
+    web_dir: &Path,
+    frame_rate_hz: f64,
+    access: Access,
+    recordings: Option<PathBuf>,
+) -> anyhow::Result<RunningServer> {
     let config = ServeConfig {
         listen: SocketAddr::from((Ipv4Addr::LOCALHOST, 0)),
         web_dir: web_dir.to_owned(),
         source: SourceKind::Synthetic,
         frame_rate_hz,
         access,
-        recordings: None,
+        recordings,
     };
     Ok(bridge::serve(config).await?)
 }

@@ -4,15 +4,27 @@
 //! the animation loop (`requestAnimationFrame`) paints the newest frame set,
 //! draws the 3-D view and refreshes the status line. Painting only the newest
 //! set keeps the page responsive when sets arrive faster than it can draw.
+//!
+//! Page parameters choose what the bridge sends: `?fps=N` at most N sets a
+//! second, `?preview=S` JPEG previews reduced S times (`&quality=Q`, default
+//! 70) instead of full images, `?targets=1` the targets the bridge detects,
+//! drawn over the images. The controls list the bridge's recordings, play,
+//! pause, step and seek one privately, and (with the operator's token)
+//! record or replay a recording to every viewer.
 
 use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::rc::{Rc, Weak};
 
-use solver::wire::{ClientMessage, FrameSet, ServerMessage, StreamInfo};
+use solver::wire::{
+    ClientMessage, FrameSet, ImageDelivery, PlaybackCommand, PreviewSet, RecordingSummary,
+    ServerMessage, StreamInfo, TargetSet,
+};
 use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
-use web_sys::{Document, HtmlCanvasElement, HtmlElement, MouseEvent, WheelEvent, Window};
+use web_sys::{
+    Document, HtmlCanvasElement, HtmlElement, HtmlInputElement, MouseEvent, WheelEvent, Window,
+};
 
 use crate::camera_views::CameraView;
 use crate::orbit::Orbit;
@@ -91,8 +103,14 @@ pub struct App {
     camera_container: HtmlElement,
     canvas_3d: HtmlCanvasElement,
     bridge_url: String,
-    max_frame_rate_hz: Option<f32>,
+    /// The subscription the page's parameters ask for, if any.
+    subscription: Option<ClientMessage>,
     views: Vec<CameraView>,
+    /// Newest preview decoded per camera (decoding is asynchronous).
+    preview_sequences: Vec<u64>,
+    controls: Controls,
+    /// This page's playback of a recording: (name, position, sets, playing).
+    playback: Option<(String, u64, u64, bool)>,
     scene: Option<Scene>,
     scene_problem: Option<String>,
     orbit: Orbit,
@@ -172,7 +190,7 @@ impl App {
             Some("webgpu") => BackendChoice::WebGpu,
             _ => BackendChoice::Auto,
         };
-        let max_frame_rate_hz = params.get("fps").and_then(|text| text.parse::<f32>().ok());
+        let subscription = subscription_from(&params);
 
         let status: HtmlElement = element(&document, "status").map_err(|e| js_error(&e))?;
         let camera_container: HtmlElement =
@@ -180,6 +198,7 @@ impl App {
         let canvas_3d: HtmlCanvasElement =
             element(&document, "view3d").map_err(|e| js_error(&e))?;
         fit_canvas(&window, &canvas_3d);
+        let controls = Controls::find(&document).map_err(|e| js_error(&e))?;
 
         let app = Rc::new(RefCell::new(Self {
             window: window.clone(),
@@ -188,8 +207,11 @@ impl App {
             camera_container,
             canvas_3d: canvas_3d.clone(),
             bridge_url,
-            max_frame_rate_hz,
+            subscription,
             views: Vec::new(),
+            preview_sequences: Vec::new(),
+            controls,
+            playback: None,
             scene: None,
             scene_problem: None,
             orbit: Orbit::default(),
@@ -206,6 +228,7 @@ impl App {
         APP.with(|slot| *slot.borrow_mut() = Some(Rc::clone(&app)));
         connect(&app);
         install_orbit_controls(&app, &canvas_3d).map_err(|e| js_error(&e))?;
+        install_controls(&app).map_err(|e| js_error(&e))?;
         start_animation_loop(&app).map_err(|e| js_error(&e))?;
 
         match Scene::new(canvas_3d, choice).await {
@@ -228,10 +251,9 @@ impl App {
         match event {
             StreamEvent::Opened => {
                 self.connection = Connection::Open;
-                if let (Some(rate), Some(stream)) = (self.max_frame_rate_hz, &self.stream)
-                    && let Err(error) = stream.send(&ClientMessage::subscribe_all(rate))
-                {
-                    web_sys::console::warn_1(&error);
+                self.playback = None;
+                if let Some(subscription) = self.subscription.clone() {
+                    self.send(&subscription);
                 }
             }
             StreamEvent::Message(ServerMessage::StreamInfo(info)) => self.set_stream_info(info),
@@ -240,19 +262,48 @@ impl App {
                 self.latest = Some(frame_set);
                 self.latest_painted = false;
             }
+            StreamEvent::Message(ServerMessage::PreviewSet(preview)) => {
+                self.stats.record(preview.sequence, self.now_ms());
+                self.decode_preview(preview);
+            }
+            StreamEvent::Message(ServerMessage::TargetSet(targets)) => self.set_targets(targets),
             StreamEvent::Message(ServerMessage::Error { code, message }) => {
                 web_sys::console::warn_1(
                     &format!("bridge refused a message ({code:?}): {message}").into(),
                 );
+                self.controls.notice(&message);
             }
-            StreamEvent::Message(
-                ServerMessage::Pong { .. }
-                | ServerMessage::RecordingStatus { .. }
-                | ServerMessage::PreviewSet(_)
-                | ServerMessage::TargetSet(_)
-                | ServerMessage::RecordingList(_)
-                | ServerMessage::PlaybackStatus { .. },
-            ) => {}
+            StreamEvent::Message(ServerMessage::RecordingList(recordings)) => {
+                if let Err(error) = self.controls.show_recordings(&self.document, &recordings) {
+                    web_sys::console::warn_1(&error);
+                }
+            }
+            StreamEvent::Message(ServerMessage::PlaybackStatus {
+                name,
+                position,
+                frame_sets,
+                playing,
+            }) => {
+                self.controls
+                    .show_playback(&name, position, frame_sets, playing);
+                self.playback = Some((name, position, frame_sets, playing));
+            }
+            StreamEvent::Message(ServerMessage::RecordingStatus {
+                recording,
+                frame_sets_written,
+                frame_sets_lost,
+                directory,
+            }) => {
+                let what = if recording {
+                    "recording to"
+                } else {
+                    "recorded"
+                };
+                self.controls.notice(&format!(
+                    "{what} {directory}: {frame_sets_written} sets written, {frame_sets_lost} lost"
+                ));
+            }
+            StreamEvent::Message(ServerMessage::Pong { .. }) => {}
             StreamEvent::BadMessage(error) => {
                 self.stats.bad_messages += 1;
                 web_sys::console::warn_1(&format!("bodycap: undecodable message: {error}").into());
@@ -265,6 +316,86 @@ impl App {
                 };
                 self.connection = Connection::Closed(why);
                 self.stream = None;
+            }
+        }
+    }
+
+    /// Sends `message` to the bridge, if connected.
+    fn send(&self, message: &ClientMessage) {
+        match &self.stream {
+            Some(stream) => {
+                if let Err(error) = stream.send(message) {
+                    web_sys::console::warn_1(&error);
+                }
+            }
+            None => self.controls.notice("not connected to the bridge"),
+        }
+    }
+
+    /// Hands each preview to the browser's JPEG decoder; the newest decoded
+    /// one per camera is shown.
+    fn decode_preview(&mut self, preview: PreviewSet) {
+        for image in preview.images {
+            let camera = usize::from(image.camera_index);
+            let decoding = (|| {
+                let parts = js_sys::Array::of1(&js_sys::Uint8Array::from(image.jpeg.as_slice()));
+                let options = web_sys::BlobPropertyBag::new();
+                options.set_type("image/jpeg");
+                let blob = web_sys::Blob::new_with_u8_array_sequence_and_options(&parts, &options)?;
+                self.window.create_image_bitmap_with_blob(&blob)
+            })();
+            let promise = match decoding {
+                Ok(promise) => promise,
+                Err(error) => {
+                    web_sys::console::warn_1(&error);
+                    continue;
+                }
+            };
+            let sequence = preview.sequence;
+            wasm_bindgen_futures::spawn_local(async move {
+                match wasm_bindgen_futures::JsFuture::from(promise).await {
+                    Ok(bitmap) => APP.with(|slot| {
+                        if let Some(app) = slot.borrow().as_ref() {
+                            app.borrow_mut().show_preview(
+                                camera,
+                                sequence,
+                                bitmap.unchecked_into(),
+                            );
+                        }
+                    }),
+                    Err(error) => web_sys::console::warn_1(&error),
+                }
+            });
+        }
+    }
+
+    fn show_preview(&mut self, camera: usize, sequence: u64, bitmap: web_sys::ImageBitmap) {
+        let newest = self.preview_sequences.get(camera).copied().unwrap_or(0);
+        match self.views.get_mut(camera) {
+            Some(view) if sequence >= newest => {
+                view.set_preview(bitmap);
+                if let Some(slot) = self.preview_sequences.get_mut(camera) {
+                    *slot = sequence;
+                }
+            }
+            _ => bitmap.close(),
+        }
+    }
+
+    fn set_targets(&mut self, targets: TargetSet) {
+        if matches!(
+            self.subscription,
+            Some(ClientMessage::Subscribe {
+                images: ImageDelivery::None,
+                ..
+            })
+        ) {
+            // Nothing else arrives per set: count these.
+            self.stats.record(targets.sequence, self.now_ms());
+        }
+        for camera in targets.cameras {
+            if let Some(view) = self.views.get_mut(usize::from(camera.camera_index)) {
+                view.set_targets(camera.targets);
             }
         }
     }
@@ -293,7 +424,12 @@ impl App {
         if let Some(scene) = &mut self.scene {
             scene.set_cameras(&info.cameras);
         }
+        self.preview_sequences = vec![0; self.views.len()];
         self.stats.last_sequence = None;
+        if !info.source.starts_with("recording ") {
+            self.playback = None;
+            self.controls.hide_playback();
+        }
         self.stream_info = Some(info);
     }
 
@@ -309,13 +445,18 @@ impl App {
             if let Some(frame_set) = &self.latest {
                 for camera_image in &frame_set.images {
                     if let Some(view) = self.views.get_mut(usize::from(camera_image.camera_index))
-                        && let Err(error) = view.paint(&camera_image.image)
+                        && let Err(error) = view.set_image(&camera_image.image)
                     {
                         web_sys::console::warn_1(&error);
                     }
                 }
             }
             self.latest_painted = true;
+        }
+        for view in &mut self.views {
+            if let Err(error) = view.paint() {
+                web_sys::console::warn_1(&error);
+            }
         }
         let (width, height) = fit_canvas(&self.window, &self.canvas_3d);
         if let Some(scene) = &mut self.scene {
@@ -340,9 +481,14 @@ impl App {
         };
         let connection = match &self.connection {
             Connection::Connecting => format!("connecting to {}", self.bridge_url),
-            Connection::Open => match &self.stream_info {
-                Some(info) => format!("live: {} · {} cameras", info.source, info.cameras.len()),
-                None => "connected".to_owned(),
+            Connection::Open => match (&self.stream_info, &self.playback) {
+                (Some(info), Some(_)) => {
+                    format!("playback: {} · {} cameras", info.source, info.cameras.len())
+                }
+                (Some(info), None) => {
+                    format!("live: {} · {} cameras", info.source, info.cameras.len())
+                }
+                (None, _) => "connected".to_owned(),
             },
             Connection::Closed(why) => format!("disconnected ({why}); retrying"),
         };
@@ -368,6 +514,26 @@ impl App {
             ("data-dropped", self.stats.dropped.to_string()),
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
+            (
+                "data-source",
+                self.stream_info
+                    .as_ref()
+                    .map_or(String::new(), |i| i.source.clone()),
+            ),
+            (
+                "data-targets",
+                self.views
+                    .iter()
+                    .map(CameraView::target_count)
+                    .sum::<usize>()
+                    .to_string(),
+            ),
+            (
+                "data-playback-position",
+                self.playback
+                    .as_ref()
+                    .map_or(String::new(), |p| p.1.to_string()),
+            ),
             (
                 "data-frame-work-ms",
                 format!("{:.2}", self.frame_work_ms.mean_ms),
@@ -513,5 +679,207 @@ fn install_orbit_controls(
     on_up.forget();
     on_move.forget();
     on_wheel.forget();
+    Ok(())
+}
+
+/// The subscription the page's parameters ask for (`fps`, `preview`,
+/// `quality`, `targets`), or none for the bridge's default (every full set).
+fn subscription_from(params: &web_sys::UrlSearchParams) -> Option<ClientMessage> {
+    let rate = params.get("fps").and_then(|text| text.parse::<f32>().ok());
+    let downscale = params
+        .get("preview")
+        .and_then(|text| text.parse::<u8>().ok());
+    let targets = params
+        .get("targets")
+        .is_some_and(|t| t == "1" || t == "true");
+    if rate.is_none() && downscale.is_none() && !targets {
+        return None;
+    }
+    let images = match downscale {
+        Some(downscale) => ImageDelivery::Preview {
+            downscale: downscale.clamp(1, solver::wire::MAX_PREVIEW_DOWNSCALE),
+            jpeg_quality: params
+                .get("quality")
+                .and_then(|text| text.parse::<u8>().ok())
+                .unwrap_or(70)
+                .clamp(1, 100),
+        },
+        None => ImageDelivery::Full,
+    };
+    Some(ClientMessage::Subscribe {
+        max_frame_rate_hz: rate.unwrap_or(0.0).max(0.0),
+        images,
+        targets,
+    })
+}
+
+/// The recording and playback controls of the page.
+struct Controls {
+    recordings: HtmlElement,
+    playback: HtmlElement,
+    seek: HtmlInputElement,
+    label: HtmlElement,
+    notice: HtmlElement,
+}
+
+impl Controls {
+    fn find(document: &Document) -> Result<Self, JsValue> {
+        Ok(Self {
+            recordings: element(document, "recordings")?,
+            playback: element(document, "playback")?,
+            seek: element(document, "seek")?,
+            label: element(document, "playback-label")?,
+            notice: element(document, "notice")?,
+        })
+    }
+
+    fn notice(&self, text: &str) {
+        self.notice.set_text_content(Some(text));
+    }
+
+    /// One entry per recording: watch it here, or replay it to everyone.
+    fn show_recordings(
+        &self,
+        document: &Document,
+        recordings: &[RecordingSummary],
+    ) -> Result<(), JsValue> {
+        while let Some(child) = self.recordings.first_child() {
+            self.recordings.remove_child(&child)?;
+        }
+        if recordings.is_empty() {
+            self.notice("no recordings on the bridge yet");
+        }
+        for recording in recordings {
+            let item = document.create_element("li")?;
+            let label = document.create_element("span")?;
+            label.set_text_content(Some(&format!(
+                "{} · {} sets · {:.1} s",
+                recording.name, recording.frame_sets, recording.duration_s
+            )));
+            item.append_child(&label)?;
+            for (action, text) in [("watch", "Watch"), ("replay", "Replay to all")] {
+                let button = document.create_element("button")?;
+                button.set_attribute("type", "button")?;
+                button.set_attribute("data-action", action)?;
+                button.set_attribute("data-name", &recording.name)?;
+                button.set_text_content(Some(text));
+                item.append_child(&button)?;
+            }
+            self.recordings.append_child(&item)?;
+        }
+        Ok(())
+    }
+
+    fn show_playback(&self, name: &str, position: u64, frame_sets: u64, playing: bool) {
+        self.playback.set_hidden(false);
+        self.seek.set_max(&frame_sets.saturating_sub(1).to_string());
+        self.seek.set_value(&position.to_string());
+        let state = if playing { "playing" } else { "paused" };
+        self.label.set_text_content(Some(&format!(
+            "{name}: set {position} of {frame_sets} · {state}"
+        )));
+    }
+
+    fn hide_playback(&self) {
+        self.playback.set_hidden(true);
+    }
+}
+
+/// Wires the controls' buttons to the messages they send.
+fn install_controls(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
+    let document = app.borrow().document.clone();
+    let buttons: [(&str, ClientMessage); 8] = [
+        ("record-start", ClientMessage::StartRecording),
+        ("record-stop", ClientMessage::StopRecording),
+        (
+            "own-source",
+            ClientMessage::ChangeSource { recording: None },
+        ),
+        ("list-recordings", ClientMessage::ListRecordings),
+        ("play", ClientMessage::Playback(PlaybackCommand::Play)),
+        ("pause", ClientMessage::Playback(PlaybackCommand::Pause)),
+        (
+            "step-back",
+            ClientMessage::Playback(PlaybackCommand::Step(-1)),
+        ),
+        (
+            "step-forward",
+            ClientMessage::Playback(PlaybackCommand::Step(1)),
+        ),
+    ];
+    let listen = |id: &str, event: &str, handler: Box<dyn FnMut(web_sys::Event)>| {
+        let target: HtmlElement = element(&document, id)?;
+        let closure = Closure::<dyn FnMut(web_sys::Event)>::new(handler);
+        target.add_event_listener_with_callback(event, closure.as_ref().unchecked_ref())?;
+        // The listeners live as long as the page.
+        closure.forget();
+        Ok::<(), JsValue>(())
+    };
+    for (id, message) in buttons {
+        let weak = Rc::downgrade(app);
+        listen(
+            id,
+            "click",
+            Box::new(move |_| {
+                if let Some(app) = weak.upgrade() {
+                    app.borrow().send(&message);
+                }
+            }),
+        )?;
+    }
+    let weak = Rc::downgrade(app);
+    listen(
+        "live",
+        "click",
+        Box::new(move |_| {
+            if let Some(app) = weak.upgrade() {
+                app.borrow().send(&ClientMessage::WatchLive);
+            }
+        }),
+    )?;
+    let weak = Rc::downgrade(app);
+    listen(
+        "seek",
+        "change",
+        Box::new(move |_| {
+            if let Some(app) = weak.upgrade() {
+                let app = app.borrow();
+                if let Ok(index) = app.controls.seek.value().parse::<u64>() {
+                    app.send(&ClientMessage::Playback(PlaybackCommand::Seek(index)));
+                }
+            }
+        }),
+    )?;
+    // The recordings' buttons come and go: one listener on their list.
+    let weak = Rc::downgrade(app);
+    listen(
+        "recordings",
+        "click",
+        Box::new(move |event: web_sys::Event| {
+            let Some(button) = event
+                .target()
+                .and_then(|t| t.dyn_into::<web_sys::Element>().ok())
+                .and_then(|e| e.closest("button").ok().flatten())
+            else {
+                return;
+            };
+            let (Some(action), Some(name)) = (
+                button.get_attribute("data-action"),
+                button.get_attribute("data-name"),
+            ) else {
+                return;
+            };
+            if let Some(app) = weak.upgrade() {
+                let message = if action == "replay" {
+                    ClientMessage::ChangeSource {
+                        recording: Some(name),
+                    }
+                } else {
+                    ClientMessage::OpenRecording { name }
+                };
+                app.borrow().send(&message);
+            }
+        }),
+    )?;
     Ok(())
 }

@@ -1,14 +1,35 @@
-//! One 2-D canvas per camera, showing its latest image.
+//! One 2-D canvas per camera: its latest image — full grey pixels, or a JPEG
+//! preview the browser decoded, drawn at the camera's size — and over it the
+//! targets the bridge detected.
 
 use solver::GrayImage;
+use solver::wire::WireTarget;
 use wasm_bindgen::{Clamped, JsCast as _, JsValue};
-use web_sys::{CanvasRenderingContext2d, Document, HtmlCanvasElement, HtmlElement, ImageData};
+use web_sys::{
+    CanvasRenderingContext2d, Document, HtmlCanvasElement, HtmlElement, ImageBitmap, ImageData,
+};
+
+/// Colour of the detected targets' rings.
+const TARGET_COLOUR: &str = "#35e06f";
+
+/// What the canvas shows under the targets.
+enum Background {
+    Nothing,
+    /// Full grey pixels, as RGBA.
+    Pixels(ImageData),
+    /// A decoded preview, scaled up to the canvas.
+    Preview(ImageBitmap),
+}
 
 /// The live view of one camera.
 pub struct CameraView {
     canvas: HtmlCanvasElement,
     context: CanvasRenderingContext2d,
     rgba: Vec<u8>,
+    background: Background,
+    targets: Vec<WireTarget>,
+    /// Whether the canvas is behind what it should show.
+    stale: bool,
 }
 
 impl CameraView {
@@ -41,11 +62,14 @@ impl CameraView {
             canvas,
             context,
             rgba: Vec::new(),
+            background: Background::Nothing,
+            targets: Vec::new(),
+            stale: true,
         })
     }
 
-    /// Paints `image`, resizing the canvas if the image size changed.
-    pub fn paint(&mut self, image: &GrayImage) -> Result<(), JsValue> {
+    /// Shows `image`, resizing the canvas if the image size changed.
+    pub fn set_image(&mut self, image: &GrayImage) -> Result<(), JsValue> {
         if self.canvas.width() != image.width() || self.canvas.height() != image.height() {
             self.canvas.set_width(image.width());
             self.canvas.set_height(image.height());
@@ -60,6 +84,72 @@ impl CameraView {
             image.width(),
             image.height(),
         )?;
-        self.context.put_image_data(&data, 0.0, 0.0)
+        self.background = Background::Pixels(data);
+        self.stale = true;
+        Ok(())
+    }
+
+    /// Shows a decoded preview (drawn at the canvas's size).
+    pub fn set_preview(&mut self, bitmap: ImageBitmap) {
+        if let Background::Preview(old) = &self.background {
+            old.close();
+        }
+        self.background = Background::Preview(bitmap);
+        self.stale = true;
+    }
+
+    /// Shows these targets over the image.
+    pub fn set_targets(&mut self, targets: Vec<WireTarget>) {
+        self.targets = targets;
+        self.stale = true;
+    }
+
+    /// Number of targets shown.
+    #[must_use]
+    pub fn target_count(&self) -> usize {
+        self.targets.len()
+    }
+
+    /// Draws the canvas if it is behind.
+    pub fn paint(&mut self) -> Result<(), JsValue> {
+        if !self.stale {
+            return Ok(());
+        }
+        self.stale = false;
+        let (width, height) = (
+            f64::from(self.canvas.width()),
+            f64::from(self.canvas.height()),
+        );
+        match &self.background {
+            Background::Nothing => {
+                self.context.set_fill_style_str("#000");
+                self.context.fill_rect(0.0, 0.0, width, height);
+            }
+            Background::Pixels(data) => self.context.put_image_data(data, 0.0, 0.0)?,
+            Background::Preview(bitmap) => self
+                .context
+                .draw_image_with_image_bitmap_and_dw_and_dh(bitmap, 0.0, 0.0, width, height)?,
+        }
+        if self.targets.is_empty() {
+            return Ok(());
+        }
+        self.context.set_stroke_style_str(TARGET_COLOUR);
+        // Two pixels at 768 wide, so the rings stay visible on a canvas shown
+        // at half size.
+        self.context.set_line_width((width / 384.0).max(1.5));
+        self.context.begin_path();
+        for target in &self.targets {
+            // Wire positions put (0, 0) at the centre of the top-left pixel;
+            // the canvas puts it at the pixel's corner.
+            let (x, y) = (target.x_px + 0.5, target.y_px + 0.5);
+            let radius = (f64::from(target.pixel_count) / std::f64::consts::PI)
+                .sqrt()
+                .max(2.0)
+                + 3.0;
+            self.context.move_to(x + radius, y);
+            self.context.arc(x, y, radius, 0.0, std::f64::consts::TAU)?;
+        }
+        self.context.stroke();
+        Ok(())
     }
 }
