@@ -9,6 +9,11 @@
 //! the bridge's own. (`BODYCAP_LOAD_SOURCE=synthetic` renders live instead;
 //! on two cores the renderer alone falls short of 30 frames/s at this size.)
 //!
+//! A ninth client, beside the eight, views as a slow link would: JPEG
+//! previews reduced 4× (quality 70) and the targets the bridge detects; its
+//! bytes per set and latency are reported too (`BODYCAP_LOAD_PREVIEW=0`
+//! leaves it out).
+//!
 //! Prints per client the delivered frame rate, its share of the sets the
 //! source produced, and its
 //! latency p50 / p99 from capture (the stream's `started_unix_us` plus the
@@ -24,7 +29,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context as _, bail};
 use futures_util::{SinkExt as _, StreamExt as _};
-use solver::wire::{ClientMessage, ServerMessage};
+use solver::wire::{ClientMessage, ImageDelivery, ServerMessage};
 use tokio_tungstenite::tungstenite::Message;
 
 const CLIENTS: usize = 8;
@@ -36,6 +41,7 @@ const FRAME_RATE_HZ: f64 = 30.0;
 struct ClientResult {
     received: u64,
     latencies_us: Vec<u64>,
+    bytes: u64,
 }
 
 fn unix_us() -> u64 {
@@ -44,8 +50,26 @@ fn unix_us() -> u64 {
         .map_or(0, |d| d.as_micros() as u64)
 }
 
-async fn client(url: String, slow: bool, until: Instant) -> anyhow::Result<ClientResult> {
+async fn client(
+    url: String,
+    slow: bool,
+    preview: bool,
+    until: Instant,
+) -> anyhow::Result<ClientResult> {
     let (mut socket, _) = tokio_tungstenite::connect_async(url).await?;
+    if preview {
+        let subscribe = ClientMessage::Subscribe {
+            max_frame_rate_hz: 0.0,
+            images: ImageDelivery::Preview {
+                downscale: 4,
+                jpeg_quality: 70,
+            },
+            targets: true,
+        };
+        socket
+            .send(Message::Binary(subscribe.encode().into()))
+            .await?;
+    }
     let mut result = ClientResult::default();
     let mut started_unix_us = None;
     while Instant::now() < until {
@@ -57,6 +81,22 @@ async fn client(url: String, slow: bool, until: Instant) -> anyhow::Result<Clien
             continue;
         };
         let received_us = unix_us();
+        result.bytes += bytes.len() as u64;
+        if preview {
+            match ServerMessage::decode(&bytes)? {
+                ServerMessage::PreviewSet(set) => {
+                    result.received += 1;
+                    if let Some(started) = started_unix_us {
+                        result
+                            .latencies_us
+                            .push(received_us.saturating_sub(started + set.capture_time_us));
+                    }
+                }
+                ServerMessage::StreamInfo(info) => started_unix_us = Some(info.started_unix_us),
+                _ => {}
+            }
+            continue;
+        }
         // Only the header: a viewer's decoding is not the bridge's load.
         if let Some((_, capture_time_us)) = ServerMessage::peek_frame_set(&bytes)? {
             result.received += 1;
@@ -126,21 +166,13 @@ fn percentile(values: &mut [u64], fraction: f64) -> f64 {
     values[index] as f64 / 1e3
 }
 
-#[allow(
-    clippy::disallowed_methods,
-    reason = "a benchmark reads the clock and the bridge's process statistics"
-)]
-fn main() -> anyhow::Result<()> {
-    // `cargo bench` passes `--bench`; nothing else to parse.
-    let seconds: u64 = std::env::var("BODYCAP_LOAD_SECONDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(60);
-    let scratch = std::env::temp_dir().join(format!("bodycap-load-{}", std::process::id()));
-    let web = scratch.join("web");
-    std::fs::create_dir_all(&web)?;
-    std::fs::write(web.join("index.html"), "<!doctype html><title>load</title>")?;
-    let record = std::env::var("BODYCAP_LOAD_RECORD").map_or(true, |v| v != "0");
+/// Starts `bodycap serve` (recording into `scratch` when `record`) on the
+/// source the environment picks; the process and its address.
+fn start_bridge(
+    scratch: &std::path::Path,
+    web: &std::path::Path,
+    record: bool,
+) -> anyhow::Result<(std::process::Child, String)> {
     let live = std::env::var("BODYCAP_LOAD_SOURCE").is_ok_and(|v| v == "synthetic");
     let mut command = Command::new(env!("CARGO_BIN_EXE_bodycap"));
     command.args(["serve", "--listen", "127.0.0.1:0", "--fps", "30"]);
@@ -164,12 +196,11 @@ fn main() -> anyhow::Result<()> {
     }
     let mut bridge = command
         .arg("--web-dir")
-        .arg(&web)
+        .arg(web)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()?;
-    let pid = bridge.id();
     let stdout = bridge.stdout.take().context("no stdout")?;
     let mut line = String::new();
     BufReader::new(stdout).read_line(&mut line)?;
@@ -179,8 +210,34 @@ fn main() -> anyhow::Result<()> {
         .and_then(|rest| rest.split('/').next())
         .context("no address announced")?
         .to_owned();
+    Ok((bridge, addr))
+}
+
+#[allow(
+    clippy::disallowed_methods,
+    reason = "a benchmark reads the clock and the bridge's process statistics"
+)]
+fn main() -> anyhow::Result<()> {
+    // `cargo bench` passes `--bench`; nothing else to parse.
+    let seconds: u64 = std::env::var("BODYCAP_LOAD_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(60);
+    let scratch = std::env::temp_dir().join(format!("bodycap-load-{}", std::process::id()));
+    let web = scratch.join("web");
+    std::fs::create_dir_all(&web)?;
+    std::fs::write(web.join("index.html"), "<!doctype html><title>load</title>")?;
+    let record = std::env::var("BODYCAP_LOAD_RECORD").map_or(true, |v| v != "0");
+    let with_preview = std::env::var("BODYCAP_LOAD_PREVIEW").map_or(true, |v| v != "0");
+    let (mut bridge, addr) = start_bridge(&scratch, &web, record)?;
+    let pid = bridge.id();
     println!(
-        "bridge at {addr}: 3 × 1280 × 720 at {FRAME_RATE_HZ} frames/s, {CLIENTS} clients ({SLOW_CLIENTS} slow), {seconds} s"
+        "bridge at {addr}: 3 × 1280 × 720 at {FRAME_RATE_HZ} frames/s, {CLIENTS} clients ({SLOW_CLIENTS} slow){}, {seconds} s",
+        if with_preview {
+            " and a slow-link one"
+        } else {
+            ""
+        }
     );
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -188,9 +245,13 @@ fn main() -> anyhow::Result<()> {
         .build()?;
     let (cpu_start, wall_start) = (cpu_ns(pid)?, Instant::now());
     let until = Instant::now() + Duration::from_secs(seconds);
-    let results = runtime.block_on(async {
-        let tasks: Vec<_> = (0..CLIENTS)
-            .map(|k| tokio::spawn(client(format!("ws://{addr}/ws"), k < SLOW_CLIENTS, until)))
+    let mut results = runtime.block_on(async {
+        let clients = if with_preview { CLIENTS + 1 } else { CLIENTS };
+        let tasks: Vec<_> = (0..clients)
+            .map(|k| {
+                let (slow, preview) = (k < SLOW_CLIENTS, k == CLIENTS);
+                tokio::spawn(client(format!("ws://{addr}/ws"), slow, preview, until))
+            })
             .collect();
         let mut results = Vec::new();
         for task in tasks {
@@ -210,6 +271,7 @@ fn main() -> anyhow::Result<()> {
     let expected = seconds as f64 * FRAME_RATE_HZ;
     // Every client sees the same sequence numbers: the most any received is
     // what the source produced (a set it skipped is missed by all).
+    let preview = if with_preview { results.pop() } else { None };
     let produced = results.iter().map(|r| r.received).max().unwrap_or(0);
     println!(
         "source produced {produced} sets ({:.1} frames/s of {FRAME_RATE_HZ}); each client's share below is of those",
@@ -224,6 +286,17 @@ fn main() -> anyhow::Result<()> {
             share * 100.0,
             percentile(&mut result.latencies_us, 0.5),
             percentile(&mut result.latencies_us, 0.99),
+        );
+    }
+    if let Some(mut preview) = preview {
+        println!(
+            "slow-link client (4× JPEG previews q70 + targets): {:.1} sets/s, {:.0} kB per set \
+             ({:.0} kB raw), latency p50 {:.1} ms, p99 {:.1} ms",
+            preview.received as f64 / seconds as f64,
+            preview.bytes as f64 / preview.received.max(1) as f64 / 1e3,
+            3.0 * 1280.0 * 720.0 / 1e3,
+            percentile(&mut preview.latencies_us, 0.5),
+            percentile(&mut preview.latencies_us, 0.99),
         );
     }
     println!(
