@@ -86,11 +86,7 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         );
 
         for index in 0..3 {
-            let canvas = client
-                .find(Locator::Id(&format!("camera-{index}")))
-                .await
-                .with_context(|| format!("no canvas for camera {index}"))?;
-            let shot = Picture::from_png(&canvas.screenshot().await?)?;
+            let shot = camera_shot(&client, index).await?;
             let blobs = shot.bright_blobs(110, 2);
             let background = shot.median_luma();
             ensure!(
@@ -134,6 +130,15 @@ async fn live_stream_in_chromium_forcing_webgl2() -> anyhow::Result<()> {
 
 /// Colour of the rings the camera views draw round detected targets.
 const TARGET_RING: [u8; 3] = [0x35, 0xe0, 0x6f];
+
+/// A screenshot of camera `index`'s canvas.
+async fn camera_shot(client: &Client, index: usize) -> anyhow::Result<Picture> {
+    let canvas = client
+        .find(Locator::Id(&format!("camera-{index}")))
+        .await
+        .with_context(|| format!("no canvas for camera {index}"))?;
+    Picture::from_png(&canvas.screenshot().await?)
+}
 
 /// Pixels brighter than 70 in every channel and nearly grey: the targets
 /// (reduced previews make them dimmer), not the green rings round them.
@@ -182,8 +187,7 @@ async fn check_preview_view(client: &Client) -> anyhow::Result<()> {
         (30..=60).contains(&targets),
         "{targets} targets drawn on 3 cameras, expected 3 × 14"
     );
-    let canvas = client.find(Locator::Id("camera-0")).await?;
-    let shot = Picture::from_png(&canvas.screenshot().await?)?;
+    let shot = camera_shot(client, 0).await?;
     // The targets' grey-white pixels (the green rings are not grey).
     let grey_bright = grey_bright_pixels(&shot);
     ensure!(
@@ -264,9 +268,7 @@ async fn watch_and_step_the_recording(client: &Client) -> anyhow::Result<()> {
         "{label}"
     );
     // The stepped set is drawn, targets and all.
-    let canvas = client.find(Locator::Id("camera-1")).await?;
-    let shot = Picture::from_png(&canvas.screenshot().await?)?;
-    let grey_bright = grey_bright_pixels(&shot);
+    let grey_bright = grey_bright_pixels(&camera_shot(client, 1).await?);
     ensure!(
         grey_bright >= 14,
         "the recorded set is not drawn ({grey_bright} target pixels)"
