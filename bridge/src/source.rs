@@ -1,6 +1,7 @@
 //! Frame-set sources.
 //!
-//! A source runs on its own named thread, produces synchronized frame sets at
+//! Every source implements [`Source`] ([`open`] makes the one a
+//! [`SourceKind`] names). A source runs on its own named thread, produces synchronized frame sets at
 //! its frame rate and publishes each one, encoded once as a
 //! [`solver::wire::ServerMessage::FrameSet`], on a broadcast channel. The
 //! channel keeps the newest few sets only: a receiver that falls behind loses
@@ -129,58 +130,129 @@ pub struct RunningSource {
     thread: Option<JoinHandle<()>>,
 }
 
-impl RunningSource {
-    /// Starts the source on its own thread.
-    pub fn start(kind: SourceKind, frame_rate_hz: f64) -> Result<Self, SourceError> {
-        let synthetic = SynthConfig {
-            frame_rate_hz,
-            ..SynthConfig::default()
-        };
-        match kind {
-            SourceKind::Synthetic => Self::start_synthetic(synthetic),
-            SourceKind::SyntheticSized { width, height } => Self::start_synthetic(SynthConfig {
+/// A producer of synchronized frame sets — the synthetic capture, a replay,
+/// V4L2 cameras — run by [`RunningSource::run`] on its own thread.
+pub trait Source: Send + 'static {
+    /// For people, in `StreamInfo` ("synthetic", a recording, device paths).
+    fn name(&self) -> String;
+    /// Nominal frame rate, frames per second.
+    fn frame_rate_hz(&self) -> f64;
+    /// The cameras' calibration as the stream describes it.
+    fn cameras(&self) -> Vec<Camera>;
+    /// Produces sets into `outputs` until `stop`; capture times count from
+    /// `started`.
+    fn run(
+        self: Box<Self>,
+        outputs: &Outputs,
+        stats: &SourceStats,
+        stop: &AtomicBool,
+        started: Instant,
+    );
+}
+
+/// Opens the source `kind` names (cameras are opened here, so a missing
+/// device is an error before anything runs).
+pub fn open(kind: SourceKind, frame_rate_hz: f64) -> Result<Box<dyn Source>, SourceError> {
+    let synthetic = SynthConfig {
+        frame_rate_hz,
+        ..SynthConfig::default()
+    };
+    Ok(match kind {
+        SourceKind::Synthetic => Box::new(Synthetic(SyntheticScene::new(synthetic))),
+        SourceKind::SyntheticSized { width, height } => {
+            Box::new(Synthetic(SyntheticScene::new(SynthConfig {
                 width_px: width,
                 height_px: height,
                 ..synthetic
-            }),
-            SourceKind::Replay(dir) => {
-                let capture =
-                    Capture::open(&dir).map_err(|e| SourceError::Replay(format!("{e:#}")))?;
-                if capture.frames.is_empty() {
-                    return Err(SourceError::Replay(format!(
-                        "{}: no frame sets",
-                        dir.display()
-                    )));
-                }
-                let calibration = replay_calibration(&capture);
-                Self::spawn(
-                    format!("replay of {}", dir.display()),
-                    capture.header.frame_rate_hz,
-                    calibration,
-                    move |outputs, stats, stop, started| {
-                        run_replay(&capture, outputs, stats, stop, started);
-                    },
-                )
-            }
-            SourceKind::Cameras {
-                paths,
-                width,
-                height,
-            } => start_cameras(&paths, width, height, frame_rate_hz),
+            })))
         }
+        SourceKind::Replay(dir) => {
+            let capture = Capture::open(&dir).map_err(|e| SourceError::Replay(format!("{e:#}")))?;
+            if capture.frames.is_empty() {
+                return Err(SourceError::Replay(format!(
+                    "{}: no frame sets",
+                    dir.display()
+                )));
+            }
+            Box::new(Replay(capture))
+        }
+        SourceKind::Cameras {
+            paths,
+            width,
+            height,
+        } => open_cameras(&paths, width, height, frame_rate_hz)?,
+    })
+}
+
+/// The built-in synthetic capture.
+struct Synthetic(SyntheticScene);
+
+impl Source for Synthetic {
+    fn name(&self) -> String {
+        "synthetic".into()
     }
 
-    fn start_synthetic(config: SynthConfig) -> Result<Self, SourceError> {
-        let frame_rate_hz = config.frame_rate_hz;
-        let mut scene = SyntheticScene::new(config);
-        let cameras = scene.cameras().to_vec();
+    fn frame_rate_hz(&self) -> f64 {
+        self.0.config().frame_rate_hz
+    }
+
+    fn cameras(&self) -> Vec<Camera> {
+        self.0.cameras().to_vec()
+    }
+
+    fn run(
+        mut self: Box<Self>,
+        outputs: &Outputs,
+        stats: &SourceStats,
+        stop: &AtomicBool,
+        started: Instant,
+    ) {
+        run_synthetic(&mut self.0, outputs, stats, stop, started);
+    }
+}
+
+/// A capture directory played over and over at its recorded speed.
+struct Replay(Capture);
+
+impl Source for Replay {
+    fn name(&self) -> String {
+        format!("replay of {}", self.0.dir.display())
+    }
+
+    fn frame_rate_hz(&self) -> f64 {
+        self.0.header.frame_rate_hz
+    }
+
+    fn cameras(&self) -> Vec<Camera> {
+        replay_calibration(&self.0)
+    }
+
+    fn run(
+        self: Box<Self>,
+        outputs: &Outputs,
+        stats: &SourceStats,
+        stop: &AtomicBool,
+        started: Instant,
+    ) {
+        run_replay(&self.0, outputs, stats, stop, started);
+    }
+}
+
+impl RunningSource {
+    /// Opens the source `kind` names and starts it on its own thread.
+    pub fn start(kind: SourceKind, frame_rate_hz: f64) -> Result<Self, SourceError> {
+        Self::run(open(kind, frame_rate_hz)?)
+    }
+
+    /// Describes `source` to clients and runs it on its own thread.
+    pub fn run(source: Box<dyn Source>) -> Result<Self, SourceError> {
+        let (name, frame_rate_hz, calibration) =
+            (source.name(), source.frame_rate_hz(), source.cameras());
         Self::spawn(
-            "synthetic".into(),
+            name,
             frame_rate_hz,
-            cameras,
-            move |outputs, stats, stop, started| {
-                run_synthetic(&mut scene, outputs, stats, stop, started);
-            },
+            calibration,
+            move |outputs, stats, stop, started| source.run(outputs, stats, stop, started),
         )
     }
 
@@ -280,14 +352,14 @@ fn replay_calibration(capture: &Capture) -> Vec<Camera> {
 }
 
 /// Where a source's sets go: the recorder (when one runs) and the clients.
-struct Outputs {
+pub struct Outputs {
     frames: broadcast::Sender<PublishedFrameSet>,
     recorder: Arc<Mutex<Option<RecorderFeed>>>,
 }
 
 impl Outputs {
     /// A complete set: to the recorder, then to the clients.
-    fn emit(
+    pub fn emit(
         &self,
         stats: &SourceStats,
         sequence: u64,
@@ -443,15 +515,62 @@ fn publish(
     }
 }
 
-/// Opens the cameras and starts the source: one thread per camera reading
-/// frames, the source thread grouping them into sets and publishing them.
+/// V4L2 cameras, free running, grouped into sets by their timestamps.
 #[cfg(target_os = "linux")]
-fn start_cameras(
+struct Cameras {
+    streams: Vec<crate::cameras::CameraStream>,
+    names: Vec<String>,
+    frame_rate_hz: f64,
+    calibration: Vec<Camera>,
+}
+
+#[cfg(target_os = "linux")]
+impl Source for Cameras {
+    fn name(&self) -> String {
+        format!("cameras {}", self.names.join(", "))
+    }
+
+    fn frame_rate_hz(&self) -> f64 {
+        self.frame_rate_hz
+    }
+
+    fn cameras(&self) -> Vec<Camera> {
+        self.calibration.clone()
+    }
+
+    fn run(
+        self: Box<Self>,
+        outputs: &Outputs,
+        stats: &SourceStats,
+        stop: &AtomicBool,
+        started: Instant,
+    ) {
+        let Self {
+            streams,
+            names,
+            frame_rate_hz,
+            ..
+        } = *self;
+        run_cameras(
+            streams,
+            &names,
+            frame_rate_hz,
+            outputs,
+            stats,
+            stop,
+            started,
+        );
+    }
+}
+
+/// Opens the cameras (each is read on its own thread once running).
+#[cfg(target_os = "linux")]
+fn open_cameras(
     paths: &[PathBuf],
     width: u32,
     height: u32,
     frame_rate_hz: f64,
-) -> Result<RunningSource, SourceError> {
+) -> Result<Box<dyn Source>, SourceError> {
     use crate::cameras::CameraStream;
     if paths.is_empty() {
         return Err(SourceError::Camera("no camera named".into()));
@@ -477,32 +596,21 @@ fn start_cameras(
             world_from_camera: WorldFromCamera(Isometry3::identity()),
         })
         .collect();
-    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
-    RunningSource::spawn(
-        format!("cameras {}", names.join(", ")),
+    Ok(Box::new(Cameras {
+        streams,
+        names: paths.iter().map(|p| p.display().to_string()).collect(),
         frame_rate_hz,
         calibration,
-        move |outputs, stats, stop, started| {
-            run_cameras(
-                streams,
-                &names,
-                frame_rate_hz,
-                outputs,
-                stats,
-                stop,
-                started,
-            );
-        },
-    )
+    }))
 }
 
 #[cfg(not(target_os = "linux"))]
-fn start_cameras(
+fn open_cameras(
     _paths: &[PathBuf],
     _width: u32,
     _height: u32,
     _frame_rate_hz: f64,
-) -> Result<RunningSource, SourceError> {
+) -> Result<Box<dyn Source>, SourceError> {
     Err(SourceError::Camera("V4L2 cameras need Linux".into()))
 }
 
