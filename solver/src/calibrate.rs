@@ -300,6 +300,96 @@ pub struct Calibration {
     pub report: CalibrationReport,
 }
 
+impl Calibration {
+    /// The report in words and tables, a line each starting
+    /// `calibrate: ` (as the command line prints it and the app shows it).
+    #[must_use]
+    pub fn report_text(&self, bar_length_m: f64) -> String {
+        let calibration = self;
+        let report = &calibration.report;
+        let mut text = String::new();
+        let _ = writeln!(text, "calibrate: {}", report.initialisation);
+        let _ = writeln!(
+            text,
+            "calibrate: {} frames used, {} skipped (seen by fewer than two cameras); {} iterations, {:?}; σ₀ {:.3}",
+            report.frames_used,
+            report.frames_skipped,
+            report.bundle.iterations,
+            report.bundle.termination,
+            report.bundle.sigma0
+        );
+        let _ = writeln!(
+            text,
+            "calibrate: bar length {:.3} mm ± {:.3} mm ({:.3} % of {:.1} mm: the wand score)",
+            report.bar_mean_m * 1e3,
+            report.bar_spread_m * 1e3,
+            report.bar_spread_m / bar_length_m * 100.0,
+            bar_length_m * 1e3
+        );
+        let _ = writeln!(
+            text,
+            "calibrate: {:<10} {:>6} {:>9} {:>9} {:>8}  {:>10} {:>9} {:>9} {:>10} {:>10}",
+            "camera",
+            "frames",
+            "RMS px",
+            "coverage",
+            "rejected",
+            "c px",
+            "u0 px",
+            "v0 px",
+            "k1",
+            "k2"
+        );
+        for (quality, (camera, bundle)) in report
+            .cameras
+            .iter()
+            .zip(calibration.cameras.iter().zip(&report.bundle.cameras))
+        {
+            let interior = &camera.interior;
+            let sigma = |k: usize| {
+                bundle.sigmas[k].map_or_else(|| "held".to_owned(), |s| format!("±{s:.2e}"))
+            };
+            let _ = writeln!(
+                text,
+                "calibrate: {:<10} {:>6} {:>9.4} {:>8.0}% {:>8}  {:>10.2} {:>9.2} {:>9.2} {:>10.5} {:>10.5}",
+                quality.name,
+                quality.frames,
+                quality.rms_px,
+                quality.coverage * 100.0,
+                quality.rejected,
+                interior.principal_distance_px,
+                interior.principal_point_px.x,
+                interior.principal_point_px.y,
+                interior.distortion.k1,
+                interior.distortion.k2
+            );
+            let _ = writeln!(
+                text,
+                "calibrate: {:<10} {:>46}  {:>10} {:>9} {:>9} {:>10} {:>10}",
+                "",
+                "σ",
+                sigma(6),
+                sigma(7),
+                sigma(8),
+                sigma(9),
+                sigma(10)
+            );
+        }
+        if !report.bundle.rejected_observations.is_empty() {
+            let _ = writeln!(
+                text,
+                "calibrate: {} observations rejected as wrong detections, {} bar positions dropped",
+                report.bundle.rejected_observations.len(),
+                report.bundle.dropped_bars.len()
+            );
+        }
+        for warning in &report.warnings {
+            let _ = writeln!(text, "calibrate: warning: {warning}");
+        }
+        text
+    }
+}
+
 /// How far `found` cameras are from `truth`, the truth moved into its first
 /// camera's frame (the default world frame): per camera the principal
 /// distance's relative error and the projection centre's distance, metres.

@@ -176,6 +176,65 @@ impl BvhWriter<'_> {
     }
 }
 
+/// A DOF's value as the angle files give it: rotations in degrees,
+/// translations in metres; and that unit.
+fn shown(dof: &crate::body::Dof, value: f64) -> (f64, &'static str) {
+    match dof.kind {
+        DofKind::Rotation(_) => (value.to_degrees(), "deg"),
+        DofKind::Translation(_) => (value, "m"),
+    }
+}
+
+/// Joint angles as CSV: `frame,time_s,<DOF>…`, a row per frame; degrees,
+/// translations in metres.
+#[must_use]
+pub fn angles_csv(model: &BodyModel, poses: &[Vec<f64>], frame_time_s: f64) -> String {
+    let mut text = String::from("frame,time_s");
+    for dof in &model.dofs {
+        let _ = write!(text, ",{}", dof.name);
+    }
+    text.push('\n');
+    for (index, pose) in poses.iter().enumerate() {
+        let _ = write!(text, "{index},{:.6}", index as f64 * frame_time_s);
+        for (dof, value) in model.dofs.iter().zip(pose) {
+            let _ = write!(text, ",{:.4}", shown(dof, *value).0);
+        }
+        text.push('\n');
+    }
+    text
+}
+
+/// Joint angles as JSON: `{"format": "bodycap-joint-angles", "version": 1,
+/// "frame_time_s": …, "dofs": [{"name": "LeftLeg.flex", "unit": "deg"}, …],
+/// "frames": [[…], …]}`; degrees, translations in metres.
+#[must_use]
+pub fn angles_json(model: &BodyModel, poses: &[Vec<f64>], frame_time_s: f64) -> String {
+    let dofs: Vec<serde_json::Value> = model
+        .dofs
+        .iter()
+        .map(|dof| serde_json::json!({"name": dof.name, "unit": shown(dof, 0.0).1}))
+        .collect();
+    let frames: Vec<Vec<f64>> = poses
+        .iter()
+        .map(|pose| {
+            model
+                .dofs
+                .iter()
+                .zip(pose)
+                .map(|(dof, v)| shown(dof, *v).0)
+                .collect()
+        })
+        .collect();
+    serde_json::json!({
+        "format": "bodycap-joint-angles",
+        "version": 1,
+        "frame_time_s": frame_time_s,
+        "dofs": dofs,
+        "frames": frames,
+    })
+    .to_string()
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]

@@ -17,6 +17,7 @@
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
 //! | [`orient`] | initial approximations: relative orientation, resection |
+//! | [`pipeline`] | the stages chained over frame sets, as the bridge and the browser run them |
 //! | [`calibrate`] | system calibration from a moving bar: initial values, adjustment, report |
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
@@ -44,6 +45,7 @@ pub mod fit;
 pub mod image;
 pub mod intersect;
 pub mod orient;
+pub mod pipeline;
 pub mod rig;
 pub mod rig_formats;
 pub mod synth;

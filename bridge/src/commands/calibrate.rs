@@ -24,7 +24,6 @@
 //! JSON (`.opencv.json`); prints one progress line per iteration and the
 //! report on standard error (`--report FILE` also writes it as JSON).
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail};
@@ -34,7 +33,7 @@ use solver::calibrate::{
     BarObservations, CalibrateConfig, Calibration, ImageSize, WorldFrame, calibrate,
 };
 use solver::camera::Point2;
-use solver::detect::{DetectConfig, Detector};
+use solver::pipeline::BarDetector;
 use solver::rig::Rig;
 
 use crate::recording::Capture;
@@ -142,7 +141,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<Calibration> {
     for path in &args.export {
         crate::calib_files::write_rig(path, &rig)?;
     }
-    eprint!("{}", report_text(&calibration, args.bar_length));
+    eprint!("{}", calibration.report_text(args.bar_length));
     if let Some(path) = &args.report {
         std::fs::write(
             path,
@@ -227,81 +226,6 @@ fn config_for(
         world,
         ..CalibrateConfig::default()
     })
-}
-
-/// The report in words and tables.
-fn report_text(calibration: &Calibration, bar_length_m: f64) -> String {
-    let report = &calibration.report;
-    let mut text = String::new();
-    let _ = writeln!(text, "calibrate: {}", report.initialisation);
-    let _ = writeln!(
-        text,
-        "calibrate: {} frames used, {} skipped (seen by fewer than two cameras); {} iterations, {:?}; σ₀ {:.3}",
-        report.frames_used,
-        report.frames_skipped,
-        report.bundle.iterations,
-        report.bundle.termination,
-        report.bundle.sigma0
-    );
-    let _ = writeln!(
-        text,
-        "calibrate: bar length {:.3} mm ± {:.3} mm ({:.3} % of {:.1} mm: the wand score)",
-        report.bar_mean_m * 1e3,
-        report.bar_spread_m * 1e3,
-        report.bar_spread_m / bar_length_m * 100.0,
-        bar_length_m * 1e3
-    );
-    let _ = writeln!(
-        text,
-        "calibrate: {:<10} {:>6} {:>9} {:>9} {:>8}  {:>10} {:>9} {:>9} {:>10} {:>10}",
-        "camera", "frames", "RMS px", "coverage", "rejected", "c px", "u0 px", "v0 px", "k1", "k2"
-    );
-    for (quality, (camera, bundle)) in report
-        .cameras
-        .iter()
-        .zip(calibration.cameras.iter().zip(&report.bundle.cameras))
-    {
-        let interior = &camera.interior;
-        let sigma =
-            |k: usize| bundle.sigmas[k].map_or_else(|| "held".to_owned(), |s| format!("±{s:.2e}"));
-        let _ = writeln!(
-            text,
-            "calibrate: {:<10} {:>6} {:>9.4} {:>8.0}% {:>8}  {:>10.2} {:>9.2} {:>9.2} {:>10.5} {:>10.5}",
-            quality.name,
-            quality.frames,
-            quality.rms_px,
-            quality.coverage * 100.0,
-            quality.rejected,
-            interior.principal_distance_px,
-            interior.principal_point_px.x,
-            interior.principal_point_px.y,
-            interior.distortion.k1,
-            interior.distortion.k2
-        );
-        let _ = writeln!(
-            text,
-            "calibrate: {:<10} {:>46}  {:>10} {:>9} {:>9} {:>10} {:>10}",
-            "",
-            "σ",
-            sigma(6),
-            sigma(7),
-            sigma(8),
-            sigma(9),
-            sigma(10)
-        );
-    }
-    if !report.bundle.rejected_observations.is_empty() {
-        let _ = writeln!(
-            text,
-            "calibrate: {} observations rejected as wrong detections, {} bar positions dropped",
-            report.bundle.rejected_observations.len(),
-            report.bundle.dropped_bars.len()
-        );
-    }
-    for warning in &report.warnings {
-        let _ = writeln!(text, "calibrate: warning: {warning}");
-    }
-    text
 }
 
 /// The report as JSON.
@@ -389,12 +313,8 @@ fn bar_observations_from_capture(dir: &Path) -> anyhow::Result<BarObservations> 
             height_px: c.height_px,
         })
         .collect();
-    let mut detectors: Vec<Detector> = cameras
-        .iter()
-        .map(|_| Detector::new(DetectConfig::default()))
-        .collect();
+    let mut bar = BarDetector::new(cameras.len());
     let mut frames = Vec::with_capacity(capture.frames.len());
-    let mut other_counts = vec![0_usize; cameras.len()];
     for index in 0..capture.frames.len() {
         let images = match capture.images(index) {
             Ok(images) => images,
@@ -403,21 +323,7 @@ fn bar_observations_from_capture(dir: &Path) -> anyhow::Result<BarObservations> 
                 continue;
             }
         };
-        let views = images
-            .iter()
-            .zip(&mut detectors)
-            .enumerate()
-            .map(|(camera, (image, detector))| {
-                let targets = detector.detect(image);
-                if let [a, b] = targets.as_slice() {
-                    Some([a.position_px, b.position_px])
-                } else {
-                    other_counts[camera] += 1;
-                    None
-                }
-            })
-            .collect();
-        frames.push(views);
+        frames.push(bar.views(&images));
         if (index + 1) % 50 == 0 || index + 1 == capture.frames.len() {
             eprintln!(
                 "calibrate: detected {}/{} frame sets",
@@ -426,7 +332,7 @@ fn bar_observations_from_capture(dir: &Path) -> anyhow::Result<BarObservations> 
             );
         }
     }
-    for (camera, count) in cameras.iter().zip(&other_counts) {
+    for (camera, count) in cameras.iter().zip(&bar.other_counts) {
         if *count > 0 {
             eprintln!(
                 "calibrate: {}: {count} views without exactly two targets left out",

@@ -24,7 +24,6 @@
 //! poses' second differences are added to the cost
 //! ([`solver::fit::sequence::smooth_poses`]).
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
@@ -37,6 +36,7 @@ use solver::fit::labelling::{LabelConfig, Trajectory, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
 use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
 use solver::fit::{FitConfig, ObservationType};
+use solver::pipeline::{MotionFitConfig, fit_poses};
 use solver::trc::read_trc;
 
 /// Arguments of `bodycap fit`.
@@ -116,7 +116,12 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     let model = BodyModel::standard();
     let mut set = read_set(&args.markers, &model)?;
     let (observed, data_rate_hz) = read_observed(&args.input, &set, args.up.as_deref())?;
-    let config = FitConfig::default();
+    let config = MotionFitConfig {
+        sigma_m: args.sigma,
+        shape_frames: args.shape_frames,
+        min_markers: MIN_MARKERS,
+        ..MotionFitConfig::default()
+    };
     // 1. The body's dimensions: one shape and a pose per frame adjusted
     //    together over the first frames.
     let chosen: Vec<Vec<Option<Point3<f64>>>> = observed
@@ -128,23 +133,18 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     if chosen.is_empty() {
         bail!("no frame has {MIN_MARKERS} or more of the marker set's markers");
     }
-    let shape = fit_shape(args, &model, &mut set, &chosen, &config)?;
+    let shape = fit_shape(args, &model, &mut set, &chosen, &config.fit)?;
     if let Some(path) = &args.markers_out {
         std::fs::write(path, set.to_json(&model))
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     // 2. Every frame with that shape, warm started.
-    let held = FitConfig {
-        fit_shape: false,
-        ..config
-    };
-    let Tracked { mut poses, skipped } = set.track(
+    let Tracked { mut poses, skipped } = fit_poses(
         &model,
+        &set,
         &shape,
         &observed,
-        args.sigma,
-        MIN_MARKERS,
-        &held,
+        &config,
         &mut |done, frames| {
             // About a hundred lines however long the take.
             if done % frames.div_ceil(100).max(1) == 0 || done == frames {
@@ -152,6 +152,10 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
             }
         },
     )?;
+    let held = FitConfig {
+        fit_shape: false,
+        ..config.fit
+    };
     if let Some(smoothness_deg) = args.smoothness {
         let observations: Vec<MarkerObservations<'_>> = observed
             .iter()
@@ -434,68 +438,21 @@ fn read_observed(
     Ok((observed, trajectories.data_rate_hz))
 }
 
-/// Joint angles as CSV — `frame,time_s,<DOF>…` — or, for a `.json` path,
-/// `{"format": "bodycap-joint-angles", "version": 1, "frame_time_s": …,
-/// "dofs": [{"name": "LeftLeg.flex", "unit": "deg"}, …], "frames": [[…], …]}`:
-/// degrees, translations in metres.
+/// Joint angles as CSV ([`solver::export::angles_csv`]) or, for a `.json`
+/// path, JSON ([`solver::export::angles_json`]).
 fn write_angles(
     path: &std::path::Path,
     model: &BodyModel,
     poses: &[Vec<f64>],
     frame_time_s: f64,
 ) -> anyhow::Result<()> {
-    let shown = |dof: &solver::body::Dof, value: f64| match dof.kind {
-        solver::body::DofKind::Rotation(_) => value.to_degrees(),
-        solver::body::DofKind::Translation(_) => value,
-    };
-    if path
+    let json = path
         .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("json"))
-    {
-        let dofs: Vec<serde_json::Value> = model
-            .dofs
-            .iter()
-            .map(|dof| {
-                let unit = match dof.kind {
-                    solver::body::DofKind::Rotation(_) => "deg",
-                    solver::body::DofKind::Translation(_) => "m",
-                };
-                serde_json::json!({"name": dof.name, "unit": unit})
-            })
-            .collect();
-        let frames: Vec<Vec<f64>> = poses
-            .iter()
-            .map(|pose| {
-                model
-                    .dofs
-                    .iter()
-                    .zip(pose)
-                    .map(|(d, v)| shown(d, *v))
-                    .collect()
-            })
-            .collect();
-        let text = serde_json::to_string(&serde_json::json!({
-            "format": "bodycap-joint-angles",
-            "version": 1,
-            "frame_time_s": frame_time_s,
-            "dofs": dofs,
-            "frames": frames,
-        }))?;
-        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
-        return Ok(());
-    }
-    let mut text = String::from("frame,time_s");
-    for dof in &model.dofs {
-        let _ = write!(text, ",{}", dof.name);
-    }
-    text.push('\n');
-    for (index, pose) in poses.iter().enumerate() {
-        let _ = write!(text, "{index},{:.6}", index as f64 * frame_time_s);
-        for (dof, value) in model.dofs.iter().zip(pose) {
-            let _ = write!(text, ",{:.4}", shown(dof, *value));
-        }
-        text.push('\n');
-    }
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+        .is_some_and(|e| e.eq_ignore_ascii_case("json"));
+    let text = if json {
+        solver::export::angles_json(model, poses, frame_time_s)
+    } else {
+        solver::export::angles_csv(model, poses, frame_time_s)
+    };
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }

@@ -23,8 +23,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use serde::Serialize;
-use solver::correspond::{CorrespondConfig, correspond};
-use solver::detect::{DetectConfig, Detector};
+use solver::correspond::CorrespondConfig;
+use solver::pipeline::{ReconstructionTotals, Reconstructor};
 use solver::rig::Rig;
 use solver::track::{TrackConfig, Trajectory, track};
 
@@ -117,11 +117,7 @@ pub struct Summary {
 struct FramePoints {
     points: Vec<Vec<solver::camera::Point3<f64>>>,
     file: PointsFile,
-    target_counts: Vec<usize>,
-    ray_rms_sum_m: f64,
-    point_count: usize,
-    unmatched_targets: usize,
-    ambiguous_pairs: usize,
+    totals: ReconstructionTotals,
 }
 
 /// Runs the command; progress and the summary go to standard error.
@@ -150,14 +146,16 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<Summary> {
     let summary = Summary {
         frames,
         mean_targets_per_view: reconstructed
+            .totals
             .target_counts
             .iter()
             .map(|&n| n as f64 / frames.max(1) as f64)
             .collect(),
-        mean_points_per_frame: reconstructed.point_count as f64 / frames.max(1) as f64,
-        mean_ray_rms_m: reconstructed.ray_rms_sum_m / reconstructed.point_count.max(1) as f64,
-        unmatched_targets: reconstructed.unmatched_targets,
-        ambiguous_pairs: reconstructed.ambiguous_pairs,
+        mean_points_per_frame: reconstructed.totals.point_count as f64 / frames.max(1) as f64,
+        mean_ray_rms_m: reconstructed.totals.ray_rms_sum_m
+            / reconstructed.totals.point_count.max(1) as f64,
+        unmatched_targets: reconstructed.totals.unmatched_targets,
+        ambiguous_pairs: reconstructed.totals.ambiguous_pairs,
         trajectories: long.len(),
         mean_trajectory_length: long.iter().map(|t| t.len_seen()).sum::<usize>() as f64
             / long.len().max(1) as f64,
@@ -221,15 +219,13 @@ fn points_per_frame(
     rig: &Rig,
     args: &ReconstructArgs,
 ) -> anyhow::Result<FramePoints> {
-    let mut detectors: Vec<Detector> = rig
-        .cameras
-        .iter()
-        .map(|_| Detector::new(DetectConfig::default()))
-        .collect();
-    let config = CorrespondConfig {
-        tolerance_px: args.tolerance_px,
-        ..CorrespondConfig::default()
-    };
+    let mut reconstructor = Reconstructor::new(
+        rig.cameras.clone(),
+        CorrespondConfig {
+            tolerance_px: args.tolerance_px,
+            ..CorrespondConfig::default()
+        },
+    );
     let mut result = FramePoints {
         points: Vec::with_capacity(capture.frames.len()),
         file: PointsFile {
@@ -237,37 +233,15 @@ fn points_per_frame(
             version: 1,
             frames: Vec::new(),
         },
-        target_counts: vec![0; rig.cameras.len()],
-        ray_rms_sum_m: 0.0,
-        point_count: 0,
-        unmatched_targets: 0,
-        ambiguous_pairs: 0,
+        totals: reconstructor.totals.clone(),
     };
     for (index, record) in capture.frames.iter().enumerate() {
         let images = capture.images(index)?;
-        let targets: Vec<Vec<_>> = detectors
-            .iter_mut()
-            .zip(&images)
-            .map(|(detector, image)| {
-                detector
-                    .detect(image)
-                    .iter()
-                    .map(|t| t.position_px)
-                    .collect()
-            })
-            .collect();
-        for (count, list) in result.target_counts.iter_mut().zip(&targets) {
-            *count += list.len();
-        }
-        let found = correspond(&rig.cameras, &targets, &config)?;
-        result.unmatched_targets += found.unmatched.iter().map(Vec::len).sum::<usize>();
-        result.ambiguous_pairs += found.ambiguous_pairs;
+        let found = reconstructor.frame(&images)?.correspondences;
         let mut points = Vec::with_capacity(found.points.len());
         let mut records = Vec::with_capacity(found.points.len());
         for matched in found.points {
             let p = matched.intersection.point_in_world;
-            result.ray_rms_sum_m += matched.intersection.ray_rms_m;
-            result.point_count += 1;
             points.push(p);
             records.push(PointRecord {
                 position_m: [p.x, p.y, p.z],
@@ -291,6 +265,7 @@ fn points_per_frame(
             );
         }
     }
+    result.totals = reconstructor.totals;
     Ok(result)
 }
 
