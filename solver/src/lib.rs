@@ -18,6 +18,7 @@
 //! | [`intersect`] | forward intersection of rays with a precision per point |
 //! | [`orient`] | initial approximations: relative orientation, resection |
 //! | [`pipeline`] | the stages chained over frame sets, as the bridge and the browser run them |
+//! | [`workflow`] | the standalone synthetic workflow, calibration to animation (the browser app without a bridge) |
 //! | [`calibrate`] | system calibration from a moving bar: initial values, adjustment, report |
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
@@ -51,6 +52,7 @@ pub mod rig_formats;
 pub mod synth;
 pub mod track;
 pub mod trc;
+pub mod workflow;
 pub mod wire;
 
 pub use camera::{Camera, WorldFromCamera};
