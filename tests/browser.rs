@@ -137,6 +137,13 @@ async fn camera_shot(client: &Client, index: usize) -> anyhow::Result<Picture> {
         .find(Locator::Id(&format!("camera-{index}")))
         .await
         .with_context(|| format!("no canvas for camera {index}"))?;
+    // A screenshot is clipped to the viewport: bring the canvas into it.
+    client
+        .execute(
+            "arguments[0].scrollIntoView({block: 'center'});",
+            vec![serde_json::to_value(&canvas)?],
+        )
+        .await?;
     Picture::from_png(&canvas.screenshot().await?)
 }
 
@@ -318,5 +325,383 @@ async fn previews_targets_and_a_recording_stepped_in_chromium() -> anyhow::Resul
     let _ = client.close().await;
     server.shutdown().await?;
     let _ = std::fs::remove_dir_all(&recordings);
+    outcome
+}
+
+/// Polls `#workflow`'s `data-state` until it is `wanted` (or `error`).
+async fn wait_for_workflow(
+    client: &Client,
+    wanted: &str,
+    patience: Duration,
+) -> anyhow::Result<()> {
+    let started = Instant::now();
+    loop {
+        let state = chrome::attribute(client, "workflow", "data-state")
+            .await?
+            .unwrap_or_default();
+        if state == wanted {
+            return Ok(());
+        }
+        let progress = client
+            .find(Locator::Id("workflow-progress"))
+            .await?
+            .text()
+            .await?;
+        if state == "error" || started.elapsed() > patience {
+            let console = chrome::console(client).await.unwrap_or_default();
+            bail!("workflow is {state:?}, not {wanted:?}: {progress}; console: {console:#?}");
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+}
+
+/// The text behind download link `id` (a blob URL of the page).
+async fn download(client: &Client, id: &str) -> anyhow::Result<String> {
+    let script = "const [id, done] = arguments; \
+                  fetch(document.getElementById(id).href).then(r => r.text()).then(done, e => done('fetch failed: ' + e));";
+    let text = client
+        .execute_async(script, vec![serde_json::Value::from(id)])
+        .await?;
+    text.as_str()
+        .map(str::to_owned)
+        .with_context(|| format!("download {id} is not text: {text:?}"))
+}
+
+/// How long the in-page workflow may take on two slow cores.
+const WORKFLOW_PATIENCE: Duration = Duration::from_mins(6);
+
+/// Runs the calibration in the page and checks its report and files: the
+/// calibration and a line about it.
+async fn calibrate_in_page(client: &Client) -> anyhow::Result<(solver::rig::Rig, String)> {
+    // 1. Calibration from the synthetic bar, in the worker.
+    let started = Instant::now();
+    client
+        .find(Locator::Id("run-calibration"))
+        .await?
+        .click()
+        .await?;
+    wait_for_workflow(client, "calibrated", WORKFLOW_PATIENCE).await?;
+    let number =
+        |text: Option<String>| text.and_then(|t| t.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    let rms_px = number(chrome::attribute(client, "workflow", "data-calibration-rms-px").await?);
+    let spread = number(chrome::attribute(client, "workflow", "data-bar-spread-percent").await?);
+    ensure!(rms_px < 0.2, "reprojection RMS {rms_px} px");
+    ensure!(spread < 0.05, "bar-length spread {spread} %");
+    let report = client
+        .find(Locator::Id("calibration-report"))
+        .await?
+        .text()
+        .await?;
+    ensure!(
+        report.contains("wand score") && report.contains("synthetic truth"),
+        "{report}"
+    );
+    let rig = bridge_free_rig(&download(client, "download-calibration-json").await?)?;
+    ensure!(
+        rig.cameras.len() == 3,
+        "{} cameras in calibration.json",
+        rig.cameras.len()
+    );
+    let toml = download(client, "download-calibration-toml").await?;
+    ensure!(toml.contains("[cam_0]"), "calibration.toml: {toml}");
+    let calibration_s = started.elapsed().as_secs_f64();
+    Ok((
+        rig,
+        format!("calibration {calibration_s:.1} s (RMS {rms_px:.4} px, bar spread {spread:.4} %)"),
+    ))
+}
+
+/// The same motion step natively: the same 3-D points, and the fitted
+/// body's joints that carry markers in the same places; a line about it.
+async fn compare_with_native(
+    client: &Client,
+    rig: &solver::rig::Rig,
+    motion: &solver::bvh::Motion,
+) -> anyhow::Result<String> {
+    // The 3-D points must agree to rounding (the scene renders the same
+    // pixels on both targets). So must the joints that carry markers;
+    // angles the markers leave undetermined — neck against head with one
+    // head marker, limb twists — could settle apart if the maths libraries'
+    // last bits differed, so their difference is reported, not asserted.
+    let (native_motion, native_points) = native_workflow(rig)?;
+    let points = download(client, "download-points").await?;
+    let worst_point_m = worst_point_difference(&points, &native_points)?;
+    ensure!(
+        worst_point_m < 1e-6,
+        "wasm and native 3-D points differ by up to {worst_point_m} m"
+    );
+    let worst = worst_marker_joint_difference(motion, &native_motion);
+    ensure!(
+        worst < 1e-3,
+        "wasm and native marker joints differ by up to {worst} m"
+    );
+    let channels = motion
+        .frames
+        .iter()
+        .zip(&native_motion.frames)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+        .fold(0.0_f64, f64::max);
+    Ok(format!(
+        "3-D points within {worst_point_m:.1e} m of native, marker joints within {worst:.1e} m, \
+         BVH channels within {channels:.1e}"
+    ))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn standalone_workflow_from_calibration_to_bvh_in_chromium() -> anyhow::Result<()> {
+    let web_dir = built_web_dir();
+    ensure!(
+        web_dir.join("pkg/web_bg.wasm").is_file(),
+        "the web app is not built in {}; run `cargo xtask test`",
+        web_dir.display()
+    );
+    // Plain static files: no bridge anywhere.
+    let site = bodycap_tests::static_site::StaticSite::serve(&web_dir).await?;
+    let driver = ChromeDriver::start()?;
+    let client = driver.session(Graphics::WebGpu).await?;
+    let outcome = async {
+        client
+            .goto(&format!("http://{}/?standalone=1", site.local_addr))
+            .await?;
+        wait_for_status(&client, "data-standalone", "standalone", |s| s == "true").await?;
+        // 1. Calibration from the synthetic bar, in the worker.
+        let (rig, calibrated) = calibrate_in_page(&client).await?;
+
+        // 2. Reconstruction, tracking and fit of the walk with it.
+        let started = Instant::now();
+        client
+            .find(Locator::Id("run-motion"))
+            .await?
+            .click()
+            .await?;
+        wait_for_workflow(&client, "fitted", WORKFLOW_PATIENCE).await?;
+        let motion_s = started.elapsed().as_secs_f64();
+        let bvh = download(&client, "download-bvh").await?;
+        let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;
+        let model = solver::body::BodyModel::standard();
+        let frames = solver::workflow::WorkflowConfig::default().walk_sets;
+        ensure!(
+            motion.frames.len() == frames,
+            "{} BVH frames, expected {frames}",
+            motion.frames.len()
+        );
+        let names: Vec<&str> = motion.joints.iter().map(|j| j.name.as_str()).collect();
+        for bone in &model.joints {
+            ensure!(
+                names.contains(&bone.name.as_str()),
+                "joint {} missing from {names:?}",
+                bone.name
+            );
+        }
+        let compared = compare_with_native(&client, &rig, &motion).await?;
+        let csv = download(&client, "download-angles").await?;
+        ensure!(
+            csv.lines().count() == frames + 1,
+            "angles.csv has {} lines",
+            csv.lines().count()
+        );
+        let trajectories = download(&client, "download-trajectories").await?;
+        ensure!(
+            trajectories.contains("bodycap-trajectories"),
+            "trajectories.json"
+        );
+        for plot in [
+            "plot-angles",
+            "plot-rays",
+            "plot-bar-lengths",
+            "plot-residuals",
+        ] {
+            ensure!(client.find(Locator::Id(plot)).await.is_ok(), "no {plot}");
+        }
+        let shot = camera_shot(&client, 0).await?;
+        ensure!(
+            grey_bright_pixels(&shot) >= 14,
+            "the walk is not drawn in camera 0"
+        );
+        ensure!(
+            shot.count_colour(TARGET_RING, 60) >= 50,
+            "the targets are not ringed"
+        );
+        println!(
+            "browser workflow (standalone, wasm in a worker): {calibrated}; reconstruction + fit \
+             of {frames} sets {motion_s:.1} s; {compared}"
+        );
+        let console = chrome::console(&client).await?;
+        let errors = chrome::errors(&console);
+        ensure!(errors.is_empty(), "console errors: {errors:#?}");
+        anyhow::Ok(())
+    }
+    .await;
+    let _ = client.close().await;
+    outcome
+}
+
+/// A calibration file as the page downloaded it.
+fn bridge_free_rig(text: &str) -> anyhow::Result<solver::rig::Rig> {
+    Ok(solver::rig::Rig::from_json(text)?)
+}
+
+/// The motion step run natively with the page's calibration: the BVH
+/// motion and the 3-D points per frame.
+fn native_workflow(
+    rig: &solver::rig::Rig,
+) -> anyhow::Result<(solver::bvh::Motion, Vec<Vec<[f64; 3]>>)> {
+    let config = solver::workflow::WorkflowConfig::default();
+    let mut scene = solver::synth::SyntheticScene::new(config.scene.clone());
+    let mut sets = (0..config.walk_sets as u64).map(|k| scene.render_frame(k));
+    let motion = solver::workflow::reconstruct_and_fit(
+        &config,
+        &rig.cameras,
+        &mut sets,
+        &mut |_| {},
+        &mut |_, _, _| {},
+    )?;
+    let model = solver::body::BodyModel::standard();
+    let bvh = solver::export::to_bvh(
+        &model,
+        &motion.fitted.shape,
+        &motion.fitted.poses,
+        motion.frame_time_s,
+    );
+    let points = motion
+        .points
+        .iter()
+        .map(|frame| frame.iter().map(|p| [p.x, p.y, p.z]).collect())
+        .collect();
+    Ok((solver::bvh::Motion::parse(&bvh, 1.0)?, points))
+}
+
+/// The largest distance from a point of the page's `points.json` to the
+/// nearest native point of its frame, metres.
+fn worst_point_difference(text: &str, native: &[Vec<[f64; 3]>]) -> anyhow::Result<f64> {
+    let file: serde_json::Value = serde_json::from_str(text)?;
+    let frames = file["frames"]
+        .as_array()
+        .context("points.json has no frames")?;
+    ensure!(
+        frames.len() == native.len(),
+        "{} frames of points, native {}",
+        frames.len(),
+        native.len()
+    );
+    let mut worst = 0.0_f64;
+    for (frame, native) in frames.iter().zip(native) {
+        let points = frame["points"]
+            .as_array()
+            .context("a frame without points")?;
+        ensure!(
+            points.len() == native.len(),
+            "{} points, native {}",
+            points.len(),
+            native.len()
+        );
+        for point in points {
+            let p: Vec<f64> = point["position_m"]
+                .as_array()
+                .context("position_m")?
+                .iter()
+                .filter_map(serde_json::Value::as_f64)
+                .collect();
+            ensure!(p.len() == 3, "position_m {p:?}");
+            let nearest = native
+                .iter()
+                .map(|q| {
+                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min);
+            worst = worst.max(nearest);
+        }
+    }
+    Ok(worst)
+}
+
+/// The largest distance between the two motions' positions of the joints
+/// the walker's markers sit on, metres.
+fn worst_marker_joint_difference(a: &solver::bvh::Motion, b: &solver::bvh::Motion) -> f64 {
+    let carrying: Vec<usize> = solver::fit::retarget::WALKER_JOINTS
+        .iter()
+        .filter(|(_, place, _)| *place == solver::fit::retarget::Place::Centre)
+        .filter_map(|(name, _, _)| a.joints.iter().position(|j| j.name == *name))
+        .collect();
+    (0..a.frames.len().min(b.frames.len()))
+        .flat_map(|frame| {
+            let (pa, pb) = (a.joint_positions(frame), b.joint_positions(frame));
+            carrying
+                .iter()
+                .map(move |&j| (pa[j] - pb[j]).norm())
+                .collect::<Vec<_>>()
+        })
+        .fold(0.0, f64::max)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
+    let web_dir = built_web_dir();
+    ensure!(
+        web_dir.join("pkg/web_bg.wasm").is_file(),
+        "the web app is not built in {}; run `cargo xtask test`",
+        web_dir.display()
+    );
+    let site = bodycap_tests::static_site::StaticSite::serve(&web_dir).await?;
+    let driver = ChromeDriver::start()?;
+    let client = driver.session(Graphics::WebGpu).await?;
+    let outcome = async {
+        client
+            .goto(&format!("http://{}/?standalone=1", site.local_addr))
+            .await?;
+        wait_for_status(&client, "data-standalone", "standalone", |s| s == "true").await?;
+        // The page's own frames while the worker computes: the gaps between
+        // animation frames are what a user feels.
+        client
+            .execute(
+                "window.__frameTimes = []; \
+                 const tick = (t) => { window.__frameTimes.push(t); requestAnimationFrame(tick); }; \
+                 requestAnimationFrame(tick);",
+                vec![],
+            )
+            .await?;
+        client.find(Locator::Id("run-bench")).await?.click().await?;
+        let started = Instant::now();
+        let rate = loop {
+            if let Some(rate) = chrome::attribute(&client, "workflow", "data-triplets-per-s").await?
+            {
+                break rate.parse::<f64>()?;
+            }
+            ensure!(started.elapsed() < WORKFLOW_PATIENCE, "no benchmark figure");
+            tokio::time::sleep(Duration::from_millis(250)).await;
+        };
+        let gaps = client
+            .execute(
+                "const t = window.__frameTimes; const gaps = []; \
+                 for (let i = 1; i < t.length; i++) gaps.push(t[i] - t[i - 1]); \
+                 gaps.sort((a, b) => a - b); \
+                 const mean = gaps.reduce((a, b) => a + b, 0) / Math.max(gaps.length, 1); \
+                 return [gaps[gaps.length - 1] || 0, t.length, mean, gaps[Math.floor(0.95 * (gaps.length - 1))] || 0];",
+                vec![],
+            )
+            .await?;
+        let worst_gap_ms = gaps[0].as_f64().unwrap_or(f64::NAN);
+        let frames = gaps[1].as_u64().unwrap_or(0);
+        let (mean_gap_ms, p95_gap_ms) = (
+            gaps[2].as_f64().unwrap_or(f64::NAN),
+            gaps[3].as_f64().unwrap_or(f64::NAN),
+        );
+        println!(
+            "browser benchmark (wasm, SIMD, in a Web Worker): {rate:.1} triplets/s through \
+             detect → correspond → intersect → track → fit at 3 × 768 × 576 (100 sets); \
+             the page drew {frames} frames meanwhile, {mean_gap_ms:.1} ms apart on average, \
+             95 % within {p95_gap_ms:.1} ms, longest {worst_gap_ms:.1} ms \
+             (native: `cargo bench -p solver --bench pipeline -- workflow`)"
+        );
+        ensure!(rate > 0.0, "no throughput");
+        let console = chrome::console(&client).await?;
+        let errors = chrome::errors(&console);
+        ensure!(errors.is_empty(), "console errors: {errors:#?}");
+        anyhow::Ok(())
+    }
+    .await;
+    let _ = client.close().await;
     outcome
 }

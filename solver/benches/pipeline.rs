@@ -1,5 +1,8 @@
-//! Tracking over 1000 frames, and one triplet through detect → correspond →
-//! intersect at 3 × 768×576 with 60 markers.
+//! Tracking over 1000 frames, one triplet through detect → correspond →
+//! intersect at 3 × 768×576 with 60 markers, and — the native figure beside
+//! the browser benchmark's — the standalone workflow's walk (100 sets,
+//! rendered beforehand) through detect → correspond → intersect → track →
+//! fit, as triplets per second.
 
 use std::hint::black_box;
 
@@ -77,5 +80,32 @@ fn pipeline(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, pipeline);
+fn workflow(c: &mut Criterion) {
+    let config = solver::workflow::WorkflowConfig {
+        walk_sets: 100,
+        ..solver::workflow::WorkflowConfig::default()
+    };
+    let rendered = solver::workflow::render_walk(&config);
+    let cameras = SyntheticScene::new(config.scene.clone()).cameras().to_vec();
+    let mut group = c.benchmark_group("workflow");
+    group.sample_size(10);
+    group.throughput(criterion::Throughput::Elements(config.walk_sets as u64));
+    group.bench_function(
+        "walk/100 triplets/detect+correspond+intersect+track+fit",
+        |b| {
+            b.iter(|| {
+                solver::workflow::reconstruct_and_fit(
+                    &config,
+                    &cameras,
+                    &mut rendered.iter().cloned(),
+                    &mut |_| {},
+                    &mut |_, _, _| {},
+                )
+            });
+        },
+    );
+    group.finish();
+}
+
+criterion_group!(benches, pipeline, workflow);
 criterion_main!(benches);

@@ -52,8 +52,8 @@ pub mod rig_formats;
 pub mod synth;
 pub mod track;
 pub mod trc;
-pub mod workflow;
 pub mod wire;
+pub mod workflow;
 
 pub use camera::{Camera, WorldFromCamera};
 pub use image::GrayImage;

@@ -23,7 +23,7 @@
 use std::f64::consts::TAU;
 
 use nalgebra::{Point2, Point3, Vector2, Vector3};
-use rand::{Rng, SeedableRng, rngs::SmallRng};
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 use crate::bvh::Motion;
@@ -161,10 +161,37 @@ fn camera_placements(count: usize) -> Vec<(String, Point3<f64>)> {
             let height = if k % 2 == 0 { 1.4 } else { 0.4 };
             (
                 format!("cam{}", k + 1),
-                Point3::new(3.8 * angle.cos(), 3.8 * angle.sin(), height),
+                Point3::new(3.8 * libm::cos(angle), 3.8 * libm::sin(angle), height),
             )
         })
         .collect()
+}
+
+/// The scene's random generator: the same stream on every target (rand's
+/// `SmallRng` is another generator on 32-bit targets such as wasm).
+pub type SceneRng = rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Standard normal samples that are the same on every target: Box–Muller
+/// through `libm`'s software functions rather than the platform's maths
+/// library (whose last bits differ between native and wasm), so a scene
+/// renders the same pixels natively and in the browser.
+#[derive(Clone, Copy, Debug, Default)]
+struct Gaussian {
+    spare: Option<f64>,
+}
+
+impl Gaussian {
+    fn sample(&mut self, rng: &mut SceneRng) -> f64 {
+        if let Some(spare) = self.spare.take() {
+            return spare;
+        }
+        // 1 − u lies in (0, 1]: its logarithm is finite.
+        let (u, v) = (1.0 - rng.random::<f64>(), rng.random::<f64>());
+        let radius = (-2.0 * libm::log(u)).sqrt();
+        let (sine, cosine) = libm::sincos(TAU * v);
+        self.spare = Some(radius * sine);
+        radius * cosine
+    }
 }
 
 /// Who moves in front of the cameras.
@@ -196,7 +223,7 @@ const RECORDED_PATH_CENTRE_Y_M: f64 = 0.8;
 pub struct SyntheticScene {
     config: SynthConfig,
     cameras: Vec<Camera>,
-    noise: SmallRng,
+    noise: SceneRng,
     performer: Performer,
 }
 
@@ -230,7 +257,7 @@ impl SyntheticScene {
                 })
             })
             .collect();
-        let noise = SmallRng::seed_from_u64(config.seed);
+        let noise = SceneRng::seed_from_u64(config.seed);
         Self {
             config,
             cameras,
@@ -372,10 +399,10 @@ impl SyntheticScene {
     /// The stick figure's markers at `time_s`, in the order of [`TARGET_NAMES`].
     fn walking_targets_at(&self, time_s: f64) -> [Point3<f64>; 14] {
         let phase = TAU * time_s / self.config.gait_period_s;
-        let swing = phase.sin();
+        let swing = libm::sin(phase);
         // Legs and arms swing in opposition; the body bobs twice per cycle.
-        let bob = 0.02 * (2.0 * phase).cos();
-        let sway = 0.03 * phase.sin();
+        let bob = 0.02 * libm::cos(2.0 * phase);
+        let sway = 0.03 * libm::sin(phase);
         let leg = |side: f64, height: f64, reach: f64| {
             Point3::new(
                 side * 0.11 + sway,
@@ -539,16 +566,16 @@ impl SyntheticScene {
     pub fn bar_at(&self, index: u64) -> [Point3<f64>; 2] {
         let t = index as f64 / self.config.frame_rate_hz;
         let centre = Point3::new(
-            0.6 * (TAU * t / 7.3).sin(),
-            0.4 * (TAU * t / 5.1).sin(),
-            1.0 + 0.7 * (TAU * t / 4.3).sin(),
+            0.6 * libm::sin(TAU * t / 7.3),
+            0.4 * libm::sin(TAU * t / 5.1),
+            1.0 + 0.7 * libm::sin(TAU * t / 4.3),
         );
         let azimuth = TAU * t / 3.7;
-        let elevation = 1.2 * (TAU * t / 6.1).sin();
+        let elevation = 1.2 * libm::sin(TAU * t / 6.1);
         let direction = Vector3::new(
-            elevation.cos() * azimuth.cos(),
-            elevation.cos() * azimuth.sin(),
-            elevation.sin(),
+            libm::cos(elevation) * libm::cos(azimuth),
+            libm::cos(elevation) * libm::sin(azimuth),
+            libm::sin(elevation),
         );
         let half = 0.5 * self.config.bar_length_m * direction;
         [centre - half, centre + half]
@@ -562,7 +589,7 @@ impl SyntheticScene {
     /// anywhere in the image (a wrong detection).
     #[must_use]
     pub fn bar_recording(&self, settings: &BarRecordingSettings) -> BarRecording {
-        let mut rng = SmallRng::seed_from_u64(settings.seed);
+        let mut rng = SceneRng::seed_from_u64(settings.seed);
         let noise = Normal::new(0.0, settings.noise_px.max(0.0)).ok();
         let inside = |camera: &Camera, end: &Point3<f64>| {
             camera.project(end).filter(|uv| {
@@ -652,7 +679,7 @@ impl SyntheticScene {
                 }
             }
         }
-        let standard_normal = Normal::new(0.0_f32, 1.0).ok();
+        let mut standard_normal = Gaussian::default();
         let (read_variance, shot) = (
             (config.read_noise_grey * config.read_noise_grey) as f32,
             config.shot_noise_grey_per_grey as f32,
@@ -663,7 +690,7 @@ impl SyntheticScene {
                 // Read noise everywhere, photon noise on the signal above the
                 // background (its variance grows with the signal).
                 let sigma = (read_variance + shot * (value - background).max(0.0)).sqrt();
-                let noise = standard_normal.map_or(0.0, |n| sigma * n.sample(&mut self.noise));
+                let noise = sigma * standard_normal.sample(&mut self.noise) as f32;
                 (value + noise).round().clamp(0.0, 255.0) as u8
             })
             .collect();
@@ -754,7 +781,7 @@ impl BarRecording {
     /// random order (seeded).
     #[must_use]
     pub fn unordered_views(&self, seed: u64) -> Vec<Vec<Option<[Point2<f64>; 2]>>> {
-        let mut rng = SmallRng::seed_from_u64(seed);
+        let mut rng = SceneRng::seed_from_u64(seed);
         self.views
             .iter()
             .map(|views| {
@@ -774,7 +801,7 @@ impl BarRecording {
 #[must_use]
 pub fn spot_field(settings: &SpotField) -> (GrayImage, Vec<Point2<f64>>) {
     use rand::Rng as _;
-    let mut rng = SmallRng::seed_from_u64(settings.seed);
+    let mut rng = SceneRng::seed_from_u64(settings.seed);
     let (width, height) = (f64::from(settings.width_px), f64::from(settings.height_px));
     let margin = 6.0 * settings.sigma_px + 4.0;
     let columns = ((settings.spot_count as f64 * width / height).sqrt().ceil() as usize).max(1);
@@ -895,7 +922,7 @@ fn splat_gaussian(
         let row = v * camera.width_px as usize;
         for u in u_min..=u_max {
             let du = u as f64 - centre_px.x;
-            let value = peak * (-(du * du + dv * dv) * inv_two_sigma_sq).exp();
+            let value = peak * libm::exp(-(du * du + dv * dv) * inv_two_sigma_sq);
             radiance[row + u] += value as f32;
         }
     }

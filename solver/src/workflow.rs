@@ -5,7 +5,7 @@
 //! 1. **Calibration**: [`SyntheticScene`] renders a bar sequence (two
 //!    targets [`SynthConfig::bar_length_m`] apart); each view's two targets
 //!    ([`BarDetector`]) and three floor marks (origin, `+x`, `+y`: the axis
-//!    points a user digitises once, here projected with 0.1 px of noise) go
+//!    points a user measures once, here projected with 0.02 px of noise) go
 //!    to [`calibrate`], which places the world frame on the marks, `z` up.
 //! 2. **Motion**: the scene renders the walking figure; each set is
 //!    reconstructed with the calibrated cameras ([`Reconstructor`]), the
@@ -16,7 +16,6 @@
 //! every target.
 
 use nalgebra::{Point2, Vector2};
-use rand::rngs::SmallRng;
 use rand::{Rng as _, SeedableRng as _};
 use thiserror::Error;
 
@@ -24,8 +23,7 @@ use crate::GrayImage;
 use crate::body::BodyModel;
 use crate::bundle::IterationReport;
 use crate::calibrate::{
-    BarObservations, CalibrateConfig, CalibrateError, Calibration, ImageSize, WorldFrame,
-    calibrate,
+    BarObservations, CalibrateConfig, CalibrateError, Calibration, ImageSize, WorldFrame, calibrate,
 };
 use crate::camera::{Camera, Point3};
 use crate::correspond::{CorrespondConfig, CorrespondError};
@@ -35,7 +33,7 @@ use crate::pipeline::{
     BarDetector, FittedMotion, FramePoints, MotionFitConfig, PipelineError, Reconstructor,
     anonymous_trajectories, fit_trajectories,
 };
-use crate::synth::{SynthConfig, SyntheticScene};
+use crate::synth::{SceneRng, SynthConfig, SyntheticScene};
 use crate::track::{TrackConfig, TrackError, Tracks, track};
 
 /// Where a long step stands, for a progress bar.
@@ -58,7 +56,9 @@ pub struct WorkflowConfig {
     pub bar_sets: usize,
     /// Frame sets of the walk.
     pub walk_sets: usize,
-    /// σ of the digitised floor marks, pixels.
+    /// σ of the floor marks' image positions, pixels: retro-reflective
+    /// marks measured as the targets are, to a few hundredths of a pixel
+    /// (the adjustment weights tie points as it weights the bar).
     pub mark_noise_px: f64,
 }
 
@@ -68,7 +68,7 @@ impl Default for WorkflowConfig {
             scene: SynthConfig::default(),
             bar_sets: 200,
             walk_sets: 75,
-            mark_noise_px: 0.1,
+            mark_noise_px: 0.02,
         }
     }
 }
@@ -137,7 +137,7 @@ pub fn calibrate_synthetic(
             total: config.bar_sets,
         });
     }
-    let mut rng = SmallRng::seed_from_u64(config.scene.seed ^ 0xf100_4a4b);
+    let mut rng = SceneRng::seed_from_u64(config.scene.seed ^ 0xf100_4a4b);
     let marks: Vec<Vec<Option<Point2<f64>>>> = FLOOR_MARKS_M
         .iter()
         .map(|mark| {
@@ -206,7 +206,7 @@ fn errors_in_world(found: &[Camera], truth: &[Camera]) -> Vec<(f64, f64)> {
 }
 
 /// A standard normal sample (Box–Muller).
-fn gaussian(rng: &mut SmallRng) -> f64 {
+fn gaussian(rng: &mut SceneRng) -> f64 {
     let (u, v): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
     (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
 }
@@ -350,8 +350,8 @@ mod tests {
         let (calibration, motion) = run(&config, &mut |_| {}).expect("runs");
         for (relative, centre_m) in &calibration.truth_errors {
             assert!(*relative < 1e-3, "principal distance off by {relative}");
-            // In the frame of the floor marks, digitised to 0.1 px: their
-            // datum error at the cameras' 4 m, not the adjustment's.
+            // In the frame of the floor marks: their datum error at the
+            // cameras' 4 m, not the adjustment's.
             assert!(*centre_m < 0.01, "centre {centre_m} m off");
         }
         let report = &calibration.calibration.report;

@@ -5,7 +5,9 @@
 //! | [`bridge`] | a bridge serving on a free loopback port, in process |
 //! | [`chrome`] | chromedriver and a headless Chromium session, with its console |
 //! | [`pixels`] | screenshot analysis: bright blobs, colours, blankness |
+//! | [`static_site`] | a directory served as plain static files (no bridge) |
 
 pub mod bridge;
 pub mod chrome;
 pub mod pixels;
+pub mod static_site;

@@ -30,6 +30,7 @@ use crate::camera_views::CameraView;
 use crate::orbit::Orbit;
 use crate::scene::{BackendChoice, Scene};
 use crate::stream::{Stream, StreamEvent};
+use crate::workflow::{WorkerEvent, Workflow};
 
 thread_local! {
     /// The page's one app; it lives as long as the page does.
@@ -95,6 +96,18 @@ enum Connection {
     Closed(String),
 }
 
+/// How the page stands with the bridge.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum BridgeMode {
+    /// Trying to reach the bridge of the page's host, which may not exist.
+    Probing,
+    /// A bridge answered, or the page named one (`?bridge=`): keep trying
+    /// when it goes away.
+    Bridged,
+    /// No bridge: the synthetic capture runs in the page.
+    Standalone,
+}
+
 /// The whole page.
 pub struct App {
     window: Window,
@@ -111,6 +124,12 @@ pub struct App {
     controls: Controls,
     /// This page's playback of a recording: (name, position, sets, playing).
     playback: Option<(String, u64, u64, bool)>,
+    /// The solver's worker and its panel.
+    workflow: Option<Workflow>,
+    /// Whether the page has a bridge, or runs alone.
+    bridge_mode: BridgeMode,
+    /// The worker's synthetic rig, shown when standalone.
+    synthetic_rig: Option<Vec<solver::camera::Camera>>,
     scene: Option<Scene>,
     scene_problem: Option<String>,
     orbit: Orbit,
@@ -184,6 +203,10 @@ impl App {
                 location.host().map_err(|e| js_error(&e))?
             )
         };
+        let explicit_bridge = params.get("bridge").is_some();
+        let standalone = params
+            .get("standalone")
+            .is_some_and(|v| v == "1" || v == "true");
         let bridge_url = params.get("bridge").unwrap_or(default_url);
         let choice = match params.get("backend").as_deref() {
             Some("webgl2" | "webgl" | "gl") => BackendChoice::WebGl2,
@@ -212,6 +235,15 @@ impl App {
             preview_sequences: Vec::new(),
             controls,
             playback: None,
+            workflow: None,
+            bridge_mode: if standalone {
+                BridgeMode::Standalone
+            } else if explicit_bridge {
+                BridgeMode::Bridged
+            } else {
+                BridgeMode::Probing
+            },
+            synthetic_rig: None,
             scene: None,
             scene_problem: None,
             orbit: Orbit::default(),
@@ -226,7 +258,10 @@ impl App {
             frame_work_ms: FrameTimes::default(),
         }));
         APP.with(|slot| *slot.borrow_mut() = Some(Rc::clone(&app)));
-        connect(&app);
+        start_workflow(&app).map_err(|e| js_error(&e))?;
+        if !standalone {
+            connect(&app);
+        }
         install_orbit_controls(&app, &canvas_3d).map_err(|e| js_error(&e))?;
         install_controls(&app).map_err(|e| js_error(&e))?;
         start_animation_loop(&app).map_err(|e| js_error(&e))?;
@@ -251,6 +286,7 @@ impl App {
         match event {
             StreamEvent::Opened => {
                 self.connection = Connection::Open;
+                self.bridge_mode = BridgeMode::Bridged;
                 self.playback = None;
                 if let Some(subscription) = self.subscription.clone() {
                     self.send(&subscription);
@@ -316,6 +352,53 @@ impl App {
                 };
                 self.connection = Connection::Closed(why);
                 self.stream = None;
+                if self.bridge_mode == BridgeMode::Probing {
+                    // Served as plain files: no bridge behind the page.
+                    self.go_standalone();
+                }
+            }
+        }
+    }
+
+    /// Runs without a bridge: the worker's synthetic rig in the views.
+    fn go_standalone(&mut self) {
+        self.bridge_mode = BridgeMode::Standalone;
+        if let Some(cameras) = self.synthetic_rig.clone() {
+            self.set_stream_info(StreamInfo {
+                source: "synthetic, in this page".into(),
+                frame_rate_hz: solver::synth::SynthConfig::default().frame_rate_hz,
+                started_unix_us: 0,
+                cameras,
+            });
+        }
+    }
+
+    /// A message of the solver's worker.
+    fn on_worker_message(&mut self, data: &JsValue) {
+        let Some(event) = self.workflow.as_mut().and_then(|w| w.handle(data)) else {
+            return;
+        };
+        match event {
+            WorkerEvent::Ready(cameras) => {
+                self.synthetic_rig = Some(cameras);
+                if self.bridge_mode == BridgeMode::Standalone {
+                    self.go_standalone();
+                }
+            }
+            WorkerEvent::Set(views) => {
+                if self.bridge_mode != BridgeMode::Standalone {
+                    // The live stream owns the views.
+                    return;
+                }
+                let now_ms = self.now_ms();
+                let sequence = self.stats.last_sequence.map_or(0, |s| s + 1);
+                self.stats.record(sequence, now_ms);
+                for (view, (image, targets)) in self.views.iter_mut().zip(views) {
+                    if let Err(error) = view.set_image(&image) {
+                        web_sys::console::warn_1(&error);
+                    }
+                    view.set_targets(targets);
+                }
             }
         }
     }
@@ -480,6 +563,10 @@ impl App {
             (None, None) => "starting graphics".to_owned(),
         };
         let connection = match &self.connection {
+            _ if self.bridge_mode == BridgeMode::Standalone => {
+                "standalone: no bridge; the synthetic capture and the workflows run in this page"
+                    .to_owned()
+            }
             Connection::Connecting => format!("connecting to {}", self.bridge_url),
             Connection::Open => match (&self.stream_info, &self.playback) {
                 (Some(info), Some(_)) => {
@@ -514,6 +601,10 @@ impl App {
             ("data-dropped", self.stats.dropped.to_string()),
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
+            (
+                "data-standalone",
+                (self.bridge_mode == BridgeMode::Standalone).to_string(),
+            ),
             (
                 "data-source",
                 self.stream_info
@@ -573,7 +664,7 @@ fn connect(app: &Rc<RefCell<App>>) {
         let Some(app) = weak.upgrade() else { return };
         let closed = matches!(event, StreamEvent::Closed { .. });
         app.borrow_mut().on_stream_event(event);
-        if closed {
+        if closed && app.borrow().bridge_mode != BridgeMode::Standalone {
             schedule_reconnect(&app);
         }
     };
@@ -881,5 +972,36 @@ fn install_controls(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
             }
         }),
     )?;
+    Ok(())
+}
+
+/// Starts the solver's worker and wires the workflow buttons to its jobs.
+fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
+    let document = app.borrow().document.clone();
+    let weak = Rc::downgrade(app);
+    let workflow = Workflow::start(&document, move |event: web_sys::MessageEvent| {
+        if let Some(app) = weak.upgrade() {
+            app.borrow_mut().on_worker_message(&event.data());
+        }
+    })?;
+    app.borrow_mut().workflow = Some(workflow);
+    for (id, job) in [
+        ("run-calibration", "calibrate"),
+        ("run-motion", "motion"),
+        ("run-bench", "bench"),
+    ] {
+        let weak = Rc::downgrade(app);
+        let button: HtmlElement = element(&document, id)?;
+        let on_click = Closure::<dyn FnMut()>::new(move || {
+            if let Some(app) = weak.upgrade()
+                && let Some(workflow) = &mut app.borrow_mut().workflow
+            {
+                workflow.run(job);
+            }
+        });
+        button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;
+        // The listeners live as long as the page.
+        on_click.forget();
+    }
     Ok(())
 }

@@ -12,18 +12,26 @@
 //! | [`camera_views`] | one 2-D canvas per camera |
 //! | [`scene`] | the wgpu 3-D view: ground grid and camera frustums |
 //! | [`orbit`] | the orbiting viewpoint of the 3-D view |
+//! | [`workflow`] | the workflow panel: jobs, progress, report, plots, downloads |
+//! | [`worker`] | the solver in a Web Worker (`worker.js` starts it) |
+//! | [`plots`] | SVG curves and histograms |
 //!
 //! URL parameters: `bridge=ws://HOST:PORT/ws` (default: the page's own host),
 //! `token=…` (passed on to the bridge's stream; needed beyond loopback),
 //! `backend=webgpu|webgl2` (default: WebGPU when available), `fps=N` (ask the
-//! bridge for at most N frame sets per second).
+//! bridge for at most N frame sets per second), `standalone=1` (no bridge:
+//! the synthetic capture and the workflows run in the page alone — also
+//! chosen when no bridge answers).
 #![cfg(target_arch = "wasm32")]
 
 pub mod app;
 pub mod camera_views;
 pub mod orbit;
+pub mod plots;
 pub mod scene;
 pub mod stream;
+pub mod worker;
+pub mod workflow;
 
 use wasm_bindgen::prelude::*;
 
@@ -31,6 +39,10 @@ use wasm_bindgen::prelude::*;
 #[wasm_bindgen(start)]
 pub fn start() {
     console_error_panic_hook::set_once();
+    // In the Web Worker `worker.js` starts the solver instead.
+    if web_sys::window().is_none() {
+        return;
+    }
     wasm_bindgen_futures::spawn_local(async {
         if let Err(error) = app::App::launch().await {
             web_sys::console::error_1(&format!("bodycap: {error}").into());

@@ -277,8 +277,8 @@ impl Xtask {
         Ok(python)
     }
 
-    /// Builds the web app into `target/dist` (`index.html`, `pkg/web.js`,
-    /// `pkg/web_bg.wasm`) and returns that directory.
+    /// Builds the web app into `target/dist` (`index.html`, `worker.js`,
+    /// `pkg/web.js`, `pkg/web_bg.wasm`) and returns that directory.
     fn build_web(&self) -> anyhow::Result<PathBuf> {
         ensure_wasm_target(&self.root)?;
         step("building the web app (wasm, release)");
@@ -306,8 +306,10 @@ impl Xtask {
             .omit_default_module_path(false)
             .generate(&pkg)
             .with_context(|| format!("wasm-bindgen failed on {}", wasm.display()))?;
-        std::fs::copy(self.root.join("index.html"), dist.join("index.html"))
-            .context("cannot copy index.html into target/dist")?;
+        for page in ["index.html", "worker.js"] {
+            std::fs::copy(self.root.join(page), dist.join(page))
+                .with_context(|| format!("cannot copy {page} into target/dist"))?;
+        }
         let (raw, gzipped) = sizes(&pkg.join("web_bg.wasm"))?;
         println!(
             "web app: {} (wasm {:.2} MB, {:.2} MB gzipped)",

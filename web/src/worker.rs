@@ -1,0 +1,344 @@
+//! The solver in a Web Worker, so the page never blocks on the method.
+//!
+//! `worker.js` loads this same module and calls [`worker_start`]. The page
+//! posts a job as a JSON string; the worker runs it ([`solver::workflow`])
+//! and posts JSON strings back — `ready` (with the synthetic rig), `progress`,
+//! `iteration`, the job's result or `error` — and, while reconstructing,
+//! some camera sets to show as an array `["set", meta JSON, pixels…]`.
+//!
+//! Jobs:
+//! - `{"job": "calibrate", "bar_sets": 200}` → `calibrated`: the report text,
+//!   the rig as JSON and Anipose TOML, per camera RMS and coverage, the bar
+//!   lengths and the residuals (for the plots), the errors against the truth;
+//! - `{"job": "motion", "walk_sets": 75, "rig_json": "…"}` → `fitted`: the
+//!   BVH, joint-angle CSV, points and trajectories JSON, angle curves, the
+//!   poses (so a test can compare them with native);
+//! - `{"job": "bench", "walk_sets": 100}` → `bench`: the walk rendered first,
+//!   then timed through detect → correspond → intersect → track → fit:
+//!   triplets per second, and the poses.
+
+use serde_json::{Value, json};
+use solver::GrayImage;
+use solver::body::BodyModel;
+use solver::camera::Camera;
+use solver::pipeline::FramePoints;
+use solver::rig::Rig;
+use solver::synth::SyntheticScene;
+use solver::workflow::{
+    Progress, SyntheticCalibration, SyntheticMotion, WorkflowConfig, calibrate_synthetic,
+    reconstruct_and_fit, render_walk,
+};
+use wasm_bindgen::JsCast as _;
+use wasm_bindgen::prelude::*;
+use web_sys::{DedicatedWorkerGlobalScope, MessageEvent};
+
+/// Every how many reconstructed sets one is posted for showing.
+const SHOW_EVERY_SETS: usize = 3;
+
+/// Starts answering jobs; called by `worker.js` in the worker.
+///
+/// # Errors
+/// When not run in a dedicated worker.
+#[wasm_bindgen]
+pub fn worker_start() -> Result<(), JsValue> {
+    let scope: DedicatedWorkerGlobalScope = js_sys::global().dyn_into()?;
+    let poster = scope.clone();
+    let on_message = Closure::<dyn FnMut(MessageEvent)>::new(move |event: MessageEvent| {
+        let outcome = match event.data().as_string() {
+            Some(text) => run_job(&poster, &text),
+            None => Err("a job is a JSON string".to_owned()),
+        };
+        if let Err(message) = outcome {
+            post(&poster, &json!({"kind": "error", "message": message}));
+        }
+    });
+    scope.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
+    // The handler lives as long as the worker.
+    on_message.forget();
+    let scene = SyntheticScene::new(WorkflowConfig::default().scene);
+    post(
+        &scope,
+        &json!({"kind": "ready", "rig_json": rig_json(scene.cameras())?}),
+    );
+    Ok(())
+}
+
+fn rig_json(cameras: &[Camera]) -> Result<String, JsValue> {
+    Rig {
+        cameras: cameras.to_vec(),
+    }
+    .to_json()
+    .map_err(|e| JsValue::from_str(&e.to_string()))
+}
+
+fn post(scope: &DedicatedWorkerGlobalScope, value: &Value) {
+    if let Err(error) = scope.post_message(&JsValue::from_str(&value.to_string())) {
+        web_sys::console::warn_1(&error);
+    }
+}
+
+/// Milliseconds on the worker's clock.
+fn now_ms(scope: &DedicatedWorkerGlobalScope) -> f64 {
+    scope.performance().map_or(0.0, |p| p.now())
+}
+
+/// A progress reporter posting at most every 100 ms (and at each end).
+fn progress_poster(scope: &DedicatedWorkerGlobalScope) -> impl FnMut(Progress) + '_ {
+    let mut last_ms = f64::NEG_INFINITY;
+    move |progress: Progress| {
+        let now = now_ms(scope);
+        if now - last_ms >= 100.0 || progress.done == progress.total {
+            last_ms = now;
+            post(
+                scope,
+                &json!({"kind": "progress", "stage": progress.stage,
+                        "done": progress.done, "total": progress.total}),
+            );
+        }
+    }
+}
+
+fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String> {
+    let job: Value = serde_json::from_str(text).map_err(|e| format!("a job is JSON: {e}"))?;
+    let count = |name: &str, default: usize, max: usize| -> Result<usize, String> {
+        match job.get(name) {
+            None => Ok(default),
+            Some(value) => value
+                .as_u64()
+                .map(|n| n as usize)
+                .filter(|n| (1..=max).contains(n))
+                .ok_or_else(|| format!("{name} {value} is not a count from 1 to {max}")),
+        }
+    };
+    match job.get("job").and_then(Value::as_str) {
+        Some("calibrate") => {
+            let config = WorkflowConfig {
+                bar_sets: count("bar_sets", WorkflowConfig::default().bar_sets, 2000)?,
+                ..WorkflowConfig::default()
+            };
+            let calibration = calibrate_synthetic(
+                &config,
+                &mut progress_poster(scope),
+                &mut |step| {
+                    post(
+                        scope,
+                        &json!({"kind": "iteration", "round": step.round, "iteration": step.iteration,
+                                "cost": step.cost, "rms_px": step.rms_px}),
+                    );
+                },
+            )
+            .map_err(|e| e.to_string())?;
+            post(scope, &calibrated(&calibration, &config)?);
+            Ok(())
+        }
+        Some("motion") => {
+            let config = WorkflowConfig {
+                walk_sets: count("walk_sets", WorkflowConfig::default().walk_sets, 2000)?,
+                ..WorkflowConfig::default()
+            };
+            let mut scene = SyntheticScene::new(config.scene.clone());
+            let (cameras, calibrated) = match job.get("rig_json").and_then(Value::as_str) {
+                Some(text) => (
+                    Rig::from_json(text)
+                        .map_err(|e| format!("rig_json: {e}"))?
+                        .cameras,
+                    true,
+                ),
+                None => (scene.cameras().to_vec(), false),
+            };
+            let mut sets = (0..config.walk_sets as u64).map(|k| scene.render_frame(k));
+            let motion = reconstruct_and_fit(
+                &config,
+                &cameras,
+                &mut sets,
+                &mut progress_poster(scope),
+                &mut |index, images, frame| {
+                    if index % SHOW_EVERY_SETS == 0 {
+                        post_set(scope, index, images, frame);
+                    }
+                },
+            )
+            .map_err(|e| e.to_string())?;
+            post(scope, &fitted(&motion, calibrated));
+            Ok(())
+        }
+        Some("bench") => {
+            let config = WorkflowConfig {
+                walk_sets: count("walk_sets", 100, 2000)?,
+                ..WorkflowConfig::default()
+            };
+            post(
+                scope,
+                &json!({"kind": "progress", "stage": "rendering the walk (not timed)",
+                        "done": 0, "total": config.walk_sets}),
+            );
+            let rendered = render_walk(&config);
+            let cameras = SyntheticScene::new(config.scene.clone()).cameras().to_vec();
+            let started = now_ms(scope);
+            let motion = reconstruct_and_fit(
+                &config,
+                &cameras,
+                &mut rendered.into_iter(),
+                &mut |_| {},
+                &mut |_, _, _| {},
+            )
+            .map_err(|e| e.to_string())?;
+            let seconds = (now_ms(scope) - started) / 1e3;
+            post(
+                scope,
+                &json!({"kind": "bench", "sets": config.walk_sets, "seconds": seconds,
+                        "triplets_per_s": config.walk_sets as f64 / seconds,
+                        "poses": motion.fitted.poses,
+                        "points": points_json(&motion.points)}),
+            );
+            Ok(())
+        }
+        other => Err(format!("unknown job {other:?}: calibrate, motion or bench")),
+    }
+}
+
+/// A reconstructed set for showing: its images and targets.
+fn post_set(
+    scope: &DedicatedWorkerGlobalScope,
+    index: usize,
+    images: &[GrayImage],
+    frame: &FramePoints,
+) {
+    let message = js_sys::Array::new();
+    message.push(&JsValue::from_str("set"));
+    let targets: Vec<Vec<[f64; 2]>> = frame
+        .targets
+        .iter()
+        .map(|view| view.iter().map(|p| [p.x, p.y]).collect())
+        .collect();
+    let points: Vec<[f64; 3]> = frame.positions().iter().map(|p| [p.x, p.y, p.z]).collect();
+    message.push(&JsValue::from_str(
+        &json!({
+            "index": index,
+            "sizes": images.iter().map(|i| [i.width(), i.height()]).collect::<Vec<_>>(),
+            "targets": targets,
+            "points": points,
+        })
+        .to_string(),
+    ));
+    for image in images {
+        message.push(&js_sys::Uint8Array::from(image.pixels()));
+    }
+    if let Err(error) = scope.post_message(&message) {
+        web_sys::console::warn_1(&error);
+    }
+}
+
+fn points_json(points: &[Vec<solver::camera::Point3<f64>>]) -> Value {
+    Value::Array(
+        points
+            .iter()
+            .map(|frame| json!(frame.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>()))
+            .collect(),
+    )
+}
+
+/// The points as `bodycap reconstruct`'s `points.json` has them (without
+/// the per-view target indices).
+fn points_file(motion: &SyntheticMotion) -> Value {
+    let frames: Vec<Value> = motion
+        .points
+        .iter()
+        .zip(&motion.ray_rms_m)
+        .enumerate()
+        .map(|(sequence, (points, rays))| {
+            json!({"sequence": sequence,
+                   "points": points.iter().zip(rays).map(|(p, r)| json!({
+                       "position_m": [p.x, p.y, p.z], "ray_rms_m": r,
+                   })).collect::<Vec<_>>()})
+        })
+        .collect();
+    json!({"format": "bodycap-points", "version": 1, "frames": frames})
+}
+
+fn calibrated(result: &SyntheticCalibration, config: &WorkflowConfig) -> Result<Value, String> {
+    let calibration = &result.calibration;
+    let report = &calibration.report;
+    let bar_length_m = config.scene.bar_length_m;
+    let rig = Rig {
+        cameras: calibration.cameras.clone(),
+    };
+    Ok(json!({
+        "kind": "calibrated",
+        "report": calibration.report_text(bar_length_m),
+        "rig_json": rig.to_json().map_err(|e| e.to_string())?,
+        "rig_toml": solver::rig_formats::to_anipose_toml(&rig).map_err(|e| e.to_string())?,
+        "cameras": report.cameras.iter().map(|c| json!({
+            "name": c.name, "frames": c.frames, "rms_px": c.rms_px,
+            "coverage": c.coverage, "rejected": c.rejected,
+        })).collect::<Vec<_>>(),
+        "bar_length_mm": bar_length_m * 1e3,
+        "bar_mean_mm": report.bar_mean_m * 1e3,
+        "bar_spread_mm": report.bar_spread_m * 1e3,
+        "bar_spread_percent": report.bar_spread_m / bar_length_m * 100.0,
+        "bar_lengths_mm": result.bar_lengths_m.iter().map(|l| l * 1e3).collect::<Vec<_>>(),
+        "residuals_px": report.bundle.residuals_px.iter()
+            .flat_map(|r| [r.x, r.y]).collect::<Vec<_>>(),
+        "iterations": report.bundle.iterations,
+        "frames_used": report.frames_used,
+        "truth_errors": result.truth_errors.iter().map(|(relative, centre_m)| json!({
+            "principal_distance_percent": relative * 100.0, "centre_mm": centre_m * 1e3,
+        })).collect::<Vec<_>>(),
+        "warnings": report.warnings,
+    }))
+}
+
+/// Degrees-of-freedom shown as curves: flexions of the legs and arms.
+const PLOTTED_DOFS: [&str; 6] = [
+    "LeftUpLeg.flex",
+    "RightUpLeg.flex",
+    "LeftLeg.flex",
+    "RightLeg.flex",
+    "LeftArm.flex",
+    "RightArm.flex",
+];
+
+fn fitted(motion: &SyntheticMotion, calibrated: bool) -> Value {
+    let model = BodyModel::standard();
+    let fitted = &motion.fitted;
+    let curves: Vec<Value> = PLOTTED_DOFS
+        .iter()
+        .filter_map(|name| {
+            let index = model.dofs.iter().position(|d| d.name == *name)?;
+            Some(json!({
+                "name": name,
+                "degrees": fitted.poses.iter().map(|p| p[index].to_degrees()).collect::<Vec<_>>(),
+            }))
+        })
+        .collect();
+    let trajectories: Vec<Value> = motion
+        .tracks
+        .trajectories
+        .iter()
+        .map(|t| {
+            json!({"start_frame": t.start_frame,
+                   "points_m": t.points.iter().map(|p| p.map(|p| [p.x, p.y, p.z])).collect::<Vec<_>>()})
+        })
+        .collect();
+    json!({
+        "kind": "fitted",
+        "calibrated_rig": calibrated,
+        "frames": fitted.poses.len(),
+        "frame_time_s": motion.frame_time_s,
+        "named": fitted.labels.marker_of.iter().flatten().count(),
+        "markers": motion.marker_set.markers.len(),
+        "trajectories": motion.tracks.trajectories.len(),
+        "rms_mm": fitted.rms_m * 1e3,
+        "skipped": fitted.skipped,
+        "bvh": solver::export::to_bvh(&model, &fitted.shape, &fitted.poses, motion.frame_time_s),
+        "angles_csv": solver::export::angles_csv(&model, &fitted.poses, motion.frame_time_s),
+        "points_json": points_file(motion).to_string(),
+        "trajectories_json": json!({"format": "bodycap-trajectories", "version": 1,
+                                    "frame_rate_hz": 1.0 / motion.frame_time_s,
+                                    "frames": motion.points.len(),
+                                    "trajectories": trajectories}).to_string(),
+        "ray_rms_mm": motion.ray_rms_m.iter().flatten().map(|r| r * 1e3).collect::<Vec<_>>(),
+        "curves": curves,
+        "poses": fitted.poses,
+    })
+}

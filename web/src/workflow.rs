@@ -1,0 +1,450 @@
+//! The workflow panel: runs the solver's jobs in the Web Worker
+//! ([`crate::worker`]) and presents what comes back — progress, the
+//! calibration report, plots, downloads.
+//!
+//! The panel owns the worker. Messages that concern the rest of the page —
+//! the synthetic rig, a reconstructed set to show — are handed back to the
+//! app as [`WorkerEvent`]s; everything else is shown here. The panel's
+//! element `#workflow` carries the state for tests and scripts:
+//! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `error`),
+//! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`,
+//! `data-frames`, `data-rms-mm`, `data-triplets-per-s`.
+
+use std::fmt::Write as _;
+
+use serde_json::Value;
+use solver::GrayImage;
+use solver::camera::Camera;
+use solver::rig::Rig;
+use solver::wire::WireTarget;
+use wasm_bindgen::JsCast as _;
+use wasm_bindgen::prelude::*;
+use web_sys::{Document, HtmlElement, MessageEvent, Worker, WorkerOptions, WorkerType};
+
+use crate::plots;
+
+/// What the worker said that the rest of the page shows.
+pub enum WorkerEvent {
+    /// The synthetic scene's cameras (the worker is ready).
+    Ready(Vec<Camera>),
+    /// A reconstructed set: per camera its image and targets.
+    Set(Vec<(GrayImage, Vec<WireTarget>)>),
+}
+
+/// The panel and its worker.
+pub struct Workflow {
+    worker: Worker,
+    _on_message: Closure<dyn FnMut(MessageEvent)>,
+    _on_error: Closure<dyn FnMut(web_sys::ErrorEvent)>,
+    /// Whether the worker said it is ready; jobs wait until it is (a message
+    /// posted while its module still loads would be lost).
+    ready: bool,
+    pending: Vec<String>,
+    document: Document,
+    panel: HtmlElement,
+    progress: HtmlElement,
+    report: HtmlElement,
+    plots: HtmlElement,
+    downloads: HtmlElement,
+    /// The calibrated rig, once calibrated: the motion job uses it.
+    rig_json: Option<String>,
+    object_urls: Vec<String>,
+}
+
+fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsValue> {
+    document
+        .get_element_by_id(id)
+        .ok_or_else(|| JsValue::from_str(&format!("the page has no element #{id}")))?
+        .dyn_into::<T>()
+        .map_err(|_| JsValue::from_str(&format!("#{id} is not the expected kind of element")))
+}
+
+impl Workflow {
+    /// Starts the worker (`worker.js` beside the page); `on_message` gets
+    /// every message it posts.
+    pub fn start(
+        document: &Document,
+        on_message: impl FnMut(MessageEvent) + 'static,
+    ) -> Result<Self, JsValue> {
+        let options = WorkerOptions::new();
+        options.set_type(WorkerType::Module);
+        let worker = Worker::new_with_options("./worker.js", &options)?;
+        let on_message = Closure::<dyn FnMut(MessageEvent)>::new(on_message);
+        worker.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
+        let progress: HtmlElement = element(document, "workflow-progress")?;
+        let shown = progress.clone();
+        let on_error =
+            Closure::<dyn FnMut(web_sys::ErrorEvent)>::new(move |event: web_sys::ErrorEvent| {
+                let text = format!("the solver's worker failed: {}", event.message());
+                shown.set_text_content(Some(&text));
+                web_sys::console::error_1(&text.into());
+            });
+        worker.set_onerror(Some(on_error.as_ref().unchecked_ref()));
+        let workflow = Self {
+            worker,
+            _on_message: on_message,
+            _on_error: on_error,
+            ready: false,
+            pending: Vec::new(),
+            document: document.clone(),
+            panel: element(document, "workflow")?,
+            progress,
+            report: element(document, "calibration-report")?,
+            plots: element(document, "plots")?,
+            downloads: element(document, "downloads")?,
+            rig_json: None,
+            object_urls: Vec::new(),
+        };
+        workflow.set_state("idle");
+        Ok(workflow)
+    }
+
+    fn set_state(&self, state: &str) {
+        let _ = self.panel.set_attribute("data-state", state);
+    }
+
+    fn set_data(&self, name: &str, value: &str) {
+        let _ = self.panel.set_attribute(name, value);
+    }
+
+    /// Posts a job (see [`crate::worker`]), once the worker is ready.
+    pub fn run(&mut self, job: &str) {
+        let message = match job {
+            "motion" => serde_json::json!({"job": "motion", "rig_json": self.rig_json}),
+            other => serde_json::json!({ "job": other }),
+        };
+        self.set_state("running");
+        if !self.ready {
+            self.progress
+                .set_text_content(Some(&format!("{job}: waiting for the solver to load…")));
+            self.pending.push(message.to_string());
+            return;
+        }
+        self.progress
+            .set_text_content(Some(&format!("{job}: starting…")));
+        self.post(&message.to_string());
+    }
+
+    fn post(&self, message: &str) {
+        if let Err(error) = self.worker.post_message(&JsValue::from_str(message)) {
+            web_sys::console::warn_1(&error);
+        }
+    }
+
+    /// Shows or forwards one message of the worker.
+    pub fn handle(&mut self, data: &JsValue) -> Option<WorkerEvent> {
+        if let Some(array) = data.dyn_ref::<js_sys::Array>() {
+            return set_event(array);
+        }
+        let text = data.as_string()?;
+        let message: Value = match serde_json::from_str(&text) {
+            Ok(message) => message,
+            Err(error) => {
+                web_sys::console::warn_1(&format!("bodycap worker: {error}").into());
+                return None;
+            }
+        };
+        match message.get("kind").and_then(Value::as_str) {
+            Some("ready") => {
+                self.ready = true;
+                for job in std::mem::take(&mut self.pending) {
+                    self.post(&job);
+                }
+                let rig = message.get("rig_json").and_then(Value::as_str)?;
+                return Rig::from_json(rig)
+                    .ok()
+                    .map(|r| WorkerEvent::Ready(r.cameras));
+            }
+            Some("progress") => {
+                let (done, total) = (
+                    message.get("done").and_then(Value::as_u64).unwrap_or(0),
+                    message.get("total").and_then(Value::as_u64).unwrap_or(0),
+                );
+                let stage = message.get("stage").and_then(Value::as_str).unwrap_or("");
+                self.progress
+                    .set_text_content(Some(&format!("{stage}: {done}/{total}")));
+            }
+            Some("iteration") => {
+                let number = |name: &str| message.get(name).and_then(Value::as_f64).unwrap_or(0.0);
+                self.progress.set_text_content(Some(&format!(
+                    "calibrating: pass {} iteration {}, RMS {:.4} px",
+                    number("round") + 1.0,
+                    number("iteration"),
+                    number("rms_px")
+                )));
+            }
+            Some("calibrated") => self.show_calibration(&message),
+            Some("fitted") => self.show_motion(&message),
+            Some("bench") => {
+                let rate = message
+                    .get("triplets_per_s")
+                    .and_then(Value::as_f64)
+                    .unwrap_or(0.0);
+                self.set_data("data-triplets-per-s", &format!("{rate:.2}"));
+                self.progress.set_text_content(Some(&format!(
+                    "benchmark: {rate:.1} triplets/s through detect → correspond → intersect → track → fit ({} sets)",
+                    message.get("sets").and_then(Value::as_u64).unwrap_or(0)
+                )));
+                self.set_state("idle");
+            }
+            Some("error") => {
+                let text = message
+                    .get("message")
+                    .and_then(Value::as_str)
+                    .unwrap_or("unknown");
+                self.progress
+                    .set_text_content(Some(&format!("failed: {text}")));
+                self.set_state("error");
+            }
+            _ => {}
+        }
+        None
+    }
+
+    fn show_calibration(&mut self, message: &Value) {
+        let text = |name: &str| message.get(name).and_then(Value::as_str).unwrap_or("");
+        let numbers = |name: &str| -> Vec<f64> {
+            message
+                .get(name)
+                .and_then(Value::as_array)
+                .map(|a| a.iter().filter_map(Value::as_f64).collect())
+                .unwrap_or_default()
+        };
+        let worst_rms = message
+            .get("cameras")
+            .and_then(Value::as_array)
+            .map_or(0.0, |cameras| {
+                cameras
+                    .iter()
+                    .filter_map(|c| c.get("rms_px").and_then(Value::as_f64))
+                    .fold(0.0, f64::max)
+            });
+        let spread = message
+            .get("bar_spread_percent")
+            .and_then(Value::as_f64)
+            .unwrap_or(f64::NAN);
+        let mut report = text("report").to_owned();
+        if let Some(errors) = message.get("truth_errors").and_then(Value::as_array) {
+            for (camera, error) in errors.iter().enumerate() {
+                let value =
+                    |name: &str| error.get(name).and_then(Value::as_f64).unwrap_or(f64::NAN);
+                let _ = writeln!(
+                    report,
+                    "against the synthetic truth: camera {camera}: principal distance {:.4} %, centre {:.2} mm",
+                    value("principal_distance_percent"),
+                    value("centre_mm")
+                );
+            }
+        }
+        self.report.set_text_content(Some(&report));
+        self.rig_json = Some(text("rig_json").to_owned());
+        self.set_data("data-calibration-rms-px", &format!("{worst_rms:.5}"));
+        self.set_data("data-bar-spread-percent", &format!("{spread:.5}"));
+        self.add_download(
+            "download-calibration-json",
+            "calibration.json",
+            "application/json",
+            text("rig_json"),
+        );
+        self.add_download(
+            "download-calibration-toml",
+            "calibration.toml",
+            "application/toml",
+            text("rig_toml"),
+        );
+        self.set_plot(
+            "plot-bar-lengths",
+            &plots::histogram(
+                "plot-bar-lengths",
+                &format!("bar length: spread {spread:.4} % (the wand score)"),
+                &numbers("bar_lengths_mm"),
+                24,
+                "mm",
+            ),
+        );
+        self.set_plot(
+            "plot-residuals",
+            &plots::histogram(
+                "plot-residuals",
+                &format!("image residuals (worst camera RMS {worst_rms:.3} px)"),
+                &numbers("residuals_px"),
+                30,
+                "px",
+            ),
+        );
+        self.progress.set_text_content(Some(&format!(
+            "calibrated: {} iterations, bar spread {spread:.4} %",
+            message
+                .get("iterations")
+                .and_then(Value::as_u64)
+                .unwrap_or(0)
+        )));
+        self.set_state("calibrated");
+    }
+
+    fn show_motion(&mut self, message: &Value) {
+        let text = |name: &str| message.get(name).and_then(Value::as_str).unwrap_or("");
+        let number = |name: &str| {
+            message
+                .get(name)
+                .and_then(Value::as_f64)
+                .unwrap_or(f64::NAN)
+        };
+        self.add_download("download-bvh", "motion.bvh", "text/plain", text("bvh"));
+        self.add_download(
+            "download-angles",
+            "angles.csv",
+            "text/csv",
+            text("angles_csv"),
+        );
+        self.add_download(
+            "download-points",
+            "points.json",
+            "application/json",
+            text("points_json"),
+        );
+        self.add_download(
+            "download-trajectories",
+            "trajectories.json",
+            "application/json",
+            text("trajectories_json"),
+        );
+        let series: Vec<(String, Vec<f64>)> = message
+            .get("curves")
+            .and_then(Value::as_array)
+            .map(|curves| {
+                curves
+                    .iter()
+                    .filter_map(|c| {
+                        let name = c.get("name")?.as_str()?.to_owned();
+                        let values = c
+                            .get("degrees")?
+                            .as_array()?
+                            .iter()
+                            .filter_map(Value::as_f64)
+                            .collect();
+                        Some((name, values))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        self.set_plot(
+            "plot-angles",
+            &plots::curves(
+                "plot-angles",
+                "joint angles (flexion)",
+                &series,
+                number("frame_time_s"),
+                "s",
+                "°",
+            ),
+        );
+        let rays: Vec<f64> = message
+            .get("ray_rms_mm")
+            .and_then(Value::as_array)
+            .map(|a| a.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default();
+        self.set_plot(
+            "plot-rays",
+            &plots::histogram(
+                "plot-rays",
+                "ray residuals of the 3-D points",
+                &rays,
+                30,
+                "mm",
+            ),
+        );
+        let frames = number("frames");
+        self.set_data("data-frames", &format!("{frames}"));
+        self.set_data("data-rms-mm", &format!("{:.3}", number("rms_mm")));
+        self.progress.set_text_content(Some(&format!(
+            "fitted: {frames} frames, {} of {} trajectories named, marker RMS {:.2} mm{}",
+            number("named"),
+            number("trajectories"),
+            number("rms_mm"),
+            if message.get("calibrated_rig").and_then(Value::as_bool) == Some(true) {
+                " (with the calibrated cameras)"
+            } else {
+                " (with the true cameras: calibrate first to use yours)"
+            }
+        )));
+        self.set_state("fitted");
+    }
+
+    fn set_plot(&self, id: &str, svg: &str) {
+        if let Some(old) = self.document.get_element_by_id(id) {
+            old.remove();
+        }
+        let _ = self.plots.insert_adjacent_html("beforeend", svg);
+    }
+
+    /// A download link `id` for `text` as `file_name`, replacing an older one.
+    fn add_download(&mut self, id: &str, file_name: &str, mime: &str, text: &str) {
+        let made = (|| {
+            let parts = js_sys::Array::of1(&JsValue::from_str(text));
+            let options = web_sys::BlobPropertyBag::new();
+            options.set_type(mime);
+            let blob = web_sys::Blob::new_with_str_sequence_and_options(&parts, &options)?;
+            let url = web_sys::Url::create_object_url_with_blob(&blob)?;
+            if let Some(old) = self.document.get_element_by_id(id) {
+                if let Some(href) = old.get_attribute("href") {
+                    let _ = web_sys::Url::revoke_object_url(&href);
+                    self.object_urls.retain(|u| *u != href);
+                }
+                old.remove();
+            }
+            let link = self.document.create_element("a")?;
+            link.set_id(id);
+            link.set_attribute("href", &url)?;
+            link.set_attribute("download", file_name)?;
+            link.set_text_content(Some(file_name));
+            let item = self.document.create_element("li")?;
+            item.append_child(&link)?;
+            self.downloads.append_child(&item)?;
+            self.object_urls.push(url);
+            Ok::<(), JsValue>(())
+        })();
+        if let Err(error) = made {
+            web_sys::console::warn_1(&error);
+        }
+    }
+}
+
+/// `["set", meta, pixels…]` as images and targets.
+fn set_event(array: &js_sys::Array) -> Option<WorkerEvent> {
+    let meta: Value = serde_json::from_str(&array.get(1).as_string()?).ok()?;
+    let sizes = meta.get("sizes")?.as_array()?;
+    let targets = meta.get("targets")?.as_array()?;
+    let mut views = Vec::with_capacity(sizes.len());
+    for (index, (size, targets)) in sizes.iter().zip(targets).enumerate() {
+        let (width, height) = (size.get(0)?.as_u64()? as u32, size.get(1)?.as_u64()? as u32);
+        let pixels = array
+            .get(2 + index as u32)
+            .dyn_into::<js_sys::Uint8Array>()
+            .ok()?
+            .to_vec();
+        let image = GrayImage::from_pixels(width, height, pixels).ok()?;
+        let targets = targets
+            .as_array()?
+            .iter()
+            .filter_map(|t| {
+                Some(WireTarget {
+                    x_px: t.get(0)?.as_f64()?,
+                    y_px: t.get(1)?.as_f64()?,
+                    pixel_count: 0,
+                })
+            })
+            .collect();
+        views.push((image, targets));
+    }
+    Some(WorkerEvent::Set(views))
+}
+
+impl Drop for Workflow {
+    fn drop(&mut self) {
+        self.worker.terminate();
+        for url in &self.object_urls {
+            let _ = web_sys::Url::revoke_object_url(url);
+        }
+    }
+}
