@@ -23,7 +23,7 @@
 use std::f64::consts::TAU;
 
 use nalgebra::{Point2, Point3, Vector2, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore as _, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 use crate::bvh::Motion;
@@ -171,26 +171,93 @@ fn camera_placements(count: usize) -> Vec<(String, Point3<f64>)> {
 /// `SmallRng` is another generator on 32-bit targets such as wasm).
 pub type SceneRng = rand_xoshiro::Xoshiro256PlusPlus;
 
-/// Standard normal samples that are the same on every target: Box–Muller
-/// through `libm`'s software functions rather than the platform's maths
-/// library (whose last bits differ between native and wasm), so a scene
-/// renders the same pixels natively and in the browser.
-#[derive(Clone, Copy, Debug, Default)]
+/// Intervals of the tabulated normal quantile function.
+const QUANTILE_INTERVALS: usize = 4096;
+
+/// Standard normal samples that are the same on every target and cheap
+/// enough for every pixel: the normal quantile function tabulated at
+/// [`QUANTILE_INTERVALS`] + 1 probabilities (by Acklam's rational
+/// approximation, relative error 1e-9, with `libm`'s software logarithm
+/// rather than the platform's, whose last bits differ between native and
+/// wasm) and interpolated linearly at a uniform variate. The tails end at
+/// ±3.7 σ (the quantile of 1 / 8192), which sensor noise never needs.
+#[derive(Clone, Copy, Debug)]
 struct Gaussian {
-    spare: Option<f64>,
+    quantiles: &'static [f32],
 }
 
 impl Gaussian {
-    fn sample(&mut self, rng: &mut SceneRng) -> f64 {
-        if let Some(spare) = self.spare.take() {
-            return spare;
-        }
-        // 1 − u lies in (0, 1]: its logarithm is finite.
-        let (u, v) = (1.0 - rng.random::<f64>(), rng.random::<f64>());
-        let radius = (-2.0 * libm::log(u)).sqrt();
-        let (sine, cosine) = libm::sincos(TAU * v);
-        self.spare = Some(radius * sine);
-        radius * cosine
+    fn new() -> Self {
+        static QUANTILES: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+        let quantiles = QUANTILES.get_or_init(|| {
+            (0..=QUANTILE_INTERVALS)
+                .map(|i| {
+                    // Cell edges at the cells' mid-probabilities, so the
+                    // ends stay finite.
+                    let p = (i as f64 + 0.5) / (QUANTILE_INTERVALS + 1) as f64;
+                    normal_quantile(p) as f32
+                })
+                .collect()
+        });
+        Self { quantiles }
+    }
+
+    fn sample(&self, rng: &mut SceneRng) -> f32 {
+        // 24 random bits: the cell and the place in it.
+        let u = (rng.next_u32() >> 8) as f32 * (1.0 / (1 << 24) as f32);
+        let x = u * QUANTILE_INTERVALS as f32;
+        let cell = (x as usize).min(QUANTILE_INTERVALS - 1);
+        let (low, high) = (self.quantiles[cell], self.quantiles[cell + 1]);
+        low + (x - cell as f32) * (high - low)
+    }
+}
+
+/// The standard normal quantile at `p` in (0, 1): P. J. Acklam's rational
+/// approximation (relative error below 1.15e-9).
+fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    const LOW: f64 = 0.024_25;
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < LOW {
+        tail((-2.0 * libm::log(p)).sqrt())
+    } else if p > 1.0 - LOW {
+        -tail((-2.0 * libm::log(1.0 - p)).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     }
 }
 
@@ -679,7 +746,7 @@ impl SyntheticScene {
                 }
             }
         }
-        let mut standard_normal = Gaussian::default();
+        let standard_normal = Gaussian::new();
         let (read_variance, shot) = (
             (config.read_noise_grey * config.read_noise_grey) as f32,
             config.shot_noise_grey_per_grey as f32,
@@ -690,7 +757,7 @@ impl SyntheticScene {
                 // Read noise everywhere, photon noise on the signal above the
                 // background (its variance grows with the signal).
                 let sigma = (read_variance + shot * (value - background).max(0.0)).sqrt();
-                let noise = sigma * standard_normal.sample(&mut self.noise) as f32;
+                let noise = sigma * standard_normal.sample(&mut self.noise);
                 (value + noise).round().clamp(0.0, 255.0) as u8
             })
             .collect();
@@ -934,6 +1001,25 @@ mod tests {
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
     use super::*;
+
+    #[test]
+    fn the_tabulated_normal_has_unit_variance_and_normal_quantiles() {
+        assert!((normal_quantile(0.975) - 1.959_963_985).abs() < 1e-8);
+        assert!((normal_quantile(0.001) + 3.090_232_306).abs() < 1e-8);
+        assert!(normal_quantile(0.5).abs() < 1e-15);
+        let gaussian = Gaussian::new();
+        let mut rng = SceneRng::seed_from_u64(5);
+        let samples: Vec<f64> = (0..200_000)
+            .map(|_| f64::from(gaussian.sample(&mut rng)))
+            .collect();
+        let mean = samples.iter().sum::<f64>() / samples.len() as f64;
+        let variance =
+            samples.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / samples.len() as f64;
+        assert!(mean.abs() < 0.01, "mean {mean}");
+        assert!((variance - 1.0).abs() < 0.01, "variance {variance}");
+        let beyond = samples.iter().filter(|x| x.abs() > 1.96).count() as f64;
+        assert!((beyond / samples.len() as f64 - 0.05).abs() < 0.003);
+    }
 
     #[test]
     fn default_rig_is_the_papers_three_cameras() {

@@ -15,8 +15,15 @@ const TARGET_COLOUR: &str = "#35e06f";
 /// What the canvas shows under the targets.
 enum Background {
     Nothing,
-    /// Full grey pixels, as RGBA.
-    Pixels(ImageData),
+    /// Full grey pixels, as RGBA in [`CameraView::rgba`] (an `ImageData` is
+    /// made at each paint: one kept would view wasm memory, which moves when
+    /// it grows).
+    Pixels {
+        /// Image width, pixels.
+        width_px: u32,
+        /// Image height, pixels.
+        height_px: u32,
+    },
     /// A decoded preview, scaled up to the canvas.
     Preview(ImageBitmap),
 }
@@ -79,12 +86,10 @@ impl CameraView {
         for &grey in image.pixels() {
             self.rgba.extend_from_slice(&[grey, grey, grey, u8::MAX]);
         }
-        let data = ImageData::new_with_u8_clamped_array_and_sh(
-            Clamped(&self.rgba),
-            image.width(),
-            image.height(),
-        )?;
-        self.background = Background::Pixels(data);
+        self.background = Background::Pixels {
+            width_px: image.width(),
+            height_px: image.height(),
+        };
         self.stale = true;
         Ok(())
     }
@@ -125,7 +130,17 @@ impl CameraView {
                 self.context.set_fill_style_str("#000");
                 self.context.fill_rect(0.0, 0.0, width, height);
             }
-            Background::Pixels(data) => self.context.put_image_data(data, 0.0, 0.0)?,
+            Background::Pixels {
+                width_px,
+                height_px,
+            } => {
+                let data = ImageData::new_with_u8_clamped_array_and_sh(
+                    Clamped(&self.rgba),
+                    *width_px,
+                    *height_px,
+                )?;
+                self.context.put_image_data(&data, 0.0, 0.0)?;
+            }
             Background::Preview(bitmap) => self
                 .context
                 .draw_image_with_image_bitmap_and_dw_and_dh(bitmap, 0.0, 0.0, width, height)?,
