@@ -21,6 +21,32 @@ const DELIVERY_SAMPLE: Duration = Duration::from_secs(4);
 /// Frustum colours of cameras 0, 1, 2 as the 3-D view draws them (sRGB bytes).
 const FRUSTUM_COLOURS: [[u8; 3]; 3] = [[255, 140, 26], [26, 204, 255], [242, 51, 217]];
 
+/// The built web app's directory, or why it is missing.
+fn built_app() -> anyhow::Result<std::path::PathBuf> {
+    let web_dir = built_web_dir();
+    ensure!(
+        web_dir.join("pkg/web_bg.wasm").is_file(),
+        "the web app is not built in {}; run `cargo xtask test`",
+        web_dir.display()
+    );
+    Ok(web_dir)
+}
+
+/// The app served as plain static files (no bridge anywhere), open in
+/// Chromium with WebGPU and gone standalone.
+async fn standalone_page(
+    web_dir: &std::path::Path,
+) -> anyhow::Result<(bodycap_tests::static_site::StaticSite, ChromeDriver, Client)> {
+    let site = bodycap_tests::static_site::StaticSite::serve(web_dir).await?;
+    let driver = ChromeDriver::start()?;
+    let client = driver.session(Graphics::WebGpu).await?;
+    client
+        .goto(&format!("http://{}/?standalone=1", site.local_addr))
+        .await?;
+    wait_for_status(&client, "data-standalone", "standalone", |s| s == "true").await?;
+    Ok((site, driver, client))
+}
+
 async fn status(client: &Client, name: &str) -> anyhow::Result<String> {
     Ok(chrome::attribute(client, "status", name)
         .await?
@@ -47,12 +73,7 @@ async fn wait_for_frame_sets(client: &Client) -> anyhow::Result<()> {
 }
 
 async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> {
-    let web_dir = built_web_dir();
-    ensure!(
-        web_dir.join("pkg/web_bg.wasm").is_file(),
-        "the web app is not built in {}; run `cargo xtask test`",
-        web_dir.display()
-    );
+    let web_dir = built_app()?;
     let server = start(&web_dir, 25.0).await?;
     let driver = ChromeDriver::start()?;
     let client = driver.session(graphics).await?;
@@ -127,6 +148,9 @@ async fn live_stream_in_chromium_with_webgpu() -> anyhow::Result<()> {
 async fn live_stream_in_chromium_forcing_webgl2() -> anyhow::Result<()> {
     check_live_page(Graphics::WebGl2, "?backend=webgl2").await
 }
+
+/// Colour of the fitted body's ellipses in the 3-D view (sRGB bytes).
+const BODY_COLOUR: [u8; 3] = [89, 224, 112];
 
 /// Colour of the rings the camera views draw round detected targets.
 const TARGET_RING: [u8; 3] = [0x35, 0xe0, 0x6f];
@@ -286,12 +310,7 @@ async fn watch_and_step_the_recording(client: &Client) -> anyhow::Result<()> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
 async fn previews_targets_and_a_recording_stepped_in_chromium() -> anyhow::Result<()> {
-    let web_dir = built_web_dir();
-    ensure!(
-        web_dir.join("pkg/web_bg.wasm").is_file(),
-        "the web app is not built in {}; run `cargo xtask test`",
-        web_dir.display()
-    );
+    let web_dir = built_app()?;
     let recordings =
         std::env::temp_dir().join(format!("bodycap-browser-rec-{}", std::process::id()));
     let server = start_recording(
@@ -411,6 +430,51 @@ async fn calibrate_in_page(client: &Client) -> anyhow::Result<(solver::rig::Rig,
     ))
 }
 
+/// The fitted body in the 3-D view, stepped by the timeline.
+async fn check_timeline_and_body(client: &Client) -> anyhow::Result<()> {
+    // Playing: the frame moves on by itself.
+    let first: u64 = status(client, "data-timeline-frame").await?.parse()?;
+    wait_for_status(client, "data-timeline-frame", "the timeline playing", |f| {
+        f.parse::<u64>().is_ok_and(|f| f != first)
+    })
+    .await?;
+    // Scrubbing pauses on the chosen frame.
+    client
+        .execute(
+            "const s = document.getElementById('timeline-scrub'); s.value = '40'; \
+             s.dispatchEvent(new Event('input'));",
+            vec![],
+        )
+        .await?;
+    wait_for_status(client, "data-timeline-frame", "scrubbing", |f| f == "40").await?;
+    let label = client
+        .find(Locator::Id("timeline-label"))
+        .await?
+        .text()
+        .await?;
+    ensure!(label.contains("frame 40 of 75"), "{label}");
+    let view = client.find(Locator::Id("view3d")).await?;
+    client
+        .execute(
+            "arguments[0].scrollIntoView({block: 'center'});",
+            vec![serde_json::to_value(&view)?],
+        )
+        .await?;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let shot = Picture::from_png(&view.screenshot().await?)?;
+    let body = shot.count_colour(BODY_COLOUR, 40);
+    ensure!(
+        body >= 200,
+        "the ellipsoid body is not drawn ({body} pixels)"
+    );
+    let points = shot.count_colour([255, 255, 255], 30);
+    ensure!(
+        points >= 20,
+        "the 3-D points are not drawn ({points} pixels)"
+    );
+    Ok(())
+}
+
 /// The same motion step natively: the same 3-D points, and the fitted
 /// body's joints that carry markers in the same places; a line about it.
 async fn compare_with_native(
@@ -450,21 +514,9 @@ async fn compare_with_native(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
 async fn standalone_workflow_from_calibration_to_bvh_in_chromium() -> anyhow::Result<()> {
-    let web_dir = built_web_dir();
-    ensure!(
-        web_dir.join("pkg/web_bg.wasm").is_file(),
-        "the web app is not built in {}; run `cargo xtask test`",
-        web_dir.display()
-    );
-    // Plain static files: no bridge anywhere.
-    let site = bodycap_tests::static_site::StaticSite::serve(&web_dir).await?;
-    let driver = ChromeDriver::start()?;
-    let client = driver.session(Graphics::WebGpu).await?;
+    let web_dir = built_app()?;
+    let (_site, _driver, client) = standalone_page(&web_dir).await?;
     let outcome = async {
-        client
-            .goto(&format!("http://{}/?standalone=1", site.local_addr))
-            .await?;
-        wait_for_status(&client, "data-standalone", "standalone", |s| s == "true").await?;
         // 1. Calibration from the synthetic bar, in the worker.
         let (rig, calibrated) = calibrate_in_page(&client).await?;
 
@@ -514,6 +566,7 @@ async fn standalone_workflow_from_calibration_to_bvh_in_chromium() -> anyhow::Re
         ] {
             ensure!(client.find(Locator::Id(plot)).await.is_ok(), "no {plot}");
         }
+        check_timeline_and_body(&client).await?;
         let shot = camera_shot(&client, 0).await?;
         ensure!(
             grey_bright_pixels(&shot) >= 14,
@@ -638,20 +691,9 @@ fn worst_marker_joint_difference(a: &solver::bvh::Motion, b: &solver::bvh::Motio
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
 async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
-    let web_dir = built_web_dir();
-    ensure!(
-        web_dir.join("pkg/web_bg.wasm").is_file(),
-        "the web app is not built in {}; run `cargo xtask test`",
-        web_dir.display()
-    );
-    let site = bodycap_tests::static_site::StaticSite::serve(&web_dir).await?;
-    let driver = ChromeDriver::start()?;
-    let client = driver.session(Graphics::WebGpu).await?;
+    let web_dir = built_app()?;
+    let (_site, _driver, client) = standalone_page(&web_dir).await?;
     let outcome = async {
-        client
-            .goto(&format!("http://{}/?standalone=1", site.local_addr))
-            .await?;
-        wait_for_status(&client, "data-standalone", "standalone", |s| s == "true").await?;
         // The page's own frames while the worker computes: the gaps between
         // animation frames are what a user feels.
         client

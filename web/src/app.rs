@@ -27,6 +27,7 @@ use web_sys::{
 };
 
 use crate::camera_views::CameraView;
+use crate::motion_view::MotionView;
 use crate::orbit::Orbit;
 use crate::scene::{BackendChoice, Scene};
 use crate::stream::{Stream, StreamEvent};
@@ -41,6 +42,8 @@ thread_local! {
 const RATE_WINDOW_MS: f64 = 2000.0;
 /// Least time between two status-line updates, milliseconds.
 const STATUS_INTERVAL_MS: f64 = 250.0;
+/// Eye distance when a fitted motion is shown, metres.
+const MOTION_VIEW_DISTANCE_M: f32 = 4.0;
 /// Wait before reconnecting after the bridge went away, milliseconds.
 const RECONNECT_DELAY_MS: i32 = 2000;
 
@@ -130,6 +133,8 @@ pub struct App {
     bridge_mode: BridgeMode,
     /// The worker's synthetic rig, shown when standalone.
     synthetic_rig: Option<Vec<solver::camera::Camera>>,
+    /// The fitted motion in the 3-D view, and where the timeline stands.
+    timeline: Timeline,
     scene: Option<Scene>,
     scene_problem: Option<String>,
     orbit: Orbit,
@@ -165,7 +170,8 @@ impl FrameTimes {
     }
 }
 
-fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsValue> {
+/// The page's element `id` as a `T`, or what is wrong.
+pub(crate) fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsValue> {
     document
         .get_element_by_id(id)
         .ok_or_else(|| JsValue::from_str(&format!("the page has no element #{id}")))?
@@ -222,6 +228,7 @@ impl App {
             element(&document, "view3d").map_err(|e| js_error(&e))?;
         fit_canvas(&window, &canvas_3d);
         let controls = Controls::find(&document).map_err(|e| js_error(&e))?;
+        let timeline = Timeline::find(&document).map_err(|e| js_error(&e))?;
 
         let app = Rc::new(RefCell::new(Self {
             window: window.clone(),
@@ -244,6 +251,7 @@ impl App {
                 BridgeMode::Probing
             },
             synthetic_rig: None,
+            timeline,
             scene: None,
             scene_problem: None,
             orbit: Orbit::default(),
@@ -264,6 +272,7 @@ impl App {
         }
         install_orbit_controls(&app, &canvas_3d).map_err(|e| js_error(&e))?;
         install_controls(&app).map_err(|e| js_error(&e))?;
+        install_timeline(&app).map_err(|e| js_error(&e))?;
         start_animation_loop(&app).map_err(|e| js_error(&e))?;
 
         match Scene::new(canvas_3d, choice).await {
@@ -385,6 +394,15 @@ impl App {
                     self.go_standalone();
                 }
             }
+            WorkerEvent::Motion(motion) => {
+                // Look at the body from nearer.
+                if let Some(centre) = motion.centre() {
+                    self.orbit.target_in_world = glam::Vec3::from_array(centre);
+                    self.orbit.distance_m = MOTION_VIEW_DISTANCE_M;
+                }
+                self.timeline.load(motion);
+                self.show_timeline_frame();
+            }
             WorkerEvent::Set(views) => {
                 if self.bridge_mode != BridgeMode::Standalone {
                     // The live stream owns the views.
@@ -401,6 +419,14 @@ impl App {
                 }
             }
         }
+    }
+
+    /// Puts the timeline's frame of the motion into the 3-D view.
+    fn show_timeline_frame(&mut self) {
+        if let (Some(scene), Some(segments)) = (&mut self.scene, self.timeline.segments()) {
+            scene.set_overlay(&segments);
+        }
+        self.timeline.show();
     }
 
     /// Sends `message` to the bridge, if connected.
@@ -541,6 +567,9 @@ impl App {
                 web_sys::console::warn_1(&error);
             }
         }
+        if self.timeline.advance(started_ms) {
+            self.show_timeline_frame();
+        }
         let (width, height) = fit_canvas(&self.window, &self.canvas_3d);
         if let Some(scene) = &mut self.scene {
             scene.resize(width, height);
@@ -601,6 +630,7 @@ impl App {
             ("data-dropped", self.stats.dropped.to_string()),
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
+            ("data-timeline-frame", self.timeline.frame.to_string()),
             (
                 "data-standalone",
                 (self.bridge_mode == BridgeMode::Standalone).to_string(),
@@ -744,8 +774,13 @@ fn install_orbit_controls(
             if let Some(app) = weak.upgrade() {
                 let mut app = app.borrow_mut();
                 if app.dragging {
-                    app.orbit
-                        .drag(event.movement_x() as f32, event.movement_y() as f32);
+                    let (dx, dy) = (event.movement_x() as f32, event.movement_y() as f32);
+                    // Shift-drag pans; a plain drag orbits.
+                    if event.shift_key() {
+                        app.orbit.pan(dx, dy);
+                    } else {
+                        app.orbit.drag(dx, dy);
+                    }
                 }
             }
         })
@@ -1003,5 +1038,115 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         // The listeners live as long as the page.
         on_click.forget();
     }
+    Ok(())
+}
+
+/// The timeline of a fitted motion: play and scrub.
+struct Timeline {
+    panel: HtmlElement,
+    play: HtmlElement,
+    scrub: HtmlInputElement,
+    label: HtmlElement,
+    motion: Option<MotionView>,
+    /// The frame shown.
+    frame: usize,
+    playing: bool,
+    /// Animation time of the frame shown, milliseconds.
+    shown_at_ms: Option<f64>,
+}
+
+impl Timeline {
+    fn find(document: &Document) -> Result<Self, JsValue> {
+        Ok(Self {
+            panel: element(document, "timeline")?,
+            play: element(document, "timeline-play")?,
+            scrub: element(document, "timeline-scrub")?,
+            label: element(document, "timeline-label")?,
+            motion: None,
+            frame: 0,
+            playing: false,
+            shown_at_ms: None,
+        })
+    }
+
+    fn load(&mut self, motion: MotionView) {
+        self.scrub
+            .set_max(&motion.frame_count().saturating_sub(1).to_string());
+        self.motion = Some(motion);
+        self.frame = 0;
+        self.playing = true;
+        self.shown_at_ms = None;
+        self.panel.set_hidden(false);
+    }
+
+    /// Moves on at the motion's frame rate while playing (looping); whether
+    /// the frame changed.
+    fn advance(&mut self, now_ms: f64) -> bool {
+        let Some(motion) = &self.motion else {
+            return false;
+        };
+        if !self.playing {
+            self.shown_at_ms = None;
+            return false;
+        }
+        let shown_at = *self.shown_at_ms.get_or_insert(now_ms);
+        let frame_ms = (motion.frame_time_s * 1e3).max(1.0);
+        let steps = ((now_ms - shown_at) / frame_ms) as usize;
+        if steps == 0 {
+            return false;
+        }
+        self.shown_at_ms = Some(shown_at + steps as f64 * frame_ms);
+        self.frame = (self.frame + steps) % motion.frame_count().max(1);
+        true
+    }
+
+    fn segments(&self) -> Option<Vec<crate::scene::Segment>> {
+        self.motion.as_ref().map(|m| m.segments(self.frame))
+    }
+
+    fn show(&self) {
+        let Some(motion) = &self.motion else { return };
+        self.scrub.set_value(&self.frame.to_string());
+        self.play
+            .set_text_content(Some(if self.playing { "Pause" } else { "Play" }));
+        self.label.set_text_content(Some(&format!(
+            "frame {} of {} · {:.2} s",
+            self.frame,
+            motion.frame_count(),
+            self.frame as f64 * motion.frame_time_s
+        )));
+    }
+}
+
+/// Wires the timeline's play button and scrubber.
+fn install_timeline(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
+    let (play, scrub) = {
+        let app = app.borrow();
+        (app.timeline.play.clone(), app.timeline.scrub.clone())
+    };
+    let weak = Rc::downgrade(app);
+    let on_play = Closure::<dyn FnMut()>::new(move || {
+        if let Some(app) = weak.upgrade() {
+            let mut app = app.borrow_mut();
+            app.timeline.playing = !app.timeline.playing;
+            app.timeline.show();
+        }
+    });
+    play.add_event_listener_with_callback("click", on_play.as_ref().unchecked_ref())?;
+    let weak = Rc::downgrade(app);
+    let on_scrub = Closure::<dyn FnMut()>::new(move || {
+        if let Some(app) = weak.upgrade() {
+            let mut app = app.borrow_mut();
+            if let Ok(frame) = app.timeline.scrub.value().parse::<usize>() {
+                app.timeline.playing = false;
+                app.timeline.frame = frame;
+                app.show_timeline_frame();
+            }
+        }
+    });
+    scrub.add_event_listener_with_callback("input", on_scrub.as_ref().unchecked_ref())?;
+    // The listeners live as long as the page.
+    on_play.forget();
+    on_scrub.forget();
     Ok(())
 }

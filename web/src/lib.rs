@@ -12,6 +12,7 @@
 //! | [`camera_views`] | one 2-D canvas per camera |
 //! | [`scene`] | the wgpu 3-D view: ground grid and camera frustums |
 //! | [`orbit`] | the orbiting viewpoint of the 3-D view |
+//! | [`motion_view`] | the fitted motion in 3-D: points, trajectories, ellipsoid body |
 //! | [`workflow`] | the workflow panel: jobs, progress, report, plots, downloads |
 //! | [`worker`] | the solver in a Web Worker (`worker.js` starts it) |
 //! | [`plots`] | SVG curves and histograms |
@@ -26,6 +27,7 @@
 
 pub mod app;
 pub mod camera_views;
+pub mod motion_view;
 pub mod orbit;
 pub mod plots;
 pub mod scene;

@@ -15,6 +15,8 @@ const ELEVATION_LIMIT_RAD: f32 = 1.5;
 const DISTANCE_RANGE_M: (f32, f32) = (1.0, 40.0);
 /// Azimuth or elevation change per dragged pixel, radians.
 const RAD_PER_PIXEL: f32 = 0.008;
+/// Target movement per dragged pixel when panning, per metre of distance.
+const PAN_PER_PIXEL: f32 = 0.0012;
 
 /// An orbit camera.
 #[derive(Clone, Copy, Debug)]
@@ -67,6 +69,20 @@ impl Orbit {
         self.azimuth_rad -= dx_px * RAD_PER_PIXEL;
         self.elevation_rad = (self.elevation_rad + dy_px * RAD_PER_PIXEL)
             .clamp(-ELEVATION_LIMIT_RAD, ELEVATION_LIMIT_RAD);
+    }
+
+    /// Moves the target (and the eye with it) by a drag of `(dx, dy)`
+    /// pixels in the view plane: the scene follows the pointer, farther
+    /// views moving faster.
+    pub fn pan(&mut self, dx_px: f32, dy_px: f32) {
+        let (sin_az, cos_az) = self.azimuth_rad.sin_cos();
+        // Right and up on the screen, in the world.
+        let right = Vec3::new(-sin_az, cos_az, 0.0);
+        let forward = -Vec3::new(cos_az, sin_az, 0.0) * self.elevation_rad.cos()
+            - Vec3::Z * self.elevation_rad.sin();
+        let up = right.cross(forward).normalize_or_zero();
+        let metres_per_px = PAN_PER_PIXEL * self.distance_m;
+        self.target_in_world += (-dx_px * right + dy_px * up) * metres_per_px;
     }
 
     /// Zooms by a wheel movement (positive = away), in wheel "lines".

@@ -108,6 +108,18 @@ pub struct Scene {
     static_lines: wgpu::Buffer,
     static_vertex_count: u32,
     camera_lines: Option<(wgpu::Buffer, u32)>,
+    overlay_lines: Option<(wgpu::Buffer, u32)>,
+}
+
+/// A coloured line segment of the overlay, world frame, metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Segment {
+    /// One end.
+    pub from: [f32; 3],
+    /// The other end.
+    pub to: [f32; 3],
+    /// Linear RGB, 0–1.
+    pub colour: [f32; 3],
 }
 
 /// Why the 3-D view could not start.
@@ -198,6 +210,7 @@ impl Scene {
             static_lines,
             static_vertex_count: static_vertices.len() as u32,
             camera_lines: None,
+            overlay_lines: None,
         })
     }
 
@@ -221,6 +234,24 @@ impl Scene {
                 .device
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("frustums"),
+                    contents: bytemuck::cast_slice(&vertices),
+                    usage: wgpu::BufferUsages::VERTEX,
+                });
+            (buffer, vertices.len() as u32)
+        });
+    }
+
+    /// Replaces the overlay: 3-D points, trajectories, the body.
+    pub fn set_overlay(&mut self, segments: &[Segment]) {
+        let vertices: Vec<Vertex> = segments
+            .iter()
+            .flat_map(|s| line(s.from, s.to, s.colour))
+            .collect();
+        self.overlay_lines = (!vertices.is_empty()).then(|| {
+            let buffer = self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("overlay"),
                     contents: bytemuck::cast_slice(&vertices),
                     usage: wgpu::BufferUsages::VERTEX,
                 });
@@ -288,7 +319,7 @@ impl Scene {
             pass.set_bind_group(0, &self.bind_group, &[]);
             pass.set_vertex_buffer(0, self.static_lines.slice(..));
             pass.draw(0..self.static_vertex_count, 0..1);
-            if let Some((buffer, count)) = &self.camera_lines {
+            for (buffer, count) in self.camera_lines.iter().chain(&self.overlay_lines) {
                 pass.set_vertex_buffer(0, buffer.slice(..));
                 pass.draw(0..*count, 0..1);
             }

@@ -340,5 +340,40 @@ fn fitted(motion: &SyntheticMotion, calibrated: bool) -> Value {
         "ray_rms_mm": motion.ray_rms_m.iter().flatten().map(|r| r * 1e3).collect::<Vec<_>>(),
         "curves": curves,
         "poses": fitted.poses,
+        "body": body_frames(&model, &fitted.shape, &fitted.poses),
     })
+}
+
+/// Per frame, per joint with a bone, its ellipsoid: centre and the three
+/// semi-axes in the world, `[cx, cy, cz, ax, ay, az, bx, by, bz, lx, ly, lz]`
+/// (metres; the last is along the bone).
+fn body_frames(model: &BodyModel, shape: &[f64], poses: &[Vec<f64>]) -> Vec<Vec<[f64; 12]>> {
+    poses
+        .iter()
+        .map(|pose| {
+            let kinematics = model.forward(shape, pose);
+            model
+                .joints
+                .iter()
+                .zip(&kinematics.world_from_joint)
+                .filter_map(|(joint, frame)| {
+                    let half_length = 0.5 * shape.get(joint.length).copied()?;
+                    let half_width = shape.get(joint.width).copied()?;
+                    if !(half_length > 0.0 && half_width > 0.0) {
+                        return None;
+                    }
+                    let centre = frame * solver::camera::Point3::new(0.0, 0.0, half_length);
+                    let axis = |v: nalgebra::Vector3<f64>| frame.rotation * v;
+                    let (a, b, l) = (
+                        axis(nalgebra::Vector3::x() * half_width),
+                        axis(nalgebra::Vector3::y() * half_width),
+                        axis(nalgebra::Vector3::z() * half_length),
+                    );
+                    Some([
+                        centre.x, centre.y, centre.z, a.x, a.y, a.z, b.x, b.y, b.z, l.x, l.y, l.z,
+                    ])
+                })
+                .collect()
+        })
+        .collect()
 }

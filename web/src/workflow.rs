@@ -21,6 +21,8 @@ use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{Document, HtmlElement, MessageEvent, Worker, WorkerOptions, WorkerType};
 
+use crate::app::element;
+use crate::motion_view::MotionView;
 use crate::plots;
 
 /// What the worker said that the rest of the page shows.
@@ -29,6 +31,8 @@ pub enum WorkerEvent {
     Ready(Vec<Camera>),
     /// A reconstructed set: per camera its image and targets.
     Set(Vec<(GrayImage, Vec<WireTarget>)>),
+    /// A fitted motion for the 3-D view and the timeline.
+    Motion(MotionView),
 }
 
 /// The panel and its worker.
@@ -49,14 +53,6 @@ pub struct Workflow {
     /// The calibrated rig, once calibrated: the motion job uses it.
     rig_json: Option<String>,
     object_urls: Vec<String>,
-}
-
-fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsValue> {
-    document
-        .get_element_by_id(id)
-        .ok_or_else(|| JsValue::from_str(&format!("the page has no element #{id}")))?
-        .dyn_into::<T>()
-        .map_err(|_| JsValue::from_str(&format!("#{id} is not the expected kind of element")))
 }
 
 impl Workflow {
@@ -174,7 +170,10 @@ impl Workflow {
                 )));
             }
             Some("calibrated") => self.show_calibration(&message),
-            Some("fitted") => self.show_motion(&message),
+            Some("fitted") => {
+                self.show_motion(&message);
+                return MotionView::from_message(&message).map(WorkerEvent::Motion);
+            }
             Some("bench") => {
                 let rate = message
                     .get("triplets_per_s")

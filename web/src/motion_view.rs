@@ -1,0 +1,166 @@
+//! The fitted motion in the 3-D view: per frame the reconstructed points
+//! (crosses), the trajectories (faint polylines through all frames) and the
+//! ellipsoid body (three great ellipses per limb), stepped by the timeline.
+
+use serde_json::Value;
+
+use crate::scene::Segment;
+
+/// Segments per ellipse.
+const ELLIPSE_SEGMENTS: usize = 20;
+/// Half the size of a point's cross, metres.
+const CROSS_HALF_M: f32 = 0.025;
+
+const POINT_COLOUR: [f32; 3] = [1.0, 1.0, 1.0];
+const TRAJECTORY_COLOUR: [f32; 3] = [0.25, 0.45, 0.6];
+const BODY_COLOUR: [f32; 3] = [0.35, 0.88, 0.44];
+
+/// A fitted motion ready to draw.
+pub struct MotionView {
+    /// Per frame, the 3-D points.
+    points: Vec<Vec<[f32; 3]>>,
+    /// The trajectories' segments (all frames).
+    trajectories: Vec<Segment>,
+    /// Per frame, per limb: centre and three semi-axes.
+    body: Vec<Vec<[f32; 12]>>,
+    /// Seconds per frame.
+    pub frame_time_s: f64,
+}
+
+fn point(value: &Value) -> Option<[f32; 3]> {
+    let a = value.as_array()?;
+    Some([
+        a.first()?.as_f64()? as f32,
+        a.get(1)?.as_f64()? as f32,
+        a.get(2)?.as_f64()? as f32,
+    ])
+}
+
+impl MotionView {
+    /// From the worker's `fitted` message; `None` if it lacks the parts.
+    #[must_use]
+    pub fn from_message(message: &Value) -> Option<Self> {
+        let points_file: Value =
+            serde_json::from_str(message.get("points_json")?.as_str()?).ok()?;
+        let points = points_file
+            .get("frames")?
+            .as_array()?
+            .iter()
+            .map(|frame| {
+                frame
+                    .get("points")
+                    .and_then(Value::as_array)
+                    .map(|points| {
+                        points
+                            .iter()
+                            .filter_map(|p| point(p.get("position_m")?))
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            })
+            .collect();
+        let trajectories_file: Value =
+            serde_json::from_str(message.get("trajectories_json")?.as_str()?).ok()?;
+        let mut trajectories = Vec::new();
+        for trajectory in trajectories_file.get("trajectories")?.as_array()? {
+            let path: Vec<Option<[f32; 3]>> = trajectory
+                .get("points_m")
+                .and_then(Value::as_array)
+                .map(|p| p.iter().map(point).collect())
+                .unwrap_or_default();
+            for pair in path.windows(2) {
+                if let [Some(from), Some(to)] = pair {
+                    trajectories.push(Segment {
+                        from: *from,
+                        to: *to,
+                        colour: TRAJECTORY_COLOUR,
+                    });
+                }
+            }
+        }
+        let body = message
+            .get("body")?
+            .as_array()?
+            .iter()
+            .map(|frame| {
+                frame
+                    .as_array()
+                    .map(|limbs| {
+                        limbs
+                            .iter()
+                            .filter_map(|limb| {
+                                let values: Vec<f32> = limb
+                                    .as_array()?
+                                    .iter()
+                                    .filter_map(|v| v.as_f64().map(|v| v as f32))
+                                    .collect();
+                                values.try_into().ok()
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            })
+            .collect();
+        Some(Self {
+            points,
+            trajectories,
+            body,
+            frame_time_s: message.get("frame_time_s")?.as_f64()?,
+        })
+    }
+
+    /// The mean of the first frame's points: where to look.
+    #[must_use]
+    pub fn centre(&self) -> Option<[f32; 3]> {
+        let first = self.points.iter().find(|p| !p.is_empty())?;
+        let n = first.len() as f32;
+        Some([0, 1, 2].map(|i| first.iter().map(|p| p[i]).sum::<f32>() / n))
+    }
+
+    /// Frames in the motion.
+    #[must_use]
+    pub fn frame_count(&self) -> usize {
+        self.points.len().max(self.body.len())
+    }
+
+    /// What the 3-D view shows at `frame`.
+    #[must_use]
+    pub fn segments(&self, frame: usize) -> Vec<Segment> {
+        let mut segments = self.trajectories.clone();
+        for p in self.points.get(frame).into_iter().flatten() {
+            for axis in 0..3 {
+                let (mut from, mut to) = (*p, *p);
+                from[axis] -= CROSS_HALF_M;
+                to[axis] += CROSS_HALF_M;
+                segments.push(Segment {
+                    from,
+                    to,
+                    colour: POINT_COLOUR,
+                });
+            }
+        }
+        for limb in self.body.get(frame).into_iter().flatten() {
+            let centre = [limb[0], limb[1], limb[2]];
+            let axes = [
+                [limb[3], limb[4], limb[5]],
+                [limb[6], limb[7], limb[8]],
+                [limb[9], limb[10], limb[11]],
+            ];
+            for (u, v) in [(0, 1), (0, 2), (1, 2)] {
+                let at = |k: usize| {
+                    let angle = std::f32::consts::TAU * k as f32 / ELLIPSE_SEGMENTS as f32;
+                    let (sin, cos) = angle.sin_cos();
+                    [0, 1, 2].map(|i| centre[i] + cos * axes[u][i] + sin * axes[v][i])
+                };
+                for k in 0..ELLIPSE_SEGMENTS {
+                    segments.push(Segment {
+                        from: at(k),
+                        to: at(k + 1),
+                        colour: BODY_COLOUR,
+                    });
+                }
+            }
+        }
+        segments
+    }
+}
