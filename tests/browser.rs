@@ -516,58 +516,99 @@ async fn compare_with_native(
 async fn standalone_workflow_from_calibration_to_bvh_in_chromium() -> anyhow::Result<()> {
     let web_dir = built_app()?;
     let (_site, _driver, client) = standalone_page(&web_dir).await?;
-    let outcome = async {
-        // 1. Calibration from the synthetic bar, in the worker.
-        let (rig, calibrated) = calibrate_in_page(&client).await?;
+    let outcome = workflow_to_bvh(&client, "standalone", true).await;
+    let _ = client.close().await;
+    outcome
+}
 
-        // 2. Reconstruction, tracking and fit of the walk with it.
-        let started = Instant::now();
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn the_workflow_beside_a_live_bridge_in_chromium() -> anyhow::Result<()> {
+    let web_dir = built_app()?;
+    let server = start(&web_dir, 25.0).await?;
+    let driver = ChromeDriver::start()?;
+    let client = driver.session(Graphics::WebGl2).await?;
+    let outcome = async {
         client
-            .find(Locator::Id("run-motion"))
-            .await?
-            .click()
+            .goto(&format!("http://{}/?backend=webgl2", server.local_addr))
             .await?;
-        wait_for_workflow(&client, "fitted", WORKFLOW_PATIENCE).await?;
-        let motion_s = started.elapsed().as_secs_f64();
-        let bvh = download(&client, "download-bvh").await?;
-        let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;
-        let model = solver::body::BodyModel::standard();
-        let frames = solver::workflow::WorkflowConfig::default().walk_sets;
+        wait_for_frame_sets(&client).await?;
+        // The camera views stay the live stream's.
+        workflow_to_bvh(&client, "beside a live bridge, WebGL2", false).await?;
+        // The live stream went on meanwhile.
         ensure!(
-            motion.frames.len() == frames,
-            "{} BVH frames, expected {frames}",
-            motion.frames.len()
+            status(&client, "data-connected").await? == "true",
+            "the bridge connection dropped"
         );
-        let names: Vec<&str> = motion.joints.iter().map(|j| j.name.as_str()).collect();
-        for bone in &model.joints {
-            ensure!(
-                names.contains(&bone.name.as_str()),
-                "joint {} missing from {names:?}",
-                bone.name
-            );
-        }
-        let compared = compare_with_native(&client, &rig, &motion).await?;
-        let csv = download(&client, "download-angles").await?;
+        anyhow::Ok(())
+    }
+    .await;
+    let _ = client.close().await;
+    server.shutdown().await?;
+    outcome
+}
+
+/// Calibration, then reconstruction and fit, from the page's workflow
+/// panel, every result checked (downloads against native, plots, the body
+/// in 3-D, the console).
+async fn workflow_to_bvh(
+    client: &Client,
+    setting: &str,
+    views_from_worker: bool,
+) -> anyhow::Result<()> {
+    // 1. Calibration from the synthetic bar, in the worker.
+    let (rig, calibrated) = calibrate_in_page(client).await?;
+
+    // 2. Reconstruction, tracking and fit of the walk with it.
+    let started = Instant::now();
+    client
+        .find(Locator::Id("run-motion"))
+        .await?
+        .click()
+        .await?;
+    wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
+    let motion_s = started.elapsed().as_secs_f64();
+    let bvh = download(client, "download-bvh").await?;
+    let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;
+    let model = solver::body::BodyModel::standard();
+    let frames = solver::workflow::WorkflowConfig::default().walk_sets;
+    ensure!(
+        motion.frames.len() == frames,
+        "{} BVH frames, expected {frames}",
+        motion.frames.len()
+    );
+    let names: Vec<&str> = motion.joints.iter().map(|j| j.name.as_str()).collect();
+    for bone in &model.joints {
         ensure!(
-            csv.lines().count() == frames + 1,
-            "angles.csv has {} lines",
-            csv.lines().count()
+            names.contains(&bone.name.as_str()),
+            "joint {} missing from {names:?}",
+            bone.name
         );
-        let trajectories = download(&client, "download-trajectories").await?;
-        ensure!(
-            trajectories.contains("bodycap-trajectories"),
-            "trajectories.json"
-        );
-        for plot in [
-            "plot-angles",
-            "plot-rays",
-            "plot-bar-lengths",
-            "plot-residuals",
-        ] {
-            ensure!(client.find(Locator::Id(plot)).await.is_ok(), "no {plot}");
-        }
-        check_timeline_and_body(&client).await?;
-        let shot = camera_shot(&client, 0).await?;
+    }
+    let compared = compare_with_native(client, &rig, &motion).await?;
+    let csv = download(client, "download-angles").await?;
+    ensure!(
+        csv.lines().count() == frames + 1,
+        "angles.csv has {} lines",
+        csv.lines().count()
+    );
+    let trajectories = download(client, "download-trajectories").await?;
+    ensure!(
+        trajectories.contains("bodycap-trajectories"),
+        "trajectories.json"
+    );
+    for plot in [
+        "plot-angles",
+        "plot-rays",
+        "plot-bar-lengths",
+        "plot-residuals",
+    ] {
+        ensure!(client.find(Locator::Id(plot)).await.is_ok(), "no {plot}");
+    }
+    check_timeline_and_body(client).await?;
+    if views_from_worker {
+        // The worker's sets, targets ringed, in the camera views.
+        let shot = camera_shot(client, 0).await?;
         ensure!(
             grey_bright_pixels(&shot) >= 14,
             "the walk is not drawn in camera 0"
@@ -576,18 +617,15 @@ async fn standalone_workflow_from_calibration_to_bvh_in_chromium() -> anyhow::Re
             shot.count_colour(TARGET_RING, 60) >= 50,
             "the targets are not ringed"
         );
-        println!(
-            "browser workflow (standalone, wasm in a worker): {calibrated}; reconstruction + fit \
-             of {frames} sets {motion_s:.1} s; {compared}"
-        );
-        let console = chrome::console(&client).await?;
-        let errors = chrome::errors(&console);
-        ensure!(errors.is_empty(), "console errors: {errors:#?}");
-        anyhow::Ok(())
     }
-    .await;
-    let _ = client.close().await;
-    outcome
+    println!(
+        "browser workflow ({setting}, wasm in a worker): {calibrated}; reconstruction + fit \
+         of {frames} sets {motion_s:.1} s; {compared}"
+    );
+    let console = chrome::console(client).await?;
+    let errors = chrome::errors(&console);
+    ensure!(errors.is_empty(), "console errors: {errors:#?}");
+    Ok(())
 }
 
 /// A calibration file as the page downloaded it.
