@@ -430,6 +430,37 @@ async fn calibrate_in_page(client: &Client) -> anyhow::Result<(solver::rig::Rig,
     ))
 }
 
+/// Pointing at a target of camera 0 draws its epipolar curves in the other
+/// two views. The views show the worker's last set shown (every third:
+/// set 72 of 75), whose targets are found natively here.
+async fn check_epipolar_hover(client: &Client) -> anyhow::Result<()> {
+    let config = solver::workflow::WorkflowConfig::default();
+    let mut scene = solver::synth::SyntheticScene::new(config.scene.clone());
+    let images = scene.render_frame(72);
+    let targets = solver::detect::detect(&images[0], &solver::detect::DetectConfig::default());
+    let target = targets.first().context("no target in camera 0")?;
+    let canvas = client.find(Locator::Id("camera-0")).await?;
+    client
+        .execute(
+            "const [canvas, x, y] = arguments; canvas.scrollIntoView({block: 'center'}); \
+             const r = canvas.getBoundingClientRect(); \
+             const scale = r.width / canvas.width; \
+             canvas.dispatchEvent(new MouseEvent('mousemove', {bubbles: true, \
+                 clientX: r.left + (x + 0.5) * scale, clientY: r.top + (y + 0.5) * scale}));",
+            vec![
+                serde_json::to_value(&canvas)?,
+                serde_json::Value::from(target.position_px.x),
+                serde_json::Value::from(target.position_px.y),
+            ],
+        )
+        .await?;
+    wait_for_status(client, "data-epipolar-curves", "hovering a target", |n| {
+        n.parse::<usize>().is_ok_and(|n| n >= 2)
+    })
+    .await?;
+    Ok(())
+}
+
 /// The fitted body in the 3-D view, stepped by the timeline.
 async fn check_timeline_and_body(client: &Client) -> anyhow::Result<()> {
     // Playing: the frame moves on by itself.
@@ -607,6 +638,7 @@ async fn workflow_to_bvh(
     }
     check_timeline_and_body(client).await?;
     if views_from_worker {
+        check_epipolar_hover(client).await?;
         // The worker's sets, targets ringed, in the camera views.
         let shot = camera_shot(client, 0).await?;
         ensure!(

@@ -251,6 +251,44 @@ fn select(
     result
 }
 
+/// The epipolar curve in `to` of image point `uv_px` of `from`: the ray's
+/// points from `near_m` to `far_m` in front of `from` (`samples` of them,
+/// spaced evenly in inverse depth, so that the curve is sampled evenly where
+/// it bends), projected through `to`'s full camera model — straight for a
+/// pinhole, bent by distortion. Points behind `to` or outside its image are
+/// left out, which may split the curve: each run is one polyline.
+#[must_use]
+pub fn epipolar_curve(
+    from: &Camera,
+    uv_px: &Point2<f64>,
+    to: &Camera,
+    near_m: f64,
+    far_m: f64,
+    samples: usize,
+) -> Vec<Vec<Point2<f64>>> {
+    let Some(ray) = Ray::from_image(from, uv_px, 1.0) else {
+        return Vec::new();
+    };
+    let (near, far) = (near_m.max(1e-3), far_m.max(near_m.max(1e-3)));
+    let (width, height) = (f64::from(to.width_px), f64::from(to.height_px));
+    let mut runs = vec![Vec::new()];
+    for k in 0..samples.max(2) {
+        let t = k as f64 / (samples.max(2) - 1) as f64;
+        let depth = 1.0 / (1.0 / near + t * (1.0 / far - 1.0 / near));
+        let point = ray.origin_in_world + ray.direction_in_world.as_ref() * depth;
+        let inside = to.project(&point).filter(|uv| {
+            (-0.5..width - 0.5).contains(&uv.x) && (-0.5..height - 0.5).contains(&uv.y)
+        });
+        match (inside, runs.last_mut()) {
+            (Some(uv), Some(run)) => run.push(uv),
+            (None, Some(run)) if !run.is_empty() => runs.push(Vec::new()),
+            _ => {}
+        }
+    }
+    runs.retain(|run| run.len() >= 2);
+    runs
+}
+
 /// Target pairs of views `first` and `second` within the epipolar band, with
 /// their two-ray point.
 fn epipolar_pairs(
@@ -341,6 +379,31 @@ mod tests {
     use rand_distr::Distribution as _;
 
     use super::*;
+
+    #[test]
+    fn a_points_epipolar_curve_passes_through_its_image_in_the_other_view() {
+        let scene = crate::synth::SyntheticScene::new(crate::synth::SynthConfig::default());
+        let cameras = scene.cameras();
+        let point = Point3::new(0.1, -0.2, 1.1);
+        let (uv_a, uv_b) = (
+            cameras[0].project(&point).expect("seen by 0"),
+            cameras[1].project(&point).expect("seen by 1"),
+        );
+        let runs = epipolar_curve(&cameras[0], &uv_a, &cameras[1], 0.3, 20.0, 200);
+        assert!(!runs.is_empty());
+        // The nearest curve vertex to the true image, then the distance
+        // from the image to the curve's segment there.
+        let nearest = runs
+            .iter()
+            .flat_map(|run| run.windows(2))
+            .map(|pair| {
+                let (a, b) = (pair[0], pair[1]);
+                let along = ((uv_b - a).dot(&(b - a)) / (b - a).norm_squared()).clamp(0.0, 1.0);
+                (a + (b - a) * along - uv_b).norm()
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(nearest < 0.05, "{nearest} px from the curve");
+    }
     use crate::synth::{SynthConfig, SyntheticScene};
 
     /// `count` random points in a person-sized volume, seen by the default

@@ -42,6 +42,16 @@ thread_local! {
 const RATE_WINDOW_MS: f64 = 2000.0;
 /// Least time between two status-line updates, milliseconds.
 const STATUS_INTERVAL_MS: f64 = 250.0;
+/// How near the pointer must be to a target to hover it, pixels.
+const HOVER_RADIUS_PX: f64 = 10.0;
+/// Depths between which epipolar curves are drawn, metres.
+const EPIPOLAR_RANGE_M: (f64, f64) = (0.3, 15.0);
+/// Points along an epipolar curve.
+const EPIPOLAR_SAMPLES: usize = 80;
+/// The cameras' colours, as the 3-D view's frustums have them.
+const CAMERA_CSS_COLOURS: [&str; 6] = [
+    "#ff8c1a", "#1accff", "#f233d9", "#66ff4d", "#ffff33", "#9980ff",
+];
 /// Eye distance when a fitted motion is shown, metres.
 const MOTION_VIEW_DISTANCE_M: f32 = 4.0;
 /// Wait before reconnecting after the bridge went away, milliseconds.
@@ -270,9 +280,7 @@ impl App {
         if !standalone {
             connect(&app);
         }
-        install_orbit_controls(&app, &canvas_3d).map_err(|e| js_error(&e))?;
-        install_controls(&app).map_err(|e| js_error(&e))?;
-        install_timeline(&app).map_err(|e| js_error(&e))?;
+        install_listeners(&app, &canvas_3d).map_err(|e| js_error(&e))?;
         start_animation_loop(&app).map_err(|e| js_error(&e))?;
 
         match Scene::new(canvas_3d, choice).await {
@@ -403,7 +411,7 @@ impl App {
                 self.timeline.load(motion);
                 self.show_timeline_frame();
             }
-            WorkerEvent::Set(views) => {
+            WorkerEvent::Set(views, points) => {
                 if self.bridge_mode != BridgeMode::Standalone {
                     // The live stream owns the views.
                     return;
@@ -411,13 +419,69 @@ impl App {
                 let now_ms = self.now_ms();
                 let sequence = self.stats.last_sequence.map_or(0, |s| s + 1);
                 self.stats.record(sequence, now_ms);
-                for (view, (image, targets)) in self.views.iter_mut().zip(views) {
+                let cameras = self
+                    .stream_info
+                    .as_ref()
+                    .map(|i| i.cameras.clone())
+                    .unwrap_or_default();
+                for (index, (view, (image, targets))) in
+                    self.views.iter_mut().zip(views).enumerate()
+                {
                     if let Err(error) = view.set_image(&image) {
                         web_sys::console::warn_1(&error);
                     }
                     view.set_targets(targets);
+                    // The 3-D points back through the rig: how well they fit.
+                    if let Some(camera) = cameras.get(index) {
+                        view.set_reprojected(
+                            points
+                                .iter()
+                                .filter_map(|p| {
+                                    camera
+                                        .project(&solver::camera::Point3::new(p[0], p[1], p[2]))
+                                        .map(|uv| [uv.x, uv.y])
+                                })
+                                .collect(),
+                        );
+                    }
                 }
             }
+        }
+    }
+
+    /// The pointer at CSS offset `(x, y)` over camera `index`'s view: the
+    /// target under it ringed and its epipolar curves drawn in the other
+    /// views (none when no target is near).
+    fn hover(&mut self, index: usize, (x, y): (f64, f64)) {
+        let hovered = self
+            .views
+            .get(index)
+            .and_then(|view| view.nearest_target(view.canvas_px(x, y), HOVER_RADIUS_PX));
+        let cameras = self
+            .stream_info
+            .as_ref()
+            .map(|i| i.cameras.clone())
+            .unwrap_or_default();
+        for (other, view) in self.views.iter_mut().enumerate() {
+            if other == index {
+                view.set_hovered(hovered);
+                continue;
+            }
+            let curves = match (hovered, cameras.get(index), cameras.get(other)) {
+                (Some([u, v]), Some(from), Some(to)) => solver::correspond::epipolar_curve(
+                    from,
+                    &solver::camera::Point2::new(u, v),
+                    to,
+                    EPIPOLAR_RANGE_M.0,
+                    EPIPOLAR_RANGE_M.1,
+                    EPIPOLAR_SAMPLES,
+                )
+                .into_iter()
+                .map(|run| run.iter().map(|p| [p.x, p.y]).collect())
+                .collect(),
+                _ => Vec::new(),
+            };
+            view.set_epipolar(curves, CAMERA_CSS_COLOURS[index % CAMERA_CSS_COLOURS.len()]);
         }
     }
 
@@ -631,6 +695,14 @@ impl App {
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
             ("data-timeline-frame", self.timeline.frame.to_string()),
+            (
+                "data-epipolar-curves",
+                self.views
+                    .iter()
+                    .map(CameraView::epipolar_count)
+                    .sum::<usize>()
+                    .to_string(),
+            ),
             (
                 "data-standalone",
                 (self.bridge_mode == BridgeMode::Standalone).to_string(),
@@ -1149,4 +1221,36 @@ fn install_timeline(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
     on_play.forget();
     on_scrub.forget();
     Ok(())
+}
+
+/// Hovering a camera view: its targets' epipolar curves in the others. They
+/// stay until the pointer rests on empty space in a view.
+fn install_hover(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
+    let container = app.borrow().camera_container.clone();
+    let view_of = |event: &MouseEvent| -> Option<usize> {
+        let target = event.target()?.dyn_into::<web_sys::Element>().ok()?;
+        target.id().strip_prefix("camera-")?.parse().ok()
+    };
+    let weak = Rc::downgrade(app);
+    let on_move = Closure::<dyn FnMut(MouseEvent)>::new(move |event: MouseEvent| {
+        let Some(app) = weak.upgrade() else { return };
+        if let Some(index) = view_of(&event) {
+            app.borrow_mut().hover(
+                index,
+                (f64::from(event.offset_x()), f64::from(event.offset_y())),
+            );
+        }
+    });
+    container.add_event_listener_with_callback("mousemove", on_move.as_ref().unchecked_ref())?;
+    // The listeners live as long as the page.
+    on_move.forget();
+    Ok(())
+}
+
+/// Every listener of the page: orbit, controls, timeline, hover.
+fn install_listeners(app: &Rc<RefCell<App>>, canvas_3d: &HtmlCanvasElement) -> Result<(), JsValue> {
+    install_orbit_controls(app, canvas_3d)?;
+    install_controls(app)?;
+    install_timeline(app)?;
+    install_hover(app)
 }

@@ -11,6 +11,10 @@ use web_sys::{
 
 /// Colour of the detected targets' rings.
 const TARGET_COLOUR: &str = "#35e06f";
+/// Colour of the reprojected 3-D points' crosses.
+const REPROJECTED_COLOUR: &str = "#ff8c1a";
+/// Colour of the hovered target's ring.
+const HOVER_COLOUR: &str = "#ffffff";
 
 /// What the canvas shows under the targets.
 enum Background {
@@ -35,6 +39,13 @@ pub struct CameraView {
     rgba: Vec<u8>,
     background: Background,
     targets: Vec<WireTarget>,
+    /// Reprojected 3-D points, pixels.
+    reprojected: Vec<[f64; 2]>,
+    /// Epipolar curves of a target hovered in another view: polylines in
+    /// pixels and that view's colour.
+    epipolar: Vec<(Vec<[f64; 2]>, String)>,
+    /// The hovered target, pixels.
+    hovered: Option<[f64; 2]>,
     /// Whether the canvas is behind what it should show.
     stale: bool,
 }
@@ -71,6 +82,9 @@ impl CameraView {
             rgba: Vec::new(),
             background: Background::Nothing,
             targets: Vec::new(),
+            reprojected: Vec::new(),
+            epipolar: Vec::new(),
+            hovered: None,
             stale: true,
         })
     }
@@ -109,6 +123,53 @@ impl CameraView {
         self.stale = true;
     }
 
+    /// Shows these reprojected 3-D points (pixels) as crosses.
+    pub fn set_reprojected(&mut self, points: Vec<[f64; 2]>) {
+        self.reprojected = points;
+        self.stale = true;
+    }
+
+    /// Shows epipolar curves (polylines, pixels) in `colour` (CSS).
+    pub fn set_epipolar(&mut self, curves: Vec<Vec<[f64; 2]>>, colour: &str) {
+        self.epipolar = curves.into_iter().map(|c| (c, colour.to_owned())).collect();
+        self.stale = true;
+    }
+
+    /// Marks the hovered target, or none.
+    pub fn set_hovered(&mut self, hovered: Option<[f64; 2]>) {
+        if self.hovered != hovered {
+            self.hovered = hovered;
+            self.stale = true;
+        }
+    }
+
+    /// The canvas pixel under a pointer at CSS offset `(x, y)` in it.
+    #[must_use]
+    pub fn canvas_px(&self, offset_x: f64, offset_y: f64) -> [f64; 2] {
+        let scale_x = f64::from(self.canvas.width()) / f64::from(self.canvas.client_width().max(1));
+        let scale_y =
+            f64::from(self.canvas.height()) / f64::from(self.canvas.client_height().max(1));
+        // Canvas pixel corners to the wire's pixel centres.
+        [offset_x * scale_x - 0.5, offset_y * scale_y - 0.5]
+    }
+
+    /// The shown target nearest `at` (pixels), within `radius_px`.
+    #[must_use]
+    pub fn nearest_target(&self, at: [f64; 2], radius_px: f64) -> Option<[f64; 2]> {
+        self.targets
+            .iter()
+            .map(|t| ([t.x_px, t.y_px], (t.x_px - at[0]).hypot(t.y_px - at[1])))
+            .filter(|(_, d)| *d <= radius_px)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(p, _)| p)
+    }
+
+    /// Number of epipolar curves shown.
+    #[must_use]
+    pub fn epipolar_count(&self) -> usize {
+        self.epipolar.len()
+    }
+
     /// Number of targets shown.
     #[must_use]
     pub fn target_count(&self) -> usize {
@@ -145,6 +206,7 @@ impl CameraView {
                 .context
                 .draw_image_with_image_bitmap_and_dw_and_dh(bitmap, 0.0, 0.0, width, height)?,
         }
+        self.paint_overlays(width)?;
         if self.targets.is_empty() {
             return Ok(());
         }
@@ -165,6 +227,51 @@ impl CameraView {
             self.context.arc(x, y, radius, 0.0, std::f64::consts::TAU)?;
         }
         self.context.stroke();
+        Ok(())
+    }
+
+    /// Reprojected points, epipolar curves and the hovered target.
+    fn paint_overlays(&self, width: f64) -> Result<(), JsValue> {
+        let line_width = (width / 384.0).max(1.5);
+        self.context.set_line_width(line_width);
+        for (curve, colour) in &self.epipolar {
+            self.context.set_stroke_style_str(colour);
+            self.context.begin_path();
+            for (k, [x, y]) in curve.iter().enumerate() {
+                let (x, y) = (x + 0.5, y + 0.5);
+                if k == 0 {
+                    self.context.move_to(x, y);
+                } else {
+                    self.context.line_to(x, y);
+                }
+            }
+            self.context.stroke();
+        }
+        if !self.reprojected.is_empty() {
+            self.context.set_stroke_style_str(REPROJECTED_COLOUR);
+            self.context.begin_path();
+            let arm = 3.0 * line_width;
+            for [x, y] in &self.reprojected {
+                let (x, y) = (x + 0.5, y + 0.5);
+                self.context.move_to(x - arm, y);
+                self.context.line_to(x + arm, y);
+                self.context.move_to(x, y - arm);
+                self.context.line_to(x, y + arm);
+            }
+            self.context.stroke();
+        }
+        if let Some([x, y]) = self.hovered {
+            self.context.set_stroke_style_str(HOVER_COLOUR);
+            self.context.begin_path();
+            self.context.arc(
+                x + 0.5,
+                y + 0.5,
+                9.0 * line_width / 2.0,
+                0.0,
+                std::f64::consts::TAU,
+            )?;
+            self.context.stroke();
+        }
         Ok(())
     }
 }

@@ -29,8 +29,9 @@ use crate::plots;
 pub enum WorkerEvent {
     /// The synthetic scene's cameras (the worker is ready).
     Ready(Vec<Camera>),
-    /// A reconstructed set: per camera its image and targets.
-    Set(Vec<(GrayImage, Vec<WireTarget>)>),
+    /// A reconstructed set: per camera its image and targets, and the set's
+    /// 3-D points (world frame, metres).
+    Set(Vec<(GrayImage, Vec<WireTarget>)>, Vec<[f64; 3]>),
     /// A fitted motion for the 3-D view and the timeline.
     Motion(MotionView),
 }
@@ -436,7 +437,24 @@ fn set_event(array: &js_sys::Array) -> Option<WorkerEvent> {
             .collect();
         views.push((image, targets));
     }
-    Some(WorkerEvent::Set(views))
+    let points = meta
+        .get("points")
+        .and_then(Value::as_array)
+        .map(|points| {
+            points
+                .iter()
+                .filter_map(|p| {
+                    let p = p.as_array()?;
+                    Some([
+                        p.first()?.as_f64()?,
+                        p.get(1)?.as_f64()?,
+                        p.get(2)?.as_f64()?,
+                    ])
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    Some(WorkerEvent::Set(views, points))
 }
 
 impl Drop for Workflow {
