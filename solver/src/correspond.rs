@@ -382,7 +382,7 @@ mod tests {
 
     #[test]
     fn a_points_epipolar_curve_passes_through_its_image_in_the_other_view() {
-        let scene = crate::synth::SyntheticScene::new(crate::synth::SynthConfig::default());
+        let scene = SyntheticScene::new(SynthConfig::default());
         let cameras = scene.cameras();
         let point = Point3::new(0.1, -0.2, 1.1);
         let (uv_a, uv_b) = (
