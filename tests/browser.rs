@@ -47,6 +47,14 @@ async fn standalone_page(
     Ok((site, driver, client))
 }
 
+/// Fails with the page's console errors, if any.
+async fn no_console_errors(client: &Client) -> anyhow::Result<()> {
+    let console = chrome::console(client).await?;
+    let errors = chrome::errors(&console);
+    ensure!(errors.is_empty(), "console errors: {errors:#?}");
+    Ok(())
+}
+
 async fn status(client: &Client, name: &str) -> anyhow::Result<String> {
     Ok(chrome::attribute(client, "status", name)
         .await?
@@ -126,9 +134,7 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
             ensure!(pixels >= 20, "camera {index}'s frustum is not drawn ({pixels} pixels)");
         }
 
-        let console = chrome::console(&client).await?;
-        let errors = chrome::errors(&console);
-        ensure!(errors.is_empty(), "console errors: {errors:#?}");
+        no_console_errors(&client).await?;
         anyhow::Ok(())
     }
     .await;
@@ -335,9 +341,7 @@ async fn previews_targets_and_a_recording_stepped_in_chromium() -> anyhow::Resul
         watch_and_step_the_recording(&client).await?;
         client.find(Locator::Id("live")).await?.click().await?;
         wait_for_status(&client, "data-source", "back to live", |s| s == "synthetic").await?;
-        let console = chrome::console(&client).await?;
-        let errors = chrome::errors(&console);
-        ensure!(errors.is_empty(), "console errors: {errors:#?}");
+        no_console_errors(&client).await?;
         anyhow::Ok(())
     }
     .await;
@@ -654,9 +658,7 @@ async fn workflow_to_bvh(
         "browser workflow ({setting}, wasm in a worker): {calibrated}; reconstruction + fit \
          of {frames} sets {motion_s:.1} s; {compared}"
     );
-    let console = chrome::console(client).await?;
-    let errors = chrome::errors(&console);
-    ensure!(errors.is_empty(), "console errors: {errors:#?}");
+    no_console_errors(client).await?;
     Ok(())
 }
 
@@ -808,9 +810,7 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
              (native: `cargo bench -p solver --bench pipeline -- workflow`)"
         );
         ensure!(rate > 0.0, "no throughput");
-        let console = chrome::console(&client).await?;
-        let errors = chrome::errors(&console);
-        ensure!(errors.is_empty(), "console errors: {errors:#?}");
+        no_console_errors(&client).await?;
         anyhow::Ok(())
     }
     .await;

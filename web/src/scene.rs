@@ -229,16 +229,22 @@ impl Scene {
                 frustum(camera, CAMERA_COLOURS[index % CAMERA_COLOURS.len()])
             })
             .collect();
-        self.camera_lines = (!vertices.is_empty()).then(|| {
+        self.camera_lines = self.line_buffer("frustums", &vertices);
+    }
+
+    /// A vertex buffer of line-list `vertices` and their count; `None` when
+    /// there are none.
+    fn line_buffer(&self, label: &str, vertices: &[Vertex]) -> Option<(wgpu::Buffer, u32)> {
+        (!vertices.is_empty()).then(|| {
             let buffer = self
                 .device
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("frustums"),
-                    contents: bytemuck::cast_slice(&vertices),
+                    label: Some(label),
+                    contents: bytemuck::cast_slice(vertices),
                     usage: wgpu::BufferUsages::VERTEX,
                 });
             (buffer, vertices.len() as u32)
-        });
+        })
     }
 
     /// Replaces the overlay: 3-D points, trajectories, the body.
@@ -247,16 +253,7 @@ impl Scene {
             .iter()
             .flat_map(|s| line(s.from, s.to, s.colour))
             .collect();
-        self.overlay_lines = (!vertices.is_empty()).then(|| {
-            let buffer = self
-                .device
-                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("overlay"),
-                    contents: bytemuck::cast_slice(&vertices),
-                    usage: wgpu::BufferUsages::VERTEX,
-                });
-            (buffer, vertices.len() as u32)
-        });
+        self.overlay_lines = self.line_buffer("overlay", &vertices);
     }
 
     /// Matches the drawing buffer to `width × height` device pixels; zero sizes
