@@ -570,6 +570,23 @@ async fn the_workflow_beside_a_live_bridge_in_chromium() -> anyhow::Result<()> {
         wait_for_frame_sets(&client).await?;
         // The camera views stay the live stream's.
         workflow_to_bvh(&client, "beside a live bridge, WebGL2", false).await?;
+        // The same motion step on the next 75 sets the bridge sends.
+        client
+            .find(Locator::Id("run-stream"))
+            .await?
+            .click()
+            .await?;
+        wait_for_workflow(&client, "fitted", WORKFLOW_PATIENCE).await?;
+        let progress = client
+            .find(Locator::Id("workflow-progress"))
+            .await?
+            .text()
+            .await?;
+        ensure!(
+            progress.contains("fitted: 75 frames") && progress.contains("the stream's cameras"),
+            "{progress}"
+        );
+        println!("browser workflow on the live stream: {progress}");
         // The live stream went on meanwhile.
         ensure!(
             status(&client, "data-connected").await? == "true",

@@ -257,19 +257,9 @@ pub fn reconstruct_and_fit(
             scene: scene_cameras,
         });
     }
-    let mut reconstructor = Reconstructor::new(cameras.to_vec(), CorrespondConfig::default());
-    let (mut points, mut ray_rms_m) = (Vec::new(), Vec::new());
+    let mut builder = MotionBuilder::new(cameras.to_vec());
     for (index, images) in sets.enumerate() {
-        let frame = reconstructor.frame(&images)?;
-        points.push(frame.positions());
-        ray_rms_m.push(
-            frame
-                .correspondences
-                .points
-                .iter()
-                .map(|m| m.intersection.ray_rms_m)
-                .collect(),
-        );
+        let frame = builder.push(&images)?;
         on_set(index, &images, &frame);
         progress(Progress {
             stage: "reconstructing the walk",
@@ -277,38 +267,102 @@ pub fn reconstruct_and_fit(
             total: config.walk_sets,
         });
     }
-    let frame_time_s = 1.0 / config.scene.frame_rate_hz;
-    let tracks = track(
-        &points,
-        &TrackConfig {
-            frame_interval_s: frame_time_s,
-            ..TrackConfig::default()
-        },
-    )?;
-    let model = BodyModel::standard();
-    let marker_set = paired_markers(&model, WALKER_JOINTS, None)?;
-    let fitted = fit_trajectories(
-        &model,
-        &marker_set,
-        &anonymous_trajectories(&tracks.trajectories),
-        points.len(),
-        &MotionFitConfig::default(),
-        &mut |done, total| {
-            progress(Progress {
-                stage: "fitting the body",
-                done,
-                total,
-            });
-        },
-    )?;
-    Ok(SyntheticMotion {
-        points,
-        ray_rms_m,
-        tracks,
-        marker_set,
-        fitted,
-        frame_time_s,
-    })
+    builder.finish(1.0 / config.scene.frame_rate_hz, progress)
+}
+
+/// The motion step set by set, for sets that arrive one at a time (a live
+/// stream, a recording played to the page): each is reconstructed when it
+/// comes, the tracking and fit run at the end.
+#[derive(Clone, Debug)]
+pub struct MotionBuilder {
+    reconstructor: Reconstructor,
+    points: Vec<Vec<Point3<f64>>>,
+    ray_rms_m: Vec<Vec<f64>>,
+}
+
+impl MotionBuilder {
+    /// For sets of the calibrated `cameras`.
+    #[must_use]
+    pub fn new(cameras: Vec<Camera>) -> Self {
+        Self {
+            reconstructor: Reconstructor::new(cameras, CorrespondConfig::default()),
+            points: Vec::new(),
+            ray_rms_m: Vec::new(),
+        }
+    }
+
+    /// Sets reconstructed so far.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Whether no set came yet.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Reconstructs one set (one image per camera).
+    ///
+    /// # Errors
+    /// When the set does not hold one image per camera.
+    pub fn push(&mut self, images: &[GrayImage]) -> Result<FramePoints, WorkflowError> {
+        let frame = self.reconstructor.frame(images)?;
+        self.points.push(frame.positions());
+        self.ray_rms_m.push(
+            frame
+                .correspondences
+                .points
+                .iter()
+                .map(|m| m.intersection.ray_rms_m)
+                .collect(),
+        );
+        Ok(frame)
+    }
+
+    /// Tracks the points (sets `frame_time_s` apart) and fits the body to
+    /// the trajectories with the walker's marker set.
+    ///
+    /// # Errors
+    /// When tracking, naming or the fit fails.
+    pub fn finish(
+        self,
+        frame_time_s: f64,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<SyntheticMotion, WorkflowError> {
+        let tracks = track(
+            &self.points,
+            &TrackConfig {
+                frame_interval_s: frame_time_s,
+                ..TrackConfig::default()
+            },
+        )?;
+        let model = BodyModel::standard();
+        let marker_set = paired_markers(&model, WALKER_JOINTS, None)?;
+        let fitted = fit_trajectories(
+            &model,
+            &marker_set,
+            &anonymous_trajectories(&tracks.trajectories),
+            self.points.len(),
+            &MotionFitConfig::default(),
+            &mut |done, total| {
+                progress(Progress {
+                    stage: "fitting the body",
+                    done,
+                    total,
+                });
+            },
+        )?;
+        Ok(SyntheticMotion {
+            points: self.points,
+            ray_rms_m: self.ray_rms_m,
+            tracks,
+            marker_set,
+            fitted,
+            frame_time_s,
+        })
+    }
 }
 
 /// Both steps: the rig calibrated from the bar, then the walk reconstructed

@@ -42,6 +42,8 @@ thread_local! {
 const RATE_WINDOW_MS: f64 = 2000.0;
 /// Least time between two status-line updates, milliseconds.
 const STATUS_INTERVAL_MS: f64 = 250.0;
+/// Sets of the stream the motion step takes.
+const STREAM_SETS: usize = 75;
 /// How near the pointer must be to a target to hover it, pixels.
 const HOVER_RADIUS_PX: f64 = 10.0;
 /// Depths between which epipolar curves are drawn, metres.
@@ -145,6 +147,8 @@ pub struct App {
     synthetic_rig: Option<Vec<solver::camera::Camera>>,
     /// The fitted motion in the 3-D view, and where the timeline stands.
     timeline: Timeline,
+    /// Sets of the stream still to pass to the worker's motion step.
+    collecting: usize,
     scene: Option<Scene>,
     scene_problem: Option<String>,
     orbit: Orbit,
@@ -262,6 +266,7 @@ impl App {
             },
             synthetic_rig: None,
             timeline,
+            collecting: 0,
             scene: None,
             scene_problem: None,
             orbit: Orbit::default(),
@@ -312,6 +317,7 @@ impl App {
             StreamEvent::Message(ServerMessage::StreamInfo(info)) => self.set_stream_info(info),
             StreamEvent::Message(ServerMessage::FrameSet(frame_set)) => {
                 self.stats.record(frame_set.sequence, self.now_ms());
+                self.collect(&frame_set);
                 self.latest = Some(frame_set);
                 self.latest_painted = false;
             }
@@ -375,6 +381,49 @@ impl App {
                 }
             }
         }
+    }
+
+    /// Passes the stream's sets to the worker's motion step while collecting.
+    fn collect(&mut self, frame_set: &FrameSet) {
+        if self.collecting == 0 {
+            return;
+        }
+        let cameras = self.stream_info.as_ref().map_or(0, |i| i.cameras.len());
+        let mut images: Vec<&solver::GrayImage> = Vec::with_capacity(cameras);
+        for index in 0..cameras {
+            match frame_set
+                .images
+                .iter()
+                .find(|c| usize::from(c.camera_index) == index)
+            {
+                Some(camera) => images.push(&camera.image),
+                // An incomplete set: left out.
+                None => return,
+            }
+        }
+        if let Some(workflow) = &self.workflow {
+            workflow.stream_set(&images);
+            self.collecting -= 1;
+            if self.collecting == 0 {
+                workflow.end_stream();
+            }
+        }
+    }
+
+    /// Starts reconstructing and fitting the next `sets` sets of the stream.
+    fn start_collecting(&mut self, sets: usize) {
+        if self.bridge_mode == BridgeMode::Standalone {
+            self.controls
+                .notice("standalone: reconstruct the synthetic walk with 2 · Reconstruct & fit");
+            return;
+        }
+        let (Some(info), Some(workflow)) = (&self.stream_info, &mut self.workflow) else {
+            self.controls
+                .notice("no stream to reconstruct: connect to a bridge first");
+            return;
+        };
+        workflow.begin_stream(&info.cameras, info.frame_rate_hz);
+        self.collecting = sets;
     }
 
     /// Runs without a bridge: the worker's synthetic rig in the views.
@@ -1096,13 +1145,16 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         ("run-calibration", "calibrate"),
         ("run-motion", "motion"),
         ("run-bench", "bench"),
+        ("run-stream", "stream"),
     ] {
         let weak = Rc::downgrade(app);
         let button: HtmlElement = element(&document, id)?;
         let on_click = Closure::<dyn FnMut()>::new(move || {
-            if let Some(app) = weak.upgrade()
-                && let Some(workflow) = &mut app.borrow_mut().workflow
-            {
+            let Some(app) = weak.upgrade() else { return };
+            let mut app = app.borrow_mut();
+            if job == "stream" {
+                app.start_collecting(STREAM_SETS);
+            } else if let Some(workflow) = &mut app.workflow {
                 workflow.run(job);
             }
         });

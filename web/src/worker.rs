@@ -15,7 +15,12 @@
 //!   poses (so a test can compare them with native);
 //! - `{"job": "bench", "walk_sets": 100}` → `bench`: the walk rendered first,
 //!   then timed through detect → correspond → intersect → track → fit:
-//!   triplets per second, and the poses.
+//!   triplets per second, and the poses;
+//! - `{"job": "stream_begin", "rig_json": "…", "frame_rate_hz": 25}`, then
+//!   the sets as arrays `["stream_set", width, height, pixels…]`, then
+//!   `{"job": "stream_end"}` → `fitted`: the motion step on sets the page
+//!   received from a bridge (live, or a recording it plays), each
+//!   reconstructed as it comes.
 
 use serde_json::{Value, json};
 use solver::GrayImage;
@@ -25,12 +30,54 @@ use solver::pipeline::FramePoints;
 use solver::rig::Rig;
 use solver::synth::SyntheticScene;
 use solver::workflow::{
-    Progress, SyntheticCalibration, SyntheticMotion, WorkflowConfig, calibrate_synthetic,
-    reconstruct_and_fit, render_walk,
+    MotionBuilder, Progress, SyntheticCalibration, SyntheticMotion, WorkflowConfig,
+    calibrate_synthetic, reconstruct_and_fit, render_walk,
 };
 use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{DedicatedWorkerGlobalScope, MessageEvent};
+
+thread_local! {
+    /// The stream job under way: its builder and frame interval.
+    static STREAM: std::cell::RefCell<Option<(MotionBuilder, f64)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// One set of a stream job: `["stream_set", width, height, pixels…]`.
+fn stream_set(scope: &DedicatedWorkerGlobalScope, array: &js_sys::Array) -> Result<(), String> {
+    if array.get(0).as_string().as_deref() != Some("stream_set") {
+        return Err("an array message is [\"stream_set\", width, height, pixels…]".into());
+    }
+    let size = |k: u32| {
+        array
+            .get(k)
+            .as_f64()
+            .map(|v| v as u32)
+            .ok_or_else(|| format!("stream_set: item {k} is not a size"))
+    };
+    let (width, height) = (size(1)?, size(2)?);
+    let images = (3..array.length())
+        .map(|k| {
+            let pixels = array
+                .get(k)
+                .dyn_into::<js_sys::Uint8Array>()
+                .map_err(|_| format!("stream_set: item {k} is not pixels"))?
+                .to_vec();
+            GrayImage::from_pixels(width, height, pixels).map_err(|e| e.to_string())
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    STREAM.with(|stream| {
+        let mut stream = stream.borrow_mut();
+        let (builder, _) = stream.as_mut().ok_or("stream_set before stream_begin")?;
+        builder.push(&images).map_err(|e| e.to_string())?;
+        post(
+            scope,
+            &json!({"kind": "progress", "stage": "reconstructing the stream's sets",
+                    "done": builder.len(), "total": builder.len()}),
+        );
+        Ok(())
+    })
+}
 
 /// Every how many reconstructed sets one is posted for showing.
 const SHOW_EVERY_SETS: usize = 3;
@@ -44,9 +91,11 @@ pub fn worker_start() -> Result<(), JsValue> {
     let scope: DedicatedWorkerGlobalScope = js_sys::global().dyn_into()?;
     let poster = scope.clone();
     let on_message = Closure::<dyn FnMut(MessageEvent)>::new(move |event: MessageEvent| {
-        let outcome = match event.data().as_string() {
-            Some(text) => run_job(&poster, &text),
-            None => Err("a job is a JSON string".to_owned()),
+        let data = event.data();
+        let outcome = match (data.as_string(), data.dyn_ref::<js_sys::Array>()) {
+            (Some(text), _) => run_job(&poster, &text),
+            (None, Some(array)) => stream_set(&poster, array),
+            (None, None) => Err("a job is a JSON string".to_owned()),
         };
         if let Err(message) = outcome {
             post(&poster, &json!({"kind": "error", "message": message}));
@@ -142,9 +191,12 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
                     Rig::from_json(text)
                         .map_err(|e| format!("rig_json: {e}"))?
                         .cameras,
-                    true,
+                    "the calibrated cameras",
                 ),
-                None => (scene.cameras().to_vec(), false),
+                None => (
+                    scene.cameras().to_vec(),
+                    "the true cameras: calibrate first to use yours",
+                ),
             };
             let mut sets = (0..config.walk_sets as u64).map(|k| scene.render_frame(k));
             let motion = reconstruct_and_fit(
@@ -162,39 +214,78 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
             post(scope, &fitted(&motion, calibrated));
             Ok(())
         }
-        Some("bench") => {
-            let config = WorkflowConfig {
-                walk_sets: count("walk_sets", 100, 2000)?,
-                ..WorkflowConfig::default()
-            };
-            post(
-                scope,
-                &json!({"kind": "progress", "stage": "rendering the walk (not timed)",
-                        "done": 0, "total": config.walk_sets}),
-            );
-            let rendered = render_walk(&config);
-            let cameras = SyntheticScene::new(config.scene.clone()).cameras().to_vec();
-            let started = now_ms(scope);
-            let motion = reconstruct_and_fit(
-                &config,
-                &cameras,
-                &mut rendered.into_iter(),
-                &mut |_| {},
-                &mut |_, _, _| {},
-            )
-            .map_err(|e| e.to_string())?;
-            let seconds = (now_ms(scope) - started) / 1e3;
-            post(
-                scope,
-                &json!({"kind": "bench", "sets": config.walk_sets, "seconds": seconds,
-                        "triplets_per_s": config.walk_sets as f64 / seconds,
-                        "poses": motion.fitted.poses,
-                        "points": points_json(&motion.points)}),
-            );
-            Ok(())
-        }
-        other => Err(format!("unknown job {other:?}: calibrate, motion or bench")),
+        Some("bench") => bench_job(scope, count("walk_sets", 100, 2000)?),
+        Some("stream_begin") => begin_stream_job(&job),
+        Some("stream_end") => end_stream_job(scope),
+        other => Err(format!(
+            "unknown job {other:?}: calibrate, motion, bench, stream_begin or stream_end"
+        )),
     }
+}
+
+/// `bench`: the walk rendered (not timed), then timed through the method.
+fn bench_job(scope: &DedicatedWorkerGlobalScope, walk_sets: usize) -> Result<(), String> {
+    let config = WorkflowConfig {
+        walk_sets,
+        ..WorkflowConfig::default()
+    };
+    post(
+        scope,
+        &json!({"kind": "progress", "stage": "rendering the walk (not timed)",
+                "done": 0, "total": config.walk_sets}),
+    );
+    let rendered = render_walk(&config);
+    let cameras = SyntheticScene::new(config.scene.clone()).cameras().to_vec();
+    let started = now_ms(scope);
+    let motion = reconstruct_and_fit(
+        &config,
+        &cameras,
+        &mut rendered.into_iter(),
+        &mut |_| {},
+        &mut |_, _, _| {},
+    )
+    .map_err(|e| e.to_string())?;
+    let seconds = (now_ms(scope) - started) / 1e3;
+    post(
+        scope,
+        &json!({"kind": "bench", "sets": config.walk_sets, "seconds": seconds,
+                "triplets_per_s": config.walk_sets as f64 / seconds,
+                "poses": motion.fitted.poses,
+                "points": points_json(&motion.points)}),
+    );
+    Ok(())
+}
+
+/// `stream_begin`: a builder for the sets to come, with the stream's rig.
+fn begin_stream_job(job: &Value) -> Result<(), String> {
+    let rig = job
+        .get("rig_json")
+        .and_then(Value::as_str)
+        .ok_or("stream_begin needs rig_json")?;
+    let cameras = Rig::from_json(rig)
+        .map_err(|e| format!("rig_json: {e}"))?
+        .cameras;
+    let rate = job
+        .get("frame_rate_hz")
+        .and_then(Value::as_f64)
+        .filter(|r| *r > 0.0 && r.is_finite())
+        .ok_or("stream_begin needs a positive frame_rate_hz")?;
+    STREAM.with(|stream| {
+        *stream.borrow_mut() = Some((MotionBuilder::new(cameras), 1.0 / rate));
+    });
+    Ok(())
+}
+
+/// `stream_end`: tracking and fit of the sets that came.
+fn end_stream_job(scope: &DedicatedWorkerGlobalScope) -> Result<(), String> {
+    let (builder, frame_time_s) = STREAM
+        .with(|stream| stream.borrow_mut().take())
+        .ok_or("stream_end before stream_begin")?;
+    let motion = builder
+        .finish(frame_time_s, &mut progress_poster(scope))
+        .map_err(|e| e.to_string())?;
+    post(scope, &fitted(&motion, "the stream's cameras"));
+    Ok(())
 }
 
 /// A reconstructed set for showing: its images and targets.
@@ -298,7 +389,8 @@ const PLOTTED_DOFS: [&str; 6] = [
     "RightArm.flex",
 ];
 
-fn fitted(motion: &SyntheticMotion, calibrated: bool) -> Value {
+/// The `fitted` message; `cameras` says which cameras reconstructed it.
+fn fitted(motion: &SyntheticMotion, cameras: &str) -> Value {
     let model = BodyModel::standard();
     let fitted = &motion.fitted;
     let curves: Vec<Value> = PLOTTED_DOFS
@@ -322,7 +414,7 @@ fn fitted(motion: &SyntheticMotion, calibrated: bool) -> Value {
         .collect();
     json!({
         "kind": "fitted",
-        "calibrated_rig": calibrated,
+        "cameras": cameras,
         "frames": fitted.poses.len(),
         "frame_time_s": motion.frame_time_s,
         "named": fitted.labels.marker_of.iter().flatten().count(),

@@ -122,6 +122,45 @@ impl Workflow {
         self.post(&message.to_string());
     }
 
+    /// Starts the motion step on sets the page will pass on one by one
+    /// ([`Self::stream_set`]), taken by `cameras` at `frame_rate_hz`.
+    pub fn begin_stream(&mut self, cameras: &[Camera], frame_rate_hz: f64) {
+        let rig = Rig {
+            cameras: cameras.to_vec(),
+        }
+        .to_json()
+        .unwrap_or_default();
+        self.set_state("running");
+        self.progress
+            .set_text_content(Some("collecting the stream's sets…"));
+        let job = serde_json::json!({"job": "stream_begin", "rig_json": rig, "frame_rate_hz": frame_rate_hz});
+        if self.ready {
+            self.post(&job.to_string());
+        } else {
+            self.pending.push(job.to_string());
+        }
+    }
+
+    /// One set of the stream job (all cameras, in camera order).
+    pub fn stream_set(&self, images: &[&GrayImage]) {
+        let Some(first) = images.first() else { return };
+        let message = js_sys::Array::new();
+        message.push(&JsValue::from_str("stream_set"));
+        message.push(&JsValue::from(first.width()));
+        message.push(&JsValue::from(first.height()));
+        for image in images {
+            message.push(&js_sys::Uint8Array::from(image.pixels()));
+        }
+        if let Err(error) = self.worker.post_message(&message) {
+            web_sys::console::warn_1(&error);
+        }
+    }
+
+    /// Ends the stream job: tracking and fit.
+    pub fn end_stream(&self) {
+        self.post(&serde_json::json!({"job": "stream_end"}).to_string());
+    }
+
     fn post(&self, message: &str) {
         if let Err(error) = self.worker.post_message(&JsValue::from_str(message)) {
             web_sys::console::warn_1(&error);
@@ -362,11 +401,11 @@ impl Workflow {
             number("named"),
             number("trajectories"),
             number("rms_mm"),
-            if message.get("calibrated_rig").and_then(Value::as_bool) == Some(true) {
-                " (with the calibrated cameras)"
-            } else {
-                " (with the true cameras: calibrate first to use yours)"
-            }
+            message
+                .get("cameras")
+                .and_then(Value::as_str)
+                .map(|c| format!(" (with {c})"))
+                .unwrap_or_default()
         )));
         self.set_state("fitted");
     }
