@@ -617,7 +617,7 @@ async fn recorded_messages(
             );
         }
         if full {
-            let set = ServerMessage::FrameSet(FrameSet {
+            let set = FrameSet {
                 sequence,
                 capture_time_us: time_us,
                 images: images
@@ -627,7 +627,7 @@ async fn recorded_messages(
                         image,
                     })
                     .collect(),
-            });
+            };
             messages.push(set.encode().map_err(|e| e.to_string())?.into());
         }
         Ok(messages)

@@ -264,12 +264,7 @@ impl RunningSource {
         produce: impl FnOnce(&Outputs, &SourceStats, &AtomicBool, Instant) + Send + 'static,
     ) -> Result<Self, SourceError> {
         // `capture_time_us = 0`, on both clocks.
-        let (started, started_unix_us) = (
-            Instant::now(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_micros() as u64),
-        );
+        let (started, started_unix_us) = (Instant::now(), unix_now_us());
         let stream_info = ServerMessage::StreamInfo(StreamInfo {
             source: name,
             frame_rate_hz,
@@ -309,17 +304,21 @@ impl RunningSource {
 /// The `StreamInfo` of a capture a client watches as the recording `name`
 /// (its capture times counted from now).
 pub fn capture_stream_info(capture: &Capture, name: &str) -> Result<Bytes, WireError> {
-    let now_unix_us = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64);
     Ok(ServerMessage::StreamInfo(StreamInfo {
         source: format!("recording {name}"),
         frame_rate_hz: capture.header.frame_rate_hz,
-        started_unix_us: now_unix_us,
+        started_unix_us: unix_now_us(),
         cameras: replay_calibration(capture),
     })
     .encode()?
     .into())
+}
+
+/// The wall clock, microseconds since 1970 (0 before it).
+fn unix_now_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
 }
 
 /// A capture's calibration: its `rig.json` when it has one (recordings and
@@ -489,12 +488,8 @@ fn publish(
             })
             .collect(),
     };
-    let frame_set = ServerMessage::FrameSet(frame_set);
     match frame_set.encode() {
         Ok(message) => {
-            let ServerMessage::FrameSet(frame_set) = frame_set else {
-                return;
-            };
             let images = frame_set
                 .images
                 .into_iter()

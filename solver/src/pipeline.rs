@@ -294,6 +294,24 @@ pub fn fit_marker_frames(
     config: &MotionFitConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Vec<f64>, Tracked), PipelineError> {
+    let chosen = shape_frames(marker_frames, config)?;
+    let shape = set
+        .fit_sequence(model, &chosen, config.sigma_m, &config.fit)?
+        .shape;
+    let tracked = fit_poses(model, set, &shape, marker_frames, config, progress)?;
+    Ok((shape, tracked))
+}
+
+/// The frames the body's dimensions are fitted over: the first
+/// [`MotionFitConfig::shape_frames`] with at least
+/// [`MotionFitConfig::min_markers`] markers.
+///
+/// # Errors
+/// When no frame has enough markers.
+pub fn shape_frames(
+    marker_frames: &[Vec<Option<Point3<f64>>>],
+    config: &MotionFitConfig,
+) -> Result<Vec<Vec<Option<Point3<f64>>>>, PipelineError> {
     let chosen: Vec<Vec<Option<Point3<f64>>>> = marker_frames
         .iter()
         .filter(|p| p.iter().flatten().count() >= config.min_markers)
@@ -303,11 +321,7 @@ pub fn fit_marker_frames(
     if chosen.is_empty() {
         return Err(PipelineError::TooFewMarkers(config.min_markers));
     }
-    let shape = set
-        .fit_sequence(model, &chosen, config.sigma_m, &config.fit)?
-        .shape;
-    let tracked = fit_poses(model, set, &shape, marker_frames, config, progress)?;
-    Ok((shape, tracked))
+    Ok(chosen)
 }
 
 /// Every frame with the body's dimensions `shape` held, warm started.

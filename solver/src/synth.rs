@@ -182,12 +182,12 @@ const QUANTILE_INTERVALS: usize = 4096;
 /// wasm) and interpolated linearly at a uniform variate. The tails end at
 /// ±3.7 σ (the quantile of 1 / 8192), which sensor noise never needs.
 #[derive(Clone, Copy, Debug)]
-struct Gaussian {
+pub(crate) struct Gaussian {
     quantiles: &'static [f32],
 }
 
 impl Gaussian {
-    fn new() -> Self {
+    pub(crate) fn new() -> Self {
         static QUANTILES: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
         let quantiles = QUANTILES.get_or_init(|| {
             (0..=QUANTILE_INTERVALS)
@@ -202,7 +202,7 @@ impl Gaussian {
         Self { quantiles }
     }
 
-    fn sample(&self, rng: &mut SceneRng) -> f32 {
+    pub(crate) fn sample(&self, rng: &mut SceneRng) -> f32 {
         // 24 random bits: the cell and the place in it.
         let u = (rng.next_u32() >> 8) as f32 * (1.0 / (1 << 24) as f32);
         let x = u * QUANTILE_INTERVALS as f32;

@@ -566,19 +566,7 @@ impl ServerMessage {
                     writer.camera(camera)?;
                 }
             }
-            Self::FrameSet(frame_set) => {
-                writer.header(kind::FRAME_SET);
-                writer.u64(frame_set.sequence);
-                writer.u64(frame_set.capture_time_us);
-                writer.count("image_count", frame_set.images.len(), 0, MAX_CAMERAS)?;
-                for camera_image in &frame_set.images {
-                    writer.u8(camera_image.camera_index);
-                    writer.u8(pixel_format::GRAY8);
-                    writer.dimension("width_px", camera_image.image.width())?;
-                    writer.dimension("height_px", camera_image.image.height())?;
-                    writer.bytes(camera_image.image.pixels());
-                }
-            }
+            Self::FrameSet(frame_set) => writer.frame_set(frame_set)?,
             Self::Error { code, message } => {
                 writer.header(kind::ERROR);
                 writer.u16(code.to_u16());
@@ -698,6 +686,16 @@ impl ServerMessage {
         };
         reader.finish()?;
         Ok(message)
+    }
+}
+
+impl FrameSet {
+    /// Encodes the set as a `FrameSet` message, as [`ServerMessage::encode`]
+    /// would, without moving it into one (a source keeps its images).
+    pub fn encode(&self) -> Result<Vec<u8>, WireError> {
+        let mut writer = Writer::default();
+        writer.frame_set(self)?;
+        Ok(writer.finish())
     }
 }
 
@@ -1001,6 +999,21 @@ impl Writer {
         }
         for value in isometry.translation.vector.iter() {
             self.f64(*value);
+        }
+        Ok(())
+    }
+
+    fn frame_set(&mut self, frame_set: &FrameSet) -> Result<(), WireError> {
+        self.header(kind::FRAME_SET);
+        self.u64(frame_set.sequence);
+        self.u64(frame_set.capture_time_us);
+        self.count("image_count", frame_set.images.len(), 0, MAX_CAMERAS)?;
+        for camera_image in &frame_set.images {
+            self.u8(camera_image.camera_index);
+            self.u8(pixel_format::GRAY8);
+            self.dimension("width_px", camera_image.image.width())?;
+            self.dimension("height_px", camera_image.image.height())?;
+            self.bytes(camera_image.image.pixels());
         }
         Ok(())
     }
@@ -1474,6 +1487,15 @@ mod tests {
                     }
                 }
                 _ => assert_eq!(message, decoded),
+            }
+        }
+    }
+
+    #[test]
+    fn a_frame_set_encodes_alone_as_in_its_message() {
+        for message in server_messages() {
+            if let ServerMessage::FrameSet(set) = &message {
+                assert_eq!(set.encode(), message.encode());
             }
         }
     }

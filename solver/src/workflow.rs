@@ -16,7 +16,7 @@
 //! every target.
 
 use nalgebra::{Point2, Vector2};
-use rand::{Rng as _, SeedableRng as _};
+use rand::SeedableRng as _;
 use thiserror::Error;
 
 use crate::GrayImage;
@@ -33,7 +33,7 @@ use crate::pipeline::{
     BarDetector, FittedMotion, FramePoints, MotionFitConfig, PipelineError, Reconstructor,
     anonymous_trajectories, fit_trajectories,
 };
-use crate::synth::{SceneRng, SynthConfig, SyntheticScene};
+use crate::synth::{Gaussian, SceneRng, SynthConfig, SyntheticScene};
 use crate::track::{TrackConfig, TrackError, Tracks, track};
 
 /// Where a long step stands, for a progress bar.
@@ -138,6 +138,7 @@ pub fn calibrate_synthetic(
         });
     }
     let mut rng = SceneRng::seed_from_u64(config.scene.seed ^ 0xf100_4a4b);
+    let normal = Gaussian::new();
     let marks: Vec<Vec<Option<Point2<f64>>>> = FLOOR_MARKS_M
         .iter()
         .map(|mark| {
@@ -146,7 +147,8 @@ pub fn calibrate_synthetic(
                 .iter()
                 .map(|camera| {
                     camera.project(&point).map(|uv| {
-                        let mut jitter = || config.mark_noise_px * gaussian(&mut rng);
+                        let mut jitter =
+                            || config.mark_noise_px * f64::from(normal.sample(&mut rng));
                         uv + Vector2::new(jitter(), jitter())
                     })
                 })
@@ -203,12 +205,6 @@ fn errors_in_world(found: &[Camera], truth: &[Camera]) -> Vec<(f64, f64)> {
             )
         })
         .collect()
-}
-
-/// A standard normal sample (Box–Muller).
-fn gaussian(rng: &mut SceneRng) -> f64 {
-    let (u, v): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
-    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
 }
 
 /// The motion step's outcome.

@@ -468,11 +468,7 @@ impl App {
                 let now_ms = self.now_ms();
                 let sequence = self.stats.last_sequence.map_or(0, |s| s + 1);
                 self.stats.record(sequence, now_ms);
-                let cameras = self
-                    .stream_info
-                    .as_ref()
-                    .map(|i| i.cameras.clone())
-                    .unwrap_or_default();
+                let cameras = self.stream_info.as_ref().map_or(&[][..], |i| &i.cameras);
                 for (index, (view, (image, targets))) in
                     self.views.iter_mut().zip(views).enumerate()
                 {
@@ -506,11 +502,7 @@ impl App {
             .views
             .get(index)
             .and_then(|view| view.nearest_target(view.canvas_px(x, y), HOVER_RADIUS_PX));
-        let cameras = self
-            .stream_info
-            .as_ref()
-            .map(|i| i.cameras.clone())
-            .unwrap_or_default();
+        let cameras = self.stream_info.as_ref().map_or(&[][..], |i| &i.cameras);
         for (other, view) in self.views.iter_mut().enumerate() {
             if other == index {
                 view.set_hovered(hovered);

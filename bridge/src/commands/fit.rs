@@ -36,7 +36,7 @@ use solver::fit::labelling::{LabelConfig, Trajectory, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
 use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
 use solver::fit::{FitConfig, ObservationType};
-use solver::pipeline::{MotionFitConfig, fit_poses};
+use solver::pipeline::{MotionFitConfig, fit_poses, shape_frames};
 use solver::trc::read_trc;
 
 /// Arguments of `bodycap fit`.
@@ -124,15 +124,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     };
     // 1. The body's dimensions: one shape and a pose per frame adjusted
     //    together over the first frames.
-    let chosen: Vec<Vec<Option<Point3<f64>>>> = observed
-        .iter()
-        .filter(|p| p.iter().flatten().count() >= MIN_MARKERS)
-        .take(args.shape_frames.max(1))
-        .cloned()
-        .collect();
-    if chosen.is_empty() {
-        bail!("no frame has {MIN_MARKERS} or more of the marker set's markers");
-    }
+    let chosen = shape_frames(&observed, &config)?;
     let shape = fit_shape(args, &model, &mut set, &chosen, &config.fit)?;
     if let Some(path) = &args.markers_out {
         std::fs::write(path, set.to_json(&model))
