@@ -22,7 +22,7 @@
 //! | [`calibrate`] | system calibration from a moving bar: initial values, adjustment, report |
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
-//! | [`body`] | the articulated body model: skeleton of DOFs about local z, one ellipsoid per bone |
+//! | [`body`] | the articulated body model: skeleton of DOFs about local z, one ellipsoid per bone; the complete animation model (metaballs, B-spline skin) |
 //! | [`fit`] | the weighted, robust least-squares fit of the body to observations (markers) |
 //! | [`export`] | the fitted skeleton and motion as BVH |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |

@@ -42,6 +42,18 @@
 //! Each joint's bone carries the ellipsoid
 //! `(x/ω)² + (y/ω)² + ((z − l)/l)² = 1` in the joint's frame, `l` half the
 //! bone's length and `ω` half its width ([`BodyModel::ellipsoid`]).
+//!
+//! ## The complete animation model (section 4.1)
+//!
+//! [`metaballs`]: ellipsoidal metaballs on the skeleton, sized by the fitted
+//! simplified model; [`skin`]: their implicit surface sampled along
+//! cross-sections, B-spline patches through the samples tessellated into one
+//! closed mesh, deformed by the skeleton; [`mesh`]: the checks of that mesh
+//! (closed, self-intersections).
+
+pub mod mesh;
+pub mod metaballs;
+pub mod skin;
 
 use nalgebra::{
     DMatrix, Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,

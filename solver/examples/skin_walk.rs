@@ -1,0 +1,70 @@
+//! Evaluation of the complete animation model's skin on a CMU walk: the
+//! body retargeted to the clip, its skin built and posed by every fourth
+//! frame (30 Hz), and the figures of the acceptance printed — the skin's
+//! size, closedness, distance to the implicit surface, and its
+//! self-intersections at the joints and between parts.
+//!
+//! ```sh
+//! cargo run --release -p solver --example skin_walk [CLIP.bvh]
+//! ```
+
+#![allow(
+    clippy::disallowed_methods,
+    reason = "a native evaluation command: it reads a clip and times its steps"
+)]
+
+use std::time::Instant;
+
+use solver::body::BodyModel;
+use solver::body::mesh::topology;
+use solver::body::metaballs::MetaballBody;
+use solver::body::skin::{SkinConfig, SkinMesh};
+use solver::bvh::{CMU_METRES_PER_UNIT, Motion};
+use solver::fit::retarget::{CMU_JOINTS, retarget};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let path = std::env::args().nth(1).unwrap_or_else(|| {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/cmu/131_01.bvh").to_owned()
+    });
+    let motion = Motion::parse(&std::fs::read_to_string(&path)?, CMU_METRES_PER_UNIT)?;
+    let model = BodyModel::standard();
+    let frames: Vec<usize> = (0..motion.frames.len()).step_by(4).collect();
+    let walk = retarget(&model, &motion, CMU_JOINTS, &frames, 8)?;
+    let body = MetaballBody::standard(&model, &walk.shape);
+    let started = Instant::now();
+    let skin = SkinMesh::build(&model, &walk.shape, &body, &SkinConfig::default())?;
+    let build_s = started.elapsed().as_secs_f64();
+    let shape = topology(&skin.triangles);
+    println!(
+        "skin: {} vertices, {} triangles, closed genus-0 surface: {}, built in {build_s:.2} s",
+        skin.positions_bind.len(),
+        skin.triangles.len(),
+        shape.is_closed_sphere()
+    );
+    println!(
+        "B-spline surface from the implicit one: RMS {:.1} mm, max {:.1} mm",
+        1e3 * skin.spline_deviation.rms_m,
+        1e3 * skin.spline_deviation.max_m
+    );
+    let bind = skin.crossings(&model, &skin.positions_bind);
+    println!(
+        "bind pose: {} crossings at joints, {} contacts",
+        bind.at_joints, bind.contacts
+    );
+    let (mut joint_frames, mut contact_frames, mut worst) = (0, 0, 0);
+    let started = Instant::now();
+    for pose in &walk.poses {
+        let posed = skin.pose(&model.forward(&walk.shape, pose));
+        let crossings = skin.crossings(&model, &posed);
+        joint_frames += usize::from(crossings.at_joints > 0);
+        contact_frames += usize::from(crossings.contacts > 0);
+        worst = worst.max(crossings.at_joints);
+    }
+    println!(
+        "walk, {} frames: {joint_frames} with crossings at a joint (at most {worst} triangle \
+         pairs), {contact_frames} with contacts between parts; posing and checking {:.1} ms a frame",
+        walk.poses.len(),
+        1e3 * started.elapsed().as_secs_f64() / walk.poses.len().max(1) as f64
+    );
+    Ok(())
+}

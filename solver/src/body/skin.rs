@@ -1,0 +1,1306 @@
+//! The skin of the complete animation model (section 4.1 of the paper): the
+//! metaballs' implicit surface sampled along cross-sections by ray casting,
+//! the samples made the control points of B-spline patches, the patches
+//! tessellated into one seamless mesh that the skeleton deforms.
+//!
+//! ## Cross-sections
+//!
+//! Each body part is a chain of cross-sections perpendicular to its axis in
+//! the bind pose ([`bind_pose`]: arms lowered halfway, legs a little apart,
+//! so that no limb touches another): the trunk, neck and head share one
+//! vertical chain; each leg runs from the crotch through the knee and a
+//! bent ankle to the toes; each arm from a hole in the trunk's side to the
+//! fingertips; the head, hands and feet end in a cap of tilted rays and an
+//! apex. A cross-section's samples are rays from its centre (inside the
+//! skin, `F > T`) in the section's plane; each sample is the ray's first
+//! crossing of `F = T` (marched, then bisected).
+//!
+//! ## Patches and their joins
+//!
+//! The samples of a part form a closed grid (rings × angles): the control
+//! net of a periodic bicubic B-spline patch. The parts meet at the crotch
+//! (the trunk's lowest ring split into two leg loops through a crotch
+//! vertex), at the arm holes (the trunk's 2 × 2 faces around the shoulder
+//! removed, their boundary the arm's first ring) and at the caps. The
+//! patches are evaluated and tessellated by Catmull–Clark subdivision,
+//! which *is* uniform bicubic B-spline refinement on a regular grid and
+//! extends it to the extraordinary vertices where the parts meet: the skin
+//! is one closed mesh by construction, with no seam to stitch.
+//!
+//! B-spline patches approximate their control points; so that the skin
+//! passes through the samples, the control points are found by progressive
+//! iterative approximation: `P ← P + (S − V(P))`, `V` the tessellated
+//! position of each control vertex, `S` its sample. Subdivision is linear,
+//! and the iteration converges to the interpolating net.
+//!
+//! ## Deformation
+//!
+//! Linear blend skinning: a vertex moves with the joints whose metaballs
+//! give it density, `x = Σ_j w_j T_j(pose) T_j(bind)⁻¹ x_bind`, the weights
+//! the joints' densities at the vertex in the bind pose, smoothed over the
+//! mesh, the four largest kept (as glTF carries them). The skeleton alone
+//! animates the skin.
+
+use std::collections::HashMap;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use thiserror::Error;
+
+use super::metaballs::{MetaballBody, THRESHOLD};
+use super::{BodyModel, Kinematics};
+
+/// What can go wrong building the skin.
+#[derive(Debug, Error, PartialEq)]
+pub enum SkinError {
+    /// A joint the construction needs is missing from the model.
+    #[error("the body model has no joint named {0}")]
+    MissingJoint(String),
+    /// A cross-section's centre lies outside the skin (a bone too thin for
+    /// its metaballs, or a shape far from human).
+    #[error("the cross-section of {joint} at {centre:?} starts outside the skin (F = {field:.3})")]
+    OutsideSkin {
+        /// The joint of the part.
+        joint: String,
+        /// The centre, world metres (bind pose).
+        centre: [f64; 3],
+        /// The field there.
+        field: f64,
+    },
+    /// A ray never left the skin.
+    #[error("a ray of {joint} does not leave the skin within {0} m", MAX_RAY_M)]
+    RayDoesNotExit {
+        /// The joint of the part.
+        joint: String,
+    },
+}
+
+/// Unit vectors without NaN: a zero vector (which the construction never
+/// makes) becomes `z`.
+trait Unit {
+    fn unit(self) -> Vector3<f64>;
+}
+
+impl Unit for Vector3<f64> {
+    fn unit(self) -> Vector3<f64> {
+        self.try_normalize(1e-12).unwrap_or_else(Vector3::z)
+    }
+}
+
+/// Farthest a sample may lie from its cross-section's centre, metres.
+const MAX_RAY_M: f64 = 0.6;
+/// Ray marching step before bisection, metres.
+const RAY_STEP_M: f64 = 0.002;
+
+/// How finely the skin is built.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SkinConfig {
+    /// Catmull–Clark levels: 2 gives about 21 000 triangles.
+    pub subdivision_levels: usize,
+    /// Iterations of the interpolation of the samples.
+    pub interpolation_iterations: usize,
+    /// Laplacian smoothing passes over the skin weights.
+    pub weight_smoothing_passes: usize,
+}
+
+impl Default for SkinConfig {
+    fn default() -> Self {
+        Self {
+            subdivision_levels: 2,
+            interpolation_iterations: 3,
+            weight_smoothing_passes: 6,
+        }
+    }
+}
+
+/// Joint influences per vertex (glTF's `JOINTS_0` / `WEIGHTS_0`).
+pub const INFLUENCES: usize = 4;
+
+/// The tessellated skin, bound to the skeleton.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SkinMesh {
+    /// The pose the skin was built in ([`bind_pose`]).
+    pub bind_pose: Vec<f64>,
+    /// Joint frames in the bind pose.
+    pub world_from_joint_bind: Vec<Isometry3<f64>>,
+    /// Vertex positions in the bind pose, world metres.
+    pub positions_bind: Vec<Point3<f64>>,
+    /// Triangles, counter-clockwise seen from outside.
+    pub triangles: Vec<[u32; 3]>,
+    /// Per vertex, up to four joints and their weights (summing to 1).
+    pub influences: Vec<[(u16, f32); INFLUENCES]>,
+    /// The control net's samples on the implicit surface, bind pose.
+    pub samples: Vec<Point3<f64>>,
+    /// How far the tessellated B-spline surface lies from the implicit one
+    /// (per vertex, along the field's gradient; capped at 4 cm).
+    pub spline_deviation: Deviation,
+}
+
+/// A distance statistic over the skin's vertices.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Deviation {
+    /// Root mean square, metres.
+    pub rms_m: f64,
+    /// Largest, metres.
+    pub max_m: f64,
+}
+
+/// The cap of the measured deviation, metres.
+const MAX_DEVIATION_M: f64 = 0.04;
+
+/// The bind pose: every DOF at zero but the arms lowered halfway from
+/// horizontal (45° from the trunk) and the legs 15° apart each.
+#[must_use]
+pub fn bind_pose(model: &BodyModel, shape: &[f64]) -> Vec<f64> {
+    let mut pose = model.rest_pose();
+    for (joint, distal, angle) in [
+        ("LeftArm", "LeftHand", 45.0_f64),
+        ("RightArm", "RightHand", 45.0),
+        ("LeftUpLeg", "LeftFoot", 15.0),
+        ("RightUpLeg", "RightFoot", 15.0),
+    ] {
+        let (Some(dof), Some(end)) = (
+            model.dof_index(&format!("{joint}.abduct")),
+            model.joint_index(distal),
+        ) else {
+            continue;
+        };
+        // Outward is away from the body's midline, whichever sign that is.
+        let rest_x = model.joint_positions(shape, &pose)[end].x;
+        pose[dof] = angle.to_radians();
+        let turned_x = model.joint_positions(shape, &pose)[end].x;
+        if (turned_x - rest_x) * rest_x.signum() < 0.0 {
+            pose[dof] = -pose[dof];
+        }
+    }
+    pose
+}
+
+/// One sampling ray of the control net.
+#[derive(Clone, Copy, Debug)]
+struct Ray {
+    origin: Point3<f64>,
+    direction: Vector3<f64>,
+}
+
+/// A cross-section: centre, the axis it is perpendicular to (its samples
+/// run counter-clockwise about it) and the reference direction of its
+/// first sample.
+#[derive(Clone, Copy, Debug)]
+struct Section {
+    centre: Point3<f64>,
+    axis: Vector3<f64>,
+    reference: Vector3<f64>,
+}
+
+/// The control net under construction: samples and faces.
+struct Cage<'a> {
+    model: &'a BodyModel,
+    body: &'a MetaballBody,
+    kinematics: &'a Kinematics,
+    samples: Vec<Point3<f64>>,
+    faces: Vec<Vec<usize>>,
+}
+
+impl Cage<'_> {
+    fn joint(&self, name: &str) -> Result<usize, SkinError> {
+        self.model
+            .joint_index(name)
+            .ok_or_else(|| SkinError::MissingJoint(name.to_owned()))
+    }
+
+    fn origin_of(&self, joint: usize) -> Point3<f64> {
+        Point3::from(self.kinematics.world_from_joint[joint].translation.vector)
+    }
+
+    /// The joint's bone direction and length in the bind pose.
+    fn bone(&self, joint: usize, shape: &[f64]) -> (Vector3<f64>, f64) {
+        let frame = &self.kinematics.world_from_joint[joint];
+        let length = shape
+            .get(self.model.joints[joint].length)
+            .copied()
+            .unwrap_or(0.0);
+        (frame.rotation * Vector3::z(), length)
+    }
+
+    /// Casts one ray to the skin: its first crossing of `F = T`.
+    fn cast(&self, ray: Ray, joint: usize) -> Result<Point3<f64>, SkinError> {
+        let field = |t: f64| {
+            self.body
+                .field(self.kinematics, &(ray.origin + ray.direction * t))
+        };
+        let start = field(0.0);
+        if start <= THRESHOLD {
+            return Err(SkinError::OutsideSkin {
+                joint: self.model.joints[joint].name.clone(),
+                centre: [ray.origin.x, ray.origin.y, ray.origin.z],
+                field: start,
+            });
+        }
+        let mut inside = 0.0;
+        let mut t = RAY_STEP_M;
+        while t <= MAX_RAY_M {
+            if field(t) <= THRESHOLD {
+                let mut outside = t;
+                for _ in 0..40 {
+                    let mid = 0.5 * (inside + outside);
+                    if field(mid) > THRESHOLD {
+                        inside = mid;
+                    } else {
+                        outside = mid;
+                    }
+                }
+                return Ok(ray.origin + ray.direction * (0.5 * (inside + outside)));
+            }
+            inside = t;
+            t += RAY_STEP_M;
+        }
+        Err(SkinError::RayDoesNotExit {
+            joint: self.model.joints[joint].name.clone(),
+        })
+    }
+
+    fn sample(&mut self, ray: Ray, joint: usize) -> Result<usize, SkinError> {
+        let point = self.cast(ray, joint)?;
+        self.samples.push(point);
+        Ok(self.samples.len() - 1)
+    }
+
+    /// A ring of samples counter-clockwise about `section.axis`, at the
+    /// given angles from the reference (radians), tilted towards `+axis` by
+    /// `elevation` (0: in the section's plane).
+    fn ring(
+        &mut self,
+        section: &Section,
+        angles: &[f64],
+        elevation: f64,
+        joint: usize,
+    ) -> Result<Vec<usize>, SkinError> {
+        self.ring_between(section, angles, elevation, joint, (&[], f64::INFINITY))
+    }
+
+    /// [`Self::ring`], each ray's tilt raised until its sample lies at
+    /// least `floors_m[k]` along the axis from the centre (above the
+    /// previous ring of a dome), then lowered until no more than
+    /// `ceiling_m` (below the next section), so that a dome of tilted rays
+    /// cannot fold where it meets a concave corner.
+    fn ring_between(
+        &mut self,
+        section: &Section,
+        angles: &[f64],
+        elevation: f64,
+        joint: usize,
+        (floors_m, ceiling_m): (&[f64], f64),
+    ) -> Result<Vec<usize>, SkinError> {
+        let axis = section.axis.unit();
+        let e1 = (section.reference - axis * section.reference.dot(&axis)).unit();
+        let e2 = axis.cross(&e1);
+        let step = 2.0_f64.to_radians();
+        let highest = 85.0_f64.to_radians();
+        angles
+            .iter()
+            .enumerate()
+            .map(|(k, &angle)| {
+                let radial = e1 * angle.cos() + e2 * angle.sin();
+                let cast = |tilt: f64| {
+                    self.cast(
+                        Ray {
+                            origin: section.centre,
+                            direction: (radial * tilt.cos() + axis * tilt.sin()).unit(),
+                        },
+                        joint,
+                    )
+                };
+                let height = |point: &Point3<f64>| (point - section.centre).dot(&axis);
+                let mut tilt = elevation;
+                let mut point = cast(tilt)?;
+                if let Some(&floor) = floors_m.get(k) {
+                    while height(&point) < floor && tilt < highest {
+                        tilt = (tilt + step).min(highest);
+                        point = cast(tilt)?;
+                    }
+                }
+                while height(&point) > ceiling_m && tilt > 0.0 {
+                    tilt = (tilt - step).max(0.0);
+                    point = cast(tilt)?;
+                }
+                self.samples.push(point);
+                Ok(self.samples.len() - 1)
+            })
+            .collect()
+    }
+
+    /// Quads between two rings of equal size, both counter-clockwise about
+    /// the direction from `lower` to `upper`.
+    fn connect(&mut self, lower: &[usize], upper: &[usize]) {
+        let n = lower.len();
+        for a in 0..n {
+            let b = (a + 1) % n;
+            self.faces
+                .push(vec![lower[a], lower[b], upper[b], upper[a]]);
+        }
+    }
+
+    /// Closes a ring with triangles to an apex beyond it (away from the
+    /// ring's chain).
+    fn close(&mut self, ring: &[usize], apex: usize) {
+        let n = ring.len();
+        for a in 0..n {
+            self.faces.push(vec![ring[(a + 1) % n], ring[a], apex]);
+        }
+    }
+
+    /// A loop's angles relative to its first vertex about its own normal
+    /// (Newell's) through its centroid, unwrapped to increase; the loop
+    /// first put in the order in which the faces already built run along it
+    /// (so that the faces attached to it run the other way, as a closed
+    /// surface needs). Returns the first vertex's direction from the
+    /// centroid, the angles and the normal.
+    fn loop_angles(&self, ring: &mut [usize]) -> (Vector3<f64>, Vec<f64>, Vector3<f64>) {
+        let runs_along = |a: usize, b: usize| {
+            self.faces.iter().any(|face| {
+                (0..face.len()).any(|k| face[k] == a && face[(k + 1) % face.len()] == b)
+            })
+        };
+        if ring.len() > 1 && !runs_along(ring[0], ring[1]) {
+            ring.reverse();
+            ring.rotate_right(1);
+        }
+        let points: Vec<Point3<f64>> = ring.iter().map(|&v| self.samples[v]).collect();
+        let centroid = Point3::from(
+            points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len().max(1) as f64,
+        );
+        let normal = (0..points.len())
+            .map(|k| {
+                let (p, q) = (
+                    points[k] - centroid,
+                    points[(k + 1) % points.len()] - centroid,
+                );
+                p.cross(&q)
+            })
+            .sum::<Vector3<f64>>()
+            .try_normalize(1e-30)
+            .unwrap_or_else(Vector3::z);
+        let flat = |p: &Point3<f64>| {
+            let v = p - centroid;
+            v - normal * v.dot(&normal)
+        };
+        let reference = points[0] - centroid;
+        let e1 = flat(&points[0])
+            .try_normalize(1e-30)
+            .unwrap_or_else(Vector3::x);
+        let e2 = normal.cross(&e1);
+        let mut previous = 0.0;
+        let angles = points
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                if k == 0 {
+                    return 0.0;
+                }
+                let p = flat(p);
+                let mut angle = p.dot(&e2).atan2(p.dot(&e1));
+                while angle < previous {
+                    angle += std::f64::consts::TAU;
+                }
+                previous = angle;
+                angle
+            })
+            .collect();
+        (reference, angles, normal)
+    }
+}
+
+fn uniform_angles(count: usize) -> Vec<f64> {
+    (0..count)
+        .map(|a| std::f64::consts::TAU * a as f64 / count as f64)
+        .collect()
+}
+
+/// Angles part of the way from a loop's to uniform ones.
+fn blend_angles(from: &[f64], towards: f64) -> Vec<f64> {
+    uniform_angles(from.len())
+        .iter()
+        .zip(from)
+        .map(|(u, f)| f + (u - f) * towards)
+        .collect()
+}
+
+/// How far a limb's first section lies beyond the loop it starts from,
+/// along the limb, at least, metres.
+const LOOP_CLEARANCE_M: f64 = 0.025;
+
+/// The trunk's ring at the arm holes' centres.
+const SHOULDER: usize = 7;
+
+/// Samples per ring of the trunk, neck and head.
+const TRUNK_RING: usize = 16;
+/// Trunk ring indices (of [`TRUNK_RING`]): left side, back, right, front.
+const LEFT: usize = 0;
+const BACK: usize = 4;
+const RIGHT: usize = 8;
+const FRONT: usize = 12;
+
+/// A point along a polyline of joint positions at fraction `t` of segment
+/// `segment`.
+fn along(points: &[Point3<f64>], segment: usize, t: f64) -> Point3<f64> {
+    let a = points[segment];
+    let b = points[(segment + 1).min(points.len() - 1)];
+    a + (b - a) * t
+}
+
+impl SkinMesh {
+    /// Builds the skin of `body` on the skeleton `model` of shape `shape`.
+    ///
+    /// # Errors
+    /// A joint of the standard skeleton missing, or a cross-section that
+    /// does not start inside the skin ([`SkinError`]).
+    pub fn build(
+        model: &BodyModel,
+        shape: &[f64],
+        body: &MetaballBody,
+        config: &SkinConfig,
+    ) -> Result<Self, SkinError> {
+        let bind = bind_pose(model, shape);
+        let kinematics = model.forward(shape, &bind);
+        let mut cage = Cage {
+            model,
+            body,
+            kinematics: &kinematics,
+            samples: Vec::new(),
+            faces: Vec::new(),
+        };
+        let branches = trunk(&mut cage, shape)?;
+        for (side, leg_loop) in [("Left", branches.left_leg), ("Right", branches.right_leg)] {
+            leg(&mut cage, shape, side, leg_loop)?;
+        }
+        for (side, arm_loop) in [("Left", branches.left_arm), ("Right", branches.right_arm)] {
+            arm(&mut cage, shape, side, arm_loop)?;
+        }
+        let Cage { samples, faces, .. } = cage;
+        let (positions_bind, triangles) = tessellate(&samples, &faces, config);
+        // How far the B-spline surface strays from the implicit one between
+        // its samples.
+        let mut squares = 0.0;
+        let mut max_m = 0.0_f64;
+        for x in &positions_bind {
+            let distance = body
+                .distance_to_skin_m(&kinematics, x, MAX_DEVIATION_M)
+                .unwrap_or(MAX_DEVIATION_M);
+            squares += distance * distance;
+            max_m = max_m.max(distance);
+        }
+        let spline_deviation = Deviation {
+            rms_m: (squares / positions_bind.len().max(1) as f64).sqrt(),
+            max_m,
+        };
+        let influences = skin_weights(
+            body,
+            &kinematics,
+            &positions_bind,
+            &triangles,
+            config.weight_smoothing_passes,
+        );
+        Ok(Self {
+            bind_pose: bind,
+            world_from_joint_bind: kinematics.world_from_joint.clone(),
+            positions_bind,
+            triangles,
+            influences,
+            samples,
+            spline_deviation,
+        })
+    }
+
+    /// The skin posed: linear blend skinning with the joint frames of
+    /// `kinematics` (of the same model).
+    #[must_use]
+    pub fn pose(&self, kinematics: &Kinematics) -> Vec<Point3<f64>> {
+        let moves: Vec<Isometry3<f64>> = kinematics
+            .world_from_joint
+            .iter()
+            .zip(&self.world_from_joint_bind)
+            .map(|(now, bind)| now * bind.inverse())
+            .collect();
+        self.positions_bind
+            .iter()
+            .zip(&self.influences)
+            .map(|(x, influences)| {
+                let mut sum = Vector3::zeros();
+                let mut total = 0.0;
+                for &(joint, weight) in influences {
+                    if weight > 0.0 {
+                        sum += (moves[usize::from(joint)] * x).coords * f64::from(weight);
+                        total += f64::from(weight);
+                    }
+                }
+                // The f32 weights sum to 1 only to 1e-7.
+                if total > 0.0 {
+                    Point3::from(sum / total)
+                } else {
+                    *x
+                }
+            })
+            .collect()
+    }
+}
+
+/// Where the limbs leave the trunk: the loops they start from.
+struct Branches {
+    left_leg: Vec<usize>,
+    right_leg: Vec<usize>,
+    left_arm: Vec<usize>,
+    right_arm: Vec<usize>,
+}
+
+/// The trunk, neck and head: one vertical chain of sections from the
+/// crotch to the crown. Returns the two leg loops and the two arm holes.
+fn trunk(cage: &mut Cage<'_>, shape: &[f64]) -> Result<Branches, SkinError> {
+    let hips = cage.joint("Hips")?;
+    let spine = cage.joint("Spine")?;
+    let neck = cage.joint("Neck")?;
+    let head = cage.joint("Head")?;
+    let (head_axis, head_length) = cage.bone(head, shape);
+    let chain = [
+        cage.origin_of(hips),
+        cage.origin_of(spine),
+        cage.origin_of(neck),
+        cage.origin_of(head),
+        cage.origin_of(head) + head_axis * head_length,
+    ];
+    let (up, _) = cage.bone(spine, shape);
+    let left = cage.kinematics.world_from_joint[hips].rotation * Vector3::x();
+    let (_, pelvis_length) = cage.bone(hips, shape);
+    // (segment of the chain, fraction, joint): crotch level, pelvis,
+    // trunk (the arm holes around index SHOULDER), neck, head.
+    // (segment of the chain, fraction, tilt up in degrees, joint): crotch
+    // level, pelvis, trunk, neck, head, the crown.
+    let stations: [(usize, f64, f64, usize); 17] = [
+        (0, -0.3, 0.0, hips),
+        (0, 0.35, 0.0, hips),
+        (1, 0.0, 0.0, spine),
+        (1, 0.2, 0.0, spine),
+        (1, 0.4, 0.0, spine),
+        (1, 0.6, 0.0, spine),
+        (1, 0.78, 0.0, spine),
+        (1, 0.93, 0.0, spine),
+        (1, 1.0, 0.0, spine),
+        (2, 0.4, 0.0, neck),
+        (2, 0.85, 0.0, neck),
+        (3, 0.1, 0.0, head),
+        (3, 0.25, 0.0, head),
+        (3, 0.4, 0.0, head),
+        (3, 0.55, 0.0, head),
+        (3, 0.55, 35.0, head),
+        (3, 0.55, 65.0, head),
+    ];
+    let centre_of = |segment: usize, t: f64| {
+        if t < 0.0 {
+            chain[0] - up * (-t * pelvis_length)
+        } else {
+            along(&chain, segment, t)
+        }
+    };
+    let mut rings: Vec<Vec<usize>> = Vec::with_capacity(stations.len());
+    for (k, &(segment, t, elevation, joint)) in stations.iter().enumerate() {
+        let centre = centre_of(segment, t);
+        // A tilted ring stays 1.5 cm below the next untilted one.
+        let ceiling_m = stations[k + 1..]
+            .iter()
+            .find(|station| station.2 == 0.0)
+            .filter(|_| elevation > 0.0)
+            .map_or(f64::INFINITY, |&(s, u, _, _)| {
+                (centre_of(s, u) - centre).dot(&up) - 0.015
+            });
+        let section = Section {
+            centre,
+            axis: up,
+            reference: left,
+        };
+        // A tilted ring rises 5 mm above the ring before it, at least.
+        let floors_m: Vec<f64> = match rings.last() {
+            Some(previous) if elevation > 0.0 => previous
+                .iter()
+                .map(|&v| (cage.samples[v] - centre).dot(&up) + 0.005)
+                .collect(),
+            _ => Vec::new(),
+        };
+        rings.push(cage.ring_between(
+            &section,
+            &uniform_angles(TRUNK_RING),
+            elevation.to_radians(),
+            joint,
+            (&floors_m, ceiling_m),
+        )?);
+    }
+    let crown = Section {
+        centre: along(&chain, 3, 0.55),
+        axis: up,
+        reference: left,
+    };
+    let apex = cage.sample(
+        Ray {
+            origin: crown.centre,
+            direction: up,
+        },
+        head,
+    )?;
+    trunk_faces(cage, &rings, apex);
+    let bottom = chain[0] - up * (0.3 * pelvis_length);
+    branches(cage, &rings, bottom, up, hips)
+}
+
+/// The trunk's faces between consecutive rings, but for the arm holes (the
+/// 2 × 2 faces about the shoulder's left and right samples), and the
+/// crown's fan.
+fn trunk_faces(cage: &mut Cage<'_>, rings: &[Vec<usize>], apex: usize) {
+    let hole = |k: usize, a: usize| -> bool {
+        (k == SHOULDER - 1 || k == SHOULDER)
+            && [LEFT, RIGHT]
+                .iter()
+                .any(|&side| a == side || a == (side + TRUNK_RING - 1) % TRUNK_RING)
+    };
+    for k in 0..rings.len() - 1 {
+        for a in 0..TRUNK_RING {
+            if hole(k, a) {
+                continue;
+            }
+            let b = (a + 1) % TRUNK_RING;
+            let (lower, upper) = (&rings[k], &rings[k + 1]);
+            cage.faces
+                .push(vec![lower[a], lower[b], upper[b], upper[a]]);
+        }
+    }
+    if let Some(last) = rings.last() {
+        let n = last.len();
+        for a in 0..n {
+            cage.faces.push(vec![last[a], last[(a + 1) % n], apex]);
+        }
+    }
+}
+
+/// The crotch (the lowest ring split into two leg loops through one sample
+/// straight down from `bottom`) and the arm holes.
+fn branches(
+    cage: &mut Cage<'_>,
+    rings: &[Vec<usize>],
+    bottom: Point3<f64>,
+    up: Vector3<f64>,
+    hips: usize,
+) -> Result<Branches, SkinError> {
+    let crotch = cage.sample(
+        Ray {
+            origin: bottom,
+            direction: -up,
+        },
+        hips,
+    )?;
+    let lowest = &rings[0];
+    let mut left_leg: Vec<usize> = (FRONT..TRUNK_RING)
+        .chain(0..=BACK)
+        .map(|a| lowest[a])
+        .collect();
+    left_leg.push(crotch);
+    let mut right_leg: Vec<usize> = (BACK..=FRONT).map(|a| lowest[a]).collect();
+    right_leg.push(crotch);
+    let hole_loop = |side: usize| -> Vec<usize> {
+        let before = (side + TRUNK_RING - 1) % TRUNK_RING;
+        let after = (side + 1) % TRUNK_RING;
+        let (below, at, above) = (&rings[SHOULDER - 1], &rings[SHOULDER], &rings[SHOULDER + 1]);
+        vec![
+            below[before],
+            below[side],
+            below[after],
+            at[after],
+            above[after],
+            above[side],
+            above[before],
+            at[before],
+        ]
+    };
+    let (left_hole, right_hole) = (hole_loop(LEFT), hole_loop(RIGHT));
+    for (name, side, hole) in [
+        ("LeftArm", LEFT, &left_hole),
+        ("RightArm", RIGHT, &right_hole),
+    ] {
+        let _ = side;
+        aim_hole(cage, cage.joint(name)?, up, hole)?;
+    }
+    Ok(Branches {
+        left_leg,
+        right_leg,
+        left_arm: left_hole,
+        right_arm: right_hole,
+    })
+}
+
+/// Re-samples an arm hole's loop as the arm's root section: rays from the
+/// shoulder joint across the arm, tilted 45° towards the hand, so that the loop surrounds the arm
+/// wherever the trunk's rings would have met it (a short upper arm, a
+/// narrow chest). The loop's order is [`trunk`]'s: below (front, side,
+/// back), at, above (back, side, front), at.
+fn aim_hole(
+    cage: &mut Cage<'_>,
+    arm: usize,
+    up: Vector3<f64>,
+    hole: &[usize],
+) -> Result<(), SkinError> {
+    let shoulder = cage.origin_of(arm);
+    let along = cage.kinematics.world_from_joint[arm].rotation * Vector3::z();
+    let vertical = (up - along * up.dot(&along)).unit();
+    // Towards trunk index side + 1 (counter-clockwise about up).
+    let outward = {
+        let v = shoulder.coords - up * shoulder.coords.dot(&up);
+        v.try_normalize(1e-12).unwrap_or_else(Vector3::x)
+    };
+    let tangent = {
+        let t = up.cross(&outward);
+        (t - along * t.dot(&along)).unit()
+    };
+    // (vertical, along the tangent) per loop vertex, on a unit circle.
+    let diagonal = std::f64::consts::FRAC_1_SQRT_2;
+    let offsets = [
+        (-diagonal, -diagonal),
+        (-1.0, 0.0),
+        (-diagonal, diagonal),
+        (0.0, 1.0),
+        (diagonal, diagonal),
+        (1.0, 0.0),
+        (diagonal, -diagonal),
+        (0.0, -1.0),
+    ];
+    for (&v, &(up_part, across)) in hole.iter().zip(&offsets) {
+        let ray = Ray {
+            origin: shoulder,
+            // Tilted towards the hand, so that the rays across the arm's
+            // root leave through the deltoid and the armpit, not the chest.
+            direction: ((vertical * up_part + tangent * across).unit() + along).unit(),
+        };
+        cage.samples[v] = cage.cast(ray, arm)?;
+    }
+    Ok(())
+}
+
+/// A limb: a chain of sections from the loop where it leaves the trunk,
+/// along `stations` (points on the limb's axis with their joints), closed
+/// by a cap of tilted rings and an apex along the last direction.
+fn limb(
+    cage: &mut Cage<'_>,
+    mut first: Vec<usize>,
+    stations: &[(Point3<f64>, Vector3<f64>, usize)],
+    cap: &[f64],
+) -> Result<(), SkinError> {
+    // The loop's angles about its normal, blended to uniform ones over the
+    // first sections.
+    let (reference, loop_angles, _) = cage.loop_angles(&mut first);
+    // Sections must lie beyond the loop along the limb, or the first
+    // faces fold back: drop those too near (a short upper arm, a deep
+    // crotch), keeping at least the limb's last ones.
+    let Some(&(root, root_direction, _)) = stations.first() else {
+        return Ok(());
+    };
+    let reach = first
+        .iter()
+        .map(|&v| (cage.samples[v] - root).dot(&root_direction))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let keep_from = stations
+        .iter()
+        .position(|(centre, _, _)| (centre - root).dot(&root_direction) > reach + LOOP_CLEARANCE_M)
+        .unwrap_or(0)
+        .min(stations.len().saturating_sub(3));
+    let stations = &stations[keep_from..];
+    let mut previous = first;
+    let mut reference = reference;
+    for (k, &(centre, direction, joint)) in stations.iter().enumerate() {
+        let blend = match k {
+            0 => 0.35,
+            1 => 0.75,
+            _ => 1.0,
+        };
+        // Carry the reference direction along the (bending) axis.
+        reference -= direction * reference.dot(&direction);
+        let section = Section {
+            centre,
+            axis: -direction,
+            reference,
+        };
+        let ring = cage.ring(&section, &blend_angles(&loop_angles, blend), 0.0, joint)?;
+        cage.connect(&ring, &previous);
+        previous = ring;
+    }
+    let Some(&(centre, direction, joint)) = stations.last() else {
+        return Ok(());
+    };
+    let section = Section {
+        centre,
+        axis: -direction,
+        reference,
+    };
+    for &elevation in cap {
+        let ring = cage.ring(
+            &section,
+            &uniform_angles(previous.len()),
+            // Towards the limb's end, −axis.
+            (-elevation).to_radians(),
+            joint,
+        )?;
+        cage.connect(&ring, &previous);
+        previous = ring;
+    }
+    let apex = cage.sample(
+        Ray {
+            origin: centre,
+            direction,
+        },
+        joint,
+    )?;
+    cage.close(&previous, apex);
+    Ok(())
+}
+
+/// Stations along a straight bone: fractions of its length.
+fn bone_stations(
+    cage: &Cage<'_>,
+    shape: &[f64],
+    joint: usize,
+    fractions: &[f64],
+    out: &mut Vec<(Point3<f64>, Vector3<f64>, usize)>,
+) {
+    let (direction, length) = cage.bone(joint, shape);
+    let origin = cage.origin_of(joint);
+    for &t in fractions {
+        out.push((origin + direction * (t * length), direction, joint));
+    }
+}
+
+fn leg(
+    cage: &mut Cage<'_>,
+    shape: &[f64],
+    side: &str,
+    leg_loop: Vec<usize>,
+) -> Result<(), SkinError> {
+    let thigh = cage.joint(&format!("{side}UpLeg"))?;
+    let shank = cage.joint(&format!("{side}Leg"))?;
+    let foot = cage.joint(&format!("{side}Foot"))?;
+    let mut stations = Vec::new();
+    bone_stations(
+        cage,
+        shape,
+        thigh,
+        &[0.2, 0.35, 0.55, 0.75, 0.9],
+        &mut stations,
+    );
+    bone_stations(
+        cage,
+        shape,
+        shank,
+        &[0.1, 0.22, 0.35, 0.5, 0.72],
+        &mut stations,
+    );
+    // The ankle: sections swept along a quadratic Bézier from the shank's
+    // axis above the ankle, about the ankle, into the foot's axis.
+    let (down, _) = cage.bone(shank, shape);
+    let (forward, foot_length) = cage.bone(foot, shape);
+    let ankle = cage.origin_of(foot);
+    let reach = 0.45 * foot_length;
+    let (p0, p1, p2) = (ankle - down * reach, ankle, ankle + forward * reach);
+    for t in [0.0, 0.3, 0.55, 0.8, 1.0] {
+        let point = p0 + (p1 - p0) * (2.0 * t * (1.0 - t)) + (p2 - p0) * (t * t);
+        let tangent = ((p1 - p0) * (2.0 * (1.0 - t)) + (p2 - p1) * (2.0 * t)).unit();
+        stations.push((point, tangent, if t < 0.5 { shank } else { foot }));
+    }
+    bone_stations(cage, shape, foot, &[0.6, 0.8], &mut stations);
+    limb(cage, leg_loop, &stations, &[40.0, 70.0])
+}
+
+fn arm(
+    cage: &mut Cage<'_>,
+    shape: &[f64],
+    side: &str,
+    arm_loop: Vec<usize>,
+) -> Result<(), SkinError> {
+    let upper = cage.joint(&format!("{side}Arm"))?;
+    let lower = cage.joint(&format!("{side}ForeArm"))?;
+    let hand = cage.joint(&format!("{side}Hand"))?;
+    let mut stations = Vec::new();
+    bone_stations(
+        cage,
+        shape,
+        upper,
+        &[0.2, 0.35, 0.5, 0.7, 0.88],
+        &mut stations,
+    );
+    bone_stations(
+        cage,
+        shape,
+        lower,
+        &[0.05, 0.25, 0.5, 0.75, 0.92],
+        &mut stations,
+    );
+    bone_stations(cage, shape, hand, &[0.15, 0.45, 0.72], &mut stations);
+    limb(cage, arm_loop, &stations, &[40.0, 70.0])
+}
+
+/// A polygon mesh for Catmull–Clark subdivision.
+#[derive(Clone, Debug)]
+struct PolyMesh {
+    positions: Vec<Vector3<f64>>,
+    faces: Vec<Vec<usize>>,
+}
+
+impl PolyMesh {
+    /// One Catmull–Clark step on a closed mesh. New vertices: the old
+    /// ones first (so that a control vertex keeps its index), then one per
+    /// face, then one per edge.
+    fn subdivide(&self) -> Self {
+        let vertex_count = self.positions.len();
+        let mut edges: HashMap<(usize, usize), usize> = HashMap::new();
+        let mut edge_ends: Vec<(usize, usize)> = Vec::new();
+        let mut edge_faces: Vec<Vec<usize>> = Vec::new();
+        for (f, face) in self.faces.iter().enumerate() {
+            for k in 0..face.len() {
+                let (a, b) = (face[k], face[(k + 1) % face.len()]);
+                let key = (a.min(b), a.max(b));
+                let e = *edges.entry(key).or_insert_with(|| {
+                    edge_ends.push(key);
+                    edge_faces.push(Vec::new());
+                    edge_ends.len() - 1
+                });
+                edge_faces[e].push(f);
+            }
+        }
+        let face_points: Vec<Vector3<f64>> = self
+            .faces
+            .iter()
+            .map(|face| {
+                face.iter()
+                    .map(|&v| self.positions[v])
+                    .sum::<Vector3<f64>>()
+                    / face.len() as f64
+            })
+            .collect();
+        let edge_points: Vec<Vector3<f64>> = edge_ends
+            .iter()
+            .zip(&edge_faces)
+            .map(|(&(a, b), faces)| {
+                let ends = self.positions[a] + self.positions[b];
+                let sides: Vector3<f64> = faces.iter().map(|&f| face_points[f]).sum();
+                (ends + sides) / (2.0 + faces.len() as f64)
+            })
+            .collect();
+        // Per vertex: Σ adjacent face points, Σ edge midpoints, valence.
+        let mut face_sum = vec![Vector3::zeros(); vertex_count];
+        let mut face_count = vec![0_usize; vertex_count];
+        for (f, face) in self.faces.iter().enumerate() {
+            for &v in face {
+                face_sum[v] += face_points[f];
+                face_count[v] += 1;
+            }
+        }
+        let mut mid_sum = vec![Vector3::zeros(); vertex_count];
+        let mut valence = vec![0_usize; vertex_count];
+        for &(a, b) in &edge_ends {
+            let mid = 0.5 * (self.positions[a] + self.positions[b]);
+            for v in [a, b] {
+                mid_sum[v] += mid;
+                valence[v] += 1;
+            }
+        }
+        let mut positions: Vec<Vector3<f64>> = (0..vertex_count)
+            .map(|v| {
+                let n = valence[v] as f64;
+                if valence[v] == 0 || face_count[v] == 0 {
+                    return self.positions[v];
+                }
+                let f = face_sum[v] / face_count[v] as f64;
+                let r = mid_sum[v] / n;
+                (f + 2.0 * r + (n - 3.0) * self.positions[v]) / n
+            })
+            .collect();
+        let face_base = positions.len();
+        positions.extend(face_points);
+        let edge_base = positions.len();
+        positions.extend(edge_points);
+        let edge_of = |a: usize, b: usize| edge_base + edges[&(a.min(b), a.max(b))];
+        let mut faces = Vec::with_capacity(self.faces.iter().map(Vec::len).sum());
+        for (f, face) in self.faces.iter().enumerate() {
+            let n = face.len();
+            for k in 0..n {
+                let (prev, this, next) = (face[(k + n - 1) % n], face[k], face[(k + 1) % n]);
+                faces.push(vec![
+                    this,
+                    edge_of(this, next),
+                    face_base + f,
+                    edge_of(prev, this),
+                ]);
+            }
+        }
+        Self { positions, faces }
+    }
+}
+
+/// The control net through the samples, subdivided: vertex positions and
+/// triangles.
+fn tessellate(
+    samples: &[Point3<f64>],
+    faces: &[Vec<usize>],
+    config: &SkinConfig,
+) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+    // Unused samples (the arm holes' centres) stay in the net, unreferenced:
+    // compact them away first.
+    let mut used = vec![false; samples.len()];
+    for face in faces {
+        for &v in face {
+            used[v] = true;
+        }
+    }
+    let mut index = vec![usize::MAX; samples.len()];
+    let mut targets = Vec::new();
+    for (v, sample) in samples.iter().enumerate() {
+        if used[v] {
+            index[v] = targets.len();
+            targets.push(sample.coords);
+        }
+    }
+    let faces: Vec<Vec<usize>> = faces
+        .iter()
+        .map(|face| face.iter().map(|&v| index[v]).collect())
+        .collect();
+    let refine = |net: &PolyMesh| -> PolyMesh {
+        let mut mesh = net.clone();
+        for _ in 0..config.subdivision_levels {
+            mesh = mesh.subdivide();
+        }
+        mesh
+    };
+    let mut net = PolyMesh {
+        positions: targets.clone(),
+        faces,
+    };
+    for _ in 0..config.interpolation_iterations {
+        let refined = refine(&net);
+        for (v, target) in targets.iter().enumerate() {
+            net.positions[v] += target - refined.positions[v];
+        }
+    }
+    let mesh = refine(&net);
+    let triangles = mesh
+        .faces
+        .iter()
+        .flat_map(|face| {
+            let corners: Vec<u32> = face
+                .iter()
+                .map(|&v| u32::try_from(v).unwrap_or(u32::MAX))
+                .collect();
+            // Split each quad along its shorter diagonal.
+            let (a, b, c, d) = (corners[0], corners[1], corners[2], corners[3]);
+            let length = |i: u32, j: u32| {
+                (mesh.positions[i as usize] - mesh.positions[j as usize]).norm_squared()
+            };
+            if length(a, c) <= length(b, d) {
+                [[a, b, c], [a, c, d]]
+            } else {
+                [[a, b, d], [b, c, d]]
+            }
+        })
+        .collect();
+    let positions = mesh.positions.into_iter().map(Point3::from).collect();
+    (positions, triangles)
+}
+
+/// Skin weights from the joints' densities at each vertex in the bind
+/// pose, smoothed over the mesh's edges, the four largest kept.
+fn skin_weights(
+    body: &MetaballBody,
+    kinematics: &Kinematics,
+    positions: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+    passes: usize,
+) -> Vec<[(u16, f32); INFLUENCES]> {
+    let mut weights: Vec<Vec<f64>> = positions
+        .iter()
+        .map(|x| {
+            let densities = body.joint_densities(kinematics, x);
+            let total: f64 = densities.iter().sum();
+            if total > 0.0 {
+                densities.iter().map(|d| d / total).collect()
+            } else {
+                densities
+            }
+        })
+        .collect();
+    let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); positions.len()];
+    for t in triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
+            neighbours[a].push(b);
+            neighbours[b].push(a);
+        }
+    }
+    for list in &mut neighbours {
+        list.sort_unstable();
+        list.dedup();
+    }
+    for _ in 0..passes {
+        weights = weights
+            .iter()
+            .enumerate()
+            .map(|(v, own)| {
+                let mut mean = own.clone();
+                for &n in &neighbours[v] {
+                    for (m, w) in mean.iter_mut().zip(&weights[n]) {
+                        *m += w;
+                    }
+                }
+                let count = 1.0 + neighbours[v].len() as f64;
+                mean.iter().map(|m| m / count).collect()
+            })
+            .collect();
+    }
+    weights
+        .iter()
+        .map(|w| {
+            let mut order: Vec<usize> = (0..w.len()).collect();
+            order.sort_by(|&a, &b| w[b].total_cmp(&w[a]));
+            let kept = &order[..INFLUENCES.min(order.len())];
+            let total: f64 = kept.iter().map(|&j| w[j]).sum();
+            let mut out = [(0_u16, 0.0_f32); INFLUENCES];
+            for (slot, &j) in out.iter_mut().zip(kept) {
+                let weight = if total > 0.0 { w[j] / total } else { 0.0 };
+                #[allow(clippy::cast_possible_truncation, reason = "a weight in [0, 1]")]
+                let weight = weight as f32;
+                *slot = (u16::try_from(j).unwrap_or(0), weight);
+            }
+            out
+        })
+        .collect()
+}
+
+/// Crossings of a posed skin, split by where they are: at a joint (the
+/// two triangles move mostly with the same bone or with a bone and its
+/// parent), or a contact between parts that do not meet at a joint (a hand
+/// brushing the thigh, the inner thighs).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Crossings {
+    /// Crossing triangle pairs at a joint.
+    pub at_joints: usize,
+    /// Crossing triangle pairs between parts apart on the skeleton.
+    pub contacts: usize,
+}
+
+impl SkinMesh {
+    /// Self-intersections of the skin posed at `positions` (from
+    /// [`Self::pose`]), by kind.
+    #[must_use]
+    pub fn crossings(&self, model: &BodyModel, positions: &[Point3<f64>]) -> Crossings {
+        let dominant = |t: usize| usize::from(self.influences[self.triangles[t][0] as usize][0].0);
+        let mut out = Crossings::default();
+        for (i, j) in super::mesh::self_intersections(positions, &self.triangles, CELL_M) {
+            let (a, b) = (dominant(i), dominant(j));
+            let adjacent =
+                a == b || model.joints[a].parent == Some(b) || model.joints[b].parent == Some(a);
+            if adjacent {
+                out.at_joints += 1;
+            } else {
+                out.contacts += 1;
+            }
+        }
+        out
+    }
+}
+
+/// Grid cell of the self-intersection search, metres.
+const CELL_M: f64 = 0.02;
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::super::mesh::topology;
+    use super::*;
+
+    #[test]
+    fn the_skin_is_one_closed_surface_following_the_implicit_one() {
+        let model = BodyModel::standard();
+        let shape = model.standard_shape.clone();
+        let body = MetaballBody::standard(&model, &shape);
+        let skin = SkinMesh::build(&model, &shape, &body, &SkinConfig::default()).expect("builds");
+        let shape_topology = topology(&skin.triangles);
+        assert!(shape_topology.is_closed_sphere(), "{shape_topology:?}");
+        assert!((15_000..30_000).contains(&skin.triangles.len()));
+        // The samples lie on the implicit surface, and the tessellation
+        // passes through them.
+        let kinematics = model.forward(&shape, &skin.bind_pose);
+        for sample in &skin.samples {
+            let field = body.field(&kinematics, sample);
+            assert!((field - THRESHOLD).abs() < 1e-6, "{field}");
+        }
+        let within_1cm = skin
+            .positions_bind
+            .iter()
+            .filter(|x| body.distance_to_skin_m(&kinematics, x, 0.01).is_some())
+            .count() as f64
+            / skin.positions_bind.len() as f64;
+        eprintln!(
+            "skin: {} triangles; B-spline surface from the implicit one: RMS {:.1} mm, \
+             max {:.1} mm, {:.1} % of vertices within 1 cm",
+            skin.triangles.len(),
+            1e3 * skin.spline_deviation.rms_m,
+            1e3 * skin.spline_deviation.max_m,
+            100.0 * within_1cm
+        );
+        assert!(skin.spline_deviation.rms_m < 0.005);
+        assert!(within_1cm > 0.95);
+        assert_eq!(
+            skin.crossings(&model, &skin.positions_bind),
+            Crossings::default()
+        );
+        // Weights: four joints at most, summing to one, moving with the
+        // bone under them.
+        for influences in &skin.influences {
+            let total: f32 = influences.iter().map(|(_, w)| w).sum();
+            assert!((total - 1.0).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn the_skeleton_alone_deforms_the_skin() {
+        let model = BodyModel::standard();
+        let shape = model.standard_shape.clone();
+        let body = MetaballBody::standard(&model, &shape);
+        let config = SkinConfig {
+            subdivision_levels: 1,
+            ..SkinConfig::default()
+        };
+        let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        let at_bind = skin.pose(&model.forward(&shape, &skin.bind_pose));
+        for (a, b) in at_bind.iter().zip(&skin.positions_bind) {
+            assert!((a - b).norm() < 1e-9);
+        }
+        // A bent left knee carries the left foot's skin with the foot and
+        // leaves the right leg where it was.
+        let mut pose = skin.bind_pose.clone();
+        pose[model.dof_index("LeftLeg.flex").expect("knee")] = 1.2;
+        let kinematics = model.forward(&shape, &pose);
+        let bent = skin.pose(&kinematics);
+        let foot = model.joint_index("LeftFoot").expect("foot");
+        let right_foot = model.joint_index("RightFoot").expect("foot");
+        let carried = |joint: usize| {
+            skin.influences
+                .iter()
+                .enumerate()
+                .filter(|(_, w)| usize::from(w[0].0) == joint && w[0].1 > 0.99)
+                .map(|(v, _)| v)
+                .collect::<Vec<_>>()
+        };
+        let rigid = kinematics.world_from_joint[foot] * skin.world_from_joint_bind[foot].inverse();
+        let left = carried(foot);
+        assert!(!left.is_empty());
+        for &v in &left {
+            assert!((bent[v] - rigid * skin.positions_bind[v]).norm() < 1e-3);
+        }
+        for &v in &carried(right_foot) {
+            assert!((bent[v] - skin.positions_bind[v]).norm() < 1e-9);
+        }
+    }
+}
