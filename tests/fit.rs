@@ -106,6 +106,45 @@ fn args(dir: &std::path::Path) -> FitArgs {
     }
 }
 
+/// The same fit written as glTF: the joints named as the BVH's, as many
+/// frames.
+fn same_fit_as_gltf(
+    dir: &std::path::Path,
+    model: &BodyModel,
+    bvh: &solver::bvh::Motion,
+) -> anyhow::Result<()> {
+    let glb_args = FitArgs {
+        out: dir.join("motion.glb"),
+        angles: None,
+        ..args(dir)
+    };
+    fit::run(&glb_args)?;
+    let glb = std::fs::read(dir.join("motion.glb"))?;
+    assert_eq!(&glb[..4], b"glTF");
+    let json_length = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
+    let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length])?;
+    let node_names: Vec<&str> = document["nodes"]
+        .as_array()
+        .map(|nodes| nodes.iter().filter_map(|n| n["name"].as_str()).collect())
+        .unwrap_or_default();
+    // (The BVH's end sites, `…_end`, are bone tips, not joints.)
+    for joint in bvh.joints.iter().filter(|j| !j.name.ends_with("_end")) {
+        assert!(node_names.contains(&joint.name.as_str()), "{}", joint.name);
+    }
+    assert_eq!(
+        bvh.joints
+            .iter()
+            .filter(|j| !j.name.ends_with("_end"))
+            .count(),
+        model.joints.len()
+    );
+    let input = document["animations"][0]["samplers"][0]["input"]
+        .as_u64()
+        .unwrap_or(u64::MAX) as usize;
+    assert_eq!(document["accessors"][input]["count"], bvh.frames.len());
+    Ok(())
+}
+
 #[test]
 fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("fit-trc")?;
@@ -163,6 +202,7 @@ fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
             );
         }
     }
+    same_fit_as_gltf(scratch.path(), &model, &bvh)?;
     // For the independent reader (`tests/bvh_independent.py`, run by
     // `cargo xtask test`): the BVH and every joint's expected position in BVH
     // axes (x, z, −y) and units.

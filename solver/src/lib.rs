@@ -26,6 +26,7 @@
 //! | [`fit`] | the weighted, robust least-squares fit of the body to observations (markers) |
 //! | [`export`] | the fitted skeleton and motion as BVH |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
+//! | [`gltf`] | the skinned, animated body as glTF 2.0 binary (`.glb`) |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`trc`] | OpenSim TRC marker trajectories |
 //! | [`wire`] | the binary messages between bridge and browser |
@@ -43,6 +44,7 @@ mod damping;
 pub mod detect;
 pub mod export;
 pub mod fit;
+pub mod gltf;
 pub mod image;
 pub mod intersect;
 pub mod orient;

@@ -49,7 +49,9 @@ pub struct FitArgs {
     /// The marker set (bodycap-markerset JSON): each marker's bone and offset.
     #[arg(long)]
     pub markers: PathBuf,
-    /// The BVH to write.
+    /// The motion to write: BVH, or when the name ends in `.glb` the
+    /// animated virtual human as glTF 2.0 binary (the complete animation
+    /// model's skin on the fitted skeleton, with the motion).
     #[arg(long)]
     pub out: PathBuf,
     /// Also write the joint angles (degrees; translations in metres): CSV,
@@ -179,7 +181,8 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         )?;
     }
     let frame_time_s = 1.0 / data_rate_hz;
-    std::fs::write(&args.out, to_bvh(&model, &shape, &poses, frame_time_s))
+    let bytes = motion_file(&args.out, &model, &shape, &poses, frame_time_s)?;
+    std::fs::write(&args.out, bytes)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if let Some(path) = &args.angles {
         write_angles(path, &model, &poses, frame_time_s)?;
@@ -447,4 +450,31 @@ fn write_angles(
         solver::export::angles_csv(model, poses, frame_time_s)
     };
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The fitted motion as the file `out` names: BVH, or glTF binary for a
+/// `.glb` (the skin of the complete animation model on the fitted body).
+fn motion_file(
+    out: &std::path::Path,
+    model: &BodyModel,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+    frame_time_s: f64,
+) -> anyhow::Result<Vec<u8>> {
+    let is_glb = out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+    if !is_glb {
+        return Ok(to_bvh(model, shape, poses, frame_time_s).into_bytes());
+    }
+    eprintln!("fit: building the skin (metaballs, B-spline patches)");
+    let body = solver::body::metaballs::MetaballBody::standard(model, shape);
+    let skin = solver::body::skin::SkinMesh::build(
+        model,
+        shape,
+        &body,
+        &solver::body::skin::SkinConfig::default(),
+    )
+    .context("cannot build the skin for the glTF")?;
+    solver::gltf::to_glb(model, shape, &skin, poses, frame_time_s).context("cannot write the glTF")
 }

@@ -1091,15 +1091,17 @@ fn tessellate(
                 .iter()
                 .map(|&v| u32::try_from(v).unwrap_or(u32::MAX))
                 .collect();
-            // Split each quad along its shorter diagonal.
-            let (a, b, c, d) = (corners[0], corners[1], corners[2], corners[3]);
             let length = |i: u32, j: u32| {
                 (mesh.positions[i as usize] - mesh.positions[j as usize]).norm_squared()
             };
-            if length(a, c) <= length(b, d) {
-                [[a, b, c], [a, c, d]]
-            } else {
-                [[a, b, d], [b, c, d]]
+            match corners[..] {
+                // A quad along its shorter diagonal.
+                [a, b, c, d] if length(a, c) <= length(b, d) => vec![[a, b, c], [a, c, d]],
+                [a, b, c, d] => vec![[a, b, d], [b, c, d]],
+                // Triangles and other polygons (no subdivision): fans.
+                _ => (1..corners.len().saturating_sub(1))
+                    .map(|k| [corners[0], corners[k], corners[k + 1]])
+                    .collect(),
             }
         })
         .collect();

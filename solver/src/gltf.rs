@@ -1,0 +1,593 @@
+//! The animated virtual human as glTF 2.0 binary (`.glb`): the skin mesh,
+//! the skeleton as a node hierarchy, the skin binding and the recovered
+//! motion as one animation.
+//!
+//! ## Layout
+//!
+//! - Node 0, `Body`, turns this crate's world (`z` up) into glTF's (`y`
+//!   up): a rotation of −90° about `x`, `C`. The joints hang below it, named
+//!   as in the BVH export ([`crate::export::to_bvh`]), each with its local
+//!   transform in the bind pose ([`crate::body::skin::bind_pose`]).
+//! - The mesh node `Skin` sits at the scene's root without a transform, as
+//!   the specification asks of skinned meshes; its vertices are in glTF's
+//!   frame, `C x`. Joint `j`'s inverse bind matrix is `(C W_j)⁻¹`, `W_j` its
+//!   world frame in the bind pose, so that `C W_j(t) (C W_j)⁻¹ C x =
+//!   C W_j(t) W_j⁻¹ x`: the skin posed as [`SkinMesh::pose`] poses it.
+//! - One animation, `motion`: per joint a rotation channel (its local
+//!   rotation per frame), and the root's translation, sampled linearly at
+//!   the BVH's frame times.
+//!
+//! Attributes: `POSITION`, `NORMAL` (float), `JOINTS_0` (unsigned short),
+//! `WEIGHTS_0` (float); triangles as unsigned int indices.
+
+use nalgebra::{Isometry3, Matrix4, Point3, UnitQuaternion, Vector3};
+use serde_json::{Value, json};
+use thiserror::Error;
+
+use crate::body::mesh::vertex_normals;
+use crate::body::skin::SkinMesh;
+use crate::body::{BodyModel, Kinematics};
+
+/// What can go wrong writing a glTF file.
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum GltfError {
+    /// No frames to animate.
+    #[error("no poses to animate")]
+    NoFrames,
+    /// The frame time is not a positive number.
+    #[error("the frame time {0} s is not positive")]
+    FrameTime(String),
+    /// The skin was built for another skeleton.
+    #[error("the skin binds {skin} joints but the model has {model}")]
+    JointCount {
+        /// The skin's joints.
+        skin: usize,
+        /// The model's.
+        model: usize,
+    },
+    /// The file would pass glTF's 4 GiB limit.
+    #[error("the glTF buffer would be too large ({0} bytes)")]
+    TooLarge(usize),
+}
+
+/// glTF component types and targets.
+const FLOAT: u32 = 5126;
+const UNSIGNED_SHORT: u32 = 5123;
+const UNSIGNED_INT: u32 = 5125;
+const ARRAY_BUFFER: u32 = 34962;
+const ELEMENT_ARRAY_BUFFER: u32 = 34963;
+
+/// The binary buffer and the views and accessors into it.
+#[derive(Default)]
+struct Buffer {
+    bytes: Vec<u8>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
+}
+
+impl Buffer {
+    /// Appends one accessor's data (4-byte aligned) and returns its index.
+    fn push(
+        &mut self,
+        data: &[u8],
+        (component, kind, count): (u32, &str, usize),
+        target: Option<u32>,
+        bounds: Option<(Vec<f32>, Vec<f32>)>,
+    ) -> usize {
+        while !self.bytes.len().is_multiple_of(4) {
+            self.bytes.push(0);
+        }
+        let mut view = json!({
+            "buffer": 0,
+            "byteOffset": self.bytes.len(),
+            "byteLength": data.len(),
+        });
+        if let Some(target) = target {
+            view["target"] = json!(target);
+        }
+        self.bytes.extend_from_slice(data);
+        self.views.push(view);
+        let mut accessor = json!({
+            "bufferView": self.views.len() - 1,
+            "componentType": component,
+            "count": count,
+            "type": kind,
+        });
+        if let Some((min, max)) = bounds {
+            accessor["min"] = json!(min);
+            accessor["max"] = json!(max);
+        }
+        self.accessors.push(accessor);
+        self.accessors.len() - 1
+    }
+
+    fn floats(&mut self, values: &[f32], kind: &str, width: usize, target: Option<u32>) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.push(&bytes, (FLOAT, kind, values.len() / width), target, None)
+    }
+}
+
+#[allow(clippy::cast_possible_truncation, reason = "glTF stores f32")]
+fn f32s(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+#[allow(clippy::cast_possible_truncation, reason = "glTF stores f32")]
+fn quaternion(q: &UnitQuaternion<f64>) -> [f32; 4] {
+    [q.i as f32, q.j as f32, q.k as f32, q.w as f32]
+}
+
+/// `C`: this crate's world (`z` up) into glTF's (`y` up).
+fn z_up_to_y_up() -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2)
+}
+
+/// Each joint's frame relative to its parent's (the root's to the world).
+fn local_frames(model: &BodyModel, kinematics: &Kinematics) -> Vec<Isometry3<f64>> {
+    model
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| {
+            let world = kinematics.world_from_joint[j];
+            joint
+                .parent
+                .map_or(world, |p| kinematics.world_from_joint[p].inverse() * world)
+        })
+        .collect()
+}
+
+/// The skinned, animated body as a `.glb` file.
+///
+/// # Errors
+/// No poses, a frame time that is not positive, a skin of another model,
+/// or a buffer past 4 GiB ([`GltfError`]).
+pub fn to_glb(
+    model: &BodyModel,
+    shape: &[f64],
+    skin: &SkinMesh,
+    poses: &[Vec<f64>],
+    frame_time_s: f64,
+) -> Result<Vec<u8>, GltfError> {
+    if poses.is_empty() {
+        return Err(GltfError::NoFrames);
+    }
+    if !(frame_time_s > 0.0 && frame_time_s.is_finite()) {
+        return Err(GltfError::FrameTime(frame_time_s.to_string()));
+    }
+    if skin.world_from_joint_bind.len() != model.joints.len() {
+        return Err(GltfError::JointCount {
+            skin: skin.world_from_joint_bind.len(),
+            model: model.joints.len(),
+        });
+    }
+    let convert = Isometry3::from_parts(nalgebra::Translation3::identity(), z_up_to_y_up());
+    let mut buffer = Buffer::default();
+    let mesh = mesh_accessors(&mut buffer, skin, &convert);
+    // Inverse bind matrices, column-major.
+    let inverse_binds: Vec<f32> = skin
+        .world_from_joint_bind
+        .iter()
+        .flat_map(|w| {
+            let m: Matrix4<f64> = (convert * w).inverse().to_homogeneous();
+            #[allow(clippy::cast_possible_truncation, reason = "glTF stores f32")]
+            m.as_slice().iter().map(|&v| v as f32).collect::<Vec<_>>()
+        })
+        .collect();
+    let inverse_bind_accessor = buffer.floats(&inverse_binds, "MAT4", 16, None);
+    let bind_locals = local_frames(model, &model.forward(shape, &skin.bind_pose));
+    let animation = animation(&mut buffer, model, shape, poses, frame_time_s);
+    // Nodes: 0 Body, 1.. the joints, then the skin's mesh node.
+    let joint_node = |j: usize| j + 1;
+    let mut nodes = vec![json!({
+        "name": "Body",
+        "rotation": quaternion(&z_up_to_y_up()),
+        "children": model.joints.iter().enumerate()
+            .filter(|(_, joint)| joint.parent.is_none())
+            .map(|(j, _)| joint_node(j)).collect::<Vec<_>>(),
+    })];
+    for (j, joint) in model.joints.iter().enumerate() {
+        let local = &bind_locals[j];
+        let children: Vec<usize> = model
+            .joints
+            .iter()
+            .enumerate()
+            .filter(|(_, child)| child.parent == Some(j))
+            .map(|(c, _)| joint_node(c))
+            .collect();
+        let mut node = json!({
+            "name": joint.name,
+            "translation": f32s(&local.translation.vector),
+            "rotation": quaternion(&local.rotation),
+        });
+        if !children.is_empty() {
+            node["children"] = json!(children);
+        }
+        nodes.push(node);
+    }
+    let skin_node = nodes.len();
+    nodes.push(json!({ "name": "Skin", "mesh": 0, "skin": 0 }));
+    let document = json!({
+        "asset": { "version": "2.0", "generator": "bodycap" },
+        "scene": 0,
+        "scenes": [{ "name": "bodycap", "nodes": [0, skin_node] }],
+        "nodes": nodes,
+        "meshes": [{
+            "name": "skin",
+            "primitives": [{
+                "attributes": {
+                    "POSITION": mesh.positions,
+                    "NORMAL": mesh.normals,
+                    "JOINTS_0": mesh.joints,
+                    "WEIGHTS_0": mesh.weights,
+                },
+                "indices": mesh.indices,
+                "mode": 4,
+            }],
+        }],
+        "skins": [{
+            "name": "skeleton",
+            "inverseBindMatrices": inverse_bind_accessor,
+            "skeleton": 0,
+            "joints": (0..model.joints.len()).map(joint_node).collect::<Vec<_>>(),
+        }],
+        "animations": [animation.with_nodes(&joint_node)],
+        "buffers": [{ "byteLength": buffer.bytes.len() }],
+        "bufferViews": buffer.views,
+        "accessors": buffer.accessors,
+    });
+    glb(&document.to_string(), &buffer.bytes)
+}
+
+/// The mesh's accessors.
+struct MeshAccessors {
+    positions: usize,
+    normals: usize,
+    joints: usize,
+    weights: usize,
+    indices: usize,
+}
+
+fn mesh_accessors(buffer: &mut Buffer, skin: &SkinMesh, convert: &Isometry3<f64>) -> MeshAccessors {
+    let positions: Vec<Point3<f64>> = skin.positions_bind.iter().map(|p| convert * p).collect();
+    let normals = vertex_normals(&positions, &skin.triangles);
+    let (mut min, mut max) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    let position_data: Vec<f32> = positions
+        .iter()
+        .flat_map(|p| {
+            let v = f32s(&p.coords);
+            for k in 0..3 {
+                min[k] = min[k].min(v[k]);
+                max[k] = max[k].max(v[k]);
+            }
+            v
+        })
+        .collect();
+    let bytes: Vec<u8> = position_data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let positions_accessor = buffer.push(
+        &bytes,
+        (FLOAT, "VEC3", positions.len()),
+        Some(ARRAY_BUFFER),
+        Some((min.to_vec(), max.to_vec())),
+    );
+    let normal_data: Vec<f32> = normals.iter().flat_map(f32s).collect();
+    let normals_accessor = buffer.floats(&normal_data, "VEC3", 3, Some(ARRAY_BUFFER));
+    let joint_bytes: Vec<u8> = skin
+        .influences
+        .iter()
+        .flat_map(|w| w.iter().flat_map(|(j, _)| j.to_le_bytes()))
+        .collect();
+    let joints_accessor = buffer.push(
+        &joint_bytes,
+        (UNSIGNED_SHORT, "VEC4", skin.influences.len()),
+        Some(ARRAY_BUFFER),
+        None,
+    );
+    let weight_data: Vec<f32> = skin
+        .influences
+        .iter()
+        .flat_map(|w| w.iter().map(|(_, weight)| *weight))
+        .collect();
+    let weights_accessor = buffer.floats(&weight_data, "VEC4", 4, Some(ARRAY_BUFFER));
+    let index_bytes: Vec<u8> = skin
+        .triangles
+        .iter()
+        .flat_map(|t| t.iter().flat_map(|v| v.to_le_bytes()))
+        .collect();
+    let indices_accessor = buffer.push(
+        &index_bytes,
+        (UNSIGNED_INT, "SCALAR", skin.triangles.len() * 3),
+        Some(ELEMENT_ARRAY_BUFFER),
+        None,
+    );
+    MeshAccessors {
+        positions: positions_accessor,
+        normals: normals_accessor,
+        joints: joints_accessor,
+        weights: weights_accessor,
+        indices: indices_accessor,
+    }
+}
+
+/// The animation's samplers, by joint: (joint, path, output accessor),
+/// all on one time accessor.
+struct Animation {
+    input: usize,
+    channels: Vec<(usize, &'static str, usize)>,
+}
+
+impl Animation {
+    fn with_nodes(&self, node: &dyn Fn(usize) -> usize) -> Value {
+        let samplers: Vec<Value> = self
+            .channels
+            .iter()
+            .map(|&(_, _, output)| {
+                json!({ "input": self.input, "output": output, "interpolation": "LINEAR" })
+            })
+            .collect();
+        let channels: Vec<Value> = self
+            .channels
+            .iter()
+            .enumerate()
+            .map(|(k, &(joint, path, _))| {
+                json!({ "sampler": k, "target": { "node": node(joint), "path": path } })
+            })
+            .collect();
+        json!({ "name": "motion", "samplers": samplers, "channels": channels })
+    }
+}
+
+fn animation(
+    buffer: &mut Buffer,
+    model: &BodyModel,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+    frame_time_s: f64,
+) -> Animation {
+    #[allow(clippy::cast_possible_truncation, reason = "glTF stores f32 times")]
+    let times: Vec<f32> = (0..poses.len())
+        .map(|k| (k as f64 * frame_time_s) as f32)
+        .collect();
+    let bytes: Vec<u8> = times.iter().flat_map(|t| t.to_le_bytes()).collect();
+    let last = times.last().copied().unwrap_or(0.0);
+    let input = buffer.push(
+        &bytes,
+        (FLOAT, "SCALAR", times.len()),
+        None,
+        Some((vec![0.0], vec![last])),
+    );
+    let locals: Vec<Vec<Isometry3<f64>>> = poses
+        .iter()
+        .map(|pose| local_frames(model, &model.forward(shape, pose)))
+        .collect();
+    let mut channels = Vec::new();
+    for (j, joint) in model.joints.iter().enumerate() {
+        let mut rotations: Vec<f32> = Vec::with_capacity(4 * poses.len());
+        let mut previous: Option<UnitQuaternion<f64>> = None;
+        for frame in &locals {
+            // The shorter way from one frame's quaternion to the next, so
+            // that linear interpolation does not spin the long way round.
+            let mut q = frame[j].rotation;
+            if previous.is_some_and(|p| p.coords.dot(&q.coords) < 0.0) {
+                q = UnitQuaternion::new_unchecked(-q.into_inner());
+            }
+            previous = Some(q);
+            rotations.extend(quaternion(&q));
+        }
+        let output = buffer.floats(&rotations, "VEC4", 4, None);
+        channels.push((j, "rotation", output));
+        if joint.parent.is_none() {
+            let translations: Vec<f32> = locals
+                .iter()
+                .flat_map(|frame| f32s(&frame[j].translation.vector))
+                .collect();
+            let output = buffer.floats(&translations, "VEC3", 3, None);
+            channels.push((j, "translation", output));
+        }
+    }
+    Animation { input, channels }
+}
+
+/// The GLB container: header, JSON chunk (space-padded), BIN chunk
+/// (zero-padded).
+fn glb(json_text: &str, bin: &[u8]) -> Result<Vec<u8>, GltfError> {
+    let pad = |n: usize| (4 - n % 4) % 4;
+    let json_length = json_text.len() + pad(json_text.len());
+    let bin_length = bin.len() + pad(bin.len());
+    let total = 12 + 8 + json_length + 8 + bin_length;
+    let size = |n: usize| u32::try_from(n).map_err(|_| GltfError::TooLarge(total));
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2_u32.to_le_bytes());
+    out.extend_from_slice(&size(total)?.to_le_bytes());
+    out.extend_from_slice(&size(json_length)?.to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(json_text.as_bytes());
+    out.extend(std::iter::repeat_n(b' ', pad(json_text.len())));
+    out.extend_from_slice(&size(bin_length)?.to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(bin);
+    out.extend(std::iter::repeat_n(0_u8, pad(bin.len())));
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::*;
+    use crate::body::metaballs::MetaballBody;
+    use crate::body::skin::SkinConfig;
+
+    /// Reads a GLB back: its JSON and binary chunk.
+    fn read(glb: &[u8]) -> (Value, Vec<u8>) {
+        let word = |at: usize| u32::from_le_bytes(glb[at..at + 4].try_into().expect("4 bytes"));
+        assert_eq!(&glb[0..4], b"glTF");
+        assert_eq!(word(4), 2);
+        assert_eq!(word(8) as usize, glb.len());
+        let json_length = word(12) as usize;
+        assert_eq!(&glb[16..20], b"JSON");
+        let document: Value =
+            serde_json::from_slice(&glb[20..20 + json_length]).expect("JSON chunk");
+        let bin_at = 20 + json_length;
+        let bin_length = word(bin_at) as usize;
+        assert_eq!(&glb[bin_at + 4..bin_at + 8], b"BIN\0");
+        (document, glb[bin_at + 8..bin_at + 8 + bin_length].to_vec())
+    }
+
+    fn floats(document: &Value, bin: &[u8], accessor: usize) -> Vec<f32> {
+        let a = &document["accessors"][accessor];
+        let view = &document["bufferViews"][a["bufferView"].as_u64().expect("view") as usize];
+        let offset = view["byteOffset"].as_u64().expect("offset") as usize;
+        let length = view["byteLength"].as_u64().expect("length") as usize;
+        bin[offset..offset + length]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect()
+    }
+
+    /// Joint matrices in glTF's world at `frame`, from the file's nodes and
+    /// animation channels alone.
+    fn global_matrices(
+        document: &Value,
+        bin: &[u8],
+        model: &BodyModel,
+        frame: usize,
+    ) -> Vec<Matrix4<f64>> {
+        let convert = Isometry3::from_parts(nalgebra::Translation3::identity(), z_up_to_y_up());
+        let mut global: Vec<Matrix4<f64>> = Vec::new();
+        let channels = document["animations"][0]["channels"]
+            .as_array()
+            .expect("channels");
+        let samplers = document["animations"][0]["samplers"]
+            .as_array()
+            .expect("samplers");
+        for (j, joint) in model.joints.iter().enumerate() {
+            let node = &document["nodes"][j + 1];
+            let mut t: Vec<f64> = node["translation"]
+                .as_array()
+                .expect("t")
+                .iter()
+                .map(|v| v.as_f64().expect("number"))
+                .collect();
+            let mut r = vec![0.0; 4];
+            for (c, channel) in channels.iter().enumerate() {
+                if channel["target"]["node"] != j + 1 {
+                    continue;
+                }
+                let output = samplers[c]["output"].as_u64().expect("output") as usize;
+                let values = floats(document, bin, output);
+                match channel["target"]["path"].as_str() {
+                    Some("rotation") => {
+                        r = values[4 * frame..4 * frame + 4]
+                            .iter()
+                            .map(|&v| f64::from(v))
+                            .collect();
+                    }
+                    Some("translation") => {
+                        t = values[3 * frame..3 * frame + 3]
+                            .iter()
+                            .map(|&v| f64::from(v))
+                            .collect();
+                    }
+                    _ => {}
+                }
+            }
+            let local = Isometry3::from_parts(
+                nalgebra::Translation3::new(t[0], t[1], t[2]),
+                UnitQuaternion::new_normalize(nalgebra::Quaternion::new(r[3], r[0], r[1], r[2])),
+            )
+            .to_homogeneous();
+            let parent = joint
+                .parent
+                .map_or_else(|| convert.to_homogeneous(), |p| global[p]);
+            global.push(parent * local);
+        }
+        global
+    }
+
+    #[test]
+    fn the_glb_animates_the_skin_as_the_skeleton_poses_it() {
+        let model = BodyModel::standard();
+        let shape = model.standard_shape.clone();
+        let body = MetaballBody::standard(&model, &shape);
+        let config = SkinConfig {
+            subdivision_levels: 1,
+            ..SkinConfig::default()
+        };
+        let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        let mut bent = skin.bind_pose.clone();
+        bent[model.dof_index("LeftLeg.flex").expect("knee")] = 0.9;
+        bent[model.dof_index("Hips.x").expect("x")] = 0.3;
+        let poses = vec![model.rest_pose(), bent.clone(), bent.clone()];
+        let glb = to_glb(&model, &shape, &skin, &poses, 0.04).expect("writes");
+        let (document, bin) = read(&glb);
+        // Joint nodes named as the model's joints; one animation of three
+        // frames.
+        let names: Vec<&str> = document["nodes"]
+            .as_array()
+            .expect("nodes")
+            .iter()
+            .filter_map(|n| n["name"].as_str())
+            .collect();
+        for joint in &model.joints {
+            assert!(names.contains(&joint.name.as_str()), "{}", joint.name);
+        }
+        let input = document["animations"][0]["samplers"][0]["input"]
+            .as_u64()
+            .expect("input") as usize;
+        assert_eq!(document["accessors"][input]["count"], 3);
+        // glTF's skinning from the file's own data — the nodes' animated
+        // rotations and the inverse bind matrices — poses a vertex where
+        // SkinMesh::pose does (in glTF's frame).
+        let inverse_binds = floats(
+            &document,
+            &bin,
+            document["skins"][0]["inverseBindMatrices"]
+                .as_u64()
+                .expect("ibm") as usize,
+        );
+        let frame = 1;
+        let kinematics = model.forward(&shape, &bent);
+        let expected = skin.pose(&kinematics);
+        let convert = Isometry3::from_parts(nalgebra::Translation3::identity(), z_up_to_y_up());
+        let global = global_matrices(&document, &bin, &model, frame);
+        for v in (0..skin.positions_bind.len()).step_by(97) {
+            let x = (convert * skin.positions_bind[v]).to_homogeneous();
+            let mut posed = nalgebra::Vector4::zeros();
+            for &(joint, weight) in &skin.influences[v] {
+                let j = usize::from(joint);
+                let ibm = Matrix4::from_iterator(
+                    inverse_binds[16 * j..16 * j + 16]
+                        .iter()
+                        .map(|&v| f64::from(v)),
+                );
+                posed += global[j] * ibm * x * f64::from(weight);
+            }
+            let target = convert * expected[v];
+            let error = (posed.xyz() - target.coords).norm();
+            assert!(error < 1e-4, "vertex {v}: {error} m");
+        }
+    }
+
+    #[test]
+    fn bad_input_is_refused() {
+        let model = BodyModel::standard();
+        let shape = model.standard_shape.clone();
+        let body = MetaballBody::standard(&model, &shape);
+        let config = SkinConfig {
+            subdivision_levels: 0,
+            ..SkinConfig::default()
+        };
+        let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        assert_eq!(
+            to_glb(&model, &shape, &skin, &[], 0.04),
+            Err(GltfError::NoFrames)
+        );
+        assert!(matches!(
+            to_glb(&model, &shape, &skin, &[model.rest_pose()], 0.0),
+            Err(GltfError::FrameTime(_))
+        ));
+    }
+}
