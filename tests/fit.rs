@@ -142,6 +142,17 @@ fn same_fit_as_gltf(
         .as_u64()
         .unwrap_or(u64::MAX) as usize;
     assert_eq!(document["accessors"][input]["count"], bvh.frames.len());
+    // For the Khronos validator and Blender (`cargo xtask test`).
+    if let Some(check) = std::env::var_os("BODYCAP_BVH_CHECK_DIR") {
+        let check = std::path::PathBuf::from(check);
+        std::fs::create_dir_all(&check)?;
+        std::fs::write(check.join("motion.glb"), &glb)?;
+        let joints: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+        std::fs::write(
+            check.join("gltf_expected.json"),
+            serde_json::json!({ "joints": joints, "frames": bvh.frames.len() }).to_string(),
+        )?;
+    }
     Ok(())
 }
 

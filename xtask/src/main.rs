@@ -26,6 +26,8 @@ const WASM_TARGET: &str = "wasm32-unknown-unknown";
 /// with a schema-version error).
 const WASM_BINDGEN_VERSION: &str = "0.2.130";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+/// The Khronos glTF validator, from npm.
+const GLTF_VALIDATOR_VERSION: &str = "2.0.0-dev.3.10";
 const CHROMIUM: &str = "/usr/bin/chromium";
 
 fn main() -> anyhow::Result<()> {
@@ -140,6 +142,8 @@ impl Xtask {
             .arg(self.root.join("tests/bvh_independent.py"))
             .arg(&bvh_check))?;
 
+        self.check_gltf(&bvh_check)?;
+
         step("solver tests compiled to wasm, in headless Chromium");
         run(self
             .cargo()
@@ -246,6 +250,44 @@ impl Xtask {
 
     /// The benchmarks' Python environment under `target/`, with `packages`
     /// installed (once each).
+    /// The fitted glTF through the Khronos validator (npm `gltf-validator`)
+    /// and, where Blender can be installed, Blender's importer.
+    fn check_gltf(&self, check_dir: &Path) -> anyhow::Result<()> {
+        step("the fitted glTF through the Khronos validator (npm gltf-validator)");
+        ensure_system_packages(&[SystemPackage::NODE])?;
+        let tools = self.root.join("target/tools/gltf-validator");
+        let modules = tools.join("node_modules");
+        if !modules.join("gltf-validator/package.json").is_file() {
+            std::fs::create_dir_all(&tools)?;
+            run(Command::new("npm")
+                .current_dir(&tools)
+                .args(["install", "--no-audit", "--no-fund", "--silent"])
+                .arg(format!("gltf-validator@{GLTF_VALIDATOR_VERSION}")))?;
+        }
+        run(Command::new("node")
+            .arg(self.root.join("tests/gltf_validate.mjs"))
+            .arg(check_dir)
+            .env("GLTF_VALIDATOR_DIR", &modules))?;
+        step("the fitted glTF imported by Blender (headless)");
+        if let Err(error) = ensure_system_packages(&[SystemPackage::BLENDER]) {
+            step(&format!(
+                "Blender cannot be installed here, import not checked: {error}"
+            ));
+            return Ok(());
+        }
+        run(Command::new("blender")
+            .args([
+                "-b",
+                "--factory-startup",
+                "--python-exit-code",
+                "1",
+                "--python",
+            ])
+            .arg(self.root.join("tests/gltf_blender.py"))
+            .arg("--")
+            .arg(check_dir))
+    }
+
     fn python_env(&self, packages: &[&str]) -> anyhow::Result<PathBuf> {
         let venv = self.root.join("target/opencv-venv");
         let python = venv.join("bin/python");
@@ -396,7 +438,7 @@ fn ensure_wasm_target(root: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A Debian package the tasks need, and how to tell it is there.
+/// A Debian package (or several, space-separated) the tasks need, and how to tell it is there.
 struct SystemPackage {
     name: &'static str,
     present: fn() -> bool,
@@ -410,6 +452,19 @@ impl SystemPackage {
     const CHROMEDRIVER: Self = Self {
         name: "chromium-driver",
         present: || Path::new(CHROMEDRIVER).is_file(),
+    };
+    /// For the Khronos glTF validator.
+    const NODE: Self = Self {
+        name: "nodejs npm",
+        present: || Path::new("/usr/bin/node").is_file() && Path::new("/usr/bin/npm").is_file(),
+    };
+    /// Blender and the `NumPy` its glTF importer needs.
+    const BLENDER: Self = Self {
+        name: "blender python3-numpy",
+        present: || {
+            Path::new("/usr/bin/blender").is_file()
+                && Path::new("/usr/lib/python3/dist-packages/numpy").is_dir()
+        },
     };
     /// For the `v4l` crate's bindings to `<linux/videodev2.h>` (bindgen).
     const LIBCLANG: Self = Self {
@@ -446,7 +501,8 @@ fn ensure_system_packages(packages: &[SystemPackage]) -> anyhow::Result<()> {
     run(Command::new("apt-get").args(["update", "-qq"]))?;
     run(Command::new("apt-get")
         .args(["install", "-y", "-qq"])
-        .args(&missing)
+        // A package entry may name several Debian packages.
+        .args(missing.iter().flat_map(|names| names.split(' ')))
         .env("DEBIAN_FRONTEND", "noninteractive"))?;
     if let Some(package) = packages.iter().find(|package| !(package.present)()) {
         bail!(

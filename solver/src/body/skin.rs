@@ -1170,7 +1170,13 @@ fn skin_weights(
                 let weight = if total > 0.0 { w[j] / total } else { 0.0 };
                 #[allow(clippy::cast_possible_truncation, reason = "a weight in [0, 1]")]
                 let weight = weight as f32;
-                *slot = (u16::try_from(j).unwrap_or(0), weight);
+                // An unused slot names joint 0 (as glTF asks).
+                let joint = if weight > 0.0 {
+                    u16::try_from(j).unwrap_or(0)
+                } else {
+                    0
+                };
+                *slot = (joint, weight);
             }
             out
         })

@@ -1,0 +1,56 @@
+"""Imports the glTF that `tests/fit.rs` writes (`motion.glb` in the directory
+given after `--`) into Blender, headless, and checks what Blender made of
+it against `gltf_expected.json`: an armature with a bone per joint, named
+alike; one skinned mesh; an action with a key per frame. `cargo xtask test`
+runs it where Blender is installed:
+
+    blender -b --factory-startup --python tests/gltf_blender.py -- DIR
+"""
+
+import json
+import os
+import sys
+
+import bpy
+import numpy
+
+# Blender 3.4's glTF importer uses `numpy.bool`, which Debian's NumPy 1.24
+# no longer has (it was an alias of `bool`).
+if not hasattr(numpy, "bool"):
+    numpy.bool = bool
+
+
+def main():
+    directory = sys.argv[sys.argv.index("--") + 1]
+    with open(os.path.join(directory, "gltf_expected.json")) as f:
+        expected = json.load(f)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=os.path.join(directory, "motion.glb"))
+    armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
+    problems = []
+    if len(armatures) != 1:
+        problems.append(f"{len(armatures)} armatures")
+    bones = {b.name for a in armatures for b in a.data.bones}
+    missing = [name for name in expected["joints"] if name not in bones]
+    if missing:
+        problems.append(f"bones missing: {missing}")
+    if len(meshes) != 1 or not any(m.type == "ARMATURE" for m in meshes[0].modifiers):
+        problems.append("no mesh skinned to the armature")
+    keys = 0
+    for action in bpy.data.actions:
+        for curve in action.fcurves:
+            keys = max(keys, len(curve.keyframe_points))
+    if keys != expected["frames"]:
+        problems.append(f"{keys} keys per curve, expected {expected['frames']}")
+    triangles = sum(len(p.vertices) - 2 for m in meshes for p in m.data.polygons)
+    print(
+        f"Blender {bpy.app.version_string}: {len(bones)} bones, {len(meshes)} mesh "
+        f"({triangles} triangles), {len(bpy.data.actions)} action(s), {keys} keys per curve"
+    )
+    if problems:
+        print("Blender import problems: " + "; ".join(problems))
+        sys.exit(1)
+
+
+main()
