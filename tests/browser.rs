@@ -496,16 +496,110 @@ async fn check_timeline_and_body(client: &Client) -> anyhow::Result<()> {
         )
         .await?;
     tokio::time::sleep(Duration::from_millis(300)).await;
+    // The skin (shaded, warm: red above green above blue) and the skeleton.
+    let triangles: usize = status(client, "data-skin-triangles").await?.parse()?;
+    ensure!(
+        triangles > 20_000,
+        "the skin is not drawn ({triangles} triangles)"
+    );
+    let shot = Picture::from_png(&view.screenshot().await?)?;
+    let skin = shot.count_where(|[r, g, b]| r > 60 && r > g && g > b && r - b > 30);
+    ensure!(skin >= 2000, "the skin is not drawn ({skin} pixels)");
+    let points = shot.count_colour([255, 255, 255], 30);
+    ensure!(
+        points >= 20,
+        "the 3-D points are not drawn ({points} pixels)"
+    );
+    // The switches: the ellipsoids on, the skin off.
+    client
+        .execute(
+            "for (const [id, on] of [['layer-ellipsoids', true], ['layer-skin', false]]) { \
+               const s = document.getElementById(id); s.checked = on; \
+               s.dispatchEvent(new Event('change')); }",
+            vec![],
+        )
+        .await?;
+    wait_for_status(
+        client,
+        "data-skin-triangles",
+        "the skin switched off",
+        |t| t == "0",
+    )
+    .await?;
+    tokio::time::sleep(Duration::from_millis(300)).await;
     let shot = Picture::from_png(&view.screenshot().await?)?;
     let body = shot.count_colour(BODY_COLOUR, 40);
     ensure!(
         body >= 200,
         "the ellipsoid body is not drawn ({body} pixels)"
     );
-    let points = shot.count_colour([255, 255, 255], 30);
-    ensure!(
-        points >= 20,
-        "the 3-D points are not drawn ({points} pixels)"
+    client
+        .execute(
+            "for (const [id, on] of [['layer-ellipsoids', false], ['layer-skin', true]]) { \
+               const s = document.getElementById(id); s.checked = on; \
+               s.dispatchEvent(new Event('change')); }",
+            vec![],
+        )
+        .await?;
+    skin_playback_rate(client, triangles).await
+}
+
+/// The page's frame rate over 3 s: frames, mean interval and 95th
+/// percentile, milliseconds.
+async fn page_frame_rate(client: &Client) -> anyhow::Result<(u64, f64, f64)> {
+    let gaps = client
+        .execute_async(
+            "const done = arguments[arguments.length - 1]; const t = []; \
+             const tick = (now) => { t.push(now); \
+               if (now - t[0] < 3000) { requestAnimationFrame(tick); return; } \
+               const gaps = []; for (let i = 1; i < t.length; i++) gaps.push(t[i] - t[i - 1]); \
+               gaps.sort((a, b) => a - b); \
+               done([t.length - 1, (t[t.length - 1] - t[0]) / (t.length - 1), \
+                     gaps[Math.floor(0.95 * (gaps.length - 1))]]); }; \
+             requestAnimationFrame(tick);",
+            vec![],
+        )
+        .await?;
+    Ok((
+        gaps[0].as_u64().unwrap_or(0),
+        gaps[1].as_f64().unwrap_or(f64::NAN),
+        gaps[2].as_f64().unwrap_or(f64::NAN),
+    ))
+}
+
+/// The skin animated by the fitted motion at playback speed: the page's
+/// frame rate while it plays, with the skin and without it, printed.
+async fn skin_playback_rate(client: &Client, triangles: usize) -> anyhow::Result<()> {
+    client
+        .find(Locator::Id("timeline-play"))
+        .await?
+        .click()
+        .await?;
+    let (frames, mean_ms, p95_ms) = page_frame_rate(client).await?;
+    let skin_shown: usize = status(client, "data-skin-triangles").await?.parse()?;
+    ensure!(skin_shown == triangles, "the skin went away while playing");
+    client
+        .find(Locator::Id("timeline-play"))
+        .await?
+        .click()
+        .await?;
+    let (_, paused_ms, _) = page_frame_rate(client).await?;
+    client
+        .find(Locator::Id("timeline-play"))
+        .await?
+        .click()
+        .await?;
+    let skin_switch = client.find(Locator::Id("layer-skin")).await?;
+    skin_switch.clone().click().await?;
+    let (_, bare_mean_ms, _) = page_frame_rate(client).await?;
+    skin_switch.click().await?;
+    println!(
+        "skin playback: {triangles} triangles posed (at the motion's frame rate) and drawn, \
+         {frames} page frames in 3 s: {:.1} fps (mean interval {mean_ms:.1} ms, 95 % within \
+         {p95_ms:.1} ms); paused (drawn, not posed): {:.1} fps; without the skin: {:.1} fps",
+        1e3 / mean_ms,
+        1e3 / paused_ms,
+        1e3 / bare_mean_ms
     );
     Ok(())
 }

@@ -125,6 +125,15 @@ impl Picture {
         u8::MAX
     }
 
+    /// Pixels whose RGB passes `test`.
+    #[must_use]
+    pub fn count_where(&self, test: impl Fn([u8; 3]) -> bool) -> usize {
+        (0..self.height)
+            .flat_map(|y| (0..self.width).map(move |x| (x, y)))
+            .filter(|&(x, y)| test(self.rgb(x, y)))
+            .count()
+    }
+
     /// Pixels within `tolerance` (per channel) of `colour`.
     #[must_use]
     pub fn count_colour(&self, colour: [u8; 3], tolerance: u8) -> usize {

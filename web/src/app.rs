@@ -27,7 +27,7 @@ use web_sys::{
 };
 
 use crate::camera_views::CameraView;
-use crate::motion_view::MotionView;
+use crate::motion_view::{Layers, MotionView};
 use crate::orbit::Orbit;
 use crate::scene::{BackendChoice, Scene};
 use crate::stream::{Stream, StreamEvent};
@@ -457,6 +457,12 @@ impl App {
                     self.orbit.target_in_world = glam::Vec3::from_array(centre);
                     self.orbit.distance_m = MOTION_VIEW_DISTANCE_M;
                 }
+                if let Some(scene) = &mut self.scene {
+                    match &motion.skin {
+                        Some(skin) => scene.set_skin_mesh(skin.vertex_count(), &skin.triangles),
+                        None => scene.set_skin_mesh(0, &[]),
+                    }
+                }
                 self.timeline.load(motion);
                 self.show_timeline_frame();
             }
@@ -528,8 +534,20 @@ impl App {
 
     /// Puts the timeline's frame of the motion into the 3-D view.
     fn show_timeline_frame(&mut self) {
-        if let (Some(scene), Some(segments)) = (&mut self.scene, self.timeline.segments()) {
-            scene.set_overlay(&segments);
+        let Some(scene) = &mut self.scene else {
+            self.timeline.show();
+            return;
+        };
+        if let Some(motion) = &self.timeline.motion {
+            let (frame, layers) = (self.timeline.frame, self.timeline.layers);
+            scene.set_overlay(&motion.segments(frame, layers));
+            match (&motion.skin, layers.skin) {
+                (Some(skin), true) => {
+                    skin.pose(frame, &mut self.timeline.skin_vertices);
+                    scene.set_skin_vertices(Some(&self.timeline.skin_vertices));
+                }
+                _ => scene.set_skin_vertices(None),
+            }
         }
         self.timeline.show();
     }
@@ -736,6 +754,13 @@ impl App {
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
             ("data-timeline-frame", self.timeline.frame.to_string()),
+            (
+                "data-skin-triangles",
+                self.scene
+                    .as_ref()
+                    .map_or(0, Scene::skin_triangles_shown)
+                    .to_string(),
+            ),
             (
                 "data-epipolar-curves",
                 self.views
@@ -1132,6 +1157,12 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
             app.borrow_mut().on_worker_message(&event.data());
         }
     })?;
+    let mut workflow = workflow;
+    workflow.skin_levels = web_sys::Url::new(&document.url()?)
+        .ok()
+        .and_then(|url| url.search_params().get("skin"))
+        .and_then(|text| text.parse::<u8>().ok())
+        .map_or(crate::workflow::DEFAULT_SKIN_LEVELS, |levels| levels.min(2));
     app.borrow_mut().workflow = Some(workflow);
     for (id, job) in [
         ("run-calibration", "calibrate"),
@@ -1166,6 +1197,12 @@ struct Timeline {
     motion: Option<MotionView>,
     /// The frame shown.
     frame: usize,
+    /// What of the body is drawn, from the switches.
+    layers: Layers,
+    /// The switches: skeleton, ellipsoids, skin.
+    switches: [HtmlInputElement; 3],
+    /// The posed skin of the frame shown (reused).
+    skin_vertices: Vec<crate::skin_view::MeshVertex>,
     playing: bool,
     /// Animation time of the frame shown, milliseconds.
     shown_at_ms: Option<f64>,
@@ -1180,6 +1217,13 @@ impl Timeline {
             label: element(document, "timeline-label")?,
             motion: None,
             frame: 0,
+            layers: Layers::default(),
+            switches: [
+                element(document, "layer-skeleton")?,
+                element(document, "layer-ellipsoids")?,
+                element(document, "layer-skin")?,
+            ],
+            skin_vertices: Vec::new(),
             playing: false,
             shown_at_ms: None,
         })
@@ -1216,8 +1260,14 @@ impl Timeline {
         true
     }
 
-    fn segments(&self) -> Option<Vec<crate::scene::Segment>> {
-        self.motion.as_ref().map(|m| m.segments(self.frame))
+    /// Reads the switches.
+    fn read_switches(&mut self) {
+        let [skeleton, ellipsoids, skin] = &self.switches;
+        self.layers = Layers {
+            skeleton: skeleton.checked(),
+            ellipsoids: ellipsoids.checked(),
+            skin: skin.checked(),
+        };
     }
 
     fn show(&self) {
@@ -1261,9 +1311,21 @@ fn install_timeline(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         }
     });
     scrub.add_event_listener_with_callback("input", on_scrub.as_ref().unchecked_ref())?;
+    let weak = Rc::downgrade(app);
+    let on_switch = Closure::<dyn FnMut()>::new(move || {
+        if let Some(app) = weak.upgrade() {
+            let mut app = app.borrow_mut();
+            app.timeline.read_switches();
+            app.show_timeline_frame();
+        }
+    });
+    for switch in &app.borrow().timeline.switches {
+        switch.add_event_listener_with_callback("change", on_switch.as_ref().unchecked_ref())?;
+    }
     // The listeners live as long as the page.
     on_play.forget();
     on_scrub.forget();
+    on_switch.forget();
     Ok(())
 }
 

@@ -31,6 +31,7 @@ pub mod motion_view;
 pub mod orbit;
 pub mod plots;
 pub mod scene;
+pub mod skin_view;
 pub mod stream;
 pub mod worker;
 pub mod workflow;

@@ -1,10 +1,35 @@
 //! The fitted motion in the 3-D view: per frame the reconstructed points
-//! (crosses), the trajectories (faint polylines through all frames) and the
-//! ellipsoid body (three great ellipses per limb), stepped by the timeline.
+//! (crosses), the trajectories (faint polylines through all frames), the
+//! ellipsoid body (three great ellipses per limb), the skeleton and the
+//! skin, stepped by the timeline; the last three can be switched off.
 
 use serde_json::Value;
 
 use crate::scene::Segment;
+use crate::skin_view::SkinView;
+
+/// Which parts of the body the view draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Layers {
+    /// The bones, joint to joint.
+    pub skeleton: bool,
+    /// The fitted ellipsoids.
+    pub ellipsoids: bool,
+    /// The shaded skin.
+    pub skin: bool,
+}
+
+impl Default for Layers {
+    fn default() -> Self {
+        Self {
+            skeleton: true,
+            ellipsoids: false,
+            skin: true,
+        }
+    }
+}
+
+const SKELETON_COLOUR: [f32; 3] = [1.0, 0.85, 0.3];
 
 /// Segments per ellipse.
 const ELLIPSE_SEGMENTS: usize = 20;
@@ -25,6 +50,8 @@ pub struct MotionView {
     body: Vec<Vec<[f32; 12]>>,
     /// Seconds per frame.
     pub frame_time_s: f64,
+    /// The complete animation model's skin, when the worker built one.
+    pub skin: Option<SkinView>,
 }
 
 fn point(value: &Value) -> Option<[f32; 3]> {
@@ -106,6 +133,7 @@ impl MotionView {
             trajectories,
             body,
             frame_time_s: message.get("frame_time_s")?.as_f64()?,
+            skin: SkinView::from_message(message),
         })
     }
 
@@ -123,10 +151,17 @@ impl MotionView {
         self.points.len().max(self.body.len())
     }
 
-    /// What the 3-D view shows at `frame`.
+    /// What the 3-D view shows at `frame` as lines.
     #[must_use]
-    pub fn segments(&self, frame: usize) -> Vec<Segment> {
+    pub fn segments(&self, frame: usize, layers: Layers) -> Vec<Segment> {
         let mut segments = self.trajectories.clone();
+        if let (true, Some(skin)) = (layers.skeleton, &self.skin) {
+            segments.extend(skin.skeleton(frame).into_iter().map(|(from, to)| Segment {
+                from,
+                to,
+                colour: SKELETON_COLOUR,
+            }));
+        }
         for p in self.points.get(frame).into_iter().flatten() {
             for axis in 0..3 {
                 let (mut from, mut to) = (*p, *p);
@@ -139,7 +174,12 @@ impl MotionView {
                 });
             }
         }
-        for limb in self.body.get(frame).into_iter().flatten() {
+        let ellipsoids = if layers.ellipsoids || self.skin.is_none() {
+            self.body.get(frame)
+        } else {
+            None
+        };
+        for limb in ellipsoids.into_iter().flatten() {
             let centre = [limb[0], limb[1], limb[2]];
             let axes = [
                 [limb[3], limb[4], limb[5]],

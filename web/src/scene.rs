@@ -1,7 +1,10 @@
-//! The wgpu 3-D view: a ground grid, the world axes and one frustum per camera.
+//! The wgpu 3-D view: a ground grid, the world axes and one frustum per camera,
+//! the overlay of the workflow's results, and the shaded skin.
 //!
-//! Everything is drawn as coloured line segments (`LineList`) with one uniform,
-//! the clip-from-world matrix of the [`Orbit`] viewpoint.
+//! Lines are coloured segments (`LineList`); the skin is a triangle list with
+//! a normal per vertex, lit by a fixed key light and a weak fill. Both share
+//! one uniform, the clip-from-world matrix of the [`Orbit`] viewpoint, and a
+//! depth buffer.
 
 use std::sync::Arc;
 
@@ -10,6 +13,10 @@ use solver::Camera;
 use wgpu::util::DeviceExt as _;
 
 use crate::orbit::Orbit;
+use crate::skin_view::MeshVertex;
+
+/// The depth buffer's format.
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth24Plus;
 
 /// Which browser graphics API the renderer runs on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -93,6 +100,29 @@ fn vs_main(@location(0) position_in_world: vec3<f32>, @location(1) colour: vec3<
 fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     return vec4<f32>(in.colour, 1.0);
 }
+
+struct MeshOut {
+    @builtin(position) position: vec4<f32>,
+    @location(0) normal: vec3<f32>,
+};
+
+@vertex
+fn vs_mesh(@location(0) position_in_world: vec3<f32>, @location(1) normal: vec3<f32>) -> MeshOut {
+    var out: MeshOut;
+    out.position = uniforms.clip_from_world * vec4<f32>(position_in_world, 1.0);
+    out.normal = normal;
+    return out;
+}
+
+@fragment
+fn fs_mesh(in: MeshOut) -> @location(0) vec4<f32> {
+    let n = normalize(in.normal);
+    let key = normalize(vec3<f32>(0.35, -0.6, 0.72));
+    let diffuse = max(dot(n, key), 0.0);
+    let fill = 0.3 * max(dot(n, -key), 0.0);
+    let skin = vec3<f32>(0.84, 0.66, 0.55);
+    return vec4<f32>(skin * (0.2 + 0.75 * diffuse + fill), 1.0);
+}
 ";
 
 /// The 3-D view.
@@ -109,6 +139,18 @@ pub struct Scene {
     static_vertex_count: u32,
     camera_lines: Option<(wgpu::Buffer, u32)>,
     overlay_lines: Option<(wgpu::Buffer, u32)>,
+    mesh_pipeline: wgpu::RenderPipeline,
+    depth: wgpu::TextureView,
+    skin: Option<SkinBuffers>,
+}
+
+/// The skin's buffers: vertices rewritten per frame, indices once.
+struct SkinBuffers {
+    vertices: wgpu::Buffer,
+    vertex_count: usize,
+    indices: wgpu::Buffer,
+    index_count: u32,
+    shown: bool,
 }
 
 /// A coloured line segment of the overlay, world frame, metres.
@@ -191,7 +233,12 @@ impl Scene {
         }
         surface.configure(&device, &config);
 
-        let (pipeline, uniforms, bind_group) = line_pipeline(&device, config.format);
+        let (pipelines, uniforms, bind_group) = pipelines(&device, config.format);
+        let Pipelines {
+            lines: pipeline,
+            mesh: mesh_pipeline,
+        } = pipelines;
+        let depth = depth_view(&device, width, height);
         let static_vertices = grid_and_axes();
         let static_lines = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("grid"),
@@ -211,6 +258,9 @@ impl Scene {
             static_vertex_count: static_vertices.len() as u32,
             camera_lines: None,
             overlay_lines: None,
+            mesh_pipeline,
+            depth,
+            skin: None,
         })
     }
 
@@ -256,6 +306,57 @@ impl Scene {
         self.overlay_lines = self.line_buffer("overlay", &vertices);
     }
 
+    /// Replaces the skin's triangles (`indices`, three per triangle, into
+    /// the vertices [`Self::set_skin_vertices`] gives each frame).
+    pub fn set_skin_mesh(&mut self, vertex_count: usize, indices: &[u32]) {
+        if vertex_count == 0 || indices.is_empty() {
+            self.skin = None;
+            return;
+        }
+        let vertices = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("skin vertices"),
+            size: (vertex_count * size_of::<MeshVertex>()) as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let index_buffer = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("skin triangles"),
+                contents: bytemuck::cast_slice(indices),
+                usage: wgpu::BufferUsages::INDEX,
+            });
+        self.skin = Some(SkinBuffers {
+            vertices,
+            vertex_count,
+            indices: index_buffer,
+            index_count: indices.len() as u32,
+            shown: false,
+        });
+    }
+
+    /// The skin's posed vertices for the next frames; `None` hides it.
+    pub fn set_skin_vertices(&mut self, vertices: Option<&[MeshVertex]>) {
+        let Some(skin) = &mut self.skin else { return };
+        match vertices {
+            Some(vertices) if vertices.len() == skin.vertex_count => {
+                self.queue
+                    .write_buffer(&skin.vertices, 0, bytemuck::cast_slice(vertices));
+                skin.shown = true;
+            }
+            _ => skin.shown = false,
+        }
+    }
+
+    /// Triangles of the skin drawn in the next frames (0 when hidden).
+    #[must_use]
+    pub fn skin_triangles_shown(&self) -> u32 {
+        self.skin
+            .as_ref()
+            .filter(|skin| skin.shown)
+            .map_or(0, |skin| skin.index_count / 3)
+    }
+
     /// Matches the drawing buffer to `width × height` device pixels; zero sizes
     /// (a hidden canvas) are ignored.
     pub fn resize(&mut self, width: u32, height: u32) {
@@ -265,6 +366,7 @@ impl Scene {
         self.config.width = width;
         self.config.height = height;
         self.surface.configure(&self.device, &self.config);
+        self.depth = depth_view(&self.device, width, height);
     }
 
     /// Draws one frame seen from `orbit`.
@@ -307,11 +409,25 @@ impl Scene {
                         store: wgpu::StoreOp::Store,
                     },
                 })],
-                depth_stencil_attachment: None,
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.depth,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
                 timestamp_writes: None,
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
+            if let Some(skin) = self.skin.as_ref().filter(|skin| skin.shown) {
+                pass.set_pipeline(&self.mesh_pipeline);
+                pass.set_bind_group(0, &self.bind_group, &[]);
+                pass.set_vertex_buffer(0, skin.vertices.slice(..));
+                pass.set_index_buffer(skin.indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..skin.index_count, 0, 0..1);
+            }
             pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(0, &self.bind_group, &[]);
             pass.set_vertex_buffer(0, self.static_lines.slice(..));
@@ -327,14 +443,42 @@ impl Scene {
     }
 }
 
-/// The pipeline that draws coloured line lists, its uniform buffer (the
-/// clip-from-world matrix) and the bind group that holds it.
-fn line_pipeline(
+/// The view's two pipelines.
+struct Pipelines {
+    /// Coloured line lists.
+    lines: wgpu::RenderPipeline,
+    /// The shaded skin (triangle list, back faces culled).
+    mesh: wgpu::RenderPipeline,
+}
+
+/// The depth buffer for a drawing buffer of `width × height`.
+fn depth_view(device: &wgpu::Device, width: u32, height: u32) -> wgpu::TextureView {
+    device
+        .create_texture(&wgpu::TextureDescriptor {
+            label: Some("depth"),
+            size: wgpu::Extent3d {
+                width: width.max(1),
+                height: height.max(1),
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: DEPTH_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        })
+        .create_view(&wgpu::TextureViewDescriptor::default())
+}
+
+/// The pipelines, their uniform buffer (the clip-from-world matrix) and the
+/// bind group that holds it.
+fn pipelines(
     device: &wgpu::Device,
     format: wgpu::TextureFormat,
-) -> (wgpu::RenderPipeline, wgpu::Buffer, wgpu::BindGroup) {
+) -> (Pipelines, wgpu::Buffer, wgpu::BindGroup) {
     let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("lines"),
+        label: Some("scene"),
         source: wgpu::ShaderSource::Wgsl(SHADER.into()),
     });
     let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
@@ -365,43 +509,76 @@ fn line_pipeline(
         }],
     });
     let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("lines"),
+        label: Some("scene"),
         bind_group_layouts: &[Some(&bind_group_layout)],
         immediate_size: 0,
     });
-    let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-        label: Some("lines"),
-        layout: Some(&layout),
-        vertex: wgpu::VertexState {
-            module: &shader,
-            entry_point: Some("vs_main"),
-            compilation_options: wgpu::PipelineCompilationOptions::default(),
-            buffers: &[Some(wgpu::VertexBufferLayout {
-                array_stride: size_of::<Vertex>() as u64,
-                step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
-            })],
-        },
-        primitive: wgpu::PrimitiveState {
+    let pipeline = |label: &str,
+                    (vertex_entry, fragment_entry): (&str, &str),
+                    stride: usize,
+                    primitive: wgpu::PrimitiveState,
+                    depth_compare: wgpu::CompareFunction| {
+        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(label),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some(vertex_entry),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: stride as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
+                })],
+            },
+            primitive,
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(depth_compare != wgpu::CompareFunction::Always),
+                depth_compare: Some(depth_compare),
+                stencil: wgpu::StencilState::default(),
+                bias: wgpu::DepthBiasState::default(),
+            }),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shader,
+                entry_point: Some(fragment_entry),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    };
+    let lines = pipeline(
+        "lines",
+        ("vs_main", "fs_main"),
+        size_of::<Vertex>(),
+        wgpu::PrimitiveState {
             topology: wgpu::PrimitiveTopology::LineList,
             ..wgpu::PrimitiveState::default()
         },
-        depth_stencil: None,
-        multisample: wgpu::MultisampleState::default(),
-        fragment: Some(wgpu::FragmentState {
-            module: &shader,
-            entry_point: Some("fs_main"),
-            compilation_options: wgpu::PipelineCompilationOptions::default(),
-            targets: &[Some(wgpu::ColorTargetState {
-                format,
-                blend: None,
-                write_mask: wgpu::ColorWrites::ALL,
-            })],
-        }),
-        multiview_mask: None,
-        cache: None,
-    });
-    (pipeline, uniforms, bind_group)
+        // Lines are an overlay: the markers sit on the skin and the
+        // skeleton inside it, and both stay visible.
+        wgpu::CompareFunction::Always,
+    );
+    let mesh = pipeline(
+        "skin",
+        ("vs_mesh", "fs_mesh"),
+        size_of::<MeshVertex>(),
+        wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            front_face: wgpu::FrontFace::Ccw,
+            cull_mode: Some(wgpu::Face::Back),
+            ..wgpu::PrimitiveState::default()
+        },
+        wgpu::CompareFunction::LessEqual,
+    );
+    (Pipelines { lines, mesh }, uniforms, bind_group)
 }
 
 fn line(from: [f32; 3], to: [f32; 3], colour: [f32; 3]) -> [Vertex; 2] {

@@ -10,15 +10,17 @@
 //! - `{"job": "calibrate", "bar_sets": 200}` → `calibrated`: the report text,
 //!   the rig as JSON and Anipose TOML, per camera RMS and coverage, the bar
 //!   lengths and the residuals (for the plots), the errors against the truth;
-//! - `{"job": "motion", "walk_sets": 75, "rig_json": "…"}` → `fitted`: the
-//!   BVH, joint-angle CSV, points and trajectories JSON, angle curves, the
-//!   poses (so a test can compare them with native);
+//! - `{"job": "motion", "walk_sets": 75, "rig_json": "…", "skin_levels": 2}`
+//!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
+//!   angle curves, the poses (so a test can compare them with native), the
+//!   joint frames per frame and the complete animation model's skin on the
+//!   fitted body (`skin_levels` Catmull–Clark levels);
 //! - `{"job": "bench", "walk_sets": 100}` → `bench`: the walk rendered first,
 //!   then timed through detect → correspond → intersect → track → fit:
 //!   triplets per second, and the poses;
 //! - `{"job": "stream_begin", "rig_json": "…", "frame_rate_hz": 25}`, then
 //!   the sets as arrays `["stream_set", width, height, pixels…]`, then
-//!   `{"job": "stream_end"}` → `fitted`: the motion step on sets the page
+//!   `{"job": "stream_end", "skin_levels": 2}` → `fitted`: the motion step on sets the page
 //!   received from a bridge (live, or a recording it plays), each
 //!   reconstructed as it comes.
 
@@ -211,12 +213,13 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
                 },
             )
             .map_err(|e| e.to_string())?;
-            post(scope, &fitted(&motion, calibrated));
+            post_skin_progress(scope);
+            post(scope, &fitted(&motion, calibrated, skin_levels(&job)));
             Ok(())
         }
         Some("bench") => bench_job(scope, count("walk_sets", 100, 2000)?),
         Some("stream_begin") => begin_stream_job(&job),
-        Some("stream_end") => end_stream_job(scope),
+        Some("stream_end") => end_stream_job(scope, skin_levels(&job)),
         other => Err(format!(
             "unknown job {other:?}: calibrate, motion, bench, stream_begin or stream_end"
         )),
@@ -277,14 +280,15 @@ fn begin_stream_job(job: &Value) -> Result<(), String> {
 }
 
 /// `stream_end`: tracking and fit of the sets that came.
-fn end_stream_job(scope: &DedicatedWorkerGlobalScope) -> Result<(), String> {
+fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Result<(), String> {
     let (builder, frame_time_s) = STREAM
         .with(|stream| stream.borrow_mut().take())
         .ok_or("stream_end before stream_begin")?;
     let motion = builder
         .finish(frame_time_s, &mut progress_poster(scope))
         .map_err(|e| e.to_string())?;
-    post(scope, &fitted(&motion, "the stream's cameras"));
+    post_skin_progress(scope);
+    post(scope, &fitted(&motion, "the stream's cameras", skin_levels));
     Ok(())
 }
 
@@ -390,7 +394,7 @@ const PLOTTED_DOFS: [&str; 6] = [
 ];
 
 /// The `fitted` message; `cameras` says which cameras reconstructed it.
-fn fitted(motion: &SyntheticMotion, cameras: &str) -> Value {
+fn fitted(motion: &SyntheticMotion, cameras: &str, skin_levels: usize) -> Value {
     let model = BodyModel::standard();
     let fitted = &motion.fitted;
     let curves: Vec<Value> = PLOTTED_DOFS
@@ -433,7 +437,73 @@ fn fitted(motion: &SyntheticMotion, cameras: &str) -> Value {
         "curves": curves,
         "poses": fitted.poses,
         "body": body_frames(&model, &fitted.shape, &fitted.poses),
+        "joint_frames": joint_frames(&model, &fitted.shape, &fitted.poses),
+        "skin": skin(&model, &fitted.shape, skin_levels),
     })
+}
+
+/// The job's `skin_levels` (0–2), or the exported skin's 2.
+fn skin_levels(job: &Value) -> usize {
+    job.get("skin_levels")
+        .and_then(Value::as_u64)
+        .map_or(2, |levels| levels.min(2) as usize)
+}
+
+fn post_skin_progress(scope: &DedicatedWorkerGlobalScope) {
+    post(
+        scope,
+        &json!({"kind": "progress", "stage": "building the skin (metaballs, B-spline patches)",
+                "done": 0, "total": 1}),
+    );
+}
+
+/// A rigid frame as `[tx, ty, tz, qi, qj, qk, qw]`.
+fn frame_values(frame: &nalgebra::Isometry3<f64>) -> [f64; 7] {
+    let (t, q) = (frame.translation.vector, frame.rotation);
+    [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
+}
+
+/// Per frame, every joint's frame in the world (what the skin and the
+/// skeleton are posed by).
+fn joint_frames(model: &BodyModel, shape: &[f64], poses: &[Vec<f64>]) -> Vec<Vec<[f64; 7]>> {
+    poses
+        .iter()
+        .map(|pose| {
+            model
+                .forward(shape, pose)
+                .world_from_joint
+                .iter()
+                .map(frame_values)
+                .collect()
+        })
+        .collect()
+}
+
+/// The complete animation model's skin on the fitted body, for the page to
+/// pose: bind-pose vertices, triangles, four joints and weights per
+/// vertex, the joints' bind frames, and each joint's parent (the skeleton's
+/// lines). An error in place of the skin if it cannot be built.
+fn skin(model: &BodyModel, shape: &[f64], levels: usize) -> Value {
+    let body = solver::body::metaballs::MetaballBody::standard(model, shape);
+    let config = solver::body::skin::SkinConfig {
+        subdivision_levels: levels,
+        ..solver::body::skin::SkinConfig::default()
+    };
+    match solver::body::skin::SkinMesh::build(model, shape, &body, &config) {
+        Ok(skin) => json!({
+            "positions_bind": skin.positions_bind.iter()
+                .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect::<Vec<f32>>(),
+            "triangles": skin.triangles.iter().flatten().copied().collect::<Vec<u32>>(),
+            "joints": skin.influences.iter()
+                .flat_map(|w| w.map(|(j, _)| j)).collect::<Vec<u16>>(),
+            "weights": skin.influences.iter()
+                .flat_map(|w| w.map(|(_, weight)| weight)).collect::<Vec<f32>>(),
+            "world_from_joint_bind": skin.world_from_joint_bind.iter()
+                .map(frame_values).collect::<Vec<_>>(),
+            "parents": model.joints.iter().map(|j| j.parent).collect::<Vec<_>>(),
+        }),
+        Err(error) => json!({ "error": error.to_string() }),
+    }
 }
 
 /// Per frame, per joint with a bone, its ellipsoid: centre and the three

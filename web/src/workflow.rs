@@ -54,7 +54,13 @@ pub struct Workflow {
     /// The calibrated rig, once calibrated: the motion job uses it.
     rig_json: Option<String>,
     object_urls: Vec<String>,
+    /// Catmull–Clark levels of the skin the worker builds for the 3-D view
+    /// (`?skin=0|1|2`; 2, the exported skin's, by default).
+    pub skin_levels: u8,
 }
+
+/// The skin's subdivision levels unless the page asks otherwise.
+pub const DEFAULT_SKIN_LEVELS: u8 = 2;
 
 impl Workflow {
     /// Starts the worker (`worker.js` beside the page); `on_message` gets
@@ -91,6 +97,7 @@ impl Workflow {
             downloads: element(document, "downloads")?,
             rig_json: None,
             object_urls: Vec::new(),
+            skin_levels: DEFAULT_SKIN_LEVELS,
         };
         workflow.set_state("idle");
         Ok(workflow)
@@ -107,7 +114,8 @@ impl Workflow {
     /// Posts a job (see [`crate::worker`]), once the worker is ready.
     pub fn run(&mut self, job: &str) {
         let message = match job {
-            "motion" => serde_json::json!({"job": "motion", "rig_json": self.rig_json}),
+            "motion" => serde_json::json!({"job": "motion", "rig_json": self.rig_json,
+                                           "skin_levels": self.skin_levels}),
             other => serde_json::json!({ "job": other }),
         };
         self.set_state("running");
@@ -158,7 +166,9 @@ impl Workflow {
 
     /// Ends the stream job: tracking and fit.
     pub fn end_stream(&self) {
-        self.post(&serde_json::json!({"job": "stream_end"}).to_string());
+        self.post(
+            &serde_json::json!({"job": "stream_end", "skin_levels": self.skin_levels}).to_string(),
+        );
     }
 
     fn post(&self, message: &str) {
