@@ -48,11 +48,13 @@
 //! [`metaballs`]: ellipsoidal metaballs on the skeleton, sized by the fitted
 //! simplified model; [`skin`]: their implicit surface sampled along
 //! cross-sections, B-spline patches through the samples tessellated into one
-//! closed mesh, deformed by the skeleton; [`mesh`]: the checks of that mesh
+//! closed mesh, deformed by the skeleton; [`refine`]: the metaballs
+//! adjusted to observed skin points; [`mesh`]: the checks of that mesh
 //! (closed, self-intersections).
 
 pub mod mesh;
 pub mod metaballs;
+pub mod refine;
 pub mod skin;
 
 use nalgebra::{
