@@ -6,6 +6,7 @@
 //!
 //! ```sh
 //! cargo run --release -p solver --example skin_walk [CLIP.bvh]
+//! SKIN_BLEND_M=0.08 SKIN_DUMP=/tmp/worst.txt cargo run … # another blend; the worst frame
 //! ```
 
 #![allow(
@@ -32,7 +33,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let walk = retarget(&model, &motion, CMU_JOINTS, &frames, 8)?;
     let body = MetaballBody::standard(&model, &walk.shape);
     let started = Instant::now();
-    let skin = SkinMesh::build(&model, &walk.shape, &body, &SkinConfig::default())?;
+    let mut config = SkinConfig::default();
+    if let Some(blend_m) = std::env::var("SKIN_BLEND_M")
+        .ok()
+        .and_then(|p| p.parse().ok())
+    {
+        config.weight_blend_m = blend_m;
+    }
+    let skin = SkinMesh::build(&model, &walk.shape, &body, &config)?;
     let build_s = started.elapsed().as_secs_f64();
     let shape = topology(&skin.triangles);
     println!(
@@ -52,13 +60,41 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         bind.at_joints, bind.contacts
     );
     let (mut joint_frames, mut contact_frames, mut worst) = (0, 0, 0);
+    let mut by_pair: std::collections::BTreeMap<(String, String), usize> = Default::default();
     let started = Instant::now();
     for pose in &walk.poses {
         let posed = skin.pose(&model.forward(&walk.shape, pose));
         let crossings = skin.crossings(&model, &posed);
         joint_frames += usize::from(crossings.at_joints > 0);
         contact_frames += usize::from(crossings.contacts > 0);
-        worst = worst.max(crossings.at_joints);
+        if crossings.at_joints > worst {
+            worst = crossings.at_joints;
+            if let Ok(path) = std::env::var("SKIN_DUMP") {
+                dump(&path, &skin, &posed)?;
+            }
+        }
+        for ((a, b), count) in crossings.by_joints {
+            let key = (model.joints[a].name.clone(), model.joints[b].name.clone());
+            *by_pair.entry(key).or_default() += count;
+        }
+    }
+    let mut pairs: Vec<_> = by_pair.into_iter().collect();
+    pairs.sort_by_key(|(_, count)| std::cmp::Reverse(*count));
+    let adjacent = |a: &str, b: &str| {
+        let (Some(i), Some(j)) = (model.joint_index(a), model.joint_index(b)) else {
+            return false;
+        };
+        i == j || model.joints[i].parent == Some(j) || model.joints[j].parent == Some(i)
+    };
+    for (title, at_joint) in [("at a joint", true), ("between parts", false)] {
+        println!("crossing triangle pairs over the walk {title}, by the joints carrying them:");
+        for ((a, b), count) in pairs
+            .iter()
+            .filter(|((a, b), _)| adjacent(a, b) == at_joint)
+            .take(8)
+        {
+            println!("  {a} – {b}: {count}");
+        }
     }
     println!(
         "walk, {} frames: {joint_frames} with crossings at a joint (at most {worst} triangle \
@@ -66,5 +102,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         walk.poses.len(),
         1e3 * started.elapsed().as_secs_f64() / walk.poses.len().max(1) as f64
     );
+    Ok(())
+}
+
+/// Writes the posed skin as text for inspection (`v x y z flag` per vertex,
+/// the flag 0.05 on triangles that cross another; `f a b c`, one-based).
+fn dump(
+    path: &str,
+    skin: &SkinMesh,
+    posed: &[nalgebra::Point3<f64>],
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut flag = vec![0.0; posed.len()];
+    for (i, j) in solver::body::mesh::self_intersections(posed, &skin.triangles, 0.02) {
+        for t in [i, j] {
+            for &v in &skin.triangles[t] {
+                flag[v as usize] = 0.05;
+            }
+        }
+    }
+    let mut out = String::new();
+    for (x, f) in posed.iter().zip(&flag) {
+        out += &format!("v {} {} {} {f}\n", x.x, x.y, x.z);
+    }
+    for t in &skin.triangles {
+        out += &format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
+    }
+    std::fs::write(path, out)?;
     Ok(())
 }

@@ -98,8 +98,14 @@ pub struct SkinConfig {
     pub subdivision_levels: usize,
     /// Iterations of the interpolation of the samples.
     pub interpolation_iterations: usize,
-    /// Laplacian smoothing passes over the skin weights.
-    pub weight_smoothing_passes: usize,
+    /// How far the skin weights are blended across the mesh, metres: the
+    /// joints' densities are smoothed by Laplacian passes, as many as make a
+    /// diffusion this wide on the mesh's edges (`(d / ℓ)²` passes for mean
+    /// edge `ℓ`), so that the blend is the same at every subdivision level.
+    /// Wider blends bend joints more softly (the knee's and the shoulder's
+    /// skin then cross itself less when they bend far) at the price of
+    /// volume.
+    pub weight_blend_m: f64,
 }
 
 impl Default for SkinConfig {
@@ -107,7 +113,7 @@ impl Default for SkinConfig {
         Self {
             subdivision_levels: 2,
             interpolation_iterations: 3,
-            weight_smoothing_passes: 6,
+            weight_blend_m: 0.12,
         }
     }
 }
@@ -143,6 +149,10 @@ pub struct Deviation {
     /// Largest, metres.
     pub max_m: f64,
 }
+
+/// The most Laplacian passes the weights get (a blend far wider than the
+/// mesh's edges).
+const MAX_SMOOTHING_PASSES: usize = 2000;
 
 /// The cap of the measured deviation, metres.
 const MAX_DEVIATION_M: f64 = 0.04;
@@ -498,7 +508,7 @@ impl SkinMesh {
             &kinematics,
             &positions_bind,
             &triangles,
-            config.weight_smoothing_passes,
+            config.weight_blend_m,
         );
         Ok(Self {
             bind_pose: bind,
@@ -1116,7 +1126,7 @@ fn skin_weights(
     kinematics: &Kinematics,
     positions: &[Point3<f64>],
     triangles: &[[u32; 3]],
-    passes: usize,
+    blend_m: f64,
 ) -> Vec<[(u16, f32); INFLUENCES]> {
     let mut weights: Vec<Vec<f64>> = positions
         .iter()
@@ -1142,6 +1152,24 @@ fn skin_weights(
         list.sort_unstable();
         list.dedup();
     }
+    let (edge_sum, edge_count) = neighbours
+        .iter()
+        .enumerate()
+        .flat_map(|(v, list)| list.iter().map(move |&n| (v, n)))
+        .fold((0.0, 0_usize), |(sum, count), (v, n)| {
+            (sum + (positions[v] - positions[n]).norm(), count + 1)
+        });
+    let mean_edge_m = edge_sum / edge_count.max(1) as f64;
+    #[allow(
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss,
+        reason = "a small positive count, capped"
+    )]
+    let passes = if mean_edge_m > 0.0 {
+        ((blend_m / mean_edge_m).powi(2).ceil() as usize).min(MAX_SMOOTHING_PASSES)
+    } else {
+        0
+    };
     for _ in 0..passes {
         weights = weights
             .iter()
@@ -1193,6 +1221,8 @@ pub struct Crossings {
     pub at_joints: usize,
     /// Crossing triangle pairs between parts apart on the skeleton.
     pub contacts: usize,
+    /// Per pair of dominant joints (lower index first), its crossings.
+    pub by_joints: Vec<((usize, usize), usize)>,
 }
 
 impl SkinMesh {
@@ -1202,8 +1232,10 @@ impl SkinMesh {
     pub fn crossings(&self, model: &BodyModel, positions: &[Point3<f64>]) -> Crossings {
         let dominant = |t: usize| usize::from(self.influences[self.triangles[t][0] as usize][0].0);
         let mut out = Crossings::default();
+        let mut by_joints = std::collections::BTreeMap::new();
         for (i, j) in super::mesh::self_intersections(positions, &self.triangles, CELL_M) {
             let (a, b) = (dominant(i), dominant(j));
+            *by_joints.entry((a.min(b), a.max(b))).or_insert(0) += 1;
             let adjacent =
                 a == b || model.joints[a].parent == Some(b) || model.joints[b].parent == Some(a);
             if adjacent {
@@ -1212,6 +1244,7 @@ impl SkinMesh {
                 out.contacts += 1;
             }
         }
+        out.by_joints = by_joints.into_iter().collect();
         out
     }
 }
@@ -1297,16 +1330,20 @@ mod tests {
             skin.influences
                 .iter()
                 .enumerate()
-                .filter(|(_, w)| usize::from(w[0].0) == joint && w[0].1 > 0.99)
+                .filter(|(_, w)| usize::from(w[0].0) == joint && w[0].1 > 0.6)
                 .map(|(v, _)| v)
                 .collect::<Vec<_>>()
         };
         let rigid = kinematics.world_from_joint[foot] * skin.world_from_joint_bind[foot].inverse();
         let left = carried(foot);
         assert!(!left.is_empty());
+        // Nearly rigidly (the weights blend over centimetres).
+        let (mut off_rigid, mut moved) = (0.0, 0.0);
         for &v in &left {
-            assert!((bent[v] - rigid * skin.positions_bind[v]).norm() < 1e-3);
+            off_rigid += (bent[v] - rigid * skin.positions_bind[v]).norm();
+            moved += (bent[v] - skin.positions_bind[v]).norm();
         }
+        assert!(off_rigid < 0.1 * moved, "{off_rigid} vs {moved}");
         for &v in &carried(right_foot) {
             assert!((bent[v] - skin.positions_bind[v]).norm() < 1e-9);
         }
