@@ -60,7 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         bind.at_joints, bind.contacts
     );
     let (mut joint_frames, mut contact_frames, mut worst) = (0, 0, 0);
-    let mut by_pair: std::collections::BTreeMap<(String, String), usize> = Default::default();
+    let mut by_pair = std::collections::BTreeMap::<(String, String), usize>::new();
     let started = Instant::now();
     for pose in &walk.poses {
         let posed = skin.pose(&model.forward(&walk.shape, pose));
@@ -120,12 +120,13 @@ fn dump(
             }
         }
     }
+    use std::fmt::Write as _;
     let mut out = String::new();
     for (x, f) in posed.iter().zip(&flag) {
-        out += &format!("v {} {} {} {f}\n", x.x, x.y, x.z);
+        writeln!(out, "v {} {} {} {f}", x.x, x.y, x.z)?;
     }
     for t in &skin.triangles {
-        out += &format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
+        writeln!(out, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
     }
     std::fs::write(path, out)?;
     Ok(())
