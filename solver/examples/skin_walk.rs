@@ -14,6 +14,7 @@
     reason = "a native evaluation command: it reads a clip and times its steps"
 )]
 
+use std::fmt::Write as _;
 use std::time::Instant;
 
 use solver::body::BodyModel;
@@ -120,7 +121,6 @@ fn dump(
             }
         }
     }
-    use std::fmt::Write as _;
     let mut out = String::new();
     for (x, f) in posed.iter().zip(&flag) {
         writeln!(out, "v {} {} {} {f}", x.x, x.y, x.z)?;
