@@ -51,10 +51,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         shape.is_closed_sphere()
     );
     println!(
-        "B-spline surface from the implicit one: RMS {:.1} mm, max {:.1} mm",
+        "B-spline surface from the implicit one: RMS {:.1} mm, max {:.1} mm; the skin's \
+         vertices: RMS {:.2} mm, max {:.1} mm",
         1e3 * skin.spline_deviation.rms_m,
-        1e3 * skin.spline_deviation.max_m
+        1e3 * skin.spline_deviation.max_m,
+        1e3 * skin.deviation.rms_m,
+        1e3 * skin.deviation.max_m
     );
+    if let Ok(path) = std::env::var("SKIN_BIND_DUMP") {
+        let kinematics = model.forward(&walk.shape, &skin.bind_pose);
+        let mut out = String::new();
+        for x in &skin.positions_bind {
+            let d = body
+                .distance_to_skin_m(&kinematics, x, 0.05)
+                .unwrap_or(0.05);
+            writeln!(out, "v {} {} {} {d}", x.x, x.y, x.z)?;
+        }
+        for t in &skin.triangles {
+            writeln!(out, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
+        }
+        std::fs::write(path, out)?;
+    }
     let bind = skin.crossings(&model, &skin.positions_bind);
     println!(
         "bind pose: {} crossings at joints, {} contacts",

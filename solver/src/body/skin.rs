@@ -106,6 +106,13 @@ pub struct SkinConfig {
     /// skin then cross itself less when they bend far) at the price of
     /// volume.
     pub weight_blend_m: f64,
+    /// Whether the tessellated vertices are finally moved onto the implicit
+    /// surface along the field's gradient: the B-spline surface interpolates
+    /// the samples but strays up to centimetres between sparse rings (the
+    /// shoulders). Where moving would make the skin cross itself (gradient
+    /// lines converge in concave corners, the front of the neck), the
+    /// vertices stay on the B-spline surface.
+    pub snap_to_skin: bool,
 }
 
 impl Default for SkinConfig {
@@ -114,6 +121,7 @@ impl Default for SkinConfig {
             subdivision_levels: 2,
             interpolation_iterations: 3,
             weight_blend_m: 0.12,
+            snap_to_skin: true,
         }
     }
 }
@@ -137,8 +145,11 @@ pub struct SkinMesh {
     /// The control net's samples on the implicit surface, bind pose.
     pub samples: Vec<Point3<f64>>,
     /// How far the tessellated B-spline surface lies from the implicit one
-    /// (per vertex, along the field's gradient; capped at 4 cm).
+    /// (per vertex, along the field's gradient; capped at 8 cm).
     pub spline_deviation: Deviation,
+    /// How far the skin's vertices lie from the implicit surface, after
+    /// [`SkinConfig::snap_to_skin`].
+    pub deviation: Deviation,
 }
 
 /// A distance statistic over the skin's vertices.
@@ -150,12 +161,102 @@ pub struct Deviation {
     pub max_m: f64,
 }
 
+/// How near the implicit surface [`snap_without_crossings`] brings a
+/// vertex, metres.
+const SNAP_TOLERANCE_M: f64 = 0.004;
+
+/// Rounds of [`snap_without_crossings`] before it gives up moving any
+/// vertex.
+const MAX_SNAP_ROUNDS: usize = 10;
+
+/// Per vertex, its distance from the implicit surface along the field's
+/// gradient (capped at [`MAX_DEVIATION_M`]): RMS and largest.
+fn deviation(body: &MetaballBody, kinematics: &Kinematics, positions: &[Point3<f64>]) -> Deviation {
+    let mut squares = 0.0;
+    let mut max_m = 0.0_f64;
+    for x in positions {
+        let distance = body
+            .distance_to_skin_m(kinematics, x, MAX_DEVIATION_M)
+            .unwrap_or(MAX_DEVIATION_M);
+        squares += distance * distance;
+        max_m = max_m.max(distance);
+    }
+    Deviation {
+        rms_m: (squares / positions.len().max(1) as f64).sqrt(),
+        max_m,
+    }
+}
+
+/// The vertices moved onto the implicit surface, but for those (and their
+/// neighbours) on triangles that would then cross another, which are moved
+/// only part of the way, then not at all; repeated until nothing crosses.
+fn snap_without_crossings(
+    body: &MetaballBody,
+    kinematics: &Kinematics,
+    spline: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+) -> Vec<Point3<f64>> {
+    // Each vertex moves only as far as brings it within the tolerance: the
+    // smooth B-spline surface is kept wherever it is close enough.
+    let snapped: Vec<Point3<f64>> = spline
+        .iter()
+        .map(|x| {
+            body.project_to_skin(kinematics, x, MAX_DEVIATION_M)
+                .map_or(*x, |on_skin| {
+                    let distance = (on_skin - x).norm();
+                    let part = (1.0 - SNAP_TOLERANCE_M / distance.max(1e-12)).max(0.0);
+                    x + (on_skin - x) * part
+                })
+        })
+        .collect();
+    let mut around: Vec<Vec<usize>> = vec![Vec::new(); spline.len()];
+    for (t, triangle) in triangles.iter().enumerate() {
+        for &v in triangle {
+            around[v as usize].push(t);
+        }
+    }
+    // Per vertex, how far of the way it moves: all, a half, a quarter, none.
+    const FRACTIONS: [f64; 4] = [1.0, 0.5, 0.25, 0.0];
+    let mut level = vec![0_usize; spline.len()];
+    for _ in 0..MAX_SNAP_ROUNDS {
+        let positions: Vec<Point3<f64>> = (0..spline.len())
+            .map(|v| spline[v] + (snapped[v] - spline[v]) * FRACTIONS[level[v]])
+            .collect();
+        let crossings = super::mesh::self_intersections(&positions, triangles, CELL_M);
+        if crossings.is_empty() {
+            return positions;
+        }
+        // The crossing triangles' vertices and their one-ring move less.
+        let mut marked = Vec::new();
+        for (i, j) in crossings {
+            for t in [i, j] {
+                marked.extend(triangles[t].iter().map(|&v| v as usize));
+            }
+        }
+        let mut lower = vec![false; spline.len()];
+        for v in marked {
+            for &t in &around[v] {
+                for &w in &triangles[t] {
+                    lower[w as usize] = true;
+                }
+            }
+        }
+        for (level, lower) in level.iter_mut().zip(lower) {
+            if lower {
+                *level = (*level + 1).min(FRACTIONS.len() - 1);
+            }
+        }
+    }
+    spline.to_vec()
+}
+
 /// The most Laplacian passes the weights get (a blend far wider than the
 /// mesh's edges).
 const MAX_SMOOTHING_PASSES: usize = 2000;
 
-/// The cap of the measured deviation, metres.
-const MAX_DEVIATION_M: f64 = 0.04;
+/// The cap of the measured deviation (and of the search for the implicit
+/// surface from a vertex), metres.
+const MAX_DEVIATION_M: f64 = 0.08;
 
 /// The bind pose: every DOF at zero but the arms lowered halfway from
 /// horizontal (45° from the trunk) and the legs 15° apart each.
@@ -487,22 +588,17 @@ impl SkinMesh {
             arm(&mut cage, shape, side, arm_loop)?;
         }
         let Cage { samples, faces, .. } = cage;
-        let (positions_bind, triangles) = tessellate(&samples, &faces, config);
+        let (spline_positions, triangles) = tessellate(&samples, &faces, config);
         // How far the B-spline surface strays from the implicit one between
-        // its samples.
-        let mut squares = 0.0;
-        let mut max_m = 0.0_f64;
-        for x in &positions_bind {
-            let distance = body
-                .distance_to_skin_m(&kinematics, x, MAX_DEVIATION_M)
-                .unwrap_or(MAX_DEVIATION_M);
-            squares += distance * distance;
-            max_m = max_m.max(distance);
-        }
-        let spline_deviation = Deviation {
-            rms_m: (squares / positions_bind.len().max(1) as f64).sqrt(),
-            max_m,
+        // its samples; then its vertices onto the implicit surface where
+        // that folds nothing.
+        let spline_deviation = deviation(body, &kinematics, &spline_positions);
+        let positions_bind = if config.snap_to_skin {
+            snap_without_crossings(body, &kinematics, &spline_positions, &triangles)
+        } else {
+            spline_positions
         };
+        let deviation = deviation(body, &kinematics, &positions_bind);
         let influences = skin_weights(
             body,
             &kinematics,
@@ -518,6 +614,7 @@ impl SkinMesh {
             influences,
             samples,
             spline_deviation,
+            deviation,
         })
     }
 
@@ -1282,16 +1379,37 @@ mod tests {
             .filter(|x| body.distance_to_skin_m(&kinematics, x, 0.01).is_some())
             .count() as f64
             / skin.positions_bind.len() as f64;
+        // Triangle centres too: the faces between the vertices.
+        let worst_centre_m = skin
+            .triangles
+            .iter()
+            .map(|t| {
+                let centre = Point3::from(
+                    t.iter()
+                        .map(|&v| skin.positions_bind[v as usize].coords)
+                        .sum::<Vector3<f64>>()
+                        / 3.0,
+                );
+                body.distance_to_skin_m(&kinematics, &centre, 0.04)
+                    .unwrap_or(0.04)
+            })
+            .fold(0.0, f64::max);
         eprintln!(
-            "skin: {} triangles; B-spline surface from the implicit one: RMS {:.1} mm, \
-             max {:.1} mm, {:.1} % of vertices within 1 cm",
+            "skin: {} triangles; B-spline surface from the implicit one: RMS {:.1} mm, max \
+             {:.1} mm; the skin's vertices: RMS {:.2} mm, max {:.1} mm, {:.2} % within 1 cm; \
+             triangle centres within {:.1} mm",
             skin.triangles.len(),
             1e3 * skin.spline_deviation.rms_m,
             1e3 * skin.spline_deviation.max_m,
-            100.0 * within_1cm
+            1e3 * skin.deviation.rms_m,
+            1e3 * skin.deviation.max_m,
+            100.0 * within_1cm,
+            1e3 * worst_centre_m
         );
         assert!(skin.spline_deviation.rms_m < 0.005);
-        assert!(within_1cm > 0.95);
+        assert!(skin.deviation.rms_m < 0.003);
+        assert!(skin.deviation.max_m < 0.015, "{:?}", skin.deviation);
+        assert!(within_1cm > 0.999);
         assert_eq!(
             skin.crossings(&model, &skin.positions_bind),
             Crossings::default()
