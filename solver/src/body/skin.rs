@@ -161,6 +161,10 @@ pub struct Deviation {
     pub max_m: f64,
 }
 
+/// How far of the way a vertex moves at each level of
+/// [`snap_without_crossings`]: all, a half, a quarter, none.
+const FRACTIONS: [f64; 4] = [1.0, 0.5, 0.25, 0.0];
+
 /// How near the implicit surface [`snap_without_crossings`] brings a
 /// vertex, metres.
 const SNAP_TOLERANCE_M: f64 = 0.004;
@@ -215,8 +219,6 @@ fn snap_without_crossings(
             around[v as usize].push(t);
         }
     }
-    // Per vertex, how far of the way it moves: all, a half, a quarter, none.
-    const FRACTIONS: [f64; 4] = [1.0, 0.5, 0.25, 0.0];
     let mut level = vec![0_usize; spline.len()];
     for _ in 0..MAX_SNAP_ROUNDS {
         let positions: Vec<Point3<f64>> = (0..spline.len())
