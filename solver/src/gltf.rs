@@ -417,8 +417,7 @@ mod tests {
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
     use super::*;
-    use crate::body::metaballs::MetaballBody;
-    use crate::body::skin::SkinConfig;
+    use crate::body::skin::standard_skin;
 
     /// Reads a GLB back: its JSON and binary chunk.
     fn read(glb: &[u8]) -> (Value, Vec<u8>) {
@@ -509,14 +508,7 @@ mod tests {
 
     #[test]
     fn the_glb_animates_the_skin_as_the_skeleton_poses_it() {
-        let model = BodyModel::standard();
-        let shape = model.standard_shape.clone();
-        let body = MetaballBody::standard(&model, &shape);
-        let config = SkinConfig {
-            subdivision_levels: 1,
-            ..SkinConfig::default()
-        };
-        let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        let (model, shape, _, skin) = standard_skin(1);
         let mut bent = skin.bind_pose.clone();
         bent[model.dof_index("LeftLeg.flex").expect("knee")] = 0.9;
         bent[model.dof_index("Hips.x").expect("x")] = 0.3;
@@ -573,14 +565,7 @@ mod tests {
 
     #[test]
     fn bad_input_is_refused() {
-        let model = BodyModel::standard();
-        let shape = model.standard_shape.clone();
-        let body = MetaballBody::standard(&model, &shape);
-        let config = SkinConfig {
-            subdivision_levels: 0,
-            ..SkinConfig::default()
-        };
-        let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        let (model, shape, _, skin) = standard_skin(0);
         assert_eq!(
             to_glb(&model, &shape, &skin, &[], 0.04),
             Err(GltfError::NoFrames)

@@ -1351,6 +1351,21 @@ impl SkinMesh {
 /// Grid cell of the self-intersection search, metres.
 const CELL_M: f64 = 0.02;
 
+/// The standard body's skin at `levels` of subdivision, for tests.
+#[cfg(test)]
+#[allow(clippy::expect_used, reason = "test fixture")]
+pub(crate) fn standard_skin(levels: usize) -> (BodyModel, Vec<f64>, MetaballBody, SkinMesh) {
+    let model = BodyModel::standard();
+    let shape = model.standard_shape.clone();
+    let body = MetaballBody::standard(&model, &shape);
+    let config = SkinConfig {
+        subdivision_levels: levels,
+        ..SkinConfig::default()
+    };
+    let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+    (model, shape, body, skin)
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]
@@ -1361,10 +1376,7 @@ mod tests {
 
     #[test]
     fn the_skin_is_one_closed_surface_following_the_implicit_one() {
-        let model = BodyModel::standard();
-        let shape = model.standard_shape.clone();
-        let body = MetaballBody::standard(&model, &shape);
-        let skin = SkinMesh::build(&model, &shape, &body, &SkinConfig::default()).expect("builds");
+        let (model, shape, body, skin) = standard_skin(SkinConfig::default().subdivision_levels);
         let shape_topology = topology(&skin.triangles);
         assert!(shape_topology.is_closed_sphere(), "{shape_topology:?}");
         assert!((15_000..30_000).contains(&skin.triangles.len()));
@@ -1426,14 +1438,7 @@ mod tests {
 
     #[test]
     fn the_skeleton_alone_deforms_the_skin() {
-        let model = BodyModel::standard();
-        let shape = model.standard_shape.clone();
-        let body = MetaballBody::standard(&model, &shape);
-        let config = SkinConfig {
-            subdivision_levels: 1,
-            ..SkinConfig::default()
-        };
-        let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        let (model, shape, _, skin) = standard_skin(1);
         let at_bind = skin.pose(&model.forward(&shape, &skin.bind_pose));
         for (a, b) in at_bind.iter().zip(&skin.positions_bind) {
             assert!((a - b).norm() < 1e-9);
