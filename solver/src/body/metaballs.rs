@@ -267,11 +267,18 @@ impl MetaballBody {
     /// `kinematics`.
     #[must_use]
     pub fn field(&self, kinematics: &Kinematics, point_in_world: &Point3<f64>) -> f64 {
+        // The point in each joint's frame once, not once per metaball (they
+        // come grouped by joint).
+        let mut joint = usize::MAX;
+        let mut local = Point3::origin();
         self.metaballs
             .iter()
             .map(|ball| {
-                let local =
-                    kinematics.world_from_joint[ball.joint].inverse_transform_point(point_in_world);
+                if ball.joint != joint {
+                    joint = ball.joint;
+                    local =
+                        kinematics.world_from_joint[joint].inverse_transform_point(point_in_world);
+                }
                 ball.density(&local)
             })
             .sum()
@@ -327,13 +334,16 @@ impl MetaballBody {
         let level = |t: f64, d: &Vector3<f64>| {
             self.field(kinematics, &(point_in_world + d * t)) - THRESHOLD
         };
-        let step = 2e-4;
+        // 1 mm steps to bracket the crossing (the skin has no feature that
+        // thin), then bisection.
+        let step = 1e-3;
         let mut t = step;
         while t <= max_m + step {
             for d in [direction, -direction] {
                 if level(t, &d) * start <= 0.0 {
                     let (mut near, mut far) = (t - step, t);
-                    for _ in 0..30 {
+                    // 1 mm / 2¹⁶: well below any use of the distance.
+                    for _ in 0..16 {
                         let mid = 0.5 * (near + far);
                         if level(mid, &d) * start > 0.0 {
                             near = mid;

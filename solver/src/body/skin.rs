@@ -1269,21 +1269,29 @@ fn skin_weights(
     } else {
         0
     };
+    // Jacobi passes over one flat buffer per side (vertex-major, a row of
+    // joints per vertex).
+    let joints = weights.first().map_or(0, Vec::len);
+    let mut current: Vec<f64> = weights.iter().flatten().copied().collect();
+    let mut next = vec![0.0; current.len()];
     for _ in 0..passes {
-        weights = weights
-            .iter()
-            .enumerate()
-            .map(|(v, own)| {
-                let mut mean = own.clone();
-                for &n in &neighbours[v] {
-                    for (m, w) in mean.iter_mut().zip(&weights[n]) {
-                        *m += w;
-                    }
+        for (v, list) in neighbours.iter().enumerate() {
+            let row = &mut next[v * joints..(v + 1) * joints];
+            row.copy_from_slice(&current[v * joints..(v + 1) * joints]);
+            for &n in list {
+                for (m, w) in row.iter_mut().zip(&current[n * joints..(n + 1) * joints]) {
+                    *m += w;
                 }
-                let count = 1.0 + neighbours[v].len() as f64;
-                mean.iter().map(|m| m / count).collect()
-            })
-            .collect();
+            }
+            let count = 1.0 + list.len() as f64;
+            for m in row.iter_mut() {
+                *m /= count;
+            }
+        }
+        std::mem::swap(&mut current, &mut next);
+    }
+    if joints > 0 {
+        weights = current.chunks_exact(joints).map(<[f64]>::to_vec).collect();
     }
     weights
         .iter()
