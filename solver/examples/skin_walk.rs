@@ -84,6 +84,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let posed = skin.pose(&model.forward(&walk.shape, pose));
         let crossings = skin.crossings(&model, &posed);
         joint_frames += usize::from(crossings.at_joints > 0);
+        if crossings.at_joints > 0 && std::env::var("SKIN_FRAMES").is_ok() {
+            let angle = |name: &str| model.dof_index(name).map_or(0.0, |k| pose[k].to_degrees());
+            println!(
+                "  frame with {} crossings at joints: knees {:.0}° {:.0}°, elbows {:.0}° {:.0}°, \
+                 shoulders (flex) {:.0}° {:.0}°",
+                crossings.at_joints,
+                angle("LeftLeg.flex"),
+                angle("RightLeg.flex"),
+                angle("LeftForeArm.flex"),
+                angle("RightForeArm.flex"),
+                angle("LeftArm.flex"),
+                angle("RightArm.flex")
+            );
+        }
         contact_frames += usize::from(crossings.contacts > 0);
         if crossings.at_joints > worst {
             worst = crossings.at_joints;
