@@ -59,30 +59,55 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         1e3 * skin.deviation.max_m
     );
     if let Ok(path) = std::env::var("SKIN_BIND_DUMP") {
-        let kinematics = model.forward(&walk.shape, &skin.bind_pose);
-        let mut out = String::new();
-        for x in &skin.positions_bind {
-            let d = body
-                .distance_to_skin_m(&kinematics, x, 0.05)
-                .unwrap_or(0.05);
-            writeln!(out, "v {} {} {} {d}", x.x, x.y, x.z)?;
-        }
-        for t in &skin.triangles {
-            writeln!(out, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
-        }
-        std::fs::write(path, out)?;
+        dump_bind(&path, &model, &walk.shape, &body, &skin)?;
     }
     let bind = skin.crossings(&model, &skin.positions_bind);
     println!(
         "bind pose: {} crossings at joints, {} contacts",
         bind.at_joints, bind.contacts
     );
+    walk_report(&model, &walk.shape, &walk.poses, &skin)
+}
+
+/// Writes the posed skin as text for inspection (`v x y z flag` per vertex,
+/// the flag 0.05 on triangles that cross another; `f a b c`, one-based).
+fn dump(
+    path: &str,
+    skin: &SkinMesh,
+    posed: &[nalgebra::Point3<f64>],
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut flag = vec![0.0; posed.len()];
+    for (i, j) in solver::body::mesh::self_intersections(posed, &skin.triangles, 0.02) {
+        for t in [i, j] {
+            for &v in &skin.triangles[t] {
+                flag[v as usize] = 0.05;
+            }
+        }
+    }
+    let mut out = String::new();
+    for (x, f) in posed.iter().zip(&flag) {
+        writeln!(out, "v {} {} {} {f}", x.x, x.y, x.z)?;
+    }
+    for t in &skin.triangles {
+        writeln!(out, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
+    }
+    std::fs::write(path, out)?;
+    Ok(())
+}
+
+/// Poses the skin by every frame of the walk and prints its crossings.
+fn walk_report(
+    model: &BodyModel,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+    skin: &SkinMesh,
+) -> Result<(), Box<dyn std::error::Error>> {
     let (mut joint_frames, mut contact_frames, mut worst) = (0, 0, 0);
     let mut by_pair = std::collections::BTreeMap::<(String, String), usize>::new();
     let started = Instant::now();
-    for pose in &walk.poses {
-        let posed = skin.pose(&model.forward(&walk.shape, pose));
-        let crossings = skin.crossings(&model, &posed);
+    for pose in poses {
+        let posed = skin.pose(&model.forward(shape, pose));
+        let crossings = skin.crossings(model, &posed);
         joint_frames += usize::from(crossings.at_joints > 0);
         if crossings.at_joints > 0 && std::env::var("SKIN_FRAMES").is_ok() {
             let angle = |name: &str| model.dof_index(name).map_or(0.0, |k| pose[k].to_degrees());
@@ -102,7 +127,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if crossings.at_joints > worst {
             worst = crossings.at_joints;
             if let Ok(path) = std::env::var("SKIN_DUMP") {
-                dump(&path, &skin, &posed)?;
+                dump(&path, skin, &posed)?;
             }
         }
         for ((a, b), count) in crossings.by_joints {
@@ -131,30 +156,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "walk, {} frames: {joint_frames} with crossings at a joint (at most {worst} triangle \
          pairs), {contact_frames} with contacts between parts; posing and checking {:.1} ms a frame",
-        walk.poses.len(),
-        1e3 * started.elapsed().as_secs_f64() / walk.poses.len().max(1) as f64
+        poses.len(),
+        1e3 * started.elapsed().as_secs_f64() / poses.len().max(1) as f64
     );
     Ok(())
 }
 
-/// Writes the posed skin as text for inspection (`v x y z flag` per vertex,
-/// the flag 0.05 on triangles that cross another; `f a b c`, one-based).
-fn dump(
+/// Writes the bind-pose skin with each vertex's distance from the implicit
+/// surface (`v x y z distance`; `f a b c`, one-based).
+fn dump_bind(
     path: &str,
+    model: &BodyModel,
+    shape: &[f64],
+    body: &MetaballBody,
     skin: &SkinMesh,
-    posed: &[nalgebra::Point3<f64>],
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let mut flag = vec![0.0; posed.len()];
-    for (i, j) in solver::body::mesh::self_intersections(posed, &skin.triangles, 0.02) {
-        for t in [i, j] {
-            for &v in &skin.triangles[t] {
-                flag[v as usize] = 0.05;
-            }
-        }
-    }
+    let kinematics = model.forward(shape, &skin.bind_pose);
     let mut out = String::new();
-    for (x, f) in posed.iter().zip(&flag) {
-        writeln!(out, "v {} {} {} {f}", x.x, x.y, x.z)?;
+    for x in &skin.positions_bind {
+        let d = body
+            .distance_to_skin_m(&kinematics, x, 0.05)
+            .unwrap_or(0.05);
+        writeln!(out, "v {} {} {} {d}", x.x, x.y, x.z)?;
     }
     for t in &skin.triangles {
         writeln!(out, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
