@@ -390,6 +390,62 @@ async fn download(client: &Client, id: &str) -> anyhow::Result<String> {
         .with_context(|| format!("download {id} is not text: {text:?}"))
 }
 
+/// The page's `motion.glb`: glTF binary with the model's joints and a key
+/// per fitted frame.
+async fn check_glb_download(
+    client: &Client,
+    model: &solver::body::BodyModel,
+    frames: usize,
+) -> anyhow::Result<()> {
+    let script = "const done = arguments[0]; const link = document.getElementById('download-glb'); \
+         if (!link) { done(null); return; } \
+         fetch(link.href).then(r => r.arrayBuffer()).then(b => { \
+           const magic = String.fromCharCode(...new Uint8Array(b, 0, 4)); \
+           const length = new DataView(b).getUint32(12, true); \
+           const gltf = JSON.parse(new TextDecoder().decode(new Uint8Array(b, 20, length))); \
+           const input = gltf.animations[0].samplers[0].input; \
+           done([magic, gltf.nodes.map(n => n.name), gltf.accessors[input].count, b.byteLength]); \
+         }, e => done('fetch failed: ' + e));";
+    let started = Instant::now();
+    let summary = loop {
+        let summary = client.execute_async(script, vec![]).await?;
+        if !summary.is_null() {
+            break summary;
+        }
+        ensure!(
+            started.elapsed() < Duration::from_secs(60),
+            "no motion.glb download"
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    };
+    ensure!(
+        summary[0] == "glTF",
+        "motion.glb is not glTF binary: {summary:?}"
+    );
+    let names: Vec<&str> = summary[1]
+        .as_array()
+        .map(|names| names.iter().filter_map(serde_json::Value::as_str).collect())
+        .unwrap_or_default();
+    for joint in &model.joints {
+        ensure!(
+            names.contains(&joint.name.as_str()),
+            "motion.glb lacks {}",
+            joint.name
+        );
+    }
+    ensure!(
+        summary[2].as_u64() == Some(frames as u64),
+        "motion.glb animates {} frames, expected {frames}",
+        summary[2]
+    );
+    println!(
+        "motion.glb from the page: {} kB, {} nodes, {frames} frames",
+        summary[3].as_u64().unwrap_or(0) / 1000,
+        names.len()
+    );
+    Ok(())
+}
+
 /// How long the in-page workflow may take on two slow cores.
 const WORKFLOW_PATIENCE: Duration = Duration::from_mins(6);
 
@@ -743,6 +799,7 @@ async fn workflow_to_bvh(
         trajectories.contains("bodycap-trajectories"),
         "trajectories.json"
     );
+    check_glb_download(client, &model, frames).await?;
     for plot in [
         "plot-angles",
         "plot-rays",

@@ -14,7 +14,8 @@
 //!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
 //!   angle curves, the poses (so a test can compare them with native), the
 //!   joint frames per frame and the complete animation model's skin on the
-//!   fitted body (`skin_levels` Catmull–Clark levels);
+//!   fitted body (`skin_levels` Catmull–Clark levels), followed by a
+//!   `Uint8Array`: the animated body as glTF binary;
 //! - `{"job": "bench", "walk_sets": 100}` → `bench`: the walk rendered first,
 //!   then timed through detect → correspond → intersect → track → fit:
 //!   triplets per second, and the poses;
@@ -27,6 +28,7 @@
 use serde_json::{Value, json};
 use solver::GrayImage;
 use solver::body::BodyModel;
+use solver::body::skin::SkinMesh;
 use solver::camera::Camera;
 use solver::pipeline::FramePoints;
 use solver::rig::Rig;
@@ -213,8 +215,7 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
                 },
             )
             .map_err(|e| e.to_string())?;
-            post_skin_progress(scope);
-            post(scope, &fitted(&motion, calibrated, skin_levels(&job)));
+            post_fitted(scope, &motion, calibrated, skin_levels(&job));
             Ok(())
         }
         Some("bench") => bench_job(scope, count("walk_sets", 100, 2000)?),
@@ -287,8 +288,7 @@ fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Res
     let motion = builder
         .finish(frame_time_s, &mut progress_poster(scope))
         .map_err(|e| e.to_string())?;
-    post_skin_progress(scope);
-    post(scope, &fitted(&motion, "the stream's cameras", skin_levels));
+    post_fitted(scope, &motion, "the stream's cameras", skin_levels);
     Ok(())
 }
 
@@ -394,7 +394,7 @@ const PLOTTED_DOFS: [&str; 6] = [
 ];
 
 /// The `fitted` message; `cameras` says which cameras reconstructed it.
-fn fitted(motion: &SyntheticMotion, cameras: &str, skin_levels: usize) -> Value {
+fn fitted(motion: &SyntheticMotion, cameras: &str, skin: &Result<SkinMesh, String>) -> Value {
     let model = BodyModel::standard();
     let fitted = &motion.fitted;
     let curves: Vec<Value> = PLOTTED_DOFS
@@ -438,7 +438,7 @@ fn fitted(motion: &SyntheticMotion, cameras: &str, skin_levels: usize) -> Value 
         "poses": fitted.poses,
         "body": body_frames(&model, &fitted.shape, &fitted.poses),
         "joint_frames": joint_frames(&model, &fitted.shape, &fitted.poses),
-        "skin": skin(&model, &fitted.shape, skin_levels),
+        "skin": skin_message(&model, skin),
     })
 }
 
@@ -449,12 +449,43 @@ fn skin_levels(job: &Value) -> usize {
         .map_or(2, |levels| levels.min(2) as usize)
 }
 
-fn post_skin_progress(scope: &DedicatedWorkerGlobalScope) {
+/// Builds the skin, posts the `fitted` message, then the animated body as
+/// glTF binary (a `Uint8Array`, the page's `motion.glb`).
+fn post_fitted(
+    scope: &DedicatedWorkerGlobalScope,
+    motion: &SyntheticMotion,
+    cameras: &str,
+    skin_levels: usize,
+) {
     post(
         scope,
         &json!({"kind": "progress", "stage": "building the skin (metaballs, B-spline patches)",
                 "done": 0, "total": 1}),
     );
+    let model = BodyModel::standard();
+    let shape = &motion.fitted.shape;
+    let body = solver::body::metaballs::MetaballBody::standard(&model, shape);
+    let config = solver::body::skin::SkinConfig {
+        subdivision_levels: skin_levels,
+        ..solver::body::skin::SkinConfig::default()
+    };
+    let skin = SkinMesh::build(&model, shape, &body, &config).map_err(|e| e.to_string());
+    post(scope, &fitted(motion, cameras, &skin));
+    let Ok(skin) = &skin else { return };
+    match solver::gltf::to_glb(
+        &model,
+        shape,
+        skin,
+        &motion.fitted.poses,
+        motion.frame_time_s,
+    ) {
+        Ok(glb) => {
+            if let Err(error) = scope.post_message(&js_sys::Uint8Array::from(glb.as_slice())) {
+                web_sys::console::warn_1(&error);
+            }
+        }
+        Err(error) => web_sys::console::warn_1(&format!("bodycap: no glTF: {error}").into()),
+    }
 }
 
 /// A rigid frame as `[tx, ty, tz, qi, qj, qk, qw]`.
@@ -482,14 +513,9 @@ fn joint_frames(model: &BodyModel, shape: &[f64], poses: &[Vec<f64>]) -> Vec<Vec
 /// The complete animation model's skin on the fitted body, for the page to
 /// pose: bind-pose vertices, triangles, four joints and weights per
 /// vertex, the joints' bind frames, and each joint's parent (the skeleton's
-/// lines). An error in place of the skin if it cannot be built.
-fn skin(model: &BodyModel, shape: &[f64], levels: usize) -> Value {
-    let body = solver::body::metaballs::MetaballBody::standard(model, shape);
-    let config = solver::body::skin::SkinConfig {
-        subdivision_levels: levels,
-        ..solver::body::skin::SkinConfig::default()
-    };
-    match solver::body::skin::SkinMesh::build(model, shape, &body, &config) {
+/// lines). An error in place of the skin if it could not be built.
+fn skin_message(model: &BodyModel, skin: &Result<SkinMesh, String>) -> Value {
+    match skin {
         Ok(skin) => json!({
             "positions_bind": skin.positions_bind.iter()
                 .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect::<Vec<f32>>(),
@@ -502,7 +528,7 @@ fn skin(model: &BodyModel, shape: &[f64], levels: usize) -> Value {
                 .map(frame_values).collect::<Vec<_>>(),
             "parents": model.joints.iter().map(|j| j.parent).collect::<Vec<_>>(),
         }),
-        Err(error) => json!({ "error": error.to_string() }),
+        Err(error) => json!({ "error": error }),
     }
 }
 

@@ -182,6 +182,15 @@ impl Workflow {
         if let Some(array) = data.dyn_ref::<js_sys::Array>() {
             return set_event(array);
         }
+        if let Some(bytes) = data.dyn_ref::<js_sys::Uint8Array>() {
+            self.add_download_blob(
+                "download-glb",
+                "motion.glb",
+                "model/gltf-binary",
+                &js_sys::Array::of1(bytes),
+            );
+            return None;
+        }
         let text = data.as_string()?;
         let message: Value = match serde_json::from_str(&text) {
             Ok(message) => message,
@@ -429,11 +438,21 @@ impl Workflow {
 
     /// A download link `id` for `text` as `file_name`, replacing an older one.
     fn add_download(&mut self, id: &str, file_name: &str, mime: &str, text: &str) {
+        self.add_download_blob(
+            id,
+            file_name,
+            mime,
+            &js_sys::Array::of1(&JsValue::from_str(text)),
+        );
+    }
+
+    /// A download link `id` for the blob of `parts` (strings or byte
+    /// arrays) as `file_name`, replacing an older one.
+    fn add_download_blob(&mut self, id: &str, file_name: &str, mime: &str, parts: &js_sys::Array) {
         let made = (|| {
-            let parts = js_sys::Array::of1(&JsValue::from_str(text));
             let options = web_sys::BlobPropertyBag::new();
             options.set_type(mime);
-            let blob = web_sys::Blob::new_with_str_sequence_and_options(&parts, &options)?;
+            let blob = web_sys::Blob::new_with_u8_array_sequence_and_options(parts, &options)?;
             let url = web_sys::Url::create_object_url_with_blob(&blob)?;
             if let Some(old) = self.document.get_element_by_id(id) {
                 if let Some(href) = old.get_attribute("href") {

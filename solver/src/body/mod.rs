@@ -344,7 +344,17 @@ impl BodyModel {
                 (0.30, 0.05),
                 &[
                     ("flex", Axis::X, (-180.0, 60.0)),
-                    ("abduct", Axis::Y, (-180.0, 40.0)),
+                    // Outward (away from the body) is a positive turn on
+                    // the left and a negative one on the right.
+                    (
+                        "abduct",
+                        Axis::Y,
+                        if sign > 0.0 {
+                            (-40.0, 180.0)
+                        } else {
+                            (-180.0, 40.0)
+                        },
+                    ),
                     ("twist", Axis::Z, (-90.0, 90.0)),
                 ],
             );
@@ -611,6 +621,28 @@ mod tests {
         assert!((at("Head").z - 0.65).abs() < 1e-9);
         assert!(at("LeftHand").x > 0.1 && at("RightHand").x < -0.1);
         assert!((at("LeftForeArm").z - (at("LeftArm").z - 0.30)).abs() < 1e-9);
+        // Either arm may be raised sideways to horizontal within its limits.
+        for (side, outward_x) in [("Left", 1.0), ("Right", -1.0)] {
+            let dof = model
+                .dof_index(&format!("{side}Arm.abduct"))
+                .expect("abduct");
+            let (low, high) = model.dofs[dof].limits;
+            let raised = [90_f64.to_radians(), -90_f64.to_radians()]
+                .into_iter()
+                .find(|&angle| {
+                    let mut pose = model.rest_pose();
+                    pose[dof] = angle;
+                    let hand = model.joint_index(&format!("{side}Hand")).expect("hand");
+                    let arm = model.joint_index(&format!("{side}Arm")).expect("arm");
+                    let at = model.joint_positions(shape, &pose);
+                    (at[hand].x - at[arm].x) * outward_x > 0.25
+                })
+                .expect("a sideways raise");
+            assert!(
+                (low..=high).contains(&raised),
+                "{side}: {raised} outside {low}..{high}"
+            );
+        }
         // Knee flexion bends the shank backwards (+y: the body faces −y).
         let mut pose = model.rest_pose();
         pose[model.dof_index("LeftLeg.flex").expect("knee")] = 1.0;
