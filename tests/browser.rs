@@ -413,7 +413,7 @@ async fn check_glb_download(
             break summary;
         }
         ensure!(
-            started.elapsed() < Duration::from_secs(60),
+            started.elapsed() < Duration::from_mins(1),
             "no motion.glb download"
         );
         tokio::time::sleep(Duration::from_millis(250)).await;
