@@ -282,8 +282,22 @@ async fn watch_and_step_the_recording(client: &Client) -> anyhow::Result<()> {
     })
     .await?;
     client.find(Locator::Id("pause")).await?.click().await?;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let before: u64 = status(client, "data-playback-position").await?.parse()?;
+    // Paused once the position stands still (the pause and the status line
+    // each take a moment to arrive on a loaded machine).
+    let started = Instant::now();
+    let mut before: u64 = status(client, "data-playback-position").await?.parse()?;
+    loop {
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let now: u64 = status(client, "data-playback-position").await?.parse()?;
+        if now == before {
+            break;
+        }
+        before = now;
+        ensure!(
+            started.elapsed() < ARRIVAL_TIMEOUT,
+            "the playback does not pause"
+        );
+    }
     let forward = if before == 0 {
         "step-forward"
     } else {
