@@ -103,7 +103,7 @@ fn walk_report(
     skin: &SkinMesh,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (mut joint_frames, mut contact_frames, mut worst) = (0, 0, 0);
-    let mut by_pair = std::collections::BTreeMap::<(String, String), usize>::new();
+    let mut by_pair = std::collections::BTreeMap::<(usize, usize), usize>::new();
     let started = Instant::now();
     for pose in poses {
         let posed = skin.pose(&model.forward(shape, pose));
@@ -130,26 +130,20 @@ fn walk_report(
                 dump(&path, skin, &posed)?;
             }
         }
-        for ((a, b), count) in crossings.by_joints {
-            let key = (model.joints[a].name.clone(), model.joints[b].name.clone());
-            *by_pair.entry(key).or_default() += count;
+        for (pair, count) in crossings.by_joints {
+            *by_pair.entry(pair).or_default() += count;
         }
     }
     let mut pairs: Vec<_> = by_pair.into_iter().collect();
     pairs.sort_by_key(|(_, count)| std::cmp::Reverse(*count));
-    let adjacent = |a: &str, b: &str| {
-        let (Some(i), Some(j)) = (model.joint_index(a), model.joint_index(b)) else {
-            return false;
-        };
-        i == j || model.joints[i].parent == Some(j) || model.joints[j].parent == Some(i)
-    };
     for (title, at_joint) in [("at a joint", true), ("between parts", false)] {
         println!("crossing triangle pairs over the walk {title}, by the joints carrying them:");
         for ((a, b), count) in pairs
             .iter()
-            .filter(|((a, b), _)| adjacent(a, b) == at_joint)
+            .filter(|((a, b), _)| model.meet_at_a_joint(*a, *b) == at_joint)
             .take(8)
         {
+            let (a, b) = (&model.joints[*a].name, &model.joints[*b].name);
             println!("  {a} – {b}: {count}");
         }
     }

@@ -131,9 +131,7 @@ impl BvhWriter<'_> {
         };
         let _ = writeln!(self.text, "{indent}  CHANNELS {channels}");
         self.order.push(index);
-        let children: Vec<usize> = (0..model.joints.len())
-            .filter(|&c| model.joints[c].parent == Some(index))
-            .collect();
+        let children: Vec<usize> = model.children(index).collect();
         if children.is_empty() {
             let tip = self.bvh_from_world
                 * (self.cumulative[index] * Vector3::z() * self.value(joint.length))

@@ -105,6 +105,31 @@ impl Buffer {
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         self.push(&bytes, (FLOAT, kind, values.len() / width), target, None)
     }
+
+    /// [`Self::floats`] with each component's bounds, as glTF requires of
+    /// positions and of animation times.
+    fn bounded_floats(
+        &mut self,
+        values: &[f32],
+        kind: &str,
+        width: usize,
+        target: Option<u32>,
+    ) -> usize {
+        let (mut min, mut max) = (vec![f32::INFINITY; width], vec![f32::NEG_INFINITY; width]);
+        for row in values.chunks_exact(width) {
+            for (k, &v) in row.iter().enumerate() {
+                min[k] = min[k].min(v);
+                max[k] = max[k].max(v);
+            }
+        }
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.push(
+            &bytes,
+            (FLOAT, kind, values.len() / width),
+            target,
+            Some((min, max)),
+        )
+    }
 }
 
 #[allow(clippy::cast_possible_truncation, reason = "glTF stores f32")]
@@ -188,13 +213,7 @@ pub fn to_glb(
     })];
     for (j, joint) in model.joints.iter().enumerate() {
         let local = &bind_locals[j];
-        let children: Vec<usize> = model
-            .joints
-            .iter()
-            .enumerate()
-            .filter(|(_, child)| child.parent == Some(j))
-            .map(|(c, _)| joint_node(c))
-            .collect();
+        let children: Vec<usize> = model.children(j).map(joint_node).collect();
         let mut node = json!({
             "name": joint.name,
             "translation": f32s(&local.translation.vector),
@@ -251,25 +270,8 @@ struct MeshAccessors {
 fn mesh_accessors(buffer: &mut Buffer, skin: &SkinMesh, convert: &Isometry3<f64>) -> MeshAccessors {
     let positions: Vec<Point3<f64>> = skin.positions_bind.iter().map(|p| convert * p).collect();
     let normals = vertex_normals(&positions, &skin.triangles);
-    let (mut min, mut max) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    let position_data: Vec<f32> = positions
-        .iter()
-        .flat_map(|p| {
-            let v = f32s(&p.coords);
-            for k in 0..3 {
-                min[k] = min[k].min(v[k]);
-                max[k] = max[k].max(v[k]);
-            }
-            v
-        })
-        .collect();
-    let bytes: Vec<u8> = position_data.iter().flat_map(|v| v.to_le_bytes()).collect();
-    let positions_accessor = buffer.push(
-        &bytes,
-        (FLOAT, "VEC3", positions.len()),
-        Some(ARRAY_BUFFER),
-        Some((min.to_vec(), max.to_vec())),
-    );
+    let position_data: Vec<f32> = positions.iter().flat_map(|p| f32s(&p.coords)).collect();
+    let positions_accessor = buffer.bounded_floats(&position_data, "VEC3", 3, Some(ARRAY_BUFFER));
     let normal_data: Vec<f32> = normals.iter().flat_map(f32s).collect();
     let normals_accessor = buffer.floats(&normal_data, "VEC3", 3, Some(ARRAY_BUFFER));
     let joint_bytes: Vec<u8> = skin
@@ -348,14 +350,7 @@ fn animation(
     let times: Vec<f32> = (0..poses.len())
         .map(|k| (k as f64 * frame_time_s) as f32)
         .collect();
-    let bytes: Vec<u8> = times.iter().flat_map(|t| t.to_le_bytes()).collect();
-    let last = times.last().copied().unwrap_or(0.0);
-    let input = buffer.push(
-        &bytes,
-        (FLOAT, "SCALAR", times.len()),
-        None,
-        Some((vec![0.0], vec![last])),
-    );
+    let input = buffer.bounded_floats(&times, "SCALAR", 1, None);
     let locals: Vec<Vec<Isometry3<f64>>> = poses
         .iter()
         .map(|pose| local_frames(model, &model.forward(shape, pose)))

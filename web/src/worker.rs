@@ -394,8 +394,12 @@ const PLOTTED_DOFS: [&str; 6] = [
 ];
 
 /// The `fitted` message; `cameras` says which cameras reconstructed it.
-fn fitted(motion: &SyntheticMotion, cameras: &str, skin: &Result<SkinMesh, String>) -> Value {
-    let model = BodyModel::standard();
+fn fitted(
+    model: &BodyModel,
+    motion: &SyntheticMotion,
+    cameras: &str,
+    skin: &Result<SkinMesh, String>,
+) -> Value {
     let fitted = &motion.fitted;
     let curves: Vec<Value> = PLOTTED_DOFS
         .iter()
@@ -426,8 +430,8 @@ fn fitted(motion: &SyntheticMotion, cameras: &str, skin: &Result<SkinMesh, Strin
         "trajectories": motion.tracks.trajectories.len(),
         "rms_mm": fitted.rms_m * 1e3,
         "skipped": fitted.skipped,
-        "bvh": solver::export::to_bvh(&model, &fitted.shape, &fitted.poses, motion.frame_time_s),
-        "angles_csv": solver::export::angles_csv(&model, &fitted.poses, motion.frame_time_s),
+        "bvh": solver::export::to_bvh(model, &fitted.shape, &fitted.poses, motion.frame_time_s),
+        "angles_csv": solver::export::angles_csv(model, &fitted.poses, motion.frame_time_s),
         "points_json": points_file(motion).to_string(),
         "trajectories_json": json!({"format": "bodycap-trajectories", "version": 1,
                                     "frame_rate_hz": 1.0 / motion.frame_time_s,
@@ -436,9 +440,9 @@ fn fitted(motion: &SyntheticMotion, cameras: &str, skin: &Result<SkinMesh, Strin
         "ray_rms_mm": motion.ray_rms_m.iter().flatten().map(|r| r * 1e3).collect::<Vec<_>>(),
         "curves": curves,
         "poses": fitted.poses,
-        "body": body_frames(&model, &fitted.shape, &fitted.poses),
-        "joint_frames": joint_frames(&model, &fitted.shape, &fitted.poses),
-        "skin": skin_message(&model, skin),
+        "body": body_frames(model, &fitted.shape, &fitted.poses),
+        "joint_frames": joint_frames(model, &fitted.shape, &fitted.poses),
+        "skin": skin_message(model, skin),
     })
 }
 
@@ -470,7 +474,7 @@ fn post_fitted(
         ..solver::body::skin::SkinConfig::default()
     };
     let skin = SkinMesh::build(&model, shape, &body, &config).map_err(|e| e.to_string());
-    post(scope, &fitted(motion, cameras, &skin));
+    post(scope, &fitted(&model, motion, cameras, &skin));
     let Ok(skin) = &skin else { return };
     match solver::gltf::to_glb(
         &model,

@@ -30,7 +30,7 @@
 //! bone's metaballs give the skin the fitted half width at mid-bone: the
 //! fitted simplified model of section 4.2 sizes the complete one.
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Point3, Vector3};
 
 use super::{BodyModel, Kinematics};
 
@@ -263,24 +263,35 @@ impl MetaballBody {
         Self { metaballs }
     }
 
+    /// Each metaball with a world point in its joint's frame. The point is
+    /// transformed once per joint, not once per metaball: they come grouped
+    /// by joint.
+    pub(crate) fn in_joint_frames<'a>(
+        &'a self,
+        kinematics: &'a Kinematics,
+        point_in_world: &'a Point3<f64>,
+    ) -> impl Iterator<Item = (&'a Metaball, Point3<f64>)> + 'a {
+        let mut cached: Option<(usize, Point3<f64>)> = None;
+        self.metaballs.iter().map(move |ball| {
+            let local = match cached {
+                Some((joint, local)) if joint == ball.joint => local,
+                _ => {
+                    let local = kinematics.world_from_joint[ball.joint]
+                        .inverse_transform_point(point_in_world);
+                    cached = Some((ball.joint, local));
+                    local
+                }
+            };
+            (ball, local)
+        })
+    }
+
     /// The skin's field `F` at a world point of the body posed by
     /// `kinematics`.
     #[must_use]
     pub fn field(&self, kinematics: &Kinematics, point_in_world: &Point3<f64>) -> f64 {
-        // The point in each joint's frame once, not once per metaball (they
-        // come grouped by joint).
-        let mut joint = usize::MAX;
-        let mut local = Point3::origin();
-        self.metaballs
-            .iter()
-            .map(|ball| {
-                if ball.joint != joint {
-                    joint = ball.joint;
-                    local =
-                        kinematics.world_from_joint[joint].inverse_transform_point(point_in_world);
-                }
-                ball.density(&local)
-            })
+        self.in_joint_frames(kinematics, point_in_world)
+            .map(|(ball, local)| ball.density(&local))
             .sum()
     }
 
@@ -293,12 +304,10 @@ impl MetaballBody {
     ) -> (f64, Vector3<f64>) {
         let mut value = 0.0;
         let mut gradient = Vector3::zeros();
-        for ball in &self.metaballs {
-            let frame: &Isometry3<f64> = &kinematics.world_from_joint[ball.joint];
-            let local = frame.inverse_transform_point(point_in_world);
+        for (ball, local) in self.in_joint_frames(kinematics, point_in_world) {
             let (f, g) = ball.density_gradient(&local);
             value += f;
-            gradient += frame.rotation * g;
+            gradient += kinematics.world_from_joint[ball.joint].rotation * g;
         }
         (value, gradient)
     }
@@ -312,25 +321,12 @@ impl MetaballBody {
         point_in_world: &Point3<f64>,
         max_m: f64,
     ) -> Option<Point3<f64>> {
-        let (_, gradient) = self.field_gradient(kinematics, point_in_world);
-        self.project_along(kinematics, point_in_world, &gradient, max_m)
-    }
-
-    /// The skin point nearest to a point along a line through it (either
-    /// way), within `max_m`, or `None`.
-    #[must_use]
-    pub fn project_along(
-        &self,
-        kinematics: &Kinematics,
-        point_in_world: &Point3<f64>,
-        line: &Vector3<f64>,
-        max_m: f64,
-    ) -> Option<Point3<f64>> {
-        let start = self.field(kinematics, point_in_world) - THRESHOLD;
+        let (value, gradient) = self.field_gradient(kinematics, point_in_world);
+        let start = value - THRESHOLD;
         if start == 0.0 {
             return Some(*point_in_world);
         }
-        let direction = line.try_normalize(1e-30)?;
+        let direction = gradient.try_normalize(1e-30)?;
         let level = |t: f64, d: &Vector3<f64>| {
             self.field(kinematics, &(point_in_world + d * t)) - THRESHOLD
         };
@@ -341,17 +337,8 @@ impl MetaballBody {
         while t <= max_m + step {
             for d in [direction, -direction] {
                 if level(t, &d) * start <= 0.0 {
-                    let (mut near, mut far) = (t - step, t);
                     // 1 mm / 2¹⁶: well below any use of the distance.
-                    for _ in 0..16 {
-                        let mid = 0.5 * (near + far);
-                        if level(mid, &d) * start > 0.0 {
-                            near = mid;
-                        } else {
-                            far = mid;
-                        }
-                    }
-                    let distance = 0.5 * (near + far);
+                    let distance = bisect(t - step, t, 16, |mid| level(mid, &d) * start > 0.0);
                     return (distance <= max_m).then(|| point_in_world + d * distance);
                 }
             }
@@ -383,13 +370,31 @@ impl MetaballBody {
         point_in_world: &Point3<f64>,
     ) -> Vec<f64> {
         let mut densities = vec![0.0; kinematics.world_from_joint.len()];
-        for ball in &self.metaballs {
-            let local =
-                kinematics.world_from_joint[ball.joint].inverse_transform_point(point_in_world);
+        for (ball, local) in self.in_joint_frames(kinematics, point_in_world) {
             densities[ball.joint] += ball.density(&local);
         }
         densities
     }
+}
+
+/// Bisection of `[near, far]` for where `stays_near` turns false (true at
+/// `near`, false at `far`): `iterations` halvings, then the midpoint of
+/// what is left.
+pub(crate) fn bisect(
+    mut near: f64,
+    mut far: f64,
+    iterations: usize,
+    mut stays_near: impl FnMut(f64) -> bool,
+) -> f64 {
+    for _ in 0..iterations {
+        let mid = 0.5 * (near + far);
+        if stays_near(mid) {
+            near = mid;
+        } else {
+            far = mid;
+        }
+    }
+    0.5 * (near + far)
 }
 
 /// Scales the cross-sections of one bone's metaballs so that their field
@@ -406,22 +411,12 @@ fn calibrate_bone(balls: &mut [Metaball], length: f64, half_width: f64) {
             .sum()
     };
     // F at the target point grows with the scale: bisect on it.
-    let (mut low, mut high) = (0.2_f64, 3.0_f64);
-    let set = |balls: &mut [Metaball], scale: f64| {
+    let scale = bisect(0.2, 3.0, 50, |scale| {
         for b in balls.iter_mut() {
             b.thickness = scale;
         }
-    };
-    for _ in 0..50 {
-        let scale = 0.5 * (low + high);
-        set(balls, scale);
-        if field_at(balls) > THRESHOLD {
-            high = scale;
-        } else {
-            low = scale;
-        }
-    }
-    let scale = 0.5 * (low + high);
+        field_at(balls) <= THRESHOLD
+    });
     // Bake the scale into the radii: thickness stays 1 as the refinement's
     // starting value.
     for b in balls.iter_mut() {

@@ -433,6 +433,18 @@ impl BodyModel {
         self.dofs.iter().position(|d| d.name == name)
     }
 
+    /// The joints whose parent is `joint`, in order.
+    pub fn children(&self, joint: usize) -> impl Iterator<Item = usize> + '_ {
+        (0..self.joints.len()).filter(move |&c| self.joints[c].parent == Some(joint))
+    }
+
+    /// Whether joints `a` and `b` are one, or parent and child: their bones'
+    /// skins meet at a joint.
+    #[must_use]
+    pub fn meet_at_a_joint(&self, a: usize, b: usize) -> bool {
+        a == b || self.joints[a].parent == Some(b) || self.joints[b].parent == Some(a)
+    }
+
     /// The pose vector with every DOF at 0 (standing, arms down).
     #[must_use]
     pub fn rest_pose(&self) -> Vec<f64> {

@@ -104,8 +104,7 @@ struct Row {
 fn row(body: &MetaballBody, kinematics: &Kinematics, point: &Point3<f64>, scale: f64) -> Row {
     let mut value = 0.0;
     let mut gradient = Vec::new();
-    for (i, ball) in body.metaballs.iter().enumerate() {
-        let local = kinematics.world_from_joint[ball.joint].inverse_transform_point(point);
+    for (i, (ball, local)) in body.in_joint_frames(kinematics, point).enumerate() {
         let f = ball.density(&local);
         if f > 0.0 {
             value += f;

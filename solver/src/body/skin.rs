@@ -46,7 +46,7 @@ use std::collections::HashMap;
 use nalgebra::{Isometry3, Point3, Vector3};
 use thiserror::Error;
 
-use super::metaballs::{MetaballBody, THRESHOLD};
+use super::metaballs::{MetaballBody, THRESHOLD, bisect};
 use super::{BodyModel, Kinematics};
 
 /// What can go wrong building the skin.
@@ -94,7 +94,7 @@ const RAY_STEP_M: f64 = 0.002;
 /// How finely the skin is built.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SkinConfig {
-    /// Catmull–Clark levels: 2 gives about 21 000 triangles.
+    /// Catmull–Clark levels: 2 gives about 28 000 triangles, 1 about 7 000.
     pub subdivision_levels: usize,
     /// Iterations of the interpolation of the samples.
     pub interpolation_iterations: usize,
@@ -106,12 +106,13 @@ pub struct SkinConfig {
     /// skin then cross itself less when they bend far) at the price of
     /// volume.
     pub weight_blend_m: f64,
-    /// Whether the tessellated vertices are finally moved onto the implicit
-    /// surface along the field's gradient: the B-spline surface interpolates
-    /// the samples but strays up to centimetres between sparse rings (the
-    /// shoulders). Where moving would make the skin cross itself (gradient
-    /// lines converge in concave corners, the front of the neck), the
-    /// vertices stay on the B-spline surface.
+    /// Whether the tessellated vertices are finally brought within
+    /// [`SNAP_TOLERANCE_M`] of the implicit surface along the field's
+    /// gradient: the B-spline surface interpolates the samples but strays up
+    /// to centimetres between sparse rings (the shoulders). Where moving
+    /// would make the skin cross itself (gradient lines converge in concave
+    /// corners, the front of the neck), the vertices move less, or stay on
+    /// the B-spline surface.
     pub snap_to_skin: bool,
 }
 
@@ -167,7 +168,7 @@ const FRACTIONS: [f64; 4] = [1.0, 0.5, 0.25, 0.0];
 
 /// How near the implicit surface [`snap_without_crossings`] brings a
 /// vertex, metres.
-const SNAP_TOLERANCE_M: f64 = 0.004;
+pub const SNAP_TOLERANCE_M: f64 = 0.004;
 
 /// Rounds of [`snap_without_crossings`] before it gives up moving any
 /// vertex.
@@ -191,9 +192,10 @@ fn deviation(body: &MetaballBody, kinematics: &Kinematics, positions: &[Point3<f
     }
 }
 
-/// The vertices moved onto the implicit surface, but for those (and their
-/// neighbours) on triangles that would then cross another, which are moved
-/// only part of the way, then not at all; repeated until nothing crosses.
+/// The vertices brought within [`SNAP_TOLERANCE_M`] of the implicit
+/// surface, but for those (and their neighbours) on triangles that would
+/// then cross another, which are moved only part of the way, then not at
+/// all; repeated until nothing crosses.
 fn snap_without_crossings(
     body: &MetaballBody,
     kinematics: &Kinematics,
@@ -353,16 +355,8 @@ impl Cage<'_> {
         let mut t = RAY_STEP_M;
         while t <= MAX_RAY_M {
             if field(t) <= THRESHOLD {
-                let mut outside = t;
-                for _ in 0..40 {
-                    let mid = 0.5 * (inside + outside);
-                    if field(mid) > THRESHOLD {
-                        inside = mid;
-                    } else {
-                        outside = mid;
-                    }
-                }
-                return Ok(ray.origin + ray.direction * (0.5 * (inside + outside)));
+                let crossing = bisect(inside, t, 40, |mid| field(mid) > THRESHOLD);
+                return Ok(ray.origin + ray.direction * crossing);
             }
             inside = t;
             t += RAY_STEP_M;
@@ -388,21 +382,19 @@ impl Cage<'_> {
         elevation: f64,
         joint: usize,
     ) -> Result<Vec<usize>, SkinError> {
-        self.ring_between(section, angles, elevation, joint, (&[], f64::INFINITY))
+        self.ring_above(section, angles, elevation, joint, &[])
     }
 
     /// [`Self::ring`], each ray's tilt raised until its sample lies at
-    /// least `floors_m[k]` along the axis from the centre (above the
-    /// previous ring of a dome), then lowered until no more than
-    /// `ceiling_m` (below the next section), so that a dome of tilted rays
-    /// cannot fold where it meets a concave corner.
-    fn ring_between(
+    /// least `floors_m[k]` along the axis from the centre, so that a dome
+    /// of tilted rays (the crown) rises above the ring before it.
+    fn ring_above(
         &mut self,
         section: &Section,
         angles: &[f64],
         elevation: f64,
         joint: usize,
-        (floors_m, ceiling_m): (&[f64], f64),
+        floors_m: &[f64],
     ) -> Result<Vec<usize>, SkinError> {
         let axis = section.axis.unit();
         let e1 = (section.reference - axis * section.reference.dot(&axis)).unit();
@@ -431,10 +423,6 @@ impl Cage<'_> {
                         tilt = (tilt + step).min(highest);
                         point = cast(tilt)?;
                     }
-                }
-                while height(&point) > ceiling_m && tilt > 0.0 {
-                    tilt = (tilt - step).max(0.0);
-                    point = cast(tilt)?;
                 }
                 self.samples.push(point);
                 Ok(self.samples.len() - 1)
@@ -679,10 +667,9 @@ fn trunk(cage: &mut Cage<'_>, shape: &[f64]) -> Result<Branches, SkinError> {
     let (up, _) = cage.bone(spine, shape);
     let left = cage.kinematics.world_from_joint[hips].rotation * Vector3::x();
     let (_, pelvis_length) = cage.bone(hips, shape);
-    // (segment of the chain, fraction, joint): crotch level, pelvis,
-    // trunk (the arm holes around index SHOULDER), neck, head.
     // (segment of the chain, fraction, tilt up in degrees, joint): crotch
-    // level, pelvis, trunk, neck, head, the crown.
+    // level, pelvis, trunk (the arm holes around index SHOULDER), neck,
+    // head, the crown.
     let stations: [(usize, f64, f64, usize); 17] = [
         (0, -0.3, 0.0, hips),
         (0, 0.35, 0.0, hips),
@@ -702,24 +689,13 @@ fn trunk(cage: &mut Cage<'_>, shape: &[f64]) -> Result<Branches, SkinError> {
         (3, 0.55, 35.0, head),
         (3, 0.55, 65.0, head),
     ];
-    let centre_of = |segment: usize, t: f64| {
-        if t < 0.0 {
+    let mut rings: Vec<Vec<usize>> = Vec::with_capacity(stations.len());
+    for &(segment, t, elevation, joint) in &stations {
+        let centre = if t < 0.0 {
             chain[0] - up * (-t * pelvis_length)
         } else {
             along(&chain, segment, t)
-        }
-    };
-    let mut rings: Vec<Vec<usize>> = Vec::with_capacity(stations.len());
-    for (k, &(segment, t, elevation, joint)) in stations.iter().enumerate() {
-        let centre = centre_of(segment, t);
-        // A tilted ring stays 1.5 cm below the next untilted one.
-        let ceiling_m = stations[k + 1..]
-            .iter()
-            .find(|station| station.2 == 0.0)
-            .filter(|_| elevation > 0.0)
-            .map_or(f64::INFINITY, |&(s, u, _, _)| {
-                (centre_of(s, u) - centre).dot(&up) - 0.015
-            });
+        };
         let section = Section {
             centre,
             axis: up,
@@ -733,22 +709,18 @@ fn trunk(cage: &mut Cage<'_>, shape: &[f64]) -> Result<Branches, SkinError> {
                 .collect(),
             _ => Vec::new(),
         };
-        rings.push(cage.ring_between(
+        rings.push(cage.ring_above(
             &section,
             &uniform_angles(TRUNK_RING),
             elevation.to_radians(),
             joint,
-            (&floors_m, ceiling_m),
+            &floors_m,
         )?);
     }
-    let crown = Section {
-        centre: along(&chain, 3, 0.55),
-        axis: up,
-        reference: left,
-    };
+    // The crown's apex, straight up from the crown's rings' centre.
     let apex = cage.sample(
         Ray {
-            origin: crown.centre,
+            origin: along(&chain, 3, 0.55),
             direction: up,
         },
         head,
@@ -827,11 +799,7 @@ fn branches(
         ]
     };
     let (left_hole, right_hole) = (hole_loop(LEFT), hole_loop(RIGHT));
-    for (name, side, hole) in [
-        ("LeftArm", LEFT, &left_hole),
-        ("RightArm", RIGHT, &right_hole),
-    ] {
-        let _ = side;
+    for (name, hole) in [("LeftArm", &left_hole), ("RightArm", &right_hole)] {
         aim_hole(cage, cage.joint(name)?, up, hole)?;
     }
     Ok(Branches {
@@ -843,9 +811,9 @@ fn branches(
 }
 
 /// Re-samples an arm hole's loop as the arm's root section: rays from the
-/// shoulder joint across the arm, tilted 45° towards the hand, so that the loop surrounds the arm
-/// wherever the trunk's rings would have met it (a short upper arm, a
-/// narrow chest). The loop's order is [`trunk`]'s: below (front, side,
+/// shoulder joint across the arm, tilted 45° towards the hand, so that the
+/// loop surrounds the arm wherever the trunk's rings would have met it (a
+/// short upper arm, a narrow chest). The loop's order is [`trunk`]'s: below (front, side,
 /// back), at, above (back, side, front), at.
 fn aim_hole(
     cage: &mut Cage<'_>,
@@ -1227,16 +1195,17 @@ fn skin_weights(
     triangles: &[[u32; 3]],
     blend_m: f64,
 ) -> Vec<[(u16, f32); INFLUENCES]> {
-    let mut weights: Vec<Vec<f64>> = positions
+    // Vertex-major rows of one weight per joint: each vertex's densities,
+    // normalised.
+    let joints = kinematics.world_from_joint.len();
+    let mut current: Vec<f64> = positions
         .iter()
-        .map(|x| {
+        .flat_map(|x| {
             let densities = body.joint_densities(kinematics, x);
             let total: f64 = densities.iter().sum();
-            if total > 0.0 {
-                densities.iter().map(|d| d / total).collect()
-            } else {
-                densities
-            }
+            densities
+                .into_iter()
+                .map(move |d| if total > 0.0 { d / total } else { d })
         })
         .collect();
     let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); positions.len()];
@@ -1269,10 +1238,7 @@ fn skin_weights(
     } else {
         0
     };
-    // Jacobi passes over one flat buffer per side (vertex-major, a row of
-    // joints per vertex).
-    let joints = weights.first().map_or(0, Vec::len);
-    let mut current: Vec<f64> = weights.iter().flatten().copied().collect();
+    // Jacobi passes, into a second buffer and back.
     let mut next = vec![0.0; current.len()];
     for _ in 0..passes {
         for (v, list) in neighbours.iter().enumerate() {
@@ -1290,11 +1256,8 @@ fn skin_weights(
         }
         std::mem::swap(&mut current, &mut next);
     }
-    if joints > 0 {
-        weights = current.chunks_exact(joints).map(<[f64]>::to_vec).collect();
-    }
-    weights
-        .iter()
+    current
+        .chunks_exact(joints.max(1))
         .map(|w| {
             let mut order: Vec<usize> = (0..w.len()).collect();
             order.sort_by(|&a, &b| w[b].total_cmp(&w[a]));
@@ -1343,9 +1306,7 @@ impl SkinMesh {
         for (i, j) in super::mesh::self_intersections(positions, &self.triangles, CELL_M) {
             let (a, b) = (dominant(i), dominant(j));
             *by_joints.entry((a.min(b), a.max(b))).or_insert(0) += 1;
-            let adjacent =
-                a == b || model.joints[a].parent == Some(b) || model.joints[b].parent == Some(a);
-            if adjacent {
+            if model.meet_at_a_joint(a, b) {
                 out.at_joints += 1;
             } else {
                 out.contacts += 1;
