@@ -91,6 +91,124 @@ impl GrayImage {
     }
 }
 
+/// A binary image (a foreground mask, say), row-major like [`GrayImage`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Mask {
+    width: u32,
+    height: u32,
+    bits: Vec<bool>,
+}
+
+impl Mask {
+    /// A mask of `width × height` pixels, all `value`.
+    #[must_use]
+    pub fn filled(width: u32, height: u32, value: bool) -> Self {
+        Self {
+            width,
+            height,
+            bits: vec![value; width as usize * height as usize],
+        }
+    }
+
+    /// A mask from a row-major buffer of exactly `width × height` values.
+    pub fn from_bits(width: u32, height: u32, bits: Vec<bool>) -> Result<Self, ImageError> {
+        let expected = width as usize * height as usize;
+        if bits.len() != expected {
+            return Err(ImageError::SizeMismatch {
+                width,
+                height,
+                expected,
+                actual: bits.len(),
+            });
+        }
+        Ok(Self {
+            width,
+            height,
+            bits,
+        })
+    }
+
+    /// Width in pixels.
+    #[must_use]
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height in pixels.
+    #[must_use]
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// The row-major values.
+    #[must_use]
+    pub fn bits(&self) -> &[bool] {
+        &self.bits
+    }
+
+    /// Whether `(x, y)` is set (`false` outside the mask).
+    #[must_use]
+    pub fn get(&self, x: u32, y: u32) -> bool {
+        x < self.width
+            && y < self.height
+            && self.bits[y as usize * self.width as usize + x as usize]
+    }
+
+    /// How many pixels are set.
+    #[must_use]
+    pub fn count(&self) -> usize {
+        self.bits.iter().filter(|b| **b).count()
+    }
+
+    /// Set where any pixel of the `(2r + 1)²` square around it is set.
+    #[must_use]
+    pub fn dilated(&self, radius_px: u32) -> Self {
+        self.square_filter(radius_px, |set, _| set > 0)
+    }
+
+    /// Set where every pixel of the `(2r + 1)²` square around it (inside the
+    /// image) is set.
+    #[must_use]
+    pub fn eroded(&self, radius_px: u32) -> Self {
+        self.square_filter(radius_px, |set, inside| set == inside)
+    }
+
+    /// Per pixel, `keep(set, inside)` of the square's set and in-image counts
+    /// (by an integral image, so any radius costs the same).
+    fn square_filter(&self, radius_px: u32, keep: impl Fn(u32, u32) -> bool) -> Self {
+        let (w, h, r) = (
+            self.width as usize,
+            self.height as usize,
+            radius_px as usize,
+        );
+        let stride = w + 1;
+        let mut sums = vec![0_u32; stride * (h + 1)];
+        for y in 0..h {
+            let mut row = 0;
+            for x in 0..w {
+                row += u32::from(self.bits[y * w + x]);
+                sums[(y + 1) * stride + x + 1] = sums[y * stride + x + 1] + row;
+            }
+        }
+        let mut bits = Vec::with_capacity(w * h);
+        for y in 0..h {
+            let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
+            for x in 0..w {
+                let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+                let set = sums[y1 * stride + x1] + sums[y0 * stride + x0]
+                    - sums[y0 * stride + x1]
+                    - sums[y1 * stride + x0];
+                bits.push(keep(set, ((x1 - x0) * (y1 - y0)) as u32));
+            }
+        }
+        Self {
+            width: self.width,
+            height: self.height,
+            bits,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]
@@ -113,5 +231,24 @@ mod tests {
         assert_eq!(image.get(2, 1), Some(5));
         assert_eq!(image.get(3, 0), None);
         assert_eq!(image.get(0, 2), None);
+    }
+
+    #[test]
+    fn a_closing_fills_small_holes_and_keeps_the_outline() {
+        // A 9×9 square with a one-pixel hole, in a 15×15 mask.
+        let bits = (0..225)
+            .map(|k| {
+                let (x, y) = (k % 15, k / 15);
+                (3..12).contains(&x) && (3..12).contains(&y) && (x, y) != (7, 7)
+            })
+            .collect();
+        let mask = Mask::from_bits(15, 15, bits).expect("15×15");
+        assert_eq!(mask.count(), 80);
+        let closed = mask.dilated(1).eroded(1);
+        assert_eq!(closed.count(), 81);
+        assert!(closed.get(7, 7) && closed.get(3, 3) && !closed.get(2, 3));
+        assert_eq!(mask.eroded(1).count(), 7 * 7 - 9);
+        assert!(!mask.get(15, 0));
+        assert!(Mask::from_bits(2, 2, vec![true; 3]).is_err());
     }
 }

@@ -27,6 +27,8 @@
 //! | [`export`] | the fitted skeleton and motion as BVH |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`gltf`] | the skinned, animated body as glTF 2.0 binary (`.glb`) |
+//! | [`silhouette`] | silhouettes: background subtraction |
+//! | [`stereo`] | correlation stereo: rectified pairs, sub-pixel disparities, 3-D attractors with a σ each |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`trc`] | OpenSim TRC marker trajectories |
 //! | [`wire`] | the binary messages between bridge and browser |
@@ -51,6 +53,8 @@ pub mod orient;
 pub mod pipeline;
 pub mod rig;
 pub mod rig_formats;
+pub mod silhouette;
+pub mod stereo;
 pub mod synth;
 pub mod track;
 pub mod trc;

@@ -19,6 +19,11 @@
 //! closed form ([`SyntheticScene::targets_at`]), or the joints of a recorded
 //! BVH motion ([`SyntheticScene::with_motion`]). Either body hides markers
 //! behind its limbs, each bone a capsule ([`SyntheticScene::visibility_at`]).
+//!
+//! [`surface`] renders the posed ellipsoid body in textured clothing, for
+//! stereo and silhouettes, with the exact depth along any ray for truth.
+
+pub mod surface;
 
 use std::f64::consts::TAU;
 

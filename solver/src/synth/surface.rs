@@ -1,0 +1,460 @@
+//! The body's surface as the cameras see it: the posed ellipsoid body
+//! ([`crate::body`], one spheroid per bone) dressed in tight, well-textured
+//! clothing (section 3 of the paper proposes it so that stereo has
+//! something to match), ray cast into every camera, with its exact depth
+//! along any ray for truth.
+//!
+//! ## Rendering
+//!
+//! Per pixel `s × s` sub-pixel rays ([`SurfaceRendering::supersampling`])
+//! are cast from the projection centre. Bone `j`'s spheroid, in its joint
+//! frame, is `(x/ω)² + (y/ω)² + ((z − l)/l)² = 1`; with the ray in that
+//! frame scaled by the radii, `o + t d`, the nearest hit is the smaller root
+//! of `|o + t d|² = 1`. Only the spheroids whose projected bounding box
+//! holds the pixel are tried. A hit at `x` with unit normal `n` has the grey
+//! level
+//!
+//! ```text
+//! I = B_body · a(x_j) · (k_a + (1 − k_a) · max(0, n · l))
+//! ```
+//!
+//! — Lambertian, so the same from every camera, as correlation assumes —
+//! with `l` the light's direction and `a` the albedo of the clothing, a solid
+//! texture evaluated at the point in the joint's frame `x_j` (so it moves
+//! with the limb): two octaves of value noise on lattices of
+//! [`SurfaceRendering::texture_cell_m`] and half of it, sharpened into
+//! blotches. The sub-pixel values are averaged (the pixel's area), the
+//! background is flat, and Gaussian read noise is added per pixel.
+
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+use rand::SeedableRng as _;
+
+use super::{Gaussian, SceneRng};
+use crate::body::BodyModel;
+use crate::camera::Camera;
+use crate::image::GrayImage;
+
+/// How the textured body is rendered. Every field carries its unit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfaceRendering {
+    /// Sub-pixel rays per pixel along each axis (the pixel's area is
+    /// averaged over `s²` rays; 1 = point sampling).
+    pub supersampling: u32,
+    /// Size of the coarse lattice of the clothing's texture, metres (the
+    /// blotches are about this big; the fine octave is half of it).
+    pub texture_cell_m: f64,
+    /// Grey level of the flat background.
+    pub background_grey: f64,
+    /// Grey level of fully lit white clothing.
+    pub body_grey: f64,
+    /// Share of the light that is ambient (reaches every side), 0–1.
+    pub ambient: f64,
+    /// Direction towards the light, world frame (need not be unit).
+    pub light_in_world: Vector3<f64>,
+    /// Read noise standard deviation, grey levels.
+    pub read_noise_grey: f64,
+    /// Seed of the noise; the same seed gives the same images.
+    pub seed: u64,
+}
+
+impl Default for SurfaceRendering {
+    fn default() -> Self {
+        Self {
+            supersampling: 2,
+            texture_cell_m: 0.02,
+            background_grey: 35.0,
+            body_grey: 235.0,
+            ambient: 0.35,
+            // From above, in front (the cameras' side) and to the left.
+            light_in_world: Vector3::new(-0.4, -1.0, 1.2),
+            read_noise_grey: 2.0,
+            seed: 1997,
+        }
+    }
+}
+
+/// A pose of the standard body for image tests: standing at the origin (feet
+/// on the ground), the left forearm bent forward (slanting away from the
+/// cameras), the right arm raised sideways and the left thigh forward.
+#[must_use]
+pub fn reaching_pose(model: &BodyModel) -> Vec<f64> {
+    let mut pose = model.rest_pose();
+    for (name, value) in [
+        ("Hips.z", 0.95),
+        ("LeftForeArm.flex", (-60_f64).to_radians()),
+        ("RightArm.abduct", (-50_f64).to_radians()),
+        ("LeftUpLeg.flex", (-20_f64).to_radians()),
+    ] {
+        if let Some(k) = model.dof_index(name) {
+            pose[k] = value;
+        }
+    }
+    pose
+}
+
+/// Where a ray meets the body first.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfaceHit {
+    /// Distance from the ray's origin, metres (along a unit direction).
+    pub distance_m: f64,
+    /// The joint whose bone's spheroid was hit.
+    pub joint: usize,
+    /// The point, world frame, metres.
+    pub point_in_world: Point3<f64>,
+    /// The outward unit normal there, world frame.
+    pub normal_in_world: Vector3<f64>,
+}
+
+/// One bone's spheroid, placed.
+#[derive(Clone, Copy, Debug)]
+struct Spheroid {
+    joint: usize,
+    world_from_joint: Isometry3<f64>,
+    half_width_m: f64,
+    half_length_m: f64,
+}
+
+impl Spheroid {
+    /// The nearer root of the ray against the spheroid, if in front.
+    fn hit(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<f64> {
+        let local_origin = self.world_from_joint.inverse_transform_point(origin);
+        let local_direction = self.world_from_joint.inverse_transform_vector(direction);
+        let radii = Vector3::new(self.half_width_m, self.half_width_m, self.half_length_m);
+        let o = (local_origin.coords - Vector3::new(0.0, 0.0, self.half_length_m))
+            .component_div(&radii);
+        let d = local_direction.component_div(&radii);
+        let (a, b, c) = (d.norm_squared(), o.dot(&d), o.norm_squared() - 1.0);
+        let discriminant = b * b - a * c;
+        if discriminant < 0.0 || a <= 0.0 {
+            return None;
+        }
+        let root = discriminant.sqrt();
+        let near = (-b - root) / a;
+        let t = if near > 0.0 { near } else { (-b + root) / a };
+        (t > 0.0).then_some(t)
+    }
+
+    /// The outward unit normal at a world point on the spheroid.
+    fn normal(&self, point_in_world: &Point3<f64>) -> Vector3<f64> {
+        let p = self
+            .world_from_joint
+            .inverse_transform_point(point_in_world);
+        let (w2, l2) = (
+            self.half_width_m * self.half_width_m,
+            self.half_length_m * self.half_length_m,
+        );
+        let gradient = Vector3::new(p.x / w2, p.y / w2, (p.z - self.half_length_m) / l2);
+        self.world_from_joint.transform_vector(
+            &gradient
+                .try_normalize(f64::MIN_POSITIVE)
+                .unwrap_or_default(),
+        )
+    }
+
+    /// The corners of its bounding box in the joint frame, in the world.
+    fn box_corners(&self) -> [Point3<f64>; 8] {
+        let (w, l2) = (self.half_width_m, 2.0 * self.half_length_m);
+        let mut corners = [Point3::origin(); 8];
+        for (k, corner) in corners.iter_mut().enumerate() {
+            let local = Point3::new(
+                if k & 1 == 0 { -w } else { w },
+                if k & 2 == 0 { -w } else { w },
+                if k & 4 == 0 { 0.0 } else { l2 },
+            );
+            *corner = self.world_from_joint.transform_point(&local);
+        }
+        corners
+    }
+}
+
+/// The posed ellipsoid body as a surface to render and to measure against.
+#[derive(Clone, Debug)]
+pub struct BodySurface {
+    spheroids: Vec<Spheroid>,
+}
+
+impl BodySurface {
+    /// The body `model` of shape `shape` (metres) in pose `pose`.
+    #[must_use]
+    pub fn new(model: &BodyModel, shape: &[f64], pose: &[f64]) -> Self {
+        let kinematics = model.forward(shape, pose);
+        let value = |k: usize| shape.get(k).copied().unwrap_or(0.0);
+        let spheroids = model
+            .joints
+            .iter()
+            .zip(&kinematics.world_from_joint)
+            .enumerate()
+            .filter_map(|(joint, (j, frame))| {
+                let (half_width_m, half_length_m) = (value(j.width), 0.5 * value(j.length));
+                (half_width_m > 0.0 && half_length_m > 0.0).then_some(Spheroid {
+                    joint,
+                    world_from_joint: *frame,
+                    half_width_m,
+                    half_length_m,
+                })
+            })
+            .collect();
+        Self { spheroids }
+    }
+
+    /// No body: the empty scene (the background alone, a clean plate).
+    #[must_use]
+    pub fn empty() -> Self {
+        Self {
+            spheroids: Vec::new(),
+        }
+    }
+
+    /// The first point of the body on the ray from `origin` along
+    /// `direction` (unit), if any.
+    #[must_use]
+    pub fn first_hit(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<SurfaceHit> {
+        self.first_hit_among(origin, direction, self.spheroids.iter())
+    }
+
+    fn first_hit_among<'a>(
+        &self,
+        origin: &Point3<f64>,
+        direction: &Vector3<f64>,
+        candidates: impl Iterator<Item = &'a Spheroid>,
+    ) -> Option<SurfaceHit> {
+        let (t, spheroid) = candidates
+            .filter_map(|s| s.hit(origin, direction).map(|t| (t, s)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))?;
+        let point_in_world = origin + direction * t;
+        Some(SurfaceHit {
+            distance_m: t,
+            joint: spheroid.joint,
+            point_in_world,
+            normal_in_world: spheroid.normal(&point_in_world),
+        })
+    }
+
+    /// The pixel rectangle `[u0, u1) × [v0, v1)` of each spheroid in
+    /// `camera`'s image (the whole image where its box reaches behind the
+    /// camera), clipped to the image.
+    fn footprints(&self, camera: &Camera) -> Vec<[u32; 4]> {
+        let (w, h) = (camera.width_px, camera.height_px);
+        self.spheroids
+            .iter()
+            .map(|s| {
+                let corners: Option<Vec<Point2<f64>>> =
+                    s.box_corners().iter().map(|c| camera.project(c)).collect();
+                let Some(corners) = corners else {
+                    return [0, w, 0, h];
+                };
+                let (mut lo, mut hi) = (
+                    Point2::new(f64::INFINITY, f64::INFINITY),
+                    Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+                );
+                for c in &corners {
+                    lo = lo.inf(c);
+                    hi = hi.sup(c);
+                }
+                // One pixel of margin for the lens' bending of box edges.
+                let clip = |x: f64, n: u32| (x.max(0.0) as u32).min(n);
+                [
+                    clip((lo.x - 1.0).floor(), w),
+                    clip((hi.x + 2.0).ceil(), w),
+                    clip((lo.y - 1.0).floor(), h),
+                    clip((hi.y + 2.0).ceil(), h),
+                ]
+            })
+            .collect()
+    }
+
+    /// Renders the body in `camera`'s image (see the module doc).
+    #[must_use]
+    pub fn render(&self, camera: &Camera, settings: &SurfaceRendering) -> GrayImage {
+        let (w, h) = (camera.width_px, camera.height_px);
+        let footprints = self.footprints(camera);
+        let light = settings
+            .light_in_world
+            .try_normalize(f64::MIN_POSITIVE)
+            .unwrap_or_else(Vector3::z);
+        let centre = camera.world_from_camera.centre_in_world();
+        let s = settings.supersampling.max(1);
+        let per_ray = 1.0 / f64::from(s * s);
+        let mut radiance = vec![settings.background_grey; camera.pixel_count()];
+        let mut candidates: Vec<&Spheroid> = Vec::with_capacity(self.spheroids.len());
+        for v in 0..h {
+            for u in 0..w {
+                candidates.clear();
+                candidates.extend(
+                    self.spheroids
+                        .iter()
+                        .zip(&footprints)
+                        .filter(|(_, f)| u >= f[0] && u < f[1] && v >= f[2] && v < f[3])
+                        .map(|(s, _)| s),
+                );
+                if candidates.is_empty() {
+                    continue;
+                }
+                let mut sum = 0.0;
+                for k in 0..s * s {
+                    let uv = Point2::new(
+                        f64::from(u) - 0.5 + (f64::from(k % s) + 0.5) / f64::from(s),
+                        f64::from(v) - 0.5 + (f64::from(k / s) + 0.5) / f64::from(s),
+                    );
+                    let hit = camera.ray_direction_in_world(&uv).and_then(|direction| {
+                        self.first_hit_among(&centre, &direction, candidates.iter().copied())
+                    });
+                    sum += hit.map_or(settings.background_grey, |hit| {
+                        self.shade(&hit, &light, settings)
+                    });
+                }
+                radiance[v as usize * w as usize + u as usize] = sum * per_ray;
+            }
+        }
+        let standard_normal = Gaussian::new();
+        let mut rng = SceneRng::seed_from_u64(settings.seed ^ hash_name(&camera.name));
+        let sigma = settings.read_noise_grey as f32;
+        let pixels = radiance
+            .into_iter()
+            .map(|value| {
+                let noisy = value as f32 + sigma * standard_normal.sample(&mut rng);
+                noisy.round().clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        GrayImage::from_pixels(w, h, pixels).unwrap_or_else(|_| GrayImage::new(w, h))
+    }
+
+    /// The grey level of a hit (see the module doc).
+    fn shade(&self, hit: &SurfaceHit, light: &Vector3<f64>, settings: &SurfaceRendering) -> f64 {
+        let frame = self
+            .spheroids
+            .iter()
+            .find(|s| s.joint == hit.joint)
+            .map_or_else(Isometry3::identity, |s| s.world_from_joint);
+        let local = frame.inverse_transform_point(&hit.point_in_world);
+        let albedo = clothing_albedo(&local, hit.joint, settings.texture_cell_m);
+        let lit =
+            settings.ambient + (1.0 - settings.ambient) * hit.normal_in_world.dot(light).max(0.0);
+        settings.body_grey * albedo * lit
+    }
+}
+
+/// The clothing's albedo (0.08–0.95) at a point of joint `joint`'s frame:
+/// two octaves of value noise, sharpened into blotches.
+fn clothing_albedo(local: &Point3<f64>, joint: usize, cell_m: f64) -> f64 {
+    let seed = (joint as u32).wrapping_mul(0x9E37_79B9);
+    let coarse = value_noise(&(local.coords / cell_m), seed);
+    let fine = value_noise(&(local.coords * (2.0 / cell_m)), seed ^ 0x5bd1_e995);
+    let n = (coarse + 0.7 * fine) / 1.7 - 0.5;
+    // A logistic curve: contrast stretched, dark and light patches with
+    // shaded edges, no flat areas.
+    0.08 + 0.87 / (1.0 + libm::exp(-7.0 * n))
+}
+
+/// Smooth value noise in [0, 1] at `p` (lattice units): the lattice values
+/// hashed from the corner coordinates and blended with a smoothstep.
+fn value_noise(p: &Vector3<f64>, seed: u32) -> f64 {
+    let base = p.map(f64::floor);
+    let f = p - base;
+    let smooth = f.map(|t| t * t * (3.0 - 2.0 * t));
+    let (ix, iy, iz) = (base.x as i32, base.y as i32, base.z as i32);
+    let mut value = 0.0;
+    for corner in 0..8_i32 {
+        let (dx, dy, dz) = (corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+        let weight = (if dx == 1 { smooth.x } else { 1.0 - smooth.x })
+            * (if dy == 1 { smooth.y } else { 1.0 - smooth.y })
+            * (if dz == 1 { smooth.z } else { 1.0 - smooth.z });
+        value += weight * lattice_value(ix + dx, iy + dy, iz + dz, seed);
+    }
+    value
+}
+
+/// A pseudo-random value in [0, 1) for a lattice point (an integer hash,
+/// the same on every target).
+fn lattice_value(x: i32, y: i32, z: i32, seed: u32) -> f64 {
+    let mut h = seed
+        ^ (x as u32).wrapping_mul(0x8DA6_B343)
+        ^ (y as u32).wrapping_mul(0xD816_3841)
+        ^ (z as u32).wrapping_mul(0xCB1A_B31F);
+    h ^= h >> 16;
+    h = h.wrapping_mul(0x7FEB_352D);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x846C_A68B);
+    h ^= h >> 16;
+    f64::from(h) / 4_294_967_296.0
+}
+
+/// A stable hash of a camera's name, so each camera gets its own noise.
+fn hash_name(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::*;
+    use crate::synth::{SynthConfig, SyntheticScene};
+
+    /// The standard body standing at the origin (feet on the ground).
+    pub(crate) fn standing() -> (BodyModel, Vec<f64>, Vec<f64>) {
+        let model = BodyModel::standard();
+        let mut pose = model.rest_pose();
+        if let Some(z) = model.dof_index("Hips.z") {
+            pose[z] = 0.95;
+        }
+        let shape = model.standard_shape.clone();
+        (model, shape, pose)
+    }
+
+    #[test]
+    fn a_ray_meets_the_spheroid_where_its_equation_is_one() {
+        let (model, shape, pose) = standing();
+        let surface = BodySurface::new(&model, &shape, &pose);
+        let kinematics = model.forward(&shape, &pose);
+        let origin = Point3::new(0.05, -3.0, 1.1);
+        let direction = Vector3::y();
+        let hit = surface.first_hit(&origin, &direction).expect("the trunk");
+        let local =
+            kinematics.world_from_joint[hit.joint].inverse_transform_point(&hit.point_in_world);
+        assert!((model.ellipsoid(&shape, hit.joint, &local) - 1.0).abs() < 1e-9);
+        // Facing the ray, and no other spheroid in front of the point.
+        assert!(hit.normal_in_world.dot(&direction) < 0.0);
+        assert!(surface.first_hit(&origin, &-direction).is_none());
+    }
+
+    #[test]
+    fn the_rendered_body_is_textured_and_the_background_flat() {
+        let (model, shape, pose) = standing();
+        let surface = BodySurface::new(&model, &shape, &pose);
+        let scene = SyntheticScene::new(SynthConfig::default());
+        let camera = &scene.cameras()[0];
+        let settings = SurfaceRendering::default();
+        let image = surface.render(camera, &settings);
+        let centre = camera.world_from_camera.centre_in_world();
+        let (mut body, mut background) = (Vec::new(), Vec::new());
+        for v in (0..camera.height_px).step_by(3) {
+            for u in (0..camera.width_px).step_by(3) {
+                let direction = camera
+                    .ray_direction_in_world(&Point2::new(f64::from(u), f64::from(v)))
+                    .expect("ray");
+                let grey = f64::from(image.get(u, v).expect("pixel"));
+                match surface.first_hit(&centre, &direction) {
+                    Some(_) => body.push(grey),
+                    None => background.push(grey),
+                }
+            }
+        }
+        let spread = |values: &[f64]| {
+            let mean = values.iter().sum::<f64>() / values.len() as f64;
+            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len() as f64).sqrt()
+        };
+        // The body covers a tall strip of the image, well textured; the
+        // background only has its read noise.
+        assert!(body.len() > 1500, "{} body pixels", body.len());
+        assert!(spread(&body) > 30.0, "body spread {}", spread(&body));
+        assert!(
+            spread(&background) < 3.0,
+            "background spread {}",
+            spread(&background)
+        );
+    }
+}
