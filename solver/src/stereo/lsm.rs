@@ -42,7 +42,7 @@ const GAIN: usize = SHAPE + 1;
 const PARAMETERS: usize = SHAPE + 2;
 
 /// Iterations at most, and the shift change that ends them, pixels.
-const MAX_ITERATIONS: usize = 8;
+const MAX_ITERATIONS: usize = 4;
 const CONVERGED_PX: f64 = 0.02;
 
 /// How far the refined shift may move from the correlation's, pixels
@@ -62,7 +62,13 @@ pub(super) struct Refined {
     pub sigma_px: f64,
     /// Correlation of the left window with the warped right one.
     pub correlation: f64,
+    /// All the parameters, to start a neighbour from.
+    pub parameters: Parameters,
 }
+
+/// The adjustment's parameters `s₀, s_x, s_y, s_xx, s_yy, r₀, r₁` (the
+/// shape terms per scaled window offset).
+pub(super) type Parameters = SVector<f64, PARAMETERS>;
 
 /// The right image with what the refinement samples from it: its
 /// horizontal gradient (central differences, 0 at the ends) and, per row,
@@ -80,21 +86,19 @@ impl<'a> RightImage<'a> {
     pub(super) fn new(image: &'a RectifiedImage) -> Self {
         let w = image.width;
         let mut gradient = vec![0.0; image.values.len()];
-        let mut covered_before = Vec::with_capacity((w + 1) * image.height);
-        for (y, (row, out)) in image
-            .values
-            .chunks_exact(w)
-            .zip(gradient.chunks_exact_mut(w))
-            .enumerate()
-        {
-            for x in 1..w.saturating_sub(1) {
+        let mut covered_before = vec![0; (w + 1) * image.height];
+        let [x0, x1, y0, y1] = image.covered_box;
+        for y in y0..y1 {
+            let row = &image.values[y * w..(y + 1) * w];
+            let out = &mut gradient[y * w..(y + 1) * w];
+            for x in x0.max(1)..x1.min(w - 1) {
                 out[x] = 0.5 * (row[x + 1] - row[x - 1]);
             }
+            let counts = &mut covered_before[y * (w + 1)..(y + 1) * (w + 1)];
             let mut count = 0;
-            covered_before.push(0);
-            for &c in &image.covered[y * w..(y + 1) * w] {
+            for (x, &c) in image.covered[y * w..(y + 1) * w].iter().enumerate() {
                 count += u32::from(c);
-                covered_before.push(count);
+                counts[x + 1] = count;
             }
         }
         Self {
@@ -131,6 +135,25 @@ pub(super) struct Window {
     terms: [Vec<f32>; SHAPE],
     /// `terms[a] · terms[b]` for `a ≤ b`, row by row.
     products: Vec<Vec<f32>>,
+    scratch: Scratch,
+}
+
+/// Per-pixel arrays of one refinement, kept between pixels (padding stays
+/// zero).
+#[derive(Clone, Debug)]
+struct Scratch {
+    /// The left window's grey levels.
+    observed: Vec<f32>,
+    /// The warped right window's.
+    value: Vec<f32>,
+    /// `∂(r₀ + r₁ R)/∂s₀` per pixel.
+    d: Vec<f32>,
+    /// Residuals.
+    e: Vec<f32>,
+    /// `d²`, `d R`, `d e`.
+    dd: Vec<f32>,
+    dv: Vec<f32>,
+    de: Vec<f32>,
 }
 
 impl Window {
@@ -156,12 +179,22 @@ impl Window {
                 products.push(terms[a].iter().zip(&terms[b]).map(|(x, y)| x * y).collect());
             }
         }
+        let zeros = vec![0.0; padded];
         Self {
             half,
             count,
             offsets,
             terms,
             products,
+            scratch: Scratch {
+                observed: zeros.clone(),
+                value: zeros.clone(),
+                d: zeros.clone(),
+                e: zeros.clone(),
+                dd: zeros.clone(),
+                dv: zeros.clone(),
+                de: zeros,
+            },
         }
     }
 }
@@ -179,42 +212,88 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// Refines the match of left pixel `(x, y)` at shift `start_px` over
-/// `window`; `None` where the window leaves the right image or the
-/// adjustment diverges, moves too far or degenerates.
+/// `window`, the window's shape and radiometry starting from `neighbour`'s
+/// (the last refined pixel beside it: the disparity field is smooth, so the
+/// adjustment starts close) or else flat; `None` where the window leaves
+/// the right image or the adjustment diverges, moves too far or
+/// degenerates.
 pub(super) fn refine(
     left: &RectifiedImage,
     right: &RightImage<'_>,
     (x, y): (usize, usize),
-    window: &Window,
+    window: &mut Window,
     start_px: f64,
+    neighbour: Option<&Parameters>,
 ) -> Option<Refined> {
-    let padded = window.terms[0].len();
-    let scale = window.half.max(1) as f64;
-    // The shift's terms in pixels per scaled term: s = Σ p_t · term_t.
-    let mut p = SVector::<f64, PARAMETERS>::zeros();
+    let mut p = neighbour.copied().unwrap_or_else(|| {
+        let mut flat = Parameters::zeros();
+        flat[GAIN] = 1.0;
+        flat
+    });
     p[0] = start_px;
-    p[GAIN] = 1.0;
-    let observed: Vec<f32> = window
-        .offsets
-        .iter()
-        .map(|&(i, j)| left.values[(y as i64 + j) as usize * left.width + (x as i64 + i) as usize])
-        .chain(std::iter::repeat(0.0))
-        .take(padded)
-        .collect();
-    let (mut value, mut d, mut e, mut dd, mut dv, mut de) = (
-        vec![0.0_f32; padded],
-        vec![0.0_f32; padded],
-        vec![0.0_f32; padded],
-        vec![0.0_f32; padded],
-        vec![0.0_f32; padded],
-        vec![0.0_f32; padded],
-    );
+    for (k, &(i, j)) in window.offsets.iter().enumerate() {
+        window.scratch.observed[k] =
+            left.values[(y as i64 + j) as usize * left.width + (x as i64 + i) as usize];
+    }
     let n = window.count as f64;
     for iteration in 0..MAX_ITERATIONS {
+        window.warp(right, (x, y), &p)?;
+        let (normal, rhs) = window.normal_equations();
+        let factor = Cholesky::new(&normal)?;
+        let step = factor.solve(&rhs);
+        p += step;
+        if !p.iter().all(|v| v.is_finite())
+            || (p[0] - start_px).abs() > MAX_MOVE_PX
+            || p[GAIN] <= 0.0
+        {
+            return None;
+        }
+        if step[0].abs() < CONVERGED_PX || iteration + 1 == MAX_ITERATIONS {
+            let Scratch {
+                observed, value, e, ..
+            } = &window.scratch;
+            let sigma0_squared = f64::from(dot(e, e)) / (n - PARAMETERS as f64);
+            let ones = &window.terms[0];
+            let moments = [
+                f64::from(dot(observed, ones)),
+                f64::from(dot(value, ones)),
+                f64::from(dot(observed, observed)),
+                f64::from(dot(value, value)),
+                f64::from(dot(observed, value)),
+            ];
+            return Some(Refined {
+                shift_px: p[0],
+                sigma_px: (sigma0_squared * factor.inverse_first_diagonal()).sqrt(),
+                correlation: correlation_of(&moments, n)?,
+                parameters: p,
+            });
+        }
+    }
+    None
+}
+
+impl Window {
+    /// Samples the right window warped by `p` for left pixel `(x, y)`: its
+    /// values, the model's derivative by `s₀` and the residuals; `None`
+    /// where it leaves the right image's covered pixels.
+    fn warp(
+        &mut self,
+        right: &RightImage<'_>,
+        (x, y): (usize, usize),
+        p: &Parameters,
+    ) -> Option<()> {
         let (offset, gain) = (p[OFFSET] as f32, p[GAIN] as f32);
-        let side = 2 * window.half + 1;
+        let scale = self.half.max(1) as f64;
+        let (side, h) = (2 * self.half + 1, self.half as f64);
         let w = right.image.width;
-        for (row, j) in (-(window.half as i64)..=window.half as i64).enumerate() {
+        let Scratch {
+            observed,
+            value,
+            d,
+            e,
+            ..
+        } = &mut self.scratch;
+        for (row, j) in (-(self.half as i64)..=self.half as i64).enumerate() {
             // Along the row the right column is x + i − s(i, j), a quadratic
             // in i: its ends and its vertex bound it.
             let fj = j as f64 / scale;
@@ -224,7 +303,6 @@ pub(super) fn refine(
                 p[3] / (scale * scale),
             );
             let column = |i: f64| x as f64 + i - (c0 + c1 * i + c2 * i * i);
-            let h = window.half as f64;
             let (mut lo, mut hi) = (column(-h).min(column(h)), column(-h).max(column(h)));
             if c2 != 0.0 {
                 let vertex = ((1.0 - c1) / (2.0 * c2)).clamp(-h, h);
@@ -237,7 +315,7 @@ pub(super) fn refine(
             }
             let values = &right.image.values[yy * w..(yy + 1) * w];
             let gradients = &right.gradient[yy * w..(yy + 1) * w];
-            for (k, i) in (row * side..(row + 1) * side).zip(-(window.half as i64)..) {
+            for (k, i) in (row * side..(row + 1) * side).zip(-(self.half as i64)..) {
                 let at = column(i as f64);
                 let x0 = at as usize;
                 let f = (at - x0 as f64) as f32;
@@ -249,66 +327,55 @@ pub(super) fn refine(
                 e[k] = observed[k] - (offset + gain * r);
             }
         }
-        for k in 0..window.count {
+        Some(())
+    }
+
+    /// `JᵀJ` and `Jᵀe` of the last [`Self::warp`], by dot products of the
+    /// per-pixel arrays with the window's fixed terms.
+    fn normal_equations(&mut self) -> (SMatrix<f64, PARAMETERS, PARAMETERS>, Parameters) {
+        let Scratch {
+            value,
+            d,
+            e,
+            dd,
+            dv,
+            de,
+            ..
+        } = &mut self.scratch;
+        for k in 0..self.count {
             dd[k] = d[k] * d[k];
             dv[k] = d[k] * value[k];
             de[k] = d[k] * e[k];
         }
-        let ones = &window.terms[0];
         let mut normal = SMatrix::<f64, PARAMETERS, PARAMETERS>::zeros();
-        let mut rhs = SVector::<f64, PARAMETERS>::zeros();
-        let mut product = window.products.iter();
+        let mut rhs = Parameters::zeros();
+        let mut product = self.products.iter();
         for a in 0..SHAPE {
             for b in a..SHAPE {
-                let entry = product.next().map_or(0.0, |t| f64::from(dot(&dd, t)));
+                let entry = product.next().map_or(0.0, |t| f64::from(dot(dd, t)));
                 normal[(a, b)] = entry;
                 normal[(b, a)] = entry;
             }
             let (with_offset, with_gain) = (
-                f64::from(dot(&d, &window.terms[a])),
-                f64::from(dot(&dv, &window.terms[a])),
+                f64::from(dot(d, &self.terms[a])),
+                f64::from(dot(dv, &self.terms[a])),
             );
             normal[(a, OFFSET)] = with_offset;
             normal[(OFFSET, a)] = with_offset;
             normal[(a, GAIN)] = with_gain;
             normal[(GAIN, a)] = with_gain;
-            rhs[a] = f64::from(dot(&de, &window.terms[a]));
+            rhs[a] = f64::from(dot(de, &self.terms[a]));
         }
-        let (sum_r, sum_rr) = (f64::from(dot(&value, ones)), f64::from(dot(&value, &value)));
-        normal[(OFFSET, OFFSET)] = n;
+        let ones = &self.terms[0];
+        let sum_r = f64::from(dot(value, ones));
+        normal[(OFFSET, OFFSET)] = self.count as f64;
         normal[(OFFSET, GAIN)] = sum_r;
         normal[(GAIN, OFFSET)] = sum_r;
-        normal[(GAIN, GAIN)] = sum_rr;
-        rhs[OFFSET] = f64::from(dot(&e, ones));
-        rhs[GAIN] = f64::from(dot(&value, &e));
-        let factor = Cholesky::new(&normal)?;
-        let step = factor.solve(&rhs);
-        p += step;
-        if !p.iter().all(|v| v.is_finite())
-            || (p[0] - start_px).abs() > MAX_MOVE_PX
-            || p[GAIN] <= 0.0
-        {
-            return None;
-        }
-        if step[0].abs() < CONVERGED_PX || iteration + 1 == MAX_ITERATIONS {
-            let sum_squares = f64::from(dot(&e, &e));
-            let sigma0_squared = sum_squares / (n - PARAMETERS as f64);
-            let cofactor = factor.inverse_first_diagonal();
-            let moments = [
-                f64::from(dot(&observed, ones)),
-                sum_r,
-                f64::from(dot(&observed, &observed)),
-                sum_rr,
-                f64::from(dot(&observed, &value)),
-            ];
-            return Some(Refined {
-                shift_px: p[0],
-                sigma_px: (sigma0_squared * cofactor).sqrt(),
-                correlation: correlation_of(&moments, n)?,
-            });
-        }
+        normal[(GAIN, GAIN)] = f64::from(dot(value, value));
+        rhs[OFFSET] = f64::from(dot(e, ones));
+        rhs[GAIN] = f64::from(dot(value, e));
+        (normal, rhs)
     }
-    None
 }
 
 /// The Cholesky factor `L` of a small positive definite matrix, `N = L Lᵀ`
@@ -324,10 +391,14 @@ impl Cholesky {
         let mut lower = [[0.0; PARAMETERS]; PARAMETERS];
         for r in 0..PARAMETERS {
             for c in 0..=r {
-                let partial: f64 = (0..c).map(|k| lower[r][k] * lower[c][k]).sum();
-                let value = normal[(r, c)] - partial;
+                let value = normal[(r, c)]
+                    - lower[r][..c]
+                        .iter()
+                        .zip(&lower[c][..c])
+                        .map(|(a, b)| a * b)
+                        .sum::<f64>();
                 if r == c {
-                    if !(value > 0.0) {
+                    if value.is_nan() || value <= 0.0 {
                         return None;
                     }
                     lower[r][r] = value.sqrt();
@@ -339,31 +410,40 @@ impl Cholesky {
         Some(Self { lower })
     }
 
-    /// `N⁻¹ b`: forward, then back substitution.
-    fn solve(&self, b: &SVector<f64, PARAMETERS>) -> SVector<f64, PARAMETERS> {
+    /// `L⁻¹ b` (forward substitution).
+    fn forward(&self, b: &[f64; PARAMETERS]) -> [f64; PARAMETERS] {
         let l = &self.lower;
         let mut z = [0.0; PARAMETERS];
         for r in 0..PARAMETERS {
-            let partial: f64 = (0..r).map(|k| l[r][k] * z[k]).sum();
-            z[r] = (b[r] - partial) / l[r][r];
+            let mut value = b[r];
+            for k in 0..r {
+                value -= l[r][k] * z[k];
+            }
+            z[r] = value / l[r][r];
         }
+        z
+    }
+
+    /// `N⁻¹ b`: forward, then back substitution.
+    fn solve(&self, b: &SVector<f64, PARAMETERS>) -> SVector<f64, PARAMETERS> {
+        let l = &self.lower;
+        let z = self.forward(&(*b).into());
         let mut x = SVector::<f64, PARAMETERS>::zeros();
         for r in (0..PARAMETERS).rev() {
-            let partial: f64 = (r + 1..PARAMETERS).map(|k| l[k][r] * x[k]).sum();
-            x[r] = (z[r] - partial) / l[r][r];
+            let mut value = z[r];
+            for k in r + 1..PARAMETERS {
+                value -= l[k][r] * x[k];
+            }
+            x[r] = value / l[r][r];
         }
         x
     }
 
     /// `(N⁻¹)₀₀ = |L⁻¹ e₀|²`.
     fn inverse_first_diagonal(&self) -> f64 {
-        let l = &self.lower;
-        let mut z = [0.0; PARAMETERS];
-        for r in 0..PARAMETERS {
-            let partial: f64 = (0..r).map(|k| l[r][k] * z[k]).sum();
-            z[r] = (if r == 0 { 1.0 } else { 0.0 } - partial) / l[r][r];
-        }
-        z.iter().map(|v| v * v).sum()
+        let mut unit = [0.0; PARAMETERS];
+        unit[0] = 1.0;
+        self.forward(&unit).iter().map(|v| v * v).sum()
     }
 }
 

@@ -73,19 +73,8 @@ impl WindowStats {
     /// The statistics of every window that lies wholly on covered pixels.
     fn new(image: &RectifiedImage, half: usize) -> Self {
         let (w, h) = (image.width, image.height);
-        let covered = (0..w * h).filter(|&k| image.covered[k]);
-        let bounds = covered.fold(None, |b: Option<(usize, usize, usize, usize)>, k| {
-            let (x, y) = (k % w, k / w);
-            Some(b.map_or((x, x, y, y), |(x0, x1, y0, y1)| {
-                (x0.min(x), x1.max(x), y0.min(y), y1.max(y))
-            }))
-        });
-        let (x0, x1, y0, y1) = bounds.unwrap_or((0, 0, 0, 0));
-        let (bw, bh) = if bounds.is_some() {
-            (x1 - x0 + 1, y1 - y0 + 1)
-        } else {
-            (0, 0)
-        };
+        let [x0, x1, y0, y1] = image.covered_box;
+        let (bw, bh) = (x1 - x0, y1 - y0);
         let mut mean = vec![0.0; bw * bh];
         let mut norm = vec![0.0; bw * bh];
         let at = |x: usize, y: usize| f64::from(image.values[(y0 + y) * w + x0 + x]);
@@ -154,24 +143,27 @@ impl WindowStats {
 /// The image halved: 2 × 2 means, covered where all four are.
 fn halve(image: &RectifiedImage) -> RectifiedImage {
     let (w, h) = (image.width / 2, image.height / 2);
-    let mut values = Vec::with_capacity(w * h);
-    let mut covered = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
+    let mut values = vec![0.0; w * h];
+    let mut covered = vec![false; w * h];
+    let [x0, x1, y0, y1] = image.covered_box;
+    let covered_box = [x0 / 2, x1.div_ceil(2).min(w), y0 / 2, y1.div_ceil(2).min(h)];
+    for y in covered_box[2]..covered_box[3] {
+        for x in covered_box[0]..covered_box[1] {
             let k = [
                 2 * y * image.width + 2 * x,
                 2 * y * image.width + 2 * x + 1,
                 (2 * y + 1) * image.width + 2 * x,
                 (2 * y + 1) * image.width + 2 * x + 1,
             ];
-            values.push(0.25 * k.iter().map(|&i| image.values[i]).sum::<f32>());
-            covered.push(k.iter().all(|&i| image.covered[i]));
+            values[y * w + x] = 0.25 * k.iter().map(|&i| image.values[i]).sum::<f32>();
+            covered[y * w + x] = k.iter().all(|&i| image.covered[i]);
         }
     }
     RectifiedImage {
         width: w,
         height: h,
         values,
+        covered_box,
         covered,
     }
 }
@@ -233,7 +225,56 @@ pub struct MatchCounts {
     pub not_refined: usize,
 }
 
-/// The shift of the best coarse match per left pixel (`i32::MIN`: none).
+/// Per pixel of a whole image, its window's mean and `1 / ‖I − μ‖` — 0
+/// where the window is not full or its texture below `min_norm`, so that
+/// its correlation comes out 0 and never wins.
+fn dense_stats(stats: &WindowStats, min_norm: f32) -> (Vec<f32>, Vec<f32>) {
+    let mut mean = vec![0.0; stats.width * stats.height];
+    let mut inverse_norm = vec![0.0; stats.width * stats.height];
+    for by in 0..stats.box_height {
+        for bx in 0..stats.box_width {
+            let (m, norm) = (
+                stats.mean[by * stats.box_width + bx],
+                stats.norm[by * stats.box_width + bx],
+            );
+            if norm >= min_norm && norm > 0.0 {
+                let k = (stats.y0 + by) * stats.width + stats.x0 + bx;
+                mean[k] = m;
+                inverse_norm[k] = 1.0 / norm;
+            }
+        }
+    }
+    (mean, inverse_norm)
+}
+
+/// The running sums of `values` over windows of `2 half + 1` into `out`
+/// (at the windows' centres).
+fn window_sums(values: &[f32], half: usize, out: &mut [f32]) {
+    let n = values.len();
+    let mut running: f32 = values[..(2 * half + 1).min(n)].iter().sum();
+    for c in half..n.saturating_sub(half) {
+        out[c] = running;
+        if c + half + 1 < n {
+            running += values[c + half + 1] - values[c - half];
+        }
+    }
+}
+
+/// Where `rho` beats `best`, takes it and shift `s`.
+fn keep_best(rho: &[f32], s: i32, best: &mut [f32], best_shift: &mut [i32]) {
+    for (&value, (best, shift)) in rho.iter().zip(best.iter_mut().zip(best_shift)) {
+        if value > *best {
+            *best = value;
+            *shift = s;
+        }
+    }
+}
+
+/// The shift of the best coarse match per left pixel (`i32::MIN`: none) and
+/// its correlation: every shift of `range` swept over the region of
+/// textured left pixels, each right pixel keeping its own best (the
+/// left–right check). The loops run over contiguous rows, so they
+/// vectorise.
 fn coarse_shifts(
     left: &RectifiedImage,
     right: &RectifiedImage,
@@ -245,8 +286,6 @@ fn coarse_shifts(
     let (ls, rs) = (WindowStats::new(left, half), WindowStats::new(right, half));
     let min_norm = config.min_texture_grey as f32 * n.sqrt();
     let (w, h) = (left.width, left.height);
-    let mut best_left = vec![(f32::NEG_INFINITY, i32::MIN); w * h];
-    let mut best_right = vec![(f32::NEG_INFINITY, i32::MIN); right.width * right.height];
     // The region of textured left pixels.
     let Some((x_lo, x_hi, y_lo, y_hi)) = ls.textured(min_norm).fold(None, |b, (x, y)| {
         Some(b.map_or(
@@ -256,88 +295,167 @@ fn coarse_shifts(
     }) else {
         return (vec![i32::MIN; w * h], vec![f32::NAN; w * h]);
     };
-    let window = 2 * half + 1;
     let (rows, cols) = (y_hi - y_lo + 1 + 2 * half, x_hi - x_lo + 1 + 2 * half);
-    let (row0, col0) = (y_lo - half, x_lo - half);
-    let mut row_sums = vec![0.0_f32; rows * cols];
-    let mut column = vec![0.0_f32; cols];
+    let mut sweep = Sweep {
+        left,
+        right,
+        half,
+        n,
+        origin: (x_lo - half, y_lo - half),
+        size: (cols, rows),
+        left_stats: dense_stats(&ls, min_norm),
+        right_stats: dense_stats(&rs, f32::MIN_POSITIVE),
+        best_left: (vec![f32::NEG_INFINITY; w * h], vec![i32::MIN; w * h]),
+        best_right: (
+            vec![f32::NEG_INFINITY; right.width * right.height],
+            vec![i32::MIN; right.width * right.height],
+        ),
+        row_sums: vec![0.0; rows * cols],
+        products: vec![0.0; cols],
+        column: vec![0.0; cols],
+        rho: vec![0.0; cols],
+    };
     for s in range.0..=range.1 {
+        sweep.shift(s);
+    }
+    sweep.consistent(config.coarse_min_correlation as f32)
+}
+
+/// The state of the coarse sweep over the region `origin`, `size` (columns,
+/// rows) of the left image.
+struct Sweep<'a> {
+    left: &'a RectifiedImage,
+    right: &'a RectifiedImage,
+    half: usize,
+    n: f32,
+    origin: (usize, usize),
+    size: (usize, usize),
+    /// Per pixel of either image, window mean and inverse norm.
+    left_stats: (Vec<f32>, Vec<f32>),
+    right_stats: (Vec<f32>, Vec<f32>),
+    /// Per pixel of either image, its best correlation and shift so far.
+    best_left: (Vec<f32>, Vec<i32>),
+    best_right: (Vec<f32>, Vec<i32>),
+    row_sums: Vec<f32>,
+    products: Vec<f32>,
+    column: Vec<f32>,
+    rho: Vec<f32>,
+}
+
+impl Sweep<'_> {
+    /// Correlates every window of the region at shift `s`.
+    fn shift(&mut self, s: i32) {
+        let (w, rw) = (self.left.width, self.right.width);
+        let ((col0, row0), (cols, rows), half) = (self.origin, self.size, self.half);
+        // The columns c whose right pixel col0 + c − s is in the image.
+        let c_lo = (i64::from(s) - col0 as i64).clamp(0, cols as i64) as usize;
+        let c_hi =
+            (rw as i64 + i64::from(s) - col0 as i64).clamp(c_lo as i64, cols as i64) as usize;
+        if c_hi <= c_lo {
+            return;
+        }
+        let right_start = (col0 as i64 + c_lo as i64 - i64::from(s)) as usize;
         // Σ over each row's window of L(x) R(x − s), then down the columns.
         for r in 0..rows {
             let y = row0 + r;
-            let (lrow, rrow) = (
-                &left.values[y * w..(y + 1) * w],
-                &right.values[y * right.width..(y + 1) * right.width],
-            );
-            let product = |x: usize| {
-                let xr = x as i32 - s;
-                if xr >= 0 && (xr as usize) < right.width {
-                    lrow[x] * rrow[xr as usize]
-                } else {
-                    0.0
-                }
-            };
-            let out = &mut row_sums[r * cols..(r + 1) * cols];
-            let mut running: f32 = (col0..col0 + window.min(cols)).map(product).sum();
-            for c in half..cols.saturating_sub(half) {
-                out[c] = running;
-                if c + half + 1 < cols {
-                    running += product(col0 + c + half + 1) - product(col0 + c - half);
-                }
+            self.products.fill(0.0);
+            let lrow = &self.left.values[y * w + col0 + c_lo..y * w + col0 + c_hi];
+            let rrow =
+                &self.right.values[y * rw + right_start..y * rw + right_start + (c_hi - c_lo)];
+            for ((p, l), r) in self.products[c_lo..c_hi].iter_mut().zip(lrow).zip(rrow) {
+                *p = l * r;
             }
+            window_sums(
+                &self.products,
+                half,
+                &mut self.row_sums[r * cols..(r + 1) * cols],
+            );
         }
-        column.iter_mut().for_each(|c| *c = 0.0);
-        for r in 0..window.min(rows) {
-            for (c, v) in column.iter_mut().zip(&row_sums[r * cols..(r + 1) * cols]) {
+        self.column.fill(0.0);
+        for r in 0..(2 * half + 1).min(rows) {
+            for (c, v) in self
+                .column
+                .iter_mut()
+                .zip(&self.row_sums[r * cols..(r + 1) * cols])
+            {
                 *c += v;
             }
         }
+        let (a, b) = (c_lo.max(half), c_hi.min(cols.saturating_sub(half)));
         for r in half..rows.saturating_sub(half) {
-            let y = row0 + r;
-            for c in half..cols.saturating_sub(half) {
-                let x = col0 + c;
-                let k = y * w + x;
-                let xr = x as i32 - s;
-                let (mean_l, norm_l) = ls.get(x, y);
-                if norm_l < min_norm || xr < 0 || xr as usize >= right.width {
-                    continue;
-                }
-                let kr = y * right.width + xr as usize;
-                let (mean_r, norm_r) = rs.get(xr as usize, y);
-                if norm_r <= 0.0 {
-                    continue;
-                }
-                let rho = (column[c] - n * mean_l * mean_r) / (norm_l * norm_r);
-                if rho > best_left[k].0 {
-                    best_left[k] = (rho, s);
-                }
-                if rho > best_right[kr].0 {
-                    best_right[kr] = (rho, s);
-                }
+            if a < b {
+                let y = row0 + r;
+                let (left_at, right_at) = (y * w + col0 + a, y * rw + right_start + (a - c_lo));
+                self.correlate_row(s, (a, b), (left_at, right_at));
             }
             if r + half + 1 < rows {
                 let (add, sub) = ((r + half + 1) * cols, (r - half) * cols);
-                for (c, value) in column.iter_mut().enumerate() {
-                    *value += row_sums[add + c] - row_sums[sub + c];
+                for (c, value) in self.column.iter_mut().enumerate() {
+                    *value += self.row_sums[add + c] - self.row_sums[sub + c];
                 }
             }
         }
     }
-    let mut shifts = vec![i32::MIN; w * h];
-    let mut rhos = vec![f32::NAN; w * h];
-    for (k, &(rho, s)) in best_left.iter().enumerate() {
-        if s == i32::MIN || rho < config.coarse_min_correlation as f32 {
-            continue;
+
+    /// `ρ` of region columns `a..b` of one row (left pixels from `left_at`,
+    /// right from `right_at`), kept where it is either side's best.
+    fn correlate_row(
+        &mut self,
+        s: i32,
+        (a, b): (usize, usize),
+        (left_at, right_at): (usize, usize),
+    ) {
+        let len = b - a;
+        let (l, r) = (left_at..left_at + len, right_at..right_at + len);
+        let terms = self.column[a..b]
+            .iter()
+            .zip(&self.left_stats.0[l.clone()])
+            .zip(&self.left_stats.1[l.clone()])
+            .zip(&self.right_stats.0[r.clone()])
+            .zip(&self.right_stats.1[r.clone()]);
+        for (value, ((((sum, ml), il), mr), ir)) in self.rho[..len].iter_mut().zip(terms) {
+            *value = (sum - self.n * ml * mr) * il * ir;
         }
-        let (x, y) = (k % w, k / w);
-        let xr = x as i32 - s;
-        let back = best_right[y * right.width + xr as usize].1;
-        if back != i32::MIN && (back - s).abs() <= 1 {
-            shifts[k] = s;
-            rhos[k] = rho;
-        }
+        let rho = &self.rho[..len];
+        keep_best(
+            rho,
+            s,
+            &mut self.best_left.0[l.clone()],
+            &mut self.best_left.1[l],
+        );
+        keep_best(
+            rho,
+            s,
+            &mut self.best_right.0[r.clone()],
+            &mut self.best_right.1[r],
+        );
     }
-    (shifts, rhos)
+
+    /// Per left pixel, its best shift and correlation where the correlation
+    /// reaches `min_correlation` and the right pixel's own best shift is
+    /// within one pixel of it.
+    fn consistent(self, min_correlation: f32) -> (Vec<i32>, Vec<f32>) {
+        let (w, rw) = (self.left.width, self.right.width);
+        let (best, shifts) = &self.best_left;
+        let keep = |k: usize| {
+            let s = shifts[k];
+            if s == i32::MIN || best[k] < min_correlation || self.left_stats.1[k] == 0.0 {
+                return false;
+            }
+            let (x, y) = (k % w, k / w);
+            let back = self.best_right.1[y * rw + (x as i64 - i64::from(s)) as usize];
+            back != i32::MIN && (back - s).abs() <= 1
+        };
+        (0..best.len())
+            .map(|k| {
+                if keep(k) {
+                    (shifts[k], best[k])
+                } else {
+                    (i32::MIN, f32::NAN)
+                }
+            })
+            .unzip()
+    }
 }
 
 /// `ρ` of left pixel `(x, y)` against right pixel `(x − s, y)`, or `None`
@@ -418,6 +536,81 @@ fn coarse_start(
     best.map(|(_, s)| 2 * s)
 }
 
+/// Why a pixel's integer search found no match.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Rejection {
+    NoStart,
+    Weak,
+    AtRangeEnd,
+    Inconsistent,
+}
+
+impl Rejection {
+    fn count(self, counts: &mut MatchCounts) {
+        match self {
+            Self::NoStart => counts.no_start += 1,
+            Self::Weak => counts.weak += 1,
+            Self::AtRangeEnd => counts.at_range_end += 1,
+            Self::Inconsistent => counts.inconsistent += 1,
+        }
+    }
+}
+
+/// A rectified pair at full resolution with its windows' statistics.
+struct Level<'a> {
+    left: &'a RectifiedImage,
+    right: &'a RectifiedImage,
+    ls: &'a WindowStats,
+    rs: &'a WindowStats,
+}
+
+impl Level<'_> {
+    /// The integer shift of left pixel `(x, y)` within `±r` of `start` (and
+    /// `range`), its parabola's sub-pixel offset, checked from the right.
+    fn integer_match(
+        &self,
+        (x, y): (usize, usize),
+        start: i32,
+        (lo, hi): (i32, i32),
+        config: &StereoConfig,
+        scores: &mut Vec<Option<f32>>,
+    ) -> Result<(i32, f32), Rejection> {
+        let Self {
+            left,
+            right,
+            ls,
+            rs,
+        } = *self;
+        let radius = config.refine_radius_px as i32;
+        let (s_lo, s_hi) = ((start - radius).max(lo), (start + radius).min(hi));
+        scores.clear();
+        scores.extend((s_lo - 1..=s_hi + 1).map(|s| correlation(left, right, ls, rs, (x, y), s)));
+        let (i, rho) = (1..scores.len().saturating_sub(1))
+            .filter_map(|i| scores[i].map(|rho| (i, rho)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .ok_or(Rejection::NoStart)?;
+        if rho < config.seed_min_correlation as f32 {
+            return Err(Rejection::Weak);
+        }
+        let (Some(before), Some(after)) = (scores[i - 1], scores[i + 1]) else {
+            return Err(Rejection::AtRangeEnd);
+        };
+        let curvature = before - 2.0 * rho + after;
+        if curvature >= 0.0 || before > rho || after > rho {
+            return Err(Rejection::AtRangeEnd);
+        }
+        let s = s_lo - 1 + i as i32;
+        let xr = (x as i32 - s) as usize;
+        let back = (s - radius..=s + radius)
+            .filter_map(|t| correlation_from_right(left, right, ls, rs, (xr, y), t).map(|r| (t, r)))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if back.is_none_or(|(t, _)| f64::from((t - s).abs()) > config.max_left_right_px) {
+            return Err(Rejection::Inconsistent);
+        }
+        Ok((s, 0.5 * (before - after) / curvature))
+    }
+}
+
 /// Matches the rectified left image against the right over shifts
 /// `shift_range_px` (left column minus right column, pixels).
 pub(super) fn match_rows(
@@ -447,11 +640,15 @@ pub(super) fn match_rows(
     let (ls, rs) = (WindowStats::new(left, half), WindowStats::new(right, half));
     let n = ((2 * half + 1) * (2 * half + 1)) as f32;
     let min_norm = config.min_texture_grey as f32 * n.sqrt();
-    let radius = config.refine_radius_px as i32;
-    let tolerance = config.max_left_right_px as f32;
+    let level = Level {
+        left,
+        right,
+        ls: &ls,
+        rs: &rs,
+    };
     let floor = config.subpixel_floor_px * config.subpixel_floor_px;
     let right_samples = lsm::RightImage::new(right);
-    let window = lsm::Window::new(half);
+    let mut window = lsm::Window::new(half);
     let (w, h) = (left.width, left.height);
     let mut map = DisparityMap {
         width: w,
@@ -461,9 +658,10 @@ pub(super) fn match_rows(
     let mut counts = MatchCounts::default();
     let step = config.step_px.max(1);
     let mut scores = Vec::with_capacity(2 * config.refine_radius_px + 3);
+    // The last refined pixel and its parameters.
+    let mut previous: Option<((usize, usize), lsm::Parameters)> = None;
     for y in (half..h.saturating_sub(half)).step_by(step) {
         for x in (half..w.saturating_sub(half)).step_by(step) {
-            let k = y * w + x;
             if ls.get(x, y).1 < min_norm {
                 continue;
             }
@@ -472,50 +670,28 @@ pub(super) fn match_rows(
                 counts.no_start += 1;
                 continue;
             };
-            let (s_lo, s_hi) = ((start - radius).max(lo), (start + radius).min(hi));
-            scores.clear();
-            scores.extend(
-                (s_lo - 1..=s_hi + 1).map(|s| correlation(left, right, &ls, &rs, (x, y), s)),
-            );
-            let best = (1..scores.len() - 1)
-                .filter_map(|i| scores[i].map(|rho| (i, rho)))
-                .max_by(|a, b| a.1.total_cmp(&b.1));
-            let Some((i, rho)) = best else {
-                counts.no_start += 1;
-                continue;
+            let (s, delta) = match level.integer_match((x, y), start, (lo, hi), config, &mut scores)
+            {
+                Ok(found) => found,
+                Err(rejection) => {
+                    rejection.count(&mut counts);
+                    continue;
+                }
             };
-            if rho < config.seed_min_correlation as f32 {
-                counts.weak += 1;
-                continue;
-            }
-            let (Some(before), Some(after)) = (scores[i - 1], scores[i + 1]) else {
-                counts.at_range_end += 1;
-                continue;
-            };
-            let curvature = before - 2.0 * rho + after;
-            if curvature >= 0.0 || before > rho || after > rho {
-                counts.at_range_end += 1;
-                continue;
-            }
-            let delta = 0.5 * (before - after) / curvature;
-            let s = s_lo - 1 + i as i32;
-            let xr = (x as i32 - s) as usize;
-            let back = (s - radius..=s + radius)
-                .filter_map(|t| {
-                    correlation_from_right(left, right, &ls, &rs, (xr, y), t).map(|r| (t, r))
-                })
-                .max_by(|a, b| a.1.total_cmp(&b.1));
-            if back.is_none_or(|(t, _)| ((t - s) as f32).abs() > tolerance) {
-                counts.inconsistent += 1;
-                continue;
-            }
-            let Some(refined) = lsm::refine(
+            let neighbour = previous
+                .as_ref()
+                .filter(|(at, _)| *at == (x - step, y))
+                .map(|(_, parameters)| parameters);
+            let refined = lsm::refine(
                 left,
                 &right_samples,
                 (x, y),
-                &window,
+                &mut window,
                 f64::from(s as f32 + delta),
-            ) else {
+                neighbour,
+            );
+            previous = refined.map(|r| ((x, y), r.parameters));
+            let Some(refined) = refined else {
                 counts.not_refined += 1;
                 continue;
             };

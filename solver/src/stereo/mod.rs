@@ -260,7 +260,7 @@ pub fn attractors(pair: &RectifiedPair, disparities: &DisparityMap) -> Vec<Attra
     let mut points = Vec::with_capacity(disparities.matches.len());
     for m in &disparities.matches {
         let d = f64::from(m.shift_px) - offset;
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             continue;
         }
         let (x, y) = (m.x as usize, m.y as usize);
@@ -353,27 +353,6 @@ mod tests {
             100.0 * within,
             1e3 * sigmas[sigmas.len() / 2]
         );
-        if let Ok(dir) = std::env::var("STEREO_DUMP") {
-            let write = |name: &str, img: &GrayImage| {
-                let mut bytes = format!("P5 {} {} 255\n", img.width(), img.height()).into_bytes();
-                bytes.extend_from_slice(img.pixels());
-                std::fs::write(format!("{dir}/{name}.pgm"), bytes).expect("write");
-            };
-            write("a", &image_a);
-            write("b", &image_b);
-            let centre = pair.originals[0].world_from_camera.centre_in_world();
-            let mut text = String::new();
-            for p in &stereo.attractors {
-                let ray = p.point_in_world - centre;
-                let hit = surface.first_hit(&centre, &(ray / ray.norm()));
-                let err = hit.map_or(1.0, |h| ray.norm() - h.distance_m);
-                text += &format!(
-                    "{} {} {} {} {}\n",
-                    p.pixel_in_a.x, p.pixel_in_a.y, err, p.sigma_m, p.correlation
-                );
-            }
-            std::fs::write(format!("{dir}/points.txt"), text).expect("write");
-        }
         assert!(
             stereo.attractors.len() > 5000,
             "{}",

@@ -46,6 +46,9 @@ pub struct RectifiedImage {
     pub height: usize,
     /// Grey levels, row by row (0 where not covered).
     pub values: Vec<f32>,
+    /// The bounding box of the covered pixels, `[x0, x1) × [y0, y1)` as
+    /// `[x0, x1, y0, y1]` (all zero when none is).
+    pub covered_box: [usize; 4],
     /// Whether the pixel lies inside the original image.
     pub covered: Vec<bool>,
 }
@@ -184,6 +187,7 @@ impl RectifiedPair {
             Some(mask) => self.rectified_bounds(side, mask).unwrap_or((0, 0, 0, 0)),
             None => (0, rw, 0, rh),
         };
+        let (mut box_lo, mut box_hi) = ((usize::MAX, usize::MAX), (0, 0));
         for y in y0..y1 {
             for x in x0..x1 {
                 let k = y * rw + x;
@@ -205,12 +209,20 @@ impl RectifiedPair {
                 let bottom = at(u0, v1) + fx * (at(u1, v1) - at(u0, v1));
                 values[k] = top + fy * (bottom - top);
                 covered[k] = true;
+                box_lo = (box_lo.0.min(x), box_lo.1.min(y));
+                box_hi = (box_hi.0.max(x + 1), box_hi.1.max(y + 1));
             }
         }
+        let covered_box = if box_hi.0 > 0 {
+            [box_lo.0, box_hi.0, box_lo.1, box_hi.1]
+        } else {
+            [0; 4]
+        };
         Ok(RectifiedImage {
             width: self.cameras[side].width_px as usize,
             height: self.cameras[side].height_px as usize,
             values,
+            covered_box,
             covered,
         })
     }

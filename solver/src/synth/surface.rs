@@ -209,11 +209,10 @@ impl BodySurface {
     /// `direction` (unit), if any.
     #[must_use]
     pub fn first_hit(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<SurfaceHit> {
-        self.first_hit_among(origin, direction, self.spheroids.iter())
+        Self::first_hit_among(origin, direction, self.spheroids.iter())
     }
 
     fn first_hit_among<'a>(
-        &self,
         origin: &Point3<f64>,
         direction: &Vector3<f64>,
         candidates: impl Iterator<Item = &'a Spheroid>,
@@ -297,7 +296,7 @@ impl BodySurface {
                         f64::from(v) - 0.5 + (f64::from(k / s) + 0.5) / f64::from(s),
                     );
                     let hit = camera.ray_direction_in_world(&uv).and_then(|direction| {
-                        self.first_hit_among(&centre, &direction, candidates.iter().copied())
+                        Self::first_hit_among(&centre, &direction, candidates.iter().copied())
                     });
                     sum += hit.map_or(settings.background_grey, |hit| {
                         self.shade(&hit, &light, settings)
