@@ -34,7 +34,7 @@ impl Default for ForegroundConfig {
 }
 
 /// Why a foreground could not be computed.
-#[derive(Clone, Debug, Error, PartialEq, Eq)]
+#[derive(Clone, Debug, Error, PartialEq)]
 pub enum SilhouetteError {
     /// The image and the background differ in size.
     #[error("the image is {image:?} pixels but the background {background:?}")]
@@ -44,6 +44,18 @@ pub enum SilhouetteError {
         /// The background's.
         background: (u32, u32),
     },
+    /// An outline too short for a snake.
+    #[error("an outline of {length_px:.1} px is too short for a snake of four control points")]
+    TooShort {
+        /// Its length, pixels.
+        length_px: f64,
+    },
+    /// The snake's normal equations are singular.
+    #[error("the snake's normal equations are singular (an outline folded onto itself?)")]
+    Degenerate,
+    /// No edge near the snake.
+    #[error("no edge within reach of the snake: is the outline on the image?")]
+    NoEdges,
 }
 
 /// The foreground of `image` against `background` (see the module doc).
@@ -131,6 +143,7 @@ mod tests {
         }
         // Wrong only along the outline (a pixel or so wide).
         let wrong = total - agree;
+        eprintln!("foreground: {wrong} wrong of {on_body}");
         assert!(
             wrong < on_body / 10,
             "{wrong} wrong of {on_body} body pixels"

@@ -2,6 +2,8 @@
 //! image. The automatic start is background subtraction ([`foreground`]):
 //! the pixels that differ from an image of the empty scene.
 
+pub mod contour;
 pub mod foreground;
+pub mod snake;
 
-pub use foreground::{ForegroundConfig, foreground};
+pub use foreground::{ForegroundConfig, SilhouetteError, foreground};

@@ -62,7 +62,7 @@ impl Default for SurfaceRendering {
         Self {
             supersampling: 2,
             texture_cell_m: 0.02,
-            background_grey: 35.0,
+            background_grey: 12.0,
             body_grey: 235.0,
             ambient: 0.35,
             // From above, in front (the cameras' side) and to the left.
@@ -333,7 +333,7 @@ impl BodySurface {
     }
 }
 
-/// The clothing's albedo (0.08–0.95) at a point of joint `joint`'s frame:
+/// The clothing's albedo (0.3–0.95: light against the dark backdrop) at a point of joint `joint`'s frame:
 /// two octaves of value noise, sharpened into blotches.
 fn clothing_albedo(local: &Point3<f64>, joint: usize, cell_m: f64) -> f64 {
     let seed = (joint as u32).wrapping_mul(0x9E37_79B9);
@@ -342,7 +342,7 @@ fn clothing_albedo(local: &Point3<f64>, joint: usize, cell_m: f64) -> f64 {
     let n = (coarse + 0.7 * fine) / 1.7 - 0.5;
     // A logistic curve: contrast stretched, dark and light patches with
     // shaded edges, no flat areas.
-    0.08 + 0.87 / (1.0 + libm::exp(-7.0 * n))
+    0.3 + 0.65 / (1.0 + libm::exp(-7.0 * n))
 }
 
 /// Smooth value noise in [0, 1] at `p` (lattice units): the lattice values
