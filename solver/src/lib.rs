@@ -27,7 +27,8 @@
 //! | [`export`] | the fitted skeleton and motion as BVH |
 //! | [`bvh`] | BVH motion files: hierarchy, motion, forward kinematics |
 //! | [`gltf`] | the skinned, animated body as glTF 2.0 binary (`.glb`) |
-//! | [`silhouette`] | silhouettes: background subtraction |
+//! | [`markerless`] | the image-based observations of a frame set (stereo, silhouettes) and the fit to any subset |
+//! | [`silhouette`] | silhouettes: background subtraction, outlines, least-squares B-spline snakes, rays |
 //! | [`stereo`] | correlation stereo: rectified pairs, sub-pixel disparities, 3-D attractors with a σ each |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`trc`] | OpenSim TRC marker trajectories |
@@ -49,6 +50,7 @@ pub mod fit;
 pub mod gltf;
 pub mod image;
 pub mod intersect;
+pub mod markerless;
 pub mod orient;
 pub mod pipeline;
 pub mod rig;

@@ -242,7 +242,6 @@ impl ObservationType for AttractorObservations<'_> {
         kinematics: &Kinematics,
         out: &mut Vec<Residual>,
     ) {
-        let n_pose = model.dofs.len();
         let shape = &state.shape;
         let bounds = Bounds::new(model, shape, kinematics);
         let mut scratch = vec![0.0; bounds.joints.len()];
@@ -259,14 +258,10 @@ impl ObservationType for AttractorObservations<'_> {
                 });
                 continue;
             }
-            let joint = &model.joints[j];
-            let half_length = 0.5 * shape[joint.length];
-            let half_width = shape[joint.width];
             // A constant weight per limb (its standard half width), so that
             // one σ in metres weights every limb alike (Eq. 7).
-            let scale = model.standard_shape[joint.width] / self.sigma_m;
-            let root = value.max(1e-12).sqrt();
-            let residual = scale * (1.0 - root);
+            let scale = model.standard_shape[model.joints[j].width] / self.sigma_m;
+            let residual = scale * (1.0 - value.max(1e-12).sqrt());
             if residual.abs() > self.cutoff_sigma {
                 // Saturated: an outlier costs the same wherever it is, so
                 // that pushing points beyond the cutoff gains nothing.
@@ -276,47 +271,72 @@ impl ObservationType for AttractorObservations<'_> {
                 });
                 continue;
             }
-            // ∂√E = ∂E / 2√E.
-            let chain = scale / (2.0 * root);
-            // ∂E/∂u.
-            let d_e_du = Vector3::new(
-                2.0 * u.x / (half_width * half_width),
-                2.0 * u.y / (half_width * half_width),
-                2.0 * (u.z - half_length) / (half_length * half_length),
-            );
-            // ∂u/∂state = −R_jᵀ ∂x_fixed/∂state for a point fixed at u (see
-            // the module documentation), walked up the chain of joints:
-            // ∂E/∂u · R_jᵀ c = (R_j ∂E/∂u) · c, one rotation per point.
-            let d_e_dx = kinematics.world_from_joint[j].rotation * d_e_du;
-            let mut gradient = Vec::with_capacity(24);
-            let mut current = Some(j);
-            while let Some(c) = current {
-                let chain_joint = &model.joints[c];
-                for &k in &chain_joint.dofs {
-                    let (axis, pivot) = kinematics.dof_axes[k];
-                    let column = match model.dofs[k].kind {
-                        crate::body::DofKind::Rotation(_) => axis.cross(&(point - pivot)),
-                        crate::body::DofKind::Translation(_) => axis,
-                    };
-                    gradient.push((k, -chain * d_e_dx.dot(&column)));
-                }
-                for (q, v) in &chain_joint.offset {
-                    let column = kinematics.parent_rotation[c] * v;
-                    gradient.push((n_pose + q, -chain * d_e_dx.dot(&column)));
-                }
-                current = chain_joint.parent;
-            }
-            // E's own dependence on the bone's length (l = L/2) and width.
-            let z_over_l = u.z / half_length;
-            let d_length = (z_over_l - 1.0) * (-u.z / (half_length * half_length));
-            let d_width = -2.0 * (u.x * u.x + u.y * u.y) / half_width.powi(3);
-            gradient.push((n_pose + joint.length, chain * d_length));
-            gradient.push((n_pose + joint.width, chain * d_width));
-            out.push(Residual {
-                value: residual,
-                gradient,
-            });
+            out.push(surface_residual(
+                model,
+                shape,
+                kinematics,
+                (j, point, &u, value),
+                scale,
+            ));
         }
+    }
+}
+
+/// The residual `scale · (1 − √E)` of world `point` (`u` in joint `j`'s
+/// frame, `E` its Eq. 9 value there) against joint `j`'s ellipsoid, with its
+/// gradient by the state: the point held fixed in the world (see the module
+/// documentation).
+pub(super) fn surface_residual(
+    model: &BodyModel,
+    shape: &[f64],
+    kinematics: &Kinematics,
+    (j, point, u, value): (usize, &Point3<f64>, &Point3<f64>, f64),
+    scale: f64,
+) -> Residual {
+    let n_pose = model.dofs.len();
+    let joint = &model.joints[j];
+    let half_length = 0.5 * shape[joint.length];
+    let half_width = shape[joint.width];
+    let root = value.max(1e-12).sqrt();
+    // ∂√E = ∂E / 2√E.
+    let chain = scale / (2.0 * root);
+    // ∂E/∂u.
+    let d_e_du = Vector3::new(
+        2.0 * u.x / (half_width * half_width),
+        2.0 * u.y / (half_width * half_width),
+        2.0 * (u.z - half_length) / (half_length * half_length),
+    );
+    // ∂u/∂state = −R_jᵀ ∂x_fixed/∂state for a point fixed at u (see the
+    // module documentation), walked up the chain of joints:
+    // ∂E/∂u · R_jᵀ c = (R_j ∂E/∂u) · c, one rotation per point.
+    let d_e_dx = kinematics.world_from_joint[j].rotation * d_e_du;
+    let mut gradient = Vec::with_capacity(24);
+    let mut current = Some(j);
+    while let Some(c) = current {
+        let chain_joint = &model.joints[c];
+        for &k in &chain_joint.dofs {
+            let (axis, pivot) = kinematics.dof_axes[k];
+            let column = match model.dofs[k].kind {
+                crate::body::DofKind::Rotation(_) => axis.cross(&(point - pivot)),
+                crate::body::DofKind::Translation(_) => axis,
+            };
+            gradient.push((k, -chain * d_e_dx.dot(&column)));
+        }
+        for (q, v) in &chain_joint.offset {
+            let column = kinematics.parent_rotation[c] * v;
+            gradient.push((n_pose + q, -chain * d_e_dx.dot(&column)));
+        }
+        current = chain_joint.parent;
+    }
+    // E's own dependence on the bone's length (l = L/2) and width.
+    let z_over_l = u.z / half_length;
+    let d_length = (z_over_l - 1.0) * (-u.z / (half_length * half_length));
+    let d_width = -2.0 * (u.x * u.x + u.y * u.y) / half_width.powi(3);
+    gradient.push((n_pose + joint.length, chain * d_length));
+    gradient.push((n_pose + joint.width, chain * d_width));
+    Residual {
+        value: scale * (1.0 - root),
+        gradient,
     }
 }
 

@@ -34,6 +34,7 @@ pub mod labelling;
 pub mod markers;
 pub mod retarget;
 pub mod sequence;
+pub mod silhouettes;
 
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;

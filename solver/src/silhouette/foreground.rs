@@ -53,6 +53,9 @@ pub enum SilhouetteError {
     /// The snake's normal equations are singular.
     #[error("the snake's normal equations are singular (an outline folded onto itself?)")]
     Degenerate,
+    /// Nothing differs from the background.
+    #[error("no pixel differs from the background: is anyone in the picture?")]
+    NoForeground,
     /// No edge near the snake.
     #[error("no edge within reach of the snake: is the outline on the image?")]
     NoEdges,

@@ -1,0 +1,233 @@
+//! Issue 8's acceptance on synthetic truth: the textured ellipsoid body in
+//! the paper's rig (three cameras, 768 × 576), observed by stereo (all three
+//! pairs) and silhouettes (three cameras) with no markers, fitted with and
+//! without the silhouettes; and the three types together with markers.
+#![allow(
+    clippy::expect_used,
+    reason = "test code: a failed set-up should stop the test"
+)]
+
+use solver::body::{BodyModel, DofKind};
+use solver::fit::markers::{MarkerObservations, MarkerSet};
+use solver::fit::{BodyState, FitConfig, FitSolution};
+use solver::markerless::{MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame};
+use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose};
+use solver::synth::{SynthConfig, SyntheticScene};
+
+/// The truth: the reaching pose (the left forearm bent towards the
+/// cameras, slanting away from them along their view) on a body whose
+/// widths differ from the standard's.
+fn truth(model: &BodyModel) -> BodyState {
+    let mut state = BodyState {
+        shape: model.standard_shape.clone(),
+        pose: reaching_pose(model),
+    };
+    for (name, factor) in [
+        ("LeftForeArm.half_width", 1.2),
+        ("RightForeArm.half_width", 1.15),
+        ("LeftArm.half_width", 0.9),
+        ("LeftUpLeg.half_width", 1.1),
+        ("Spine.half_width", 0.92),
+    ] {
+        let q = model
+            .shape_names
+            .iter()
+            .position(|n| n == name)
+            .expect(name);
+        state.shape[q] *= factor;
+    }
+    state
+}
+
+/// A start as tracking gives it (the previous frame's fit): every angle of
+/// the truth off by up to `degrees` and the root by up to `degrees / 2` cm,
+/// with the standard body's shape.
+fn start(model: &BodyModel, truth: &BodyState, degrees: f64) -> BodyState {
+    let mut state = BodyState::standard(model);
+    for (k, dof) in model.dofs.iter().enumerate() {
+        let offset = (k as f64 * 2.3).sin();
+        state.pose[k] = match dof.kind {
+            DofKind::Translation(_) => truth.pose[k] + 0.005 * degrees * offset,
+            DofKind::Rotation(_) => {
+                let (low, high) = dof.limits;
+                (truth.pose[k] + degrees.to_radians() * offset).clamp(low, high)
+            }
+        };
+    }
+    state
+}
+
+/// RMS error of the angles the fit determines, degrees, and their count.
+fn angle_rms(model: &BodyModel, truth: &BodyState, solution: &FitSolution) -> (f64, usize) {
+    let (mut squared, mut count) = (0.0, 0);
+    for (k, dof) in model.dofs.iter().enumerate() {
+        if matches!(dof.kind, DofKind::Rotation(_))
+            && !solution.report.undetermined_dofs.contains(&k)
+        {
+            let error = (solution.state.pose[k] - truth.pose[k]).to_degrees();
+            squared += error * error;
+            count += 1;
+        }
+    }
+    ((squared / count.max(1) as f64).sqrt(), count)
+}
+
+#[test]
+fn silhouettes_halve_the_width_error_of_a_slanting_limb_and_recover_the_angles() {
+    let model = BodyModel::standard();
+    let truth = truth(&model);
+    let scene = SyntheticScene::new(SynthConfig::default());
+    let cameras = scene.cameras();
+    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
+    let settings = SurfaceRendering::default();
+    let images: Vec<_> = cameras
+        .iter()
+        .map(|c| surface.render(c, &settings))
+        .collect();
+    // The clean plates, recorded before: other noise.
+    let plate_settings = SurfaceRendering {
+        seed: settings.seed + 7,
+        ..settings
+    };
+    let plates: Vec<_> = cameras
+        .iter()
+        .map(|c| BodySurface::empty().render(c, &plate_settings))
+        .collect();
+    let rig = MarkerlessRig::new(cameras).expect("rig");
+    let config = MarkerlessConfig::default();
+    let start = start(&model, &truth, 3.0);
+    let joints = model.joint_positions(&start.shape, &start.pose);
+    let observations = rig
+        .observe(&images, &plates, &joints, &config)
+        .expect("observed");
+    println!(
+        "pairs {:?}: {} attractors; {} silhouette rays (σ {:.2} mm)",
+        rig.pairs(),
+        observations.attractors.len(),
+        observations.rays.len(),
+        1e3 * observations.silhouette_sigma_m,
+    );
+    let fit = |stereo, silhouettes| {
+        fit_frame(
+            &model,
+            &start,
+            &observations,
+            ObservationSwitches {
+                stereo,
+                silhouettes,
+            },
+            &[],
+            &config,
+            &FitConfig::default(),
+        )
+        .expect("fitted")
+    };
+    let (stereo, both) = (fit(true, false), fit(true, true));
+    let forearm = model.joint_index("LeftForeArm").expect("forearm");
+    let width = model.joints[forearm].width;
+    let width_error =
+        |state: &BodyState| (state.shape[width] - truth.shape[width]).abs() / truth.shape[width];
+    for (name, solution) in [("stereo", &stereo), ("stereo + silhouettes", &both)] {
+        let (rms, count) = angle_rms(&model, &truth, solution);
+        println!(
+            "{name}: slanting forearm's width off by {:.1} %, joint angles RMS {rms:.2}° over the {count} it determines",
+            100.0 * width_error(&solution.state),
+        );
+    }
+    assert!(
+        width_error(&both.state) <= 0.5 * width_error(&stereo.state),
+        "silhouettes should halve the slanting forearm's width error"
+    );
+    let (rms, count) = angle_rms(&model, &truth, &both);
+    assert!(
+        rms < 5.0 && count >= 20,
+        "joint angles RMS {rms}° over {count}"
+    );
+}
+
+const MARKER_SIGMA: f64 = 0.001;
+
+#[test]
+fn markers_stereo_and_silhouettes_fit_together_from_a_wider_start() {
+    let model = BodyModel::standard();
+    let truth = truth(&model);
+    let scene = SyntheticScene::new(SynthConfig::default());
+    let cameras = scene.cameras();
+    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
+    let settings = SurfaceRendering::default();
+    let images: Vec<_> = cameras
+        .iter()
+        .map(|c| surface.render(c, &settings))
+        .collect();
+    let plates: Vec<_> = cameras
+        .iter()
+        .map(|c| {
+            BodySurface::empty().render(
+                c,
+                &SurfaceRendering {
+                    seed: 3,
+                    ..settings
+                },
+            )
+        })
+        .collect();
+    let rig = MarkerlessRig::new(cameras).expect("rig");
+    let config = MarkerlessConfig::default();
+    // Twice the start error: the markers (the standard set, 1 mm) bring the
+    // body within reach of the image-based observations, which fail alone
+    // from here (the head and neck fold into a wrong minimum).
+    let start = start(&model, &truth, 6.0);
+    let set = MarkerSet::standard(&model);
+    let positions: Vec<_> = set
+        .positions(&model, &truth)
+        .into_iter()
+        .map(Some)
+        .collect();
+    let markers = MarkerObservations {
+        set: &set,
+        positions: &positions,
+        sigma_m: MARKER_SIGMA,
+    };
+    let joints = model.joint_positions(&start.shape, &start.pose);
+    let observations = rig
+        .observe(&images, &plates, &joints, &config)
+        .expect("observed");
+    let switches = ObservationSwitches {
+        stereo: true,
+        silhouettes: true,
+    };
+    let solution = fit_frame(
+        &model,
+        &start,
+        &observations,
+        switches,
+        &[&markers],
+        &config,
+        &FitConfig::default(),
+    )
+    .expect("fitted");
+    let (rms, count) = angle_rms(&model, &truth, &solution);
+    println!(
+        "markers + stereo + silhouettes: joint angles RMS {rms:.2}° over the {count} they determine"
+    );
+    assert!(
+        rms < 3.0 && count >= 20,
+        "joint angles RMS {rms}° over {count}"
+    );
+    let none = ObservationSwitches {
+        stereo: false,
+        silhouettes: false,
+    };
+    assert!(
+        fit_frame(
+            &model,
+            &start,
+            &observations,
+            none,
+            &[],
+            &config,
+            &FitConfig::default()
+        )
+        .is_err()
+    );
+}
