@@ -55,7 +55,7 @@ impl Default for MarkerlessConfig {
             stereo: StereoConfig::default(),
             foreground: ForegroundConfig::default(),
             snake: SnakeConfig::default(),
-            depth_margin_m: 0.4,
+            depth_margin_m: 0.3,
             attractor_sigma_m: 0.003,
             silhouette_sigma_px: 0.5,
         }

@@ -43,7 +43,7 @@ const PARAMETERS: usize = SHAPE + 2;
 
 /// Iterations at most, and the shift change that ends them, pixels.
 const MAX_ITERATIONS: usize = 4;
-const CONVERGED_PX: f64 = 0.02;
+const CONVERGED_PX: f64 = 0.05;
 
 /// How far the refined shift may move from the correlation's, pixels
 /// (beyond: another match, not a refinement of this one).
@@ -298,7 +298,7 @@ impl Window {
             // in i: its ends and its vertex bound it.
             let fj = j as f64 / scale;
             let (c0, c1, c2) = (
-                p[0] + p[2] * fj + p[4] * fj * fj,
+                p[0] + p[2] * fj + if SHAPE > 4 { p[4] * fj * fj } else { 0.0 },
                 p[1] / scale,
                 p[3] / (scale * scale),
             );

@@ -70,7 +70,7 @@ impl Default for StereoConfig {
         Self {
             window_px: 7,
             min_texture_grey: 6.0,
-            seed_min_correlation: 0.6,
+            seed_min_correlation: 0.7,
             min_correlation: 0.9,
             coarse_window_px: 5,
             coarse_min_correlation: 0.6,
@@ -326,7 +326,7 @@ mod tests {
         let (image_a, image_b) = (surface.render(a, &settings), surface.render(b, &settings));
         let pair = RectifiedPair::new(a, b).expect("rectified");
         let joints = model.joint_positions(&shape, &pose);
-        let range = pair.depth_range_of(&joints, 0.4).expect("in front");
+        let range = pair.depth_range_of(&joints, 0.3).expect("in front");
         let empty = BodySurface::empty();
         let clean = |camera, seed| empty.render(camera, &SurfaceRendering { seed, ..settings });
         let masks = (

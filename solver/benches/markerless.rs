@@ -1,0 +1,148 @@
+//! The markerless observations' speed on the paper's rig (768 × 576):
+//! correlation stereo of the left and right cameras, 2.6 m apart —
+//! rectifying the pair (once per calibration), background subtraction of
+//! one image, and matching one pair of images of the textured body
+//! (rectification of both images, coarse and fine correlation, least-squares
+//! matching, attractors); one view's outline refined by a snake; and one
+//! frame's fit to markers, stereo (three pairs) and silhouettes (three
+//! cameras) together.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use solver::body::BodyModel;
+use solver::fit::markers::{MarkerObservations, MarkerSet};
+use solver::fit::{BodyState, FitConfig};
+use solver::markerless::{MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame};
+use solver::silhouette::snake::SnakeConfig;
+use solver::silhouette::{ForegroundConfig, foreground, outline_of_mask};
+use solver::stereo::{RectifiedPair, StereoConfig, match_pair};
+use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose};
+use solver::synth::{SynthConfig, SyntheticScene};
+
+fn stereo(c: &mut Criterion) {
+    let model = BodyModel::standard();
+    let (shape, pose) = (model.standard_shape.clone(), reaching_pose(&model));
+    let surface = BodySurface::new(&model, &shape, &pose);
+    let scene = SyntheticScene::new(SynthConfig::default());
+    let [a, b, ..] = scene.cameras() else {
+        return;
+    };
+    let settings = SurfaceRendering::default();
+    let (image_a, image_b) = (surface.render(a, &settings), surface.render(b, &settings));
+    let empty = BodySurface::empty();
+    let (plate_a, plate_b) = (empty.render(a, &settings), empty.render(b, &settings));
+    let config = ForegroundConfig::default();
+    let (Ok(mask_a), Ok(mask_b), Ok(pair)) = (
+        foreground(&image_a, &plate_a, &config),
+        foreground(&image_b, &plate_b, &config),
+        RectifiedPair::new(a, b),
+    ) else {
+        return;
+    };
+    let Some(range) = pair.depth_range_of(
+        &model.joint_positions(&shape, &pose),
+        MarkerlessConfig::default().depth_margin_m,
+    ) else {
+        return;
+    };
+    let mut group = c.benchmark_group("stereo");
+    group.sample_size(20);
+    group.bench_function("rectify the pair (maps)", |bench| {
+        bench.iter(|| RectifiedPair::new(a, b).map(|p| p.baseline_m));
+    });
+    group.bench_function("foreground of one image", |bench| {
+        bench.iter(|| foreground(&image_a, &plate_a, &config).map(|m| m.count()));
+    });
+    let stereo = StereoConfig::default();
+    group.bench_function("match one pair (768x576)", |bench| {
+        bench.iter(|| {
+            match_pair(
+                &pair,
+                &image_a,
+                &image_b,
+                Some((&mask_a, &mask_b)),
+                range,
+                &stereo,
+            )
+            .map(|s| s.attractors.len())
+        });
+    });
+    group.bench_function("outline of one view (snake)", |bench| {
+        bench.iter(|| outline_of_mask(&mask_a, &SnakeConfig::default()).map(|o| o.points.len()));
+    });
+    group.finish();
+}
+
+fn fit(c: &mut Criterion) {
+    let model = BodyModel::standard();
+    let truth = BodyState {
+        shape: model.standard_shape.clone(),
+        pose: reaching_pose(&model),
+    };
+    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
+    let scene = SyntheticScene::new(SynthConfig::default());
+    let settings = SurfaceRendering::default();
+    let images: Vec<_> = scene
+        .cameras()
+        .iter()
+        .map(|c| surface.render(c, &settings))
+        .collect();
+    let plates: Vec<_> = scene
+        .cameras()
+        .iter()
+        .map(|c| BodySurface::empty().render(c, &settings))
+        .collect();
+    let config = MarkerlessConfig::default();
+    let joints = model.joint_positions(&truth.shape, &truth.pose);
+    let Ok(rig) = MarkerlessRig::new(scene.cameras()) else {
+        return;
+    };
+    let Ok(observations) = rig.observe(&images, &plates, &joints, &config) else {
+        return;
+    };
+    let set = MarkerSet::standard(&model);
+    let positions: Vec<_> = set
+        .positions(&model, &truth)
+        .into_iter()
+        .map(Some)
+        .collect();
+    let markers = MarkerObservations {
+        set: &set,
+        positions: &positions,
+        sigma_m: 0.001,
+    };
+    // The start a tracked frame gives: every angle 3° off.
+    let mut start = BodyState::standard(&model);
+    for (k, value) in start.pose.iter_mut().enumerate() {
+        *value = truth.pose[k] + 3_f64.to_radians() * (k as f64 * 2.3).sin();
+    }
+    let mut group = c.benchmark_group("markerless");
+    group.sample_size(10);
+    group.bench_function("observe one frame set (3 pairs, 3 outlines)", |bench| {
+        bench.iter(|| {
+            rig.observe(&images, &plates, &joints, &config)
+                .map(|o| o.attractors.len())
+        });
+    });
+    let switches = ObservationSwitches {
+        stereo: true,
+        silhouettes: true,
+    };
+    group.bench_function("fit markers + stereo + silhouettes", |bench| {
+        bench.iter(|| {
+            fit_frame(
+                &model,
+                &start,
+                &observations,
+                switches,
+                &[&markers],
+                &config,
+                &FitConfig::default(),
+            )
+            .map(|s| s.report.iterations)
+        });
+    });
+    group.finish();
+}
+
+criterion_group!(benches, stereo, fit);
+criterion_main!(benches);
