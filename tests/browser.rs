@@ -160,6 +160,46 @@ const BODY_COLOUR: [u8; 3] = [89, 224, 112];
 
 /// Colour of the rings the camera views draw round detected targets.
 const TARGET_RING: [u8; 3] = [0x35, 0xe0, 0x6f];
+/// The colour of a snake's outline in a camera view (`#4dd2ff`).
+const OUTLINE: [u8; 3] = [0x4d, 0xd2, 0xff];
+
+/// The markerless step on the timeline's frame: stereo attractors of three
+/// pairs, three snake outlines, the fit's joint angles against the body
+/// it rendered, and the outline drawn in camera 0.
+async fn check_markerless(client: &Client) -> anyhow::Result<String> {
+    let started = Instant::now();
+    client
+        .find(Locator::Id("run-markerless"))
+        .await?
+        .click()
+        .await?;
+    wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
+    let seconds = started.elapsed().as_secs_f64();
+    let number = |text: Option<String>| text.and_then(|t| t.parse::<f64>().ok()).unwrap_or(0.0);
+    let attractors =
+        number(chrome::attribute(client, "workflow", "data-markerless-attractors").await?);
+    let rays = number(chrome::attribute(client, "workflow", "data-markerless-rays").await?);
+    let rms = number(chrome::attribute(client, "workflow", "data-markerless-rms-deg").await?);
+    ensure!(attractors > 5000.0, "{attractors} stereo attractors");
+    ensure!(rays > 1000.0, "{rays} silhouette rays");
+    ensure!(rms < 5.0, "markerless joint angles {rms}° RMS");
+    // The views show the textured body with its outline.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let shot = camera_shot(client, 0).await?;
+        if shot.count_colour(OUTLINE, 60) >= 200 {
+            break;
+        }
+        ensure!(Instant::now() < deadline, "no outline drawn in camera 0");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let progress = client
+        .find(Locator::Id("workflow-progress"))
+        .await?
+        .text()
+        .await?;
+    Ok(format!("markerless in {seconds:.1} s: {progress}"))
+}
 
 /// A screenshot of camera `index`'s canvas.
 async fn camera_shot(client: &Client, index: usize) -> anyhow::Result<Picture> {
@@ -835,6 +875,7 @@ async fn workflow_to_bvh(
             shot.count_colour(TARGET_RING, 60) >= 50,
             "the targets are not ringed"
         );
+        println!("{}", check_markerless(client).await?);
     }
     println!(
         "browser workflow ({setting}, wasm in a worker): {calibrated}; reconstruction + fit \

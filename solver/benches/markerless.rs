@@ -15,7 +15,7 @@ use solver::markerless::{MarkerlessConfig, MarkerlessRig, ObservationSwitches, f
 use solver::silhouette::snake::SnakeConfig;
 use solver::silhouette::{ForegroundConfig, foreground, outline_of_mask};
 use solver::stereo::{RectifiedPair, StereoConfig, match_pair};
-use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose};
+use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose, tracked_start};
 use solver::synth::{SynthConfig, SyntheticScene};
 
 fn stereo(c: &mut Criterion) {
@@ -111,10 +111,7 @@ fn fit(c: &mut Criterion) {
         sigma_m: 0.001,
     };
     // The start a tracked frame gives: every angle 3° off.
-    let mut start = BodyState::standard(&model);
-    for (k, value) in start.pose.iter_mut().enumerate() {
-        *value = truth.pose[k] + 3_f64.to_radians() * (k as f64 * 2.3).sin();
-    }
+    let start = tracked_start(&model, &truth, 3.0);
     let mut group = c.benchmark_group("markerless");
     group.sample_size(10);
     group.bench_function("observe one frame set (3 pairs, 3 outlines)", |bench| {

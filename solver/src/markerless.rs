@@ -15,7 +15,7 @@
 //!    the pose first, then pose and shape with narrowing outlier cutoffs
 //!    ([`fit_frame`]).
 
-use nalgebra::Point3;
+use nalgebra::{Point2, Point3};
 use thiserror::Error;
 
 use crate::body::BodyModel;
@@ -131,6 +131,8 @@ pub struct FrameObservations {
     pub pairs: Vec<PairSummary>,
     /// Per camera, its snake's refinement.
     pub snakes: Vec<SnakeReport>,
+    /// Per camera, its outline's points, image pixels.
+    pub outlines: Vec<Vec<Point2<f64>>>,
     /// σ of the silhouette rays at the body's depth, metres.
     pub silhouette_sigma_m: f64,
 }
@@ -219,6 +221,7 @@ impl MarkerlessRig {
         }
         let mut all_rays = Vec::new();
         let mut snakes = Vec::new();
+        let mut outlines = Vec::new();
         let mut depth_per_px = 0.0;
         for (camera_index, (camera, mask)) in self.cameras.iter().zip(&masks).enumerate() {
             let outline = outline_of_mask(mask, &config.snake).map_err(|source| {
@@ -229,6 +232,7 @@ impl MarkerlessRig {
             })?;
             all_rays.extend(rays(camera, &outline.points));
             snakes.push(outline.report);
+            outlines.push(outline.points);
             depth_per_px +=
                 median_depth(camera, joints_in_world) / camera.interior.principal_distance_px;
         }
@@ -237,6 +241,7 @@ impl MarkerlessRig {
             rays: all_rays,
             pairs,
             snakes,
+            outlines,
             silhouette_sigma_m: config.silhouette_sigma_px * depth_per_px / n.max(1) as f64,
         })
     }

@@ -7,11 +7,11 @@
     reason = "test code: a failed set-up should stop the test"
 )]
 
-use solver::body::{BodyModel, DofKind};
+use solver::body::BodyModel;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
-use solver::fit::{BodyState, FitConfig, FitSolution};
+use solver::fit::{BodyState, FitConfig, determined_angle_rms};
 use solver::markerless::{MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame};
-use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose};
+use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose, tracked_start};
 use solver::synth::{SynthConfig, SyntheticScene};
 
 /// The truth: the reaching pose (the left forearm bent towards the
@@ -39,39 +39,6 @@ fn truth(model: &BodyModel) -> BodyState {
     state
 }
 
-/// A start as tracking gives it (the previous frame's fit): every angle of
-/// the truth off by up to `degrees` and the root by up to `degrees / 2` cm,
-/// with the standard body's shape.
-fn start(model: &BodyModel, truth: &BodyState, degrees: f64) -> BodyState {
-    let mut state = BodyState::standard(model);
-    for (k, dof) in model.dofs.iter().enumerate() {
-        let offset = (k as f64 * 2.3).sin();
-        state.pose[k] = match dof.kind {
-            DofKind::Translation(_) => truth.pose[k] + 0.005 * degrees * offset,
-            DofKind::Rotation(_) => {
-                let (low, high) = dof.limits;
-                (truth.pose[k] + degrees.to_radians() * offset).clamp(low, high)
-            }
-        };
-    }
-    state
-}
-
-/// RMS error of the angles the fit determines, degrees, and their count.
-fn angle_rms(model: &BodyModel, truth: &BodyState, solution: &FitSolution) -> (f64, usize) {
-    let (mut squared, mut count) = (0.0, 0);
-    for (k, dof) in model.dofs.iter().enumerate() {
-        if matches!(dof.kind, DofKind::Rotation(_))
-            && !solution.report.undetermined_dofs.contains(&k)
-        {
-            let error = (solution.state.pose[k] - truth.pose[k]).to_degrees();
-            squared += error * error;
-            count += 1;
-        }
-    }
-    ((squared / count.max(1) as f64).sqrt(), count)
-}
-
 #[test]
 fn silhouettes_halve_the_width_error_of_a_slanting_limb_and_recover_the_angles() {
     let model = BodyModel::standard();
@@ -95,7 +62,7 @@ fn silhouettes_halve_the_width_error_of_a_slanting_limb_and_recover_the_angles()
         .collect();
     let rig = MarkerlessRig::new(cameras).expect("rig");
     let config = MarkerlessConfig::default();
-    let start = start(&model, &truth, 3.0);
+    let start = tracked_start(&model, &truth, 3.0);
     let joints = model.joint_positions(&start.shape, &start.pose);
     let observations = rig
         .observe(&images, &plates, &joints, &config)
@@ -128,7 +95,7 @@ fn silhouettes_halve_the_width_error_of_a_slanting_limb_and_recover_the_angles()
     let width_error =
         |state: &BodyState| (state.shape[width] - truth.shape[width]).abs() / truth.shape[width];
     for (name, solution) in [("stereo", &stereo), ("stereo + silhouettes", &both)] {
-        let (rms, count) = angle_rms(&model, &truth, solution);
+        let (rms, count) = determined_angle_rms(&model, &truth.pose, solution);
         println!(
             "{name}: slanting forearm's width off by {:.1} %, joint angles RMS {rms:.2}° over the {count} it determines",
             100.0 * width_error(&solution.state),
@@ -138,7 +105,7 @@ fn silhouettes_halve_the_width_error_of_a_slanting_limb_and_recover_the_angles()
         width_error(&both.state) <= 0.5 * width_error(&stereo.state),
         "silhouettes should halve the slanting forearm's width error"
     );
-    let (rms, count) = angle_rms(&model, &truth, &both);
+    let (rms, count) = determined_angle_rms(&model, &truth.pose, &both);
     assert!(
         rms < 5.0 && count >= 20,
         "joint angles RMS {rms}° over {count}"
@@ -176,7 +143,7 @@ fn markers_stereo_and_silhouettes_fit_together_from_a_wider_start() {
     // Twice the start error: the markers (the standard set, 1 mm) bring the
     // body within reach of the image-based observations, which fail alone
     // from here (the head and neck fold into a wrong minimum).
-    let start = start(&model, &truth, 6.0);
+    let start = tracked_start(&model, &truth, 6.0);
     let set = MarkerSet::standard(&model);
     let positions: Vec<_> = set
         .positions(&model, &truth)
@@ -206,7 +173,7 @@ fn markers_stereo_and_silhouettes_fit_together_from_a_wider_start() {
         &FitConfig::default(),
     )
     .expect("fitted");
-    let (rms, count) = angle_rms(&model, &truth, &solution);
+    let (rms, count) = determined_angle_rms(&model, &truth.pose, &solution);
     println!(
         "markers + stereo + silhouettes: joint angles RMS {rms:.2}° over the {count} they determine"
     );

@@ -147,6 +147,8 @@ pub struct App {
     synthetic_rig: Option<Vec<solver::camera::Camera>>,
     /// The fitted motion in the 3-D view, and where the timeline stands.
     timeline: Timeline,
+    /// The markerless job's stereo cloud, drawn over the motion.
+    cloud: Vec<crate::scene::Segment>,
     /// Sets of the stream still to pass to the worker's motion step.
     collecting: usize,
     scene: Option<Scene>,
@@ -266,6 +268,7 @@ impl App {
             },
             synthetic_rig: None,
             timeline,
+            cloud: Vec::new(),
             collecting: 0,
             scene: None,
             scene_problem: None,
@@ -464,6 +467,11 @@ impl App {
                     }
                 }
                 self.timeline.load(motion);
+                self.cloud.clear();
+                self.show_timeline_frame();
+            }
+            WorkerEvent::Cloud(points) => {
+                self.cloud = crate::motion_view::cloud_segments(&points);
                 self.show_timeline_frame();
             }
             WorkerEvent::Set(views, points) => {
@@ -475,13 +483,12 @@ impl App {
                 let sequence = self.stats.last_sequence.map_or(0, |s| s + 1);
                 self.stats.record(sequence, now_ms);
                 let cameras = self.stream_info.as_ref().map_or(&[][..], |i| &i.cameras);
-                for (index, (view, (image, targets))) in
-                    self.views.iter_mut().zip(views).enumerate()
-                {
-                    if let Err(error) = view.set_image(&image) {
+                for (index, (view, shown)) in self.views.iter_mut().zip(views).enumerate() {
+                    if let Err(error) = view.set_image(&shown.image) {
                         web_sys::console::warn_1(&error);
                     }
-                    view.set_targets(targets);
+                    view.set_targets(shown.targets);
+                    view.set_outline(shown.outline);
                     // The 3-D points back through the rig: how well they fit.
                     if let Some(camera) = cameras.get(index) {
                         view.set_reprojected(
@@ -540,7 +547,9 @@ impl App {
         };
         if let Some(motion) = &self.timeline.motion {
             let (frame, layers) = (self.timeline.frame, self.timeline.layers);
-            scene.set_overlay(&motion.segments(frame, layers));
+            let mut segments = motion.segments(frame, layers);
+            segments.extend_from_slice(&self.cloud);
+            scene.set_overlay(&segments);
             match (&motion.skin, layers.skin) {
                 (Some(skin), true) => {
                     skin.pose(frame, &mut self.timeline.skin_vertices);
@@ -1164,6 +1173,7 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         .and_then(|text| text.parse::<u8>().ok())
         .map_or(crate::workflow::DEFAULT_SKIN_LEVELS, |levels| levels.min(2));
     app.borrow_mut().workflow = Some(workflow);
+    install_markerless(app, &document)?;
     for (id, job) in [
         ("run-calibration", "calibrate"),
         ("run-motion", "motion"),
@@ -1185,6 +1195,31 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         // The listeners live as long as the page.
         on_click.forget();
     }
+    Ok(())
+}
+
+/// The markerless button: the timeline's frame observed by stereo and
+/// silhouettes and fitted with the switched-on observation types.
+fn install_markerless(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValue> {
+    let switches: [HtmlInputElement; 3] = [
+        element(document, "use-stereo")?,
+        element(document, "use-silhouettes")?,
+        element(document, "use-markers")?,
+    ];
+    let weak = Rc::downgrade(app);
+    let button: HtmlElement = element(document, "run-markerless")?;
+    let on_click = Closure::<dyn FnMut()>::new(move || {
+        let Some(app) = weak.upgrade() else { return };
+        let mut app = app.borrow_mut();
+        let frame = app.timeline.frame;
+        let [stereo, silhouettes, markers] = switches.each_ref().map(HtmlInputElement::checked);
+        if let Some(workflow) = &mut app.workflow {
+            workflow.run_markerless(frame, stereo, silhouettes, markers);
+        }
+    });
+    button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;
+    // The listener lives as long as the page.
+    on_click.forget();
     Ok(())
 }
 

@@ -13,6 +13,8 @@ use web_sys::{
 const TARGET_COLOUR: &str = "#35e06f";
 /// Colour of the reprojected 3-D points' crosses.
 const REPROJECTED_COLOUR: &str = "#ff8c1a";
+/// The body's outline (a snake).
+const OUTLINE_COLOUR: &str = "#4dd2ff";
 /// Colour of the hovered target's ring.
 const HOVER_COLOUR: &str = "#ffffff";
 
@@ -46,6 +48,8 @@ pub struct CameraView {
     epipolar: Vec<(Vec<[f64; 2]>, String)>,
     /// The hovered target, pixels.
     hovered: Option<[f64; 2]>,
+    /// The body's outline (a snake's points), pixels.
+    outline: Vec<[f64; 2]>,
     /// Whether the canvas is behind what it should show.
     stale: bool,
 }
@@ -85,6 +89,7 @@ impl CameraView {
             reprojected: Vec::new(),
             epipolar: Vec::new(),
             hovered: None,
+            outline: Vec::new(),
             stale: true,
         })
     }
@@ -126,6 +131,12 @@ impl CameraView {
     /// Shows these reprojected 3-D points (pixels) as crosses.
     pub fn set_reprojected(&mut self, points: Vec<[f64; 2]>) {
         self.reprojected = points;
+        self.stale = true;
+    }
+
+    /// Shows the body's outline (a closed polyline, pixels), or none.
+    pub fn set_outline(&mut self, outline: Vec<[f64; 2]>) {
+        self.outline = outline;
         self.stale = true;
     }
 
@@ -245,6 +256,20 @@ impl CameraView {
                     self.context.line_to(x, y);
                 }
             }
+            self.context.stroke();
+        }
+        if !self.outline.is_empty() {
+            self.context.set_stroke_style_str(OUTLINE_COLOUR);
+            self.context.begin_path();
+            for (k, [x, y]) in self.outline.iter().enumerate() {
+                let (x, y) = (x + 0.5, y + 0.5);
+                if k == 0 {
+                    self.context.move_to(x, y);
+                } else {
+                    self.context.line_to(x, y);
+                }
+            }
+            self.context.close_path();
             self.context.stroke();
         }
         if !self.reprojected.is_empty() {

@@ -40,6 +40,32 @@ const POINT_COLOUR: [f32; 3] = [1.0, 1.0, 1.0];
 const TRAJECTORY_COLOUR: [f32; 3] = [0.25, 0.45, 0.6];
 const BODY_COLOUR: [f32; 3] = [0.35, 0.88, 0.44];
 
+/// Colour of the stereo cloud's crosses.
+const CLOUD_COLOUR: [f32; 3] = [0.3, 0.82, 1.0];
+/// Half the size of a stereo point's cross, metres (they are dense).
+const CLOUD_CROSS_HALF_M: f32 = 0.006;
+
+/// The stereo cloud as small crosses.
+#[must_use]
+pub fn cloud_segments(points: &[[f64; 3]]) -> Vec<Segment> {
+    points
+        .iter()
+        .flat_map(|p| {
+            let centre = [p[0] as f32, p[1] as f32, p[2] as f32];
+            (0..3).map(move |axis| {
+                let (mut from, mut to) = (centre, centre);
+                from[axis] -= CLOUD_CROSS_HALF_M;
+                to[axis] += CLOUD_CROSS_HALF_M;
+                Segment {
+                    from,
+                    to,
+                    colour: CLOUD_COLOUR,
+                }
+            })
+        })
+        .collect()
+}
+
 /// A fitted motion ready to draw.
 pub struct MotionView {
     /// Per frame, the 3-D points.

@@ -8,7 +8,9 @@
 //! element `#workflow` carries the state for tests and scripts:
 //! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `error`),
 //! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`,
-//! `data-frames`, `data-rms-mm`, `data-triplets-per-s`.
+//! `data-frames`, `data-rms-mm`, `data-triplets-per-s`, and after the
+//! markerless job `data-markerless-attractors`, `data-markerless-rays`,
+//! `data-markerless-rms-deg`.
 
 use std::fmt::Write as _;
 
@@ -29,11 +31,24 @@ use crate::plots;
 pub enum WorkerEvent {
     /// The synthetic scene's cameras (the worker is ready).
     Ready(Vec<Camera>),
-    /// A reconstructed set: per camera its image and targets, and the set's
-    /// 3-D points (world frame, metres).
-    Set(Vec<(GrayImage, Vec<WireTarget>)>, Vec<[f64; 3]>),
+    /// A reconstructed set: per camera its image, targets and outline
+    /// (pixels; empty but for the markerless views), and the set's 3-D
+    /// points (world frame, metres).
+    Set(Vec<View>, Vec<[f64; 3]>),
     /// A fitted motion for the 3-D view and the timeline.
     Motion(MotionView),
+    /// The markerless observations' stereo cloud (world frame, metres).
+    Cloud(Vec<[f64; 3]>),
+}
+
+/// One camera's image with what to draw over it.
+pub struct View {
+    /// The image.
+    pub image: GrayImage,
+    /// Its targets.
+    pub targets: Vec<WireTarget>,
+    /// The body's outline, pixels (a closed polyline; may be empty).
+    pub outline: Vec<[f64; 2]>,
 }
 
 /// The panel and its worker.
@@ -128,6 +143,53 @@ impl Workflow {
         self.progress
             .set_text_content(Some(&format!("{job}: starting…")));
         self.post(&message.to_string());
+    }
+
+    /// Posts the markerless job for frame `frame` of the fitted motion with
+    /// the observation types switched on (see [`crate::worker`]).
+    pub fn run_markerless(&mut self, frame: usize, stereo: bool, silhouettes: bool, markers: bool) {
+        let message = serde_json::json!({"job": "markerless", "frame": frame, "stereo": stereo,
+                                         "silhouettes": silhouettes, "markers": markers});
+        self.set_state("running");
+        self.progress
+            .set_text_content(Some("markerless: starting…"));
+        if self.ready {
+            self.post(&message.to_string());
+        } else {
+            self.pending.push(message.to_string());
+        }
+    }
+
+    /// Shows the markerless job's outcome; its stereo cloud for the 3-D view.
+    fn show_markerless(&self, message: &Value) -> WorkerEvent {
+        let number = |name: &str| message.get(name).and_then(Value::as_f64).unwrap_or(0.0);
+        let (attractors, rms) = (number("attractors"), number("angle_rms_deg"));
+        self.set_data("data-markerless-attractors", &format!("{attractors}"));
+        self.set_data("data-markerless-rays", &format!("{}", number("rays")));
+        self.set_data("data-markerless-rms-deg", &format!("{rms:.3}"));
+        let timings = message.get("timings_ms");
+        let timing = |name: &str| {
+            timings
+                .and_then(|t| t.get(name))
+                .and_then(Value::as_f64)
+                .unwrap_or(0.0)
+        };
+        self.progress.set_text_content(Some(&format!(
+            "markerless, frame {}: {attractors} stereo attractors, {} silhouette rays;                      joint angles {rms:.2}° RMS over the {} determined                      (render {:.0} ms, observe {:.0} ms, fit {:.0} ms)",
+            number("frame"),
+            number("rays"),
+            number("determined"),
+            timing("render"),
+            timing("observe"),
+            timing("fit"),
+        )));
+        self.set_state("fitted");
+        let cloud = message
+            .get("cloud")
+            .and_then(Value::as_array)
+            .map(|points| points.iter().filter_map(point3).collect())
+            .unwrap_or_default();
+        WorkerEvent::Cloud(cloud)
     }
 
     /// Starts the motion step on sets the page will pass on one by one
@@ -233,6 +295,7 @@ impl Workflow {
                 self.show_motion(&message);
                 return MotionView::from_message(&message).map(WorkerEvent::Motion);
             }
+            Some("markerless") => return Some(self.show_markerless(&message)),
             Some("bench") => {
                 let rate = message
                     .get("triplets_per_s")
@@ -503,7 +566,22 @@ fn set_event(array: &js_sys::Array) -> Option<WorkerEvent> {
                 })
             })
             .collect();
-        views.push((image, targets));
+        let outline = meta
+            .get("outlines")
+            .and_then(|o| o.get(index))
+            .and_then(Value::as_array)
+            .map(|points| {
+                points
+                    .iter()
+                    .filter_map(|p| Some([p.get(0)?.as_f64()?, p.get(1)?.as_f64()?]))
+                    .collect()
+            })
+            .unwrap_or_default();
+        views.push(View {
+            image,
+            targets,
+            outline,
+        });
     }
     let points = meta
         .get("points")
@@ -532,4 +610,14 @@ impl Drop for Workflow {
             let _ = web_sys::Url::revoke_object_url(url);
         }
     }
+}
+
+/// `[x, y, z]` from a JSON array.
+fn point3(value: &Value) -> Option<[f64; 3]> {
+    let p = value.as_array()?;
+    Some([
+        p.first()?.as_f64()?,
+        p.get(1)?.as_f64()?,
+        p.get(2)?.as_f64()?,
+    ])
 }

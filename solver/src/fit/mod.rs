@@ -219,6 +219,29 @@ pub struct FitSolution {
     pub report: FitReport,
 }
 
+/// The RMS error, degrees, of the angles `solution` determines (the
+/// rotations its report does not name undetermined) against `truth_pose`,
+/// and how many they are — the figure of merit of a fit on synthetic truth.
+#[must_use]
+pub fn determined_angle_rms(
+    model: &BodyModel,
+    truth_pose: &[f64],
+    solution: &FitSolution,
+) -> (f64, usize) {
+    let (mut squared, mut count) = (0.0, 0);
+    for (k, dof) in model.dofs.iter().enumerate() {
+        if matches!(dof.kind, crate::body::DofKind::Rotation(_))
+            && !solution.report.undetermined_dofs.contains(&k)
+        {
+            let error =
+                (solution.state.pose[k] - truth_pose.get(k).copied().unwrap_or(0.0)).to_degrees();
+            squared += error * error;
+            count += 1;
+        }
+    }
+    ((squared / count.max(1) as f64).sqrt(), count)
+}
+
 /// The residuals of every type and of the priors, with `(type, count)`
 /// spans.
 pub(crate) fn all_residuals(

@@ -92,6 +92,30 @@ pub fn reaching_pose(model: &BodyModel) -> Vec<f64> {
     pose
 }
 
+/// A start as tracking gives it (the previous frame's fit): every angle of
+/// `truth` off by up to `degrees` (a fixed pattern, clamped to the limits),
+/// the root by up to `degrees / 2` centimetres, the standard body's shape —
+/// for tests, benchmarks and the app's markerless demonstration.
+#[must_use]
+pub fn tracked_start(
+    model: &BodyModel,
+    truth: &crate::fit::BodyState,
+    degrees: f64,
+) -> crate::fit::BodyState {
+    let mut state = crate::fit::BodyState::standard(model);
+    for (k, dof) in model.dofs.iter().enumerate() {
+        let offset = libm::sin(k as f64 * 2.3);
+        state.pose[k] = match dof.kind {
+            crate::body::DofKind::Translation(_) => truth.pose[k] + 0.005 * degrees * offset,
+            crate::body::DofKind::Rotation(_) => {
+                let (low, high) = dof.limits;
+                (truth.pose[k] + degrees.to_radians() * offset).clamp(low, high)
+            }
+        };
+    }
+    state
+}
+
 /// Where a ray meets the body first.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SurfaceHit {
