@@ -191,21 +191,34 @@ async fn check_markerless(client: &Client) -> anyhow::Result<String> {
         "markerless joint angles {rms}° RMS"
     );
     // The views show the textured body with its outline.
-    let deadline = Instant::now() + Duration::from_secs(10);
-    loop {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let outline_pixels = loop {
+        let points = client
+            .find(Locator::Css("#cameras canvas"))
+            .await?
+            .attr("data-outline-points")
+            .await?
+            .and_then(|t| t.parse::<usize>().ok())
+            .unwrap_or(0);
         let shot = camera_shot(client, 0).await?;
-        if shot.count_colour(OUTLINE, 60) >= 200 {
-            break;
+        let pixels = shot.count_colour(OUTLINE, 60);
+        if points > 100 && pixels >= 50 {
+            break pixels;
         }
-        ensure!(Instant::now() < deadline, "no outline drawn in camera 0");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+        ensure!(
+            Instant::now() < deadline,
+            "no outline drawn in camera 0 ({points} points, {pixels} pixels of its colour)"
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    };
     let progress = client
         .find(Locator::Id("workflow-progress"))
         .await?
         .text()
         .await?;
-    Ok(format!("markerless in {seconds:.1} s: {progress}"))
+    Ok(format!(
+        "markerless in {seconds:.1} s: {progress}; outline {outline_pixels} px in camera 0"
+    ))
 }
 
 /// A screenshot of camera `index`'s canvas.

@@ -78,19 +78,9 @@ fn fit(c: &mut Criterion) {
         shape: model.standard_shape.clone(),
         pose: reaching_pose(&model),
     };
-    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
     let scene = SyntheticScene::new(SynthConfig::default());
-    let settings = SurfaceRendering::default();
-    let images: Vec<_> = scene
-        .cameras()
-        .iter()
-        .map(|c| surface.render(c, &settings))
-        .collect();
-    let plates: Vec<_> = scene
-        .cameras()
-        .iter()
-        .map(|c| BodySurface::empty().render(c, &settings))
-        .collect();
+    let (images, plates) = BodySurface::new(&model, &truth.shape, &truth.pose)
+        .render_with_plates(scene.cameras(), &SurfaceRendering::default());
     let config = MarkerlessConfig::default();
     let joints = model.joint_positions(&truth.shape, &truth.pose);
     let Ok(rig) = MarkerlessRig::new(scene.cameras()) else {

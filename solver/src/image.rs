@@ -23,6 +23,21 @@ pub enum ImageError {
     },
 }
 
+/// Whether a row-major buffer of `actual` values fits `width × height`.
+fn check_length(width: u32, height: u32, actual: usize) -> Result<(), ImageError> {
+    let expected = width as usize * height as usize;
+    if actual == expected {
+        Ok(())
+    } else {
+        Err(ImageError::SizeMismatch {
+            width,
+            height,
+            expected,
+            actual,
+        })
+    }
+}
+
 /// An 8-bit grey image, row-major, no padding between rows.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct GrayImage {
@@ -44,15 +59,7 @@ impl GrayImage {
 
     /// An image from a row-major pixel buffer of exactly `width × height` bytes.
     pub fn from_pixels(width: u32, height: u32, pixels: Vec<u8>) -> Result<Self, ImageError> {
-        let expected = width as usize * height as usize;
-        if pixels.len() != expected {
-            return Err(ImageError::SizeMismatch {
-                width,
-                height,
-                expected,
-                actual: pixels.len(),
-            });
-        }
+        check_length(width, height, pixels.len())?;
         Ok(Self {
             width,
             height,
@@ -112,15 +119,7 @@ impl Mask {
 
     /// A mask from a row-major buffer of exactly `width × height` values.
     pub fn from_bits(width: u32, height: u32, bits: Vec<bool>) -> Result<Self, ImageError> {
-        let expected = width as usize * height as usize;
-        if bits.len() != expected {
-            return Err(ImageError::SizeMismatch {
-                width,
-                height,
-                expected,
-                actual: bits.len(),
-            });
-        }
+        check_length(width, height, bits.len())?;
         Ok(Self {
             width,
             height,

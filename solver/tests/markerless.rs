@@ -10,7 +10,9 @@
 use solver::body::BodyModel;
 use solver::fit::markers::{MarkerObservations, MarkerSet};
 use solver::fit::{BodyState, FitConfig, determined_angle_rms};
-use solver::markerless::{MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame};
+use solver::markerless::{
+    FrameObservations, MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame,
+};
 use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose, tracked_start};
 use solver::synth::{SynthConfig, SyntheticScene};
 
@@ -39,34 +41,52 @@ fn truth(model: &BodyModel) -> BodyState {
     state
 }
 
+/// The truth rendered and observed, with a start `degrees` off.
+struct Scene {
+    model: BodyModel,
+    truth: BodyState,
+    start: BodyState,
+    rig: MarkerlessRig,
+    config: MarkerlessConfig,
+    observations: FrameObservations,
+}
+
+impl Scene {
+    fn observed(degrees: f64) -> Self {
+        let model = BodyModel::standard();
+        let truth = truth(&model);
+        let scene = SyntheticScene::new(SynthConfig::default());
+        let cameras = scene.cameras();
+        let (images, plates) = BodySurface::new(&model, &truth.shape, &truth.pose)
+            .render_with_plates(cameras, &SurfaceRendering::default());
+        let rig = MarkerlessRig::new(cameras).expect("rig");
+        let config = MarkerlessConfig::default();
+        let start = tracked_start(&model, &truth, degrees);
+        let joints = model.joint_positions(&start.shape, &start.pose);
+        let observations = rig
+            .observe(&images, &plates, &joints, &config)
+            .expect("observed");
+        Self {
+            model,
+            truth,
+            start,
+            rig,
+            config,
+            observations,
+        }
+    }
+}
+
 #[test]
 fn silhouettes_halve_the_width_error_of_a_slanting_limb_and_recover_the_angles() {
-    let model = BodyModel::standard();
-    let truth = truth(&model);
-    let scene = SyntheticScene::new(SynthConfig::default());
-    let cameras = scene.cameras();
-    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
-    let settings = SurfaceRendering::default();
-    let images: Vec<_> = cameras
-        .iter()
-        .map(|c| surface.render(c, &settings))
-        .collect();
-    // The clean plates, recorded before: other noise.
-    let plate_settings = SurfaceRendering {
-        seed: settings.seed + 7,
-        ..settings
-    };
-    let plates: Vec<_> = cameras
-        .iter()
-        .map(|c| BodySurface::empty().render(c, &plate_settings))
-        .collect();
-    let rig = MarkerlessRig::new(cameras).expect("rig");
-    let config = MarkerlessConfig::default();
-    let start = tracked_start(&model, &truth, 3.0);
-    let joints = model.joint_positions(&start.shape, &start.pose);
-    let observations = rig
-        .observe(&images, &plates, &joints, &config)
-        .expect("observed");
+    let Scene {
+        model,
+        truth,
+        start,
+        rig,
+        config,
+        observations,
+    } = Scene::observed(3.0);
     println!(
         "pairs {:?}: {} attractors; {} silhouette rays (σ {:.2} mm)",
         rig.pairs(),
@@ -116,34 +136,17 @@ const MARKER_SIGMA: f64 = 0.001;
 
 #[test]
 fn markers_stereo_and_silhouettes_fit_together_from_a_wider_start() {
-    let model = BodyModel::standard();
-    let truth = truth(&model);
-    let scene = SyntheticScene::new(SynthConfig::default());
-    let cameras = scene.cameras();
-    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
-    let settings = SurfaceRendering::default();
-    let images: Vec<_> = cameras
-        .iter()
-        .map(|c| surface.render(c, &settings))
-        .collect();
-    let plates: Vec<_> = cameras
-        .iter()
-        .map(|c| {
-            BodySurface::empty().render(
-                c,
-                &SurfaceRendering {
-                    seed: 3,
-                    ..settings
-                },
-            )
-        })
-        .collect();
-    let rig = MarkerlessRig::new(cameras).expect("rig");
-    let config = MarkerlessConfig::default();
     // Twice the start error: the markers (the standard set, 1 mm) bring the
     // body within reach of the image-based observations, which fail alone
     // from here (the head and neck fold into a wrong minimum).
-    let start = tracked_start(&model, &truth, 6.0);
+    let Scene {
+        model,
+        truth,
+        start,
+        config,
+        observations,
+        ..
+    } = Scene::observed(6.0);
     let set = MarkerSet::standard(&model);
     let positions: Vec<_> = set
         .positions(&model, &truth)
@@ -155,10 +158,6 @@ fn markers_stereo_and_silhouettes_fit_together_from_a_wider_start() {
         positions: &positions,
         sigma_m: MARKER_SIGMA,
     };
-    let joints = model.joint_positions(&start.shape, &start.pose);
-    let observations = rig
-        .observe(&images, &plates, &joints, &config)
-        .expect("observed");
     let switches = ObservationSwitches {
         stereo: true,
         silhouettes: true,

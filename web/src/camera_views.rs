@@ -136,6 +136,10 @@ impl CameraView {
 
     /// Shows the body's outline (a closed polyline, pixels), or none.
     pub fn set_outline(&mut self, outline: Vec<[f64; 2]>) {
+        // For tests and scripts: how many points the outline drawn has.
+        let _ = self
+            .canvas
+            .set_attribute("data-outline-points", &outline.len().to_string());
         self.outline = outline;
         self.stale = true;
     }

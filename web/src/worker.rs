@@ -555,24 +555,8 @@ fn markerless_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result<(),
     };
     let started = now_ms(scope);
     step("markerless: rendering the textured body", 0);
-    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
-    let settings = SurfaceRendering::default();
-    let images: Vec<GrayImage> = cameras
-        .iter()
-        .map(|c| surface.render(c, &settings))
-        .collect();
-    let plates: Vec<GrayImage> = cameras
-        .iter()
-        .map(|c| {
-            BodySurface::empty().render(
-                c,
-                &SurfaceRendering {
-                    seed: 3,
-                    ..settings
-                },
-            )
-        })
-        .collect();
+    let (images, plates) = BodySurface::new(&model, &truth.shape, &truth.pose)
+        .render_with_plates(cameras, &SurfaceRendering::default());
     let rendered = now_ms(scope);
     step("markerless: stereo of three pairs, three outlines", 1);
     let config = MarkerlessConfig::default();

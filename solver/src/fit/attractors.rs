@@ -258,28 +258,37 @@ impl ObservationType for AttractorObservations<'_> {
                 });
                 continue;
             }
-            // A constant weight per limb (its standard half width), so that
-            // one σ in metres weights every limb alike (Eq. 7).
-            let scale = model.standard_shape[model.joints[j].width] / self.sigma_m;
-            let residual = scale * (1.0 - value.max(1e-12).sqrt());
-            if residual.abs() > self.cutoff_sigma {
-                // Saturated: an outlier costs the same wherever it is, so
-                // that pushing points beyond the cutoff gains nothing.
-                out.push(Residual {
-                    value: self.cutoff_sigma.copysign(residual),
-                    gradient: Vec::new(),
-                });
-                continue;
-            }
-            out.push(surface_residual(
+            out.push(saturating_surface_residual(
                 model,
                 shape,
                 kinematics,
                 (j, point, &u, value),
-                scale,
+                (self.sigma_m, self.cutoff_sigma),
             ));
         }
     }
+}
+
+/// [`surface_residual`] in σ `sigma_m` — scaled by the limb's standard half
+/// width, a constant weight per limb, so that one σ in metres weights every
+/// limb alike (Eq. 7) — saturated beyond `cutoff_sigma`: an outlier costs the
+/// same wherever it is, so that pushing it further gains nothing.
+pub(super) fn saturating_surface_residual(
+    model: &BodyModel,
+    shape: &[f64],
+    kinematics: &Kinematics,
+    (j, point, u, value): (usize, &Point3<f64>, &Point3<f64>, f64),
+    (sigma_m, cutoff_sigma): (f64, f64),
+) -> Residual {
+    let scale = model.standard_shape[model.joints[j].width] / sigma_m;
+    let residual = scale * (1.0 - value.max(1e-12).sqrt());
+    if residual.abs() > cutoff_sigma {
+        return Residual {
+            value: cutoff_sigma.copysign(residual),
+            gradient: Vec::new(),
+        };
+    }
+    surface_residual(model, shape, kinematics, (j, point, u, value), scale)
 }
 
 /// The residual `scale · (1 − √E)` of world `point` (`u` in joint `j`'s
@@ -376,30 +385,7 @@ mod tests {
             );
             out.remove(0)
         };
-        let analytic = residual_at(&state);
-        let n_pose = model.dofs.len();
-        let h = 1e-6;
-        for index in 0..n_pose + model.standard_shape.len() {
-            let (mut plus, mut minus) = (state.clone(), state.clone());
-            if index < n_pose {
-                plus.pose[index] += h;
-                minus.pose[index] -= h;
-            } else {
-                plus.shape[index - n_pose] += h;
-                minus.shape[index - n_pose] -= h;
-            }
-            // The gradient is the model's, the negative of the residual's.
-            let numeric = -(residual_at(&plus).value - residual_at(&minus).value) / (2.0 * h);
-            let found = analytic
-                .gradient
-                .iter()
-                .find(|(i, _)| *i == index)
-                .map_or(0.0, |(_, d)| *d);
-            assert!(
-                (numeric - found).abs() < 1e-4 * (1.0 + found.abs()),
-                "state {index}: numeric {numeric} analytic {found}"
-            );
-        }
+        super::super::assert_gradient_matches(&model, &state, residual_at);
     }
     /// Points on the ellipsoids of `state`, `per_bone` each.
     fn surface_points(

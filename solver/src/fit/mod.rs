@@ -242,6 +242,41 @@ pub fn determined_angle_rms(
     ((squared / count.max(1) as f64).sqrt(), count)
 }
 
+/// Asserts that `residual_at`'s gradient at `state` (the model's: the
+/// negative of the residual's, summed per index) matches central
+/// differences in every pose and shape value.
+#[cfg(test)]
+pub(crate) fn assert_gradient_matches(
+    model: &BodyModel,
+    state: &BodyState,
+    residual_at: impl Fn(&BodyState) -> Residual,
+) {
+    let analytic = residual_at(state);
+    let n_pose = model.dofs.len();
+    let h = 1e-6;
+    for index in 0..n_pose + model.standard_shape.len() {
+        let (mut plus, mut minus) = (state.clone(), state.clone());
+        if index < n_pose {
+            plus.pose[index] += h;
+            minus.pose[index] -= h;
+        } else {
+            plus.shape[index - n_pose] += h;
+            minus.shape[index - n_pose] -= h;
+        }
+        let numeric = -(residual_at(&plus).value - residual_at(&minus).value) / (2.0 * h);
+        let found: f64 = analytic
+            .gradient
+            .iter()
+            .filter(|(i, _)| *i == index)
+            .map(|(_, d)| *d)
+            .sum();
+        assert!(
+            (numeric - found).abs() < 1e-4 * (1.0 + found.abs()),
+            "state {index}: numeric {numeric} analytic {found}"
+        );
+    }
+}
+
 /// The residuals of every type and of the priors, with `(type, count)`
 /// spans.
 pub(crate) fn all_residuals(

@@ -31,7 +31,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use super::attractors::surface_residual;
+use super::attractors::saturating_surface_residual;
 use super::{BodyState, ObservationType, Residual};
 use crate::body::{BodyModel, Kinematics};
 pub use crate::silhouette::SilhouetteRay;
@@ -130,21 +130,12 @@ impl ObservationType for SilhouetteObservations<'_> {
             else {
                 continue;
             };
-            let scale = model.standard_shape[model.joints[j].width] / self.sigma_m;
-            let residual = scale * (1.0 - value.max(1e-12).sqrt());
-            if residual.abs() > self.cutoff_sigma {
-                out.push(Residual {
-                    value: self.cutoff_sigma.copysign(residual),
-                    gradient: Vec::new(),
-                });
-                continue;
-            }
-            out.push(surface_residual(
+            out.push(saturating_surface_residual(
                 model,
                 shape,
                 kinematics,
                 (j, &point, &local, value),
-                scale,
+                (self.sigma_m, self.cutoff_sigma),
             ));
         }
     }
@@ -255,31 +246,8 @@ mod tests {
             );
             out.remove(0)
         };
-        let analytic = residual_at(&state);
-        assert!(analytic.value.abs() > 0.1);
-        let n_pose = model.dofs.len();
-        let h = 1e-6;
-        for index in 0..n_pose + model.standard_shape.len() {
-            let (mut plus, mut minus) = (state.clone(), state.clone());
-            if index < n_pose {
-                plus.pose[index] += h;
-                minus.pose[index] -= h;
-            } else {
-                plus.shape[index - n_pose] += h;
-                minus.shape[index - n_pose] -= h;
-            }
-            let numeric = -(residual_at(&plus).value - residual_at(&minus).value) / (2.0 * h);
-            let found = analytic
-                .gradient
-                .iter()
-                .filter(|(i, _)| *i == index)
-                .map(|(_, d)| *d)
-                .sum::<f64>();
-            assert!(
-                (numeric - found).abs() < 1e-4 * (1.0 + found.abs()),
-                "state {index}: numeric {numeric} analytic {found}"
-            );
-        }
+        assert!(residual_at(&state).value.abs() > 0.1);
+        super::super::assert_gradient_matches(&model, &state, residual_at);
     }
 
     #[test]

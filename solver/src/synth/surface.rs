@@ -342,6 +342,29 @@ impl BodySurface {
         GrayImage::from_pixels(w, h, pixels).unwrap_or_else(|_| GrayImage::new(w, h))
     }
 
+    /// The body in every camera, and the clean plates (the empty scene, with
+    /// other noise: recorded before the performer stepped in), camera by
+    /// camera.
+    #[must_use]
+    pub fn render_with_plates(
+        &self,
+        cameras: &[Camera],
+        settings: &SurfaceRendering,
+    ) -> (Vec<GrayImage>, Vec<GrayImage>) {
+        let plate_settings = SurfaceRendering {
+            seed: settings.seed.wrapping_add(1),
+            ..*settings
+        };
+        let empty = Self::empty();
+        (
+            cameras.iter().map(|c| self.render(c, settings)).collect(),
+            cameras
+                .iter()
+                .map(|c| empty.render(c, &plate_settings))
+                .collect(),
+        )
+    }
+
     /// The grey level of a hit (see the module doc).
     fn shade(&self, hit: &SurfaceHit, light: &Vector3<f64>, settings: &SurfaceRendering) -> f64 {
         let frame = self
