@@ -182,14 +182,7 @@ async fn check_markerless(client: &Client) -> anyhow::Result<String> {
     let rms = number(chrome::attribute(client, "workflow", "data-markerless-rms-deg").await?);
     ensure!(attractors > 5000.0, "{attractors} stereo attractors");
     ensure!(rays > 1000.0, "{rays} silhouette rays");
-    // The joint angles' bound is the native acceptance test's (the reaching
-    // pose); on the walk's frames the fit still falls into wrong minima
-    // where an arm passes in front of the body, so the page's figure is
-    // reported here, not bounded.
-    ensure!(
-        rms.is_finite() && rms > 0.0,
-        "markerless joint angles {rms}° RMS"
-    );
+    ensure!(rms < 5.0, "markerless joint angles {rms}° RMS");
     // The views show the textured body with its outline.
     let deadline = Instant::now() + Duration::from_secs(30);
     let outline_pixels = loop {

@@ -285,7 +285,10 @@ const MAX_ATTRACTOR_VALUE: f64 = 4.0;
 /// pose and shape (when `config` fits the shape), each stage from the last.
 /// The cutoffs start narrow (8 σ): a wide first stage lets the points of
 /// one limb pull another (the head and neck fold into a wrong minimum),
-/// so the start must be within a few degrees — a tracked frame's.
+/// so the start must be within a few degrees — a tracked frame's — and its
+/// bone lengths near the body's (the pose-only stage bends a body of the
+/// wrong proportions into wrong minima; a sequence's shape, fitted once,
+/// is what tracking starts with).
 ///
 /// # Errors
 /// No observation switched on, or as [`crate::fit::fit`].

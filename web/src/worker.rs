@@ -516,7 +516,8 @@ const SHOWN_ATTRACTORS: usize = 4000;
 /// in textured clothing, rendered in the synthetic rig with its clean
 /// plates; its stereo attractors and silhouettes observed
 /// ([`solver::markerless`]) and fitted with the chosen types from a start
-/// 3° off in every angle (a tracked frame's), against that body as truth.
+/// 3° off in every angle with the sequence's shape (a tracked frame's),
+/// against that body as truth.
 /// Posts `markerless` (counts, timings, the fit's errors, the thinned cloud)
 /// and the three views as a `set` with the cloud and the outlines.
 fn markerless_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result<(), String> {
@@ -560,7 +561,13 @@ fn markerless_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result<(),
     let rendered = now_ms(scope);
     step("markerless: stereo of three pairs, three outlines", 1);
     let config = MarkerlessConfig::default();
-    let start = solver::synth::surface::tracked_start(&model, &truth, 3.0);
+    // As tracking starts it: the previous frame's pose, 3° off in every
+    // angle, with the sequence's shape (bone lengths a wrong start shape
+    // gets wrong send the pose-only stage into wrong minima).
+    let start = BodyState {
+        shape: truth.shape.clone(),
+        ..solver::synth::surface::tracked_start(&model, &truth, 3.0)
+    };
     let rig = MarkerlessRig::new(cameras).map_err(|e| e.to_string())?;
     let joints = model.joint_positions(&start.shape, &start.pose);
     let observations = rig
