@@ -375,17 +375,7 @@ mod tests {
             max_value: f64::INFINITY,
             cutoff_sigma: f64::INFINITY,
         };
-        let residual_at = |state: &BodyState| {
-            let mut out = Vec::new();
-            observations.residuals(
-                &model,
-                state,
-                &model.forward(&state.shape, &state.pose),
-                &mut out,
-            );
-            out.remove(0)
-        };
-        super::super::assert_gradient_matches(&model, &state, residual_at);
+        super::super::assert_gradient_matches(&model, &state, &observations);
     }
     /// Points on the ellipsoids of `state`, `per_bone` each.
     fn surface_points(

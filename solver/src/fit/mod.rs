@@ -242,15 +242,25 @@ pub fn determined_angle_rms(
     ((squared / count.max(1) as f64).sqrt(), count)
 }
 
-/// Asserts that `residual_at`'s gradient at `state` (the model's: the
-/// negative of the residual's, summed per index) matches central
-/// differences in every pose and shape value.
+/// Asserts that the gradient of `observations`' first residual at `state`
+/// (the model's: the negative of the residual's, summed per index) matches
+/// central differences in every pose and shape value.
 #[cfg(test)]
 pub(crate) fn assert_gradient_matches(
     model: &BodyModel,
     state: &BodyState,
-    residual_at: impl Fn(&BodyState) -> Residual,
+    observations: &dyn ObservationType,
 ) {
+    let residual_at = |state: &BodyState| {
+        let mut out = Vec::new();
+        observations.residuals(
+            model,
+            state,
+            &model.forward(&state.shape, &state.pose),
+            &mut out,
+        );
+        out.swap_remove(0)
+    };
     let analytic = residual_at(state);
     let n_pose = model.dofs.len();
     let h = 1e-6;

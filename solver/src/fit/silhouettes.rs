@@ -236,18 +236,10 @@ mod tests {
             rays: &ray,
             ..observations
         };
-        let residual_at = |state: &BodyState| {
-            let mut out = Vec::new();
-            observations.residuals(
-                &model,
-                state,
-                &model.forward(&state.shape, &state.pose),
-                &mut out,
-            );
-            out.remove(0)
-        };
-        assert!(residual_at(&state).value.abs() > 0.1);
-        super::super::assert_gradient_matches(&model, &state, residual_at);
+        let mut moved = Vec::new();
+        observations.residuals(&model, &state, &kinematics, &mut moved);
+        assert!(moved[0].value.abs() > 0.1);
+        super::super::assert_gradient_matches(&model, &state, &observations);
     }
 
     #[test]

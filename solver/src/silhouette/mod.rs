@@ -18,7 +18,7 @@ use nalgebra::{Point2, Point3, Vector3};
 pub use foreground::{ForegroundConfig, SilhouetteError, foreground};
 
 use crate::camera::Camera;
-use crate::image::{GrayImage, Mask};
+use crate::image::Mask;
 use snake::{EdgeField, Snake, SnakeConfig, SnakeReport};
 
 /// A camera ray through a silhouette point.
@@ -58,23 +58,6 @@ pub struct Outline {
 
 /// Blur of the foreground mask whose edges the snake follows, pixels.
 const MASK_BLUR_PX: f64 = 1.0;
-
-/// The body's outline in `image` against the clean plate `background`:
-/// the foreground's largest region, its boundary as the snake's start, the
-/// snake refined to the edges of the blurred foreground.
-///
-/// # Errors
-/// Images of different sizes, no foreground, or a snake that cannot be
-/// refined.
-pub fn outline_from_background(
-    image: &GrayImage,
-    background: &GrayImage,
-    foreground_config: &ForegroundConfig,
-    snake_config: &SnakeConfig,
-) -> Result<Outline, SilhouetteError> {
-    let mask = foreground(image, background, foreground_config)?;
-    outline_of_mask(&mask, snake_config)
-}
 
 /// The outline of a mask's largest region, refined by a snake to the mask's
 /// blurred edges (the mask of [`foreground`], or of the current model's

@@ -194,18 +194,6 @@ pub struct DisparityMap {
     pub matches: Vec<PixelMatch>,
 }
 
-impl DisparityMap {
-    /// The shifts as an image (row-major, `NaN` where no match), to show.
-    #[must_use]
-    pub fn shift_image(&self) -> Vec<f32> {
-        let mut image = vec![f32::NAN; self.width * self.height];
-        for m in &self.matches {
-            image[m.y as usize * self.width + m.x as usize] = m.shift_px;
-        }
-        image
-    }
-}
-
 /// Counts of why pixels did not get a disparity.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct MatchCounts {
