@@ -26,7 +26,7 @@ use crate::fit::{BodyState, FitConfig, FitError, FitSolution, ObservationType};
 use crate::image::GrayImage;
 use crate::silhouette::snake::{SnakeConfig, SnakeReport};
 use crate::silhouette::{
-    ForegroundConfig, SilhouetteError, SilhouetteRay, foreground, outline_of_mask, rays,
+    ForegroundConfig, Outline, SilhouetteError, SilhouetteRay, foreground, outline_of_mask, rays,
 };
 use crate::stereo::{Attractor, MatchCounts, RectifiedPair, StereoConfig, StereoError, match_pair};
 
@@ -101,6 +101,14 @@ pub enum MarkerlessError {
         /// Its second.
         b: usize,
     },
+    /// A camera index beyond the rig (or observations of another rig).
+    #[error("no camera {camera}: the rig has {count}")]
+    NoSuchCamera {
+        /// The index asked for.
+        camera: usize,
+        /// Cameras in the rig.
+        count: usize,
+    },
 }
 
 /// The cameras with every pair rectified (once per calibration).
@@ -158,6 +166,35 @@ impl MarkerlessRig {
             cameras: cameras.to_vec(),
             pairs,
         })
+    }
+
+    /// Replaces camera `camera`'s outline in `observations` by `outline` (a
+    /// sketch refined, say), and its rays by the new outline's.
+    ///
+    /// # Errors
+    /// No such camera.
+    pub fn replace_outline(
+        &self,
+        observations: &mut FrameObservations,
+        camera: usize,
+        outline: Outline,
+    ) -> Result<(), MarkerlessError> {
+        let count = self.cameras.len();
+        if camera >= count
+            || observations.outlines.len() != count
+            || observations.snakes.len() != count
+        {
+            return Err(MarkerlessError::NoSuchCamera { camera, count });
+        }
+        observations.outlines[camera] = outline.points;
+        observations.snakes[camera] = outline.report;
+        observations.rays = self
+            .cameras
+            .iter()
+            .zip(&observations.outlines)
+            .flat_map(|(c, points)| rays(c, points))
+            .collect();
+        Ok(())
     }
 
     /// The pairs used, as camera indices.

@@ -56,6 +56,7 @@ pub mod mesh;
 pub mod metaballs;
 pub mod refine;
 pub mod skin;
+pub mod surface;
 
 use nalgebra::{
     DMatrix, Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,

@@ -1,0 +1,159 @@
+//! Semi-automatic silhouettes (issue 8): an outline sketched roughly on the
+//! image, or the current model's projected outline, refined coarse to fine
+//! by a snake to the textured body's edges in the image itself (no clean
+//! plate), measured against the true body's projected outline.
+#![allow(
+    clippy::expect_used,
+    reason = "test code: a failed set-up should stop the test"
+)]
+
+use nalgebra::{Point2, Vector2};
+use solver::body::BodyModel;
+use solver::body::surface::BodySurface;
+use solver::camera::Camera;
+use solver::fit::BodyState;
+use solver::silhouette::snake::Snake;
+use solver::silhouette::{OutlineRefinement, model_outline_start, refine_outline};
+use solver::synth::surface::{SurfaceRendering, reaching_pose, tracked_start};
+use solver::synth::{SynthConfig, SyntheticScene};
+
+/// Distances (pixels) from the snake's points to the true outline, along
+/// its normals, sorted; points with no outline within 15 px count as 15 px.
+fn distances_to_truth(snake: &Snake, truth: &BodySurface, camera: &Camera) -> Vec<f64> {
+    let per_span = 4;
+    let mut distances: Vec<f64> = (0..snake.control_points.len() * per_span)
+        .map(|k| {
+            let (point, normal) = snake.point_and_normal(k as f64 / per_span as f64);
+            truth
+                .outline_offset_px(camera, &point, &normal, 15.0)
+                .map_or(15.0, f64::abs)
+        })
+        .collect();
+    distances.sort_by(f64::total_cmp);
+    distances
+}
+
+/// The share of `sorted` distances at most `bound`, and the `q` quantile.
+fn share_within(sorted: &[f64], bound: f64) -> f64 {
+    sorted.iter().filter(|d| **d <= bound).count() as f64 / sorted.len().max(1) as f64
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+struct View {
+    model: BodyModel,
+    truth: BodyState,
+    surface: BodySurface,
+    camera: Camera,
+    image: solver::GrayImage,
+}
+
+fn view() -> View {
+    let model = BodyModel::standard();
+    let truth = BodyState {
+        shape: model.standard_shape.clone(),
+        pose: reaching_pose(&model),
+    };
+    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
+    let scene = SyntheticScene::new(SynthConfig::default());
+    let camera = scene.cameras()[0].clone();
+    let image = surface.render(&camera, &SurfaceRendering::default());
+    View {
+        model,
+        truth,
+        surface,
+        camera,
+        image,
+    }
+}
+
+#[test]
+fn a_rough_sketch_is_refined_to_the_body_outline_in_the_image() {
+    let View {
+        surface,
+        camera,
+        image,
+        ..
+    } = view();
+    // A user's sketch: a point every 15 px or so along the true outline,
+    // each pushed along the outline's normal by a wobble of ±5 px, drawn
+    // the other way round (counter-clockwise on screen).
+    let truth_outline = model_outline_start(&camera, &surface).expect("in view");
+    let n = truth_outline.len();
+    let sketch: Vec<Point2<f64>> = (0..n)
+        .step_by(15)
+        .rev()
+        .map(|k| {
+            let (before, after) = (truth_outline[(k + n - 4) % n], truth_outline[(k + 4) % n]);
+            let along = after - before;
+            let outwards = Vector2::new(along.y, -along.x).normalize();
+            let wobble = 5.0 * (k as f64 * 0.05).sin() + 1.5 * (k as f64 * 0.7).cos();
+            truth_outline[k] + outwards * wobble
+        })
+        .collect();
+    let config = OutlineRefinement::default();
+    let start = Snake::through(&sketch, &config.snake).expect("start");
+    let before = distances_to_truth(&start, &surface, &camera);
+    let outline = refine_outline(&sketch, &image, &config).expect("refined");
+    let after = distances_to_truth(&outline.snake, &surface, &camera);
+    eprintln!(
+        "sketch: median {:.2} px, 90 % {:.2} px, {:.1} % within 1 px → refined: median {:.2} px, \
+         90 % {:.2} px, {:.1} % within 1 px ({} of {} samples on edges, {} iterations at the finest level)",
+        quantile(&before, 0.5),
+        quantile(&before, 0.9),
+        100.0 * share_within(&before, 1.0),
+        quantile(&after, 0.5),
+        quantile(&after, 0.9),
+        100.0 * share_within(&after, 1.0),
+        outline.report.observed,
+        outline.report.samples,
+        outline.report.iterations,
+    );
+    assert!(quantile(&before, 0.5) > 2.0, "the sketch is rough");
+    assert!(
+        quantile(&after, 0.5) < 0.5,
+        "median {}",
+        quantile(&after, 0.5)
+    );
+    assert!(share_within(&after, 1.0) > 0.8);
+}
+
+#[test]
+fn the_models_projected_outline_is_refined_to_the_body_outline_in_the_image() {
+    let View {
+        model,
+        truth,
+        surface,
+        camera,
+        image,
+    } = view();
+    // The model as tracking has it: 3° off in every angle, the standard
+    // body's widths.
+    let start = tracked_start(&model, &truth, 3.0);
+    let projected = model_outline_start(
+        &camera,
+        &BodySurface::new(&model, &start.shape, &start.pose),
+    )
+    .expect("in view");
+    let config = OutlineRefinement::default();
+    let before = distances_to_truth(
+        &Snake::through(&projected, &config.snake).expect("start"),
+        &surface,
+        &camera,
+    );
+    let outline = refine_outline(&projected, &image, &config).expect("refined");
+    let after = distances_to_truth(&outline.snake, &surface, &camera);
+    eprintln!(
+        "model start: median {:.2} px, 90 % {:.2} px → refined: median {:.2} px, 90 % {:.2} px, \
+         {:.1} % within 1 px",
+        quantile(&before, 0.5),
+        quantile(&before, 0.9),
+        quantile(&after, 0.5),
+        quantile(&after, 0.9),
+        100.0 * share_within(&after, 1.0),
+    );
+    assert!(quantile(&after, 0.5) < 0.5 * quantile(&before, 0.5));
+    assert!(share_within(&after, 1.0) > 0.85);
+}
