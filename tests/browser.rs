@@ -214,6 +214,118 @@ async fn check_markerless(client: &Client) -> anyhow::Result<String> {
     ))
 }
 
+/// The workflow panel's attribute `name` as a number (0 when absent).
+async fn workflow_number(client: &Client, name: &str) -> anyhow::Result<f64> {
+    Ok(chrome::attribute(client, "workflow", name)
+        .await?
+        .and_then(|t| t.parse::<f64>().ok())
+        .unwrap_or(0.0))
+}
+
+/// Waits until the outline jobs refined `count` outlines in all.
+async fn wait_for_outlines(client: &Client, count: f64) -> anyhow::Result<()> {
+    let started = Instant::now();
+    while workflow_number(client, "data-outlines-refined").await? < count {
+        let state = chrome::attribute(client, "workflow", "data-state").await?;
+        if state.as_deref() == Some("error") || started.elapsed() > WORKFLOW_PATIENCE {
+            let progress = client
+                .find(Locator::Id("workflow-progress"))
+                .await?
+                .text()
+                .await?;
+            bail!("{count} outlines not refined ({state:?}): {progress}");
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    Ok(())
+}
+
+/// After the markerless step: outlines from the fitted model refined in
+/// every view; a rough sketch drawn with pointer events around the body
+/// in camera 1 and refined; the frame fitted again with those outlines.
+async fn check_outlines(client: &Client) -> anyhow::Result<String> {
+    let distance = async |from: &str| -> anyhow::Result<(f64, f64)> {
+        let got = chrome::attribute(client, "workflow", "data-outline-from").await?;
+        ensure!(
+            got.as_deref() == Some(from),
+            "the last outline is from {got:?}"
+        );
+        Ok((
+            workflow_number(client, "data-outline-median-px").await?,
+            workflow_number(client, "data-outline-within-1px").await?,
+        ))
+    };
+    let before = workflow_number(client, "data-outlines-refined").await?;
+    client
+        .find(Locator::Id("model-outlines"))
+        .await?
+        .click()
+        .await?;
+    wait_for_outlines(client, before + 3.0).await?;
+    let (model_median, model_within) = distance("model").await?;
+    ensure!(
+        model_median < 1.0 && model_within > 0.7,
+        "model outline {model_median} px median from the truth, {model_within} within 1 px"
+    );
+    // The sketch: the outline shown in camera 1, every 16th point pushed
+    // outwards by a wobble of up to 4 px, drawn by pointer events.
+    let outline: Vec<[f64; 2]> = serde_json::from_str(
+        &client
+            .find(Locator::Id("camera-1"))
+            .await?
+            .attr("data-outline")
+            .await?
+            .context("camera 1 shows no outline")?,
+    )?;
+    ensure!(outline.len() > 40, "{} outline points", outline.len());
+    let n = outline.len();
+    let sketch: Vec<[f64; 2]> = (0..n)
+        .step_by(2)
+        .map(|k| {
+            let (a, b) = (outline[(k + n - 1) % n], outline[(k + 1) % n]);
+            let (tx, ty) = (b[0] - a[0], b[1] - a[1]);
+            let length = tx.hypot(ty).max(1e-9);
+            // Right of the way round: outwards for a clockwise outline.
+            let (nx, ny) = (ty / length, -tx / length);
+            let wobble = 4.0 * (k as f64 * 0.3).sin();
+            [outline[k][0] + nx * wobble, outline[k][1] + ny * wobble]
+        })
+        .collect();
+    client
+        .find(Locator::Id("sketch-outline"))
+        .await?
+        .click()
+        .await?;
+    let script = "const [points] = arguments;                   const canvas = document.getElementById('camera-1');                   const rect = canvas.getBoundingClientRect();                   const at = ([x, y]) => ({clientX: rect.left + (x + 0.5) * rect.width / canvas.width,                                            clientY: rect.top + (y + 0.5) * rect.height / canvas.height,                                            pointerId: 1, bubbles: true, buttons: 1});                   canvas.dispatchEvent(new PointerEvent('pointerdown', at(points[0])));                   for (const p of points.slice(1)) canvas.dispatchEvent(new PointerEvent('pointermove', at(p)));                   canvas.dispatchEvent(new PointerEvent('pointerup', at(points[points.length - 1])));";
+    client
+        .execute(script, vec![serde_json::to_value(&sketch)?])
+        .await?;
+    wait_for_outlines(client, before + 4.0).await?;
+    let (sketch_median, sketch_within) = distance("sketch").await?;
+    ensure!(
+        sketch_median < 1.0 && sketch_within > 0.7,
+        "sketched outline {sketch_median} px median from the truth, {sketch_within} within 1 px"
+    );
+    let started = Instant::now();
+    client
+        .find(Locator::Id("refit-markerless"))
+        .await?
+        .click()
+        .await?;
+    wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
+    let rms = workflow_number(client, "data-markerless-rms-deg").await?;
+    ensure!(rms < 5.0, "refitted with the outlines: {rms}° RMS");
+    Ok(format!(
+        "outlines from the model: {model_median:.2} px median from the truth ({:.0} % within \
+         1 px); a sketch of {} points in camera 1: {sketch_median:.2} px ({:.0} %); fitted \
+         again in {:.1} s: {rms:.2}° RMS",
+        100.0 * model_within,
+        sketch.len(),
+        100.0 * sketch_within,
+        started.elapsed().as_secs_f64()
+    ))
+}
+
 /// A screenshot of camera `index`'s canvas.
 async fn camera_shot(client: &Client, index: usize) -> anyhow::Result<Picture> {
     let canvas = client
@@ -889,6 +1001,7 @@ async fn workflow_to_bvh(
             "the targets are not ringed"
         );
         println!("{}", check_markerless(client).await?);
+        println!("{}", check_outlines(client).await?);
     }
     println!(
         "browser workflow ({setting}, wasm in a worker): {calibrated}; reconstruction + fit \

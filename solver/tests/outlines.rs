@@ -14,33 +14,8 @@ use solver::camera::Camera;
 use solver::fit::BodyState;
 use solver::silhouette::snake::Snake;
 use solver::silhouette::{OutlineRefinement, model_outline_start, refine_outline};
-use solver::synth::surface::{SurfaceRendering, reaching_pose, tracked_start};
+use solver::synth::surface::{SurfaceRendering, outline_errors, reaching_pose, tracked_start};
 use solver::synth::{SynthConfig, SyntheticScene};
-
-/// Distances (pixels) from the snake's points to the true outline, along
-/// its normals, sorted; points with no outline within 15 px count as 15 px.
-fn distances_to_truth(snake: &Snake, truth: &BodySurface, camera: &Camera) -> Vec<f64> {
-    let per_span = 4;
-    let mut distances: Vec<f64> = (0..snake.control_points.len() * per_span)
-        .map(|k| {
-            let (point, normal) = snake.point_and_normal(k as f64 / per_span as f64);
-            truth
-                .outline_offset_px(camera, &point, &normal, 15.0)
-                .map_or(15.0, f64::abs)
-        })
-        .collect();
-    distances.sort_by(f64::total_cmp);
-    distances
-}
-
-/// The share of `sorted` distances at most `bound`, and the `q` quantile.
-fn share_within(sorted: &[f64], bound: f64) -> f64 {
-    sorted.iter().filter(|d| **d <= bound).count() as f64 / sorted.len().max(1) as f64
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
 
 struct View {
     model: BodyModel,
@@ -95,29 +70,17 @@ fn a_rough_sketch_is_refined_to_the_body_outline_in_the_image() {
         .collect();
     let config = OutlineRefinement::default();
     let start = Snake::through(&sketch, &config.snake).expect("start");
-    let before = distances_to_truth(&start, &surface, &camera);
+    let before = outline_errors(&start, &surface, &camera);
     let outline = refine_outline(&sketch, &image, &config).expect("refined");
-    let after = distances_to_truth(&outline.snake, &surface, &camera);
+    let after = outline_errors(&outline.snake, &surface, &camera);
     eprintln!(
-        "sketch: median {:.2} px, 90 % {:.2} px, {:.1} % within 1 px → refined: median {:.2} px, \
-         90 % {:.2} px, {:.1} % within 1 px ({} of {} samples on edges, {} iterations at the finest level)",
-        quantile(&before, 0.5),
-        quantile(&before, 0.9),
-        100.0 * share_within(&before, 1.0),
-        quantile(&after, 0.5),
-        quantile(&after, 0.9),
-        100.0 * share_within(&after, 1.0),
-        outline.report.observed,
-        outline.report.samples,
-        outline.report.iterations,
+        "sketch: {before:?} → refined: {after:?} ({} of {} samples on edges, {} iterations at the \
+         finest level)",
+        outline.report.observed, outline.report.samples, outline.report.iterations,
     );
-    assert!(quantile(&before, 0.5) > 2.0, "the sketch is rough");
-    assert!(
-        quantile(&after, 0.5) < 0.5,
-        "median {}",
-        quantile(&after, 0.5)
-    );
-    assert!(share_within(&after, 1.0) > 0.8);
+    assert!(before.median_px > 2.0, "the sketch is rough");
+    assert!(after.median_px < 0.5, "{after:?}");
+    assert!(after.within_1px > 0.8, "{after:?}");
 }
 
 #[test]
@@ -138,22 +101,14 @@ fn the_models_projected_outline_is_refined_to_the_body_outline_in_the_image() {
     )
     .expect("in view");
     let config = OutlineRefinement::default();
-    let before = distances_to_truth(
+    let before = outline_errors(
         &Snake::through(&projected, &config.snake).expect("start"),
         &surface,
         &camera,
     );
     let outline = refine_outline(&projected, &image, &config).expect("refined");
-    let after = distances_to_truth(&outline.snake, &surface, &camera);
-    eprintln!(
-        "model start: median {:.2} px, 90 % {:.2} px → refined: median {:.2} px, 90 % {:.2} px, \
-         {:.1} % within 1 px",
-        quantile(&before, 0.5),
-        quantile(&before, 0.9),
-        quantile(&after, 0.5),
-        quantile(&after, 0.9),
-        100.0 * share_within(&after, 1.0),
-    );
-    assert!(quantile(&after, 0.5) < 0.5 * quantile(&before, 0.5));
-    assert!(share_within(&after, 1.0) > 0.85);
+    let after = outline_errors(&outline.snake, &surface, &camera);
+    eprintln!("model start: {before:?} → refined: {after:?}");
+    assert!(after.median_px < 0.5 * before.median_px, "{after:?}");
+    assert!(after.within_1px > 0.85, "{after:?}");
 }

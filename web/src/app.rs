@@ -149,6 +149,8 @@ pub struct App {
     timeline: Timeline,
     /// The markerless job's stereo cloud, drawn over the motion.
     cloud: Vec<crate::scene::Segment>,
+    /// The sketch tool of the camera views.
+    pub(crate) sketch: crate::sketch::SketchTool,
     /// Sets of the stream still to pass to the worker's motion step.
     collecting: usize,
     scene: Option<Scene>,
@@ -195,6 +197,27 @@ pub(crate) fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsV
         .map_err(|_| JsValue::from_str(&format!("#{id} is not the expected kind of element")))
 }
 
+/// The bridge of the page's own host, with the page's `token` if any.
+fn default_bridge_url(
+    location: &web_sys::Location,
+    params: &web_sys::UrlSearchParams,
+) -> Result<String, String> {
+    let scheme = if location.protocol().map_err(|e| js_error(&e))? == "https:" {
+        "wss"
+    } else {
+        "ws"
+    };
+    // A bridge beyond loopback wants the token of the page's URL.
+    let token = params
+        .get("token")
+        .map(|t| format!("?token={}", String::from(js_sys::encode_uri_component(&t))))
+        .unwrap_or_default();
+    Ok(format!(
+        "{scheme}://{}/ws{token}",
+        location.host().map_err(|e| js_error(&e))?
+    ))
+}
+
 fn js_error(value: &JsValue) -> String {
     value.as_string().unwrap_or_else(|| format!("{value:?}"))
 }
@@ -209,22 +232,7 @@ impl App {
         let params =
             web_sys::UrlSearchParams::new_with_str(&location.search().map_err(|e| js_error(&e))?)
                 .map_err(|e| js_error(&e))?;
-        let default_url = {
-            let scheme = if location.protocol().map_err(|e| js_error(&e))? == "https:" {
-                "wss"
-            } else {
-                "ws"
-            };
-            // A bridge beyond loopback wants the token of the page's URL.
-            let token = params
-                .get("token")
-                .map(|t| format!("?token={}", String::from(js_sys::encode_uri_component(&t))))
-                .unwrap_or_default();
-            format!(
-                "{scheme}://{}/ws{token}",
-                location.host().map_err(|e| js_error(&e))?
-            )
-        };
+        let default_url = default_bridge_url(&location, &params)?;
         let explicit_bridge = params.get("bridge").is_some();
         let standalone = params
             .get("standalone")
@@ -269,6 +277,7 @@ impl App {
             synthetic_rig: None,
             timeline,
             cloud: Vec::new(),
+            sketch: crate::sketch::SketchTool::default(),
             collecting: 0,
             scene: None,
             scene_problem: None,
@@ -470,6 +479,11 @@ impl App {
                 self.cloud.clear();
                 self.show_timeline_frame();
             }
+            WorkerEvent::Outline(camera, points) => {
+                if let Some(view) = self.views.get_mut(camera) {
+                    view.set_outline(points);
+                }
+            }
             WorkerEvent::Cloud(points) => {
                 self.cloud = crate::motion_view::cloud_segments(&points);
                 self.show_timeline_frame();
@@ -504,6 +518,41 @@ impl App {
                     }
                 }
             }
+        }
+    }
+
+    /// The frame the timeline shows.
+    pub(crate) fn timeline_frame(&self) -> usize {
+        self.timeline.frame
+    }
+
+    /// The solver's worker and its panel, once started.
+    pub(crate) fn workflow_mut(&mut self) -> Option<&mut Workflow> {
+        self.workflow.as_mut()
+    }
+
+    /// The element that holds the camera views.
+    pub(crate) fn camera_container(&self) -> HtmlElement {
+        self.camera_container.clone()
+    }
+
+    /// Camera `camera`'s image pixel under the viewport position
+    /// `(client_x, client_y)`, if the view exists.
+    pub(crate) fn canvas_px_at_client(
+        &self,
+        camera: usize,
+        client_x: f64,
+        client_y: f64,
+    ) -> Option<[f64; 2]> {
+        self.views
+            .get(camera)
+            .map(|view| view.canvas_px_at_client(client_x, client_y))
+    }
+
+    /// Shows the sketch being drawn on camera `camera`'s view (none: empty).
+    pub(crate) fn show_sketch(&mut self, camera: usize, points: &[[f64; 2]]) {
+        if let Some(view) = self.views.get_mut(camera) {
+            view.set_sketch(points);
         }
     }
 
@@ -1173,7 +1222,7 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         .and_then(|text| text.parse::<u8>().ok())
         .map_or(crate::workflow::DEFAULT_SKIN_LEVELS, |levels| levels.min(2));
     app.borrow_mut().workflow = Some(workflow);
-    install_markerless(app, &document)?;
+    crate::sketch::install(app, &document)?;
     for (id, job) in [
         ("run-calibration", "calibrate"),
         ("run-motion", "motion"),
@@ -1195,31 +1244,6 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         // The listeners live as long as the page.
         on_click.forget();
     }
-    Ok(())
-}
-
-/// The markerless button: the timeline's frame observed by stereo and
-/// silhouettes and fitted with the switched-on observation types.
-fn install_markerless(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValue> {
-    let switches: [HtmlInputElement; 3] = [
-        element(document, "use-stereo")?,
-        element(document, "use-silhouettes")?,
-        element(document, "use-markers")?,
-    ];
-    let weak = Rc::downgrade(app);
-    let button: HtmlElement = element(document, "run-markerless")?;
-    let on_click = Closure::<dyn FnMut()>::new(move || {
-        let Some(app) = weak.upgrade() else { return };
-        let mut app = app.borrow_mut();
-        let frame = app.timeline.frame;
-        let [stereo, silhouettes, markers] = switches.each_ref().map(HtmlInputElement::checked);
-        if let Some(workflow) = &mut app.workflow {
-            workflow.run_markerless(frame, stereo, silhouettes, markers);
-        }
-    });
-    button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;
-    // The listener lives as long as the page.
-    on_click.forget();
     Ok(())
 }
 

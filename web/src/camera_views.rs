@@ -15,6 +15,10 @@ const TARGET_COLOUR: &str = "#35e06f";
 const REPROJECTED_COLOUR: &str = "#ff8c1a";
 /// The body's outline (a snake).
 const OUTLINE_COLOUR: &str = "#4dd2ff";
+/// A sketch being drawn.
+const SKETCH_COLOUR: &str = "#ffd84d";
+/// Every how many outline points one goes into `data-outline`.
+const OUTLINE_ATTRIBUTE_EVERY: usize = 8;
 /// Colour of the hovered target's ring.
 const HOVER_COLOUR: &str = "#ffffff";
 
@@ -50,6 +54,8 @@ pub struct CameraView {
     hovered: Option<[f64; 2]>,
     /// The body's outline (a snake's points), pixels.
     outline: Vec<[f64; 2]>,
+    /// A sketch being drawn, pixels (an open polyline).
+    sketch: Vec<[f64; 2]>,
     /// Whether the canvas is behind what it should show.
     stale: bool,
 }
@@ -90,6 +96,7 @@ impl CameraView {
             epipolar: Vec::new(),
             hovered: None,
             outline: Vec::new(),
+            sketch: Vec::new(),
             stale: true,
         })
     }
@@ -136,11 +143,27 @@ impl CameraView {
 
     /// Shows the body's outline (a closed polyline, pixels), or none.
     pub fn set_outline(&mut self, outline: Vec<[f64; 2]>) {
-        // For tests and scripts: how many points the outline drawn has.
+        // For tests and scripts: how many points the outline drawn has, and
+        // every eighth of them (pixels, to 0.1 px).
         let _ = self
             .canvas
             .set_attribute("data-outline-points", &outline.len().to_string());
+        let thinned: Vec<[f64; 2]> = outline
+            .iter()
+            .step_by(OUTLINE_ATTRIBUTE_EVERY)
+            .map(|[x, y]| [(x * 10.0).round() / 10.0, (y * 10.0).round() / 10.0])
+            .collect();
+        let _ = self.canvas.set_attribute(
+            "data-outline",
+            &serde_json::to_string(&thinned).unwrap_or_default(),
+        );
         self.outline = outline;
+        self.stale = true;
+    }
+
+    /// Shows a sketch being drawn (an open polyline, pixels), or none.
+    pub fn set_sketch(&mut self, sketch: &[[f64; 2]]) {
+        self.sketch = sketch.to_vec();
         self.stale = true;
     }
 
@@ -166,6 +189,14 @@ impl CameraView {
             f64::from(self.canvas.height()) / f64::from(self.canvas.client_height().max(1));
         // Canvas pixel corners to the wire's pixel centres.
         [offset_x * scale_x - 0.5, offset_y * scale_y - 0.5]
+    }
+
+    /// The canvas pixel under a pointer at viewport position `(x, y)` (CSS
+    /// pixels: a pointer event's client position).
+    #[must_use]
+    pub fn canvas_px_at_client(&self, client_x: f64, client_y: f64) -> [f64; 2] {
+        let rect = self.canvas.get_bounding_client_rect();
+        self.canvas_px(client_x - rect.left(), client_y - rect.top())
     }
 
     /// The shown target nearest `at` (pixels), within `radius_px`.
@@ -245,36 +276,41 @@ impl CameraView {
         Ok(())
     }
 
-    /// Reprojected points, epipolar curves and the hovered target.
+    /// Strokes a polyline of pixel positions (closed if `closed`) in the
+    /// current style.
+    fn stroke_polyline(&self, points: &[[f64; 2]], closed: bool) {
+        self.context.begin_path();
+        for (k, [x, y]) in points.iter().enumerate() {
+            // Pixel centres to the canvas's pixel corners.
+            let (x, y) = (x + 0.5, y + 0.5);
+            if k == 0 {
+                self.context.move_to(x, y);
+            } else {
+                self.context.line_to(x, y);
+            }
+        }
+        if closed {
+            self.context.close_path();
+        }
+        self.context.stroke();
+    }
+
+    /// Reprojected points, epipolar curves, outline, sketch and the hovered
+    /// target.
     fn paint_overlays(&self, width: f64) -> Result<(), JsValue> {
         let line_width = (width / 384.0).max(1.5);
         self.context.set_line_width(line_width);
         for (curve, colour) in &self.epipolar {
             self.context.set_stroke_style_str(colour);
-            self.context.begin_path();
-            for (k, [x, y]) in curve.iter().enumerate() {
-                let (x, y) = (x + 0.5, y + 0.5);
-                if k == 0 {
-                    self.context.move_to(x, y);
-                } else {
-                    self.context.line_to(x, y);
-                }
-            }
-            self.context.stroke();
+            self.stroke_polyline(curve, false);
         }
         if !self.outline.is_empty() {
             self.context.set_stroke_style_str(OUTLINE_COLOUR);
-            self.context.begin_path();
-            for (k, [x, y]) in self.outline.iter().enumerate() {
-                let (x, y) = (x + 0.5, y + 0.5);
-                if k == 0 {
-                    self.context.move_to(x, y);
-                } else {
-                    self.context.line_to(x, y);
-                }
-            }
-            self.context.close_path();
-            self.context.stroke();
+            self.stroke_polyline(&self.outline, true);
+        }
+        if !self.sketch.is_empty() {
+            self.context.set_stroke_style_str(SKETCH_COLOUR);
+            self.stroke_polyline(&self.sketch, false);
         }
         if !self.reprojected.is_empty() {
             self.context.set_stroke_style_str(REPROJECTED_COLOUR);

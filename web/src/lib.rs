@@ -14,6 +14,7 @@
 //! | [`orbit`] | the orbiting viewpoint of the 3-D view |
 //! | [`motion_view`] | the fitted motion in 3-D: points, trajectories, ellipsoid body |
 //! | [`workflow`] | the workflow panel: jobs, progress, report, plots, downloads |
+//! | [`sketch`] | the markerless panel's buttons and the sketch tool on the camera views |
 //! | [`worker`] | the solver in a Web Worker (`worker.js` starts it) |
 //! | [`plots`] | SVG curves and histograms |
 //!
@@ -31,6 +32,7 @@ pub mod motion_view;
 pub mod orbit;
 pub mod plots;
 pub mod scene;
+pub mod sketch;
 pub mod skin_view;
 pub mod stream;
 pub mod worker;

@@ -6,11 +6,14 @@
 //! the synthetic rig, a reconstructed set to show — are handed back to the
 //! app as [`WorkerEvent`]s; everything else is shown here. The panel's
 //! element `#workflow` carries the state for tests and scripts:
-//! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `error`),
+//! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `outlined`, `error`),
 //! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`,
 //! `data-frames`, `data-rms-mm`, `data-triplets-per-s`, and after the
 //! markerless job `data-markerless-attractors`, `data-markerless-rays`,
-//! `data-markerless-rms-deg`.
+//! `data-markerless-rms-deg`, and after an outline job (state `outlined`)
+//! `data-outlines-refined` (a count), `data-outline-from` (`sketch` or
+//! `model`), `data-outline-median-px` and `data-outline-within-1px` (its
+//! distance from the true outline).
 
 use std::fmt::Write as _;
 
@@ -39,6 +42,8 @@ pub enum WorkerEvent {
     Motion(MotionView),
     /// The markerless observations' stereo cloud (world frame, metres).
     Cloud(Vec<[f64; 3]>),
+    /// A refined outline for camera `.0`'s view (pixels, closed).
+    Outline(usize, Vec<[f64; 2]>),
 }
 
 /// One camera's image with what to draw over it.
@@ -69,6 +74,8 @@ pub struct Workflow {
     /// The calibrated rig, once calibrated: the motion job uses it.
     rig_json: Option<String>,
     object_urls: Vec<String>,
+    /// Outlines refined by outline jobs so far.
+    outlines_refined: usize,
     /// Catmull–Clark levels of the skin the worker builds for the 3-D view
     /// (`?skin=0|1|2`; 2, the exported skin's, by default).
     pub skin_levels: u8,
@@ -112,6 +119,7 @@ impl Workflow {
             downloads: element(document, "downloads")?,
             rig_json: None,
             object_urls: Vec::new(),
+            outlines_refined: 0,
             skin_levels: DEFAULT_SKIN_LEVELS,
         };
         workflow.set_state("idle");
@@ -145,19 +153,94 @@ impl Workflow {
         self.post(&message.to_string());
     }
 
+    /// Posts `job` (a worker job's JSON) under `label`, once the worker is
+    /// ready.
+    fn post_job(&mut self, job: &Value, label: &str) {
+        self.set_state("running");
+        self.progress
+            .set_text_content(Some(&format!("{label}: starting…")));
+        if self.ready {
+            self.post(&job.to_string());
+        } else {
+            self.pending.push(job.to_string());
+        }
+    }
+
     /// Posts the markerless job for frame `frame` of the fitted motion with
     /// the observation types switched on (see [`crate::worker`]).
     pub fn run_markerless(&mut self, frame: usize, stereo: bool, silhouettes: bool, markers: bool) {
-        let message = serde_json::json!({"job": "markerless", "frame": frame, "stereo": stereo,
-                                         "silhouettes": silhouettes, "markers": markers});
-        self.set_state("running");
-        self.progress
-            .set_text_content(Some("markerless: starting…"));
-        if self.ready {
-            self.post(&message.to_string());
-        } else {
-            self.pending.push(message.to_string());
+        let job = serde_json::json!({"job": "markerless", "frame": frame, "stereo": stereo,
+                                     "silhouettes": silhouettes, "markers": markers});
+        self.post_job(&job, "markerless");
+    }
+
+    /// Posts an outline job: a sketch on camera `camera` (pixels), or
+    /// without one the fitted body's projected outline in `camera` (every
+    /// camera when `None`), refined to the image's edges.
+    pub fn run_outline(&mut self, camera: Option<usize>, sketch: Option<&[[f64; 2]]>) {
+        let mut job = serde_json::json!({"job": "outline"});
+        if let Some(camera) = camera {
+            job["camera"] = camera.into();
         }
+        if let Some(points) = sketch {
+            job["points"] = serde_json::json!(points);
+        }
+        let label = if sketch.is_some() {
+            "refining the sketch"
+        } else {
+            "refining the model's outlines"
+        };
+        self.post_job(&job, label);
+    }
+
+    /// Posts the refit job: the markerless frame fitted again with its
+    /// outlines as they now are.
+    pub fn run_refit(&mut self) {
+        self.post_job(&serde_json::json!({"job": "refit"}), "fitting again");
+    }
+
+    /// Shows an outline job's outcome for one camera; the outline for its
+    /// view.
+    fn show_outline(&mut self, message: &Value) -> Option<WorkerEvent> {
+        let camera = usize::try_from(message.get("camera").and_then(Value::as_u64)?).ok()?;
+        let points: Vec<[f64; 2]> = message
+            .get("points")
+            .and_then(Value::as_array)?
+            .iter()
+            .filter_map(|p| Some([p.get(0)?.as_f64()?, p.get(1)?.as_f64()?]))
+            .collect();
+        let from = message.get("from").and_then(Value::as_str).unwrap_or("");
+        let error = |set: &str, name: &str| {
+            message
+                .get(set)
+                .and_then(|e| e.get(name))
+                .and_then(Value::as_f64)
+                .unwrap_or(f64::NAN)
+        };
+        let (median, within) = (error("errors", "median_px"), error("errors", "within_1px"));
+        self.outlines_refined += 1;
+        self.set_data("data-outlines-refined", &self.outlines_refined.to_string());
+        self.set_data("data-outline-from", from);
+        self.set_data("data-outline-median-px", &format!("{median:.3}"));
+        self.set_data("data-outline-within-1px", &format!("{within:.3}"));
+        self.progress.set_text_content(Some(&format!(
+            "camera {camera}: the {from}'s outline refined in {:.0} ms ({} iterations): \
+             {:.2} px median from the true outline ({:.0} % within 1 px), was {:.2} px; \
+             fit again to use it",
+            message
+                .get("refine_ms")
+                .and_then(Value::as_f64)
+                .unwrap_or(0.0),
+            message
+                .get("iterations")
+                .and_then(Value::as_u64)
+                .unwrap_or(0),
+            median,
+            100.0 * within,
+            error("start_errors", "median_px"),
+        )));
+        self.set_state("outlined");
+        Some(WorkerEvent::Outline(camera, points))
     }
 
     /// Shows the markerless job's outcome; its stereo cloud for the 3-D view.
@@ -175,7 +258,9 @@ impl Workflow {
                 .unwrap_or(0.0)
         };
         self.progress.set_text_content(Some(&format!(
-            "markerless, frame {}: {attractors} stereo attractors, {} silhouette rays;                      joint angles {rms:.2}° RMS over the {} determined                      (render {:.0} ms, observe {:.0} ms, fit {:.0} ms)",
+            "markerless, frame {}: {attractors} stereo attractors, {} silhouette rays; \
+             joint angles {rms:.2}° RMS over the {} determined \
+             (render {:.0} ms, observe {:.0} ms, fit {:.0} ms)",
             number("frame"),
             number("rays"),
             number("determined"),
@@ -296,6 +381,7 @@ impl Workflow {
                 return MotionView::from_message(&message).map(WorkerEvent::Motion);
             }
             Some("markerless") => return Some(self.show_markerless(&message)),
+            Some("outline") => return self.show_outline(&message),
             Some("bench") => {
                 let rate = message
                     .get("triplets_per_s")

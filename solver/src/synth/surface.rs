@@ -213,6 +213,57 @@ impl BodySurface {
     }
 }
 
+/// How far an outline lies from the true body's projected outline.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OutlineErrors {
+    /// Median distance, pixels.
+    pub median_px: f64,
+    /// 90th percentile, pixels.
+    pub p90_px: f64,
+    /// Share of the points within 1 px, 0–1.
+    pub within_1px: f64,
+    /// Points measured.
+    pub count: usize,
+}
+
+/// Distance from an outline point to the truth when none lies within reach,
+/// pixels (also the reach).
+const OUTLINE_REACH_PX: f64 = 15.0;
+
+/// The distances of `snake`'s points (4 per span) from `truth`'s outline in
+/// `camera`, along the snake's normals ([`BodySurface::outline_offset_px`];
+/// 15 px where none is within 15 px).
+#[must_use]
+pub fn outline_errors(
+    snake: &crate::silhouette::snake::Snake,
+    truth: &BodySurface,
+    camera: &Camera,
+) -> OutlineErrors {
+    const PER_SPAN: usize = 4;
+    let mut distances: Vec<f64> = (0..snake.control_points.len() * PER_SPAN)
+        .map(|k| {
+            let (point, normal) = snake.point_and_normal(k as f64 / PER_SPAN as f64);
+            truth
+                .outline_offset_px(camera, &point, &normal, OUTLINE_REACH_PX)
+                .map_or(OUTLINE_REACH_PX, f64::abs)
+        })
+        .collect();
+    distances.sort_by(f64::total_cmp);
+    let quantile = |q: f64| {
+        distances
+            .get(((distances.len().max(1) - 1) as f64 * q).round() as usize)
+            .copied()
+            .unwrap_or(OUTLINE_REACH_PX)
+    };
+    OutlineErrors {
+        median_px: quantile(0.5),
+        p90_px: quantile(0.9),
+        within_1px: distances.iter().filter(|d| **d <= 1.0).count() as f64
+            / distances.len().max(1) as f64,
+        count: distances.len(),
+    }
+}
+
 /// The clothing's albedo (0.3–0.95: light against the dark backdrop) at a point of joint `joint`'s frame:
 /// two octaves of value noise, sharpened into blotches.
 fn clothing_albedo(local: &Point3<f64>, joint: usize, cell_m: f64) -> f64 {

@@ -21,6 +21,13 @@
 //!   rendered textured, observed by stereo and silhouettes and fitted with
 //!   the chosen observation types (see [`markerless_job`]), then its views
 //!   as a `set` with the stereo cloud and the outlines;
+//! - `{"job": "outline", "camera": 1, "points": [[x, y], …]}` → `outline`:
+//!   a sketch on camera 1's markerless view refined to its edges; without
+//!   `points`, the fitted body's projected outline refined, in `camera` or
+//!   (no `camera`) in every view; the outline replaces the view's in the
+//!   frame's observations;
+//! - `{"job": "refit"}` → `markerless`: the frame fitted again with its
+//!   observations as they now are (outlines sketched or refined included);
 //! - `{"job": "bench", "walk_sets": 100}` → `bench`: the walk rendered first,
 //!   then timed through detect → correspond → intersect → track → fit:
 //!   triplets per second, and the poses;
@@ -42,6 +49,8 @@ use solver::workflow::{
     MotionBuilder, Progress, SyntheticCalibration, SyntheticMotion, WorkflowConfig,
     calibrate_synthetic, reconstruct_and_fit, render_walk,
 };
+mod markerless;
+
 use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{DedicatedWorkerGlobalScope, MessageEvent};
@@ -231,11 +240,14 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
             Ok(())
         }
         Some("bench") => bench_job(scope, count("walk_sets", 100, 2000)?),
-        Some("markerless") => markerless_job(scope, &job),
+        Some("markerless") => markerless::markerless_job(scope, &job),
+        Some("outline") => markerless::outline_job(scope, &job),
+        Some("refit") => markerless::refit_job(scope),
         Some("stream_begin") => begin_stream_job(&job),
         Some("stream_end") => end_stream_job(scope, skin_levels(&job)),
         other => Err(format!(
-            "unknown job {other:?}: calibrate, motion, bench, stream_begin or stream_end"
+            "unknown job {other:?}: calibrate, motion, bench, markerless, outline, refit, \
+             stream_begin or stream_end"
         )),
     }
 }
@@ -505,182 +517,6 @@ fn post_fitted(
             }
         }
         Err(error) => web_sys::console::warn_1(&format!("bodycap: no glTF: {error}").into()),
-    }
-}
-
-/// Attractors sent to the page at most (the cloud thinned evenly).
-const SHOWN_ATTRACTORS: usize = 4000;
-
-/// `{"job": "markerless", "frame": k, "stereo": true, "silhouettes": true,
-/// "markers": false}`: the last fitted motion's body at frame `k`, dressed
-/// in textured clothing, rendered in the synthetic rig with its clean
-/// plates; its stereo attractors and silhouettes observed
-/// ([`solver::markerless`]) and fitted with the chosen types from a start
-/// 3° off in every angle with the sequence's shape (a tracked frame's),
-/// against that body as truth.
-/// Posts `markerless` (counts, timings, the fit's errors, the thinned cloud)
-/// and the three views as a `set` with the cloud and the outlines.
-fn markerless_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result<(), String> {
-    use solver::fit::markers::{MarkerObservations, MarkerSet};
-    use solver::fit::{BodyState, FitConfig, ObservationType};
-    use solver::markerless::{MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame};
-    use solver::synth::surface::{BodySurface, SurfaceRendering};
-    let flag =
-        |name: &str, default: bool| job.get(name).and_then(Value::as_bool).unwrap_or(default);
-    let switches = ObservationSwitches {
-        stereo: flag("stereo", true),
-        silhouettes: flag("silhouettes", true),
-    };
-    let use_markers = flag("markers", false);
-    let (shape, poses) = LAST_FIT
-        .with(|last| last.borrow().clone())
-        .ok_or("fit a motion first (2 · Reconstruct & fit): its body is the truth here")?;
-    let frame = job
-        .get("frame")
-        .and_then(Value::as_u64)
-        .map_or(0, |f| f as usize)
-        .min(poses.len().saturating_sub(1));
-    let pose = poses.get(frame).ok_or("the fitted motion has no frames")?;
-    let model = BodyModel::standard();
-    let truth = BodyState {
-        shape,
-        pose: pose.clone(),
-    };
-    let scene = SyntheticScene::new(WorkflowConfig::default().scene);
-    let cameras = scene.cameras();
-    let step = |stage: &'static str, done: usize| {
-        post(
-            scope,
-            &json!({"kind": "progress", "stage": stage, "done": done, "total": 3}),
-        );
-    };
-    let started = now_ms(scope);
-    step("markerless: rendering the textured body", 0);
-    let (images, plates) = BodySurface::new(&model, &truth.shape, &truth.pose)
-        .render_with_plates(cameras, &SurfaceRendering::default());
-    let rendered = now_ms(scope);
-    step("markerless: stereo of three pairs, three outlines", 1);
-    let config = MarkerlessConfig::default();
-    // As tracking starts it: the previous frame's pose, 3° off in every
-    // angle, with the sequence's shape (bone lengths a wrong start shape
-    // gets wrong send the pose-only stage into wrong minima).
-    let start = BodyState {
-        shape: truth.shape.clone(),
-        ..solver::synth::surface::tracked_start(&model, &truth, 3.0)
-    };
-    let rig = MarkerlessRig::new(cameras).map_err(|e| e.to_string())?;
-    let joints = model.joint_positions(&start.shape, &start.pose);
-    let observations = rig
-        .observe(&images, &plates, &joints, &config)
-        .map_err(|e| e.to_string())?;
-    let observed = now_ms(scope);
-    step("markerless: fitting", 2);
-    let set = MarkerSet::standard(&model);
-    let positions: Vec<_> = set
-        .positions(&model, &truth)
-        .into_iter()
-        .map(Some)
-        .collect();
-    let markers = MarkerObservations {
-        set: &set,
-        positions: &positions,
-        sigma_m: 0.001,
-    };
-    let others: Vec<&dyn ObservationType> = if use_markers { vec![&markers] } else { vec![] };
-    let solution = fit_frame(
-        &model,
-        &start,
-        &observations,
-        switches,
-        &others,
-        &config,
-        &FitConfig::default(),
-    )
-    .map_err(|e| e.to_string())?;
-    let fitted_at = now_ms(scope);
-    let timings = [
-        rendered - started,
-        observed - rendered,
-        fitted_at - observed,
-    ];
-    let (message, cloud) =
-        markerless_message(&model, &truth, &observations, &solution, frame, timings);
-    post(scope, &message);
-    post_views(scope, &images, &cloud, &observations.outlines);
-    Ok(())
-}
-
-/// The `markerless` message: counts, the fit's errors against the truth,
-/// timings (render, observe, fit, ms) and the thinned cloud (returned too).
-fn markerless_message(
-    model: &BodyModel,
-    truth: &solver::fit::BodyState,
-    observations: &solver::markerless::FrameObservations,
-    solution: &solver::fit::FitSolution,
-    frame: usize,
-    [render_ms, observe_ms, fit_ms]: [f64; 3],
-) -> (Value, Vec<[f64; 3]>) {
-    let (rms, determined) = solver::fit::determined_angle_rms(model, &truth.pose, solution);
-    let widths: Vec<Value> = model
-        .joints
-        .iter()
-        .map(|j| {
-            json!({"joint": j.name,
-                   "percent": 100.0 * (solution.state.shape[j.width] - truth.shape[j.width]) / truth.shape[j.width]})
-        })
-        .collect();
-    let every = observations
-        .attractors
-        .len()
-        .div_ceil(SHOWN_ATTRACTORS)
-        .max(1);
-    let cloud: Vec<[f64; 3]> = observations
-        .attractors
-        .iter()
-        .step_by(every)
-        .map(|a| [a.point_in_world.x, a.point_in_world.y, a.point_in_world.z])
-        .collect();
-    let message = json!({
-        "kind": "markerless",
-        "frame": frame,
-        "attractors": observations.attractors.len(),
-        "rays": observations.rays.len(),
-        "pairs": observations.pairs.iter().map(|p| json!({"cameras": [p.cameras.0, p.cameras.1], "matched": p.counts.matched, "searched": p.counts.searched})).collect::<Vec<_>>(),
-        "angle_rms_deg": rms,
-        "determined": determined,
-        "width_errors": widths,
-        "cost_by_type": solution.report.cost_by_type.iter().map(|(name, count, cost)| json!({"type": name, "count": count, "cost": cost})).collect::<Vec<_>>(),
-        "timings_ms": {"render": render_ms, "observe": observe_ms, "fit": fit_ms},
-        "cloud": cloud,
-    });
-    (message, cloud)
-}
-
-/// The markerless views as a `set`: the images, the cloud (reprojected by
-/// the page) and per view its outline.
-fn post_views(
-    scope: &DedicatedWorkerGlobalScope,
-    images: &[GrayImage],
-    cloud: &[[f64; 3]],
-    outlines: &[Vec<nalgebra::Point2<f64>>],
-) {
-    let message = js_sys::Array::new();
-    message.push(&JsValue::from_str("set"));
-    message.push(&JsValue::from_str(
-        &json!({
-            "index": 0,
-            "sizes": images.iter().map(|i| [i.width(), i.height()]).collect::<Vec<_>>(),
-            "targets": images.iter().map(|_| Vec::<[f64; 2]>::new()).collect::<Vec<_>>(),
-            "points": cloud,
-            "outlines": outlines.iter().map(|o| o.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>()).collect::<Vec<_>>(),
-        })
-        .to_string(),
-    ));
-    for image in images {
-        message.push(&js_sys::Uint8Array::from(image.pixels()));
-    }
-    if let Err(error) = scope.post_message(&message) {
-        web_sys::console::warn_1(&error);
     }
 }
 

@@ -1,0 +1,375 @@
+//! The worker's markerless jobs: a frame of the fitted motion rendered in
+//! textured clothing, observed by stereo and silhouettes and fitted
+//! (`markerless`); its outlines sketched or started from the model and
+//! refined (`outline`); and the frame fitted again with them (`refit`).
+//! The frame stays in the worker between the jobs.
+
+use serde_json::{Value, json};
+use solver::GrayImage;
+use solver::body::BodyModel;
+use solver::body::surface::BodySurface;
+use solver::camera::Point2;
+use solver::fit::markers::{MarkerObservations, MarkerSet};
+use solver::fit::{BodyState, FitConfig, FitSolution, ObservationType};
+use solver::markerless::{
+    FrameObservations, MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame,
+};
+use solver::silhouette::snake::Snake;
+use solver::silhouette::{OutlineRefinement, model_outline_start, refine_outline};
+use solver::synth::SyntheticScene;
+use solver::synth::surface::{OutlineErrors, SurfaceRendering, outline_errors, tracked_start};
+use solver::workflow::WorkflowConfig;
+use wasm_bindgen::JsValue;
+use web_sys::DedicatedWorkerGlobalScope;
+
+use super::{LAST_FIT, now_ms, post};
+
+/// Attractors sent to the page at most (the cloud thinned evenly).
+const SHOWN_ATTRACTORS: usize = 4000;
+
+/// The frame the markerless jobs work on.
+struct MarkerlessFrame {
+    /// Its index in the fitted motion.
+    frame: usize,
+    model: BodyModel,
+    /// The fitted motion's body at the frame: the views' truth.
+    truth: BodyState,
+    truth_surface: BodySurface,
+    /// The fit's start (a tracked frame's).
+    start: BodyState,
+    /// The last fit's outcome.
+    fitted: Option<BodyState>,
+    images: Vec<GrayImage>,
+    rig: MarkerlessRig,
+    cameras: Vec<solver::Camera>,
+    observations: FrameObservations,
+    switches: ObservationSwitches,
+    use_markers: bool,
+}
+
+thread_local! {
+    /// The markerless jobs' frame, once the `markerless` job made it.
+    static FRAME: std::cell::RefCell<Option<MarkerlessFrame>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// `{"job": "markerless", "frame": k, "stereo": true, "silhouettes": true,
+/// "markers": false}`: the last fitted motion's body at frame `k`, dressed
+/// in textured clothing, rendered in the synthetic rig with its clean
+/// plates; its stereo attractors and silhouettes observed
+/// ([`solver::markerless`]) and fitted with the chosen types from a start
+/// 3° off in every angle with the sequence's shape (a tracked frame's),
+/// against that body as truth.
+/// Posts `markerless` (counts, timings, the fit's errors, the thinned cloud)
+/// and the three views as a `set` with the cloud and the outlines.
+pub(super) fn markerless_job(
+    scope: &DedicatedWorkerGlobalScope,
+    job: &Value,
+) -> Result<(), String> {
+    let flag =
+        |name: &str, default: bool| job.get(name).and_then(Value::as_bool).unwrap_or(default);
+    let switches = ObservationSwitches {
+        stereo: flag("stereo", true),
+        silhouettes: flag("silhouettes", true),
+    };
+    let (shape, poses) = LAST_FIT
+        .with(|last| last.borrow().clone())
+        .ok_or("fit a motion first (2 · Reconstruct & fit): its body is the truth here")?;
+    let frame = job
+        .get("frame")
+        .and_then(Value::as_u64)
+        .map_or(0, |f| f as usize)
+        .min(poses.len().saturating_sub(1));
+    let pose = poses.get(frame).ok_or("the fitted motion has no frames")?;
+    let model = BodyModel::standard();
+    let truth = BodyState {
+        shape,
+        pose: pose.clone(),
+    };
+    let scene = SyntheticScene::new(WorkflowConfig::default().scene);
+    let cameras = scene.cameras().to_vec();
+    let step = |stage: &'static str, done: usize| {
+        post(
+            scope,
+            &json!({"kind": "progress", "stage": stage, "done": done, "total": 3}),
+        );
+    };
+    let started = now_ms(scope);
+    step("markerless: rendering the textured body", 0);
+    let truth_surface = BodySurface::new(&model, &truth.shape, &truth.pose);
+    let (images, plates) = truth_surface.render_with_plates(&cameras, &SurfaceRendering::default());
+    let rendered = now_ms(scope);
+    step("markerless: stereo of three pairs, three outlines", 1);
+    // As tracking starts it: the previous frame's pose, 3° off in every
+    // angle, with the sequence's shape (bone lengths a wrong start shape
+    // gets wrong send the pose-only stage into wrong minima).
+    let start = BodyState {
+        shape: truth.shape.clone(),
+        ..tracked_start(&model, &truth, 3.0)
+    };
+    let rig = MarkerlessRig::new(&cameras).map_err(|e| e.to_string())?;
+    let joints = model.joint_positions(&start.shape, &start.pose);
+    let observations = rig
+        .observe(&images, &plates, &joints, &MarkerlessConfig::default())
+        .map_err(|e| e.to_string())?;
+    let observed = now_ms(scope);
+    step("markerless: fitting", 2);
+    let mut state = MarkerlessFrame {
+        frame,
+        model,
+        truth,
+        truth_surface,
+        start,
+        fitted: None,
+        images,
+        rig,
+        cameras,
+        observations,
+        switches,
+        use_markers: flag("markers", false),
+    };
+    let result = fit_and_post(scope, &mut state, [rendered - started, observed - rendered]);
+    FRAME.with(|slot| *slot.borrow_mut() = Some(state));
+    result
+}
+
+/// `{"job": "refit"}`: the markerless frame fitted again from the same
+/// start with its observations as they now are.
+pub(super) fn refit_job(scope: &DedicatedWorkerGlobalScope) -> Result<(), String> {
+    with_frame(|state| {
+        post(
+            scope,
+            &json!({"kind": "progress", "stage": "markerless: fitting again", "done": 0, "total": 1}),
+        );
+        fit_and_post(scope, state, [0.0, 0.0])
+    })
+}
+
+/// Runs `work` on the markerless frame.
+fn with_frame(work: impl FnOnce(&mut MarkerlessFrame) -> Result<(), String>) -> Result<(), String> {
+    FRAME.with(|slot| match slot.borrow_mut().as_mut() {
+        Some(state) => work(state),
+        None => Err(
+            "run 3 · Stereo & silhouettes first: its frame is what is outlined and fitted".into(),
+        ),
+    })
+}
+
+/// Fits the frame with its switched-on types and posts `markerless` and the
+/// views; `[render, observe]` are the timings so far, ms.
+fn fit_and_post(
+    scope: &DedicatedWorkerGlobalScope,
+    state: &mut MarkerlessFrame,
+    [render_ms, observe_ms]: [f64; 2],
+) -> Result<(), String> {
+    let before = now_ms(scope);
+    let set = MarkerSet::standard(&state.model);
+    let positions: Vec<_> = set
+        .positions(&state.model, &state.truth)
+        .into_iter()
+        .map(Some)
+        .collect();
+    let markers = MarkerObservations {
+        set: &set,
+        positions: &positions,
+        sigma_m: 0.001,
+    };
+    let others: Vec<&dyn ObservationType> = if state.use_markers {
+        vec![&markers]
+    } else {
+        vec![]
+    };
+    let solution = fit_frame(
+        &state.model,
+        &state.start,
+        &state.observations,
+        state.switches,
+        &others,
+        &MarkerlessConfig::default(),
+        &FitConfig::default(),
+    )
+    .map_err(|e| e.to_string())?;
+    let timings = [render_ms, observe_ms, now_ms(scope) - before];
+    let (message, cloud) = markerless_message(state, &solution, timings);
+    state.fitted = Some(solution.state);
+    post(scope, &message);
+    post_views(scope, &state.images, &cloud, &state.observations.outlines);
+    Ok(())
+}
+
+/// `{"job": "outline", "camera": c, "points": [[x, y], …]}`: the sketch
+/// (camera `c`'s pixels) refined to the edges of that view; without
+/// `points`, the last fit's body projected into camera `c` (every camera
+/// when no `camera` is given) and its outline refined. Either way the
+/// outline replaces the view's in the frame's observations, and one
+/// `outline` message per camera gives its points and its errors against
+/// the truth's outline.
+pub(super) fn outline_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result<(), String> {
+    let camera = match job.get("camera") {
+        None => None,
+        Some(value) => Some(
+            value
+                .as_u64()
+                .map(|c| c as usize)
+                .ok_or_else(|| format!("camera {value} is not a camera index"))?,
+        ),
+    };
+    let sketch = match job.get("points") {
+        None => None,
+        Some(points) => Some(sketch_points(points)?),
+    };
+    with_frame(|state| {
+        let count = state.cameras.len();
+        let chosen: Vec<usize> = match (camera, &sketch) {
+            (Some(c), _) if c >= count => {
+                return Err(format!("no camera {c}: the rig has {count}"));
+            }
+            (Some(c), _) => vec![c],
+            (None, Some(_)) => return Err("a sketch needs the camera it was drawn on".into()),
+            (None, None) => (0..count).collect(),
+        };
+        let model_surface = sketch.is_none().then(|| {
+            let body = state.fitted.as_ref().unwrap_or(&state.start);
+            BodySurface::new(&state.model, &body.shape, &body.pose)
+        });
+        for c in chosen {
+            let started = now_ms(scope);
+            let start = match (&sketch, &model_surface) {
+                (Some(points), _) => points.clone(),
+                (None, Some(surface)) => model_outline_start(&state.cameras[c], surface)
+                    .map_err(|e| format!("camera {c}: the model's outline: {e}"))?,
+                (None, None) => Vec::new(),
+            };
+            let config = OutlineRefinement::default();
+            let outline = refine_outline(&start, &state.images[c], &config)
+                .map_err(|e| format!("camera {c}: the outline: {e}"))?;
+            let refined_ms = now_ms(scope) - started;
+            let camera = &state.cameras[c];
+            let before = Snake::through(&start, &config.snake)
+                .map(|s| outline_errors(&s, &state.truth_surface, camera))
+                .ok();
+            let after = outline_errors(&outline.snake, &state.truth_surface, camera);
+            let message = json!({
+                "kind": "outline",
+                "camera": c,
+                "from": if sketch.is_some() { "sketch" } else { "model" },
+                "points": outline.points.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>(),
+                "iterations": outline.report.iterations,
+                "observed": outline.report.observed,
+                "samples": outline.report.samples,
+                "start_errors": before.map(|e| errors_json(&e)),
+                "errors": errors_json(&after),
+                "refine_ms": refined_ms,
+            });
+            state
+                .rig
+                .replace_outline(&mut state.observations, c, outline)
+                .map_err(|e| e.to_string())?;
+            post(scope, &message);
+        }
+        Ok(())
+    })
+}
+
+/// A sketch's points: `[[x, y], …]`, pixels, at least four.
+fn sketch_points(points: &Value) -> Result<Vec<Point2<f64>>, String> {
+    let list = points
+        .as_array()
+        .ok_or("points: a list of [x, y] pixel pairs")?;
+    let parsed: Vec<Point2<f64>> = list
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let x = p.get(0).and_then(Value::as_f64);
+            let y = p.get(1).and_then(Value::as_f64);
+            match (x, y) {
+                (Some(x), Some(y)) if x.is_finite() && y.is_finite() => Ok(Point2::new(x, y)),
+                _ => Err(format!("points[{k}] {p} is not an [x, y] pixel pair")),
+            }
+        })
+        .collect::<Result<_, _>>()?;
+    if parsed.len() < 4 {
+        return Err(format!(
+            "a sketch of {} points is too short: draw around the body",
+            parsed.len()
+        ));
+    }
+    Ok(parsed)
+}
+
+fn errors_json(errors: &OutlineErrors) -> Value {
+    json!({"median_px": errors.median_px, "p90_px": errors.p90_px,
+           "within_1px": errors.within_1px, "count": errors.count})
+}
+
+/// The `markerless` message: counts, the fit's errors against the truth,
+/// timings (render, observe, fit, ms) and the thinned cloud (returned too).
+fn markerless_message(
+    state: &MarkerlessFrame,
+    solution: &FitSolution,
+    [render_ms, observe_ms, fit_ms]: [f64; 3],
+) -> (Value, Vec<[f64; 3]>) {
+    let (model, truth, observations) = (&state.model, &state.truth, &state.observations);
+    let (rms, determined) = solver::fit::determined_angle_rms(model, &truth.pose, solution);
+    let widths: Vec<Value> = model
+        .joints
+        .iter()
+        .map(|j| {
+            json!({"joint": j.name,
+                   "percent": 100.0 * (solution.state.shape[j.width] - truth.shape[j.width]) / truth.shape[j.width]})
+        })
+        .collect();
+    let every = observations
+        .attractors
+        .len()
+        .div_ceil(SHOWN_ATTRACTORS)
+        .max(1);
+    let cloud: Vec<[f64; 3]> = observations
+        .attractors
+        .iter()
+        .step_by(every)
+        .map(|a| [a.point_in_world.x, a.point_in_world.y, a.point_in_world.z])
+        .collect();
+    let message = json!({
+        "kind": "markerless",
+        "frame": state.frame,
+        "attractors": observations.attractors.len(),
+        "rays": observations.rays.len(),
+        "pairs": observations.pairs.iter().map(|p| json!({"cameras": [p.cameras.0, p.cameras.1], "matched": p.counts.matched, "searched": p.counts.searched})).collect::<Vec<_>>(),
+        "angle_rms_deg": rms,
+        "determined": determined,
+        "width_errors": widths,
+        "cost_by_type": solution.report.cost_by_type.iter().map(|(name, count, cost)| json!({"type": name, "count": count, "cost": cost})).collect::<Vec<_>>(),
+        "timings_ms": {"render": render_ms, "observe": observe_ms, "fit": fit_ms},
+        "cloud": cloud,
+    });
+    (message, cloud)
+}
+
+/// The markerless views as a `set`: the images, the cloud (reprojected by
+/// the page) and per view its outline.
+fn post_views(
+    scope: &DedicatedWorkerGlobalScope,
+    images: &[GrayImage],
+    cloud: &[[f64; 3]],
+    outlines: &[Vec<Point2<f64>>],
+) {
+    let message = js_sys::Array::new();
+    message.push(&JsValue::from_str("set"));
+    message.push(&JsValue::from_str(
+        &json!({
+            "index": 0,
+            "sizes": images.iter().map(|i| [i.width(), i.height()]).collect::<Vec<_>>(),
+            "targets": images.iter().map(|_| Vec::<[f64; 2]>::new()).collect::<Vec<_>>(),
+            "points": cloud,
+            "outlines": outlines.iter().map(|o| o.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        })
+        .to_string(),
+    ));
+    for image in images {
+        message.push(&js_sys::Uint8Array::from(image.pixels()));
+    }
+    if let Err(error) = scope.post_message(&message) {
+        web_sys::console::warn_1(&error);
+    }
+}
