@@ -3,7 +3,9 @@
 //! rectifying the pair (once per calibration), background subtraction of
 //! one image, and matching one pair of images of the textured body
 //! (rectification of both images, coarse and fine correlation, least-squares
-//! matching, attractors); one view's outline refined by a snake; and one
+//! matching, attractors); one view's outline refined by a snake — from the
+//! foreground mask, and from the model's projected outline to the image's
+//! own edges (the semi-automatic start); and one
 //! frame's fit to markers, stereo (three pairs) and silhouettes (three
 //! cameras) together.
 
@@ -13,7 +15,10 @@ use solver::fit::markers::{MarkerObservations, MarkerSet};
 use solver::fit::{BodyState, FitConfig};
 use solver::markerless::{MarkerlessConfig, MarkerlessRig, ObservationSwitches, fit_frame};
 use solver::silhouette::snake::SnakeConfig;
-use solver::silhouette::{ForegroundConfig, foreground, outline_of_mask};
+use solver::silhouette::{
+    ForegroundConfig, OutlineRefinement, foreground, model_outline_start, outline_of_mask,
+    refine_outline,
+};
 use solver::stereo::{RectifiedPair, StereoConfig, match_pair};
 use solver::synth::surface::{BodySurface, SurfaceRendering, reaching_pose, tracked_start};
 use solver::synth::{SynthConfig, SyntheticScene};
@@ -69,6 +74,27 @@ fn stereo(c: &mut Criterion) {
     group.bench_function("outline of one view (snake)", |bench| {
         bench.iter(|| outline_of_mask(&mask_a, &SnakeConfig::default()).map(|o| o.points.len()));
     });
+    // The semi-automatic start: the model 3° off projected, refined coarse
+    // to fine to the image's own edges.
+    let start_state = tracked_start(
+        &model,
+        &BodyState {
+            shape: shape.clone(),
+            pose: pose.clone(),
+        },
+        3.0,
+    );
+    let start_surface = BodySurface::new(&model, &start_state.shape, &start_state.pose);
+    group.bench_function("model's projected outline (one view)", |bench| {
+        bench.iter(|| model_outline_start(a, &start_surface).map(|o| o.len()));
+    });
+    if let Ok(projected) = model_outline_start(a, &start_surface) {
+        let refinement = OutlineRefinement::default();
+        group.bench_function("outline refined to image edges (one view)", |bench| {
+            bench
+                .iter(|| refine_outline(&projected, &image_a, &refinement).map(|o| o.points.len()));
+        });
+    }
     group.finish();
 }
 

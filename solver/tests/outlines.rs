@@ -63,7 +63,9 @@ fn a_rough_sketch_is_refined_to_the_body_outline_in_the_image() {
         .map(|k| {
             let (before, after) = (truth_outline[(k + n - 4) % n], truth_outline[(k + 4) % n]);
             let along = after - before;
-            let outwards = Vector2::new(along.y, -along.x).normalize();
+            let outwards = Vector2::new(along.y, -along.x)
+                .try_normalize(f64::MIN_POSITIVE)
+                .unwrap_or_default();
             let wobble = 5.0 * (k as f64 * 0.05).sin() + 1.5 * (k as f64 * 0.7).cos();
             truth_outline[k] + outwards * wobble
         })
