@@ -929,6 +929,82 @@ async fn the_workflow_beside_a_live_bridge_in_chromium() -> anyhow::Result<()> {
     outcome
 }
 
+/// A bar waved through the volume, as the bridge replays its recording:
+/// the page collects 150 sets, the worker detects the bar in each and
+/// calibrates the rig, and the calibration (in the first camera's frame)
+/// matches the recording's own cameras.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn calibration_from_a_bar_recording_on_the_bridge_in_chromium() -> anyhow::Result<()> {
+    use bridge::commands::synth::{self, SynthArgs};
+    let web_dir = built_app()?;
+    let scratch = bodycap_tests::bridge::ScratchWebDir::new("browser-bar")?;
+    let capture = scratch.path().join("bar");
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames: 150,
+        fps: 25.0,
+        seed: 5,
+        bar: true,
+        bar_length: 0.5,
+        interlaced: false,
+        cameras: 3,
+        width: 768,
+        height: 576,
+        k1: 0.0,
+        bvh: None,
+        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
+    })?;
+    let server = bodycap_tests::bridge::start_replay(&web_dir, &capture).await?;
+    let driver = ChromeDriver::start()?;
+    let client = driver.session(Graphics::WebGl2).await?;
+    let outcome = async {
+        client
+            .goto(&format!("http://{}/?backend=webgl2", server.local_addr))
+            .await?;
+        wait_for_frame_sets(&client).await?;
+        let started = Instant::now();
+        client
+            .find(Locator::Id("run-stream-calibration"))
+            .await?
+            .click()
+            .await?;
+        wait_for_workflow(&client, "calibrated", WORKFLOW_PATIENCE).await?;
+        let seconds = started.elapsed().as_secs_f64();
+        let source = chrome::attribute(&client, "workflow", "data-calibration-source").await?;
+        ensure!(
+            source.as_deref() == Some("stream"),
+            "calibrated from {source:?}"
+        );
+        let percent = workflow_number(&client, "data-principal-distance-error-percent").await?;
+        let baseline_mm = workflow_number(&client, "data-baseline-error-mm").await?;
+        let rms_px = workflow_number(&client, "data-calibration-rms-px").await?;
+        let spread = workflow_number(&client, "data-bar-spread-percent").await?;
+        ensure!(percent < 0.2, "principal distance off by {percent} %");
+        ensure!(baseline_mm < 3.0, "a baseline off by {baseline_mm} mm");
+        ensure!(rms_px > 0.0 && rms_px < 0.2, "reprojection RMS {rms_px} px");
+        let report = client
+            .find(Locator::Id("calibration-report"))
+            .await?
+            .text()
+            .await?;
+        ensure!(
+            report.contains("against the stream's calibration"),
+            "{report}"
+        );
+        println!(
+            "calibration from the bridge's bar recording in {seconds:.1} s (150 sets): \
+             principal distances within {percent:.4} %, baselines within {baseline_mm:.2} mm, \
+             RMS {rms_px:.3} px, bar spread {spread:.4} %"
+        );
+        no_console_errors(&client).await
+    }
+    .await;
+    let _ = client.close().await;
+    server.shutdown().await?;
+    outcome
+}
+
 /// Calibration, then reconstruction and fit, from the page's workflow
 /// panel, every result checked (downloads against native, plots, the body
 /// in 3-D, the console).

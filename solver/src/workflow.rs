@@ -91,6 +91,28 @@ pub enum WorkflowError {
     /// The fit failed.
     #[error("fit: {0}")]
     Fit(#[from] PipelineError),
+    /// A set without one image per camera.
+    #[error("set {set} has {images} images for {cameras} cameras")]
+    SetImages {
+        /// The set (0-based, in the order given).
+        set: usize,
+        /// Images in it.
+        images: usize,
+        /// Cameras.
+        cameras: usize,
+    },
+    /// A set's image does not have its camera's size.
+    #[error("set {set}, camera {camera}: the image is {found:?} pixels, the camera's {expected:?}")]
+    ImageSize {
+        /// The set (0-based, in the order given).
+        set: usize,
+        /// The camera (index).
+        camera: usize,
+        /// The image's width and height.
+        found: (u32, u32),
+        /// The camera's.
+        expected: (u32, u32),
+    },
     /// The calibrated rig does not match the scene.
     #[error("the calibration has {found} cameras, the scene {scene}")]
     CameraCount {
@@ -127,10 +149,9 @@ pub fn calibrate_synthetic(
 ) -> Result<SyntheticCalibration, WorkflowError> {
     let mut scene = SyntheticScene::new(config.scene.clone());
     let truth = scene.cameras().to_vec();
-    let mut bar = BarDetector::new(truth.len());
-    let mut frames = Vec::with_capacity(config.bar_sets);
+    let mut builder = CalibrationBuilder::new(image_sizes(&truth));
     for index in 0..config.bar_sets {
-        frames.push(bar.views(&scene.render_bar_frame(index as u64)));
+        builder.push(&scene.render_bar_frame(index as u64))?;
         progress(Progress {
             stage: "rendering and detecting the bar",
             done: index + 1,
@@ -155,18 +176,6 @@ pub fn calibrate_synthetic(
                 .collect()
         })
         .collect();
-    let observations = BarObservations {
-        cameras: truth
-            .iter()
-            .map(|c| ImageSize {
-                name: c.name.clone(),
-                width_px: c.width_px,
-                height_px: c.height_px,
-            })
-            .collect(),
-        frames,
-        tie_points: marks,
-    };
     let calibrate_config = CalibrateConfig {
         bar_length_m: config.scene.bar_length_m,
         world: WorldFrame::ThreePoints {
@@ -176,17 +185,123 @@ pub fn calibrate_synthetic(
         },
         ..CalibrateConfig::default()
     };
-    let calibration = calibrate(&observations, &calibrate_config, iteration)?;
-    let bar_lengths_m = calibration
-        .bar_ends
-        .iter()
-        .map(|(_, [a, b])| (b - a).norm())
-        .collect();
+    let (calibration, bar_lengths_m) = builder.finish(marks, &calibrate_config, iteration)?;
     Ok(SyntheticCalibration {
         truth_errors: errors_in_world(&calibration.cameras, &truth),
         calibration,
         bar_lengths_m,
     })
+}
+
+/// The image sizes of `cameras`, as [`BarObservations`] names them.
+#[must_use]
+pub fn image_sizes(cameras: &[Camera]) -> Vec<ImageSize> {
+    cameras
+        .iter()
+        .map(|c| ImageSize {
+            name: c.name.clone(),
+            width_px: c.width_px,
+            height_px: c.height_px,
+        })
+        .collect()
+}
+
+/// A calibration from bar sets that come one by one (rendered, or a
+/// bridge's stream of a bar waved through the volume): each set's two
+/// targets per view detected as it comes ([`BarDetector`]), the bundle
+/// adjustment run at the end ([`calibrate`]).
+#[derive(Clone, Debug)]
+pub struct CalibrationBuilder {
+    cameras: Vec<ImageSize>,
+    detector: BarDetector,
+    frames: Vec<Vec<Option<[Point2<f64>; 2]>>>,
+}
+
+impl CalibrationBuilder {
+    /// For sets of cameras of these image sizes.
+    #[must_use]
+    pub fn new(cameras: Vec<ImageSize>) -> Self {
+        Self {
+            detector: BarDetector::new(cameras.len()),
+            cameras,
+            frames: Vec::new(),
+        }
+    }
+
+    /// Sets taken so far.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Whether no set came yet.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Sets in which at least two views saw exactly the bar's two targets.
+    #[must_use]
+    pub fn usable(&self) -> usize {
+        self.frames
+            .iter()
+            .filter(|views| views.iter().flatten().count() >= 2)
+            .count()
+    }
+
+    /// Detects the bar in one set (one image per camera, in camera order).
+    ///
+    /// # Errors
+    /// A set of another camera count, or an image of another size than its
+    /// camera's.
+    pub fn push(&mut self, images: &[GrayImage]) -> Result<(), WorkflowError> {
+        if images.len() != self.cameras.len() {
+            return Err(WorkflowError::SetImages {
+                set: self.frames.len(),
+                images: images.len(),
+                cameras: self.cameras.len(),
+            });
+        }
+        for (camera, (image, size)) in images.iter().zip(&self.cameras).enumerate() {
+            if (image.width(), image.height()) != (size.width_px, size.height_px) {
+                return Err(WorkflowError::ImageSize {
+                    set: self.frames.len(),
+                    camera,
+                    found: (image.width(), image.height()),
+                    expected: (size.width_px, size.height_px),
+                });
+            }
+        }
+        self.frames.push(self.detector.views(images));
+        Ok(())
+    }
+
+    /// Calibrates from the sets taken and `tie_points` (per point, per
+    /// camera; empty for none): the calibration and the adjusted bar length
+    /// of every position used, metres.
+    ///
+    /// # Errors
+    /// As [`calibrate`] (too few usable sets, a camera that never saw the
+    /// bar, a degenerate sequence…).
+    pub fn finish(
+        self,
+        tie_points: Vec<Vec<Option<Point2<f64>>>>,
+        config: &CalibrateConfig,
+        iteration: &mut dyn FnMut(&IterationReport),
+    ) -> Result<(Calibration, Vec<f64>), WorkflowError> {
+        let observations = BarObservations {
+            cameras: self.cameras,
+            frames: self.frames,
+            tie_points,
+        };
+        let calibration = calibrate(&observations, config, iteration)?;
+        let bar_lengths_m = calibration
+            .bar_ends
+            .iter()
+            .map(|(_, [a, b])| (b - a).norm())
+            .collect();
+        Ok((calibration, bar_lengths_m))
+    }
 }
 
 /// Per camera, (principal distance relative error, projection centre
@@ -409,5 +524,68 @@ mod tests {
         assert_eq!(motion.fitted.poses.len(), 30);
         assert!(motion.fitted.rms_m < 0.02, "{} m", motion.fitted.rms_m);
         assert!(motion.fitted.labels.marker_of.iter().flatten().count() >= 13);
+    }
+
+    /// Sets as a bridge streams them: no floor marks, so the world frame is
+    /// the first camera's and only what it does not fix is compared — the
+    /// principal distances and the distances between the cameras (the
+    /// bar's scale).
+    #[test]
+    fn bar_sets_streamed_one_by_one_calibrate_the_rig() {
+        let config = SynthConfig::default();
+        let mut scene = SyntheticScene::new(config.clone());
+        let truth = scene.cameras().to_vec();
+        let mut builder = CalibrationBuilder::new(image_sizes(&truth));
+        assert!(builder.is_empty());
+        let first = scene.render_bar_frame(0);
+        assert!(matches!(
+            builder.push(&first[..2]),
+            Err(WorkflowError::SetImages {
+                set: 0,
+                images: 2,
+                cameras: 3
+            })
+        ));
+        let small = vec![GrayImage::new(64, 48); 3];
+        assert!(matches!(
+            builder.push(&small),
+            Err(WorkflowError::ImageSize { camera: 0, .. })
+        ));
+        for index in 0..120 {
+            builder.push(&scene.render_bar_frame(index)).expect("a set");
+        }
+        assert_eq!(builder.len(), 120);
+        assert!(builder.usable() > 100, "{} usable", builder.usable());
+        let calibrate_config = CalibrateConfig {
+            bar_length_m: config.bar_length_m,
+            ..CalibrateConfig::default()
+        };
+        let (calibration, bar_lengths_m) = builder
+            .finish(Vec::new(), &calibrate_config, &mut |_| {})
+            .expect("calibrates");
+        assert_eq!(bar_lengths_m.len(), calibration.bar_ends.len());
+        let centre = |c: &Camera| c.world_from_camera.centre_in_world();
+        for (found, true_camera) in calibration.cameras.iter().zip(&truth) {
+            let relative = (found.interior.principal_distance_px
+                - true_camera.interior.principal_distance_px)
+                .abs()
+                / true_camera.interior.principal_distance_px;
+            assert!(relative < 1e-3, "principal distance off by {relative}");
+        }
+        for (a, b) in [(0, 1), (0, 2), (1, 2)] {
+            let found = (centre(&calibration.cameras[a]) - centre(&calibration.cameras[b])).norm();
+            let true_m = (centre(&truth[a]) - centre(&truth[b])).norm();
+            assert!(
+                (found - true_m).abs() < 2e-3,
+                "cameras {a}–{b}: {found} m apart, truly {true_m} m"
+            );
+        }
+        // Too few sets: the calibration's own error, named.
+        let mut short = CalibrationBuilder::new(image_sizes(&truth));
+        short.push(&first).expect("a set");
+        assert!(matches!(
+            short.finish(Vec::new(), &calibrate_config, &mut |_| {}),
+            Err(WorkflowError::Calibrate(_))
+        ));
     }
 }

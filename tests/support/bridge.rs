@@ -49,6 +49,21 @@ pub async fn start_recording(
     Ok(bridge::serve(config).await?)
 }
 
+/// Starts a bridge that replays the capture directory `capture` (at its
+/// recorded speed, over and over), serving `web_dir`, on 127.0.0.1 with a
+/// port the system picks.
+pub async fn start_replay(web_dir: &Path, capture: &Path) -> anyhow::Result<RunningServer> {
+    let config = ServeConfig {
+        listen: SocketAddr::from((Ipv4Addr::LOCALHOST, 0)),
+        web_dir: web_dir.to_owned(),
+        source: SourceKind::Replay(capture.to_owned()),
+        frame_rate_hz: 25.0,
+        access: Access::open(),
+        recordings: None,
+    };
+    Ok(bridge::serve(config).await?)
+}
+
 /// A directory holding a minimal `index.html`, for tests that only use the
 /// stream; removed when dropped.
 pub struct ScratchWebDir {

@@ -44,6 +44,8 @@ const RATE_WINDOW_MS: f64 = 2000.0;
 const STATUS_INTERVAL_MS: f64 = 250.0;
 /// Sets of the stream the motion step takes.
 const STREAM_SETS: usize = 75;
+/// Sets of the stream a calibration from the bar takes (6 s at 25 fps).
+const CALIBRATION_STREAM_SETS: usize = 150;
 /// How near the pointer must be to a target to hover it, pixels.
 const HOVER_RADIUS_PX: f64 = 10.0;
 /// Depths between which epipolar curves are drawn, metres.
@@ -422,19 +424,24 @@ impl App {
         }
     }
 
-    /// Starts reconstructing and fitting the next `sets` sets of the stream.
-    fn start_collecting(&mut self, sets: usize) {
+    /// Starts reconstructing and fitting the next `sets` sets of the stream,
+    /// or with a bar length (metres) calibrating from the bar in them.
+    fn start_collecting(&mut self, sets: usize, bar_length_m: Option<f64>) {
         if self.bridge_mode == BridgeMode::Standalone {
-            self.controls
-                .notice("standalone: reconstruct the synthetic walk with 2 · Reconstruct & fit");
+            self.controls.notice(
+                "standalone: no stream; calibrate and reconstruct the synthetic scene with 1 and 2",
+            );
             return;
         }
         let (Some(info), Some(workflow)) = (&self.stream_info, &mut self.workflow) else {
             self.controls
-                .notice("no stream to reconstruct: connect to a bridge first");
+                .notice("no stream to use: connect to a bridge first");
             return;
         };
-        workflow.begin_stream(&info.cameras, info.frame_rate_hz);
+        match bar_length_m {
+            Some(length) => workflow.begin_stream_calibration(&info.cameras, length),
+            None => workflow.begin_stream(&info.cameras, info.frame_rate_hz),
+        }
         self.collecting = sets;
     }
 
@@ -1228,14 +1235,24 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         ("run-motion", "motion"),
         ("run-bench", "bench"),
         ("run-stream", "stream"),
+        ("run-stream-calibration", "stream-calibration"),
     ] {
         let weak = Rc::downgrade(app);
+        let bar_length: HtmlInputElement = element(&document, "bar-length-m")?;
         let button: HtmlElement = element(&document, id)?;
         let on_click = Closure::<dyn FnMut()>::new(move || {
             let Some(app) = weak.upgrade() else { return };
             let mut app = app.borrow_mut();
             if job == "stream" {
-                app.start_collecting(STREAM_SETS);
+                app.start_collecting(STREAM_SETS, None);
+            } else if job == "stream-calibration" {
+                let length = bar_length.value_as_number();
+                if length.is_finite() && length > 0.0 {
+                    app.start_collecting(CALIBRATION_STREAM_SETS, Some(length));
+                } else {
+                    app.controls
+                        .notice("the bar length must be a positive number of metres");
+                }
             } else if let Some(workflow) = &mut app.workflow {
                 workflow.run(job);
             }

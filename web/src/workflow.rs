@@ -8,6 +8,9 @@
 //! element `#workflow` carries the state for tests and scripts:
 //! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `outlined`, `error`),
 //! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`,
+//! `data-calibration-source` (`synthetic` or `stream`; from the stream also
+//! `data-principal-distance-error-percent` and `data-baseline-error-mm`,
+//! the largest against the stream's own cameras),
 //! `data-frames`, `data-rms-mm`, `data-triplets-per-s`, and after the
 //! markerless job `data-markerless-attractors`, `data-markerless-rays`,
 //! `data-markerless-rms-deg`, and after an outline job (state `outlined`)
@@ -285,15 +288,22 @@ impl Workflow {
         }
         .to_json()
         .unwrap_or_default();
-        self.set_state("running");
-        self.progress
-            .set_text_content(Some("collecting the stream's sets…"));
         let job = serde_json::json!({"job": "stream_begin", "rig_json": rig, "frame_rate_hz": frame_rate_hz});
-        if self.ready {
-            self.post(&job.to_string());
-        } else {
-            self.pending.push(job.to_string());
+        self.post_job(&job, "collecting the stream's sets");
+    }
+
+    /// Starts a calibration from sets the page will pass on one by one
+    /// ([`Self::stream_set`]): the bar (`bar_length_m` long) seen by
+    /// `cameras` (their image sizes; the result is compared with them).
+    pub fn begin_stream_calibration(&mut self, cameras: &[Camera], bar_length_m: f64) {
+        let rig = Rig {
+            cameras: cameras.to_vec(),
         }
+        .to_json()
+        .unwrap_or_default();
+        let job = serde_json::json!({"job": "stream_begin", "purpose": "calibrate",
+                                     "rig_json": rig, "bar_length_m": bar_length_m});
+        self.post_job(&job, "collecting the stream's sets of the bar");
     }
 
     /// One set of the stream job (all cameras, in camera order).
@@ -408,6 +418,55 @@ impl Workflow {
         None
     }
 
+    /// A calibration from the stream against the stream's own cameras:
+    /// lines for the report, and the largest errors as `data-` attributes.
+    fn show_against_stream(&self, against: &Value, report: &mut String) {
+        let mut worst_percent: f64 = 0.0;
+        for (camera, percent) in against
+            .get("principal_distance_percent")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_f64)
+            .enumerate()
+        {
+            worst_percent = worst_percent.max(percent.abs());
+            let _ = writeln!(
+                report,
+                "against the stream's calibration: camera {camera}: principal distance {percent:+.4} %"
+            );
+        }
+        let mut worst_mm: f64 = 0.0;
+        for baseline in against
+            .get("baselines")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            let value = |name: &str| {
+                baseline
+                    .get(name)
+                    .and_then(Value::as_f64)
+                    .unwrap_or(f64::NAN)
+            };
+            let pair = baseline
+                .get("cameras")
+                .map_or_else(String::new, Value::to_string);
+            worst_mm = worst_mm.max(value("error_mm").abs());
+            let _ = writeln!(
+                report,
+                "against the stream's calibration: cameras {pair}: {:.4} m apart, {:+.2} mm off",
+                value("found_m"),
+                value("error_mm")
+            );
+        }
+        self.set_data(
+            "data-principal-distance-error-percent",
+            &format!("{worst_percent:.5}"),
+        );
+        self.set_data("data-baseline-error-mm", &format!("{worst_mm:.3}"));
+    }
+
     fn show_calibration(&mut self, message: &Value) {
         let text = |name: &str| message.get(name).and_then(Value::as_str).unwrap_or("");
         let numbers = |name: &str| -> Vec<f64> {
@@ -443,6 +502,16 @@ impl Workflow {
                 );
             }
         }
+        if let Some(against) = message.get("against_stream") {
+            self.show_against_stream(against, &mut report);
+        }
+        self.set_data(
+            "data-calibration-source",
+            message
+                .get("source")
+                .and_then(Value::as_str)
+                .unwrap_or("synthetic"),
+        );
         self.report.set_text_content(Some(&report));
         self.rig_json = Some(text("rig_json").to_owned());
         self.set_data("data-calibration-rms-px", &format!("{worst_rms:.5}"));

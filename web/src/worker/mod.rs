@@ -35,19 +35,24 @@
 //!   the sets as arrays `["stream_set", width, height, pixels…]`, then
 //!   `{"job": "stream_end", "skin_levels": 2}` → `fitted`: the motion step on sets the page
 //!   received from a bridge (live, or a recording it plays), each
-//!   reconstructed as it comes.
+//!   reconstructed as it comes; with `"purpose": "calibrate",
+//!   "bar_length_m": 0.5` in `stream_begin` → `calibrated` instead: the bar
+//!   detected in each set as it comes, the rig calibrated from them at the
+//!   end (world frame: the first camera's), compared with the stream's own
+//!   cameras (`against_stream`).
 
 use serde_json::{Value, json};
 use solver::GrayImage;
 use solver::body::BodyModel;
 use solver::body::skin::SkinMesh;
+use solver::calibrate::CalibrateConfig;
 use solver::camera::Camera;
 use solver::pipeline::FramePoints;
 use solver::rig::Rig;
 use solver::synth::SyntheticScene;
 use solver::workflow::{
-    MotionBuilder, Progress, SyntheticCalibration, SyntheticMotion, WorkflowConfig,
-    calibrate_synthetic, reconstruct_and_fit, render_walk,
+    CalibrationBuilder, MotionBuilder, Progress, SyntheticMotion, WorkflowConfig,
+    calibrate_synthetic, image_sizes, reconstruct_and_fit, render_walk,
 };
 mod markerless;
 
@@ -58,9 +63,18 @@ use web_sys::{DedicatedWorkerGlobalScope, MessageEvent};
 /// A fitted motion's body: its shape and one pose per frame.
 type FittedBody = (Vec<f64>, Vec<Vec<f64>>);
 
+/// A stream job under way.
+enum StreamJob {
+    /// The motion step: the builder and the frame interval, seconds.
+    Motion(MotionBuilder, f64),
+    /// A calibration from the bar in the stream: the builder, the bar's
+    /// length (metres) and the stream's own cameras (to compare with).
+    Calibration(Box<CalibrationBuilder>, f64, Vec<Camera>),
+}
+
 thread_local! {
-    /// The stream job under way: its builder and frame interval.
-    static STREAM: std::cell::RefCell<Option<(MotionBuilder, f64)>> =
+    /// The stream job under way.
+    static STREAM: std::cell::RefCell<Option<StreamJob>> =
         const { std::cell::RefCell::new(None) };
     /// The last fitted motion's body: shape and one pose per frame (the
     /// truth of the markerless job's synthetic views).
@@ -93,13 +107,25 @@ fn stream_set(scope: &DedicatedWorkerGlobalScope, array: &js_sys::Array) -> Resu
         .collect::<Result<Vec<_>, String>>()?;
     STREAM.with(|stream| {
         let mut stream = stream.borrow_mut();
-        let (builder, _) = stream.as_mut().ok_or("stream_set before stream_begin")?;
-        builder.push(&images).map_err(|e| e.to_string())?;
-        post(
-            scope,
-            &json!({"kind": "progress", "stage": "reconstructing the stream's sets",
-                    "done": builder.len(), "total": builder.len()}),
-        );
+        match stream.as_mut().ok_or("stream_set before stream_begin")? {
+            StreamJob::Motion(builder, _) => {
+                builder.push(&images).map_err(|e| e.to_string())?;
+                post(
+                    scope,
+                    &json!({"kind": "progress", "stage": "reconstructing the stream's sets",
+                            "done": builder.len(), "total": builder.len()}),
+                );
+            }
+            StreamJob::Calibration(builder, ..) => {
+                builder.push(&images).map_err(|e| e.to_string())?;
+                post(
+                    scope,
+                    &json!({"kind": "progress",
+                            "stage": format!("detecting the bar in the stream's sets ({} usable)", builder.usable()),
+                            "done": builder.len(), "total": builder.len()}),
+                );
+            }
+        }
         Ok(())
     })
 }
@@ -172,6 +198,19 @@ fn progress_poster(scope: &DedicatedWorkerGlobalScope) -> impl FnMut(Progress) +
     }
 }
 
+/// Posts each bundle adjustment iteration as `iteration`.
+fn iteration_poster(
+    scope: &DedicatedWorkerGlobalScope,
+) -> impl FnMut(&solver::bundle::IterationReport) + '_ {
+    move |step| {
+        post(
+            scope,
+            &json!({"kind": "iteration", "round": step.round, "iteration": step.iteration,
+                    "cost": step.cost, "rms_px": step.rms_px}),
+        );
+    }
+}
+
 fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String> {
     let job: Value = serde_json::from_str(text).map_err(|e| format!("a job is JSON: {e}"))?;
     let count = |name: &str, default: usize, max: usize| -> Result<usize, String> {
@@ -190,19 +229,21 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
                 bar_sets: count("bar_sets", WorkflowConfig::default().bar_sets, 2000)?,
                 ..WorkflowConfig::default()
             };
-            let calibration = calibrate_synthetic(
+            let result = calibrate_synthetic(
                 &config,
                 &mut progress_poster(scope),
-                &mut |step| {
-                    post(
-                        scope,
-                        &json!({"kind": "iteration", "round": step.round, "iteration": step.iteration,
-                                "cost": step.cost, "rms_px": step.rms_px}),
-                    );
-                },
+                &mut iteration_poster(scope),
             )
             .map_err(|e| e.to_string())?;
-            post(scope, &calibrated(&calibration, &config)?);
+            post(
+                scope,
+                &calibrated(
+                    &result.calibration,
+                    &result.bar_lengths_m,
+                    config.scene.bar_length_m,
+                    Some(&result.truth_errors),
+                )?,
+            );
             Ok(())
         }
         Some("motion") => {
@@ -285,7 +326,9 @@ fn bench_job(scope: &DedicatedWorkerGlobalScope, walk_sets: usize) -> Result<(),
     Ok(())
 }
 
-/// `stream_begin`: a builder for the sets to come, with the stream's rig.
+/// `stream_begin`: a builder for the sets to come, with the stream's rig —
+/// the motion step's, or with `"purpose": "calibrate"` a calibration's from
+/// the bar in the sets (`bar_length_m`, metres).
 fn begin_stream_job(job: &Value) -> Result<(), String> {
     let rig = job
         .get("rig_json")
@@ -294,27 +337,89 @@ fn begin_stream_job(job: &Value) -> Result<(), String> {
     let cameras = Rig::from_json(rig)
         .map_err(|e| format!("rig_json: {e}"))?
         .cameras;
-    let rate = job
-        .get("frame_rate_hz")
-        .and_then(Value::as_f64)
-        .filter(|r| *r > 0.0 && r.is_finite())
-        .ok_or("stream_begin needs a positive frame_rate_hz")?;
-    STREAM.with(|stream| {
-        *stream.borrow_mut() = Some((MotionBuilder::new(cameras), 1.0 / rate));
-    });
+    let stream_job = match job.get("purpose").and_then(Value::as_str) {
+        None | Some("motion") => {
+            let rate = job
+                .get("frame_rate_hz")
+                .and_then(Value::as_f64)
+                .filter(|r| *r > 0.0 && r.is_finite())
+                .ok_or("stream_begin needs a positive frame_rate_hz")?;
+            StreamJob::Motion(MotionBuilder::new(cameras), 1.0 / rate)
+        }
+        Some("calibrate") => {
+            let bar_length_m = job
+                .get("bar_length_m")
+                .and_then(Value::as_f64)
+                .filter(|l| *l > 0.0 && l.is_finite())
+                .ok_or("the bar length must be a positive number of metres")?;
+            StreamJob::Calibration(
+                Box::new(CalibrationBuilder::new(image_sizes(&cameras))),
+                bar_length_m,
+                cameras,
+            )
+        }
+        Some(other) => {
+            return Err(format!(
+                "stream_begin: purpose {other:?} is neither motion nor calibrate"
+            ));
+        }
+    };
+    STREAM.with(|stream| *stream.borrow_mut() = Some(stream_job));
     Ok(())
 }
 
-/// `stream_end`: tracking and fit of the sets that came.
+/// `stream_end`: tracking and fit of the sets that came, or the
+/// calibration from them.
 fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Result<(), String> {
-    let (builder, frame_time_s) = STREAM
+    let stream_job = STREAM
         .with(|stream| stream.borrow_mut().take())
         .ok_or("stream_end before stream_begin")?;
-    let motion = builder
-        .finish(frame_time_s, &mut progress_poster(scope))
-        .map_err(|e| e.to_string())?;
-    post_fitted(scope, &motion, "the stream's cameras", skin_levels);
+    match stream_job {
+        StreamJob::Motion(builder, frame_time_s) => {
+            let motion = builder
+                .finish(frame_time_s, &mut progress_poster(scope))
+                .map_err(|e| e.to_string())?;
+            post_fitted(scope, &motion, "the stream's cameras", skin_levels);
+        }
+        StreamJob::Calibration(builder, bar_length_m, stream_cameras) => {
+            let (sets, usable) = (builder.len(), builder.usable());
+            let config = CalibrateConfig {
+                bar_length_m,
+                ..CalibrateConfig::default()
+            };
+            let (calibration, bar_lengths_m) = builder
+                .finish(Vec::new(), &config, &mut iteration_poster(scope))
+                .map_err(|e| format!("calibration from {sets} sets ({usable} usable): {e}"))?;
+            let mut message = calibrated(&calibration, &bar_lengths_m, bar_length_m, None)?;
+            message["source"] = json!("stream");
+            message["sets"] = json!(sets);
+            message["against_stream"] = against_stream(&calibration.cameras, &stream_cameras);
+            post(scope, &message);
+        }
+    }
     Ok(())
+}
+
+/// A calibration in the first camera's frame against the stream's own
+/// cameras, in what the datum does not fix: per camera the principal
+/// distance (relative), per pair the distance between the centres (mm).
+fn against_stream(found: &[Camera], stream: &[Camera]) -> Value {
+    let centre = |c: &Camera| c.world_from_camera.centre_in_world();
+    let mut baselines = Vec::new();
+    for a in 0..found.len().min(stream.len()) {
+        for b in a + 1..found.len().min(stream.len()) {
+            let found_m = (centre(&found[a]) - centre(&found[b])).norm();
+            let stream_m = (centre(&stream[a]) - centre(&stream[b])).norm();
+            baselines.push(json!({"cameras": [a, b], "found_m": found_m, "error_mm": (found_m - stream_m) * 1e3}));
+        }
+    }
+    json!({
+        "principal_distance_percent": found.iter().zip(stream).map(|(f, s)| {
+            100.0 * (f.interior.principal_distance_px - s.interior.principal_distance_px)
+                / s.interior.principal_distance_px
+        }).collect::<Vec<_>>(),
+        "baselines": baselines,
+    })
 }
 
 /// A reconstructed set for showing: its images and targets.
@@ -376,10 +481,18 @@ fn points_file(motion: &SyntheticMotion) -> Value {
     json!({"format": "bodycap-points", "version": 1, "frames": frames})
 }
 
-fn calibrated(result: &SyntheticCalibration, config: &WorkflowConfig) -> Result<Value, String> {
-    let calibration = &result.calibration;
+/// The `calibrated` message: the report, the rig in two formats, per
+/// camera figures, the bar lengths and residuals for the plots, and the
+/// errors against the truth's cameras when known (`truth_errors`: per
+/// camera the principal distance's relative error and the centre's
+/// distance, metres).
+fn calibrated(
+    calibration: &solver::calibrate::Calibration,
+    bar_lengths_m: &[f64],
+    bar_length_m: f64,
+    truth_errors: Option<&[(f64, f64)]>,
+) -> Result<Value, String> {
     let report = &calibration.report;
-    let bar_length_m = config.scene.bar_length_m;
     let rig = Rig {
         cameras: calibration.cameras.clone(),
     };
@@ -396,12 +509,12 @@ fn calibrated(result: &SyntheticCalibration, config: &WorkflowConfig) -> Result<
         "bar_mean_mm": report.bar_mean_m * 1e3,
         "bar_spread_mm": report.bar_spread_m * 1e3,
         "bar_spread_percent": report.bar_spread_m / bar_length_m * 100.0,
-        "bar_lengths_mm": result.bar_lengths_m.iter().map(|l| l * 1e3).collect::<Vec<_>>(),
+        "bar_lengths_mm": bar_lengths_m.iter().map(|l| l * 1e3).collect::<Vec<_>>(),
         "residuals_px": report.bundle.residuals_px.iter()
             .flat_map(|r| [r.x, r.y]).collect::<Vec<_>>(),
         "iterations": report.bundle.iterations,
         "frames_used": report.frames_used,
-        "truth_errors": result.truth_errors.iter().map(|(relative, centre_m)| json!({
+        "truth_errors": truth_errors.unwrap_or(&[]).iter().map(|(relative, centre_m)| json!({
             "principal_distance_percent": relative * 100.0, "centre_mm": centre_m * 1e3,
         })).collect::<Vec<_>>(),
         "warnings": report.warnings,
