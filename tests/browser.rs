@@ -989,7 +989,7 @@ async fn calibration_from_a_bar_recording_on_the_bridge_in_chromium() -> anyhow:
             .text()
             .await?;
         ensure!(
-            report.contains("against the stream's calibration"),
+            report.contains("against the stream's own calibration"),
             "{report}"
         );
         println!(
@@ -1002,6 +1002,167 @@ async fn calibration_from_a_bar_recording_on_the_bridge_in_chromium() -> anyhow:
     .await;
     let _ = client.close().await;
     server.shutdown().await?;
+    outcome
+}
+
+/// A capture written by `bodycap synth` as a user would pick its files:
+/// flat, named `camN_FRAME.png`, with `rig.json` and `capture.json`.
+fn flat_capture(
+    scratch: &std::path::Path,
+    name: &str,
+    bar: bool,
+    frames: u64,
+) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    use bridge::commands::synth::{self, SynthArgs};
+    let capture = scratch.join(name);
+    synth::run(&SynthArgs {
+        out: capture.clone(),
+        frames,
+        fps: 25.0,
+        seed: 7,
+        bar,
+        bar_length: 0.5,
+        interlaced: false,
+        cameras: 3,
+        width: 768,
+        height: 576,
+        k1: 0.0,
+        bvh: None,
+        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
+    })?;
+    let flat = scratch.join(format!("{name}-files"));
+    std::fs::create_dir_all(&flat)?;
+    let mut paths = Vec::new();
+    for file in ["rig.json", "capture.json"] {
+        std::fs::copy(capture.join(file), flat.join(file))?;
+        paths.push(flat.join(file));
+    }
+    for camera in 1..=3 {
+        for entry in std::fs::read_dir(capture.join(format!("cam{camera}")))? {
+            let path = entry?.path();
+            let target = flat.join(format!(
+                "cam{camera}_{}",
+                path.file_name()
+                    .and_then(|n| n.to_str())
+                    .unwrap_or_default()
+            ));
+            std::fs::copy(&path, &target)?;
+            paths.push(target);
+        }
+    }
+    Ok(paths)
+}
+
+/// Picks `paths` in the page's file input and waits until they are open.
+async fn open_files(
+    client: &Client,
+    paths: &[std::path::PathBuf],
+    sets: usize,
+) -> anyhow::Result<String> {
+    let list = paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join("\n");
+    client
+        .find(Locator::Id("open-files"))
+        .await?
+        .send_keys(&list)
+        .await?;
+    let started = Instant::now();
+    loop {
+        let state = chrome::attribute(client, "local-files", "data-state").await?;
+        let text = client
+            .find(Locator::Id("local-files"))
+            .await?
+            .text()
+            .await?;
+        let opened = chrome::attribute(client, "local-files", "data-sets")
+            .await?
+            .and_then(|t| t.parse::<usize>().ok());
+        if state.as_deref() == Some("open") && opened == Some(sets) {
+            return Ok(text);
+        }
+        ensure!(
+            state.as_deref() != Some("error") && started.elapsed() < Duration::from_mins(1),
+            "the files did not open ({state:?}, {opened:?} sets): {text}"
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+}
+
+/// Image sequences opened as local files in a standalone page: a walk
+/// (with its calibration) reconstructed and fitted, then a bar sequence
+/// calibrated, each against the capture's own truth.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
+async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Result<()> {
+    let web_dir = built_app()?;
+    let scratch = bodycap_tests::bridge::ScratchWebDir::new("browser-local")?;
+    let walk = flat_capture(scratch.path(), "walk", false, 30)?;
+    let bar = flat_capture(scratch.path(), "bar", true, 120)?;
+    let (_site, _driver, client) = standalone_page(&web_dir).await?;
+    let outcome = async {
+        let opened = open_files(&client, &walk, 30).await?;
+        ensure!(opened.contains("the files' calibration"), "{opened}");
+        let started = Instant::now();
+        client.find(Locator::Id("local-fit")).await?.click().await?;
+        wait_for_workflow(&client, "fitted", WORKFLOW_PATIENCE).await?;
+        let fit_s = started.elapsed().as_secs_f64();
+        let progress = client
+            .find(Locator::Id("workflow-progress"))
+            .await?
+            .text()
+            .await?;
+        ensure!(
+            progress.contains("fitted: 30 frames") && progress.contains("the files' calibration"),
+            "{progress}"
+        );
+        let bvh = download(&client, "download-bvh").await?;
+        let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;
+        ensure!(
+            motion.frames.len() == 30,
+            "{} BVH frames",
+            motion.frames.len()
+        );
+        // The views show the files' last set.
+        let shot = camera_shot(&client, 0).await?;
+        ensure!(
+            grey_bright_pixels(&shot) >= 14,
+            "the files' images are not drawn in camera 0"
+        );
+        client
+            .find(Locator::Id("close-files"))
+            .await?
+            .click()
+            .await?;
+        open_files(&client, &bar, 120).await?;
+        let started = Instant::now();
+        client
+            .find(Locator::Id("local-calibrate"))
+            .await?
+            .click()
+            .await?;
+        wait_for_workflow(&client, "calibrated", WORKFLOW_PATIENCE).await?;
+        let calibrate_s = started.elapsed().as_secs_f64();
+        let source = chrome::attribute(&client, "workflow", "data-calibration-source").await?;
+        ensure!(
+            source.as_deref() == Some("files"),
+            "calibrated from {source:?}"
+        );
+        let percent = workflow_number(&client, "data-principal-distance-error-percent").await?;
+        let baseline_mm = workflow_number(&client, "data-baseline-error-mm").await?;
+        ensure!(percent < 0.2, "principal distance off by {percent} %");
+        ensure!(baseline_mm < 3.0, "a baseline off by {baseline_mm} mm");
+        println!(
+            "local files: 30 walk sets reconstructed and fitted in {fit_s:.1} s ({progress}); \
+             120 bar sets calibrated in {calibrate_s:.1} s: principal distances within \
+             {percent:.4} %, baselines within {baseline_mm:.2} mm"
+        );
+        no_console_errors(&client).await
+    }
+    .await;
+    let _ = client.close().await;
     outcome
 }
 

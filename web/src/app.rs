@@ -153,6 +153,11 @@ pub struct App {
     cloud: Vec<crate::scene::Segment>,
     /// The sketch tool of the camera views.
     pub(crate) sketch: crate::sketch::SketchTool,
+    /// Local files opened in the page: while open, the views are theirs.
+    local: Option<LocalFiles>,
+    /// The bridge's stream description that came while local files were
+    /// open (shown again when they are closed).
+    held_stream_info: Option<StreamInfo>,
     /// Sets of the stream still to pass to the worker's motion step.
     collecting: usize,
     scene: Option<Scene>,
@@ -197,6 +202,29 @@ pub(crate) fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsV
         .ok_or_else(|| JsValue::from_str(&format!("the page has no element #{id}")))?
         .dyn_into::<T>()
         .map_err(|_| JsValue::from_str(&format!("#{id} is not the expected kind of element")))
+}
+
+/// Local files opened in the page.
+struct LocalFiles {
+    sequence: Rc<crate::local_files::LocalSequence>,
+    /// Whose calibration the views' cameras are (`None`: nominal).
+    calibration: Option<&'static str>,
+}
+
+/// A camera of nominal geometry for images of `width` × `height` (a
+/// principal distance of one image width, at the origin): enough to show
+/// and to calibrate from, not to reconstruct with.
+fn nominal_camera(name: &str, width: u32, height: u32) -> solver::camera::Camera {
+    solver::camera::Camera {
+        name: name.to_owned(),
+        width_px: width,
+        height_px: height,
+        interior: solver::camera::Interior::pinhole(
+            f64::from(width),
+            solver::camera::Point2::new(f64::from(width) / 2.0, f64::from(height) / 2.0),
+        ),
+        world_from_camera: solver::WorldFromCamera(nalgebra::Isometry3::identity()),
+    }
 }
 
 /// The bridge of the page's own host, with the page's `token` if any.
@@ -280,6 +308,8 @@ impl App {
             timeline,
             cloud: Vec::new(),
             sketch: crate::sketch::SketchTool::default(),
+            local: None,
+            held_stream_info: None,
             collecting: 0,
             scene: None,
             scene_problem: None,
@@ -328,18 +358,32 @@ impl App {
                     self.send(&subscription);
                 }
             }
-            StreamEvent::Message(ServerMessage::StreamInfo(info)) => self.set_stream_info(info),
+            StreamEvent::Message(ServerMessage::StreamInfo(info)) => {
+                if self.local.is_some() {
+                    self.held_stream_info = Some(info);
+                } else {
+                    self.set_stream_info(info);
+                }
+            }
             StreamEvent::Message(ServerMessage::FrameSet(frame_set)) => {
                 self.stats.record(frame_set.sequence, self.now_ms());
                 self.collect(&frame_set);
-                self.latest = Some(frame_set);
-                self.latest_painted = false;
+                if self.local.is_none() {
+                    self.latest = Some(frame_set);
+                    self.latest_painted = false;
+                }
             }
             StreamEvent::Message(ServerMessage::PreviewSet(preview)) => {
                 self.stats.record(preview.sequence, self.now_ms());
-                self.decode_preview(preview);
+                if self.local.is_none() {
+                    self.decode_preview(preview);
+                }
             }
-            StreamEvent::Message(ServerMessage::TargetSet(targets)) => self.set_targets(targets),
+            StreamEvent::Message(ServerMessage::TargetSet(targets)) => {
+                if self.local.is_none() {
+                    self.set_targets(targets);
+                }
+            }
             StreamEvent::Message(ServerMessage::Error { code, message }) => {
                 web_sys::console::warn_1(
                     &format!("bridge refused a message ({code:?}): {message}").into(),
@@ -439,8 +483,12 @@ impl App {
             return;
         };
         match bar_length_m {
-            Some(length) => workflow.begin_stream_calibration(&info.cameras, length),
-            None => workflow.begin_stream(&info.cameras, info.frame_rate_hz),
+            Some(length) => {
+                workflow.begin_stream_calibration(&info.cameras, length, "stream", true)
+            }
+            None => {
+                workflow.begin_stream(&info.cameras, info.frame_rate_hz, "the stream's cameras")
+            }
         }
         self.collecting = sets;
     }
@@ -496,8 +544,8 @@ impl App {
                 self.show_timeline_frame();
             }
             WorkerEvent::Set(views, points) => {
-                if self.bridge_mode != BridgeMode::Standalone {
-                    // The live stream owns the views.
+                if self.bridge_mode != BridgeMode::Standalone || self.local.is_some() {
+                    // The live stream, or the local files, own the views.
                     return;
                 }
                 let now_ms = self.now_ms();
@@ -525,6 +573,124 @@ impl App {
                     }
                 }
             }
+        }
+    }
+
+    /// The page's window and document.
+    pub(crate) fn window_and_document(&self) -> (Window, Document) {
+        (self.window.clone(), self.document.clone())
+    }
+
+    /// Shows opened local files: their cameras — from a calibration file
+    /// among them, else the page's calibration when it has as many cameras
+    /// of the images' sizes, else nominal ones (enough to calibrate from a
+    /// bar) — in the views, with the first set. Returns a summary.
+    pub(crate) fn open_local(
+        &mut self,
+        sequence: Rc<crate::local_files::LocalSequence>,
+        first: &[solver::GrayImage],
+    ) -> String {
+        let sizes: Vec<(u32, u32)> = first.iter().map(|i| (i.width(), i.height())).collect();
+        let fits = |cameras: &[solver::camera::Camera]| {
+            cameras.len() == sizes.len()
+                && cameras
+                    .iter()
+                    .zip(&sizes)
+                    .all(|(c, s)| (c.width_px, c.height_px) == *s)
+        };
+        let page_calibration = self
+            .workflow
+            .as_ref()
+            .and_then(Workflow::calibrated_cameras)
+            .filter(|c| fits(c));
+        let (cameras, calibration) = match (&sequence.rig, page_calibration) {
+            (Some(rig), _) if fits(rig) => (rig.clone(), Some("the files' calibration")),
+            (_, Some(page)) => (page, Some("the page's calibration")),
+            _ => (
+                sequence
+                    .camera_names
+                    .iter()
+                    .zip(&sizes)
+                    .map(|(name, &(w, h))| nominal_camera(name, w, h))
+                    .collect(),
+                None,
+            ),
+        };
+        let summary = format!(
+            "local files: {} cameras ({}) × {} sets of {}×{} px at {} fps{}{}; cameras: {}",
+            cameras.len(),
+            sequence.camera_names.join(", "),
+            sequence.sets.len(),
+            sizes.first().map_or(0, |s| s.0),
+            sizes.first().map_or(0, |s| s.1),
+            sequence.frame_rate_hz,
+            if sequence.incomplete_frames > 0 {
+                format!(
+                    "; {} frames left out (not in every camera)",
+                    sequence.incomplete_frames
+                )
+            } else {
+                String::new()
+            },
+            if sequence.ignored.is_empty() {
+                String::new()
+            } else {
+                format!("; ignored: {}", sequence.ignored.join(", "))
+            },
+            calibration.unwrap_or("uncalibrated (calibrate from the files first)"),
+        );
+        if self.local.is_none() && self.bridge_mode != BridgeMode::Standalone {
+            self.held_stream_info = self.stream_info.take();
+        }
+        self.set_stream_info(StreamInfo {
+            source: "local files".into(),
+            frame_rate_hz: sequence.frame_rate_hz,
+            started_unix_us: 0,
+            cameras,
+        });
+        self.local = Some(LocalFiles {
+            sequence,
+            calibration,
+        });
+        self.show_local_set(first);
+        summary
+    }
+
+    /// The opened local files, their cameras and whose calibration those
+    /// are (`None`: nominal).
+    pub(crate) fn local_files(
+        &self,
+    ) -> Option<(
+        Rc<crate::local_files::LocalSequence>,
+        Vec<solver::camera::Camera>,
+        Option<&'static str>,
+    )> {
+        let local = self.local.as_ref()?;
+        let cameras = self.stream_info.as_ref()?.cameras.clone();
+        Some((Rc::clone(&local.sequence), cameras, local.calibration))
+    }
+
+    /// Shows one set of the local files in the views.
+    pub(crate) fn show_local_set(&mut self, images: &[solver::GrayImage]) {
+        for (view, image) in self.views.iter_mut().zip(images) {
+            if let Err(error) = view.set_image(image) {
+                web_sys::console::warn_1(&error);
+            }
+            view.set_targets(Vec::new());
+            view.set_reprojected(Vec::new());
+        }
+    }
+
+    /// Closes the local files: the views go back to the bridge's stream,
+    /// or to the synthetic scene when standalone.
+    pub(crate) fn close_local(&mut self) {
+        if self.local.take().is_none() {
+            return;
+        }
+        match self.held_stream_info.take() {
+            Some(info) => self.set_stream_info(info),
+            None if self.bridge_mode == BridgeMode::Standalone => self.go_standalone(),
+            None => {}
         }
     }
 
@@ -1230,6 +1396,7 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         .map_or(crate::workflow::DEFAULT_SKIN_LEVELS, |levels| levels.min(2));
     app.borrow_mut().workflow = Some(workflow);
     crate::sketch::install(app, &document)?;
+    crate::local_files::install(app, &document)?;
     for (id, job) in [
         ("run-calibration", "calibrate"),
         ("run-motion", "motion"),

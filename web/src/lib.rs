@@ -10,6 +10,7 @@
 //! | [`app`] | page state, the animation loop, the status line |
 //! | [`stream`] | the WebSocket connection to the bridge |
 //! | [`camera_views`] | one 2-D canvas per camera |
+//! | [`local_files`] | image sequences opened in the page, decoded by the browser |
 //! | [`scene`] | the wgpu 3-D view: ground grid and camera frustums |
 //! | [`orbit`] | the orbiting viewpoint of the 3-D view |
 //! | [`motion_view`] | the fitted motion in 3-D: points, trajectories, ellipsoid body |
@@ -28,6 +29,7 @@
 
 pub mod app;
 pub mod camera_views;
+pub mod local_files;
 pub mod motion_view;
 pub mod orbit;
 pub mod plots;

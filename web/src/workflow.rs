@@ -8,7 +8,7 @@
 //! element `#workflow` carries the state for tests and scripts:
 //! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `outlined`, `error`),
 //! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`,
-//! `data-calibration-source` (`synthetic` or `stream`; from the stream also
+//! `data-calibration-source` (`synthetic`, `stream` or `files`; compared with a calibration also
 //! `data-principal-distance-error-percent` and `data-baseline-error-mm`,
 //! the largest against the stream's own cameras),
 //! `data-frames`, `data-rms-mm`, `data-triplets-per-s`, and after the
@@ -281,29 +281,61 @@ impl Workflow {
     }
 
     /// Starts the motion step on sets the page will pass on one by one
-    /// ([`Self::stream_set`]), taken by `cameras` at `frame_rate_hz`.
-    pub fn begin_stream(&mut self, cameras: &[Camera], frame_rate_hz: f64) {
+    /// ([`Self::stream_set`]), taken by `cameras` at `frame_rate_hz`;
+    /// `cameras_label` says whose cameras they are.
+    pub fn begin_stream(&mut self, cameras: &[Camera], frame_rate_hz: f64, cameras_label: &str) {
         let rig = Rig {
             cameras: cameras.to_vec(),
         }
         .to_json()
         .unwrap_or_default();
-        let job = serde_json::json!({"job": "stream_begin", "rig_json": rig, "frame_rate_hz": frame_rate_hz});
-        self.post_job(&job, "collecting the stream's sets");
+        let job = serde_json::json!({"job": "stream_begin", "rig_json": rig,
+                                     "frame_rate_hz": frame_rate_hz, "cameras_label": cameras_label});
+        self.post_job(&job, "collecting the sets");
+    }
+
+    /// The page's calibration (from a calibration job), if any.
+    #[must_use]
+    pub fn calibrated_cameras(&self) -> Option<Vec<Camera>> {
+        Rig::from_json(self.rig_json.as_deref()?)
+            .ok()
+            .map(|rig| rig.cameras)
+    }
+
+    /// Shows `text` as a failure of the page's own (not the worker's).
+    pub fn fail(&self, text: &str) {
+        self.progress
+            .set_text_content(Some(&format!("failed: {text}")));
+        self.set_state("error");
+    }
+
+    /// Shows how far a page-side step is (`stage`: `done` of `total`).
+    pub fn show_progress(&self, stage: &str, done: usize, total: usize) {
+        self.progress
+            .set_text_content(Some(&format!("{stage}: {done}/{total}")));
     }
 
     /// Starts a calibration from sets the page will pass on one by one
     /// ([`Self::stream_set`]): the bar (`bar_length_m` long) seen by
     /// `cameras` (their image sizes; the result is compared with them).
-    pub fn begin_stream_calibration(&mut self, cameras: &[Camera], bar_length_m: f64) {
+    /// `source` names where the sets come from (`stream`, `files`);
+    /// `compare` whether `cameras` are a calibration to compare with.
+    pub fn begin_stream_calibration(
+        &mut self,
+        cameras: &[Camera],
+        bar_length_m: f64,
+        source: &str,
+        compare: bool,
+    ) {
         let rig = Rig {
             cameras: cameras.to_vec(),
         }
         .to_json()
         .unwrap_or_default();
         let job = serde_json::json!({"job": "stream_begin", "purpose": "calibrate",
-                                     "rig_json": rig, "bar_length_m": bar_length_m});
-        self.post_job(&job, "collecting the stream's sets of the bar");
+                                     "rig_json": rig, "bar_length_m": bar_length_m,
+                                     "source": source, "compare": compare});
+        self.post_job(&job, &format!("collecting the {source}'s sets of the bar"));
     }
 
     /// One set of the stream job (all cameras, in camera order).
@@ -419,8 +451,9 @@ impl Workflow {
     }
 
     /// A calibration from the stream against the stream's own cameras:
-    /// lines for the report, and the largest errors as `data-` attributes.
-    fn show_against_stream(&self, against: &Value, report: &mut String) {
+    /// lines for the report, and the largest errors as `data-` attributes
+    /// (against the stream's, or the opened files', own calibration).
+    fn show_against_stream(&self, against: &Value, source: &str, report: &mut String) {
         let mut worst_percent: f64 = 0.0;
         for (camera, percent) in against
             .get("principal_distance_percent")
@@ -433,7 +466,7 @@ impl Workflow {
             worst_percent = worst_percent.max(percent.abs());
             let _ = writeln!(
                 report,
-                "against the stream's calibration: camera {camera}: principal distance {percent:+.4} %"
+                "against {source} own calibration: camera {camera}: principal distance {percent:+.4} %"
             );
         }
         let mut worst_mm: f64 = 0.0;
@@ -455,7 +488,7 @@ impl Workflow {
             worst_mm = worst_mm.max(value("error_mm").abs());
             let _ = writeln!(
                 report,
-                "against the stream's calibration: cameras {pair}: {:.4} m apart, {:+.2} mm off",
+                "against {source} own calibration: cameras {pair}: {:.4} m apart, {:+.2} mm off",
                 value("found_m"),
                 value("error_mm")
             );
@@ -503,7 +536,11 @@ impl Workflow {
             }
         }
         if let Some(against) = message.get("against_stream") {
-            self.show_against_stream(against, &mut report);
+            let source = match message.get("source").and_then(Value::as_str) {
+                Some("files") => "the files'",
+                _ => "the stream's",
+            };
+            self.show_against_stream(against, source, &mut report);
         }
         self.set_data(
             "data-calibration-source",

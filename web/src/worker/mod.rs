@@ -35,11 +35,13 @@
 //!   the sets as arrays `["stream_set", width, height, pixels…]`, then
 //!   `{"job": "stream_end", "skin_levels": 2}` → `fitted`: the motion step on sets the page
 //!   received from a bridge (live, or a recording it plays), each
-//!   reconstructed as it comes; with `"purpose": "calibrate",
+//!   reconstructed as it comes (`"cameras_label"` says whose cameras they
+//!   are in the report; local files use it too); with `"purpose": "calibrate",
 //!   "bar_length_m": 0.5` in `stream_begin` → `calibrated` instead: the bar
 //!   detected in each set as it comes, the rig calibrated from them at the
 //!   end (world frame: the first camera's), compared with the stream's own
-//!   cameras (`against_stream`).
+//!   cameras (`against_stream`) unless `"compare": false` (nominal cameras);
+//!   `"source"` (`stream`, `files`) is passed on.
 
 use serde_json::{Value, json};
 use solver::GrayImage;
@@ -65,11 +67,13 @@ type FittedBody = (Vec<f64>, Vec<Vec<f64>>);
 
 /// A stream job under way.
 enum StreamJob {
-    /// The motion step: the builder and the frame interval, seconds.
-    Motion(MotionBuilder, f64),
+    /// The motion step: the builder, the frame interval (seconds) and what
+    /// the cameras are (for the report).
+    Motion(MotionBuilder, f64, String),
     /// A calibration from the bar in the stream: the builder, the bar's
-    /// length (metres) and the stream's own cameras (to compare with).
-    Calibration(Box<CalibrationBuilder>, f64, Vec<Camera>),
+    /// length (metres), the stream's own cameras when they are a
+    /// calibration to compare with, and where the sets come from.
+    Calibration(Box<CalibrationBuilder>, f64, Option<Vec<Camera>>, String),
 }
 
 thread_local! {
@@ -108,7 +112,7 @@ fn stream_set(scope: &DedicatedWorkerGlobalScope, array: &js_sys::Array) -> Resu
     STREAM.with(|stream| {
         let mut stream = stream.borrow_mut();
         match stream.as_mut().ok_or("stream_set before stream_begin")? {
-            StreamJob::Motion(builder, _) => {
+            StreamJob::Motion(builder, ..) => {
                 builder.push(&images).map_err(|e| e.to_string())?;
                 post(
                     scope,
@@ -344,7 +348,12 @@ fn begin_stream_job(job: &Value) -> Result<(), String> {
                 .and_then(Value::as_f64)
                 .filter(|r| *r > 0.0 && r.is_finite())
                 .ok_or("stream_begin needs a positive frame_rate_hz")?;
-            StreamJob::Motion(MotionBuilder::new(cameras), 1.0 / rate)
+            let label = job
+                .get("cameras_label")
+                .and_then(Value::as_str)
+                .unwrap_or("the stream's cameras")
+                .to_owned();
+            StreamJob::Motion(MotionBuilder::new(cameras), 1.0 / rate, label)
         }
         Some("calibrate") => {
             let bar_length_m = job
@@ -352,10 +361,17 @@ fn begin_stream_job(job: &Value) -> Result<(), String> {
                 .and_then(Value::as_f64)
                 .filter(|l| *l > 0.0 && l.is_finite())
                 .ok_or("the bar length must be a positive number of metres")?;
+            let compare = job.get("compare").and_then(Value::as_bool).unwrap_or(true);
+            let source = job
+                .get("source")
+                .and_then(Value::as_str)
+                .unwrap_or("stream")
+                .to_owned();
             StreamJob::Calibration(
                 Box::new(CalibrationBuilder::new(image_sizes(&cameras))),
                 bar_length_m,
-                cameras,
+                compare.then_some(cameras),
+                source,
             )
         }
         Some(other) => {
@@ -375,13 +391,13 @@ fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Res
         .with(|stream| stream.borrow_mut().take())
         .ok_or("stream_end before stream_begin")?;
     match stream_job {
-        StreamJob::Motion(builder, frame_time_s) => {
+        StreamJob::Motion(builder, frame_time_s, label) => {
             let motion = builder
                 .finish(frame_time_s, &mut progress_poster(scope))
                 .map_err(|e| e.to_string())?;
-            post_fitted(scope, &motion, "the stream's cameras", skin_levels);
+            post_fitted(scope, &motion, &label, skin_levels);
         }
-        StreamJob::Calibration(builder, bar_length_m, stream_cameras) => {
+        StreamJob::Calibration(builder, bar_length_m, stream_cameras, source) => {
             let (sets, usable) = (builder.len(), builder.usable());
             let config = CalibrateConfig {
                 bar_length_m,
@@ -391,9 +407,11 @@ fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Res
                 .finish(Vec::new(), &config, &mut iteration_poster(scope))
                 .map_err(|e| format!("calibration from {sets} sets ({usable} usable): {e}"))?;
             let mut message = calibrated(&calibration, &bar_lengths_m, bar_length_m, None)?;
-            message["source"] = json!("stream");
+            message["source"] = json!(source);
             message["sets"] = json!(sets);
-            message["against_stream"] = against_stream(&calibration.cameras, &stream_cameras);
+            if let Some(stream_cameras) = stream_cameras {
+                message["against_stream"] = against_stream(&calibration.cameras, &stream_cameras);
+            }
             post(scope, &message);
         }
     }

@@ -1,0 +1,472 @@
+//! Local files opened in the page: image sequences, one per camera, decoded
+//! by the browser itself, with the capture's calibration and frame rate
+//! when they come along.
+//!
+//! **Naming.** A file's camera is its folder (a capture directory opened as
+//! a folder: `cam1/000000.png`), or without one the name before its last
+//! number (`cam1_000000.png`, `left-0001.jpg`); its frame is that last
+//! number. Cameras are taken in natural order (`cam2` before `cam10`); a
+//! set is a frame number every camera has (the others are counted and left
+//! out). `rig.json` (any bodycap calibration file) gives the cameras;
+//! `capture.json` the frame rate. Without a calibration the page's own
+//! (from **1 ·** or **1b ·**) is used, when it has as many cameras.
+//!
+//! **Decoding.** Each image is decoded by `createImageBitmap`, drawn on a
+//! scratch canvas and read back; colour images become grey by their luma
+//! (Rec. 601 weights).
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::rc::{Rc, Weak};
+
+use solver::GrayImage;
+use solver::camera::Camera;
+use wasm_bindgen::JsCast as _;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen_futures::JsFuture;
+use web_sys::{
+    CanvasRenderingContext2d, Document, File, HtmlCanvasElement, HtmlElement, HtmlInputElement,
+    Window,
+};
+
+use crate::app::{App, element};
+
+/// Image file extensions the page decodes (the browser's own formats).
+const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "webp", "gif", "avif"];
+
+/// Frame rate assumed when no `capture.json` says otherwise, frames/s.
+pub const DEFAULT_FRAME_RATE_HZ: f64 = 25.0;
+
+/// An opened image sequence.
+pub struct LocalSequence {
+    /// Camera names (their folder or file prefix), in camera order.
+    pub camera_names: Vec<String>,
+    /// Per set, per camera, its file; sets in frame order.
+    pub sets: Vec<Vec<File>>,
+    /// Frame numbers of the sets.
+    pub frame_numbers: Vec<u64>,
+    /// The cameras of a calibration file among the files, if any.
+    pub rig: Option<Vec<Camera>>,
+    /// Frame rate, frames per second.
+    pub frame_rate_hz: f64,
+    /// Frames left out because some camera lacks them.
+    pub incomplete_frames: usize,
+    /// Files not understood (neither image nor calibration nor capture).
+    pub ignored: Vec<String>,
+}
+
+/// A file's path as opened: its path within an opened folder, else its
+/// name.
+fn path_of(file: &File) -> String {
+    let relative = js_sys::Reflect::get(file, &JsValue::from_str("webkitRelativePath"))
+        .ok()
+        .and_then(|v| v.as_string())
+        .unwrap_or_default();
+    if relative.is_empty() {
+        file.name()
+    } else {
+        relative
+    }
+}
+
+/// An image path's camera key and frame number (see the module doc).
+fn camera_and_frame(path: &str) -> Option<(String, u64)> {
+    let (folder, name) = match path.rsplit_once('/') {
+        Some((folder, name)) => (Some(folder), name),
+        None => (None, path),
+    };
+    let (stem, extension) = name.rsplit_once('.')?;
+    if !IMAGE_EXTENSIONS.contains(&extension.to_ascii_lowercase().as_str()) {
+        return None;
+    }
+    // The last run of digits in the stem.
+    let end = stem.rfind(|c: char| c.is_ascii_digit())? + 1;
+    let start = stem[..end]
+        .rfind(|c: char| !c.is_ascii_digit())
+        .map_or(0, |k| k + 1);
+    let frame = stem[start..end].parse().ok()?;
+    let camera = match folder {
+        // Within an opened capture folder: the camera's own folder.
+        Some(folder) => folder.rsplit('/').next().unwrap_or(folder).to_owned(),
+        None => stem[..start].to_owned(),
+    };
+    Some((camera, frame))
+}
+
+/// `a` before `b` with runs of digits compared as numbers (`cam2` before
+/// `cam10`).
+fn natural_order(a: &str, b: &str) -> std::cmp::Ordering {
+    fn chunks(s: &str) -> Vec<(bool, &str)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let bytes = s.as_bytes();
+        for k in 1..=bytes.len() {
+            if k == bytes.len() || bytes[k].is_ascii_digit() != bytes[start].is_ascii_digit() {
+                out.push((bytes[start].is_ascii_digit(), &s[start..k]));
+                start = k;
+            }
+        }
+        out
+    }
+    for ((a_digits, a), (b_digits, b)) in chunks(a).into_iter().zip(chunks(b)) {
+        let order = if a_digits && b_digits {
+            a.len().cmp(&b.len()).then_with(|| a.cmp(b))
+        } else {
+            a.cmp(b)
+        };
+        if order.is_ne() {
+            return order;
+        }
+    }
+    a.len().cmp(&b.len())
+}
+
+/// Reads a file's text.
+async fn text_of(file: &File) -> Result<String, String> {
+    JsFuture::from(file.text())
+        .await
+        .map_err(|e| format!("{}: {e:?}", file.name()))?
+        .as_string()
+        .ok_or_else(|| format!("{}: not text", file.name()))
+}
+
+/// Groups `files` into a sequence (see the module doc), reading the
+/// calibration and capture files among them.
+///
+/// # Errors
+/// No image files, a calibration file that does not parse, or a
+/// calibration with another camera count than the images.
+pub async fn open(files: Vec<File>) -> Result<LocalSequence, String> {
+    let mut by_camera: BTreeMap<String, BTreeMap<u64, File>> = BTreeMap::new();
+    let mut rig = None;
+    let mut frame_rate_hz = DEFAULT_FRAME_RATE_HZ;
+    let mut ignored = Vec::new();
+    for file in files {
+        let path = path_of(&file);
+        if let Some((camera, frame)) = camera_and_frame(&path) {
+            by_camera.entry(camera).or_default().insert(frame, file);
+            continue;
+        }
+        if !path.to_ascii_lowercase().ends_with(".json") {
+            ignored.push(path);
+            continue;
+        }
+        let text = text_of(&file).await?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| format!("{path}: not JSON: {e}"))?;
+        match value.get("format").and_then(serde_json::Value::as_str) {
+            Some("bodycap-capture") => {
+                if let Some(rate) = value
+                    .get("frame_rate_hz")
+                    .and_then(serde_json::Value::as_f64)
+                    .filter(|r| *r > 0.0 && r.is_finite())
+                {
+                    frame_rate_hz = rate;
+                }
+            }
+            _ if value.get("cameras").is_some() && !path.ends_with("truth.json") => {
+                let parsed = solver::rig::Rig::from_json(&text)
+                    .map_err(|e| format!("{path}: not a calibration: {e}"))?;
+                rig = Some(parsed.cameras);
+            }
+            _ => ignored.push(path),
+        }
+    }
+    if by_camera.is_empty() {
+        return Err(format!(
+            "no image files among those opened (extensions {}); ignored: {}",
+            IMAGE_EXTENSIONS.join(", "),
+            ignored.join(", ")
+        ));
+    }
+    let mut cameras: Vec<(String, BTreeMap<u64, File>)> = by_camera.into_iter().collect();
+    cameras.sort_by(|a, b| natural_order(&a.0, &b.0));
+    if let Some(rig) = &rig
+        && rig.len() != cameras.len()
+    {
+        return Err(format!(
+            "the calibration has {} cameras, the images {} ({})",
+            rig.len(),
+            cameras.len(),
+            cameras
+                .iter()
+                .map(|(name, _)| name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    let all_frames: std::collections::BTreeSet<u64> = cameras
+        .iter()
+        .flat_map(|(_, frames)| frames.keys().copied())
+        .collect();
+    let mut sets = Vec::new();
+    let mut frame_numbers = Vec::new();
+    let mut incomplete_frames = 0;
+    for frame in all_frames {
+        let files: Option<Vec<File>> = cameras
+            .iter()
+            .map(|(_, frames)| frames.get(&frame).cloned())
+            .collect();
+        match files {
+            Some(files) => {
+                sets.push(files);
+                frame_numbers.push(frame);
+            }
+            None => incomplete_frames += 1,
+        }
+    }
+    if sets.is_empty() {
+        return Err(format!(
+            "no frame that every camera ({}) has",
+            cameras.len()
+        ));
+    }
+    Ok(LocalSequence {
+        camera_names: cameras.into_iter().map(|(name, _)| name).collect(),
+        sets,
+        frame_numbers,
+        rig,
+        frame_rate_hz,
+        incomplete_frames,
+        ignored,
+    })
+}
+
+/// Decodes one image file to grey.
+///
+/// # Errors
+/// A file the browser cannot decode, or no 2-D canvas.
+pub async fn decode(
+    window: &Window,
+    document: &Document,
+    file: &File,
+) -> Result<GrayImage, String> {
+    let fail = |what: &str, error: JsValue| format!("{}: {what}: {error:?}", file.name());
+    let promise = window
+        .create_image_bitmap_with_blob(file)
+        .map_err(|e| fail("cannot decode", e))?;
+    let bitmap: web_sys::ImageBitmap = JsFuture::from(promise)
+        .await
+        .map_err(|e| fail("cannot decode", e))?
+        .unchecked_into();
+    let (width, height) = (bitmap.width(), bitmap.height());
+    let canvas: HtmlCanvasElement = document
+        .create_element("canvas")
+        .map_err(|e| fail("no canvas", e))?
+        .unchecked_into();
+    canvas.set_width(width);
+    canvas.set_height(height);
+    let options = js_sys::Object::new();
+    let _ = js_sys::Reflect::set(&options, &"willReadFrequently".into(), &JsValue::TRUE);
+    let context: CanvasRenderingContext2d = canvas
+        .get_context_with_context_options("2d", &options)
+        .map_err(|e| fail("no 2-D context", e))?
+        .ok_or_else(|| format!("{}: no 2-D context", file.name()))?
+        .unchecked_into();
+    context
+        .draw_image_with_image_bitmap(&bitmap, 0.0, 0.0)
+        .map_err(|e| fail("cannot draw", e))?;
+    bitmap.close();
+    let rgba = context
+        .get_image_data(0.0, 0.0, f64::from(width), f64::from(height))
+        .map_err(|e| fail("cannot read back", e))?
+        .data();
+    let grey = rgba
+        .chunks_exact(4)
+        .map(|p| {
+            let luma = 299 * u32::from(p[0]) + 587 * u32::from(p[1]) + 114 * u32::from(p[2]);
+            ((luma + 500) / 1000) as u8
+        })
+        .collect();
+    GrayImage::from_pixels(width, height, grey).map_err(|e| format!("{}: {e}", file.name()))
+}
+
+/// Decodes one set (one file per camera).
+///
+/// # Errors
+/// As [`decode`].
+pub async fn decode_set(
+    window: &Window,
+    document: &Document,
+    files: &[File],
+) -> Result<Vec<GrayImage>, String> {
+    let mut images = Vec::with_capacity(files.len());
+    for file in files {
+        images.push(decode(window, document, file).await?);
+    }
+    Ok(images)
+}
+
+/// What a button's click asks of the local files (`None`: a bad setting).
+type PurposeOfClick = Box<dyn Fn() -> Option<Purpose>>;
+
+/// What a run over the local files does with them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Purpose {
+    /// Calibrate from the bar in them (its length, metres).
+    Calibrate(f64),
+    /// Reconstruct, track and fit.
+    Motion,
+}
+
+/// Wires the local-file controls: the file and folder pickers, the two
+/// runs over the opened files, and closing them.
+pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValue> {
+    let summary: HtmlElement = element(document, "local-files")?;
+    for id in ["open-files", "open-folder"] {
+        let input: HtmlInputElement = element(document, id)?;
+        let weak = Rc::downgrade(app);
+        let shown = summary.clone();
+        let picker = input.clone();
+        let on_change = Closure::<dyn FnMut()>::new(move || {
+            let files: Vec<File> = picker
+                .files()
+                .map(|list| (0..list.length()).filter_map(|k| list.get(k)).collect())
+                .unwrap_or_default();
+            if files.is_empty() {
+                return;
+            }
+            let (weak, shown) = (weak.clone(), shown.clone());
+            wasm_bindgen_futures::spawn_local(async move {
+                if let Err(error) = open_in_page(&weak, files, &shown).await {
+                    shown.set_text_content(Some(&format!("local files: {error}")));
+                    let _ = shown.set_attribute("data-state", "error");
+                }
+            });
+        });
+        input.add_event_listener_with_callback("change", on_change.as_ref().unchecked_ref())?;
+        // The listeners live as long as the page.
+        on_change.forget();
+    }
+    let bar_length: HtmlInputElement = element(document, "bar-length-m")?;
+    let runs: [(&str, PurposeOfClick); 2] = [
+        (
+            "local-calibrate",
+            Box::new(move || {
+                let length = bar_length.value_as_number();
+                (length.is_finite() && length > 0.0).then_some(Purpose::Calibrate(length))
+            }),
+        ),
+        ("local-fit", Box::new(|| Some(Purpose::Motion))),
+    ];
+    for (id, purpose) in runs {
+        let button: HtmlElement = element(document, id)?;
+        let weak = Rc::downgrade(app);
+        let on_click = Closure::<dyn FnMut()>::new(move || {
+            let Some(purpose) = purpose() else {
+                fail(&weak, "the bar length must be a positive number of metres");
+                return;
+            };
+            let weak = weak.clone();
+            wasm_bindgen_futures::spawn_local(async move {
+                if let Err(error) = run(&weak, purpose).await {
+                    fail(&weak, &error);
+                }
+            });
+        });
+        button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;
+        on_click.forget();
+    }
+    let close: HtmlElement = element(document, "close-files")?;
+    let weak = Rc::downgrade(app);
+    let shown = summary;
+    let on_close = Closure::<dyn FnMut()>::new(move || {
+        if let Some(app) = weak.upgrade() {
+            app.borrow_mut().close_local();
+            shown.set_text_content(Some(""));
+            let _ = shown.set_attribute("data-sets", "0");
+            let _ = shown.set_attribute("data-state", "closed");
+        }
+    });
+    close.add_event_listener_with_callback("click", on_close.as_ref().unchecked_ref())?;
+    on_close.forget();
+    Ok(())
+}
+
+/// Shows `text` as the workflow's failure.
+fn fail(app: &Weak<RefCell<App>>, text: &str) {
+    if let Some(app) = app.upgrade()
+        && let Some(workflow) = app.borrow_mut().workflow_mut()
+    {
+        workflow.fail(text);
+    }
+}
+
+/// Groups the picked files, decodes their first set and shows them.
+async fn open_in_page(
+    app: &Weak<RefCell<App>>,
+    files: Vec<File>,
+    summary: &HtmlElement,
+) -> Result<(), String> {
+    let app_rc = app.upgrade().ok_or("the page is gone")?;
+    let (window, document) = app_rc.borrow().window_and_document();
+    summary.set_text_content(Some(&format!(
+        "local files: reading {} files…",
+        files.len()
+    )));
+    let sequence = Rc::new(open(files).await?);
+    let first = decode_set(&window, &document, &sequence.sets[0]).await?;
+    let sizes: Vec<(u32, u32)> = first.iter().map(|i| (i.width(), i.height())).collect();
+    let text = app_rc.borrow_mut().open_local(Rc::clone(&sequence), &first);
+    summary.set_text_content(Some(&text));
+    let _ = summary.set_attribute("data-sets", &sequence.sets.len().to_string());
+    let _ = summary.set_attribute("data-cameras", &sizes.len().to_string());
+    let _ = summary.set_attribute("data-state", "open");
+    Ok(())
+}
+
+/// Passes every set of the opened files to the worker — decoded one by
+/// one, each shown as it goes — for a calibration or the motion step.
+async fn run(app: &Weak<RefCell<App>>, purpose: Purpose) -> Result<(), String> {
+    let app_rc = app.upgrade().ok_or("the page is gone")?;
+    let (window, document) = app_rc.borrow().window_and_document();
+    let (sequence, cameras, calibration) = app_rc
+        .borrow()
+        .local_files()
+        .ok_or("no local files open: open image files or a capture folder first")?;
+    {
+        let mut app = app_rc.borrow_mut();
+        let workflow = app
+            .workflow_mut()
+            .ok_or("the solver's worker is not running")?;
+        match purpose {
+            Purpose::Calibrate(length) => {
+                workflow.begin_stream_calibration(&cameras, length, "files", calibration.is_some());
+            }
+            Purpose::Motion => {
+                let label = calibration.ok_or(
+                    "the files have no calibration: open rig.json with them, or calibrate \
+                     first (1 ·, 1b · or Calibrate from files)",
+                )?;
+                workflow.begin_stream(&cameras, sequence.frame_rate_hz, label);
+            }
+        }
+    }
+    let total = sequence.sets.len();
+    for (k, files) in sequence.sets.iter().enumerate() {
+        let images = decode_set(&window, &document, files).await?;
+        if let Some((w, h)) = images
+            .iter()
+            .zip(&cameras)
+            .find(|(i, c)| (i.width(), i.height()) != (c.width_px, c.height_px))
+            .map(|(i, _)| (i.width(), i.height()))
+        {
+            return Err(format!(
+                "frame {}: an image of {w}×{h} px among cameras of another size",
+                sequence.frame_numbers[k]
+            ));
+        }
+        let mut app = app_rc.borrow_mut();
+        app.show_local_set(&images);
+        let workflow = app
+            .workflow_mut()
+            .ok_or("the solver's worker is not running")?;
+        workflow.stream_set(&images.iter().collect::<Vec<_>>());
+        workflow.show_progress("passing the files' sets to the solver", k + 1, total);
+    }
+    let mut app = app_rc.borrow_mut();
+    if let Some(workflow) = app.workflow_mut() {
+        workflow.end_stream();
+    }
+    Ok(())
+}
