@@ -484,10 +484,10 @@ impl App {
         };
         match bar_length_m {
             Some(length) => {
-                workflow.begin_stream_calibration(&info.cameras, length, "stream", true)
+                workflow.begin_stream_calibration(&info.cameras, length, "stream", true);
             }
             None => {
-                workflow.begin_stream(&info.cameras, info.frame_rate_hz, "the stream's cameras")
+                workflow.begin_stream(&info.cameras, info.frame_rate_hz, "the stream's cameras");
             }
         }
         self.collecting = sets;
