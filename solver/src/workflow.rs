@@ -402,6 +402,12 @@ impl MotionBuilder {
         }
     }
 
+    /// The cameras the sets are reconstructed with.
+    #[must_use]
+    pub fn cameras(&self) -> &[Camera] {
+        self.reconstructor.cameras()
+    }
+
     /// Sets reconstructed so far.
     #[must_use]
     pub fn len(&self) -> usize {

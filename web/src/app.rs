@@ -158,6 +158,10 @@ pub struct App {
     /// The bridge's stream description that came while local files were
     /// open (shown again when they are closed).
     held_stream_info: Option<StreamInfo>,
+    /// The motion frame whose views the worker is preparing, and the one
+    /// asked for since (requests go one at a time).
+    frame_view_in_flight: Option<usize>,
+    frame_view_wanted: Option<usize>,
     /// Sets of the stream still to pass to the worker's motion step.
     collecting: usize,
     scene: Option<Scene>,
@@ -310,6 +314,8 @@ impl App {
             sketch: crate::sketch::SketchTool::default(),
             local: None,
             held_stream_info: None,
+            frame_view_in_flight: None,
+            frame_view_wanted: None,
             collecting: 0,
             scene: None,
             scene_problem: None,
@@ -533,6 +539,17 @@ impl App {
                 self.timeline.load(motion);
                 self.cloud.clear();
                 self.show_timeline_frame();
+            }
+            WorkerEvent::FrameView(frame, outlines) => {
+                self.frame_view_in_flight = None;
+                for (view, outline) in self.views.iter_mut().zip(outlines) {
+                    view.set_model_outline(outline, frame);
+                }
+                if let Some(wanted) = self.frame_view_wanted.take()
+                    && wanted != frame
+                {
+                    self.want_frame_view(wanted);
+                }
             }
             WorkerEvent::Outline(camera, points) => {
                 if let Some(view) = self.views.get_mut(camera) {
@@ -781,6 +798,41 @@ impl App {
             }
         }
         self.timeline.show();
+    }
+
+    /// Shows the views of motion frame `frame` (paused on it): the images
+    /// — the synthetic walk's rendered again by the worker, or the local
+    /// files' set — and the fitted body's outline in each. Only where the
+    /// views belong to the motion (standalone, or its local files).
+    fn want_frame_view(&mut self, frame: usize) {
+        let local_sequence = self.local.as_ref().map(|l| Rc::clone(&l.sequence));
+        if self.bridge_mode != BridgeMode::Standalone && local_sequence.is_none() {
+            return;
+        }
+        if self.frame_view_in_flight.is_some() {
+            self.frame_view_wanted = Some(frame);
+            return;
+        }
+        let Some(workflow) = &mut self.workflow else {
+            return;
+        };
+        workflow.request_frame_view(frame);
+        self.frame_view_in_flight = Some(frame);
+        if let Some(sequence) = local_sequence
+            && let Some(files) = sequence.sets.get(frame).cloned()
+        {
+            let (window, document) = self.window_and_document();
+            wasm_bindgen_futures::spawn_local(async move {
+                match crate::local_files::decode_set(&window, &document, &files).await {
+                    Ok(images) => APP.with(|slot| {
+                        if let Some(app) = slot.borrow().as_ref() {
+                            app.borrow_mut().show_local_set(&images);
+                        }
+                    }),
+                    Err(error) => web_sys::console::warn_1(&error.into()),
+                }
+            });
+        }
     }
 
     /// Sends `message` to the bridge, if connected.
@@ -1539,6 +1591,10 @@ fn install_timeline(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
             let mut app = app.borrow_mut();
             app.timeline.playing = !app.timeline.playing;
             app.timeline.show();
+            if !app.timeline.playing && app.timeline.motion.is_some() {
+                let frame = app.timeline.frame;
+                app.want_frame_view(frame);
+            }
         }
     });
     play.add_event_listener_with_callback("click", on_play.as_ref().unchecked_ref())?;
@@ -1550,6 +1606,7 @@ fn install_timeline(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
                 app.timeline.playing = false;
                 app.timeline.frame = frame;
                 app.show_timeline_frame();
+                app.want_frame_view(frame);
             }
         }
     });

@@ -15,6 +15,8 @@ const TARGET_COLOUR: &str = "#35e06f";
 const REPROJECTED_COLOUR: &str = "#ff8c1a";
 /// The body's outline (a snake).
 const OUTLINE_COLOUR: &str = "#4dd2ff";
+/// The fitted body's projected outline.
+const MODEL_OUTLINE_COLOUR: &str = "#c77dff";
 /// A sketch being drawn.
 const SKETCH_COLOUR: &str = "#ffd84d";
 /// Every how many outline points one goes into `data-outline`.
@@ -56,6 +58,9 @@ pub struct CameraView {
     outline: Vec<[f64; 2]>,
     /// A sketch being drawn, pixels (an open polyline).
     sketch: Vec<[f64; 2]>,
+    /// The fitted body's projected outline, pixels (boundary pixels in
+    /// order around it).
+    model_outline: Vec<[f64; 2]>,
     /// Whether the canvas is behind what it should show.
     stale: bool,
 }
@@ -97,6 +102,7 @@ impl CameraView {
             hovered: None,
             outline: Vec::new(),
             sketch: Vec::new(),
+            model_outline: Vec::new(),
             stale: true,
         })
     }
@@ -158,6 +164,20 @@ impl CameraView {
             &serde_json::to_string(&thinned).unwrap_or_default(),
         );
         self.outline = outline;
+        self.stale = true;
+    }
+
+    /// Shows the fitted body's projected outline at motion frame `frame`
+    /// (an empty outline: none).
+    pub fn set_model_outline(&mut self, outline: Vec<[f64; 2]>, frame: usize) {
+        // For tests and scripts: the outline's size and the frame shown.
+        let _ = self
+            .canvas
+            .set_attribute("data-model-outline-points", &outline.len().to_string());
+        let _ = self
+            .canvas
+            .set_attribute("data-view-frame", &frame.to_string());
+        self.model_outline = outline;
         self.stale = true;
     }
 
@@ -307,6 +327,10 @@ impl CameraView {
         if !self.outline.is_empty() {
             self.context.set_stroke_style_str(OUTLINE_COLOUR);
             self.stroke_polyline(&self.outline, true);
+        }
+        if !self.model_outline.is_empty() {
+            self.context.set_stroke_style_str(MODEL_OUTLINE_COLOUR);
+            self.stroke_polyline(&self.model_outline, true);
         }
         if !self.sketch.is_empty() {
             self.context.set_stroke_style_str(SKETCH_COLOUR);

@@ -47,6 +47,8 @@ pub enum WorkerEvent {
     Cloud(Vec<[f64; 3]>),
     /// A refined outline for camera `.0`'s view (pixels, closed).
     Outline(usize, Vec<[f64; 2]>),
+    /// Frame `.0` of the fitted motion: the body's outline per camera.
+    FrameView(usize, Vec<Vec<[f64; 2]>>),
 }
 
 /// One camera's image with what to draw over it.
@@ -196,6 +198,17 @@ impl Workflow {
         self.post_job(&job, label);
     }
 
+    /// Asks for frame `frame`'s views of the fitted motion (without
+    /// touching the panel's state: it is no step of the workflow).
+    pub fn request_frame_view(&mut self, frame: usize) {
+        let job = serde_json::json!({"job": "frame_view", "frame": frame}).to_string();
+        if self.ready {
+            self.post(&job);
+        } else {
+            self.pending.push(job);
+        }
+    }
+
     /// Posts the refit job: the markerless frame fitted again with its
     /// outlines as they now are.
     pub fn run_refit(&mut self) {
@@ -206,12 +219,7 @@ impl Workflow {
     /// view.
     fn show_outline(&mut self, message: &Value) -> Option<WorkerEvent> {
         let camera = usize::try_from(message.get("camera").and_then(Value::as_u64)?).ok()?;
-        let points: Vec<[f64; 2]> = message
-            .get("points")
-            .and_then(Value::as_array)?
-            .iter()
-            .filter_map(|p| Some([p.get(0)?.as_f64()?, p.get(1)?.as_f64()?]))
-            .collect();
+        let points = point2_list(message.get("points"));
         let from = message.get("from").and_then(Value::as_str).unwrap_or("");
         let error = |set: &str, name: &str| {
             message
@@ -424,6 +432,15 @@ impl Workflow {
             }
             Some("markerless") => return Some(self.show_markerless(&message)),
             Some("outline") => return self.show_outline(&message),
+            Some("frame_view") => {
+                let frame = usize::try_from(message.get("frame").and_then(Value::as_u64)?).ok()?;
+                let outlines = message
+                    .get("outlines")
+                    .and_then(Value::as_array)
+                    .map(|per_camera| per_camera.iter().map(|o| point2_list(Some(o))).collect())
+                    .unwrap_or_default();
+                return Some(WorkerEvent::FrameView(frame, outlines));
+            }
             Some("bench") => {
                 let rate = message
                     .get("triplets_per_s")
@@ -734,6 +751,19 @@ impl Workflow {
 }
 
 /// `["set", meta, pixels…]` as images and targets.
+/// A JSON list of `[x, y]` pairs (pixels); malformed pairs left out.
+fn point2_list(value: Option<&Value>) -> Vec<[f64; 2]> {
+    value
+        .and_then(Value::as_array)
+        .map(|points| {
+            points
+                .iter()
+                .filter_map(|p| Some([p.get(0)?.as_f64()?, p.get(1)?.as_f64()?]))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 fn set_event(array: &js_sys::Array) -> Option<WorkerEvent> {
     let meta: Value = serde_json::from_str(&array.get(1).as_string()?).ok()?;
     let sizes = meta.get("sizes")?.as_array()?;
@@ -758,17 +788,7 @@ fn set_event(array: &js_sys::Array) -> Option<WorkerEvent> {
                 })
             })
             .collect();
-        let outline = meta
-            .get("outlines")
-            .and_then(|o| o.get(index))
-            .and_then(Value::as_array)
-            .map(|points| {
-                points
-                    .iter()
-                    .filter_map(|p| Some([p.get(0)?.as_f64()?, p.get(1)?.as_f64()?]))
-                    .collect()
-            })
-            .unwrap_or_default();
+        let outline = point2_list(meta.get("outlines").and_then(|o| o.get(index)));
         views.push(View {
             image,
             targets,

@@ -19,10 +19,9 @@ use solver::silhouette::{OutlineRefinement, model_outline_start, refine_outline}
 use solver::synth::SyntheticScene;
 use solver::synth::surface::{OutlineErrors, SurfaceRendering, outline_errors, tracked_start};
 use solver::workflow::WorkflowConfig;
-use wasm_bindgen::JsValue;
 use web_sys::DedicatedWorkerGlobalScope;
 
-use super::{LAST_FIT, now_ms, post};
+use super::{LAST_FIT, now_ms, post, post_images};
 
 /// Attractors sent to the page at most (the cloud thinned evenly).
 const SHOWN_ATTRACTORS: usize = 4000;
@@ -354,22 +353,14 @@ fn post_views(
     cloud: &[[f64; 3]],
     outlines: &[Vec<Point2<f64>>],
 ) {
-    let message = js_sys::Array::new();
-    message.push(&JsValue::from_str("set"));
-    message.push(&JsValue::from_str(
-        &json!({
+    post_images(
+        scope,
+        json!({
             "index": 0,
-            "sizes": images.iter().map(|i| [i.width(), i.height()]).collect::<Vec<_>>(),
             "targets": images.iter().map(|_| Vec::<[f64; 2]>::new()).collect::<Vec<_>>(),
             "points": cloud,
             "outlines": outlines.iter().map(|o| o.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>()).collect::<Vec<_>>(),
-        })
-        .to_string(),
-    ));
-    for image in images {
-        message.push(&js_sys::Uint8Array::from(image.pixels()));
-    }
-    if let Err(error) = scope.post_message(&message) {
-        web_sys::console::warn_1(&error);
-    }
+        }),
+        images,
+    );
 }

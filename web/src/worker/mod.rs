@@ -28,6 +28,10 @@
 //!   frame's observations;
 //! - `{"job": "refit"}` → `markerless`: the frame fitted again with its
 //!   observations as they now are (outlines sketched or refined included);
+//! - `{"job": "frame_view", "frame": k}` (0-based) → `frame_view`: the
+//!   last fitted body's outline projected into every camera at frame `k`,
+//!   preceded by that frame's images as a `set` when the motion was the
+//!   synthetic walk (see [`frame_view`]);
 //! - `{"job": "bench", "walk_sets": 100}` → `bench`: the walk rendered first,
 //!   then timed through detect → correspond → intersect → track → fit:
 //!   triplets per second, and the poses;
@@ -56,6 +60,7 @@ use solver::workflow::{
     CalibrationBuilder, MotionBuilder, Progress, SyntheticMotion, WorkflowConfig,
     calibrate_synthetic, image_sizes, reconstruct_and_fit, render_walk,
 };
+mod frame_view;
 mod markerless;
 
 use wasm_bindgen::JsCast as _;
@@ -281,6 +286,7 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
                 },
             )
             .map_err(|e| e.to_string())?;
+            frame_view::remember(cameras, Some(config.scene.clone()), &motion);
             post_fitted(scope, &motion, calibrated, skin_levels(&job));
             Ok(())
         }
@@ -288,11 +294,16 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
         Some("markerless") => markerless::markerless_job(scope, &job),
         Some("outline") => markerless::outline_job(scope, &job),
         Some("refit") => markerless::refit_job(scope),
+        Some("frame_view") => {
+            let frame = job.get("frame").and_then(Value::as_u64).unwrap_or(0);
+            frame_view::frame_view_job(scope, usize::try_from(frame).unwrap_or(usize::MAX));
+            Ok(())
+        }
         Some("stream_begin") => begin_stream_job(&job),
         Some("stream_end") => end_stream_job(scope, skin_levels(&job)),
         other => Err(format!(
             "unknown job {other:?}: calibrate, motion, bench, markerless, outline, refit, \
-             stream_begin or stream_end"
+             frame_view, stream_begin or stream_end"
         )),
     }
 }
@@ -392,9 +403,11 @@ fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Res
         .ok_or("stream_end before stream_begin")?;
     match stream_job {
         StreamJob::Motion(builder, frame_time_s, label) => {
+            let cameras = builder.cameras().to_vec();
             let motion = builder
                 .finish(frame_time_s, &mut progress_poster(scope))
                 .map_err(|e| e.to_string())?;
+            frame_view::remember(cameras, None, &motion);
             post_fitted(scope, &motion, &label, skin_levels);
         }
         StreamJob::Calibration(builder, bar_length_m, stream_cameras, source) => {
@@ -447,23 +460,31 @@ fn post_set(
     images: &[GrayImage],
     frame: &FramePoints,
 ) {
-    let message = js_sys::Array::new();
-    message.push(&JsValue::from_str("set"));
     let targets: Vec<Vec<[f64; 2]>> = frame
         .targets
         .iter()
         .map(|view| view.iter().map(|p| [p.x, p.y]).collect())
         .collect();
     let points: Vec<[f64; 3]> = frame.positions().iter().map(|p| [p.x, p.y, p.z]).collect();
-    message.push(&JsValue::from_str(
-        &json!({
-            "index": index,
-            "sizes": images.iter().map(|i| [i.width(), i.height()]).collect::<Vec<_>>(),
-            "targets": targets,
-            "points": points,
-        })
-        .to_string(),
-    ));
+    post_images(
+        scope,
+        json!({"index": index, "targets": targets, "points": points}),
+        images,
+    );
+}
+
+/// Posts `images` to show as `["set", meta JSON, pixels…]`: `meta` (the
+/// set's index, targets, 3-D points, outlines) with the images' sizes added.
+fn post_images(scope: &DedicatedWorkerGlobalScope, mut meta: Value, images: &[GrayImage]) {
+    meta["sizes"] = json!(
+        images
+            .iter()
+            .map(|i| [i.width(), i.height()])
+            .collect::<Vec<_>>()
+    );
+    let message = js_sys::Array::new();
+    message.push(&JsValue::from_str("set"));
+    message.push(&JsValue::from_str(&meta.to_string()));
     for image in images {
         message.push(&js_sys::Uint8Array::from(image.pixels()));
     }
