@@ -348,13 +348,7 @@ async fn check_outlines(client: &Client) -> anyhow::Result<String> {
         sketch_median < 1.0 && sketch_within > 0.6,
         "sketched outline {sketch_median} px median from the truth, {sketch_within} within 1 px"
     );
-    let started = Instant::now();
-    client
-        .find(Locator::Id("refit-markerless"))
-        .await?
-        .click()
-        .await?;
-    wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
+    let refit_s = click_and_wait(client, "refit-markerless", "fitted").await?;
     let rms = workflow_number(client, "data-markerless-rms-deg").await?;
     ensure!(rms < 5.0, "refitted with the outlines: {rms}° RMS");
     Ok(format!(
@@ -364,7 +358,7 @@ async fn check_outlines(client: &Client) -> anyhow::Result<String> {
         100.0 * model_within,
         sketch.len(),
         100.0 * sketch_within,
-        started.elapsed().as_secs_f64()
+        refit_s
     ))
 }
 
@@ -978,25 +972,9 @@ async fn the_workflow_beside_a_live_bridge_in_chromium() -> anyhow::Result<()> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
 async fn calibration_from_a_bar_recording_on_the_bridge_in_chromium() -> anyhow::Result<()> {
-    use bridge::commands::synth::{self, SynthArgs};
     let web_dir = built_app()?;
     let scratch = bodycap_tests::bridge::ScratchWebDir::new("browser-bar")?;
-    let capture = scratch.path().join("bar");
-    synth::run(&SynthArgs {
-        out: capture.clone(),
-        frames: 150,
-        fps: 25.0,
-        seed: 5,
-        bar: true,
-        bar_length: 0.5,
-        interlaced: false,
-        cameras: 3,
-        width: 768,
-        height: 576,
-        k1: 0.0,
-        bvh: None,
-        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
-    })?;
+    let capture = synth_capture(scratch.path(), "bar", true, 150)?;
     let server = bodycap_tests::bridge::start_replay(&web_dir, &capture).await?;
     let driver = ChromeDriver::start()?;
     let client = driver.session(Graphics::WebGl2).await?;
@@ -1005,25 +983,10 @@ async fn calibration_from_a_bar_recording_on_the_bridge_in_chromium() -> anyhow:
             .goto(&format!("http://{}/?backend=webgl2", server.local_addr))
             .await?;
         wait_for_frame_sets(&client).await?;
-        let started = Instant::now();
-        client
-            .find(Locator::Id("run-stream-calibration"))
-            .await?
-            .click()
-            .await?;
-        wait_for_workflow(&client, "calibrated", WORKFLOW_PATIENCE).await?;
-        let seconds = started.elapsed().as_secs_f64();
-        let source = chrome::attribute(&client, "workflow", "data-calibration-source").await?;
-        ensure!(
-            source.as_deref() == Some("stream"),
-            "calibrated from {source:?}"
-        );
-        let percent = workflow_number(&client, "data-principal-distance-error-percent").await?;
-        let baseline_mm = workflow_number(&client, "data-baseline-error-mm").await?;
+        let seconds = click_and_wait(&client, "run-stream-calibration", "calibrated").await?;
+        let (percent, baseline_mm) = calibrated_against_source(&client, "stream").await?;
         let rms_px = workflow_number(&client, "data-calibration-rms-px").await?;
         let spread = workflow_number(&client, "data-bar-spread-percent").await?;
-        ensure!(percent < 0.2, "principal distance off by {percent} %");
-        ensure!(baseline_mm < 3.0, "a baseline off by {baseline_mm} mm");
         ensure!(rms_px > 0.0 && rms_px < 0.2, "reprojection RMS {rms_px} px");
         let report = client
             .find(Locator::Id("calibration-report"))
@@ -1047,14 +1010,23 @@ async fn calibration_from_a_bar_recording_on_the_bridge_in_chromium() -> anyhow:
     outcome
 }
 
-/// A capture written by `bodycap synth` as a user would pick its files:
-/// flat, named `camN_FRAME.png`, with `rig.json` and `capture.json`.
-fn flat_capture(
+/// Clicks button `id` and waits until the workflow is `state`: the
+/// seconds it took.
+async fn click_and_wait(client: &Client, id: &str, state: &str) -> anyhow::Result<f64> {
+    let started = Instant::now();
+    client.find(Locator::Id(id)).await?.click().await?;
+    wait_for_workflow(client, state, WORKFLOW_PATIENCE).await?;
+    Ok(started.elapsed().as_secs_f64())
+}
+
+/// A synthetic capture (`bodycap synth`) of `frames` sets in `scratch/name`:
+/// the bar sequence (a 0.5 m bar) or the walk, three cameras of 768 × 576.
+fn synth_capture(
     scratch: &std::path::Path,
     name: &str,
     bar: bool,
     frames: u64,
-) -> anyhow::Result<Vec<std::path::PathBuf>> {
+) -> anyhow::Result<std::path::PathBuf> {
     use bridge::commands::synth::{self, SynthArgs};
     let capture = scratch.join(name);
     synth::run(&SynthArgs {
@@ -1072,6 +1044,34 @@ fn flat_capture(
         bvh: None,
         bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
     })?;
+    Ok(capture)
+}
+
+/// After a calibration from `source` (`stream`, `files`): the rig against
+/// the source's own cameras — the largest principal distance error (%) and
+/// baseline error (mm), both bounded.
+async fn calibrated_against_source(client: &Client, source: &str) -> anyhow::Result<(f64, f64)> {
+    let found = chrome::attribute(client, "workflow", "data-calibration-source").await?;
+    ensure!(
+        found.as_deref() == Some(source),
+        "calibrated from {found:?}"
+    );
+    let percent = workflow_number(client, "data-principal-distance-error-percent").await?;
+    let baseline_mm = workflow_number(client, "data-baseline-error-mm").await?;
+    ensure!(percent < 0.2, "principal distance off by {percent} %");
+    ensure!(baseline_mm < 3.0, "a baseline off by {baseline_mm} mm");
+    Ok((percent, baseline_mm))
+}
+
+/// A capture written by `bodycap synth` as a user would pick its files:
+/// flat, named `camN_FRAME.png`, with `rig.json` and `capture.json`.
+fn flat_capture(
+    scratch: &std::path::Path,
+    name: &str,
+    bar: bool,
+    frames: u64,
+) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    let capture = synth_capture(scratch, name, bar, frames)?;
     let flat = scratch.join(format!("{name}-files"));
     std::fs::create_dir_all(&flat)?;
     let mut paths = Vec::new();
@@ -1147,10 +1147,7 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
     let outcome = async {
         let opened = open_files(&client, &walk, 30).await?;
         ensure!(opened.contains("the files' calibration"), "{opened}");
-        let started = Instant::now();
-        client.find(Locator::Id("local-fit")).await?.click().await?;
-        wait_for_workflow(&client, "fitted", WORKFLOW_PATIENCE).await?;
-        let fit_s = started.elapsed().as_secs_f64();
+        let fit_s = click_and_wait(&client, "local-fit", "fitted").await?;
         let progress = client
             .find(Locator::Id("workflow-progress"))
             .await?
@@ -1179,23 +1176,8 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
             .click()
             .await?;
         open_files(&client, &bar, 120).await?;
-        let started = Instant::now();
-        client
-            .find(Locator::Id("local-calibrate"))
-            .await?
-            .click()
-            .await?;
-        wait_for_workflow(&client, "calibrated", WORKFLOW_PATIENCE).await?;
-        let calibrate_s = started.elapsed().as_secs_f64();
-        let source = chrome::attribute(&client, "workflow", "data-calibration-source").await?;
-        ensure!(
-            source.as_deref() == Some("files"),
-            "calibrated from {source:?}"
-        );
-        let percent = workflow_number(&client, "data-principal-distance-error-percent").await?;
-        let baseline_mm = workflow_number(&client, "data-baseline-error-mm").await?;
-        ensure!(percent < 0.2, "principal distance off by {percent} %");
-        ensure!(baseline_mm < 3.0, "a baseline off by {baseline_mm} mm");
+        let calibrate_s = click_and_wait(&client, "local-calibrate", "calibrated").await?;
+        let (percent, baseline_mm) = calibrated_against_source(&client, "files").await?;
         println!(
             "local files: 30 walk sets reconstructed and fitted in {fit_s:.1} s ({progress}); \
              120 bar sets calibrated in {calibrate_s:.1} s: principal distances within \

@@ -116,11 +116,7 @@ fn fit(c: &mut Criterion) {
         return;
     };
     let set = MarkerSet::standard(&model);
-    let positions: Vec<_> = set
-        .positions(&model, &truth)
-        .into_iter()
-        .map(Some)
-        .collect();
+    let positions = set.seen_exactly(&model, &truth);
     let markers = MarkerObservations {
         set: &set,
         positions: &positions,

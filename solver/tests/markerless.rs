@@ -148,11 +148,7 @@ fn markers_stereo_and_silhouettes_fit_together_from_a_wider_start() {
         ..
     } = Scene::observed(6.0);
     let set = MarkerSet::standard(&model);
-    let positions: Vec<_> = set
-        .positions(&model, &truth)
-        .into_iter()
-        .map(Some)
-        .collect();
+    let positions = set.seen_exactly(&model, &truth);
     let markers = MarkerObservations {
         set: &set,
         positions: &positions,

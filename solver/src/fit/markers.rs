@@ -411,6 +411,13 @@ impl MarkerSet {
             .collect()
     }
 
+    /// Every marker seen at its exact place on the body in `state` (the
+    /// observations of synthetic truth).
+    #[must_use]
+    pub fn seen_exactly(&self, model: &BodyModel, state: &BodyState) -> Vec<Option<Point3<f64>>> {
+        self.positions(model, state).into_iter().map(Some).collect()
+    }
+
     /// An automatic start for a person standing roughly upright: the
     /// standard body, turned about the vertical and moved so that its markers
     /// best match the observed ones (those present).
@@ -776,11 +783,7 @@ mod tests {
         let model = BodyModel::standard();
         let set = MarkerSet::standard(&model);
         let truth = random_state(&model, 9);
-        let mut observed: Vec<Option<Point3<f64>>> = set
-            .positions(&model, &truth)
-            .into_iter()
-            .map(Some)
-            .collect();
+        let mut observed = set.seen_exactly(&model, &truth);
         for k in (0..observed.len()).step_by(5) {
             observed[k] = None;
         }

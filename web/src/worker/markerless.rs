@@ -163,11 +163,7 @@ fn fit_and_post(
 ) -> Result<(), String> {
     let before = now_ms(scope);
     let set = MarkerSet::standard(&state.model);
-    let positions: Vec<_> = set
-        .positions(&state.model, &state.truth)
-        .into_iter()
-        .map(Some)
-        .collect();
+    let positions = set.seen_exactly(&state.model, &state.truth);
     let markers = MarkerObservations {
         set: &set,
         positions: &positions,
