@@ -1315,11 +1315,19 @@ fn reduced_system<const P: usize>(
         let l_inverse = cholesky_factor_inverse(&v)?;
         let ws = &normals.w[normals.w_start[index]..normals.w_start[index + 1]];
         let mut columns = y_batch.columns_mut(6 * filled, 6);
-        columns.fill(0.0);
-        for (w, &c) in ws.iter().zip(&block.cameras) {
-            columns
-                .fixed_view_mut::<P, 6>(c * P, 0)
-                .copy_from(&times_lower_transpose(w, &l_inverse));
+        // Every camera's rows are written: `Y_b` of the cameras that see the
+        // block, zero for the others (usually none: zeroing all first cost
+        // as much as the rest of this loop).
+        let mut seen = block.cameras.iter().zip(ws).peekable();
+        for c in 0..camera_count {
+            let mut rows = columns.fixed_view_mut::<P, 6>(c * P, 0);
+            match seen.peek() {
+                Some(&(&seen_by, w)) if seen_by == c => {
+                    rows.copy_from(&times_lower_transpose(w, &l_inverse));
+                    seen.next();
+                }
+                _ => rows.fill(0.0),
+            }
         }
         h_batch
             .fixed_rows_mut::<6>(6 * filled)
