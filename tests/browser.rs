@@ -1095,6 +1095,41 @@ fn flat_capture(
     Ok(paths)
 }
 
+/// The walk of `capture` as one lossless VP9 `WebM` per camera
+/// (`camN.webm`, by Debian's ffmpeg), with its `rig.json`.
+fn video_capture(capture: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    let mut paths = vec![capture.join("rig.json")];
+    for camera in 1..=3 {
+        let video = capture.join(format!("cam{camera}.webm"));
+        let status = std::process::Command::new("ffmpeg")
+            .args([
+                "-loglevel",
+                "error",
+                "-y",
+                "-framerate",
+                "25",
+                "-start_number",
+                "0",
+                "-i",
+            ])
+            .arg(capture.join(format!("cam{camera}/%06d.png")))
+            .args([
+                "-c:v",
+                "libvpx-vp9",
+                "-lossless",
+                "1",
+                "-pix_fmt",
+                "yuv420p",
+            ])
+            .arg(&video)
+            .status()
+            .context("ffmpeg (Debian package ffmpeg) is needed to encode the test videos")?;
+        ensure!(status.success(), "ffmpeg failed on camera {camera}");
+        paths.push(video);
+    }
+    Ok(paths)
+}
+
 /// Picks `paths` in the page's file input and waits until they are open.
 async fn open_files(
     client: &Client,
@@ -1131,6 +1166,37 @@ async fn open_files(
         );
         tokio::time::sleep(Duration::from_millis(250)).await;
     }
+}
+
+/// Videos opened as local files in a standalone page (one `WebM` per camera
+/// and the rig, no `capture.json`: the page's 25 fps): decoded frame by
+/// frame by the browser, reconstructed and fitted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs the built wasm app, Chromium and ffmpeg; run by `cargo xtask test`"]
+async fn local_videos_are_fitted_in_chromium() -> anyhow::Result<()> {
+    let web_dir = built_app()?;
+    let scratch = bodycap_tests::bridge::ScratchWebDir::new("browser-videos")?;
+    let capture = synth_capture(scratch.path(), "walk", false, 30)?;
+    let videos = video_capture(&capture)?;
+    let (_site, _driver, client) = standalone_page(&web_dir).await?;
+    let outcome = async {
+        let opened = open_files(&client, &videos, 30).await?;
+        ensure!(opened.contains("the files' calibration"), "{opened}");
+        let fit_s = click_and_wait(&client, "local-fit", "fitted").await?;
+        let progress = client
+            .find(Locator::Id("workflow-progress"))
+            .await?
+            .text()
+            .await?;
+        ensure!(progress.contains("fitted: 30 frames"), "{progress}");
+        let rms_mm = workflow_number(&client, "data-rms-mm").await?;
+        ensure!(rms_mm > 0.0 && rms_mm < 20.0, "marker RMS {rms_mm} mm");
+        println!("local videos: 3 × 30 frames decoded, reconstructed and fitted in {fit_s:.1} s ({progress})");
+        no_console_errors(&client).await
+    }
+    .await;
+    let _ = client.close().await;
+    outcome
 }
 
 /// Image sequences opened as local files in a standalone page: a walk

@@ -637,7 +637,7 @@ impl App {
             "local files: {} cameras ({}) × {} sets of {}×{} px at {} fps{}{}; cameras: {}",
             cameras.len(),
             sequence.camera_names.join(", "),
-            sequence.sets.len(),
+            sequence.len(),
             sizes.first().map_or(0, |s| s.0),
             sizes.first().map_or(0, |s| s.1),
             sequence.frame_rate_hz,
@@ -819,11 +819,11 @@ impl App {
         workflow.request_frame_view(frame);
         self.frame_view_in_flight = Some(frame);
         if let Some(sequence) = local_sequence
-            && let Some(files) = sequence.sets.get(frame).cloned()
+            && frame < sequence.len()
         {
             let (window, document) = self.window_and_document();
             wasm_bindgen_futures::spawn_local(async move {
-                match crate::local_files::decode_set(&window, &document, &files).await {
+                match sequence.decode_set(&window, &document, frame).await {
                     Ok(images) => APP.with(|slot| {
                         if let Some(app) = slot.borrow().as_ref() {
                             app.borrow_mut().show_local_set(&images);

@@ -1,6 +1,6 @@
-//! Local files opened in the page: image sequences, one per camera, decoded
-//! by the browser itself, with the capture's calibration and frame rate
-//! when they come along.
+//! Local files opened in the page: image sequences or videos, one per
+//! camera, decoded by the browser itself, with the capture's calibration and
+//! frame rate when they come along.
 //!
 //! **Naming.** A file's camera is its folder (a capture directory opened as
 //! a folder: `cam1/000000.png`), or without one the name before its last
@@ -11,9 +11,16 @@
 //! `capture.json` the frame rate. Without a calibration the page's own
 //! (from **1 ·** or **1b ·**) is used, when it has as many cameras.
 //!
-//! **Decoding.** Each image is decoded by `createImageBitmap`, drawn on a
-//! scratch canvas and read back; colour images become grey by their luma
-//! (Rec. 601 weights).
+//! **Videos** (`webm`, `mp4`, …): one per camera, the camera named by the
+//! file's stem (`cam1.webm`), frames at the frame rate of `capture.json`
+//! or of the page's field (25 by default), frame `k` read at `(k + ½)/fps`
+//! seconds — the middle of its display interval, so rounding of the
+//! timestamps cannot land on a neighbour. The sets are as many as the
+//! shortest video has frames.
+//!
+//! **Decoding.** Each image is decoded by `createImageBitmap` (a video
+//! frame by the `<video>` element, seeked to it), drawn on a scratch canvas
+//! and read back; colour becomes grey by its luma (Rec. 601 weights).
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -26,13 +33,15 @@ use wasm_bindgen::prelude::*;
 use wasm_bindgen_futures::JsFuture;
 use web_sys::{
     CanvasRenderingContext2d, Document, File, HtmlCanvasElement, HtmlElement, HtmlInputElement,
-    Window,
+    HtmlVideoElement, Window,
 };
 
 use crate::app::{App, element};
 
 /// Image file extensions the page decodes (the browser's own formats).
 const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "webp", "gif", "avif"];
+/// Video file extensions (what the browser plays: `WebM` and `MP4` above all).
+const VIDEO_EXTENSIONS: [&str; 6] = ["webm", "mp4", "m4v", "mkv", "mov", "ogv"];
 
 /// Frame rate assumed when no `capture.json` says otherwise, frames/s.
 pub const DEFAULT_FRAME_RATE_HZ: f64 = 25.0;
@@ -41,8 +50,8 @@ pub const DEFAULT_FRAME_RATE_HZ: f64 = 25.0;
 pub struct LocalSequence {
     /// Camera names (their folder or file prefix), in camera order.
     pub camera_names: Vec<String>,
-    /// Per set, per camera, its file; sets in frame order.
-    pub sets: Vec<Vec<File>>,
+    /// Where the sets' images come from.
+    frames: Frames,
     /// Frame numbers of the sets.
     pub frame_numbers: Vec<u64>,
     /// The cameras of a calibration file among the files, if any.
@@ -53,6 +62,130 @@ pub struct LocalSequence {
     pub incomplete_frames: usize,
     /// Files not understood (neither image nor calibration nor capture).
     pub ignored: Vec<String>,
+}
+
+/// Where a sequence's images come from.
+enum Frames {
+    /// Per set, per camera, its image file.
+    Images(Vec<Vec<File>>),
+    /// Per camera, its video, loaded, and the frames every video has.
+    Videos(Vec<HtmlVideoElement>, usize),
+}
+
+impl LocalSequence {
+    /// Number of sets.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        match &self.frames {
+            Frames::Images(sets) => sets.len(),
+            Frames::Videos(_, frames) => *frames,
+        }
+    }
+
+    /// Whether there is no set.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Decodes set `index` (one image per camera).
+    ///
+    /// # Errors
+    /// No such set, or a file the browser cannot decode.
+    pub async fn decode_set(
+        &self,
+        window: &Window,
+        document: &Document,
+        index: usize,
+    ) -> Result<Vec<GrayImage>, String> {
+        match &self.frames {
+            Frames::Images(sets) => {
+                let files = sets
+                    .get(index)
+                    .ok_or_else(|| format!("no set {index}: there are {}", sets.len()))?;
+                let mut images = Vec::with_capacity(files.len());
+                for file in files {
+                    images.push(decode(window, document, file).await?);
+                }
+                Ok(images)
+            }
+            Frames::Videos(videos, frames) => {
+                if index >= *frames {
+                    return Err(format!("no set {index}: the videos have {frames} frames"));
+                }
+                let time_s = (index as f64 + 0.5) / self.frame_rate_hz;
+                let mut images = Vec::with_capacity(videos.len());
+                for video in videos {
+                    images.push(video_frame(document, video, time_s).await?);
+                }
+                Ok(images)
+            }
+        }
+    }
+}
+
+/// Resolves when `target` fires `name`, fails when it fires `error`.
+async fn next_event(target: &web_sys::EventTarget, name: &str) -> Result<(), String> {
+    let promise = js_sys::Promise::new(&mut |resolve, reject| {
+        let options = web_sys::AddEventListenerOptions::new();
+        options.set_once(true);
+        let _ = target.add_event_listener_with_callback_and_add_event_listener_options(
+            name, &resolve, &options,
+        );
+        let _ = target.add_event_listener_with_callback_and_add_event_listener_options(
+            "error", &reject, &options,
+        );
+    });
+    JsFuture::from(promise)
+        .await
+        .map(|_| ())
+        .map_err(|_| format!("the browser failed waiting for {name}"))
+}
+
+/// A video file loaded far enough to seek in: its element, and its length
+/// in frames at `frame_rate_hz`.
+async fn load_video(
+    document: &Document,
+    file: &File,
+    frame_rate_hz: f64,
+) -> Result<(HtmlVideoElement, usize), String> {
+    let fail = |why: String| format!("{}: {why}", file.name());
+    let video: HtmlVideoElement = document
+        .create_element("video")
+        .map_err(|e| fail(format!("no video element: {e:?}")))?
+        .unchecked_into();
+    video.set_muted(true);
+    video.set_preload("auto");
+    let url = web_sys::Url::create_object_url_with_blob(file)
+        .map_err(|e| fail(format!("no object URL: {e:?}")))?;
+    let loaded = next_event(&video, "loadeddata");
+    video.set_src(&url);
+    loaded.await.map_err(fail)?;
+    let duration_s = video.duration();
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(fail(format!(
+            "its duration is {duration_s} s: a video the browser cannot seek in"
+        )));
+    }
+    // The duration ends with the last frame's display interval.
+    Ok((video, (duration_s * frame_rate_hz).round() as usize))
+}
+
+/// The video's frame at `time_s`, grey.
+async fn video_frame(
+    document: &Document,
+    video: &HtmlVideoElement,
+    time_s: f64,
+) -> Result<GrayImage, String> {
+    let seeked = next_event(video, "seeked");
+    video.set_current_time(time_s);
+    seeked.await?;
+    let (width, height) = (video.video_width(), video.video_height());
+    let context = scratch_context(document, width, height)?;
+    context
+        .draw_image_with_html_video_element(video, 0.0, 0.0)
+        .map_err(|e| format!("cannot draw the video frame: {e:?}"))?;
+    grey_of(&context, width, height)
 }
 
 /// A file's path as opened: its path within an opened folder, else its
@@ -121,6 +254,65 @@ fn natural_order(a: &str, b: &str) -> std::cmp::Ordering {
     a.len().cmp(&b.len())
 }
 
+/// A video path's camera: its file stem.
+fn video_camera(path: &str) -> Option<String> {
+    let name = path.rsplit('/').next()?;
+    let (stem, extension) = name.rsplit_once('.')?;
+    VIDEO_EXTENSIONS
+        .contains(&extension.to_ascii_lowercase().as_str())
+        .then(|| stem.to_owned())
+}
+
+/// A calibration of as many cameras as `names`, or what is wrong.
+fn check_camera_count<'a>(
+    rig: Option<&Vec<Camera>>,
+    names: impl Iterator<Item = &'a str>,
+) -> Result<(), String> {
+    let names: Vec<&str> = names.collect();
+    match rig {
+        Some(rig) if rig.len() != names.len() => Err(format!(
+            "the calibration has {} cameras, the files {} ({})",
+            rig.len(),
+            names.len(),
+            names.join(", ")
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The sequence of one video per camera.
+async fn open_videos(
+    mut videos: Vec<(String, File)>,
+    rig: Option<Vec<Camera>>,
+    frame_rate_hz: f64,
+    ignored: Vec<String>,
+) -> Result<LocalSequence, String> {
+    videos.sort_by(|a, b| natural_order(&a.0, &b.0));
+    check_camera_count(rig.as_ref(), videos.iter().map(|(name, _)| name.as_str()))?;
+    let document = web_sys::window()
+        .and_then(|w| w.document())
+        .ok_or("no document")?;
+    let mut elements = Vec::with_capacity(videos.len());
+    let mut frames = usize::MAX;
+    for (_, file) in &videos {
+        let (video, count) = load_video(&document, file, frame_rate_hz).await?;
+        frames = frames.min(count);
+        elements.push(video);
+    }
+    if frames == 0 || frames == usize::MAX {
+        return Err("the videos hold no frame".into());
+    }
+    Ok(LocalSequence {
+        camera_names: videos.into_iter().map(|(name, _)| name).collect(),
+        frames: Frames::Videos(elements, frames),
+        frame_numbers: (0..frames as u64).collect(),
+        rig,
+        frame_rate_hz,
+        incomplete_frames: 0,
+        ignored,
+    })
+}
+
 /// Reads a file's text.
 async fn text_of(file: &File) -> Result<String, String> {
     JsFuture::from(file.text())
@@ -130,71 +322,98 @@ async fn text_of(file: &File) -> Result<String, String> {
         .ok_or_else(|| format!("{}: not text", file.name()))
 }
 
+/// What a JSON file among the opened ones is.
+enum JsonFile {
+    /// `capture.json`, with its frame rate if it gives one.
+    Capture(Option<f64>),
+    /// A calibration's cameras.
+    Calibration(Vec<Camera>),
+    /// Something else (`truth.json`, say).
+    Other,
+}
+
+/// Reads the JSON file at `path`, of text `text`.
+fn read_json(path: &str, text: &str) -> Result<JsonFile, String> {
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| format!("{path}: not JSON: {e}"))?;
+    Ok(
+        match value.get("format").and_then(serde_json::Value::as_str) {
+            Some("bodycap-capture") => JsonFile::Capture(
+                value
+                    .get("frame_rate_hz")
+                    .and_then(serde_json::Value::as_f64)
+                    .filter(|r| *r > 0.0 && r.is_finite()),
+            ),
+            _ if value.get("cameras").is_some() && !path.ends_with("truth.json") => {
+                JsonFile::Calibration(
+                    solver::rig::Rig::from_json(text)
+                        .map_err(|e| format!("{path}: not a calibration: {e}"))?
+                        .cameras,
+                )
+            }
+            _ => JsonFile::Other,
+        },
+    )
+}
+
 /// Groups `files` into a sequence (see the module doc), reading the
-/// calibration and capture files among them.
+/// calibration and capture files among them; videos without a
+/// `capture.json` are read at `default_rate_hz`.
 ///
 /// # Errors
 /// No image files, a calibration file that does not parse, or a
 /// calibration with another camera count than the images.
-pub async fn open(files: Vec<File>) -> Result<LocalSequence, String> {
+pub async fn open(files: Vec<File>, default_rate_hz: f64) -> Result<LocalSequence, String> {
     let mut by_camera: BTreeMap<String, BTreeMap<u64, File>> = BTreeMap::new();
     let mut rig = None;
-    let mut frame_rate_hz = DEFAULT_FRAME_RATE_HZ;
+    let mut frame_rate_hz = None;
     let mut ignored = Vec::new();
+    let mut videos: Vec<(String, File)> = Vec::new();
     for file in files {
         let path = path_of(&file);
         if let Some((camera, frame)) = camera_and_frame(&path) {
             by_camera.entry(camera).or_default().insert(frame, file);
             continue;
         }
+        if let Some(camera) = video_camera(&path) {
+            videos.push((camera, file));
+            continue;
+        }
         if !path.to_ascii_lowercase().ends_with(".json") {
             ignored.push(path);
             continue;
         }
-        let text = text_of(&file).await?;
-        let value: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| format!("{path}: not JSON: {e}"))?;
-        match value.get("format").and_then(serde_json::Value::as_str) {
-            Some("bodycap-capture") => {
-                if let Some(rate) = value
-                    .get("frame_rate_hz")
-                    .and_then(serde_json::Value::as_f64)
-                    .filter(|r| *r > 0.0 && r.is_finite())
-                {
-                    frame_rate_hz = rate;
-                }
-            }
-            _ if value.get("cameras").is_some() && !path.ends_with("truth.json") => {
-                let parsed = solver::rig::Rig::from_json(&text)
-                    .map_err(|e| format!("{path}: not a calibration: {e}"))?;
-                rig = Some(parsed.cameras);
-            }
-            _ => ignored.push(path),
+        match read_json(&path, &text_of(&file).await?)? {
+            JsonFile::Capture(Some(rate)) => frame_rate_hz = Some(rate),
+            JsonFile::Capture(None) => {}
+            JsonFile::Calibration(cameras) => rig = Some(cameras),
+            JsonFile::Other => ignored.push(path),
         }
     }
+    if !videos.is_empty() {
+        if !by_camera.is_empty() {
+            return Err("open image sequences or videos, not both at once".into());
+        }
+        return open_videos(
+            videos,
+            rig,
+            frame_rate_hz.unwrap_or(default_rate_hz),
+            ignored,
+        )
+        .await;
+    }
+    let frame_rate_hz = frame_rate_hz.unwrap_or(DEFAULT_FRAME_RATE_HZ);
     if by_camera.is_empty() {
         return Err(format!(
-            "no image files among those opened (extensions {}); ignored: {}",
+            "no image or video files among those opened (extensions {}, {}); ignored: {}",
             IMAGE_EXTENSIONS.join(", "),
+            VIDEO_EXTENSIONS.join(", "),
             ignored.join(", ")
         ));
     }
     let mut cameras: Vec<(String, BTreeMap<u64, File>)> = by_camera.into_iter().collect();
     cameras.sort_by(|a, b| natural_order(&a.0, &b.0));
-    if let Some(rig) = &rig
-        && rig.len() != cameras.len()
-    {
-        return Err(format!(
-            "the calibration has {} cameras, the images {} ({})",
-            rig.len(),
-            cameras.len(),
-            cameras
-                .iter()
-                .map(|(name, _)| name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
-    }
+    check_camera_count(rig.as_ref(), cameras.iter().map(|(name, _)| name.as_str()))?;
     let all_frames: std::collections::BTreeSet<u64> = cameras
         .iter()
         .flat_map(|(_, frames)| frames.keys().copied())
@@ -223,13 +442,54 @@ pub async fn open(files: Vec<File>) -> Result<LocalSequence, String> {
     }
     Ok(LocalSequence {
         camera_names: cameras.into_iter().map(|(name, _)| name).collect(),
-        sets,
+        frames: Frames::Images(sets),
         frame_numbers,
         rig,
         frame_rate_hz,
         incomplete_frames,
         ignored,
     })
+}
+
+/// A 2-D context on a scratch canvas of `width` × `height`, read back often.
+fn scratch_context(
+    document: &Document,
+    width: u32,
+    height: u32,
+) -> Result<CanvasRenderingContext2d, String> {
+    let canvas: HtmlCanvasElement = document
+        .create_element("canvas")
+        .map_err(|e| format!("no canvas: {e:?}"))?
+        .unchecked_into();
+    canvas.set_width(width);
+    canvas.set_height(height);
+    let options = js_sys::Object::new();
+    let _ = js_sys::Reflect::set(&options, &"willReadFrequently".into(), &JsValue::TRUE);
+    Ok(canvas
+        .get_context_with_context_options("2d", &options)
+        .map_err(|e| format!("no 2-D context: {e:?}"))?
+        .ok_or("no 2-D context")?
+        .unchecked_into())
+}
+
+/// What `context` holds, as grey (Rec. 601 luma).
+fn grey_of(
+    context: &CanvasRenderingContext2d,
+    width: u32,
+    height: u32,
+) -> Result<GrayImage, String> {
+    let rgba = context
+        .get_image_data(0.0, 0.0, f64::from(width), f64::from(height))
+        .map_err(|e| format!("cannot read the canvas back: {e:?}"))?
+        .data();
+    let grey = rgba
+        .chunks_exact(4)
+        .map(|p| {
+            let luma = 299 * u32::from(p[0]) + 587 * u32::from(p[1]) + 114 * u32::from(p[2]);
+            ((luma + 500) / 1000) as u8
+        })
+        .collect();
+    GrayImage::from_pixels(width, height, grey).map_err(|e| e.to_string())
 }
 
 /// Decodes one image file to grey.
@@ -250,51 +510,13 @@ pub async fn decode(
         .map_err(|e| fail("cannot decode", e))?
         .unchecked_into();
     let (width, height) = (bitmap.width(), bitmap.height());
-    let canvas: HtmlCanvasElement = document
-        .create_element("canvas")
-        .map_err(|e| fail("no canvas", e))?
-        .unchecked_into();
-    canvas.set_width(width);
-    canvas.set_height(height);
-    let options = js_sys::Object::new();
-    let _ = js_sys::Reflect::set(&options, &"willReadFrequently".into(), &JsValue::TRUE);
-    let context: CanvasRenderingContext2d = canvas
-        .get_context_with_context_options("2d", &options)
-        .map_err(|e| fail("no 2-D context", e))?
-        .ok_or_else(|| format!("{}: no 2-D context", file.name()))?
-        .unchecked_into();
+    let context =
+        scratch_context(document, width, height).map_err(|e| format!("{}: {e}", file.name()))?;
     context
         .draw_image_with_image_bitmap(&bitmap, 0.0, 0.0)
         .map_err(|e| fail("cannot draw", e))?;
     bitmap.close();
-    let rgba = context
-        .get_image_data(0.0, 0.0, f64::from(width), f64::from(height))
-        .map_err(|e| fail("cannot read back", e))?
-        .data();
-    let grey = rgba
-        .chunks_exact(4)
-        .map(|p| {
-            let luma = 299 * u32::from(p[0]) + 587 * u32::from(p[1]) + 114 * u32::from(p[2]);
-            ((luma + 500) / 1000) as u8
-        })
-        .collect();
-    GrayImage::from_pixels(width, height, grey).map_err(|e| format!("{}: {e}", file.name()))
-}
-
-/// Decodes one set (one file per camera).
-///
-/// # Errors
-/// As [`decode`].
-pub async fn decode_set(
-    window: &Window,
-    document: &Document,
-    files: &[File],
-) -> Result<Vec<GrayImage>, String> {
-    let mut images = Vec::with_capacity(files.len());
-    for file in files {
-        images.push(decode(window, document, file).await?);
-    }
-    Ok(images)
+    grey_of(&context, width, height).map_err(|e| format!("{}: {e}", file.name()))
 }
 
 /// What a button's click asks of the local files (`None`: a bad setting).
@@ -404,12 +626,16 @@ async fn open_in_page(
         "local files: reading {} files…",
         files.len()
     )));
-    let sequence = Rc::new(open(files).await?);
-    let first = decode_set(&window, &document, &sequence.sets[0]).await?;
+    let rate: HtmlInputElement = element(&document, "local-fps").map_err(|e| format!("{e:?}"))?;
+    let default_rate_hz = Some(rate.value_as_number())
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .unwrap_or(DEFAULT_FRAME_RATE_HZ);
+    let sequence = Rc::new(open(files, default_rate_hz).await?);
+    let first = sequence.decode_set(&window, &document, 0).await?;
     let sizes: Vec<(u32, u32)> = first.iter().map(|i| (i.width(), i.height())).collect();
     let text = app_rc.borrow_mut().open_local(Rc::clone(&sequence), &first);
     summary.set_text_content(Some(&text));
-    let _ = summary.set_attribute("data-sets", &sequence.sets.len().to_string());
+    let _ = summary.set_attribute("data-sets", &sequence.len().to_string());
     let _ = summary.set_attribute("data-cameras", &sizes.len().to_string());
     let _ = summary.set_attribute("data-state", "open");
     Ok(())
@@ -442,9 +668,9 @@ async fn run(app: &Weak<RefCell<App>>, purpose: Purpose) -> Result<(), String> {
             }
         }
     }
-    let total = sequence.sets.len();
-    for (k, files) in sequence.sets.iter().enumerate() {
-        let images = decode_set(&window, &document, files).await?;
+    let total = sequence.len();
+    for k in 0..total {
+        let images = sequence.decode_set(&window, &document, k).await?;
         if let Some((w, h)) = images
             .iter()
             .zip(&cameras)

@@ -125,6 +125,7 @@ impl Xtask {
             SystemPackage::CHROMIUM,
             SystemPackage::CHROMEDRIVER,
             SystemPackage::LIBCLANG,
+            SystemPackage::FFMPEG,
         ])?;
         let runner = self.ensure_wasm_bindgen_test_runner()?;
         let dist = self.build_web()?;
@@ -452,6 +453,11 @@ impl SystemPackage {
     const CHROMEDRIVER: Self = Self {
         name: "chromium-driver",
         present: || Path::new(CHROMEDRIVER).is_file(),
+    };
+    /// For the browser test that opens videos: it encodes them.
+    const FFMPEG: Self = Self {
+        name: "ffmpeg",
+        present: || Path::new("/usr/bin/ffmpeg").is_file(),
     };
     /// For the Khronos glTF validator.
     const NODE: Self = Self {
