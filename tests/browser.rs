@@ -256,6 +256,28 @@ async fn check_frame_view(client: &Client, frame: usize) -> anyhow::Result<Strin
     ))
 }
 
+/// After the markerless step: the complete model's metaballs refined
+/// against the frame's stereo cloud bring the skin nearer the points, and
+/// the refined skin is drawn.
+async fn check_refined_skin(client: &Client) -> anyhow::Result<String> {
+    let seconds = click_and_wait(client, "refine-skin", "refined").await?;
+    let before = workflow_number(client, "data-skin-rms-before-mm").await?;
+    let after = workflow_number(client, "data-skin-rms-after-mm").await?;
+    ensure!(
+        after > 0.0 && after < before,
+        "the skin's RMS from the stereo points went {before} → {after} mm"
+    );
+    let triangles: usize = status(client, "data-skin-triangles").await?.parse()?;
+    ensure!(
+        triangles > 20_000,
+        "the refined skin has {triangles} triangles"
+    );
+    Ok(format!(
+        "skin refined against the stereo cloud in {seconds:.1} s: {before:.2} → {after:.2} mm RMS; \
+         {triangles} triangles drawn"
+    ))
+}
+
 /// The workflow panel's attribute `name` as a number (0 when absent).
 async fn workflow_number(client: &Client, name: &str) -> anyhow::Result<f64> {
     Ok(chrome::attribute(client, "workflow", name)
@@ -1331,6 +1353,7 @@ async fn workflow_to_bvh(
         );
         println!("{}", check_markerless(client).await?);
         println!("{}", check_outlines(client).await?);
+        println!("{}", check_refined_skin(client).await?);
     }
     println!(
         "browser workflow ({setting}, wasm in a worker): {calibrated}; reconstruction + fit \

@@ -540,6 +540,13 @@ impl App {
                 self.cloud.clear();
                 self.show_timeline_frame();
             }
+            WorkerEvent::Skin(skin) => {
+                if let Some(scene) = &mut self.scene {
+                    scene.set_skin_mesh(skin.vertex_count(), &skin.triangles);
+                }
+                self.timeline.set_skin(skin);
+                self.show_timeline_frame();
+            }
             WorkerEvent::FrameView(frame, outlines) => {
                 self.frame_view_in_flight = None;
                 for (view, outline) in self.views.iter_mut().zip(outlines) {
@@ -1553,6 +1560,13 @@ impl Timeline {
         self.shown_at_ms = Some(shown_at + steps as f64 * frame_ms);
         self.frame = (self.frame + steps) % motion.frame_count().max(1);
         true
+    }
+
+    /// Replaces the motion's skin (the refined complete model's).
+    fn set_skin(&mut self, skin: crate::skin_view::SkinView) {
+        if let Some(motion) = &mut self.motion {
+            motion.skin = Some(skin);
+        }
     }
 
     /// Reads the switches.

@@ -1,5 +1,6 @@
 //! The markerless panel: its buttons (fit the timeline's frame by stereo
-//! and silhouettes; outlines from the fitted model; fit again) and the
+//! and silhouettes; outlines from the fitted model; fit again; refine the
+//! complete model's skin against the stereo cloud) and the
 //! sketch tool — with **Sketch outline** pressed, dragging on a camera view
 //! draws a rough outline around the body, which the worker refines to the
 //! image's edges ([`solver::silhouette::refine_outline`]) and puts in that
@@ -93,6 +94,11 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
     on_click(app, document, "refit-markerless", |app| {
         if let Some(workflow) = app.workflow_mut() {
             workflow.run_refit();
+        }
+    })?;
+    on_click(app, document, "refine-skin", |app| {
+        if let Some(workflow) = app.workflow_mut() {
+            workflow.run_refine_skin();
         }
     })?;
     let toggle: HtmlElement = element(document, "sketch-outline")?;

@@ -6,7 +6,8 @@
 //! the synthetic rig, a reconstructed set to show — are handed back to the
 //! app as [`WorkerEvent`]s; everything else is shown here. The panel's
 //! element `#workflow` carries the state for tests and scripts:
-//! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `outlined`, `error`),
+//! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `outlined`,
+//! `refined`, `error`),
 //! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`,
 //! `data-calibration-source` (`synthetic`, `stream` or `files`; compared with a calibration also
 //! `data-principal-distance-error-percent` and `data-baseline-error-mm`,
@@ -16,7 +17,8 @@
 //! `data-markerless-rms-deg`, and after an outline job (state `outlined`)
 //! `data-outlines-refined` (a count), `data-outline-from` (`sketch` or
 //! `model`), `data-outline-median-px` and `data-outline-within-1px` (its
-//! distance from the true outline).
+//! distance from the true outline), and after the skin's refinement
+//! `data-skin-rms-before-mm` and `data-skin-rms-after-mm`.
 
 use std::fmt::Write as _;
 
@@ -47,6 +49,8 @@ pub enum WorkerEvent {
     Cloud(Vec<[f64; 3]>),
     /// A refined outline for camera `.0`'s view (pixels, closed).
     Outline(usize, Vec<[f64; 2]>),
+    /// A new skin for the fitted motion (the refined complete model).
+    Skin(crate::skin_view::SkinView),
     /// Frame `.0` of the fitted motion: the body's outline per camera.
     FrameView(usize, Vec<Vec<[f64; 2]>>),
 }
@@ -213,6 +217,43 @@ impl Workflow {
     /// outlines as they now are.
     pub fn run_refit(&mut self) {
         self.post_job(&serde_json::json!({"job": "refit"}), "fitting again");
+    }
+
+    /// Posts the skin refinement against the markerless frame's cloud.
+    pub fn run_refine_skin(&mut self) {
+        let job = serde_json::json!({"job": "refine_skin", "skin_levels": self.skin_levels});
+        self.post_job(&job, "refining the skin");
+    }
+
+    /// Shows the skin refinement's report; the new skin for the 3-D view.
+    fn show_refined_skin(&mut self, message: &Value) -> Option<WorkerEvent> {
+        let number = |name: &str| {
+            message
+                .get(name)
+                .and_then(Value::as_f64)
+                .unwrap_or(f64::NAN)
+        };
+        let timing = |name: &str| {
+            message
+                .get("timings_ms")
+                .and_then(|t| t.get(name))
+                .and_then(Value::as_f64)
+                .unwrap_or(f64::NAN)
+        };
+        let (before, after) = (number("rms_before_mm"), number("rms_after_mm"));
+        self.set_data("data-skin-rms-before-mm", &format!("{before:.3}"));
+        self.set_data("data-skin-rms-after-mm", &format!("{after:.3}"));
+        self.progress.set_text_content(Some(&format!(
+            "skin refined against {} stereo points ({} rejected) in {} iterations: \
+             {before:.2} mm → {after:.2} mm RMS from the skin (refine {:.0} ms, skin {:.0} ms)",
+            number("points"),
+            number("rejected"),
+            number("iterations"),
+            timing("refine"),
+            timing("skin"),
+        )));
+        self.set_state("refined");
+        crate::skin_view::SkinView::from_message(message).map(WorkerEvent::Skin)
     }
 
     /// Shows an outline job's outcome for one camera; the outline for its
@@ -432,6 +473,7 @@ impl Workflow {
             }
             Some("markerless") => return Some(self.show_markerless(&message)),
             Some("outline") => return self.show_outline(&message),
+            Some("skin_refined") => return self.show_refined_skin(&message),
             Some("frame_view") => {
                 let frame = usize::try_from(message.get("frame").and_then(Value::as_u64)?).ok()?;
                 let outlines = message

@@ -266,6 +266,79 @@ pub(super) fn outline_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Re
     })
 }
 
+/// `{"job": "refine_skin", "skin_levels": 2}`: the complete model's
+/// metaballs, initialised from the fitted body, refined against the
+/// markerless frame's stereo attractors in its fitted pose
+/// ([`solver::body::refine`]), and the skin built again from them. Posts
+/// `skin_refined`: the refinement's report, timings, and the new skin with
+/// the motion's joint frames (as `fitted` has them).
+pub(super) fn refine_skin_job(
+    scope: &DedicatedWorkerGlobalScope,
+    skin_levels: usize,
+) -> Result<(), String> {
+    use solver::body::metaballs::MetaballBody;
+    use solver::body::refine::{RefineConfig, SurfacePoints};
+    use solver::body::skin::{SkinConfig, SkinMesh};
+    let (_, poses) = LAST_FIT
+        .with(|last| last.borrow().clone())
+        .ok_or("fit a motion first")?;
+    with_frame(|state| {
+        let fitted = state
+            .fitted
+            .as_ref()
+            .ok_or("the markerless frame has no fit yet")?;
+        let started = now_ms(scope);
+        post(
+            scope,
+            &json!({"kind": "progress", "stage": "refining the metaballs against the stereo cloud", "done": 0, "total": 2}),
+        );
+        let kinematics = state.model.forward(&fitted.shape, &fitted.pose);
+        let points: Vec<_> = state
+            .observations
+            .attractors
+            .iter()
+            .map(|a| a.point_in_world)
+            .collect();
+        let mut body = MetaballBody::standard(&state.model, &fitted.shape);
+        let report = body
+            .refine_thickness(
+                &[SurfacePoints {
+                    kinematics: &kinematics,
+                    points: &points,
+                }],
+                &RefineConfig::default(),
+            )
+            .map_err(|e| e.to_string())?;
+        let refined = now_ms(scope);
+        post(
+            scope,
+            &json!({"kind": "progress", "stage": "building the refined skin", "done": 1, "total": 2}),
+        );
+        let config = SkinConfig {
+            subdivision_levels: skin_levels,
+            ..SkinConfig::default()
+        };
+        let skin =
+            SkinMesh::build(&state.model, &fitted.shape, &body, &config).map_err(|e| e.to_string());
+        let built = now_ms(scope);
+        post(
+            scope,
+            &json!({
+                "kind": "skin_refined",
+                "iterations": report.iterations,
+                "points": report.points,
+                "rejected": report.rejected,
+                "rms_before_mm": report.rms_before_m * 1e3,
+                "rms_after_mm": report.rms_after_m * 1e3,
+                "timings_ms": {"refine": refined - started, "skin": built - refined},
+                "skin": super::skin_message(&state.model, &skin),
+                "joint_frames": super::joint_frames(&state.model, &fitted.shape, &poses),
+            }),
+        );
+        Ok(())
+    })
+}
+
 /// A sketch's points: `[[x, y], …]`, pixels, at least four.
 fn sketch_points(points: &Value) -> Result<Vec<Point2<f64>>, String> {
     let list = points

@@ -28,6 +28,9 @@
 //!   frame's observations;
 //! - `{"job": "refit"}` → `markerless`: the frame fitted again with its
 //!   observations as they now are (outlines sketched or refined included);
+//! - `{"job": "refine_skin", "skin_levels": 2}` → `skin_refined`: the
+//!   complete model's metaballs refined against the markerless frame's
+//!   stereo cloud and the skin built again (see [`markerless`]);
 //! - `{"job": "frame_view", "frame": k}` (0-based) → `frame_view`: the
 //!   last fitted body's outline projected into every camera at frame `k`,
 //!   preceded by that frame's images as a `set` when the motion was the
@@ -294,6 +297,7 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
         Some("markerless") => markerless::markerless_job(scope, &job),
         Some("outline") => markerless::outline_job(scope, &job),
         Some("refit") => markerless::refit_job(scope),
+        Some("refine_skin") => markerless::refine_skin_job(scope, skin_levels(&job)),
         Some("frame_view") => {
             let frame = job.get("frame").and_then(Value::as_u64).unwrap_or(0);
             frame_view::frame_view_job(scope, usize::try_from(frame).unwrap_or(usize::MAX));
@@ -303,7 +307,7 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
         Some("stream_end") => end_stream_job(scope, skin_levels(&job)),
         other => Err(format!(
             "unknown job {other:?}: calibrate, motion, bench, markerless, outline, refit, \
-             frame_view, stream_begin or stream_end"
+             refine_skin, frame_view, stream_begin or stream_end"
         )),
     }
 }
