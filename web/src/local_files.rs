@@ -215,8 +215,10 @@ fn camera_and_frame(path: &str) -> Option<(String, u64)> {
     // The last run of digits in the stem.
     let end = stem.rfind(|c: char| c.is_ascii_digit())? + 1;
     let start = stem[..end]
-        .rfind(|c: char| !c.is_ascii_digit())
-        .map_or(0, |k| k + 1);
+        .char_indices()
+        .rev()
+        .find(|(_, c)| !c.is_ascii_digit())
+        .map_or(0, |(k, c)| k + c.len_utf8());
     let frame = stem[start..end].parse().ok()?;
     let camera = match folder {
         // Within an opened capture folder: the camera's own folder.
