@@ -1052,19 +1052,10 @@ fn synth_capture(
     use bridge::commands::synth::{self, SynthArgs};
     let capture = scratch.join(name);
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames,
-        fps: 25.0,
         seed: 7,
         bar,
-        bar_length: 0.5,
-        interlaced: false,
-        cameras: 3,
-        width: 768,
-        height: 576,
-        k1: 0.0,
-        bvh: None,
-        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
+        ..bodycap_tests::bridge::synth_args(capture.clone())
     })?;
     Ok(capture)
 }

@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use bodycap_tests::bridge::ScratchWebDir;
+use bodycap_tests::bridge::{ScratchWebDir, synth_args};
 use bridge::commands::calibrate::{self, CalibrateArgs, CsvOrigin};
 use bridge::commands::synth::{self, SynthArgs};
 use solver::camera::{Camera, Point2};
@@ -44,19 +44,11 @@ fn a_rendered_bar_sequence_calibrates_the_rig() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("calibrate-bar")?;
     let capture = scratch.path().join("bar");
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames: 300,
-        fps: 25.0,
         seed: 3,
         bar: true,
-        bar_length: 0.5,
-        interlaced: false,
-        cameras: 3,
-        width: 768,
-        height: 576,
         k1: -0.1,
-        bvh: None,
-        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
+        ..synth_args(capture.clone())
     })?;
     let out = scratch.path().join("calib.json");
     let toml = scratch.path().join("calib.toml");

@@ -3,29 +3,11 @@
 //! reconstruct` (in process, through the same functions the binary calls).
 
 use anyhow::Context as _;
-use bodycap_tests::bridge::ScratchWebDir;
+use bodycap_tests::bridge::{ScratchWebDir, synth_args};
 use bridge::commands::reconstruct::{self, ReconstructArgs};
 use bridge::commands::synth::{self, SynthArgs};
 use nalgebra::Point3;
 use serde_json::Value;
-
-fn synth_args() -> SynthArgs {
-    SynthArgs {
-        out: std::path::PathBuf::new(),
-        frames: 1,
-        fps: 25.0,
-        seed: 1,
-        bar: false,
-        bar_length: 0.5,
-        interlaced: false,
-        cameras: 3,
-        width: 768,
-        height: 576,
-        k1: 0.0,
-        bvh: None,
-        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
-    }
-}
 
 /// `bodycap reconstruct CAPTURE --calib CAPTURE/rig.json` with the defaults.
 fn reconstruct_args(capture: &std::path::Path) -> ReconstructArgs {
@@ -60,10 +42,9 @@ fn synthetic_capture_reconstructs_to_its_truth() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("reconstruct")?;
     let capture = scratch.path().join("capture");
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames: 40,
         seed: 3,
-        ..synth_args()
+        ..synth_args(capture.clone())
     })?;
     let summary = reconstruct::run(&reconstruct_args(&capture))?;
     assert_eq!(summary.frames, 40);
@@ -121,9 +102,8 @@ fn a_calibration_of_another_rig_is_refused() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("reconstruct-mismatch")?;
     let capture = scratch.path().join("capture");
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames: 2,
-        ..synth_args()
+        ..synth_args(capture.clone())
     })?;
     let mut rig = solver::rig::Rig::from_json(&std::fs::read_to_string(capture.join("rig.json"))?)?;
     rig.cameras.pop();
@@ -146,11 +126,10 @@ fn a_bar_seen_through_distorting_lenses_keeps_its_length() -> anyhow::Result<()>
     let scratch = ScratchWebDir::new("reconstruct-bar")?;
     let capture = scratch.path().join("bar");
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames: 30,
         bar: true,
         k1: -0.15,
-        ..synth_args()
+        ..synth_args(capture.clone())
     })?;
     let summary = reconstruct::run(&reconstruct_args(&capture))?;
     let found: Value =
@@ -184,12 +163,11 @@ fn four_hd_cameras_work_the_same_way() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("reconstruct-four")?;
     let capture = scratch.path().join("four");
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames: 10,
         cameras: 4,
         width: 1280,
         height: 720,
-        ..synth_args()
+        ..synth_args(capture.clone())
     })?;
     let summary = reconstruct::run(&reconstruct_args(&capture))?;
     assert_eq!(summary.mean_targets_per_view.len(), 4);
@@ -203,10 +181,9 @@ fn a_cmu_walk_reconstructs_to_its_truth() -> anyhow::Result<()> {
     let capture = scratch.path().join("walk");
     let bvh = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/cmu/131_01.bvh");
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames: 25,
         bvh: Some(bvh.clone()),
-        ..synth_args()
+        ..synth_args(capture.clone())
     })?;
     let summary = reconstruct::run(&reconstruct_args(&capture))?;
     let truth: Value = serde_json::from_str(&std::fs::read_to_string(capture.join("truth.json"))?)?;
@@ -225,9 +202,8 @@ fn the_walkers_reconstruction_fits_the_body() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("reconstruct-fit")?;
     let capture = scratch.path().join("walk");
     synth::run(&SynthArgs {
-        out: capture.clone(),
         frames: 25,
-        ..synth_args()
+        ..synth_args(capture.clone())
     })?;
     reconstruct::run(&reconstruct_args(&capture))?;
     let truth: Value = serde_json::from_str(&std::fs::read_to_string(capture.join("truth.json"))?)?;

@@ -64,6 +64,28 @@ pub async fn start_replay(web_dir: &Path, capture: &Path) -> anyhow::Result<Runn
     Ok(bridge::serve(config).await?)
 }
 
+/// `bodycap synth`'s arguments with its defaults (one walk set of three
+/// 768 × 576 cameras at 25 fps, seed 1) writing to `out`; tests change
+/// what they need.
+#[must_use]
+pub fn synth_args(out: PathBuf) -> bridge::commands::synth::SynthArgs {
+    bridge::commands::synth::SynthArgs {
+        out,
+        frames: 1,
+        fps: 25.0,
+        seed: 1,
+        bar: false,
+        bar_length: 0.5,
+        interlaced: false,
+        cameras: 3,
+        width: 768,
+        height: 576,
+        k1: 0.0,
+        bvh: None,
+        bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
+    }
+}
+
 /// A directory holding a minimal `index.html`, for tests that only use the
 /// stream; removed when dropped.
 pub struct ScratchWebDir {

@@ -333,13 +333,9 @@ impl Workflow {
     /// ([`Self::stream_set`]), taken by `cameras` at `frame_rate_hz`;
     /// `cameras_label` says whose cameras they are.
     pub fn begin_stream(&mut self, cameras: &[Camera], frame_rate_hz: f64, cameras_label: &str) {
-        let rig = Rig {
-            cameras: cameras.to_vec(),
-        }
-        .to_json()
-        .unwrap_or_default();
-        let job = serde_json::json!({"job": "stream_begin", "rig_json": rig,
-                                     "frame_rate_hz": frame_rate_hz, "cameras_label": cameras_label});
+        let mut job = stream_begin(cameras);
+        job["frame_rate_hz"] = frame_rate_hz.into();
+        job["cameras_label"] = cameras_label.into();
         self.post_job(&job, "collecting the sets");
     }
 
@@ -376,14 +372,11 @@ impl Workflow {
         source: &str,
         compare: bool,
     ) {
-        let rig = Rig {
-            cameras: cameras.to_vec(),
-        }
-        .to_json()
-        .unwrap_or_default();
-        let job = serde_json::json!({"job": "stream_begin", "purpose": "calibrate",
-                                     "rig_json": rig, "bar_length_m": bar_length_m,
-                                     "source": source, "compare": compare});
+        let mut job = stream_begin(cameras);
+        job["purpose"] = "calibrate".into();
+        job["bar_length_m"] = bar_length_m.into();
+        job["source"] = source.into();
+        job["compare"] = compare.into();
         self.post_job(&job, &format!("collecting the {source}'s sets of the bar"));
     }
 
@@ -793,6 +786,17 @@ impl Workflow {
 }
 
 /// `["set", meta, pixels…]` as images and targets.
+/// The `stream_begin` job for sets of `cameras` (its other fields are the
+/// caller's).
+fn stream_begin(cameras: &[Camera]) -> Value {
+    let rig = Rig {
+        cameras: cameras.to_vec(),
+    }
+    .to_json()
+    .unwrap_or_default();
+    serde_json::json!({"job": "stream_begin", "rig_json": rig})
+}
+
 /// A JSON list of `[x, y]` pairs (pixels); malformed pairs left out.
 fn point2_list(value: Option<&Value>) -> Vec<[f64; 2]> {
     value

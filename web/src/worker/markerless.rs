@@ -106,7 +106,18 @@ pub(super) fn markerless_job(
         shape: truth.shape.clone(),
         ..tracked_start(&model, &truth, 3.0)
     };
-    let rig = MarkerlessRig::new(&cameras).map_err(|e| e.to_string())?;
+    // The pairs' rectification maps depend on the cameras alone: the last
+    // frame's serve again (copied: that frame stays until this one is made).
+    let previous_rig = FRAME.with(|slot| {
+        slot.borrow()
+            .as_ref()
+            .filter(|previous| previous.cameras == cameras)
+            .map(|previous| previous.rig.clone())
+    });
+    let rig = match previous_rig {
+        Some(rig) => rig,
+        None => MarkerlessRig::new(&cameras).map_err(|e| e.to_string())?,
+    };
     let joints = model.joint_positions(&start.shape, &start.pose);
     let observations = rig
         .observe(&images, &plates, &joints, &MarkerlessConfig::default())
@@ -223,17 +234,14 @@ pub(super) fn outline_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Re
             (None, Some(_)) => return Err("a sketch needs the camera it was drawn on".into()),
             (None, None) => (0..count).collect(),
         };
-        let model_surface = sketch.is_none().then(|| {
-            let body = state.fitted.as_ref().unwrap_or(&state.start);
-            BodySurface::new(&state.model, &body.shape, &body.pose)
-        });
+        let body = state.fitted.as_ref().unwrap_or(&state.start);
+        let model_surface = BodySurface::new(&state.model, &body.shape, &body.pose);
         for c in chosen {
             let started = now_ms(scope);
-            let start = match (&sketch, &model_surface) {
-                (Some(points), _) => points.clone(),
-                (None, Some(surface)) => model_outline_start(&state.cameras[c], surface)
+            let start = match &sketch {
+                Some(points) => points.clone(),
+                None => model_outline_start(&state.cameras[c], &model_surface)
                     .map_err(|e| format!("camera {c}: the model's outline: {e}"))?,
-                (None, None) => Vec::new(),
             };
             let config = OutlineRefinement::default();
             let outline = refine_outline(&start, &state.images[c], &config)
