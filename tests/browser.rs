@@ -80,6 +80,10 @@ async fn wait_for_frame_sets(client: &Client) -> anyhow::Result<()> {
     }
 }
 
+/// Screenshots of a live camera view taken before its count of bright
+/// targets is called wrong.
+const LIVE_SHOT_TRIES: usize = 5;
+
 async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> {
     let web_dir = built_app()?;
     let server = start(&web_dir, 25.0).await?;
@@ -115,12 +119,24 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         );
 
         for index in 0..3 {
-            let shot = camera_shot(&client, index).await?;
-            let blobs = shot.bright_blobs(110, 2);
-            let background = shot.median_luma();
+            // The walker's limbs hide markers and two markers can merge in a
+            // view for a moment: a few frames of the live stream are looked
+            // at before the count is called wrong.
+            let mut counts = Vec::new();
+            let mut background = 0;
+            for _ in 0..LIVE_SHOT_TRIES {
+                let shot = camera_shot(&client, index).await?;
+                counts.push(shot.bright_blobs(110, 2));
+                background = shot.median_luma();
+                if counts.last().is_some_and(|blobs| (10..=20).contains(blobs)) {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(170)).await;
+            }
             ensure!(
-                (10..=20).contains(&blobs),
-                "camera {index} shows {blobs} bright targets, expected the 14 markers"
+                counts.last().is_some_and(|blobs| (10..=20).contains(blobs)),
+                "camera {index} shows {counts:?} bright targets in {LIVE_SHOT_TRIES} shots, \
+                 expected the 14 markers"
             );
             ensure!(background < 60, "camera {index} background is not dark: median {background}");
         }
@@ -1307,6 +1323,7 @@ async fn workflow_to_bvh(
         );
     }
     let compared = compare_with_native(client, &rig, &motion).await?;
+    let truth = check_against_the_walker(client, &motion).await?;
     let csv = download(client, "download-angles").await?;
     ensure!(
         csv.lines().count() == frames + 1,
@@ -1348,11 +1365,44 @@ async fn workflow_to_bvh(
     }
     println!(
         "browser workflow ({setting}, wasm in a worker): {calibrated}; reconstruction + fit \
-         of {frames} sets {motion_s:.1} s; {compared}"
+         of {frames} sets {motion_s:.1} s; {compared}; {truth}"
     );
     no_console_errors(client).await?;
     Ok(())
 }
+
+/// The downloaded BVH against the walker's true joint angles, and the
+/// page's own figure for them; a line about both.
+async fn check_against_the_walker(
+    client: &Client,
+    motion: &solver::bvh::Motion,
+) -> anyhow::Result<String> {
+    let errors = bodycap_tests::truth::bvh_against_walker(motion)?;
+    ensure!(
+        errors.rms_deg < TRUTH_ANGLE_RMS_DEG,
+        "the BVH's joints turn {:.2}° RMS from the walker's (worst {:.1}° at {})",
+        errors.rms_deg,
+        errors.max_deg,
+        errors.worst_joint
+    );
+    let number = |text: Option<String>| text.and_then(|t| t.parse::<f64>().ok());
+    let page_rms = number(chrome::attribute(client, "workflow", "data-truth-angle-rms-deg").await?)
+        .context("the page reports no angles against the truth")?;
+    let dofs = number(chrome::attribute(client, "workflow", "data-truth-angle-dofs").await?)
+        .unwrap_or(0.0);
+    ensure!(
+        page_rms < TRUTH_ANGLE_RMS_DEG && dofs >= 20.0,
+        "the page's fit is {page_rms}° RMS from the walker over {dofs} DOFs"
+    );
+    Ok(format!(
+        "BVH joint rotations {:.2}° RMS from the walker's (worst {:.1}° at {}, {} compared); \
+         the page's angles {page_rms:.2}° RMS over {dofs} DOFs",
+        errors.rms_deg, errors.max_deg, errors.worst_joint, errors.compared
+    ))
+}
+
+/// The body-fit bound on joint angles against synthetic truth, degrees RMS.
+const TRUTH_ANGLE_RMS_DEG: f64 = 2.0;
 
 /// A calibration file as the page downloaded it.
 fn bridge_free_rig(text: &str) -> anyhow::Result<solver::rig::Rig> {

@@ -211,8 +211,8 @@ fn the_walkers_reconstruction_fits_the_body() -> anyhow::Result<()> {
 }
 
 /// `bodycap fit` on the reconstruction's anonymous trajectories with the
-/// capture's marker set (the scene's joints on the model's bones): the
-/// fitted body puts its markers where the truth has the scene's joints.
+/// capture's marker set (the walker's own): the fitted body puts its markers
+/// where the truth has them, with the walker's joint angles.
 fn our_reconstruction_fits_the_body(
     capture: &std::path::Path,
     truth: &Value,
@@ -264,12 +264,43 @@ fn our_reconstruction_fits_the_body(
         }
     }
     let rms = (squared / f64::from(count)).sqrt();
+    // The walker's joint angles, from truth.json's poses of the model.
+    let dof_names: Vec<&str> = truth["dof_names"]
+        .as_array()
+        .context("the walker's truth has dof_names")?
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    let model_names: Vec<&str> = model.dofs.iter().map(|d| d.name.as_str()).collect();
+    assert_eq!(dof_names, model_names);
+    let true_poses: Vec<Vec<f64>> = truth["frames"]
+        .as_array()
+        .context("frames")?
+        .iter()
+        .map(|frame| {
+            frame["pose"]
+                .as_array()
+                .map(|pose| pose.iter().filter_map(Value::as_f64).collect())
+                .context("a frame without a pose")
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let angles = solver::synth::walker::AngleErrors::between(
+        &model,
+        &true_poses,
+        &summary.poses,
+        &summary.undetermined_dofs,
+    );
     println!(
-        "reconstruction → fit: the body's markers within {:.1} mm RMS of the clip's joints",
-        rms * 1e3
+        "reconstruction → fit: the body's markers within {:.2} mm RMS of the walker's; joint \
+         angles {:.2}° RMS (worst {:.1}°) over the {} DOFs the markers determine",
+        rms * 1e3,
+        angles.rms_deg,
+        angles.max_deg,
+        angles.dofs
     );
     assert_eq!(summary.frames, 25);
-    assert!(rms < 0.025, "{rms} m");
+    assert!(rms < 0.002, "{rms} m");
+    assert!(angles.dofs >= 20 && angles.rms_deg < 2.0, "{angles:?}");
     assert!(out.exists());
     Ok(())
 }
@@ -326,6 +357,38 @@ fn truth_joint_angles_pose_the_markers(truth: &Value, bvh: &std::path::Path) -> 
             );
         }
     }
+    Ok(())
+}
+
+/// The standalone workflow natively, as the page runs it: its BVH, read
+/// back, turns every joint as the walker does.
+#[test]
+fn the_workflows_bvh_turns_the_joints_as_the_walker_does() -> anyhow::Result<()> {
+    let config = solver::workflow::WorkflowConfig::default();
+    let (_, motion) = solver::workflow::run(&config, &mut |_| {})?;
+    let model = solver::body::BodyModel::standard();
+    let bvh = solver::export::to_bvh(
+        &model,
+        &motion.fitted.shape,
+        &motion.fitted.poses,
+        motion.frame_time_s,
+    );
+    let errors = bodycap_tests::truth::bvh_against_walker(&solver::bvh::Motion::parse(&bvh, 1.0)?)?;
+    let angles = solver::workflow::walk_angle_errors(&config, &motion.fitted)
+        .context("the walker performs")?;
+    println!(
+        "workflow BVH against the walker: joint rotations {:.2}° RMS, worst {:.1}° ({}), over \
+         {} joint rotations; the fit's angles {:.2}° RMS over {} DOFs",
+        errors.rms_deg,
+        errors.max_deg,
+        errors.worst_joint,
+        errors.compared,
+        angles.rms_deg,
+        angles.dofs
+    );
+    assert!(errors.compared >= 75 * 15, "{errors:?}");
+    assert!(errors.rms_deg < 2.0, "{errors:?}");
+    assert!(angles.rms_deg < 2.0, "{angles:?}");
     Ok(())
 }
 

@@ -248,35 +248,53 @@ impl Motion {
             .collect()
     }
 
+    /// Each joint's rotation relative to its parent for one frame's channel
+    /// `values`, in the file's frame (the channels' rotations composed in
+    /// their order).
+    #[must_use]
+    pub fn local_rotations_for(&self, values: &[f64]) -> Vec<Rotation3<f64>> {
+        self.joints
+            .iter()
+            .map(|joint| Self::local_motion(joint, values).1)
+            .collect()
+    }
+
+    /// A joint's translation (offset plus position channels) and rotation
+    /// relative to its parent for one frame's channel `values`.
+    fn local_motion(joint: &Joint, values: &[f64]) -> (Vector3<f64>, Rotation3<f64>) {
+        let mut translation = joint.offset;
+        let mut rotation = Rotation3::identity();
+        for (k, channel) in joint.channels.iter().enumerate() {
+            let value = values.get(joint.first_channel + k).copied().unwrap_or(0.0);
+            let axis = match channel {
+                Channel::XPosition => {
+                    translation.x += value;
+                    continue;
+                }
+                Channel::YPosition => {
+                    translation.y += value;
+                    continue;
+                }
+                Channel::ZPosition => {
+                    translation.z += value;
+                    continue;
+                }
+                Channel::XRotation => Vector3::x_axis(),
+                Channel::YRotation => Vector3::y_axis(),
+                Channel::ZRotation => Vector3::z_axis(),
+            };
+            rotation *= Rotation3::from_axis_angle(&axis, value.to_radians());
+        }
+        (translation, rotation)
+    }
+
     /// World positions of every joint for one frame's channel `values`, this
     /// crate's world frame (`z` up), metres.
     #[must_use]
     pub fn joint_positions_for(&self, values: &[f64]) -> Vec<Point3<f64>> {
         let mut world: Vec<Matrix4<f64>> = Vec::with_capacity(self.joints.len());
         for joint in &self.joints {
-            let mut translation = joint.offset;
-            let mut rotation = Rotation3::identity();
-            for (k, channel) in joint.channels.iter().enumerate() {
-                let value = values.get(joint.first_channel + k).copied().unwrap_or(0.0);
-                let axis = match channel {
-                    Channel::XPosition => {
-                        translation.x += value;
-                        continue;
-                    }
-                    Channel::YPosition => {
-                        translation.y += value;
-                        continue;
-                    }
-                    Channel::ZPosition => {
-                        translation.z += value;
-                        continue;
-                    }
-                    Channel::XRotation => Vector3::x_axis(),
-                    Channel::YRotation => Vector3::y_axis(),
-                    Channel::ZRotation => Vector3::z_axis(),
-                };
-                rotation *= Rotation3::from_axis_angle(&axis, value.to_radians());
-            }
+            let (translation, rotation) = Self::local_motion(joint, values);
             let local =
                 Translation3::from(translation).to_homogeneous() * rotation.to_homogeneous();
             world.push(joint.parent.map_or(local, |p| world[p] * local));

@@ -224,6 +224,9 @@ pub struct FittedMotion {
     pub poses: Vec<Vec<f64>>,
     /// Frames with too few markers, which kept the previous pose.
     pub skipped: Vec<usize>,
+    /// Per frame, the DOFs its markers left undetermined (every DOF in a
+    /// skipped frame).
+    pub undetermined_dofs: Vec<Vec<usize>>,
     /// RMS distance of the markers from the model's, per coordinate, metres.
     pub rms_m: f64,
 }
@@ -269,8 +272,14 @@ pub fn fit_trajectories(
 ) -> Result<FittedMotion, PipelineError> {
     let labels = label(model, set, trajectories, frame_count, &config.label)?;
     let marker_frames = labels.marker_frames(trajectories, set.markers.len(), frame_count);
-    let (shape, Tracked { poses, skipped }) =
-        fit_marker_frames(model, set, &marker_frames, config, progress)?;
+    let (
+        shape,
+        Tracked {
+            poses,
+            skipped,
+            undetermined_dofs,
+        },
+    ) = fit_marker_frames(model, set, &marker_frames, config, progress)?;
     let rms_m = set.rms_m(model, &shape, &poses, &marker_frames) / 3_f64.sqrt();
     Ok(FittedMotion {
         labels,
@@ -278,6 +287,7 @@ pub fn fit_trajectories(
         shape,
         poses,
         skipped,
+        undetermined_dofs,
         rms_m,
     })
 }
@@ -357,7 +367,7 @@ mod tests {
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
     use super::*;
-    use crate::fit::retarget::{WALKER_JOINTS, paired_markers};
+    use crate::synth::walker::AngleErrors;
     use crate::synth::{SynthConfig, SyntheticScene};
     use crate::track::{TrackConfig, track};
 
@@ -390,11 +400,11 @@ mod tests {
             },
         )
         .expect("tracks");
-        let model = BodyModel::standard();
-        let set = paired_markers(&model, WALKER_JOINTS, None).expect("walker set");
+        let walker = scene.walker().expect("the walker performs");
+        let (model, set) = (walker.model(), walker.markers());
         let fitted = fit_trajectories(
-            &model,
-            &set,
+            model,
+            set,
             &anonymous_trajectories(&tracks.trajectories),
             frames as usize,
             &MotionFitConfig::default(),
@@ -402,9 +412,26 @@ mod tests {
         )
         .expect("fits");
         assert_eq!(fitted.poses.len(), 30);
-        assert!(fitted.labels.marker_of.iter().flatten().count() >= 13);
-        // The stick figure is not rigid: centimetres, not millimetres.
-        assert!(fitted.rms_m < 0.02, "{} m", fitted.rms_m);
+        assert!(fitted.labels.marker_of.iter().flatten().count() >= 14);
+        // The walker is the model itself: millimetres from its markers.
+        assert!(fitted.rms_m < 0.002, "{} m", fitted.rms_m);
+        let truth: Vec<Vec<f64>> = (0..frames)
+            .filter_map(|k| scene.walker_state_at(scene.frame_time_s(k)))
+            .map(|state| state.pose)
+            .collect();
+        let errors = AngleErrors::between(model, &truth, &fitted.poses, &fitted.undetermined_dofs);
+        println!(
+            "walker: marker RMS {:.2} mm, joint angles {:.2}° RMS (worst {:.1}°) over {} DOFs",
+            fitted.rms_m * 1e3,
+            errors.rms_deg,
+            errors.max_deg,
+            errors.dofs
+        );
+        assert!(errors.dofs >= 20, "{errors:?}");
+        assert!(errors.rms_deg < 2.0, "{errors:?}");
+        // The body's dimensions: the thigh within 1 cm of the walker's.
+        let thigh = model.joints[model.joint_index("LeftUpLeg").expect("thigh")].length;
+        assert!((fitted.shape[thigh] - walker.shape()[thigh]).abs() < 0.01);
     }
 
     #[test]

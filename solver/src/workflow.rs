@@ -7,10 +7,12 @@
 //!    ([`BarDetector`]) and three floor marks (origin, `+x`, `+y`: the axis
 //!    points a user measures once, here projected with 0.02 px of noise) go
 //!    to [`calibrate`], which places the world frame on the marks, `z` up.
-//! 2. **Motion**: the scene renders the walking figure; each set is
+//! 2. **Motion**: the scene renders the walking body model; each set is
 //!    reconstructed with the calibrated cameras ([`Reconstructor`]), the
 //!    points are tracked ([`track`]), and the trajectories are named and
-//!    fitted with the walker's marker set ([`fit_trajectories`]).
+//!    fitted with the walker's marker set ([`fit_trajectories`]). The fitted
+//!    joint angles are compared with the walker's own
+//!    ([`walk_angle_errors`]).
 //!
 //! Everything is deterministic: the same settings give the same numbers on
 //! every target.
@@ -28,11 +30,11 @@ use crate::calibrate::{
 use crate::camera::{Camera, Point3};
 use crate::correspond::{CorrespondConfig, CorrespondError};
 use crate::fit::markers::MarkerSet;
-use crate::fit::retarget::{RetargetError, WALKER_JOINTS, paired_markers};
 use crate::pipeline::{
     BarDetector, FittedMotion, FramePoints, MotionFitConfig, PipelineError, Reconstructor,
     anonymous_trajectories, fit_trajectories,
 };
+use crate::synth::walker::{AngleErrors, Walker};
 use crate::synth::{Gaussian, SceneRng, SynthConfig, SyntheticScene};
 use crate::track::{TrackConfig, TrackError, Tracks, track};
 
@@ -85,9 +87,6 @@ pub enum WorkflowError {
     /// Tracking failed.
     #[error("tracking: {0}")]
     Track(#[from] TrackError),
-    /// The walker's marker set could not be made.
-    #[error("marker set: {0}")]
-    MarkerSet(#[from] RetargetError),
     /// The fit failed.
     #[error("fit: {0}")]
     Fit(#[from] PipelineError),
@@ -455,10 +454,10 @@ impl MotionBuilder {
                 ..TrackConfig::default()
             },
         )?;
-        let model = BodyModel::standard();
-        let marker_set = paired_markers(&model, WALKER_JOINTS, None)?;
+        let walker = Walker::new();
+        let (model, marker_set) = (walker.model(), walker.markers().clone());
         let fitted = fit_trajectories(
-            &model,
+            model,
             &marker_set,
             &anonymous_trajectories(&tracks.trajectories),
             self.points.len(),
@@ -480,6 +479,34 @@ impl MotionBuilder {
             frame_time_s,
         })
     }
+}
+
+/// The walk's true poses, set by set: the first `sets` frames of the scene
+/// of `config` (`None` when its performer is not the walker).
+#[must_use]
+pub fn walk_truth(config: &WorkflowConfig, sets: usize) -> Option<Vec<Vec<f64>>> {
+    let scene = SyntheticScene::new(config.scene.clone());
+    (0..sets as u64)
+        .map(|k| {
+            scene
+                .walker_state_at(scene.frame_time_s(k))
+                .map(|state| state.pose)
+        })
+        .collect()
+}
+
+/// How far the fit of the walk (its sets the scene's first frames) is from
+/// the walker's true joint angles, over the rotations each frame's fit
+/// determined.
+#[must_use]
+pub fn walk_angle_errors(config: &WorkflowConfig, fitted: &FittedMotion) -> Option<AngleErrors> {
+    let truth = walk_truth(config, fitted.poses.len())?;
+    Some(AngleErrors::between(
+        &BodyModel::standard(),
+        &truth,
+        &fitted.poses,
+        &fitted.undetermined_dofs,
+    ))
 }
 
 /// Both steps: the rig calibrated from the bar, then the walk reconstructed
@@ -528,8 +555,12 @@ mod tests {
         let report = &calibration.calibration.report;
         assert!(report.bar_spread_m / config.scene.bar_length_m < 1e-3);
         assert_eq!(motion.fitted.poses.len(), 30);
-        assert!(motion.fitted.rms_m < 0.02, "{} m", motion.fitted.rms_m);
+        assert!(motion.fitted.rms_m < 0.002, "{} m", motion.fitted.rms_m);
         assert!(motion.fitted.labels.marker_of.iter().flatten().count() >= 13);
+        // With the calibrated cameras, the walker's angles come back.
+        let errors = walk_angle_errors(&config, &motion.fitted).expect("the walker performs");
+        println!("workflow: joint angles {errors:?}");
+        assert!(errors.dofs >= 20 && errors.rms_deg < 2.0, "{errors:?}");
     }
 
     /// Sets as a bridge streams them: no floor marks, so the world frame is

@@ -6,8 +6,10 @@
 //! | [`chrome`] | chromedriver and a headless Chromium session, with its console |
 //! | [`pixels`] | screenshot analysis: bright blobs, colours, blankness |
 //! | [`static_site`] | a directory served as plain static files (no bridge) |
+//! | [`truth`] | an exported BVH against the synthetic walker's joint angles |
 
 pub mod bridge;
 pub mod chrome;
 pub mod pixels;
 pub mod static_site;
+pub mod truth;

@@ -722,8 +722,9 @@ impl Workflow {
         let frames = number("frames");
         self.set_data("data-frames", &format!("{frames}"));
         self.set_data("data-rms-mm", &format!("{:.3}", number("rms_mm")));
+        let truth = self.show_truth_angles(message);
         self.progress.set_text_content(Some(&format!(
-            "fitted: {frames} frames, {} of {} trajectories named, marker RMS {:.2} mm{}",
+            "fitted: {frames} frames, {} of {} trajectories named, marker RMS {:.2} mm{}{}",
             number("named"),
             number("trajectories"),
             number("rms_mm"),
@@ -731,9 +732,35 @@ impl Workflow {
                 .get("cameras")
                 .and_then(Value::as_str)
                 .map(|c| format!(" (with {c})"))
-                .unwrap_or_default()
+                .unwrap_or_default(),
+            truth
         )));
         self.set_state("fitted");
+    }
+
+    /// The fit against the built-in walker's own joint angles, when it was
+    /// the source: `data-` attributes and a clause for the status line
+    /// (empty, and the attributes removed, for any other source).
+    fn show_truth_angles(&self, message: &Value) -> String {
+        let Some(truth) = message.get("truth_angles") else {
+            for name in ["data-truth-angle-rms-deg", "data-truth-angle-dofs"] {
+                let _ = self.panel.remove_attribute(name);
+            }
+            return String::new();
+        };
+        let value = |name: &str| truth.get(name).and_then(Value::as_f64).unwrap_or(0.0);
+        self.set_data(
+            "data-truth-angle-rms-deg",
+            &format!("{:.3}", value("rms_deg")),
+        );
+        self.set_data("data-truth-angle-dofs", &format!("{}", value("dofs")));
+        format!(
+            "; joint angles {:.2}° RMS from the walker's truth (worst {:.1}°) over the {} \
+             rotations the markers determine",
+            value("rms_deg"),
+            value("max_deg"),
+            value("dofs")
+        )
     }
 
     fn set_plot(&self, id: &str, svg: &str) {

@@ -103,6 +103,9 @@ pub struct FitSummary {
     pub shape: Vec<f64>,
     /// The fitted poses, one per frame.
     pub poses: Vec<Vec<f64>>,
+    /// Per frame, the DOFs its markers left undetermined (before any
+    /// smoothing).
+    pub undetermined_dofs: Vec<Vec<usize>>,
 }
 
 /// Runs the command; progress goes to standard error.
@@ -133,7 +136,11 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     // 2. Every frame with that shape, warm started.
-    let Tracked { mut poses, skipped } = fit_poses(
+    let Tracked {
+        mut poses,
+        skipped,
+        undetermined_dofs,
+    } = fit_poses(
         &model,
         &set,
         &shape,
@@ -202,6 +209,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         rms_m,
         shape,
         poses,
+        undetermined_dofs,
     })
 }
 

@@ -5,8 +5,8 @@
 //! - the capture in the [`crate::recording`] format;
 //! - `rig.json`: the exact calibration ([`solver::rig`] format);
 //! - `markers.json` (not with `--bar`): the targets as a marker set of the
-//!   body model, for `bodycap fit` (the stick figure's joints, or a CMU
-//!   clip's);
+//!   body model, for `bodycap fit` (the walker's own, or a CMU clip's
+//!   joints);
 //! - `truth.json`: the true 3-D markers per frame set,
 //!   `{"format": "bodycap-truth", "version": 1, "frame_rate_hz": 25.0,
 //!     "marker_names": ["head", …],
@@ -25,8 +25,12 @@
 //!   rotation channels' values in that order, degrees, BVH convention (each
 //!   channel a rotation about the joint's local axis, applied in the listed
 //!   order), interpolated to the frame's time exactly as the markers are.
+//! - for the walker, the body model's truth: `"dof_names": ["Hips.x", …]`,
+//!   `"shape_names"` and `"shape"` (its dimensions, metres) and per frame
+//!   `"pose"`, one value per DOF (radians, the root's translations metres),
+//!   the model of [`solver::body::BodyModel::standard`].
 //!
-//! The scene is the walking stand-in of [`solver::synth`] (markers only), a
+//! The scene is the walking body model of [`solver::synth::walker`], a
 //! recorded BVH motion, or with `--bar` the calibration bar sequence.
 
 use std::path::PathBuf;
@@ -35,7 +39,7 @@ use anyhow::Context as _;
 use serde::Serialize;
 use solver::body::BodyModel;
 use solver::bvh::{Channel, Motion};
-use solver::fit::retarget::{CMU_JOINTS, Place, WALKER_JOINTS, paired_markers};
+use solver::fit::retarget::{CMU_JOINTS, Place, paired_markers};
 use solver::rig::Rig;
 use solver::synth::{SynthConfig, SyntheticScene};
 
@@ -98,7 +102,17 @@ struct Truth {
     bar_length_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     skeleton: Option<Vec<TruthJoint>>,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    body: Option<TruthBody>,
     frames: Vec<TruthFrame>,
+}
+
+/// The walker's body: the model's DOF and shape names and its dimensions.
+#[derive(Serialize)]
+struct TruthBody {
+    dof_names: Vec<String>,
+    shape_names: Vec<String>,
+    shape: Vec<f64>,
 }
 
 /// One joint of a recorded motion's skeleton.
@@ -166,6 +180,9 @@ struct TruthFrame {
     visible: Vec<Vec<bool>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     joint_angles_deg: Option<Vec<Vec<f64>>>,
+    /// The walker's pose, one value per DOF of `dof_names`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pose: Option<Vec<f64>>,
 }
 
 /// Marker names of the bar sequence.
@@ -240,12 +257,12 @@ fn frame_count(scene: &SyntheticScene, args: &SynthArgs) -> u64 {
 }
 
 /// `markers.json`: the scene's targets as a marker set of the body model,
-/// for `bodycap fit` — the stick figure's joints, or a CMU clip's
+/// for `bodycap fit` — the walker's own markers, or a CMU clip's
 /// ([`solver::fit::retarget`]); a clip of another skeleton gets none.
 fn write_marker_set(scene: &SyntheticScene, out: &std::path::Path) -> anyhow::Result<()> {
     let model = BodyModel::standard();
     let set = match scene.motion() {
-        None => paired_markers(&model, WALKER_JOINTS, None).ok(),
+        None => scene.walker().map(|walker| walker.markers().clone()),
         Some(motion) => {
             // The pairs whose clip joint carries a target.
             let targets = scene.target_names();
@@ -294,6 +311,14 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             .motion()
             .filter(|_| !args.bar)
             .map(TruthJoint::skeleton),
+        body: scene
+            .walker()
+            .filter(|_| !args.bar)
+            .map(|walker| TruthBody {
+                dof_names: walker.model().dofs.iter().map(|d| d.name.clone()).collect(),
+                shape_names: walker.model().shape_names.clone(),
+                shape: walker.shape().to_vec(),
+            }),
         frames: Vec::new(),
     };
     for sequence in 0..frames {
@@ -320,6 +345,10 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
                 .motion()
                 .filter(|_| !args.bar)
                 .map(|motion| joint_angles_deg(motion, time_s)),
+            pose: scene
+                .walker_state_at(time_s)
+                .filter(|_| !args.bar)
+                .map(|state| state.pose),
         });
         if (sequence + 1) % 25 == 0 || sequence + 1 == frames {
             eprintln!("synth: {}/{} frame sets", sequence + 1, frames);

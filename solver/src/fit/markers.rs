@@ -346,11 +346,15 @@ impl MarkerSet {
         let mut tracked = Tracked {
             poses: Vec::with_capacity(frames.len()),
             skipped: Vec::new(),
+            undetermined_dofs: Vec::with_capacity(frames.len()),
         };
         let mut previous: Option<BodyState> = None;
         for (index, positions) in frames.iter().enumerate() {
             if positions.iter().flatten().count() < min_markers {
                 tracked.skipped.push(index);
+                tracked
+                    .undetermined_dofs
+                    .push((0..model.dofs.len()).collect());
                 tracked.poses.push(
                     previous
                         .as_ref()
@@ -368,6 +372,9 @@ impl MarkerSet {
                 };
                 let solution = super::fit(model, &start, &[&observations], &held)?;
                 tracked.poses.push(solution.state.pose.clone());
+                tracked
+                    .undetermined_dofs
+                    .push(solution.report.undetermined_dofs.clone());
                 previous = Some(solution.state);
             }
             progress(index + 1, frames.len());
@@ -499,6 +506,9 @@ pub struct Tracked {
     pub poses: Vec<Vec<f64>>,
     /// Frames with too few markers, which kept the previous pose.
     pub skipped: Vec<usize>,
+    /// Per frame, the DOFs its markers left undetermined (every DOF in a
+    /// skipped frame).
+    pub undetermined_dofs: Vec<Vec<usize>>,
 }
 
 /// Observed marker positions (`None`: not seen this frame) with their σ.

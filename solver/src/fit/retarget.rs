@@ -50,9 +50,9 @@ pub const CMU_JOINTS: &[(&str, Place, &str)] = &[
     ("RightFoot", Place::End, "RightToe"),
 ];
 
-/// The stick figure of [`crate::synth`]'s walking scene
-/// ([`crate::synth::TARGET_NAMES`]; its sternum has no joint of the model
-/// to sit on and is left out).
+/// The joint-centre markers of [`crate::synth::walker`]'s walking body
+/// ([`crate::synth::TARGET_NAMES`]; its sternum sits on the chest, not on a
+/// joint's centre, and the walker adds it).
 pub const WALKER_JOINTS: &[(&str, Place, &str)] = &[
     ("Head", Place::End, "head"),
     ("LeftArm", Place::Centre, "left_shoulder"),

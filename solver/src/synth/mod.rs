@@ -14,16 +14,18 @@
 //! I(u, v) = clamp(B + A · exp(−|(u, v) − (u_t, v_t)|² / (2σ²)) + n,  0, 255),  n ~ N(0, σ_read²)
 //! ```
 //!
-//! The targets stand in for markers on a person: fourteen points on a stick
-//! figure that walks on the spot, so their paths are smooth and known in
-//! closed form ([`SyntheticScene::targets_at`]), or the joints of a recorded
-//! BVH motion ([`SyntheticScene::with_motion`]). Either body hides markers
-//! behind its limbs, each bone a capsule ([`SyntheticScene::visibility_at`]).
+//! The targets stand in for markers on a person: fourteen markers on the
+//! bones of the body model walking on the spot ([`walker`]), so that their
+//! paths are smooth, the body rigid and its joint angles known exactly
+//! ([`SyntheticScene::walker_state_at`]), or the joints of a recorded BVH
+//! motion ([`SyntheticScene::with_motion`]). Either body hides markers behind
+//! its limbs, each bone a capsule ([`SyntheticScene::visibility_at`]).
 //!
 //! [`surface`] renders the posed ellipsoid body in textured clothing, for
 //! stereo and silhouettes, with the exact depth along any ray for truth.
 
 pub mod surface;
+pub mod walker;
 
 use std::f64::consts::TAU;
 
@@ -33,6 +35,7 @@ use rand_distr::{Distribution, Normal};
 
 use crate::bvh::Motion;
 use crate::camera::{Camera, Distortion, Interior, WorldFromCamera};
+use crate::fit::BodyState;
 use crate::image::GrayImage;
 
 /// Settings of the synthetic capture. Every field carries its unit.
@@ -106,7 +109,7 @@ impl Default for SynthConfig {
     }
 }
 
-/// Stick-figure marker names, in the order of [`SyntheticScene::targets_at`].
+/// The walker's marker names, in the order of [`SyntheticScene::targets_at`].
 pub const TARGET_NAMES: [&str; 14] = [
     "head",
     "left_shoulder",
@@ -124,8 +127,8 @@ pub const TARGET_NAMES: [&str; 14] = [
     "sternum",
 ];
 
-/// The stick figure's bones, as pairs of [`TARGET_NAMES`] indices: the
-/// capsules that hide its markers.
+/// The walker's bones, as pairs of [`TARGET_NAMES`] indices: the capsules
+/// that hide its markers.
 pub const WALKER_BONES: [(usize, usize); 14] = [
     (0, 13),
     (13, 1),
@@ -269,8 +272,8 @@ fn normal_quantile(p: f64) -> f64 {
 /// Who moves in front of the cameras.
 #[derive(Clone, Debug)]
 enum Performer {
-    /// The procedural stick figure walking on the spot.
-    Walking,
+    /// The body model walking on the spot.
+    Walking(Box<walker::Walker>),
     /// Markers on the joints of a recorded motion.
     Recorded {
         motion: Motion,
@@ -334,7 +337,7 @@ impl SyntheticScene {
             config,
             cameras,
             noise,
-            performer: Performer::Walking,
+            performer: Performer::Walking(Box::default()),
         }
     }
 
@@ -378,7 +381,7 @@ impl SyntheticScene {
     #[must_use]
     pub fn duration_s(&self) -> Option<f64> {
         match &self.performer {
-            Performer::Walking => None,
+            Performer::Walking(_) => None,
             Performer::Recorded { motion, .. } => Some(motion.duration_s()),
         }
     }
@@ -387,7 +390,7 @@ impl SyntheticScene {
     #[must_use]
     pub fn target_names(&self) -> Vec<String> {
         match &self.performer {
-            Performer::Walking => TARGET_NAMES.iter().map(|&n| n.to_owned()).collect(),
+            Performer::Walking(_) => TARGET_NAMES.iter().map(|&n| n.to_owned()).collect(),
             Performer::Recorded {
                 motion, markers, ..
             } => markers
@@ -424,13 +427,30 @@ impl SyntheticScene {
 
     /// The recorded motion driving the markers, if any: its skeleton gives
     /// the true body dimensions and [`Motion::channels_at`] the true joint
-    /// angles at any time (the procedural walker has neither).
+    /// angles at any time (the walker's are [`Self::walker_state_at`]).
     #[must_use]
     pub fn motion(&self) -> Option<&Motion> {
         match &self.performer {
-            Performer::Walking => None,
+            Performer::Walking(_) => None,
             Performer::Recorded { motion, .. } => Some(motion),
         }
+    }
+
+    /// The walking body model, when it is the performer.
+    #[must_use]
+    pub fn walker(&self) -> Option<&walker::Walker> {
+        match &self.performer {
+            Performer::Walking(walker) => Some(walker),
+            Performer::Recorded { .. } => None,
+        }
+    }
+
+    /// The walker's true dimensions and pose at `time_s` (`None` when a
+    /// recorded motion performs instead).
+    #[must_use]
+    pub fn walker_state_at(&self, time_s: f64) -> Option<BodyState> {
+        self.walker()
+            .map(|walker| walker.state_at(time_s, self.config.gait_period_s))
     }
 
     /// The settings this scene was made with.
@@ -456,7 +476,7 @@ impl SyntheticScene {
     #[must_use]
     pub fn targets_at(&self, time_s: f64) -> Vec<Point3<f64>> {
         match &self.performer {
-            Performer::Walking => self.walking_targets_at(time_s).to_vec(),
+            Performer::Walking(walker) => walker.targets_at(time_s, self.config.gait_period_s),
             Performer::Recorded {
                 motion,
                 markers,
@@ -466,41 +486,6 @@ impl SyntheticScene {
                 markers.iter().map(|&j| joints[j] + shift).collect()
             }
         }
-    }
-
-    /// The stick figure's markers at `time_s`, in the order of [`TARGET_NAMES`].
-    fn walking_targets_at(&self, time_s: f64) -> [Point3<f64>; 14] {
-        let phase = TAU * time_s / self.config.gait_period_s;
-        let swing = libm::sin(phase);
-        // Legs and arms swing in opposition; the body bobs twice per cycle.
-        let bob = 0.02 * libm::cos(2.0 * phase);
-        let sway = 0.03 * libm::sin(phase);
-        let leg = |side: f64, height: f64, reach: f64| {
-            Point3::new(
-                side * 0.11 + sway,
-                -side * swing * reach,
-                height + bob * height,
-            )
-        };
-        let arm = |side: f64, height: f64, reach: f64| {
-            Point3::new(side * 0.21 + sway, side * swing * reach, height + bob)
-        };
-        [
-            Point3::new(sway, 0.0, 1.72 + bob),
-            arm(1.0, 1.45, 0.0),
-            arm(-1.0, 1.45, 0.0),
-            arm(1.0, 1.17, 0.12),
-            arm(-1.0, 1.17, 0.12),
-            arm(1.0, 0.92, 0.25),
-            arm(-1.0, 0.92, 0.25),
-            leg(1.0, 0.95, 0.0),
-            leg(-1.0, 0.95, 0.0),
-            leg(1.0, 0.52, 0.18),
-            leg(-1.0, 0.52, 0.18),
-            Point3::new(0.11 + sway, -swing * 0.32, 0.09 + 0.05 * swing.max(0.0)),
-            Point3::new(-0.11 + sway, swing * 0.32, 0.09 + 0.05 * (-swing).max(0.0)),
-            Point3::new(sway, 0.06, 1.3 + bob),
-        ]
     }
 
     /// Renders frame `index` for every camera (images in camera order).
@@ -535,7 +520,7 @@ impl SyntheticScene {
 
     /// Per camera, per target (in the order of [`Self::targets_at`]): whether
     /// the camera sees the target at `time_s`. Each bone (of a recorded
-    /// motion, or [`WALKER_BONES`] of the stick figure) is a capsule of radius
+    /// motion, or [`WALKER_BONES`] of the walker) is a capsule of radius
     /// [`SynthConfig::limb_radius_m`]; a marker is hidden when its line of
     /// sight passes through a capsule of a bone that does not end at its own
     /// joint.
@@ -545,7 +530,7 @@ impl SyntheticScene {
         let radius = self.config.limb_radius_m;
         // Joint positions, bones as joint pairs, and each target's joint.
         let (joints, bones, markers) = match &self.performer {
-            Performer::Walking => (
+            Performer::Walking(_) => (
                 targets.clone(),
                 WALKER_BONES.to_vec(),
                 (0..targets.len()).collect::<Vec<usize>>(),
@@ -1332,7 +1317,7 @@ mod tests {
                 total += camera.len();
             }
         }
-        println!("stick figure: {hidden} of {total} marker views hidden");
+        println!("walker: {hidden} of {total} marker views hidden");
         assert!(hidden > 0 && hidden * 5 < total, "{hidden} of {total}");
     }
 }

@@ -26,6 +26,12 @@ use super::{LAST_FIT, now_ms, post, post_images};
 /// Attractors sent to the page at most (the cloud thinned evenly).
 const SHOWN_ATTRACTORS: usize = 4000;
 
+/// σ of the pull towards the start (the previous frame's pose), radians:
+/// a tracking prior. The fit's own default (3 rad) barely holds what the
+/// views leave loose, and the short neck's twist and bend then wander to
+/// their limits with the nearly round head on top.
+const TRACKING_PRIOR_RAD: f64 = 0.3;
+
 /// The frame the markerless jobs work on.
 struct MarkerlessFrame {
     /// Its index in the fitted motion.
@@ -192,7 +198,10 @@ fn fit_and_post(
         state.switches,
         &others,
         &MarkerlessConfig::default(),
-        &FitConfig::default(),
+        &FitConfig {
+            pose_prior_rad: TRACKING_PRIOR_RAD,
+            ..FitConfig::default()
+        },
     )
     .map_err(|e| e.to_string())?;
     let timings = [render_ms, observe_ms, now_ms(scope) - before];

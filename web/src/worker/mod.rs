@@ -59,9 +59,10 @@ use solver::camera::Camera;
 use solver::pipeline::FramePoints;
 use solver::rig::Rig;
 use solver::synth::SyntheticScene;
+use solver::synth::walker::AngleErrors;
 use solver::workflow::{
     CalibrationBuilder, MotionBuilder, Progress, SyntheticMotion, WorkflowConfig,
-    calibrate_synthetic, image_sizes, reconstruct_and_fit, render_walk,
+    calibrate_synthetic, image_sizes, reconstruct_and_fit, render_walk, walk_angle_errors,
 };
 mod frame_view;
 mod markerless;
@@ -290,7 +291,8 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
             )
             .map_err(|e| e.to_string())?;
             frame_view::remember(cameras, Some(config.scene.clone()), &motion);
-            post_fitted(scope, &motion, calibrated, skin_levels(&job));
+            let truth = walk_angle_errors(&config, &motion.fitted);
+            post_fitted(scope, &motion, calibrated, truth, skin_levels(&job));
             Ok(())
         }
         Some("bench") => bench_job(scope, count("walk_sets", 100, 2000)?),
@@ -412,7 +414,7 @@ fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Res
                 .finish(frame_time_s, &mut progress_poster(scope))
                 .map_err(|e| e.to_string())?;
             frame_view::remember(cameras, None, &motion);
-            post_fitted(scope, &motion, &label, skin_levels);
+            post_fitted(scope, &motion, &label, None, skin_levels);
         }
         StreamJob::Calibration(builder, bar_length_m, stream_cameras, source) => {
             let (sets, usable) = (builder.len(), builder.usable());
@@ -636,10 +638,13 @@ fn skin_levels(job: &Value) -> usize {
 
 /// Builds the skin, posts the `fitted` message, then the animated body as
 /// glTF binary (a `Uint8Array`, the page's `motion.glb`).
+/// `truth`: the fit against the synthetic walker's joint angles, when the
+/// sets are the built-in scene's.
 fn post_fitted(
     scope: &DedicatedWorkerGlobalScope,
     motion: &SyntheticMotion,
     cameras: &str,
+    truth: Option<AngleErrors>,
     skin_levels: usize,
 ) {
     post(
@@ -658,7 +663,12 @@ fn post_fitted(
         *last.borrow_mut() = Some((shape.clone(), motion.fitted.poses.clone()));
     });
     let skin = SkinMesh::build(&model, shape, &body, &config).map_err(|e| e.to_string());
-    post(scope, &fitted(&model, motion, cameras, &skin));
+    let mut message = fitted(&model, motion, cameras, &skin);
+    if let Some(truth) = truth {
+        message["truth_angles"] = json!({"rms_deg": truth.rms_deg, "max_deg": truth.max_deg,
+                                         "dofs": truth.dofs, "compared": truth.compared});
+    }
+    post(scope, &message);
     let Ok(skin) = &skin else { return };
     match solver::gltf::to_glb(
         &model,
