@@ -1424,19 +1424,13 @@ fn native_workflow(
         &mut |_| {},
         &mut |_, _, _| {},
     )?;
-    let model = solver::body::BodyModel::standard();
-    let bvh = solver::export::to_bvh(
-        &model,
-        &motion.fitted.shape,
-        &motion.fitted.poses,
-        motion.frame_time_s,
-    );
+    let bvh = bodycap_tests::truth::fitted_bvh(&motion)?;
     let points = motion
         .points
         .iter()
         .map(|frame| frame.iter().map(|p| [p.x, p.y, p.z]).collect())
         .collect();
-    Ok((solver::bvh::Motion::parse(&bvh, 1.0)?, points))
+    Ok((bvh, points))
 }
 
 /// The largest distance from a point of the page's `points.json` to the
@@ -1512,12 +1506,35 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
         // animation frames are what a user feels.
         client
             .execute(
-                "window.__frameTimes = []; \
+                "window.__frameTimes = []; window.__longTasks = []; \
                  const tick = (t) => { window.__frameTimes.push(t); requestAnimationFrame(tick); }; \
-                 requestAnimationFrame(tick);",
+                 requestAnimationFrame(tick); \
+                 new PerformanceObserver((list) => { \
+                   for (const e of list.getEntries()) window.__longTasks.push(e.duration); \
+                 }).observe({entryTypes: ['longtask']});",
                 vec![],
             )
             .await?;
+        // The observer sees a task the page is known to block for: a busy
+        // wait of 70 ms, then its record is cleared for the benchmark.
+        client
+            .execute(
+                "setTimeout(() => { const t0 = performance.now(); \
+                   while (performance.now() - t0 < 70) {} }, 0);",
+                vec![],
+            )
+            .await?;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let probe = client
+            .execute(
+                "const n = window.__longTasks.length; window.__longTasks = []; return n;",
+                vec![],
+            )
+            .await?;
+        ensure!(
+            probe.as_u64().unwrap_or(0) >= 1,
+            "the Long Tasks observer missed a 70 ms task"
+        );
         client.find(Locator::Id("run-bench")).await?.click().await?;
         let started = Instant::now();
         let rate = loop {
@@ -1534,7 +1551,9 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
                  for (let i = 1; i < t.length; i++) gaps.push(t[i] - t[i - 1]); \
                  gaps.sort((a, b) => a - b); \
                  const mean = gaps.reduce((a, b) => a + b, 0) / Math.max(gaps.length, 1); \
-                 return [gaps[gaps.length - 1] || 0, t.length, mean, gaps[Math.floor(0.95 * (gaps.length - 1))] || 0];",
+                 const long = window.__longTasks; \
+                 return [gaps[gaps.length - 1] || 0, t.length, mean, gaps[Math.floor(0.95 * (gaps.length - 1))] || 0, \
+                         long.length, Math.max(0, ...long)];",
                 vec![],
             )
             .await?;
@@ -1544,11 +1563,19 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
             gaps[2].as_f64().unwrap_or(f64::NAN),
             gaps[3].as_f64().unwrap_or(f64::NAN),
         );
+        // Tasks of the page's main thread over 50 ms (the Long Tasks API):
+        // what blocks the page itself, apart from the gaps the machine's
+        // scheduling leaves between frames.
+        let (long_tasks, longest_task_ms) = (
+            gaps[4].as_u64().unwrap_or(0),
+            gaps[5].as_f64().unwrap_or(f64::NAN),
+        );
         println!(
             "browser benchmark (wasm, SIMD, in a Web Worker): {rate:.1} triplets/s through \
              detect → correspond → intersect → track → fit at 3 × 768 × 576 (100 sets); \
              the page drew {frames} frames meanwhile, {mean_gap_ms:.1} ms apart on average, \
-             95 % within {p95_gap_ms:.1} ms, longest {worst_gap_ms:.1} ms \
+             95 % within {p95_gap_ms:.1} ms, longest {worst_gap_ms:.1} ms; main-thread tasks \
+             over 50 ms: {long_tasks} (longest {longest_task_ms:.1} ms) \
              (native: `cargo bench -p solver --bench pipeline -- workflow`)"
         );
         ensure!(rate > 0.0, "no throughput");

@@ -366,14 +366,8 @@ fn truth_joint_angles_pose_the_markers(truth: &Value, bvh: &std::path::Path) -> 
 fn the_workflows_bvh_turns_the_joints_as_the_walker_does() -> anyhow::Result<()> {
     let config = solver::workflow::WorkflowConfig::default();
     let (_, motion) = solver::workflow::run(&config, &mut |_| {})?;
-    let model = solver::body::BodyModel::standard();
-    let bvh = solver::export::to_bvh(
-        &model,
-        &motion.fitted.shape,
-        &motion.fitted.poses,
-        motion.frame_time_s,
-    );
-    let errors = bodycap_tests::truth::bvh_against_walker(&solver::bvh::Motion::parse(&bvh, 1.0)?)?;
+    let errors =
+        bodycap_tests::truth::bvh_against_walker(&bodycap_tests::truth::fitted_bvh(&motion)?)?;
     let angles = solver::workflow::walk_angle_errors(&config, &motion.fitted)
         .context("the walker performs")?;
     println!(

@@ -4,7 +4,21 @@
 use anyhow::Context as _;
 use solver::bvh::Motion;
 use solver::synth::walker::Walker;
-use solver::workflow::{WorkflowConfig, walk_truth};
+use solver::workflow::{SyntheticMotion, WorkflowConfig, walk_truth};
+
+/// The workflow's fitted motion as its BVH export, read back.
+///
+/// # Errors
+/// When the export does not parse.
+pub fn fitted_bvh(motion: &SyntheticMotion) -> anyhow::Result<Motion> {
+    let bvh = solver::export::to_bvh(
+        &solver::body::BodyModel::standard(),
+        &motion.fitted.shape,
+        &motion.fitted.poses,
+        motion.frame_time_s,
+    );
+    Ok(Motion::parse(&bvh, 1.0)?)
+}
 
 /// How far a BVH's joint rotations are from the walker's.
 #[derive(Clone, Debug, PartialEq)]
