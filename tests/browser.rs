@@ -1170,10 +1170,16 @@ async fn open_files(
         .map(|p| p.display().to_string())
         .collect::<Vec<_>>()
         .join("\n");
+    open_in(client, "open-files", &list, sets).await
+}
+
+/// Gives `input` (a file input of the page) `list` (paths, one a line) and
+/// waits until `sets` sets are open.
+async fn open_in(client: &Client, input: &str, list: &str, sets: usize) -> anyhow::Result<String> {
     client
-        .find(Locator::Id("open-files"))
+        .find(Locator::Id(input))
         .await?
-        .send_keys(&list)
+        .send_keys(list)
         .await?;
     let started = Instant::now();
     loop {
@@ -1220,12 +1226,74 @@ async fn local_videos_are_fitted_in_chromium() -> anyhow::Result<()> {
         ensure!(progress.contains("fitted: 30 frames"), "{progress}");
         let rms_mm = workflow_number(&client, "data-rms-mm").await?;
         ensure!(rms_mm > 0.0 && rms_mm < 20.0, "marker RMS {rms_mm} mm");
-        println!("local videos: 3 × 30 frames decoded, reconstructed and fitted in {fit_s:.1} s ({progress})");
+        // Every set is the frame it is said to be: its points are where the
+        // truth has that frame's markers (a neighbour's are centimetres off).
+        let points = download(&client, "download-points").await?;
+        let worst_mm = 1e3 * worst_frame_median_from_truth(&points, &capture.join("truth.json"))?;
+        ensure!(
+            worst_mm < 2.0,
+            "a set's points are {worst_mm:.1} mm (median) from its frame's truth"
+        );
+        println!(
+            "local videos: 3 × 30 frames decoded, reconstructed and fitted in {fit_s:.1} s \
+             ({progress}); every set's points within {worst_mm:.2} mm (median) of its frame's \
+             truth"
+        );
         no_console_errors(&client).await
     }
     .await;
     let _ = client.close().await;
     outcome
+}
+
+/// The largest, over the frames of a page's `points.json`, of the median
+/// distance from a point to the nearest true marker of that frame
+/// (`truth.json` of `bodycap synth`), metres.
+fn worst_frame_median_from_truth(points: &str, truth: &std::path::Path) -> anyhow::Result<f64> {
+    let points: serde_json::Value = serde_json::from_str(points)?;
+    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(truth)?)?;
+    let triple = |v: &serde_json::Value| -> Option<[f64; 3]> {
+        let a = v.as_array()?;
+        Some([
+            a.first()?.as_f64()?,
+            a.get(1)?.as_f64()?,
+            a.get(2)?.as_f64()?,
+        ])
+    };
+    let frames = points["frames"].as_array().context("points.json frames")?;
+    let true_frames = truth["frames"].as_array().context("truth.json frames")?;
+    ensure!(
+        frames.len() <= true_frames.len(),
+        "more sets than the truth has frames"
+    );
+    let mut worst = 0.0_f64;
+    for (frame, true_frame) in frames.iter().zip(true_frames) {
+        let markers: Vec<[f64; 3]> = true_frame["markers_m"]
+            .as_array()
+            .context("markers_m")?
+            .iter()
+            .filter_map(triple)
+            .collect();
+        let mut distances: Vec<f64> = frame["points"]
+            .as_array()
+            .context("points")?
+            .iter()
+            .filter_map(|p| triple(&p["position_m"]))
+            .map(|p| {
+                markers
+                    .iter()
+                    .map(|m| {
+                        ((p[0] - m[0]).powi(2) + (p[1] - m[1]).powi(2) + (p[2] - m[2]).powi(2))
+                            .sqrt()
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        ensure!(!distances.is_empty(), "a set without points");
+        distances.sort_by(f64::total_cmp);
+        worst = worst.max(distances[distances.len() / 2]);
+    }
+    Ok(worst)
 }
 
 /// Image sequences opened as local files in a standalone page: a walk
@@ -1273,10 +1341,31 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
         open_files(&client, &bar, 120).await?;
         let calibrate_s = click_and_wait(&client, "local-calibrate", "calibrated").await?;
         let (percent, baseline_mm) = calibrated_against_source(&client, "files").await?;
+        // The walk's capture directory as a folder (`cam1/000000.png`, …,
+        // its rig.json, capture.json and the files it does not need).
+        client
+            .find(Locator::Id("close-files"))
+            .await?
+            .click()
+            .await?;
+        let folder = scratch.path().join("walk");
+        let opened = open_in(&client, "open-folder", &folder.display().to_string(), 30).await?;
+        ensure!(opened.contains("the files' calibration"), "{opened}");
+        let folder_fit_s = click_and_wait(&client, "local-fit", "fitted").await?;
+        let folder_progress = client
+            .find(Locator::Id("workflow-progress"))
+            .await?
+            .text()
+            .await?;
+        ensure!(
+            folder_progress.contains("fitted: 30 frames"),
+            "{folder_progress}"
+        );
         println!(
             "local files: 30 walk sets reconstructed and fitted in {fit_s:.1} s ({progress}); \
              120 bar sets calibrated in {calibrate_s:.1} s: principal distances within \
-             {percent:.4} %, baselines within {baseline_mm:.2} mm"
+             {percent:.4} %, baselines within {baseline_mm:.2} mm; the capture directory \
+             opened as a folder and fitted in {folder_fit_s:.1} s ({opened})"
         );
         no_console_errors(&client).await
     }
