@@ -1385,7 +1385,16 @@ async fn workflow_to_bvh(
     // 1. Calibration from the synthetic bar, in the worker.
     let (rig, calibrated) = calibrate_in_page(client).await?;
 
-    // 2. Reconstruction, tracking and fit of the walk with it.
+    // 2. Reconstruction, tracking and fit of the walk with it, the page's
+    // long tasks (over 50 ms, the Long Tasks API) watched meanwhile.
+    client
+        .execute(
+            "window.__fitTasks = []; new PerformanceObserver((list) => { \
+               for (const e of list.getEntries()) window.__fitTasks.push(e.duration); \
+             }).observe({entryTypes: ['longtask']});",
+            vec![],
+        )
+        .await?;
     let started = Instant::now();
     client
         .find(Locator::Id("run-motion"))
@@ -1394,6 +1403,17 @@ async fn workflow_to_bvh(
         .await?;
     wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
     let motion_s = started.elapsed().as_secs_f64();
+    let tasks = client
+        .execute(
+            "return [window.__fitTasks.length, Math.max(0, ...window.__fitTasks)];",
+            vec![],
+        )
+        .await?;
+    let long_tasks = format!(
+        "main-thread tasks over 50 ms during it: {} (longest {:.0} ms)",
+        tasks[0].as_u64().unwrap_or(0),
+        tasks[1].as_f64().unwrap_or(f64::NAN)
+    );
     let bvh = download(client, "download-bvh").await?;
     let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;
     let model = solver::body::BodyModel::standard();
@@ -1454,7 +1474,7 @@ async fn workflow_to_bvh(
     }
     println!(
         "browser workflow ({setting}, wasm in a worker): {calibrated}; reconstruction + fit \
-         of {frames} sets {motion_s:.1} s; {compared}; {truth}"
+         of {frames} sets {motion_s:.1} s ({long_tasks}); {compared}; {truth}"
     );
     no_console_errors(client).await?;
     Ok(())
@@ -1642,7 +1662,7 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
                  const mean = gaps.reduce((a, b) => a + b, 0) / Math.max(gaps.length, 1); \
                  const long = window.__longTasks; \
                  return [gaps[gaps.length - 1] || 0, t.length, mean, gaps[Math.floor(0.95 * (gaps.length - 1))] || 0, \
-                         long.length, Math.max(0, ...long)];",
+                         long.length, Math.max(0, ...long), gaps.filter((g) => g > 50).length];",
                 vec![],
             )
             .await?;
@@ -1655,15 +1675,17 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
         // Tasks of the page's main thread over 50 ms (the Long Tasks API):
         // what blocks the page itself, apart from the gaps the machine's
         // scheduling leaves between frames.
-        let (long_tasks, longest_task_ms) = (
+        let (long_tasks, longest_task_ms, long_gaps) = (
             gaps[4].as_u64().unwrap_or(0),
             gaps[5].as_f64().unwrap_or(f64::NAN),
+            gaps[6].as_u64().unwrap_or(0),
         );
         println!(
             "browser benchmark (wasm, SIMD, in a Web Worker): {rate:.1} triplets/s through \
              detect → correspond → intersect → track → fit at 3 × 768 × 576 (100 sets); \
              the page drew {frames} frames meanwhile, {mean_gap_ms:.1} ms apart on average, \
-             95 % within {p95_gap_ms:.1} ms, longest {worst_gap_ms:.1} ms; main-thread tasks \
+             95 % within {p95_gap_ms:.1} ms, {long_gaps} over 50 ms, longest {worst_gap_ms:.1} ms; \
+             main-thread tasks \
              over 50 ms: {long_tasks} (longest {longest_task_ms:.1} ms) \
              (native: `cargo bench -p solver --bench pipeline -- workflow`)"
         );

@@ -467,6 +467,9 @@ impl Workflow {
             Some("markerless") => return Some(self.show_markerless(&message)),
             Some("outline") => return self.show_outline(&message),
             Some("skin_refined") => return self.show_refined_skin(&message),
+            Some("skin") => {
+                return crate::skin_view::SkinView::from_message(&message).map(WorkerEvent::Skin);
+            }
             Some("frame_view") => {
                 let frame = usize::try_from(message.get("frame").and_then(Value::as_u64)?).ok()?;
                 let outlines = message

@@ -12,9 +12,11 @@
 //!   lengths and the residuals (for the plots), the errors against the truth;
 //! - `{"job": "motion", "walk_sets": 75, "rig_json": "…", "skin_levels": 2}`
 //!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
-//!   angle curves, the poses (so a test can compare them with native), the
-//!   joint frames per frame and the complete animation model's skin on the
-//!   fitted body (`skin_levels` Catmull–Clark levels), followed by a
+//!   angle curves, the poses (so a test can compare them with native) and,
+//!   for the built-in walk, the angles' errors against its truth; then
+//!   `skin`: the joint frames per frame and the complete animation model's
+//!   skin on the fitted body (`skin_levels` Catmull–Clark levels; a message
+//!   of its own, so that the page reads each in a task of its own); then a
 //!   `Uint8Array`: the animated body as glTF binary;
 //! - `{"job": "markerless", "frame": 12, "stereo": true, "silhouettes": true,
 //!   "markers": false}` → `markerless`: the last fitted body at that frame,
@@ -668,7 +670,18 @@ fn post_fitted(
         message["truth_angles"] = json!({"rms_deg": truth.rms_deg, "max_deg": truth.max_deg,
                                          "dofs": truth.dofs, "compared": truth.compared});
     }
+    // The skin and its joint frames are most of the message: the page parses
+    // them in a task of their own.
+    let mut skin_part = json!({"kind": "skin"});
+    if let Some(fields) = message.as_object_mut() {
+        for key in ["skin", "joint_frames"] {
+            if let Some(value) = fields.remove(key) {
+                skin_part[key] = value;
+            }
+        }
+    }
     post(scope, &message);
+    post(scope, &skin_part);
     let Ok(skin) = &skin else { return };
     match solver::gltf::to_glb(
         &model,
