@@ -1279,7 +1279,7 @@ const SCHUR_BATCH_BLOCKS: usize = 64;
 
 /// The reduced camera system `S` and its right-hand side, with damping
 /// `λ` applied as `λ · diag` to `U` and every `V_b`; with each block's
-/// `V_b⁻¹` for the back-substitution.
+/// `L⁻¹` (`V_b⁻¹ = L⁻ᵀ L⁻¹`) for the back-substitution.
 ///
 /// Per block, with `V_b = L Lᵀ` and `Y_b = W_b L⁻ᵀ` (the block's `W` with
 /// a row per camera unknown, zero for the cameras that do not see it),
@@ -1306,7 +1306,7 @@ fn reduced_system<const P: usize>(
     let mut y_batch = DMatrix::<f64>::zeros(n, 6 * SCHUR_BATCH_BLOCKS);
     let mut h_batch = DVector::<f64>::zeros(6 * SCHUR_BATCH_BLOCKS);
     let mut filled = 0;
-    let mut v_inverses = Vec::with_capacity(blocks.len());
+    let mut l_inverses = Vec::with_capacity(blocks.len());
     for (index, block) in blocks.iter().enumerate() {
         let mut v = normals.v[index];
         for k in 0..6 {
@@ -1323,7 +1323,7 @@ fn reduced_system<const P: usize>(
             let mut rows = columns.fixed_view_mut::<P, 6>(c * P, 0);
             match seen.peek() {
                 Some(&(&seen_by, w)) if seen_by == c => {
-                    rows.copy_from(&times_lower_transpose(w, &l_inverse));
+                    times_lower_transpose(w, &l_inverse, &mut rows);
                     seen.next();
                 }
                 _ => rows.fill(0.0),
@@ -1332,7 +1332,7 @@ fn reduced_system<const P: usize>(
         h_batch
             .fixed_rows_mut::<6>(6 * filled)
             .copy_from(&(l_inverse * normals.g_block[index]));
-        v_inverses.push(l_inverse.transpose() * l_inverse);
+        l_inverses.push(l_inverse);
         filled += 1;
         if filled == SCHUR_BATCH_BLOCKS {
             subtract_batch(&mut s, &mut rhs, &y_batch, &h_batch, filled);
@@ -1340,7 +1340,7 @@ fn reduced_system<const P: usize>(
         }
     }
     subtract_batch(&mut s, &mut rhs, &y_batch, &h_batch, filled);
-    Some((s, rhs, v_inverses))
+    Some((s, rhs, l_inverses))
 }
 
 /// `S −= Y Yᵀ`, `g −= Y h` over the first `filled` blocks of a batch.
@@ -1368,20 +1368,24 @@ fn subtract_batch(
     rhs.gemv(-1.0, &y, &h_batch.rows(0, columns), 1.0);
 }
 
-/// `W L⁻ᵀ` for a lower-triangular `L⁻¹`: column `k` is
-/// `Σ_{m ≤ k} L⁻¹[k, m] · W[:, m]`.
-fn times_lower_transpose<const P: usize>(
+/// `y = W L⁻ᵀ` for a lower-triangular `L⁻¹`: column `k` is
+/// `Σ_{m ≤ k} L⁻¹[k, m] · W[:, m]` (written in place: `y` is a view into
+/// the batch).
+fn times_lower_transpose<const P: usize, S>(
     w: &SMatrix<f64, P, 6>,
     l_inverse: &BlockMatrix,
-) -> SMatrix<f64, P, 6> {
-    let mut y = SMatrix::<f64, P, 6>::zeros();
+    y: &mut nalgebra::Matrix<f64, nalgebra::Const<P>, nalgebra::Const<6>, S>,
+) where
+    S: nalgebra::StorageMut<f64, nalgebra::Const<P>, nalgebra::Const<6>>,
+{
     for k in 0..6 {
         let mut column = y.column_mut(k);
-        for m in 0..=k {
+        column.copy_from(&w.column(0));
+        column *= l_inverse[(k, 0)];
+        for m in 1..=k {
             column.axpy(l_inverse[(k, m)], &w.column(m), 1.0);
         }
     }
-    y
 }
 
 /// `L⁻¹` of the Cholesky factor `V = L Lᵀ` of a 6 × 6 block (fixed loops:
@@ -1427,7 +1431,7 @@ fn solve_step<const P: usize>(
     layout: &Layout,
     damping: f64,
 ) -> Option<Step> {
-    let (s, rhs, v_inverses) = reduced_system(normals, blocks, damping)?;
+    let (s, rhs, l_inverses) = reduced_system(normals, blocks, damping)?;
     let delta = s.cholesky()?.solve(&rhs);
     if !delta.iter().all(|v| v.is_finite()) {
         return None;
@@ -1450,7 +1454,8 @@ fn solve_step<const P: usize>(
             for (slot, &c) in block.cameras.iter().enumerate() {
                 g -= ws[slot].transpose() * compact[c];
             }
-            v_inverses[index] * g
+            let l_inverse = &l_inverses[index];
+            l_inverse.tr_mul(&(l_inverse * g))
         })
         .collect();
     let cameras = compact
