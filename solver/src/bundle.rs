@@ -483,18 +483,29 @@ struct Block {
 
 /// Per camera, the free parameters (indices into the 16) in the order of
 /// the compact unknowns: the normal equations carry only these, `P` per
-/// camera (the most any camera has; unused slots are held at 0).
+/// camera (the most any camera has; unused slots are held at 0). Per
+/// point, its block and its slot in it.
 struct Layout {
     columns: Vec<Vec<usize>>,
+    slot_of_point: Vec<(usize, usize)>,
 }
 
 impl Layout {
-    fn new(masks: &[[bool; CAMERA_PARAMETERS]]) -> Self {
+    fn new(masks: &[[bool; CAMERA_PARAMETERS]], blocks: &[Block], point_count: usize) -> Self {
+        let mut slot_of_point = vec![(0, 0); point_count];
+        for (index, block) in blocks.iter().enumerate() {
+            for (slot, point) in block.points.iter().enumerate() {
+                if let Some(point) = point {
+                    slot_of_point[*point] = (index, slot);
+                }
+            }
+        }
         Self {
             columns: masks
                 .iter()
                 .map(|mask| (0..CAMERA_PARAMETERS).filter(|&k| mask[k]).collect())
                 .collect(),
+            slot_of_point,
         }
     }
 
@@ -640,7 +651,7 @@ pub fn adjust(
         .collect();
     // The normal equations are sized at compile time: the smallest of a few
     // widths that holds every camera's free parameters.
-    match Layout::new(&masks).width() {
+    match Layout::new(&masks, &blocks, problem.points.len()).width() {
         0..=5 => adjust_sized::<5>(problem, config, progress, blocks, &masks),
         6 => adjust_sized::<6>(problem, config, progress, blocks, &masks),
         7..=8 => adjust_sized::<8>(problem, config, progress, blocks, &masks),
@@ -662,16 +673,7 @@ fn adjust_sized<const P: usize>(
     mut blocks: Vec<Block>,
     masks: &[[bool; CAMERA_PARAMETERS]],
 ) -> Result<BundleSolution, BundleError> {
-    let layout = Layout::new(masks);
-    // Slot of each point within its block.
-    let mut slot_of_point = vec![(0, 0); problem.points.len()];
-    for (index, block) in blocks.iter().enumerate() {
-        for (slot, point) in block.points.iter().enumerate() {
-            if let Some(point) = point {
-                slot_of_point[*point] = (index, slot);
-            }
-        }
-    }
+    let layout = Layout::new(masks, &blocks, problem.points.len());
     let mut active = vec![true; problem.observations.len()];
     let mut estimate = Estimate {
         cameras: problem.cameras.clone(),
@@ -695,16 +697,15 @@ fn adjust_sized<const P: usize>(
         termination = Termination::MaxIterations;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
-            // One system alive at a time.
-            drop(last_system.take());
+            // One system alive at a time: the last one's memory serves.
             let normals = linearise::<P>(
                 problem,
                 &estimate,
                 &blocks,
-                &slot_of_point,
                 &active,
                 &layout,
                 &weights,
+                last_system.take(),
             );
             let mut accepted = false;
             let mut tries = 0;
@@ -770,10 +771,10 @@ fn adjust_sized<const P: usize>(
                 problem,
                 &estimate,
                 &blocks,
-                &slot_of_point,
                 &active,
                 &layout,
                 &weights,
+                last_system.take(),
             ));
         }
         // Rejection against the robust scale of the residuals.
@@ -1158,10 +1159,10 @@ fn linearise<const P: usize>(
     problem: &BundleProblem,
     estimate: &Estimate,
     blocks: &[Block],
-    slot_of_point: &[(usize, usize)],
     active: &[bool],
     layout: &Layout,
     weights: &Weights,
+    recycled: Option<Normals<P>>,
 ) -> Normals<P> {
     let camera_count = problem.cameras.len();
     let mut w_start = Vec::with_capacity(blocks.len() + 1);
@@ -1171,16 +1172,23 @@ fn linearise<const P: usize>(
         total += block.cameras.len();
     }
     w_start.push(total);
+    // `W` is most of the system's memory: the last system's is written
+    // over (each half where an observation first reaches it, not zero-filled
+    // first), and only the halves no observation reached are zeroed at the
+    // end.
+    let mut w_written = vec![[false; 2]; total];
+    let mut w = recycled.map(|normals| normals.w).unwrap_or_default();
+    w.resize_with(total, SMatrix::<f64, P, 6>::zeros);
     let mut normals = Normals::<P> {
         u: vec![SMatrix::<f64, P, P>::zeros(); camera_count],
         g_camera: vec![SVector::<f64, P>::zeros(); camera_count],
         v: vec![BlockMatrix::zeros(); blocks.len()],
         g_block: vec![BlockVector::zeros(); blocks.len()],
-        w: vec![SMatrix::<f64, P, 6>::zeros(); total],
+        w,
         w_start,
     };
     for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
-        let (block_index, slot) = slot_of_point[observation.point];
+        let (block_index, slot) = layout.slot_of_point[observation.point];
         let block = &blocks[block_index];
         if !block.active {
             continue;
@@ -1207,10 +1215,14 @@ fn linearise<const P: usize>(
         let jt_w = j_camera.transpose() * hessian_weight;
         normals.u[c] += jt_w * j_camera;
         normals.g_camera[c] += j_camera.transpose() * (e * weight);
-        let camera_slot = block.cameras.binary_search(&c).unwrap_or(0);
-        let mut w_view = normals.w[normals.w_start[block_index] + camera_slot]
-            .fixed_view_mut::<P, 3>(0, 3 * slot);
-        w_view += jt_w * j_point;
+        let entry = normals.w_start[block_index] + block.cameras.binary_search(&c).unwrap_or(0);
+        let mut w_view = normals.w[entry].fixed_view_mut::<P, 3>(0, 3 * slot);
+        if w_written[entry][slot] {
+            w_view += jt_w * j_point;
+        } else {
+            w_view.copy_from(&(jt_w * j_point));
+            w_written[entry][slot] = true;
+        }
         let jp_w = j_point.transpose() * hessian_weight;
         let mut v_view = normals.v[block_index].fixed_view_mut::<3, 3>(3 * slot, 3 * slot);
         v_view += jp_w * j_point;
@@ -1240,6 +1252,26 @@ fn linearise<const P: usize>(
             }
         }
     }
+    hold_what_nothing_observed(&mut normals, blocks, layout, &w_written);
+    normals
+}
+
+/// The rest of the system: zero where no observation reached `W`, an
+/// identity row for every unused camera slot, and identity blocks (no
+/// coupling) for the blocks left out.
+fn hold_what_nothing_observed<const P: usize>(
+    normals: &mut Normals<P>,
+    blocks: &[Block],
+    layout: &Layout,
+    w_written: &[[bool; 2]],
+) {
+    for (w, written) in normals.w.iter_mut().zip(w_written) {
+        for (half, &written) in written.iter().enumerate() {
+            if !written {
+                w.fixed_view_mut::<P, 3>(0, 3 * half).fill(0.0);
+            }
+        }
+    }
     // Unused slots are held at zero by an identity row.
     for (c, columns) in layout.columns.iter().enumerate() {
         for slot in columns.len()..P {
@@ -1256,7 +1288,6 @@ fn linearise<const P: usize>(
             }
         }
     }
-    normals
 }
 
 /// `|A − B|` and its derivative with respect to `A`, `d = (A − B)/|A − B|`
