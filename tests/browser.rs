@@ -80,6 +80,37 @@ async fn wait_for_frame_sets(client: &Client) -> anyhow::Result<()> {
     }
 }
 
+/// Starts recording the page's main-thread tasks over 50 ms (the Long
+/// Tasks API) into `window[list]`.
+async fn watch_long_tasks(client: &Client, list: &str) -> anyhow::Result<()> {
+    client
+        .execute(
+            &format!(
+                "window.{list} = []; new PerformanceObserver((entries) => {{ \
+                   for (const e of entries.getEntries()) window.{list}.push(e.duration); \
+                 }}).observe({{entryTypes: ['longtask']}});"
+            ),
+            vec![],
+        )
+        .await?;
+    Ok(())
+}
+
+/// The long tasks recorded in `window[list]` so far: how many and the
+/// longest, ms.
+async fn long_tasks(client: &Client, list: &str) -> anyhow::Result<(u64, f64)> {
+    let tasks = client
+        .execute(
+            &format!("return [window.{list}.length, Math.max(0, ...window.{list})];"),
+            vec![],
+        )
+        .await?;
+    Ok((
+        tasks[0].as_u64().unwrap_or(0),
+        tasks[1].as_f64().unwrap_or(f64::NAN),
+    ))
+}
+
 /// Screenshots of a live camera view taken before its count of bright
 /// targets is called wrong.
 const LIVE_SHOT_TRIES: usize = 5;
@@ -103,9 +134,11 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         // Delivered rate over a steady stretch, measured here rather than by
         // the page, so that the start-up burst does not count.
         let count = |text: String| text.parse::<f64>().unwrap_or(0.0);
+        watch_long_tasks(&client, "__streamTasks").await?;
         let (first, started) = (count(status(&client, "data-received").await?), Instant::now());
         tokio::time::sleep(DELIVERY_SAMPLE).await;
         let last = count(status(&client, "data-received").await?);
+        let (long_count, longest_ms) = long_tasks(&client, "__streamTasks").await?;
         let delivered_hz = (last - first) / started.elapsed().as_secs_f64();
         let fps = status(&client, "data-fps").await?;
         let dropped = status(&client, "data-dropped").await?;
@@ -115,7 +148,8 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         println!(
             "browser e2e ({expected}): {delivered_hz:.1} frame sets/s delivered over \
              {DELIVERY_SAMPLE:?} (status line: {fps}), {dropped} dropped, \
-             {received} total; page work per animation frame {work_ms} ms mean, {work_max_ms} ms max"
+             {received} total; page work per animation frame {work_ms} ms mean, {work_max_ms} ms max; \
+             main-thread tasks over 50 ms: {long_count} (longest {longest_ms:.0} ms)"
         );
 
         for index in 0..3 {
@@ -1387,14 +1421,7 @@ async fn workflow_to_bvh(
 
     // 2. Reconstruction, tracking and fit of the walk with it, the page's
     // long tasks (over 50 ms, the Long Tasks API) watched meanwhile.
-    client
-        .execute(
-            "window.__fitTasks = []; new PerformanceObserver((list) => { \
-               for (const e of list.getEntries()) window.__fitTasks.push(e.duration); \
-             }).observe({entryTypes: ['longtask']});",
-            vec![],
-        )
-        .await?;
+    watch_long_tasks(client, "__fitTasks").await?;
     let started = Instant::now();
     client
         .find(Locator::Id("run-motion"))
@@ -1403,16 +1430,9 @@ async fn workflow_to_bvh(
         .await?;
     wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
     let motion_s = started.elapsed().as_secs_f64();
-    let tasks = client
-        .execute(
-            "return [window.__fitTasks.length, Math.max(0, ...window.__fitTasks)];",
-            vec![],
-        )
-        .await?;
+    let (long_count, longest_ms) = long_tasks(client, "__fitTasks").await?;
     let long_tasks = format!(
-        "main-thread tasks over 50 ms during it: {} (longest {:.0} ms)",
-        tasks[0].as_u64().unwrap_or(0),
-        tasks[1].as_f64().unwrap_or(f64::NAN)
+        "main-thread tasks over 50 ms during it: {long_count} (longest {longest_ms:.0} ms)"
     );
     let bvh = download(client, "download-bvh").await?;
     let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;
@@ -1615,15 +1635,13 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
         // animation frames are what a user feels.
         client
             .execute(
-                "window.__frameTimes = []; window.__longTasks = []; \
+                "window.__frameTimes = []; \
                  const tick = (t) => { window.__frameTimes.push(t); requestAnimationFrame(tick); }; \
-                 requestAnimationFrame(tick); \
-                 new PerformanceObserver((list) => { \
-                   for (const e of list.getEntries()) window.__longTasks.push(e.duration); \
-                 }).observe({entryTypes: ['longtask']});",
+                 requestAnimationFrame(tick);",
                 vec![],
             )
             .await?;
+        watch_long_tasks(&client, "__longTasks").await?;
         // The observer sees a task the page is known to block for: a busy
         // wait of 70 ms, then its record is cleared for the benchmark.
         client
@@ -1634,16 +1652,11 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
             )
             .await?;
         tokio::time::sleep(Duration::from_millis(500)).await;
-        let probe = client
-            .execute(
-                "const n = window.__longTasks.length; window.__longTasks = []; return n;",
-                vec![],
-            )
+        let (probe, _) = long_tasks(&client, "__longTasks").await?;
+        ensure!(probe >= 1, "the Long Tasks observer missed a 70 ms task");
+        client
+            .execute("window.__longTasks.length = 0;", vec![])
             .await?;
-        ensure!(
-            probe.as_u64().unwrap_or(0) >= 1,
-            "the Long Tasks observer missed a 70 ms task"
-        );
         client.find(Locator::Id("run-bench")).await?.click().await?;
         let started = Instant::now();
         let rate = loop {
@@ -1660,9 +1673,8 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
                  for (let i = 1; i < t.length; i++) gaps.push(t[i] - t[i - 1]); \
                  gaps.sort((a, b) => a - b); \
                  const mean = gaps.reduce((a, b) => a + b, 0) / Math.max(gaps.length, 1); \
-                 const long = window.__longTasks; \
                  return [gaps[gaps.length - 1] || 0, t.length, mean, gaps[Math.floor(0.95 * (gaps.length - 1))] || 0, \
-                         long.length, Math.max(0, ...long), gaps.filter((g) => g > 50).length];",
+                         gaps.filter((g) => g > 50).length];",
                 vec![],
             )
             .await?;
@@ -1675,18 +1687,15 @@ async fn benchmark_triplets_per_second_in_chromium() -> anyhow::Result<()> {
         // Tasks of the page's main thread over 50 ms (the Long Tasks API):
         // what blocks the page itself, apart from the gaps the machine's
         // scheduling leaves between frames.
-        let (long_tasks, longest_task_ms, long_gaps) = (
-            gaps[4].as_u64().unwrap_or(0),
-            gaps[5].as_f64().unwrap_or(f64::NAN),
-            gaps[6].as_u64().unwrap_or(0),
-        );
+        let (long_count, longest_task_ms) = long_tasks(&client, "__longTasks").await?;
+        let long_gaps = gaps[4].as_u64().unwrap_or(0);
         println!(
             "browser benchmark (wasm, SIMD, in a Web Worker): {rate:.1} triplets/s through \
              detect → correspond → intersect → track → fit at 3 × 768 × 576 (100 sets); \
              the page drew {frames} frames meanwhile, {mean_gap_ms:.1} ms apart on average, \
              95 % within {p95_gap_ms:.1} ms, {long_gaps} over 50 ms, longest {worst_gap_ms:.1} ms; \
              main-thread tasks \
-             over 50 ms: {long_tasks} (longest {longest_task_ms:.1} ms) \
+             over 50 ms: {long_count} (longest {longest_task_ms:.1} ms) \
              (native: `cargo bench -p solver --bench pipeline -- workflow`)"
         );
         ensure!(rate > 0.0, "no throughput");
