@@ -256,11 +256,7 @@ async fn check_markerless(client: &Client) -> anyhow::Result<String> {
         );
         tokio::time::sleep(Duration::from_millis(250)).await;
     };
-    let progress = client
-        .find(Locator::Id("workflow-progress"))
-        .await?
-        .text()
-        .await?;
+    let progress = workflow_progress(client).await?;
     Ok(format!(
         "markerless in {seconds:.1} s: {progress}; outline {outline_pixels} px in camera 0"
     ))
@@ -342,11 +338,7 @@ async fn wait_for_outlines(client: &Client, count: f64) -> anyhow::Result<()> {
     while workflow_number(client, "data-outlines-refined").await? < count {
         let state = chrome::attribute(client, "workflow", "data-state").await?;
         if state.as_deref() == Some("error") || started.elapsed() > WORKFLOW_PATIENCE {
-            let progress = client
-                .find(Locator::Id("workflow-progress"))
-                .await?
-                .text()
-                .await?;
+            let progress = workflow_progress(client).await?;
             bail!("{count} outlines not refined ({state:?}): {progress}");
         }
         tokio::time::sleep(Duration::from_millis(250)).await;
@@ -652,11 +644,7 @@ async fn wait_for_workflow(
         if state == wanted {
             return Ok(());
         }
-        let progress = client
-            .find(Locator::Id("workflow-progress"))
-            .await?
-            .text()
-            .await?;
+        let progress = workflow_progress(client).await?;
         if state == "error" || started.elapsed() > patience {
             let console = chrome::console(client).await.unwrap_or_default();
             bail!("workflow is {state:?}, not {wanted:?}: {progress}; console: {console:#?}");
@@ -1014,11 +1002,7 @@ async fn the_workflow_beside_a_live_bridge_in_chromium() -> anyhow::Result<()> {
             .click()
             .await?;
         wait_for_workflow(&client, "fitted", WORKFLOW_PATIENCE).await?;
-        let progress = client
-            .find(Locator::Id("workflow-progress"))
-            .await?
-            .text()
-            .await?;
+        let progress = workflow_progress(&client).await?;
         ensure!(
             progress.contains("fitted: 75 frames") && progress.contains("the stream's cameras"),
             "{progress}"
@@ -1084,6 +1068,28 @@ async fn calibration_from_a_bar_recording_on_the_bridge_in_chromium() -> anyhow:
 
 /// Clicks button `id` and waits until the workflow is `state`: the
 /// seconds it took.
+/// The workflow panel's status line.
+async fn workflow_progress(client: &Client) -> anyhow::Result<String> {
+    Ok(client
+        .find(Locator::Id("workflow-progress"))
+        .await?
+        .text()
+        .await?)
+}
+
+/// **Reconstruct & fit files** on the opened files, waited for until they
+/// are fitted; the seconds it took and the status line, which must say
+/// that `frames` frames were fitted.
+async fn fit_local_files(client: &Client, frames: usize) -> anyhow::Result<(f64, String)> {
+    let seconds = click_and_wait(client, "local-fit", "fitted").await?;
+    let progress = workflow_progress(client).await?;
+    ensure!(
+        progress.contains(&format!("fitted: {frames} frames")),
+        "{progress}"
+    );
+    Ok((seconds, progress))
+}
+
 async fn click_and_wait(client: &Client, id: &str, state: &str) -> anyhow::Result<f64> {
     let started = Instant::now();
     client.find(Locator::Id(id)).await?.click().await?;
@@ -1251,13 +1257,7 @@ async fn local_videos_are_fitted_in_chromium() -> anyhow::Result<()> {
     let outcome = async {
         let opened = open_files(&client, &videos, 30).await?;
         ensure!(opened.contains("the files' calibration"), "{opened}");
-        let fit_s = click_and_wait(&client, "local-fit", "fitted").await?;
-        let progress = client
-            .find(Locator::Id("workflow-progress"))
-            .await?
-            .text()
-            .await?;
-        ensure!(progress.contains("fitted: 30 frames"), "{progress}");
+        let (fit_s, progress) = fit_local_files(&client, 30).await?;
         let rms_mm = workflow_number(&client, "data-rms-mm").await?;
         ensure!(rms_mm > 0.0 && rms_mm < 20.0, "marker RMS {rms_mm} mm");
         // Every set is the frame it is said to be: its points are where the
@@ -1284,50 +1284,63 @@ async fn local_videos_are_fitted_in_chromium() -> anyhow::Result<()> {
 /// distance from a point to the nearest true marker of that frame
 /// (`truth.json` of `bodycap synth`), metres.
 fn worst_frame_median_from_truth(points: &str, truth: &std::path::Path) -> anyhow::Result<f64> {
-    let points: serde_json::Value = serde_json::from_str(points)?;
+    let frames = page_points(points)?;
     let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(truth)?)?;
-    let triple = |v: &serde_json::Value| -> Option<[f64; 3]> {
-        let a = v.as_array()?;
-        Some([
-            a.first()?.as_f64()?,
-            a.get(1)?.as_f64()?,
-            a.get(2)?.as_f64()?,
-        ])
-    };
-    let frames = points["frames"].as_array().context("points.json frames")?;
     let true_frames = truth["frames"].as_array().context("truth.json frames")?;
     ensure!(
         frames.len() <= true_frames.len(),
         "more sets than the truth has frames"
     );
     let mut worst = 0.0_f64;
-    for (frame, true_frame) in frames.iter().zip(true_frames) {
-        let markers: Vec<[f64; 3]> = true_frame["markers_m"]
+    for (points, true_frame) in frames.iter().zip(true_frames) {
+        let markers = true_frame["markers_m"]
             .as_array()
             .context("markers_m")?
             .iter()
-            .filter_map(triple)
-            .collect();
-        let mut distances: Vec<f64> = frame["points"]
-            .as_array()
-            .context("points")?
-            .iter()
-            .filter_map(|p| triple(&p["position_m"]))
-            .map(|p| {
-                markers
-                    .iter()
-                    .map(|m| {
-                        ((p[0] - m[0]).powi(2) + (p[1] - m[1]).powi(2) + (p[2] - m[2]).powi(2))
-                            .sqrt()
-                    })
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .collect();
+            .map(point_of)
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let mut distances: Vec<f64> = points.iter().map(|p| nearest_m(p, &markers)).collect();
         ensure!(!distances.is_empty(), "a set without points");
         distances.sort_by(f64::total_cmp);
         worst = worst.max(distances[distances.len() / 2]);
     }
     Ok(worst)
+}
+
+/// `[x, y, z]` from JSON.
+fn point_of(value: &serde_json::Value) -> anyhow::Result<[f64; 3]> {
+    let p: Vec<f64> = value
+        .as_array()
+        .context("a point is not a list")?
+        .iter()
+        .filter_map(serde_json::Value::as_f64)
+        .collect();
+    <[f64; 3]>::try_from(p.as_slice()).map_err(|_| anyhow::anyhow!("a point of {p:?}"))
+}
+
+/// Per frame, the points of a page's `points.json` (world, metres).
+fn page_points(text: &str) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
+    let file: serde_json::Value = serde_json::from_str(text)?;
+    file["frames"]
+        .as_array()
+        .context("points.json has no frames")?
+        .iter()
+        .map(|frame| {
+            frame["points"]
+                .as_array()
+                .context("a frame without points")?
+                .iter()
+                .map(|point| point_of(&point["position_m"]))
+                .collect()
+        })
+        .collect()
+}
+
+/// Distance from `p` to the nearest of `set`, metres (infinite for none).
+fn nearest_m(p: &[f64; 3], set: &[[f64; 3]]) -> f64 {
+    set.iter()
+        .map(|q| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt())
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Image sequences opened as local files in a standalone page: a walk
@@ -1344,16 +1357,8 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
     let outcome = async {
         let opened = open_files(&client, &walk, 30).await?;
         ensure!(opened.contains("the files' calibration"), "{opened}");
-        let fit_s = click_and_wait(&client, "local-fit", "fitted").await?;
-        let progress = client
-            .find(Locator::Id("workflow-progress"))
-            .await?
-            .text()
-            .await?;
-        ensure!(
-            progress.contains("fitted: 30 frames") && progress.contains("the files' calibration"),
-            "{progress}"
-        );
+        let (fit_s, progress) = fit_local_files(&client, 30).await?;
+        ensure!(progress.contains("the files' calibration"), "{progress}");
         let bvh = download(&client, "download-bvh").await?;
         let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;
         ensure!(
@@ -1385,16 +1390,7 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
         let folder = scratch.path().join("walk");
         let opened = open_in(&client, "open-folder", &folder.display().to_string(), 30).await?;
         ensure!(opened.contains("the files' calibration"), "{opened}");
-        let folder_fit_s = click_and_wait(&client, "local-fit", "fitted").await?;
-        let folder_progress = client
-            .find(Locator::Id("workflow-progress"))
-            .await?
-            .text()
-            .await?;
-        ensure!(
-            folder_progress.contains("fitted: 30 frames"),
-            "{folder_progress}"
-        );
+        let (folder_fit_s, _) = fit_local_files(&client, 30).await?;
         println!(
             "local files: 30 walk sets reconstructed and fitted in {fit_s:.1} s ({progress}); \
              120 bar sets calibrated in {calibrate_s:.1} s: principal distances within \
@@ -1565,10 +1561,7 @@ fn native_workflow(
 /// The largest distance from a point of the page's `points.json` to the
 /// nearest native point of its frame, metres.
 fn worst_point_difference(text: &str, native: &[Vec<[f64; 3]>]) -> anyhow::Result<f64> {
-    let file: serde_json::Value = serde_json::from_str(text)?;
-    let frames = file["frames"]
-        .as_array()
-        .context("points.json has no frames")?;
+    let frames = page_points(text)?;
     ensure!(
         frames.len() == native.len(),
         "{} frames of points, native {}",
@@ -1576,31 +1569,15 @@ fn worst_point_difference(text: &str, native: &[Vec<[f64; 3]>]) -> anyhow::Resul
         native.len()
     );
     let mut worst = 0.0_f64;
-    for (frame, native) in frames.iter().zip(native) {
-        let points = frame["points"]
-            .as_array()
-            .context("a frame without points")?;
+    for (points, native) in frames.iter().zip(native) {
         ensure!(
             points.len() == native.len(),
             "{} points, native {}",
             points.len(),
             native.len()
         );
-        for point in points {
-            let p: Vec<f64> = point["position_m"]
-                .as_array()
-                .context("position_m")?
-                .iter()
-                .filter_map(serde_json::Value::as_f64)
-                .collect();
-            ensure!(p.len() == 3, "position_m {p:?}");
-            let nearest = native
-                .iter()
-                .map(|q| {
-                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-                })
-                .fold(f64::INFINITY, f64::min);
-            worst = worst.max(nearest);
+        for p in points {
+            worst = worst.max(nearest_m(p, native));
         }
     }
     Ok(worst)

@@ -21,6 +21,16 @@ fn reconstruct_args(capture: &std::path::Path) -> ReconstructArgs {
     }
 }
 
+/// A JSON list of strings (`what` names it in the error).
+fn strings<'a>(value: &'a Value, what: &str) -> anyhow::Result<Vec<&'a str>> {
+    Ok(value
+        .as_array()
+        .with_context(|| format!("no list of {what}"))?
+        .iter()
+        .filter_map(Value::as_str)
+        .collect())
+}
+
 fn points_of(value: &Value) -> Vec<Point3<f64>> {
     value
         .as_array()
@@ -236,12 +246,7 @@ fn our_reconstruction_fits_the_body(
         &std::fs::read_to_string(capture.join("markers.json"))?,
         &model,
     )?;
-    let names: Vec<&str> = truth["marker_names"]
-        .as_array()
-        .context("names")?
-        .iter()
-        .filter_map(Value::as_str)
-        .collect();
+    let names = strings(&truth["marker_names"], "marker_names")?;
     let (mut squared, mut count) = (0.0, 0);
     for (frame, pose) in truth["frames"]
         .as_array()
@@ -265,12 +270,7 @@ fn our_reconstruction_fits_the_body(
     }
     let rms = (squared / f64::from(count)).sqrt();
     // The walker's joint angles, from truth.json's poses of the model.
-    let dof_names: Vec<&str> = truth["dof_names"]
-        .as_array()
-        .context("the walker's truth has dof_names")?
-        .iter()
-        .filter_map(Value::as_str)
-        .collect();
+    let dof_names = strings(&truth["dof_names"], "dof_names in the walker's truth")?;
     let model_names: Vec<&str> = model.dofs.iter().map(|d| d.name.as_str()).collect();
     assert_eq!(dof_names, model_names);
     let true_poses: Vec<Vec<f64>> = truth["frames"]
@@ -314,12 +314,7 @@ fn truth_joint_angles_pose_the_markers(truth: &Value, bvh: &std::path::Path) -> 
     )?;
     let skeleton = truth["skeleton"].as_array().context("skeleton")?;
     assert_eq!(skeleton.len(), motion.joints.len());
-    let names: Vec<&str> = truth["marker_names"]
-        .as_array()
-        .context("names")?
-        .iter()
-        .filter_map(Value::as_str)
-        .collect();
+    let names = strings(&truth["marker_names"], "marker_names")?;
     let joint_of = |name: &str| motion.joints.iter().position(|j| j.name == name);
     for (joint, entry) in motion.joints.iter().zip(skeleton) {
         let length = entry["bone_length_m"].as_f64().context("length")?;

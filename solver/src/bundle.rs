@@ -508,11 +508,15 @@ impl Layout {
             slot_of_point,
         }
     }
+}
 
-    /// The most free parameters of any camera.
-    fn width(&self) -> usize {
-        self.columns.iter().map(Vec::len).max().unwrap_or(0)
-    }
+/// The most free parameters of any camera.
+fn widest(masks: &[[bool; CAMERA_PARAMETERS]]) -> usize {
+    masks
+        .iter()
+        .map(|mask| mask.iter().filter(|&&free| free).count())
+        .max()
+        .unwrap_or(0)
 }
 
 /// The linearised system at the current estimate, `P` unknowns per camera.
@@ -651,7 +655,7 @@ pub fn adjust(
         .collect();
     // The normal equations are sized at compile time: the smallest of a few
     // widths that holds every camera's free parameters.
-    match Layout::new(&masks, &blocks, problem.points.len()).width() {
+    match widest(&masks) {
         0..=5 => adjust_sized::<5>(problem, config, progress, blocks, &masks),
         6 => adjust_sized::<6>(problem, config, progress, blocks, &masks),
         7..=8 => adjust_sized::<8>(problem, config, progress, blocks, &masks),

@@ -415,10 +415,9 @@ mod tests {
         assert!(fitted.labels.marker_of.iter().flatten().count() >= 14);
         // The walker is the model itself: millimetres from its markers.
         assert!(fitted.rms_m < 0.002, "{} m", fitted.rms_m);
-        let truth: Vec<Vec<f64>> = (0..frames)
-            .filter_map(|k| scene.walker_state_at(scene.frame_time_s(k)))
-            .map(|state| state.pose)
-            .collect();
+        let truth = scene
+            .walker_poses(frames as usize)
+            .expect("the walker performs");
         let errors = AngleErrors::between(model, &truth, &fitted.poses, &fitted.undetermined_dofs);
         println!(
             "walker: marker RMS {:.2} mm, joint angles {:.2}° RMS (worst {:.1}°) over {} DOFs",

@@ -485,14 +485,7 @@ impl MotionBuilder {
 /// of `config` (`None` when its performer is not the walker).
 #[must_use]
 pub fn walk_truth(config: &WorkflowConfig, sets: usize) -> Option<Vec<Vec<f64>>> {
-    let scene = SyntheticScene::new(config.scene.clone());
-    (0..sets as u64)
-        .map(|k| {
-            scene
-                .walker_state_at(scene.frame_time_s(k))
-                .map(|state| state.pose)
-        })
-        .collect()
+    SyntheticScene::new(config.scene.clone()).walker_poses(sets)
 }
 
 /// How far the fit of the walk (its sets the scene's first frames) is from

@@ -530,11 +530,9 @@ impl App {
                     self.orbit.target_in_world = glam::Vec3::from_array(centre);
                     self.orbit.distance_m = MOTION_VIEW_DISTANCE_M;
                 }
+                // Its skin follows in a message of its own.
                 if let Some(scene) = &mut self.scene {
-                    match &motion.skin {
-                        Some(skin) => scene.set_skin_mesh(skin.vertex_count(), &skin.triangles),
-                        None => scene.set_skin_mesh(0, &[]),
-                    }
+                    scene.set_skin_mesh(0, &[]);
                 }
                 self.timeline.load(motion);
                 self.cloud.clear();
@@ -1562,7 +1560,7 @@ impl Timeline {
         true
     }
 
-    /// Replaces the motion's skin (the refined complete model's).
+    /// Gives the motion its skin (built with the fit, or refined since).
     fn set_skin(&mut self, skin: crate::skin_view::SkinView) {
         if let Some(motion) = &mut self.motion {
             motion.skin = Some(skin);

@@ -76,7 +76,8 @@ pub struct MotionView {
     body: Vec<Vec<[f32; 12]>>,
     /// Seconds per frame.
     pub frame_time_s: f64,
-    /// The complete animation model's skin, when the worker built one.
+    /// The complete animation model's skin, when the worker built one (it
+    /// comes in a `skin` message of its own, after `fitted`).
     pub skin: Option<SkinView>,
 }
 
@@ -159,7 +160,7 @@ impl MotionView {
             trajectories,
             body,
             frame_time_s: message.get("frame_time_s")?.as_f64()?,
-            skin: SkinView::from_message(message),
+            skin: None,
         })
     }
 

@@ -49,7 +49,8 @@ pub enum WorkerEvent {
     Cloud(Vec<[f64; 3]>),
     /// A refined outline for camera `.0`'s view (pixels, closed).
     Outline(usize, Vec<[f64; 2]>),
-    /// A new skin for the fitted motion (the refined complete model).
+    /// The complete model's skin for the fitted motion (built with the fit,
+    /// or refined since).
     Skin(crate::skin_view::SkinView),
     /// Frame `.0` of the fitted motion: the body's outline per camera.
     FrameView(usize, Vec<Vec<[f64; 2]>>),
@@ -815,7 +816,6 @@ impl Workflow {
     }
 }
 
-/// `["set", meta, pixels…]` as images and targets.
 /// The `stream_begin` job for sets of `cameras` (its other fields are the
 /// caller's).
 fn stream_begin(cameras: &[Camera]) -> Value {
@@ -840,6 +840,7 @@ fn point2_list(value: Option<&Value>) -> Vec<[f64; 2]> {
         .unwrap_or_default()
 }
 
+/// `["set", meta, pixels…]` as images and targets.
 fn set_event(array: &js_sys::Array) -> Option<WorkerEvent> {
     let meta: Value = serde_json::from_str(&array.get(1).as_string()?).ok()?;
     let sizes = meta.get("sizes")?.as_array()?;

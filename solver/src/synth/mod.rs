@@ -453,6 +453,18 @@ impl SyntheticScene {
             .map(|walker| walker.state_at(time_s, self.config.gait_period_s))
     }
 
+    /// The walker's true poses in frames `0..frames` (`None` when a recorded
+    /// motion performs instead).
+    #[must_use]
+    pub fn walker_poses(&self, frames: usize) -> Option<Vec<Vec<f64>>> {
+        (0..frames as u64)
+            .map(|k| {
+                self.walker_state_at(self.frame_time_s(k))
+                    .map(|state| state.pose)
+            })
+            .collect()
+    }
+
     /// The settings this scene was made with.
     #[must_use]
     pub fn config(&self) -> &SynthConfig {
