@@ -131,6 +131,14 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         };
         ensure!(backend == expected, "the page draws with {backend:?}, expected {expected}");
         ensure!(status(&client, "data-scene-ok").await? == "true", "the 3-D view reports a problem");
+        // Chromium has OffscreenCanvas: the paint worker draws the images
+        // (the bright targets counted below are its pixels).
+        for camera in 0..3 {
+            let painter = chrome::attribute(&client, &format!("camera-{camera}"), "data-image-painter")
+                .await?
+                .unwrap_or_default();
+            ensure!(painter == "worker", "camera {camera}'s images are painted by {painter:?}");
+        }
         // Delivered rate over a steady stretch, measured here rather than by
         // the page, so that the start-up burst does not count.
         let count = |text: String| text.parse::<f64>().unwrap_or(0.0);
@@ -239,7 +247,7 @@ async fn check_markerless(client: &Client) -> anyhow::Result<String> {
     let deadline = Instant::now() + Duration::from_secs(30);
     let outline_pixels = loop {
         let points = client
-            .find(Locator::Css("#cameras canvas"))
+            .find(Locator::Id("camera-0"))
             .await?
             .attr("data-outline-points")
             .await?
@@ -1427,8 +1435,10 @@ async fn workflow_to_bvh(
     wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
     let motion_s = started.elapsed().as_secs_f64();
     let (long_count, longest_ms) = long_tasks(client, "__fitTasks").await?;
+    let long_work = status(client, "data-long-work").await?;
     let long_tasks = format!(
-        "main-thread tasks over 50 ms during it: {long_count} (longest {longest_ms:.0} ms)"
+        "main-thread tasks over 50 ms during it: {long_count} (longest {longest_ms:.0} ms; \
+         the page's handlers over 30 ms, ms: {long_work})"
     );
     let bvh = download(client, "download-bvh").await?;
     let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;

@@ -26,7 +26,7 @@ use web_sys::{
     Document, HtmlCanvasElement, HtmlElement, HtmlInputElement, MouseEvent, WheelEvent, Window,
 };
 
-use crate::camera_views::CameraView;
+use crate::camera_views::{CameraView, Painter};
 use crate::motion_view::{Layers, MotionView};
 use crate::orbit::Orbit;
 use crate::scene::{BackendChoice, Scene};
@@ -136,6 +136,8 @@ pub struct App {
     /// The subscription the page's parameters ask for, if any.
     subscription: Option<ClientMessage>,
     views: Vec<CameraView>,
+    /// The worker that paints the views' images (none: the page does).
+    painter: Option<Rc<Painter>>,
     /// Newest preview decoded per camera (decoding is asynchronous).
     preview_sequences: Vec<u64>,
     controls: Controls,
@@ -176,6 +178,7 @@ pub struct App {
     stats: ReceiveStats,
     last_status_ms: f64,
     frame_work_ms: FrameTimes,
+    long_work: LongWork,
 }
 
 /// Exponentially weighted mean and the maximum of the page's per-frame work.
@@ -196,6 +199,39 @@ impl FrameTimes {
             self.mean_ms + Self::SMOOTHING * (work_ms - self.mean_ms)
         };
         self.max_ms = self.max_ms.max(work_ms);
+    }
+}
+
+/// The page's handlers that ran long: the last [`LongWork::KEPT`] over
+/// [`LongWork::OVER_MS`], what they handled and for how long (in the status
+/// line's `data-long-work`, for tests and scripts: which work holds the page).
+#[derive(Default)]
+struct LongWork {
+    recent: VecDeque<(&'static str, f64)>,
+}
+
+impl LongWork {
+    /// A handler over this long is noted, ms.
+    const OVER_MS: f64 = 30.0;
+    /// How many are kept.
+    const KEPT: usize = 24;
+
+    fn record(&mut self, what: &'static str, work_ms: f64) {
+        if work_ms > Self::OVER_MS {
+            if self.recent.len() == Self::KEPT {
+                self.recent.pop_front();
+            }
+            self.recent.push_back((what, work_ms));
+        }
+    }
+
+    /// `what ms, …`, oldest first.
+    fn summary(&self) -> String {
+        self.recent
+            .iter()
+            .map(|(what, ms)| format!("{what} {ms:.0}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 
@@ -297,6 +333,7 @@ impl App {
             bridge_url,
             subscription,
             views: Vec::new(),
+            painter: Painter::start(),
             preview_sequences: Vec::new(),
             controls,
             playback: None,
@@ -329,6 +366,7 @@ impl App {
             stats: ReceiveStats::default(),
             last_status_ms: f64::NEG_INFINITY,
             frame_work_ms: FrameTimes::default(),
+            long_work: LongWork::default(),
         }));
         APP.with(|slot| *slot.borrow_mut() = Some(Rc::clone(&app)));
         start_workflow(&app).map_err(|e| js_error(&e))?;
@@ -514,9 +552,18 @@ impl App {
 
     /// A message of the solver's worker.
     fn on_worker_message(&mut self, data: &JsValue) {
+        let started_ms = self.now_ms();
+        let what = self.on_worker_event(data);
+        let work_ms = self.now_ms() - started_ms;
+        self.long_work.record(what, work_ms);
+    }
+
+    /// Handles a message of the solver's worker; says what it was.
+    fn on_worker_event(&mut self, data: &JsValue) -> &'static str {
         let Some(event) = self.workflow.as_mut().and_then(|w| w.handle(data)) else {
-            return;
+            return "worker: panel";
         };
+        let what = event.label();
         match event {
             WorkerEvent::Ready(cameras) => {
                 self.synthetic_rig = Some(cameras);
@@ -568,16 +615,14 @@ impl App {
             WorkerEvent::Set(views, points) => {
                 if self.bridge_mode != BridgeMode::Standalone || self.local.is_some() {
                     // The live stream, or the local files, own the views.
-                    return;
+                    return what;
                 }
                 let now_ms = self.now_ms();
                 let sequence = self.stats.last_sequence.map_or(0, |s| s + 1);
                 self.stats.record(sequence, now_ms);
                 let cameras = self.stream_info.as_ref().map_or(&[][..], |i| &i.cameras);
                 for (index, (view, shown)) in self.views.iter_mut().zip(views).enumerate() {
-                    if let Err(error) = view.set_image(&shown.image) {
-                        web_sys::console::warn_1(&error);
-                    }
+                    view.set_image(&shown.image);
                     view.set_targets(shown.targets);
                     view.set_outline(shown.outline);
                     // The 3-D points back through the rig: how well they fit.
@@ -596,6 +641,7 @@ impl App {
                 }
             }
         }
+        what
     }
 
     /// The page's window and document.
@@ -695,9 +741,7 @@ impl App {
     /// Shows one set of the local files in the views.
     pub(crate) fn show_local_set(&mut self, images: &[solver::GrayImage]) {
         for (view, image) in self.views.iter_mut().zip(images) {
-            if let Err(error) = view.set_image(image) {
-                web_sys::console::warn_1(&error);
-            }
+            view.set_image(image);
             view.set_targets(Vec::new());
             view.set_reprojected(Vec::new());
         }
@@ -932,10 +976,9 @@ impl App {
                 CameraView::create(
                     &self.document,
                     &self.camera_container,
-                    index,
-                    &camera.name,
-                    camera.width_px,
-                    camera.height_px,
+                    self.painter.as_ref(),
+                    (index, &camera.name),
+                    (camera.width_px, camera.height_px),
                 )
                 .map_err(|error| web_sys::console::warn_1(&error))
                 .ok()
@@ -964,10 +1007,8 @@ impl App {
         if !self.latest_painted {
             if let Some(frame_set) = &self.latest {
                 for camera_image in &frame_set.images {
-                    if let Some(view) = self.views.get_mut(usize::from(camera_image.camera_index))
-                        && let Err(error) = view.set_image(&camera_image.image)
-                    {
-                        web_sys::console::warn_1(&error);
+                    if let Some(view) = self.views.get_mut(usize::from(camera_image.camera_index)) {
+                        view.set_image(&camera_image.image);
                     }
                 }
             }
@@ -990,6 +1031,7 @@ impl App {
         }
         let now_ms = self.now_ms();
         self.frame_work_ms.record(now_ms - started_ms);
+        self.long_work.record("frame", now_ms - started_ms);
         if now_ms - self.last_status_ms >= STATUS_INTERVAL_MS {
             self.last_status_ms = now_ms;
             self.update_status(now_ms);
@@ -1025,7 +1067,14 @@ impl App {
             self.stats.dropped, self.stats.received
         );
         self.status.set_text_content(Some(&text));
-        let attributes = [
+        for (name, value) in self.status_attributes(rate_hz) {
+            let _ = self.status.set_attribute(name, &value);
+        }
+    }
+
+    /// The status line's `data-` attributes, for tests and scripts.
+    fn status_attributes(&self, rate_hz: f64) -> [(&'static str, String); 17] {
+        [
             (
                 "data-backend",
                 self.scene
@@ -1089,14 +1138,12 @@ impl App {
                 "data-frame-work-max-ms",
                 format!("{:.2}", self.frame_work_ms.max_ms),
             ),
+            ("data-long-work", self.long_work.summary()),
             (
                 "data-scene-ok",
                 (self.scene.is_some() && self.scene_problem.is_none()).to_string(),
             ),
-        ];
-        for (name, value) in attributes {
-            let _ = self.status.set_attribute(name, &value);
-        }
+        ]
     }
 }
 
@@ -1119,7 +1166,12 @@ fn connect(app: &Rc<RefCell<App>>) {
     let handler = move |event: StreamEvent| {
         let Some(app) = weak.upgrade() else { return };
         let closed = matches!(event, StreamEvent::Closed { .. });
-        app.borrow_mut().on_stream_event(event);
+        let mut page = app.borrow_mut();
+        let started_ms = page.now_ms();
+        page.on_stream_event(event);
+        let work_ms = page.now_ms() - started_ms;
+        page.long_work.record("stream", work_ms);
+        drop(page);
         if closed && app.borrow().bridge_mode != BridgeMode::Standalone {
             schedule_reconnect(&app);
         }

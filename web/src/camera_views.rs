@@ -1,12 +1,27 @@
-//! One 2-D canvas per camera: its latest image — full grey pixels, or a JPEG
-//! preview the browser decoded, drawn at the camera's size — and over it the
-//! targets the bridge detected.
+//! Two stacked 2-D canvases per camera: below, its latest image — full grey
+//! pixels, or a JPEG preview the browser decoded, drawn at the camera's size —
+//! and above, transparent, the targets the bridge detected, the reprojected
+//! points, outlines, sketches and epipolar curves.
+//!
+//! The image layer is painted off the main thread where the browser can: its
+//! canvas is handed to the paint worker (`paint_worker.js`) as an
+//! `OffscreenCanvas`, and each new image goes there as grey bytes (a quarter of
+//! RGBA), so the page spends no time on grey → RGBA and `putImageData` for
+//! three 768 × 576 views 25 times a second. A camera's next image is sent
+//! only once the worker has painted the last one: the newest wins, none queue
+//! up. Without `OffscreenCanvas` (or the worker) the page paints the layer
+//! itself. The two layers can show neighbouring sets for one frame.
+
+use std::cell::RefCell;
+use std::rc::Rc;
 
 use solver::GrayImage;
 use solver::wire::WireTarget;
+use wasm_bindgen::prelude::Closure;
 use wasm_bindgen::{Clamped, JsCast as _, JsValue};
 use web_sys::{
-    CanvasRenderingContext2d, Document, HtmlCanvasElement, HtmlElement, ImageBitmap, ImageData,
+    CanvasRenderingContext2d, Document, ErrorEvent, HtmlCanvasElement, HtmlElement, ImageBitmap,
+    ImageData, MessageEvent, Worker,
 };
 
 /// Colour of the detected targets' rings.
@@ -24,28 +39,159 @@ const OUTLINE_ATTRIBUTE_EVERY: usize = 8;
 /// Colour of the hovered target's ring.
 const HOVER_COLOUR: &str = "#ffffff";
 
-/// What the canvas shows under the targets.
+/// What the image layer shows.
 enum Background {
     Nothing,
-    /// Full grey pixels, as RGBA in [`CameraView::rgba`] (an `ImageData` is
-    /// made at each paint: one kept would view wasm memory, which moves when
-    /// it grows).
-    Pixels {
-        /// Image width, pixels.
-        width_px: u32,
-        /// Image height, pixels.
-        height_px: u32,
-    },
+    /// Full grey pixels.
+    Pixels(GrayImage),
     /// A decoded preview, scaled up to the canvas.
     Preview(ImageBitmap),
 }
 
+/// The paint worker (`paint_worker.js`): it owns the image layers' canvases
+/// and says when it has painted each camera's last image.
+pub struct Painter {
+    worker: Worker,
+    /// Per camera: an image sent and not yet painted.
+    busy: Rc<RefCell<Vec<bool>>>,
+    _on_message: Closure<dyn FnMut(MessageEvent)>,
+    _on_error: Closure<dyn FnMut(ErrorEvent)>,
+}
+
+impl Painter {
+    /// Starts the worker, where the browser offers `OffscreenCanvas` (none
+    /// otherwise: the page paints the images itself).
+    #[must_use]
+    pub fn start() -> Option<Rc<Self>> {
+        let global = js_sys::global();
+        let offscreen =
+            js_sys::Reflect::has(&global, &JsValue::from_str("OffscreenCanvas")).unwrap_or(false);
+        if !offscreen {
+            return None;
+        }
+        let worker = Worker::new("./paint_worker.js")
+            .map_err(|error| web_sys::console::warn_1(&error))
+            .ok()?;
+        let busy = Rc::new(RefCell::new(Vec::new()));
+        let painted = Rc::clone(&busy);
+        let on_message = Closure::<dyn FnMut(MessageEvent)>::new(move |event: MessageEvent| {
+            let data = event.data();
+            let camera = js_sys::Reflect::get(&data, &JsValue::from_str("camera"))
+                .ok()
+                .and_then(|c| c.as_f64());
+            if let Some(camera) = camera
+                && let Some(slot) = painted.borrow_mut().get_mut(camera as usize)
+            {
+                *slot = false;
+            }
+        });
+        worker.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
+        let on_error = Closure::<dyn FnMut(ErrorEvent)>::new(|event: ErrorEvent| {
+            web_sys::console::error_1(
+                &format!(
+                    "bodycap: the camera views' paint worker failed: {}",
+                    event.message()
+                )
+                .into(),
+            );
+        });
+        worker.set_onerror(Some(on_error.as_ref().unchecked_ref()));
+        Some(Rc::new(Self {
+            worker,
+            busy,
+            _on_message: on_message,
+            _on_error: on_error,
+        }))
+    }
+
+    /// Hands camera `camera`'s image canvas to the worker.
+    fn adopt(&self, camera: usize, canvas: &HtmlCanvasElement) -> Result<(), JsValue> {
+        let offscreen = canvas.transfer_control_to_offscreen()?;
+        let message = message("canvas", camera)?;
+        js_sys::Reflect::set(&message, &JsValue::from_str("canvas"), &offscreen)?;
+        self.worker
+            .post_message_with_transfer(&message, &js_sys::Array::of1(&offscreen))?;
+        let mut busy = self.busy.borrow_mut();
+        if busy.len() <= camera {
+            busy.resize(camera + 1, false);
+        }
+        busy[camera] = false;
+        Ok(())
+    }
+
+    fn is_busy(&self, camera: usize) -> bool {
+        self.busy.borrow().get(camera).copied().unwrap_or(false)
+    }
+
+    /// Sends `background` for camera `camera`: grey bytes copied out of wasm
+    /// memory, a preview bitmap transferred.
+    fn send(&self, camera: usize, background: &Background) -> Result<(), JsValue> {
+        let (message, transfer) = match background {
+            Background::Nothing => (message("clear", camera)?, js_sys::Array::new()),
+            Background::Pixels(image) => {
+                let message = message("grey", camera)?;
+                let pixels = js_sys::Uint8Array::from(image.pixels()).buffer();
+                js_sys::Reflect::set(&message, &"width".into(), &image.width().into())?;
+                js_sys::Reflect::set(&message, &"height".into(), &image.height().into())?;
+                js_sys::Reflect::set(&message, &"pixels".into(), &pixels)?;
+                (message, js_sys::Array::of1(&pixels))
+            }
+            Background::Preview(bitmap) => {
+                let message = message("bitmap", camera)?;
+                js_sys::Reflect::set(&message, &"bitmap".into(), bitmap)?;
+                (message, js_sys::Array::of1(bitmap))
+            }
+        };
+        self.worker
+            .post_message_with_transfer(&message, &transfer)?;
+        if let Some(slot) = self.busy.borrow_mut().get_mut(camera) {
+            *slot = true;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Painter {
+    fn drop(&mut self) {
+        self.worker.set_onmessage(None);
+        self.worker.set_onerror(None);
+        self.worker.terminate();
+    }
+}
+
+/// `{kind, camera}`, the start of every message to the paint worker.
+fn message(kind: &str, camera: usize) -> Result<js_sys::Object, JsValue> {
+    let message = js_sys::Object::new();
+    js_sys::Reflect::set(&message, &"kind".into(), &kind.into())?;
+    js_sys::Reflect::set(&message, &"camera".into(), &(camera as f64).into())?;
+    Ok(message)
+}
+
+/// Who paints a view's image layer.
+enum ImageLayer {
+    /// The paint worker, which owns the canvas.
+    Worker(Rc<Painter>),
+    /// The page: the canvas's own context, and the RGBA it was last given (an
+    /// `ImageData` is made at each paint: one kept would view wasm memory,
+    /// which moves when it grows).
+    Page {
+        canvas: HtmlCanvasElement,
+        context: CanvasRenderingContext2d,
+        rgba: Vec<u8>,
+    },
+}
+
 /// The live view of one camera.
 pub struct CameraView {
+    index: usize,
+    /// The overlay canvas, on top: it takes the pointer and carries the
+    /// `data-` attributes.
     canvas: HtmlCanvasElement,
     context: CanvasRenderingContext2d,
-    rgba: Vec<u8>,
+    image_layer: ImageLayer,
     background: Background,
+    /// Whether the image layer is behind [`Self::background`].
+    image_stale: bool,
     targets: Vec<WireTarget>,
     /// Reprojected 3-D points, pixels.
     reprojected: Vec<[f64; 2]>,
@@ -61,41 +207,75 @@ pub struct CameraView {
     /// The fitted body's projected outline, pixels (boundary pixels in
     /// order around it).
     model_outline: Vec<[f64; 2]>,
-    /// Whether the canvas is behind what it should show.
+    /// Whether the overlay canvas is behind what it should show.
     stale: bool,
 }
 
 impl CameraView {
-    /// Adds a captioned canvas for camera `index` named `name` to `container`.
+    /// Adds a captioned pair of canvases for camera `index` named `name` to
+    /// `container`; `painter`, where there is one, paints the image layer.
     pub fn create(
         document: &Document,
         container: &HtmlElement,
-        index: usize,
-        name: &str,
-        width_px: u32,
-        height_px: u32,
+        painter: Option<&Rc<Painter>>,
+        (index, name): (usize, &str),
+        (width_px, height_px): (u32, u32),
     ) -> Result<Self, JsValue> {
         let figure = document.create_element("figure")?;
         figure.set_class_name("camera");
-        let canvas: HtmlCanvasElement = document.create_element("canvas")?.dyn_into()?;
-        canvas.set_id(&format!("camera-{index}"));
-        canvas.set_width(width_px);
-        canvas.set_height(height_px);
+        let new_canvas = |id: String, class: &str| -> Result<HtmlCanvasElement, JsValue> {
+            let canvas: HtmlCanvasElement = document.create_element("canvas")?.dyn_into()?;
+            canvas.set_id(&id);
+            canvas.set_class_name(class);
+            canvas.set_width(width_px);
+            canvas.set_height(height_px);
+            Ok(canvas)
+        };
+        let image_canvas = new_canvas(format!("camera-image-{index}"), "image")?;
+        let canvas = new_canvas(format!("camera-{index}"), "overlay")?;
         canvas.set_attribute("aria-label", &format!("camera {index} ({name}) live image"))?;
         let caption = document.create_element("figcaption")?;
         caption.set_text_content(Some(&format!("{index}: {name} — {width_px}×{height_px}")));
+        figure.append_child(&image_canvas)?;
         figure.append_child(&canvas)?;
         figure.append_child(&caption)?;
         container.append_child(&figure)?;
-        let context: CanvasRenderingContext2d = canvas
-            .get_context("2d")?
-            .ok_or_else(|| JsValue::from_str("the browser gave no 2-D canvas context"))?
-            .dyn_into()?;
+        let context_of = |canvas: &HtmlCanvasElement| -> Result<CanvasRenderingContext2d, JsValue> {
+            canvas
+                .get_context("2d")?
+                .ok_or_else(|| JsValue::from_str("the browser gave no 2-D canvas context"))?
+                .dyn_into()
+                .map_err(JsValue::from)
+        };
+        let context = context_of(&canvas)?;
+        let adopted = painter.and_then(|painter| {
+            painter
+                .adopt(index, &image_canvas)
+                .map_err(|error| web_sys::console::warn_1(&error))
+                .ok()
+                .map(|()| Rc::clone(painter))
+        });
+        let image_layer = match adopted {
+            Some(painter) => ImageLayer::Worker(painter),
+            None => ImageLayer::Page {
+                context: context_of(&image_canvas)?,
+                canvas: image_canvas,
+                rgba: Vec::new(),
+            },
+        };
+        // For tests and scripts: who paints the images.
+        let painted_by = match image_layer {
+            ImageLayer::Worker(_) => "worker",
+            ImageLayer::Page { .. } => "page",
+        };
+        canvas.set_attribute("data-image-painter", painted_by)?;
         Ok(Self {
+            index,
             canvas,
             context,
-            rgba: Vec::new(),
+            image_layer,
             background: Background::Nothing,
+            image_stale: true,
             targets: Vec::new(),
             reprojected: Vec::new(),
             epipolar: Vec::new(),
@@ -107,23 +287,18 @@ impl CameraView {
         })
     }
 
-    /// Shows `image`, resizing the canvas if the image size changed.
-    pub fn set_image(&mut self, image: &GrayImage) -> Result<(), JsValue> {
+    /// Shows `image`, resizing the canvases if the image size changed.
+    pub fn set_image(&mut self, image: &GrayImage) {
         if self.canvas.width() != image.width() || self.canvas.height() != image.height() {
             self.canvas.set_width(image.width());
             self.canvas.set_height(image.height());
+            self.stale = true;
         }
-        self.rgba.clear();
-        self.rgba.reserve(image.pixels().len() * 4);
-        for &grey in image.pixels() {
-            self.rgba.extend_from_slice(&[grey, grey, grey, u8::MAX]);
+        if let Background::Preview(old) = &self.background {
+            old.close();
         }
-        self.background = Background::Pixels {
-            width_px: image.width(),
-            height_px: image.height(),
-        };
-        self.stale = true;
-        Ok(())
+        self.background = Background::Pixels(image.clone());
+        self.image_stale = true;
     }
 
     /// Shows a decoded preview (drawn at the canvas's size).
@@ -132,7 +307,7 @@ impl CameraView {
             old.close();
         }
         self.background = Background::Preview(bitmap);
-        self.stale = true;
+        self.image_stale = true;
     }
 
     /// Shows these targets over the image.
@@ -242,8 +417,12 @@ impl CameraView {
         self.targets.len()
     }
 
-    /// Draws the canvas if it is behind.
+    /// Draws what is behind: the image layer (or sends it to the paint
+    /// worker, once that has painted the last one), then the overlays.
     pub fn paint(&mut self) -> Result<(), JsValue> {
+        if self.image_stale {
+            self.paint_image()?;
+        }
         if !self.stale {
             return Ok(());
         }
@@ -252,26 +431,7 @@ impl CameraView {
             f64::from(self.canvas.width()),
             f64::from(self.canvas.height()),
         );
-        match &self.background {
-            Background::Nothing => {
-                self.context.set_fill_style_str("#000");
-                self.context.fill_rect(0.0, 0.0, width, height);
-            }
-            Background::Pixels {
-                width_px,
-                height_px,
-            } => {
-                let data = ImageData::new_with_u8_clamped_array_and_sh(
-                    Clamped(&self.rgba),
-                    *width_px,
-                    *height_px,
-                )?;
-                self.context.put_image_data(&data, 0.0, 0.0)?;
-            }
-            Background::Preview(bitmap) => self
-                .context
-                .draw_image_with_image_bitmap_and_dw_and_dh(bitmap, 0.0, 0.0, width, height)?,
-        }
+        self.context.clear_rect(0.0, 0.0, width, height);
         self.paint_overlays(width)?;
         if self.targets.is_empty() {
             return Ok(());
@@ -293,6 +453,59 @@ impl CameraView {
             self.context.arc(x, y, radius, 0.0, std::f64::consts::TAU)?;
         }
         self.context.stroke();
+        Ok(())
+    }
+
+    /// Paints the image layer, or hands the image to the paint worker when
+    /// it is free.
+    fn paint_image(&mut self) -> Result<(), JsValue> {
+        match &mut self.image_layer {
+            ImageLayer::Worker(painter) => {
+                if painter.is_busy(self.index) {
+                    return Ok(());
+                }
+                painter.send(self.index, &self.background)?;
+                // A bitmap is transferred: the worker closes it.
+                if matches!(self.background, Background::Preview(_)) {
+                    self.background = Background::Nothing;
+                }
+            }
+            ImageLayer::Page {
+                canvas,
+                context,
+                rgba,
+            } => {
+                let (width, height) = (f64::from(canvas.width()), f64::from(canvas.height()));
+                match &self.background {
+                    Background::Nothing => {
+                        context.set_fill_style_str("#000");
+                        context.fill_rect(0.0, 0.0, width, height);
+                    }
+                    Background::Pixels(image) => {
+                        if canvas.width() != image.width() || canvas.height() != image.height() {
+                            canvas.set_width(image.width());
+                            canvas.set_height(image.height());
+                        }
+                        rgba.clear();
+                        rgba.reserve(image.pixels().len() * 4);
+                        for &grey in image.pixels() {
+                            rgba.extend_from_slice(&[grey, grey, grey, u8::MAX]);
+                        }
+                        let data = ImageData::new_with_u8_clamped_array_and_sh(
+                            Clamped(rgba),
+                            image.width(),
+                            image.height(),
+                        )?;
+                        context.put_image_data(&data, 0.0, 0.0)?;
+                    }
+                    Background::Preview(bitmap) => context
+                        .draw_image_with_image_bitmap_and_dw_and_dh(
+                            bitmap, 0.0, 0.0, width, height,
+                        )?,
+                }
+            }
+        }
+        self.image_stale = false;
         Ok(())
     }
 

@@ -91,9 +91,11 @@ fn point(value: &Value) -> Option<[f32; 3]> {
 }
 
 impl MotionView {
-    /// From the worker's `fitted` message; `None` if it lacks the parts.
+    /// From the worker's `fitted` message and the ellipsoid body beside it
+    /// (`limbs` × 12 values per frame: centre and three semi-axes); `None`
+    /// if the message lacks the parts.
     #[must_use]
-    pub fn from_message(message: &Value) -> Option<Self> {
+    pub fn from_message(message: &Value, body: &[f32], limbs: usize) -> Option<Self> {
         let points_file: Value =
             serde_json::from_str(message.get("points_json")?.as_str()?).ok()?;
         let points = points_file
@@ -132,29 +134,18 @@ impl MotionView {
                 }
             }
         }
-        let body = message
-            .get("body")?
-            .as_array()?
-            .iter()
-            .map(|frame| {
-                frame
-                    .as_array()
-                    .map(|limbs| {
-                        limbs
-                            .iter()
-                            .filter_map(|limb| {
-                                let values: Vec<f32> = limb
-                                    .as_array()?
-                                    .iter()
-                                    .filter_map(|v| v.as_f64().map(|v| v as f32))
-                                    .collect();
-                                values.try_into().ok()
-                            })
-                            .collect()
-                    })
-                    .unwrap_or_default()
-            })
-            .collect();
+        let body = if limbs == 0 {
+            Vec::new()
+        } else {
+            body.chunks_exact(12 * limbs)
+                .map(|frame| {
+                    frame
+                        .chunks_exact(12)
+                        .filter_map(|limb| limb.try_into().ok())
+                        .collect()
+                })
+                .collect()
+        };
         Some(Self {
             points,
             trajectories,

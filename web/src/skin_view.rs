@@ -5,7 +5,7 @@
 //! normals recomputed from the posed triangles.
 
 use glam::{Affine3A, Quat, Vec3};
-use serde_json::Value;
+use wasm_bindgen::{JsCast, JsValue};
 
 /// A posed skin vertex as the scene's mesh pipeline reads it.
 #[repr(C)]
@@ -30,13 +30,9 @@ pub struct SkinView {
     parents: Vec<Option<usize>>,
 }
 
-fn frame(value: &Value) -> Option<Affine3A> {
-    let v: Vec<f32> = value
-        .as_array()?
-        .iter()
-        .map(|x| x.as_f64().map(|x| x as f32))
-        .collect::<Option<_>>()?;
-    let [tx, ty, tz, qi, qj, qk, qw] = v[..] else {
+/// `[tx, ty, tz, qi, qj, qk, qw]` as a rigid frame.
+fn frame(v: &[f32]) -> Option<Affine3A> {
+    let [tx, ty, tz, qi, qj, qk, qw] = *v else {
         return None;
     };
     Some(Affine3A::from_rotation_translation(
@@ -45,53 +41,55 @@ fn frame(value: &Value) -> Option<Affine3A> {
     ))
 }
 
-fn numbers(value: &Value) -> Option<Vec<f64>> {
-    value.as_array()?.iter().map(Value::as_f64).collect()
+/// The typed array `name` of `object`, copied out.
+fn typed<T: JsCast>(object: &JsValue, name: &str) -> Option<T> {
+    js_sys::Reflect::get(object, &JsValue::from_str(name))
+        .ok()?
+        .dyn_into::<T>()
+        .ok()
 }
 
 impl SkinView {
-    /// From the worker's `fitted` message: `None` if it has no skin (or
-    /// the skin could not be built — its `error` is then logged).
+    /// From the worker's `skin` message (an object of typed arrays, see the
+    /// worker's `post_skin`): `None` if it has no skin (its `error` is then
+    /// logged) or its arrays do not agree.
     #[must_use]
-    pub fn from_message(message: &Value) -> Option<Self> {
-        let skin = message.get("skin")?;
-        if let Some(error) = skin.get("error").and_then(Value::as_str) {
+    pub fn from_object(message: &JsValue) -> Option<Self> {
+        if let Some(error) = js_sys::Reflect::get(message, &JsValue::from_str("error"))
+            .ok()
+            .and_then(|e| e.as_string())
+        {
             web_sys::console::warn_1(&format!("bodycap: no skin to show: {error}").into());
             return None;
         }
-        let positions: Vec<f64> = numbers(skin.get("positions_bind")?)?;
-        let positions_bind: Vec<Vec3> = positions
-            .chunks_exact(3)
-            .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
-            .collect();
-        let triangles: Vec<u32> = numbers(skin.get("triangles")?)?
-            .iter()
-            .map(|&v| v as u32)
-            .collect();
-        let joints = numbers(skin.get("joints")?)?;
-        let weights = numbers(skin.get("weights")?)?;
+        let positions = typed::<js_sys::Float32Array>(message, "positions_bind")?.to_vec();
+        let positions_bind: Vec<Vec3> = positions.chunks_exact(3).map(Vec3::from_slice).collect();
+        let triangles = typed::<js_sys::Uint32Array>(message, "triangles")?.to_vec();
+        let joints = typed::<js_sys::Uint16Array>(message, "joints")?.to_vec();
+        let weights = typed::<js_sys::Float32Array>(message, "weights")?.to_vec();
         let influences: Vec<[(usize, f32); 4]> = joints
             .chunks_exact(4)
             .zip(weights.chunks_exact(4))
-            .map(|(j, w)| [0, 1, 2, 3].map(|k| (j[k] as usize, w[k] as f32)))
+            .map(|(j, w)| [0, 1, 2, 3].map(|k| (usize::from(j[k]), w[k])))
             .collect();
-        let bind_inverse: Vec<Affine3A> = skin
-            .get("world_from_joint_bind")?
-            .as_array()?
-            .iter()
+        let bind = typed::<js_sys::Float32Array>(message, "world_from_joint_bind")?.to_vec();
+        let bind_inverse: Vec<Affine3A> = bind
+            .chunks_exact(7)
             .map(|f| frame(f).map(|f| f.inverse()))
             .collect::<Option<_>>()?;
-        let joint_frames: Vec<Vec<Affine3A>> = message
-            .get("joint_frames")?
-            .as_array()?
-            .iter()
-            .map(|joints| joints.as_array()?.iter().map(frame).collect())
+        let joint_count = bind_inverse.len();
+        let per_frame = typed::<js_sys::Float32Array>(message, "joint_frames")?.to_vec();
+        if joint_count == 0 || per_frame.len() % (7 * joint_count) != 0 {
+            return None;
+        }
+        let joint_frames: Vec<Vec<Affine3A>> = per_frame
+            .chunks_exact(7 * joint_count)
+            .map(|joints| joints.chunks_exact(7).map(frame).collect())
             .collect::<Option<_>>()?;
-        let parents = skin
-            .get("parents")?
-            .as_array()?
-            .iter()
-            .map(|p| p.as_u64().map(|p| p as usize))
+        let parents = typed::<js_sys::Int32Array>(message, "parents")?
+            .to_vec()
+            .into_iter()
+            .map(|p| usize::try_from(p).ok())
             .collect();
         let joint_count = bind_inverse.len();
         let consistent = influences.len() == positions_bind.len()

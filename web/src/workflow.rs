@@ -56,6 +56,22 @@ pub enum WorkerEvent {
     FrameView(usize, Vec<Vec<[f64; 2]>>),
 }
 
+impl WorkerEvent {
+    /// What it is, in a few words.
+    #[must_use]
+    pub fn label(&self) -> &'static str {
+        match self {
+            Self::Ready(_) => "worker: ready",
+            Self::Set(..) => "worker: set",
+            Self::Motion(_) => "worker: motion",
+            Self::Cloud(_) => "worker: cloud",
+            Self::Outline(..) => "worker: outline",
+            Self::Skin(_) => "worker: skin",
+            Self::FrameView(..) => "worker: frame view",
+        }
+    }
+}
+
 /// One camera's image with what to draw over it.
 pub struct View {
     /// The image.
@@ -226,8 +242,8 @@ impl Workflow {
         self.post_job(&job, "refining the skin");
     }
 
-    /// Shows the skin refinement's report; the new skin for the 3-D view.
-    fn show_refined_skin(&mut self, message: &Value) -> Option<WorkerEvent> {
+    /// Shows the skin refinement's report (the new skin follows in a `skin`).
+    fn show_refined_skin(&mut self, message: &Value) {
         let number = |name: &str| {
             message
                 .get(name)
@@ -254,7 +270,6 @@ impl Workflow {
             timing("skin"),
         )));
         self.set_state("refined");
-        crate::skin_view::SkinView::from_message(message).map(WorkerEvent::Skin)
     }
 
     /// Shows an outline job's outcome for one camera; the outline for its
@@ -423,6 +438,19 @@ impl Workflow {
             );
             return None;
         }
+        if data.is_object() {
+            // Typed arrays in an object: the skin (the worker's `post_skin`).
+            let kind = js_sys::Reflect::get(data, &JsValue::from_str("kind")).ok()?;
+            match kind.as_string().as_deref() {
+                Some("skin") => {
+                    return crate::skin_view::SkinView::from_object(data).map(WorkerEvent::Skin);
+                }
+                Some("fitted") => return self.show_fitted(data),
+                _ => {}
+            }
+            web_sys::console::warn_1(&format!("bodycap worker: unknown message {kind:?}").into());
+            return None;
+        }
         let text = data.as_string()?;
         let message: Value = match serde_json::from_str(&text) {
             Ok(message) => message,
@@ -461,16 +489,9 @@ impl Workflow {
                 )));
             }
             Some("calibrated") => self.show_calibration(&message),
-            Some("fitted") => {
-                self.show_motion(&message);
-                return MotionView::from_message(&message).map(WorkerEvent::Motion);
-            }
             Some("markerless") => return Some(self.show_markerless(&message)),
             Some("outline") => return self.show_outline(&message),
-            Some("skin_refined") => return self.show_refined_skin(&message),
-            Some("skin") => {
-                return crate::skin_view::SkinView::from_message(&message).map(WorkerEvent::Skin);
-            }
+            Some("skin_refined") => self.show_refined_skin(&message),
             Some("frame_view") => {
                 let frame = usize::try_from(message.get("frame").and_then(Value::as_u64)?).ok()?;
                 let outlines = message
@@ -649,6 +670,26 @@ impl Workflow {
                 .unwrap_or(0)
         )));
         self.set_state("calibrated");
+    }
+
+    /// The worker's `{kind: "fitted", json, limbs, body}`: the report and
+    /// downloads shown, the motion for the 3-D view.
+    fn show_fitted(&mut self, data: &JsValue) -> Option<WorkerEvent> {
+        let field = |name: &str| js_sys::Reflect::get(data, &JsValue::from_str(name)).ok();
+        let message: Value = match serde_json::from_str(&field("json")?.as_string()?) {
+            Ok(message) => message,
+            Err(error) => {
+                web_sys::console::warn_1(&format!("bodycap worker: fitted: {error}").into());
+                return None;
+            }
+        };
+        self.show_motion(&message);
+        let limbs = field("limbs")?.as_f64()? as usize;
+        let body = field("body")?
+            .dyn_into::<js_sys::Float32Array>()
+            .ok()?
+            .to_vec();
+        MotionView::from_message(&message, &body, limbs).map(WorkerEvent::Motion)
     }
 
     fn show_motion(&mut self, message: &Value) {

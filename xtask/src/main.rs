@@ -321,7 +321,7 @@ impl Xtask {
     }
 
     /// Builds the web app into `target/dist` (`index.html`, `worker.js`,
-    /// `pkg/web.js`, `pkg/web_bg.wasm`) and returns that directory.
+    /// `paint_worker.js`, `pkg/web.js`, `pkg/web_bg.wasm`) and returns that directory.
     fn build_web(&self) -> anyhow::Result<PathBuf> {
         ensure_wasm_target(&self.root)?;
         step("building the web app (wasm, release)");
@@ -349,7 +349,7 @@ impl Xtask {
             .omit_default_module_path(false)
             .generate(&pkg)
             .with_context(|| format!("wasm-bindgen failed on {}", wasm.display()))?;
-        for page in ["index.html", "worker.js"] {
+        for page in ["index.html", "worker.js", "paint_worker.js"] {
             std::fs::copy(self.root.join(page), dist.join(page))
                 .with_context(|| format!("cannot copy {page} into target/dist"))?;
         }
@@ -473,15 +473,31 @@ impl SystemPackage {
         },
     };
     /// For the `v4l` crate's bindings to `<linux/videodev2.h>` (bindgen).
+    /// Only `libclang.so…` or `libclang-N….so…` will do: `libclang-cpp`,
+    /// which other packages bring, is not the C library bindgen loads.
     const LIBCLANG: Self = Self {
         name: "libclang-dev",
         present: || {
             Command::new("ldconfig")
                 .arg("-p")
                 .output()
-                .is_ok_and(|out| String::from_utf8_lossy(&out.stdout).contains("libclang"))
+                .is_ok_and(|out| {
+                    String::from_utf8_lossy(&out.stdout)
+                        .lines()
+                        .filter_map(|line| line.split_whitespace().next())
+                        .any(is_libclang)
+                })
         },
     };
+}
+
+/// Whether a shared library's name is the C libclang bindgen loads
+/// (`libclang.so.1`, `libclang-14.so.1`), not `libclang-cpp.so.14`.
+fn is_libclang(library: &str) -> bool {
+    library.starts_with("libclang.so")
+        || library
+            .strip_prefix("libclang-")
+            .is_some_and(|rest| rest.starts_with(|c: char| c.is_ascii_digit()))
 }
 
 fn ensure_system_packages(packages: &[SystemPackage]) -> anyhow::Result<()> {
@@ -517,4 +533,18 @@ fn ensure_system_packages(packages: &[SystemPackage]) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_libclang;
+
+    #[test]
+    fn only_the_c_libclang_counts_as_libclang() {
+        assert!(is_libclang("libclang.so.1"));
+        assert!(is_libclang("libclang-14.so.1"));
+        assert!(is_libclang("libclang-16.0.6.so"));
+        assert!(!is_libclang("libclang-cpp.so.14"));
+        assert!(!is_libclang("libclangBasic.so"));
+    }
 }

@@ -287,8 +287,8 @@ pub(super) fn outline_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Re
 /// metaballs, initialised from the fitted body, refined against the
 /// markerless frame's stereo attractors in its fitted pose
 /// ([`solver::body::refine`]), and the skin built again from them. Posts
-/// `skin_refined`: the refinement's report, timings, and the new skin with
-/// the motion's joint frames (as `fitted` has them).
+/// `skin_refined`: the refinement's report and timings, then the new skin as
+/// a `skin` with the motion's joint frames (as after `fitted`).
 pub(super) fn refine_skin_job(
     scope: &DedicatedWorkerGlobalScope,
     skin_levels: usize,
@@ -348,10 +348,9 @@ pub(super) fn refine_skin_job(
                 "rms_before_mm": report.rms_before_m * 1e3,
                 "rms_after_mm": report.rms_after_m * 1e3,
                 "timings_ms": {"refine": refined - started, "skin": built - refined},
-                "skin": super::skin_message(&state.model, &skin),
-                "joint_frames": super::joint_frames(&state.model, &fitted.shape, &poses),
             }),
         );
+        super::post_skin(scope, &state.model, &skin, &fitted.shape, &poses);
         Ok(())
     })
 }

@@ -13,11 +13,13 @@
 //! - `{"job": "motion", "walk_sets": 75, "rig_json": "…", "skin_levels": 2}`
 //!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
 //!   angle curves, the poses (so a test can compare them with native) and,
-//!   for the built-in walk, the angles' errors against its truth; then
+//!   for the built-in walk, the angles' errors against its truth, with the
+//!   ellipsoid body of every frame beside it as a typed array (see
+//!   [`post_with_body`]); then
 //!   `skin`: the joint frames per frame and the complete animation model's
-//!   skin on the fitted body (`skin_levels` Catmull–Clark levels; a message
-//!   of its own, so that the page reads each in a task of its own); then a
-//!   `Uint8Array`: the animated body as glTF binary;
+//!   skin on the fitted body (`skin_levels` Catmull–Clark levels), as an
+//!   object of typed arrays (see [`post_skin`]: the page copies them, it
+//!   parses nothing); then a `Uint8Array`: the animated body as glTF binary;
 //! - `{"job": "markerless", "frame": 12, "stereo": true, "silhouettes": true,
 //!   "markers": false}` → `markerless`: the last fitted body at that frame,
 //!   rendered textured, observed by stereo and silhouettes and fitted with
@@ -32,7 +34,8 @@
 //!   observations as they now are (outlines sketched or refined included);
 //! - `{"job": "refine_skin", "skin_levels": 2}` → `skin_refined`: the
 //!   complete model's metaballs refined against the markerless frame's
-//!   stereo cloud and the skin built again (see [`markerless`]);
+//!   stereo cloud and the skin built again (see [`markerless`]), then that
+//!   skin as a `skin`;
 //! - `{"job": "frame_view", "frame": k}` (0-based) → `frame_view`: the
 //!   last fitted body's outline projected into every camera at frame `k`,
 //!   preceded by that frame's images as a `set` when the motion was the
@@ -579,12 +582,7 @@ const PLOTTED_DOFS: [&str; 6] = [
 ];
 
 /// The `fitted` message; `cameras` says which cameras reconstructed it.
-fn fitted(
-    model: &BodyModel,
-    motion: &SyntheticMotion,
-    cameras: &str,
-    skin: &Result<SkinMesh, String>,
-) -> Value {
+fn fitted(model: &BodyModel, motion: &SyntheticMotion, cameras: &str) -> Value {
     let fitted = &motion.fitted;
     let curves: Vec<Value> = PLOTTED_DOFS
         .iter()
@@ -625,9 +623,6 @@ fn fitted(
         "ray_rms_mm": motion.ray_rms_m.iter().flatten().map(|r| r * 1e3).collect::<Vec<_>>(),
         "curves": curves,
         "poses": fitted.poses,
-        "body": body_frames(model, &fitted.shape, &fitted.poses),
-        "joint_frames": joint_frames(model, &fitted.shape, &fitted.poses),
-        "skin": skin_message(model, skin),
     })
 }
 
@@ -665,23 +660,17 @@ fn post_fitted(
         *last.borrow_mut() = Some((shape.clone(), motion.fitted.poses.clone()));
     });
     let skin = SkinMesh::build(&model, shape, &body, &config).map_err(|e| e.to_string());
-    let mut message = fitted(&model, motion, cameras, &skin);
+    let mut message = fitted(&model, motion, cameras);
     if let Some(truth) = truth {
         message["truth_angles"] = json!({"rms_deg": truth.rms_deg, "max_deg": truth.max_deg,
                                          "dofs": truth.dofs, "compared": truth.compared});
     }
-    // The skin and its joint frames are most of the message: the page parses
-    // them in a task of their own.
-    let mut skin_part = json!({"kind": "skin"});
-    if let Some(fields) = message.as_object_mut() {
-        for key in ["skin", "joint_frames"] {
-            if let Some(value) = fields.remove(key) {
-                skin_part[key] = value;
-            }
-        }
-    }
-    post(scope, &message);
-    post(scope, &skin_part);
+    post_with_body(
+        scope,
+        &message,
+        &body_frames(&model, shape, &motion.fitted.poses),
+    );
+    post_skin(scope, &model, &skin, shape, &motion.fitted.poses);
     let Ok(skin) = &skin else { return };
     match solver::gltf::to_glb(
         &model,
@@ -705,41 +694,127 @@ fn frame_values(frame: &nalgebra::Isometry3<f64>) -> [f64; 7] {
     [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
 }
 
-/// Per frame, every joint's frame in the world (what the skin and the
-/// skeleton are posed by).
-fn joint_frames(model: &BodyModel, shape: &[f64], poses: &[Vec<f64>]) -> Vec<Vec<[f64; 7]>> {
-    poses
+/// Posts the `fitted` message `message` with the ellipsoid body of every
+/// frame beside it as a typed array: `{kind: "fitted", json, limbs, body}`,
+/// `json` the message's text, `body` a `Float32Array` of `limbs` × 12 per
+/// frame (see [`body_frames`]), transferred.
+fn post_with_body(scope: &DedicatedWorkerGlobalScope, message: &Value, body: &[Vec<[f64; 12]>]) {
+    let limbs = body.first().map_or(0, Vec::len);
+    let values: Vec<f32> = body
         .iter()
-        .map(|pose| {
-            model
-                .forward(shape, pose)
-                .world_from_joint
-                .iter()
-                .map(frame_values)
-                .collect()
-        })
-        .collect()
+        .filter(|frame| frame.len() == limbs)
+        .flatten()
+        .flatten()
+        .map(|&v| v as f32)
+        .collect();
+    let body = js_sys::Float32Array::from(&values[..]);
+    let object = js_sys::Object::new();
+    let fields: [(&str, JsValue); 4] = [
+        ("kind", JsValue::from_str("fitted")),
+        ("json", JsValue::from_str(&message.to_string())),
+        ("limbs", JsValue::from_f64(limbs as f64)),
+        ("body", body.clone().into()),
+    ];
+    for (name, value) in fields {
+        if js_sys::Reflect::set(&object, &JsValue::from_str(name), &value).is_err() {
+            web_sys::console::warn_1(&format!("bodycap worker: cannot set fitted.{name}").into());
+        }
+    }
+    if let Err(error) =
+        scope.post_message_with_transfer(&object, &js_sys::Array::of1(&body.buffer()))
+    {
+        web_sys::console::warn_1(&error);
+    }
 }
 
-/// The complete animation model's skin on the fitted body, for the page to
-/// pose: bind-pose vertices, triangles, four joints and weights per
-/// vertex, the joints' bind frames, and each joint's parent (the skeleton's
-/// lines). An error in place of the skin if it could not be built.
-fn skin_message(model: &BodyModel, skin: &Result<SkinMesh, String>) -> Value {
+/// Posts the complete animation model's skin on the fitted body, for the
+/// page to pose, as `{kind: "skin", …}` with typed arrays, transferred:
+/// `positions_bind` (`Float32Array`, x y z per vertex, metres),
+/// `triangles` (`Uint32Array`, three corners each), `joints` (`Uint16Array`)
+/// and `weights` (`Float32Array`), four per vertex; `world_from_joint_bind`
+/// (`Float32Array`, `[tx, ty, tz, qi, qj, qk, qw]` per joint),
+/// `joint_frames` (`Float32Array`, the same per joint per frame of `poses`)
+/// and `parents` (`Int32Array`, −1 for the root). `{kind: "skin", error}`
+/// if the skin could not be built.
+pub(crate) fn post_skin(
+    scope: &DedicatedWorkerGlobalScope,
+    model: &BodyModel,
+    skin: &Result<SkinMesh, String>,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+) {
+    let message = js_sys::Object::new();
+    let transfer = js_sys::Array::new();
+    let set = |name: &str, value: &JsValue| {
+        if js_sys::Reflect::set(&message, &JsValue::from_str(name), value).is_err() {
+            web_sys::console::warn_1(&format!("bodycap worker: cannot set skin.{name}").into());
+        }
+    };
+    set("kind", &JsValue::from_str("skin"));
     match skin {
-        Ok(skin) => json!({
-            "positions_bind": skin.positions_bind.iter()
-                .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect::<Vec<f32>>(),
-            "triangles": skin.triangles.iter().flatten().copied().collect::<Vec<u32>>(),
-            "joints": skin.influences.iter()
-                .flat_map(|w| w.map(|(j, _)| j)).collect::<Vec<u16>>(),
-            "weights": skin.influences.iter()
-                .flat_map(|w| w.map(|(_, weight)| weight)).collect::<Vec<f32>>(),
-            "world_from_joint_bind": skin.world_from_joint_bind.iter()
-                .map(frame_values).collect::<Vec<_>>(),
-            "parents": model.joints.iter().map(|j| j.parent).collect::<Vec<_>>(),
-        }),
-        Err(error) => json!({ "error": error }),
+        Ok(skin) => {
+            let array = |name: &str, typed: js_sys::Object| {
+                set(name, &typed);
+                if let Ok(buffer) = js_sys::Reflect::get(&typed, &JsValue::from_str("buffer")) {
+                    transfer.push(&buffer);
+                }
+            };
+            let positions: Vec<f32> = skin
+                .positions_bind
+                .iter()
+                .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+                .collect();
+            array(
+                "positions_bind",
+                js_sys::Float32Array::from(&positions[..]).into(),
+            );
+            let triangles: Vec<u32> = skin.triangles.iter().flatten().copied().collect();
+            array(
+                "triangles",
+                js_sys::Uint32Array::from(&triangles[..]).into(),
+            );
+            let joints: Vec<u16> = skin
+                .influences
+                .iter()
+                .flat_map(|w| w.map(|(j, _)| j))
+                .collect();
+            array("joints", js_sys::Uint16Array::from(&joints[..]).into());
+            let weights: Vec<f32> = skin
+                .influences
+                .iter()
+                .flat_map(|w| w.map(|(_, weight)| weight))
+                .collect();
+            array("weights", js_sys::Float32Array::from(&weights[..]).into());
+            let frames = |frames: &[nalgebra::Isometry3<f64>]| -> Vec<f32> {
+                frames
+                    .iter()
+                    .flat_map(|f| frame_values(f).map(|v| v as f32))
+                    .collect()
+            };
+            let bind = frames(&skin.world_from_joint_bind);
+            array(
+                "world_from_joint_bind",
+                js_sys::Float32Array::from(&bind[..]).into(),
+            );
+            let per_frame: Vec<f32> = poses
+                .iter()
+                .flat_map(|pose| frames(&model.forward(shape, pose).world_from_joint))
+                .collect();
+            array(
+                "joint_frames",
+                js_sys::Float32Array::from(&per_frame[..]).into(),
+            );
+            let parents: Vec<i32> = model
+                .joints
+                .iter()
+                .map(|j| j.parent.map_or(-1, |p| p as i32))
+                .collect();
+            array("parents", js_sys::Int32Array::from(&parents[..]).into());
+        }
+        Err(error) => set("error", &JsValue::from_str(error)),
+    }
+    if let Err(error) = scope.post_message_with_transfer(&message, &transfer) {
+        web_sys::console::warn_1(&error);
     }
 }
 
