@@ -410,7 +410,7 @@ async fn check_outlines(client: &Client) -> anyhow::Result<String> {
         .await?
         .click()
         .await?;
-    let script = "const [points] = arguments;                   const canvas = document.getElementById('camera-1');                   const rect = canvas.getBoundingClientRect();                   const at = ([x, y]) => ({clientX: rect.left + (x + 0.5) * rect.width / canvas.width,                                            clientY: rect.top + (y + 0.5) * rect.height / canvas.height,                                            pointerId: 1, bubbles: true, buttons: 1});                   canvas.dispatchEvent(new PointerEvent('pointerdown', at(points[0])));                   for (const p of points.slice(1)) canvas.dispatchEvent(new PointerEvent('pointermove', at(p)));                   canvas.dispatchEvent(new PointerEvent('pointerup', at(points[points.length - 1])));";
+    let script = "const [points] = arguments;                   const canvas = document.getElementById('camera-1');                   const rect = canvas.getBoundingClientRect();                   const at = ([x, y]) => ({clientX: rect.left + (x + 0.5) * rect.width / canvas.dataset.imageWidth,                                            clientY: rect.top + (y + 0.5) * rect.height / canvas.dataset.imageHeight,                                            pointerId: 1, bubbles: true, buttons: 1});                   canvas.dispatchEvent(new PointerEvent('pointerdown', at(points[0])));                   for (const p of points.slice(1)) canvas.dispatchEvent(new PointerEvent('pointermove', at(p)));                   canvas.dispatchEvent(new PointerEvent('pointerup', at(points[points.length - 1])));";
     client
         .execute(script, vec![serde_json::to_value(&sketch)?])
         .await?;
@@ -787,7 +787,7 @@ async fn check_epipolar_hover(client: &Client, frame: u64) -> anyhow::Result<()>
         .execute(
             "const [canvas, x, y] = arguments; canvas.scrollIntoView({block: 'center'}); \
              const r = canvas.getBoundingClientRect(); \
-             const scale = r.width / canvas.width; \
+             const scale = r.width / canvas.dataset.imageWidth; \
              canvas.dispatchEvent(new MouseEvent('mousemove', {bubbles: true, \
                  clientX: r.left + (x + 0.5) * scale, clientY: r.top + (y + 0.5) * scale}));",
             vec![

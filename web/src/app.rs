@@ -1015,9 +1015,14 @@ impl App {
             self.latest_painted = true;
         }
         for view in &mut self.views {
-            if let Err(error) = view.paint() {
+            if let Err(error) = view.paint(started_ms) {
                 web_sys::console::warn_1(&error);
             }
+        }
+        if let Some(painter) = &self.painter
+            && let Err(error) = painter.flush()
+        {
+            web_sys::console::warn_1(&error);
         }
         if self.timeline.advance(started_ms) {
             self.show_timeline_frame();

@@ -7,12 +7,18 @@
 //! canvas is handed to the paint worker (`paint_worker.js`) as an
 //! `OffscreenCanvas`, and each new image goes there as grey bytes (a quarter of
 //! RGBA), so the page spends no time on grey → RGBA and `putImageData` for
-//! three 768 × 576 views 25 times a second. A camera's next image is sent
-//! only once the worker has painted the last one: the newest wins, none queue
-//! up. Without `OffscreenCanvas` (or the worker) the page paints the layer
+//! three 768 × 576 views 25 times a second. The views' new images go in one
+//! message per animation frame, and the next only once the worker has
+//! painted the last: the newest wins, none queue up. Without `OffscreenCanvas` (or the worker) the page paints the layer
 //! itself. The two layers can show neighbouring sets for one frame.
+//!
+//! The overlay canvas is as large as it is shown (CSS size × device pixel
+//! ratio, at most the image's size) and draws in image pixels through a
+//! scale: a quarter of the pixels to clear, draw and composite at 768 × 576
+//! shown at half size. Its `data-image-width` and `data-image-height` give
+//! the image's size, for scripts that point at image pixels.
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 
 use solver::GrayImage;
@@ -36,6 +42,10 @@ const MODEL_OUTLINE_COLOUR: &str = "#c77dff";
 const SKETCH_COLOUR: &str = "#ffd84d";
 /// Every how many outline points one goes into `data-outline`.
 const OUTLINE_ATTRIBUTE_EVERY: usize = 8;
+/// A view's image is painted at most this often, ms (30 Hz: the cameras'
+/// rate or above; a faster source, such as the benchmark's, would only
+/// cost the compositor frames).
+const IMAGE_INTERVAL_MS: f64 = 1000.0 / 30.0;
 /// Colour of the hovered target's ring.
 const HOVER_COLOUR: &str = "#ffffff";
 
@@ -48,12 +58,17 @@ enum Background {
     Preview(ImageBitmap),
 }
 
-/// The paint worker (`paint_worker.js`): it owns the image layers' canvases
-/// and says when it has painted each camera's last image.
+/// The paint worker (`paint_worker.js`): it owns the image layers' canvases.
+/// The views queue their new images during an animation frame and
+/// [`Painter::flush`] sends them in one message, so the worker paints them
+/// together and the compositor takes them in one frame (three canvases
+/// committed apart would cost it three).
 pub struct Painter {
     worker: Worker,
-    /// Per camera: an image sent and not yet painted.
-    busy: Rc<RefCell<Vec<bool>>>,
+    /// A batch sent and not yet painted.
+    busy: Rc<Cell<bool>>,
+    /// The batch being gathered: its items and the buffers to transfer.
+    queued: RefCell<(js_sys::Array, js_sys::Array)>,
     _on_message: Closure<dyn FnMut(MessageEvent)>,
     _on_error: Closure<dyn FnMut(ErrorEvent)>,
 }
@@ -72,19 +87,11 @@ impl Painter {
         let worker = Worker::new("./paint_worker.js")
             .map_err(|error| web_sys::console::warn_1(&error))
             .ok()?;
-        let busy = Rc::new(RefCell::new(Vec::new()));
+        let busy = Rc::new(Cell::new(false));
         let painted = Rc::clone(&busy);
-        let on_message = Closure::<dyn FnMut(MessageEvent)>::new(move |event: MessageEvent| {
-            let data = event.data();
-            let camera = js_sys::Reflect::get(&data, &JsValue::from_str("camera"))
-                .ok()
-                .and_then(|c| c.as_f64());
-            if let Some(camera) = camera
-                && let Some(slot) = painted.borrow_mut().get_mut(camera as usize)
-            {
-                *slot = false;
-            }
-        });
+        // The only message back: the last batch is painted.
+        let on_message =
+            Closure::<dyn FnMut(MessageEvent)>::new(move |_: MessageEvent| painted.set(false));
         worker.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
         let on_error = Closure::<dyn FnMut(ErrorEvent)>::new(|event: ErrorEvent| {
             web_sys::console::error_1(
@@ -99,6 +106,7 @@ impl Painter {
         Some(Rc::new(Self {
             worker,
             busy,
+            queued: RefCell::new((js_sys::Array::new(), js_sys::Array::new())),
             _on_message: on_message,
             _on_error: on_error,
         }))
@@ -107,46 +115,57 @@ impl Painter {
     /// Hands camera `camera`'s image canvas to the worker.
     fn adopt(&self, camera: usize, canvas: &HtmlCanvasElement) -> Result<(), JsValue> {
         let offscreen = canvas.transfer_control_to_offscreen()?;
-        let message = message("canvas", camera)?;
+        let message = item("canvas", camera)?;
         js_sys::Reflect::set(&message, &JsValue::from_str("canvas"), &offscreen)?;
         self.worker
-            .post_message_with_transfer(&message, &js_sys::Array::of1(&offscreen))?;
-        let mut busy = self.busy.borrow_mut();
-        if busy.len() <= camera {
-            busy.resize(camera + 1, false);
-        }
-        busy[camera] = false;
+            .post_message_with_transfer(&message, &js_sys::Array::of1(&offscreen))
+    }
+
+    /// Whether the worker is still painting the last batch.
+    fn is_busy(&self) -> bool {
+        self.busy.get()
+    }
+
+    /// Queues `background` for camera `camera`: grey bytes copied out of
+    /// wasm memory, a preview bitmap to be transferred.
+    fn queue(&self, camera: usize, background: &Background) -> Result<(), JsValue> {
+        let (items, transfer) = &*self.queued.borrow();
+        let queued = match background {
+            Background::Nothing => item("clear", camera)?,
+            Background::Pixels(image) => {
+                let queued = item("grey", camera)?;
+                let pixels = js_sys::Uint8Array::from(image.pixels()).buffer();
+                js_sys::Reflect::set(&queued, &"width".into(), &image.width().into())?;
+                js_sys::Reflect::set(&queued, &"height".into(), &image.height().into())?;
+                js_sys::Reflect::set(&queued, &"pixels".into(), &pixels)?;
+                transfer.push(&pixels);
+                queued
+            }
+            Background::Preview(bitmap) => {
+                let queued = item("bitmap", camera)?;
+                js_sys::Reflect::set(&queued, &"bitmap".into(), bitmap)?;
+                transfer.push(bitmap);
+                queued
+            }
+        };
+        items.push(&queued);
         Ok(())
     }
 
-    fn is_busy(&self, camera: usize) -> bool {
-        self.busy.borrow().get(camera).copied().unwrap_or(false)
-    }
-
-    /// Sends `background` for camera `camera`: grey bytes copied out of wasm
-    /// memory, a preview bitmap transferred.
-    fn send(&self, camera: usize, background: &Background) -> Result<(), JsValue> {
-        let (message, transfer) = match background {
-            Background::Nothing => (message("clear", camera)?, js_sys::Array::new()),
-            Background::Pixels(image) => {
-                let message = message("grey", camera)?;
-                let pixels = js_sys::Uint8Array::from(image.pixels()).buffer();
-                js_sys::Reflect::set(&message, &"width".into(), &image.width().into())?;
-                js_sys::Reflect::set(&message, &"height".into(), &image.height().into())?;
-                js_sys::Reflect::set(&message, &"pixels".into(), &pixels)?;
-                (message, js_sys::Array::of1(&pixels))
-            }
-            Background::Preview(bitmap) => {
-                let message = message("bitmap", camera)?;
-                js_sys::Reflect::set(&message, &"bitmap".into(), bitmap)?;
-                (message, js_sys::Array::of1(bitmap))
-            }
-        };
+    /// Sends the queued images, if any, as one `{kind: "paint", items}`.
+    pub fn flush(&self) -> Result<(), JsValue> {
+        let (items, transfer) = self
+            .queued
+            .replace((js_sys::Array::new(), js_sys::Array::new()));
+        if items.length() == 0 {
+            return Ok(());
+        }
+        let message = js_sys::Object::new();
+        js_sys::Reflect::set(&message, &"kind".into(), &"paint".into())?;
+        js_sys::Reflect::set(&message, &"items".into(), &items)?;
         self.worker
             .post_message_with_transfer(&message, &transfer)?;
-        if let Some(slot) = self.busy.borrow_mut().get_mut(camera) {
-            *slot = true;
-        }
+        self.busy.set(true);
         Ok(())
     }
 }
@@ -159,8 +178,8 @@ impl Drop for Painter {
     }
 }
 
-/// `{kind, camera}`, the start of every message to the paint worker.
-fn message(kind: &str, camera: usize) -> Result<js_sys::Object, JsValue> {
+/// `{kind, camera}`, the start of every item for the paint worker.
+fn item(kind: &str, camera: usize) -> Result<js_sys::Object, JsValue> {
     let message = js_sys::Object::new();
     js_sys::Reflect::set(&message, &"kind".into(), &kind.into())?;
     js_sys::Reflect::set(&message, &"camera".into(), &(camera as f64).into())?;
@@ -189,9 +208,14 @@ pub struct CameraView {
     canvas: HtmlCanvasElement,
     context: CanvasRenderingContext2d,
     image_layer: ImageLayer,
+    /// The image's size, pixels: the overlay's drawing coordinates.
+    image_size_px: (u32, u32),
     background: Background,
     /// Whether the image layer is behind [`Self::background`].
     image_stale: bool,
+    /// When the image layer was last painted (or sent), ms on the page's
+    /// clock.
+    image_painted_ms: f64,
     targets: Vec<WireTarget>,
     /// Reprojected 3-D points, pixels.
     reprojected: Vec<[f64; 2]>,
@@ -269,13 +293,17 @@ impl CameraView {
             ImageLayer::Page { .. } => "page",
         };
         canvas.set_attribute("data-image-painter", painted_by)?;
+        canvas.set_attribute("data-image-width", &width_px.to_string())?;
+        canvas.set_attribute("data-image-height", &height_px.to_string())?;
         Ok(Self {
             index,
             canvas,
             context,
             image_layer,
+            image_size_px: (width_px, height_px),
             background: Background::Nothing,
             image_stale: true,
+            image_painted_ms: f64::NEG_INFINITY,
             targets: Vec::new(),
             reprojected: Vec::new(),
             epipolar: Vec::new(),
@@ -287,11 +315,17 @@ impl CameraView {
         })
     }
 
-    /// Shows `image`, resizing the canvases if the image size changed.
+    /// Shows `image` (the overlays follow its size).
     pub fn set_image(&mut self, image: &GrayImage) {
-        if self.canvas.width() != image.width() || self.canvas.height() != image.height() {
-            self.canvas.set_width(image.width());
-            self.canvas.set_height(image.height());
+        let size = (image.width(), image.height());
+        if self.image_size_px != size {
+            self.image_size_px = size;
+            let _ = self
+                .canvas
+                .set_attribute("data-image-width", &size.0.to_string());
+            let _ = self
+                .canvas
+                .set_attribute("data-image-height", &size.1.to_string());
             self.stale = true;
         }
         if let Background::Preview(old) = &self.background {
@@ -376,12 +410,12 @@ impl CameraView {
         }
     }
 
-    /// The canvas pixel under a pointer at CSS offset `(x, y)` in it.
+    /// The image pixel under a pointer at CSS offset `(x, y)` in the view.
     #[must_use]
     pub fn canvas_px(&self, offset_x: f64, offset_y: f64) -> [f64; 2] {
-        let scale_x = f64::from(self.canvas.width()) / f64::from(self.canvas.client_width().max(1));
-        let scale_y =
-            f64::from(self.canvas.height()) / f64::from(self.canvas.client_height().max(1));
+        let (width, height) = self.image_size_px;
+        let scale_x = f64::from(width) / f64::from(self.canvas.client_width().max(1));
+        let scale_y = f64::from(height) / f64::from(self.canvas.client_height().max(1));
         // Canvas pixel corners to the wire's pixel centres.
         [offset_x * scale_x - 0.5, offset_y * scale_y - 0.5]
     }
@@ -417,20 +451,28 @@ impl CameraView {
         self.targets.len()
     }
 
-    /// Draws what is behind: the image layer (or sends it to the paint
-    /// worker, once that has painted the last one), then the overlays.
-    pub fn paint(&mut self) -> Result<(), JsValue> {
-        if self.image_stale {
+    /// Draws what is behind at `now_ms` (the page's clock): the image layer
+    /// (or sends it to the paint worker, once that has painted the last
+    /// one; at most every [`IMAGE_INTERVAL_MS`]), then the overlays.
+    pub fn paint(&mut self, now_ms: f64) -> Result<(), JsValue> {
+        if self.image_stale && now_ms - self.image_painted_ms >= IMAGE_INTERVAL_MS {
             self.paint_image()?;
+            if !self.image_stale {
+                self.image_painted_ms = now_ms;
+            }
         }
+        self.fit_overlay();
         if !self.stale {
             return Ok(());
         }
         self.stale = false;
         let (width, height) = (
-            f64::from(self.canvas.width()),
-            f64::from(self.canvas.height()),
+            f64::from(self.image_size_px.0),
+            f64::from(self.image_size_px.1),
         );
+        let scale = f64::from(self.canvas.width()) / width.max(1.0);
+        self.context
+            .set_transform(scale, 0.0, 0.0, scale, 0.0, 0.0)?;
         self.context.clear_rect(0.0, 0.0, width, height);
         self.paint_overlays(width)?;
         if self.targets.is_empty() {
@@ -456,15 +498,37 @@ impl CameraView {
         Ok(())
     }
 
+    /// Sizes the overlay canvas as it is shown (device pixels, at most the
+    /// image's size; the image's size while it is not laid out).
+    fn fit_overlay(&mut self) {
+        let (width, height) = self.image_size_px;
+        let ratio = web_sys::window().map_or(1.0, |w| w.device_pixel_ratio().max(1.0));
+        let shown = f64::from(self.canvas.client_width()) * ratio;
+        let wanted = if shown >= 1.0 {
+            (shown.round() as u32).min(width)
+        } else {
+            width
+        }
+        .max(1);
+        let wanted_height = ((f64::from(wanted) * f64::from(height) / f64::from(width.max(1)))
+            .round() as u32)
+            .max(1);
+        if (self.canvas.width(), self.canvas.height()) != (wanted, wanted_height) {
+            self.canvas.set_width(wanted);
+            self.canvas.set_height(wanted_height);
+            self.stale = true;
+        }
+    }
+
     /// Paints the image layer, or hands the image to the paint worker when
     /// it is free.
     fn paint_image(&mut self) -> Result<(), JsValue> {
         match &mut self.image_layer {
             ImageLayer::Worker(painter) => {
-                if painter.is_busy(self.index) {
+                if painter.is_busy() {
                     return Ok(());
                 }
-                painter.send(self.index, &self.background)?;
+                painter.queue(self.index, &self.background)?;
                 // A bitmap is transferred: the worker closes it.
                 if matches!(self.background, Background::Preview(_)) {
                     self.background = Background::Nothing;
