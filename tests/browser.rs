@@ -132,12 +132,21 @@ async fn check_live_page(graphics: Graphics, query: &str) -> anyhow::Result<()> 
         ensure!(backend == expected, "the page draws with {backend:?}, expected {expected}");
         ensure!(status(&client, "data-scene-ok").await? == "true", "the 3-D view reports a problem");
         // Chromium has OffscreenCanvas: the paint worker draws the images
-        // (the bright targets counted below are its pixels).
+        // unless the page is asked to (the bright targets counted below are
+        // the painter's pixels).
+        let expected_painter = if query.contains("paint=page") {
+            "page"
+        } else {
+            "worker"
+        };
         for camera in 0..3 {
             let painter = chrome::attribute(&client, &format!("camera-{camera}"), "data-image-painter")
                 .await?
                 .unwrap_or_default();
-            ensure!(painter == "worker", "camera {camera}'s images are painted by {painter:?}");
+            ensure!(
+                painter == expected_painter,
+                "camera {camera}'s images are painted by {painter:?}, expected {expected_painter}"
+            );
         }
         // Delivered rate over a steady stretch, measured here rather than by
         // the page, so that the start-up burst does not count.
@@ -210,7 +219,9 @@ async fn live_stream_in_chromium_with_webgpu() -> anyhow::Result<()> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
 async fn live_stream_in_chromium_forcing_webgl2() -> anyhow::Result<()> {
-    check_live_page(Graphics::WebGl2, "?backend=webgl2").await
+    // The images painted in the page, the fallback where OffscreenCanvas is
+    // missing, tested here too.
+    check_live_page(Graphics::WebGl2, "?backend=webgl2&paint=page").await
 }
 
 /// Colour of the fitted body's ellipses in the 3-D view (sRGB bytes).

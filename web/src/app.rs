@@ -333,7 +333,12 @@ impl App {
             bridge_url,
             subscription,
             views: Vec::new(),
-            painter: Painter::start(),
+            // `?paint=page`: the camera images painted in the page.
+            painter: if params.get("paint").as_deref() == Some("page") {
+                None
+            } else {
+                Painter::start()
+            },
             preview_sequences: Vec::new(),
             controls,
             playback: None,

@@ -22,7 +22,8 @@
 //! URL parameters: `bridge=ws://HOST:PORT/ws` (default: the page's own host),
 //! `token=…` (passed on to the bridge's stream; needed beyond loopback),
 //! `backend=webgpu|webgl2` (default: WebGPU when available), `fps=N` (ask the
-//! bridge for at most N frame sets per second), `standalone=1` (no bridge:
+//! bridge for at most N frame sets per second), `paint=page` (the camera
+//! images painted in the page, not in the paint worker), `standalone=1` (no bridge:
 //! the synthetic capture and the workflows run in the page alone — also
 //! chosen when no bridge answers).
 #![cfg(target_arch = "wasm32")]
