@@ -1423,6 +1423,42 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
     outcome
 }
 
+/// Waits until the 3-D view draws the skin, and a second more.
+async fn wait_for_skin(client: &Client) -> anyhow::Result<()> {
+    let deadline = Instant::now() + WORKFLOW_PATIENCE;
+    while status(client, "data-skin-triangles")
+        .await?
+        .parse::<u64>()
+        .unwrap_or(0)
+        == 0
+    {
+        ensure!(Instant::now() < deadline, "the skin is not drawn");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    Ok(())
+}
+
+/// The page's handlers over 30 ms (its `data-long-work`) that started at
+/// or after `since_ms` on its clock.
+async fn handlers_since(client: &Client, since_ms: f64) -> anyhow::Result<String> {
+    let all = status(client, "data-long-work").await?;
+    let since: Vec<&str> = all
+        .split(", ")
+        .filter(|entry| {
+            entry
+                .rsplit_once(" at ")
+                .and_then(|(_, at)| at.trim_end_matches(" ms").parse::<f64>().ok())
+                .is_some_and(|at| at >= since_ms)
+        })
+        .collect();
+    Ok(if since.is_empty() {
+        "none".to_owned()
+    } else {
+        since.join(", ")
+    })
+}
+
 /// Calibration, then reconstruction and fit, from the page's workflow
 /// panel, every result checked (downloads against native, plots, the body
 /// in 3-D, the console).
@@ -1437,6 +1473,11 @@ async fn workflow_to_bvh(
     // 2. Reconstruction, tracking and fit of the walk with it, the page's
     // long tasks (over 50 ms, the Long Tasks API) watched meanwhile.
     watch_long_tasks(client, "__fitTasks").await?;
+    let clicked_ms = client
+        .execute("return performance.now();", vec![])
+        .await?
+        .as_f64()
+        .unwrap_or(0.0);
     let started = Instant::now();
     client
         .find(Locator::Id("run-motion"))
@@ -1445,11 +1486,13 @@ async fn workflow_to_bvh(
         .await?;
     wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
     let motion_s = started.elapsed().as_secs_f64();
+    // The fit's results shown too: the skin arrives after `fitted`.
+    wait_for_skin(client).await?;
     let (long_count, longest_ms) = long_tasks(client, "__fitTasks").await?;
-    let long_work = status(client, "data-long-work").await?;
+    let long_work = handlers_since(client, clicked_ms).await?;
     let long_tasks = format!(
-        "main-thread tasks over 50 ms during it: {long_count} (longest {longest_ms:.0} ms; \
-         the page's handlers over 30 ms, ms: {long_work})"
+        "main-thread tasks over 50 ms during it, its results and skin shown: {long_count} \
+         (longest {longest_ms:.0} ms; the page's handlers over 30 ms: {long_work})"
     );
     let bvh = download(client, "download-bvh").await?;
     let motion = solver::bvh::Motion::parse(&bvh, 1.0)?;

@@ -203,11 +203,13 @@ impl FrameTimes {
 }
 
 /// The page's handlers that ran long: the last [`LongWork::KEPT`] over
-/// [`LongWork::OVER_MS`], what they handled and for how long (in the status
-/// line's `data-long-work`, for tests and scripts: which work holds the page).
+/// [`LongWork::OVER_MS`], what they handled, for how long and when (in the
+/// status line's `data-long-work`, for tests and scripts: which work holds
+/// the page).
 #[derive(Default)]
 struct LongWork {
-    recent: VecDeque<(&'static str, f64)>,
+    /// What, how long (ms) and when it started (ms on the page's clock).
+    recent: VecDeque<(&'static str, f64, f64)>,
 }
 
 impl LongWork {
@@ -216,20 +218,20 @@ impl LongWork {
     /// How many are kept.
     const KEPT: usize = 24;
 
-    fn record(&mut self, what: &'static str, work_ms: f64) {
+    fn record(&mut self, what: &'static str, started_ms: f64, work_ms: f64) {
         if work_ms > Self::OVER_MS {
             if self.recent.len() == Self::KEPT {
                 self.recent.pop_front();
             }
-            self.recent.push_back((what, work_ms));
+            self.recent.push_back((what, work_ms, started_ms));
         }
     }
 
-    /// `what ms, …`, oldest first.
+    /// `what: MS ms at AT ms, …`, oldest first.
     fn summary(&self) -> String {
         self.recent
             .iter()
-            .map(|(what, ms)| format!("{what} {ms:.0}"))
+            .map(|(what, ms, at)| format!("{what}: {ms:.0} ms at {at:.0} ms"))
             .collect::<Vec<_>>()
             .join(", ")
     }
@@ -560,7 +562,7 @@ impl App {
         let started_ms = self.now_ms();
         let what = self.on_worker_event(data);
         let work_ms = self.now_ms() - started_ms;
-        self.long_work.record(what, work_ms);
+        self.long_work.record(what, started_ms, work_ms);
     }
 
     /// Handles a message of the solver's worker; says what it was.
@@ -1041,7 +1043,8 @@ impl App {
         }
         let now_ms = self.now_ms();
         self.frame_work_ms.record(now_ms - started_ms);
-        self.long_work.record("frame", now_ms - started_ms);
+        self.long_work
+            .record("frame", started_ms, now_ms - started_ms);
         if now_ms - self.last_status_ms >= STATUS_INTERVAL_MS {
             self.last_status_ms = now_ms;
             self.update_status(now_ms);
@@ -1180,7 +1183,7 @@ fn connect(app: &Rc<RefCell<App>>) {
         let started_ms = page.now_ms();
         page.on_stream_event(event);
         let work_ms = page.now_ms() - started_ms;
-        page.long_work.record("stream", work_ms);
+        page.long_work.record("stream", started_ms, work_ms);
         drop(page);
         if closed && app.borrow().bridge_mode != BridgeMode::Standalone {
             schedule_reconnect(&app);

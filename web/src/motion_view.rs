@@ -3,8 +3,6 @@
 //! ellipsoid body (three great ellipses per limb), the skeleton and the
 //! skin, stepped by the timeline; the last three can be switched off.
 
-use serde_json::Value;
-
 use crate::scene::Segment;
 use crate::skin_view::SkinView;
 
@@ -81,59 +79,62 @@ pub struct MotionView {
     pub skin: Option<SkinView>,
 }
 
-fn point(value: &Value) -> Option<[f32; 3]> {
-    let a = value.as_array()?;
-    Some([
-        a.first()?.as_f64()? as f32,
-        a.get(1)?.as_f64()? as f32,
-        a.get(2)?.as_f64()? as f32,
-    ])
+/// A fitted motion's parts for the 3-D view, as the worker sends them (see
+/// its `post_fitted_parts`).
+pub struct MotionParts {
+    /// Seconds per frame.
+    pub frame_time_s: f64,
+    /// Ellipsoids per frame.
+    pub limbs: usize,
+    /// Per frame, per limb: centre and three semi-axes (12 values), metres.
+    pub body: Vec<f32>,
+    /// x y z of every frame's points, metres.
+    pub points: Vec<f32>,
+    /// Points per frame.
+    pub point_counts: Vec<u32>,
+    /// x y z of every trajectory's samples, NaN where it was not seen.
+    pub trajectories: Vec<f32>,
+    /// Samples per trajectory.
+    pub trajectory_lengths: Vec<u32>,
+}
+
+/// The next `count` points (x y z) of `values` from `at`, if there are.
+fn take_points(values: &[f32], at: &mut usize, count: u32) -> Option<Vec<[f32; 3]>> {
+    let end = *at + 3 * count as usize;
+    let points = values
+        .get(*at..end)?
+        .chunks_exact(3)
+        .map(|p| [p[0], p[1], p[2]])
+        .collect();
+    *at = end;
+    Some(points)
 }
 
 impl MotionView {
-    /// From the worker's `fitted` message and the ellipsoid body beside it
-    /// (`limbs` × 12 values per frame: centre and three semi-axes); `None`
-    /// if the message lacks the parts.
+    /// From the worker's parts; `None` if their sizes do not agree.
     #[must_use]
-    pub fn from_message(message: &Value, body: &[f32], limbs: usize) -> Option<Self> {
-        let points_file: Value =
-            serde_json::from_str(message.get("points_json")?.as_str()?).ok()?;
-        let points = points_file
-            .get("frames")?
-            .as_array()?
+    pub fn from_parts(parts: &MotionParts) -> Option<Self> {
+        let mut at = 0;
+        let points = parts
+            .point_counts
             .iter()
-            .map(|frame| {
-                frame
-                    .get("points")
-                    .and_then(Value::as_array)
-                    .map(|points| {
-                        points
-                            .iter()
-                            .filter_map(|p| point(p.get("position_m")?))
-                            .collect()
-                    })
-                    .unwrap_or_default()
-            })
-            .collect();
-        let trajectories_file: Value =
-            serde_json::from_str(message.get("trajectories_json")?.as_str()?).ok()?;
+            .map(|&count| take_points(&parts.points, &mut at, count))
+            .collect::<Option<Vec<_>>>()?;
+        let mut at = 0;
         let mut trajectories = Vec::new();
-        for trajectory in trajectories_file.get("trajectories")?.as_array()? {
-            let path: Vec<Option<[f32; 3]>> = trajectory
-                .get("points_m")
-                .and_then(Value::as_array)
-                .map(|p| p.iter().map(point).collect())
-                .unwrap_or_default();
+        for &length in &parts.trajectory_lengths {
+            let path = take_points(&parts.trajectories, &mut at, length)?;
             for pair in path.windows(2) {
-                if let [Some(from), Some(to)] = pair {
+                if pair.iter().flatten().all(|v| v.is_finite()) {
                     trajectories.push(Segment {
-                        from: *from,
-                        to: *to,
+                        from: pair[0],
+                        to: pair[1],
                         colour: TRAJECTORY_COLOUR,
                     });
                 }
             }
         }
+        let (body, limbs) = (&parts.body, parts.limbs);
         let body = if limbs == 0 {
             Vec::new()
         } else {
@@ -150,7 +151,7 @@ impl MotionView {
             points,
             trajectories,
             body,
-            frame_time_s: message.get("frame_time_s")?.as_f64()?,
+            frame_time_s: parts.frame_time_s,
             skin: None,
         })
     }

@@ -672,24 +672,50 @@ impl Workflow {
         self.set_state("calibrated");
     }
 
-    /// The worker's `{kind: "fitted", json, limbs, body}`: the report and
-    /// downloads shown, the motion for the 3-D view.
+    /// The worker's `fitted` object (see the worker's `post_fitted_parts`):
+    /// the report and downloads shown, the motion for the 3-D view.
     fn show_fitted(&mut self, data: &JsValue) -> Option<WorkerEvent> {
         let field = |name: &str| js_sys::Reflect::get(data, &JsValue::from_str(name)).ok();
-        let message: Value = match serde_json::from_str(&field("json")?.as_string()?) {
+        let mut message: Value = match serde_json::from_str(&field("json")?.as_string()?) {
             Ok(message) => message,
             Err(error) => {
                 web_sys::console::warn_1(&format!("bodycap worker: fitted: {error}").into());
                 return None;
             }
         };
+        // The texts are downloads, read as they are.
+        for name in crate::worker::FITTED_TEXTS {
+            if let Some(text) = field(name).and_then(|t| t.as_string()) {
+                message[name] = Value::String(text);
+            }
+        }
         self.show_motion(&message);
-        let limbs = field("limbs")?.as_f64()? as usize;
-        let body = field("body")?
-            .dyn_into::<js_sys::Float32Array>()
-            .ok()?
-            .to_vec();
-        MotionView::from_message(&message, &body, limbs).map(WorkerEvent::Motion)
+        let floats = |name: &str| -> Option<Vec<f32>> {
+            Some(
+                field(name)?
+                    .dyn_into::<js_sys::Float32Array>()
+                    .ok()?
+                    .to_vec(),
+            )
+        };
+        let counts = |name: &str| -> Option<Vec<u32>> {
+            Some(
+                field(name)?
+                    .dyn_into::<js_sys::Uint32Array>()
+                    .ok()?
+                    .to_vec(),
+            )
+        };
+        let parts = crate::motion_view::MotionParts {
+            frame_time_s: message.get("frame_time_s")?.as_f64()?,
+            limbs: field("limbs")?.as_f64()? as usize,
+            body: floats("body")?,
+            points: floats("points")?,
+            point_counts: counts("point_counts")?,
+            trajectories: floats("trajectories")?,
+            trajectory_lengths: counts("trajectory_lengths")?,
+        };
+        MotionView::from_parts(&parts).map(WorkerEvent::Motion)
     }
 
     fn show_motion(&mut self, message: &Value) {

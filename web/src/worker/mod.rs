@@ -13,9 +13,10 @@
 //! - `{"job": "motion", "walk_sets": 75, "rig_json": "…", "skin_levels": 2}`
 //!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
 //!   angle curves, the poses (so a test can compare them with native) and,
-//!   for the built-in walk, the angles' errors against its truth, with the
-//!   ellipsoid body of every frame beside it as a typed array (see
-//!   [`post_with_body`]); then
+//!   for the built-in walk, the angles' errors against its truth, with its
+//!   download texts as strings and the 3-D view's parts (the ellipsoid body,
+//!   points and trajectories) as typed arrays beside it (see
+//!   [`post_fitted_parts`]); then
 //!   `skin`: the joint frames per frame and the complete animation model's
 //!   skin on the fitted body (`skin_levels` Catmull–Clark levels), as an
 //!   object of typed arrays (see [`post_skin`]: the page copies them, it
@@ -665,11 +666,8 @@ fn post_fitted(
         message["truth_angles"] = json!({"rms_deg": truth.rms_deg, "max_deg": truth.max_deg,
                                          "dofs": truth.dofs, "compared": truth.compared});
     }
-    post_with_body(
-        scope,
-        &message,
-        &body_frames(&model, shape, &motion.fitted.poses),
-    );
+    let ellipsoids = body_frames(&model, shape, &motion.fitted.poses);
+    post_fitted_parts(scope, message, motion, &ellipsoids);
     post_skin(scope, &model, &skin, shape, &motion.fitted.poses);
     let Ok(skin) = &skin else { return };
     match solver::gltf::to_glb(
@@ -694,35 +692,82 @@ fn frame_values(frame: &nalgebra::Isometry3<f64>) -> [f64; 7] {
     [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
 }
 
-/// Posts the `fitted` message `message` with the ellipsoid body of every
-/// frame beside it as a typed array: `{kind: "fitted", json, limbs, body}`,
-/// `json` the message's text, `body` a `Float32Array` of `limbs` × 12 per
-/// frame (see [`body_frames`]), transferred.
-fn post_with_body(scope: &DedicatedWorkerGlobalScope, message: &Value, body: &[Vec<[f64; 12]>]) {
+/// The `fitted` message's download texts: strings of their own beside its
+/// JSON, so the page parses none of them.
+pub(crate) const FITTED_TEXTS: [&str; 4] =
+    ["bvh", "angles_csv", "points_json", "trajectories_json"];
+
+/// Posts the `fitted` message `message` for `motion` as
+/// `{kind: "fitted", json, bvh, angles_csv, points_json, trajectories_json,
+/// limbs, body, points, point_counts, trajectories, trajectory_lengths}`:
+/// `json` the message's text but for the [`FITTED_TEXTS`], which come as
+/// strings; the 3-D view's parts as typed arrays, transferred: `body` a
+/// `Float32Array` of `limbs` × 12 per frame (see [`body_frames`]); `points`
+/// x y z of every frame's points (`point_counts` per frame, `Uint32Array`);
+/// `trajectories` x y z of every trajectory's samples, NaN where it was not
+/// seen (`trajectory_lengths` per trajectory).
+fn post_fitted_parts(
+    scope: &DedicatedWorkerGlobalScope,
+    mut message: Value,
+    motion: &SyntheticMotion,
+    body: &[Vec<[f64; 12]>],
+) {
+    let object = js_sys::Object::new();
+    let transfer = js_sys::Array::new();
+    let set = |name: &str, value: &JsValue| {
+        if js_sys::Reflect::set(&object, &JsValue::from_str(name), value).is_err() {
+            web_sys::console::warn_1(&format!("bodycap worker: cannot set fitted.{name}").into());
+        }
+    };
+    let typed = |name: &str, array: js_sys::Object| {
+        set(name, &array);
+        if let Ok(buffer) = js_sys::Reflect::get(&array, &JsValue::from_str("buffer")) {
+            transfer.push(&buffer);
+        }
+    };
+    set("kind", &JsValue::from_str("fitted"));
+    if let Some(fields) = message.as_object_mut() {
+        for name in FITTED_TEXTS {
+            if let Some(Value::String(text)) = fields.remove(name) {
+                set(name, &JsValue::from_str(&text));
+            }
+        }
+    }
+    set("json", &JsValue::from_str(&message.to_string()));
     let limbs = body.first().map_or(0, Vec::len);
-    let values: Vec<f32> = body
+    let body: Vec<f32> = body
         .iter()
         .filter(|frame| frame.len() == limbs)
         .flatten()
         .flatten()
         .map(|&v| v as f32)
         .collect();
-    let body = js_sys::Float32Array::from(&values[..]);
-    let object = js_sys::Object::new();
-    let fields: [(&str, JsValue); 4] = [
-        ("kind", JsValue::from_str("fitted")),
-        ("json", JsValue::from_str(&message.to_string())),
-        ("limbs", JsValue::from_f64(limbs as f64)),
-        ("body", body.clone().into()),
-    ];
-    for (name, value) in fields {
-        if js_sys::Reflect::set(&object, &JsValue::from_str(name), &value).is_err() {
-            web_sys::console::warn_1(&format!("bodycap worker: cannot set fitted.{name}").into());
-        }
-    }
-    if let Err(error) =
-        scope.post_message_with_transfer(&object, &js_sys::Array::of1(&body.buffer()))
-    {
+    set("limbs", &JsValue::from_f64(limbs as f64));
+    typed("body", js_sys::Float32Array::from(&body[..]).into());
+    let xyz = |p: &solver::camera::Point3<f64>| [p.x as f32, p.y as f32, p.z as f32];
+    let points: Vec<f32> = motion.points.iter().flatten().flat_map(xyz).collect();
+    let counts: Vec<u32> = motion.points.iter().map(|p| p.len() as u32).collect();
+    typed("points", js_sys::Float32Array::from(&points[..]).into());
+    typed(
+        "point_counts",
+        js_sys::Uint32Array::from(&counts[..]).into(),
+    );
+    let trajectories = &motion.tracks.trajectories;
+    let samples: Vec<f32> = trajectories
+        .iter()
+        .flat_map(|t| &t.points)
+        .flat_map(|p| p.as_ref().map_or([f32::NAN; 3], xyz))
+        .collect();
+    let lengths: Vec<u32> = trajectories.iter().map(|t| t.points.len() as u32).collect();
+    typed(
+        "trajectories",
+        js_sys::Float32Array::from(&samples[..]).into(),
+    );
+    typed(
+        "trajectory_lengths",
+        js_sys::Uint32Array::from(&lengths[..]).into(),
+    );
+    if let Err(error) = scope.post_message_with_transfer(&object, &transfer) {
         web_sys::console::warn_1(&error);
     }
 }
