@@ -34,7 +34,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let walk = retarget(&model, &motion, CMU_JOINTS, &frames, 8)?;
     let body = MetaballBody::standard(&model, &walk.shape);
     let started = Instant::now();
-    let mut config = SkinConfig::default();
+    let mut config = SkinConfig {
+        // `SKIN_REFINE_FACES=1`: the faces far from the implicit surface split.
+        refine_far_faces: std::env::var("SKIN_REFINE_FACES").is_ok_and(|v| v == "1"),
+        ..SkinConfig::default()
+    };
     if let Some(blend_m) = std::env::var("SKIN_BLEND_M")
         .ok()
         .and_then(|p| p.parse().ok())
@@ -50,13 +54,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         skin.triangles.len(),
         shape.is_closed_sphere()
     );
+    let kinematics = model.forward(&walk.shape, &skin.bind_pose);
+    let faces = solver::body::skin::face_deviation(
+        &body,
+        &kinematics,
+        &skin.positions_bind,
+        &skin.triangles,
+    );
     println!(
         "B-spline surface from the implicit one: RMS {:.1} mm, max {:.1} mm; the skin's \
-         vertices: RMS {:.2} mm, max {:.1} mm",
+         vertices: RMS {:.2} mm, max {:.1} mm; its triangles' centres: RMS {:.2} mm, max {:.1} mm",
         1e3 * skin.spline_deviation.rms_m,
         1e3 * skin.spline_deviation.max_m,
         1e3 * skin.deviation.rms_m,
-        1e3 * skin.deviation.max_m
+        1e3 * skin.deviation.max_m,
+        1e3 * faces.rms_m,
+        1e3 * faces.max_m
     );
     if let Ok(path) = std::env::var("SKIN_BIND_DUMP") {
         dump_bind(&path, &model, &walk.shape, &body, &skin)?;

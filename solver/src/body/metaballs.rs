@@ -322,11 +322,29 @@ impl MetaballBody {
         max_m: f64,
     ) -> Option<Point3<f64>> {
         let (value, gradient) = self.field_gradient(kinematics, point_in_world);
-        let start = value - THRESHOLD;
+        if value == THRESHOLD {
+            return Some(*point_in_world);
+        }
+        self.skin_along(kinematics, point_in_world, &gradient, max_m)
+    }
+
+    /// The skin point nearest to a point along the line through it in
+    /// `direction` (either way), within `max_m`, or `None`. Any such
+    /// distance bounds the true distance from above; in a crease the
+    /// gradient line can run along the skin where another line meets it.
+    #[must_use]
+    pub fn skin_along(
+        &self,
+        kinematics: &Kinematics,
+        point_in_world: &Point3<f64>,
+        direction: &Vector3<f64>,
+        max_m: f64,
+    ) -> Option<Point3<f64>> {
+        let start = self.field(kinematics, point_in_world) - THRESHOLD;
         if start == 0.0 {
             return Some(*point_in_world);
         }
-        let direction = gradient.try_normalize(1e-30)?;
+        let direction = direction.try_normalize(1e-30)?;
         let level = |t: f64, d: &Vector3<f64>| {
             self.field(kinematics, &(point_in_world + d * t)) - THRESHOLD
         };

@@ -114,6 +114,15 @@ pub struct SkinConfig {
     /// corners, the front of the neck), the vertices move less, or stay on
     /// the B-spline surface.
     pub snap_to_skin: bool,
+    /// Whether, after the snap, the faces whose centres still lie farther
+    /// than [`FACE_TOLERANCE_M`] from the implicit surface (they span a
+    /// hollow, such as the crotch's, between vertices on the skin) have
+    /// their edges split and the new vertices snapped, up to four rounds.
+    /// It brings every face within 1 cm in the bind pose, but the new
+    /// vertices sit in the hollows, where linear blend skinning folds them
+    /// when the joints bend (twice the walk's frames crossing at a joint),
+    /// and it triples the build's time: off by default.
+    pub refine_far_faces: bool,
 }
 
 impl Default for SkinConfig {
@@ -123,6 +132,7 @@ impl Default for SkinConfig {
             interpolation_iterations: 3,
             weight_blend_m: 0.12,
             snap_to_skin: true,
+            refine_far_faces: false,
         }
     }
 }
@@ -192,43 +202,200 @@ fn deviation(body: &MetaballBody, kinematics: &Kinematics, positions: &[Point3<f
     }
 }
 
+/// How far a triangle's centre lies from the implicit surface: the nearer
+/// of the skin points along the field's gradient line and along the face's
+/// normal through it (each bounds the true distance from above; in a
+/// crease the gradient line can run along the skin where the normal meets
+/// it), capped at [`MAX_DEVIATION_M`].
+fn face_distance_m(
+    body: &MetaballBody,
+    kinematics: &Kinematics,
+    positions: &[Point3<f64>],
+    triangle: &[u32; 3],
+) -> f64 {
+    let [a, b, c] = triangle.map(|v| positions[v as usize]);
+    let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
+    let normal = (b - a).cross(&(c - a));
+    let along_normal = body
+        .skin_along(kinematics, &centre, &normal, MAX_DEVIATION_M)
+        .map_or(MAX_DEVIATION_M, |on_skin| (on_skin - centre).norm());
+    body.distance_to_skin_m(kinematics, &centre, along_normal)
+        .unwrap_or(MAX_DEVIATION_M)
+        .min(along_normal)
+}
+
+/// Per triangle, how far its centre lies from the implicit surface (see
+/// [`face_distance_m`]): RMS and largest.
+#[must_use]
+pub fn face_deviation(
+    body: &MetaballBody,
+    kinematics: &Kinematics,
+    positions: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+) -> Deviation {
+    let distances: Vec<f64> = triangles
+        .iter()
+        .map(|t| face_distance_m(body, kinematics, positions, t))
+        .collect();
+    Deviation {
+        rms_m: (distances.iter().map(|d| d * d).sum::<f64>() / distances.len().max(1) as f64)
+            .sqrt(),
+        max_m: distances.iter().copied().fold(0.0, f64::max),
+    }
+}
+
+/// A face whose centre lies farther than this from the implicit surface
+/// has its edges split by [`refine_far_faces`], metres.
+pub const FACE_TOLERANCE_M: f64 = 0.008;
+
+/// Rounds of [`refine_far_faces`] at most.
+const MAX_REFINE_ROUNDS: usize = 4;
+
+/// The faces farther than [`FACE_TOLERANCE_M`] from the implicit surface.
+/// The first-order distance `|F − T| / |∇F|` at the centre picks the
+/// candidates (most faces are far nearer); those are measured exactly.
+fn far_faces(
+    body: &MetaballBody,
+    kinematics: &Kinematics,
+    positions: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+) -> Vec<usize> {
+    triangles
+        .iter()
+        .enumerate()
+        .filter(|(_, triangle)| {
+            let [a, b, c] = triangle.map(|v| positions[v as usize]);
+            let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
+            let (value, gradient) = body.field_gradient(kinematics, &centre);
+            let first_order_m = (value - THRESHOLD).abs() / gradient.norm().max(1e-12);
+            first_order_m > 0.25 * FACE_TOLERANCE_M
+                && face_distance_m(body, kinematics, positions, triangle) > FACE_TOLERANCE_M
+        })
+        .map(|(index, _)| index)
+        .collect()
+}
+
+/// Splits every edge of the faces `far` at its midpoint on the surface as
+/// it stands (`current`); `spline`, the positions the next snap starts
+/// from, gains the new vertices there. Each triangle touching a split edge
+/// is divided into two, three or four, keeping the orientation. The split
+/// is decided per edge, so neighbours agree and the mesh stays closed.
+fn split_edges(
+    spline: &mut Vec<Point3<f64>>,
+    current: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+    far: &[usize],
+) -> Vec<[u32; 3]> {
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let mut midpoints: HashMap<(u32, u32), u32> = HashMap::new();
+    for &face in far {
+        let t = triangles[face];
+        for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+            midpoints.entry(key(a, b)).or_insert_with(|| {
+                spline.push(nalgebra::center(&current[a as usize], &current[b as usize]));
+                (spline.len() - 1) as u32
+            });
+        }
+    }
+    let mut refined = Vec::with_capacity(triangles.len() + 3 * midpoints.len());
+    for &[a, b, c] in triangles {
+        let middle = |p: u32, q: u32| midpoints.get(&key(p, q)).copied();
+        match (middle(a, b), middle(b, c), middle(c, a)) {
+            (None, None, None) => refined.push([a, b, c]),
+            (Some(ab), Some(bc), Some(ca)) => {
+                refined.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+            }
+            // One or two split edges: rotated so that the first split one
+            // runs from `p` to `q` (`p q r` in the triangle's order).
+            splits => {
+                let rotations = [
+                    ([a, b, c], [splits.0, splits.1, splits.2]),
+                    ([b, c, a], [splits.1, splits.2, splits.0]),
+                    ([c, a, b], [splits.2, splits.0, splits.1]),
+                ];
+                let ([p, q, r], [pq, qr, rp]) = rotations
+                    .into_iter()
+                    .find(|(_, m)| m[0].is_some() && (m[2].is_none() || m[1].is_some()))
+                    .unwrap_or(rotations[0]);
+                match (pq, qr, rp) {
+                    (Some(pq), None, None) => refined.extend([[p, pq, r], [pq, q, r]]),
+                    (Some(pq), Some(qr), None) => {
+                        // The quad p, pq, qr, r cut along its shorter diagonal.
+                        refined.push([pq, q, qr]);
+                        let at = |v: u32| current.get(v as usize).unwrap_or(&spline[v as usize]);
+                        if (at(p) - at(qr)).norm() <= (at(pq) - at(r)).norm() {
+                            refined.extend([[p, pq, qr], [p, qr, r]]);
+                        } else {
+                            refined.extend([[p, pq, r], [pq, qr, r]]);
+                        }
+                    }
+                    _ => refined.push([a, b, c]),
+                }
+            }
+        }
+    }
+    refined
+}
+
+/// Where [`snap_without_crossings`] takes each vertex: its target within
+/// [`SNAP_TOLERANCE_M`] of the implicit surface and how far of the way it
+/// went (an index into [`FRACTIONS`]).
+struct Snap {
+    targets: Vec<Point3<f64>>,
+    levels: Vec<usize>,
+}
+
+impl Snap {
+    /// The vertices where the snap has put them.
+    fn positions(&self, spline: &[Point3<f64>]) -> Vec<Point3<f64>> {
+        spline
+            .iter()
+            .zip(&self.targets)
+            .zip(&self.levels)
+            .map(|((x, target), &level)| x + (target - x) * FRACTIONS[level])
+            .collect()
+    }
+}
+
 /// The vertices brought within [`SNAP_TOLERANCE_M`] of the implicit
 /// surface, but for those (and their neighbours) on triangles that would
 /// then cross another, which are moved only part of the way, then not at
-/// all; repeated until nothing crosses.
+/// all; repeated until nothing crosses. The vertices an earlier snap
+/// (`settled`) placed stay where it put them: only the new ones move.
 fn snap_without_crossings(
     body: &MetaballBody,
     kinematics: &Kinematics,
     spline: &[Point3<f64>],
     triangles: &[[u32; 3]],
-) -> Vec<Point3<f64>> {
+    settled: Option<Snap>,
+) -> (Vec<Point3<f64>>, Snap) {
+    let mut snap = settled.unwrap_or(Snap {
+        targets: Vec::new(),
+        levels: Vec::new(),
+    });
+    let fixed = snap.levels.len();
     // Each vertex moves only as far as brings it within the tolerance: the
     // smooth B-spline surface is kept wherever it is close enough.
-    let snapped: Vec<Point3<f64>> = spline
-        .iter()
-        .map(|x| {
-            body.project_to_skin(kinematics, x, MAX_DEVIATION_M)
-                .map_or(*x, |on_skin| {
-                    let distance = (on_skin - x).norm();
-                    let part = (1.0 - SNAP_TOLERANCE_M / distance.max(1e-12)).max(0.0);
-                    x + (on_skin - x) * part
-                })
-        })
-        .collect();
+    snap.targets.extend(spline[fixed..].iter().map(|x| {
+        body.project_to_skin(kinematics, x, MAX_DEVIATION_M)
+            .map_or(*x, |on_skin| {
+                let distance = (on_skin - x).norm();
+                let part = (1.0 - SNAP_TOLERANCE_M / distance.max(1e-12)).max(0.0);
+                x + (on_skin - x) * part
+            })
+    }));
+    snap.levels.resize(spline.len(), 0);
     let mut around: Vec<Vec<usize>> = vec![Vec::new(); spline.len()];
     for (t, triangle) in triangles.iter().enumerate() {
         for &v in triangle {
             around[v as usize].push(t);
         }
     }
-    let mut level = vec![0_usize; spline.len()];
     for _ in 0..MAX_SNAP_ROUNDS {
-        let positions: Vec<Point3<f64>> = (0..spline.len())
-            .map(|v| spline[v] + (snapped[v] - spline[v]) * FRACTIONS[level[v]])
-            .collect();
+        let positions = snap.positions(spline);
         let crossings = super::mesh::self_intersections(&positions, triangles, CELL_M);
         if crossings.is_empty() {
-            return positions;
+            return (positions, snap);
         }
         // The crossing triangles' vertices and their one-ring move less.
         let mut marked = Vec::new();
@@ -245,13 +412,17 @@ fn snap_without_crossings(
                 }
             }
         }
-        for (level, lower) in level.iter_mut().zip(lower) {
+        for (level, lower) in snap.levels.iter_mut().zip(lower).skip(fixed) {
             if lower {
                 *level = (*level + 1).min(FRACTIONS.len() - 1);
             }
         }
     }
-    spline.to_vec()
+    // Still crossing: the new vertices stay where they were.
+    for level in &mut snap.levels[fixed..] {
+        *level = FRACTIONS.len() - 1;
+    }
+    (snap.positions(spline), snap)
 }
 
 /// The most Laplacian passes the weights get (a blend far wider than the
@@ -578,13 +749,35 @@ impl SkinMesh {
             arm(&mut cage, shape, side, arm_loop)?;
         }
         let Cage { samples, faces, .. } = cage;
-        let (spline_positions, triangles) = tessellate(&samples, &faces, config);
+        let (mut spline_positions, mut triangles) = tessellate(&samples, &faces, config);
         // How far the B-spline surface strays from the implicit one between
         // its samples; then its vertices onto the implicit surface where
-        // that folds nothing.
+        // that folds nothing, and the faces that still span a hollow (the
+        // crotch's) split and snapped again.
         let spline_deviation = deviation(body, &kinematics, &spline_positions);
         let positions_bind = if config.snap_to_skin {
-            snap_without_crossings(body, &kinematics, &spline_positions, &triangles)
+            let (mut snapped, mut snap) =
+                snap_without_crossings(body, &kinematics, &spline_positions, &triangles, None);
+            let rounds = if config.refine_far_faces {
+                MAX_REFINE_ROUNDS
+            } else {
+                0
+            };
+            for _ in 0..rounds {
+                let far = far_faces(body, &kinematics, &snapped, &triangles);
+                if far.is_empty() {
+                    break;
+                }
+                triangles = split_edges(&mut spline_positions, &snapped, &triangles, &far);
+                (snapped, snap) = snap_without_crossings(
+                    body,
+                    &kinematics,
+                    &spline_positions,
+                    &triangles,
+                    Some(snap),
+                );
+            }
+            snapped
         } else {
             spline_positions
         };
@@ -1344,6 +1537,79 @@ mod tests {
     use super::*;
 
     #[test]
+    fn far_faces_split_bring_every_face_within_a_centimetre_of_the_skin() {
+        let (model, shape, body, plain) = standard_skin(SkinConfig::default().subdivision_levels);
+        let kinematics = model.forward(&shape, &plain.bind_pose);
+        let config = SkinConfig {
+            refine_far_faces: true,
+            ..SkinConfig::default()
+        };
+        let refined = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        let before = face_deviation(&body, &kinematics, &plain.positions_bind, &plain.triangles);
+        let after = face_deviation(
+            &body,
+            &kinematics,
+            &refined.positions_bind,
+            &refined.triangles,
+        );
+        eprintln!(
+            "faces split: {} → {} triangles; their centres from the implicit surface: RMS {:.2} \
+             → {:.2} mm, max {:.1} → {:.1} mm",
+            plain.triangles.len(),
+            refined.triangles.len(),
+            1e3 * before.rms_m,
+            1e3 * after.rms_m,
+            1e3 * before.max_m,
+            1e3 * after.max_m
+        );
+        // The plain skin has faces over the hollows; the refined one none,
+        // and stays one closed surface that crosses nowhere.
+        assert!(before.max_m > 0.01, "{before:?}");
+        assert!(after.max_m < 0.01, "{after:?}");
+        assert!(refined.triangles.len() < plain.triangles.len() * 11 / 10);
+        assert!(topology(&refined.triangles).is_closed_sphere());
+        assert!(
+            super::super::mesh::self_intersections(
+                &refined.positions_bind,
+                &refined.triangles,
+                CELL_M
+            )
+            .is_empty()
+        );
+        assert!(refined.deviation.max_m <= plain.deviation.max_m + 1e-9);
+    }
+
+    #[test]
+    fn split_edges_keep_the_mesh_closed_and_oriented() {
+        // A tetrahedron, one face's edges split: every neighbour follows.
+        let mut spline = vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+            Point3::new(0.0, 0.0, 1.0),
+        ];
+        let current = spline.clone();
+        let triangles = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]];
+        let refined = split_edges(&mut spline, &current, &triangles, &[0]);
+        assert_eq!(spline.len(), 7);
+        // 4 for the split face, 2 for each neighbour with one split edge.
+        assert_eq!(refined.len(), 4 + 3 * 2);
+        assert!(topology(&refined).is_closed_sphere());
+        let volume = |t: &[[u32; 3]], p: &[Point3<f64>]| -> f64 {
+            t.iter()
+                .map(|&[a, b, c]| {
+                    p[a as usize]
+                        .coords
+                        .dot(&p[b as usize].coords.cross(&p[c as usize].coords))
+                        / 6.0
+                })
+                .sum()
+        };
+        assert!((volume(&refined, &spline) - volume(&triangles, &current)).abs() < 1e-12);
+        assert!(volume(&triangles, &current) > 0.0);
+    }
+
+    #[test]
     fn the_skin_is_one_closed_surface_following_the_implicit_one() {
         let (model, shape, body, skin) = standard_skin(SkinConfig::default().subdivision_levels);
         let shape_topology = topology(&skin.triangles);
@@ -1363,20 +1629,8 @@ mod tests {
             .count() as f64
             / skin.positions_bind.len() as f64;
         // Triangle centres too: the faces between the vertices.
-        let worst_centre_m = skin
-            .triangles
-            .iter()
-            .map(|t| {
-                let centre = Point3::from(
-                    t.iter()
-                        .map(|&v| skin.positions_bind[v as usize].coords)
-                        .sum::<Vector3<f64>>()
-                        / 3.0,
-                );
-                body.distance_to_skin_m(&kinematics, &centre, 0.04)
-                    .unwrap_or(0.04)
-            })
-            .fold(0.0, f64::max);
+        let faces = face_deviation(&body, &kinematics, &skin.positions_bind, &skin.triangles);
+        let worst_centre_m = faces.max_m;
         eprintln!(
             "skin: {} triangles; B-spline surface from the implicit one: RMS {:.1} mm, max \
              {:.1} mm; the skin's vertices: RMS {:.2} mm, max {:.1} mm, {:.2} % within 1 cm; \
