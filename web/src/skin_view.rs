@@ -41,8 +41,8 @@ fn frame(v: &[f32]) -> Option<Affine3A> {
     ))
 }
 
-/// The typed array `name` of `object`, copied out.
-fn typed<T: JsCast>(object: &JsValue, name: &str) -> Option<T> {
+/// The typed array `name` of a worker's message `object`.
+pub(crate) fn typed<T: JsCast>(object: &JsValue, name: &str) -> Option<T> {
     js_sys::Reflect::get(object, &JsValue::from_str(name))
         .ok()?
         .dyn_into::<T>()

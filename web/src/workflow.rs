@@ -34,6 +34,7 @@ use web_sys::{Document, HtmlElement, MessageEvent, Worker, WorkerOptions, Worker
 use crate::app::element;
 use crate::motion_view::MotionView;
 use crate::plots;
+use crate::skin_view::typed;
 
 /// What the worker said that the rest of the page shows.
 pub enum WorkerEvent {
@@ -676,36 +677,38 @@ impl Workflow {
     /// the report and downloads shown, the motion for the 3-D view.
     fn show_fitted(&mut self, data: &JsValue) -> Option<WorkerEvent> {
         let field = |name: &str| js_sys::Reflect::get(data, &JsValue::from_str(name)).ok();
-        let mut message: Value = match serde_json::from_str(&field("json")?.as_string()?) {
+        let message: Value = match serde_json::from_str(&field("json")?.as_string()?) {
             Ok(message) => message,
             Err(error) => {
                 web_sys::console::warn_1(&format!("bodycap worker: fitted: {error}").into());
                 return None;
             }
         };
-        // The texts are downloads, read as they are.
-        for name in crate::worker::FITTED_TEXTS {
-            if let Some(text) = field(name).and_then(|t| t.as_string()) {
-                message[name] = Value::String(text);
+        // The texts are downloads: blobs made of the strings as they came.
+        let text = |name: &str| field(name).filter(JsValue::is_string);
+        for (id, file_name, mime, name) in [
+            ("download-bvh", "motion.bvh", "text/plain", "bvh"),
+            ("download-angles", "angles.csv", "text/csv", "angles_csv"),
+            (
+                "download-points",
+                "points.json",
+                "application/json",
+                "points_json",
+            ),
+            (
+                "download-trajectories",
+                "trajectories.json",
+                "application/json",
+                "trajectories_json",
+            ),
+        ] {
+            if let Some(text) = text(name) {
+                self.add_download_blob(id, file_name, mime, &js_sys::Array::of1(&text));
             }
         }
         self.show_motion(&message);
-        let floats = |name: &str| -> Option<Vec<f32>> {
-            Some(
-                field(name)?
-                    .dyn_into::<js_sys::Float32Array>()
-                    .ok()?
-                    .to_vec(),
-            )
-        };
-        let counts = |name: &str| -> Option<Vec<u32>> {
-            Some(
-                field(name)?
-                    .dyn_into::<js_sys::Uint32Array>()
-                    .ok()?
-                    .to_vec(),
-            )
-        };
+        let floats = |name: &str| typed::<js_sys::Float32Array>(data, name).map(|a| a.to_vec());
+        let counts = |name: &str| typed::<js_sys::Uint32Array>(data, name).map(|a| a.to_vec());
         let parts = crate::motion_view::MotionParts {
             frame_time_s: message.get("frame_time_s")?.as_f64()?,
             limbs: field("limbs")?.as_f64()? as usize,
@@ -718,33 +721,15 @@ impl Workflow {
         MotionView::from_parts(&parts).map(WorkerEvent::Motion)
     }
 
+    /// The fitted motion's report and plots (its downloads are made by
+    /// [`Self::show_fitted`]).
     fn show_motion(&mut self, message: &Value) {
-        let text = |name: &str| message.get(name).and_then(Value::as_str).unwrap_or("");
         let number = |name: &str| {
             message
                 .get(name)
                 .and_then(Value::as_f64)
                 .unwrap_or(f64::NAN)
         };
-        self.add_download("download-bvh", "motion.bvh", "text/plain", text("bvh"));
-        self.add_download(
-            "download-angles",
-            "angles.csv",
-            "text/csv",
-            text("angles_csv"),
-        );
-        self.add_download(
-            "download-points",
-            "points.json",
-            "application/json",
-            text("points_json"),
-        );
-        self.add_download(
-            "download-trajectories",
-            "trajectories.json",
-            "application/json",
-            text("trajectories_json"),
-        );
         let series: Vec<(String, Vec<f64>)> = message
             .get("curves")
             .and_then(Value::as_array)

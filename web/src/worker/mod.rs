@@ -12,8 +12,8 @@
 //!   lengths and the residuals (for the plots), the errors against the truth;
 //! - `{"job": "motion", "walk_sets": 75, "rig_json": "…", "skin_levels": 2}`
 //!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
-//!   angle curves, the poses (so a test can compare them with native) and,
-//!   for the built-in walk, the angles' errors against its truth, with its
+//!   angle curves and, for the built-in walk, the angles' errors against
+//!   its truth, with its
 //!   download texts as strings and the 3-D view's parts (the ellipsoid body,
 //!   points and trajectories) as typed arrays beside it (see
 //!   [`post_fitted_parts`]); then
@@ -623,7 +623,6 @@ fn fitted(model: &BodyModel, motion: &SyntheticMotion, cameras: &str) -> Value {
                                     "trajectories": trajectories}).to_string(),
         "ray_rms_mm": motion.ray_rms_m.iter().flatten().map(|r| r * 1e3).collect::<Vec<_>>(),
         "curves": curves,
-        "poses": fitted.poses,
     })
 }
 
@@ -692,10 +691,52 @@ fn frame_values(frame: &nalgebra::Isometry3<f64>) -> [f64; 7] {
     [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
 }
 
+/// A message of named fields, typed arrays among them, whose buffers are
+/// transferred when it is posted (no copy, no parse on the page).
+struct TypedMessage {
+    kind: &'static str,
+    object: js_sys::Object,
+    transfer: js_sys::Array,
+}
+
+impl TypedMessage {
+    /// `{kind}`, to be filled.
+    fn new(kind: &'static str) -> Self {
+        let message = Self {
+            kind,
+            object: js_sys::Object::new(),
+            transfer: js_sys::Array::new(),
+        };
+        message.set("kind", &JsValue::from_str(kind));
+        message
+    }
+
+    fn set(&self, name: &str, value: &JsValue) {
+        if js_sys::Reflect::set(&self.object, &JsValue::from_str(name), value).is_err() {
+            let kind = self.kind;
+            web_sys::console::warn_1(&format!("bodycap worker: cannot set {kind}.{name}").into());
+        }
+    }
+
+    /// Field `name`, a typed array whose buffer goes with the message.
+    fn typed(&self, name: &str, array: impl Into<js_sys::Object>) {
+        let array = array.into();
+        self.set(name, &array);
+        if let Ok(buffer) = js_sys::Reflect::get(&array, &JsValue::from_str("buffer")) {
+            self.transfer.push(&buffer);
+        }
+    }
+
+    fn post(self, scope: &DedicatedWorkerGlobalScope) {
+        if let Err(error) = scope.post_message_with_transfer(&self.object, &self.transfer) {
+            web_sys::console::warn_1(&error);
+        }
+    }
+}
+
 /// The `fitted` message's download texts: strings of their own beside its
 /// JSON, so the page parses none of them.
-pub(crate) const FITTED_TEXTS: [&str; 4] =
-    ["bvh", "angles_csv", "points_json", "trajectories_json"];
+const FITTED_TEXTS: [&str; 4] = ["bvh", "angles_csv", "points_json", "trajectories_json"];
 
 /// Posts the `fitted` message `message` for `motion` as
 /// `{kind: "fitted", json, bvh, angles_csv, points_json, trajectories_json,
@@ -712,28 +753,15 @@ fn post_fitted_parts(
     motion: &SyntheticMotion,
     body: &[Vec<[f64; 12]>],
 ) {
-    let object = js_sys::Object::new();
-    let transfer = js_sys::Array::new();
-    let set = |name: &str, value: &JsValue| {
-        if js_sys::Reflect::set(&object, &JsValue::from_str(name), value).is_err() {
-            web_sys::console::warn_1(&format!("bodycap worker: cannot set fitted.{name}").into());
-        }
-    };
-    let typed = |name: &str, array: js_sys::Object| {
-        set(name, &array);
-        if let Ok(buffer) = js_sys::Reflect::get(&array, &JsValue::from_str("buffer")) {
-            transfer.push(&buffer);
-        }
-    };
-    set("kind", &JsValue::from_str("fitted"));
+    let parts = TypedMessage::new("fitted");
     if let Some(fields) = message.as_object_mut() {
         for name in FITTED_TEXTS {
             if let Some(Value::String(text)) = fields.remove(name) {
-                set(name, &JsValue::from_str(&text));
+                parts.set(name, &JsValue::from_str(&text));
             }
         }
     }
-    set("json", &JsValue::from_str(&message.to_string()));
+    parts.set("json", &JsValue::from_str(&message.to_string()));
     let limbs = body.first().map_or(0, Vec::len);
     let body: Vec<f32> = body
         .iter()
@@ -742,16 +770,13 @@ fn post_fitted_parts(
         .flatten()
         .map(|&v| v as f32)
         .collect();
-    set("limbs", &JsValue::from_f64(limbs as f64));
-    typed("body", js_sys::Float32Array::from(&body[..]).into());
+    parts.set("limbs", &JsValue::from_f64(limbs as f64));
+    parts.typed("body", js_sys::Float32Array::from(&body[..]));
     let xyz = |p: &solver::camera::Point3<f64>| [p.x as f32, p.y as f32, p.z as f32];
     let points: Vec<f32> = motion.points.iter().flatten().flat_map(xyz).collect();
     let counts: Vec<u32> = motion.points.iter().map(|p| p.len() as u32).collect();
-    typed("points", js_sys::Float32Array::from(&points[..]).into());
-    typed(
-        "point_counts",
-        js_sys::Uint32Array::from(&counts[..]).into(),
-    );
+    parts.typed("points", js_sys::Float32Array::from(&points[..]));
+    parts.typed("point_counts", js_sys::Uint32Array::from(&counts[..]));
     let trajectories = &motion.tracks.trajectories;
     let samples: Vec<f32> = trajectories
         .iter()
@@ -759,17 +784,12 @@ fn post_fitted_parts(
         .flat_map(|p| p.as_ref().map_or([f32::NAN; 3], xyz))
         .collect();
     let lengths: Vec<u32> = trajectories.iter().map(|t| t.points.len() as u32).collect();
-    typed(
-        "trajectories",
-        js_sys::Float32Array::from(&samples[..]).into(),
-    );
-    typed(
+    parts.typed("trajectories", js_sys::Float32Array::from(&samples[..]));
+    parts.typed(
         "trajectory_lengths",
-        js_sys::Uint32Array::from(&lengths[..]).into(),
+        js_sys::Uint32Array::from(&lengths[..]),
     );
-    if let Err(error) = scope.post_message_with_transfer(&object, &transfer) {
-        web_sys::console::warn_1(&error);
-    }
+    parts.post(scope);
 }
 
 /// Posts the complete animation model's skin on the fitted body, for the
@@ -788,48 +808,29 @@ pub(crate) fn post_skin(
     shape: &[f64],
     poses: &[Vec<f64>],
 ) {
-    let message = js_sys::Object::new();
-    let transfer = js_sys::Array::new();
-    let set = |name: &str, value: &JsValue| {
-        if js_sys::Reflect::set(&message, &JsValue::from_str(name), value).is_err() {
-            web_sys::console::warn_1(&format!("bodycap worker: cannot set skin.{name}").into());
-        }
-    };
-    set("kind", &JsValue::from_str("skin"));
+    let message = TypedMessage::new("skin");
     match skin {
         Ok(skin) => {
-            let array = |name: &str, typed: js_sys::Object| {
-                set(name, &typed);
-                if let Ok(buffer) = js_sys::Reflect::get(&typed, &JsValue::from_str("buffer")) {
-                    transfer.push(&buffer);
-                }
-            };
             let positions: Vec<f32> = skin
                 .positions_bind
                 .iter()
                 .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
                 .collect();
-            array(
-                "positions_bind",
-                js_sys::Float32Array::from(&positions[..]).into(),
-            );
+            message.typed("positions_bind", js_sys::Float32Array::from(&positions[..]));
             let triangles: Vec<u32> = skin.triangles.iter().flatten().copied().collect();
-            array(
-                "triangles",
-                js_sys::Uint32Array::from(&triangles[..]).into(),
-            );
+            message.typed("triangles", js_sys::Uint32Array::from(&triangles[..]));
             let joints: Vec<u16> = skin
                 .influences
                 .iter()
                 .flat_map(|w| w.map(|(j, _)| j))
                 .collect();
-            array("joints", js_sys::Uint16Array::from(&joints[..]).into());
+            message.typed("joints", js_sys::Uint16Array::from(&joints[..]));
             let weights: Vec<f32> = skin
                 .influences
                 .iter()
                 .flat_map(|w| w.map(|(_, weight)| weight))
                 .collect();
-            array("weights", js_sys::Float32Array::from(&weights[..]).into());
+            message.typed("weights", js_sys::Float32Array::from(&weights[..]));
             let frames = |frames: &[nalgebra::Isometry3<f64>]| -> Vec<f32> {
                 frames
                     .iter()
@@ -837,30 +838,25 @@ pub(crate) fn post_skin(
                     .collect()
             };
             let bind = frames(&skin.world_from_joint_bind);
-            array(
+            message.typed(
                 "world_from_joint_bind",
-                js_sys::Float32Array::from(&bind[..]).into(),
+                js_sys::Float32Array::from(&bind[..]),
             );
             let per_frame: Vec<f32> = poses
                 .iter()
                 .flat_map(|pose| frames(&model.forward(shape, pose).world_from_joint))
                 .collect();
-            array(
-                "joint_frames",
-                js_sys::Float32Array::from(&per_frame[..]).into(),
-            );
+            message.typed("joint_frames", js_sys::Float32Array::from(&per_frame[..]));
             let parents: Vec<i32> = model
                 .joints
                 .iter()
                 .map(|j| j.parent.map_or(-1, |p| p as i32))
                 .collect();
-            array("parents", js_sys::Int32Array::from(&parents[..]).into());
+            message.typed("parents", js_sys::Int32Array::from(&parents[..]));
         }
-        Err(error) => set("error", &JsValue::from_str(error)),
+        Err(error) => message.set("error", &JsValue::from_str(error)),
     }
-    if let Err(error) = scope.post_message_with_transfer(&message, &transfer) {
-        web_sys::console::warn_1(&error);
-    }
+    message.post(scope);
 }
 
 /// Per frame, per joint with a bone, its ellipsoid: centre and the three
