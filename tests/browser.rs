@@ -1423,22 +1423,6 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
     outcome
 }
 
-/// Waits until the 3-D view draws the skin, and a second more.
-async fn wait_for_skin(client: &Client) -> anyhow::Result<()> {
-    let deadline = Instant::now() + WORKFLOW_PATIENCE;
-    while status(client, "data-skin-triangles")
-        .await?
-        .parse::<u64>()
-        .unwrap_or(0)
-        == 0
-    {
-        ensure!(Instant::now() < deadline, "the skin is not drawn");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    tokio::time::sleep(Duration::from_secs(1)).await;
-    Ok(())
-}
-
 /// The page's handlers over 30 ms (its `data-long-work`) that started at
 /// or after `since_ms` on its clock.
 async fn handlers_since(client: &Client, since_ms: f64) -> anyhow::Result<String> {
@@ -1486,8 +1470,13 @@ async fn workflow_to_bvh(
         .await?;
     wait_for_workflow(client, "fitted", WORKFLOW_PATIENCE).await?;
     let motion_s = started.elapsed().as_secs_f64();
-    // The fit's results shown too: the skin arrives after `fitted`.
-    wait_for_skin(client).await?;
+    // The fit's results shown too: the skin arrives after `fitted`, and is
+    // drawn a second.
+    wait_for_status(client, "data-skin-triangles", "the fitted skin", |t| {
+        t.parse::<u64>().is_ok_and(|n| n > 0)
+    })
+    .await?;
+    tokio::time::sleep(Duration::from_secs(1)).await;
     let (long_count, longest_ms) = long_tasks(client, "__fitTasks").await?;
     let long_work = handlers_since(client, clicked_ms).await?;
     let long_tasks = format!(

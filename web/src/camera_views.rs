@@ -9,8 +9,9 @@
 //! RGBA), so the page spends no time on grey → RGBA and `putImageData` for
 //! three 768 × 576 views 25 times a second. The views' new images go in one
 //! message per animation frame, and the next only once the worker has
-//! painted the last: the newest wins, none queue up. Without `OffscreenCanvas` (or the worker) the page paints the layer
-//! itself. The two layers can show neighbouring sets for one frame.
+//! painted the last: the newest wins, none queue up. Without
+//! `OffscreenCanvas` (or the worker) the page paints the layer itself. The
+//! two layers can show neighbouring sets for one frame.
 //!
 //! The overlay canvas is as large as it is shown (CSS size × device pixel
 //! ratio, at most the image's size) and draws in image pixels through a

@@ -91,7 +91,6 @@ impl SkinView {
             .into_iter()
             .map(|p| usize::try_from(p).ok())
             .collect();
-        let joint_count = bind_inverse.len();
         let consistent = influences.len() == positions_bind.len()
             && triangles
                 .iter()

@@ -440,7 +440,7 @@ impl Workflow {
             return None;
         }
         if data.is_object() {
-            // Typed arrays in an object: the skin (the worker's `post_skin`).
+            // An object with typed arrays: the skin or the fitted motion.
             let kind = js_sys::Reflect::get(data, &JsValue::from_str("kind")).ok()?;
             match kind.as_string().as_deref() {
                 Some("skin") => {
@@ -685,25 +685,14 @@ impl Workflow {
             }
         };
         // The texts are downloads: blobs made of the strings as they came.
-        let text = |name: &str| field(name).filter(JsValue::is_string);
-        for (id, file_name, mime, name) in [
-            ("download-bvh", "motion.bvh", "text/plain", "bvh"),
-            ("download-angles", "angles.csv", "text/csv", "angles_csv"),
-            (
-                "download-points",
-                "points.json",
-                "application/json",
-                "points_json",
-            ),
-            (
-                "download-trajectories",
-                "trajectories.json",
-                "application/json",
-                "trajectories_json",
-            ),
-        ] {
-            if let Some(text) = text(name) {
-                self.add_download_blob(id, file_name, mime, &js_sys::Array::of1(&text));
+        for text in &crate::worker::FITTED_TEXTS {
+            if let Some(value) = field(text.field).filter(JsValue::is_string) {
+                self.add_download_blob(
+                    text.link_id,
+                    text.file_name,
+                    text.mime,
+                    &js_sys::Array::of1(&value),
+                );
             }
         }
         self.show_motion(&message);

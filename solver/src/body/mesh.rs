@@ -248,14 +248,14 @@ pub fn volume_m3(positions: &[Point3<f64>], triangles: &[[u32; 3]]) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     #[cfg(target_arch = "wasm32")]
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
     use super::*;
 
     /// A tetrahedron, outward.
-    fn tetrahedron() -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+    pub(crate) fn tetrahedron() -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
         (
             vec![
                 Point3::new(0.0, 0.0, 0.0),

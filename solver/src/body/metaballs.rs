@@ -322,10 +322,13 @@ impl MetaballBody {
         max_m: f64,
     ) -> Option<Point3<f64>> {
         let (value, gradient) = self.field_gradient(kinematics, point_in_world);
-        if value == THRESHOLD {
-            return Some(*point_in_world);
-        }
-        self.skin_along(kinematics, point_in_world, &gradient, max_m)
+        self.skin_along_from(
+            kinematics,
+            point_in_world,
+            value - THRESHOLD,
+            &gradient,
+            max_m,
+        )
     }
 
     /// The skin point nearest to a point along the line through it in
@@ -341,6 +344,18 @@ impl MetaballBody {
         max_m: f64,
     ) -> Option<Point3<f64>> {
         let start = self.field(kinematics, point_in_world) - THRESHOLD;
+        self.skin_along_from(kinematics, point_in_world, start, direction, max_m)
+    }
+
+    /// [`Self::skin_along`] with the point's level `F − T` already known.
+    fn skin_along_from(
+        &self,
+        kinematics: &Kinematics,
+        point_in_world: &Point3<f64>,
+        start: f64,
+        direction: &Vector3<f64>,
+        max_m: f64,
+    ) -> Option<Point3<f64>> {
         if start == 0.0 {
             return Some(*point_in_world);
         }

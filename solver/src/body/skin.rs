@@ -184,22 +184,33 @@ pub const SNAP_TOLERANCE_M: f64 = 0.004;
 /// vertex.
 const MAX_SNAP_ROUNDS: usize = 10;
 
+impl Deviation {
+    /// RMS and largest of `distances` (metres).
+    fn of(distances: impl ExactSizeIterator<Item = f64>) -> Self {
+        let count = distances.len().max(1) as f64;
+        let (squares, max_m) = distances.fold((0.0, 0.0_f64), |(squares, max_m), distance| {
+            (squares + distance * distance, max_m.max(distance))
+        });
+        Self {
+            rms_m: (squares / count).sqrt(),
+            max_m,
+        }
+    }
+}
+
 /// Per vertex, its distance from the implicit surface along the field's
 /// gradient (capped at [`MAX_DEVIATION_M`]): RMS and largest.
 fn deviation(body: &MetaballBody, kinematics: &Kinematics, positions: &[Point3<f64>]) -> Deviation {
-    let mut squares = 0.0;
-    let mut max_m = 0.0_f64;
-    for x in positions {
-        let distance = body
-            .distance_to_skin_m(kinematics, x, MAX_DEVIATION_M)
-            .unwrap_or(MAX_DEVIATION_M);
-        squares += distance * distance;
-        max_m = max_m.max(distance);
-    }
-    Deviation {
-        rms_m: (squares / positions.len().max(1) as f64).sqrt(),
-        max_m,
-    }
+    Deviation::of(positions.iter().map(|x| {
+        body.distance_to_skin_m(kinematics, x, MAX_DEVIATION_M)
+            .unwrap_or(MAX_DEVIATION_M)
+    }))
+}
+
+/// A triangle's centre.
+fn centre(positions: &[Point3<f64>], triangle: &[u32; 3]) -> Point3<f64> {
+    let [a, b, c] = triangle.map(|v| positions[v as usize].coords);
+    Point3::from((a + b + c) / 3.0)
 }
 
 /// How far a triangle's centre lies from the implicit surface: the nearer
@@ -214,7 +225,7 @@ fn face_distance_m(
     triangle: &[u32; 3],
 ) -> f64 {
     let [a, b, c] = triangle.map(|v| positions[v as usize]);
-    let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
+    let centre = centre(positions, triangle);
     let normal = (b - a).cross(&(c - a));
     let along_normal = body
         .skin_along(kinematics, &centre, &normal, MAX_DEVIATION_M)
@@ -233,22 +244,18 @@ pub fn face_deviation(
     positions: &[Point3<f64>],
     triangles: &[[u32; 3]],
 ) -> Deviation {
-    let distances: Vec<f64> = triangles
-        .iter()
-        .map(|t| face_distance_m(body, kinematics, positions, t))
-        .collect();
-    Deviation {
-        rms_m: (distances.iter().map(|d| d * d).sum::<f64>() / distances.len().max(1) as f64)
-            .sqrt(),
-        max_m: distances.iter().copied().fold(0.0, f64::max),
-    }
+    Deviation::of(
+        triangles
+            .iter()
+            .map(|t| face_distance_m(body, kinematics, positions, t)),
+    )
 }
 
 /// A face whose centre lies farther than this from the implicit surface
-/// has its edges split by [`refine_far_faces`], metres.
+/// has its edges split under [`SkinConfig::refine_far_faces`], metres.
 pub const FACE_TOLERANCE_M: f64 = 0.008;
 
-/// Rounds of [`refine_far_faces`] at most.
+/// Rounds of [`SkinConfig::refine_far_faces`] at most.
 const MAX_REFINE_ROUNDS: usize = 4;
 
 /// The faces farther than [`FACE_TOLERANCE_M`] from the implicit surface.
@@ -264,9 +271,7 @@ fn far_faces(
         .iter()
         .enumerate()
         .filter(|(_, triangle)| {
-            let [a, b, c] = triangle.map(|v| positions[v as usize]);
-            let centre = Point3::from((a.coords + b.coords + c.coords) / 3.0);
-            let (value, gradient) = body.field_gradient(kinematics, &centre);
+            let (value, gradient) = body.field_gradient(kinematics, &centre(positions, triangle));
             let first_order_m = (value - THRESHOLD).abs() / gradient.norm().max(1e-12);
             first_order_m > 0.25 * FACE_TOLERANCE_M
                 && face_distance_m(body, kinematics, positions, triangle) > FACE_TOLERANCE_M
@@ -1582,31 +1587,16 @@ mod tests {
     #[test]
     fn split_edges_keep_the_mesh_closed_and_oriented() {
         // A tetrahedron, one face's edges split: every neighbour follows.
-        let mut spline = vec![
-            Point3::new(0.0, 0.0, 0.0),
-            Point3::new(1.0, 0.0, 0.0),
-            Point3::new(0.0, 1.0, 0.0),
-            Point3::new(0.0, 0.0, 1.0),
-        ];
-        let current = spline.clone();
-        let triangles = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]];
+        let (current, triangles) = super::super::mesh::tests::tetrahedron();
+        let mut spline = current.clone();
         let refined = split_edges(&mut spline, &current, &triangles, &[0]);
         assert_eq!(spline.len(), 7);
         // 4 for the split face, 2 for each neighbour with one split edge.
         assert_eq!(refined.len(), 4 + 3 * 2);
         assert!(topology(&refined).is_closed_sphere());
-        let volume = |t: &[[u32; 3]], p: &[Point3<f64>]| -> f64 {
-            t.iter()
-                .map(|&[a, b, c]| {
-                    p[a as usize]
-                        .coords
-                        .dot(&p[b as usize].coords.cross(&p[c as usize].coords))
-                        / 6.0
-                })
-                .sum()
-        };
-        assert!((volume(&refined, &spline) - volume(&triangles, &current)).abs() < 1e-12);
-        assert!(volume(&triangles, &current) > 0.0);
+        let volume = super::super::mesh::volume_m3;
+        assert!((volume(&spline, &refined) - volume(&current, &triangles)).abs() < 1e-12);
+        assert!(volume(&current, &triangles) > 0.0);
     }
 
     #[test]

@@ -13,10 +13,9 @@
 //! - `{"job": "motion", "walk_sets": 75, "rig_json": "…", "skin_levels": 2}`
 //!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
 //!   angle curves and, for the built-in walk, the angles' errors against
-//!   its truth, with its
-//!   download texts as strings and the 3-D view's parts (the ellipsoid body,
-//!   points and trajectories) as typed arrays beside it (see
-//!   [`post_fitted_parts`]); then
+//!   its truth, with its download texts as strings and the 3-D view's parts
+//!   (the ellipsoid body, points and trajectories) as typed arrays beside it
+//!   (see [`post_fitted_parts`]); then
 //!   `skin`: the joint frames per frame and the complete animation model's
 //!   skin on the fitted body (`skin_levels` Catmull–Clark levels), as an
 //!   object of typed arrays (see [`post_skin`]: the page copies them, it
@@ -734,9 +733,46 @@ impl TypedMessage {
     }
 }
 
-/// The `fitted` message's download texts: strings of their own beside its
-/// JSON, so the page parses none of them.
-const FITTED_TEXTS: [&str; 4] = ["bvh", "angles_csv", "points_json", "trajectories_json"];
+/// One of the `fitted` message's download texts: a string of its own beside
+/// its JSON, so the page parses none of them, and the page's download of it.
+pub(crate) struct FittedText {
+    /// The message's field.
+    pub field: &'static str,
+    /// The id of the page's download link.
+    pub link_id: &'static str,
+    /// The downloaded file's name.
+    pub file_name: &'static str,
+    /// Its MIME type.
+    pub mime: &'static str,
+}
+
+/// The `fitted` message's download texts.
+pub(crate) const FITTED_TEXTS: [FittedText; 4] = [
+    FittedText {
+        field: "bvh",
+        link_id: "download-bvh",
+        file_name: "motion.bvh",
+        mime: "text/plain",
+    },
+    FittedText {
+        field: "angles_csv",
+        link_id: "download-angles",
+        file_name: "angles.csv",
+        mime: "text/csv",
+    },
+    FittedText {
+        field: "points_json",
+        link_id: "download-points",
+        file_name: "points.json",
+        mime: "application/json",
+    },
+    FittedText {
+        field: "trajectories_json",
+        link_id: "download-trajectories",
+        file_name: "trajectories.json",
+        mime: "application/json",
+    },
+];
 
 /// Posts the `fitted` message `message` for `motion` as
 /// `{kind: "fitted", json, bvh, angles_csv, points_json, trajectories_json,
@@ -755,9 +791,9 @@ fn post_fitted_parts(
 ) {
     let parts = TypedMessage::new("fitted");
     if let Some(fields) = message.as_object_mut() {
-        for name in FITTED_TEXTS {
-            if let Some(Value::String(text)) = fields.remove(name) {
-                parts.set(name, &JsValue::from_str(&text));
+        for text in &FITTED_TEXTS {
+            if let Some(Value::String(value)) = fields.remove(text.field) {
+                parts.set(text.field, &JsValue::from_str(&value));
             }
         }
     }
@@ -819,17 +855,9 @@ pub(crate) fn post_skin(
             message.typed("positions_bind", js_sys::Float32Array::from(&positions[..]));
             let triangles: Vec<u32> = skin.triangles.iter().flatten().copied().collect();
             message.typed("triangles", js_sys::Uint32Array::from(&triangles[..]));
-            let joints: Vec<u16> = skin
-                .influences
-                .iter()
-                .flat_map(|w| w.map(|(j, _)| j))
-                .collect();
+            let (joints, weights): (Vec<u16>, Vec<f32>) =
+                skin.influences.iter().flatten().copied().unzip();
             message.typed("joints", js_sys::Uint16Array::from(&joints[..]));
-            let weights: Vec<f32> = skin
-                .influences
-                .iter()
-                .flat_map(|w| w.map(|(_, weight)| weight))
-                .collect();
             message.typed("weights", js_sys::Float32Array::from(&weights[..]));
             let frames = |frames: &[nalgebra::Isometry3<f64>]| -> Vec<f32> {
                 frames
