@@ -1541,6 +1541,9 @@ mod tests {
     use super::super::mesh::topology;
     use super::*;
 
+    // Native only: two skins built and refined take over 30 s in wasm, longer
+    // than the test runner's browser lets the page block.
+    #[cfg(not(target_arch = "wasm32"))]
     #[test]
     fn far_faces_split_bring_every_face_within_a_centimetre_of_the_skin() {
         let (model, shape, body, plain) = standard_skin(SkinConfig::default().subdivision_levels);
@@ -1619,8 +1622,13 @@ mod tests {
             .count() as f64
             / skin.positions_bind.len() as f64;
         // Triangle centres too: the faces between the vertices.
-        let faces = face_deviation(&body, &kinematics, &skin.positions_bind, &skin.triangles);
-        let worst_centre_m = faces.max_m;
+        // Natively only: 28k ray searches would hold the wasm test page too
+        // long (its runner gives up after 30 s).
+        let worst_centre_m = if cfg!(target_arch = "wasm32") {
+            f64::NAN
+        } else {
+            face_deviation(&body, &kinematics, &skin.positions_bind, &skin.triangles).max_m
+        };
         eprintln!(
             "skin: {} triangles; B-spline surface from the implicit one: RMS {:.1} mm, max \
              {:.1} mm; the skin's vertices: RMS {:.2} mm, max {:.1} mm, {:.2} % within 1 cm; \
