@@ -57,7 +57,7 @@ use nalgebra::{
 use thiserror::Error;
 
 use crate::camera::{Camera, Interior};
-use crate::damping::{Damping, Verdict};
+use crate::damping::{Damping, Decreases, Verdict};
 
 /// Unknowns per camera: 6 pose + 10 interior.
 pub const CAMERA_PARAMETERS: usize = 16;
@@ -482,11 +482,15 @@ struct Block {
 }
 
 /// Per camera, the free parameters (indices into the 16) in the order of
-/// the compact unknowns: the normal equations carry only these, `P` per
-/// camera (the most any camera has; unused slots are held at 0). Per
-/// point, its block and its slot in it.
+/// the compact unknowns: the per-camera normal equations carry `P` (the
+/// most any camera has; unused slots are zero), the reduced camera system
+/// only the free ones, camera after camera from `offsets`. Per point, its
+/// block and its slot in it.
 struct Layout {
     columns: Vec<Vec<usize>>,
+    offsets: Vec<usize>,
+    /// Free camera unknowns in all: the reduced system's size.
+    unknowns: usize,
     slot_of_point: Vec<(usize, usize)>,
 }
 
@@ -500,11 +504,20 @@ impl Layout {
                 }
             }
         }
+        let columns: Vec<Vec<usize>> = masks
+            .iter()
+            .map(|mask| (0..CAMERA_PARAMETERS).filter(|&k| mask[k]).collect())
+            .collect();
+        let mut offsets = Vec::with_capacity(columns.len());
+        let mut unknowns = 0;
+        for free in &columns {
+            offsets.push(unknowns);
+            unknowns += free.len();
+        }
         Self {
-            columns: masks
-                .iter()
-                .map(|mask| (0..CAMERA_PARAMETERS).filter(|&k| mask[k]).collect())
-                .collect(),
+            columns,
+            offsets,
+            unknowns,
             slot_of_point,
         }
     }
@@ -689,12 +702,16 @@ fn adjust_sized<const P: usize>(
     let mut iterations = 0;
     let mut rounds = 0;
     let mut last_system = None;
+    // The reduced system of the converging step, when its damping is small
+    // enough for the covariance.
+    let mut final_system: Option<nalgebra::linalg::Cholesky<f64, nalgebra::Dyn>> = None;
     for round in 0..=config.max_rejection_rounds {
         rounds = round + 1;
         drop_weak_blocks(problem, &mut blocks, &mut active, &mut dropped_bars);
         check_counts(problem, &blocks, &active, masks)?;
         let mut weights = Weights::new(config);
         let mut damping = Damping::new(1e-4);
+        let mut decreases = Decreases::default();
         let mut residuals = Residuals::of(problem, &estimate, &blocks, &active, &weights);
         weights.adapt(&residuals, config);
         let mut cost = residuals.cost(&weights);
@@ -713,9 +730,11 @@ fn adjust_sized<const P: usize>(
             );
             let mut accepted = false;
             let mut tries = 0;
+            final_system = None;
             loop {
                 tries += 1;
-                let Some(step) = solve_step(&normals, &blocks, &layout, damping.lambda) else {
+                let lambda = damping.lambda;
+                let Some((step, reduced)) = solve_step(&normals, &blocks, &layout, lambda) else {
                     damping.lambda *= 10.0;
                     if damping.lambda > 1e16 {
                         termination = Termination::Singular;
@@ -730,6 +749,8 @@ fn adjust_sized<const P: usize>(
                 if let Verdict::Accepted { converged } =
                     damping.judge(cost, candidate_cost, config.cost_tolerance)
                 {
+                    let relative = (cost - candidate_cost) / cost;
+                    let rest_below = decreases.rest_below(relative, config.cost_tolerance);
                     // Close to the minimum the IRLS weights have settled:
                     // from here on Newton's Hessian of the Huber cost.
                     weights.newton |= cost - candidate_cost < NEWTON_NEAR * cost;
@@ -738,8 +759,11 @@ fn adjust_sized<const P: usize>(
                     weights.adapt(&residuals, config);
                     cost = residuals.cost(&weights);
                     accepted = true;
-                    if converged {
+                    if converged || rest_below {
                         termination = Termination::Converged;
+                        if lambda <= COVARIANCE_DAMPING {
+                            final_system = Some(reduced);
+                        }
                     }
                     break;
                 }
@@ -814,9 +838,12 @@ fn adjust_sized<const P: usize>(
     let (scalar_observations, unknowns) = counts(&blocks, &active, masks);
     let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt();
-    let covariance = last_system
-        .as_ref()
-        .and_then(|normals| camera_covariance(normals, &blocks));
+    let covariance = match final_system {
+        Some(reduced) if termination == Termination::Converged => Some(reduced.inverse()),
+        _ => last_system
+            .as_ref()
+            .and_then(|normals| camera_covariance(normals, &blocks, &layout)),
+    };
     let cameras = (0..problem.cameras.len())
         .map(|c| {
             let count = |want: bool| {
@@ -830,7 +857,8 @@ fn adjust_sized<const P: usize>(
             let mut sigmas = [None; CAMERA_PARAMETERS];
             if let Some(covariance) = &covariance {
                 for (slot, &k) in layout.columns[c].iter().enumerate() {
-                    let variance = covariance[(c * P + slot, c * P + slot)];
+                    let index = layout.offsets[c] + slot;
+                    let variance = covariance[(index, index)];
                     sigmas[k] = Some(sigma0 * variance.max(0.0).sqrt());
                 }
             }
@@ -893,6 +921,12 @@ fn adjust_sized<const P: usize>(
     })
 }
 
+/// The largest damping `λ` at which the converging step's reduced system
+/// stands for the undamped one in the covariance: `λ · diag` then changes
+/// the parameters' standard deviations by less than a millionth, and the
+/// reduction is not formed once more for them.
+const COVARIANCE_DAMPING: f64 = 1e-6;
+
 /// A step that lowers the cost by less than this fraction is close enough to
 /// the minimum for Newton's Hessian of the Huber cost.
 const NEWTON_NEAR: f64 = 0.1;
@@ -939,17 +973,22 @@ impl Weights {
         self.huber = config.huber_threshold * residuals.robust_scale().max(1.0);
     }
 
-    /// The 2 × 2 weight of image residual `e` (pixels) in the normal
-    /// equations, and the scalar weight of its gradient `ρ'/σ²`.
+    /// The square root `R` of the 2 × 2 weight `H = RᵀR` of image residual
+    /// `e` (pixels) in the normal equations, and the scalar weight of its
+    /// gradient `ρ'/σ²`. `R` whitens the residual's Jacobian rows, so that
+    /// every term of the normal equations is a product of whitened rows:
+    /// `R = √w I` inside the threshold, `R = √w (I − r̂ r̂ᵀ)` beyond it with
+    /// Newton's Hessian (a projection: `RᵀR = w (I − r̂ r̂ᵀ)`).
     fn image_weights(&self, e: &Vector2<f64>) -> (Matrix2<f64>, f64) {
         let s2 = e.norm_squared() * self.image;
         let weight = self.image * self.huber(s2).1;
+        let root = weight.sqrt();
         if !self.newton || s2.sqrt() <= self.huber {
-            return (Matrix2::identity() * weight, weight);
+            return (Matrix2::identity() * root, weight);
         }
         let radial = e / e.norm();
         (
-            (Matrix2::identity() - radial * radial.transpose()) * weight,
+            (Matrix2::identity() - radial * radial.transpose()) * root,
             weight,
         )
     }
@@ -1191,6 +1230,17 @@ fn linearise<const P: usize>(
         w,
         w_start,
     };
+    // Each camera's whitened Jacobian rows `R J_camera`, as the columns of
+    // a `P × 2m` matrix: `U = Σ Jᵀ H J` is then one matrix product per
+    // camera instead of a rank-2 update per observation.
+    let mut views = vec![0_usize; camera_count];
+    for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
+        views[observation.camera] += 1;
+    }
+    let mut whitened_rows: Vec<Vec<f64>> = views
+        .iter()
+        .map(|&count| Vec::with_capacity(2 * P * count))
+        .collect();
     for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
         let (block_index, slot) = layout.slot_of_point[observation.point];
         let block = &blocks[block_index];
@@ -1203,35 +1253,75 @@ fn linearise<const P: usize>(
             continue;
         };
         let e = observation.uv_px - projection.uv_px;
-        let (hessian_weight, weight) = weights.image_weights(&e);
+        let (root, weight) = weights.image_weights(&e);
+        let weighted_e = [e.x * weight, e.y * weight];
         let c = observation.camera;
-        // The free columns of [∂/∂pose | ∂/∂interior].
-        let mut j_camera = SMatrix::<f64, 2, P>::zeros();
+        // Plain arrays from here: these few products per observation are
+        // most of the linearisation, and fixed loops over arrays compile
+        // to straight vector code where nalgebra's generic products do not.
+        // `jacobian` the free columns of [∂/∂pose | ∂/∂interior], row by row.
+        let mut jacobian = [[0.0; P]; 2];
         for (slot, &k) in layout.columns[c].iter().enumerate() {
-            let column = if k < 6 {
-                projection.d_pose.column(k)
-            } else {
-                projection.d_interior.column(k - 6)
-            };
-            j_camera.set_column(slot, &column);
+            for (row, values) in jacobian.iter_mut().enumerate() {
+                values[slot] = if k < 6 {
+                    projection.d_pose[(row, k)]
+                } else {
+                    projection.d_interior[(row, k - 6)]
+                };
+            }
         }
-        let j_point = projection.d_point;
-        let jt_w = j_camera.transpose() * hessian_weight;
-        normals.u[c] += jt_w * j_camera;
-        normals.g_camera[c] += j_camera.transpose() * (e * weight);
+        let d_point = projection.d_point;
+        let mut whitened = [[0.0; P]; 2];
+        let mut whitened_point = [[0.0; 3]; 2];
+        for row in 0..2 {
+            let (r0, r1) = (root[(row, 0)], root[(row, 1)]);
+            for slot in 0..P {
+                whitened[row][slot] = r0 * jacobian[0][slot] + r1 * jacobian[1][slot];
+            }
+            for axis in 0..3 {
+                whitened_point[row][axis] = r0 * d_point[(0, axis)] + r1 * d_point[(1, axis)];
+            }
+        }
+        whitened_rows[c].extend_from_slice(&whitened[0]);
+        whitened_rows[c].extend_from_slice(&whitened[1]);
+        let g_camera = &mut normals.g_camera[c];
+        for slot in 0..P {
+            g_camera[slot] += jacobian[0][slot] * weighted_e[0] + jacobian[1][slot] * weighted_e[1];
+        }
+        // W's columns of this point: `(R J_camera)ᵀ (R J_point)`.
         let entry = normals.w_start[block_index] + block.cameras.binary_search(&c).unwrap_or(0);
-        let mut w_view = normals.w[entry].fixed_view_mut::<P, 3>(0, 3 * slot);
-        if w_written[entry][slot] {
-            w_view += jt_w * j_point;
-        } else {
-            w_view.copy_from(&(jt_w * j_point));
-            w_written[entry][slot] = true;
+        let first_write = !w_written[entry][slot];
+        w_written[entry][slot] = true;
+        let w_columns = &mut normals.w[entry].as_mut_slice()[3 * slot * P..(3 * slot + 3) * P];
+        for (axis, column) in w_columns.chunks_exact_mut(P).enumerate() {
+            let (a0, a1) = (whitened_point[0][axis], whitened_point[1][axis]);
+            for (i, value) in column.iter_mut().enumerate() {
+                let term = whitened[0][i] * a0 + whitened[1][i] * a1;
+                *value = if first_write { term } else { *value + term };
+            }
         }
-        let jp_w = j_point.transpose() * hessian_weight;
-        let mut v_view = normals.v[block_index].fixed_view_mut::<3, 3>(3 * slot, 3 * slot);
-        v_view += jp_w * j_point;
-        let mut g_view = normals.g_block[block_index].fixed_rows_mut::<3>(3 * slot);
-        g_view += j_point.transpose() * (e * weight);
+        let v = &mut normals.v[block_index];
+        let g_block = &mut normals.g_block[block_index];
+        for i in 0..3 {
+            for j in 0..3 {
+                v[(3 * slot + i, 3 * slot + j)] += whitened_point[0][i] * whitened_point[0][j]
+                    + whitened_point[1][i] * whitened_point[1][j];
+            }
+            g_block[3 * slot + i] +=
+                d_point[(0, i)] * weighted_e[0] + d_point[(1, i)] * weighted_e[1];
+        }
+    }
+    for (u, rows) in normals.u.iter_mut().zip(&whitened_rows) {
+        let m = rows.len() / P;
+        if m == 0 {
+            continue;
+        }
+        let a = nalgebra::DMatrixView::from_slice(rows, P, m);
+        // Aᵀ without a copy: the same column-major data with swapped strides.
+        let a_transpose = nalgebra::DMatrixView::from_slice_with_strides(rows, m, P, P, 1);
+        let mut product = DMatrix::<f64>::zeros(P, P);
+        product.gemm(1.0, &a, &a_transpose, 0.0);
+        u.copy_from(&product);
     }
     for (index, block) in blocks.iter().enumerate() {
         if !block.active {
@@ -1256,17 +1346,15 @@ fn linearise<const P: usize>(
             }
         }
     }
-    hold_what_nothing_observed(&mut normals, blocks, layout, &w_written);
+    hold_what_nothing_observed(&mut normals, blocks, &w_written);
     normals
 }
 
-/// The rest of the system: zero where no observation reached `W`, an
-/// identity row for every unused camera slot, and identity blocks (no
-/// coupling) for the blocks left out.
+/// The rest of the system: zero where no observation reached `W`, and
+/// identity blocks (no coupling) for the blocks left out.
 fn hold_what_nothing_observed<const P: usize>(
     normals: &mut Normals<P>,
     blocks: &[Block],
-    layout: &Layout,
     w_written: &[[bool; 2]],
 ) {
     for (w, written) in normals.w.iter_mut().zip(w_written) {
@@ -1274,12 +1362,6 @@ fn hold_what_nothing_observed<const P: usize>(
             if !written {
                 w.fixed_view_mut::<P, 3>(0, 3 * half).fill(0.0);
             }
-        }
-    }
-    // Unused slots are held at zero by an identity row.
-    for (c, columns) in layout.columns.iter().enumerate() {
-        for slot in columns.len()..P {
-            normals.u[c][(slot, slot)] = 1.0;
         }
     }
     for (index, block) in blocks.iter().enumerate() {
@@ -1308,14 +1390,16 @@ struct Step {
     blocks: Vec<BlockVector>,
 }
 
-/// Blocks per matrix product of the Schur update: 64 blocks of 3 cameras
-/// × 11 parameters are 100 KiB of `Y`, which stays in cache.
+/// Blocks per matrix product of the Schur update: 64 blocks of 27 camera
+/// unknowns are 81 KiB of `Y`, which stays in cache.
 const SCHUR_BATCH_BLOCKS: usize = 64;
 
 /// The reduced camera system `S` and its right-hand side, with damping
 /// `λ` applied as `λ · diag` to `U` and every `V_b`; with each block's
 /// `L⁻¹` (`V_b⁻¹ = L⁻ᵀ L⁻¹`) for the back-substitution.
 ///
+/// `S` has a row per free camera unknown ([`Layout::offsets`]): the slots a
+/// camera does not use would only add rows of zeros to every product.
 /// Per block, with `V_b = L Lᵀ` and `Y_b = W_b L⁻ᵀ` (the block's `W` with
 /// a row per camera unknown, zero for the cameras that do not see it),
 /// `S −= Y_b Y_bᵀ` and `g −= Y_b (L⁻¹ g_b)`. The `Y_b` of a batch of blocks
@@ -1325,19 +1409,22 @@ const SCHUR_BATCH_BLOCKS: usize = 64;
 fn reduced_system<const P: usize>(
     normals: &Normals<P>,
     blocks: &[Block],
+    layout: &Layout,
     damping: f64,
 ) -> Option<(DMatrix<f64>, DVector<f64>, Vec<BlockMatrix>)> {
-    let camera_count = normals.u.len();
-    let n = camera_count * P;
+    let n = layout.unknowns;
     let mut s = DMatrix::<f64>::zeros(n, n);
+    let mut rhs = DVector::<f64>::zeros(n);
     for (c, u) in normals.u.iter().enumerate() {
-        let mut u = *u;
-        for k in 0..P {
+        let (offset, free) = (layout.offsets[c], layout.columns[c].len());
+        let mut u = u.view((0, 0), (free, free)).clone_owned();
+        for k in 0..free {
             u[(k, k)] += damping * u[(k, k)].clamp(1e-6, 1e32);
         }
-        s.fixed_view_mut::<P, P>(c * P, c * P).copy_from(&u);
+        s.view_mut((offset, offset), (free, free)).copy_from(&u);
+        rhs.rows_mut(offset, free)
+            .copy_from(&normals.g_camera[c].rows(0, free));
     }
-    let mut rhs = DVector::<f64>::from_fn(n, |r, _| normals.g_camera[r / P][r % P]);
     let mut y_batch = DMatrix::<f64>::zeros(n, 6 * SCHUR_BATCH_BLOCKS);
     let mut h_batch = DVector::<f64>::zeros(6 * SCHUR_BATCH_BLOCKS);
     let mut filled = 0;
@@ -1349,19 +1436,23 @@ fn reduced_system<const P: usize>(
         }
         let l_inverse = cholesky_factor_inverse(&v)?;
         let ws = &normals.w[normals.w_start[index]..normals.w_start[index + 1]];
-        let mut columns = y_batch.columns_mut(6 * filled, 6);
+        let columns = &mut y_batch.as_mut_slice()[6 * filled * n..6 * (filled + 1) * n];
         // Every camera's rows are written: `Y_b` of the cameras that see the
         // block, zero for the others (usually none: zeroing all first cost
         // as much as the rest of this loop).
         let mut seen = block.cameras.iter().zip(ws).peekable();
-        for c in 0..camera_count {
-            let mut rows = columns.fixed_view_mut::<P, 6>(c * P, 0);
+        for (c, &offset) in layout.offsets.iter().enumerate() {
+            let free = layout.columns[c].len();
             match seen.peek() {
                 Some(&(&seen_by, w)) if seen_by == c => {
-                    times_lower_transpose(w, &l_inverse, &mut rows);
+                    times_lower_transpose(w, free, &l_inverse, columns, n, offset);
                     seen.next();
                 }
-                _ => rows.fill(0.0),
+                _ => {
+                    for column in columns.chunks_exact_mut(n) {
+                        column[offset..offset + free].fill(0.0);
+                    }
+                }
             }
         }
         h_batch
@@ -1403,23 +1494,32 @@ fn subtract_batch(
     rhs.gemv(-1.0, &y, &h_batch.rows(0, columns), 1.0);
 }
 
-/// `y = W L⁻ᵀ` for a lower-triangular `L⁻¹`: column `k` is
-/// `Σ_{m ≤ k} L⁻¹[k, m] · W[:, m]` (written in place: `y` is a view into
-/// the batch).
-fn times_lower_transpose<const P: usize, S>(
+/// `Y = W L⁻ᵀ` for a lower-triangular `L⁻¹`: column `k` is
+/// `Σ_{m ≤ k} L⁻¹[k, m] · W[:, m]`. Its first `free` rows are written to
+/// rows `offset…` of the six `n`-long columns in `y` (column-major, a
+/// block's columns of the batch). The product is formed at the fixed size
+/// `P`, which the compiler vectorises, and then copied.
+fn times_lower_transpose<const P: usize>(
     w: &SMatrix<f64, P, 6>,
+    free: usize,
     l_inverse: &BlockMatrix,
-    y: &mut nalgebra::Matrix<f64, nalgebra::Const<P>, nalgebra::Const<6>, S>,
-) where
-    S: nalgebra::StorageMut<f64, nalgebra::Const<P>, nalgebra::Const<6>>,
-{
+    y: &mut [f64],
+    n: usize,
+    offset: usize,
+) {
+    let mut product = SMatrix::<f64, P, 6>::zeros();
     for k in 0..6 {
-        let mut column = y.column_mut(k);
-        column.copy_from(&w.column(0));
-        column *= l_inverse[(k, 0)];
+        let mut column = w.column(0) * l_inverse[(k, 0)];
         for m in 1..=k {
-            column.axpy(l_inverse[(k, m)], &w.column(m), 1.0);
+            column += w.column(m) * l_inverse[(k, m)];
         }
+        product.set_column(k, &column);
+    }
+    for (column, values) in y
+        .chunks_exact_mut(n)
+        .zip(product.as_slice().chunks_exact(P))
+    {
+        column[offset..offset + free].copy_from_slice(&values[..free]);
     }
 }
 
@@ -1459,24 +1559,25 @@ fn cholesky_factor_inverse(v: &BlockMatrix) -> Option<BlockMatrix> {
     Some(inverse)
 }
 
-/// Solves one damped step; `None` when a system is not positive definite.
+/// Solves one damped step, with the Cholesky factor of its reduced camera
+/// system; `None` when a system is not positive definite.
 fn solve_step<const P: usize>(
     normals: &Normals<P>,
     blocks: &[Block],
     layout: &Layout,
     damping: f64,
-) -> Option<Step> {
-    let (s, rhs, l_inverses) = reduced_system(normals, blocks, damping)?;
-    let delta = s.cholesky()?.solve(&rhs);
+) -> Option<(Step, nalgebra::linalg::Cholesky<f64, nalgebra::Dyn>)> {
+    let (s, rhs, l_inverses) = reduced_system(normals, blocks, layout, damping)?;
+    let reduced = s.cholesky()?;
+    let delta = reduced.solve(&rhs);
     if !delta.iter().all(|v| v.is_finite()) {
         return None;
     }
     let compact: Vec<SVector<f64, P>> = (0..normals.u.len())
         .map(|c| {
-            let mut step: SVector<f64, P> = delta.fixed_rows::<P>(c * P).into();
-            for slot in layout.columns[c].len()..P {
-                step[slot] = 0.0;
-            }
+            let (offset, free) = (layout.offsets[c], layout.columns[c].len());
+            let mut step = SVector::<f64, P>::zeros();
+            step.rows_mut(0, free).copy_from(&delta.rows(offset, free));
             step
         })
         .collect();
@@ -1504,10 +1605,13 @@ fn solve_step<const P: usize>(
             full
         })
         .collect();
-    Some(Step {
-        cameras,
-        blocks: blocks_step,
-    })
+    Some((
+        Step {
+            cameras,
+            blocks: blocks_step,
+        },
+        reduced,
+    ))
 }
 
 /// The estimate moved by `step`.
@@ -1542,8 +1646,9 @@ fn apply_step(estimate: &Estimate, blocks: &[Block], step: &Step) -> Estimate {
 fn camera_covariance<const P: usize>(
     normals: &Normals<P>,
     blocks: &[Block],
+    layout: &Layout,
 ) -> Option<DMatrix<f64>> {
-    let (s, _, _) = reduced_system(normals, blocks, 0.0)?;
+    let (s, _, _) = reduced_system(normals, blocks, layout, 0.0)?;
     s.cholesky().map(|c| c.inverse())
 }
 
@@ -1741,7 +1846,8 @@ mod tests {
             (Vector2::new(-2.0, 0.4), true),
         ] {
             weights.newton = newton;
-            let (hessian, _) = weights.image_weights(&e);
+            let (root, _) = weights.image_weights(&e);
+            let hessian = root.transpose() * root;
             let h = 1e-7;
             for k in 0..2 {
                 let mut step = Vector2::zeros();

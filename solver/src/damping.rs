@@ -54,6 +54,40 @@ impl Damping {
     }
 }
 
+/// The relative decreases of the accepted steps, for a convergence test on
+/// what is left to gain rather than on the last gain alone.
+///
+/// Near the minimum the relative decreases `r_k` of Gauss–Newton shrink
+/// at least geometrically. With the contraction `q = r_k / r_{k−1}` seen
+/// in the last two, what all further steps can still gain is bounded by
+/// `r_k q / (1 − q)` (the geometric series). When that is below the
+/// tolerance, the next step would gain less than the tolerance: the
+/// iteration has converged without paying a linearisation to learn it.
+/// The bound is trusted only for a clear contraction (`q ≤`
+/// [`TRUSTED_CONTRACTION`]); otherwise the test is the last gain alone.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Decreases {
+    last: Option<f64>,
+}
+
+/// The largest contraction of successive decreases for which
+/// [`Decreases`] extrapolates.
+pub(crate) const TRUSTED_CONTRACTION: f64 = 0.1;
+
+impl Decreases {
+    /// Records an accepted step's relative decrease; `true` when what is
+    /// left to gain, extrapolated, is below `tolerance`.
+    pub(crate) fn rest_below(&mut self, relative: f64, tolerance: f64) -> bool {
+        let previous = self.last.replace(relative);
+        let Some(previous) = previous.filter(|&p| p > 0.0) else {
+            return false;
+        };
+        let contraction = relative / previous;
+        contraction <= TRUSTED_CONTRACTION
+            && relative * contraction / (1.0 - contraction) < tolerance
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]
@@ -80,5 +114,22 @@ mod tests {
         let m = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 1.0, 0.0]);
         let d = Damping::new(0.5).damped(&m);
         assert_eq!((d[(0, 0)], d[(0, 1)], d[(1, 1)]), (3.0, 1.0, 0.5e-9));
+    }
+
+    #[test]
+    fn the_rest_is_extrapolated_only_from_a_clear_contraction() {
+        // Quadratic convergence: 1e-2, 1e-4 (q 0.01: the rest ≈ 1e-6).
+        let mut decreases = Decreases::default();
+        assert!(
+            !decreases.rest_below(1e-2, 1e-5),
+            "no contraction known yet"
+        );
+        assert!(decreases.rest_below(1e-4, 1e-5));
+        assert!(!Decreases { last: Some(1e-2) }.rest_below(1e-4, 1e-7));
+        // A slow contraction (q 0.5) is not extrapolated, however small.
+        let mut slow = Decreases { last: Some(2e-6) };
+        assert!(!slow.rest_below(1e-6, 1.0));
+        // A growing decrease is no contraction.
+        assert!(!Decreases { last: Some(1e-6) }.rest_below(1e-3, 1.0));
     }
 }
