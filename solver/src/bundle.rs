@@ -57,7 +57,7 @@ use nalgebra::{
 use thiserror::Error;
 
 use crate::camera::{Camera, Interior};
-use crate::damping::{Damping, Decreases, Verdict};
+use crate::damping::{Damping, Decreases, TRUSTED_CONTRACTION, Verdict};
 
 /// Unknowns per camera: 6 pose + 10 interior.
 pub const CAMERA_PARAMETERS: usize = 16;
@@ -705,6 +705,8 @@ fn adjust_sized<const P: usize>(
     // The reduced system of the converging step, when its damping is small
     // enough for the covariance.
     let mut final_system: Option<nalgebra::linalg::Cholesky<f64, nalgebra::Dyn>> = None;
+    // Every observation's residual at the estimate of the last round.
+    let mut final_residuals = Vec::new();
     for round in 0..=config.max_rejection_rounds {
         rounds = round + 1;
         drop_weak_blocks(problem, &mut blocks, &mut active, &mut dropped_bars);
@@ -716,65 +718,114 @@ fn adjust_sized<const P: usize>(
         weights.adapt(&residuals, config);
         let mut cost = residuals.cost(&weights);
         termination = Termination::MaxIterations;
+        // The factors of the last accepted full step's system (that of
+        // `last_system`), whether it had Newton's weights, and the relative
+        // decrease of the last accepted step.
+        let mut held: Option<(Factored, bool)> = None;
+        let mut last_decrease = f64::INFINITY;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
-            // One system alive at a time: the last one's memory serves.
-            let normals = linearise::<P>(
-                problem,
-                &estimate,
-                &blocks,
-                &active,
-                &layout,
-                &weights,
-                last_system.take(),
-            );
             let mut accepted = false;
-            let mut tries = 0;
             final_system = None;
-            loop {
-                tries += 1;
-                let lambda = damping.lambda;
-                let Some((step, reduced)) = solve_step(&normals, &blocks, &layout, lambda) else {
-                    damping.lambda *= 10.0;
-                    if damping.lambda > 1e16 {
-                        termination = Termination::Singular;
-                        break;
-                    }
-                    continue;
-                };
-                let candidate = apply_step(&estimate, &blocks, &step);
-                let candidate_residuals =
-                    Residuals::of(problem, &candidate, &blocks, &active, &weights);
-                let candidate_cost = candidate_residuals.cost(&weights);
-                if let Verdict::Accepted { converged } =
-                    damping.judge(cost, candidate_cost, config.cost_tolerance)
-                {
-                    let relative = (cost - candidate_cost) / cost;
-                    let rest_below = decreases.rest_below(relative, config.cost_tolerance);
-                    // Close to the minimum the IRLS weights have settled:
-                    // from here on Newton's Hessian of the Huber cost.
-                    weights.newton |= cost - candidate_cost < NEWTON_NEAR * cost;
-                    estimate = candidate;
-                    residuals = candidate_residuals;
-                    weights.adapt(&residuals, config);
-                    cost = residuals.cost(&weights);
-                    accepted = true;
-                    if converged || rest_below {
-                        termination = Termination::Converged;
-                        if lambda <= COVARIANCE_DAMPING {
-                            final_system = Some(reduced);
+            // Close to the minimum the steps are small and the system
+            // barely changes: a step with the held system, for the gradient
+            // here, costs a third of a linearisation and solve.
+            if let (Some((factored, true)), Some(normals)) = (&held, &last_system) {
+                if last_decrease < HOLD_BELOW {
+                    let gradient =
+                        gradient::<P>(problem, &estimate, &blocks, &active, &layout, &weights);
+                    let candidate = solve_held(normals, factored, &blocks, &layout, &gradient)
+                        .map(|step| apply_step(&estimate, &blocks, &step));
+                    if let Some(candidate) = candidate {
+                        let candidate_residuals =
+                            Residuals::of(problem, &candidate, &blocks, &active, &weights);
+                        let candidate_cost = candidate_residuals.cost(&weights);
+                        if candidate_cost < cost {
+                            let converged =
+                                damping.judge(cost, candidate_cost, config.cost_tolerance)
+                                    == Verdict::Accepted { converged: true };
+                            let relative = (cost - candidate_cost) / cost;
+                            let rest_below = decreases.rest_below(relative, config.cost_tolerance);
+                            // A slow contraction: the system has moved on.
+                            if relative > TRUSTED_CONTRACTION * last_decrease {
+                                held = None;
+                            }
+                            last_decrease = relative;
+                            estimate = candidate;
+                            residuals = candidate_residuals;
+                            weights.adapt(&residuals, config);
+                            cost = residuals.cost(&weights);
+                            accepted = true;
+                            if converged || rest_below {
+                                termination = Termination::Converged;
+                                final_system = held.as_ref().map(|(f, _)| f.reduced.clone());
+                            }
                         }
                     }
-                    break;
-                }
-                if damping.lambda > 1e16 || tries > 30 {
-                    termination = Termination::NoProgress;
-                    break;
                 }
             }
-            // On convergence the last step is tiny: these normals serve for
-            // the precision without linearising again.
-            last_system = Some(normals);
+            if !accepted {
+                held = None;
+                // One system alive at a time: the last one's memory serves.
+                let newton = weights.newton;
+                let normals = linearise::<P>(
+                    problem,
+                    &estimate,
+                    &blocks,
+                    &active,
+                    &layout,
+                    &weights,
+                    last_system.take(),
+                );
+                let mut tries = 0;
+                loop {
+                    tries += 1;
+                    let lambda = damping.lambda;
+                    let Some((step, factored)) = solve_step(&normals, &blocks, &layout, lambda)
+                    else {
+                        damping.lambda *= 10.0;
+                        if damping.lambda > 1e16 {
+                            termination = Termination::Singular;
+                            break;
+                        }
+                        continue;
+                    };
+                    let candidate = apply_step(&estimate, &blocks, &step);
+                    let candidate_residuals =
+                        Residuals::of(problem, &candidate, &blocks, &active, &weights);
+                    let candidate_cost = candidate_residuals.cost(&weights);
+                    if let Verdict::Accepted { converged } =
+                        damping.judge(cost, candidate_cost, config.cost_tolerance)
+                    {
+                        let relative = (cost - candidate_cost) / cost;
+                        let rest_below = decreases.rest_below(relative, config.cost_tolerance);
+                        last_decrease = relative;
+                        // Close to the minimum the IRLS weights have settled:
+                        // from here on Newton's Hessian of the Huber cost.
+                        weights.newton |= relative < NEWTON_NEAR;
+                        estimate = candidate;
+                        residuals = candidate_residuals;
+                        weights.adapt(&residuals, config);
+                        cost = residuals.cost(&weights);
+                        accepted = true;
+                        if converged || rest_below {
+                            termination = Termination::Converged;
+                            if lambda <= COVARIANCE_DAMPING {
+                                final_system = Some(factored.reduced.clone());
+                            }
+                        }
+                        held = (lambda <= HOLD_DAMPING).then_some((factored, newton));
+                        break;
+                    }
+                    if damping.lambda > 1e16 || tries > 30 {
+                        termination = Termination::NoProgress;
+                        break;
+                    }
+                }
+                // On convergence the last step is tiny: these normals serve
+                // for the precision without linearising again.
+                last_system = Some(normals);
+            }
             progress(&IterationReport {
                 round,
                 iteration,
@@ -806,24 +857,23 @@ fn adjust_sized<const P: usize>(
             ));
         }
         // Rejection against the robust scale of the residuals.
-        let lengths: Vec<f64> = problem
-            .observations
+        final_residuals = residuals_px(problem, &estimate);
+        let lengths: Vec<f64> = final_residuals
             .iter()
             .zip(&active)
             .filter(|(_, a)| **a)
-            .filter_map(|(o, _)| residual_px(&estimate, o).map(|r| r.norm()))
+            .filter_map(|(r, _)| r.map(|r| r.norm()))
             .collect();
         // Residuals are smaller than the noise by the share of the
         // observations spent on the unknowns: undo that for the scale.
         let (scalar, unknowns) = counts(&blocks, &active, masks);
         let redundancy_share =
             (scalar.saturating_sub(unknowns).max(1) as f64 / scalar.max(1) as f64).sqrt();
-        let scale = median(&lengths) / (2.0 * std::f64::consts::LN_2).sqrt() / redundancy_share;
+        let scale = median(lengths) / (2.0 * std::f64::consts::LN_2).sqrt() / redundancy_share;
         let limit = config.rejection_threshold * scale.max(1e-9);
         let mut newly = 0;
-        for (index, observation) in problem.observations.iter().enumerate() {
-            if active[index] && residual_px(&estimate, observation).is_none_or(|r| r.norm() > limit)
-            {
+        for (index, residual) in final_residuals.iter().enumerate() {
+            if active[index] && residual.is_none_or(|r| r.norm() > limit) {
                 active[index] = false;
                 rejected.push(index);
                 newly += 1;
@@ -833,8 +883,16 @@ fn adjust_sized<const P: usize>(
             break;
         }
     }
+    // The estimate has not moved since the last round's residuals.
     let a_priori = Weights::new(config);
-    let cost = Residuals::of(problem, &estimate, &blocks, &active, &a_priori).cost(&a_priori);
+    let active_residuals = final_residuals
+        .iter()
+        .zip(&active)
+        .filter(|(_, a)| **a)
+        .map(|(r, _)| *r);
+    let cost =
+        Residuals::from_image_residuals(active_residuals, problem, &estimate, &blocks, &a_priori)
+            .cost(&a_priori);
     let (scalar_observations, unknowns) = counts(&blocks, &active, masks);
     let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt();
@@ -865,7 +923,7 @@ fn adjust_sized<const P: usize>(
             CameraReport {
                 observations: count(true),
                 rejected: count(false),
-                rms_px: image_rms_px(problem, &estimate, &active, c),
+                rms_px: image_rms_px(problem, &final_residuals, &active, c),
                 sigmas,
             }
         })
@@ -889,10 +947,9 @@ fn adjust_sized<const P: usize>(
                 lengths
             },
         );
-    let residuals_px = problem
-        .observations
+    let residuals_px = final_residuals
         .iter()
-        .map(|o| residual_px(&estimate, o).unwrap_or_else(|| Vector2::repeat(f64::NAN)))
+        .map(|r| r.unwrap_or_else(|| Vector2::repeat(f64::NAN)))
         .collect();
     rejected.sort_unstable();
     dropped_bars.sort_unstable();
@@ -927,6 +984,17 @@ fn adjust_sized<const P: usize>(
 /// reduction is not formed once more for them.
 const COVARIANCE_DAMPING: f64 = 1e-6;
 
+/// Below this relative decrease of the last step the next one is first
+/// tried with the last system held (its factors, for the new gradient): a
+/// chord step. Its contraction is that of the system's change over a step
+/// of this size, far below Gauss–Newton's own near the minimum; a step that
+/// contracts less than [`TRUSTED_CONTRACTION`] drops the held system.
+const HOLD_BELOW: f64 = 1e-2;
+
+/// The largest damping `λ` of a system held for chord steps: one damped
+/// more is far from the Gauss–Newton step.
+const HOLD_DAMPING: f64 = 1e-3;
+
 /// A step that lowers the cost by less than this fraction is close enough to
 /// the minimum for Newton's Hessian of the Huber cost.
 const NEWTON_NEAR: f64 = 0.1;
@@ -951,6 +1019,8 @@ const NEWTON_NEAR: f64 = 0.1;
 /// step lowers the cost by less than [`NEWTON_NEAR`].
 struct Weights {
     image: f64,
+    /// `√image`, the whitening of a residual inside the threshold.
+    image_root: f64,
     bar: f64,
     /// Huber threshold on a residual's length, a-priori σ.
     huber: f64,
@@ -961,6 +1031,7 @@ impl Weights {
     fn new(config: &BundleConfig) -> Self {
         Self {
             image: 1.0 / (config.image_sigma_px * config.image_sigma_px),
+            image_root: 1.0 / config.image_sigma_px,
             bar: 1.0 / (config.bar_length_sigma_m * config.bar_length_sigma_m),
             huber: config.huber_threshold,
             newton: false,
@@ -981,6 +1052,10 @@ impl Weights {
     /// Newton's Hessian (a projection: `RᵀR = w (I − r̂ r̂ᵀ)`).
     fn image_weights(&self, e: &Vector2<f64>) -> (Matrix2<f64>, f64) {
         let s2 = e.norm_squared() * self.image;
+        if s2 <= self.huber * self.huber {
+            // Inside the threshold (most residuals): no square roots.
+            return (Matrix2::identity() * self.image_root, self.image);
+        }
         let weight = self.image * self.huber(s2).1;
         let root = weight.sqrt();
         if !self.newton || s2.sqrt() <= self.huber {
@@ -1103,26 +1178,35 @@ fn check_counts(
     Ok(())
 }
 
-/// `(u, v)` measured minus projected, pixels; `None` behind the camera.
-fn residual_px(estimate: &Estimate, observation: &Observation) -> Option<Vector2<f64>> {
-    let camera = &estimate.cameras[observation.camera];
-    let projected = camera.project(&estimate.points[observation.point])?;
-    Some(observation.uv_px - projected)
+/// Every observation's `(u, v)` measured minus projected, pixels; `None`
+/// behind the camera.
+fn residuals_px(problem: &BundleProblem, estimate: &Estimate) -> Vec<Option<Vector2<f64>>> {
+    let projectors: Vec<_> = estimate.cameras.iter().map(Camera::projector).collect();
+    problem
+        .observations
+        .iter()
+        .map(|o| {
+            let projected = projectors[o.camera].project(&estimate.points[o.point])?;
+            Some(o.uv_px - projected)
+        })
+        .collect()
 }
 
-/// RMS per coordinate of one camera's active image residuals.
+/// RMS per coordinate of one camera's active image residuals (those of
+/// [`residuals_px`]).
 fn image_rms_px(
     problem: &BundleProblem,
-    estimate: &Estimate,
+    residuals: &[Option<Vector2<f64>>],
     active: &[bool],
     camera: usize,
 ) -> f64 {
     let (sum, count) = problem
         .observations
         .iter()
+        .zip(residuals)
         .zip(active)
-        .filter(|(o, a)| **a && o.camera == camera)
-        .filter_map(|(o, _)| residual_px(estimate, o))
+        .filter(|((o, _), a)| **a && o.camera == camera)
+        .filter_map(|((_, r), _)| *r)
         .fold((0.0, 0_usize), |(s, n), r| (s + r.norm_squared(), n + 1));
     (sum / (2 * count.max(1)) as f64).sqrt()
 }
@@ -1144,12 +1228,35 @@ impl Residuals {
         active: &[bool],
         weights: &Weights,
     ) -> Self {
+        let projectors: Vec<_> = estimate.cameras.iter().map(Camera::projector).collect();
+        let image_residuals = problem
+            .observations
+            .iter()
+            .zip(active)
+            .filter(|(_, a)| **a)
+            .map(|(o, _)| {
+                let projected = projectors[o.camera].project(&estimate.points[o.point])?;
+                Some(o.uv_px - projected)
+            });
+        Self::from_image_residuals(image_residuals, problem, estimate, blocks, weights)
+    }
+
+    /// [`Self::of`] with the active image residuals given (`None` behind a
+    /// camera).
+    fn from_image_residuals(
+        image_residuals: impl Iterator<Item = Option<Vector2<f64>>>,
+        problem: &BundleProblem,
+        estimate: &Estimate,
+        blocks: &[Block],
+        weights: &Weights,
+    ) -> Self {
         let mut image_s2 = Vec::with_capacity(problem.observations.len());
         let mut squared_px = 0.0;
-        for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
-            let s2 = residual_px(estimate, observation).map_or(f64::INFINITY, |r| {
-                squared_px += r.norm_squared();
-                r.norm_squared() * weights.image
+        for residual in image_residuals {
+            let s2 = residual.map_or(f64::INFINITY, |r| {
+                let r2 = r.norm_squared();
+                squared_px += r2;
+                r2 * weights.image
             });
             image_s2.push(s2);
         }
@@ -1187,13 +1294,8 @@ impl Residuals {
     /// The robust σ of the image residuals, a-priori σ: their median length
     /// over `√(2 ln 2)`.
     fn robust_scale(&self) -> f64 {
-        let mut lengths: Vec<f64> = self.image_s2.iter().map(|s2| s2.sqrt()).collect();
-        if lengths.is_empty() {
-            return 0.0;
-        }
-        let middle = lengths.len() / 2;
-        let (_, median, _) = lengths.select_nth_unstable_by(middle, f64::total_cmp);
-        *median / (2.0 * std::f64::consts::LN_2).sqrt()
+        let lengths: Vec<f64> = self.image_s2.iter().map(|s2| s2.sqrt()).collect();
+        median(lengths) / (2.0 * std::f64::consts::LN_2).sqrt()
     }
 }
 
@@ -1237,6 +1339,7 @@ fn linearise<const P: usize>(
     for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
         views[observation.camera] += 1;
     }
+    let projectors: Vec<_> = estimate.cameras.iter().map(Camera::projector).collect();
     let mut whitened_rows: Vec<Vec<f64>> = views
         .iter()
         .map(|&count| Vec::with_capacity(2 * P * count))
@@ -1247,8 +1350,8 @@ fn linearise<const P: usize>(
         if !block.active {
             continue;
         }
-        let camera = &estimate.cameras[observation.camera];
-        let Some(projection) = camera.project_with_jacobians(&estimate.points[observation.point])
+        let Some(projection) = projectors[observation.camera]
+            .project_with_jacobians(&estimate.points[observation.point])
         else {
             continue;
         };
@@ -1259,17 +1362,7 @@ fn linearise<const P: usize>(
         // Plain arrays from here: these few products per observation are
         // most of the linearisation, and fixed loops over arrays compile
         // to straight vector code where nalgebra's generic products do not.
-        // `jacobian` the free columns of [∂/∂pose | ∂/∂interior], row by row.
-        let mut jacobian = [[0.0; P]; 2];
-        for (slot, &k) in layout.columns[c].iter().enumerate() {
-            for (row, values) in jacobian.iter_mut().enumerate() {
-                values[slot] = if k < 6 {
-                    projection.d_pose[(row, k)]
-                } else {
-                    projection.d_interior[(row, k - 6)]
-                };
-            }
-        }
+        let jacobian = free_jacobian::<P>(&layout.columns[c], &projection);
         let d_point = projection.d_point;
         let mut whitened = [[0.0; P]; 2];
         let mut whitened_point = [[0.0; 3]; 2];
@@ -1327,27 +1420,99 @@ fn linearise<const P: usize>(
         if !block.active {
             continue;
         }
-        match (block.bar, block.points) {
-            (Some(_), [Some(a), Some(b)]) => {
-                let (length, d) =
-                    bar_length_with_jacobian(&estimate.points[a], &estimate.points[b]);
-                let e = problem.bar_length_m - length;
-                let mut j = BlockVector::zeros();
-                j.fixed_rows_mut::<3>(0).copy_from(&d);
-                j.fixed_rows_mut::<3>(3).copy_from(&(-d));
-                normals.v[index] += j * j.transpose() * weights.bar;
-                normals.g_block[index] += j * (e * weights.bar);
-            }
-            _ => {
-                // A lone point: its unused half is the identity.
-                normals.v[index]
-                    .fixed_view_mut::<3, 3>(3, 3)
-                    .copy_from(&nalgebra::Matrix3::identity());
-            }
+        if let Some((j, e)) = bar_term(problem, estimate, block) {
+            normals.v[index] += j * j.transpose() * weights.bar;
+            normals.g_block[index] += j * (e * weights.bar);
+        } else {
+            // A lone point: its unused half is the identity.
+            normals.v[index]
+                .fixed_view_mut::<3, 3>(3, 3)
+                .copy_from(&nalgebra::Matrix3::identity());
         }
     }
     hold_what_nothing_observed(&mut normals, blocks, &w_written);
     normals
+}
+
+/// The free columns of a projection's `[∂/∂pose | ∂/∂interior]`, row by
+/// row, `P` wide (unused slots zero).
+fn free_jacobian<const P: usize>(
+    columns: &[usize],
+    projection: &crate::camera::Projection,
+) -> [[f64; P]; 2] {
+    let mut jacobian = [[0.0; P]; 2];
+    for (slot, &k) in columns.iter().enumerate() {
+        for (row, values) in jacobian.iter_mut().enumerate() {
+            values[slot] = if k < 6 {
+                projection.d_pose[(row, k)]
+            } else {
+                projection.d_interior[(row, k - 6)]
+            };
+        }
+    }
+    jacobian
+}
+
+/// A bar block's length observation: its Jacobian with respect to the
+/// block's six unknowns `(dᵀ, −dᵀ)` and its residual `L − |A − B|`, metres;
+/// `None` for a lone point.
+fn bar_term(
+    problem: &BundleProblem,
+    estimate: &Estimate,
+    block: &Block,
+) -> Option<(BlockVector, f64)> {
+    let (Some(_), [Some(a), Some(b)]) = (block.bar, block.points) else {
+        return None;
+    };
+    let (length, d) = bar_length_with_jacobian(&estimate.points[a], &estimate.points[b]);
+    let mut j = BlockVector::zeros();
+    j.fixed_rows_mut::<3>(0).copy_from(&d);
+    j.fixed_rows_mut::<3>(3).copy_from(&(-d));
+    Some((j, problem.bar_length_m - length))
+}
+
+/// The gradient half `Jᵀ W e` of the normal equations at `estimate`, per
+/// camera and per block, for a step with a held system: the projections'
+/// Jacobians without the products that build `U`, `W` and `V`.
+fn gradient<const P: usize>(
+    problem: &BundleProblem,
+    estimate: &Estimate,
+    blocks: &[Block],
+    active: &[bool],
+    layout: &Layout,
+    weights: &Weights,
+) -> (Vec<SVector<f64, P>>, Vec<BlockVector>) {
+    let mut g_camera = vec![SVector::<f64, P>::zeros(); estimate.cameras.len()];
+    let mut g_block = vec![BlockVector::zeros(); blocks.len()];
+    let projectors: Vec<_> = estimate.cameras.iter().map(Camera::projector).collect();
+    for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
+        let (block_index, slot) = layout.slot_of_point[observation.point];
+        if !blocks[block_index].active {
+            continue;
+        }
+        let c = observation.camera;
+        let Some(projection) =
+            projectors[c].project_with_jacobians(&estimate.points[observation.point])
+        else {
+            continue;
+        };
+        let e = observation.uv_px - projection.uv_px;
+        let weighted_e = e * weights.image_weights(&e).1;
+        let jacobian = free_jacobian::<P>(&layout.columns[c], &projection);
+        for (slot, value) in g_camera[c].iter_mut().enumerate() {
+            *value += jacobian[0][slot] * weighted_e.x + jacobian[1][slot] * weighted_e.y;
+        }
+        let mut g_view = g_block[block_index].fixed_rows_mut::<3>(3 * slot);
+        g_view += projection.d_point.transpose() * weighted_e;
+    }
+    for (block, g) in blocks.iter().zip(&mut g_block) {
+        if !block.active {
+            *g = BlockVector::zeros();
+        } else if let Some((j, e)) = bar_term(problem, estimate, block) {
+            *g += j * (e * weights.bar);
+        }
+    }
+    (g_camera, g_block)
 }
 
 /// The rest of the system: zero where no observation reached `W`, and
@@ -1559,17 +1724,70 @@ fn cholesky_factor_inverse(v: &BlockMatrix) -> Option<BlockMatrix> {
     Some(inverse)
 }
 
-/// Solves one damped step, with the Cholesky factor of its reduced camera
-/// system; `None` when a system is not positive definite.
+/// A damped system, factored: the Cholesky factor of the reduced camera
+/// system and each block's `L⁻¹`.
+struct Factored {
+    reduced: nalgebra::linalg::Cholesky<f64, nalgebra::Dyn>,
+    l_inverses: Vec<BlockMatrix>,
+}
+
+/// Solves one damped step, with the factored system; `None` when a system
+/// is not positive definite.
 fn solve_step<const P: usize>(
     normals: &Normals<P>,
     blocks: &[Block],
     layout: &Layout,
     damping: f64,
-) -> Option<(Step, nalgebra::linalg::Cholesky<f64, nalgebra::Dyn>)> {
+) -> Option<(Step, Factored)> {
     let (s, rhs, l_inverses) = reduced_system(normals, blocks, layout, damping)?;
-    let reduced = s.cholesky()?;
-    let delta = reduced.solve(&rhs);
+    let factored = Factored {
+        reduced: s.cholesky()?,
+        l_inverses,
+    };
+    let step = back_substitute(normals, &factored, &normals.g_block, blocks, layout, &rhs)?;
+    Some((step, factored))
+}
+
+/// The step of a held system (the normals and factors of an earlier
+/// estimate) for the gradient at the current one: `S δ_cam = g_cam −
+/// Σ W_b V_b⁻¹ g_b` with the held `S`, `W` and `V`, then the blocks.
+fn solve_held<const P: usize>(
+    normals: &Normals<P>,
+    factored: &Factored,
+    blocks: &[Block],
+    layout: &Layout,
+    (g_camera, g_block): &(Vec<SVector<f64, P>>, Vec<BlockVector>),
+) -> Option<Step> {
+    let mut rhs = DVector::<f64>::zeros(layout.unknowns);
+    for (c, g) in g_camera.iter().enumerate() {
+        let (offset, free) = (layout.offsets[c], layout.columns[c].len());
+        rhs.rows_mut(offset, free).copy_from(&g.rows(0, free));
+    }
+    for (index, block) in blocks.iter().enumerate() {
+        let l_inverse = &factored.l_inverses[index];
+        let h = l_inverse.tr_mul(&(l_inverse * g_block[index]));
+        let ws = &normals.w[normals.w_start[index]..normals.w_start[index + 1]];
+        for (w, &c) in ws.iter().zip(&block.cameras) {
+            let (offset, free) = (layout.offsets[c], layout.columns[c].len());
+            let coupled = w * h;
+            let mut rows = rhs.rows_mut(offset, free);
+            rows -= coupled.rows(0, free);
+        }
+    }
+    back_substitute(normals, factored, g_block, blocks, layout, &rhs)
+}
+
+/// The cameras' step from the reduced system's right-hand side `rhs`, and
+/// each block's `δ_b = V_b⁻¹ (g_b − W_bᵀ δ_cam)`.
+fn back_substitute<const P: usize>(
+    normals: &Normals<P>,
+    factored: &Factored,
+    g_block: &[BlockVector],
+    blocks: &[Block],
+    layout: &Layout,
+    rhs: &DVector<f64>,
+) -> Option<Step> {
+    let delta = factored.reduced.solve(rhs);
     if !delta.iter().all(|v| v.is_finite()) {
         return None;
     }
@@ -1585,12 +1803,12 @@ fn solve_step<const P: usize>(
         .iter()
         .enumerate()
         .map(|(index, block)| {
-            let mut g = normals.g_block[index];
+            let mut g = g_block[index];
             let ws = &normals.w[normals.w_start[index]..normals.w_start[index + 1]];
             for (slot, &c) in block.cameras.iter().enumerate() {
                 g -= ws[slot].transpose() * compact[c];
             }
-            let l_inverse = &l_inverses[index];
+            let l_inverse = &factored.l_inverses[index];
             l_inverse.tr_mul(&(l_inverse * g))
         })
         .collect();
@@ -1605,13 +1823,10 @@ fn solve_step<const P: usize>(
             full
         })
         .collect();
-    Some((
-        Step {
-            cameras,
-            blocks: blocks_step,
-        },
-        reduced,
-    ))
+    Some(Step {
+        cameras,
+        blocks: blocks_step,
+    })
 }
 
 /// The estimate moved by `step`.
@@ -1653,13 +1868,12 @@ fn camera_covariance<const P: usize>(
 }
 
 /// The median (0 for none).
-fn median(values: &[f64]) -> f64 {
+fn median(mut values: Vec<f64>) -> f64 {
     if values.is_empty() {
         return 0.0;
     }
-    let mut sorted = values.to_vec();
-    sorted.sort_unstable_by(f64::total_cmp);
-    sorted[sorted.len() / 2]
+    let middle = values.len() / 2;
+    *values.select_nth_unstable_by(middle, f64::total_cmp).1
 }
 
 #[cfg(test)]
@@ -1817,6 +2031,51 @@ mod tests {
         println!("rejected {rejected} of {}", problem.observations.len());
         assert!(rejected as f64 > 0.04 * problem.observations.len() as f64);
         check_against_truth(&solution, &truth, 0.1, config.image_sigma_px);
+    }
+
+    #[test]
+    fn a_held_system_at_its_own_estimate_gives_the_full_step() {
+        let (problem, _) = bar_problem(40, 0.1, 0.0, 7);
+        let config = BundleConfig {
+            image_sigma_px: 0.1,
+            ..BundleConfig::default()
+        };
+        let blocks = validate(&problem, &config).expect("a valid problem");
+        let masks: Vec<[bool; CAMERA_PARAMETERS]> = (0..problem.cameras.len())
+            .map(|c| config.free.mask(c == config.reference_camera))
+            .collect();
+        assert_eq!(widest(&masks), 11);
+        let layout = Layout::new(&masks, &blocks, problem.points.len());
+        let estimate = Estimate {
+            cameras: problem.cameras.clone(),
+            points: problem.points.clone(),
+        };
+        let active = vec![true; problem.observations.len()];
+        let mut weights = Weights::new(&config);
+        weights.newton = true;
+        let normals = linearise::<11>(
+            &problem, &estimate, &blocks, &active, &layout, &weights, None,
+        );
+        let (full, factored) =
+            solve_step(&normals, &blocks, &layout, 1e-3).expect("a positive definite system");
+        let gradient = gradient::<11>(&problem, &estimate, &blocks, &active, &layout, &weights);
+        for (g, expected) in gradient.0.iter().zip(&normals.g_camera) {
+            assert!(
+                (g - expected).norm() <= 1e-9 * expected.norm(),
+                "{g} vs {expected}"
+            );
+        }
+        for (g, expected) in gradient.1.iter().zip(&normals.g_block) {
+            assert!((g - expected).norm() <= 1e-9 * expected.norm().max(1e-12));
+        }
+        let held = solve_held(&normals, &factored, &blocks, &layout, &gradient)
+            .expect("the held factors solve");
+        for (a, b) in held.cameras.iter().zip(&full.cameras) {
+            assert!((a - b).norm() <= 1e-9 * b.norm(), "{a} vs {b}");
+        }
+        for (a, b) in held.blocks.iter().zip(&full.blocks) {
+            assert!((a - b).norm() <= 1e-9 * b.norm().max(1e-12), "{a} vs {b}");
+        }
     }
 
     #[test]

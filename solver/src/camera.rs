@@ -45,7 +45,7 @@
 //!
 //! Each is tested against central differences.
 
-use nalgebra::{Isometry3, Matrix2, Matrix2x3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix2, Matrix2x3, Matrix3, Translation3, UnitQuaternion, Vector3};
 pub use nalgebra::{Point2, Point3};
 
 /// Names of the interior parameters, in the order of the interior Jacobian.
@@ -254,6 +254,104 @@ pub struct Projection {
     pub d_interior: nalgebra::SMatrix<f64, 2, 10>,
 }
 
+/// A camera's projection with its rotation as a matrix
+/// ([`Camera::projector`]): the bundle adjustment projects thousands of
+/// points per camera and iteration, and turning the quaternion into a
+/// matrix once per camera instead of once per point is a tenth of that
+/// work.
+#[derive(Clone, Copy, Debug)]
+pub struct Projector<'a> {
+    camera_from_world: Matrix3<f64>,
+    centre_in_world: Vector3<f64>,
+    interior: &'a Interior,
+}
+
+impl Projector<'_> {
+    /// The point in the camera frame, `Rᵀ (P − t)`.
+    fn point_in_camera(&self, point_in_world: &Point3<f64>) -> Vector3<f64> {
+        self.camera_from_world * (point_in_world.coords - self.centre_in_world)
+    }
+
+    /// [`Camera::project`].
+    #[must_use]
+    pub fn project(&self, point_in_world: &Point3<f64>) -> Option<Point2<f64>> {
+        let p = self.point_in_camera(point_in_world);
+        if p.z <= f64::EPSILON {
+            return None;
+        }
+        let inverse_depth = 1.0 / p.z;
+        let (x_d, y_d) = self
+            .interior
+            .distortion
+            .apply(p.x * inverse_depth, p.y * inverse_depth);
+        Some(self.interior.image_from_distorted(x_d, y_d))
+    }
+
+    /// [`Camera::project_with_jacobians`].
+    #[must_use]
+    pub fn project_with_jacobians(&self, point_in_world: &Point3<f64>) -> Option<Projection> {
+        let p = self.point_in_camera(point_in_world);
+        if p.z <= f64::EPSILON {
+            return None;
+        }
+        let interior = self.interior;
+        let d = &interior.distortion;
+        let c = interior.principal_distance_px;
+        let inverse_depth = 1.0 / p.z;
+        let (x, y) = (p.x * inverse_depth, p.y * inverse_depth);
+        let (x_d, y_d) = d.apply(x, y);
+        let uv_px = interior.image_from_distorted(x_d, y_d);
+
+        // ∂(u, v)/∂(x_d, y_d): 2×2
+        let d_image = Matrix2::new(c * (1.0 + interior.affinity), c * interior.shear, 0.0, c);
+        // ∂(x, y)/∂P_c: 2×3
+        let d_normalise = Matrix2x3::new(
+            inverse_depth,
+            0.0,
+            -x * inverse_depth,
+            0.0,
+            inverse_depth,
+            -y * inverse_depth,
+        );
+        // ∂(u, v)/∂P_c: 2×3
+        let d_camera = d_image * d.jacobian(x, y) * d_normalise;
+        let d_point = d_camera * self.camera_from_world;
+        let mut d_pose = nalgebra::SMatrix::<f64, 2, 6>::zeros();
+        d_pose
+            .fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&(d_camera * p.cross_matrix()));
+        d_pose.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-d_point));
+
+        let r2 = x * x + y * y;
+        // ∂(x_d, y_d)/∂(k1, k2, k3, p1, p2): columns.
+        let distortion_columns = [
+            (x * r2, y * r2),
+            (x * r2 * r2, y * r2 * r2),
+            (x * r2 * r2 * r2, y * r2 * r2 * r2),
+            (2.0 * x * y, r2 + 2.0 * y * y),
+            (r2 + 2.0 * x * x, 2.0 * x * y),
+        ];
+        let mut d_interior = nalgebra::SMatrix::<f64, 2, 10>::zeros();
+        d_interior[(0, 0)] = (1.0 + interior.affinity) * x_d + interior.shear * y_d;
+        d_interior[(1, 0)] = y_d;
+        d_interior[(0, 1)] = 1.0;
+        d_interior[(1, 2)] = 1.0;
+        for (column, (dx_d, dy_d)) in distortion_columns.into_iter().enumerate() {
+            let duv = d_image * nalgebra::Vector2::new(dx_d, dy_d);
+            d_interior[(0, 3 + column)] = duv.x;
+            d_interior[(1, 3 + column)] = duv.y;
+        }
+        d_interior[(0, 8)] = c * x_d;
+        d_interior[(0, 9)] = c * y_d;
+        Some(Projection {
+            uv_px,
+            d_point,
+            d_pose,
+            d_interior,
+        })
+    }
+}
+
 /// One calibrated camera.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Camera {
@@ -284,74 +382,28 @@ impl Camera {
             .inverse_transform_point(point_in_world)
     }
 
+    /// This camera's projection, ready for many points.
+    #[must_use]
+    pub fn projector(&self) -> Projector<'_> {
+        let pose = &self.world_from_camera.0;
+        Projector {
+            camera_from_world: pose.rotation.inverse().to_rotation_matrix().into_inner(),
+            centre_in_world: pose.translation.vector,
+            interior: &self.interior,
+        }
+    }
+
     /// Projects a world point into the image; `None` when it lies behind the
     /// camera (or on its principal plane).
     #[must_use]
     pub fn project(&self, point_in_world: &Point3<f64>) -> Option<Point2<f64>> {
-        let p = self.point_in_camera(point_in_world);
-        if p.z <= f64::EPSILON {
-            return None;
-        }
-        let (x_d, y_d) = self.interior.distortion.apply(p.x / p.z, p.y / p.z);
-        Some(self.interior.image_from_distorted(x_d, y_d))
+        self.projector().project(point_in_world)
     }
 
     /// Projects with the Jacobians documented in the module.
     #[must_use]
     pub fn project_with_jacobians(&self, point_in_world: &Point3<f64>) -> Option<Projection> {
-        let p = self.point_in_camera(point_in_world);
-        if p.z <= f64::EPSILON {
-            return None;
-        }
-        let interior = &self.interior;
-        let d = &interior.distortion;
-        let c = interior.principal_distance_px;
-        let (x, y) = (p.x / p.z, p.y / p.z);
-        let (x_d, y_d) = d.apply(x, y);
-        let uv_px = interior.image_from_distorted(x_d, y_d);
-
-        // ∂(u, v)/∂(x_d, y_d): 2×2
-        let d_image = Matrix2::new(c * (1.0 + interior.affinity), c * interior.shear, 0.0, c);
-        // ∂(x, y)/∂P_c: 2×3
-        let d_normalise = Matrix2x3::new(1.0 / p.z, 0.0, -x / p.z, 0.0, 1.0 / p.z, -y / p.z);
-        // ∂(u, v)/∂P_c: 2×3
-        let d_camera = d_image * d.jacobian(x, y) * d_normalise;
-        let camera_from_world_rotation = self.world_from_camera.0.rotation.inverse();
-        let rt = camera_from_world_rotation.to_rotation_matrix().into_inner();
-        let d_point = d_camera * rt;
-        let mut d_pose = nalgebra::SMatrix::<f64, 2, 6>::zeros();
-        d_pose
-            .fixed_view_mut::<2, 3>(0, 0)
-            .copy_from(&(d_camera * p.coords.cross_matrix()));
-        d_pose.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-d_point));
-
-        let r2 = x * x + y * y;
-        // ∂(x_d, y_d)/∂(k1, k2, k3, p1, p2): columns.
-        let distortion_columns = [
-            (x * r2, y * r2),
-            (x * r2 * r2, y * r2 * r2),
-            (x * r2 * r2 * r2, y * r2 * r2 * r2),
-            (2.0 * x * y, r2 + 2.0 * y * y),
-            (r2 + 2.0 * x * x, 2.0 * x * y),
-        ];
-        let mut d_interior = nalgebra::SMatrix::<f64, 2, 10>::zeros();
-        d_interior[(0, 0)] = (1.0 + interior.affinity) * x_d + interior.shear * y_d;
-        d_interior[(1, 0)] = y_d;
-        d_interior[(0, 1)] = 1.0;
-        d_interior[(1, 2)] = 1.0;
-        for (column, (dx_d, dy_d)) in distortion_columns.into_iter().enumerate() {
-            let duv = d_image * nalgebra::Vector2::new(dx_d, dy_d);
-            d_interior[(0, 3 + column)] = duv.x;
-            d_interior[(1, 3 + column)] = duv.y;
-        }
-        d_interior[(0, 8)] = c * x_d;
-        d_interior[(0, 9)] = c * y_d;
-        Some(Projection {
-            uv_px,
-            d_point,
-            d_pose,
-            d_interior,
-        })
+        self.projector().project_with_jacobians(point_in_world)
     }
 
     /// The unit direction, in the world frame, of the ray through image point
