@@ -12,8 +12,8 @@ observations, bars) and solves each from the same start, one thread:
   a RADIAL camera (f, cx, cy, k1, k2); COLMAP has no bar-length term, so the
   gauge is its own (first camera's pose and the scale held).
 
-Prints iterations, time per iteration, total time and the final RMS for
-each; `cargo xtask bench-calibrate` runs this after the criterion bench.
+Prints iterations, time per iteration, total time (Ceres: the median of
+several solves, and the fastest) and the final RMS for each; `cargo xtask bench-calibrate` runs this after the criterion bench.
 """
 
 import json
@@ -30,6 +30,11 @@ from scipy.sparse import lil_matrix  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 CAMERA_PARAMETERS = 11  # rotation vector 3, centre 3, c, u0, v0, k1, k2
+# Solves per problem: the machine's speed drifts between runs, so the
+# fast solver is timed several times and its median reported (scipy takes
+# about a second per solve, once is enough against its margin).
+CERES_RUNS = 7
+SCIPY_RUNS = 1
 
 
 def load(path):
@@ -225,23 +230,29 @@ def main():
     for name in names:
         path = os.path.join(directory, name)
         positions = name[len("bundle_") : -len(".json")]
-        for label, solver in (("scipy least_squares", solve_scipy), ("ceres (pycolmap)", solve_ceres)):
+        for label, solver, runs in (
+            ("scipy least_squares", solve_scipy, SCIPY_RUNS),
+            ("ceres (pycolmap)", solve_ceres, CERES_RUNS),
+        ):
             try:
-                result = solver(path)
+                results = [solver(path) for _ in range(runs)]
             except Exception as error:  # report and go on with the next solver
                 print(f"{label:<20} {positions:>5} positions: failed: {error}")
                 continue
+            times = sorted(r["time_s"] for r in results)
+            median_s = times[len(times) // 2]
+            result = results[-1]
             iterations = result["iterations"]
             per_iteration = (
-                f"{result['time_s'] * 1e3 / iterations:.2f} ms per iteration"
+                f"{median_s * 1e3 / iterations:.2f} ms per iteration"
                 if iterations
                 else "? per iteration"
             )
+            spread = f" (median of {runs}, fastest {times[0] * 1e3:.1f} ms)" if runs > 1 else ""
             print(
-                f"{label:<20} {positions:>5} positions: {result['time_s'] * 1e3:9.1f} ms total, "
+                f"{label:<20} {positions:>5} positions: {median_s * 1e3:9.1f} ms total{spread}, "
                 f"{iterations} iterations, {per_iteration}, RMS {result['rms_px']:.4f} px ({result['status']})"
             )
-
 
 if __name__ == "__main__":
     main()

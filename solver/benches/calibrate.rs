@@ -8,8 +8,9 @@
 //!   orientation, principal distance search, resection, two adjustments).
 //!
 //! Before timing, each size is solved once and its iterations, time per
-//! iteration and peak heap memory (counted by the bench's allocator) are
-//! printed. With
+//! iteration, the median and fastest of a few more solves (to set beside
+//! the reference script's medians) and peak heap memory (counted by the
+//! bench's allocator) are printed. With
 //! `BODYCAP_BENCH_BUNDLE=DIR` the bundle problems are written there as JSON
 //! for `solver/benches/bundle_reference.py`, which solves the same problems
 //! from the same start with scipy and with Ceres through pycolmap (`cargo
@@ -30,6 +31,8 @@ use solver::synth::{BarRecordingSettings, SynthConfig, SyntheticScene};
 
 const SIZES: [usize; 3] = [200, 500, 1000];
 const NOISE_PX: f64 = 0.1;
+/// Solves timed before criterion's runs, for the median and the fastest.
+const SOLVES_TIMED: usize = 15;
 
 /// The bundle problem (perturbed start) and the unordered detections of `positions`.
 fn problems(positions: usize) -> (BundleProblem, BarObservations) {
@@ -232,15 +235,27 @@ fn calibration(c: &mut Criterion) {
             continue;
         };
         let elapsed = start.elapsed().as_secs_f64();
+        // The machine's speed drifts: the median and the fastest of a few
+        // solves, to set beside the reference script's.
+        let mut times_ms: Vec<f64> = (0..SOLVES_TIMED)
+            .map(|_| {
+                let start = Instant::now();
+                black_box(adjust(&problem, &config, &mut |_| {}).ok());
+                start.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        times_ms.sort_by(f64::total_cmp);
         let peak = peak_kib(|| {
             black_box(adjust(&problem, &config, &mut |_| {}).ok());
         });
         println!(
-            "bodycap bundle {positions}: {} observations, {iterations} iterations ({:?}), {:.2} ms, {:.3} ms per iteration, RMS {:.4} px, σ₀ {:.3}, peak heap {peak} KiB",
+            "bodycap bundle {positions}: {} observations, {iterations} iterations ({:?}), first solve {:.2} ms, median of {SOLVES_TIMED} {:.2} ms (fastest {:.2} ms), {:.3} ms per iteration, RMS {:.4} px, σ₀ {:.3}, peak heap {peak} KiB",
             problem.observations.len(),
             solution.report.termination,
             elapsed * 1e3,
-            elapsed * 1e3 / f64::from(iterations.max(1)),
+            times_ms[SOLVES_TIMED / 2],
+            times_ms[0],
+            times_ms[SOLVES_TIMED / 2] / f64::from(iterations.max(1)),
             (solution
                 .report
                 .cameras

@@ -34,7 +34,23 @@
 //! and the blocks are eliminated (Schur complement): `S = U − W V⁻¹ Wᵀ`,
 //! `S δ_cam = g_cam − W V⁻¹ g_pt`, then `δ_b = V_b⁻¹ (g_b − W_bᵀ δ_cam)` per
 //! block. The cost of an iteration is linear in the number of bar positions;
-//! only `S` (16 n square) is solved densely.
+//! only `S` (one row per free camera unknown) is solved densely.
+//!
+//! Every term is a product of whitened rows `R J` (`RᵀR` the observation's
+//! weight): `U` is one matrix product per camera, `S −= Y_b Y_bᵀ` with
+//! `Y_b = W_b L_b⁻ᵀ` (`V_b = L_b L_bᵀ`) one product per batch of blocks.
+//!
+//! ## Convergence
+//!
+//! An iteration has converged when the cost fell by less than
+//! [`BundleConfig::cost_tolerance`] (relative), or when what further steps
+//! can still gain — extrapolated from the contraction of the last two
+//! decreases — is below it (`crate::damping::Decreases`): the step that
+//! would only confirm the minimum is not paid for. Close to the minimum
+//! (the last decrease below 1 %) a step is first tried with the last
+//! system's factors held for the new gradient (a chord step: no `U`, `W`,
+//! `V` or `S` formed, a third of an iteration); the system is formed anew
+//! when that step does not lower the cost or contracts slowly.
 //!
 //! ## Robustness
 //!
@@ -49,7 +65,10 @@
 //! ## Precision
 //!
 //! With `σ₀² = cost / redundancy` (a posteriori variance of unit weight) the
-//! camera parameters' covariance is `σ₀² S⁻¹` at the solution.
+//! camera parameters' covariance is `σ₀² S⁻¹` at the solution: the factor
+//! of the converging step's `S` where its damping is below 10⁻⁶ (it changes
+//! the standard deviations by less than a millionth), else `S` formed
+//! undamped.
 
 use nalgebra::{
     DMatrix, DVector, Matrix2, Point2, Point3, SMatrix, SVector, UnitQuaternion, Vector2, Vector3,

@@ -176,7 +176,7 @@ pub struct Deviation {
 /// [`snap_without_crossings`]: all, a half, a quarter, none.
 const FRACTIONS: [f64; 4] = [1.0, 0.5, 0.25, 0.0];
 
-/// How near the implicit surface [`snap_without_crossings`] brings a
+/// How near the implicit surface `snap_without_crossings` brings a
 /// vertex, metres.
 pub const SNAP_TOLERANCE_M: f64 = 0.004;
 
@@ -236,7 +236,7 @@ fn face_distance_m(
 }
 
 /// Per triangle, how far its centre lies from the implicit surface (see
-/// [`face_distance_m`]): RMS and largest.
+/// `face_distance_m`): RMS and largest.
 #[must_use]
 pub fn face_deviation(
     body: &MetaballBody,

@@ -2,7 +2,7 @@
 //! image, and the camera rays through it that the fit holds tangent to the
 //! body ([`crate::fit::silhouettes`]).
 //!
-//! The automatic start is background subtraction ([`foreground`]): the
+//! The automatic start is background subtraction ([`foreground()`]): the
 //! pixels that differ from an image of the empty scene, their largest
 //! region's outline traced ([`contour`]) and refined by a least-squares
 //! B-spline snake ([`snake`]) to the mask's blurred edges
@@ -66,7 +66,7 @@ pub struct Outline {
 const MASK_BLUR_PX: f64 = 1.0;
 
 /// The outline of a mask's largest region, refined by a snake to the mask's
-/// blurred edges (the mask of [`foreground`], or of the current model's
+/// blurred edges (the mask of [`foreground()`], or of the current model's
 /// projection).
 ///
 /// # Errors

@@ -205,7 +205,7 @@ pub struct PairStereo {
 /// Matches images `image_a`, `image_b` of `pair`'s cameras over the depths
 /// `depth_range_m` (`(near, far)`, metres along the rectified axis; see
 /// [`RectifiedPair::depth_range_of`]), inside their foreground masks when
-/// given (from [`crate::silhouette::foreground`]: windows then stay inside
+/// given (from [`crate::silhouette::foreground()`]: windows then stay inside
 /// the body's outline, where a window across it would take the body's
 /// disparity for the background's).
 ///

@@ -343,7 +343,7 @@ impl SyntheticScene {
 
     /// The rig filming markers on the joints of `motion` (every joint at least
     /// 5 cm from its parent carries one), its path centred across the volume
-    /// and [`RECORDED_PATH_CENTRE_Y_M`] deep.
+    /// and `RECORDED_PATH_CENTRE_Y_M` deep.
     #[must_use]
     pub fn with_motion(config: SynthConfig, motion: Motion) -> Self {
         let markers: Vec<usize> = motion
