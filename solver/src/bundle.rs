@@ -749,36 +749,35 @@ fn adjust_sized<const P: usize>(
             // Close to the minimum the steps are small and the system
             // barely changes: a step with the held system, for the gradient
             // here, costs a third of a linearisation and solve.
-            if let (Some((factored, true)), Some(normals)) = (&held, &last_system) {
-                if last_decrease < HOLD_BELOW {
-                    let gradient =
-                        gradient::<P>(problem, &estimate, &blocks, &active, &layout, &weights);
-                    let candidate = solve_held(normals, factored, &blocks, &layout, &gradient)
-                        .map(|step| apply_step(&estimate, &blocks, &step));
-                    if let Some(candidate) = candidate {
-                        let candidate_residuals =
-                            Residuals::of(problem, &candidate, &blocks, &active, &weights);
-                        let candidate_cost = candidate_residuals.cost(&weights);
-                        if candidate_cost < cost {
-                            let converged =
-                                damping.judge(cost, candidate_cost, config.cost_tolerance)
-                                    == Verdict::Accepted { converged: true };
-                            let relative = (cost - candidate_cost) / cost;
-                            let rest_below = decreases.rest_below(relative, config.cost_tolerance);
-                            // A slow contraction: the system has moved on.
-                            if relative > TRUSTED_CONTRACTION * last_decrease {
-                                held = None;
-                            }
-                            last_decrease = relative;
-                            estimate = candidate;
-                            residuals = candidate_residuals;
-                            weights.adapt(&residuals, config);
-                            cost = residuals.cost(&weights);
-                            accepted = true;
-                            if converged || rest_below {
-                                termination = Termination::Converged;
-                                final_system = held.as_ref().map(|(f, _)| f.reduced.clone());
-                            }
+            if let (Some((factored, true)), Some(normals)) = (&held, &last_system)
+                && last_decrease < HOLD_BELOW
+            {
+                let gradient =
+                    gradient::<P>(problem, &estimate, &blocks, &active, &layout, &weights);
+                let candidate = solve_held(normals, factored, &blocks, &layout, &gradient)
+                    .map(|step| apply_step(&estimate, &blocks, &step));
+                if let Some(candidate) = candidate {
+                    let candidate_residuals =
+                        Residuals::of(problem, &candidate, &blocks, &active, &weights);
+                    let candidate_cost = candidate_residuals.cost(&weights);
+                    if candidate_cost < cost {
+                        let converged = damping.judge(cost, candidate_cost, config.cost_tolerance)
+                            == Verdict::Accepted { converged: true };
+                        let relative = (cost - candidate_cost) / cost;
+                        let rest_below = decreases.rest_below(relative, config.cost_tolerance);
+                        // A slow contraction: the system has moved on.
+                        if relative > TRUSTED_CONTRACTION * last_decrease {
+                            held = None;
+                        }
+                        last_decrease = relative;
+                        estimate = candidate;
+                        residuals = candidate_residuals;
+                        weights.adapt(&residuals, config);
+                        cost = residuals.cost(&weights);
+                        accepted = true;
+                        if converged || rest_below {
+                            termination = Termination::Converged;
+                            final_system = held.as_ref().map(|(f, _)| f.reduced.clone());
                         }
                     }
                 }
@@ -1424,17 +1423,22 @@ fn linearise<const P: usize>(
         }
     }
     for (u, rows) in normals.u.iter_mut().zip(&whitened_rows) {
-        let m = rows.len() / P;
-        if m == 0 {
-            continue;
-        }
-        let a = nalgebra::DMatrixView::from_slice(rows, P, m);
-        // Aᵀ without a copy: the same column-major data with swapped strides.
-        let a_transpose = nalgebra::DMatrixView::from_slice_with_strides(rows, m, P, P, 1);
-        let mut product = DMatrix::<f64>::zeros(P, P);
-        product.gemm(1.0, &a, &a_transpose, 0.0);
-        u.copy_from(&product);
+        *u = gram::<P>(rows);
     }
+    add_bar_terms(&mut normals, problem, estimate, blocks, weights);
+    hold_what_nothing_observed(&mut normals, blocks, &w_written);
+    normals
+}
+
+/// Each bar's length observation into its block's `V` and `g`; the
+/// identity for a lone point's unused half.
+fn add_bar_terms<const P: usize>(
+    normals: &mut Normals<P>,
+    problem: &BundleProblem,
+    estimate: &Estimate,
+    blocks: &[Block],
+    weights: &Weights,
+) {
     for (index, block) in blocks.iter().enumerate() {
         if !block.active {
             continue;
@@ -1443,14 +1447,25 @@ fn linearise<const P: usize>(
             normals.v[index] += j * j.transpose() * weights.bar;
             normals.g_block[index] += j * (e * weights.bar);
         } else {
-            // A lone point: its unused half is the identity.
             normals.v[index]
                 .fixed_view_mut::<3, 3>(3, 3)
                 .copy_from(&nalgebra::Matrix3::identity());
         }
     }
-    hold_what_nothing_observed(&mut normals, blocks, &w_written);
-    normals
+}
+
+/// `A Aᵀ` for the `P × m` column-major `A` in `rows`, as one matrix product.
+fn gram<const P: usize>(rows: &[f64]) -> SMatrix<f64, P, P> {
+    let m = rows.len() / P;
+    if m == 0 {
+        return SMatrix::zeros();
+    }
+    let a = nalgebra::DMatrixView::from_slice(rows, P, m);
+    // Aᵀ without a copy: the same column-major data with swapped strides.
+    let a_transpose = nalgebra::DMatrixView::from_slice_with_strides(rows, m, P, P, 1);
+    let mut product = DMatrix::<f64>::zeros(P, P);
+    product.gemm(1.0, &a, &a_transpose, 0.0);
+    SMatrix::<f64, P, P>::from_iterator(product.iter().copied())
 }
 
 /// The free columns of a projection's `[∂/∂pose | ∂/∂interior]`, row by
