@@ -45,6 +45,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         config.weight_blend_m = blend_m;
     }
+    if let Some(blend_m) = std::env::var("SKIN_LIMB_BLEND_M")
+        .ok()
+        .and_then(|p| p.parse().ok())
+    {
+        config.limb_weight_blend_m = blend_m;
+    }
     let skin = SkinMesh::build(&model, &walk.shape, &body, &config)?;
     let build_s = started.elapsed().as_secs_f64();
     let shape = topology(&skin.triangles);

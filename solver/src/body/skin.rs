@@ -106,6 +106,13 @@ pub struct SkinConfig {
     /// skin then cross itself less when they bend far) at the price of
     /// volume.
     pub weight_blend_m: f64,
+    /// The blend on the limbs (the skin that moves mostly with the thighs,
+    /// shanks, feet, upper arms, forearms and hands), metres: the knee and
+    /// the elbow bend far over a thin limb and want a wider blend than the
+    /// trunk, whose wide blends pull the belly and the back through each
+    /// other. Vertices between trunk and limb mix the two blends in the
+    /// share of their limb weight.
+    pub limb_weight_blend_m: f64,
     /// Whether the tessellated vertices are finally brought within
     /// [`SNAP_TOLERANCE_M`] of the implicit surface along the field's
     /// gradient: the B-spline surface interpolates the samples but strays up
@@ -131,6 +138,7 @@ impl Default for SkinConfig {
             subdivision_levels: 2,
             interpolation_iterations: 3,
             weight_blend_m: 0.12,
+            limb_weight_blend_m: 0.16,
             snap_to_skin: true,
             refine_far_faces: false,
         }
@@ -787,12 +795,18 @@ impl SkinMesh {
             spline_positions
         };
         let deviation = deviation(body, &kinematics, &positions_bind);
+        let limb_joints: Vec<bool> = model
+            .joints
+            .iter()
+            .map(|j| is_limb_joint(&j.name))
+            .collect();
         let influences = skin_weights(
             body,
             &kinematics,
             &positions_bind,
             &triangles,
-            config.weight_blend_m,
+            (config.weight_blend_m, config.limb_weight_blend_m),
+            &limb_joints,
         );
         Ok(Self {
             bind_pose: bind,
@@ -1391,7 +1405,8 @@ fn skin_weights(
     kinematics: &Kinematics,
     positions: &[Point3<f64>],
     triangles: &[[u32; 3]],
-    blend_m: f64,
+    (blend_m, limb_blend_m): (f64, f64),
+    limb_joints: &[bool],
 ) -> Vec<[(u16, f32); INFLUENCES]> {
     // Vertex-major rows of one weight per joint: each vertex's densities,
     // normalised.
@@ -1431,14 +1446,22 @@ fn skin_weights(
         clippy::cast_sign_loss,
         reason = "a small positive count, capped"
     )]
-    let passes = if mean_edge_m > 0.0 {
-        ((blend_m / mean_edge_m).powi(2).ceil() as usize).min(MAX_SMOOTHING_PASSES)
-    } else {
-        0
+    let passes_for = |blend_m: f64| {
+        if mean_edge_m > 0.0 {
+            ((blend_m / mean_edge_m).powi(2).ceil() as usize).min(MAX_SMOOTHING_PASSES)
+        } else {
+            0
+        }
     };
-    // Jacobi passes, into a second buffer and back.
+    let (trunk_passes, limb_passes) = (passes_for(blend_m), passes_for(limb_blend_m));
+    // Jacobi passes, into a second buffer and back; the weights after the
+    // fewer passes kept for the mix.
     let mut next = vec![0.0; current.len()];
-    for _ in 0..passes {
+    let mut fewer = None;
+    for pass in 0..trunk_passes.max(limb_passes) {
+        if pass == trunk_passes.min(limb_passes) {
+            fewer = Some(current.clone());
+        }
         for (v, list) in neighbours.iter().enumerate() {
             let row = &mut next[v * joints..(v + 1) * joints];
             row.copy_from_slice(&current[v * joints..(v + 1) * joints]);
@@ -1454,29 +1477,79 @@ fn skin_weights(
         }
         std::mem::swap(&mut current, &mut next);
     }
+    if let Some(fewer) = fewer {
+        // `current` holds the wider blend.
+        current = if trunk_passes < limb_passes {
+            mix_by_limb_share(&fewer, &current, &fewer, joints, limb_joints)
+        } else {
+            mix_by_limb_share(&current, &fewer, &fewer, joints, limb_joints)
+        };
+    }
     current
         .chunks_exact(joints.max(1))
-        .map(|w| {
-            let mut order: Vec<usize> = (0..w.len()).collect();
-            order.sort_by(|&a, &b| w[b].total_cmp(&w[a]));
-            let kept = &order[..INFLUENCES.min(order.len())];
-            let total: f64 = kept.iter().map(|&j| w[j]).sum();
-            let mut out = [(0_u16, 0.0_f32); INFLUENCES];
-            for (slot, &j) in out.iter_mut().zip(kept) {
-                let weight = if total > 0.0 { w[j] / total } else { 0.0 };
-                #[allow(clippy::cast_possible_truncation, reason = "a weight in [0, 1]")]
-                let weight = weight as f32;
-                // An unused slot names joint 0 (as glTF asks).
-                let joint = if weight > 0.0 {
-                    u16::try_from(j).unwrap_or(0)
-                } else {
-                    0
-                };
-                *slot = (joint, weight);
-            }
-            out
+        .map(strongest_influences)
+        .collect()
+}
+
+/// Per vertex (rows of `joints` weights), the trunk's blend and the
+/// limbs' mixed in the share `s` of its limb weight in `share_from`:
+/// `(1 − s) trunk + s limb`. The share comes from the narrower blend, so
+/// that it changes as sharply as the body's parts do where trunk meets
+/// limb.
+fn mix_by_limb_share(
+    trunk: &[f64],
+    limb: &[f64],
+    share_from: &[f64],
+    joints: usize,
+    limb_joints: &[bool],
+) -> Vec<f64> {
+    share_from
+        .chunks_exact(joints.max(1))
+        .zip(trunk.chunks_exact(joints.max(1)))
+        .zip(limb.chunks_exact(joints.max(1)))
+        .flat_map(|((share_row, trunk_row), limb_row)| {
+            let share: f64 = share_row
+                .iter()
+                .zip(limb_joints)
+                .filter(|&(_, &is_limb)| is_limb)
+                .map(|(w, _)| w)
+                .sum();
+            trunk_row
+                .iter()
+                .zip(limb_row)
+                .map(move |(t, l)| (1.0 - share) * t + share * l)
         })
         .collect()
+}
+
+/// A vertex's four largest joint weights, renormalised; an unused slot
+/// names joint 0 (as glTF asks).
+fn strongest_influences(w: &[f64]) -> [(u16, f32); INFLUENCES] {
+    let mut order: Vec<usize> = (0..w.len()).collect();
+    order.sort_by(|&a, &b| w[b].total_cmp(&w[a]));
+    let kept = &order[..INFLUENCES.min(order.len())];
+    let total: f64 = kept.iter().map(|&j| w[j]).sum();
+    let mut out = [(0_u16, 0.0_f32); INFLUENCES];
+    for (slot, &j) in out.iter_mut().zip(kept) {
+        let weight = if total > 0.0 { w[j] / total } else { 0.0 };
+        #[allow(clippy::cast_possible_truncation, reason = "a weight in [0, 1]")]
+        let weight = weight as f32;
+        let joint = if weight > 0.0 {
+            u16::try_from(j).unwrap_or(0)
+        } else {
+            0
+        };
+        *slot = (joint, weight);
+    }
+    out
+}
+
+/// Whether a joint of the standard skeleton carries a limb (thigh, shank,
+/// foot, upper arm, forearm, hand) rather than the trunk, neck or head.
+fn is_limb_joint(name: &str) -> bool {
+    ["UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand"]
+        .iter()
+        .any(|part| name.ends_with(part))
 }
 
 /// Crossings of a posed skin, split by where they are: at a joint (the
@@ -1655,6 +1728,69 @@ mod tests {
             let total: f32 = influences.iter().map(|(_, w)| w).sum();
             assert!((total - 1.0).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn a_wider_limb_blend_widens_the_knee_and_leaves_the_trunk() {
+        let (model, shape, body, skin) = standard_skin(1);
+        let kinematics = model.forward(&shape, &skin.bind_pose);
+        let limbs: Vec<bool> = model
+            .joints
+            .iter()
+            .map(|j| is_limb_joint(&j.name))
+            .collect();
+        assert_eq!(limbs.iter().filter(|&&l| l).count(), 12);
+        let weights = |blends| {
+            skin_weights(
+                &body,
+                &kinematics,
+                &skin.positions_bind,
+                &skin.triangles,
+                blends,
+                &limbs,
+            )
+        };
+        let (even, wide) = (weights((0.12, 0.12)), weights((0.12, 0.2)));
+        let weight_of = |influences: &[(u16, f32); INFLUENCES], joint: usize| -> f32 {
+            influences
+                .iter()
+                .filter(|(j, _)| usize::from(*j) == joint)
+                .map(|(_, w)| w)
+                .sum()
+        };
+        let (thigh, shank) = (
+            model.joint_index("LeftUpLeg").expect("thigh"),
+            model.joint_index("LeftLeg").expect("shank"),
+        );
+        let blended_at_knee = |all: &[[(u16, f32); INFLUENCES]]| {
+            all.iter()
+                .filter(|w| weight_of(w, thigh) > 0.1 && weight_of(w, shank) > 0.1)
+                .count()
+        };
+        assert!(
+            blended_at_knee(&wide) > blended_at_knee(&even) * 5 / 4,
+            "{} vs {}",
+            blended_at_knee(&wide),
+            blended_at_knee(&even)
+        );
+        // The trunk's skin, far from any limb, keeps its weights.
+        let mut trunk_vertices = 0;
+        for (a, b) in even.iter().zip(&wide) {
+            let limb_share: f32 = (0..limbs.len())
+                .filter(|&j| limbs[j])
+                .map(|j| weight_of(a, j))
+                .sum();
+            // A vertex mixes in the wide blend by its limb share `s`: its
+            // weights move by `s` at most (and the renormalisation of the
+            // four kept).
+            if limb_share < 0.01 {
+                trunk_vertices += 1;
+                for joint in 0..limbs.len() {
+                    assert!((weight_of(a, joint) - weight_of(b, joint)).abs() < 0.02);
+                }
+            }
+        }
+        assert!(trunk_vertices > 100, "{trunk_vertices}");
     }
 
     #[test]
