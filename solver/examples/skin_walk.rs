@@ -114,6 +114,10 @@ fn dump(
     Ok(())
 }
 
+/// The flexion of a knee or an elbow past which the limb's two segments
+/// touch (thigh and calf, upper arm and forearm), degrees.
+const LIMB_CONTACT_DEG: f64 = 110.0;
+
 /// Poses the skin by every frame of the walk and prints its crossings.
 fn walk_report(
     model: &BodyModel,
@@ -122,12 +126,27 @@ fn walk_report(
     skin: &SkinMesh,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (mut joint_frames, mut contact_frames, mut worst) = (0, 0, 0);
+    // Frames crossing at a joint with a knee or an elbow bent past
+    // `LIMB_CONTACT_DEG`: there the thigh and the calf, or the upper arm
+    // and the forearm, touch in a real body, and a skin that only follows
+    // the bones must cross.
+    let mut joint_frames_bent_to_contact = 0;
     let mut by_pair = std::collections::BTreeMap::<(usize, usize), usize>::new();
     let started = Instant::now();
     for pose in poses {
         let posed = skin.pose(&model.forward(shape, pose));
         let crossings = skin.crossings(model, &posed);
         joint_frames += usize::from(crossings.at_joints > 0);
+        let bent_to_contact = [
+            "LeftLeg.flex",
+            "RightLeg.flex",
+            "LeftForeArm.flex",
+            "RightForeArm.flex",
+        ]
+        .iter()
+        .filter_map(|name| model.dof_index(name))
+        .any(|k| pose[k].to_degrees().abs() > LIMB_CONTACT_DEG);
+        joint_frames_bent_to_contact += usize::from(crossings.at_joints > 0 && bent_to_contact);
         if crossings.at_joints > 0 && std::env::var("SKIN_FRAMES").is_ok() {
             let angle = |name: &str| model.dof_index(name).map_or(0.0, |k| pose[k].to_degrees());
             println!(
@@ -168,7 +187,9 @@ fn walk_report(
     }
     println!(
         "walk, {} frames: {joint_frames} with crossings at a joint (at most {worst} triangle \
-         pairs), {contact_frames} with contacts between parts; posing and checking {:.1} ms a frame",
+         pairs; {joint_frames_bent_to_contact} of them with a knee or an elbow bent past \
+         {LIMB_CONTACT_DEG}°), {contact_frames} with contacts between parts; posing and checking \
+         {:.1} ms a frame",
         poses.len(),
         1e3 * started.elapsed().as_secs_f64() / poses.len().max(1) as f64
     );
