@@ -47,7 +47,7 @@
 //! can still gain — extrapolated from the contraction of the last two
 //! decreases — is below it (`crate::damping::Decreases`): the step that
 //! would only confirm the minimum is not paid for. Close to the minimum
-//! (the last decrease below 1 %) a step is first tried with the last
+//! (the last decrease below 10 %) a step is first tried with the last
 //! system's factors held for the new gradient (a chord step: no `U`, `W`,
 //! `V` or `S` formed, a third of an iteration); the system is formed anew
 //! when that step does not lower the cost or contracts slowly.
@@ -738,9 +738,9 @@ fn adjust_sized<const P: usize>(
         let mut cost = residuals.cost(&weights);
         termination = Termination::MaxIterations;
         // The factors of the last accepted full step's system (that of
-        // `last_system`), whether it had Newton's weights, and the relative
-        // decrease of the last accepted step.
-        let mut held: Option<(Factored, bool)> = None;
+        // `last_system`), and the relative decrease of the last accepted
+        // step.
+        let mut held: Option<Factored> = None;
         let mut last_decrease = f64::INFINITY;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
@@ -749,8 +749,8 @@ fn adjust_sized<const P: usize>(
             // Close to the minimum the steps are small and the system
             // barely changes: a step with the held system, for the gradient
             // here, costs a third of a linearisation and solve.
-            if let (Some((factored, true)), Some(normals)) = (&held, &last_system)
-                && last_decrease < HOLD_BELOW
+            if let (Some(factored), Some(normals)) = (&held, &last_system)
+                && last_decrease < NEAR_MINIMUM
             {
                 let gradient =
                     gradient::<P>(problem, &estimate, &blocks, &active, &layout, &weights);
@@ -777,7 +777,7 @@ fn adjust_sized<const P: usize>(
                         accepted = true;
                         if converged || rest_below {
                             termination = Termination::Converged;
-                            final_system = held.as_ref().map(|(f, _)| f.reduced.clone());
+                            final_system = held.as_ref().map(|f| f.reduced.clone());
                         }
                     }
                 }
@@ -785,7 +785,6 @@ fn adjust_sized<const P: usize>(
             if !accepted {
                 held = None;
                 // One system alive at a time: the last one's memory serves.
-                let newton = weights.newton;
                 let normals = linearise::<P>(
                     problem,
                     &estimate,
@@ -820,7 +819,7 @@ fn adjust_sized<const P: usize>(
                         last_decrease = relative;
                         // Close to the minimum the IRLS weights have settled:
                         // from here on Newton's Hessian of the Huber cost.
-                        weights.newton |= relative < NEWTON_NEAR;
+                        weights.newton |= relative < NEAR_MINIMUM;
                         estimate = candidate;
                         residuals = candidate_residuals;
                         weights.adapt(&residuals, config);
@@ -832,7 +831,7 @@ fn adjust_sized<const P: usize>(
                                 final_system = Some(factored.reduced.clone());
                             }
                         }
-                        held = (lambda <= HOLD_DAMPING).then_some((factored, newton));
+                        held = (lambda <= HOLD_DAMPING).then_some(factored);
                         break;
                     }
                     if damping.lambda > 1e16 || tries > 30 {
@@ -1002,20 +1001,21 @@ fn adjust_sized<const P: usize>(
 /// reduction is not formed once more for them.
 const COVARIANCE_DAMPING: f64 = 1e-6;
 
-/// Below this relative decrease of the last step the next one is first
-/// tried with the last system held (its factors, for the new gradient): a
-/// chord step. Its contraction is that of the system's change over a step
-/// of this size, far below Gauss–Newton's own near the minimum; a step that
-/// contracts less than [`TRUSTED_CONTRACTION`] drops the held system.
-const HOLD_BELOW: f64 = 1e-2;
-
 /// The largest damping `λ` of a system held for chord steps: one damped
 /// more is far from the Gauss–Newton step.
 const HOLD_DAMPING: f64 = 1e-3;
 
-/// A step that lowers the cost by less than this fraction is close enough to
-/// the minimum for Newton's Hessian of the Huber cost.
-const NEWTON_NEAR: f64 = 0.1;
+/// A step that lowers the cost by less than this fraction is close to the
+/// minimum:
+/// - the residuals beyond the Huber threshold enter with Newton's Hessian
+///   from then on ([`Weights`]);
+/// - the next step is first tried with the last system held (its factors,
+///   for the new gradient): a chord step. It contracts by the system's
+///   change over the last step, and by the IRLS weights' difference from
+///   Newton's where the system has them (the share of information from
+///   residuals beyond the threshold); a chord step that contracts less
+///   than [`TRUSTED_CONTRACTION`] drops the held system.
+const NEAR_MINIMUM: f64 = 0.1;
 
 /// Inverse variances and the robust threshold.
 ///
@@ -1034,7 +1034,7 @@ const NEWTON_NEAR: f64 = 0.1;
 /// cost instead, `ρ' Jᵀ (I − r̂ r̂ᵀ) J` (the cone has no curvature along the
 /// residual): the last iterations then converge quadratically. Far from
 /// it that Hessian lets large residuals pull freely, so it waits until a
-/// step lowers the cost by less than [`NEWTON_NEAR`].
+/// step lowers the cost by less than [`NEAR_MINIMUM`].
 struct Weights {
     image: f64,
     /// `√image`, the whitening of a residual inside the threshold.
