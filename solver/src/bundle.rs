@@ -730,18 +730,12 @@ fn adjust_sized<const P: usize>(
         rounds = round + 1;
         drop_weak_blocks(problem, &mut blocks, &mut active, &mut dropped_bars);
         check_counts(problem, &blocks, &active, masks)?;
-        let mut weights = Weights::new(config);
         let mut damping = Damping::new(1e-4);
-        let mut decreases = Decreases::default();
-        let mut residuals = Residuals::of(problem, &estimate, &blocks, &active, &weights);
-        weights.adapt(&residuals, config);
-        let mut cost = residuals.cost(&weights);
+        let mut descent = Descent::start(problem, &estimate, &blocks, &active, config);
         termination = Termination::MaxIterations;
         // The factors of the last accepted full step's system (that of
-        // `last_system`), and the relative decrease of the last accepted
-        // step.
+        // `last_system`).
         let mut held: Option<Factored> = None;
-        let mut last_decrease = f64::INFINITY;
         for iteration in 1..=config.max_iterations {
             iterations += 1;
             let mut accepted = false;
@@ -750,30 +744,34 @@ fn adjust_sized<const P: usize>(
             // barely changes: a step with the held system, for the gradient
             // here, costs a third of a linearisation and solve.
             if let (Some(factored), Some(normals)) = (&held, &last_system)
-                && last_decrease < NEAR_MINIMUM
+                && descent.last_decrease < NEAR_MINIMUM
             {
-                let gradient =
-                    gradient::<P>(problem, &estimate, &blocks, &active, &layout, &weights);
+                let gradient = gradient::<P>(
+                    problem,
+                    &estimate,
+                    &blocks,
+                    &active,
+                    &layout,
+                    &descent.weights,
+                );
                 let candidate = solve_held(normals, factored, &blocks, &layout, &gradient)
                     .map(|step| apply_step(&estimate, &blocks, &step));
                 if let Some(candidate) = candidate {
                     let candidate_residuals =
-                        Residuals::of(problem, &candidate, &blocks, &active, &weights);
-                    let candidate_cost = candidate_residuals.cost(&weights);
-                    if candidate_cost < cost {
-                        let converged = damping.judge(cost, candidate_cost, config.cost_tolerance)
-                            == Verdict::Accepted { converged: true };
-                        let relative = (cost - candidate_cost) / cost;
-                        let rest_below = decreases.rest_below(relative, config.cost_tolerance);
+                        Residuals::of(problem, &candidate, &blocks, &active, &descent.weights);
+                    let candidate_cost = candidate_residuals.cost(&descent.weights);
+                    if candidate_cost < descent.cost {
+                        let converged =
+                            damping.judge(descent.cost, candidate_cost, config.cost_tolerance)
+                                == Verdict::Accepted { converged: true };
                         // A slow contraction: the system has moved on.
-                        if relative > TRUSTED_CONTRACTION * last_decrease {
+                        if descent.decrease_to(candidate_cost)
+                            > TRUSTED_CONTRACTION * descent.last_decrease
+                        {
                             held = None;
                         }
-                        last_decrease = relative;
+                        let rest_below = descent.take(candidate_residuals, candidate_cost, config);
                         estimate = candidate;
-                        residuals = candidate_residuals;
-                        weights.adapt(&residuals, config);
-                        cost = residuals.cost(&weights);
                         accepted = true;
                         if converged || rest_below {
                             termination = Termination::Converged;
@@ -791,7 +789,7 @@ fn adjust_sized<const P: usize>(
                     &blocks,
                     &active,
                     &layout,
-                    &weights,
+                    &descent.weights,
                     last_system.take(),
                 );
                 let mut tries = 0;
@@ -809,21 +807,13 @@ fn adjust_sized<const P: usize>(
                     };
                     let candidate = apply_step(&estimate, &blocks, &step);
                     let candidate_residuals =
-                        Residuals::of(problem, &candidate, &blocks, &active, &weights);
-                    let candidate_cost = candidate_residuals.cost(&weights);
+                        Residuals::of(problem, &candidate, &blocks, &active, &descent.weights);
+                    let candidate_cost = candidate_residuals.cost(&descent.weights);
                     if let Verdict::Accepted { converged } =
-                        damping.judge(cost, candidate_cost, config.cost_tolerance)
+                        damping.judge(descent.cost, candidate_cost, config.cost_tolerance)
                     {
-                        let relative = (cost - candidate_cost) / cost;
-                        let rest_below = decreases.rest_below(relative, config.cost_tolerance);
-                        last_decrease = relative;
-                        // Close to the minimum the IRLS weights have settled:
-                        // from here on Newton's Hessian of the Huber cost.
-                        weights.newton |= relative < NEAR_MINIMUM;
+                        let rest_below = descent.take(candidate_residuals, candidate_cost, config);
                         estimate = candidate;
-                        residuals = candidate_residuals;
-                        weights.adapt(&residuals, config);
-                        cost = residuals.cost(&weights);
                         accepted = true;
                         if converged || rest_below {
                             termination = Termination::Converged;
@@ -846,8 +836,8 @@ fn adjust_sized<const P: usize>(
             progress(&IterationReport {
                 round,
                 iteration,
-                cost,
-                rms_px: residuals.rms_px,
+                cost: descent.cost,
+                rms_px: descent.residuals.rms_px,
                 damping: damping.lambda,
                 accepted,
             });
@@ -869,7 +859,7 @@ fn adjust_sized<const P: usize>(
                 &blocks,
                 &active,
                 &layout,
-                &weights,
+                &descent.weights,
                 last_system.take(),
             ));
         }
@@ -1016,6 +1006,60 @@ const HOLD_DAMPING: f64 = 1e-3;
 ///   residuals beyond the threshold); a chord step that contracts less
 ///   than [`TRUSTED_CONTRACTION`] drops the held system.
 const NEAR_MINIMUM: f64 = 0.1;
+
+/// A round's cost at the current estimate, with the weights it is measured
+/// in and the decreases so far.
+struct Descent {
+    weights: Weights,
+    residuals: Residuals,
+    cost: f64,
+    decreases: Decreases,
+    /// The relative decrease of the last accepted step.
+    last_decrease: f64,
+}
+
+impl Descent {
+    /// At `estimate`, the weights adapted to its residuals.
+    fn start(
+        problem: &BundleProblem,
+        estimate: &Estimate,
+        blocks: &[Block],
+        active: &[bool],
+        config: &BundleConfig,
+    ) -> Self {
+        let mut weights = Weights::new(config);
+        let residuals = Residuals::of(problem, estimate, blocks, active, &weights);
+        weights.adapt(&residuals, config);
+        let cost = residuals.cost(&weights);
+        Self {
+            weights,
+            residuals,
+            cost,
+            decreases: Decreases::default(),
+            last_decrease: f64::INFINITY,
+        }
+    }
+
+    /// The relative decrease from the current cost to `candidate_cost`.
+    fn decrease_to(&self, candidate_cost: f64) -> f64 {
+        (self.cost - candidate_cost) / self.cost
+    }
+
+    /// Moves to a candidate of lower cost, with its residuals: the weights
+    /// adapt (near the minimum, Newton's Hessian of the Huber cost from here
+    /// on, the IRLS weights having settled); `true` when what further steps
+    /// can gain is below the tolerance ([`Decreases`]).
+    fn take(&mut self, residuals: Residuals, candidate_cost: f64, config: &BundleConfig) -> bool {
+        let relative = self.decrease_to(candidate_cost);
+        let rest_below = self.decreases.rest_below(relative, config.cost_tolerance);
+        self.last_decrease = relative;
+        self.weights.newton |= relative < NEAR_MINIMUM;
+        self.residuals = residuals;
+        self.weights.adapt(&self.residuals, config);
+        self.cost = self.residuals.cost(&self.weights);
+        rest_below
+    }
+}
 
 /// Inverse variances and the robust threshold.
 ///
