@@ -533,9 +533,16 @@ mod tests {
 
     #[test]
     fn the_synthetic_workflow_calibrates_then_fits_the_walk() {
+        // Fewer sets in wasm: rendering and detecting them is most of the
+        // wasm suite's time, which must stay under its runner's 30 s.
+        let (bar_sets, walk_sets) = if cfg!(target_arch = "wasm32") {
+            (120, 20)
+        } else {
+            (150, 30)
+        };
         let config = WorkflowConfig {
-            bar_sets: 150,
-            walk_sets: 30,
+            bar_sets,
+            walk_sets,
             ..WorkflowConfig::default()
         };
         let (calibration, motion) = run(&config, &mut |_| {}).expect("runs");
@@ -547,7 +554,7 @@ mod tests {
         }
         let report = &calibration.calibration.report;
         assert!(report.bar_spread_m / config.scene.bar_length_m < 1e-3);
-        assert_eq!(motion.fitted.poses.len(), 30);
+        assert_eq!(motion.fitted.poses.len(), walk_sets);
         assert!(motion.fitted.rms_m < 0.002, "{} m", motion.fitted.rms_m);
         assert!(motion.fitted.labels.marker_of.iter().flatten().count() >= 13);
         // With the calibrated cameras, the walker's angles come back.

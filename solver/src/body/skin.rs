@@ -1591,10 +1591,20 @@ impl SkinMesh {
 /// Grid cell of the self-intersection search, metres.
 const CELL_M: f64 = 0.02;
 
-/// The standard body's skin at `levels` of subdivision, for tests.
+/// The standard body's skin at `levels` of subdivision, for tests: built
+/// once per level and handed out as copies (several tests share a level,
+/// and in wasm each build costs seconds of the suite's 30).
 #[cfg(test)]
 #[allow(clippy::expect_used, reason = "test fixture")]
 pub(crate) fn standard_skin(levels: usize) -> (BodyModel, Vec<f64>, MetaballBody, SkinMesh) {
+    type Fixture = (BodyModel, Vec<f64>, MetaballBody, SkinMesh);
+    static BUILT: std::sync::Mutex<Vec<(usize, Fixture)>> = std::sync::Mutex::new(Vec::new());
+    let mut built = BUILT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some((_, fixture)) = built.iter().find(|(level, _)| *level == levels) {
+        return fixture.clone();
+    }
     let model = BodyModel::standard();
     let shape = model.standard_shape.clone();
     let body = MetaballBody::standard(&model, &shape);
@@ -1603,7 +1613,9 @@ pub(crate) fn standard_skin(levels: usize) -> (BodyModel, Vec<f64>, MetaballBody
         ..SkinConfig::default()
     };
     let skin = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
-    (model, shape, body, skin)
+    let fixture = (model, shape, body, skin);
+    built.push((levels, fixture.clone()));
+    fixture
 }
 
 #[cfg(test)]
