@@ -1687,6 +1687,11 @@ mod tests {
         assert!(volume(&current, &triangles) > 0.0);
     }
 
+    // Native only: the full-size skin's build is the largest part of the
+    // wasm suite, which must stay under its runner's 30 s (it ran 29.6 s in
+    // a fresh-clone CI); the smaller skins' tests build it in wasm, and the
+    // browser tests the full one in the app's worker.
+    #[cfg(not(target_arch = "wasm32"))]
     #[test]
     fn the_skin_is_one_closed_surface_following_the_implicit_one() {
         let (model, shape, body, skin) = standard_skin(SkinConfig::default().subdivision_levels);
@@ -1707,13 +1712,8 @@ mod tests {
             .count() as f64
             / skin.positions_bind.len() as f64;
         // Triangle centres too: the faces between the vertices.
-        // Natively only: 28k ray searches would hold the wasm test page too
-        // long (its runner gives up after 30 s).
-        let worst_centre_m = if cfg!(target_arch = "wasm32") {
-            f64::NAN
-        } else {
-            face_deviation(&body, &kinematics, &skin.positions_bind, &skin.triangles).max_m
-        };
+        let worst_centre_m =
+            face_deviation(&body, &kinematics, &skin.positions_bind, &skin.triangles).max_m;
         eprintln!(
             "skin: {} triangles; B-spline surface from the implicit one: RMS {:.1} mm, max \
              {:.1} mm; the skin's vertices: RMS {:.2} mm, max {:.1} mm, {:.2} % within 1 cm; \
