@@ -744,7 +744,7 @@ fn adjust_sized<const P: usize>(
             // barely changes: a step with the held system, for the gradient
             // here, costs a third of a linearisation and solve.
             if let (Some(factored), Some(normals)) = (&held, &last_system)
-                && descent.last_decrease < NEAR_MINIMUM
+                && descent.last_decrease() < NEAR_MINIMUM
             {
                 let gradient = gradient::<P>(
                     problem,
@@ -766,7 +766,7 @@ fn adjust_sized<const P: usize>(
                                 == Verdict::Accepted { converged: true };
                         // A slow contraction: the system has moved on.
                         if descent.decrease_to(candidate_cost)
-                            > TRUSTED_CONTRACTION * descent.last_decrease
+                            > TRUSTED_CONTRACTION * descent.last_decrease()
                         {
                             held = None;
                         }
@@ -1014,8 +1014,6 @@ struct Descent {
     residuals: Residuals,
     cost: f64,
     decreases: Decreases,
-    /// The relative decrease of the last accepted step.
-    last_decrease: f64,
 }
 
 impl Descent {
@@ -1036,8 +1034,13 @@ impl Descent {
             residuals,
             cost,
             decreases: Decreases::default(),
-            last_decrease: f64::INFINITY,
         }
+    }
+
+    /// The relative decrease of the last accepted step (infinite before
+    /// the first).
+    fn last_decrease(&self) -> f64 {
+        self.decreases.last().unwrap_or(f64::INFINITY)
     }
 
     /// The relative decrease from the current cost to `candidate_cost`.
@@ -1052,7 +1055,6 @@ impl Descent {
     fn take(&mut self, residuals: Residuals, candidate_cost: f64, config: &BundleConfig) -> bool {
         let relative = self.decrease_to(candidate_cost);
         let rest_below = self.decreases.rest_below(relative, config.cost_tolerance);
-        self.last_decrease = relative;
         self.weights.newton |= relative < NEAR_MINIMUM;
         self.residuals = residuals;
         self.weights.adapt(&self.residuals, config);
@@ -1240,6 +1242,17 @@ fn check_counts(
     Ok(())
 }
 
+/// `(u, v)` measured minus projected, pixels, through the cameras'
+/// projectors; `None` behind the camera.
+fn residual_px(
+    projectors: &[crate::camera::Projector<'_>],
+    estimate: &Estimate,
+    observation: &Observation,
+) -> Option<Vector2<f64>> {
+    let projected = projectors[observation.camera].project(&estimate.points[observation.point])?;
+    Some(observation.uv_px - projected)
+}
+
 /// Every observation's `(u, v)` measured minus projected, pixels; `None`
 /// behind the camera.
 fn residuals_px(problem: &BundleProblem, estimate: &Estimate) -> Vec<Option<Vector2<f64>>> {
@@ -1247,10 +1260,7 @@ fn residuals_px(problem: &BundleProblem, estimate: &Estimate) -> Vec<Option<Vect
     problem
         .observations
         .iter()
-        .map(|o| {
-            let projected = projectors[o.camera].project(&estimate.points[o.point])?;
-            Some(o.uv_px - projected)
-        })
+        .map(|o| residual_px(&projectors, estimate, o))
         .collect()
 }
 
@@ -1296,10 +1306,7 @@ impl Residuals {
             .iter()
             .zip(active)
             .filter(|(_, a)| **a)
-            .map(|(o, _)| {
-                let projected = projectors[o.camera].project(&estimate.points[o.point])?;
-                Some(o.uv_px - projected)
-            });
+            .map(|(o, _)| residual_px(&projectors, estimate, o));
         Self::from_image_residuals(image_residuals, problem, estimate, blocks, weights)
     }
 
