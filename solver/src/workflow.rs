@@ -531,15 +531,14 @@ mod tests {
 
     use super::*;
 
+    // Native only: rendering and detecting its sets was most of the wasm
+    // suite's time, which must stay under its runner's 30 s (it reached
+    // 28–29.6 s in fresh-clone CI runs); the browser's standalone workflow
+    // test runs this pipeline in wasm in full.
+    #[cfg(not(target_arch = "wasm32"))]
     #[test]
     fn the_synthetic_workflow_calibrates_then_fits_the_walk() {
-        // Fewer sets in wasm: rendering and detecting them is most of the
-        // wasm suite's time, which must stay under its runner's 30 s.
-        let (bar_sets, walk_sets) = if cfg!(target_arch = "wasm32") {
-            (120, 20)
-        } else {
-            (150, 30)
-        };
+        let (bar_sets, walk_sets) = (150, 30);
         let config = WorkflowConfig {
             bar_sets,
             walk_sets,
