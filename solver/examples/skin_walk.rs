@@ -149,10 +149,19 @@ fn walk_report(
         joint_frames_bent_to_contact += usize::from(crossings.at_joints > 0 && bent_to_contact);
         if crossings.at_joints > 0 && std::env::var("SKIN_FRAMES").is_ok() {
             let angle = |name: &str| model.dof_index(name).map_or(0.0, |k| pose[k].to_degrees());
+            let pairs: Vec<String> = crossings
+                .by_joints
+                .iter()
+                .filter(|((a, b), _)| model.meet_at_a_joint(*a, *b))
+                .map(|((a, b), n)| {
+                    format!("{}–{} {n}", model.joints[*a].name, model.joints[*b].name)
+                })
+                .collect();
             println!(
-                "  frame with {} crossings at joints: knees {:.0}° {:.0}°, elbows {:.0}° {:.0}°, \
-                 shoulders (flex) {:.0}° {:.0}°",
+                "  frame with {} crossings at joints ({}): knees {:.0}° {:.0}°, elbows {:.0}° \
+                 {:.0}°, shoulders (flex) {:.0}° {:.0}°",
                 crossings.at_joints,
+                pairs.join(", "),
                 angle("LeftLeg.flex"),
                 angle("RightLeg.flex"),
                 angle("LeftForeArm.flex"),

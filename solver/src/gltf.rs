@@ -527,7 +527,7 @@ mod tests {
         assert_eq!(document["accessors"][input]["count"], 3);
         // glTF's skinning from the file's own data — the nodes' animated
         // rotations and the inverse bind matrices — poses a vertex where
-        // SkinMesh::pose does (in glTF's frame).
+        // SkinMesh::pose_linear does (in glTF's frame).
         let inverse_binds = floats(
             &document,
             &bin,
@@ -537,7 +537,7 @@ mod tests {
         );
         let frame = 1;
         let kinematics = model.forward(&shape, &bent);
-        let expected = skin.pose(&kinematics);
+        let expected = skin.pose_linear(&kinematics);
         let convert = Isometry3::from_parts(nalgebra::Translation3::identity(), z_up_to_y_up());
         let global = global_matrices(&document, &bin, &model, frame);
         for v in (0..skin.positions_bind.len()).step_by(97) {

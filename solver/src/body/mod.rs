@@ -52,6 +52,7 @@
 //! adjusted to observed skin points; [`mesh`]: the checks of that mesh
 //! (closed, self-intersections).
 
+pub mod contact;
 pub mod mesh;
 pub mod metaballs;
 pub mod refine;

@@ -46,6 +46,7 @@ use std::collections::HashMap;
 use nalgebra::{Isometry3, Point3, Vector3};
 use thiserror::Error;
 
+use super::contact::HingeContact;
 use super::metaballs::{MetaballBody, THRESHOLD, bisect};
 use super::{BodyModel, Kinematics};
 
@@ -169,6 +170,9 @@ pub struct SkinMesh {
     /// How far the skin's vertices lie from the implicit surface, after
     /// [`SkinConfig::snap_to_skin`].
     pub deviation: Deviation,
+    /// The knees' and elbows' contact planes and the vertices they press
+    /// ([`super::contact`]).
+    pub contacts: Vec<HingeContact>,
 }
 
 /// A distance statistic over the skin's vertices.
@@ -808,6 +812,7 @@ impl SkinMesh {
             (config.weight_blend_m, config.limb_weight_blend_m),
             &limb_joints,
         );
+        let contacts = HingeContact::of_skin(model, &kinematics, &positions_bind, &influences);
         Ok(Self {
             bind_pose: bind,
             world_from_joint_bind: kinematics.world_from_joint.clone(),
@@ -817,13 +822,26 @@ impl SkinMesh {
             samples,
             spline_deviation,
             deviation,
+            contacts,
         })
     }
 
-    /// The skin posed: linear blend skinning with the joint frames of
-    /// `kinematics` (of the same model).
+    /// The skin posed with the joint frames of `kinematics` (of the same
+    /// model): linear blend skinning, then the knees' and elbows' contact
+    /// ([`super::contact`]).
     #[must_use]
     pub fn pose(&self, kinematics: &Kinematics) -> Vec<Point3<f64>> {
+        let mut positions = self.pose_linear(kinematics);
+        for contact in &self.contacts {
+            contact.press(kinematics, &mut positions);
+        }
+        positions
+    }
+
+    /// The skin posed by linear blend skinning alone (what a glTF skin
+    /// carries).
+    #[must_use]
+    pub fn pose_linear(&self, kinematics: &Kinematics) -> Vec<Point3<f64>> {
         let moves: Vec<Isometry3<f64>> = kinematics
             .world_from_joint
             .iter()

@@ -1,0 +1,272 @@
+//! Contact at the hinge joints (knees and elbows): what linear blend skinning
+//! alone cannot do. Bent far, the calf presses against the thigh and the
+//! forearm against the upper arm; skinning only follows the bones, so the
+//! two segments' skins pass into each other behind the joint.
+//!
+//! ## The contact plane
+//!
+//! With the hinge's centre `c` (the distal joint's origin, the knee), the
+//! proximal end `p` (the hip) and the distal end `d` (the ankle), and
+//! `u_p = (p − c)/|p − c|`, `u_d = (d − c)/|d − c|`:
+//!
+//! ```text
+//! n = (u_p − u_d) / |u_p − u_d|      normal of the plane through c that bisects
+//!                                    the hinge's angle; the proximal side n·(x − c) > 0
+//! b = u_p + u_d                      into the crease (zero when straight)
+//! ```
+//!
+//! In the crease, `b·(x − c) > 0`, every vertex of the two segments is kept
+//! on its own side: a vertex that moves mostly with the proximal segment at
+//! `s = n·(x − c) < g` moves along `n` to `s = g`, one of the distal segment
+//! at `s > −g` to `s = −g`. Both skins then end on the plane where they meet,
+//! a gap `2g` apart, as two soft bodies pressed together flatten against each
+//! other. Outside the crease (the kneecap's side, which stretches) nothing
+//! moves.
+//!
+//! The bound `g` is [`CONTACT_GAP_M`], or a vertex's own plane coordinate in
+//! the bind pose where that lies nearer the plane or beyond it (a thigh
+//! vertex below the knee's centre, which the thigh's weights reach): the bind
+//! pose is left exactly as it is, and the vertices near the plane keep their
+//! order across it. The plane turns with the bones, so the correction grows
+//! continuously from nothing as the hinge bends.
+//!
+//! glTF's skins carry linear blend skinning only, so an exported `.glb`
+//! plays the skin without this correction.
+
+use nalgebra::{Point3, Vector3};
+
+use super::skin::INFLUENCES;
+use super::{BodyModel, Kinematics};
+
+/// Half the gap left between the two skins pressed together, metres.
+pub const CONTACT_GAP_M: f64 = 0.002;
+
+/// How far from the hinge's centre its segments' vertices are pressed, as a
+/// share of the shorter segment (the contact of a knee bent to 135° reaches
+/// about 40 % of the calf along it).
+const REACH_SHARE: f64 = 0.7;
+
+/// The hinges: the joint at each one's centre (`LeftLeg` is the knee).
+const HINGES: [&str; 4] = ["LeftLeg", "RightLeg", "LeftForeArm", "RightForeArm"];
+
+/// One hinge's contact plane in one pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HingePlane {
+    /// The hinge's centre, world metres.
+    pub centre: Point3<f64>,
+    /// Unit normal, towards the proximal segment.
+    pub normal: Vector3<f64>,
+    /// Into the crease (not unit; zero for a straight hinge).
+    pub crease: Vector3<f64>,
+}
+
+impl HingePlane {
+    /// The plane of a hinge at `centre` between the proximal end `proximal`
+    /// and the distal end `distal` (world metres); `None` when a segment has
+    /// no length.
+    #[must_use]
+    pub fn new(centre: Point3<f64>, proximal: Point3<f64>, distal: Point3<f64>) -> Option<Self> {
+        let u_p = (proximal - centre).try_normalize(1e-9)?;
+        let u_d = (distal - centre).try_normalize(1e-9)?;
+        Some(Self {
+            centre,
+            normal: (u_p - u_d).try_normalize(1e-9)?,
+            crease: u_p + u_d,
+        })
+    }
+
+    /// The signed distance of `x` from the plane, metres (positive on the
+    /// proximal side).
+    #[must_use]
+    pub fn side_m(&self, x: &Point3<f64>) -> f64 {
+        self.normal.dot(&(x - self.centre))
+    }
+
+    /// Where `x`, a vertex of the `distal` (or proximal) segment kept to
+    /// the plane coordinate `limit_m` (at most, or at least), goes: `None` if
+    /// it stays.
+    #[must_use]
+    pub fn press(&self, x: &Point3<f64>, distal: bool, limit_m: f64) -> Option<Point3<f64>> {
+        if self.crease.dot(&(x - self.centre)) <= 0.0 {
+            return None;
+        }
+        let s = self.side_m(x);
+        let beyond = if distal { s > limit_m } else { s < limit_m };
+        beyond.then(|| x + self.normal * (limit_m - s))
+    }
+}
+
+/// A vertex near a hinge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactVertex {
+    /// Index into the skin's vertices.
+    pub index: u32,
+    /// Whether it moves mostly with the distal segment.
+    pub distal: bool,
+    /// The plane coordinate it is kept to (at most, for a distal vertex; at
+    /// least, for a proximal one), metres.
+    pub limit_m: f64,
+}
+
+/// One hinge and the skin's vertices it presses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HingeContact {
+    /// The joints at the hinge's centre, the proximal end and the distal end
+    /// (`LeftLeg`, `LeftUpLeg`, `LeftFoot`): their origins make the plane.
+    pub joints: [u16; 3],
+    /// The vertices of the two segments within reach of the centre.
+    pub vertices: Vec<ContactVertex>,
+}
+
+impl HingeContact {
+    /// The hinges of `model` and the vertices of a skin bound to it
+    /// (`positions_bind` and `influences` in the bind pose `bind`). Hinges
+    /// whose joints the model lacks are left out.
+    #[must_use]
+    pub fn of_skin(
+        model: &BodyModel,
+        bind: &Kinematics,
+        positions_bind: &[Point3<f64>],
+        influences: &[[(u16, f32); INFLUENCES]],
+    ) -> Vec<Self> {
+        HINGES
+            .iter()
+            .filter_map(|name| {
+                let hinge = model.joint_index(name)?;
+                let proximal = model.joints[hinge].parent?;
+                let distal = model.children(hinge).next()?;
+                let origin = |j: usize| Point3::from(bind.world_from_joint[j].translation.vector);
+                let (c, p, d) = (origin(hinge), origin(proximal), origin(distal));
+                let plane = HingePlane::new(c, p, d)?;
+                let reach_m = REACH_SHARE * (p - c).norm().min((d - c).norm());
+                let vertices = positions_bind
+                    .iter()
+                    .zip(influences)
+                    .enumerate()
+                    .filter(|(_, (x, w))| {
+                        // The segments' own vertices: those that move
+                        // mostly with one of them.
+                        let dominant = usize::from(w[0].0);
+                        (dominant == proximal || dominant == hinge) && (*x - c).norm() < reach_m
+                    })
+                    .filter_map(|(index, (x, w))| {
+                        let s = plane.side_m(x);
+                        let distal = usize::from(w[0].0) == hinge;
+                        Some(ContactVertex {
+                            index: u32::try_from(index).ok()?,
+                            distal,
+                            limit_m: if distal {
+                                s.max(-CONTACT_GAP_M)
+                            } else {
+                                s.min(CONTACT_GAP_M)
+                            },
+                        })
+                    })
+                    .collect();
+                Some(Self {
+                    joints: [hinge, proximal, distal].map(|j| j as u16),
+                    vertices,
+                })
+            })
+            .collect()
+    }
+
+    /// The hinge's plane in the pose whose joint origins `origin` gives.
+    #[must_use]
+    pub fn plane(&self, origin: impl Fn(usize) -> Point3<f64>) -> Option<HingePlane> {
+        let [c, p, d] = self.joints.map(|j| origin(usize::from(j)));
+        HingePlane::new(c, p, d)
+    }
+
+    /// Presses the skin posed at `positions` (by skinning, with the joint
+    /// frames of `kinematics`) at this hinge.
+    pub fn press(&self, kinematics: &Kinematics, positions: &mut [Point3<f64>]) {
+        let Some(plane) = self.plane(|j| {
+            kinematics
+                .world_from_joint
+                .get(j)
+                .map_or_else(Point3::origin, |f| Point3::from(f.translation.vector))
+        }) else {
+            return;
+        };
+        for v in &self.vertices {
+            if let Some(x) = positions.get_mut(v.index as usize)
+                && let Some(pressed) = plane.press(x, v.distal, v.limit_m)
+            {
+                *x = pressed;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::*;
+
+    #[test]
+    fn a_right_angle_presses_each_side_onto_its_half_of_the_plane() {
+        // Knee at the origin, thigh up (+z), calf bent back to +y.
+        let plane = HingePlane::new(
+            Point3::origin(),
+            Point3::new(0.0, 0.0, 0.4),
+            Point3::new(0.0, 0.4, 0.0),
+        )
+        .expect("plane");
+        let r = std::f64::consts::FRAC_1_SQRT_2;
+        assert!((plane.normal - Vector3::new(0.0, -r, r)).norm() < 1e-12);
+        // A thigh point that went past the bisector, in the crease: pressed
+        // back to 2 mm on the thigh's side, along the normal only.
+        let x = Point3::new(0.01, 0.08, 0.05);
+        let pressed = plane.press(&x, false, 0.002).expect("pressed");
+        assert!((plane.side_m(&pressed) - 0.002).abs() < 1e-12);
+        assert!((pressed - x).cross(&plane.normal).norm() < 1e-12);
+        // The same point is on the calf's side already: it stays.
+        assert_eq!(plane.press(&x, true, -0.002), None);
+        // In front of the knee (outside the crease) nothing moves.
+        assert_eq!(
+            plane.press(&Point3::new(0.0, -0.05, -0.02), false, 0.002),
+            None
+        );
+    }
+
+    #[test]
+    fn a_straight_hinge_has_a_plane_across_the_bone() {
+        let plane = HingePlane::new(
+            Point3::origin(),
+            Point3::new(0.0, 0.0, 0.4),
+            Point3::new(0.0, 0.0, -0.4),
+        )
+        .expect("plane");
+        assert!((plane.normal - Vector3::z()).norm() < 1e-12);
+        assert!(plane.crease.norm() < 1e-12);
+        assert_eq!(
+            HingePlane::new(Point3::origin(), Point3::origin(), Point3::origin()),
+            None
+        );
+    }
+
+    #[test]
+    fn knees_and_elbows_bent_to_contact_do_not_cross_themselves() {
+        let (model, shape, _, skin) = crate::body::skin::standard_skin(1);
+        assert_eq!(skin.contacts.len(), 4);
+        let mut pose = skin.bind_pose.clone();
+        for (dof, degrees) in [
+            ("LeftLeg.flex", 145.0),
+            ("RightLeg.flex", 140.0),
+            ("LeftForeArm.flex", -145.0),
+            ("RightForeArm.flex", -140.0),
+        ] {
+            pose[model.dof_index(dof).expect("dof")] = f64::to_radians(degrees);
+        }
+        let kinematics = model.forward(&shape, &pose);
+        let linear = skin.crossings(&model, &skin.pose_linear(&kinematics));
+        let pressed = skin.crossings(&model, &skin.pose(&kinematics));
+        // Skinning alone passes the calves into the thighs and the forearms
+        // into the upper arms; pressed, the skins meet and do not cross.
+        assert!(linear.at_joints > 20, "{linear:?}");
+        assert_eq!(pressed.at_joints, 0, "{pressed:?} (linear: {linear:?})");
+    }
+}
