@@ -1,10 +1,14 @@
 //! The complete animation model's skin in the 3-D view: the worker builds it
 //! on the fitted body (`solver::body::skin`) and sends it once with the joint
 //! frames of every frame; the page poses it per shown frame by linear blend
-//! skinning, `x = Σ_j w_j T_j(frame) T_j(bind)⁻¹ x_bind`, and shades it with
-//! normals recomputed from the posed triangles.
+//! skinning, `x = Σ_j w_j T_j(frame) T_j(bind)⁻¹ x_bind`, then presses the
+//! knees' and elbows' creases as the solver does
+//! ([`solver::body::contact`]), and shades it with normals recomputed from
+//! the posed triangles.
 
 use glam::{Affine3A, Quat, Vec3};
+use nalgebra::Point3;
+use solver::body::contact::{ContactArrays, HingeContact};
 use wasm_bindgen::{JsCast, JsValue};
 
 /// A posed skin vertex as the scene's mesh pipeline reads it.
@@ -28,6 +32,8 @@ pub struct SkinView {
     joint_frames: Vec<Vec<Affine3A>>,
     /// Each joint's parent, for the skeleton's lines.
     parents: Vec<Option<usize>>,
+    /// The knees' and elbows' contacts.
+    contacts: Vec<HingeContact>,
 }
 
 /// `[tx, ty, tz, qi, qj, qk, qw]` as a rigid frame.
@@ -91,7 +97,20 @@ impl SkinView {
             .into_iter()
             .map(|p| usize::try_from(p).ok())
             .collect();
+        let contacts = ContactArrays {
+            joints: typed::<js_sys::Uint16Array>(message, "contact_joints")?.to_vec(),
+            counts: typed::<js_sys::Uint32Array>(message, "contact_counts")?.to_vec(),
+            vertices: typed::<js_sys::Uint32Array>(message, "contact_vertices")?.to_vec(),
+            limits_m: typed::<js_sys::Float32Array>(message, "contact_limits")?.to_vec(),
+        }
+        .contacts()?;
         let consistent = influences.len() == positions_bind.len()
+            && contacts.iter().all(|c| {
+                c.joints.iter().all(|&j| usize::from(j) < joint_count)
+                    && c.vertices
+                        .iter()
+                        .all(|v| (v.index as usize) < positions_bind.len())
+            })
             && triangles
                 .iter()
                 .all(|&v| (v as usize) < positions_bind.len())
@@ -104,6 +123,7 @@ impl SkinView {
             bind_inverse,
             joint_frames,
             parents,
+            contacts,
         })
     }
 
@@ -150,6 +170,26 @@ impl SkinView {
                     }
                 }),
         );
+        for contact in &self.contacts {
+            let origin = |j: usize| {
+                frames.get(j).map_or_else(Point3::origin, |f| {
+                    Point3::from(Vec3::from(f.translation).as_dvec3().to_array())
+                })
+            };
+            let Some(plane) = contact.plane(origin) else {
+                continue;
+            };
+            for v in &contact.vertices {
+                let Some(vertex) = out.get_mut(v.index as usize) else {
+                    continue;
+                };
+                let x = Point3::from(vertex.position_in_world.map(f64::from));
+                if let Some(pressed) = plane.press(&x, v.distal, v.limit_m) {
+                    vertex.position_in_world =
+                        [pressed.x as f32, pressed.y as f32, pressed.z as f32];
+                }
+            }
+        }
         // Area-weighted normals of the posed triangles.
         let mut normals = vec![Vec3::ZERO; out.len()];
         for t in self.triangles.chunks_exact(3) {

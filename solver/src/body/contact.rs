@@ -199,6 +199,78 @@ impl HingeContact {
     }
 }
 
+/// The skin's contacts as flat arrays, for the worker's message: per
+/// contact its three joints and its vertex count; per vertex its index, with
+/// the top bit set on the distal side, and its plane limit (metres).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ContactArrays {
+    /// Three joints per contact.
+    pub joints: Vec<u16>,
+    /// Vertices per contact.
+    pub counts: Vec<u32>,
+    /// Vertex indices, [`DISTAL_BIT`] set on the distal side.
+    pub vertices: Vec<u32>,
+    /// Plane limits, metres.
+    pub limits_m: Vec<f32>,
+}
+
+/// Marks a contact vertex on the distal side.
+const DISTAL_BIT: u32 = 1 << 31;
+
+impl ContactArrays {
+    /// The arrays of `contacts`.
+    #[must_use]
+    pub fn of(contacts: &[HingeContact]) -> Self {
+        let mut out = Self::default();
+        for contact in contacts {
+            out.joints.extend(contact.joints);
+            out.counts.push(contact.vertices.len() as u32);
+            for v in &contact.vertices {
+                out.vertices
+                    .push(v.index | if v.distal { DISTAL_BIT } else { 0 });
+                out.limits_m.push(v.limit_m as f32);
+            }
+        }
+        out
+    }
+
+    /// The contacts back; `None` if the arrays do not agree.
+    #[must_use]
+    pub fn contacts(&self) -> Option<Vec<HingeContact>> {
+        let total: usize = self.counts.iter().map(|&n| n as usize).sum();
+        if self.joints.len() != 3 * self.counts.len()
+            || self.vertices.len() != total
+            || self.limits_m.len() != total
+        {
+            return None;
+        }
+        let mut start = 0;
+        let contacts = self
+            .joints
+            .chunks_exact(3)
+            .zip(&self.counts)
+            .map(|(joints, &count)| {
+                let end = start + count as usize;
+                let vertices = self.vertices[start..end]
+                    .iter()
+                    .zip(&self.limits_m[start..end])
+                    .map(|(&v, &limit_m)| ContactVertex {
+                        index: v & !DISTAL_BIT,
+                        distal: v & DISTAL_BIT != 0,
+                        limit_m: f64::from(limit_m),
+                    })
+                    .collect();
+                start = end;
+                HingeContact {
+                    joints: [joints[0], joints[1], joints[2]],
+                    vertices,
+                }
+            })
+            .collect();
+        Some(contacts)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]
@@ -268,5 +340,25 @@ mod tests {
         // into the upper arms; pressed, the skins meet and do not cross.
         assert!(linear.at_joints > 20, "{linear:?}");
         assert_eq!(pressed.at_joints, 0, "{pressed:?} (linear: {linear:?})");
+    }
+
+    #[test]
+    fn contacts_survive_their_flat_arrays() {
+        let (_, _, _, skin) = crate::body::skin::standard_skin(1);
+        let arrays = ContactArrays::of(&skin.contacts);
+        let back = arrays.contacts().expect("arrays agree");
+        assert_eq!(back.len(), skin.contacts.len());
+        for (a, b) in back.iter().zip(&skin.contacts) {
+            assert_eq!(a.joints, b.joints);
+            assert_eq!(a.vertices.len(), b.vertices.len());
+            for (u, v) in a.vertices.iter().zip(&b.vertices) {
+                assert_eq!((u.index, u.distal), (v.index, v.distal));
+                // Carried as f32: to within a few hundredths of a micrometre.
+                assert!((u.limit_m - v.limit_m).abs() < 1e-7);
+            }
+        }
+        let mut short = arrays;
+        short.limits_m.pop();
+        assert_eq!(short.contacts(), None);
     }
 }

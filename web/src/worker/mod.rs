@@ -835,8 +835,10 @@ fn post_fitted_parts(
 /// and `weights` (`Float32Array`), four per vertex; `world_from_joint_bind`
 /// (`Float32Array`, `[tx, ty, tz, qi, qj, qk, qw]` per joint),
 /// `joint_frames` (`Float32Array`, the same per joint per frame of `poses`)
-/// and `parents` (`Int32Array`, −1 for the root). `{kind: "skin", error}`
-/// if the skin could not be built.
+/// and `parents` (`Int32Array`, −1 for the root); the knees' and elbows'
+/// contacts as `contact_joints`, `contact_counts`, `contact_vertices` and
+/// `contact_limits` ([`solver::body::contact::ContactArrays`]). `{kind: "skin",
+/// error}` if the skin could not be built.
 pub(crate) fn post_skin(
     scope: &DedicatedWorkerGlobalScope,
     model: &BodyModel,
@@ -881,6 +883,23 @@ pub(crate) fn post_skin(
                 .map(|j| j.parent.map_or(-1, |p| p as i32))
                 .collect();
             message.typed("parents", js_sys::Int32Array::from(&parents[..]));
+            let contacts = solver::body::contact::ContactArrays::of(&skin.contacts);
+            message.typed(
+                "contact_joints",
+                js_sys::Uint16Array::from(&contacts.joints[..]),
+            );
+            message.typed(
+                "contact_counts",
+                js_sys::Uint32Array::from(&contacts.counts[..]),
+            );
+            message.typed(
+                "contact_vertices",
+                js_sys::Uint32Array::from(&contacts.vertices[..]),
+            );
+            message.typed(
+                "contact_limits",
+                js_sys::Float32Array::from(&contacts.limits_m[..]),
+            );
         }
         Err(error) => message.set("error", &JsValue::from_str(error)),
     }
