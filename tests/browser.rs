@@ -994,10 +994,109 @@ async fn compare_with_native(
 #[ignore = "needs the built wasm app and Chromium; run by `cargo xtask test`"]
 async fn standalone_workflow_from_calibration_to_bvh_in_chromium() -> anyhow::Result<()> {
     let web_dir = built_app()?;
-    let (_site, _driver, client) = standalone_page(&web_dir).await?;
-    let outcome = workflow_to_bvh(&client, "standalone", true).await;
+    let (site, _driver, client) = standalone_page(&web_dir).await?;
+    let mut outcome = workflow_to_bvh(&client, "standalone", true).await;
+    if outcome.is_ok() {
+        outcome = renderer_floor(&client, &site).await;
+    }
     let _ = client.close().await;
     outcome
+}
+
+/// What this browser's renderer allows at all: a page of the app's origin
+/// with nothing but a canvas of the 3-D view's size, drawing the skin's
+/// number of flat triangles (and 20 000, the goal's) from a static buffer
+/// by WebGPU every frame, and an empty page; the frame rates printed beside
+/// the app's own.
+async fn renderer_floor(
+    client: &Client,
+    site: &bodycap_tests::static_site::StaticSite,
+) -> anyhow::Result<()> {
+    let triangles: u64 = status(client, "data-skin-triangles").await?.parse()?;
+    let size = client
+        .execute(
+            "const r = document.getElementById('view3d').getBoundingClientRect(); \
+             return [Math.round(r.width), Math.round(r.height)];",
+            vec![],
+        )
+        .await?;
+    let (width, height) = (size[0].as_u64().unwrap_or(0), size[1].as_u64().unwrap_or(0));
+    ensure!(width > 0 && height > 0, "the 3-D view has no size");
+    // A page of the same origin without the app (WebGPU wants a secure
+    // context; Chromium's page for a missing file is not one): the
+    // worker's script, shown as text.
+    client
+        .goto(&format!("http://{}/worker.js", site.local_addr))
+        .await?;
+    let mut rates = Vec::new();
+    for count in [0, 20_000, triangles] {
+        let rate = client
+            .execute_async(
+                "const [count, width, height, done] = arguments; \
+                 (async () => { \
+                 document.body.innerHTML = ''; \
+                 const canvas = document.createElement('canvas'); \
+                 canvas.style.cssText = `display:block;width:${width}px;height:${height}px`; \
+                 canvas.width = width; canvas.height = height; document.body.append(canvas); \
+                 const device = await (await navigator.gpu.requestAdapter()).requestDevice(); \
+                 const context = canvas.getContext('webgpu'); \
+                 const format = navigator.gpu.getPreferredCanvasFormat(); \
+                 context.configure({device, format, alphaMode: 'opaque'}); \
+                 const side = Math.ceil(Math.sqrt(Math.max(count, 1) / 2)); \
+                 const v = new Float32Array(Math.max(count, 1) * 9); \
+                 for (let k = 0; k < count; k++) { \
+                   const i = Math.floor(k / 2 / side), j = (k >> 1) % side, d = 0.4 / side, e = 1.6 / side; \
+                   const x = -0.2 + 0.4 * i / side, y = -0.8 + 1.6 * j / side; \
+                   v.set(k % 2 ? [x, y, 0.5, x + d, y, 0.5, x, y + e, 0.5] \
+                               : [x + d, y, 0.5, x + d, y + e, 0.5, x, y + e, 0.5], 9 * k); } \
+                 const buffer = device.createBuffer({size: v.byteLength, \
+                   usage: GPUBufferUsage.VERTEX | GPUBufferUsage.COPY_DST}); \
+                 device.queue.writeBuffer(buffer, 0, v); \
+                 const module = device.createShaderModule({code: \
+                   '@vertex fn vs(@location(0) p: vec3f) -> @builtin(position) vec4f { return vec4f(p, 1); } \
+                    @fragment fn fs() -> @location(0) vec4f { return vec4f(0.8, 0.6, 0.5, 1); }'}); \
+                 const depth = device.createTexture({size: [width, height], format: 'depth24plus', \
+                   usage: GPUTextureUsage.RENDER_ATTACHMENT}); \
+                 const pipeline = device.createRenderPipeline({layout: 'auto', \
+                   vertex: {module, entryPoint: 'vs', buffers: [{arrayStride: 12, \
+                     attributes: [{shaderLocation: 0, offset: 0, format: 'float32x3'}]}]}, \
+                   fragment: {module, entryPoint: 'fs', targets: [{format}]}, \
+                   depthStencil: {format: 'depth24plus', depthWriteEnabled: true, depthCompare: 'less'}}); \
+                 const t = []; \
+                 const tick = (now) => { \
+                   const encoder = device.createCommandEncoder(); \
+                   const pass = encoder.beginRenderPass({colorAttachments: [{ \
+                       view: context.getCurrentTexture().createView(), loadOp: 'clear', storeOp: 'store', \
+                       clearValue: {r: 0, g: 0, b: 0.1, a: 1}}], \
+                     depthStencilAttachment: {view: depth.createView(), depthClearValue: 1, \
+                       depthLoadOp: 'clear', depthStoreOp: 'store'}}); \
+                   pass.setPipeline(pipeline); pass.setVertexBuffer(0, buffer); \
+                   if (count > 0) pass.draw(3 * count); \
+                   pass.end(); device.queue.submit([encoder.finish()]); \
+                   t.push(now); \
+                   if (now - t[0] < 3000) requestAnimationFrame(tick); \
+                   else done((t.length - 1) * 1000 / (t[t.length - 1] - t[0])); }; \
+                 requestAnimationFrame(tick); \
+                 })().catch((error) => done(String(error)));",
+                vec![count.into(), width.into(), height.into()],
+            )
+            .await?;
+        rates.push(
+            rate.as_f64()
+                .ok_or_else(|| anyhow::anyhow!("the renderer floor failed: {rate}"))?,
+        );
+    }
+    println!(
+        "renderer floor ({width}×{height} px canvas, WebGPU, nothing else on the page): \
+         {:.1} fps clearing it, {:.1} fps drawing 20000 flat triangles, {:.1} fps drawing \
+         {triangles}",
+        rates[0], rates[1], rates[2]
+    );
+    ensure!(
+        rates.iter().all(|r| r.is_finite() && *r > 0.0),
+        "the renderer floor drew no frames: {rates:?}"
+    );
+    Ok(())
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -12,10 +12,16 @@
 //!   the specification asks of skinned meshes; its vertices are in glTF's
 //!   frame, `C x`. Joint `j`'s inverse bind matrix is `(C W_j)⁻¹`, `W_j` its
 //!   world frame in the bind pose, so that `C W_j(t) (C W_j)⁻¹ C x =
-//!   C W_j(t) W_j⁻¹ x`: the skin posed as [`SkinMesh::pose`] poses it.
+//!   C W_j(t) W_j⁻¹ x`: the skin posed as [`SkinMesh::pose_linear`] poses it.
+//! - The knees' and elbows' contact ([`crate::body::contact`]), which
+//!   skinning cannot carry, is one sparse morph target per frame that
+//!   presses the skin, switched on at its frame by the animation's
+//!   `weights` channel on `Skin` (target names in the mesh's
+//!   `extras.targetNames`, as Blender reads them): with them the file plays
+//!   the skin as [`SkinMesh::pose`] poses it at every frame.
 //! - One animation, `motion`: per joint a rotation channel (its local
-//!   rotation per frame), and the root's translation, sampled linearly at
-//!   the BVH's frame times.
+//!   rotation per frame), the root's translation, and the skin's morph
+//!   weights, sampled linearly at the BVH's frame times.
 //!
 //! Attributes: `POSITION`, `NORMAL` (float), `JOINTS_0` (unsigned short),
 //! `WEIGHTS_0` (float); triangles as unsigned int indices.
@@ -98,6 +104,54 @@ impl Buffer {
             accessor["max"] = json!(max);
         }
         self.accessors.push(accessor);
+        self.accessors.len() - 1
+    }
+
+    /// Appends a buffer view of `data` (4-byte aligned) and returns its index.
+    fn view(&mut self, data: &[u8]) -> usize {
+        while !self.bytes.len().is_multiple_of(4) {
+            self.bytes.push(0);
+        }
+        self.views.push(json!({
+            "buffer": 0,
+            "byteOffset": self.bytes.len(),
+            "byteLength": data.len(),
+        }));
+        self.bytes.extend_from_slice(data);
+        self.views.len() - 1
+    }
+
+    /// A sparse `VEC3` float accessor of `count` elements, zero but at the
+    /// increasing `indices`, which hold `values` (three each); with its
+    /// bounds, as glTF requires of morph targets' positions.
+    fn sparse_vec3(&mut self, count: usize, indices: &[u32], values: &[[f32; 3]]) -> usize {
+        let (mut min, mut max) = (vec![0.0_f32; 3], vec![0.0_f32; 3]);
+        for value in values {
+            for k in 0..3 {
+                min[k] = min[k].min(value[k]);
+                max[k] = max[k].max(value[k]);
+            }
+        }
+        let index_bytes: Vec<u8> = indices.iter().flat_map(|i| i.to_le_bytes()).collect();
+        let value_bytes: Vec<u8> = values
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let index_view = self.view(&index_bytes);
+        let value_view = self.view(&value_bytes);
+        self.accessors.push(json!({
+            "componentType": FLOAT,
+            "count": count,
+            "type": "VEC3",
+            "min": min,
+            "max": max,
+            "sparse": {
+                "count": indices.len(),
+                "indices": { "bufferView": index_view, "componentType": UNSIGNED_INT },
+                "values": { "bufferView": value_view },
+            },
+        }));
         self.accessors.len() - 1
     }
 
@@ -201,7 +255,19 @@ pub fn to_glb(
         .collect();
     let inverse_bind_accessor = buffer.floats(&inverse_binds, "MAT4", 16, None);
     let bind_locals = local_frames(model, &model.forward(shape, &skin.bind_pose));
-    let animation = animation(&mut buffer, model, shape, poses, frame_time_s);
+    let contact = contact_targets(&mut buffer, model, shape, skin, poses, &convert);
+    let mut animation = animation(&mut buffer, model, shape, poses, frame_time_s);
+    if !contact.is_empty() {
+        // Per frame one weight per target: 1 for the frame's own.
+        let weights: Vec<f32> = (0..poses.len())
+            .flat_map(|k| {
+                contact
+                    .iter()
+                    .map(move |&(frame, _)| f32::from(u8::from(frame == k)))
+            })
+            .collect();
+        animation.weights = Some(buffer.floats(&weights, "SCALAR", 1, None));
+    }
     // Nodes: 0 Body, 1.. the joints, then the skin's mesh node.
     let joint_node = |j: usize| j + 1;
     let mut nodes = vec![json!({
@@ -226,31 +292,41 @@ pub fn to_glb(
     }
     let skin_node = nodes.len();
     nodes.push(json!({ "name": "Skin", "mesh": 0, "skin": 0 }));
+    let mut primitive = json!({
+        "attributes": {
+            "POSITION": mesh.positions,
+            "NORMAL": mesh.normals,
+            "JOINTS_0": mesh.joints,
+            "WEIGHTS_0": mesh.weights,
+        },
+        "indices": mesh.indices,
+        "mode": 4,
+    });
+    let mut skin_mesh = json!({ "name": "skin" });
+    if !contact.is_empty() {
+        primitive["targets"] = contact
+            .iter()
+            .map(|&(_, accessor)| json!({ "POSITION": accessor }))
+            .collect();
+        skin_mesh["weights"] = json!(vec![0.0; contact.len()]);
+        skin_mesh["extras"] = json!({
+            "targetNames": contact.iter().map(|(frame, _)| format!("contact {frame}")).collect::<Vec<_>>(),
+        });
+    }
+    skin_mesh["primitives"] = json!([primitive]);
     let document = json!({
         "asset": { "version": "2.0", "generator": "bodycap" },
         "scene": 0,
         "scenes": [{ "name": "bodycap", "nodes": [0, skin_node] }],
         "nodes": nodes,
-        "meshes": [{
-            "name": "skin",
-            "primitives": [{
-                "attributes": {
-                    "POSITION": mesh.positions,
-                    "NORMAL": mesh.normals,
-                    "JOINTS_0": mesh.joints,
-                    "WEIGHTS_0": mesh.weights,
-                },
-                "indices": mesh.indices,
-                "mode": 4,
-            }],
-        }],
+        "meshes": [skin_mesh],
         "skins": [{
             "name": "skeleton",
             "inverseBindMatrices": inverse_bind_accessor,
             "skeleton": 0,
             "joints": (0..model.joints.len()).map(joint_node).collect::<Vec<_>>(),
         }],
-        "animations": [animation.with_nodes(&joint_node)],
+        "animations": [animation.with_nodes(&joint_node, skin_node)],
         "buffers": [{ "byteLength": buffer.bytes.len() }],
         "bufferViews": buffer.views,
         "accessors": buffer.accessors,
@@ -313,26 +389,34 @@ fn mesh_accessors(buffer: &mut Buffer, skin: &SkinMesh, convert: &Isometry3<f64>
 
 /// The animation's samplers, by joint: (joint, path, output accessor),
 /// all on one time accessor.
+/// and the skin's morph target weights, if it has targets.
 struct Animation {
     input: usize,
     channels: Vec<(usize, &'static str, usize)>,
+    weights: Option<usize>,
 }
 
 impl Animation {
-    fn with_nodes(&self, node: &dyn Fn(usize) -> usize) -> Value {
-        let samplers: Vec<Value> = self
+    fn with_nodes(&self, node: &dyn Fn(usize) -> usize, skin_node: usize) -> Value {
+        let outputs = self
             .channels
             .iter()
-            .map(|&(_, _, output)| {
+            .map(|&(_, _, output)| output)
+            .chain(self.weights);
+        let samplers: Vec<Value> = outputs
+            .map(|output| {
                 json!({ "input": self.input, "output": output, "interpolation": "LINEAR" })
             })
             .collect();
-        let channels: Vec<Value> = self
+        let targets = self
             .channels
             .iter()
+            .map(|&(joint, path, _)| (node(joint), path))
+            .chain(self.weights.map(|_| (skin_node, "weights")));
+        let channels: Vec<Value> = targets
             .enumerate()
-            .map(|(k, &(joint, path, _))| {
-                json!({ "sampler": k, "target": { "node": node(joint), "path": path } })
+            .map(|(k, (node, path))| {
+                json!({ "sampler": k, "target": { "node": node, "path": path } })
             })
             .collect();
         json!({ "name": "motion", "samplers": samplers, "channels": channels })
@@ -380,7 +464,70 @@ fn animation(
             channels.push((j, "translation", output));
         }
     }
-    Animation { input, channels }
+    Animation {
+        input,
+        channels,
+        weights: None,
+    }
+}
+
+/// The contact at the knees and elbows, which glTF's linear blend skinning
+/// cannot do, as one sparse morph target per frame that presses the skin
+/// (the animation's weights switch each on at its frame): for a vertex
+/// whose pressed position `p` differs from its skinned one `l`, the
+/// displacement in the mesh's frame is `C M⁻¹ (p − l)`, `M = Σ_j w_j R_j`
+/// the blend of its joints' rotations from the bind pose, since glTF skins
+/// `C x + d` to `C (l + M C⁻¹ d)`. Returns (frame, accessor) per target.
+fn contact_targets(
+    buffer: &mut Buffer,
+    model: &BodyModel,
+    shape: &[f64],
+    skin: &SkinMesh,
+    poses: &[Vec<f64>],
+    convert: &Isometry3<f64>,
+) -> Vec<(usize, usize)> {
+    let mut targets = Vec::new();
+    for (frame, pose) in poses.iter().enumerate() {
+        let kinematics = model.forward(shape, pose);
+        let skinned = skin.pose_linear(&kinematics);
+        let mut pressed = skinned.clone();
+        for contact in &skin.contacts {
+            contact.press(&kinematics, &mut pressed);
+        }
+        let turns: Vec<nalgebra::Matrix3<f64>> = kinematics
+            .world_from_joint
+            .iter()
+            .zip(&skin.world_from_joint_bind)
+            .map(|(now, bind)| {
+                (now.rotation * bind.rotation.inverse())
+                    .to_rotation_matrix()
+                    .into_inner()
+            })
+            .collect();
+        let (mut indices, mut values) = (Vec::new(), Vec::new());
+        for (v, (p, l)) in pressed.iter().zip(&skinned).enumerate() {
+            let moved = p - l;
+            if moved.norm() < 1e-9 {
+                continue;
+            }
+            let blend: nalgebra::Matrix3<f64> = skin.influences[v]
+                .iter()
+                .map(|&(j, w)| turns[usize::from(j)] * f64::from(w))
+                .sum();
+            let (Some(inverse), Ok(index)) = (blend.try_inverse(), u32::try_from(v)) else {
+                continue;
+            };
+            indices.push(index);
+            values.push(f32s(&(convert.rotation * (inverse * moved))));
+        }
+        if !indices.is_empty() {
+            targets.push((
+                frame,
+                buffer.sparse_vec3(skin.positions_bind.len(), &indices, &values),
+            ));
+        }
+    }
+    targets
 }
 
 /// The GLB container: header, JSON chunk (space-padded), BIN chunk
@@ -505,7 +652,8 @@ mod tests {
     fn the_glb_animates_the_skin_as_the_skeleton_poses_it() {
         let (model, shape, _, skin) = standard_skin(1);
         let mut bent = skin.bind_pose.clone();
-        bent[model.dof_index("LeftLeg.flex").expect("knee")] = 0.9;
+        bent[model.dof_index("LeftLeg.flex").expect("knee")] = 2.4;
+        bent[model.dof_index("RightForeArm.flex").expect("elbow")] = -2.4;
         bent[model.dof_index("Hips.x").expect("x")] = 0.3;
         let poses = vec![model.rest_pose(), bent.clone(), bent.clone()];
         let glb = to_glb(&model, &shape, &skin, &poses, 0.04).expect("writes");
@@ -556,6 +704,75 @@ mod tests {
             let error = (posed.xyz() - target.coords).norm();
             assert!(error < 1e-4, "vertex {v}: {error} m");
         }
+        // The bent knee and elbow press their creases: frame 1's morph
+        // target, switched on by the weights at frame 1 alone, moves the
+        // skinned vertices to where SkinMesh::pose (with contact) puts them.
+        let names = &document["meshes"][0]["extras"]["targetNames"];
+        let targets = document["meshes"][0]["primitives"][0]["targets"]
+            .as_array()
+            .expect("morph targets");
+        assert_eq!(names.as_array().map(Vec::len), Some(targets.len()));
+        let k = names
+            .as_array()
+            .and_then(|n| n.iter().position(|n| n == "contact 1"))
+            .expect("frame 1 has a target");
+        let channels = document["animations"][0]["channels"]
+            .as_array()
+            .expect("channels");
+        let c = channels
+            .iter()
+            .position(|c| c["target"]["path"] == "weights")
+            .expect("weights channel");
+        let output = document["animations"][0]["samplers"][c]["output"]
+            .as_u64()
+            .expect("output") as usize;
+        let weights = floats(&document, &bin, output);
+        let at_frame = &weights[targets.len() * frame..targets.len() * (frame + 1)];
+        for (t, &w) in at_frame.iter().enumerate() {
+            assert_eq!(w, if t == k { 1.0 } else { 0.0 });
+        }
+        let accessor =
+            &document["accessors"][targets[k]["POSITION"].as_u64().expect("POSITION") as usize];
+        let sparse = &accessor["sparse"];
+        let view_bytes = |view: &Value| {
+            let view = &document["bufferViews"][view.as_u64().expect("view") as usize];
+            let offset = view["byteOffset"].as_u64().expect("offset") as usize;
+            let length = view["byteLength"].as_u64().expect("length") as usize;
+            &bin[offset..offset + length]
+        };
+        let indices: Vec<usize> = view_bytes(&sparse["indices"]["bufferView"])
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")) as usize)
+            .collect();
+        let values: Vec<f32> = view_bytes(&sparse["values"]["bufferView"])
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect();
+        let pressed = skin.pose(&kinematics);
+        assert!(indices.len() > 20, "{} vertices pressed", indices.len());
+        let mut worst_moved: f64 = 0.0;
+        for (n, &v) in indices.iter().enumerate() {
+            let d = Vector3::new(values[3 * n], values[3 * n + 1], values[3 * n + 2]).cast::<f64>();
+            let x = (convert * skin.positions_bind[v]).coords + d;
+            let mut posed = nalgebra::Vector4::zeros();
+            for &(joint, weight) in &skin.influences[v] {
+                let j = usize::from(joint);
+                let ibm = Matrix4::from_iterator(
+                    inverse_binds[16 * j..16 * j + 16]
+                        .iter()
+                        .map(|&v| f64::from(v)),
+                );
+                posed += global[j] * ibm * x.push(1.0) * f64::from(weight);
+            }
+            let target = convert * pressed[v];
+            let error = (posed.xyz() - target.coords).norm();
+            assert!(error < 1e-4, "pressed vertex {v}: {error} m");
+            worst_moved = worst_moved.max((pressed[v] - expected[v]).norm());
+        }
+        assert!(
+            worst_moved > 1e-3,
+            "the contact moved nothing ({worst_moved} m)"
+        );
     }
 
     #[test]

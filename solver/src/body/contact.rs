@@ -30,8 +30,9 @@
 //! order across it. The plane turns with the bones, so the correction grows
 //! continuously from nothing as the hinge bends.
 //!
-//! glTF's skins carry linear blend skinning only, so an exported `.glb`
-//! plays the skin without this correction.
+//! glTF's skins carry linear blend skinning only; the `.glb` export carries
+//! the correction as one sparse morph target per frame
+//! ([`crate::gltf`]).
 
 use nalgebra::{Point3, Vector3};
 

@@ -39,7 +39,10 @@
 //! give it density, `x = Σ_j w_j T_j(pose) T_j(bind)⁻¹ x_bind`, the weights
 //! the joints' densities at the vertex in the bind pose, smoothed over the
 //! mesh, the four largest kept (as glTF carries them). The skeleton alone
-//! animates the skin.
+//! animates the skin. Skinning only follows the bones, so where a knee or an
+//! elbow bends far the two segments' skins would pass into each other;
+//! [`SkinMesh::pose`] then presses them flat against each other
+//! ([`super::contact`]).
 
 use std::collections::HashMap;
 
