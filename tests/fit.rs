@@ -148,9 +148,13 @@ fn same_fit_as_gltf(
         std::fs::create_dir_all(&check)?;
         std::fs::write(check.join("motion.glb"), &glb)?;
         let joints: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+        let targets = document["meshes"][0]["primitives"][0]["targets"]
+            .as_array()
+            .map_or(0, Vec::len);
         std::fs::write(
             check.join("gltf_expected.json"),
-            serde_json::json!({ "joints": joints, "frames": bvh.frames.len() }).to_string(),
+            serde_json::json!({ "joints": joints, "frames": bvh.frames.len(), "targets": targets })
+                .to_string(),
         )?;
     }
     Ok(())
@@ -509,5 +513,54 @@ fn bad_inputs_are_named() -> anyhow::Result<()> {
             .expect_err("empty")
     );
     assert!(error.contains("TRC"), "{error}");
+    Ok(())
+}
+
+/// The complete animation model on a real walk (CMU 131_01, every fourth
+/// frame: 30 Hz), whose knees bend to 134°: its `.glb` carries the knees'
+/// and elbows' contact as morph targets. Written with its expectations for
+/// the validator and Blender (`cargo xtask test`) as `walk.glb`.
+#[test]
+fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
+    use solver::body::metaballs::MetaballBody;
+    use solver::body::skin::{SkinConfig, SkinMesh};
+    use solver::bvh::{CMU_METRES_PER_UNIT, Motion};
+    use solver::fit::retarget::{CMU_JOINTS, retarget};
+
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/data/cmu/131_01.bvh");
+    let motion = Motion::parse(&std::fs::read_to_string(path)?, CMU_METRES_PER_UNIT)?;
+    let model = BodyModel::standard();
+    let frames: Vec<usize> = (0..motion.frames.len()).step_by(4).collect();
+    let walk = retarget(&model, &motion, CMU_JOINTS, &frames, 8)?;
+    let body = MetaballBody::standard(&model, &walk.shape);
+    let skin = SkinMesh::build(&model, &walk.shape, &body, &SkinConfig::default())?;
+    let glb = solver::gltf::to_glb(&model, &walk.shape, &skin, &walk.poses, 4.0 / 120.0)?;
+    let json_length = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
+    let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length])?;
+    let targets = document["meshes"][0]["primitives"][0]["targets"]
+        .as_array()
+        .map_or(0, Vec::len);
+    // The deep knee bends of the clip press the skin in many of its frames.
+    anyhow::ensure!(
+        targets >= 10 && targets <= walk.poses.len(),
+        "{targets} contact targets over {} frames",
+        walk.poses.len()
+    );
+    println!(
+        "CMU 131_01 as glTF: {} frames, {targets} contact targets, {} kB",
+        walk.poses.len(),
+        glb.len() / 1000
+    );
+    if let Some(dir) = std::env::var_os("BODYCAP_BVH_CHECK_DIR") {
+        let dir = std::path::PathBuf::from(dir);
+        std::fs::create_dir_all(&dir)?;
+        std::fs::write(dir.join("walk.glb"), &glb)?;
+        let joints: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+        std::fs::write(
+            dir.join("walk_expected.json"),
+            serde_json::json!({ "joints": joints, "frames": walk.poses.len(), "targets": targets })
+                .to_string(),
+        )?;
+    }
     Ok(())
 }

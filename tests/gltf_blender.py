@@ -1,8 +1,9 @@
-"""Imports the glTF that `tests/fit.rs` writes (`motion.glb` in the directory
+"""Imports the glTF files that `tests/fit.rs` writes (`motion.glb`, and
+`walk.glb` with its contact morph targets when present, in the directory
 given after `--`) into Blender, headless, and checks what Blender made of
-it against `gltf_expected.json`: an armature with a bone per joint, named
-alike; one skinned mesh; an action with a key per frame. `cargo xtask test`
-runs it where Blender is installed:
+each against its `…_expected.json`: an armature with a bone per joint, named
+alike; one skinned mesh, with a shape key per morph target; an action with a
+key per frame. `cargo xtask test` runs it where Blender is installed:
 
     blender -b --factory-startup --python tests/gltf_blender.py -- DIR
 """
@@ -22,10 +23,21 @@ if not hasattr(numpy, "bool"):
 
 def main():
     directory = sys.argv[sys.argv.index("--") + 1]
-    with open(os.path.join(directory, "gltf_expected.json")) as f:
+    problems = []
+    for file, expectations in [("motion.glb", "gltf_expected.json"), ("walk.glb", "walk_expected.json")]:
+        if file != "motion.glb" and not os.path.exists(os.path.join(directory, file)):
+            continue
+        problems += [f"{file}: {p}" for p in check(directory, file, expectations)]
+    if problems:
+        print("Blender import problems: " + "; ".join(problems))
+        sys.exit(1)
+
+
+def check(directory, file, expectations):
+    with open(os.path.join(directory, expectations)) as f:
         expected = json.load(f)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=os.path.join(directory, "motion.glb"))
+    bpy.ops.import_scene.gltf(filepath=os.path.join(directory, file))
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     meshes = [o for o in bpy.data.objects if o.type == "MESH"]
     problems = []
@@ -43,14 +55,18 @@ def main():
             keys = max(keys, len(curve.keyframe_points))
     if keys != expected["frames"]:
         problems.append(f"{keys} keys per curve, expected {expected['frames']}")
+    shape_keys = sum(
+        len(m.data.shape_keys.key_blocks) - 1 for m in meshes if m.data.shape_keys is not None
+    )
+    if shape_keys != expected.get("targets", 0):
+        problems.append(f"{shape_keys} shape keys, expected {expected.get('targets', 0)}")
     triangles = sum(len(p.vertices) - 2 for m in meshes for p in m.data.polygons)
     print(
-        f"Blender {bpy.app.version_string}: {len(bones)} bones, {len(meshes)} mesh "
-        f"({triangles} triangles), {len(bpy.data.actions)} action(s), {keys} keys per curve"
+        f"{file}: Blender {bpy.app.version_string}: {len(bones)} bones, {len(meshes)} mesh "
+        f"({triangles} triangles, {shape_keys} shape keys), {len(bpy.data.actions)} action(s), "
+        f"{keys} keys per curve"
     )
-    if problems:
-        print("Blender import problems: " + "; ".join(problems))
-        sys.exit(1)
+    return problems
 
 
 main()

@@ -121,29 +121,31 @@ impl Buffer {
         self.views.len() - 1
     }
 
-    /// A sparse `VEC3` float accessor of `count` elements, zero but at the
-    /// increasing `indices`, which hold `values` (three each); with its
-    /// bounds, as glTF requires of morph targets' positions.
-    fn sparse_vec3(&mut self, count: usize, indices: &[u32], values: &[[f32; 3]]) -> usize {
-        let (mut min, mut max) = (vec![0.0_f32; 3], vec![0.0_f32; 3]);
-        for value in values {
-            for k in 0..3 {
-                min[k] = min[k].min(value[k]);
-                max[k] = max[k].max(value[k]);
+    /// A sparse float accessor of `count` elements of `width` components
+    /// (`kind`), zero but at the increasing `indices`, which hold `values`
+    /// (`width` each); with its bounds (as glTF requires of morph targets'
+    /// positions).
+    fn sparse_floats(
+        &mut self,
+        (kind, width, count): (&str, usize, usize),
+        indices: &[u32],
+        values: &[f32],
+    ) -> usize {
+        let (mut min, mut max) = (vec![0.0_f32; width], vec![0.0_f32; width]);
+        for row in values.chunks_exact(width) {
+            for (k, &v) in row.iter().enumerate() {
+                min[k] = min[k].min(v);
+                max[k] = max[k].max(v);
             }
         }
         let index_bytes: Vec<u8> = indices.iter().flat_map(|i| i.to_le_bytes()).collect();
-        let value_bytes: Vec<u8> = values
-            .iter()
-            .flatten()
-            .flat_map(|v| v.to_le_bytes())
-            .collect();
+        let value_bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         let index_view = self.view(&index_bytes);
         let value_view = self.view(&value_bytes);
         self.accessors.push(json!({
             "componentType": FLOAT,
             "count": count,
-            "type": "VEC3",
+            "type": kind,
             "min": min,
             "max": max,
             "sparse": {
@@ -258,15 +260,19 @@ pub fn to_glb(
     let contact = contact_targets(&mut buffer, model, shape, skin, poses, &convert);
     let mut animation = animation(&mut buffer, model, shape, poses, frame_time_s);
     if !contact.is_empty() {
-        // Per frame one weight per target: 1 for the frame's own.
-        let weights: Vec<f32> = (0..poses.len())
-            .flat_map(|k| {
-                contact
-                    .iter()
-                    .map(move |&(frame, _)| f32::from(u8::from(frame == k)))
-            })
+        // Per frame one weight per target, 1 for the frame's own target and
+        // 0 for the others: sparse, so that the file grows with the frames,
+        // not with their square.
+        let ones: Vec<u32> = contact
+            .iter()
+            .enumerate()
+            .filter_map(|(t, &(frame, _))| u32::try_from(frame * contact.len() + t).ok())
             .collect();
-        animation.weights = Some(buffer.floats(&weights, "SCALAR", 1, None));
+        animation.weights = Some(buffer.sparse_floats(
+            ("SCALAR", 1, poses.len() * contact.len()),
+            &ones,
+            &vec![1.0; ones.len()],
+        ));
     }
     // Nodes: 0 Body, 1.. the joints, then the skin's mesh node.
     let joint_node = |j: usize| j + 1;
@@ -292,6 +298,30 @@ pub fn to_glb(
     }
     let skin_node = nodes.len();
     nodes.push(json!({ "name": "Skin", "mesh": 0, "skin": 0 }));
+    let skin_mesh = skin_mesh(&mesh, &contact);
+    let document = json!({
+        "asset": { "version": "2.0", "generator": "bodycap" },
+        "scene": 0,
+        "scenes": [{ "name": "bodycap", "nodes": [0, skin_node] }],
+        "nodes": nodes,
+        "meshes": [skin_mesh],
+        "skins": [{
+            "name": "skeleton",
+            "inverseBindMatrices": inverse_bind_accessor,
+            "skeleton": 0,
+            "joints": (0..model.joints.len()).map(joint_node).collect::<Vec<_>>(),
+        }],
+        "animations": [animation.with_nodes(&joint_node, skin_node)],
+        "buffers": [{ "byteLength": buffer.bytes.len() }],
+        "bufferViews": buffer.views,
+        "accessors": buffer.accessors,
+    });
+    glb(&document.to_string(), &buffer.bytes)
+}
+
+/// The skin's mesh: one primitive, and the contact's morph targets with
+/// their names.
+fn skin_mesh(mesh: &MeshAccessors, contact: &[(usize, usize)]) -> Value {
     let mut primitive = json!({
         "attributes": {
             "POSITION": mesh.positions,
@@ -314,24 +344,7 @@ pub fn to_glb(
         });
     }
     skin_mesh["primitives"] = json!([primitive]);
-    let document = json!({
-        "asset": { "version": "2.0", "generator": "bodycap" },
-        "scene": 0,
-        "scenes": [{ "name": "bodycap", "nodes": [0, skin_node] }],
-        "nodes": nodes,
-        "meshes": [skin_mesh],
-        "skins": [{
-            "name": "skeleton",
-            "inverseBindMatrices": inverse_bind_accessor,
-            "skeleton": 0,
-            "joints": (0..model.joints.len()).map(joint_node).collect::<Vec<_>>(),
-        }],
-        "animations": [animation.with_nodes(&joint_node, skin_node)],
-        "buffers": [{ "byteLength": buffer.bytes.len() }],
-        "bufferViews": buffer.views,
-        "accessors": buffer.accessors,
-    });
-    glb(&document.to_string(), &buffer.bytes)
+    skin_mesh
 }
 
 /// The mesh's accessors.
@@ -471,6 +484,11 @@ fn animation(
     }
 }
 
+/// The least a contact moves a vertex for the file to carry it, metres: a
+/// tenth of a millimetre, below what any view shows (the contact's pressing
+/// starts from nothing as a hinge bends).
+const MORPH_MIN_M: f64 = 1e-4;
+
 /// The contact at the knees and elbows, which glTF's linear blend skinning
 /// cannot do, as one sparse morph target per frame that presses the skin
 /// (the animation's weights switch each on at its frame): for a vertex
@@ -507,7 +525,7 @@ fn contact_targets(
         let (mut indices, mut values) = (Vec::new(), Vec::new());
         for (v, (p, l)) in pressed.iter().zip(&skinned).enumerate() {
             let moved = p - l;
-            if moved.norm() < 1e-9 {
+            if moved.norm() < MORPH_MIN_M {
                 continue;
             }
             let blend: nalgebra::Matrix3<f64> = skin.influences[v]
@@ -518,12 +536,13 @@ fn contact_targets(
                 continue;
             };
             indices.push(index);
-            values.push(f32s(&(convert.rotation * (inverse * moved))));
+            values.extend(f32s(&(convert.rotation * (inverse * moved))));
         }
         if !indices.is_empty() {
+            let count = skin.positions_bind.len();
             targets.push((
                 frame,
-                buffer.sparse_vec3(skin.positions_bind.len(), &indices, &values),
+                buffer.sparse_floats(("VEC3", 3, count), &indices, &values),
             ));
         }
     }
@@ -577,8 +596,35 @@ mod tests {
         (document, glb[bin_at + 8..bin_at + 8 + bin_length].to_vec())
     }
 
+    fn view_bytes<'a>(document: &Value, bin: &'a [u8], view: &Value) -> &'a [u8] {
+        let view = &document["bufferViews"][view.as_u64().expect("view") as usize];
+        let offset = view["byteOffset"].as_u64().expect("offset") as usize;
+        let length = view["byteLength"].as_u64().expect("length") as usize;
+        &bin[offset..offset + length]
+    }
+
+    /// A float accessor's values, dense or sparse (zeros with the sparse
+    /// values substituted).
     fn floats(document: &Value, bin: &[u8], accessor: usize) -> Vec<f32> {
         let a = &document["accessors"][accessor];
+        let sparse = &a["sparse"];
+        if !sparse.is_null() {
+            let width = if a["type"] == "VEC3" { 3 } else { 1 };
+            let count = a["count"].as_u64().expect("count") as usize;
+            let mut values = vec![0.0; count * width];
+            let indices = view_bytes(document, bin, &sparse["indices"]["bufferView"]);
+            let substitutes = view_bytes(document, bin, &sparse["values"]["bufferView"]);
+            for (i, row) in indices
+                .chunks_exact(4)
+                .zip(substitutes.chunks_exact(4 * width))
+            {
+                let i = u32::from_le_bytes(i.try_into().expect("4 bytes")) as usize;
+                for (k, c) in row.chunks_exact(4).enumerate() {
+                    values[width * i + k] = f32::from_le_bytes(c.try_into().expect("4 bytes"));
+                }
+            }
+            return values;
+        }
         let view = &document["bufferViews"][a["bufferView"].as_u64().expect("view") as usize];
         let offset = view["byteOffset"].as_u64().expect("offset") as usize;
         let length = view["byteLength"].as_u64().expect("length") as usize;
@@ -649,6 +695,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::too_many_lines, reason = "one file read back, step by step")]
     fn the_glb_animates_the_skin_as_the_skeleton_poses_it() {
         let (model, shape, _, skin) = standard_skin(1);
         let mut bent = skin.bind_pose.clone();
@@ -729,30 +776,21 @@ mod tests {
         let weights = floats(&document, &bin, output);
         let at_frame = &weights[targets.len() * frame..targets.len() * (frame + 1)];
         for (t, &w) in at_frame.iter().enumerate() {
-            assert_eq!(w, if t == k { 1.0 } else { 0.0 });
+            let on = if t == k { 1.0 } else { 0.0 };
+            assert!((w - on).abs() < 1e-6, "target {t} at frame {frame}: {w}");
         }
-        let accessor =
-            &document["accessors"][targets[k]["POSITION"].as_u64().expect("POSITION") as usize];
-        let sparse = &accessor["sparse"];
-        let view_bytes = |view: &Value| {
-            let view = &document["bufferViews"][view.as_u64().expect("view") as usize];
-            let offset = view["byteOffset"].as_u64().expect("offset") as usize;
-            let length = view["byteLength"].as_u64().expect("length") as usize;
-            &bin[offset..offset + length]
-        };
-        let indices: Vec<usize> = view_bytes(&sparse["indices"]["bufferView"])
+        let target_accessor = targets[k]["POSITION"].as_u64().expect("POSITION") as usize;
+        let sparse = &document["accessors"][target_accessor]["sparse"];
+        let indices: Vec<usize> = view_bytes(&document, &bin, &sparse["indices"]["bufferView"])
             .chunks_exact(4)
             .map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")) as usize)
             .collect();
-        let values: Vec<f32> = view_bytes(&sparse["values"]["bufferView"])
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect();
+        let values = floats(&document, &bin, target_accessor);
         let pressed = skin.pose(&kinematics);
         assert!(indices.len() > 20, "{} vertices pressed", indices.len());
         let mut worst_moved: f64 = 0.0;
-        for (n, &v) in indices.iter().enumerate() {
-            let d = Vector3::new(values[3 * n], values[3 * n + 1], values[3 * n + 2]).cast::<f64>();
+        for &v in &indices {
+            let d = Vector3::new(values[3 * v], values[3 * v + 1], values[3 * v + 2]).cast::<f64>();
             let x = (convert * skin.positions_bind[v]).coords + d;
             let mut posed = nalgebra::Vector4::zeros();
             for &(joint, weight) in &skin.influences[v] {
