@@ -516,7 +516,7 @@ fn bad_inputs_are_named() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The complete animation model on a real walk (CMU 131_01, every fourth
+/// The complete animation model on a real walk (CMU `131_01`, every fourth
 /// frame: 30 Hz), whose knees bend to 134°: its `.glb` carries the knees'
 /// and elbows' contact as morph targets. Written with its expectations for
 /// the validator and Blender (`cargo xtask test`) as `walk.glb`.
