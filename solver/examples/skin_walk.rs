@@ -2,7 +2,8 @@
 //! body retargeted to the clip, its skin built and posed by every fourth
 //! frame (30 Hz), and the figures of the acceptance printed — the skin's
 //! size, closedness, distance to the implicit surface, and its
-//! self-intersections at the joints and between parts.
+//! self-intersections at the joints (those at the knees and elbows counted
+//! apart: the contact presses them) and between parts.
 //!
 //! ```sh
 //! cargo run --release -p solver --example skin_walk [CLIP.bvh]
@@ -114,10 +115,6 @@ fn dump(
     Ok(())
 }
 
-/// The flexion of a knee or an elbow past which the limb's two segments
-/// touch (thigh and calf, upper arm and forearm), degrees.
-const LIMB_CONTACT_DEG: f64 = 110.0;
-
 /// Poses the skin by every frame of the walk and prints its crossings.
 fn walk_report(
     model: &BodyModel,
@@ -126,27 +123,32 @@ fn walk_report(
     skin: &SkinMesh,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (mut joint_frames, mut contact_frames, mut worst) = (0, 0, 0);
-    // Frames crossing at a joint with a knee or an elbow bent past
-    // `LIMB_CONTACT_DEG`: there the thigh and the calf, or the upper arm
-    // and the forearm, touch in a real body, and a skin that only follows
-    // the bones must cross.
-    let mut joint_frames_bent_to_contact = 0;
+    // Frames crossing at a knee or an elbow: thigh and calf, upper arm and
+    // forearm, or the calf or forearm with itself (which the contact
+    // presses).
+    let mut hinges = Vec::new();
+    for side in ["Left", "Right"] {
+        for (proximal, distal) in [("UpLeg", "Leg"), ("Arm", "ForeArm")] {
+            if let (Some(p), Some(d)) = (
+                model.joint_index(&format!("{side}{proximal}")),
+                model.joint_index(&format!("{side}{distal}")),
+            ) {
+                hinges.extend([(p.min(d), p.max(d)), (d, d)]);
+            }
+        }
+    }
+    let mut hinge_frames = 0;
     let mut by_pair = std::collections::BTreeMap::<(usize, usize), usize>::new();
     let started = Instant::now();
     for pose in poses {
         let posed = skin.pose(&model.forward(shape, pose));
         let crossings = skin.crossings(model, &posed);
         joint_frames += usize::from(crossings.at_joints > 0);
-        let bent_to_contact = [
-            "LeftLeg.flex",
-            "RightLeg.flex",
-            "LeftForeArm.flex",
-            "RightForeArm.flex",
-        ]
-        .iter()
-        .filter_map(|name| model.dof_index(name))
-        .any(|k| pose[k].to_degrees().abs() > LIMB_CONTACT_DEG);
-        joint_frames_bent_to_contact += usize::from(crossings.at_joints > 0 && bent_to_contact);
+        let at_hinge = crossings
+            .by_joints
+            .iter()
+            .any(|(pair, _)| hinges.contains(pair));
+        hinge_frames += usize::from(at_hinge);
         if crossings.at_joints > 0 && std::env::var("SKIN_FRAMES").is_ok() {
             let angle = |name: &str| model.dof_index(name).map_or(0.0, |k| pose[k].to_degrees());
             let pairs: Vec<String> = crossings
@@ -196,9 +198,8 @@ fn walk_report(
     }
     println!(
         "walk, {} frames: {joint_frames} with crossings at a joint (at most {worst} triangle \
-         pairs; {joint_frames_bent_to_contact} of them with a knee or an elbow bent past \
-         {LIMB_CONTACT_DEG}°), {contact_frames} with contacts between parts; posing and checking \
-         {:.1} ms a frame",
+         pairs; {hinge_frames} of them at a knee or an elbow), {contact_frames} with contacts \
+         between parts; posing and checking {:.1} ms a frame",
         poses.len(),
         1e3 * started.elapsed().as_secs_f64() / poses.len().max(1) as f64
     );
