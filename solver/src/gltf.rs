@@ -735,8 +735,8 @@ mod tests {
         let expected = skin.pose_linear(&kinematics);
         let convert = Isometry3::from_parts(nalgebra::Translation3::identity(), z_up_to_y_up());
         let global = global_matrices(&document, &bin, &model, frame);
-        for v in (0..skin.positions_bind.len()).step_by(97) {
-            let x = (convert * skin.positions_bind[v]).to_homogeneous();
+        // Vertex `v` at `x` (the mesh's frame) skinned as the file says.
+        let skinned_in_file = |v: usize, x: Vector3<f64>| {
             let mut posed = nalgebra::Vector4::zeros();
             for &(joint, weight) in &skin.influences[v] {
                 let j = usize::from(joint);
@@ -745,8 +745,12 @@ mod tests {
                         .iter()
                         .map(|&v| f64::from(v)),
                 );
-                posed += global[j] * ibm * x * f64::from(weight);
+                posed += global[j] * ibm * x.push(1.0) * f64::from(weight);
             }
+            posed
+        };
+        for v in (0..skin.positions_bind.len()).step_by(97) {
+            let posed = skinned_in_file(v, (convert * skin.positions_bind[v]).coords);
             let target = convert * expected[v];
             let error = (posed.xyz() - target.coords).norm();
             assert!(error < 1e-4, "vertex {v}: {error} m");
@@ -791,17 +795,7 @@ mod tests {
         let mut worst_moved: f64 = 0.0;
         for &v in &indices {
             let d = Vector3::new(values[3 * v], values[3 * v + 1], values[3 * v + 2]).cast::<f64>();
-            let x = (convert * skin.positions_bind[v]).coords + d;
-            let mut posed = nalgebra::Vector4::zeros();
-            for &(joint, weight) in &skin.influences[v] {
-                let j = usize::from(joint);
-                let ibm = Matrix4::from_iterator(
-                    inverse_binds[16 * j..16 * j + 16]
-                        .iter()
-                        .map(|&v| f64::from(v)),
-                );
-                posed += global[j] * ibm * x.push(1.0) * f64::from(weight);
-            }
+            let posed = skinned_in_file(v, (convert * skin.positions_bind[v]).coords + d);
             let target = convert * pressed[v];
             let error = (posed.xyz() - target.coords).norm();
             assert!(error < 1e-4, "pressed vertex {v}: {error} m");
