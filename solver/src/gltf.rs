@@ -509,9 +509,7 @@ fn contact_targets(
         let kinematics = model.forward(shape, pose);
         let skinned = skin.pose_linear(&kinematics);
         let mut pressed = skinned.clone();
-        for contact in &skin.contacts {
-            contact.press(&kinematics, &mut pressed);
-        }
+        skin.press(&kinematics.world_from_joint, &mut pressed);
         let turns: Vec<nalgebra::Matrix3<f64>> = kinematics
             .world_from_joint
             .iter()

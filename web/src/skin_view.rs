@@ -8,7 +8,7 @@
 
 use glam::{Affine3A, Quat, Vec3};
 use nalgebra::Point3;
-use solver::body::contact::{ContactArrays, HingeContact};
+use solver::body::contact::{ContactArrays, HingeContact, SideArrays, SideContact};
 use wasm_bindgen::{JsCast, JsValue};
 
 /// A posed skin vertex as the scene's mesh pipeline reads it.
@@ -34,6 +34,8 @@ pub struct SkinView {
     parents: Vec<Option<usize>>,
     /// The knees' and elbows' contacts.
     contacts: Vec<HingeContact>,
+    /// The upper arms' contacts with the trunk.
+    sides: Vec<SideContact>,
 }
 
 /// `[tx, ty, tz, qi, qj, qk, qw]` as a rigid frame.
@@ -104,12 +106,30 @@ impl SkinView {
             limits_m: typed::<js_sys::Float32Array>(message, "contact_limits")?.to_vec(),
         }
         .contacts()?;
+        let sides = SideArrays {
+            metaball_counts: typed::<js_sys::Uint32Array>(message, "side_metaball_counts")?
+                .to_vec(),
+            metaball_joints: typed::<js_sys::Uint16Array>(message, "side_metaball_joints")?
+                .to_vec(),
+            metaballs: typed::<js_sys::Float32Array>(message, "side_metaballs")?.to_vec(),
+            vertex_counts: typed::<js_sys::Uint32Array>(message, "side_vertex_counts")?.to_vec(),
+            vertices: typed::<js_sys::Uint32Array>(message, "side_vertices")?.to_vec(),
+            levels: typed::<js_sys::Float32Array>(message, "side_levels")?.to_vec(),
+        }
+        .sides()?;
         let consistent = influences.len() == positions_bind.len()
             && contacts.iter().all(|c| {
                 c.joints.iter().all(|&j| usize::from(j) < joint_count)
                     && c.vertices
                         .iter()
                         .all(|v| (v.index as usize) < positions_bind.len())
+            })
+            && sides.iter().all(|side| {
+                side.metaballs.iter().all(|m| m.joint < joint_count)
+                    && side
+                        .vertices
+                        .iter()
+                        .all(|&(v, _)| (v as usize) < positions_bind.len())
             })
             && triangles
                 .iter()
@@ -124,6 +144,7 @@ impl SkinView {
             joint_frames,
             parents,
             contacts,
+            sides,
         })
     }
 
@@ -170,25 +191,30 @@ impl SkinView {
                     }
                 }),
         );
-        for contact in &self.contacts {
-            let origin = |j: usize| {
-                frames.get(j).map_or_else(Point3::origin, |f| {
-                    Point3::from(Vec3::from(f.translation).as_dvec3().to_array())
-                })
-            };
-            let Some(plane) = contact.plane(origin) else {
-                continue;
-            };
-            for v in &contact.vertices {
-                let Some(vertex) = out.get_mut(v.index as usize) else {
-                    continue;
-                };
-                let x = Point3::from(vertex.position_in_world.map(f64::from));
-                if let Some(pressed) = plane.press(&x, v.distal, v.limit_m) {
-                    vertex.position_in_world =
-                        [pressed.x as f32, pressed.y as f32, pressed.z as f32];
-                }
-            }
+        // Where the parts meet, pressed as the solver presses them.
+        let world_from_joint: Vec<nalgebra::Isometry3<f64>> = frames
+            .iter()
+            .map(|f| {
+                let (_, rotation, translation) = f.to_scale_rotation_translation();
+                let [i, j, k, w] = rotation.as_dquat().to_array();
+                nalgebra::Isometry3::from_parts(
+                    nalgebra::Translation3::from(translation.as_dvec3().to_array()),
+                    nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, i, j, k)),
+                )
+            })
+            .collect();
+        let mut positions: Vec<Point3<f64>> = out
+            .iter()
+            .map(|v| Point3::from(v.position_in_world.map(f64::from)))
+            .collect();
+        solver::body::contact::press(
+            &self.contacts,
+            &self.sides,
+            &world_from_joint,
+            &mut positions,
+        );
+        for (vertex, x) in out.iter_mut().zip(&positions) {
+            vertex.position_in_world = [x.x as f32, x.y as f32, x.z as f32];
         }
         // Area-weighted normals of the posed triangles.
         let mut normals = vec![Vec3::ZERO; out.len()];

@@ -1,7 +1,10 @@
-//! Contact at the hinge joints (knees and elbows): what linear blend skinning
-//! alone cannot do. Bent far, the calf presses against the thigh and the
-//! forearm against the upper arm; skinning only follows the bones, so the
-//! two segments' skins pass into each other behind the joint.
+//! Contact where the body's parts press against each other: what linear
+//! blend skinning alone cannot do. Bent far, the calf presses against the
+//! thigh and the forearm against the upper arm; hanging close, the upper arm
+//! presses against the chest. Skinning only follows the bones, so the two
+//! skins pass into each other. The hinges (knees, elbows) are pressed
+//! against a plane ([`HingeContact`]), the upper arms out of the trunk's own
+//! metaballs ([`SideContact`]); [`press`] does both, after skinning.
 //!
 //! ## The contact plane
 //!
@@ -34,8 +37,9 @@
 //! the correction as one sparse morph target per frame
 //! ([`crate::gltf`]).
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 
+use super::metaballs::{Metaball, MetaballBody, THRESHOLD};
 use super::skin::INFLUENCES;
 use super::{BodyModel, Kinematics};
 
@@ -46,6 +50,9 @@ pub const CONTACT_GAP_M: f64 = 0.002;
 /// share of the shorter segment (the contact of a knee bent to 135° reaches
 /// about 40 % of the calf along it).
 const REACH_SHARE: f64 = 0.7;
+
+/// The upper arms, pressed against the trunk's sides.
+const SIDES: [&str; 2] = ["LeftArm", "RightArm"];
 
 /// The hinges: the joint at each one's centre (`LeftLeg` is the knee).
 const HINGES: [&str; 4] = ["LeftLeg", "RightLeg", "LeftForeArm", "RightForeArm"];
@@ -180,11 +187,10 @@ impl HingeContact {
     }
 
     /// Presses the skin posed at `positions` (by skinning, with the joint
-    /// frames of `kinematics`) at this hinge.
-    pub fn press(&self, kinematics: &Kinematics, positions: &mut [Point3<f64>]) {
+    /// frames `world_from_joint`) at this hinge.
+    pub fn press(&self, world_from_joint: &[Isometry3<f64>], positions: &mut [Point3<f64>]) {
         let Some(plane) = self.plane(|j| {
-            kinematics
-                .world_from_joint
+            world_from_joint
                 .get(j)
                 .map_or_else(Point3::origin, |f| Point3::from(f.translation.vector))
         }) else {
@@ -209,7 +215,7 @@ pub struct ContactArrays {
     pub joints: Vec<u16>,
     /// Vertices per contact.
     pub counts: Vec<u32>,
-    /// Vertex indices, [`DISTAL_BIT`] set on the distal side.
+    /// Vertex indices, the top bit set on the distal side.
     pub vertices: Vec<u32>,
     /// Plane limits, metres.
     pub limits_m: Vec<f32>,
@@ -269,6 +275,218 @@ impl ContactArrays {
             })
             .collect();
         Some(contacts)
+    }
+}
+
+/// The field level of the trunk's own metaballs that an arm's vertices are
+/// kept at or below: a little outside the trunk's skin (`F = T`).
+const SIDE_FIELD: f64 = 0.9 * THRESHOLD;
+
+/// Newton steps that bring a vertex out to its level.
+const SIDE_STEPS: usize = 8;
+
+/// An upper arm pressed against the trunk's side (the arm hanging close
+/// against the chest, the trunk twisting or bending by it): the arm's
+/// vertices kept out of the trunk's own metaballs' field, `F_trunk(x) ≤ L`,
+/// `L` a little below `T` (0.9 T) or the vertex's own level in the
+/// bind pose where that lies deeper (near the shoulder, where the two
+/// blend). A vertex deeper in goes out along the field's gradient by Newton
+/// steps, `x ← x − (F − L) ∇F / |∇F|²`, onto the trunk's skin where the arm
+/// presses it. The trunk itself keeps its shape.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SideContact {
+    /// The trunk's metaballs, each in its joint's frame.
+    pub metaballs: Vec<Metaball>,
+    /// The arm's vertices, with the level each is kept at or below.
+    pub vertices: Vec<(u32, f64)>,
+}
+
+impl SideContact {
+    /// Both upper arms' contacts with the trunk of a skin on `model` with
+    /// the metaballs `body` (`positions_bind` and `influences` in the bind
+    /// pose `bind`).
+    #[must_use]
+    pub fn of_skin(
+        model: &BodyModel,
+        body: &MetaballBody,
+        bind: &Kinematics,
+        positions_bind: &[Point3<f64>],
+        influences: &[[(u16, f32); INFLUENCES]],
+    ) -> Vec<Self> {
+        SIDES
+            .iter()
+            .filter_map(|name| {
+                let arm = model.joint_index(name)?;
+                let trunk = model.joints[arm].parent?;
+                let metaballs: Vec<Metaball> = body
+                    .metaballs
+                    .iter()
+                    .filter(|m| m.joint == trunk)
+                    .cloned()
+                    .collect();
+                let contact = Self {
+                    metaballs,
+                    vertices: Vec::new(),
+                };
+                let vertices = positions_bind
+                    .iter()
+                    .zip(influences)
+                    .enumerate()
+                    .filter(|(_, (_, w))| usize::from(w[0].0) == arm)
+                    .filter_map(|(v, (x, _))| {
+                        let (field, _) = contact.field(&bind.world_from_joint, x);
+                        Some((u32::try_from(v).ok()?, field.max(SIDE_FIELD)))
+                    })
+                    .collect();
+                Some(Self {
+                    vertices,
+                    ..contact
+                })
+            })
+            .collect()
+    }
+
+    /// The trunk's field and its world gradient at `x`, with the joint
+    /// frames `world_from_joint`.
+    fn field(&self, world_from_joint: &[Isometry3<f64>], x: &Point3<f64>) -> (f64, Vector3<f64>) {
+        let mut value = 0.0;
+        let mut gradient = Vector3::zeros();
+        for ball in &self.metaballs {
+            let Some(frame) = world_from_joint.get(ball.joint) else {
+                continue;
+            };
+            let (f, g) = ball.density_gradient(&frame.inverse_transform_point(x));
+            value += f;
+            gradient += frame.rotation * g;
+        }
+        (value, gradient)
+    }
+
+    /// Brings the arm's vertices, posed at `positions` (by skinning with
+    /// the joint frames `world_from_joint`), out of the trunk.
+    pub fn press(&self, world_from_joint: &[Isometry3<f64>], positions: &mut [Point3<f64>]) {
+        for &(v, level) in &self.vertices {
+            let Some(x) = positions.get_mut(v as usize) else {
+                continue;
+            };
+            for _ in 0..SIDE_STEPS {
+                let (field, gradient) = self.field(world_from_joint, x);
+                let excess = field - level;
+                let g2 = gradient.norm_squared();
+                if excess <= 1e-6 || g2 < 1e-12 {
+                    break;
+                }
+                *x -= gradient * (excess / g2);
+            }
+        }
+    }
+}
+
+/// Presses a skin posed by skinning at `positions` (with the joint frames
+/// `world_from_joint`) where its parts meet: the hinges' creases, then the
+/// upper arms against the trunk.
+pub fn press(
+    hinges: &[HingeContact],
+    sides: &[SideContact],
+    world_from_joint: &[Isometry3<f64>],
+    positions: &mut [Point3<f64>],
+) {
+    for hinge in hinges {
+        hinge.press(world_from_joint, positions);
+    }
+    for side in sides {
+        side.press(world_from_joint, positions);
+    }
+}
+
+/// The arms' contacts with the trunk as flat arrays, for the worker's
+/// message: per contact its metaball and vertex counts; per metaball its
+/// joint and `[cx, cy, cz, rx, ry, rz, thickness]`; per vertex its index and
+/// level.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SideArrays {
+    /// Metaballs per contact.
+    pub metaball_counts: Vec<u32>,
+    /// Each metaball's joint.
+    pub metaball_joints: Vec<u16>,
+    /// Seven numbers per metaball.
+    pub metaballs: Vec<f32>,
+    /// Vertices per contact.
+    pub vertex_counts: Vec<u32>,
+    /// Vertex indices.
+    pub vertices: Vec<u32>,
+    /// Field levels.
+    pub levels: Vec<f32>,
+}
+
+impl SideArrays {
+    /// The arrays of `sides`.
+    #[must_use]
+    pub fn of(sides: &[SideContact]) -> Self {
+        let mut out = Self::default();
+        for side in sides {
+            out.metaball_counts.push(side.metaballs.len() as u32);
+            for m in &side.metaballs {
+                out.metaball_joints.push(m.joint as u16);
+                let (c, r) = (m.centre_in_joint, m.radii_m);
+                out.metaballs
+                    .extend([c.x, c.y, c.z, r.x, r.y, r.z, m.thickness].map(|v| v as f32));
+            }
+            out.vertex_counts.push(side.vertices.len() as u32);
+            for &(v, level) in &side.vertices {
+                out.vertices.push(v);
+                out.levels.push(level as f32);
+            }
+        }
+        out
+    }
+
+    /// The contacts back; `None` if the arrays do not agree.
+    #[must_use]
+    pub fn sides(&self) -> Option<Vec<SideContact>> {
+        let balls: usize = self.metaball_counts.iter().map(|&n| n as usize).sum();
+        let vertices: usize = self.vertex_counts.iter().map(|&n| n as usize).sum();
+        if self.metaball_counts.len() != self.vertex_counts.len()
+            || self.metaball_joints.len() != balls
+            || self.metaballs.len() != 7 * balls
+            || self.vertices.len() != vertices
+            || self.levels.len() != vertices
+        {
+            return None;
+        }
+        let (mut ball_start, mut vertex_start) = (0, 0);
+        let sides = self
+            .metaball_counts
+            .iter()
+            .zip(&self.vertex_counts)
+            .map(|(&balls, &vertices)| {
+                let ball_end = ball_start + balls as usize;
+                let metaballs = (ball_start..ball_end)
+                    .map(|k| {
+                        let m = &self.metaballs[7 * k..7 * k + 7];
+                        let m: [f64; 7] = std::array::from_fn(|i| f64::from(m[i]));
+                        Metaball {
+                            joint: usize::from(self.metaball_joints[k]),
+                            centre_in_joint: Point3::new(m[0], m[1], m[2]),
+                            radii_m: Vector3::new(m[3], m[4], m[5]),
+                            thickness: m[6],
+                        }
+                    })
+                    .collect();
+                let vertex_end = vertex_start + vertices as usize;
+                let vertices = self.vertices[vertex_start..vertex_end]
+                    .iter()
+                    .zip(&self.levels[vertex_start..vertex_end])
+                    .map(|(&v, &level)| (v, f64::from(level)))
+                    .collect();
+                (ball_start, vertex_start) = (ball_end, vertex_end);
+                SideContact {
+                    metaballs,
+                    vertices,
+                }
+            })
+            .collect();
+        Some(sides)
     }
 }
 
@@ -361,5 +579,92 @@ mod tests {
         let mut short = arrays;
         short.limits_m.pop();
         assert_eq!(short.contacts(), None);
+    }
+
+    #[test]
+    fn an_arm_hanging_against_a_twisted_trunk_stays_outside_it() {
+        let (model, shape, _, skin) = crate::body::skin::standard_skin(1);
+        assert_eq!(skin.sides.len(), SIDES.len());
+        // Arms down (the rest pose), the trunk bent forward and twisted
+        // towards the right arm, which swings forward and in against the
+        // chest: its inner side passes into the trunk under skinning alone.
+        let mut pose = model.rest_pose();
+        for (dof, degrees) in [
+            ("Spine.flex", 40.0),
+            ("Spine.twist", -25.0),
+            ("RightArm.twist", 35.0),
+            ("RightArm.flex", 25.0),
+            ("RightArm.abduct", 15.0),
+        ] {
+            pose[model.dof_index(dof).expect("dof")] = f64::to_radians(degrees);
+        }
+        let kinematics = model.forward(&shape, &pose);
+        let (spine, arm) = (
+            model.joint_index("Spine").expect("spine"),
+            model.joint_index("RightArm").expect("arm"),
+        );
+        let arm_into_trunk = |positions: &[Point3<f64>]| {
+            let crossings = skin.crossings(&model, positions);
+            crossings
+                .by_joints
+                .iter()
+                .filter(|(pair, _)| *pair == (spine.min(arm), spine.max(arm)))
+                .map(|(_, n)| n)
+                .sum::<usize>()
+        };
+        let mut hinges_only = skin.pose_linear(&kinematics);
+        press(
+            &skin.contacts,
+            &[],
+            &kinematics.world_from_joint,
+            &mut hinges_only,
+        );
+        let pressed = skin.pose(&kinematics);
+        assert!(
+            arm_into_trunk(&hinges_only) > 5,
+            "{}",
+            arm_into_trunk(&hinges_only)
+        );
+        assert_eq!(arm_into_trunk(&pressed), 0);
+        // Every arm vertex ends at or below its level of the trunk's field.
+        for side in &skin.sides {
+            for &(v, level) in &side.vertices {
+                let (field, _) = side.field(&kinematics.world_from_joint, &pressed[v as usize]);
+                assert!(field <= level + 1e-4, "vertex {v}: {field} > {level}");
+            }
+        }
+        // In the bind pose nothing moves (beyond rounding).
+        let bind = model.forward(&shape, &skin.bind_pose);
+        let moved = skin
+            .pose(&bind)
+            .iter()
+            .zip(&skin.pose_linear(&bind))
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(moved < 1e-9, "{moved} m");
+    }
+
+    #[test]
+    fn sides_survive_their_flat_arrays() {
+        let (_, _, _, skin) = crate::body::skin::standard_skin(1);
+        let arrays = SideArrays::of(&skin.sides);
+        let back = arrays.sides().expect("arrays agree");
+        assert_eq!(back.len(), skin.sides.len());
+        for (a, b) in back.iter().zip(&skin.sides) {
+            assert_eq!(a.metaballs.len(), b.metaballs.len());
+            for (m, n) in a.metaballs.iter().zip(&b.metaballs) {
+                assert_eq!(m.joint, n.joint);
+                assert!((m.centre_in_joint - n.centre_in_joint).norm() < 1e-6);
+                assert!((m.radii_m - n.radii_m).norm() < 1e-6);
+            }
+            assert_eq!(a.vertices.len(), b.vertices.len());
+            for (u, v) in a.vertices.iter().zip(&b.vertices) {
+                assert_eq!(u.0, v.0);
+                assert!((u.1 - v.1).abs() < 1e-6);
+            }
+        }
+        let mut short = arrays;
+        short.levels.pop();
+        assert_eq!(short.sides(), None);
     }
 }

@@ -40,16 +40,16 @@
 //! the joints' densities at the vertex in the bind pose, smoothed over the
 //! mesh, the four largest kept (as glTF carries them). The skeleton alone
 //! animates the skin. Skinning only follows the bones, so where a knee or an
-//! elbow bends far the two segments' skins would pass into each other;
-//! [`SkinMesh::pose`] then presses them flat against each other
-//! ([`super::contact`]).
+//! elbow bends far, or an upper arm hangs against the chest, two parts'
+//! skins would pass into each other; [`SkinMesh::pose`] then presses them
+//! against each other ([`super::contact`]).
 
 use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use thiserror::Error;
 
-use super::contact::HingeContact;
+use super::contact::{HingeContact, SideContact};
 use super::metaballs::{MetaballBody, THRESHOLD, bisect};
 use super::{BodyModel, Kinematics};
 
@@ -176,6 +176,8 @@ pub struct SkinMesh {
     /// The knees' and elbows' contact planes and the vertices they press
     /// ([`super::contact`]).
     pub contacts: Vec<HingeContact>,
+    /// The upper arms' contacts with the trunk's sides.
+    pub sides: Vec<SideContact>,
 }
 
 /// A distance statistic over the skin's vertices.
@@ -816,6 +818,7 @@ impl SkinMesh {
             &limb_joints,
         );
         let contacts = HingeContact::of_skin(model, &kinematics, &positions_bind, &influences);
+        let sides = SideContact::of_skin(model, body, &kinematics, &positions_bind, &influences);
         Ok(Self {
             bind_pose: bind,
             world_from_joint_bind: kinematics.world_from_joint.clone(),
@@ -826,19 +829,26 @@ impl SkinMesh {
             spline_deviation,
             deviation,
             contacts,
+            sides,
         })
     }
 
     /// The skin posed with the joint frames of `kinematics` (of the same
-    /// model): linear blend skinning, then the knees' and elbows' contact
-    /// ([`super::contact`]).
+    /// model): linear blend skinning, then the knees' and elbows' creases
+    /// and the upper arms against the trunk pressed ([`Self::press`]).
     #[must_use]
     pub fn pose(&self, kinematics: &Kinematics) -> Vec<Point3<f64>> {
         let mut positions = self.pose_linear(kinematics);
-        for contact in &self.contacts {
-            contact.press(kinematics, &mut positions);
-        }
+        self.press(&kinematics.world_from_joint, &mut positions);
         positions
+    }
+
+    /// Presses the skin posed by skinning at `positions` (with the joint
+    /// frames `world_from_joint`) where its parts meet: the knees' and
+    /// elbows' creases, then the upper arms against the trunk
+    /// ([`super::contact`]).
+    pub fn press(&self, world_from_joint: &[Isometry3<f64>], positions: &mut [Point3<f64>]) {
+        super::contact::press(&self.contacts, &self.sides, world_from_joint, positions);
     }
 
     /// The skin posed by linear blend skinning alone (what a glTF skin

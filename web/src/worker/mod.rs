@@ -837,7 +837,8 @@ fn post_fitted_parts(
 /// `joint_frames` (`Float32Array`, the same per joint per frame of `poses`)
 /// and `parents` (`Int32Array`, −1 for the root); the knees' and elbows'
 /// contacts as `contact_joints`, `contact_counts`, `contact_vertices` and
-/// `contact_limits` ([`solver::body::contact::ContactArrays`]). `{kind: "skin",
+/// `contact_limits` ([`solver::body::contact::ContactArrays`]), and the upper
+/// arms' with the trunk as `side_…` ([`solver::body::contact::SideArrays`]). `{kind: "skin",
 /// error}` if the skin could not be built.
 pub(crate) fn post_skin(
     scope: &DedicatedWorkerGlobalScope,
@@ -900,6 +901,24 @@ pub(crate) fn post_skin(
                 "contact_limits",
                 js_sys::Float32Array::from(&contacts.limits_m[..]),
             );
+            let sides = solver::body::contact::SideArrays::of(&skin.sides);
+            for (name, values) in [
+                ("side_metaball_counts", &sides.metaball_counts),
+                ("side_vertex_counts", &sides.vertex_counts),
+                ("side_vertices", &sides.vertices),
+            ] {
+                message.typed(name, js_sys::Uint32Array::from(&values[..]));
+            }
+            message.typed(
+                "side_metaball_joints",
+                js_sys::Uint16Array::from(&sides.metaball_joints[..]),
+            );
+            for (name, values) in [
+                ("side_metaballs", &sides.metaballs),
+                ("side_levels", &sides.levels),
+            ] {
+                message.typed(name, js_sys::Float32Array::from(&values[..]));
+            }
         }
         Err(error) => message.set("error", &JsValue::from_str(error)),
     }
