@@ -852,6 +852,16 @@ async fn check_timeline_and_body(client: &Client) -> anyhow::Result<()> {
         triangles > 20_000,
         "the skin is not drawn ({triangles} triangles)"
     );
+    // The walk's knees and elbows bend enough for the contact to press the
+    // shown frame's skin, as the solver's pose does.
+    let pressed = wait_for_status(
+        client,
+        "data-skin-pressed",
+        "the contact pressing the skin",
+        |n| n.parse::<usize>().is_ok_and(|n| n > 0),
+    )
+    .await?;
+    println!("the shown frame's skin: {pressed} of its vertices pressed by the contact");
     let shot = Picture::from_png(&view.screenshot().await?)?;
     let skin = shot.count_where(|[r, g, b]| r > 60 && r > g && g > b && r - b > 30);
     ensure!(skin >= 2000, "the skin is not drawn ({skin} pixels)");

@@ -847,7 +847,7 @@ impl App {
             scene.set_overlay(&segments);
             match (&motion.skin, layers.skin) {
                 (Some(skin), true) => {
-                    skin.pose(frame, &mut self.timeline.skin_vertices);
+                    self.timeline.skin_pressed = skin.pose(frame, &mut self.timeline.skin_vertices);
                     scene.set_skin_vertices(Some(&self.timeline.skin_vertices));
                 }
                 _ => scene.set_skin_vertices(None),
@@ -1086,7 +1086,7 @@ impl App {
     }
 
     /// The status line's `data-` attributes, for tests and scripts.
-    fn status_attributes(&self, rate_hz: f64) -> [(&'static str, String); 17] {
+    fn status_attributes(&self, rate_hz: f64) -> [(&'static str, String); 18] {
         [
             (
                 "data-backend",
@@ -1104,6 +1104,7 @@ impl App {
             ("data-fps", format!("{rate_hz:.2}")),
             ("data-bad-messages", self.stats.bad_messages.to_string()),
             ("data-timeline-frame", self.timeline.frame.to_string()),
+            ("data-skin-pressed", self.timeline.skin_pressed.to_string()),
             (
                 "data-skin-triangles",
                 self.scene
@@ -1568,6 +1569,8 @@ struct Timeline {
     switches: [HtmlInputElement; 3],
     /// The posed skin of the frame shown (reused).
     skin_vertices: Vec<crate::skin_view::MeshVertex>,
+    /// Vertices of the shown frame's skin that the contact moved.
+    skin_pressed: usize,
     playing: bool,
     /// Animation time of the frame shown, milliseconds.
     shown_at_ms: Option<f64>,
@@ -1589,6 +1592,7 @@ impl Timeline {
                 element(document, "layer-skin")?,
             ],
             skin_vertices: Vec::new(),
+            skin_pressed: 0,
             playing: false,
             shown_at_ms: None,
         })

@@ -11,6 +11,9 @@ use nalgebra::Point3;
 use solver::body::contact::{ContactArrays, HingeContact, SideArrays, SideContact};
 use wasm_bindgen::{JsCast, JsValue};
 
+/// How far the contact must move a vertex to count it as pressed, metres.
+const PRESSED_M: f64 = 1e-4;
+
 /// A posed skin vertex as the scene's mesh pipeline reads it.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
@@ -160,13 +163,15 @@ impl SkinView {
         self.positions_bind.len()
     }
 
-    /// The skin posed at `frame` (clamped to the motion), into `out`.
-    pub fn pose(&self, frame: usize, out: &mut Vec<MeshVertex>) {
+    /// The skin posed at `frame` (clamped to the motion), into `out`;
+    /// returns how many vertices the contact moved by more than a tenth of a
+    /// millimetre.
+    pub fn pose(&self, frame: usize, out: &mut Vec<MeshVertex>) -> usize {
         let Some(frames) = self
             .joint_frames
             .get(frame.min(self.joint_frames.len().saturating_sub(1)))
         else {
-            return;
+            return 0;
         };
         let moves: Vec<Affine3A> = frames
             .iter()
@@ -213,7 +218,10 @@ impl SkinView {
             &world_from_joint,
             &mut positions,
         );
+        let mut pressed = 0;
         for (vertex, x) in out.iter_mut().zip(&positions) {
+            let skinned = Point3::from(vertex.position_in_world.map(f64::from));
+            pressed += usize::from((x - skinned).norm() > PRESSED_M);
             vertex.position_in_world = [x.x as f32, x.y as f32, x.z as f32];
         }
         // Area-weighted normals of the posed triangles.
@@ -229,6 +237,7 @@ impl SkinView {
         for (vertex, n) in out.iter_mut().zip(normals) {
             vertex.normal = n.normalize_or_zero().to_array();
         }
+        pressed
     }
 
     /// The skeleton at `frame`: a line from each joint to its parent.
