@@ -128,7 +128,7 @@ impl SkinView {
                         .all(|v| (v.index as usize) < positions_bind.len())
             })
             && sides.iter().all(|side| {
-                side.metaballs.iter().all(|m| m.joint < joint_count)
+                side.trunk.metaballs.iter().all(|m| m.joint < joint_count)
                     && side
                         .vertices
                         .iter()

@@ -296,7 +296,7 @@ const SIDE_STEPS: usize = 8;
 #[derive(Clone, Debug, PartialEq)]
 pub struct SideContact {
     /// The trunk's metaballs, each in its joint's frame.
-    pub metaballs: Vec<Metaball>,
+    pub trunk: MetaballBody,
     /// The arm's vertices, with the level each is kept at or below.
     pub vertices: Vec<(u32, f64)>,
 }
@@ -318,15 +318,13 @@ impl SideContact {
             .filter_map(|name| {
                 let arm = model.joint_index(name)?;
                 let trunk = model.joints[arm].parent?;
-                let metaballs: Vec<Metaball> = body
-                    .metaballs
-                    .iter()
-                    .filter(|m| m.joint == trunk)
-                    .cloned()
-                    .collect();
-                let contact = Self {
-                    metaballs,
-                    vertices: Vec::new(),
+                let trunk = MetaballBody {
+                    metaballs: body
+                        .metaballs
+                        .iter()
+                        .filter(|m| m.joint == trunk)
+                        .cloned()
+                        .collect(),
                 };
                 let vertices = positions_bind
                     .iter()
@@ -334,32 +332,13 @@ impl SideContact {
                     .enumerate()
                     .filter(|(_, (_, w))| usize::from(w[0].0) == arm)
                     .filter_map(|(v, (x, _))| {
-                        let (field, _) = contact.field(&bind.world_from_joint, x);
+                        let (field, _) = trunk.field_gradient(bind, x);
                         Some((u32::try_from(v).ok()?, field.max(SIDE_FIELD)))
                     })
                     .collect();
-                Some(Self {
-                    vertices,
-                    ..contact
-                })
+                Some(Self { trunk, vertices })
             })
             .collect()
-    }
-
-    /// The trunk's field and its world gradient at `x`, with the joint
-    /// frames `world_from_joint`.
-    fn field(&self, world_from_joint: &[Isometry3<f64>], x: &Point3<f64>) -> (f64, Vector3<f64>) {
-        let mut value = 0.0;
-        let mut gradient = Vector3::zeros();
-        for ball in &self.metaballs {
-            let Some(frame) = world_from_joint.get(ball.joint) else {
-                continue;
-            };
-            let (f, g) = ball.density_gradient(&frame.inverse_transform_point(x));
-            value += f;
-            gradient += frame.rotation * g;
-        }
-        (value, gradient)
     }
 
     /// Brings the arm's vertices, posed at `positions` (by skinning with
@@ -370,7 +349,7 @@ impl SideContact {
                 continue;
             };
             for _ in 0..SIDE_STEPS {
-                let (field, gradient) = self.field(world_from_joint, x);
+                let (field, gradient) = self.trunk.field_gradient_in_frames(world_from_joint, x);
                 let excess = field - level;
                 let g2 = gradient.norm_squared();
                 if excess <= 1e-6 || g2 < 1e-12 {
@@ -425,8 +404,8 @@ impl SideArrays {
     pub fn of(sides: &[SideContact]) -> Self {
         let mut out = Self::default();
         for side in sides {
-            out.metaball_counts.push(side.metaballs.len() as u32);
-            for m in &side.metaballs {
+            out.metaball_counts.push(side.trunk.metaballs.len() as u32);
+            for m in &side.trunk.metaballs {
                 out.metaball_joints.push(m.joint as u16);
                 let (c, r) = (m.centre_in_joint, m.radii_m);
                 out.metaballs
@@ -481,7 +460,7 @@ impl SideArrays {
                     .collect();
                 (ball_start, vertex_start) = (ball_end, vertex_end);
                 SideContact {
-                    metaballs,
+                    trunk: MetaballBody { metaballs },
                     vertices,
                 }
             })
@@ -629,7 +608,7 @@ mod tests {
         // Every arm vertex ends at or below its level of the trunk's field.
         for side in &skin.sides {
             for &(v, level) in &side.vertices {
-                let (field, _) = side.field(&kinematics.world_from_joint, &pressed[v as usize]);
+                let (field, _) = side.trunk.field_gradient(&kinematics, &pressed[v as usize]);
                 assert!(field <= level + 1e-4, "vertex {v}: {field} > {level}");
             }
         }
@@ -651,8 +630,8 @@ mod tests {
         let back = arrays.sides().expect("arrays agree");
         assert_eq!(back.len(), skin.sides.len());
         for (a, b) in back.iter().zip(&skin.sides) {
-            assert_eq!(a.metaballs.len(), b.metaballs.len());
-            for (m, n) in a.metaballs.iter().zip(&b.metaballs) {
+            assert_eq!(a.trunk.metaballs.len(), b.trunk.metaballs.len());
+            for (m, n) in a.trunk.metaballs.iter().zip(&b.trunk.metaballs) {
                 assert_eq!(m.joint, n.joint);
                 assert!((m.centre_in_joint - n.centre_in_joint).norm() < 1e-6);
                 assert!((m.radii_m - n.radii_m).norm() < 1e-6);

@@ -30,7 +30,7 @@
 //! bone's metaballs give the skin the fitted half width at mid-bone: the
 //! fitted simplified model of section 4.2 sizes the complete one.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::{BodyModel, Kinematics};
 
@@ -268,7 +268,7 @@ impl MetaballBody {
     /// by joint.
     pub(crate) fn in_joint_frames<'a>(
         &'a self,
-        kinematics: &'a Kinematics,
+        world_from_joint: &'a [Isometry3<f64>],
         point_in_world: &'a Point3<f64>,
     ) -> impl Iterator<Item = (&'a Metaball, Point3<f64>)> + 'a {
         let mut cached: Option<(usize, Point3<f64>)> = None;
@@ -276,8 +276,8 @@ impl MetaballBody {
             let local = match cached {
                 Some((joint, local)) if joint == ball.joint => local,
                 _ => {
-                    let local = kinematics.world_from_joint[ball.joint]
-                        .inverse_transform_point(point_in_world);
+                    let local =
+                        world_from_joint[ball.joint].inverse_transform_point(point_in_world);
                     cached = Some((ball.joint, local));
                     local
                 }
@@ -290,7 +290,7 @@ impl MetaballBody {
     /// `kinematics`.
     #[must_use]
     pub fn field(&self, kinematics: &Kinematics, point_in_world: &Point3<f64>) -> f64 {
-        self.in_joint_frames(kinematics, point_in_world)
+        self.in_joint_frames(&kinematics.world_from_joint, point_in_world)
             .map(|(ball, local)| ball.density(&local))
             .sum()
     }
@@ -302,12 +302,23 @@ impl MetaballBody {
         kinematics: &Kinematics,
         point_in_world: &Point3<f64>,
     ) -> (f64, Vector3<f64>) {
+        self.field_gradient_in_frames(&kinematics.world_from_joint, point_in_world)
+    }
+
+    /// `F` and its world gradient, with the joint frames `world_from_joint`
+    /// alone (one per joint of the model).
+    #[must_use]
+    pub fn field_gradient_in_frames(
+        &self,
+        world_from_joint: &[Isometry3<f64>],
+        point_in_world: &Point3<f64>,
+    ) -> (f64, Vector3<f64>) {
         let mut value = 0.0;
         let mut gradient = Vector3::zeros();
-        for (ball, local) in self.in_joint_frames(kinematics, point_in_world) {
+        for (ball, local) in self.in_joint_frames(world_from_joint, point_in_world) {
             let (f, g) = ball.density_gradient(&local);
             value += f;
-            gradient += kinematics.world_from_joint[ball.joint].rotation * g;
+            gradient += world_from_joint[ball.joint].rotation * g;
         }
         (value, gradient)
     }
@@ -403,7 +414,7 @@ impl MetaballBody {
         point_in_world: &Point3<f64>,
     ) -> Vec<f64> {
         let mut densities = vec![0.0; kinematics.world_from_joint.len()];
-        for (ball, local) in self.in_joint_frames(kinematics, point_in_world) {
+        for (ball, local) in self.in_joint_frames(&kinematics.world_from_joint, point_in_world) {
             densities[ball.joint] += ball.density(&local);
         }
         densities

@@ -104,7 +104,10 @@ struct Row {
 fn row(body: &MetaballBody, kinematics: &Kinematics, point: &Point3<f64>, scale: f64) -> Row {
     let mut value = 0.0;
     let mut gradient = Vec::new();
-    for (i, (ball, local)) in body.in_joint_frames(kinematics, point).enumerate() {
+    for (i, (ball, local)) in body
+        .in_joint_frames(&kinematics.world_from_joint, point)
+        .enumerate()
+    {
         let f = ball.density(&local);
         if f > 0.0 {
             value += f;
