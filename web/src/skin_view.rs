@@ -2,9 +2,9 @@
 //! on the fitted body (`solver::body::skin`) and sends it once with the joint
 //! frames of every frame; the page poses it per shown frame by linear blend
 //! skinning, `x = Σ_j w_j T_j(frame) T_j(bind)⁻¹ x_bind`, then presses the
-//! knees' and elbows' creases as the solver does
-//! ([`solver::body::contact`]), and shades it with normals recomputed from
-//! the posed triangles.
+//! knees' and elbows' creases and the upper arms against the trunk as the
+//! solver does ([`solver::body::contact`]), and shades it with normals
+//! recomputed from the posed triangles.
 
 use glam::{Affine3A, Quat, Vec3};
 use nalgebra::Point3;

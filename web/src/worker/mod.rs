@@ -838,8 +838,8 @@ fn post_fitted_parts(
 /// and `parents` (`Int32Array`, −1 for the root); the knees' and elbows'
 /// contacts as `contact_joints`, `contact_counts`, `contact_vertices` and
 /// `contact_limits` ([`solver::body::contact::ContactArrays`]), and the upper
-/// arms' with the trunk as `side_…` ([`solver::body::contact::SideArrays`]). `{kind: "skin",
-/// error}` if the skin could not be built.
+/// arms' with the trunk as `side_…` ([`solver::body::contact::SideArrays`]).
+/// `{kind: "skin", error}` if the skin could not be built.
 pub(crate) fn post_skin(
     scope: &DedicatedWorkerGlobalScope,
     model: &BodyModel,
