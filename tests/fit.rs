@@ -516,25 +516,94 @@ fn bad_inputs_are_named() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The CMU walk `131_01` at 30 Hz (every fourth frame), retargeted to the
+/// standard body, and the complete animation model's skin on it: built once
+/// for the tests that share it.
+struct Walk {
+    model: BodyModel,
+    shape: Vec<f64>,
+    poses: Vec<Vec<f64>>,
+    skin: solver::body::skin::SkinMesh,
+}
+
+fn walk() -> anyhow::Result<&'static Walk> {
+    use solver::body::metaballs::MetaballBody;
+    use solver::body::skin::{SkinConfig, SkinMesh};
+    use solver::bvh::{CMU_METRES_PER_UNIT, Motion};
+    use solver::fit::retarget::{CMU_JOINTS, retarget};
+
+    static WALK: std::sync::OnceLock<Result<Walk, String>> = std::sync::OnceLock::new();
+    let built = WALK.get_or_init(|| {
+        let build = || -> anyhow::Result<Walk> {
+            let path = concat!(env!("CARGO_MANIFEST_DIR"), "/data/cmu/131_01.bvh");
+            let motion = Motion::parse(&std::fs::read_to_string(path)?, CMU_METRES_PER_UNIT)?;
+            let model = BodyModel::standard();
+            let frames: Vec<usize> = (0..motion.frames.len()).step_by(4).collect();
+            let walk = retarget(&model, &motion, CMU_JOINTS, &frames, 8)?;
+            let body = MetaballBody::standard(&model, &walk.shape);
+            let skin = SkinMesh::build(&model, &walk.shape, &body, &SkinConfig::default())?;
+            Ok(Walk {
+                model,
+                shape: walk.shape,
+                poses: walk.poses,
+                skin,
+            })
+        };
+        build().map_err(|e| format!("{e:#}"))
+    });
+    built
+        .as_ref()
+        .map_err(|e| anyhow::anyhow!("the CMU walk: {e}"))
+}
+
+/// The skin on the whole CMU walk crosses itself nowhere at a joint: the
+/// knees' and elbows' creases and the arms against the chest pressed, the
+/// shoulders' and hips' bands untangled.
+#[test]
+fn a_real_walk_skin_crosses_nowhere_at_the_joints() -> anyhow::Result<()> {
+    let Walk {
+        model,
+        shape,
+        poses,
+        skin,
+    } = walk()?;
+    let mut untangled_frames = 0;
+    for (frame, pose) in poses.iter().enumerate() {
+        let kinematics = model.forward(shape, pose);
+        let mut positions = skin.pose_linear(&kinematics);
+        skin.press(&kinematics.world_from_joint, &mut positions);
+        let report = skin.untangle(&mut positions);
+        untangled_frames += usize::from(report.rounds > 0);
+        let crossings = skin.crossings(model, &positions);
+        anyhow::ensure!(
+            crossings.at_joints == 0 && report.pairs_left == 0,
+            "frame {frame}: {crossings:?}, {report:?}"
+        );
+    }
+    // The contact leaves crossings at the shoulders and hips in some frames
+    // (60 of 249); the untangling takes them apart.
+    anyhow::ensure!(untangled_frames > 0, "nothing left to untangle");
+    println!(
+        "CMU 131_01, {} frames: {untangled_frames} untangled at the shoulders or hips; none \
+         crosses at a joint",
+        poses.len()
+    );
+    Ok(())
+}
+
 /// The complete animation model on a real walk (CMU `131_01`, every fourth
 /// frame: 30 Hz), whose knees bend to 134°: its `.glb` carries the knees'
 /// and elbows' contact as morph targets. Written with its expectations for
 /// the validator and Blender (`cargo xtask test`) as `walk.glb`.
 #[test]
 fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
-    use solver::body::metaballs::MetaballBody;
-    use solver::body::skin::{SkinConfig, SkinMesh};
-    use solver::bvh::{CMU_METRES_PER_UNIT, Motion};
-    use solver::fit::retarget::{CMU_JOINTS, retarget};
-
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/data/cmu/131_01.bvh");
-    let motion = Motion::parse(&std::fs::read_to_string(path)?, CMU_METRES_PER_UNIT)?;
-    let model = BodyModel::standard();
-    let frames: Vec<usize> = (0..motion.frames.len()).step_by(4).collect();
-    let walk = retarget(&model, &motion, CMU_JOINTS, &frames, 8)?;
-    let body = MetaballBody::standard(&model, &walk.shape);
-    let skin = SkinMesh::build(&model, &walk.shape, &body, &SkinConfig::default())?;
-    let glb = solver::gltf::to_glb(&model, &walk.shape, &skin, &walk.poses, 4.0 / 120.0)?;
+    let Walk {
+        model,
+        shape,
+        poses,
+        skin,
+    } = walk()?;
+    let glb = solver::gltf::to_glb(model, shape, skin, poses, 4.0 / 120.0)?;
     let json_length = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
     let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length])?;
     let targets = document["meshes"][0]["primitives"][0]["targets"]
@@ -542,13 +611,13 @@ fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
         .map_or(0, Vec::len);
     // The deep knee bends of the clip press the skin in many of its frames.
     anyhow::ensure!(
-        targets >= 10 && targets <= walk.poses.len(),
+        targets >= 10 && targets <= poses.len(),
         "{targets} contact targets over {} frames",
-        walk.poses.len()
+        poses.len()
     );
     println!(
         "CMU 131_01 as glTF: {} frames, {targets} contact targets, {} kB",
-        walk.poses.len(),
+        poses.len(),
         glb.len() / 1000
     );
     if let Some(dir) = std::env::var_os("BODYCAP_BVH_CHECK_DIR") {
@@ -558,7 +627,7 @@ fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
         let joints: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
         std::fs::write(
             dir.join("walk_expected.json"),
-            serde_json::json!({ "joints": joints, "frames": walk.poses.len(), "targets": targets })
+            serde_json::json!({ "joints": joints, "frames": poses.len(), "targets": targets })
                 .to_string(),
         )?;
     }

@@ -48,7 +48,9 @@
 //! [`metaballs`]: ellipsoidal metaballs on the skeleton, sized by the fitted
 //! simplified model; [`skin`]: their implicit surface sampled along
 //! cross-sections, B-spline patches through the samples tessellated into one
-//! closed mesh, deformed by the skeleton; [`refine`]: the metaballs
+//! closed mesh, deformed by the skeleton; [`contact`]: the knees, elbows
+//! and upper arms pressed where the parts meet; [`untangle`]: what still
+//! crosses at the shoulders and hips taken apart; [`refine`]: the metaballs
 //! adjusted to observed skin points; [`mesh`]: the checks of that mesh
 //! (closed, self-intersections).
 
@@ -58,6 +60,7 @@ pub mod metaballs;
 pub mod refine;
 pub mod skin;
 pub mod surface;
+pub mod untangle;
 
 use nalgebra::{
     DMatrix, Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,

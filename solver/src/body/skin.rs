@@ -51,6 +51,7 @@ use thiserror::Error;
 
 use super::contact::{HingeContact, SideContact};
 use super::metaballs::{MetaballBody, THRESHOLD, bisect};
+use super::untangle::{Untangle, Untangled};
 use super::{BodyModel, Kinematics};
 
 /// What can go wrong building the skin.
@@ -178,6 +179,9 @@ pub struct SkinMesh {
     pub contacts: Vec<HingeContact>,
     /// The upper arms' contacts with the trunk's sides.
     pub sides: Vec<SideContact>,
+    /// The shoulders' and hips' bands, untangled after the contact
+    /// ([`super::untangle`]).
+    pub untangle: Untangle,
 }
 
 /// A distance statistic over the skin's vertices.
@@ -819,6 +823,7 @@ impl SkinMesh {
         );
         let contacts = HingeContact::of_skin(model, &kinematics, &positions_bind, &influences);
         let sides = SideContact::of_skin(model, body, &kinematics, &positions_bind, &influences);
+        let untangle = Untangle::of_skin(model, &triangles, &influences);
         Ok(Self {
             bind_pose: bind,
             world_from_joint_bind: kinematics.world_from_joint.clone(),
@@ -830,17 +835,27 @@ impl SkinMesh {
             deviation,
             contacts,
             sides,
+            untangle,
         })
     }
 
     /// The skin posed with the joint frames of `kinematics` (of the same
     /// model): linear blend skinning, then the knees' and elbows' creases
-    /// and the upper arms against the trunk pressed ([`Self::press`]).
+    /// and the upper arms against the trunk pressed ([`Self::press`]), then
+    /// what still crosses at the shoulders and hips untangled
+    /// ([`Self::untangle`]).
     #[must_use]
     pub fn pose(&self, kinematics: &Kinematics) -> Vec<Point3<f64>> {
         let mut positions = self.pose_linear(kinematics);
         self.press(&kinematics.world_from_joint, &mut positions);
+        self.untangle(&mut positions);
         positions
+    }
+
+    /// Takes apart the crossings left at the shoulders and hips of the skin
+    /// posed at `positions` ([`super::untangle`]).
+    pub fn untangle(&self, positions: &mut [Point3<f64>]) -> Untangled {
+        self.untangle.untangle(&self.positions_bind, positions)
     }
 
     /// Presses the skin posed by skinning at `positions` (with the joint

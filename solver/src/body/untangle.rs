@@ -1,0 +1,376 @@
+//! Untangling the skin where the trunk meets the limbs: what skinning and
+//! the contact ([`super::contact`]) leave crossed at the shoulders and the
+//! hips. There the skin's weights blend the trunk's and the limb's motion
+//! over a band several centimetres wide; when the arm comes down against
+//! the chest (the walk's arms hang 45° below the bind pose's) or the thigh
+//! lifts into the groin, the band is squeezed, and neighbouring sheets of it
+//! pass through each other. No plane or field separates them everywhere (the
+//! band is where the two parts' shapes blend), so the crossings are found
+//! and taken apart where they are.
+//!
+//! ## One round
+//!
+//! Among the triangles with a vertex in a shoulder's or a hip's band (both
+//! joints weighted at least [`BAND_WEIGHT`]), the pairs that cross and whose
+//! triangles belong to joints that meet are found
+//! ([`super::mesh::self_intersections`]). For each pair `(A, B)`, each
+//! vertex `a` of `A` is compared with `B`'s plane in the bind pose, where the
+//! skin crosses nowhere, and in the pose:
+//!
+//! ```text
+//! s_bind = n_B,bind · (a_bind − b_bind)      the side a belongs on, σ = sign s_bind
+//! s      = n_B · (a − b)                     the side it is on now
+//! σ (s − σ g) < 0   ⇒   δ = (σ g − s) n_B,   a += δ / 2,  each corner of B −= δ / 6
+//! ```
+//!
+//! with `g` = [`GAP_M`]: each vertex goes back to its own side of the other
+//! triangle, a gap `g` off it, the other triangle giving way by half as
+//! much. Where a triangle straddles the other's plane already in the bind
+//! pose (two near-coplanar neighbours of a fold), sides say nothing: the
+//! pair's vertices are also drawn half way to their neighbours' mean, which
+//! unfolds the crease; so are they where no vertex had a side to go back to
+//! (each within 0.1 mm of the other's plane in the bind pose). Each vertex takes the mean of what its pairs ask.
+//! Rounds repeat until no pair crosses, at most [`MAX_ROUNDS`].
+//!
+//! The bind pose crosses nowhere, so it is left exactly as it is; a pose
+//! that crosses nowhere in the bands costs one search.
+
+use nalgebra::{Point3, Vector3};
+
+use super::BodyModel;
+use super::mesh::self_intersections;
+use super::skin::INFLUENCES;
+
+/// The least weight of both the trunk's and the limb's joint that puts a
+/// vertex in a shoulder's or a hip's band.
+pub const BAND_WEIGHT: f32 = 0.05;
+
+/// The gap each vertex is put back at from the other triangle, metres.
+pub const GAP_M: f64 = 0.002;
+
+/// The most rounds of search and repair in one pose.
+pub const MAX_ROUNDS: usize = 50;
+
+/// How far from the other triangle's plane a vertex must lie in the bind
+/// pose to have a side to keep, metres.
+const SIDE_MIN_M: f64 = 1e-4;
+
+/// Grid cell of the crossing search, metres.
+const CELL_M: f64 = 0.02;
+
+/// The limbs' first joints, whose bands with their parents (the trunk) are
+/// untangled.
+const LIMB_ROOTS: [&str; 4] = ["LeftArm", "RightArm", "LeftUpLeg", "RightUpLeg"];
+
+/// The bands of one skin and what untangling them needs: the searched
+/// triangles, their joints, the mesh's neighbours.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Untangle {
+    /// The searched triangles: those with a corner in a band.
+    pub triangles: Vec<[u32; 3]>,
+    /// Each searched triangle's joint (its first corner's heaviest).
+    pub joints: Vec<u16>,
+    /// Per joint of the model, its parent.
+    pub parents: Vec<Option<usize>>,
+    /// Per vertex, the vertices it shares an edge with.
+    pub neighbours: Vec<Vec<u32>>,
+}
+
+/// What one pose's untangling did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Untangled {
+    /// Rounds that moved vertices.
+    pub rounds: usize,
+    /// Crossing pairs left after the last round (0 but in a pose the
+    /// rounds did not untangle).
+    pub pairs_left: usize,
+}
+
+impl Untangle {
+    /// The bands of a skin on `model` with `triangles` and `influences`
+    /// (per vertex, as [`super::skin::SkinMesh`] has them).
+    #[must_use]
+    pub fn of_skin(
+        model: &BodyModel,
+        triangles: &[[u32; 3]],
+        influences: &[[(u16, f32); INFLUENCES]],
+    ) -> Self {
+        let pairs: Vec<(usize, usize)> = LIMB_ROOTS
+            .iter()
+            .filter_map(|name| {
+                let limb = model.joint_index(name)?;
+                Some((model.joints[limb].parent?, limb))
+            })
+            .collect();
+        let weight = |w: &[(u16, f32); INFLUENCES], joint: usize| -> f32 {
+            w.iter()
+                .filter(|(j, _)| usize::from(*j) == joint)
+                .map(|(_, weight)| *weight)
+                .sum()
+        };
+        let in_band: Vec<bool> = influences
+            .iter()
+            .map(|w| {
+                pairs.iter().any(|&(trunk, limb)| {
+                    weight(w, trunk) >= BAND_WEIGHT && weight(w, limb) >= BAND_WEIGHT
+                })
+            })
+            .collect();
+        let searched: Vec<[u32; 3]> = triangles
+            .iter()
+            .filter(|t| {
+                t.iter()
+                    .any(|&v| in_band.get(v as usize).copied().unwrap_or(false))
+            })
+            .copied()
+            .collect();
+        let joints = searched
+            .iter()
+            .map(|t| influences.get(t[0] as usize).map_or(0, |w| w[0].0))
+            .collect();
+        let mut neighbours = vec![Vec::new(); influences.len()];
+        for t in triangles {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                for (from, to) in [(a, b), (b, a)] {
+                    if let Some(list) = neighbours.get_mut(from as usize)
+                        && !list.contains(&to)
+                    {
+                        list.push(to);
+                    }
+                }
+            }
+        }
+        Self {
+            triangles: searched,
+            joints,
+            parents: model.joints.iter().map(|j| j.parent).collect(),
+            neighbours,
+        }
+    }
+
+    /// Whether the searched triangles `i` and `j` belong to joints that
+    /// meet (the same joint, or a joint and its parent).
+    fn meet(&self, i: usize, j: usize) -> bool {
+        let (a, b) = (usize::from(self.joints[i]), usize::from(self.joints[j]));
+        let parent = |joint: usize| self.parents.get(joint).copied().flatten();
+        a == b || parent(a) == Some(b) || parent(b) == Some(a)
+    }
+
+    /// The searched triangles' pairs that cross at a joint in `positions`.
+    #[must_use]
+    pub fn crossing_pairs(&self, positions: &[Point3<f64>]) -> Vec<(usize, usize)> {
+        self_intersections(positions, &self.triangles, CELL_M)
+            .into_iter()
+            .filter(|&(i, j)| self.meet(i, j))
+            .collect()
+    }
+
+    /// Takes apart the crossings at the shoulders and hips of a skin posed
+    /// at `positions` (its bind pose at `positions_bind`, where it crosses
+    /// nowhere).
+    pub fn untangle(
+        &self,
+        positions_bind: &[Point3<f64>],
+        positions: &mut [Point3<f64>],
+    ) -> Untangled {
+        let mut report = Untangled::default();
+        if positions.len() != positions_bind.len() || positions.len() != self.neighbours.len() {
+            return report;
+        }
+        for round in 0..=MAX_ROUNDS {
+            let pairs = self.crossing_pairs(positions);
+            report.pairs_left = pairs.len();
+            if pairs.is_empty() || round == MAX_ROUNDS {
+                break;
+            }
+            let mut moves = vec![(Vector3::zeros(), 0_u32); positions.len()];
+            for &(i, j) in &pairs {
+                let (mut straddles, mut asked) = (false, false);
+                for (a, b) in [(i, j), (j, i)] {
+                    let (straddle, ask) = separate(
+                        positions_bind,
+                        positions,
+                        (self.triangles[a], self.triangles[b]),
+                        &mut moves,
+                    );
+                    straddles |= straddle;
+                    asked |= ask;
+                }
+                if straddles || !asked {
+                    for v in self.triangles[i].iter().chain(&self.triangles[j]) {
+                        self.toward_neighbours(positions, *v as usize, &mut moves);
+                    }
+                }
+            }
+            for (x, (sum, count)) in positions.iter_mut().zip(&moves) {
+                if *count > 0 {
+                    *x += sum / f64::from(*count);
+                }
+            }
+            report.rounds = round + 1;
+        }
+        report
+    }
+
+    /// Asks vertex `v` half way to its neighbours' mean.
+    fn toward_neighbours(
+        &self,
+        positions: &[Point3<f64>],
+        v: usize,
+        moves: &mut [(Vector3<f64>, u32)],
+    ) {
+        let neighbours = &self.neighbours[v];
+        if neighbours.is_empty() {
+            return;
+        }
+        let mean = neighbours
+            .iter()
+            .map(|&u| positions[u as usize].coords)
+            .sum::<Vector3<f64>>()
+            / neighbours.len() as f64;
+        let entry = &mut moves[v];
+        entry.0 += (mean - positions[v].coords) * 0.5;
+        entry.1 += 1;
+    }
+}
+
+/// Asks each corner of `a` that lies on the wrong side of `b` (against
+/// the bind pose) back to its side, `b` giving way; returns whether `a`
+/// straddles `b`'s plane in the bind pose, and whether a corner was
+/// asked to move.
+fn separate(
+    positions_bind: &[Point3<f64>],
+    positions: &[Point3<f64>],
+    (a, b): ([u32; 3], [u32; 3]),
+    moves: &mut [(Vector3<f64>, u32)],
+) -> (bool, bool) {
+    let at = |x: &[Point3<f64>], v: u32| x[v as usize];
+    let normal = |x: &[Point3<f64>]| {
+        (at(x, b[1]) - at(x, b[0]))
+            .cross(&(at(x, b[2]) - at(x, b[0])))
+            .try_normalize(1e-18)
+    };
+    let (Some(normal_bind), Some(normal_posed)) = (normal(positions_bind), normal(positions))
+    else {
+        return (false, false);
+    };
+    let sides_bind =
+        a.map(|v| normal_bind.dot(&(at(positions_bind, v) - at(positions_bind, b[0]))));
+    let mut asked = false;
+    for (&v, &side_bind) in a.iter().zip(&sides_bind) {
+        // Within a tenth of a millimetre of the plane, no side to keep.
+        if side_bind.abs() < SIDE_MIN_M {
+            continue;
+        }
+        let sign = side_bind.signum();
+        let side = normal_posed.dot(&(at(positions, v) - at(positions, b[0])));
+        if sign * (side - sign * GAP_M) < 0.0 {
+            let delta = normal_posed * (sign * GAP_M - side);
+            let entry = &mut moves[v as usize];
+            entry.0 += delta * 0.5;
+            entry.1 += 1;
+            asked = true;
+            for &u in &b {
+                let entry = &mut moves[u as usize];
+                entry.0 -= delta * (0.5 / 3.0);
+                entry.1 += 1;
+            }
+        }
+    }
+    let straddles = sides_bind.iter().any(|&s| s > 0.0) && sides_bind.iter().any(|&s| s < 0.0);
+    (straddles, asked)
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::*;
+
+    /// Two triangles of one joint, `a` flat at the origin and `b` a
+    /// centimetre above it, and their untangling.
+    fn two_sheets() -> (Vec<Point3<f64>>, Untangle) {
+        let bind = vec![
+            Point3::new(-0.05, -0.05, 0.0),
+            Point3::new(0.05, -0.05, 0.0),
+            Point3::new(0.0, 0.05, 0.0),
+            Point3::new(-0.04, -0.04, 0.01),
+            Point3::new(0.04, -0.04, 0.01),
+            Point3::new(0.0, 0.04, 0.01),
+        ];
+        let triangles = vec![[0, 1, 2], [3, 4, 5]];
+        let neighbours = vec![
+            vec![1, 2],
+            vec![0, 2],
+            vec![0, 1],
+            vec![4, 5],
+            vec![3, 5],
+            vec![3, 4],
+        ];
+        let untangle = Untangle {
+            triangles,
+            joints: vec![0, 0],
+            parents: vec![None],
+            neighbours,
+        };
+        (bind, untangle)
+    }
+
+    #[test]
+    fn a_sheet_pushed_through_another_goes_back_to_its_side() {
+        let (bind, untangle) = two_sheets();
+        assert!(untangle.crossing_pairs(&bind).is_empty());
+        // The upper sheet tilted down through the lower one.
+        let mut posed = bind.clone();
+        posed[3].z = -0.01;
+        posed[4].z = 0.012;
+        posed[5].z = -0.008;
+        assert_eq!(untangle.crossing_pairs(&posed), vec![(0, 1)]);
+        let report = untangle.untangle(&bind, &mut posed);
+        assert_eq!(report.pairs_left, 0, "{report:?}");
+        assert!(report.rounds >= 1);
+        assert!(untangle.crossing_pairs(&posed).is_empty());
+        // Each corner of the upper sheet is back above the lower one's
+        // plane, the lower one having given way downward.
+        let lower = (posed[1] - posed[0]).cross(&(posed[2] - posed[0]));
+        for v in 3..6 {
+            assert!(lower.dot(&(posed[v] - posed[0])) > 0.0, "vertex {v}");
+        }
+        assert!(posed[..3].iter().any(|x| x.z < 0.0));
+        // Only along the sheets' normals: nothing slid sideways.
+        for (x, b) in posed.iter().zip(&bind) {
+            assert!((x.x - b.x).abs() < 1e-3 && (x.y - b.y).abs() < 1e-3);
+        }
+    }
+
+    #[test]
+    fn triangles_of_joints_that_do_not_meet_are_left_crossed() {
+        // Contact between parts (a hand against a thigh) is not a fold.
+        let (bind, mut untangle) = two_sheets();
+        untangle.joints = vec![0, 2];
+        untangle.parents = vec![None, Some(0), Some(1)];
+        let mut posed = bind.clone();
+        posed[3].z = -0.01;
+        posed[5].z = -0.008;
+        let before = posed.clone();
+        assert_eq!(untangle.untangle(&bind, &mut posed), Untangled::default());
+        assert_eq!(posed, before);
+    }
+
+    #[test]
+    fn the_bind_pose_is_left_as_it_is() {
+        let (_, _, _, skin) = crate::body::skin::standard_skin(1);
+        // The shoulders' and hips' bands: a share of the skin, not all of it.
+        let searched = skin.untangle.triangles.len();
+        assert!(
+            searched > skin.triangles.len() / 10 && searched < skin.triangles.len() / 2,
+            "{searched} of {} triangles",
+            skin.triangles.len()
+        );
+        let mut positions = skin.positions_bind.clone();
+        assert_eq!(skin.untangle(&mut positions), Untangled::default());
+        assert_eq!(positions, skin.positions_bind);
+    }
+}
