@@ -861,7 +861,11 @@ async fn check_timeline_and_body(client: &Client) -> anyhow::Result<()> {
         |n| n.parse::<usize>().is_ok_and(|n| n > 0),
     )
     .await?;
-    println!("the shown frame's skin: {pressed} of its vertices pressed by the contact");
+    let untangled: usize = status(client, "data-skin-untangled").await?.parse()?;
+    println!(
+        "the shown frame's skin: {pressed} of its vertices pressed by the contact and the \
+         untangling; the motion's shoulders or hips untangled in {untangled} frames"
+    );
     let shot = Picture::from_png(&view.screenshot().await?)?;
     let skin = shot.count_where(|[r, g, b]| r > 60 && r > g && g > b && r - b > 30);
     ensure!(skin >= 2000, "the skin is not drawn ({skin} pixels)");

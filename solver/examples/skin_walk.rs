@@ -3,7 +3,8 @@
 //! frame (30 Hz), and the figures of the acceptance printed — the skin's
 //! size, closedness, distance to the implicit surface, and its
 //! self-intersections at the joints (those at the knees and elbows counted
-//! apart: the contact presses them) and between parts.
+//! apart: the contact presses them; after the shoulders' and hips'
+//! untangling) and between parts.
 //!
 //! ```sh
 //! cargo run --release -p solver --example skin_walk [CLIP.bvh]
@@ -140,8 +141,22 @@ fn walk_report(
     let mut hinge_frames = 0;
     let mut by_pair = std::collections::BTreeMap::<(usize, usize), usize>::new();
     let started = Instant::now();
+    let (mut untangle_s, mut untangled_frames, mut most_rounds, mut pressed_pairs) = (0.0, 0, 0, 0);
+    let mut most_moved_m = 0.0_f64;
     for pose in poses {
-        let posed = skin.pose(&model.forward(shape, pose));
+        let kinematics = model.forward(shape, pose);
+        let mut posed = skin.pose_linear(&kinematics);
+        skin.press(&kinematics.world_from_joint, &mut posed);
+        pressed_pairs += skin.untangle.crossing_pairs(&posed).len();
+        let pressed = posed.clone();
+        let untangling = Instant::now();
+        let report = skin.untangle(&mut posed);
+        untangle_s += untangling.elapsed().as_secs_f64();
+        for (a, b) in posed.iter().zip(&pressed) {
+            most_moved_m = most_moved_m.max((a - b).norm());
+        }
+        untangled_frames += usize::from(report.rounds > 0);
+        most_rounds = most_rounds.max(report.rounds);
         let crossings = skin.crossings(model, &posed);
         joint_frames += usize::from(crossings.at_joints > 0);
         let at_hinge = crossings
@@ -196,6 +211,13 @@ fn walk_report(
             println!("  {a} – {b}: {count}");
         }
     }
+    println!(
+        "untangling: {pressed_pairs} crossing pairs at the shoulders and hips after the contact, \
+         in {untangled_frames} frames, taken apart in at most {most_rounds} rounds, no vertex \
+         moved over {:.1} mm; {:.1} ms a frame (one search in a frame that crosses nowhere)",
+        1e3 * most_moved_m,
+        1e3 * untangle_s / poses.len().max(1) as f64
+    );
     println!(
         "walk, {} frames: {joint_frames} with crossings at a joint (at most {worst} triangle \
          pairs; {hinge_frames} of them at a knee or an elbow), {contact_frames} with contacts \

@@ -1086,7 +1086,7 @@ impl App {
     }
 
     /// The status line's `data-` attributes, for tests and scripts.
-    fn status_attributes(&self, rate_hz: f64) -> [(&'static str, String); 18] {
+    fn status_attributes(&self, rate_hz: f64) -> [(&'static str, String); 19] {
         [
             (
                 "data-backend",
@@ -1105,6 +1105,15 @@ impl App {
             ("data-bad-messages", self.stats.bad_messages.to_string()),
             ("data-timeline-frame", self.timeline.frame.to_string()),
             ("data-skin-pressed", self.timeline.skin_pressed.to_string()),
+            (
+                "data-skin-untangled",
+                self.timeline
+                    .motion
+                    .as_ref()
+                    .and_then(|m| m.skin.as_ref())
+                    .map_or(0, crate::skin_view::SkinView::untangled_frames)
+                    .to_string(),
+            ),
             (
                 "data-skin-triangles",
                 self.scene

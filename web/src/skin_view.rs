@@ -3,15 +3,19 @@
 //! frames of every frame; the page poses it per shown frame by linear blend
 //! skinning, `x = Σ_j w_j T_j(frame) T_j(bind)⁻¹ x_bind`, then presses the
 //! knees' and elbows' creases and the upper arms against the trunk as the
-//! solver does ([`solver::body::contact`]), and shades it with normals
+//! solver does ([`solver::body::contact`]), adds the frame's untangling of
+//! the shoulders and hips that the worker computed
+//! ([`solver::body::untangle::FrameOffsets`]), and shades it with normals
 //! recomputed from the posed triangles.
 
 use glam::{Affine3A, Quat, Vec3};
 use nalgebra::Point3;
 use solver::body::contact::{ContactArrays, HingeContact, SideArrays, SideContact};
+use solver::body::untangle::FrameOffsets;
 use wasm_bindgen::{JsCast, JsValue};
 
-/// How far the contact must move a vertex to count it as pressed, metres.
+/// How far the contact and the untangling must move a vertex to count it as
+/// pressed, metres.
 const PRESSED_M: f64 = 1e-4;
 
 /// A posed skin vertex as the scene's mesh pipeline reads it.
@@ -39,6 +43,8 @@ pub struct SkinView {
     contacts: Vec<HingeContact>,
     /// The upper arms' contacts with the trunk.
     sides: Vec<SideContact>,
+    /// Per frame, what the untangling moved.
+    untangled: FrameOffsets,
 }
 
 /// `[tx, ty, tz, qi, qj, qk, qw]` as a rigid frame.
@@ -120,6 +126,11 @@ impl SkinView {
             levels: typed::<js_sys::Float32Array>(message, "side_levels")?.to_vec(),
         }
         .sides()?;
+        let untangled = FrameOffsets {
+            counts: typed::<js_sys::Uint32Array>(message, "untangle_counts")?.to_vec(),
+            vertices: typed::<js_sys::Uint32Array>(message, "untangle_vertices")?.to_vec(),
+            offsets_m: typed::<js_sys::Float32Array>(message, "untangle_offsets")?.to_vec(),
+        };
         let consistent = influences.len() == positions_bind.len()
             && contacts.iter().all(|c| {
                 c.joints.iter().all(|&j| usize::from(j) < joint_count)
@@ -138,7 +149,12 @@ impl SkinView {
                 .iter()
                 .all(|&v| (v as usize) < positions_bind.len())
             && influences.iter().flatten().all(|&(j, _)| j < joint_count)
-            && joint_frames.iter().all(|f| f.len() == joint_count);
+            && joint_frames.iter().all(|f| f.len() == joint_count)
+            && untangled.counts.len() == joint_frames.len()
+            && untangled
+                .vertices
+                .iter()
+                .all(|&v| (v as usize) < positions_bind.len());
         consistent.then_some(Self {
             positions_bind,
             triangles,
@@ -148,6 +164,7 @@ impl SkinView {
             parents,
             contacts,
             sides,
+            untangled,
         })
     }
 
@@ -163,14 +180,18 @@ impl SkinView {
         self.positions_bind.len()
     }
 
+    /// Frames of the motion whose shoulders or hips the worker untangled.
+    #[must_use]
+    pub fn untangled_frames(&self) -> usize {
+        self.untangled.counts.iter().filter(|&&c| c > 0).count()
+    }
+
     /// The skin posed at `frame` (clamped to the motion), into `out`;
-    /// returns how many vertices the contact moved by more than a tenth of a
-    /// millimetre.
+    /// returns how many vertices the contact and the untangling moved by
+    /// more than a tenth of a millimetre.
     pub fn pose(&self, frame: usize, out: &mut Vec<MeshVertex>) -> usize {
-        let Some(frames) = self
-            .joint_frames
-            .get(frame.min(self.joint_frames.len().saturating_sub(1)))
-        else {
+        let frame = frame.min(self.joint_frames.len().saturating_sub(1));
+        let Some(frames) = self.joint_frames.get(frame) else {
             return 0;
         };
         let moves: Vec<Affine3A> = frames
@@ -218,6 +239,8 @@ impl SkinView {
             &world_from_joint,
             &mut positions,
         );
+        // Checked against the frames when the message arrived.
+        self.untangled.apply(frame, &mut positions);
         let mut pressed = 0;
         for (vertex, x) in out.iter_mut().zip(&positions) {
             let skinned = Point3::from(vertex.position_in_world.map(f64::from));

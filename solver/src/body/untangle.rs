@@ -39,7 +39,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::BodyModel;
 use super::mesh::self_intersections;
-use super::skin::INFLUENCES;
+use super::skin::{INFLUENCES, SkinMesh};
 
 /// The least weight of both the trunk's and the limb's joint that puts a
 /// vertex in a shoulder's or a hip's band.
@@ -235,6 +235,81 @@ impl Untangle {
     }
 }
 
+/// What the untangling moved in each frame of a motion, as flat arrays for
+/// the worker's message: the page poses and presses the skin itself, but
+/// the crossing search costs more than drawing a frame, so the worker
+/// untangles each frame once and the page adds these offsets.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameOffsets {
+    /// Per frame, how many vertices it moved.
+    pub counts: Vec<u32>,
+    /// The moved vertices, frame after frame.
+    pub vertices: Vec<u32>,
+    /// Their offsets, `[dx, dy, dz]` each, world metres.
+    pub offsets_m: Vec<f32>,
+}
+
+impl FrameOffsets {
+    /// The skin's untangling over `poses` of `model` with `shape`.
+    #[must_use]
+    pub fn of_motion(
+        model: &BodyModel,
+        shape: &[f64],
+        skin: &SkinMesh,
+        poses: &[Vec<f64>],
+    ) -> Self {
+        let mut out = Self::default();
+        for pose in poses {
+            let kinematics = model.forward(shape, pose);
+            let mut positions = skin.pose_linear(&kinematics);
+            skin.press(&kinematics.world_from_joint, &mut positions);
+            let pressed = positions.clone();
+            skin.untangle(&mut positions);
+            let mut count = 0_u32;
+            for (v, (after, before)) in positions.iter().zip(&pressed).enumerate() {
+                let offset = after - before;
+                if offset != Vector3::zeros()
+                    && let Ok(v) = u32::try_from(v)
+                {
+                    out.vertices.push(v);
+                    out.offsets_m.extend(offset.iter().map(|&d| d as f32));
+                    count += 1;
+                }
+            }
+            out.counts.push(count);
+        }
+        out
+    }
+
+    /// Adds frame `frame`'s offsets to a skin posed and pressed at
+    /// `positions`; `false` (nothing moved) if the arrays disagree or name a
+    /// vertex beyond `positions`.
+    pub fn apply(&self, frame: usize, positions: &mut [Point3<f64>]) -> bool {
+        let total: usize = self.counts.iter().map(|&c| c as usize).sum();
+        if total != self.vertices.len() || 3 * total != self.offsets_m.len() {
+            return false;
+        }
+        let Some(&count) = self.counts.get(frame) else {
+            return false;
+        };
+        let start: usize = self.counts[..frame].iter().map(|&c| c as usize).sum();
+        let range = start..start + count as usize;
+        if self.vertices[range.clone()]
+            .iter()
+            .any(|&v| v as usize >= positions.len())
+        {
+            return false;
+        }
+        for (&v, d) in self.vertices[range.clone()]
+            .iter()
+            .zip(self.offsets_m[3 * range.start..3 * range.end].chunks_exact(3))
+        {
+            positions[v as usize] += Vector3::new(d[0], d[1], d[2]).cast::<f64>();
+        }
+        true
+    }
+}
+
 /// Asks each corner of `a` that lies on the wrong side of `b` (against
 /// the bind pose) back to its side, `b` giving way; returns whether `a`
 /// straddles `b`'s plane in the bind pose, and whether a corner was
@@ -357,6 +432,71 @@ mod tests {
         let before = posed.clone();
         assert_eq!(untangle.untangle(&bind, &mut posed), Untangled::default());
         assert_eq!(posed, before);
+    }
+
+    #[test]
+    fn frame_offsets_carry_the_untangling_to_a_pressed_skin() {
+        // Two frames of the two sheets: apart, then crossed. A hand-made
+        // skin needs no body: the offsets are what `untangle` moved.
+        let (bind, untangle) = two_sheets();
+        let mut crossed = bind.clone();
+        crossed[3].z = -0.01;
+        crossed[5].z = -0.008;
+        let mut untangled = crossed.clone();
+        untangle.untangle(&bind, &mut untangled);
+        let mut offsets = FrameOffsets {
+            counts: vec![0],
+            ..FrameOffsets::default()
+        };
+        let moved: Vec<usize> = (0..bind.len())
+            .filter(|&v| untangled[v] != crossed[v])
+            .collect();
+        offsets
+            .counts
+            .push(u32::try_from(moved.len()).expect("small"));
+        for &v in &moved {
+            offsets.vertices.push(u32::try_from(v).expect("small"));
+            let d = untangled[v] - crossed[v];
+            offsets.offsets_m.extend(d.iter().map(|&x| x as f32));
+        }
+        let mut first = bind.clone();
+        assert!(offsets.apply(0, &mut first));
+        assert_eq!(first, bind);
+        let mut second = crossed.clone();
+        assert!(offsets.apply(1, &mut second));
+        for (a, b) in second.iter().zip(&untangled) {
+            // Carried as f32.
+            assert!((a - b).norm() < 1e-8);
+        }
+        assert!(untangle.crossing_pairs(&second).is_empty());
+        // Arrays that disagree, or a frame beyond them, move nothing.
+        assert!(!offsets.apply(2, &mut second));
+        offsets.offsets_m.pop();
+        let before = second.clone();
+        assert!(!offsets.apply(1, &mut second));
+        assert_eq!(second, before);
+    }
+
+    #[test]
+    fn a_motions_offsets_take_the_pressed_skin_to_the_posed_one() {
+        let (model, shape, _, skin) = crate::body::skin::standard_skin(1);
+        let mut lowered = model.rest_pose();
+        for (dof, degrees) in [("LeftArm.flex", 25.0), ("LeftUpLeg.flex", 70.0)] {
+            lowered[model.dof_index(dof).expect("dof")] = f64::to_radians(degrees);
+        }
+        let poses = [skin.bind_pose.clone(), lowered];
+        let offsets = FrameOffsets::of_motion(&model, &shape, &skin, &poses);
+        assert_eq!(offsets.counts.len(), 2);
+        assert_eq!(offsets.counts[0], 0, "the bind pose crosses nowhere");
+        for (frame, pose) in poses.iter().enumerate() {
+            let kinematics = model.forward(&shape, pose);
+            let mut positions = skin.pose_linear(&kinematics);
+            skin.press(&kinematics.world_from_joint, &mut positions);
+            assert!(offsets.apply(frame, &mut positions));
+            for (a, b) in positions.iter().zip(&skin.pose(&kinematics)) {
+                assert!((a - b).norm() < 1e-6, "frame {frame}");
+            }
+        }
     }
 
     #[test]

@@ -837,8 +837,11 @@ fn post_fitted_parts(
 /// `joint_frames` (`Float32Array`, the same per joint per frame of `poses`)
 /// and `parents` (`Int32Array`, −1 for the root); the knees' and elbows'
 /// contacts as `contact_joints`, `contact_counts`, `contact_vertices` and
-/// `contact_limits` ([`solver::body::contact::ContactArrays`]), and the upper
-/// arms' with the trunk as `side_…` ([`solver::body::contact::SideArrays`]).
+/// `contact_limits` ([`solver::body::contact::ContactArrays`]), the upper
+/// arms' with the trunk as `side_…` ([`solver::body::contact::SideArrays`]),
+/// and each frame's untangling of the shoulders and hips as
+/// `untangle_counts`, `untangle_vertices` and `untangle_offsets`
+/// ([`solver::body::untangle::FrameOffsets`]).
 /// `{kind: "skin", error}` if the skin could not be built.
 pub(crate) fn post_skin(
     scope: &DedicatedWorkerGlobalScope,
@@ -919,6 +922,18 @@ pub(crate) fn post_skin(
             ] {
                 message.typed(name, js_sys::Float32Array::from(&values[..]));
             }
+            let untangled =
+                solver::body::untangle::FrameOffsets::of_motion(model, shape, skin, poses);
+            for (name, values) in [
+                ("untangle_counts", &untangled.counts),
+                ("untangle_vertices", &untangled.vertices),
+            ] {
+                message.typed(name, js_sys::Uint32Array::from(&values[..]));
+            }
+            message.typed(
+                "untangle_offsets",
+                js_sys::Float32Array::from(&untangled.offsets_m[..]),
+            );
         }
         Err(error) => message.set("error", &JsValue::from_str(error)),
     }
