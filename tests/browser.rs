@@ -861,7 +861,10 @@ async fn check_timeline_and_body(client: &Client) -> anyhow::Result<()> {
         |n| n.parse::<usize>().is_ok_and(|n| n > 0),
     )
     .await?;
+    // The fitted walk's arms swing down against the chest: the worker
+    // untangles the shoulders of many of its frames (50 of 75).
     let untangled: usize = status(client, "data-skin-untangled").await?.parse()?;
+    ensure!(untangled > 0, "no frame of the fitted walk was untangled");
     println!(
         "the shown frame's skin: {pressed} of its vertices pressed by the contact and the \
          untangling; the motion's shoulders or hips untangled in {untangled} frames"
