@@ -1578,7 +1578,8 @@ struct Timeline {
     switches: [HtmlInputElement; 3],
     /// The posed skin of the frame shown (reused).
     skin_vertices: Vec<crate::skin_view::MeshVertex>,
-    /// Vertices of the shown frame's skin that the contact moved.
+    /// Vertices of the shown frame's skin that the contact and the
+    /// untangling moved.
     skin_pressed: usize,
     playing: bool,
     /// Animation time of the frame shown, milliseconds.

@@ -217,6 +217,28 @@ pub fn self_intersections(
     found
 }
 
+/// Per vertex of a mesh of `vertex_count` vertices, the vertices it shares
+/// an edge with, in increasing order (corners beyond `vertex_count` are
+/// left out).
+#[must_use]
+pub fn vertex_neighbours(vertex_count: usize, triangles: &[[u32; 3]]) -> Vec<Vec<usize>> {
+    let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); vertex_count];
+    for t in triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
+            if a < vertex_count && b < vertex_count {
+                neighbours[a].push(b);
+                neighbours[b].push(a);
+            }
+        }
+    }
+    for list in &mut neighbours {
+        list.sort_unstable();
+        list.dedup();
+    }
+    neighbours
+}
+
 /// Area-weighted vertex normals (unit, outward for counter-clockwise
 /// triangles).
 #[must_use]

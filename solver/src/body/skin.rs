@@ -1467,18 +1467,7 @@ fn skin_weights(
                 .map(move |d| if total > 0.0 { d / total } else { d })
         })
         .collect();
-    let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); positions.len()];
-    for t in triangles {
-        for k in 0..3 {
-            let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
-            neighbours[a].push(b);
-            neighbours[b].push(a);
-        }
-    }
-    for list in &mut neighbours {
-        list.sort_unstable();
-        list.dedup();
-    }
+    let neighbours = super::mesh::vertex_neighbours(positions.len(), triangles);
     let (edge_sum, edge_count) = neighbours
         .iter()
         .enumerate()

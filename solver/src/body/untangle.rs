@@ -29,8 +29,9 @@
 //! pose (two near-coplanar neighbours of a fold), sides say nothing: the
 //! pair's vertices are also drawn half way to their neighbours' mean, which
 //! unfolds the crease; so are they where no vertex had a side to go back to
-//! (each within 0.1 mm of the other's plane in the bind pose). Each vertex takes the mean of what its pairs ask.
-//! Rounds repeat until no pair crosses, at most [`MAX_ROUNDS`].
+//! (each within 0.1 mm of the other's plane in the bind pose). Each vertex
+//! takes the mean of what its pairs ask. Rounds repeat until no pair
+//! crosses, at most [`MAX_ROUNDS`].
 //!
 //! The bind pose crosses nowhere, so it is left exactly as it is; a pose
 //! that crosses nowhere in the bands costs one search.
@@ -38,7 +39,7 @@
 use nalgebra::{Point3, Vector3};
 
 use super::BodyModel;
-use super::mesh::self_intersections;
+use super::mesh::{self_intersections, vertex_neighbours};
 use super::skin::{INFLUENCES, SkinMesh};
 
 /// The least weight of both the trunk's and the limb's joint that puts a
@@ -70,10 +71,11 @@ pub struct Untangle {
     pub triangles: Vec<[u32; 3]>,
     /// Each searched triangle's joint (its first corner's heaviest).
     pub joints: Vec<u16>,
-    /// Per joint of the model, its parent.
-    pub parents: Vec<Option<usize>>,
+    /// Per pair of the model's joints, whether they meet at a joint
+    /// ([`BodyModel::meet_at_a_joint`]).
+    pub meet: Vec<Vec<bool>>,
     /// Per vertex, the vertices it shares an edge with.
-    pub neighbours: Vec<Vec<u32>>,
+    pub neighbours: Vec<Vec<usize>>,
 }
 
 /// What one pose's untangling did.
@@ -128,24 +130,18 @@ impl Untangle {
             .iter()
             .map(|t| influences.get(t[0] as usize).map_or(0, |w| w[0].0))
             .collect();
-        let mut neighbours = vec![Vec::new(); influences.len()];
-        for t in triangles {
-            for k in 0..3 {
-                let (a, b) = (t[k], t[(k + 1) % 3]);
-                for (from, to) in [(a, b), (b, a)] {
-                    if let Some(list) = neighbours.get_mut(from as usize)
-                        && !list.contains(&to)
-                    {
-                        list.push(to);
-                    }
-                }
-            }
-        }
+        let joint_count = model.joints.len();
         Self {
             triangles: searched,
             joints,
-            parents: model.joints.iter().map(|j| j.parent).collect(),
-            neighbours,
+            meet: (0..joint_count)
+                .map(|a| {
+                    (0..joint_count)
+                        .map(|b| model.meet_at_a_joint(a, b))
+                        .collect()
+                })
+                .collect(),
+            neighbours: vertex_neighbours(influences.len(), triangles),
         }
     }
 
@@ -153,8 +149,11 @@ impl Untangle {
     /// meet (the same joint, or a joint and its parent).
     fn meet(&self, i: usize, j: usize) -> bool {
         let (a, b) = (usize::from(self.joints[i]), usize::from(self.joints[j]));
-        let parent = |joint: usize| self.parents.get(joint).copied().flatten();
-        a == b || parent(a) == Some(b) || parent(b) == Some(a)
+        self.meet
+            .get(a)
+            .and_then(|row| row.get(b))
+            .copied()
+            .unwrap_or(false)
     }
 
     /// The searched triangles' pairs that cross at a joint in `positions`.
@@ -226,7 +225,7 @@ impl Untangle {
         }
         let mean = neighbours
             .iter()
-            .map(|&u| positions[u as usize].coords)
+            .map(|&u| positions[u].coords)
             .sum::<Vector3<f64>>()
             / neighbours.len() as f64;
         let entry = &mut moves[v];
@@ -376,18 +375,11 @@ mod tests {
             Point3::new(0.0, 0.04, 0.01),
         ];
         let triangles = vec![[0, 1, 2], [3, 4, 5]];
-        let neighbours = vec![
-            vec![1, 2],
-            vec![0, 2],
-            vec![0, 1],
-            vec![4, 5],
-            vec![3, 5],
-            vec![3, 4],
-        ];
+        let neighbours = vertex_neighbours(bind.len(), &triangles);
         let untangle = Untangle {
             triangles,
             joints: vec![0, 0],
-            parents: vec![None],
+            meet: vec![vec![true]],
             neighbours,
         };
         (bind, untangle)
@@ -424,8 +416,13 @@ mod tests {
     fn triangles_of_joints_that_do_not_meet_are_left_crossed() {
         // Contact between parts (a hand against a thigh) is not a fold.
         let (bind, mut untangle) = two_sheets();
+        // Joints 0 and 2 of a chain 0–1–2.
         untangle.joints = vec![0, 2];
-        untangle.parents = vec![None, Some(0), Some(1)];
+        untangle.meet = vec![
+            vec![true, true, false],
+            vec![true, true, true],
+            vec![false, true, true],
+        ];
         let mut posed = bind.clone();
         posed[3].z = -0.01;
         posed[5].z = -0.008;
