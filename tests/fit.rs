@@ -523,6 +523,7 @@ struct Walk {
     model: BodyModel,
     shape: Vec<f64>,
     poses: Vec<Vec<f64>>,
+    body: solver::body::metaballs::MetaballBody,
     skin: solver::body::skin::SkinMesh,
 }
 
@@ -546,6 +547,7 @@ fn walk() -> anyhow::Result<&'static Walk> {
                 model,
                 shape: walk.shape,
                 poses: walk.poses,
+                body,
                 skin,
             })
         };
@@ -566,6 +568,7 @@ fn a_real_walk_skin_crosses_nowhere_at_the_joints() -> anyhow::Result<()> {
         shape,
         poses,
         skin,
+        ..
     } = walk()?;
     let mut untangled_frames = 0;
     for (frame, pose) in poses.iter().enumerate() {
@@ -591,6 +594,42 @@ fn a_real_walk_skin_crosses_nowhere_at_the_joints() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The walk's skin lies within a centimetre of its metaballs' implicit
+/// surface: every vertex, and every face's centre (the faces that bridged
+/// the armpits' creases or spanned the shoulders' curve split at build).
+#[test]
+fn a_real_walk_skin_lies_within_a_centimetre_of_the_implicit_surface() -> anyhow::Result<()> {
+    let Walk {
+        model,
+        shape,
+        body,
+        skin,
+        ..
+    } = walk()?;
+    let kinematics = model.forward(shape, &skin.bind_pose);
+    let faces = solver::body::skin::face_deviation(
+        body,
+        &kinematics,
+        &skin.positions_bind,
+        &skin.triangles,
+    );
+    anyhow::ensure!(
+        skin.deviation.max_m < 0.01 && faces.max_m < 0.01,
+        "vertices {:?}, faces {faces:?}",
+        skin.deviation
+    );
+    println!(
+        "CMU 131_01 skin, {} triangles, from its implicit surface: vertices RMS {:.1} mm, max \
+         {:.1} mm; face centres RMS {:.1} mm, max {:.1} mm",
+        skin.triangles.len(),
+        1e3 * skin.deviation.rms_m,
+        1e3 * skin.deviation.max_m,
+        1e3 * faces.rms_m,
+        1e3 * faces.max_m
+    );
+    Ok(())
+}
+
 /// The complete animation model on a real walk (CMU `131_01`, every fourth
 /// frame: 30 Hz), whose knees bend to 134°: its `.glb` carries the knees'
 /// and elbows' contact as morph targets. Written with its expectations for
@@ -602,6 +641,7 @@ fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
         shape,
         poses,
         skin,
+        ..
     } = walk()?;
     let glb = solver::gltf::to_glb(model, shape, skin, poses, 4.0 / 120.0)?;
     let json_length = u32::from_le_bytes(glb[12..16].try_into()?) as usize;

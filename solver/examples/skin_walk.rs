@@ -37,8 +37,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let body = MetaballBody::standard(&model, &walk.shape);
     let started = Instant::now();
     let mut config = SkinConfig {
-        // `SKIN_REFINE_FACES=1`: the faces far from the implicit surface split.
-        refine_far_faces: std::env::var("SKIN_REFINE_FACES").is_ok_and(|v| v == "1"),
+        // `SKIN_REFINE_FACES=0`: the faces far from the implicit surface left
+        // unsplit.
+        refine_far_faces: !std::env::var("SKIN_REFINE_FACES").is_ok_and(|v| v == "0"),
         ..SkinConfig::default()
     };
     if let Some(blend_m) = std::env::var("SKIN_BLEND_M")

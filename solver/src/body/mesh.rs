@@ -165,24 +165,54 @@ pub fn self_intersections(
     triangles: &[[u32; 3]],
     cell_m: f64,
 ) -> Vec<(usize, usize)> {
-    let corner = |t: &[u32; 3], k: usize| positions[t[k] as usize];
+    intersections_of_active(positions, triangles, cell_m, None)
+}
+
+/// [`self_intersections`] restricted to the pairs with at least one
+/// triangle marked in `active` (all of them when `None`): after a repair
+/// that moved a few vertices, only the triangles touching them can cross
+/// anew, and the grid holds only the cells those reach.
+#[must_use]
+pub fn intersections_of_active(
+    positions: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+    cell_m: f64,
+    active: Option<&[bool]>,
+) -> Vec<(usize, usize)> {
+    let is_active = |index: usize| active.is_none_or(|a| a.get(index).copied().unwrap_or(false));
     #[allow(
         clippy::cast_possible_truncation,
         reason = "cell indices of a body-sized mesh"
     )]
     let cell = |x: f64| (x / cell_m).floor() as i64;
-    let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
-    for (index, t) in triangles.iter().enumerate() {
-        let (mut low, mut high) = (corner(t, 0), corner(t, 0));
-        for k in 1..3 {
-            let p = corner(t, k);
+    let cells_of = |t: &[u32; 3]| {
+        let (mut low, mut high) = (positions[t[0] as usize], positions[t[0] as usize]);
+        for &v in &t[1..] {
+            let p = positions[v as usize];
             low = low.inf(&p);
             high = high.sup(&p);
         }
-        for i in cell(low.x)..=cell(high.x) {
-            for j in cell(low.y)..=cell(high.y) {
-                for k in cell(low.z)..=cell(high.z) {
-                    grid.entry((i, j, k)).or_default().push(index);
+        (cell(low.x)..=cell(high.x)).flat_map(move |i| {
+            (cell(low.y)..=cell(high.y))
+                .flat_map(move |j| (cell(low.z)..=cell(high.z)).map(move |k| (i, j, k)))
+        })
+    };
+    // The active triangles' cells first; the others join only those.
+    let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+    for (index, t) in triangles.iter().enumerate() {
+        if is_active(index) {
+            for key in cells_of(t) {
+                grid.entry(key).or_default().push(index);
+            }
+        }
+    }
+    if active.is_some() {
+        for (index, t) in triangles.iter().enumerate() {
+            if !is_active(index) {
+                for key in cells_of(t) {
+                    if let Some(list) = grid.get_mut(&key) {
+                        list.push(index);
+                    }
                 }
             }
         }
@@ -193,7 +223,10 @@ pub fn self_intersections(
         for (n, &i) in list.iter().enumerate() {
             for &j in &list[n + 1..] {
                 let (ti, tj) = (&triangles[i], &triangles[j]);
-                if ti.iter().any(|v| tj.contains(v)) || !tested.insert((i.min(j), i.max(j))) {
+                if !(is_active(i) || is_active(j))
+                    || ti.iter().any(|v| tj.contains(v))
+                    || !tested.insert((i.min(j), i.max(j)))
+                {
                     continue;
                 }
                 let crosses = |edges: &[u32; 3], face: &[u32; 3]| {
@@ -318,5 +351,20 @@ pub(crate) mod tests {
             found.contains(&(0, 4)) && found.contains(&(3, 4)),
             "{found:?}"
         );
+        // Restricted to active triangles: the pairs with one of them, no
+        // more; none when only a triangle that crosses nothing is active.
+        let mut active = vec![false; triangles.len()];
+        active[3] = true;
+        let with_face = intersections_of_active(&positions, &triangles, 0.5, Some(&active));
+        assert_eq!(with_face, vec![(3, 4)]);
+        active[3] = false;
+        active[4] = true;
+        let with_piercer = intersections_of_active(&positions, &triangles, 0.5, Some(&active));
+        assert_eq!(with_piercer, found);
+        let mut only_tetrahedron = vec![true; triangles.len()];
+        only_tetrahedron[4] = false;
+        let among_faces =
+            intersections_of_active(&positions, &triangles, 0.5, Some(&only_tetrahedron[..2]));
+        assert_eq!(among_faces, vec![(0, 4)]);
     }
 }

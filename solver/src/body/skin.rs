@@ -127,13 +127,14 @@ pub struct SkinConfig {
     /// the B-spline surface.
     pub snap_to_skin: bool,
     /// Whether, after the snap, the faces whose centres still lie farther
-    /// than [`FACE_TOLERANCE_M`] from the implicit surface (they span a
-    /// hollow, such as the crotch's, between vertices on the skin) have
-    /// their edges split and the new vertices snapped, up to four rounds.
-    /// It brings every face within 1 cm in the bind pose, but the new
-    /// vertices sit in the hollows, where linear blend skinning folds them
-    /// when the joints bend (twice the walk's frames crossing at a joint),
-    /// and it triples the build's time: off by default.
+    /// than [`FACE_TOLERANCE_M`] from the implicit surface have their long
+    /// edges split and the new vertices snapped, up to four rounds. Such
+    /// faces are slivers over the shoulders' curve, from the neck to the
+    /// arm, and faces bridging the armpits' creases, between vertices on
+    /// the skin (0.3 % of the faces, up to 24 mm off); the split brings
+    /// every face within 8 mm. The armpits' new vertices sit in the creases,
+    /// which linear blend skinning folds when the arms come down: the
+    /// untangling ([`super::untangle`]) takes those apart.
     pub refine_far_faces: bool,
 }
 
@@ -145,7 +146,7 @@ impl Default for SkinConfig {
             weight_blend_m: 0.12,
             limb_weight_blend_m: 0.16,
             snap_to_skin: true,
-            refine_far_faces: false,
+            refine_far_faces: true,
         }
     }
 }
@@ -279,18 +280,26 @@ pub const FACE_TOLERANCE_M: f64 = 0.008;
 /// Rounds of [`SkinConfig::refine_far_faces`] at most.
 const MAX_REFINE_ROUNDS: usize = 4;
 
-/// The faces farther than [`FACE_TOLERANCE_M`] from the implicit surface.
-/// The first-order distance `|F − T| / |∇F|` at the centre picks the
-/// candidates (most faces are far nearer); those are measured exactly.
+/// The edges of a far face that [`split_edges`] splits: at least this share
+/// of the face's longest.
+const LONG_EDGE_SHARE: f64 = 0.5;
+
+/// The faces farther than [`FACE_TOLERANCE_M`] from the implicit surface,
+/// among those with a vertex from `first_new` on (after a split, the others
+/// are as near as they were). The first-order distance `|F − T| / |∇F|` at
+/// the centre picks the candidates (most faces are far nearer); those are
+/// measured exactly.
 fn far_faces(
     body: &MetaballBody,
     kinematics: &Kinematics,
     positions: &[Point3<f64>],
     triangles: &[[u32; 3]],
+    first_new: usize,
 ) -> Vec<usize> {
     triangles
         .iter()
         .enumerate()
+        .filter(|(_, triangle)| triangle.iter().any(|&v| v as usize >= first_new))
         .filter(|(_, triangle)| {
             let (value, gradient) = body.field_gradient(kinematics, &centre(positions, triangle));
             let first_order_m = (value - THRESHOLD).abs() / gradient.norm().max(1e-12);
@@ -301,9 +310,13 @@ fn far_faces(
         .collect()
 }
 
-/// Splits every edge of the faces `far` at its midpoint on the surface as
-/// it stands (`current`); `spline`, the positions the next snap starts
-/// from, gains the new vertices there. Each triangle touching a split edge
+/// Splits the long edges of the faces `far` (those at least
+/// [`LONG_EDGE_SHARE`] of the face's longest) at their midpoints on the
+/// surface as it stands (`current`); `spline`, the positions the next snap
+/// starts from, gains the new vertices there. The far faces are slivers
+/// across a curve (over the shoulders, from the neck to the arm) or faces
+/// bridging a crease (the armpits): halving their long edges follows the
+/// curve without the slivers' splinters that splitting every edge leaves. Each triangle touching a split edge
 /// is divided into two, three or four, keeping the orientation. The split
 /// is decided per edge, so neighbours agree and the mesh stays closed.
 fn split_edges(
@@ -316,7 +329,14 @@ fn split_edges(
     let mut midpoints: HashMap<(u32, u32), u32> = HashMap::new();
     for &face in far {
         let t = triangles[face];
+        let length = |a: u32, b: u32| (current[a as usize] - current[b as usize]).norm();
+        let longest = length(t[0], t[1])
+            .max(length(t[1], t[2]))
+            .max(length(t[2], t[0]));
         for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+            if length(a, b) < LONG_EDGE_SHARE * longest {
+                continue;
+            }
             midpoints.entry(key(a, b)).or_insert_with(|| {
                 spline.push(nalgebra::center(&current[a as usize], &current[b as usize]));
                 (spline.len() - 1) as u32
@@ -417,9 +437,18 @@ fn snap_without_crossings(
             around[v as usize].push(t);
         }
     }
+    // After a split, only the triangles with a new vertex can cross: the
+    // others are where the last snap left them, crossing nothing.
+    let moving: Option<Vec<bool>> = (fixed > 0).then(|| {
+        triangles
+            .iter()
+            .map(|t| t.iter().any(|&v| v as usize >= fixed))
+            .collect()
+    });
     for _ in 0..MAX_SNAP_ROUNDS {
         let positions = snap.positions(spline);
-        let crossings = super::mesh::self_intersections(&positions, triangles, CELL_M);
+        let crossings =
+            super::mesh::intersections_of_active(&positions, triangles, CELL_M, moving.as_deref());
         if crossings.is_empty() {
             return (positions, snap);
         }
@@ -789,11 +818,13 @@ impl SkinMesh {
             } else {
                 0
             };
+            let mut first_new = 0;
             for _ in 0..rounds {
-                let far = far_faces(body, &kinematics, &snapped, &triangles);
+                let far = far_faces(body, &kinematics, &snapped, &triangles, first_new);
                 if far.is_empty() {
                     break;
                 }
+                first_new = spline_positions.len();
                 triangles = split_edges(&mut spline_positions, &snapped, &triangles, &far);
                 (snapped, snap) = snap_without_crossings(
                     body,
@@ -1666,13 +1697,13 @@ mod tests {
     #[cfg(not(target_arch = "wasm32"))]
     #[test]
     fn far_faces_split_bring_every_face_within_a_centimetre_of_the_skin() {
-        let (model, shape, body, plain) = standard_skin(SkinConfig::default().subdivision_levels);
-        let kinematics = model.forward(&shape, &plain.bind_pose);
+        let (model, shape, body, refined) = standard_skin(SkinConfig::default().subdivision_levels);
+        let kinematics = model.forward(&shape, &refined.bind_pose);
         let config = SkinConfig {
-            refine_far_faces: true,
+            refine_far_faces: false,
             ..SkinConfig::default()
         };
-        let refined = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
+        let plain = SkinMesh::build(&model, &shape, &body, &config).expect("builds");
         let before = face_deviation(&body, &kinematics, &plain.positions_bind, &plain.triangles);
         let after = face_deviation(
             &body,

@@ -33,13 +33,25 @@
 //! takes the mean of what its pairs ask. Rounds repeat until no pair
 //! crosses, at most [`MAX_ROUNDS`].
 //!
+//! After [`SIDES_ROUNDS`] rounds, a pair of neighbouring triangles that
+//! straddle each other's planes in the bind pose (the tight creases of the
+//! armpits, where the faces are split finest) is only unfolded: the sides
+//! its corners would be pushed to can disagree from one round to the next
+//! and keep the fold crossed, while the neighbours' means take it apart.
+//!
+//! Only the first round searches every triangle of the bands: a pair of
+//! triangles that no round moved is as it was, and a pair that crossed had
+//! its corners moved, so later rounds search the triangles the last one
+//! moved against their surroundings
+//! ([`super::mesh::intersections_of_active`]).
+//!
 //! The bind pose crosses nowhere, so it is left exactly as it is; a pose
 //! that crosses nowhere in the bands costs one search.
 
 use nalgebra::{Point3, Vector3};
 
 use super::BodyModel;
-use super::mesh::{self_intersections, vertex_neighbours};
+use super::mesh::{intersections_of_active, vertex_neighbours};
 use super::skin::{INFLUENCES, SkinMesh};
 
 /// The least weight of both the trunk's and the limb's joint that puts a
@@ -50,7 +62,14 @@ pub const BAND_WEIGHT: f32 = 0.05;
 pub const GAP_M: f64 = 0.002;
 
 /// The most rounds of search and repair in one pose.
-pub const MAX_ROUNDS: usize = 50;
+pub const MAX_ROUNDS: usize = 100;
+
+/// Rounds after which a pair of neighbouring triangles (a corner of one
+/// shares an edge with a corner of the other) that straddle each other's
+/// planes in the bind pose is only unfolded
+/// toward the neighbours' means: the sides its vertices are pushed to there
+/// can disagree from round to round and keep a fold crossed.
+pub const SIDES_ROUNDS: usize = 25;
 
 /// How far from the other triangle's plane a vertex must lie in the bind
 /// pose to have a side to keep, metres.
@@ -159,7 +178,17 @@ impl Untangle {
     /// The searched triangles' pairs that cross at a joint in `positions`.
     #[must_use]
     pub fn crossing_pairs(&self, positions: &[Point3<f64>]) -> Vec<(usize, usize)> {
-        self_intersections(positions, &self.triangles, CELL_M)
+        self.crossing_pairs_of(positions, None)
+    }
+
+    /// [`Self::crossing_pairs`] with at least one triangle marked in
+    /// `active` (all when `None`).
+    fn crossing_pairs_of(
+        &self,
+        positions: &[Point3<f64>],
+        active: Option<&[bool]>,
+    ) -> Vec<(usize, usize)> {
+        intersections_of_active(positions, &self.triangles, CELL_M, active)
             .into_iter()
             .filter(|&(i, j)| self.meet(i, j))
             .collect()
@@ -177,8 +206,12 @@ impl Untangle {
         if positions.len() != positions_bind.len() || positions.len() != self.neighbours.len() {
             return report;
         }
+        // After the first round, only triangles the last round moved can
+        // cross: pairs of unmoved ones are as they were, and any that
+        // crossed had their vertices moved.
+        let mut active: Option<Vec<bool>> = None;
         for round in 0..=MAX_ROUNDS {
-            let pairs = self.crossing_pairs(positions);
+            let pairs = self.crossing_pairs_of(positions, active.as_deref());
             report.pairs_left = pairs.len();
             if pairs.is_empty() || round == MAX_ROUNDS {
                 break;
@@ -186,12 +219,14 @@ impl Untangle {
             let mut moves = vec![(Vector3::zeros(), 0_u32); positions.len()];
             for &(i, j) in &pairs {
                 let (mut straddles, mut asked) = (false, false);
+                let unfold_straddling = round >= SIDES_ROUNDS && self.touch(i, j);
                 for (a, b) in [(i, j), (j, i)] {
                     let (straddle, ask) = separate(
                         positions_bind,
                         positions,
                         (self.triangles[a], self.triangles[b]),
                         &mut moves,
+                        unfold_straddling,
                     );
                     straddles |= straddle;
                     asked |= ask;
@@ -207,9 +242,27 @@ impl Untangle {
                     *x += sum / f64::from(*count);
                 }
             }
+            active = Some(
+                self.triangles
+                    .iter()
+                    .map(|t| t.iter().any(|&v| moves[v as usize].1 > 0))
+                    .collect(),
+            );
             report.rounds = round + 1;
         }
         report
+    }
+
+    /// Whether a corner of searched triangle `i` shares an edge with a
+    /// corner of `j`.
+    fn touch(&self, i: usize, j: usize) -> bool {
+        let (ti, tj) = (self.triangles[i], self.triangles[j]);
+        ti.iter().any(|&a| {
+            self.neighbours.get(a as usize).is_some_and(|around| {
+                tj.iter()
+                    .any(|&b| around.binary_search(&(b as usize)).is_ok())
+            })
+        })
     }
 
     /// Asks vertex `v` half way to its neighbours' mean.
@@ -312,12 +365,14 @@ impl FrameOffsets {
 /// Asks each corner of `a` that lies on the wrong side of `b` (against
 /// the bind pose) back to its side, `b` giving way; returns whether `a`
 /// straddles `b`'s plane in the bind pose, and whether a corner was
-/// asked to move.
+/// asked to move. With `unfold_straddling`, a straddling `a` is asked
+/// nothing (the caller unfolds it).
 fn separate(
     positions_bind: &[Point3<f64>],
     positions: &[Point3<f64>],
     (a, b): ([u32; 3], [u32; 3]),
     moves: &mut [(Vector3<f64>, u32)],
+    unfold_straddling: bool,
 ) -> (bool, bool) {
     let at = |x: &[Point3<f64>], v: u32| x[v as usize];
     let normal = |x: &[Point3<f64>]| {
@@ -331,6 +386,10 @@ fn separate(
     };
     let sides_bind =
         a.map(|v| normal_bind.dot(&(at(positions_bind, v) - at(positions_bind, b[0]))));
+    let straddles = sides_bind.iter().any(|&s| s > 0.0) && sides_bind.iter().any(|&s| s < 0.0);
+    if straddles && unfold_straddling {
+        return (true, false);
+    }
     let mut asked = false;
     for (&v, &side_bind) in a.iter().zip(&sides_bind) {
         // Within a tenth of a millimetre of the plane, no side to keep.
@@ -352,7 +411,6 @@ fn separate(
             }
         }
     }
-    let straddles = sides_bind.iter().any(|&s| s > 0.0) && sides_bind.iter().any(|&s| s < 0.0);
     (straddles, asked)
 }
 
