@@ -13,8 +13,9 @@
 //!   frame, `C x`. Joint `j`'s inverse bind matrix is `(C W_j)⁻¹`, `W_j` its
 //!   world frame in the bind pose, so that `C W_j(t) (C W_j)⁻¹ C x =
 //!   C W_j(t) W_j⁻¹ x`: the skin posed as [`SkinMesh::pose_linear`] poses it.
-//! - The knees' and elbows' contact ([`crate::body::contact`]), which
-//!   skinning cannot carry, is one sparse morph target per frame that
+//! - The knees' and elbows' contact ([`crate::body::contact`]) and the
+//!   shoulders' and hips' untangling ([`crate::body::untangle`]), which
+//!   skinning cannot carry, are one sparse morph target per frame that
 //!   presses the skin, switched on at its frame by the animation's
 //!   `weights` channel on `Skin` (target names in the mesh's
 //!   `extras.targetNames`, as Blender reads them): with them the file plays
@@ -32,6 +33,7 @@ use thiserror::Error;
 
 use crate::body::mesh::vertex_normals;
 use crate::body::skin::SkinMesh;
+use crate::body::untangle::FrameOffsets;
 use crate::body::{BodyModel, Kinematics};
 
 /// What can go wrong writing a glTF file.
@@ -218,7 +220,8 @@ fn local_frames(model: &BodyModel, kinematics: &Kinematics) -> Vec<Isometry3<f64
         .collect()
 }
 
-/// The skinned, animated body as a `.glb` file.
+/// The skinned, animated body as a `.glb` file: each frame's skin as
+/// [`SkinMesh::pose`] puts it (skinned, pressed, untangled).
 ///
 /// # Errors
 /// No poses, a frame time that is not positive, a skin of another model,
@@ -228,6 +231,24 @@ pub fn to_glb(
     shape: &[f64],
     skin: &SkinMesh,
     poses: &[Vec<f64>],
+    frame_time_s: f64,
+) -> Result<Vec<u8>, GltfError> {
+    let untangled = FrameOffsets::of_motion(model, shape, skin, poses);
+    to_glb_untangled(model, shape, skin, poses, &untangled, frame_time_s)
+}
+
+/// [`to_glb`] with the motion's untangling already done (what the app's
+/// worker sends the page, [`FrameOffsets::of_motion`]), which costs more
+/// than the rest of the file.
+///
+/// # Errors
+/// As [`to_glb`].
+pub fn to_glb_untangled(
+    model: &BodyModel,
+    shape: &[f64],
+    skin: &SkinMesh,
+    poses: &[Vec<f64>],
+    untangled: &FrameOffsets,
     frame_time_s: f64,
 ) -> Result<Vec<u8>, GltfError> {
     if poses.is_empty() {
@@ -257,7 +278,7 @@ pub fn to_glb(
         .collect();
     let inverse_bind_accessor = buffer.floats(&inverse_binds, "MAT4", 16, None);
     let bind_locals = local_frames(model, &model.forward(shape, &skin.bind_pose));
-    let contact = contact_targets(&mut buffer, model, shape, skin, poses, &convert);
+    let contact = contact_targets(&mut buffer, model, shape, skin, poses, untangled, &convert);
     let mut animation = animation(&mut buffer, model, shape, poses, frame_time_s);
     if !contact.is_empty() {
         // Per frame one weight per target, 1 for the frame's own target and
@@ -489,8 +510,9 @@ fn animation(
 /// starts from nothing as a hinge bends).
 const MORPH_MIN_M: f64 = 1e-4;
 
-/// The contact at the knees and elbows, which glTF's linear blend skinning
-/// cannot do, as one sparse morph target per frame that presses the skin
+/// The contact at the knees and elbows and the untangling at the shoulders
+/// and hips, which glTF's linear blend skinning cannot do, as one sparse
+/// morph target per frame that presses the skin
 /// (the animation's weights switch each on at its frame): for a vertex
 /// whose pressed position `p` differs from its skinned one `l`, the
 /// displacement in the mesh's frame is `C M⁻¹ (p − l)`, `M = Σ_j w_j R_j`
@@ -502,6 +524,7 @@ fn contact_targets(
     shape: &[f64],
     skin: &SkinMesh,
     poses: &[Vec<f64>],
+    untangled: &FrameOffsets,
     convert: &Isometry3<f64>,
 ) -> Vec<(usize, usize)> {
     let mut targets = Vec::new();
@@ -510,6 +533,7 @@ fn contact_targets(
         let skinned = skin.pose_linear(&kinematics);
         let mut pressed = skinned.clone();
         skin.press(&kinematics.world_from_joint, &mut pressed);
+        untangled.apply(frame, &mut pressed);
         let turns: Vec<nalgebra::Matrix3<f64>> = kinematics
             .world_from_joint
             .iter()

@@ -666,13 +666,16 @@ fn post_fitted(
     }
     let ellipsoids = body_frames(&model, shape, &motion.fitted.poses);
     post_fitted_parts(scope, message, motion, &ellipsoids);
-    post_skin(scope, &model, &skin, shape, &motion.fitted.poses);
-    let Ok(skin) = &skin else { return };
-    match solver::gltf::to_glb(
+    let untangled = post_skin(scope, &model, &skin, shape, &motion.fitted.poses);
+    let (Ok(skin), Some(untangled)) = (&skin, untangled) else {
+        return;
+    };
+    match solver::gltf::to_glb_untangled(
         &model,
         shape,
         skin,
         &motion.fitted.poses,
+        &untangled,
         motion.frame_time_s,
     ) {
         Ok(glb) => {
@@ -842,15 +845,18 @@ fn post_fitted_parts(
 /// and each frame's untangling of the shoulders and hips as
 /// `untangle_counts`, `untangle_vertices` and `untangle_offsets`
 /// ([`solver::body::untangle::FrameOffsets`]).
-/// `{kind: "skin", error}` if the skin could not be built.
+/// `{kind: "skin", error}` if the skin could not be built. Returns the
+/// untangling, which the `.glb` export reuses (it costs more than the rest
+/// of the file).
 pub(crate) fn post_skin(
     scope: &DedicatedWorkerGlobalScope,
     model: &BodyModel,
     skin: &Result<SkinMesh, String>,
     shape: &[f64],
     poses: &[Vec<f64>],
-) {
+) -> Option<solver::body::untangle::FrameOffsets> {
     let message = TypedMessage::new("skin");
+    let mut untangled = None;
     match skin {
         Ok(skin) => {
             let positions: Vec<f32> = skin
@@ -922,22 +928,30 @@ pub(crate) fn post_skin(
             ] {
                 message.typed(name, js_sys::Float32Array::from(&values[..]));
             }
-            let untangled =
+            post(
+                scope,
+                &json!({"kind": "progress",
+                        "stage": "untangling the skin's shoulders and hips in each frame",
+                        "done": 0, "total": poses.len()}),
+            );
+            let offsets =
                 solver::body::untangle::FrameOffsets::of_motion(model, shape, skin, poses);
             for (name, values) in [
-                ("untangle_counts", &untangled.counts),
-                ("untangle_vertices", &untangled.vertices),
+                ("untangle_counts", &offsets.counts),
+                ("untangle_vertices", &offsets.vertices),
             ] {
                 message.typed(name, js_sys::Uint32Array::from(&values[..]));
             }
             message.typed(
                 "untangle_offsets",
-                js_sys::Float32Array::from(&untangled.offsets_m[..]),
+                js_sys::Float32Array::from(&offsets.offsets_m[..]),
             );
+            untangled = Some(offsets);
         }
         Err(error) => message.set("error", &JsValue::from_str(error)),
     }
     message.post(scope);
+    untangled
 }
 
 /// Per frame, per joint with a bone, its ellipsoid: centre and the three
