@@ -584,7 +584,8 @@ fn a_real_walk_skin_crosses_nowhere_at_the_joints() -> anyhow::Result<()> {
         );
     }
     // The contact leaves crossings at the shoulders and hips in some frames
-    // (60 of 249); the untangling takes them apart.
+    // (206 of 249, most in the armpits' finest creases); the untangling takes
+    // them apart.
     anyhow::ensure!(untangled_frames > 0, "nothing left to untangle");
     println!(
         "CMU 131_01, {} frames: {untangled_frames} untangled at the shoulders or hips; none \
@@ -632,7 +633,8 @@ fn a_real_walk_skin_lies_within_a_centimetre_of_the_implicit_surface() -> anyhow
 
 /// The complete animation model on a real walk (CMU `131_01`, every fourth
 /// frame: 30 Hz), whose knees bend to 134°: its `.glb` carries the knees'
-/// and elbows' contact as morph targets. Written with its expectations for
+/// and elbows' contact and the shoulders' and hips' untangling as morph
+/// targets. Written with its expectations for
 /// the validator and Blender (`cargo xtask test`) as `walk.glb`.
 #[test]
 fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
@@ -643,7 +645,8 @@ fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
         skin,
         ..
     } = walk()?;
-    let glb = solver::gltf::to_glb(model, shape, skin, poses, 4.0 / 120.0)?;
+    let untangled = solver::body::untangle::FrameOffsets::of_motion(model, shape, skin, poses);
+    let glb = solver::gltf::to_glb_untangled(model, shape, skin, poses, &untangled, 4.0 / 120.0)?;
     let json_length = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
     let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length])?;
     let targets = document["meshes"][0]["primitives"][0]["targets"]
@@ -655,8 +658,32 @@ fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
         "{targets} contact targets over {} frames",
         poses.len()
     );
+    // Every frame the untangling moves (beyond the file's tenth of a
+    // millimetre) has its target: the file plays the skin untangled.
+    let names: Vec<&str> = document["meshes"][0]["extras"]["targetNames"]
+        .as_array()
+        .map(|names| names.iter().filter_map(serde_json::Value::as_str).collect())
+        .unwrap_or_default();
+    let mut start = 0;
+    let mut moved_frames = 0;
+    for (frame, &count) in untangled.counts.iter().enumerate() {
+        let end = start + count as usize;
+        let moved = untangled.offsets_m[3 * start..3 * end]
+            .chunks_exact(3)
+            .any(|d| f64::from(d[0].hypot(d[1]).hypot(d[2])) >= 2e-4);
+        start = end;
+        if moved {
+            moved_frames += 1;
+            anyhow::ensure!(
+                names.contains(&format!("contact {frame}").as_str()),
+                "frame {frame} is untangled but has no morph target"
+            );
+        }
+    }
+    anyhow::ensure!(moved_frames > 0, "nothing untangled over the walk");
     println!(
-        "CMU 131_01 as glTF: {} frames, {targets} contact targets, {} kB",
+        "CMU 131_01 as glTF: {} frames, {targets} contact targets ({moved_frames} frames \
+         untangled), {} kB",
         poses.len(),
         glb.len() / 1000
     );

@@ -1,6 +1,6 @@
 """Imports the glTF files that `tests/fit.rs` writes (`motion.glb`, and
-`walk.glb` with its contact morph targets when present, in the directory
-given after `--`) into Blender, headless, and checks what Blender made of
+`walk.glb` with its contact and untangling morph targets when present, in
+the directory given after `--`) into Blender, headless, and checks what Blender made of
 each against its `…_expected.json`: an armature with a bone per joint, named
 alike; one skinned mesh, with a shape key per morph target; an action with a
 key per frame. `cargo xtask test` runs it where Blender is installed:

@@ -53,6 +53,14 @@ pub enum GltfError {
         /// The model's.
         model: usize,
     },
+    /// The untangling given is of another motion.
+    #[error("the untangling covers {untangled} frames but the motion has {poses}")]
+    UntangledFrames {
+        /// The untangling's frames.
+        untangled: usize,
+        /// The motion's.
+        poses: usize,
+    },
     /// The file would pass glTF's 4 GiB limit.
     #[error("the glTF buffer would be too large ({0} bytes)")]
     TooLarge(usize),
@@ -233,24 +241,18 @@ pub fn to_glb(
     poses: &[Vec<f64>],
     frame_time_s: f64,
 ) -> Result<Vec<u8>, GltfError> {
+    check(model, skin, poses, frame_time_s)?;
     let untangled = FrameOffsets::of_motion(model, shape, skin, poses);
     to_glb_untangled(model, shape, skin, poses, &untangled, frame_time_s)
 }
 
-/// [`to_glb`] with the motion's untangling already done (what the app's
-/// worker sends the page, [`FrameOffsets::of_motion`]), which costs more
-/// than the rest of the file.
-///
-/// # Errors
-/// As [`to_glb`].
-pub fn to_glb_untangled(
+/// What [`to_glb`] refuses before any work.
+fn check(
     model: &BodyModel,
-    shape: &[f64],
     skin: &SkinMesh,
     poses: &[Vec<f64>],
-    untangled: &FrameOffsets,
     frame_time_s: f64,
-) -> Result<Vec<u8>, GltfError> {
+) -> Result<(), GltfError> {
     if poses.is_empty() {
         return Err(GltfError::NoFrames);
     }
@@ -261,6 +263,31 @@ pub fn to_glb_untangled(
         return Err(GltfError::JointCount {
             skin: skin.world_from_joint_bind.len(),
             model: model.joints.len(),
+        });
+    }
+    Ok(())
+}
+
+/// [`to_glb`] with the motion's untangling already done (what the app's
+/// worker sends the page, [`FrameOffsets::of_motion`]), which costs more
+/// than the rest of the file.
+///
+/// # Errors
+/// As [`to_glb`], and an untangling of another number of frames than
+/// `poses` ([`GltfError::UntangledFrames`]).
+pub fn to_glb_untangled(
+    model: &BodyModel,
+    shape: &[f64],
+    skin: &SkinMesh,
+    poses: &[Vec<f64>],
+    untangled: &FrameOffsets,
+    frame_time_s: f64,
+) -> Result<Vec<u8>, GltfError> {
+    check(model, skin, poses, frame_time_s)?;
+    if untangled.counts.len() != poses.len() {
+        return Err(GltfError::UntangledFrames {
+            untangled: untangled.counts.len(),
+            poses: poses.len(),
         });
     }
     let convert = Isometry3::from_parts(nalgebra::Translation3::identity(), z_up_to_y_up());
@@ -340,8 +367,8 @@ pub fn to_glb_untangled(
     glb(&document.to_string(), &buffer.bytes)
 }
 
-/// The skin's mesh: one primitive, and the contact's morph targets with
-/// their names.
+/// The skin's mesh: one primitive, and the per-frame morph targets (the
+/// contact and the untangling) with their names, `contact {frame}`.
 fn skin_mesh(mesh: &MeshAccessors, contact: &[(usize, usize)]) -> Value {
     let mut primitive = json!({
         "attributes": {
@@ -505,9 +532,9 @@ fn animation(
     }
 }
 
-/// The least a contact moves a vertex for the file to carry it, metres: a
-/// tenth of a millimetre, below what any view shows (the contact's pressing
-/// starts from nothing as a hinge bends).
+/// The least the contact and the untangling move a vertex for the file to
+/// carry it, metres: a tenth of a millimetre, below what any view shows (the
+/// contact's pressing starts from nothing as a hinge bends).
 const MORPH_MIN_M: f64 = 1e-4;
 
 /// The contact at the knees and elbows and the untangling at the shoulders

@@ -131,10 +131,13 @@ pub struct SkinConfig {
     /// edges split and the new vertices snapped, up to four rounds. Such
     /// faces are slivers over the shoulders' curve, from the neck to the
     /// arm, and faces bridging the armpits' creases, between vertices on
-    /// the skin (0.3 % of the faces, up to 24 mm off); the split brings
-    /// every face within 8 mm. The armpits' new vertices sit in the creases,
-    /// which linear blend skinning folds when the arms come down: the
-    /// untangling ([`super::untangle`]) takes those apart.
+    /// the skin: on the CMU walk's body 0.3 % of the faces, up to 24 mm
+    /// off, all within 8.3 mm after three rounds, for 1.5 % more triangles
+    /// and about half as much build time again. The armpits' new vertices
+    /// sit in the creases, which linear blend skinning folds when the arms
+    /// come down: the untangling ([`super::untangle`]) takes those apart.
+    /// Edges under [`MIN_SPLIT_EDGE_M`] are not split, and a body with far
+    /// faces everywhere (over 1 %: lumpy metaballs) is not refined.
     pub refine_far_faces: bool,
 }
 
@@ -274,7 +277,8 @@ pub fn face_deviation(
 }
 
 /// A face whose centre lies farther than this from the implicit surface
-/// has its edges split under [`SkinConfig::refine_far_faces`], metres.
+/// has its long edges split under [`SkinConfig::refine_far_faces`],
+/// metres.
 pub const FACE_TOLERANCE_M: f64 = 0.008;
 
 /// Rounds of [`SkinConfig::refine_far_faces`] at most.
@@ -283,6 +287,17 @@ const MAX_REFINE_ROUNDS: usize = 4;
 /// The edges of a far face that [`split_edges`] splits: at least this share
 /// of the face's longest.
 const LONG_EDGE_SHARE: f64 = 0.5;
+
+/// The refinement splits the far faces only while they are fewer than one
+/// in this many: a few slivers and creases, not a lumpy body's every bump
+/// (whose splits would multiply the build's time).
+const MAX_FAR_SHARE: usize = 100;
+
+/// The shortest edge [`split_edges`] splits, metres: a face this small that
+/// is still far from the implicit surface sits in a crease the snap could
+/// not follow without folding, and splitting it again only multiplies such
+/// faces.
+const MIN_SPLIT_EDGE_M: f64 = 0.01;
 
 /// The faces farther than [`FACE_TOLERANCE_M`] from the implicit surface,
 /// among those with a vertex from `first_new` on (after a split, the others
@@ -299,7 +314,7 @@ fn far_faces(
     triangles
         .iter()
         .enumerate()
-        .filter(|(_, triangle)| triangle.iter().any(|&v| v as usize >= first_new))
+        .filter(|(_, triangle)| has_vertex_from(triangle, first_new))
         .filter(|(_, triangle)| {
             let (value, gradient) = body.field_gradient(kinematics, &centre(positions, triangle));
             let first_order_m = (value - THRESHOLD).abs() / gradient.norm().max(1e-12);
@@ -334,7 +349,7 @@ fn split_edges(
             .max(length(t[1], t[2]))
             .max(length(t[2], t[0]));
         for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
-            if length(a, b) < LONG_EDGE_SHARE * longest {
+            if length(a, b) < (LONG_EDGE_SHARE * longest).max(MIN_SPLIT_EDGE_M) {
                 continue;
             }
             midpoints.entry(key(a, b)).or_insert_with(|| {
@@ -389,6 +404,9 @@ fn split_edges(
 struct Snap {
     targets: Vec<Point3<f64>>,
     levels: Vec<usize>,
+    /// Whether the vertices where it put them cross nowhere (it gave up on
+    /// the last new ones otherwise, and their start may cross).
+    crossing_free: bool,
 }
 
 impl Snap {
@@ -418,6 +436,7 @@ fn snap_without_crossings(
     let mut snap = settled.unwrap_or(Snap {
         targets: Vec::new(),
         levels: Vec::new(),
+        crossing_free: false,
     });
     let fixed = snap.levels.len();
     // Each vertex moves only as far as brings it within the tolerance: the
@@ -438,11 +457,12 @@ fn snap_without_crossings(
         }
     }
     // After a split, only the triangles with a new vertex can cross: the
-    // others are where the last snap left them, crossing nothing.
-    let moving: Option<Vec<bool>> = (fixed > 0).then(|| {
+    // others are where the last snap left them, crossing nothing (if it
+    // found no crossing; everything is searched otherwise).
+    let moving: Option<Vec<bool>> = (fixed > 0 && snap.crossing_free).then(|| {
         triangles
             .iter()
-            .map(|t| t.iter().any(|&v| v as usize >= fixed))
+            .map(|t| has_vertex_from(t, fixed))
             .collect()
     });
     for _ in 0..MAX_SNAP_ROUNDS {
@@ -450,6 +470,7 @@ fn snap_without_crossings(
         let crossings =
             super::mesh::intersections_of_active(&positions, triangles, CELL_M, moving.as_deref());
         if crossings.is_empty() {
+            snap.crossing_free = true;
             return (positions, snap);
         }
         // The crossing triangles' vertices and their one-ring move less.
@@ -477,7 +498,14 @@ fn snap_without_crossings(
     for level in &mut snap.levels[fixed..] {
         *level = FRACTIONS.len() - 1;
     }
+    snap.crossing_free = false;
     (snap.positions(spline), snap)
+}
+
+/// Whether triangle `t` has a vertex numbered `first` or above (one added
+/// by a split).
+fn has_vertex_from(t: &[u32; 3], first: usize) -> bool {
+    t.iter().any(|&v| v as usize >= first)
 }
 
 /// The most Laplacian passes the weights get (a blend far wider than the
@@ -807,8 +835,8 @@ impl SkinMesh {
         let (mut spline_positions, mut triangles) = tessellate(&samples, &faces, config);
         // How far the B-spline surface strays from the implicit one between
         // its samples; then its vertices onto the implicit surface where
-        // that folds nothing, and the faces that still span a hollow (the
-        // crotch's) split and snapped again.
+        // that folds nothing, and the faces still far from it (over the
+        // shoulders, across the armpits) split and snapped again.
         let spline_deviation = deviation(body, &kinematics, &spline_positions);
         let positions_bind = if config.snap_to_skin {
             let (mut snapped, mut snap) =
@@ -821,7 +849,9 @@ impl SkinMesh {
             let mut first_new = 0;
             for _ in 0..rounds {
                 let far = far_faces(body, &kinematics, &snapped, &triangles, first_new);
-                if far.is_empty() {
+                // A few slivers and creases are split; a lumpy body with far
+                // faces everywhere is left as the snap made it.
+                if far.is_empty() || far.len() > triangles.len() / MAX_FAR_SHARE {
                     break;
                 }
                 first_new = spline_positions.len();
@@ -1721,7 +1751,8 @@ mod tests {
             1e3 * before.max_m,
             1e3 * after.max_m
         );
-        // The plain skin has faces over the hollows; the refined one none,
+        // The plain skin has faces bridging the armpits' creases and
+        // spanning the shoulders' curve; the refined one none,
         // and stays one closed surface that crosses nowhere.
         assert!(before.max_m > 0.01, "{before:?}");
         assert!(after.max_m < 0.01, "{after:?}");

@@ -203,7 +203,14 @@ impl Untangle {
         positions: &mut [Point3<f64>],
     ) -> Untangled {
         let mut report = Untangled::default();
-        if positions.len() != positions_bind.len() || positions.len() != self.neighbours.len() {
+        if positions.len() != positions_bind.len()
+            || positions.len() != self.neighbours.len()
+            || self
+                .triangles
+                .iter()
+                .flatten()
+                .any(|&v| v as usize >= positions.len())
+        {
             return report;
         }
         // After the first round, only triangles the last round moved can
@@ -218,20 +225,19 @@ impl Untangle {
             }
             let mut moves = vec![(Vector3::zeros(), 0_u32); positions.len()];
             for &(i, j) in &pairs {
-                let (mut straddles, mut asked) = (false, false);
-                let unfold_straddling = round >= SIDES_ROUNDS && self.touch(i, j);
-                for (a, b) in [(i, j), (j, i)] {
-                    let (straddle, ask) = separate(
-                        positions_bind,
-                        positions,
-                        (self.triangles[a], self.triangles[b]),
-                        &mut moves,
-                        unfold_straddling,
-                    );
-                    straddles |= straddle;
-                    asked |= ask;
+                let (ti, tj) = (self.triangles[i], self.triangles[j]);
+                let unfold_only = round >= SIDES_ROUNDS
+                    && self.touch(i, j)
+                    && (straddles(positions_bind, (ti, tj)) || straddles(positions_bind, (tj, ti)));
+                let (mut straddled, mut asked) = (unfold_only, false);
+                if !unfold_only {
+                    for pair in [(ti, tj), (tj, ti)] {
+                        let (straddle, ask) = separate(positions_bind, positions, pair, &mut moves);
+                        straddled |= straddle;
+                        asked |= ask;
+                    }
                 }
-                if straddles || !asked {
+                if straddled || !asked {
                     for v in self.triangles[i].iter().chain(&self.triangles[j]) {
                         self.toward_neighbours(positions, *v as usize, &mut moves);
                     }
@@ -362,34 +368,49 @@ impl FrameOffsets {
     }
 }
 
+/// The unit normal of triangle `t`'s plane at `positions`, `None` if it is
+/// degenerate.
+fn plane_normal(positions: &[Point3<f64>], t: [u32; 3]) -> Option<Vector3<f64>> {
+    let at = |v: u32| positions[v as usize];
+    (at(t[1]) - at(t[0]))
+        .cross(&(at(t[2]) - at(t[0])))
+        .try_normalize(1e-18)
+}
+
+/// The signed distances of `a`'s corners from `b`'s plane at `positions`.
+fn sides_of(positions: &[Point3<f64>], (a, b): ([u32; 3], [u32; 3])) -> Option<[f64; 3]> {
+    let normal = plane_normal(positions, b)?;
+    let origin = positions[b[0] as usize];
+    Some(a.map(|v| normal.dot(&(positions[v as usize] - origin))))
+}
+
+/// Whether `a` has corners on both sides of `b`'s plane at `positions`.
+fn straddles(positions: &[Point3<f64>], pair: ([u32; 3], [u32; 3])) -> bool {
+    sides_of(positions, pair).is_some_and(|sides| both_signs(&sides))
+}
+
+/// Whether signed distances lie on both sides.
+fn both_signs(sides: &[f64; 3]) -> bool {
+    sides.iter().any(|&s| s > 0.0) && sides.iter().any(|&s| s < 0.0)
+}
+
 /// Asks each corner of `a` that lies on the wrong side of `b` (against
 /// the bind pose) back to its side, `b` giving way; returns whether `a`
 /// straddles `b`'s plane in the bind pose, and whether a corner was
-/// asked to move. With `unfold_straddling`, a straddling `a` is asked
-/// nothing (the caller unfolds it).
+/// asked to move.
 fn separate(
     positions_bind: &[Point3<f64>],
     positions: &[Point3<f64>],
     (a, b): ([u32; 3], [u32; 3]),
     moves: &mut [(Vector3<f64>, u32)],
-    unfold_straddling: bool,
 ) -> (bool, bool) {
     let at = |x: &[Point3<f64>], v: u32| x[v as usize];
-    let normal = |x: &[Point3<f64>]| {
-        (at(x, b[1]) - at(x, b[0]))
-            .cross(&(at(x, b[2]) - at(x, b[0])))
-            .try_normalize(1e-18)
-    };
-    let (Some(normal_bind), Some(normal_posed)) = (normal(positions_bind), normal(positions))
+    let (Some(sides_bind), Some(normal_posed)) =
+        (sides_of(positions_bind, (a, b)), plane_normal(positions, b))
     else {
         return (false, false);
     };
-    let sides_bind =
-        a.map(|v| normal_bind.dot(&(at(positions_bind, v) - at(positions_bind, b[0]))));
-    let straddles = sides_bind.iter().any(|&s| s > 0.0) && sides_bind.iter().any(|&s| s < 0.0);
-    if straddles && unfold_straddling {
-        return (true, false);
-    }
+    let straddled = both_signs(&sides_bind);
     let mut asked = false;
     for (&v, &side_bind) in a.iter().zip(&sides_bind) {
         // Within a tenth of a millimetre of the plane, no side to keep.
@@ -411,7 +432,7 @@ fn separate(
             }
         }
     }
-    (straddles, asked)
+    (straddled, asked)
 }
 
 #[cfg(test)]

@@ -338,6 +338,7 @@ pub(super) fn refine_skin_job(
         let skin =
             SkinMesh::build(&state.model, &fitted.shape, &body, &config).map_err(|e| e.to_string());
         let built = now_ms(scope);
+        let untangled = super::untangle_motion(scope, &state.model, &skin, &fitted.shape, &poses);
         post(
             scope,
             &json!({
@@ -350,7 +351,14 @@ pub(super) fn refine_skin_job(
                 "timings_ms": {"refine": refined - started, "skin": built - refined},
             }),
         );
-        super::post_skin(scope, &state.model, &skin, &fitted.shape, &poses);
+        super::post_skin(
+            scope,
+            &state.model,
+            &skin,
+            &fitted.shape,
+            &poses,
+            untangled.as_ref(),
+        );
         Ok(())
     })
 }

@@ -59,6 +59,7 @@ use serde_json::{Value, json};
 use solver::GrayImage;
 use solver::body::BodyModel;
 use solver::body::skin::SkinMesh;
+use solver::body::untangle::FrameOffsets;
 use solver::calibrate::CalibrateConfig;
 use solver::camera::Camera;
 use solver::pipeline::FramePoints;
@@ -659,6 +660,7 @@ fn post_fitted(
         *last.borrow_mut() = Some((shape.clone(), motion.fitted.poses.clone()));
     });
     let skin = SkinMesh::build(&model, shape, &body, &config).map_err(|e| e.to_string());
+    let untangled = untangle_motion(scope, &model, &skin, shape, &motion.fitted.poses);
     let mut message = fitted(&model, motion, cameras);
     if let Some(truth) = truth {
         message["truth_angles"] = json!({"rms_deg": truth.rms_deg, "max_deg": truth.max_deg,
@@ -666,7 +668,14 @@ fn post_fitted(
     }
     let ellipsoids = body_frames(&model, shape, &motion.fitted.poses);
     post_fitted_parts(scope, message, motion, &ellipsoids);
-    let untangled = post_skin(scope, &model, &skin, shape, &motion.fitted.poses);
+    post_skin(
+        scope,
+        &model,
+        &skin,
+        shape,
+        &motion.fitted.poses,
+        untangled.as_ref(),
+    );
     let (Ok(skin), Some(untangled)) = (&skin, untangled) else {
         return;
     };
@@ -845,18 +854,16 @@ fn post_fitted_parts(
 /// and each frame's untangling of the shoulders and hips as
 /// `untangle_counts`, `untangle_vertices` and `untangle_offsets`
 /// ([`solver::body::untangle::FrameOffsets`]).
-/// `{kind: "skin", error}` if the skin could not be built. Returns the
-/// untangling, which the `.glb` export reuses (it costs more than the rest
-/// of the file).
+/// `{kind: "skin", error}` if the skin could not be built.
 pub(crate) fn post_skin(
     scope: &DedicatedWorkerGlobalScope,
     model: &BodyModel,
     skin: &Result<SkinMesh, String>,
     shape: &[f64],
     poses: &[Vec<f64>],
-) -> Option<solver::body::untangle::FrameOffsets> {
+    untangled: Option<&FrameOffsets>,
+) {
     let message = TypedMessage::new("skin");
-    let mut untangled = None;
     match skin {
         Ok(skin) => {
             let positions: Vec<f32> = skin
@@ -928,14 +935,8 @@ pub(crate) fn post_skin(
             ] {
                 message.typed(name, js_sys::Float32Array::from(&values[..]));
             }
-            post(
-                scope,
-                &json!({"kind": "progress",
-                        "stage": "untangling the skin's shoulders and hips in each frame",
-                        "done": 0, "total": poses.len()}),
-            );
-            let offsets =
-                solver::body::untangle::FrameOffsets::of_motion(model, shape, skin, poses);
+            let none = FrameOffsets::default();
+            let offsets = untangled.unwrap_or(&none);
             for (name, values) in [
                 ("untangle_counts", &offsets.counts),
                 ("untangle_vertices", &offsets.vertices),
@@ -946,12 +947,31 @@ pub(crate) fn post_skin(
                 "untangle_offsets",
                 js_sys::Float32Array::from(&offsets.offsets_m[..]),
             );
-            untangled = Some(offsets);
         }
         Err(error) => message.set("error", &JsValue::from_str(error)),
     }
     message.post(scope);
-    untangled
+}
+
+/// Untangles the skin in each frame of `poses` once
+/// ([`FrameOffsets::of_motion`]: the page and the `.glb` export share it),
+/// saying so in a progress message; `None` without a skin. Called before
+/// the stage's summary message, which the progress would overwrite.
+pub(crate) fn untangle_motion(
+    scope: &DedicatedWorkerGlobalScope,
+    model: &BodyModel,
+    skin: &Result<SkinMesh, String>,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+) -> Option<FrameOffsets> {
+    let skin = skin.as_ref().ok()?;
+    post(
+        scope,
+        &json!({"kind": "progress",
+                "stage": "untangling the skin's shoulders and hips in each frame",
+                "done": 0, "total": poses.len()}),
+    );
+    Some(FrameOffsets::of_motion(model, shape, skin, poses))
 }
 
 /// Per frame, per joint with a bone, its ellipsoid: centre and the three
