@@ -136,7 +136,7 @@ pub struct SkinConfig {
     /// and about half as much build time again. The armpits' new vertices
     /// sit in the creases, which linear blend skinning folds when the arms
     /// come down: the untangling ([`super::untangle`]) takes those apart.
-    /// Edges under [`MIN_SPLIT_EDGE_M`] are not split, and a body with far
+    /// Edges under 1 cm are not split, and a body with far
     /// faces everywhere (over 1 %: lumpy metaballs) is not refined.
     pub refine_far_faces: bool,
 }
