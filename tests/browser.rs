@@ -862,7 +862,7 @@ async fn check_timeline_and_body(client: &Client) -> anyhow::Result<()> {
     )
     .await?;
     // The fitted walk's arms swing down against the chest: the worker
-    // untangles the shoulders of many of its frames (50 of 75).
+    // untangles the shoulders of many of its frames (43 of 75).
     let untangled: usize = status(client, "data-skin-untangled").await?.parse()?;
     ensure!(untangled > 0, "no frame of the fitted walk was untangled");
     println!(

@@ -634,8 +634,8 @@ fn a_real_walk_skin_lies_within_a_centimetre_of_the_implicit_surface() -> anyhow
 /// The complete animation model on a real walk (CMU `131_01`, every fourth
 /// frame: 30 Hz), whose knees bend to 134°: its `.glb` carries the knees'
 /// and elbows' contact and the shoulders' and hips' untangling as morph
-/// targets. Written with its expectations for
-/// the validator and Blender (`cargo xtask test`) as `walk.glb`.
+/// targets. Written with its expectations for the validator and Blender
+/// (`cargo xtask test`) as `walk.glb`.
 #[test]
 fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
     let Walk {

@@ -1,9 +1,9 @@
 """Imports the glTF files that `tests/fit.rs` writes (`motion.glb`, and
 `walk.glb` with its contact and untangling morph targets when present, in
-the directory given after `--`) into Blender, headless, and checks what Blender made of
-each against its `…_expected.json`: an armature with a bone per joint, named
-alike; one skinned mesh, with a shape key per morph target; an action with a
-key per frame. `cargo xtask test` runs it where Blender is installed:
+the directory given after `--`) into Blender, headless, and checks what
+Blender made of each against its `…_expected.json`: an armature with a bone
+per joint, named alike; one skinned mesh, with a shape key per morph target;
+an action with a key per frame. `cargo xtask test` runs it where Blender is installed:
 
     blender -b --factory-startup --python tests/gltf_blender.py -- DIR
 """

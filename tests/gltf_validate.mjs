@@ -1,8 +1,8 @@
 // Validates the glTF files that the Rust tests write (`motion.glb` from
 // `tests/fit.rs`'s fitted walk, and `walk.glb`, the CMU walk with its contact
-// and untangling morph targets, when present) in the directory given, with the Khronos glTF
-// validator (npm `gltf-validator`), and checks each one's joints, frame count
-// and morph targets against its `…_expected.json`. `cargo xtask test` runs
+// and untangling morph targets, when present) in the directory given, with
+// the Khronos glTF validator (npm `gltf-validator`), and checks each one's
+// joints, frame count and morph targets against its `…_expected.json`. `cargo xtask test` runs
 // this after the Rust tests; exits 1 on any validation error or mismatch.
 import { existsSync, readFileSync } from "node:fs";
 import { join } from "node:path";

@@ -539,8 +539,8 @@ const MORPH_MIN_M: f64 = 1e-4;
 
 /// The contact at the knees and elbows and the untangling at the shoulders
 /// and hips, which glTF's linear blend skinning cannot do, as one sparse
-/// morph target per frame that presses the skin
-/// (the animation's weights switch each on at its frame): for a vertex
+/// morph target per frame that presses the skin (the animation's weights
+/// switch each on at its frame): for a vertex
 /// whose pressed position `p` differs from its skinned one `l`, the
 /// displacement in the mesh's frame is `C M⁻¹ (p − l)`, `M = Σ_j w_j R_j`
 /// the blend of its joints' rotations from the bind pose, since glTF skins

@@ -136,8 +136,8 @@ pub struct SkinConfig {
     /// and about half as much build time again. The armpits' new vertices
     /// sit in the creases, which linear blend skinning folds when the arms
     /// come down: the untangling ([`super::untangle`]) takes those apart.
-    /// Edges under 1 cm are not split, and a body with far
-    /// faces everywhere (over 1 %: lumpy metaballs) is not refined.
+    /// Edges under 1 cm are not split, and a body with far faces everywhere
+    /// (over 1 %: lumpy metaballs) is not refined.
     pub refine_far_faces: bool,
 }
 
@@ -331,9 +331,10 @@ fn far_faces(
 /// starts from, gains the new vertices there. The far faces are slivers
 /// across a curve (over the shoulders, from the neck to the arm) or faces
 /// bridging a crease (the armpits): halving their long edges follows the
-/// curve without the slivers' splinters that splitting every edge leaves. Each triangle touching a split edge
-/// is divided into two, three or four, keeping the orientation. The split
-/// is decided per edge, so neighbours agree and the mesh stays closed.
+/// curve without the slivers' splinters that splitting every edge leaves.
+/// Each triangle touching a split edge is divided into two, three or four,
+/// keeping the orientation. The split is decided per edge, so neighbours
+/// agree and the mesh stays closed.
 fn split_edges(
     spline: &mut Vec<Point3<f64>>,
     current: &[Point3<f64>],

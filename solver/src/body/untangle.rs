@@ -66,9 +66,9 @@ pub const MAX_ROUNDS: usize = 100;
 
 /// Rounds after which a pair of neighbouring triangles (a corner of one
 /// shares an edge with a corner of the other) that straddle each other's
-/// planes in the bind pose is only unfolded
-/// toward the neighbours' means: the sides its vertices are pushed to there
-/// can disagree from round to round and keep a fold crossed.
+/// planes in the bind pose is only unfolded toward the neighbours' means:
+/// the sides its vertices are pushed to there can disagree from round to
+/// round and keep a fold crossed.
 pub const SIDES_ROUNDS: usize = 25;
 
 /// How far from the other triangle's plane a vertex must lie in the bind
@@ -238,7 +238,7 @@ impl Untangle {
                     }
                 }
                 if straddled || !asked {
-                    for v in self.triangles[i].iter().chain(&self.triangles[j]) {
+                    for v in ti.iter().chain(&tj) {
                         self.toward_neighbours(positions, *v as usize, &mut moves);
                     }
                 }

@@ -338,7 +338,7 @@ pub(super) fn refine_skin_job(
         let skin =
             SkinMesh::build(&state.model, &fitted.shape, &body, &config).map_err(|e| e.to_string());
         let built = now_ms(scope);
-        let untangled = super::untangle_motion(scope, &state.model, &skin, &fitted.shape, &poses);
+        let skin = super::untangle_motion(scope, &state.model, skin, &fitted.shape, &poses);
         post(
             scope,
             &json!({
@@ -351,14 +351,7 @@ pub(super) fn refine_skin_job(
                 "timings_ms": {"refine": refined - started, "skin": built - refined},
             }),
         );
-        super::post_skin(
-            scope,
-            &state.model,
-            &skin,
-            &fitted.shape,
-            &poses,
-            untangled.as_ref(),
-        );
+        super::post_skin(scope, &state.model, &skin, &fitted.shape, &poses);
         Ok(())
     })
 }

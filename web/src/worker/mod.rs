@@ -660,7 +660,7 @@ fn post_fitted(
         *last.borrow_mut() = Some((shape.clone(), motion.fitted.poses.clone()));
     });
     let skin = SkinMesh::build(&model, shape, &body, &config).map_err(|e| e.to_string());
-    let untangled = untangle_motion(scope, &model, &skin, shape, &motion.fitted.poses);
+    let skin = untangle_motion(scope, &model, skin, shape, &motion.fitted.poses);
     let mut message = fitted(&model, motion, cameras);
     if let Some(truth) = truth {
         message["truth_angles"] = json!({"rms_deg": truth.rms_deg, "max_deg": truth.max_deg,
@@ -668,23 +668,14 @@ fn post_fitted(
     }
     let ellipsoids = body_frames(&model, shape, &motion.fitted.poses);
     post_fitted_parts(scope, message, motion, &ellipsoids);
-    post_skin(
-        scope,
-        &model,
-        &skin,
-        shape,
-        &motion.fitted.poses,
-        untangled.as_ref(),
-    );
-    let (Ok(skin), Some(untangled)) = (&skin, untangled) else {
-        return;
-    };
+    post_skin(scope, &model, &skin, shape, &motion.fitted.poses);
+    let Ok((skin, untangled)) = &skin else { return };
     match solver::gltf::to_glb_untangled(
         &model,
         shape,
         skin,
         &motion.fitted.poses,
-        &untangled,
+        untangled,
         motion.frame_time_s,
     ) {
         Ok(glb) => {
@@ -858,14 +849,13 @@ fn post_fitted_parts(
 pub(crate) fn post_skin(
     scope: &DedicatedWorkerGlobalScope,
     model: &BodyModel,
-    skin: &Result<SkinMesh, String>,
+    skin: &Result<(SkinMesh, FrameOffsets), String>,
     shape: &[f64],
     poses: &[Vec<f64>],
-    untangled: Option<&FrameOffsets>,
 ) {
     let message = TypedMessage::new("skin");
     match skin {
-        Ok(skin) => {
+        Ok((skin, untangled)) => {
             let positions: Vec<f32> = skin
                 .positions_bind
                 .iter()
@@ -935,17 +925,15 @@ pub(crate) fn post_skin(
             ] {
                 message.typed(name, js_sys::Float32Array::from(&values[..]));
             }
-            let none = FrameOffsets::default();
-            let offsets = untangled.unwrap_or(&none);
             for (name, values) in [
-                ("untangle_counts", &offsets.counts),
-                ("untangle_vertices", &offsets.vertices),
+                ("untangle_counts", &untangled.counts),
+                ("untangle_vertices", &untangled.vertices),
             ] {
                 message.typed(name, js_sys::Uint32Array::from(&values[..]));
             }
             message.typed(
                 "untangle_offsets",
-                js_sys::Float32Array::from(&offsets.offsets_m[..]),
+                js_sys::Float32Array::from(&untangled.offsets_m[..]),
             );
         }
         Err(error) => message.set("error", &JsValue::from_str(error)),
@@ -953,25 +941,26 @@ pub(crate) fn post_skin(
     message.post(scope);
 }
 
-/// Untangles the skin in each frame of `poses` once
-/// ([`FrameOffsets::of_motion`]: the page and the `.glb` export share it),
-/// saying so in a progress message; `None` without a skin. Called before
-/// the stage's summary message, which the progress would overwrite.
+/// The skin with its untangling in each frame of `poses`, done once
+/// ([`FrameOffsets::of_motion`]: the page and the `.glb` export share it)
+/// and said so in a progress message. Called before the stage's summary
+/// message, which the progress would overwrite.
 pub(crate) fn untangle_motion(
     scope: &DedicatedWorkerGlobalScope,
     model: &BodyModel,
-    skin: &Result<SkinMesh, String>,
+    skin: Result<SkinMesh, String>,
     shape: &[f64],
     poses: &[Vec<f64>],
-) -> Option<FrameOffsets> {
-    let skin = skin.as_ref().ok()?;
+) -> Result<(SkinMesh, FrameOffsets), String> {
+    let skin = skin?;
     post(
         scope,
         &json!({"kind": "progress",
                 "stage": "untangling the skin's shoulders and hips in each frame",
                 "done": 0, "total": poses.len()}),
     );
-    Some(FrameOffsets::of_motion(model, shape, skin, poses))
+    let untangled = FrameOffsets::of_motion(model, shape, &skin, poses);
+    Ok((skin, untangled))
 }
 
 /// Per frame, per joint with a bone, its ellipsoid: centre and the three
