@@ -226,7 +226,7 @@ fn bad_inputs_name_what_is_wrong() -> anyhow::Result<()> {
     std::fs::write(&csv, blind)?;
     let error = message(&base);
     assert!(
-        error.contains("cam3") && error.contains("never sees the bar"),
+        error.contains("cam3") && error.contains("sees neither the bar"),
         "{error}"
     );
     Ok(())

@@ -66,6 +66,7 @@ fn problems(positions: usize) -> (BundleProblem, BarObservations) {
         cameras: scene.cameras().iter().map(ImageSize::from).collect(),
         frames: recording.unordered_views(5),
         tie_points: Vec::new(),
+        ends_labelled: false,
     };
     (problem, observations)
 }

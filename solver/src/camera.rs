@@ -229,6 +229,16 @@ impl Interior {
         )
     }
 
+    /// Ideal (undistorted) normalised coordinates `(X/Z, Y/Z)` of an image
+    /// point: the affine part and the distortion removed; `None` where the
+    /// distortion cannot be inverted.
+    #[must_use]
+    pub fn normalised_from_image(&self, uv: &Point2<f64>) -> Option<Point2<f64>> {
+        let (x_d, y_d) = self.distorted_from_image(uv);
+        let (x, y) = self.distortion.remove(x_d, y_d)?;
+        Some(Point2::new(x, y))
+    }
+
     /// Distorted normalised coordinates of an image point (inverse of the
     /// affine part).
     fn distorted_from_image(&self, uv: &Point2<f64>) -> (f64, f64) {

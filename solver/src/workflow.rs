@@ -292,6 +292,7 @@ impl CalibrationBuilder {
             cameras: self.cameras,
             frames: self.frames,
             tie_points,
+            ends_labelled: false,
         };
         let calibration = calibrate(&observations, config, iteration)?;
         let bar_lengths_m = calibration

@@ -344,6 +344,7 @@ fn bar_observations_from_capture(dir: &Path) -> anyhow::Result<BarObservations> 
         cameras,
         frames,
         tie_points: Vec::new(),
+        ends_labelled: false,
     })
 }
 
@@ -482,6 +483,7 @@ fn read_wand_csv(
         cameras,
         frames,
         tie_points: Vec::new(),
+        ends_labelled: true,
     })
 }
 

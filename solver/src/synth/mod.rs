@@ -24,6 +24,7 @@
 //! [`surface`] renders the posed ellipsoid body in textured clothing, for
 //! stereo and silhouettes, with the exact depth along any ray for truth.
 
+pub mod field;
 pub mod surface;
 pub mod walker;
 

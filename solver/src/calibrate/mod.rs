@@ -41,19 +41,18 @@
 use std::fmt::Write as _;
 
 use nalgebra::{Matrix3, Point2, Point3, Rotation3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng, rngs::SmallRng};
+use rand::{SeedableRng, rngs::SmallRng};
 use thiserror::Error;
 
 use crate::bundle::{
-    self, BundleConfig, BundleError, BundleProblem, BundleReport, IterationReport, Observation,
-    ParameterGroups,
+    self, BundleConfig, BundleError, BundleProblem, BundleReport, BundleSolution, IterationReport,
+    Observation, ParameterGroups,
 };
 use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::intersect::{Ray, intersect};
-use crate::orient::{
-    decompose_essential, decompose_projection, essential_from_fundamental, fundamental_eight_point,
-    homography_dlt, intrinsic_matrix, resect_dlt, sampson_px2,
-};
+use crate::orient::{homography_dlt, sampson_px2};
+
+mod initial;
 
 /// A camera's name and image size.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -88,6 +87,10 @@ pub struct BarObservations {
     /// per point, per camera its image position or `None`; those seen in two
     /// or more views join the adjustment.
     pub tie_points: Vec<Vec<Option<Point2<f64>>>>,
+    /// Whether the first target of every view is the same end of the bar in
+    /// every camera (a wand CSV's `pt1`, `pt2`); `false` where targets were
+    /// detected and which is which is unknown.
+    pub ends_labelled: bool,
 }
 
 /// How the world frame is placed after the adjustment.
@@ -162,7 +165,9 @@ pub enum CalibrateError {
         reason: String,
     },
     /// A camera that sees the bar in no usable frame.
-    #[error("camera {camera} ({name}) never sees the bar together with another camera")]
+    #[error(
+        "camera {camera} ({name}) sees neither the bar nor a tie point together with another camera"
+    )]
     CameraNeverSeesBar {
         /// The camera.
         camera: usize,
@@ -188,6 +193,12 @@ pub enum CalibrateError {
         first: String,
         /// Second camera name.
         second: String,
+    },
+    /// No camera pair could start the reconstruction.
+    #[error("no camera pair starts a reconstruction; per pair tried:{attempts}")]
+    NoStartingPair {
+        /// Per pair tried, a line with its counts and why it failed.
+        attempts: String,
     },
     /// No relative orientation explains the frames.
     #[error(
@@ -256,6 +267,14 @@ pub struct CameraQuality {
     pub frames: usize,
     /// Reprojection RMS per coordinate, pixels.
     pub rms_px: f64,
+    /// Reprojection RMS per coordinate of the bar ends alone, pixels (`NaN`
+    /// where it saw none).
+    pub bar_rms_px: f64,
+    /// Reprojection RMS per coordinate of the tie points alone, pixels
+    /// (`NaN` where it saw none).
+    pub tie_rms_px: f64,
+    /// Tie point observations used.
+    pub tie_observations: usize,
     /// Share of the image the bar covered: cells of an 8 × 6 grid with an
     /// observation, 0–1.
     pub coverage: f64,
@@ -279,6 +298,21 @@ pub struct CalibrationReport {
     /// Standard deviation of the adjusted bar lengths, metres (the "wand
     /// score" is this as a percentage of the length).
     pub bar_spread_m: f64,
+    /// Mean length of the bar triangulated freely (each end from its
+    /// unrejected rays, the bar length not imposed) with the final cameras,
+    /// metres.
+    pub free_bar_mean_m: f64,
+    /// Standard deviation of those lengths, metres: `100 · free_bar_spread_m
+    /// / free_bar_mean_m` is easyWand's wand score, in percent.
+    pub free_bar_spread_m: f64,
+    /// Bar positions triangulated freely.
+    pub free_bar_positions: usize,
+    /// Observations left out before the adjustment: far off the initial
+    /// approximations (gross errors, mislabelled ends).
+    pub left_out_observations: usize,
+    /// Robust σ of an image coordinate from the first pass's residuals,
+    /// pixels (the adjustment used it where it exceeded the a-priori σ).
+    pub estimated_sigma_px: f64,
     /// The adjustment's own report (iterations, σ₀, parameter sigmas,
     /// rejections).
     pub bundle: BundleReport,
@@ -320,7 +354,15 @@ impl Calibration {
         );
         let _ = writeln!(
             text,
-            "calibrate: bar length {:.3} mm ± {:.3} mm ({:.3} % of {:.1} mm: the wand score)",
+            "calibrate: wand score {:.3} % (bar triangulated freely from {} positions: {:.3} mm ± {:.3} mm; easyWand's measure)",
+            report.free_bar_spread_m / report.free_bar_mean_m * 100.0,
+            report.free_bar_positions,
+            report.free_bar_mean_m * 1e3,
+            report.free_bar_spread_m * 1e3,
+        );
+        let _ = writeln!(
+            text,
+            "calibrate: adjusted bar length {:.3} mm ± {:.3} mm ({:.3} % of {:.1} mm, the length imposed with its σ)",
             report.bar_mean_m * 1e3,
             report.bar_spread_m * 1e3,
             report.bar_spread_m / bar_length_m * 100.0,
@@ -328,10 +370,17 @@ impl Calibration {
         );
         let _ = writeln!(
             text,
-            "calibrate: {:<10} {:>6} {:>9} {:>9} {:>8}  {:>10} {:>9} {:>9} {:>10} {:>10}",
+            "calibrate: image σ estimated {:.2} px from the residuals; {} observations left out before the adjustment (far off the initial approximations)",
+            report.estimated_sigma_px, report.left_out_observations
+        );
+        let _ = writeln!(
+            text,
+            "calibrate: {:<10} {:>6} {:>9} {:>9} {:>9} {:>9} {:>8}  {:>10} {:>9} {:>9} {:>10} {:>10}",
             "camera",
             "frames",
             "RMS px",
+            "bar px",
+            "tie px",
             "coverage",
             "rejected",
             "c px",
@@ -351,10 +400,12 @@ impl Calibration {
             };
             let _ = writeln!(
                 text,
-                "calibrate: {:<10} {:>6} {:>9.4} {:>8.0}% {:>8}  {:>10.2} {:>9.2} {:>9.2} {:>10.5} {:>10.5}",
+                "calibrate: {:<10} {:>6} {:>9.4} {:>9.4} {:>9.4} {:>8.0}% {:>8}  {:>10.2} {:>9.2} {:>9.2} {:>10.5} {:>10.5}",
                 quality.name,
                 quality.frames,
                 quality.rms_px,
+                quality.bar_rms_px,
+                quality.tie_rms_px,
                 quality.coverage * 100.0,
                 quality.rejected,
                 interior.principal_distance_px,
@@ -365,7 +416,7 @@ impl Calibration {
             );
             let _ = writeln!(
                 text,
-                "calibrate: {:<10} {:>46}  {:>10} {:>9} {:>9} {:>10} {:>10}",
+                "calibrate: {:<10} {:>66}  {:>10} {:>9} {:>9} {:>10} {:>10}",
                 "",
                 "σ",
                 sigma(6),
@@ -413,15 +464,40 @@ pub fn errors_against_truth(found: &[Camera], truth: &[Camera]) -> Vec<(f64, f64
         .collect()
 }
 
-/// A frame's two ends in one view and in another.
-type ViewPair = ([Point2<f64>; 2], [Point2<f64>; 2]);
-/// A frame's two ends in the world and in one view.
-type EndsSeen = ([Point3<f64>; 2], [Point2<f64>; 2]);
+/// easyWand's wand score of `frames` (per frame, per camera the two ends in
+/// a common order, or `None`) through `cameras`: each end triangulated
+/// freely from every view of it, then the standard deviation of the
+/// lengths over their mean (a fraction; `100 ×` is the score in percent).
+/// `None` when fewer than two frames are seen in two views.
+#[must_use]
+pub fn free_wand_score(
+    cameras: &[Camera],
+    frames: &[Vec<Option<[Point2<f64>; 2]>>],
+) -> Option<f64> {
+    let lengths: Vec<f64> = frames
+        .iter()
+        .filter_map(|views| {
+            let end = |k: usize| -> Option<Point3<f64>> {
+                let rays: Vec<Ray> = views
+                    .iter()
+                    .zip(cameras)
+                    .filter_map(|(view, camera)| Ray::from_image(camera, &(*view)?[k], 1.0))
+                    .collect();
+                Some(intersect(&rays).ok()?.point_in_world)
+            };
+            Some((end(0)? - end(1)?).norm())
+        })
+        .collect();
+    if lengths.len() < 2 {
+        return None;
+    }
+    let (mean, deviation) = mean_and_deviation(&lengths);
+    Some(deviation / mean)
+}
+
 /// A pairing of every view's ends: its capped reprojection error, the views
 /// in that order and the ends triangulated from them.
 type ScoredPairing = (f64, Vec<[Point2<f64>; 2]>, [Point3<f64>; 2]);
-/// World points with their image points.
-type PointMatches = Vec<(Point3<f64>, Point2<f64>)>;
 
 /// A frame usable for calibration: its index and per camera the two targets.
 #[derive(Clone, Debug)]
@@ -468,260 +544,61 @@ pub fn calibrate(
         });
     }
     let frames = usable_frames(observations)?;
+    check_tie_points(observations)?;
     let frames_skipped = observations.frames.len() - frames.len();
     for (camera, size) in observations.cameras.iter().enumerate() {
-        if !frames.iter().any(|f| f.views[camera].is_some()) {
+        let sees_bar = frames.iter().any(|f| f.views[camera].is_some());
+        let sees_tie = observations
+            .tie_points
+            .iter()
+            .any(|views| views[camera].is_some() && views.iter().flatten().count() >= 2);
+        if !sees_bar && !sees_tie {
             return Err(CalibrateError::CameraNeverSeesBar {
                 camera,
                 name: size.name.clone(),
             });
         }
     }
+    if frames.is_empty() {
+        return Err(CalibrateError::TooFewPositions {
+            found: 0,
+            needed: 1,
+            context: "are seen by two or more cameras (the wand gives the scale)".into(),
+        });
+    }
     let mut rng = SmallRng::seed_from_u64(config.seed);
 
-    // 2. The pair sharing the most frames.
-    let mut best_pair = (0, 1, 0);
-    for a in 0..camera_count {
-        for b in a + 1..camera_count {
-            let shared = frames
-                .iter()
-                .filter(|f| f.views[a].is_some() && f.views[b].is_some())
-                .count();
-            if shared > best_pair.2 {
-                best_pair = (a, b, shared);
-            }
-        }
-    }
-    let (first, second, shared) = best_pair;
-    let name = |c: usize| observations.cameras[c].name.clone();
-    if shared < MIN_PAIR_FRAMES {
-        return Err(CalibrateError::TooFewPositions {
-            found: shared,
-            needed: MIN_PAIR_FRAMES,
-            context: format!("are seen by both {} and {}", name(first), name(second)),
-        });
-    }
-    let pair_frames: Vec<usize> = frames
-        .iter()
-        .enumerate()
-        .filter(|(_, f)| f.views[first].is_some() && f.views[second].is_some())
-        .map(|(k, _)| k)
-        .collect();
-    let views_of = |k: usize, c: usize| frames[k].views[c].unwrap_or([Point2::origin(); 2]);
-    let (fundamental, swaps, inliers) = fundamental_ransac(
-        &pair_frames
-            .iter()
-            .map(|&k| (views_of(k, first), views_of(k, second)))
-            .collect::<Vec<_>>(),
-        config,
-        &mut rng,
-    );
-    let inlier_count = inliers.iter().filter(|i| **i).count();
-    if fundamental.is_none() || inlier_count < MIN_PAIR_FRAMES.min(pair_frames.len()) {
-        return Err(CalibrateError::NoRelativeOrientation {
-            first: name(first),
-            second: name(second),
-            inliers: inlier_count,
-            frames: pair_frames.len(),
-            hint: "check that each view holds exactly the bar's two targets",
-        });
-    }
-    let fundamental = fundamental.unwrap_or_else(Matrix3::zeros);
-    let correspondences: Vec<(Point2<f64>, Point2<f64>)> = pair_frames
-        .iter()
-        .zip(&swaps)
-        .zip(&inliers)
-        .filter(|(_, inlier)| **inlier)
-        .flat_map(|((&k, &swap), _)| {
-            let (a, b) = (views_of(k, first), views_of(k, second));
-            let b = if swap { [b[1], b[0]] } else { b };
-            [(a[0], b[0]), (a[1], b[1])]
-        })
-        .collect();
-    if is_planar(&correspondences, &fundamental) {
-        return Err(CalibrateError::Planar {
-            first: name(first),
-            second: name(second),
-        });
-    }
-
-    // 3. Principal distance and the pair's orientation.
-    let nominal_interior = |c: usize, principal_distance_px: f64| -> Interior {
-        if let Some(known) = &config.known_interiors {
-            return known[c];
-        }
-        let size = &observations.cameras[c];
-        Interior::pinhole(
-            principal_distance_px * f64::from(size.width_px),
-            Point2::new(
-                (f64::from(size.width_px) - 1.0) / 2.0,
-                (f64::from(size.height_px) - 1.0) / 2.0,
-            ),
-        )
+    // 1–4. Initial approximations from every correspondence.
+    let threshold_px = config
+        .inlier_threshold_px
+        .max(SIGMA_TO_THRESHOLD * config.bundle.image_sigma_px);
+    let setup = initial::Setup {
+        sizes: &observations.cameras,
+        frames: &frames,
+        labelled: observations.ends_labelled,
+        tie_points: &observations.tie_points,
+        known: config.known_interiors.as_deref(),
+        threshold_px,
+        ransac_samples: config.ransac_samples,
+        bar_length_m: config.bar_length_m,
     };
-    // The search scores a spread subset of the frames: enough for the
-    // length's constancy, and the cost stays flat in the sequence's length.
-    let stride = (correspondences.len() / 2).div_ceil(SEARCH_FRAMES).max(1);
-    let search_pairs: Vec<(Point2<f64>, Point2<f64>)> = correspondences
-        .chunks_exact(2)
-        .step_by(stride)
-        .flatten()
-        .copied()
-        .collect();
-    let pair_setup = |relative_c: f64,
-                      pairs: &[(Point2<f64>, Point2<f64>)]|
-     -> Option<(Vec<Camera>, f64, f64)> {
-        let (ia, ib) = (
-            nominal_interior(first, relative_c),
-            nominal_interior(second, relative_c),
-        );
-        relative_pair(
-            pairs,
-            &fundamental,
-            [
-                camera_with(&observations.cameras[first], ia),
-                camera_with(&observations.cameras[second], ib),
-            ],
-            config.bar_length_m,
-        )
-    };
-    let (pair_cameras, relative_c, length_cv) = if config.known_interiors.is_some() {
-        let (cameras, cv, _) = pair_setup(1.0, &correspondences).ok_or_else(|| {
-            CalibrateError::NoRelativeOrientation {
-                first: name(first),
-                second: name(second),
-                inliers: inlier_count,
-                frames: pair_frames.len(),
-                hint: "the essential matrix has no solution in front of both cameras",
-            }
-        })?;
-        (cameras, 1.0, cv)
-    } else {
-        let cv_of = |c: f64| pair_setup(c, &search_pairs).map_or(f64::INFINITY, |s| s.1);
-        let grid: Vec<f64> = (0..=40)
-            .map(|k| MIN_RELATIVE_C * (MAX_RELATIVE_C / MIN_RELATIVE_C).powf(f64::from(k) / 40.0))
-            .collect();
-        let mut best = 0;
-        let scores: Vec<f64> = grid.iter().map(|&c| cv_of(c)).collect();
-        for k in 1..grid.len() {
-            if scores[k] < scores[best] {
-                best = k;
-            }
-        }
-        let (low, high) = (
-            grid[best.saturating_sub(1)],
-            grid[(best + 1).min(grid.len() - 1)],
-        );
-        let relative_c = golden_section(low.ln(), high.ln(), |x| cv_of(x.exp())).exp();
-        let (cameras, cv, _) = pair_setup(relative_c, &correspondences).ok_or_else(|| {
-            CalibrateError::NoRelativeOrientation {
-                first: name(first),
-                second: name(second),
-                inliers: inlier_count,
-                frames: pair_frames.len(),
-                hint: "no principal distance gives the bar a constant length",
-            }
-        })?;
-        (cameras, relative_c, cv)
-    };
-    let mut cameras: Vec<Option<Camera>> = vec![None; camera_count];
-    let [camera_a, camera_b] = [pair_cameras[0].clone(), pair_cameras[1].clone()];
-    cameras[first] = Some(camera_a);
-    cameras[second] = Some(camera_b);
-    let mut initialisation = format!(
-        "relative orientation of {} and {} from {} of {} shared frames; principal distance {:.0} px ({:.2} image widths, bar length spread {:.2} %)",
-        name(first),
-        name(second),
-        inlier_count,
-        pair_frames.len(),
-        relative_c * f64::from(observations.cameras[first].width_px),
-        relative_c,
-        length_cv * 100.0
-    );
-
-    // 4. Triangulate, resect the others, triangulate again.
-    let mut reconstructed: Vec<Reconstructed> = frames
-        .iter()
-        .map(|f| Reconstructed {
-            ends: None,
-            ordered: vec![None; f.views.len()],
-        })
-        .collect();
-    triangulate_frames(
-        &frames,
-        &cameras,
-        &mut reconstructed,
-        config.inlier_threshold_px,
-    );
-    while cameras.iter().any(Option::is_none) {
-        let next = (0..camera_count)
-            .filter(|&c| cameras[c].is_none())
-            .max_by_key(|&c| {
-                frames
-                    .iter()
-                    .zip(&reconstructed)
-                    .filter(|(f, r)| f.views[c].is_some() && r.ends.is_some())
-                    .count()
-            })
-            .unwrap_or(0);
-        let samples: Vec<EndsSeen> = frames
-            .iter()
-            .zip(&reconstructed)
-            .filter_map(|(f, r)| Some((r.ends?, f.views[next]?)))
-            .collect();
-        if samples.len() < MIN_RESECTION_FRAMES {
-            return Err(CalibrateError::TooFewPositions {
-                found: samples.len(),
-                needed: MIN_RESECTION_FRAMES,
-                context: format!("are shared by {} with the calibrated cameras", name(next)),
-            });
-        }
-        let size = &observations.cameras[next];
-        let (camera, inliers) = resect_ransac(&samples, size, config, &mut rng, &|c: f64| {
-            nominal_interior(next, c / f64::from(size.width_px))
-        });
-        let Some(camera) = camera else {
-            return Err(CalibrateError::NoResection {
-                name: name(next),
-                inliers,
-                frames: samples.len(),
-            });
-        };
-        let _ = write!(
-            initialisation,
-            "; {} resected from {inliers} of {} frames",
-            name(next),
-            samples.len()
-        );
-        cameras[next] = Some(camera);
-        triangulate_frames(
-            &frames,
-            &cameras,
-            &mut reconstructed,
-            config.inlier_threshold_px,
-        );
-    }
-    let cameras: Vec<Camera> = cameras.into_iter().flatten().collect();
+    let start = initial::initialise(&setup, &mut rng)
+        .map_err(|failures| initialisation_error(observations, failures))?;
 
     // 5. The adjustment, exterior and principal distance first.
-    let kept: Vec<(usize, &Reconstructed, [Point3<f64>; 2])> = frames
-        .iter()
-        .zip(&reconstructed)
-        .filter_map(|(frame, r)| Some((frame.index, r, r.ends?)))
-        .collect();
-    let frame_of_bar: Vec<usize> = kept.iter().map(|(index, _, _)| *index).collect();
-    let views: Vec<Vec<Option<[Point2<f64>; 2]>>> =
-        kept.iter().map(|(_, r, _)| r.ordered.clone()).collect();
-    let ends: Vec<[Point3<f64>; 2]> = kept.iter().map(|(_, _, ends)| *ends).collect();
-    let mut problem = BundleProblem::from_bar_views(cameras, &views, &ends, config.bar_length_m);
-    let bar_points = problem.points.len();
-    let tie_point_index = add_tie_points(observations, &mut problem)?;
-    let unknowns = camera_count * 16 + 6;
-    if 2 * problem.bars.len() * 3 < unknowns {
+    let cap_px = LEFT_OUT_THRESHOLDS
+        * threshold_px
+        * if config.known_interiors.is_some() {
+            1.0
+        } else {
+            4.0
+        };
+    let (mut problem, layout) = bundle_problem(observations, &frames, &start, config, cap_px);
+    if problem.bars.is_empty() {
         return Err(CalibrateError::TooFewPositions {
-            found: problem.bars.len(),
-            needed: unknowns.div_ceil(6),
-            context: "could be reconstructed".into(),
+            found: 0,
+            needed: 1,
+            context: "could be triangulated (the wand gives the scale)".into(),
         });
     }
     let reference = 0;
@@ -740,14 +617,29 @@ pub fn calibrate(
     let first_pass = bundle::adjust(&problem, &staged, progress)?;
     problem.cameras = first_pass.cameras;
     problem.points = first_pass.points;
-    let solution = bundle::adjust(
-        &problem,
-        &BundleConfig {
-            reference_camera: reference,
-            ..config.bundle
-        },
-        progress,
-    )?;
+    // The a-priori σ is the user's guess: where the residuals say it is
+    // larger, the robust loss and the thresholds follow the residuals.
+    let sigma_estimate_px = robust_sigma_px(&first_pass.report);
+    let mut bundle_config = BundleConfig {
+        reference_camera: reference,
+        ..config.bundle
+    };
+    if sigma_estimate_px > SIGMA_UPDATE_RATIO * config.bundle.image_sigma_px {
+        bundle_config.image_sigma_px = sigma_estimate_px;
+    }
+    let mut warnings = Vec::new();
+    let mut solution = bundle::adjust(&problem, &bundle_config, progress)?;
+    let weak = weak_distortion(&solution.report, &problem.cameras, &bundle_config.free);
+    if !weak.is_empty() {
+        for (name, sigma_k1) in &weak {
+            warnings.push(format!(
+                "{name}: the data cannot determine the radial distortion (σ k1 {sigma_k1:.3}): held at its start value for every camera; add points near the image edges, or give the intrinsics"
+            ));
+        }
+        bundle_config.free.radial = false;
+        bundle_config.free.radial_k3 = false;
+        solution = bundle::adjust(&problem, &bundle_config, progress)?;
+    }
 
     // 6. World frame.
     let first_pose = solution.cameras[reference].world_from_camera.0;
@@ -759,7 +651,8 @@ pub fn calibrate(
     } = &config.world
     {
         let adjusted = |tie: usize| -> Result<Point3<f64>, CalibrateError> {
-            let point = tie_point_index
+            let point = layout
+                .tie_point_index
                 .get(tie)
                 .copied()
                 .flatten()
@@ -794,7 +687,7 @@ pub fn calibrate(
     let bar_ends = problem
         .bars
         .iter()
-        .zip(&frame_of_bar)
+        .zip(&layout.frame_of_bar)
         .enumerate()
         .filter(|(bar, _)| !solution.report.dropped_bars.contains(bar))
         .map(|(_, (&[a, b], &frame))| {
@@ -808,7 +701,8 @@ pub fn calibrate(
         })
         .collect();
 
-    let tie_points = tie_point_index
+    let tie_points = layout
+        .tie_point_index
         .iter()
         .map(|index| {
             index
@@ -816,15 +710,18 @@ pub fn calibrate(
                 .map(|p| world_from_old * solution.points[p])
         })
         .collect();
-    let report = quality_report(
+    let mut report = quality_report(
         observations,
         &problem,
-        bar_points,
-        &solution.report,
+        layout.bar_points,
+        &solution,
         (frames.len(), frames_skipped),
-        initialisation,
+        start.description,
         config.bar_length_m,
     );
+    report.left_out_observations = layout.left_out;
+    report.estimated_sigma_px = sigma_estimate_px;
+    report.warnings.splice(0..0, warnings);
     Ok(Calibration {
         cameras,
         bar_ends,
@@ -833,14 +730,196 @@ pub fn calibrate(
     })
 }
 
-/// Triangulates the tie points seen by two or more cameras and adds them to
-/// the problem; per tie point its index among the problem's points.
-fn add_tie_points(
+/// The a-priori σ in pixels times this is the least inlier threshold of the
+/// initial approximations (3 σ on the distance of a correspondence, whose two
+/// points each carry σ).
+const SIGMA_TO_THRESHOLD: f64 = 4.25;
+/// Observations this many inlier thresholds off the initial approximations
+/// are left out of the adjustment from the start (reported).
+const LEFT_OUT_THRESHOLDS: f64 = 20.0;
+/// The residuals' robust σ replaces the a-priori one when it is this much
+/// larger.
+const SIGMA_UPDATE_RATIO: f64 = 1.2;
+/// A radial distortion less certain than this (`σ k₁`, dimensionless) is not
+/// determined by the data.
+const WEAK_K1_SIGMA: f64 = 0.03;
+
+/// The robust σ of an image coordinate from an adjustment's residuals: the
+/// median residual length over `√(2 ln 2)` (the median of a 2-D Gaussian's
+/// radius), rejected observations left out.
+fn robust_sigma_px(report: &BundleReport) -> f64 {
+    let rejected: std::collections::HashSet<usize> =
+        report.rejected_observations.iter().copied().collect();
+    let mut lengths: Vec<f64> = report
+        .residuals_px
+        .iter()
+        .enumerate()
+        .filter(|(k, r)| !rejected.contains(k) && r.x.is_finite() && r.y.is_finite())
+        .map(|(_, r)| r.norm())
+        .collect();
+    if lengths.is_empty() {
+        return 0.0;
+    }
+    lengths.sort_unstable_by(f64::total_cmp);
+    lengths[lengths.len() / 2] / (2.0 * std::f64::consts::LN_2).sqrt()
+}
+
+/// Cameras whose radial distortion was free and came out undetermined
+/// (`σ k₁` over [`WEAK_K1_SIGMA`], or no σ at all), with that σ.
+fn weak_distortion(
+    report: &BundleReport,
+    cameras: &[Camera],
+    free: &ParameterGroups,
+) -> Vec<(String, f64)> {
+    if !free.radial {
+        return Vec::new();
+    }
+    report
+        .cameras
+        .iter()
+        .zip(cameras)
+        .filter_map(|(camera_report, camera)| {
+            let sigma = camera_report.sigmas[9].unwrap_or(f64::INFINITY);
+            (sigma > WEAK_K1_SIGMA || !sigma.is_finite()).then(|| (camera.name.clone(), sigma))
+        })
+        .collect()
+}
+
+/// Where the adjustment's points came from.
+struct ProblemLayout {
+    /// Per bar of the problem, its frame's index in the input.
+    frame_of_bar: Vec<usize>,
+    /// Points `0..bar_points` are bar ends (bar `k`: `2k`, `2k + 1`).
+    bar_points: usize,
+    /// Per input tie point, its index among the problem's points.
+    tie_point_index: Vec<Option<usize>>,
+    /// Observations left out: more than the cap off the initial
+    /// approximations.
+    left_out: usize,
+}
+
+/// The adjustment's problem from the initial approximations: every frame
+/// with both ends triangulated as a bar, every triangulated tie point, and
+/// every observation of them except those more than `cap_px` off.
+fn bundle_problem(
     observations: &BarObservations,
-    problem: &mut BundleProblem,
-) -> Result<Vec<Option<usize>>, CalibrateError> {
-    let camera_count = problem.cameras.len();
-    let mut indices = Vec::with_capacity(observations.tie_points.len());
+    frames: &[UsableFrame],
+    start: &initial::Initial,
+    config: &CalibrateConfig,
+    cap_px: f64,
+) -> (BundleProblem, ProblemLayout) {
+    let mut left_out = 0;
+    let mut frame_of_bar = Vec::new();
+    let mut views = Vec::new();
+    let mut ends = Vec::new();
+    for (frame, r) in frames.iter().zip(&start.frames) {
+        let Some(frame_ends) = r.ends else {
+            continue;
+        };
+        let kept: Vec<Option<[Point2<f64>; 2]>> = r
+            .ordered
+            .iter()
+            .zip(&start.cameras)
+            .map(|(view, camera)| {
+                let view = (*view)?;
+                let off =
+                    (0..2).any(|k| reprojection_px(camera, &frame_ends[k], &view[k]) > cap_px);
+                if off {
+                    left_out += 2;
+                    None
+                } else {
+                    Some(view)
+                }
+            })
+            .collect();
+        if kept.iter().flatten().count() < 2 {
+            continue;
+        }
+        frame_of_bar.push(frame.index);
+        views.push(kept);
+        ends.push(frame_ends);
+    }
+    let mut problem =
+        BundleProblem::from_bar_views(start.cameras.clone(), &views, &ends, config.bar_length_m);
+    let bar_points = problem.points.len();
+    let mut tie_point_index = Vec::with_capacity(observations.tie_points.len());
+    for (views, point) in observations.tie_points.iter().zip(&start.tie_points) {
+        let Some(point) = point else {
+            tie_point_index.push(None);
+            continue;
+        };
+        let kept: Vec<(usize, Point2<f64>)> = views
+            .iter()
+            .enumerate()
+            .filter_map(|(camera, uv)| Some((camera, (*uv)?)))
+            .filter(|(camera, uv)| {
+                let near = reprojection_px(&start.cameras[*camera], point, uv) <= cap_px;
+                if !near {
+                    left_out += 1;
+                }
+                near
+            })
+            .collect();
+        if kept.len() < 2 {
+            tie_point_index.push(None);
+            continue;
+        }
+        let index = problem.points.len();
+        problem.points.push(*point);
+        for (camera, uv) in kept {
+            problem.observations.push(Observation {
+                camera,
+                point: index,
+                uv_px: uv,
+            });
+        }
+        tie_point_index.push(Some(index));
+    }
+    (
+        problem,
+        ProblemLayout {
+            frame_of_bar,
+            bar_points,
+            tie_point_index,
+            left_out,
+        },
+    )
+}
+
+/// The error of a chain that no starting pair could begin.
+fn initialisation_error(
+    observations: &BarObservations,
+    failures: Vec<((usize, usize), initial::PairFailure)>,
+) -> CalibrateError {
+    let name = |c: usize| observations.cameras[c].name.clone();
+    if let Some(((a, b), initial::PairFailure::Planar)) = failures.first() {
+        if failures.len() == 1
+            || failures
+                .iter()
+                .all(|(_, f)| matches!(f, initial::PairFailure::Planar))
+        {
+            return CalibrateError::Planar {
+                first: name(*a),
+                second: name(*b),
+            };
+        }
+    }
+    let mut attempts = String::new();
+    for ((a, b), failure) in &failures {
+        let reason = match failure {
+            initial::PairFailure::Planar => {
+                "the points lie in one plane (a homography explains them)".to_owned()
+            }
+            initial::PairFailure::Other(reason) => reason.clone(),
+        };
+        let _ = write!(attempts, "\n  {}–{}: {reason}", name(*a), name(*b));
+    }
+    CalibrateError::NoStartingPair { attempts }
+}
+
+/// Tie points with one view per camera and finite coordinates.
+fn check_tie_points(observations: &BarObservations) -> Result<(), CalibrateError> {
+    let camera_count = observations.cameras.len();
     for (index, views) in observations.tie_points.iter().enumerate() {
         if views.len() != camera_count {
             return Err(CalibrateError::BadTiePoint {
@@ -858,40 +937,9 @@ fn add_tie_points(
                 reason: "a coordinate is not finite".into(),
             });
         }
-        let seen: Vec<(&Camera, Point2<f64>)> = views
-            .iter()
-            .zip(&problem.cameras)
-            .filter_map(|(view, camera)| Some((camera, (*view)?)))
-            .collect();
-        let point = (seen.len() >= 2).then(|| triangulate(&seen)).flatten();
-        indices.push(point.map(|point| {
-            let point_index = problem.points.len();
-            problem.points.push(point);
-            for (camera, view) in views.iter().enumerate() {
-                if let Some(uv) = view {
-                    problem.observations.push(Observation {
-                        camera,
-                        point: point_index,
-                        uv_px: *uv,
-                    });
-                }
-            }
-            point_index
-        }));
     }
-    Ok(indices)
+    Ok(())
 }
-
-/// Frames the principal distance search scores (at most).
-const SEARCH_FRAMES: usize = 120;
-
-/// Fewest frames the first pair must share.
-const MIN_PAIR_FRAMES: usize = 12;
-/// Fewest triangulated frames a camera must see to be resected.
-const MIN_RESECTION_FRAMES: usize = 6;
-/// Range of the principal distance search, image widths.
-const MIN_RELATIVE_C: f64 = 0.3;
-const MAX_RELATIVE_C: f64 = 4.0;
 
 /// Frames that two or more cameras see, checked.
 fn usable_frames(observations: &BarObservations) -> Result<Vec<UsableFrame>, CalibrateError> {
@@ -937,117 +985,9 @@ fn camera_with(size: &ImageSize, interior: Interior) -> Camera {
     }
 }
 
-/// The fundamental matrix of frames `(ends in a, ends in b)` by RANSAC,
-/// with each frame's pairing (`true`: b's ends swapped) and inlier flag.
-fn fundamental_ransac(
-    frames: &[ViewPair],
-    config: &CalibrateConfig,
-    rng: &mut SmallRng,
-) -> (Option<Matrix3<f64>>, Vec<bool>, Vec<bool>) {
-    let threshold2 = config.inlier_threshold_px * config.inlier_threshold_px;
-    let score = |f: &Matrix3<f64>| -> (usize, f64, Vec<bool>, Vec<bool>) {
-        let mut inliers = 0;
-        let mut total = 0.0;
-        let mut swaps = Vec::with_capacity(frames.len());
-        let mut flags = Vec::with_capacity(frames.len());
-        for (a, b) in frames {
-            let straight = sampson_px2(f, &a[0], &b[0]).max(sampson_px2(f, &a[1], &b[1]));
-            let swapped = sampson_px2(f, &a[0], &b[1]).max(sampson_px2(f, &a[1], &b[0]));
-            let (error, swap) = if swapped < straight {
-                (swapped, true)
-            } else {
-                (straight, false)
-            };
-            swaps.push(swap);
-            let inlier = error < threshold2;
-            flags.push(inlier);
-            if inlier {
-                inliers += 1;
-                total += error;
-            } else {
-                total += threshold2;
-            }
-        }
-        (inliers, total, swaps, flags)
-    };
-    let mut best: Option<(Matrix3<f64>, usize, f64)> = None;
-    if frames.len() < 4 {
-        return (None, vec![false; frames.len()], vec![false; frames.len()]);
-    }
-    for _ in 0..config.ransac_samples {
-        let picks: [usize; 4] = distinct_sample(rng, frames.len());
-        for combination in 0..16_u32 {
-            let pairs: Vec<(Point2<f64>, Point2<f64>)> = picks
-                .iter()
-                .enumerate()
-                .flat_map(|(k, &frame)| {
-                    let (a, b) = frames[frame];
-                    let b = swapped_if(b, combination & (1 << k) != 0);
-                    [(a[0], b[0]), (a[1], b[1])]
-                })
-                .collect();
-            let Some(f) = fundamental_eight_point(&pairs) else {
-                continue;
-            };
-            let (inliers, total, _, _) = score(&f);
-            if best
-                .as_ref()
-                .is_none_or(|b| (inliers, -total) > (b.1, -b.2))
-            {
-                best = Some((f, inliers, total));
-            }
-        }
-        if best.as_ref().is_some_and(|b| b.1 * 20 >= frames.len() * 19) {
-            break;
-        }
-    }
-    let Some((mut f, _, _)) = best else {
-        return (None, vec![false; frames.len()], vec![false; frames.len()]);
-    };
-    // Refine on the inliers (twice: the pairing may change).
-    for _ in 0..2 {
-        let (_, _, swaps, flags) = score(&f);
-        let pairs: Vec<(Point2<f64>, Point2<f64>)> = frames
-            .iter()
-            .zip(&swaps)
-            .zip(&flags)
-            .filter(|(_, inlier)| **inlier)
-            .flat_map(|(((a, b), &swap), _)| {
-                let b = if swap { [b[1], b[0]] } else { *b };
-                [(a[0], b[0]), (a[1], b[1])]
-            })
-            .collect();
-        if let Some(refined) = fundamental_eight_point(&pairs) {
-            f = refined;
-        }
-    }
-    let (_, _, swaps, flags) = score(&f);
-    (Some(f), swaps, flags)
-}
-
-/// `K` distinct indices below `len` (`len ≥ K`), uniformly.
-fn distinct_sample<const K: usize>(rng: &mut SmallRng, len: usize) -> [usize; K] {
-    let mut picks = [0_usize; K];
-    for k in 0..K {
-        loop {
-            let candidate = rng.random_range(0..len);
-            if !picks[..k].contains(&candidate) {
-                picks[k] = candidate;
-                break;
-            }
-        }
-    }
-    picks
-}
-
-/// The pair in the other order where `swap`.
-fn swapped_if<T: Copy>([a, b]: [T; 2], swap: bool) -> [T; 2] {
-    if swap { [b, a] } else { [a, b] }
-}
-
 /// Whether a homography explains the correspondences about as well as the
 /// fundamental matrix: the points lie in one plane.
-fn is_planar(pairs: &[(Point2<f64>, Point2<f64>)], f: &Matrix3<f64>) -> bool {
+fn is_planar(pairs: &[(Point2<f64>, Point2<f64>)], f: &Matrix3<f64>, unit_px: f64) -> bool {
     let Some(h) = homography_dlt(pairs) else {
         return false;
     };
@@ -1058,12 +998,12 @@ fn is_planar(pairs: &[(Point2<f64>, Point2<f64>)], f: &Matrix3<f64>) -> bool {
             if p.z.abs() < f64::EPSILON {
                 return f64::INFINITY;
             }
-            (Point2::new(p.x / p.z, p.y / p.z) - b).norm()
+            (Point2::new(p.x / p.z, p.y / p.z) - b).norm() * unit_px
         })
         .collect();
     let mut f_errors: Vec<f64> = pairs
         .iter()
-        .map(|(a, b)| sampson_px2(f, a, b).sqrt())
+        .map(|(a, b)| sampson_px2(f, a, b).sqrt() * unit_px)
         .collect();
     h_errors.sort_unstable_by(f64::total_cmp);
     f_errors.sort_unstable_by(f64::total_cmp);
@@ -1074,76 +1014,6 @@ fn is_planar(pairs: &[(Point2<f64>, Point2<f64>)], f: &Matrix3<f64>) -> bool {
 /// A homography explaining the pairs within this many pixels (median)
 /// means a planar bar sequence.
 const PLANAR_TRANSFER_PX: f64 = 1.0;
-
-/// The pair's cameras (first at the origin) for their interiors, scaled so
-/// that the mean bar length is `bar_length_m`, with the bar lengths'
-/// coefficient of variation and the count in front. `pairs` come as the two
-/// ends of each frame in turn.
-fn relative_pair(
-    pairs: &[(Point2<f64>, Point2<f64>)],
-    f: &Matrix3<f64>,
-    [mut a, mut b]: [Camera; 2],
-    bar_length_m: f64,
-) -> Option<(Vec<Camera>, f64, f64)> {
-    let ka = intrinsic_matrix(
-        a.interior.principal_distance_px,
-        &a.interior.principal_point_px,
-    );
-    let kb = intrinsic_matrix(
-        b.interior.principal_distance_px,
-        &b.interior.principal_point_px,
-    );
-    let e = essential_from_fundamental(f, &ka, &kb);
-    let normalise = |camera: &Camera, uv: &Point2<f64>| -> Option<Point2<f64>> {
-        let direction = camera.point_in_camera(
-            &(camera.world_from_camera.centre_in_world() + camera.ray_direction_in_world(uv)?),
-        );
-        Some(Point2::new(
-            direction.x / direction.z,
-            direction.y / direction.z,
-        ))
-    };
-    let normalised: Vec<(Point2<f64>, Point2<f64>)> = pairs
-        .iter()
-        .filter_map(|(x, y)| Some((normalise(&a, x)?, normalise(&b, y)?)))
-        .collect();
-    let (rotation, t, in_front) = decompose_essential(&e, &normalised)?;
-    if in_front * 10 < normalised.len() * 9 {
-        return None;
-    }
-    // x_b = R x_a + t: camera b's centre is −Rᵀ t, its axes Rᵀ.
-    let place = |b: &mut Camera, scale: f64| {
-        b.world_from_camera = WorldFromCamera(nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::from(-(rotation.inverse() * t) * scale),
-            UnitQuaternion::from_rotation_matrix(&rotation.inverse()),
-        ));
-    };
-    a.world_from_camera = WorldFromCamera(nalgebra::Isometry3::identity());
-    place(&mut b, 1.0);
-    let lengths: Vec<f64> = pairs
-        .chunks_exact(2)
-        .filter_map(|ends| {
-            let p: Vec<Point3<f64>> = ends
-                .iter()
-                .filter_map(|(x, y)| triangulate(&[(&a, *x), (&b, *y)]))
-                .collect();
-            (p.len() == 2).then(|| (p[0] - p[1]).norm())
-        })
-        .collect();
-    if lengths.len() < 4 {
-        return None;
-    }
-    let mean = lengths.iter().sum::<f64>() / lengths.len() as f64;
-    let mut deviations: Vec<f64> = lengths.iter().map(|l| (l / mean - 1.0).abs()).collect();
-    deviations.sort_unstable_by(f64::total_cmp);
-    // Robust spread: the median relative deviation.
-    let cv = deviations[deviations.len() / 2];
-    if !(mean > 0.0 && mean.is_finite()) {
-        return None;
-    }
-    place(&mut b, bar_length_m / mean);
-    Some((vec![a, b], cv, in_front as f64))
-}
 
 /// Least-squares intersection of the rays of `views`.
 fn triangulate(views: &[(&Camera, Point2<f64>)]) -> Option<Point3<f64>> {
@@ -1275,100 +1145,6 @@ fn reprojection_px(camera: &Camera, point: &Point3<f64>, uv: &Point2<f64>) -> f6
         .map_or(f64::INFINITY, |p| (p - uv).norm())
 }
 
-/// A camera of `size` resected from triangulated frames by RANSAC (samples
-/// of three frames, all eight pairings), with its inlier count. `interior`
-/// gives the interior for a principal distance.
-fn resect_ransac(
-    samples: &[EndsSeen],
-    size: &ImageSize,
-    config: &CalibrateConfig,
-    rng: &mut SmallRng,
-    interior: &dyn Fn(f64) -> Interior,
-) -> (Option<Camera>, usize) {
-    let threshold = 4.0 * config.inlier_threshold_px;
-    let camera_of = |observed: &[(Point3<f64>, Point2<f64>)]| -> Option<Camera> {
-        let p = resect_dlt(observed)?;
-        let d = decompose_projection(&p)?;
-        if !(d.principal_distance_px > 0.0 && d.principal_distance_px.is_finite()) {
-            return None;
-        }
-        let world_from_camera = nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::from(d.centre_in_world.coords),
-            UnitQuaternion::from_rotation_matrix(&d.camera_from_world.inverse()),
-        );
-        Some(Camera {
-            world_from_camera: WorldFromCamera(world_from_camera),
-            ..camera_with(size, interior(d.principal_distance_px))
-        })
-    };
-    let score = |camera: &Camera| -> (usize, PointMatches) {
-        let mut inliers = Vec::new();
-        let mut count = 0;
-        for (ends, view) in samples {
-            let straight = reprojection_px(camera, &ends[0], &view[0])
-                .max(reprojection_px(camera, &ends[1], &view[1]));
-            let swapped = reprojection_px(camera, &ends[0], &view[1])
-                .max(reprojection_px(camera, &ends[1], &view[0]));
-            let (error, view) = if swapped < straight {
-                (swapped, [view[1], view[0]])
-            } else {
-                (straight, *view)
-            };
-            if error < threshold {
-                count += 1;
-                inliers.push((ends[0], view[0]));
-                inliers.push((ends[1], view[1]));
-            }
-        }
-        (count, inliers)
-    };
-    let mut best: Option<(Camera, usize)> = None;
-    for _ in 0..config.ransac_samples {
-        let picks: [usize; 3] = distinct_sample(rng, samples.len());
-        for combination in 0..8_u32 {
-            let observed: Vec<(Point3<f64>, Point2<f64>)> = picks
-                .iter()
-                .enumerate()
-                .flat_map(|(k, &s)| {
-                    let (ends, view) = samples[s];
-                    let view = swapped_if(view, combination & (1 << k) != 0);
-                    [(ends[0], view[0]), (ends[1], view[1])]
-                })
-                .collect();
-            let Some(camera) = camera_of(&observed) else {
-                continue;
-            };
-            let (count, _) = score(&camera);
-            if best.as_ref().is_none_or(|b| count > b.1) {
-                best = Some((camera, count));
-            }
-        }
-        if best
-            .as_ref()
-            .is_some_and(|b| b.1 * 20 >= samples.len() * 19)
-        {
-            break;
-        }
-    }
-    let Some((mut camera, mut count)) = best else {
-        return (None, 0);
-    };
-    for _ in 0..2 {
-        let (_, inliers) = score(&camera);
-        if let Some(refined) = camera_of(&inliers) {
-            let refined_count = score(&refined).0;
-            if refined_count >= count {
-                camera = refined;
-                count = refined_count;
-            }
-        }
-    }
-    if count < MIN_RESECTION_FRAMES {
-        return (None, count);
-    }
-    (Some(camera), count)
-}
-
 /// The minimum of `f` on `[low, high]` by golden-section search.
 fn golden_section(mut low: f64, mut high: f64, f: impl Fn(f64) -> f64) -> f64 {
     let ratio = (5_f64.sqrt() - 1.0) / 2.0;
@@ -1398,11 +1174,12 @@ fn quality_report(
     observations: &BarObservations,
     problem: &BundleProblem,
     bar_points: usize,
-    bundle: &BundleReport,
+    solution: &BundleSolution,
     (frames_used, frames_skipped): (usize, usize),
     initialisation: String,
     bar_length_m: f64,
 ) -> CalibrationReport {
+    let bundle = &solution.report;
     let mut warnings = Vec::new();
     let rejected: std::collections::HashSet<usize> =
         bundle.rejected_observations.iter().copied().collect();
@@ -1411,26 +1188,35 @@ fn quality_report(
         .iter()
         .enumerate()
         .map(|(c, size)| {
-            let mut cells = [[false; COVERAGE_COLUMNS]; COVERAGE_ROWS];
             let mut frames = std::collections::HashSet::new();
-            for (index, observation) in problem.observations.iter().enumerate() {
-                if observation.camera != c || rejected.contains(&index) {
-                    continue;
-                }
-                if observation.point < bar_points {
+            // Sums of squared residuals and counts: bar ends, tie points.
+            let mut sums = [(0.0, 0_usize); 2];
+            let used = problem
+                .observations
+                .iter()
+                .enumerate()
+                .filter(|(index, o)| o.camera == c && !rejected.contains(index));
+            for (index, observation) in used.clone() {
+                let tie = usize::from(observation.point >= bar_points);
+                if tie == 0 {
                     frames.insert(observation.point / 2);
                 }
-                let column = (observation.uv_px.x / f64::from(size.width_px) * COVERAGE_COLUMNS as f64)
-                    .clamp(0.0, COVERAGE_COLUMNS as f64 - 1.0) as usize;
-                let row = (observation.uv_px.y / f64::from(size.height_px) * COVERAGE_ROWS as f64)
-                    .clamp(0.0, COVERAGE_ROWS as f64 - 1.0) as usize;
-                cells[row][column] = true;
+                if let Some(r) = bundle.residuals_px.get(index) {
+                    sums[tie].0 += r.norm_squared();
+                    sums[tie].1 += 1;
+                }
             }
-            let coverage = cells.iter().flatten().filter(|c| **c).count() as f64
-                / (COVERAGE_COLUMNS * COVERAGE_ROWS) as f64;
+            let rms = |(sum, count): (f64, usize)| {
+                if count == 0 {
+                    f64::NAN
+                } else {
+                    (sum / (2 * count) as f64).sqrt()
+                }
+            };
+            let coverage = initial::coverage(used.map(|(_, o)| o.uv_px), size);
             if coverage < WEAK_COVERAGE {
                 warnings.push(format!(
-                    "{}: the bar covered {:.0} % of the image; move it nearer the edges and corners, or the distortion is poorly determined there",
+                    "{}: the bar and tie points covered {:.0} % of the image; move the bar nearer the edges and corners, or the distortion is poorly determined there",
                     size.name,
                     coverage * 100.0
                 ));
@@ -1450,6 +1236,9 @@ fn quality_report(
                 name: size.name.clone(),
                 frames: frames.len(),
                 rms_px: report.rms_px,
+                bar_rms_px: rms(sums[0]),
+                tie_rms_px: rms(sums[1]),
+                tie_observations: sums[1].1,
                 coverage,
                 rejected: report.rejected,
             }
@@ -1461,17 +1250,19 @@ fn quality_report(
         .copied()
         .filter(|l| l.is_finite())
         .collect();
-    let bar_mean_m = lengths.iter().sum::<f64>() / lengths.len().max(1) as f64;
-    let bar_spread_m = (lengths
-        .iter()
-        .map(|l| (l - bar_mean_m).powi(2))
-        .sum::<f64>()
-        / lengths.len().max(1) as f64)
-        .sqrt();
+    let (bar_mean_m, bar_spread_m) = mean_and_deviation(&lengths);
     if bar_spread_m / bar_length_m > WEAK_BAR_SPREAD {
         warnings.push(format!(
             "the bar length varies by {:.2} % of its length: check for wrong detections or a bar that bends",
             bar_spread_m / bar_length_m * 100.0
+        ));
+    }
+    let free = free_bar_lengths(problem, solution);
+    let (free_bar_mean_m, free_bar_spread_m) = mean_and_deviation(&free);
+    if free.len() < MIN_FREE_POSITIONS {
+        warnings.push(format!(
+            "only {} bar positions could be triangulated freely: the wand score says little",
+            free.len()
         ));
     }
     if bundle.termination != bundle::Termination::Converged {
@@ -1487,14 +1278,66 @@ fn quality_report(
         cameras,
         bar_mean_m,
         bar_spread_m,
+        free_bar_mean_m,
+        free_bar_spread_m,
+        free_bar_positions: free.len(),
+        left_out_observations: 0,
+        estimated_sigma_px: 0.0,
         bundle: bundle.clone(),
         warnings,
     }
 }
 
-/// The coverage grid.
-const COVERAGE_COLUMNS: usize = 8;
-const COVERAGE_ROWS: usize = 6;
+/// The mean and standard deviation of `values` (`NaN` for none).
+fn mean_and_deviation(values: &[f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let count = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / count;
+    let variance = values.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / count;
+    (mean, variance.sqrt())
+}
+
+/// The length of every bar kept by the adjustment, each end triangulated
+/// from its unrejected rays through the final cameras alone (easyWand's
+/// wand score: the bar length not imposed).
+fn free_bar_lengths(problem: &BundleProblem, solution: &BundleSolution) -> Vec<f64> {
+    let rejected: std::collections::HashSet<usize> = solution
+        .report
+        .rejected_observations
+        .iter()
+        .copied()
+        .collect();
+    let mut rays: Vec<Vec<Ray>> = vec![Vec::new(); problem.points.len()];
+    for (index, observation) in problem.observations.iter().enumerate() {
+        if rejected.contains(&index) {
+            continue;
+        }
+        if let Some(ray) = Ray::from_image(
+            &solution.cameras[observation.camera],
+            &observation.uv_px,
+            1.0,
+        ) {
+            rays[observation.point].push(ray);
+        }
+    }
+    problem
+        .bars
+        .iter()
+        .enumerate()
+        .filter(|(bar, _)| !solution.report.dropped_bars.contains(bar))
+        .filter_map(|(_, &[a, b])| {
+            let a = intersect(&rays[a]).ok()?.point_in_world;
+            let b = intersect(&rays[b]).ok()?.point_in_world;
+            Some((a - b).norm())
+        })
+        .collect()
+}
+
+/// Fewer freely triangulated positions than this make the wand score weak.
+const MIN_FREE_POSITIONS: usize = 10;
+
 /// Below this share of grid cells the coverage is weak.
 const WEAK_COVERAGE: f64 = 0.5;
 /// A principal distance less certain than this fraction is weak.
@@ -1567,6 +1410,7 @@ mod tests {
             tie_points,
             cameras: truth.iter().map(ImageSize::from).collect(),
             frames,
+            ends_labelled: false,
         };
         (observations, truth)
     }
@@ -1695,6 +1539,9 @@ mod tests {
         for frame in &mut blind.frames {
             frame[2] = None;
         }
+        for views in &mut blind.tie_points {
+            views[2] = None;
+        }
         assert!(matches!(
             calibrate(&blind, &config(), &mut |_| {}),
             Err(CalibrateError::CameraNeverSeesBar { camera: 2, .. })
@@ -1710,7 +1557,7 @@ mod tests {
         );
         // Fewer positions than the unknowns need.
         let few = BarObservations {
-            frames: observations.frames[..8].to_vec(),
+            frames: observations.frames[..3].to_vec(),
             ..observations.clone()
         };
         assert!(matches!(

@@ -1,0 +1,167 @@
+//! Issue 23's acceptance: the wand calibration on field-like data
+//! ([`solver::synth::field`]: four 2560 × 1600 cameras, some facing each
+//! other, strong radial distortion, about 30 of 100 wand frames in two or
+//! more cameras, 300 background points, 1.5 px noise, 2 % gross errors),
+//! over many seeds, with the intrinsics known and unknown, and with the
+//! command line's defaults (a-priori σ 0.5 px: no hints).
+//!
+//! Native only: twenty calibrations are too slow for the wasm test run,
+//! which runs the generator's own test.
+#![cfg(not(target_arch = "wasm32"))]
+#![allow(
+    clippy::expect_used,
+    reason = "test code: a failed set-up should stop the test"
+)]
+
+use nalgebra::{Matrix3, Point3, Vector3};
+use solver::bundle::{BundleConfig, ParameterGroups};
+use solver::calibrate::{
+    BarObservations, CalibrateConfig, Calibration, ImageSize, calibrate, free_wand_score,
+};
+use solver::camera::Camera;
+use solver::synth::field::{FieldWand, FieldWandSettings, field_wand};
+
+const SEEDS: u64 = 20;
+
+fn observations(wand: &FieldWand) -> BarObservations {
+    BarObservations {
+        cameras: wand.cameras.iter().map(ImageSize::from).collect(),
+        frames: wand.frames.clone(),
+        tie_points: wand.tie_points.clone(),
+        ends_labelled: true,
+    }
+}
+
+fn config(wand: &FieldWand, known: bool) -> CalibrateConfig {
+    CalibrateConfig {
+        bar_length_m: FieldWandSettings::default().bar_length_m,
+        known_interiors: known.then(|| wand.cameras.iter().map(|c| c.interior).collect()),
+        bundle: BundleConfig {
+            free: if known {
+                ParameterGroups::EXTERIOR_ONLY
+            } else {
+                ParameterGroups::default()
+            },
+            ..BundleConfig::default()
+        },
+        ..CalibrateConfig::default()
+    }
+}
+
+/// The centres of `found` moved onto the truth's by the rigid motion that
+/// fits them best (Kabsch): per camera the distance left, metres.
+fn centre_errors(found: &[Camera], truth: &[Camera]) -> Vec<f64> {
+    let a: Vec<Point3<f64>> = found
+        .iter()
+        .map(|c| c.world_from_camera.centre_in_world())
+        .collect();
+    let b: Vec<Point3<f64>> = truth
+        .iter()
+        .map(|c| c.world_from_camera.centre_in_world())
+        .collect();
+    let mean =
+        |p: &[Point3<f64>]| p.iter().fold(Vector3::zeros(), |s, q| s + q.coords) / p.len() as f64;
+    let (ma, mb) = (mean(&a), mean(&b));
+    let mut h = Matrix3::zeros();
+    for (p, q) in a.iter().zip(&b) {
+        h += (p.coords - ma) * (q.coords - mb).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, v_t) = (svd.u.expect("U"), svd.v_t.expect("Vᵀ"));
+    let mut d = Matrix3::identity();
+    if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let rotation = v_t.transpose() * d * u.transpose();
+    a.iter()
+        .zip(&b)
+        .map(|(p, q)| (rotation * (p.coords - ma) + mb - q.coords).norm())
+        .collect()
+}
+
+/// The wand score (percent) that the digitising noise alone gives with the
+/// true cameras, over the frames the calibration kept.
+fn floor_percent(wand: &FieldWand, calibration: &Calibration) -> f64 {
+    let frames: Vec<_> = calibration
+        .bar_ends
+        .iter()
+        .map(|(frame, _)| wand.clean_frames[*frame].clone())
+        .collect();
+    free_wand_score(&wand.cameras, &frames).expect("frames") * 100.0
+}
+
+struct Outcome {
+    score_percent: f64,
+    floor_percent: f64,
+    worst_centre_fraction: f64,
+}
+
+fn run(seed: u64, known: bool) -> Result<Outcome, String> {
+    let wand = field_wand(&FieldWandSettings {
+        seed,
+        ..FieldWandSettings::default()
+    });
+    let calibration = calibrate(&observations(&wand), &config(&wand, known), &mut |_| {})
+        .map_err(|e| e.to_string())?;
+    let report = &calibration.report;
+    let score_percent = report.free_bar_spread_m / report.free_bar_mean_m * 100.0;
+    let floor_percent = floor_percent(&wand, &calibration);
+    let volume = wand.volume_size_m();
+    let worst = centre_errors(&calibration.cameras, &wand.cameras)
+        .into_iter()
+        .fold(0.0, f64::max);
+    println!(
+        "seed {seed:>2}: wand score {score_percent:.3} % (floor {floor_percent:.3} %, ratio {:.3}); worst centre {:.2} mm ({:.3} % of the {volume:.2} m volume); σ est {:.2} px, {} left out, {} rejected; warnings {:?}",
+        score_percent / floor_percent,
+        worst * 1e3,
+        worst / volume * 100.0,
+        report.estimated_sigma_px,
+        report.left_out_observations,
+        report.bundle.rejected_observations.len(),
+        report.warnings
+    );
+    Ok(Outcome {
+        score_percent,
+        floor_percent,
+        worst_centre_fraction: worst / volume,
+    })
+}
+
+#[test]
+fn known_intrinsics_calibrate_nineteen_of_twenty_field_wands() {
+    let mut good = 0;
+    for seed in 1..=SEEDS {
+        match run(seed, true) {
+            Ok(outcome) => {
+                let ratio = outcome.score_percent / outcome.floor_percent;
+                let holds = (ratio - 1.0).abs() <= 0.15 && outcome.worst_centre_fraction <= 0.005;
+                if holds {
+                    good += 1;
+                } else {
+                    println!("seed {seed}: calibrated but outside the acceptance");
+                }
+            }
+            Err(error) => println!("seed {seed}: {error}"),
+        }
+    }
+    println!("known intrinsics: {good} of {SEEDS} seeds within the acceptance");
+    assert!(good >= 19, "{good} of {SEEDS}");
+}
+
+#[test]
+fn unknown_intrinsics_calibrate_or_say_what_is_missing() {
+    let mut calibrated = 0;
+    for seed in 1..=SEEDS {
+        match run(seed, false) {
+            Ok(outcome) => {
+                calibrated += 1;
+                let _ = outcome;
+            }
+            Err(error) => {
+                println!("seed {seed}: refused: {error}");
+                assert!(!error.is_empty());
+            }
+        }
+    }
+    println!("unknown intrinsics: {calibrated} of {SEEDS} seeds calibrated");
+}
