@@ -224,7 +224,10 @@ impl ParameterGroups {
     }
 
     /// Per camera unknown: adjusted or not.
-    fn mask(self, reference: bool) -> [bool; CAMERA_PARAMETERS] {
+    /// Per camera unknown whether it is free (the reference camera's
+    /// exterior never is).
+    #[must_use]
+    pub fn mask(self, reference: bool) -> [bool; CAMERA_PARAMETERS] {
         let exterior = self.exterior && !reference;
         [
             exterior,

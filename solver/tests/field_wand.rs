@@ -16,7 +16,7 @@
 use nalgebra::{Matrix3, Point3, Vector3};
 use solver::bundle::{BundleConfig, ParameterGroups};
 use solver::calibrate::{
-    BarObservations, CalibrateConfig, Calibration, ImageSize, calibrate, free_wand_score,
+    BarObservations, CalibrateConfig, Calibration, ImageSize, calibrate, free_lengths,
 };
 use solver::camera::Camera;
 use solver::synth::field::{FieldWand, FieldWandSettings, field_wand};
@@ -80,14 +80,22 @@ fn centre_errors(found: &[Camera], truth: &[Camera]) -> Vec<f64> {
 }
 
 /// The wand score (percent) that the digitising noise alone gives with the
-/// true cameras, over the frames the calibration kept.
+/// true cameras, over the positions the calibration scored.
 fn floor_percent(wand: &FieldWand, calibration: &Calibration) -> f64 {
     let frames: Vec<_> = calibration
-        .bar_ends
+        .report
+        .wand_score
+        .frames
         .iter()
-        .map(|(frame, _)| wand.clean_frames[*frame].clone())
+        .map(|frame| wand.clean_frames[*frame].clone())
         .collect();
-    free_wand_score(&wand.cameras, &frames).expect("frames") * 100.0
+    let lengths: Vec<f64> = free_lengths(&wand.cameras, &frames)
+        .into_iter()
+        .map(|l| l.expect("seen in two views").0)
+        .collect();
+    let mean = lengths.iter().sum::<f64>() / lengths.len() as f64;
+    let variance = lengths.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lengths.len() as f64;
+    variance.sqrt() / mean * 100.0
 }
 
 struct Outcome {
@@ -104,15 +112,16 @@ fn run(seed: u64, known: bool) -> Result<Outcome, String> {
     let calibration = calibrate(&observations(&wand), &config(&wand, known), &mut |_| {})
         .map_err(|e| e.to_string())?;
     let report = &calibration.report;
-    let score_percent = report.free_bar_spread_m / report.free_bar_mean_m * 100.0;
+    let score_percent = report.wand_score.percent();
     let floor_percent = floor_percent(&wand, &calibration);
     let volume = wand.volume_size_m();
     let worst = centre_errors(&calibration.cameras, &wand.cameras)
         .into_iter()
         .fold(0.0, f64::max);
     println!(
-        "seed {seed:>2}: wand score {score_percent:.3} % (floor {floor_percent:.3} %, ratio {:.3}); worst centre {:.2} mm ({:.3} % of the {volume:.2} m volume); σ est {:.2} px, {} left out, {} rejected; warnings {:?}",
+        "seed {seed:>2}: wand score {score_percent:.3} % (floor {floor_percent:.3} %, ratio {:.3}); {} ill-conditioned left out; worst centre {:.2} mm ({:.3} % of the {volume:.2} m volume); σ est {:.2} px, {} left out, {} rejected; warnings {:?}",
         score_percent / floor_percent,
+        report.wand_score.ill_conditioned.len(),
         worst * 1e3,
         worst / volume * 100.0,
         report.estimated_sigma_px,

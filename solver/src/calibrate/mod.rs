@@ -298,15 +298,9 @@ pub struct CalibrationReport {
     /// Standard deviation of the adjusted bar lengths, metres (the "wand
     /// score" is this as a percentage of the length).
     pub bar_spread_m: f64,
-    /// Mean length of the bar triangulated freely (each end from its
-    /// unrejected rays, the bar length not imposed) with the final cameras,
-    /// metres.
-    pub free_bar_mean_m: f64,
-    /// Standard deviation of those lengths, metres: `100 · free_bar_spread_m
-    /// / free_bar_mean_m` is easyWand's wand score, in percent.
-    pub free_bar_spread_m: f64,
-    /// Bar positions triangulated freely.
-    pub free_bar_positions: usize,
+    /// easyWand's wand score: the bar triangulated freely with the final
+    /// cameras.
+    pub wand_score: WandScore,
     /// Observations left out before the adjustment: far off the initial
     /// approximations (gross errors, mislabelled ends).
     pub left_out_observations: usize,
@@ -352,13 +346,16 @@ impl Calibration {
             report.bundle.termination,
             report.bundle.sigma0
         );
+        let score = &report.wand_score;
         let _ = writeln!(
             text,
-            "calibrate: wand score {:.3} % (bar triangulated freely from {} positions: {:.3} mm ± {:.3} mm; easyWand's measure)",
-            report.free_bar_spread_m / report.free_bar_mean_m * 100.0,
-            report.free_bar_positions,
-            report.free_bar_mean_m * 1e3,
-            report.free_bar_spread_m * 1e3,
+            "calibrate: wand score {:.3} % (easyWand's measure: the bar triangulated freely from {} positions, {:.3} mm ± {:.3} mm; {} ill-conditioned positions left out, {:.3} % with them)",
+            score.percent(),
+            score.frames.len(),
+            score.mean_m * 1e3,
+            score.spread_m * 1e3,
+            score.ill_conditioned.len(),
+            score.all_percent()
         );
         let _ = writeln!(
             text,
@@ -464,36 +461,108 @@ pub fn errors_against_truth(found: &[Camera], truth: &[Camera]) -> Vec<(f64, f64
         .collect()
 }
 
-/// easyWand's wand score of `frames` (per frame, per camera the two ends in
-/// a common order, or `None`) through `cameras`: each end triangulated
-/// freely from every view of it, then the standard deviation of the
-/// lengths over their mean (a fraction; `100 ×` is the score in percent).
-/// `None` when fewer than two frames are seen in two views.
+/// easyWand's wand score with its conditioning.
+///
+/// Each end of each position is triangulated freely (the bar length not
+/// imposed) from its rays, with the covariance of [`intersect`] for rays of
+/// 1 px: the length's standard deviation `σ_L = √(dᵀ (Σ_A + Σ_B) d)` (`d`
+/// the bar's direction) says how well the rays fix it. A position whose
+/// `σ_L` exceeds [`ILL_CONDITIONED_FACTOR`] times the median (the bar along
+/// an epipolar plane of its only two views) measures the rays' geometry, not
+/// the cameras: it is left out of the score and counted.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct WandScore {
+    /// Mean of the scored lengths, metres.
+    pub mean_m: f64,
+    /// Standard deviation of the scored lengths, metres.
+    pub spread_m: f64,
+    /// The scored positions (frame indices of the input).
+    pub frames: Vec<usize>,
+    /// The positions left out as ill-conditioned (frame indices).
+    pub ill_conditioned: Vec<usize>,
+    /// Mean and standard deviation over every position, metres.
+    pub all_mean_m: f64,
+    /// Standard deviation over every position, metres.
+    pub all_spread_m: f64,
+}
+
+impl WandScore {
+    /// The score in percent: `100 · spread / mean`.
+    #[must_use]
+    pub fn percent(&self) -> f64 {
+        self.spread_m / self.mean_m * 100.0
+    }
+
+    /// The score over every position, ill-conditioned ones included, percent.
+    #[must_use]
+    pub fn all_percent(&self) -> f64 {
+        self.all_spread_m / self.all_mean_m * 100.0
+    }
+
+    /// The score of freely triangulated positions `(frame, length m, σ_L
+    /// m)`.
+    #[must_use]
+    pub fn of_lengths(lengths: &[(usize, f64, f64)]) -> Self {
+        let mut sigmas: Vec<f64> = lengths.iter().map(|l| l.2).collect();
+        sigmas.sort_unstable_by(f64::total_cmp);
+        let limit = sigmas
+            .get(sigmas.len() / 2)
+            .map_or(f64::INFINITY, |median| ILL_CONDITIONED_FACTOR * median);
+        let (kept, ill): (Vec<&(usize, f64, f64)>, Vec<_>) =
+            lengths.iter().partition(|l| l.2 <= limit);
+        let (mean_m, spread_m) = mean_and_deviation(&kept.iter().map(|l| l.1).collect::<Vec<_>>());
+        let (all_mean_m, all_spread_m) =
+            mean_and_deviation(&lengths.iter().map(|l| l.1).collect::<Vec<_>>());
+        Self {
+            mean_m,
+            spread_m,
+            frames: kept.iter().map(|l| l.0).collect(),
+            ill_conditioned: ill.iter().map(|l| l.0).collect(),
+            all_mean_m,
+            all_spread_m,
+        }
+    }
+}
+
+/// A position whose length the rays fix this many times worse than the
+/// median is ill-conditioned.
+pub const ILL_CONDITIONED_FACTOR: f64 = 4.0;
+
+/// A bar triangulated freely from its two ends' rays: its length and that
+/// length's standard deviation for rays of 1 px, metres.
+fn free_length(end_rays: [&[Ray]; 2]) -> Option<(f64, f64)> {
+    let a = intersect(end_rays[0]).ok()?;
+    let b = intersect(end_rays[1]).ok()?;
+    let difference = a.point_in_world - b.point_in_world;
+    let length = difference.norm();
+    let direction = difference.try_normalize(f64::MIN_POSITIVE)?;
+    let variance = direction.dot(&((a.covariance_m2 + b.covariance_m2) * direction));
+    Some((length, variance.max(0.0).sqrt()))
+}
+
+/// Per frame (per camera the two ends in a common order, or `None`) its
+/// free length through `cameras` and that length's σ for 1 px rays, metres
+/// (see [`WandScore`]); `None` for a frame not seen in two views.
 #[must_use]
-pub fn free_wand_score(
+pub fn free_lengths(
     cameras: &[Camera],
     frames: &[Vec<Option<[Point2<f64>; 2]>>],
-) -> Option<f64> {
-    let lengths: Vec<f64> = frames
+) -> Vec<Option<(f64, f64)>> {
+    frames
         .iter()
-        .filter_map(|views| {
-            let end = |k: usize| -> Option<Point3<f64>> {
-                let rays: Vec<Ray> = views
+        .map(|views| {
+            let rays = |k: usize| -> Vec<Ray> {
+                views
                     .iter()
                     .zip(cameras)
                     .filter_map(|(view, camera)| Ray::from_image(camera, &(*view)?[k], 1.0))
-                    .collect();
-                Some(intersect(&rays).ok()?.point_in_world)
+                    .collect()
             };
-            Some((end(0)? - end(1)?).norm())
+            free_length([&rays(0), &rays(1)])
         })
-        .collect();
-    if lengths.len() < 2 {
-        return None;
-    }
-    let (mean, deviation) = mean_and_deviation(&lengths);
-    Some(deviation / mean)
+        .collect()
 }
+
 
 /// A pairing of every view's ends: its capped reprojection error, the views
 /// in that order and the ends triangulated from them.
@@ -619,7 +688,7 @@ pub fn calibrate(
     problem.points = first_pass.points;
     // The a-priori σ is the user's guess: where the residuals say it is
     // larger, the robust loss and the thresholds follow the residuals.
-    let sigma_estimate_px = robust_sigma_px(&first_pass.report);
+    let sigma_estimate_px = robust_sigma_px(&first_pass.report, &problem, &staged.free);
     let mut bundle_config = BundleConfig {
         reference_camera: reference,
         ..config.bundle
@@ -713,7 +782,7 @@ pub fn calibrate(
     let mut report = quality_report(
         observations,
         &problem,
-        layout.bar_points,
+        (layout.bar_points, &layout.frame_of_bar),
         &solution,
         (frames.len(), frames_skipped),
         start.description,
@@ -746,8 +815,11 @@ const WEAK_K1_SIGMA: f64 = 0.03;
 
 /// The robust σ of an image coordinate from an adjustment's residuals: the
 /// median residual length over `√(2 ln 2)` (the median of a 2-D Gaussian's
-/// radius), rejected observations left out.
-fn robust_sigma_px(report: &BundleReport) -> f64 {
+/// radius), rejected observations left out, times `√(n / (n − u))` — the
+/// residuals are smaller than the noise by the share of the `n` coordinates
+/// that the `u` unknowns absorb (a point seen twice keeps a quarter of its
+/// four coordinates' freedom).
+fn robust_sigma_px(report: &BundleReport, problem: &BundleProblem, free: &ParameterGroups) -> f64 {
     let rejected: std::collections::HashSet<usize> =
         report.rejected_observations.iter().copied().collect();
     let mut lengths: Vec<f64> = report
@@ -761,7 +833,15 @@ fn robust_sigma_px(report: &BundleReport) -> f64 {
         return 0.0;
     }
     lengths.sort_unstable_by(f64::total_cmp);
-    lengths[lengths.len() / 2] / (2.0 * std::f64::consts::LN_2).sqrt()
+    let scale = lengths[lengths.len() / 2] / (2.0 * std::f64::consts::LN_2).sqrt();
+    let coordinates = 2 * lengths.len() + problem.bars.len() - report.dropped_bars.len();
+    let per_camera = free.mask(false).iter().filter(|f| **f).count();
+    let unknowns = 3 * (problem.points.len() - report.dropped_points.len())
+        + per_camera * problem.cameras.len();
+    if coordinates <= unknowns {
+        return scale;
+    }
+    scale * (coordinates as f64 / (coordinates - unknowns) as f64).sqrt()
 }
 
 /// Cameras whose radial distortion was free and came out undetermined
@@ -1173,7 +1253,7 @@ fn golden_section(mut low: f64, mut high: f64, f: impl Fn(f64) -> f64) -> f64 {
 fn quality_report(
     observations: &BarObservations,
     problem: &BundleProblem,
-    bar_points: usize,
+    (bar_points, frame_of_bar): (usize, &[usize]),
     solution: &BundleSolution,
     (frames_used, frames_skipped): (usize, usize),
     initialisation: String,
@@ -1257,12 +1337,11 @@ fn quality_report(
             bar_spread_m / bar_length_m * 100.0
         ));
     }
-    let free = free_bar_lengths(problem, solution);
-    let (free_bar_mean_m, free_bar_spread_m) = mean_and_deviation(&free);
-    if free.len() < MIN_FREE_POSITIONS {
+    let wand_score = WandScore::of_lengths(&free_bar_lengths(problem, solution, frame_of_bar));
+    if wand_score.frames.len() < MIN_FREE_POSITIONS {
         warnings.push(format!(
-            "only {} bar positions could be triangulated freely: the wand score says little",
-            free.len()
+            "only {} bar positions could be triangulated freely and well: the wand score says little",
+            wand_score.frames.len()
         ));
     }
     if bundle.termination != bundle::Termination::Converged {
@@ -1278,9 +1357,7 @@ fn quality_report(
         cameras,
         bar_mean_m,
         bar_spread_m,
-        free_bar_mean_m,
-        free_bar_spread_m,
-        free_bar_positions: free.len(),
+        wand_score,
         left_out_observations: 0,
         estimated_sigma_px: 0.0,
         bundle: bundle.clone(),
@@ -1299,10 +1376,15 @@ fn mean_and_deviation(values: &[f64]) -> (f64, f64) {
     (mean, variance.sqrt())
 }
 
-/// The length of every bar kept by the adjustment, each end triangulated
-/// from its unrejected rays through the final cameras alone (easyWand's
-/// wand score: the bar length not imposed).
-fn free_bar_lengths(problem: &BundleProblem, solution: &BundleSolution) -> Vec<f64> {
+/// Per bar kept by the adjustment, its frame, its length with each end
+/// triangulated from its unrejected rays through the final cameras alone
+/// (easyWand's wand score: the bar length not imposed) and that length's σ
+/// for 1 px rays.
+fn free_bar_lengths(
+    problem: &BundleProblem,
+    solution: &BundleSolution,
+    frame_of_bar: &[usize],
+) -> Vec<(usize, f64, f64)> {
     let rejected: std::collections::HashSet<usize> = solution
         .report
         .rejected_observations
@@ -1325,12 +1407,12 @@ fn free_bar_lengths(problem: &BundleProblem, solution: &BundleSolution) -> Vec<f
     problem
         .bars
         .iter()
+        .zip(frame_of_bar)
         .enumerate()
         .filter(|(bar, _)| !solution.report.dropped_bars.contains(bar))
-        .filter_map(|(_, &[a, b])| {
-            let a = intersect(&rays[a]).ok()?.point_in_world;
-            let b = intersect(&rays[b]).ok()?.point_in_world;
-            Some((a - b).norm())
+        .filter_map(|(_, (&[a, b], &frame))| {
+            let (length, sigma) = free_length([&rays[a], &rays[b]])?;
+            Some((frame, length, sigma))
         })
         .collect()
 }
