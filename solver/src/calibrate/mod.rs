@@ -304,6 +304,10 @@ pub struct CalibrationReport {
     /// Observations left out before the adjustment: far off the initial
     /// approximations (gross errors, mislabelled ends).
     pub left_out_observations: usize,
+    /// Wand positions (input frame indices) dropped because their freely
+    /// triangulated length disagreed with the wand's by more than
+    /// [`BAR_OUTLIER_SIGMAS`] of its σ (an undetectable error in a view).
+    pub inconsistent_positions: Vec<usize>,
     /// Robust σ of an image coordinate from the first pass's residuals,
     /// pixels (the adjustment used it where it exceeded the a-priori σ).
     pub estimated_sigma_px: f64,
@@ -367,8 +371,10 @@ impl Calibration {
         );
         let _ = writeln!(
             text,
-            "calibrate: image σ estimated {:.2} px from the residuals; {} observations left out before the adjustment (far off the initial approximations)",
-            report.estimated_sigma_px, report.left_out_observations
+            "calibrate: image σ estimated {:.2} px from the residuals; {} observations left out before the adjustment (far off the initial approximations); {} wand positions dropped (their rays disagree with the wand's length by over {BAR_OUTLIER_SIGMAS} σ)",
+            report.estimated_sigma_px,
+            report.left_out_observations,
+            report.inconsistent_positions.len()
         );
         let _ = writeln!(
             text,
@@ -478,6 +484,8 @@ pub struct WandScore {
     pub spread_m: f64,
     /// The scored positions (frame indices of the input).
     pub frames: Vec<usize>,
+    /// Their free lengths, metres (for a histogram).
+    pub lengths_m: Vec<f64>,
     /// The positions left out as ill-conditioned (frame indices).
     pub ill_conditioned: Vec<usize>,
     /// Mean and standard deviation over every position, metres.
@@ -517,6 +525,7 @@ impl WandScore {
             mean_m,
             spread_m,
             frames: kept.iter().map(|l| l.0).collect(),
+            lengths_m: kept.iter().map(|l| l.1).collect(),
             ill_conditioned: ill.iter().map(|l| l.0).collect(),
             all_mean_m,
             all_spread_m,
@@ -562,7 +571,6 @@ pub fn free_lengths(
         })
         .collect()
 }
-
 
 /// A pairing of every view's ends: its capped reprojection error, the views
 /// in that order and the ends triangulated from them.
@@ -662,7 +670,8 @@ pub fn calibrate(
         } else {
             4.0
         };
-    let (mut problem, layout) = bundle_problem(observations, &frames, &start, config, cap_px);
+    let (mut problem, mut layout) =
+        bundle_problem(observations, &frames, &start, config, cap_px, &[]);
     if problem.bars.is_empty() {
         return Err(CalibrateError::TooFewPositions {
             found: 0,
@@ -707,6 +716,23 @@ pub fn calibrate(
         }
         bundle_config.free.radial = false;
         bundle_config.free.radial_k3 = false;
+        solution = bundle::adjust(&problem, &bundle_config, progress)?;
+    }
+    // Wand positions whose rays, triangulated freely, disagree with the
+    // wand's length: an error the images alone cannot show (along the
+    // epipolar line of a position's only two views).
+    let sigma_px = bundle_config.image_sigma_px.max(sigma_estimate_px);
+    let inconsistent: Vec<usize> = free_bar_lengths(&problem, &solution, &layout.frame_of_bar)
+        .into_iter()
+        .filter(|(_, length, sigma)| {
+            (length - config.bar_length_m).abs() > BAR_OUTLIER_SIGMAS * sigma * sigma_px
+        })
+        .map(|(frame, _, _)| frame)
+        .collect();
+    if !inconsistent.is_empty() && inconsistent.len() < layout.frame_of_bar.len() {
+        (problem, layout) =
+            bundle_problem(observations, &frames, &start, config, cap_px, &inconsistent);
+        problem.cameras.clone_from(&solution.cameras);
         solution = bundle::adjust(&problem, &bundle_config, progress)?;
     }
 
@@ -789,6 +815,7 @@ pub fn calibrate(
         config.bar_length_m,
     );
     report.left_out_observations = layout.left_out;
+    report.inconsistent_positions = inconsistent;
     report.estimated_sigma_px = sigma_estimate_px;
     report.warnings.splice(0..0, warnings);
     Ok(Calibration {
@@ -809,6 +836,9 @@ const LEFT_OUT_THRESHOLDS: f64 = 20.0;
 /// The residuals' robust σ replaces the a-priori one when it is this much
 /// larger.
 const SIGMA_UPDATE_RATIO: f64 = 1.2;
+/// A wand position whose free length is this many of its σ from the wand's
+/// length is dropped.
+pub const BAR_OUTLIER_SIGMAS: f64 = 5.0;
 /// A radial distortion less certain than this (`σ k₁`, dimensionless) is not
 /// determined by the data.
 const WEAK_K1_SIGMA: f64 = 0.03;
@@ -880,13 +910,15 @@ struct ProblemLayout {
 
 /// The adjustment's problem from the initial approximations: every frame
 /// with both ends triangulated as a bar, every triangulated tie point, and
-/// every observation of them except those more than `cap_px` off.
+/// every observation of them except those more than `cap_px` off; the
+/// frames `excluded_frames` (input indices) left out.
 fn bundle_problem(
     observations: &BarObservations,
     frames: &[UsableFrame],
     start: &initial::Initial,
     config: &CalibrateConfig,
     cap_px: f64,
+    excluded_frames: &[usize],
 ) -> (BundleProblem, ProblemLayout) {
     let mut left_out = 0;
     let mut frame_of_bar = Vec::new();
@@ -896,6 +928,9 @@ fn bundle_problem(
         let Some(frame_ends) = r.ends else {
             continue;
         };
+        if excluded_frames.contains(&frame.index) {
+            continue;
+        }
         let kept: Vec<Option<[Point2<f64>; 2]>> = r
             .ordered
             .iter()
@@ -1359,6 +1394,7 @@ fn quality_report(
         bar_spread_m,
         wand_score,
         left_out_observations: 0,
+        inconsistent_positions: Vec::new(),
         estimated_sigma_px: 0.0,
         bundle: bundle.clone(),
         warnings,
