@@ -27,6 +27,7 @@ fn calibrate_args(input: &Path, out: PathBuf) -> CalibrateArgs {
         image_sigma: 0.5,
         export: Vec::new(),
         report: None,
+        used_points: None,
     }
 }
 
@@ -204,7 +205,7 @@ fn bad_inputs_name_what_is_wrong() -> anyhow::Result<()> {
     lines[5] = &broken;
     std::fs::write(&csv, lines.join("\n"))?;
     let error = message(&base);
-    assert!(error.contains(":6:") && error.contains("abc"), "{error}");
+    assert!(error.contains("line 6") && error.contains("abc"), "{error}");
     std::fs::write(&csv, "x,y\n1,2\n")?;
     assert!(message(&base).contains("header"));
     // A camera that never sees the bar.
@@ -229,5 +230,130 @@ fn bad_inputs_name_what_is_wrong() -> anyhow::Result<()> {
         error.contains("cam3") && error.contains("sees neither the bar"),
         "{error}"
     );
+    Ok(())
+}
+
+/// The field-like wand (`bodycap synth --field-wand`) through `bodycap
+/// calibrate` as a field user runs it: easyWand's files, the profile as
+/// `--intrinsics`, the background points as tie points, the DLT and the
+/// points used exported; then with the intrinsics unknown; then the bad
+/// inputs a user meets (a file of NaN rows, a camera that sees nothing, one
+/// frame).
+#[test]
+fn a_field_wand_calibrates_from_easywand_files() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("calibrate-field")?;
+    let dir = scratch.path().join("field");
+    synth::run(&SynthArgs {
+        frames: 100,
+        seed: 7,
+        field_wand: true,
+        bar_length: 0.2896,
+        ..synth_args(dir.clone())
+    })?;
+    let truth = Rig::from_json(&std::fs::read_to_string(dir.join("rig.json"))?)?;
+    let dlt = scratch.path().join("calib.dlt.csv");
+    let used = scratch.path().join("used");
+    let args = CalibrateArgs {
+        bar_length: 0.2896,
+        image_size: vec!["2560x1600".into()],
+        intrinsics: Some(dir.join("profile.txt")),
+        tie_points: Some(dir.join("bkgdPts.csv")),
+        export: vec![dlt.clone()],
+        used_points: Some(used.clone()),
+        ..calibrate_args(&dir.join("wandPts.csv"), scratch.path().join("calib.json"))
+    };
+    let calibration = calibrate::run(&args)?;
+    // Known intrinsics are held: the profile's interiors come back.
+    for (found, camera) in calibration.cameras.iter().zip(&truth.cameras) {
+        let c =
+            (found.interior.principal_distance_px - camera.interior.principal_distance_px).abs();
+        assert!(c < 1e-3, "{}: c off by {c} px", found.name);
+        assert!(
+            (found.interior.principal_point_px - camera.interior.principal_point_px).norm() < 1e-3
+        );
+    }
+    let score = calibration.report.wand_score.percent();
+    println!("field wand, known intrinsics: wand score {score:.3} %");
+    assert!(score > 0.0 && score < 2.0, "{score}");
+    // The DLT file: 11 rows of 4 cameras.
+    let text = std::fs::read_to_string(&dlt)?;
+    assert_eq!(text.lines().count(), 11);
+    assert!(text.lines().all(|l| l.split(',').count() == 4));
+    // The points used read back as a wand CSV with fewer views than given.
+    let used_wand = std::fs::read_to_string(format!("{}-wandpts.csv", used.display()))?;
+    let back = solver::wand_files::read_wand_csv(
+        &used_wand,
+        &[(2560, 1600)],
+        solver::wand_files::CsvOrigin::BottomLeft,
+    )?;
+    let given = solver::wand_files::read_wand_csv(
+        &std::fs::read_to_string(dir.join("wandPts.csv"))?,
+        &[(2560, 1600)],
+        solver::wand_files::CsvOrigin::BottomLeft,
+    )?;
+    let count =
+        |o: &solver::calibrate::BarObservations| o.frames.iter().flatten().flatten().count();
+    assert!(
+        count(&back) > 0 && count(&back) < count(&given),
+        "{} of {}",
+        count(&back),
+        count(&given)
+    );
+    assert!(
+        std::fs::read_to_string(format!("{}-bkgdpts.csv", used.display()))?
+            .lines()
+            .count()
+            > 100
+    );
+
+    // Unknown intrinsics: it calibrates or says what is missing.
+    match calibrate::run(&CalibrateArgs {
+        intrinsics: None,
+        export: Vec::new(),
+        used_points: None,
+        ..args.clone()
+    }) {
+        Ok(unknown) => println!(
+            "field wand, unknown intrinsics: wand score {:.3} %",
+            unknown.report.wand_score.percent()
+        ),
+        Err(error) => println!("field wand, unknown intrinsics refused: {error:#}"),
+    }
+
+    // Bad input: a file of NaN rows, a camera that sees nothing, one frame.
+    let wand_text = std::fs::read_to_string(dir.join("wandPts.csv"))?;
+    let header = wand_text.lines().next().unwrap_or_default().to_owned();
+    let bad = scratch.path().join("bad.csv");
+    let nan_row = vec!["NaN"; 16].join(",");
+    let message = {
+        let mut args_bad = calibrate_args(&bad, scratch.path().join("bad.json"));
+        args_bad.image_size = vec!["2560x1600".into()];
+        std::fs::write(&bad, format!("{header}\n{nan_row}\n{nan_row}\n"))?;
+        format!(
+            "{:#}",
+            calibrate::run(&args_bad).map(|_| ()).expect_err("NaN rows")
+        )
+    };
+    println!("NaN rows: {message}");
+    assert!(
+        message.contains("never") || message.contains("neither") || message.contains("usable"),
+        "{message}"
+    );
+    let mut one_frame_args = calibrate_args(&bad, scratch.path().join("bad.json"));
+    one_frame_args.image_size = vec!["2560x1600".into()];
+    let first_seen = wand_text
+        .lines()
+        .skip(1)
+        .find(|l| l.split(',').filter(|f| *f != "NaN").count() >= 8)
+        .unwrap_or_default();
+    std::fs::write(&bad, format!("{header}\n{first_seen}\n"))?;
+    let message = format!(
+        "{:#}",
+        calibrate::run(&one_frame_args)
+            .map(|_| ())
+            .expect_err("one frame")
+    );
+    println!("one frame: {message}");
+    assert!(!message.is_empty());
     Ok(())
 }

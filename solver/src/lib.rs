@@ -60,6 +60,7 @@ pub mod stereo;
 pub mod synth;
 pub mod track;
 pub mod trc;
+pub mod wand_files;
 pub mod wire;
 pub mod workflow;
 

@@ -81,6 +81,7 @@ pub fn synth_args(out: PathBuf) -> bridge::commands::synth::SynthArgs {
         width: 768,
         height: 576,
         k1: 0.0,
+        field_wand: false,
         bvh: None,
         bvh_scale: solver::bvh::CMU_METRES_PER_UNIT,
     }

@@ -35,6 +35,7 @@ use solver::calibrate::{
 use solver::camera::Point2;
 use solver::pipeline::BarDetector;
 use solver::rig::Rig;
+use solver::wand_files;
 
 use crate::recording::Capture;
 
@@ -59,8 +60,10 @@ pub struct CalibrateArgs {
     #[arg(long, value_delimiter = ',')]
     pub free: Vec<String>,
     /// Known intrinsics: a calibration file (bodycap JSON, Anipose/Pose2Sim
-    /// TOML, OpenCV-style JSON) whose interior orientations are used and held
-    /// (free them again with `--free`).
+    /// TOML, OpenCV-style JSON) or an easyWand camera profile (`.txt` or
+    /// `.csv`: `camera f w h u0 v0 AR k1 k2 t1 t2 k3` per line, principal
+    /// point in the `--csv-origin` convention) whose interior orientations
+    /// are used and held (free them again with `--free`).
     #[arg(long)]
     pub intrinsics: Option<PathBuf>,
     /// Image size per camera for a CSV input, `WxH` (one for all cameras, or
@@ -82,9 +85,16 @@ pub struct CalibrateArgs {
     #[arg(long, default_value_t = 0.5)]
     pub image_sigma: f64,
     /// Also write the calibration in another format: `.toml` (Anipose,
-    /// Pose2Sim) or `.opencv.json` (OpenCV-style matrices); repeatable.
+    /// Pose2Sim), `.opencv.json` (OpenCV-style matrices) or `.dlt.csv` (11
+    /// DLT coefficients per camera, DLTdv/easyWand layout, in the
+    /// `--csv-origin` convention); repeatable.
     #[arg(long)]
     pub export: Vec<PathBuf>,
+    /// Also write the wand and background points the adjustment used (the
+    /// rejected ones as NaN) to `PREFIX-wandpts.csv` and
+    /// `PREFIX-bkgdpts.csv`, in the `--csv-origin` convention.
+    #[arg(long)]
+    pub used_points: Option<PathBuf>,
     /// Also write the report as JSON.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -97,6 +107,15 @@ pub enum CsvOrigin {
     BottomLeft,
     /// This project's image coordinates (`v` down from the top pixel's centre).
     TopLeft,
+}
+
+impl From<CsvOrigin> for wand_files::CsvOrigin {
+    fn from(origin: CsvOrigin) -> Self {
+        match origin {
+            CsvOrigin::BottomLeft => Self::BottomLeft,
+            CsvOrigin::TopLeft => Self::TopLeft,
+        }
+    }
 }
 
 /// Runs the command; returns the calibration (for tests).
@@ -139,7 +158,18 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<Calibration> {
     std::fs::write(&args.out, rig.to_json()?)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     for path in &args.export {
-        crate::calib_files::write_rig(path, &rig)?;
+        if is_dlt(path) {
+            let cameras = dlt_frame(&calibration, &rig.cameras);
+            let text = wand_files::write_dlt_csv(&cameras, args.csv_origin.into())
+                .map_err(anyhow::Error::msg)?;
+            std::fs::write(path, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        } else {
+            crate::calib_files::write_rig(path, &rig)?;
+        }
+    }
+    if let Some(prefix) = &args.used_points {
+        write_used_points(prefix, &observations.cameras, &calibration, args.csv_origin)?;
     }
     eprint!("{}", calibration.report_text(args.bar_length));
     if let Some(path) = &args.report {
@@ -195,6 +225,20 @@ fn config_for(
     world: WorldFrame,
 ) -> anyhow::Result<CalibrateConfig> {
     let known_interiors = match &args.intrinsics {
+        Some(path) if is_profile(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let profile = wand_files::read_easywand_profile(&text, args.csv_origin.into())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            if profile.len() != camera_count {
+                bail!(
+                    "{} has {} cameras, the input {camera_count}",
+                    path.display(),
+                    profile.len()
+                );
+            }
+            Some(profile.iter().map(|c| c.interior).collect())
+        }
         Some(path) => {
             let rig = crate::calib_files::read_rig(path)?;
             if rig.cameras.len() != camera_count {
@@ -373,45 +417,7 @@ fn image_sizes(values: &[String]) -> anyhow::Result<Vec<(u32, u32)>> {
         .collect()
 }
 
-/// One CSV number: `NaN`, empty or missing is `None`.
-fn csv_number(
-    field: Option<&str>,
-    path: &Path,
-    line: usize,
-    column: usize,
-) -> anyhow::Result<Option<f64>> {
-    let Some(field) = field.map(str::trim) else {
-        return Ok(None);
-    };
-    if field.is_empty() || field.eq_ignore_ascii_case("nan") {
-        return Ok(None);
-    }
-    let value: f64 = field.parse().with_context(|| {
-        format!(
-            "{}:{line}: column {}: {field:?} is not a number",
-            path.display(),
-            column + 1
-        )
-    })?;
-    if !value.is_finite() {
-        bail!(
-            "{}:{line}: column {}: {field:?} is not finite",
-            path.display(),
-            column + 1
-        );
-    }
-    Ok(Some(value))
-}
-
-/// Image coordinates of a CSV point.
-fn csv_point(x: f64, y: f64, height_px: u32, origin: CsvOrigin) -> Point2<f64> {
-    match origin {
-        CsvOrigin::BottomLeft => Point2::new(x, f64::from(height_px) - y),
-        CsvOrigin::TopLeft => Point2::new(x, y),
-    }
-}
-
-/// Reads a wand CSV (see the module documentation).
+/// Reads a wand CSV (see [`solver::wand_files`]).
 fn read_wand_csv(
     path: &Path,
     sizes: &[(u32, u32)],
@@ -419,83 +425,8 @@ fn read_wand_csv(
 ) -> anyhow::Result<BarObservations> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines.next().with_context(|| {
-        format!(
-            "{}: empty file; expected a header pt1_cam1_X, …",
-            path.display()
-        )
-    })?;
-    let columns = header.split(',').count();
-    if columns == 0 || columns % 4 != 0 || !header.to_ascii_lowercase().contains("pt1_cam1_x") {
-        bail!(
-            "{}:1: expected the header pt1_cam1_X, pt1_cam1_Y, …, pt2_camN_Y (4 columns per camera), found {columns} columns",
-            path.display()
-        );
-    }
-    let camera_count = columns / 4;
-    let sizes = per_camera_sizes(sizes, camera_count)?;
-    let cameras: Vec<ImageSize> = sizes
-        .iter()
-        .enumerate()
-        .map(|(k, &(width_px, height_px))| ImageSize {
-            name: format!("cam{}", k + 1),
-            width_px,
-            height_px,
-        })
-        .collect();
-    let mut frames = Vec::new();
-    for (line_index, line) in lines {
-        let line_number = line_index + 1;
-        let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != columns {
-            bail!(
-                "{}:{line_number}: {} columns, the header has {columns}",
-                path.display(),
-                fields.len()
-            );
-        }
-        let mut views = Vec::with_capacity(camera_count);
-        for (camera, &(_, height_px)) in sizes.iter().enumerate() {
-            let mut ends = [None, None];
-            for (end, slot) in ends.iter_mut().enumerate() {
-                let column = end * 2 * camera_count + 2 * camera;
-                let x = csv_number(fields.get(column).copied(), path, line_number, column)?;
-                let y = csv_number(
-                    fields.get(column + 1).copied(),
-                    path,
-                    line_number,
-                    column + 1,
-                )?;
-                *slot = x.zip(y).map(|(x, y)| csv_point(x, y, height_px, origin));
-            }
-            views.push(match ends {
-                [Some(a), Some(b)] => Some([a, b]),
-                _ => None,
-            });
-        }
-        frames.push(views);
-    }
-    Ok(BarObservations {
-        cameras,
-        frames,
-        tie_points: Vec::new(),
-        ends_labelled: true,
-    })
-}
-
-/// One size per camera from `--image-size`.
-fn per_camera_sizes(sizes: &[(u32, u32)], camera_count: usize) -> anyhow::Result<Vec<(u32, u32)>> {
-    match sizes.len() {
-        1 => Ok(vec![sizes[0]; camera_count]),
-        n if n == camera_count => Ok(sizes.to_vec()),
-        n => bail!(
-            "--image-size given {n} times for {camera_count} cameras: give one for all or one per camera"
-        ),
-    }
+    wand_files::read_wand_csv(&text, sizes, origin.into())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// Reads a point CSV (`cam1_X, cam1_Y, …`), one row per point.
@@ -506,41 +437,89 @@ fn read_points_csv(
 ) -> anyhow::Result<Vec<Vec<Option<Point2<f64>>>>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut points = Vec::new();
-    for (line_index, line) in text.lines().enumerate() {
-        let line_number = line_index + 1;
-        if line.trim().is_empty() || line.to_ascii_lowercase().contains("cam1_x") {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != 2 * cameras.len() {
-            bail!(
-                "{}:{line_number}: {} columns for {} cameras (cam1_X, cam1_Y, …)",
-                path.display(),
-                fields.len(),
-                cameras.len()
-            );
-        }
-        let mut views = Vec::with_capacity(cameras.len());
-        for (camera, size) in cameras.iter().enumerate() {
-            let x = csv_number(
-                fields.get(2 * camera).copied(),
-                path,
-                line_number,
-                2 * camera,
-            )?;
-            let y = csv_number(
-                fields.get(2 * camera + 1).copied(),
-                path,
-                line_number,
-                2 * camera + 1,
-            )?;
-            views.push(
-                x.zip(y)
-                    .map(|(x, y)| csv_point(x, y, size.height_px, origin)),
-            );
-        }
-        points.push(views);
+    wand_files::read_points_csv(&text, cameras, origin.into())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Whether `path` names an easyWand camera profile (`.txt`, `.csv`) rather
+/// than a calibration file.
+fn is_profile(path: &Path) -> bool {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .is_some_and(|e| e == "txt" || e == "csv")
+}
+
+/// The cameras for a DLT export: as calibrated, unless the world origin lies
+/// on a camera's focal plane (the first camera's frame puts it at its
+/// centre), where a DLT is undefined — then moved so that the origin is the
+/// wand's mean position (said on standard error).
+fn dlt_frame(
+    calibration: &Calibration,
+    cameras: &[solver::camera::Camera],
+) -> Vec<solver::camera::Camera> {
+    let origin = nalgebra::Point3::origin();
+    let defined = cameras
+        .iter()
+        .all(|c| c.point_in_camera(&origin).z.abs() > 1e-3);
+    if defined || calibration.bar_ends.is_empty() {
+        return cameras.to_vec();
     }
-    Ok(points)
+    let centre = calibration
+        .bar_ends
+        .iter()
+        .flat_map(|(_, ends)| ends.iter().map(|p| p.coords))
+        .sum::<nalgebra::Vector3<f64>>()
+        / (2 * calibration.bar_ends.len()) as f64;
+    eprintln!(
+        "calibrate: the DLT coefficients' world frame is the calibration's moved to the wand's mean position ({:.4}, {:.4}, {:.4}) m: a DLT is undefined with the origin on a camera's focal plane (give --axes to choose the frame)",
+        centre.x, centre.y, centre.z
+    );
+    cameras
+        .iter()
+        .map(|camera| {
+            let mut moved = camera.clone();
+            moved.world_from_camera.0.translation.vector -= centre;
+            moved
+        })
+        .collect()
+}
+
+/// Whether `path` names a DLT coefficient export (`….dlt.csv`).
+fn is_dlt(path: &Path) -> bool {
+    path.file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .is_some_and(|n| n.ends_with(".dlt.csv"))
+}
+
+/// Writes the observations the calibration used as `PREFIX-wandpts.csv` and
+/// `PREFIX-bkgdpts.csv`.
+fn write_used_points(
+    prefix: &Path,
+    cameras: &[ImageSize],
+    calibration: &Calibration,
+    origin: CsvOrigin,
+) -> anyhow::Result<()> {
+    let name = |suffix: &str| {
+        let mut file = prefix.as_os_str().to_owned();
+        file.push(suffix);
+        PathBuf::from(file)
+    };
+    let wand = name("-wandpts.csv");
+    std::fs::write(
+        &wand,
+        wand_files::write_wand_csv(cameras, &calibration.used.frames, origin.into()),
+    )
+    .with_context(|| format!("cannot write {}", wand.display()))?;
+    let background = name("-bkgdpts.csv");
+    std::fs::write(
+        &background,
+        wand_files::write_points_csv(cameras, &calibration.used.tie_points, origin.into()),
+    )
+    .with_context(|| format!("cannot write {}", background.display()))?;
+    eprintln!(
+        "calibrate: wrote the points used to {} and {}",
+        wand.display(),
+        background.display()
+    );
+    Ok(())
 }

@@ -90,6 +90,15 @@ pub struct SynthArgs {
     /// Radial distortion k1 of every camera (normalised coordinates).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub k1: f64,
+    /// Write a field-like wand calibration instead ([`solver::synth::field`]:
+    /// four 2560 × 1600 cameras with strong distortion, `--frames` wand
+    /// frames of which about a third reach two cameras, 300 background
+    /// points, 1.5 px noise, 2 % gross errors, `--seed`): `wandPts.csv`,
+    /// `bkgdPts.csv` (easyWand/DLTdv, y up from the bottom), `profile.txt`
+    /// (the true intrinsics as an easyWand profile) and `rig.json` (the
+    /// truth); no images.
+    #[arg(long)]
+    pub field_wand: bool,
 }
 
 #[derive(Serialize)]
@@ -285,6 +294,9 @@ fn write_marker_set(scene: &SyntheticScene, out: &std::path::Path) -> anyhow::Re
 
 /// Runs the command; progress goes to standard error.
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
+    if args.field_wand {
+        return write_field_wand(args);
+    }
     let mut scene = scene(args)?;
     let frames = frame_count(&scene, args);
     let cameras = scene.cameras().iter().map(CaptureCamera::from).collect();
@@ -360,6 +372,58 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         "synth: wrote {} frame sets of {} cameras, rig.json and truth.json to {}",
         frames,
         rig.cameras.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Writes the field-like wand calibration of `--field-wand`.
+fn write_field_wand(args: &SynthArgs) -> anyhow::Result<()> {
+    use solver::synth::field::{FieldWandSettings, field_wand};
+    use solver::wand_files::{CsvOrigin, write_easywand_profile, write_points_csv, write_wand_csv};
+    let frames = usize::try_from(args.frames)
+        .ok()
+        .filter(|f| (1..=100_000).contains(f))
+        .with_context(|| format!("--frames {}: between 1 and 100000 wand frames", args.frames))?;
+    let wand = field_wand(&FieldWandSettings {
+        seed: args.seed,
+        frames,
+        bar_length_m: args.bar_length,
+        ..FieldWandSettings::default()
+    });
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let sizes: Vec<solver::calibrate::ImageSize> = wand
+        .cameras
+        .iter()
+        .map(solver::calibrate::ImageSize::from)
+        .collect();
+    let origin = CsvOrigin::BottomLeft;
+    let files = [
+        ("wandPts.csv", write_wand_csv(&sizes, &wand.frames, origin)),
+        (
+            "bkgdPts.csv",
+            write_points_csv(&sizes, &wand.tie_points, origin),
+        ),
+        ("profile.txt", write_easywand_profile(&wand.cameras, origin)),
+        (
+            "rig.json",
+            Rig {
+                cameras: wand.cameras.clone(),
+            }
+            .to_json()?,
+        ),
+    ];
+    for (name, text) in files {
+        let path = args.out.join(name);
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    eprintln!(
+        "synth: field wand of {} frames ({} in two or more cameras), {} background points, {} gross errors, written to {}",
+        wand.frames.len(),
+        wand.frames_in_two_or_more(),
+        wand.tie_points.len(),
+        wand.gross_errors,
         args.out.display()
     );
     Ok(())

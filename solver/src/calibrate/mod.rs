@@ -328,8 +328,21 @@ pub struct Calibration {
     /// The adjusted tie points (world frame); `None` for those seen in fewer
     /// than two views or rejected.
     pub tie_points: Vec<Option<Point3<f64>>>,
+    /// The observations the adjustment kept (not left out, rejected or
+    /// dropped): per input frame, per camera the view of both ends in the
+    /// order of [`Self::bar_ends`]; per tie point, per camera.
+    pub used: UsedObservations,
     /// Quality.
     pub report: CalibrationReport,
+}
+
+/// The observations a calibration used, in the input's layout.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct UsedObservations {
+    /// Per input frame, per camera: the two ends where both were used.
+    pub frames: Vec<Vec<Option<[Point2<f64>; 2]>>>,
+    /// Per input tie point, per camera: its image position where used.
+    pub tie_points: Vec<Vec<Option<Point2<f64>>>>,
 }
 
 impl Calibration {
@@ -818,10 +831,12 @@ pub fn calibrate(
     report.inconsistent_positions = inconsistent;
     report.estimated_sigma_px = sigma_estimate_px;
     report.warnings.splice(0..0, warnings);
+    let used = used_observations(observations, &problem, &layout, &solution.report);
     Ok(Calibration {
         cameras,
         bar_ends,
         tie_points,
+        used,
         report,
     })
 }
@@ -893,6 +908,52 @@ fn weak_distortion(
             (sigma > WEAK_K1_SIGMA || !sigma.is_finite()).then(|| (camera.name.clone(), sigma))
         })
         .collect()
+}
+
+/// The observations of `problem` the adjustment kept, in the input's layout.
+fn used_observations(
+    observations: &BarObservations,
+    problem: &BundleProblem,
+    layout: &ProblemLayout,
+    report: &BundleReport,
+) -> UsedObservations {
+    let camera_count = observations.cameras.len();
+    let rejected: std::collections::HashSet<usize> =
+        report.rejected_observations.iter().copied().collect();
+    let mut ends: Vec<Vec<[Option<Point2<f64>>; 2]>> =
+        vec![vec![[None, None]; camera_count]; observations.frames.len()];
+    let mut tie_points = vec![vec![None; camera_count]; observations.tie_points.len()];
+    let mut tie_of_point = std::collections::HashMap::new();
+    for (tie, index) in layout.tie_point_index.iter().enumerate() {
+        if let Some(index) = index {
+            tie_of_point.insert(*index, tie);
+        }
+    }
+    for (index, observation) in problem.observations.iter().enumerate() {
+        if rejected.contains(&index)
+            || report
+                .dropped_points
+                .binary_search(&observation.point)
+                .is_ok()
+        {
+            continue;
+        }
+        if observation.point < layout.bar_points {
+            let bar = observation.point / 2;
+            if let Some(&frame) = layout.frame_of_bar.get(bar) {
+                ends[frame][observation.camera][observation.point % 2] = Some(observation.uv_px);
+            }
+        } else if let Some(&tie) = tie_of_point.get(&observation.point) {
+            tie_points[tie][observation.camera] = Some(observation.uv_px);
+        }
+    }
+    UsedObservations {
+        frames: ends
+            .into_iter()
+            .map(|views| views.into_iter().map(|[a, b]| Some([a?, b?])).collect())
+            .collect(),
+        tie_points,
+    }
 }
 
 /// Where the adjustment's points came from.
