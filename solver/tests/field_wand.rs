@@ -102,15 +102,27 @@ struct Outcome {
     score_percent: f64,
     floor_percent: f64,
     worst_centre_fraction: f64,
+    good: bool,
 }
 
 fn run(seed: u64, known: bool) -> Result<Outcome, String> {
+    run_with(seed, known, &|_| {})
+}
+
+/// [`run`] with the configuration changed by `change`.
+fn run_with(
+    seed: u64,
+    known: bool,
+    change: &dyn Fn(&mut CalibrateConfig),
+) -> Result<Outcome, String> {
     let wand = field_wand(&FieldWandSettings {
         seed,
         ..FieldWandSettings::default()
     });
-    let calibration = calibrate(&observations(&wand), &config(&wand, known), &mut |_| {})
-        .map_err(|e| e.to_string())?;
+    let mut config = config(&wand, known);
+    change(&mut config);
+    let calibration =
+        calibrate(&observations(&wand), &config, &mut |_| {}).map_err(|e| e.to_string())?;
     let report = &calibration.report;
     let score_percent = report.wand_score.percent();
     let floor_percent = floor_percent(&wand, &calibration);
@@ -119,7 +131,7 @@ fn run(seed: u64, known: bool) -> Result<Outcome, String> {
         .into_iter()
         .fold(0.0, f64::max);
     println!(
-        "seed {seed:>2}: wand score {score_percent:.3} % (floor {floor_percent:.3} %, ratio {:.3}); {} ill-conditioned left out; worst centre {:.2} mm ({:.3} % of the {volume:.2} m volume); σ est {:.2} px, {} left out, {} rejected; warnings {:?}",
+        "seed {seed:>2}: wand score {score_percent:.3} % (floor {floor_percent:.3} %, ratio {:.3}); {} ill-conditioned left out; worst centre {:.2} mm ({:.3} % of the {volume:.2} m volume); σ est {:.2} px, {} left out, {} rejected; doubts {:?}",
         score_percent / floor_percent,
         report.wand_score.ill_conditioned.len(),
         worst * 1e3,
@@ -127,12 +139,13 @@ fn run(seed: u64, known: bool) -> Result<Outcome, String> {
         report.estimated_sigma_px,
         report.left_out_observations,
         report.bundle.rejected_observations.len(),
-        report.warnings
+        report.doubts
     );
     Ok(Outcome {
         score_percent,
         floor_percent,
         worst_centre_fraction: worst / volume,
+        good: report.is_good(),
     })
 }
 
@@ -159,18 +172,49 @@ fn known_intrinsics_calibrate_nineteen_of_twenty_field_wands() {
 
 #[test]
 fn unknown_intrinsics_calibrate_or_say_what_is_missing() {
-    let mut calibrated = 0;
+    let (mut calibrated, mut good) = (0, 0);
     for seed in 1..=SEEDS {
         match run(seed, false) {
             Ok(outcome) => {
                 calibrated += 1;
-                let _ = outcome;
+                // Reported good means good: the cameras where they are and
+                // the wand score near its floor.
+                if outcome.good {
+                    good += 1;
+                    assert!(
+                        outcome.worst_centre_fraction <= 0.01,
+                        "seed {seed}: reported good with a centre {:.2} % of the volume off",
+                        outcome.worst_centre_fraction * 100.0
+                    );
+                    assert!(
+                        outcome.score_percent <= 1.3 * outcome.floor_percent,
+                        "seed {seed}: reported good with a wand score {:.3} % over its floor {:.3} %",
+                        outcome.score_percent,
+                        outcome.floor_percent
+                    );
+                }
             }
             Err(error) => {
                 println!("seed {seed}: refused: {error}");
-                assert!(!error.is_empty());
+                assert!(error.len() > 20, "{error}");
             }
         }
     }
-    println!("unknown intrinsics: {calibrated} of {SEEDS} seeds calibrated");
+    println!("unknown intrinsics: {calibrated} of {SEEDS} seeds calibrated, {good} reported good");
+}
+
+/// Intrinsics that are wrong (one camera's principal distance 12 % off, held)
+/// cannot be reported as a good calibration.
+#[test]
+fn wrong_intrinsics_are_not_reported_good() {
+    for seed in 1..=5 {
+        let outcome = run_with(seed, true, &|config| {
+            if let Some(known) = config.known_interiors.as_mut() {
+                known[1].principal_distance_px *= 1.12;
+            }
+        });
+        if let Ok(outcome) = outcome {
+            assert!(!outcome.good, "seed {seed}: wrong intrinsics reported good");
+        }
+    }
 }

@@ -322,6 +322,9 @@ pub(super) struct Initial {
 pub(super) enum PairFailure {
     /// Its points lie in one plane.
     Planar,
+    /// It shares this many correspondences, fewer than
+    /// [`MIN_PAIR_CORRESPONDENCES`].
+    TooFew(usize),
     /// Anything else, in words.
     Other(String),
 }
@@ -443,15 +446,13 @@ impl Setup<'_> {
             items.len() - frames_shared
         );
         if total < MIN_PAIR_CORRESPONDENCES {
-            return Err(PairFailure::Other(format!(
-                "{counts}, fewer than the {MIN_PAIR_CORRESPONDENCES} needed"
-            )));
+            return Err(PairFailure::TooFew(total));
         }
         let (pair, pair_description) =
             self.relative_orientation(a, b, &items, rng)
                 .map_err(|failure| match failure {
                     PairFailure::Other(reason) => PairFailure::Other(format!("{counts}: {reason}")),
-                    planar @ PairFailure::Planar => planar,
+                    other => other,
                 })?;
         let mut description = format!(
             "relative orientation of {} and {} from {counts}: {pair_description}",
@@ -536,6 +537,15 @@ impl Setup<'_> {
         }
         let pairs = found.pairs(items);
         if is_planar(&pairs, &found.model, unit) {
+            return Err(PairFailure::Planar);
+        }
+        // A wand moved in one plane with a handful of tie points: the few
+        // points off the plane cannot carry the geometry.
+        let (wand_pairs, tie_count) = split_by_kind(items, &found);
+        if tie_count < MIN_PAIR_CORRESPONDENCES
+            && wand_pairs.len() >= 8
+            && is_planar(&wand_pairs, &found.model, unit)
+        {
             return Err(PairFailure::Planar);
         }
         // Interiors, and the correspondences in normalised coordinates.
@@ -698,6 +708,25 @@ impl Setup<'_> {
             ),
         ))
     }
+}
+
+/// The inlier wand ends' correspondences and the count of inlier tie points.
+fn split_by_kind(
+    items: &[Item<Point2<f64>, Point2<f64>>],
+    found: &RansacFit<Matrix3<f64>>,
+) -> (Vec<(Point2<f64>, Point2<f64>)>, usize) {
+    let mut wand = Vec::new();
+    let mut ties = 0;
+    for ((item, inlier), swap) in items.iter().zip(&found.inliers).zip(&found.swaps) {
+        if !*inlier {
+            continue;
+        }
+        match item {
+            Item::Point(..) => ties += 1,
+            Item::Ends(..) => item.push_pairs(*swap, &mut wand),
+        }
+    }
+    (wand, ties)
 }
 
 /// The median relative deviation of `values` from their mean.

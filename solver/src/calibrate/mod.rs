@@ -175,7 +175,7 @@ pub enum CalibrateError {
         name: String,
     },
     /// Too few bar positions for the unknowns.
-    #[error("{found} usable bar positions {context}; at least {needed} are needed")]
+    #[error("{found} usable correspondences {context}; at least {needed} are needed")]
     TooFewPositions {
         /// Positions found.
         found: usize,
@@ -316,6 +316,22 @@ pub struct CalibrationReport {
     pub bundle: BundleReport,
     /// Weak coverage or geometry, in words.
     pub warnings: Vec<String>,
+    /// Why the calibration should not be trusted, in words; empty when it
+    /// is good (see [`CalibrationReport::is_good`]).
+    pub doubts: Vec<String>,
+}
+
+impl CalibrationReport {
+    /// Whether nothing speaks against the calibration: the adjustment
+    /// converged, its σ₀ is near 1 with the estimated image σ, no camera
+    /// fits much worse than the others or is placed less certainly than
+    /// [`DOUBTFUL_CENTRE_FRACTION`] of the volume, no distortion had to be
+    /// held, and at least [`MIN_FREE_POSITIONS`] positions give a wand score
+    /// under [`DOUBTFUL_WAND_SCORE_PERCENT`].
+    #[must_use]
+    pub fn is_good(&self) -> bool {
+        self.doubts.is_empty()
+    }
 }
 
 /// Calibrated cameras with their report.
@@ -452,6 +468,15 @@ impl Calibration {
         }
         for warning in &report.warnings {
             let _ = writeln!(text, "calibrate: warning: {warning}");
+        }
+        if report.is_good() {
+            let _ = writeln!(text, "calibrate: verdict: good");
+        } else {
+            let _ = writeln!(
+                text,
+                "calibrate: verdict: doubtful — {}",
+                report.doubts.join("; ")
+            );
         }
         text
     }
@@ -829,8 +854,36 @@ pub fn calibrate(
     );
     report.left_out_observations = layout.left_out;
     report.inconsistent_positions = inconsistent;
-    report.estimated_sigma_px = sigma_estimate_px;
+    report.estimated_sigma_px = robust_sigma_px(&solution.report, &problem, &bundle_config.free);
+    let held_distortion = !warnings.is_empty();
     report.warnings.splice(0..0, warnings);
+    report.doubts = doubts(
+        &report,
+        &solution,
+        &problem,
+        layout.bar_points,
+        held_distortion,
+    );
+    // Held principal distances are a hypothesis the data can test: freed
+    // once from the solution, does any move by more than its σ allows?
+    if config.known_interiors.is_some() && !bundle_config.free.principal_distance {
+        let mut trial = problem.clone();
+        trial.cameras.clone_from(&solution.cameras);
+        trial.points.clone_from(&solution.points);
+        let freed = BundleConfig {
+            free: ParameterGroups {
+                principal_distance: true,
+                ..bundle_config.free
+            },
+            max_rejection_rounds: 0,
+            ..bundle_config
+        };
+        if let Ok(test) = bundle::adjust(&trial, &freed, &mut |_| {}) {
+            report
+                .doubts
+                .extend(held_interiors_that_move(&solution.cameras, &test));
+        }
+    }
     let used = used_observations(observations, &problem, &layout, &solution.report);
     Ok(Calibration {
         cameras,
@@ -1080,12 +1133,30 @@ fn initialisation_error(
             };
         }
     }
+    let too_few: Vec<usize> = failures
+        .iter()
+        .filter_map(|(_, f)| match f {
+            initial::PairFailure::TooFew(count) => Some(*count),
+            _ => None,
+        })
+        .collect();
+    if too_few.len() == failures.len() {
+        return CalibrateError::TooFewPositions {
+            found: too_few.iter().copied().max().unwrap_or(0),
+            needed: initial::MIN_PAIR_CORRESPONDENCES,
+            context: "(wand ends and tie points) are shared by the best camera pair".into(),
+        };
+    }
     let mut attempts = String::new();
     for ((a, b), failure) in &failures {
         let reason = match failure {
             initial::PairFailure::Planar => {
                 "the points lie in one plane (a homography explains them)".to_owned()
             }
+            initial::PairFailure::TooFew(count) => format!(
+                "{count} shared correspondences, fewer than the {} needed",
+                initial::MIN_PAIR_CORRESPONDENCES
+            ),
             initial::PairFailure::Other(reason) => reason.clone(),
         };
         let _ = write!(attempts, "\n  {}–{}: {reason}", name(*a), name(*b));
@@ -1459,8 +1530,134 @@ fn quality_report(
         estimated_sigma_px: 0.0,
         bundle: bundle.clone(),
         warnings,
+        doubts: Vec::new(),
     }
 }
+
+/// Why a calibration should not be trusted (see
+/// [`CalibrationReport::is_good`]).
+fn doubts(
+    report: &CalibrationReport,
+    solution: &BundleSolution,
+    problem: &BundleProblem,
+    bar_points: usize,
+    held_distortion: bool,
+) -> Vec<String> {
+    let mut doubts = Vec::new();
+    let bundle = &solution.report;
+    if bundle.termination != bundle::Termination::Converged {
+        doubts.push(format!(
+            "the adjustment did not converge ({:?})",
+            bundle.termination
+        ));
+    }
+    if bundle.sigma0 > DOUBTFUL_SIGMA0 {
+        doubts.push(format!(
+            "σ₀ {:.2}: the residuals are {:.1} times what the estimated image σ allows (a lens or a camera the model does not fit)",
+            bundle.sigma0, bundle.sigma0
+        ));
+    }
+    let score = &report.wand_score;
+    if score.frames.len() < MIN_FREE_POSITIONS {
+        doubts.push(format!(
+            "only {} wand positions could be triangulated freely and well (at least {MIN_FREE_POSITIONS} are needed to judge)",
+            score.frames.len()
+        ));
+    } else if !(score.percent() <= DOUBTFUL_WAND_SCORE_PERCENT) {
+        doubts.push(format!(
+            "wand score {:.2} % (over {DOUBTFUL_WAND_SCORE_PERCENT} %)",
+            score.percent()
+        ));
+    }
+    let mut rms: Vec<f64> = report.cameras.iter().map(|c| c.rms_px).collect();
+    rms.sort_unstable_by(f64::total_cmp);
+    let median_rms = rms.get(rms.len() / 2).copied().unwrap_or(0.0);
+    for camera in &report.cameras {
+        if camera.rms_px > DOUBTFUL_RMS_RATIO * median_rms {
+            doubts.push(format!(
+                "{} fits {:.1} times worse than the median camera ({:.2} px against {:.2} px)",
+                camera.name,
+                camera.rms_px / median_rms,
+                camera.rms_px,
+                median_rms
+            ));
+        }
+    }
+    let volume = volume_size_m(&solution.points[..bar_points.min(solution.points.len())]);
+    for (camera, camera_report) in problem.cameras.iter().zip(&bundle.cameras) {
+        let centre_sigma = (3..6)
+            .map(|k| camera_report.sigmas[k].unwrap_or(0.0).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if centre_sigma > DOUBTFUL_CENTRE_FRACTION * volume {
+            doubts.push(format!(
+                "{}'s position is uncertain by {:.1} mm ({:.2} % of the {:.2} m volume)",
+                camera.name,
+                centre_sigma * 1e3,
+                centre_sigma / volume * 100.0,
+                volume
+            ));
+        }
+    }
+    if held_distortion {
+        doubts.push("the radial distortion had to be held (see the warnings)".into());
+    }
+    doubts
+}
+
+/// The cameras whose held principal distance moves, when freed, by more
+/// than [`HELD_MOVE_SIGMAS`] of its σ and [`HELD_MOVE_FRACTION`] of itself.
+fn held_interiors_that_move(held: &[Camera], freed: &BundleSolution) -> Vec<String> {
+    held.iter()
+        .zip(&freed.cameras)
+        .zip(&freed.report.cameras)
+        .filter_map(|((held, free), report)| {
+            let (c_held, c_free) = (
+                held.interior.principal_distance_px,
+                free.interior.principal_distance_px,
+            );
+            let sigma = report.sigmas[6]?;
+            let moved = (c_free - c_held).abs();
+            (moved > HELD_MOVE_SIGMAS * sigma && moved > HELD_MOVE_FRACTION * c_held).then(|| {
+                format!(
+                    "{}: the given principal distance {c_held:.1} px does not fit the data, which puts it at {c_free:.1} ± {sigma:.1} px (wrong intrinsics, or a lens refocused since)",
+                    held.name
+                )
+            })
+        })
+        .collect()
+}
+
+/// A held parameter that moves by more than this many σ when freed does not
+/// fit the data…
+pub const HELD_MOVE_SIGMAS: f64 = 4.0;
+/// …when it also moves by more than this fraction of itself.
+pub const HELD_MOVE_FRACTION: f64 = 0.005;
+
+/// The diagonal of the bounding box of `points`, metres.
+fn volume_size_m(points: &[Point3<f64>]) -> f64 {
+    let mut low = Vector3::repeat(f64::INFINITY);
+    let mut high = Vector3::repeat(f64::NEG_INFINITY);
+    for point in points {
+        low = low.inf(&point.coords);
+        high = high.sup(&point.coords);
+    }
+    if points.is_empty() {
+        0.0
+    } else {
+        (high - low).norm()
+    }
+}
+
+/// A σ₀ above this says the model does not explain the residuals.
+pub const DOUBTFUL_SIGMA0: f64 = 2.0;
+/// A wand score above this, percent, is doubtful (easyWand users aim for
+/// well under 1 %).
+pub const DOUBTFUL_WAND_SCORE_PERCENT: f64 = 1.0;
+/// A camera whose RMS is this many times the median camera's fits worse.
+pub const DOUBTFUL_RMS_RATIO: f64 = 2.0;
+/// A camera centre less certain than this fraction of the volume is doubtful.
+pub const DOUBTFUL_CENTRE_FRACTION: f64 = 0.005;
 
 /// The mean and standard deviation of `values` (`NaN` for none).
 fn mean_and_deviation(values: &[f64]) -> (f64, f64) {
@@ -1515,7 +1712,7 @@ fn free_bar_lengths(
 }
 
 /// Fewer freely triangulated positions than this make the wand score weak.
-const MIN_FREE_POSITIONS: usize = 10;
+pub const MIN_FREE_POSITIONS: usize = 10;
 
 /// Below this share of grid cells the coverage is weak.
 const WEAK_COVERAGE: f64 = 0.5;

@@ -7,7 +7,7 @@
 //! - `cameras` cameras of `width_px × height_px` on a ring around a volume
 //!   centred at [`FieldWandSettings::volume_centre_m`], at azimuths spread
 //!   evenly with jitter (with four cameras, the first and third face each
-//!   other across the volume), at 1.0–1.4 m from its centre, looking at it
+//!   other across the volume), at 0.7–0.95 m from its centre, looking at it
 //!   with a few degrees' error; principal distance 0.72–0.88 image widths,
 //!   principal point within 20 px of the centre, radial distortion `k₁` in
 //!   [−0.17, −0.13], `k₂` in [0.08, 0.14].
@@ -87,11 +87,11 @@ impl Default for FieldWandSettings {
             height_px: 1600,
             frames: 100,
             bar_length_m: 0.2896,
-            volume_radius_m: 0.35,
+            volume_radius_m: 0.3,
             volume_centre_m: [0.0, 0.0, 1.0],
             digitised_fraction: 0.3,
             background_points: 300,
-            background_digitised_fraction: 0.7,
+            background_digitised_fraction: 0.85,
             noise_px: 1.5,
             gross_error_fraction: 0.02,
         }
@@ -201,7 +201,7 @@ fn field_cameras(settings: &FieldWandSettings, rng: &mut SceneRng) -> Vec<Camera
     (0..settings.cameras)
         .map(|k| {
             let azimuth = TAU * k as f64 / settings.cameras as f64 + rng.random_range(-0.25..0.25);
-            let distance = rng.random_range(1.0..1.4);
+            let distance = rng.random_range(0.7..0.95);
             let eye = centre
                 + Vector3::new(
                     distance * azimuth.cos(),
@@ -315,7 +315,7 @@ pub fn field_wand(settings: &FieldWandSettings) -> FieldWand {
     // Background: a box around the volume, floor to ceiling.
     let mut tie_points = Vec::with_capacity(settings.background_points);
     let mut tie_points_in_world = Vec::with_capacity(settings.background_points);
-    let reach = 2.5;
+    let reach = 1.2;
     for _ in 0..settings.background_points * BACKGROUND_TRIES {
         if tie_points.len() == settings.background_points {
             break;
@@ -399,10 +399,17 @@ mod tests {
                 .flatten()
                 .map(|[a, b]| (a - b).norm())
                 .collect();
-            let longest = spans.iter().copied().fold(0.0, f64::max);
-            let shortest = spans.iter().copied().fold(f64::INFINITY, f64::min);
-            println!("  wand spans {shortest:.0}–{longest:.0} px");
-            assert!(longest > 500.0 && shortest > 100.0);
+            let mut spans = spans;
+            spans.sort_unstable_by(f64::total_cmp);
+            let (quartile, median, longest) = (
+                spans[spans.len() / 4],
+                spans[spans.len() / 2],
+                spans[spans.len() - 1],
+            );
+            println!(
+                "  wand spans: quartile {quartile:.0}, median {median:.0}, longest {longest:.0} px"
+            );
+            assert!(median > 450.0 && longest > 800.0, "{median} {longest}");
         }
     }
 }
