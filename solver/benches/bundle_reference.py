@@ -148,8 +148,8 @@ def solve_ceres(path):
     for k, c in enumerate(cameras):
         camera = pycolmap.Camera(
             model="RADIAL",
-            width=768,
-            height=576,
+            width=problem.get("width_px", 768),
+            height=problem.get("height_px", 576),
             params=[c[6], c[7], c[8], c[9], c[10]],
             camera_id=k + 1,
         )
@@ -221,15 +221,19 @@ def solve_ceres(path):
 
 def main():
     directory = sys.argv[1] if len(sys.argv) > 1 else "target/bench-bundle"
+    def order(name):
+        label = name[len("bundle_") : -len(".json")]
+        return (0, int(label), "") if label.isdigit() else (1, 0, label)
+
     names = sorted(
         (n for n in os.listdir(directory) if n.startswith("bundle_") and n.endswith(".json")),
-        key=lambda n: int(n[len("bundle_") : -len(".json")]),
+        key=order,
     )
     if not names:
         sys.exit(f"no bundle_N.json in {directory}: run the calibrate bench with BODYCAP_BENCH_BUNDLE={directory}")
     for name in names:
         path = os.path.join(directory, name)
-        positions = name[len("bundle_") : -len(".json")]
+        positions = name[len("bundle_") : -len(".json")]  # a count, or "field"
         for label, solver, runs in (
             ("scipy least_squares", solve_scipy, SCIPY_RUNS),
             ("ceres (pycolmap)", solve_ceres, CERES_RUNS),

@@ -7,6 +7,15 @@
 //! - `calibrate/N`: the whole chain from unordered detections (relative
 //!   orientation, principal distance search, resection, two adjustments).
 //!
+//! - `bundle/field` and `calibrate/field`: the field-like wand of
+//!   [`solver::synth::field`] (seed 1: four 2560 × 1600 cameras, 100 wand
+//!   frames of which about 30 reach two cameras, 300 background points,
+//!   1.5 px noise): the adjustment from a start perturbed from the truth
+//!   (1 cm, 0.5°, 2 % principal distance, 1 cm per point; the gross errors
+//!   left out so that the reference tools solve the same problem), and the
+//!   whole chain from the digitised points (gross errors in) with the
+//!   intrinsics known.
+//!
 //! Before timing, each size is solved once and its iterations, time per
 //! iteration, the median and fastest of a few more solves (to set beside
 //! the reference script's medians) and peak heap memory (counted by the
@@ -23,10 +32,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
-use solver::bundle::{BundleConfig, BundleProblem, adjust};
+use solver::bundle::{BundleConfig, BundleProblem, Observation, ParameterGroups, adjust};
 use solver::calibrate::{BarObservations, CalibrateConfig, ImageSize, calibrate};
+use solver::synth::field::{FieldWandSettings, field_wand};
 use solver::synth::{BarRecordingSettings, SynthConfig, SyntheticScene};
 
 const SIZES: [usize; 3] = [200, 500, 1000];
@@ -69,6 +79,93 @@ fn problems(positions: usize) -> (BundleProblem, BarObservations) {
         ends_labelled: false,
     };
     (problem, observations)
+}
+
+/// The field-like problem: the bundle from a perturbed start (gross errors
+/// left out) and the digitised observations with the true intrinsics.
+fn field_problems() -> (BundleProblem, BarObservations, CalibrateConfig) {
+    let wand = field_wand(&FieldWandSettings::default());
+    let mut rng = SmallRng::seed_from_u64(9);
+    let mut jitter = |scale: f64| {
+        Vector3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        ) * 2.0
+            * scale
+    };
+    let cameras: Vec<_> = wand
+        .cameras
+        .iter()
+        .map(|camera| {
+            let mut start = camera.clone();
+            let pose = &mut start.world_from_camera.0;
+            pose.rotation *= UnitQuaternion::from_scaled_axis(jitter(0.5_f64.to_radians()));
+            pose.translation.vector += jitter(0.01);
+            start.interior.principal_distance_px *= 1.02;
+            start
+        })
+        .collect();
+    let starts: Vec<[Point3<f64>; 2]> = wand
+        .ends
+        .iter()
+        .map(|ends| ends.map(|end| end + jitter(0.01)))
+        .collect();
+    let mut problem = BundleProblem::from_bar_views(
+        cameras,
+        &wand.clean_frames,
+        &starts,
+        FieldWandSettings::default().bar_length_m,
+    );
+    // Frames seen by fewer than two cameras are no bars.
+    let seen: Vec<usize> = wand
+        .clean_frames
+        .iter()
+        .map(|views| views.iter().flatten().count())
+        .collect();
+    let keep: Vec<bool> = (0..problem.points.len()).map(|p| seen[p / 2] >= 2).collect();
+    problem.observations.retain(|o| keep[o.point]);
+    problem.bars.retain(|[a, _]| keep[*a]);
+    for (views, point) in wand.tie_points.iter().zip(&wand.tie_points_in_world) {
+        let index = problem.points.len();
+        let near: Vec<(usize, nalgebra::Point2<f64>)> = views
+            .iter()
+            .enumerate()
+            .filter_map(|(c, uv)| Some((c, (*uv)?)))
+            .filter(|(c, uv)| {
+                wand.cameras[*c]
+                    .project(point)
+                    .is_some_and(|truth| (truth - uv).norm() < 10.0)
+            })
+            .collect();
+        if near.len() < 2 {
+            continue;
+        }
+        problem.points.push(point + jitter(0.01));
+        for (camera, uv_px) in near {
+            problem.observations.push(Observation {
+                camera,
+                point: index,
+                uv_px,
+            });
+        }
+    }
+    let observations = BarObservations {
+        cameras: wand.cameras.iter().map(ImageSize::from).collect(),
+        frames: wand.frames.clone(),
+        tie_points: wand.tie_points.clone(),
+        ends_labelled: true,
+    };
+    let config = CalibrateConfig {
+        bar_length_m: FieldWandSettings::default().bar_length_m,
+        known_interiors: Some(wand.cameras.iter().map(|c| c.interior).collect()),
+        bundle: BundleConfig {
+            free: ParameterGroups::EXTERIOR_ONLY,
+            ..BundleConfig::default()
+        },
+        ..CalibrateConfig::default()
+    };
+    (problem, observations, config)
 }
 
 fn bundle_config() -> BundleConfig {
@@ -135,11 +232,15 @@ fn peak_kib(work: impl FnOnce()) -> usize {
 }
 
 /// The problem as JSON for the reference script.
-fn problem_json(problem: &BundleProblem) -> String {
+fn problem_json(problem: &BundleProblem, image_sigma_px: f64) -> String {
     let mut text = String::from("{\"bar_length_m\": ");
+    let (width, height) = problem
+        .cameras
+        .first()
+        .map_or((0, 0), |c| (c.width_px, c.height_px));
     let _ = write!(
         text,
-        "{}, \"image_sigma_px\": {NOISE_PX}, \"bar_sigma_m\": {}, \"cameras\": [",
+        "{}, \"image_sigma_px\": {image_sigma_px}, \"bar_sigma_m\": {}, \"width_px\": {width}, \"height_px\": {height}, \"cameras\": [",
         problem.bar_length_m,
         bundle_config().bar_length_sigma_m
     );
@@ -200,10 +301,10 @@ fn problem_json(problem: &BundleProblem) -> String {
     clippy::disallowed_methods,
     reason = "the bench hands its problems to the reference script"
 )]
-fn export(dir: &str, positions: usize, problem: &BundleProblem) {
-    let path = std::path::Path::new(dir).join(format!("bundle_{positions}.json"));
-    let written =
-        std::fs::create_dir_all(dir).and_then(|()| std::fs::write(&path, problem_json(problem)));
+fn export(dir: &str, name: &str, problem: &BundleProblem, image_sigma_px: f64) {
+    let path = std::path::Path::new(dir).join(format!("bundle_{name}.json"));
+    let written = std::fs::create_dir_all(dir)
+        .and_then(|()| std::fs::write(&path, problem_json(problem, image_sigma_px)));
     if let Err(error) = written {
         eprintln!("cannot write {}: {error}", path.display());
     }
@@ -220,7 +321,7 @@ fn calibration(c: &mut Criterion) {
     for positions in SIZES {
         let (problem, observations) = problems(positions);
         if let Some(dir) = &export_dir {
-            export(dir, positions, &problem);
+            export(dir, &positions.to_string(), &problem, NOISE_PX);
         }
         let config = bundle_config();
         let start = Instant::now();
@@ -301,6 +402,55 @@ fn calibration(c: &mut Criterion) {
             b.iter(|| calibrate(black_box(&observations), &calibrate_config, &mut |_| {}));
         });
     }
+    let (problem, observations, calibrate_config) = field_problems();
+    let config = BundleConfig {
+        image_sigma_px: FieldWandSettings::default().noise_px,
+        ..BundleConfig::default()
+    };
+    if let Some(dir) = &export_dir {
+        export(dir, "field", &problem, config.image_sigma_px);
+    }
+    let mut iterations = 0_u32;
+    let mut times_ms: Vec<f64> = (0..SOLVES_TIMED)
+        .map(|_| {
+            let start = Instant::now();
+            black_box(adjust(&problem, &config, &mut |_| iterations += 1).ok());
+            start.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times_ms.sort_by(f64::total_cmp);
+    let solved = adjust(&problem, &config, &mut |_| {});
+    println!(
+        "bodycap bundle field: {} observations, {} iterations, median of {SOLVES_TIMED} {:.2} ms (fastest {:.2} ms), σ₀ {}",
+        problem.observations.len(),
+        iterations / SOLVES_TIMED as u32,
+        times_ms[SOLVES_TIMED / 2],
+        times_ms[0],
+        solved.map_or_else(|e| e.to_string(), |s| format!("{:.3}", s.report.sigma0))
+    );
+    let start = Instant::now();
+    let mut calibrated = None;
+    let peak = peak_kib(|| {
+        calibrated = calibrate(&observations, &calibrate_config, &mut |_| {}).ok();
+    });
+    println!(
+        "bodycap calibrate field: {:.1} ms, peak heap {peak} KiB, {}",
+        start.elapsed().as_secs_f64() * 1e3,
+        calibrated.map_or_else(
+            || "failed".to_owned(),
+            |c| format!(
+                "wand score {:.3} %: {}",
+                c.report.wand_score.percent(),
+                c.report.initialisation
+            )
+        )
+    );
+    group.bench_function("bundle/field", |b| {
+        b.iter(|| adjust(black_box(&problem), &config, &mut |_| {}));
+    });
+    group.bench_function("calibrate/field", |b| {
+        b.iter(|| calibrate(black_box(&observations), &calibrate_config, &mut |_| {}));
+    });
     group.finish();
 }
 
