@@ -123,7 +123,9 @@ fn field_problems() -> (BundleProblem, BarObservations, CalibrateConfig) {
         .iter()
         .map(|views| views.iter().flatten().count())
         .collect();
-    let keep: Vec<bool> = (0..problem.points.len()).map(|p| seen[p / 2] >= 2).collect();
+    let keep: Vec<bool> = (0..problem.points.len())
+        .map(|p| seen[p / 2] >= 2)
+        .collect();
     problem.observations.retain(|o| keep[o.point]);
     problem.bars.retain(|[a, _]| keep[*a]);
     for (views, point) in wand.tie_points.iter().zip(&wand.tie_points_in_world) {

@@ -175,8 +175,9 @@ pub fn essential_from_fundamental(
 }
 
 /// Triangulates one correspondence in normalised coordinates for cameras
-/// `[I | 0]` and `[R | t]` (linear, homogeneous); the point in the first
-/// camera's frame.
+/// `[I | 0]` and `[R | t]` (linear: the four rows `x p₃ᵀ − p₁ᵀ`, … of the
+/// DLT solved for the inhomogeneous point by its 3 × 3 normal equations); the
+/// point in the first camera's frame, `None` for parallel rays.
 #[must_use]
 pub fn triangulate_normalised(
     rotation: &Rotation3<f64>,
@@ -184,22 +185,31 @@ pub fn triangulate_normalised(
     a: &Point2<f64>,
     b: &Point2<f64>,
 ) -> Option<Point3<f64>> {
-    let p1 = Matrix3x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0);
-    let mut p2 = Matrix3x4::zeros();
-    p2.fixed_view_mut::<3, 3>(0, 0).copy_from(rotation.matrix());
-    p2.set_column(3, translation);
+    let r = rotation.matrix();
+    // Rows (n, d) of n · X = d.
     let rows = [
-        p1.row(2) * a.x - p1.row(0),
-        p1.row(2) * a.y - p1.row(1),
-        p2.row(2) * b.x - p2.row(0),
-        p2.row(2) * b.y - p2.row(1),
+        (Vector3::new(-1.0, 0.0, a.x), 0.0),
+        (Vector3::new(0.0, -1.0, a.y), 0.0),
+        (
+            r.row(2).transpose() * b.x - r.row(0).transpose(),
+            translation.x - b.x * translation.z,
+        ),
+        (
+            r.row(2).transpose() * b.y - r.row(1).transpose(),
+            translation.y - b.y * translation.z,
+        ),
     ];
-    let mut normal = SMatrix::<f64, 4, 4>::zeros();
-    for row in rows {
-        normal += row.transpose() * row;
+    let mut normal = Matrix3::zeros();
+    let mut right = Vector3::zeros();
+    for (n, d) in &rows {
+        normal += n * n.transpose();
+        right += n * *d;
     }
-    let x: Vector4<f64> = smallest_eigenvector(normal);
-    (x.w.abs() > f64::EPSILON).then(|| Point3::new(x.x / x.w, x.y / x.w, x.z / x.w))
+    let point = normal.cholesky()?.solve(&right);
+    point
+        .iter()
+        .all(|v| v.is_finite())
+        .then(|| Point3::from(point))
 }
 
 /// The relative orientation `(R, t)` (`x₂ = R x₁ + t`, `|t| = 1`) of an

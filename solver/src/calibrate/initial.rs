@@ -66,7 +66,9 @@ pub(super) const MIN_PARALLAX_RAD: f64 = 0.017_453_292_519_943_295;
 /// RANSAC's confidence that one sample was all inliers.
 const RANSAC_CONFIDENCE: f64 = 0.999;
 /// Fewest RANSAC samples drawn whatever the inlier share.
-const MIN_RANSAC_SAMPLES: usize = 30;
+const MIN_RANSAC_SAMPLES: usize = 8;
+/// A model this share of the correspondences fit ends the sampling.
+const ENOUGH_INLIERS: f64 = 0.95;
 /// Without known interiors the distortion is not yet modelled: it bends the
 /// epipolar lines by up to this fraction of the image diagonal (a `k₁` of
 /// 0.15 at a 0.75 normalised radius), so the thresholds are at least this.
@@ -74,6 +76,8 @@ const UNMODELLED_DISTORTION_FRACTION: f64 = 0.004;
 /// The principal distance search, image widths.
 const MIN_RELATIVE_C: f64 = 0.3;
 const MAX_RELATIVE_C: f64 = 4.0;
+/// Wand positions the principal distance search scores, at most.
+const SEARCH_FRAMES: usize = 120;
 /// Wand positions a starting pair needs to search the principal distance by
 /// the wand's constancy; with fewer the essential matrix's singular values
 /// decide.
@@ -246,14 +250,14 @@ fn ransac<P: Copy, Q: Copy, M>(
                 best = Some((model, count, cost));
                 let share = count as f64 / total as f64;
                 let all_good = share.powi(i32::try_from(estimator.minimal).unwrap_or(i32::MAX));
-                needed = if all_good >= 1.0 - f64::EPSILON {
-                    MIN_RANSAC_SAMPLES
+                needed = if share >= ENOUGH_INLIERS {
+                    drawn
                 } else if all_good <= f64::EPSILON {
                     estimator.max_samples
                 } else {
-                    ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - all_good).ln()).ceil() as usize
-                }
-                .max(MIN_RANSAC_SAMPLES);
+                    (((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - all_good).ln()).ceil() as usize)
+                        .max(MIN_RANSAC_SAMPLES)
+                };
             }
         }
     }
@@ -639,6 +643,10 @@ impl Setup<'_> {
                 [pairs[0], pairs[1]]
             })
             .collect();
+        // A spread subset scores the search: enough for the length's
+        // constancy, and the cost stays flat in the sequence's length.
+        let stride = bars.len().div_ceil(SEARCH_FRAMES).max(1);
+        let bars: Vec<[(Point2<f64>, Point2<f64>); 2]> = bars.into_iter().step_by(stride).collect();
         let by_wand = bars.len() >= MIN_SEARCH_FRAMES;
         let f = found.model;
         let score = |relative: f64| -> f64 {
