@@ -1334,6 +1334,62 @@ fn video_capture(capture: &std::path::Path) -> anyhow::Result<Vec<std::path::Pat
     Ok(paths)
 }
 
+/// The field-like wand ([`solver::synth::field`]) written as easyWand files
+/// under `scratch` and picked in the page's wand-file input (the profile
+/// gives the image size): the seconds until calibrated, the wand score (%)
+/// and the verdict.
+async fn calibrate_wand_files(
+    client: &Client,
+    scratch: &std::path::Path,
+) -> anyhow::Result<(f64, f64, String)> {
+    use solver::wand_files::{CsvOrigin, write_easywand_profile, write_points_csv, write_wand_csv};
+    let wand = solver::synth::field::field_wand(&solver::synth::field::FieldWandSettings {
+        seed: 3,
+        ..Default::default()
+    });
+    let sizes: Vec<solver::calibrate::ImageSize> = wand
+        .cameras
+        .iter()
+        .map(solver::calibrate::ImageSize::from)
+        .collect();
+    let files = [
+        ("wandPts.csv", write_wand_csv(&sizes, &wand.frames, CsvOrigin::BottomLeft)),
+        ("bkgdPts.csv", write_points_csv(&sizes, &wand.tie_points, CsvOrigin::BottomLeft)),
+        ("profile.txt", write_easywand_profile(&wand.cameras, CsvOrigin::BottomLeft)),
+    ];
+    let mut paths = Vec::new();
+    for (name, text) in files {
+        let path = scratch.join(name);
+        std::fs::write(&path, text)?;
+        paths.push(path.display().to_string());
+    }
+    // The bar length field is the wand's.
+    let length = client.find(Locator::Id("bar-length-m")).await?;
+    length.clear().await?;
+    length.send_keys("0.2896").await?;
+    let started = Instant::now();
+    client
+        .find(Locator::Id("wand-files"))
+        .await?
+        .send_keys(&paths.join("\n"))
+        .await?;
+    wait_for_workflow(client, "calibrated", WORKFLOW_PATIENCE).await?;
+    let source = chrome::attribute(client, "workflow", "data-calibration-source").await?;
+    ensure!(source.as_deref() == Some("wand files"), "calibrated from {source:?}");
+    let score = workflow_number(client, "data-wand-score-percent").await?;
+    ensure!(score > 0.0 && score < 1.5, "wand score {score} %");
+    let verdict = chrome::attribute(client, "workflow", "data-calibration-verdict")
+        .await?
+        .unwrap_or_default();
+    ensure!(verdict == "good", "the field wand's verdict: {verdict}");
+    let report = client.find(Locator::Id("calibration-report")).await;
+    if let Ok(report) = report {
+        let text = report.text().await?;
+        ensure!(text.contains("wand score"), "the report: {text}");
+    }
+    Ok((started.elapsed().as_secs_f64(), score, verdict))
+}
+
 /// Picks `paths` in the page's file input and waits until they are open.
 async fn open_files(
     client: &Client,
@@ -1515,6 +1571,7 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
         open_files(&client, &bar, 120).await?;
         let calibrate_s = click_and_wait(&client, "local-calibrate", "calibrated").await?;
         let (percent, baseline_mm) = calibrated_against_source(&client, "files").await?;
+        let (wand_s, wand_score, verdict) = calibrate_wand_files(&client, scratch.path()).await?;
         // The walk's capture directory as a folder (`cam1/000000.png`, …,
         // its rig.json, capture.json and the files it does not need).
         client
@@ -1529,8 +1586,10 @@ async fn local_image_files_are_fitted_and_calibrated_in_chromium() -> anyhow::Re
         println!(
             "local files: 30 walk sets reconstructed and fitted in {fit_s:.1} s ({progress}); \
              120 bar sets calibrated in {calibrate_s:.1} s: principal distances within \
-             {percent:.4} %, baselines within {baseline_mm:.2} mm; the capture directory \
-             opened as a folder and fitted in {folder_fit_s:.1} s ({opened})"
+             {percent:.4} %, baselines within {baseline_mm:.2} mm; a field-like wand's \
+             easyWand files calibrated in {wand_s:.1} s (wand score {wand_score:.3} %, \
+             {verdict}); the capture directory opened as a folder and fitted in \
+             {folder_fit_s:.1} s ({opened})"
         );
         no_console_errors(&client).await
     }

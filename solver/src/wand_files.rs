@@ -41,7 +41,7 @@
 
 use std::fmt::Write as _;
 
-use nalgebra::{Matrix3, Matrix3x4, Point2};
+use nalgebra::{Matrix3, Matrix3x4, Point2, Point3};
 use thiserror::Error;
 
 use crate::calibrate::{BarObservations, ImageSize};
@@ -458,6 +458,154 @@ pub fn write_easywand_profile(cameras: &[Camera], origin: CsvOrigin) -> String {
     text
 }
 
+/// What a text file of a wand calibration is, by its content.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WandFileKind {
+    /// Wand points (`pt1_cam1_X, …` header).
+    WandPoints,
+    /// Background points (`cam1_X, …` header, or rows of an even number of
+    /// numbers).
+    BackgroundPoints,
+    /// An easyWand camera profile (rows of 12 numbers, `%` comments).
+    Profile,
+    /// None of these.
+    Other,
+}
+
+/// The kind of `text` (see [`WandFileKind`]): the first line that is not a
+/// comment decides.
+#[must_use]
+pub fn kind_of(text: &str) -> WandFileKind {
+    let Some((_, first)) = lines(text).find(|(_, l)| {
+        let l = l.trim();
+        !(l.starts_with('%') || l.starts_with('#'))
+    }) else {
+        return WandFileKind::Other;
+    };
+    let lower = first.to_ascii_lowercase();
+    if lower.contains("pt1_cam1_x") {
+        return WandFileKind::WandPoints;
+    }
+    if lower.contains("cam1_x") {
+        return WandFileKind::BackgroundPoints;
+    }
+    let commas = first.split(',').count();
+    let words = first.split_whitespace().count();
+    if words == 12 || (commas == 12 && words <= 1) {
+        return WandFileKind::Profile;
+    }
+    if commas >= 4 && commas % 2 == 0 {
+        return WandFileKind::BackgroundPoints;
+    }
+    WandFileKind::Other
+}
+
+/// A wand calibration's inputs read from its files.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WandInput {
+    /// The wand frames and background points.
+    pub observations: BarObservations,
+    /// The profile's interiors, where one was given.
+    pub known_interiors: Option<Vec<Interior>>,
+}
+
+/// Reads a wand calibration from its files' texts: the wand points, the
+/// background points and an easyWand profile where given; the image sizes
+/// from `image_sizes` (one for all or one per camera) or, when that is
+/// empty, from the profile.
+///
+/// # Errors
+/// Any file's own error, no image size, or a profile of another camera
+/// count than the wand points.
+pub fn read_wand_input(
+    wand_csv: &str,
+    background_csv: Option<&str>,
+    profile: Option<&str>,
+    image_sizes: &[(u32, u32)],
+    origin: CsvOrigin,
+) -> Result<WandInput, WandFileError> {
+    let profile = profile
+        .map(|text| read_easywand_profile(text, origin))
+        .transpose()?;
+    let sizes: Vec<(u32, u32)> = if image_sizes.is_empty() {
+        profile
+            .as_ref()
+            .map(|p| p.iter().map(|c| (c.width_px, c.height_px)).collect())
+            .ok_or_else(|| {
+                WandFileError::Sizes(
+                    "no image size: give it (WxH), or a camera profile that holds it".into(),
+                )
+            })?
+    } else {
+        image_sizes.to_vec()
+    };
+    let mut observations = read_wand_csv(wand_csv, &sizes, origin)?;
+    if let Some(profile) = &profile
+        && profile.len() != observations.cameras.len()
+    {
+        return Err(WandFileError::Sizes(format!(
+            "the profile has {} cameras, the wand points {}",
+            profile.len(),
+            observations.cameras.len()
+        )));
+    }
+    if let Some(text) = background_csv {
+        observations.tie_points = read_points_csv(text, &observations.cameras, origin)?;
+    }
+    Ok(WandInput {
+        observations,
+        known_interiors: profile.map(|p| p.into_iter().map(|c| c.interior).collect()),
+    })
+}
+
+/// Parses `WxH` (e.g. `2560x1600`).
+///
+/// # Errors
+/// Not two positive whole numbers around an `x`.
+pub fn parse_image_size(text: &str) -> Result<(u32, u32), WandFileError> {
+    let bad = || WandFileError::Sizes(format!("image size {text:?}: expected WxH, e.g. 2560x1600"));
+    let (w, h) = text.trim().split_once(['x', 'X']).ok_or_else(bad)?;
+    let w: u32 = w.trim().parse().map_err(|_| bad())?;
+    let h: u32 = h.trim().parse().map_err(|_| bad())?;
+    if w == 0 || h == 0 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+/// The cameras for a DLT export: as given, unless the world origin lies on
+/// a camera's focal plane (the first camera's frame puts it at its centre),
+/// where a DLT is undefined — then moved so that `fallback_origin` is the
+/// origin, which is returned.
+#[must_use]
+pub fn dlt_cameras(
+    cameras: &[Camera],
+    fallback_origin: Option<Point3<f64>>,
+) -> (Vec<Camera>, Option<Point3<f64>>) {
+    let origin = Point3::origin();
+    let defined = cameras
+        .iter()
+        .all(|c| c.point_in_camera(&origin).z.abs() > DLT_MIN_DEPTH_M);
+    match fallback_origin {
+        Some(centre) if !defined => (
+            cameras
+                .iter()
+                .map(|camera| {
+                    let mut moved = camera.clone();
+                    moved.world_from_camera.0.translation.vector -= centre.coords;
+                    moved
+                })
+                .collect(),
+            Some(centre),
+        ),
+        _ => (cameras.to_vec(), None),
+    }
+}
+
+/// A world origin nearer than this to a camera's focal plane, metres, makes
+/// its DLT ill-defined.
+const DLT_MIN_DEPTH_M: f64 = 1e-3;
+
 /// The 11 DLT coefficients of `camera` in the pixel `origin` (module
 /// documentation): its ideal pinhole (distortion left out) `P = K [Rᵀ |
 /// −Rᵀ t]`, scaled so that its last element is 1; `None` where that element
@@ -548,8 +696,6 @@ pub fn write_dlt_csv(cameras: &[Camera], origin: CsvOrigin) -> Result<String, St
 mod tests {
     #[cfg(target_arch = "wasm32")]
     use wasm_bindgen_test::wasm_bindgen_test as test;
-
-    use nalgebra::Point3;
 
     use super::*;
     use crate::synth::field::{FieldWandSettings, field_wand};
@@ -692,6 +838,54 @@ mod tests {
             (v_top - (1600.0 - v_bottom)).abs() < 1e-9,
             "{v_top} vs {v_bottom}"
         );
+    }
+
+    #[test]
+    fn files_are_told_apart_and_read_together() {
+        let wand = field_wand(&FieldWandSettings {
+            frames: 40,
+            background_points: 30,
+            ..FieldWandSettings::default()
+        });
+        let sizes: Vec<ImageSize> = wand.cameras.iter().map(ImageSize::from).collect();
+        let origin = CsvOrigin::BottomLeft;
+        let wand_csv = write_wand_csv(&sizes, &wand.frames, origin);
+        let points_csv = write_points_csv(&sizes, &wand.tie_points, origin);
+        let profile = write_easywand_profile(&wand.cameras, origin);
+        assert_eq!(kind_of(&wand_csv), WandFileKind::WandPoints);
+        assert_eq!(kind_of(&points_csv), WandFileKind::BackgroundPoints);
+        assert_eq!(kind_of(&profile), WandFileKind::Profile);
+        assert_eq!(kind_of("{\"format\": 1}"), WandFileKind::Other);
+        assert_eq!(kind_of(""), WandFileKind::Other);
+        // The sizes come from the profile.
+        let input = read_wand_input(&wand_csv, Some(&points_csv), Some(&profile), &[], origin)
+            .expect("reads");
+        assert_eq!(input.observations.cameras[0].width_px, 2560);
+        assert_eq!(input.observations.tie_points.len(), 30);
+        assert_eq!(input.known_interiors.as_ref().map(Vec::len), Some(4));
+        // Without a profile they must be given.
+        assert!(matches!(
+            read_wand_input(&wand_csv, None, None, &[], origin),
+            Err(WandFileError::Sizes(_))
+        ));
+        assert_eq!(parse_image_size(" 2560x1600 "), Ok((2560, 1600)));
+        assert!(parse_image_size("2560").is_err() && parse_image_size("0x5").is_err());
+        // A DLT of the first camera's frame is moved to the fallback origin.
+        let first = wand.cameras[0].world_from_camera.0.inverse();
+        let in_first: Vec<Camera> = wand
+            .cameras
+            .iter()
+            .map(|c| {
+                let mut moved = c.clone();
+                moved.world_from_camera.0 = first * c.world_from_camera.0;
+                moved
+            })
+            .collect();
+        assert!(write_dlt_csv(&in_first, origin).is_err());
+        let (moved, shift) = dlt_cameras(&in_first, Some(Point3::new(0.0, 0.0, 0.8)));
+        assert!(shift.is_some() && write_dlt_csv(&moved, origin).is_ok());
+        let (same, shift) = dlt_cameras(&wand.cameras, Some(Point3::origin()));
+        assert!(shift.is_none() && same == wand.cameras);
     }
 
     #[test]

@@ -591,6 +591,7 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
         button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;
         on_click.forget();
     }
+    install_wand_files(app, document)?;
     let close: HtmlElement = element(document, "close-files")?;
     let weak = Rc::downgrade(app);
     let shown = summary;
@@ -604,6 +605,55 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
     });
     close.add_event_listener_with_callback("click", on_close.as_ref().unchecked_ref())?;
     on_close.forget();
+    Ok(())
+}
+
+/// Wires the wand-file picker: the picked texts (wand points, and where
+/// given background points and a camera profile) go to the worker's
+/// `calibrate_wand` with the image size and bar length beside it.
+fn install_wand_files(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValue> {
+    let input: HtmlInputElement = element(document, "wand-files")?;
+    let size: HtmlInputElement = element(document, "wand-image-size")?;
+    let bar_length: HtmlInputElement = element(document, "bar-length-m")?;
+    let weak = Rc::downgrade(app);
+    let picker = input.clone();
+    let on_change = Closure::<dyn FnMut()>::new(move || {
+        let files: Vec<File> = picker
+            .files()
+            .map(|list| (0..list.length()).filter_map(|k| list.get(k)).collect())
+            .unwrap_or_default();
+        if files.is_empty() {
+            return;
+        }
+        let length = bar_length.value_as_number();
+        if !(length.is_finite() && length > 0.0) {
+            fail(&weak, "the bar length must be a positive number of metres");
+            return;
+        }
+        let (weak, image_size) = (weak.clone(), size.value());
+        wasm_bindgen_futures::spawn_local(async move {
+            let mut texts = Vec::with_capacity(files.len());
+            for file in &files {
+                match text_of(file).await {
+                    Ok(text) => texts.push(text),
+                    Err(error) => {
+                        fail(&weak, &format!("wand files: {error}"));
+                        return;
+                    }
+                }
+            }
+            let Some(app) = weak.upgrade() else {
+                return;
+            };
+            let mut app = app.borrow_mut();
+            if let Some(workflow) = app.workflow_mut() {
+                workflow.calibrate_wand(&texts, &image_size, length);
+            }
+        });
+    });
+    input.add_event_listener_with_callback("change", on_change.as_ref().unchecked_ref())?;
+    // The listener lives as long as the page.
+    on_change.forget();
     Ok(())
 }
 

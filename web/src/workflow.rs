@@ -8,8 +8,10 @@
 //! element `#workflow` carries the state for tests and scripts:
 //! `data-state` (`idle`, `running`, `calibrated`, `fitted`, `outlined`,
 //! `refined`, `error`),
-//! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`,
-//! `data-calibration-source` (`synthetic`, `stream` or `files`; compared with a calibration also
+//! `data-calibration-rms-px` (the largest camera's), `data-bar-spread-percent`
+//! (the adjusted lengths'), `data-wand-score-percent` (easyWand's: the bar
+//! triangulated freely), `data-calibration-verdict` (`good`, `doubtful`),
+//! `data-calibration-source` (`synthetic`, `stream`, `files` or `wand files`; compared with a calibration also
 //! `data-principal-distance-error-percent` and `data-baseline-error-mm`,
 //! the largest against the stream's own cameras),
 //! `data-frames`, `data-rms-mm`, `data-triplets-per-s`, and after the
@@ -397,6 +399,15 @@ impl Workflow {
         self.post_job(&job, &format!("collecting the {source}'s sets of the bar"));
     }
 
+    /// Calibrates from wand files' texts (see the worker's
+    /// `calibrate_wand`): the bar `bar_length_m` long, `image_size` (`WxH`,
+    /// or empty where a camera profile is among the files).
+    pub fn calibrate_wand(&mut self, files: &[String], image_size: &str, bar_length_m: f64) {
+        let job = serde_json::json!({"job": "calibrate_wand", "files": files,
+                                     "image_size": image_size, "bar_length_m": bar_length_m});
+        self.post_job(&job, &format!("calibrating from {} wand files", files.len()));
+    }
+
     /// One set of the stream job (all cameras, in camera order).
     pub fn stream_set(&self, images: &[&GrayImage]) {
         let Some(first) = images.first() else { return };
@@ -631,6 +642,18 @@ impl Workflow {
         self.rig_json = Some(text("rig_json").to_owned());
         self.set_data("data-calibration-rms-px", &format!("{worst_rms:.5}"));
         self.set_data("data-bar-spread-percent", &format!("{spread:.5}"));
+        let wand_score = message
+            .get("wand_score_percent")
+            .and_then(Value::as_f64)
+            .unwrap_or(f64::NAN);
+        self.set_data("data-wand-score-percent", &format!("{wand_score:.5}"));
+        self.set_data(
+            "data-calibration-verdict",
+            message.get("verdict").and_then(Value::as_str).unwrap_or("?"),
+        );
+        if let Some(dlt) = message.get("rig_dlt_csv").and_then(Value::as_str) {
+            self.add_download("download-calibration-dlt", "calibration.dlt.csv", "text/csv", dlt);
+        }
         self.add_download(
             "download-calibration-json",
             "calibration.json",
@@ -647,8 +670,10 @@ impl Workflow {
             "plot-bar-lengths",
             &plots::histogram(
                 "plot-bar-lengths",
-                &format!("bar length: spread {spread:.4} % (the wand score)"),
-                &numbers("bar_lengths_mm"),
+                &format!(
+                    "bar triangulated freely: wand score {wand_score:.3} % (adjusted: spread {spread:.4} %)"
+                ),
+                &numbers("free_bar_lengths_mm"),
                 24,
                 "mm",
             ),
@@ -664,11 +689,12 @@ impl Workflow {
             ),
         );
         self.progress.set_text_content(Some(&format!(
-            "calibrated: {} iterations, bar spread {spread:.4} %",
+            "calibrated: {} iterations, wand score {wand_score:.3} %, {}",
             message
                 .get("iterations")
                 .and_then(Value::as_u64)
-                .unwrap_or(0)
+                .unwrap_or(0),
+            message.get("verdict").and_then(Value::as_str).unwrap_or("?")
         )));
         self.set_state("calibrated");
     }

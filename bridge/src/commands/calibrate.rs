@@ -449,39 +449,18 @@ fn is_profile(path: &Path) -> bool {
         .is_some_and(|e| e == "txt" || e == "csv")
 }
 
-/// The cameras for a DLT export: as calibrated, unless the world origin lies
-/// on a camera's focal plane (the first camera's frame puts it at its
-/// centre), where a DLT is undefined — then moved so that the origin is the
-/// wand's mean position (said on standard error).
-fn dlt_frame(
-    calibration: &Calibration,
-    cameras: &[solver::camera::Camera],
-) -> Vec<solver::camera::Camera> {
-    let origin = nalgebra::Point3::origin();
-    let defined = cameras
-        .iter()
-        .all(|c| c.point_in_camera(&origin).z.abs() > 1e-3);
-    if defined || calibration.bar_ends.is_empty() {
-        return cameras.to_vec();
+/// The cameras for a DLT export (see [`wand_files::dlt_cameras`]), the
+/// wand's mean position the fallback origin; a move is said on standard
+/// error.
+fn dlt_frame(calibration: &Calibration, cameras: &[solver::camera::Camera]) -> Vec<solver::camera::Camera> {
+    let (moved, shift) = wand_files::dlt_cameras(cameras, calibration.wand_centre());
+    if let Some(centre) = shift {
+        eprintln!(
+            "calibrate: the DLT coefficients' world frame is the calibration's moved to the wand's mean position ({:.4}, {:.4}, {:.4}) m: a DLT is undefined with the origin on a camera's focal plane (give --axes to choose the frame)",
+            centre.x, centre.y, centre.z
+        );
     }
-    let centre = calibration
-        .bar_ends
-        .iter()
-        .flat_map(|(_, ends)| ends.iter().map(|p| p.coords))
-        .sum::<nalgebra::Vector3<f64>>()
-        / (2 * calibration.bar_ends.len()) as f64;
-    eprintln!(
-        "calibrate: the DLT coefficients' world frame is the calibration's moved to the wand's mean position ({:.4}, {:.4}, {:.4}) m: a DLT is undefined with the origin on a camera's focal plane (give --axes to choose the frame)",
-        centre.x, centre.y, centre.z
-    );
-    cameras
-        .iter()
-        .map(|camera| {
-            let mut moved = camera.clone();
-            moved.world_from_camera.0.translation.vector -= centre;
-            moved
-        })
-        .collect()
+    moved
 }
 
 /// Whether `path` names a DLT coefficient export (`….dlt.csv`).

@@ -1,42 +1,53 @@
 //! System calibration from a moving reference bar: from the bar's image
-//! positions to calibrated cameras, with no input beyond the bar's length
-//! (section 2.2 of the paper).
+//! positions (and any tie points) to calibrated cameras, with no input beyond
+//! the bar's length (section 2.2 of the paper).
 //!
 //! ## The chain
 //!
 //! 1. **Frames**: a frame counts for every camera that sees exactly the bar's
 //!    two targets; a frame that fewer than two cameras see is skipped (and
-//!    counted). Which target is which end is not known: each step below finds
-//!    it.
-//! 2. **Relative orientation** of the camera pair that shares the most frames:
-//!    the fundamental matrix by RANSAC over frames (samples of four frames, all
-//!    sixteen ways of pairing their ends, each frame scored by its better
-//!    pairing), refined on the inliers. A homography that explains the frames as
-//!    well means the bar stayed in one plane: refused.
-//! 3. **Principal distance**: with the principal point at the image centre,
-//!    the principal distance is the one whose essential matrix triangulates the
-//!    bar with the most constant length (a search over 0.3–4 image widths,
-//!    refined by golden section); the scale then makes the mean length the
-//!    bar's.
-//! 4. **Resection** of each further camera (the one sharing the most
-//!    triangulated frames first) by RANSAC over frames with the DLT, then
-//!    triangulation of the frames it adds.
-//! 5. **Bundle adjustment** ([`crate::bundle`]): first the exterior
+//!    counted). Where the ends are labelled ([`BarObservations::ends_labelled`],
+//!    a wand CSV's `pt1`, `pt2`) the labels are taken as given; where they are
+//!    not (detected targets) every step finds the pairing.
+//! 2. **Initial approximations** from every correspondence, the bar's ends
+//!    and the tie points together ([`initial`]): camera pairs ranked by a view
+//!    graph, the starting pair's relative orientation by RANSAC (essential
+//!    matrix on normalised coordinates with known interiors, else the
+//!    fundamental matrix and a principal distance search), resection of the
+//!    others from every triangulated point with a pose refinement, the scale
+//!    from the bar; the next pair is tried when one fails.
+//! 3. **Bundle adjustment** ([`crate::bundle`]): first the exterior
 //!    orientations and principal distances, then every free group, with the
-//!    bar lengths as observations and the wrong detections rejected.
-//! 6. **World frame**: origin and axes of the first camera (camera frame:
+//!    bar lengths as observations, the tie points as free points, a Huber loss
+//!    and the wrong detections rejected. Between the passes the image σ is
+//!    estimated from the residuals (corrected for the redundancy) and replaces
+//!    the a-priori one where larger. Observations [`LEFT_OUT_THRESHOLDS`]
+//!    thresholds off the initial approximations never enter; a radial
+//!    distortion with `σ k₁` over [`WEAK_K1_SIGMA`] is held, with a warning; a
+//!    position whose freely triangulated length is [`BAR_OUTLIER_SIGMAS`] of
+//!    its σ off the bar's is dropped (an error along the epipolar line of its
+//!    only two views, which the images cannot show).
+//! 4. **World frame**: origin and axes of the first camera (camera frame:
 //!    `x` right, `y` down, `z` forward), or the floor and axes from three
 //!    reference points ([`WorldFrame`]).
 //!
-//! Known intrinsics ([`CalibrateConfig::known_interiors`]) replace step 3 and
-//! the principal point guess.
+//! ## The report
+//!
+//! Besides the adjustment's own figures: easyWand's wand score
+//! ([`WandScore`]: the bar triangulated freely with the final cameras, its
+//! ill-conditioned positions left out and counted), reprojection RMS per
+//! camera for bar ends and tie points apart, coverage, warnings, and the
+//! [`CalibrationReport::doubts`] that keep a calibration from being called
+//! good — with known interiors also the test of freeing the held principal
+//! distances once.
 //!
 //! ## Failure
 //!
 //! Every way this chain can fail is a [`CalibrateError`] naming the problem:
-//! a camera that never sees the bar, a bar kept in one plane, a bar length
-//! that is not positive, fewer bar positions than the unknowns need, or a
-//! relative orientation that no pairing of the ends explains.
+//! a camera that sees neither the bar nor a tie point with another camera, a
+//! bar kept in one plane, a bar length that is not positive, fewer
+//! correspondences than a starting pair needs, or — per camera pair tried —
+//! the counts it had and where it failed.
 
 use std::fmt::Write as _;
 
@@ -362,6 +373,21 @@ pub struct UsedObservations {
 }
 
 impl Calibration {
+    /// The mean of the adjusted bar ends (world frame): the middle of the
+    /// calibrated volume; `None` without bar positions.
+    #[must_use]
+    pub fn wand_centre(&self) -> Option<Point3<f64>> {
+        if self.bar_ends.is_empty() {
+            return None;
+        }
+        let sum = self
+            .bar_ends
+            .iter()
+            .flat_map(|(_, ends)| ends.iter().map(|p| p.coords))
+            .sum::<Vector3<f64>>();
+        Some(Point3::from(sum / (2 * self.bar_ends.len()) as f64))
+    }
+
     /// The report in words and tables, a line each starting
     /// `calibrate: ` (as the command line prints it and the app shows it).
     #[must_use]

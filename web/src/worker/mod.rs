@@ -43,6 +43,13 @@
 //! - `{"job": "bench", "walk_sets": 100}` → `bench`: the walk rendered first,
 //!   then timed through detect → correspond → intersect → track → fit:
 //!   triplets per second, and the poses;
+//! - `{"job": "calibrate_wand", "files": ["…", …], "image_size": "2560x1600",
+//!   "bar_length_m": 0.29}` → `calibrated` (`"source": "wand files"`): a
+//!   wand calibration from easyWand / DLTdv texts (each file told apart by
+//!   its content, [`solver::wand_files::kind_of`]: the wand points, and
+//!   where given background points and a camera profile, whose intrinsics
+//!   are then held and whose sizes stand in for `image_size`), the same
+//!   chain and report as the command line's;
 //! - `{"job": "stream_begin", "rig_json": "…", "frame_rate_hz": 25}`, then
 //!   the sets as arrays `["stream_set", width, height, pixels…]`, then
 //!   `{"job": "stream_end", "skin_levels": 2}` → `fitted`: the motion step on sets the page
@@ -311,13 +318,88 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
             frame_view::frame_view_job(scope, usize::try_from(frame).unwrap_or(usize::MAX));
             Ok(())
         }
+        Some("calibrate_wand") => calibrate_wand_job(scope, &job),
         Some("stream_begin") => begin_stream_job(&job),
         Some("stream_end") => end_stream_job(scope, skin_levels(&job)),
         other => Err(format!(
-            "unknown job {other:?}: calibrate, motion, bench, markerless, outline, refit, \
-             refine_skin, frame_view, stream_begin or stream_end"
+            "unknown job {other:?}: calibrate, calibrate_wand, motion, bench, markerless, \
+             outline, refit, refine_skin, frame_view, stream_begin or stream_end"
         )),
     }
+}
+
+/// Largest wand file text the worker reads, bytes (a wand CSV of 100 000
+/// frames of 16 cameras is about 80 MB; far beyond any field recording).
+const MAX_WAND_FILE_BYTES: usize = 64 << 20;
+
+/// `calibrate_wand`: a calibration from easyWand / DLTdv files.
+fn calibrate_wand_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result<(), String> {
+    use solver::wand_files::{self, CsvOrigin, WandFileKind};
+    let bar_length_m = job
+        .get("bar_length_m")
+        .and_then(Value::as_f64)
+        .filter(|l| *l > 0.0 && l.is_finite())
+        .ok_or("bar_length_m: the bar length must be a positive number of metres")?;
+    let files = job
+        .get("files")
+        .and_then(Value::as_array)
+        .ok_or("files: the texts of the wand files")?;
+    let (mut wand, mut background, mut profile) = (None, None, None);
+    for (k, file) in files.iter().enumerate() {
+        let text = file.as_str().ok_or_else(|| format!("file {k} is not text"))?;
+        if text.len() > MAX_WAND_FILE_BYTES {
+            return Err(format!("file {k}: {} bytes, more than a wand file holds", text.len()));
+        }
+        let slot = match wand_files::kind_of(text) {
+            WandFileKind::WandPoints => &mut wand,
+            WandFileKind::BackgroundPoints => &mut background,
+            WandFileKind::Profile => &mut profile,
+            WandFileKind::Other => {
+                return Err(format!(
+                    "file {k} is neither wand points (pt1_cam1_X, …), background points (cam1_X, …) nor a camera profile (camera f w h u0 v0 AR k1 k2 t1 t2 k3)"
+                ));
+            }
+        };
+        if slot.replace(text).is_some() {
+            return Err(format!("file {k}: two files of the same kind"));
+        }
+    }
+    let wand = wand.ok_or("no wand points among the files (a CSV with the header pt1_cam1_X, …)")?;
+    let sizes = match job.get("image_size").and_then(Value::as_str).map(str::trim) {
+        Some(text) if !text.is_empty() => {
+            vec![wand_files::parse_image_size(text).map_err(|e| e.to_string())?]
+        }
+        _ => Vec::new(),
+    };
+    let input =
+        wand_files::read_wand_input(wand, background, profile, &sizes, CsvOrigin::BottomLeft)
+            .map_err(|e| e.to_string())?;
+    let known = input.known_interiors.is_some();
+    let config = CalibrateConfig {
+        bar_length_m,
+        known_interiors: input.known_interiors,
+        bundle: solver::bundle::BundleConfig {
+            free: if known {
+                solver::bundle::ParameterGroups::EXTERIOR_ONLY
+            } else {
+                solver::bundle::ParameterGroups::default()
+            },
+            ..solver::bundle::BundleConfig::default()
+        },
+        ..CalibrateConfig::default()
+    };
+    let calibration =
+        solver::calibrate::calibrate(&input.observations, &config, &mut iteration_poster(scope))
+            .map_err(|e| format!("wand calibration: {e}"))?;
+    let bar_lengths_m: Vec<f64> = calibration
+        .bar_ends
+        .iter()
+        .map(|(_, [a, b])| (b - a).norm())
+        .collect();
+    let mut message = calibrated(&calibration, &bar_lengths_m, bar_length_m, None)?;
+    message["source"] = json!("wand files");
+    post(scope, &message);
+    Ok(())
 }
 
 /// `bench`: the walk rendered (not timed), then timed through the method.
@@ -569,7 +651,21 @@ fn calibrated(
             "principal_distance_percent": relative * 100.0, "centre_mm": centre_m * 1e3,
         })).collect::<Vec<_>>(),
         "warnings": report.warnings,
+        "wand_score_percent": report.wand_score.percent(),
+        "free_bar_lengths_mm": report.wand_score.lengths_m.iter().map(|l| l * 1e3).collect::<Vec<_>>(),
+        "verdict": if report.is_good() { "good" } else { "doubtful" },
+        "doubts": report.doubts,
+        "rig_dlt_csv": dlt_text(calibration),
     }))
+}
+
+/// The calibration's DLT coefficients (DLTdv's layout, y up from the
+/// bottom), or `null` where a camera has none.
+fn dlt_text(calibration: &solver::calibrate::Calibration) -> Value {
+    let (cameras, _) =
+        solver::wand_files::dlt_cameras(&calibration.cameras, calibration.wand_centre());
+    solver::wand_files::write_dlt_csv(&cameras, solver::wand_files::CsvOrigin::BottomLeft)
+        .map_or(Value::Null, Value::from)
 }
 
 /// Degrees-of-freedom shown as curves: flexions of the legs and arms.
