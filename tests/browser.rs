@@ -1353,9 +1353,18 @@ async fn calibrate_wand_files(
         .map(solver::calibrate::ImageSize::from)
         .collect();
     let files = [
-        ("wandPts.csv", write_wand_csv(&sizes, &wand.frames, CsvOrigin::BottomLeft)),
-        ("bkgdPts.csv", write_points_csv(&sizes, &wand.tie_points, CsvOrigin::BottomLeft)),
-        ("profile.txt", write_easywand_profile(&wand.cameras, CsvOrigin::BottomLeft)),
+        (
+            "wandPts.csv",
+            write_wand_csv(&sizes, &wand.frames, CsvOrigin::BottomLeft),
+        ),
+        (
+            "bkgdPts.csv",
+            write_points_csv(&sizes, &wand.tie_points, CsvOrigin::BottomLeft),
+        ),
+        (
+            "profile.txt",
+            write_easywand_profile(&wand.cameras, CsvOrigin::BottomLeft),
+        ),
     ];
     let mut paths = Vec::new();
     for (name, text) in files {
@@ -1375,7 +1384,10 @@ async fn calibrate_wand_files(
         .await?;
     wait_for_workflow(client, "calibrated", WORKFLOW_PATIENCE).await?;
     let source = chrome::attribute(client, "workflow", "data-calibration-source").await?;
-    ensure!(source.as_deref() == Some("wand files"), "calibrated from {source:?}");
+    ensure!(
+        source.as_deref() == Some("wand files"),
+        "calibrated from {source:?}"
+    );
     let score = workflow_number(client, "data-wand-score-percent").await?;
     ensure!(score > 0.0 && score < 1.5, "wand score {score} %");
     let verdict = chrome::attribute(client, "workflow", "data-calibration-verdict")

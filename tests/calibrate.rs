@@ -236,9 +236,7 @@ fn bad_inputs_name_what_is_wrong() -> anyhow::Result<()> {
 /// The field-like wand (`bodycap synth --field-wand`) through `bodycap
 /// calibrate` as a field user runs it: easyWand's files, the profile as
 /// `--intrinsics`, the background points as tie points, the DLT and the
-/// points used exported; then with the intrinsics unknown; then the bad
-/// inputs a user meets (a file of NaN rows, a camera that sees nothing, one
-/// frame).
+/// points used exported; then with the intrinsics unknown.
 #[test]
 fn a_field_wand_calibrates_from_easywand_files() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("calibrate-field")?;
@@ -320,7 +318,22 @@ fn a_field_wand_calibrates_from_easywand_files() -> anyhow::Result<()> {
         Err(error) => println!("field wand, unknown intrinsics refused: {error:#}"),
     }
 
-    // Bad input: a file of NaN rows, a camera that sees nothing, one frame.
+    Ok(())
+}
+
+/// The bad wand inputs a user meets: a file of NaN rows, a camera that sees
+/// nothing, one frame — each a clear error, none a panic or a hang.
+#[test]
+fn bad_wand_files_are_refused() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("calibrate-field-bad")?;
+    let dir = scratch.path().join("field");
+    synth::run(&SynthArgs {
+        frames: 100,
+        seed: 7,
+        field_wand: true,
+        bar_length: 0.2896,
+        ..synth_args(dir.clone())
+    })?;
     let wand_text = std::fs::read_to_string(dir.join("wandPts.csv"))?;
     let header = wand_text.lines().next().unwrap_or_default().to_owned();
     let bad = scratch.path().join("bad.csv");

@@ -404,12 +404,25 @@ fn calibration(c: &mut Criterion) {
             b.iter(|| calibrate(black_box(&observations), &calibrate_config, &mut |_| {}));
         });
     }
+    field_calibration(&mut group, export_dir.as_deref());
+    group.finish();
+}
+
+/// The field-like problem's figures and benchmarks.
+#[allow(
+    clippy::disallowed_methods,
+    reason = "the bench times solves with the wall clock before criterion's runs"
+)]
+fn field_calibration(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    export_dir: Option<&str>,
+) {
     let (problem, observations, calibrate_config) = field_problems();
     let config = BundleConfig {
         image_sigma_px: FieldWandSettings::default().noise_px,
         ..BundleConfig::default()
     };
-    if let Some(dir) = &export_dir {
+    if let Some(dir) = export_dir {
         export(dir, "field", &problem, config.image_sigma_px);
     }
     let mut iterations = 0_u32;
@@ -453,7 +466,6 @@ fn calibration(c: &mut Criterion) {
     group.bench_function("calibrate/field", |b| {
         b.iter(|| calibrate(black_box(&observations), &calibrate_config, &mut |_| {}));
     });
-    group.finish();
 }
 
 criterion_group!(benches, calibration);

@@ -405,7 +405,10 @@ impl Workflow {
     pub fn calibrate_wand(&mut self, files: &[String], image_size: &str, bar_length_m: f64) {
         let job = serde_json::json!({"job": "calibrate_wand", "files": files,
                                      "image_size": image_size, "bar_length_m": bar_length_m});
-        self.post_job(&job, &format!("calibrating from {} wand files", files.len()));
+        self.post_job(
+            &job,
+            &format!("calibrating from {} wand files", files.len()),
+        );
     }
 
     /// One set of the stream job (all cameras, in camera order).
@@ -649,23 +652,12 @@ impl Workflow {
         self.set_data("data-wand-score-percent", &format!("{wand_score:.5}"));
         self.set_data(
             "data-calibration-verdict",
-            message.get("verdict").and_then(Value::as_str).unwrap_or("?"),
+            message
+                .get("verdict")
+                .and_then(Value::as_str)
+                .unwrap_or("?"),
         );
-        if let Some(dlt) = message.get("rig_dlt_csv").and_then(Value::as_str) {
-            self.add_download("download-calibration-dlt", "calibration.dlt.csv", "text/csv", dlt);
-        }
-        self.add_download(
-            "download-calibration-json",
-            "calibration.json",
-            "application/json",
-            text("rig_json"),
-        );
-        self.add_download(
-            "download-calibration-toml",
-            "calibration.toml",
-            "application/toml",
-            text("rig_toml"),
-        );
+        self.add_calibration_downloads(message);
         self.set_plot(
             "plot-bar-lengths",
             &plots::histogram(
@@ -694,9 +686,38 @@ impl Workflow {
                 .get("iterations")
                 .and_then(Value::as_u64)
                 .unwrap_or(0),
-            message.get("verdict").and_then(Value::as_str).unwrap_or("?")
+            message
+                .get("verdict")
+                .and_then(Value::as_str)
+                .unwrap_or("?")
         )));
         self.set_state("calibrated");
+    }
+
+    /// The calibration's downloads: the rig as JSON, TOML and (where
+    /// defined) DLT coefficients.
+    fn add_calibration_downloads(&mut self, message: &Value) {
+        let text = |name: &str| message.get(name).and_then(Value::as_str).unwrap_or("");
+        self.add_download(
+            "download-calibration-json",
+            "calibration.json",
+            "application/json",
+            text("rig_json"),
+        );
+        self.add_download(
+            "download-calibration-toml",
+            "calibration.toml",
+            "application/toml",
+            text("rig_toml"),
+        );
+        if let Some(dlt) = message.get("rig_dlt_csv").and_then(Value::as_str) {
+            self.add_download(
+                "download-calibration-dlt",
+                "calibration.dlt.csv",
+                "text/csv",
+                dlt,
+            );
+        }
     }
 
     /// The worker's `fitted` object (see the worker's `post_fitted_parts`):

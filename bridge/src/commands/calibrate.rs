@@ -452,7 +452,10 @@ fn is_profile(path: &Path) -> bool {
 /// The cameras for a DLT export (see [`wand_files::dlt_cameras`]), the
 /// wand's mean position the fallback origin; a move is said on standard
 /// error.
-fn dlt_frame(calibration: &Calibration, cameras: &[solver::camera::Camera]) -> Vec<solver::camera::Camera> {
+fn dlt_frame(
+    calibration: &Calibration,
+    cameras: &[solver::camera::Camera],
+) -> Vec<solver::camera::Camera> {
     let (moved, shift) = wand_files::dlt_cameras(cameras, calibration.wand_centre());
     if let Some(centre) = shift {
         eprintln!(

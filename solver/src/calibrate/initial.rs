@@ -161,12 +161,23 @@ impl<M> RansacFit<M> {
     }
 }
 
+/// A model fitted to some correspondences.
+type FitFn<'a, P, Q, M> = &'a dyn Fn(&[(P, Q)]) -> Option<M>;
+/// Correspondences of two views.
+type Correspondences = Vec<(Point2<f64>, Point2<f64>)>;
+/// World points with their image positions.
+type WorldMatches = Vec<(Point3<f64>, Point2<f64>)>;
+/// Per starting pair tried, why it failed.
+pub(super) type PairFailures = Vec<((usize, usize), PairFailure)>;
+/// A pair's correspondence items with the pixel positions they came from.
+type PairItems = (Vec<Item<Point2<f64>, Point2<f64>>>, Vec<[Pixels; 2]>);
+
 /// Everything [`ransac`] needs to know of a model.
 struct Estimator<'a, P, Q, M> {
     /// Correspondences a minimal sample holds.
     minimal: usize,
     /// The model of some correspondences.
-    fit: &'a dyn Fn(&[(P, Q)]) -> Option<M>,
+    fit: FitFn<'a, P, Q, M>,
     /// A correspondence's error under a model.
     error: &'a dyn Fn(&M, &P, &Q) -> f64,
     /// Largest error of an inlier.
@@ -177,6 +188,10 @@ struct Estimator<'a, P, Q, M> {
 
 /// The model that most items fit (ties broken by the truncated squared
 /// error), refined twice on its inliers.
+#[allow(
+    clippy::too_many_lines,
+    reason = "sampling, pairings, scoring and the adaptive stop read best as one loop"
+)]
 fn ransac<P: Copy, Q: Copy, M>(
     items: &[Item<P, Q>],
     estimator: &Estimator<'_, P, Q, M>,
@@ -336,10 +351,7 @@ pub(super) enum PairFailure {
 /// The chain of the module documentation: from the best starting pair that
 /// works, every camera; per starting pair tried and failed, its names and
 /// why.
-pub(super) fn initialise(
-    setup: &Setup<'_>,
-    rng: &mut SmallRng,
-) -> Result<Initial, Vec<((usize, usize), PairFailure)>> {
+pub(super) fn initialise(setup: &Setup<'_>, rng: &mut SmallRng) -> Result<Initial, PairFailures> {
     let mut failures = Vec::new();
     for (a, b) in setup.ranked_pairs() {
         match setup.start_from(a, b, rng) {
@@ -391,11 +403,7 @@ impl Setup<'_> {
 
     /// The correspondences of cameras `a` and `b` (working coordinates),
     /// with the pixel positions they came from.
-    fn pair_items(
-        &self,
-        a: usize,
-        b: usize,
-    ) -> (Vec<Item<Point2<f64>, Point2<f64>>>, Vec<[Pixels; 2]>) {
+    fn pair_items(&self, a: usize, b: usize) -> PairItems {
         let mut items = Vec::new();
         let mut pixels = Vec::new();
         for frame in self.frames {
@@ -722,7 +730,7 @@ impl Setup<'_> {
 fn split_by_kind(
     items: &[Item<Point2<f64>, Point2<f64>>],
     found: &RansacFit<Matrix3<f64>>,
-) -> (Vec<(Point2<f64>, Point2<f64>)>, usize) {
+) -> (Correspondences, usize) {
     let mut wand = Vec::new();
     let mut ties = 0;
     for ((item, inlier), swap) in items.iter().zip(&found.inliers).zip(&found.swaps) {
@@ -1003,7 +1011,7 @@ fn resected_camera(
     size: &ImageSize,
     known: Option<Interior>,
 ) -> Option<Camera> {
-    let (observed, interior): (Vec<(Point3<f64>, Point2<f64>)>, Option<Interior>) = match known {
+    let (observed, interior): (WorldMatches, Option<Interior>) = match known {
         Some(interior) => (
             matches
                 .iter()

@@ -391,6 +391,10 @@ impl Calibration {
     /// The report in words and tables, a line each starting
     /// `calibrate: ` (as the command line prints it and the app shows it).
     #[must_use]
+    #[allow(
+        clippy::too_many_lines,
+        reason = "the report's lines in the order they are printed"
+    )]
     pub fn report_text(&self, bar_length_m: f64) -> String {
         let calibration = self;
         let report = &calibration.report;
@@ -724,7 +728,7 @@ pub fn calibrate(
         bar_length_m: config.bar_length_m,
     };
     let start = initial::initialise(&setup, &mut rng)
-        .map_err(|failures| initialisation_error(observations, failures))?;
+        .map_err(|failures| initialisation_error(observations, &failures))?;
 
     // 5. The adjustment, exterior and principal distance first.
     let cap_px = LEFT_OUT_THRESHOLDS
@@ -761,7 +765,7 @@ pub fn calibrate(
     problem.points = first_pass.points;
     // The a-priori σ is the user's guess: where the residuals say it is
     // larger, the robust loss and the thresholds follow the residuals.
-    let sigma_estimate_px = robust_sigma_px(&first_pass.report, &problem, &staged.free);
+    let sigma_estimate_px = robust_sigma_px(&first_pass.report, &problem, staged.free);
     let mut bundle_config = BundleConfig {
         reference_camera: reference,
         ..config.bundle
@@ -771,7 +775,7 @@ pub fn calibrate(
     }
     let mut warnings = Vec::new();
     let mut solution = bundle::adjust(&problem, &bundle_config, progress)?;
-    let weak = weak_distortion(&solution.report, &problem.cameras, &bundle_config.free);
+    let weak = weak_distortion(&solution.report, &problem.cameras, bundle_config.free);
     if !weak.is_empty() {
         for (name, sigma_k1) in &weak {
             warnings.push(format!(
@@ -880,7 +884,7 @@ pub fn calibrate(
     );
     report.left_out_observations = layout.left_out;
     report.inconsistent_positions = inconsistent;
-    report.estimated_sigma_px = robust_sigma_px(&solution.report, &problem, &bundle_config.free);
+    report.estimated_sigma_px = robust_sigma_px(&solution.report, &problem, bundle_config.free);
     let held_distortion = !warnings.is_empty();
     report.warnings.splice(0..0, warnings);
     report.doubts = doubts(
@@ -943,7 +947,7 @@ const WEAK_K1_SIGMA: f64 = 0.03;
 /// residuals are smaller than the noise by the share of the `n` coordinates
 /// that the `u` unknowns absorb (a point seen twice keeps a quarter of its
 /// four coordinates' freedom).
-fn robust_sigma_px(report: &BundleReport, problem: &BundleProblem, free: &ParameterGroups) -> f64 {
+fn robust_sigma_px(report: &BundleReport, problem: &BundleProblem, free: ParameterGroups) -> f64 {
     let rejected: std::collections::HashSet<usize> =
         report.rejected_observations.iter().copied().collect();
     let mut lengths: Vec<f64> = report
@@ -973,7 +977,7 @@ fn robust_sigma_px(report: &BundleReport, problem: &BundleProblem, free: &Parame
 fn weak_distortion(
     report: &BundleReport,
     cameras: &[Camera],
-    free: &ParameterGroups,
+    free: ParameterGroups,
 ) -> Vec<(String, f64)> {
     if !free.radial {
         return Vec::new();
@@ -1144,20 +1148,18 @@ fn bundle_problem(
 /// The error of a chain that no starting pair could begin.
 fn initialisation_error(
     observations: &BarObservations,
-    failures: Vec<((usize, usize), initial::PairFailure)>,
+    failures: &[((usize, usize), initial::PairFailure)],
 ) -> CalibrateError {
     let name = |c: usize| observations.cameras[c].name.clone();
-    if let Some(((a, b), initial::PairFailure::Planar)) = failures.first() {
-        if failures.len() == 1
-            || failures
-                .iter()
-                .all(|(_, f)| matches!(f, initial::PairFailure::Planar))
-        {
-            return CalibrateError::Planar {
-                first: name(*a),
-                second: name(*b),
-            };
-        }
+    if let Some(((a, b), initial::PairFailure::Planar)) = failures.first()
+        && failures
+            .iter()
+            .all(|(_, f)| matches!(f, initial::PairFailure::Planar))
+    {
+        return CalibrateError::Planar {
+            first: name(*a),
+            second: name(*b),
+        };
     }
     let too_few: Vec<usize> = failures
         .iter()
@@ -1174,7 +1176,7 @@ fn initialisation_error(
         };
     }
     let mut attempts = String::new();
-    for ((a, b), failure) in &failures {
+    for ((a, b), failure) in failures {
         let reason = match failure {
             initial::PairFailure::Planar => {
                 "the points lie in one plane (a homography explains them)".to_owned()
@@ -1443,6 +1445,10 @@ fn golden_section(mut low: f64, mut high: f64, f: impl Fn(f64) -> f64) -> f64 {
 }
 
 /// Per camera figures, bar statistics and warnings.
+#[allow(
+    clippy::too_many_lines,
+    reason = "per camera figures, then the bar's, then the warnings, as reported"
+)]
 fn quality_report(
     observations: &BarObservations,
     problem: &BundleProblem,
@@ -1589,7 +1595,7 @@ fn doubts(
             "only {} wand positions could be triangulated freely and well (at least {MIN_FREE_POSITIONS} are needed to judge)",
             score.frames.len()
         ));
-    } else if !(score.percent() <= DOUBTFUL_WAND_SCORE_PERCENT) {
+    } else if score.percent().is_nan() || score.percent() > DOUBTFUL_WAND_SCORE_PERCENT {
         doubts.push(format!(
             "wand score {:.2} % (over {DOUBTFUL_WAND_SCORE_PERCENT} %)",
             score.percent()

@@ -346,9 +346,14 @@ fn calibrate_wand_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result
         .ok_or("files: the texts of the wand files")?;
     let (mut wand, mut background, mut profile) = (None, None, None);
     for (k, file) in files.iter().enumerate() {
-        let text = file.as_str().ok_or_else(|| format!("file {k} is not text"))?;
+        let text = file
+            .as_str()
+            .ok_or_else(|| format!("file {k} is not text"))?;
         if text.len() > MAX_WAND_FILE_BYTES {
-            return Err(format!("file {k}: {} bytes, more than a wand file holds", text.len()));
+            return Err(format!(
+                "file {k}: {} bytes, more than a wand file holds",
+                text.len()
+            ));
         }
         let slot = match wand_files::kind_of(text) {
             WandFileKind::WandPoints => &mut wand,
@@ -364,7 +369,8 @@ fn calibrate_wand_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result
             return Err(format!("file {k}: two files of the same kind"));
         }
     }
-    let wand = wand.ok_or("no wand points among the files (a CSV with the header pt1_cam1_X, …)")?;
+    let wand =
+        wand.ok_or("no wand points among the files (a CSV with the header pt1_cam1_X, …)")?;
     let sizes = match job.get("image_size").and_then(Value::as_str).map(str::trim) {
         Some(text) if !text.is_empty() => {
             vec![wand_files::parse_image_size(text).map_err(|e| e.to_string())?]
