@@ -218,3 +218,47 @@ fn wrong_intrinsics_are_not_reported_good() {
         }
     }
 }
+
+/// Without background points the wand alone must carry the geometry: about
+/// 30 frames in two or more of four cameras. With unknown intrinsics that is
+/// too little; the calibration refuses, naming the counts per pair, or is
+/// reported doubtful — or, where good, is good.
+#[test]
+fn the_wand_alone_with_unknown_intrinsics_is_not_passed_off_as_good() {
+    for seed in 1..=8 {
+        let wand = field_wand(&FieldWandSettings {
+            seed,
+            ..FieldWandSettings::default()
+        });
+        let mut observations = observations(&wand);
+        observations.tie_points.clear();
+        match calibrate(&observations, &config(&wand, false), &mut |_| {}) {
+            Err(error) => {
+                let text = error.to_string();
+                println!("seed {seed}: refused: {text}");
+                assert!(
+                    text.contains("correspondences") || text.contains("camera"),
+                    "{text}"
+                );
+            }
+            Ok(calibration) => {
+                let report = &calibration.report;
+                let worst = centre_errors(&calibration.cameras, &wand.cameras)
+                    .into_iter()
+                    .fold(0.0, f64::max);
+                println!(
+                    "seed {seed}: calibrated, {}; worst centre {:.1} mm; doubts {:?}",
+                    if report.is_good() { "good" } else { "doubtful" },
+                    worst * 1e3,
+                    report.doubts
+                );
+                if report.is_good() {
+                    assert!(
+                        worst <= 0.01 * wand.volume_size_m(),
+                        "seed {seed}: good but {worst} m off"
+                    );
+                }
+            }
+        }
+    }
+}

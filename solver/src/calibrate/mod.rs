@@ -206,7 +206,9 @@ pub enum CalibrateError {
         second: String,
     },
     /// No camera pair could start the reconstruction.
-    #[error("no camera pair starts a reconstruction; per pair tried:{attempts}")]
+    #[error(
+        "no camera pair starts a reconstruction; per pair tried:{attempts}\nthe data lacks correspondences shared by the cameras: add background points seen by two or more cameras (tie points), or wand frames seen by three or more"
+    )]
     NoStartingPair {
         /// Per pair tried, a line with its counts and why it failed.
         attempts: String,
@@ -335,10 +337,11 @@ pub struct CalibrationReport {
 impl CalibrationReport {
     /// Whether nothing speaks against the calibration: the adjustment
     /// converged, its σ₀ is near 1 with the estimated image σ, no camera
-    /// fits much worse than the others or is placed less certainly than
-    /// [`DOUBTFUL_CENTRE_FRACTION`] of the volume, no distortion had to be
-    /// held, and at least [`MIN_FREE_POSITIONS`] positions give a wand score
-    /// under [`DOUBTFUL_WAND_SCORE_PERCENT`].
+    /// fits much worse than the others or has a free principal distance less
+    /// certain than [`DOUBTFUL_PRINCIPAL_DISTANCE`], no distortion had to be
+    /// held, held principal distances fit the data, and at least
+    /// [`MIN_FREE_POSITIONS`] positions give a wand score under
+    /// [`DOUBTFUL_WAND_SCORE_PERCENT`].
     #[must_use]
     pub fn is_good(&self) -> bool {
         self.doubts.is_empty()
@@ -887,13 +890,7 @@ pub fn calibrate(
     report.estimated_sigma_px = robust_sigma_px(&solution.report, &problem, bundle_config.free);
     let held_distortion = !warnings.is_empty();
     report.warnings.splice(0..0, warnings);
-    report.doubts = doubts(
-        &report,
-        &solution,
-        &problem,
-        layout.bar_points,
-        held_distortion,
-    );
+    report.doubts = doubts(&report, &solution, &problem, held_distortion);
     // Held principal distances are a hypothesis the data can test: freed
     // once from the solution, does any move by more than its σ allows?
     if config.known_interiors.is_some() && !bundle_config.free.principal_distance {
@@ -1572,7 +1569,6 @@ fn doubts(
     report: &CalibrationReport,
     solution: &BundleSolution,
     problem: &BundleProblem,
-    bar_points: usize,
     held_distortion: bool,
 ) -> Vec<String> {
     let mut doubts = Vec::new();
@@ -1615,20 +1611,20 @@ fn doubts(
             ));
         }
     }
-    let volume = volume_size_m(&solution.points[..bar_points.min(solution.points.len())]);
+    // Datum-free: a camera's centre is uncertain relative to the first
+    // camera's fixed frame, which says nothing of the rig itself; its
+    // principal distance's σ, where free, does.
     for (camera, camera_report) in problem.cameras.iter().zip(&bundle.cameras) {
-        let centre_sigma = (3..6)
-            .map(|k| camera_report.sigmas[k].unwrap_or(0.0).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        if centre_sigma > DOUBTFUL_CENTRE_FRACTION * volume {
-            doubts.push(format!(
-                "{}'s position is uncertain by {:.1} mm ({:.2} % of the {:.2} m volume)",
-                camera.name,
-                centre_sigma * 1e3,
-                centre_sigma / volume * 100.0,
-                volume
-            ));
+        if let Some(sigma) = camera_report.sigmas[6] {
+            let relative = sigma / camera.interior.principal_distance_px;
+            if relative > DOUBTFUL_PRINCIPAL_DISTANCE {
+                doubts.push(format!(
+                    "{}'s principal distance is uncertain by {:.2} % (over {:.0} %)",
+                    camera.name,
+                    relative * 100.0,
+                    DOUBTFUL_PRINCIPAL_DISTANCE * 100.0
+                ));
+            }
         }
     }
     if held_distortion {
@@ -1666,21 +1662,6 @@ pub const HELD_MOVE_SIGMAS: f64 = 4.0;
 /// …when it also moves by more than this fraction of itself.
 pub const HELD_MOVE_FRACTION: f64 = 0.005;
 
-/// The diagonal of the bounding box of `points`, metres.
-fn volume_size_m(points: &[Point3<f64>]) -> f64 {
-    let mut low = Vector3::repeat(f64::INFINITY);
-    let mut high = Vector3::repeat(f64::NEG_INFINITY);
-    for point in points {
-        low = low.inf(&point.coords);
-        high = high.sup(&point.coords);
-    }
-    if points.is_empty() {
-        0.0
-    } else {
-        (high - low).norm()
-    }
-}
-
 /// A σ₀ above this says the model does not explain the residuals.
 pub const DOUBTFUL_SIGMA0: f64 = 2.0;
 /// A wand score above this, percent, is doubtful (easyWand users aim for
@@ -1688,8 +1669,8 @@ pub const DOUBTFUL_SIGMA0: f64 = 2.0;
 pub const DOUBTFUL_WAND_SCORE_PERCENT: f64 = 1.0;
 /// A camera whose RMS is this many times the median camera's fits worse.
 pub const DOUBTFUL_RMS_RATIO: f64 = 2.0;
-/// A camera centre less certain than this fraction of the volume is doubtful.
-pub const DOUBTFUL_CENTRE_FRACTION: f64 = 0.005;
+/// A principal distance less certain than this fraction is doubtful.
+pub const DOUBTFUL_PRINCIPAL_DISTANCE: f64 = 0.01;
 
 /// The mean and standard deviation of `values` (`NaN` for none).
 fn mean_and_deviation(values: &[f64]) -> (f64, f64) {
