@@ -233,14 +233,10 @@ fn bad_inputs_name_what_is_wrong() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The field-like wand (`bodycap synth --field-wand`) through `bodycap
-/// calibrate` as a field user runs it: easyWand's files, the profile as
-/// `--intrinsics`, the background points as tie points, the DLT and the
-/// points used exported; then with the intrinsics unknown.
-#[test]
-fn a_field_wand_calibrates_from_easywand_files() -> anyhow::Result<()> {
-    let scratch = ScratchWebDir::new("calibrate-field")?;
-    let dir = scratch.path().join("field");
+/// `bodycap synth --field-wand` (seed 7, 100 frames, a 0.2896 m wand) into
+/// `scratch/field`.
+fn field_wand_files(scratch: &Path) -> anyhow::Result<PathBuf> {
+    let dir = scratch.join("field");
     synth::run(&SynthArgs {
         frames: 100,
         seed: 7,
@@ -248,6 +244,17 @@ fn a_field_wand_calibrates_from_easywand_files() -> anyhow::Result<()> {
         bar_length: 0.2896,
         ..synth_args(dir.clone())
     })?;
+    Ok(dir)
+}
+
+/// The field-like wand (`bodycap synth --field-wand`) through `bodycap
+/// calibrate` as a field user runs it: easyWand's files, the profile as
+/// `--intrinsics`, the background points as tie points, the DLT and the
+/// points used exported; then with the intrinsics unknown.
+#[test]
+fn a_field_wand_calibrates_from_easywand_files() -> anyhow::Result<()> {
+    let scratch = ScratchWebDir::new("calibrate-field")?;
+    let dir = field_wand_files(scratch.path())?;
     let truth = Rig::from_json(&std::fs::read_to_string(dir.join("rig.json"))?)?;
     let dlt = scratch.path().join("calib.dlt.csv");
     let used = scratch.path().join("used");
@@ -326,14 +333,7 @@ fn a_field_wand_calibrates_from_easywand_files() -> anyhow::Result<()> {
 #[test]
 fn bad_wand_files_are_refused() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("calibrate-field-bad")?;
-    let dir = scratch.path().join("field");
-    synth::run(&SynthArgs {
-        frames: 100,
-        seed: 7,
-        field_wand: true,
-        bar_length: 0.2896,
-        ..synth_args(dir.clone())
-    })?;
+    let dir = field_wand_files(scratch.path())?;
     let wand_text = std::fs::read_to_string(dir.join("wandPts.csv"))?;
     let header = wand_text.lines().next().unwrap_or_default().to_owned();
     let bad = scratch.path().join("bad.csv");
@@ -354,10 +354,11 @@ fn bad_wand_files_are_refused() -> anyhow::Result<()> {
     );
     let mut one_frame_args = calibrate_args(&bad, scratch.path().join("bad.json"));
     one_frame_args.image_size = vec!["2560x1600".into()];
+    // The frame the most cameras see.
     let first_seen = wand_text
         .lines()
         .skip(1)
-        .find(|l| l.split(',').filter(|f| *f != "NaN").count() >= 8)
+        .max_by_key(|l| l.split(',').filter(|f| *f != "NaN").count())
         .unwrap_or_default();
     std::fs::write(&bad, format!("{header}\n{first_seen}\n"))?;
     let message = format!(
@@ -367,6 +368,9 @@ fn bad_wand_files_are_refused() -> anyhow::Result<()> {
             .expect_err("one frame")
     );
     println!("one frame: {message}");
-    assert!(!message.is_empty());
+    assert!(
+        message.contains("at least") || message.contains("sees neither"),
+        "{message}"
+    );
     Ok(())
 }

@@ -262,3 +262,80 @@ fn the_wand_alone_with_unknown_intrinsics_is_not_passed_off_as_good() {
         }
     }
 }
+
+/// Points only near the images' centres cannot determine the radial
+/// distortion: it is held (with a warning and a doubt), not estimated
+/// wildly. The paper's rig (three 768 × 576 cameras 2 m away, a 0.5 m bar,
+/// 1 px noise), its bar kept only where it stays within a fifth of the
+/// image width of every centre.
+#[test]
+fn distortion_the_data_cannot_determine_is_held() {
+    use solver::synth::{BarRecordingSettings, SynthConfig, SyntheticScene};
+    let scene = SyntheticScene::new(SynthConfig {
+        camera_distance_m: Some(2.0),
+        ..SynthConfig::default()
+    });
+    let recording = scene.bar_recording(&BarRecordingSettings {
+        positions: 1500,
+        noise_px: 1.0,
+        frame_step: 1,
+        ..BarRecordingSettings::default()
+    });
+    let central = |camera: &Camera, uv: &nalgebra::Point2<f64>| {
+        let centre = nalgebra::Point2::new(
+            f64::from(camera.width_px) / 2.0,
+            f64::from(camera.height_px) / 2.0,
+        );
+        (uv - centre).norm() < CENTRAL_RADIUS * f64::from(camera.width_px)
+    };
+    let frames: Vec<_> = recording
+        .views
+        .iter()
+        .map(|views| {
+            views
+                .iter()
+                .zip(scene.cameras())
+                .map(|(view, camera)| {
+                    view.filter(|[a, b]| central(camera, a) && central(camera, b))
+                })
+                .collect::<Vec<_>>()
+        })
+        .filter(|views: &Vec<_>| views.iter().flatten().count() >= 2)
+        .collect();
+    println!("{} central positions", frames.len());
+    let observations = BarObservations {
+        cameras: scene.cameras().iter().map(ImageSize::from).collect(),
+        frames,
+        tie_points: Vec::new(),
+        ends_labelled: true,
+    };
+    let config = CalibrateConfig {
+        bar_length_m: scene.config().bar_length_m,
+        bundle: BundleConfig {
+            image_sigma_px: 1.0,
+            ..BundleConfig::default()
+        },
+        ..CalibrateConfig::default()
+    };
+    let calibration = calibrate(&observations, &config, &mut |_| {}).expect("calibrates");
+    let report = &calibration.report;
+    println!("warnings {:?}\ndoubts {:?}", report.warnings, report.doubts);
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.contains("radial distortion"))
+    );
+    assert!(!report.is_good());
+    for camera in &calibration.cameras {
+        let k1 = camera.interior.distortion.k1;
+        assert!(
+            k1.abs() < 1e-12,
+            "{}: k1 {k1}, not held at its start",
+            camera.name
+        );
+    }
+}
+
+/// Points kept within this fraction of the image width of its centre.
+const CENTRAL_RADIUS: f64 = 0.2;

@@ -543,10 +543,7 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
         let shown = summary.clone();
         let picker = input.clone();
         let on_change = Closure::<dyn FnMut()>::new(move || {
-            let files: Vec<File> = picker
-                .files()
-                .map(|list| (0..list.length()).filter_map(|k| list.get(k)).collect())
-                .unwrap_or_default();
+            let files = picked(&picker);
             if files.is_empty() {
                 return;
             }
@@ -608,6 +605,14 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
     Ok(())
 }
 
+/// The files picked in a file input.
+fn picked(input: &HtmlInputElement) -> Vec<File> {
+    input
+        .files()
+        .map(|list| (0..list.length()).filter_map(|k| list.get(k)).collect())
+        .unwrap_or_default()
+}
+
 /// Wires the wand-file picker: the picked texts (wand points, and where
 /// given background points and a camera profile) go to the worker's
 /// `calibrate_wand` with the image size and bar length beside it.
@@ -618,10 +623,7 @@ fn install_wand_files(app: &Rc<RefCell<App>>, document: &Document) -> Result<(),
     let weak = Rc::downgrade(app);
     let picker = input.clone();
     let on_change = Closure::<dyn FnMut()>::new(move || {
-        let files: Vec<File> = picker
-            .files()
-            .map(|list| (0..list.length()).filter_map(|k| list.get(k)).collect())
-            .unwrap_or_default();
+        let files = picked(&picker);
         if files.is_empty() {
             return;
         }

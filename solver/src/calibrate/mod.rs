@@ -205,6 +205,12 @@ pub enum CalibrateError {
         /// Second camera name.
         second: String,
     },
+    /// No bar position seen (or triangulated) in two or more views: nothing
+    /// gives the scale.
+    #[error(
+        "no bar position is seen by two or more cameras (or none could be triangulated): the bar gives the scale"
+    )]
+    NoScale,
     /// No camera pair could start the reconstruction.
     #[error(
         "no camera pair starts a reconstruction; per pair tried:{attempts}\nthe data lacks correspondences shared by the cameras: add background points seen by two or more cameras (tie points), or wand frames seen by three or more"
@@ -708,11 +714,7 @@ pub fn calibrate(
         }
     }
     if frames.is_empty() {
-        return Err(CalibrateError::TooFewPositions {
-            found: 0,
-            needed: 1,
-            context: "are seen by two or more cameras (the wand gives the scale)".into(),
-        });
+        return Err(CalibrateError::NoScale);
     }
     let mut rng = SmallRng::seed_from_u64(config.seed);
 
@@ -744,11 +746,7 @@ pub fn calibrate(
     let (mut problem, mut layout) =
         bundle_problem(observations, &frames, &start, config, cap_px, &[]);
     if problem.bars.is_empty() {
-        return Err(CalibrateError::TooFewPositions {
-            found: 0,
-            needed: 1,
-            context: "could be triangulated (the wand gives the scale)".into(),
-        });
+        return Err(CalibrateError::NoScale);
     }
     let reference = 0;
     let staged = BundleConfig {
