@@ -260,8 +260,10 @@ async fn the_web_app_is_served_over_http() -> anyhow::Result<()> {
     let addr = server.local_addr;
     let get = |path: &'static str| async move {
         let mut stream = tokio::net::TcpStream::connect(addr).await?;
-        let request =
-            format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+        let request = format!(
+            "GET {path} HTTP/1.1\r\nHost: localhost:{}\r\nConnection: close\r\n\r\n",
+            addr.port()
+        );
         stream.write_all(request.as_bytes()).await?;
         let mut response = String::new();
         stream.read_to_string(&mut response).await?;
@@ -272,6 +274,52 @@ async fn the_web_app_is_served_over_http() -> anyhow::Result<()> {
     assert!(index.contains("<title>test</title>"));
     let missing = get("/no-such-file.js").await?;
     assert!(missing.starts_with("HTTP/1.1 404"), "{missing}");
+    server.shutdown().await?;
+    Ok(())
+}
+
+/// DNS rebinding (issue 24, finding 14): a page of `attacker.example`, its
+/// name pointed at 127.0.0.1, sends `Host` and `Origin` naming itself. The
+/// loopback bridge refuses the handshake and the static files with 403.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rebound_host_is_refused() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("rebinding")?;
+    let server = start(web.path(), 25.0).await?;
+    let addr = server.local_addr;
+    let foreign = format!("attacker.example:{}", addr.port());
+    let mut stream = tokio::net::TcpStream::connect(addr).await?;
+    let request = format!("GET / HTTP/1.1\r\nHost: {foreign}\r\nConnection: close\r\n\r\n");
+    stream.write_all(request.as_bytes()).await?;
+    let mut response = String::new();
+    stream.read_to_string(&mut response).await?;
+    assert!(response.starts_with("HTTP/1.1 403"), "{response}");
+    let mut request = format!("ws://{addr}/ws").into_client_request()?;
+    request.headers_mut().insert("Host", foreign.parse()?);
+    request
+        .headers_mut()
+        .insert("Origin", format!("http://{foreign}").parse()?);
+    match tokio_tungstenite::connect_async(request).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
+            assert_eq!(response.status().as_u16(), 403);
+        }
+        Ok(_) => bail!("the rebound handshake was accepted"),
+        Err(other) => bail!("the rebound handshake: {other}"),
+    }
+    // A foreign Origin with the bridge's own Host is refused too.
+    assert_eq!(
+        refused_status(&format!("ws://{addr}/ws"), Some("http://attacker.example")).await?,
+        403
+    );
+    // The bridge's own page connects.
+    let mut request = format!("ws://{addr}/ws").into_client_request()?;
+    request
+        .headers_mut()
+        .insert("Origin", format!("http://{addr}").parse()?);
+    let (mut own, _) = tokio_tungstenite::connect_async(request).await?;
+    assert!(matches!(
+        next_message(&mut own, false).await?,
+        ServerMessage::StreamInfo(_)
+    ));
     server.shutdown().await?;
     Ok(())
 }

@@ -48,6 +48,10 @@ struct ServeArgs {
     /// Port to listen on; overrides the port of --listen.
     #[arg(long)]
     port: Option<u16>,
+    /// An origin (`scheme://host[:port]`) besides the bridge's own whose
+    /// pages may connect to the stream; repeatable.
+    #[arg(long = "allow-origin", value_name = "ORIGIN")]
+    allow_origins: Vec<String>,
     /// Frame source: `synthetic` (the built-in virtual capture).
     #[arg(long, default_value = "synthetic")]
     source: SourceKind,
@@ -126,7 +130,8 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         listen.set_port(port);
     }
     let access = bridge::access::Access::for_address(&listen)
-        .context("cannot draw the access tokens from the system's random source")?;
+        .context("cannot draw the access tokens from the system's random source")?
+        .allowing_origins(args.allow_origins);
     let config = ServeConfig {
         listen,
         web_dir: args.web_dir,

@@ -43,7 +43,7 @@ use solver::wire::{
 use tokio::sync::{broadcast, mpsc, watch};
 use tower_http::services::ServeDir;
 
-use crate::access::{Access, Denied, Role, check_origin};
+use crate::access::{Access, Denied, Role};
 use crate::products::{Product, ProductCache};
 use crate::recorder::Recording;
 use crate::recording::{Capture, Library};
@@ -126,6 +126,8 @@ struct AppState {
     library: Option<Library>,
     products: ProductCache,
     access: Access,
+    /// The port the bridge listens on (a loopback `Host` must name it).
+    port: u16,
     recorder: Arc<RecorderControl>,
     stats: Arc<ServerStats>,
     /// Becomes `true` when the server shuts down, so clients get a close frame.
@@ -234,6 +236,7 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
         library,
         products: ProductCache::default(),
         access: config.access,
+        port: local_addr.port(),
         recorder: Arc::clone(&recorder),
         stats: Arc::clone(&stats),
         stopping: stopping_signal.clone(),
@@ -247,6 +250,10 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     let app = Router::new()
         .route("/ws", get(stream_handler))
         .fallback_service(ServeDir::new(&config.web_dir))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::clone(&state),
+            host_guard,
+        ))
         .with_state(Arc::clone(&state));
     let task = tokio::spawn(async move {
         axum::serve(
@@ -298,6 +305,29 @@ async fn log_counters(
     }
 }
 
+/// Refuses, for every request (the stream and the static files alike), a
+/// `Host` that does not name this loopback bridge ([`Access::check_host`]).
+async fn host_guard(
+    State(state): State<Arc<AppState>>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let host = request
+        .headers()
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok());
+    if let Err(denied) = state.access.check_host(host, state.port) {
+        state
+            .stats
+            .connections_refused
+            .fetch_add(1, Ordering::Relaxed);
+        tracing::warn!(%peer, %denied, "request refused");
+        return (StatusCode::FORBIDDEN, denied.to_string()).into_response();
+    }
+    next.run(request).await
+}
+
 async fn stream_handler(
     upgrade: WebSocketUpgrade,
     ConnectInfo(peer): ConnectInfo<SocketAddr>,
@@ -306,7 +336,9 @@ async fn stream_handler(
     headers: HeaderMap,
 ) -> Response {
     let header = |name: header::HeaderName| headers.get(name).and_then(|v| v.to_str().ok());
-    let role = check_origin(header(header::ORIGIN), header(header::HOST))
+    let role = state
+        .access
+        .check_origin(header(header::ORIGIN), header(header::HOST))
         .and_then(|()| state.access.role_of(query.get("token").map(String::as_str)));
     let role = match role {
         Ok(role) => role,
@@ -317,7 +349,7 @@ async fn stream_handler(
                 .fetch_add(1, Ordering::Relaxed);
             tracing::warn!(%peer, %denied, "connection refused");
             let status = match denied {
-                Denied::CrossOrigin { .. } => StatusCode::FORBIDDEN,
+                Denied::CrossOrigin { .. } | Denied::ForeignHost(_) => StatusCode::FORBIDDEN,
                 Denied::NoToken | Denied::WrongToken => StatusCode::UNAUTHORIZED,
             };
             return (status, denied.to_string()).into_response();
