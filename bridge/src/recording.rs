@@ -189,6 +189,8 @@ pub struct Capture {
     /// Lines that could not be read (a torn last line after a crash), with
     /// the reason.
     pub skipped: Vec<(usize, String)>,
+    /// The directory with its links resolved: every image must lie in it.
+    resolved_dir: PathBuf,
 }
 
 impl Capture {
@@ -221,8 +223,7 @@ impl Capture {
             .filter(|(_, l)| !l.trim().is_empty())
         {
             match serde_json::from_str::<FrameRecord>(line) {
-                Ok(record) if record.images.len() == header.cameras.len() => frames.push(record),
-                Ok(record) => skipped.push((
+                Ok(record) if record.images.len() != header.cameras.len() => skipped.push((
                     number + 1,
                     format!(
                         "{} images for {} cameras",
@@ -230,14 +231,22 @@ impl Capture {
                         header.cameras.len()
                     ),
                 )),
+                Ok(record) => match record.images.iter().find_map(|name| inside(name).err()) {
+                    Some(reason) => skipped.push((number + 1, reason)),
+                    None => frames.push(record),
+                },
                 Err(error) => skipped.push((number + 1, error.to_string())),
             }
         }
+        let resolved_dir = dir
+            .canonicalize()
+            .with_context(|| format!("cannot read {}", dir.display()))?;
         Ok(Self {
             dir: dir.to_owned(),
             header,
             frames,
             skipped,
+            resolved_dir,
         })
     }
 
@@ -246,9 +255,61 @@ impl Capture {
         let record = self.frames.get(index).context("frame index out of range")?;
         let mut images = Vec::with_capacity(record.images.len());
         for (name, camera) in record.images.iter().zip(&self.header.cameras) {
-            images.push(camera.read_image(&self.dir.join(name))?);
+            images.push(camera.read_image(&self.confined(name)?)?);
         }
         Ok(images)
+    }
+
+    /// The path of image `name` of this capture: relative, inside the
+    /// directory once links are resolved, a regular file of at most
+    /// [`MAX_IMAGE_FILE_BYTES`].
+    fn confined(&self, name: &str) -> anyhow::Result<PathBuf> {
+        inside(name).map_err(anyhow::Error::msg)?;
+        let path = self.dir.join(name);
+        let resolved = path
+            .canonicalize()
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        if !resolved.starts_with(&self.resolved_dir) {
+            bail!(
+                "image {name:?} leads outside the capture directory {} (to {})",
+                self.dir.display(),
+                resolved.display()
+            );
+        }
+        let metadata = std::fs::metadata(&resolved)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        if !metadata.is_file() {
+            bail!("image {name:?} is not a regular file");
+        }
+        if metadata.len() > MAX_IMAGE_FILE_BYTES {
+            bail!(
+                "image {name:?} is {} bytes, more than an image of this format holds ({MAX_IMAGE_FILE_BYTES})",
+                metadata.len()
+            );
+        }
+        Ok(resolved)
+    }
+}
+
+/// The largest image file a capture may name, bytes (an 8-bit 8192 × 8192
+/// image uncompressed, with room for its container).
+pub const MAX_IMAGE_FILE_BYTES: u64 = 72 << 20;
+
+/// Whether an image path of `frames.jsonl` stays inside its capture
+/// directory by its words alone: relative, each part a plain name (no `..`,
+/// no root, no drive).
+fn inside(name: &str) -> Result<(), String> {
+    let path = Path::new(name);
+    let plain = !name.is_empty()
+        && path
+            .components()
+            .all(|c| matches!(c, std::path::Component::Normal(_)));
+    if plain {
+        Ok(())
+    } else {
+        Err(format!(
+            "image path {name:?} leaves the capture directory (paths are relative, without ..)"
+        ))
     }
 }
 
@@ -413,5 +474,71 @@ mod tests {
             "refuses to overwrite"
         );
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Issue 24, findings 9 and 15: `frames.jsonl` naming a file outside the
+    /// capture (`../`, an absolute path, `/dev/zero`, a link leading out) is
+    /// refused; the frames that stay inside still read.
+    #[test]
+    fn image_paths_stay_inside_the_capture() {
+        let base = std::env::temp_dir().join(format!("bodycap-confined-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        let dir = base.join("capture");
+        let camera = CaptureCamera {
+            name: "a".into(),
+            width_px: 4,
+            height_px: 3,
+        };
+        let mut writer = CaptureWriter::create(&dir, 25.0, vec![camera]).expect("creates");
+        let image = GrayImage::from_pixels(4, 3, (0..12).collect()).expect("sized");
+        writer
+            .append(0, 0, std::slice::from_ref(&image))
+            .expect("appends");
+        drop(writer);
+        // A secret beside the capture, and a link to it inside.
+        write_png(&image, &base.join("secret.png")).expect("secret");
+        #[cfg(unix)]
+        std::os::unix::fs::symlink(base.join("secret.png"), dir.join("link.png")).expect("link");
+        let mut index = std::fs::OpenOptions::new()
+            .append(true)
+            .open(dir.join("frames.jsonl"))
+            .expect("index");
+        let secret = base.join("secret.png");
+        for path in [
+            "../secret.png",
+            secret.to_str().expect("utf-8"),
+            "/dev/zero",
+            "cam0/../../secret.png",
+            "",
+        ] {
+            writeln!(
+                index,
+                "{}",
+                serde_json::json!({"sequence": 1, "capture_time_us": 40_000, "images": [path]})
+            )
+            .expect("line");
+        }
+        writeln!(
+            index,
+            "{}",
+            serde_json::json!({"sequence": 2, "capture_time_us": 80_000, "images": ["link.png"]})
+        )
+        .expect("line");
+        drop(index);
+        let capture = Capture::open(&dir).expect("opens");
+        assert_eq!(capture.skipped.len(), 5, "{:?}", capture.skipped);
+        assert!(
+            capture
+                .skipped
+                .iter()
+                .all(|(_, reason)| reason.contains("leaves"))
+        );
+        assert_eq!(capture.images(0).expect("inside"), vec![image]);
+        #[cfg(unix)]
+        {
+            let error = format!("{:#}", capture.images(1).expect_err("link out"));
+            assert!(error.contains("outside the capture"), "{error}");
+        }
+        let _ = std::fs::remove_dir_all(&base);
     }
 }
