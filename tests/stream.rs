@@ -337,6 +337,20 @@ async fn a_missing_web_app_is_explained() {
     );
 }
 
+/// Issue 24, finding 3: a frame rate whose period no clock can hold is
+/// refused before the source starts.
+#[tokio::test]
+async fn an_unusable_frame_rate_is_refused() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("stream-fps")?;
+    for fps in [1e-300, 0.0, -1.0, f64::NAN, 1e6] {
+        let Err(error) = start(web.path(), fps).await else {
+            bail!("a source at {fps} frames/s was started");
+        };
+        assert!(error.to_string().contains("frame rate"), "{fps}: {error}");
+    }
+    Ok(())
+}
+
 /// The HTTP status a refused handshake gets.
 async fn refused_status(url: &str, origin: Option<&str>) -> anyhow::Result<u16> {
     let mut request = url.into_client_request()?;

@@ -73,6 +73,12 @@ pub fn read_rig_scaled(path: &Path, metres_per_unit: f64) -> anyhow::Result<Rig>
 /// # Errors
 /// The file cannot be written.
 pub fn write_rig(path: &Path, rig: &Rig) -> anyhow::Result<()> {
+    if rig.cameras.is_empty() {
+        anyhow::bail!(
+            "{}: a calibration without cameras is not written",
+            path.display()
+        );
+    }
     let text = match CalibFormat::of_path(path) {
         CalibFormat::AniposeToml => to_anipose_toml(rig)?,
         CalibFormat::OpenCvJson => to_opencv_json(rig)?,

@@ -82,7 +82,7 @@ pub enum ServeError {
     )]
     WebAppMissing(PathBuf),
     /// The frame rate is not usable.
-    #[error("frame rate {0} frames/s is not in (0, 1000]")]
+    #[error("frame rate {0} frames/s is not in [0.01, 1000]")]
     BadFrameRate(f64),
     /// The listening socket could not be opened.
     #[error("cannot listen on {addr}: {cause}")]
@@ -196,7 +196,7 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
     if !config.web_dir.join("index.html").is_file() {
         return Err(ServeError::WebAppMissing(config.web_dir));
     }
-    if !(config.frame_rate_hz > 0.0 && config.frame_rate_hz <= 1000.0) {
+    if !(config.frame_rate_hz >= MIN_FRAME_RATE_HZ && config.frame_rate_hz <= 1000.0) {
         return Err(ServeError::BadFrameRate(config.frame_rate_hz));
     }
     let listener = tokio::net::TcpListener::bind(config.listen)
@@ -275,6 +275,10 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
         task,
     })
 }
+
+/// The slowest frame rate a source runs at and a client may ask for,
+/// frames/s (one set every 100 s).
+pub const MIN_FRAME_RATE_HZ: f64 = 0.01;
 
 /// How often the counters are logged.
 const COUNTER_LOG_INTERVAL: Duration = Duration::from_secs(10);
@@ -370,6 +374,18 @@ async fn stream_handler(
         })
 }
 
+/// The least interval between the sets a client that asked for at most
+/// `max_frame_rate_hz` gets, microseconds (0: every set). A rate below the
+/// slowest a source runs at would ask for intervals of ages (1e-45 Hz: 1e51
+/// µs), which the limiter's sums cannot hold: it means the slowest rate.
+fn min_interval_us(max_frame_rate_hz: f32) -> u64 {
+    if max_frame_rate_hz > 0.0 {
+        (1e6 / f64::from(max_frame_rate_hz).max(MIN_FRAME_RATE_HZ) * (1.0 - RATE_SLACK)) as u64
+    } else {
+        0
+    }
+}
+
 /// What one client asked for.
 struct ClientPreferences {
     min_interval_us: u64,
@@ -382,7 +398,7 @@ impl ClientPreferences {
     fn wants(&mut self, capture_time_us: u64) -> bool {
         let due = self
             .last_sent_us
-            .is_none_or(|last| capture_time_us >= last + self.min_interval_us);
+            .is_none_or(|last| capture_time_us >= last.saturating_add(self.min_interval_us));
         if due {
             self.last_sent_us = Some(capture_time_us);
         }
@@ -909,11 +925,7 @@ fn handle_incoming(incoming: Message, preferences: &mut ClientPreferences) -> Re
             images,
             targets,
         }) => {
-            preferences.min_interval_us = if max_frame_rate_hz > 0.0 {
-                (1e6 / f64::from(max_frame_rate_hz) * (1.0 - RATE_SLACK)) as u64
-            } else {
-                0
-            };
+            preferences.min_interval_us = min_interval_us(max_frame_rate_hz);
             preferences.images = images;
             preferences.targets = targets;
             Reply::Nothing
@@ -1132,4 +1144,37 @@ async fn close(socket: &mut WebSocket, code: u16, reason: &str) {
         Ok::<(), axum::Error>(())
     };
     let _ = tokio::time::timeout(CLOSE_TIMEOUT, handshake).await;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 24, finding 11: a vanishing rate is the slowest one, not a
+    /// limiter that wraps and sends every set.
+    #[test]
+    fn a_vanishing_subscription_rate_is_the_slowest() {
+        assert_eq!(min_interval_us(0.0), 0);
+        assert_eq!(min_interval_us(f32::NAN), 0);
+        let slowest = min_interval_us(MIN_FRAME_RATE_HZ as f32);
+        for rate in [1e-45_f32, 1e-30, 1e-3] {
+            assert_eq!(min_interval_us(rate), slowest, "{rate}");
+        }
+        assert!(min_interval_us(25.0) < 40_000);
+        let mut preferences = ClientPreferences {
+            min_interval_us: min_interval_us(1e-45),
+            last_sent_us: None,
+            images: ImageDelivery::Full,
+            targets: false,
+        };
+        let sent = (0..1000_u64)
+            .filter(|k| preferences.wants(k * 40_000))
+            .count();
+        assert_eq!(sent, 1, "one set in 40 s at the slowest rate");
+        preferences.last_sent_us = Some(u64::MAX - 1);
+        assert!(
+            !preferences.wants(u64::MAX - 1),
+            "no wrap at the clock's end"
+        );
+    }
 }

@@ -128,3 +128,27 @@ async fn ctrl_c_closes_clients_with_a_reason_and_exits_cleanly() {
         .expect("exit");
     assert!(exit.success(), "bodycap exited with {exit}");
 }
+
+/// Issue 24, finding 4: `bodycap detect IMAGE | head -c0` — standard output
+/// closed before anything is written — ends without a panic.
+#[test]
+fn a_closed_standard_output_is_no_panic() {
+    let dir = std::env::temp_dir().join(format!("bodycap-cli-pipe-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let image = dir.join("spots.png");
+    let (spots, _) = solver::synth::spot_field(&solver::synth::SpotField::default());
+    bridge::image_io::write_png(&spots, &image).expect("image");
+    let mut child = bodycap()
+        .args(["detect"])
+        .arg(&image)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("bodycap runs");
+    drop(child.stdout.take());
+    let output = child.wait_with_output().expect("ends");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(output.status.success(), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

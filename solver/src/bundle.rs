@@ -394,6 +394,11 @@ pub enum BundleError {
         /// Unknowns.
         unknowns: usize,
     },
+    /// Every camera parameter held: nothing to adjust.
+    #[error(
+        "every camera parameter is held (the reference camera's exterior is always): free a group (exterior, principal-distance, …)"
+    )]
+    NothingFree,
     /// No bar: the scale is undefined.
     #[error("no bar seen in two or more views: the scale is undefined")]
     NoScale,
@@ -688,6 +693,9 @@ pub fn adjust(
     let masks: Vec<[bool; CAMERA_PARAMETERS]> = (0..problem.cameras.len())
         .map(|c| config.free.mask(c == config.reference_camera))
         .collect();
+    if masks.iter().flatten().all(|free| !free) {
+        return Err(BundleError::NothingFree);
+    }
     // The normal equations are sized at compile time: the smallest of a few
     // widths that holds every camera's free parameters.
     match widest(&masks) {
@@ -2262,6 +2270,17 @@ mod tests {
         assert_eq!(
             adjust(&no_bar, &config, &mut |_| {}).err(),
             Some(BundleError::NoScale)
+        );
+        // Issue 24, finding 2: everything held (`--fix exterior,interior`).
+        let held = BundleConfig {
+            free: ParameterGroups::default()
+                .with_fixed(["exterior", "interior"])
+                .expect("groups"),
+            ..config
+        };
+        assert_eq!(
+            adjust(&problem, &held, &mut |_| {}).err(),
+            Some(BundleError::NothingFree)
         );
         let zero = BundleProblem {
             bar_length_m: 0.0,

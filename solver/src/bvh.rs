@@ -181,7 +181,7 @@ impl Motion {
                 other => return Err(tokens.error(format!("unexpected {other:?}"))),
             }
         }
-        let (frame_time_s, frames) = parse_motion(&mut tokens, channel_count)?;
+        let (frame_time_s, frames) = parse_motion(&mut tokens, channel_count, text.len())?;
         Ok(Self {
             joints,
             frame_time_s,
@@ -338,9 +338,20 @@ fn parse_channels(tokens: &mut Tokens<'_>) -> Result<Vec<Channel>, BvhError> {
 fn parse_motion(
     tokens: &mut Tokens<'_>,
     channel_count: usize,
+    text_len: usize,
 ) -> Result<(f64, Vec<Vec<f64>>), BvhError> {
     tokens.expect("Frames:")?;
-    let frame_count = tokens.number("a frame count")? as usize;
+    let count = tokens.number("a frame count")?;
+    // Each frame's values take at least two bytes each (a digit and a
+    // space): a count the text cannot hold is refused before anything is
+    // allocated.
+    let most = text_len / (2 * channel_count.max(1)) + 1;
+    if !(count >= 0.0 && count.fract() == 0.0 && count <= most as f64) {
+        return Err(tokens.error(format!(
+            "frame count {count} is not a whole number the file can hold (at most {most} frames of {channel_count} values)"
+        )));
+    }
+    let frame_count = count as usize;
     tokens.expect("Frame")?;
     tokens.expect("Time:")?;
     let frame_time_s = tokens.number("a frame time")?;
@@ -377,6 +388,24 @@ mod tests {
     use super::*;
 
     const TWO_JOINTS: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT Leg\n {\n  OFFSET 0 -2 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  End Site\n  {\n   OFFSET 0 -2 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n0 10 0 0 0 0 0 0 0\n0 10 0 0 0 0 90 0 0\n";
+
+    /// Issue 24, finding 1: a frame count the file cannot hold (`1e18`,
+    /// `inf`, `1e12`, negative or fractional) is an error, not an
+    /// allocation.
+    #[test]
+    fn an_impossible_frame_count_is_refused_before_allocating() {
+        for count in ["1e18", "inf", "1e12", "-1", "2.5", "NaN"] {
+            let text = TWO_JOINTS.replace("Frames: 2", &format!("Frames: {count}"));
+            let error = Motion::parse(&text, 0.1).expect_err(count);
+            assert!(
+                error.to_string().contains("frame count"),
+                "{count}: {error}"
+            );
+        }
+        // A count the file can hold but does not: an incomplete frame.
+        let text = TWO_JOINTS.replace("Frames: 2", "Frames: 3");
+        assert!(Motion::parse(&text, 0.1).is_err());
+    }
 
     #[test]
     fn forward_kinematics_of_a_small_hierarchy() {

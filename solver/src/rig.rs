@@ -171,11 +171,20 @@ impl Rig {
             }
             cameras.push(camera);
         }
+        if cameras.is_empty() {
+            return Err(RigFileError::Other("no cameras".into()));
+        }
         Ok(Self { cameras })
     }
 
     /// Writes the calibration file (pretty-printed).
+    ///
+    /// # Errors
+    /// A rig without cameras (no file of it could be read back).
     pub fn to_json(&self) -> Result<String, RigFileError> {
+        if self.cameras.is_empty() {
+            return Err(RigFileError::Other("no cameras to write".into()));
+        }
         let file = FileV1 {
             format: FORMAT.into(),
             version: VERSION,
@@ -328,6 +337,22 @@ mod tests {
         cameras[1].interior.affinity = 1e-3;
         cameras[2].interior.shear = -5e-4;
         Rig { cameras }
+    }
+
+    /// Issue 24, finding 17: a rig without cameras is neither read nor
+    /// written.
+    #[test]
+    fn a_rig_without_cameras_is_refused() {
+        let text = r#"{"format": "bodycap-calibration", "version": 1, "cameras": []}"#;
+        let text = text.replace("bodycap-calibration", FORMAT);
+        assert!(matches!(Rig::from_json(&text), Err(RigFileError::Other(_))));
+        assert!(
+            Rig {
+                cameras: Vec::new()
+            }
+            .to_json()
+            .is_err()
+        );
     }
 
     #[test]

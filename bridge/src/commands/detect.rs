@@ -225,13 +225,25 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
             match &args.out {
                 Some(path) => std::fs::write(path, text)
                     .with_context(|| format!("cannot write {}", path.display()))?,
-                None => println!("{text}"),
+                None => write_stdout(&text)?,
             }
         }
     }
     let total: usize = images.iter().map(|(.., targets)| targets.len()).sum();
     eprintln!("{} images, {total} targets", images.len());
     Ok(())
+}
+
+/// Writes `text` and a newline to standard output; a reader that has gone
+/// (`bodycap detect … | head -c0`) ends the output quietly, as in any Unix
+/// tool, instead of a panic.
+fn write_stdout(text: &str) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}").and_then(|()| out.flush()) {
+        Err(error) if error.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other.context("cannot write to standard output"),
+    }
 }
 
 #[cfg(test)]
