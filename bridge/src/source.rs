@@ -437,21 +437,39 @@ fn run_replay(
     stop: &AtomicBool,
     started: Instant,
 ) {
-    let first_us = capture.frames.first().map_or(0, |f| f.capture_time_us);
-    let last_us = capture.frames.last().map_or(0, |f| f.capture_time_us);
-    let period_us = (1e6 / capture.header.frame_rate_hz.max(1e-3)) as u64;
+    let rate_hz = capture.header.frame_rate_hz;
+    let rate_hz = if rate_hz.is_finite() && rate_hz > 0.0 {
+        rate_hz.clamp(crate::server::MIN_FRAME_RATE_HZ, 1000.0)
+    } else {
+        DEFAULT_REPLAY_RATE_HZ
+    };
+    let period_us = (1e6 / rate_hz) as u64;
+    let offsets = replay_offsets_us(capture.frames.iter().map(|f| f.capture_time_us), period_us);
     // One loop lasts the recording plus one frame period.
-    let loop_us = last_us - first_us + period_us;
+    let loop_us = offsets.last().copied().unwrap_or(0) + period_us;
+    if offsets.is_empty() {
+        // Nothing to play: wait for the stop.
+        while !stop.load(Ordering::Relaxed) {
+            std::thread::sleep(STOP_POLL);
+        }
+        return;
+    }
     let mut sequence = 0_u64;
     for round in 0_u64.. {
-        for (index, record) in capture.frames.iter().enumerate() {
-            if stop.load(Ordering::Relaxed) {
+        for (index, offset_us) in offsets.iter().enumerate() {
+            let capture_time_us = round.saturating_mul(loop_us).saturating_add(*offset_us);
+            let Some(due) = started.checked_add(Duration::from_micros(capture_time_us)) else {
                 return;
-            }
-            let capture_time_us = round * loop_us + record.capture_time_us - first_us;
-            let due = started + Duration::from_micros(capture_time_us);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+            };
+            // Sleep in short slices, so that a stop is heard at once.
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    return;
+                }
+                let Some(wait) = due.checked_duration_since(Instant::now()) else {
+                    break;
+                };
+                std::thread::sleep(wait.min(STOP_POLL));
             }
             match capture.images(index) {
                 Ok(images) => outputs.emit(stats, sequence, capture_time_us, images),
@@ -467,6 +485,36 @@ fn run_replay(
             sequence += 1;
         }
     }
+}
+
+/// Replay's frame rate where the recording's is unusable, frames/s.
+const DEFAULT_REPLAY_RATE_HZ: f64 = 25.0;
+/// The longest pause replay keeps between two recorded sets, µs (a
+/// recording paused for an hour replays without the hour).
+const MAX_REPLAY_GAP_US: u64 = 5_000_000;
+/// How often a sleeping source looks whether it should stop.
+const STOP_POLL: Duration = Duration::from_millis(50);
+
+/// Each recorded set's time from the first, µs: the recorded differences,
+/// but a time that goes back (an out-of-order or wrapped clock) counts one
+/// frame period and a pause counts at most [`MAX_REPLAY_GAP_US`] — never
+/// negative, never ages.
+fn replay_offsets_us(times_us: impl Iterator<Item = u64>, period_us: u64) -> Vec<u64> {
+    let mut offsets = Vec::new();
+    let mut previous: Option<u64> = None;
+    let mut offset = 0_u64;
+    for time in times_us {
+        if let Some(previous) = previous {
+            let step = time
+                .checked_sub(previous)
+                .unwrap_or(period_us)
+                .min(MAX_REPLAY_GAP_US);
+            offset = offset.saturating_add(step);
+        }
+        offsets.push(offset);
+        previous = Some(time);
+    }
+    offsets
 }
 
 /// Encodes a set once and publishes it to every client.
@@ -712,6 +760,17 @@ impl Drop for RunningSource {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 24, finding 10: out-of-order capture times neither wrap nor
+    /// sleep for ages; a long pause is kept short.
+    #[test]
+    fn replay_times_never_go_back_or_wait_for_ages() {
+        let times = [1_000_000, 1_040_000, 500, 1_080_000, 9_000_000_000];
+        let offsets = replay_offsets_us(times.into_iter(), 40_000);
+        assert_eq!(offsets, vec![0, 40_000, 80_000, 1_159_500, 6_159_500]);
+        assert!(offsets.windows(2).all(|w| w[0] <= w[1]));
+        assert!(replay_offsets_us(std::iter::empty(), 40_000).is_empty());
+    }
 
     #[test]
     fn synthetic_source_publishes_decodable_triplets_in_order() {
