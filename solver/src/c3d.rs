@@ -52,8 +52,10 @@ pub enum C3dError {
 /// Bytes the parser refuses (not C3D, truncated), unknown units, no frame
 /// rate, fewer labels than points.
 pub fn read_c3d(bytes: &[u8]) -> Result<MarkerTrajectories, C3dError> {
+    check_header(bytes)?;
     // The parser indexes into the bytes it is given; a file truncated in the
-    // wrong place must be an error, not a panic of the caller.
+    // wrong place must be an error, not a panic of the caller (the header's
+    // pointers it trusts are checked above, so this is a last resort).
     let parsed = std::panic::catch_unwind(|| {
         c3dio::C3d::from_bytes(bytes).map_err(|error| format!("{error:?}"))
     })
@@ -107,6 +109,56 @@ pub fn read_c3d(bytes: &[u8]) -> Result<MarkerTrajectories, C3dError> {
             .collect(),
         frames,
     })
+}
+
+/// A C3D block, bytes.
+const BLOCK_BYTES: usize = 512;
+/// The parameter section's processor byte for big-endian (MIPS) files.
+const PROCESSOR_MIPS: u8 = 86;
+
+/// The header's pointers and counts that the parser trusts: the parameter
+/// section's block (byte 1), the data section's block (word 9) after it and
+/// inside the file, and analog samples per frame (word 10) where there are
+/// analog measurements (word 3). Words are 16-bit, in the byte order of the
+/// parameter section's processor byte.
+fn check_header(bytes: &[u8]) -> Result<(), C3dError> {
+    let bad = |reason: String| Err(C3dError::Parse(reason));
+    if bytes.len() < BLOCK_BYTES {
+        return bad(format!(
+            "{} bytes, shorter than the 512-byte header",
+            bytes.len()
+        ));
+    }
+    let parameter_block = usize::from(bytes[0]);
+    let parameter_start = parameter_block.saturating_sub(1) * BLOCK_BYTES;
+    if parameter_block < 2 || bytes.len() < parameter_start + 4 {
+        return bad(format!(
+            "the parameter section's block {parameter_block} is not after the header and inside the file"
+        ));
+    }
+    let big_endian = bytes[parameter_start + 3] == PROCESSOR_MIPS;
+    let word = |n: usize| {
+        let pair = [bytes[2 * (n - 1)], bytes[2 * n - 1]];
+        usize::from(if big_endian {
+            u16::from_be_bytes(pair)
+        } else {
+            u16::from_le_bytes(pair)
+        })
+    };
+    let data_block = word(9);
+    if data_block <= parameter_block || (data_block - 1) * BLOCK_BYTES > bytes.len() {
+        return bad(format!(
+            "the data section's block {data_block} is not after the parameters (block {parameter_block}) and inside the file ({} blocks)",
+            bytes.len().div_ceil(BLOCK_BYTES)
+        ));
+    }
+    if word(3) > 0 && word(10) == 0 {
+        return bad(format!(
+            "{} analog measurements per frame but 0 analog samples per frame",
+            word(3)
+        ));
+    }
+    Ok(())
 }
 
 /// Marker trajectories as a C3D file: positions in millimetres (the
@@ -232,6 +284,45 @@ mod tests {
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
     use super::*;
+
+    /// Issue 24, finding 5: header pointers the parser would trust (a
+    /// data-start word of 0 or 1, analog measurements without samples per
+    /// frame, a truncated file) are errors before the parser runs — no
+    /// panic, no backtrace.
+    #[test]
+    fn header_pointers_are_checked_before_parsing() {
+        let trajectories = MarkerTrajectories {
+            data_rate_hz: 100.0,
+            names: vec!["a".into(), "b".into()],
+            frames: (0..10)
+                .map(|k| {
+                    (
+                        f64::from(k) / 100.0,
+                        vec![Some(Point3::new(1.0, 2.0, 3.0)), None],
+                    )
+                })
+                .collect(),
+        };
+        let bytes = write_c3d(&trajectories).expect("writes");
+        assert!(read_c3d(&bytes).is_ok());
+        let with_word = |word: usize, value: u16| {
+            let mut b = bytes.clone();
+            b[2 * (word - 1)..2 * word].copy_from_slice(&value.to_le_bytes());
+            b
+        };
+        for (word, value) in [(9, 0), (9, 1), (9, 2), (9, 60_000), (3, 5)] {
+            let error = read_c3d(&with_word(word, value)).expect_err("refused");
+            assert!(
+                !error.to_string().contains("gave up"),
+                "word {word} = {value} reached the parser: {error}"
+            );
+        }
+        let mut no_parameters = bytes.clone();
+        no_parameters[0] = 1;
+        assert!(read_c3d(&no_parameters).is_err());
+        assert!(read_c3d(&bytes[..300]).is_err());
+        assert!(read_c3d(&[]).is_err());
+    }
 
     #[test]
     fn a_written_file_reads_back_in_metres_with_its_gaps() {
