@@ -73,7 +73,8 @@ impl MarkerSet {
     ///
     /// # Errors
     /// Another shape or format, a joint the model does not have, a repeated
-    /// name, an offset that is not finite.
+    /// name, an offset that is not finite or farther than
+    /// [`MAX_MARKER_OFFSET_M`] from its bone's origin.
     pub fn from_json(text: &str, model: &BodyModel) -> Result<Self, MarkerSetError> {
         let file: MarkerSetFile = serde_json::from_str(text)?;
         if file.format != "bodycap-markerset" || file.version != 1 {
@@ -98,6 +99,12 @@ impl MarkerSet {
             };
             if !marker.offset_m.iter().all(|v| v.is_finite()) {
                 return Err(invalid("offset_m is not finite".into()));
+            }
+            let distance_m = Vector3::from(marker.offset_m).norm();
+            if distance_m > MAX_MARKER_OFFSET_M {
+                return Err(invalid(format!(
+                    "offset_m is {distance_m:.3e} m from its bone's origin, more than the {MAX_MARKER_OFFSET_M} m a skin marker can be"
+                )));
             }
             if markers.iter().any(|m| m.name == marker.name) {
                 return Err(invalid("named twice".into()));
@@ -461,6 +468,10 @@ impl MarkerSet {
     }
 }
 
+/// The farthest a marker may sit from its bone's origin, metres: longer
+/// than any human bone, so only an absurd file exceeds it.
+pub const MAX_MARKER_OFFSET_M: f64 = 1.0;
+
 /// Over-relaxation of the offsets' closed-form update in
 /// [`MarkerSet::fit_sequence_with_offsets`].
 const OFFSET_OVER_RELAXATION: f64 = 1.8;
@@ -779,6 +790,13 @@ mod tests {
             error.contains("Tail") && error.contains("LeftUpLeg"),
             "{error}"
         );
+        // Issue 24, finding 8: an absurd offset (1.8e19 m) is refused.
+        let mut file: serde_json::Value = serde_json::from_str(&text).expect("json");
+        file["markers"][0]["offset_m"][0] = serde_json::json!(1.8e19);
+        let error = MarkerSet::from_json(&file.to_string(), &model)
+            .expect_err("absurd offset")
+            .to_string();
+        assert!(error.contains("offset_m"), "{error}");
         let twice = text.replacen("\"Hips2\"", "\"Hips1\"", 1);
         assert!(
             MarkerSet::from_json(&twice, &model)
