@@ -142,6 +142,11 @@ impl Motion {
         loop {
             match tokens.word("a joint or MOTION")? {
                 kind @ ("ROOT" | "JOINT" | "End") => {
+                    if joints.len() >= MAX_JOINTS {
+                        return Err(tokens.error(format!(
+                            "more than {MAX_JOINTS} joints: no skeleton has so many (a file of them would make every per-joint step, such as one marker hidden by another bone, slow)"
+                        )));
+                    }
                     let name = tokens.word("a joint name")?;
                     let name = if kind == "End" {
                         let parent = stack.last().map_or("root", |&p| joints[p].name.as_str());
@@ -314,6 +319,10 @@ impl Motion {
     }
 }
 
+/// The most joints (end sites included) a motion file may have: animation
+/// rigs with fingers and faces stay under a few hundred.
+pub const MAX_JOINTS: usize = 1024;
+
 fn parse_channels(tokens: &mut Tokens<'_>) -> Result<Vec<Channel>, BvhError> {
     tokens.expect("CHANNELS")?;
     let count = tokens.number("a channel count")? as usize;
@@ -389,6 +398,8 @@ mod tests {
 
     const TWO_JOINTS: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT Leg\n {\n  OFFSET 0 -2 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  End Site\n  {\n   OFFSET 0 -2 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n0 10 0 0 0 0 0 0 0\n0 10 0 0 0 0 90 0 0\n";
 
+    use std::fmt::Write as _;
+
     /// Issue 24, finding 1: a frame count the file cannot hold (`1e18`,
     /// `inf`, `1e12`, negative or fractional) is an error, not an
     /// allocation.
@@ -402,6 +413,18 @@ mod tests {
                 "{count}: {error}"
             );
         }
+        // Issue 24, finding 6: a skeleton of thousands of joints is refused.
+        let mut chain = String::from(
+            "HIERARCHY\nROOT J0\n{\n OFFSET 0 0 0\n CHANNELS 3 Zrotation Yrotation Xrotation\n",
+        );
+        for k in 1..=MAX_JOINTS {
+            let _ = writeln!(
+                chain,
+                "JOINT J{k}\n{{\n OFFSET 0 1 0\n CHANNELS 3 Zrotation Yrotation Xrotation"
+            );
+        }
+        let error = Motion::parse(&chain, 0.1).expect_err("too many joints");
+        assert!(error.to_string().contains("joints"), "{error}");
         // A count the file can hold but does not: an incomplete frame.
         let text = TWO_JOINTS.replace("Frames: 2", "Frames: 3");
         assert!(Motion::parse(&text, 0.1).is_err());
