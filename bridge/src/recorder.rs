@@ -106,12 +106,16 @@ impl Recording {
             .find(|dir| !dir.exists())
             .context("no free recording name")?;
         let writer = CaptureWriter::create(&dir, frame_rate_hz, cameras)?;
-        // The stream's calibration, so that a replay describes its cameras.
-        let rig = Rig {
-            cameras: calibration.to_vec(),
-        };
-        std::fs::write(dir.join("rig.json"), rig.to_json()?)
-            .with_context(|| format!("cannot write {}", dir.join("rig.json").display()))?;
+        // The stream's calibration, so that a replay describes its cameras
+        // (a stream without one leaves it out: replay then takes nominal
+        // cameras of the images' sizes).
+        if !calibration.is_empty() {
+            let rig = Rig {
+                cameras: calibration.to_vec(),
+            };
+            std::fs::write(dir.join("rig.json"), rig.to_json()?)
+                .with_context(|| format!("cannot write {}", dir.join("rig.json").display()))?;
+        }
         let (sender, receiver) = sync_channel(RECORDER_QUEUE_FRAME_SETS);
         let counters = Arc::new(RecordingCounters::default());
         let thread = {
