@@ -260,6 +260,29 @@ impl Capture {
         Ok(images)
     }
 
+    /// Checks that the capture can be played: it has frame sets, and its
+    /// first and last read, each image of its camera's size (a recording
+    /// whose images are missing or of another size is refused when opened,
+    /// not streamed as nothing).
+    ///
+    /// # Errors
+    /// No frame set, or one of those two that cannot be read, named.
+    pub fn verify(&self) -> anyhow::Result<()> {
+        let Some(last) = self.frames.len().checked_sub(1) else {
+            bail!("{}: no complete frame set", self.dir.display());
+        };
+        for index in [0, last] {
+            self.images(index).with_context(|| {
+                format!(
+                    "{}: frame set {} cannot be read",
+                    self.dir.display(),
+                    self.frames[index].sequence
+                )
+            })?;
+        }
+        Ok(())
+    }
+
     /// The path of image `name` of this capture: relative, inside the
     /// directory once links are resolved, a regular file of at most
     /// [`MAX_IMAGE_FILE_BYTES`].
@@ -534,6 +557,8 @@ mod tests {
                 .all(|(_, reason)| reason.contains("leaves"))
         );
         assert_eq!(capture.images(0).expect("inside"), vec![image]);
+        // Its last frame set leads outside: the capture does not verify.
+        assert!(capture.verify().is_err());
         #[cfg(unix)]
         {
             let error = format!("{:#}", capture.images(1).expect_err("link out"));

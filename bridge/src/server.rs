@@ -27,6 +27,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use anyhow::Context as _;
 use axum::Router;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, Query, State};
@@ -781,9 +782,9 @@ async fn open_recording(
         tokio::task::spawn_blocking(move || {
             let dir = library.resolve(&name)?;
             let capture = Capture::open(&dir)?;
-            if capture.frames.is_empty() {
-                anyhow::bail!("recording {name:?} has no complete frame set");
-            }
+            capture
+                .verify()
+                .with_context(|| format!("recording {name:?} cannot be played"))?;
             let info = crate::source::capture_stream_info(&capture, &name)?;
             Ok((capture, info))
         })

@@ -168,12 +168,9 @@ pub fn open(kind: SourceKind, frame_rate_hz: f64) -> Result<Box<dyn Source>, Sou
         }
         SourceKind::Replay(dir) => {
             let capture = Capture::open(&dir).map_err(|e| SourceError::Replay(format!("{e:#}")))?;
-            if capture.frames.is_empty() {
-                return Err(SourceError::Replay(format!(
-                    "{}: no frame sets",
-                    dir.display()
-                )));
-            }
+            capture
+                .verify()
+                .map_err(|e| SourceError::Replay(format!("{e:#}")))?;
             Box::new(Replay(capture))
         }
         SourceKind::Cameras {
@@ -474,12 +471,17 @@ fn run_replay(
             match capture.images(index) {
                 Ok(images) => outputs.emit(stats, sequence, capture_time_us, images),
                 Err(error) => {
-                    stats.late.fetch_add(1, Ordering::Relaxed);
-                    tracing::warn!(
-                        error = format!("{error:#}"),
-                        index,
-                        "cannot read a recorded frame set"
-                    );
+                    // Logged at the first and then every hundredth, not 25 a
+                    // second.
+                    let unread = stats.late.fetch_add(1, Ordering::Relaxed);
+                    if unread.is_multiple_of(UNREAD_LOG_EVERY) {
+                        tracing::warn!(
+                            error = format!("{error:#}"),
+                            index,
+                            unread = unread + 1,
+                            "cannot read a recorded frame set"
+                        );
+                    }
                 }
             }
             sequence += 1;
@@ -487,6 +489,8 @@ fn run_replay(
     }
 }
 
+/// A replayed set that cannot be read is logged once in this many.
+const UNREAD_LOG_EVERY: u64 = 100;
 /// Replay's frame rate where the recording's is unusable, frames/s.
 const DEFAULT_REPLAY_RATE_HZ: f64 = 25.0;
 /// The longest pause replay keeps between two recorded sets, µs (a
@@ -810,6 +814,54 @@ mod tests {
         .map(|e| e.to_string())
         .unwrap_or_default();
         assert!(error.contains("/dev/video-none"), "{error}");
+    }
+
+    /// Issue 24, finding 12: a recording whose images are missing or of
+    /// another size is refused as a source (`ChangeSource`, `--replay`), not
+    /// streamed as nothing.
+    #[test]
+    fn a_recording_that_cannot_be_read_is_refused() {
+        use crate::recording::{CaptureCamera, CaptureWriter};
+        let base = std::env::temp_dir().join(format!("bodycap-unreadable-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        let camera = CaptureCamera {
+            name: "a".into(),
+            width_px: 4,
+            height_px: 3,
+        };
+        let image = GrayImage::from_pixels(4, 3, vec![0; 12]).expect("sized");
+        let wrong = GrayImage::from_pixels(5, 3, vec![0; 15]).expect("sized");
+        let missing = base.join("missing");
+        let mut writer =
+            CaptureWriter::create(&missing, 25.0, vec![camera.clone()]).expect("creates");
+        writer
+            .append(0, 0, std::slice::from_ref(&image))
+            .expect("appends");
+        drop(writer);
+        for entry in std::fs::read_dir(missing.join("cam1"))
+            .expect("folder")
+            .flatten()
+        {
+            std::fs::remove_file(entry.path()).expect("removes");
+        }
+        let sized = base.join("sized");
+        let mut writer = CaptureWriter::create(&sized, 25.0, vec![camera]).expect("creates");
+        writer
+            .append(0, 0, std::slice::from_ref(&wrong))
+            .expect("appends");
+        drop(writer);
+        for dir in [missing, sized] {
+            let error = RunningSource::start(SourceKind::Replay(dir.clone()), 25.0)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(
+                error.contains("cannot be read"),
+                "{}: {error}",
+                dir.display()
+            );
+        }
+        let _ = std::fs::remove_dir_all(&base);
     }
 
     #[test]
