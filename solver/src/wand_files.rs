@@ -44,7 +44,7 @@ use std::fmt::Write as _;
 use nalgebra::{Matrix3, Matrix3x4, Point2, Point3};
 use thiserror::Error;
 
-use crate::calibrate::{BarObservations, ImageSize};
+use crate::calibrate::{BarObservations, Calibration, ImageSize};
 use crate::camera::{Camera, Distortion, Interior};
 
 /// Where CSV pixel coordinates start.
@@ -600,6 +600,21 @@ pub fn dlt_cameras(
         ),
         _ => (cameras.to_vec(), None),
     }
+}
+
+/// The DLT coefficient file of `calibration` ([`write_dlt_csv`]), its world
+/// frame moved to the wand's mean position where the origin lies on a
+/// camera's focal plane ([`dlt_cameras`]); with the position moved to, if
+/// the frame was moved.
+///
+/// # Errors
+/// As [`write_dlt_csv`].
+pub fn calibration_dlt_csv(
+    calibration: &Calibration,
+    origin: CsvOrigin,
+) -> Result<(String, Option<Point3<f64>>), String> {
+    let (cameras, moved_to) = dlt_cameras(&calibration.cameras, calibration.wand_centre());
+    Ok((write_dlt_csv(&cameras, origin)?, moved_to))
 }
 
 /// A world origin nearer than this to a camera's focal plane, metres, makes

@@ -159,9 +159,15 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<Calibration> {
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     for path in &args.export {
         if is_dlt(path) {
-            let cameras = dlt_frame(&calibration, &rig.cameras);
-            let text = wand_files::write_dlt_csv(&cameras, args.csv_origin.into())
-                .map_err(anyhow::Error::msg)?;
+            let (text, moved_to) =
+                wand_files::calibration_dlt_csv(&calibration, args.csv_origin.into())
+                    .map_err(anyhow::Error::msg)?;
+            if let Some(centre) = moved_to {
+                eprintln!(
+                    "calibrate: the DLT coefficients' world frame is the calibration's moved to the wand's mean position ({:.4}, {:.4}, {:.4}) m: a DLT is undefined with the origin on a camera's focal plane (give --axes to choose the frame)",
+                    centre.x, centre.y, centre.z
+                );
+            }
             std::fs::write(path, text)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         } else {
@@ -400,19 +406,8 @@ fn image_sizes(values: &[String]) -> anyhow::Result<Vec<(u32, u32)>> {
     values
         .iter()
         .map(|value| {
-            let (w, h) = value
-                .split_once(['x', 'X'])
-                .with_context(|| format!("--image-size {value:?}: expected WxH, e.g. 1280x720"))?;
-            let parse = |s: &str| -> anyhow::Result<u32> {
-                let n: u32 = s.trim().parse().with_context(|| {
-                    format!("--image-size {value:?}: {s:?} is not a pixel count")
-                })?;
-                if n == 0 {
-                    bail!("--image-size {value:?}: a side of 0 px");
-                }
-                Ok(n)
-            };
-            Ok((parse(w)?, parse(h)?))
+            wand_files::parse_image_size(value)
+                .map_err(|error| anyhow::anyhow!("--image-size: {error}"))
         })
         .collect()
 }
@@ -447,23 +442,6 @@ fn is_profile(path: &Path) -> bool {
     path.extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .is_some_and(|e| e == "txt" || e == "csv")
-}
-
-/// The cameras for a DLT export (see [`wand_files::dlt_cameras`]), the
-/// wand's mean position the fallback origin; a move is said on standard
-/// error.
-fn dlt_frame(
-    calibration: &Calibration,
-    cameras: &[solver::camera::Camera],
-) -> Vec<solver::camera::Camera> {
-    let (moved, shift) = wand_files::dlt_cameras(cameras, calibration.wand_centre());
-    if let Some(centre) = shift {
-        eprintln!(
-            "calibrate: the DLT coefficients' world frame is the calibration's moved to the wand's mean position ({:.4}, {:.4}, {:.4}) m: a DLT is undefined with the origin on a camera's focal plane (give --axes to choose the frame)",
-            centre.x, centre.y, centre.z
-        );
-    }
-    moved
 }
 
 /// Whether `path` names a DLT coefficient export (`….dlt.csv`).

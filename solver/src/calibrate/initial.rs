@@ -567,7 +567,7 @@ impl Setup<'_> {
         };
         let k = interiors.map(|i| intrinsic_matrix(i.principal_distance_px, &i.principal_point_px));
         let normalised: Vec<(Point2<f64>, Point2<f64>)> = if essential {
-            pairs.clone()
+            pairs
         } else {
             pairs
                 .iter()
@@ -592,7 +592,7 @@ impl Setup<'_> {
                 normalised.len()
             )));
         }
-        let parallax = median_parallax(&rotation, &t, &normalised);
+        let parallax = median_parallax(&rotation, &normalised);
         if parallax < MIN_PARALLAX_RAD {
             return Err(PairFailure::Other(format!(
                 "median parallax {:.2}° (at least {:.0}° needed): the baseline is too short for the points' distance",
@@ -775,11 +775,7 @@ fn closest_essential(m: &Matrix3<f64>) -> Matrix3<f64> {
 
 /// The median angle between the two rays of each correspondence (normalised
 /// coordinates, `x₂ = R x₁ + t`), radians.
-fn median_parallax(
-    rotation: &Rotation3<f64>,
-    _t: &Vector3<f64>,
-    pairs: &[(Point2<f64>, Point2<f64>)],
-) -> f64 {
+fn median_parallax(rotation: &Rotation3<f64>, pairs: &[(Point2<f64>, Point2<f64>)]) -> f64 {
     let mut angles: Vec<f64> = pairs
         .iter()
         .map(|(p, q)| {

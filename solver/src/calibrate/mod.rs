@@ -219,34 +219,6 @@ pub enum CalibrateError {
         /// Per pair tried, a line with its counts and why it failed.
         attempts: String,
     },
-    /// No relative orientation explains the frames.
-    #[error(
-        "no relative orientation of {first} and {second} explains the bar positions ({inliers} of {frames} frames fit): {hint}"
-    )]
-    NoRelativeOrientation {
-        /// First camera name.
-        first: String,
-        /// Second camera name.
-        second: String,
-        /// Frames that fit the best hypothesis.
-        inliers: usize,
-        /// Frames tried.
-        frames: usize,
-        /// What to check.
-        hint: &'static str,
-    },
-    /// A camera could not be resected.
-    #[error(
-        "camera {name}: no resection fits the bar positions it shares with the calibrated cameras ({inliers} of {frames})"
-    )]
-    NoResection {
-        /// Its name.
-        name: String,
-        /// Inliers.
-        inliers: usize,
-        /// Frames tried.
-        frames: usize,
-    },
     /// Known interiors given for the wrong number of cameras.
     #[error("{given} known interior orientations for {cameras} cameras")]
     InteriorCount {
@@ -327,8 +299,9 @@ pub struct CalibrationReport {
     /// triangulated length disagreed with the wand's by more than
     /// [`BAR_OUTLIER_SIGMAS`] of its σ (an undetectable error in a view).
     pub inconsistent_positions: Vec<usize>,
-    /// Robust σ of an image coordinate from the first pass's residuals,
-    /// pixels (the adjustment used it where it exceeded the a-priori σ).
+    /// Robust σ of an image coordinate from the final adjustment's
+    /// residuals, pixels (the first pass's estimate replaced the a-priori σ
+    /// where it exceeded it).
     pub estimated_sigma_px: f64,
     /// The adjustment's own report (iterations, σ₀, parameter sigmas,
     /// rejections).

@@ -8,8 +8,9 @@
 //!
 //! Jobs:
 //! - `{"job": "calibrate", "bar_sets": 200}` → `calibrated`: the report text,
-//!   the rig as JSON and Anipose TOML, per camera RMS and coverage, the bar
-//!   lengths and the residuals (for the plots), the errors against the truth;
+//!   the rig as JSON, Anipose TOML and DLT coefficients, per camera RMS and
+//!   coverage, the freely triangulated bar lengths and the residuals (for the
+//!   plots), the wand score and verdict, the errors against the truth;
 //! - `{"job": "motion", "walk_sets": 75, "rig_json": "…", "skin_levels": 2}`
 //!   → `fitted`: the BVH, joint-angle CSV, points and trajectories JSON,
 //!   angle curves and, for the built-in walk, the angles' errors against
@@ -265,7 +266,6 @@ fn run_job(scope: &DedicatedWorkerGlobalScope, text: &str) -> Result<(), String>
                 scope,
                 &calibrated(
                     &result.calibration,
-                    &result.bar_lengths_m,
                     config.scene.bar_length_m,
                     Some(&result.truth_errors),
                 )?,
@@ -397,12 +397,7 @@ fn calibrate_wand_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result
     let calibration =
         solver::calibrate::calibrate(&input.observations, &config, &mut iteration_poster(scope))
             .map_err(|e| format!("wand calibration: {e}"))?;
-    let bar_lengths_m: Vec<f64> = calibration
-        .bar_ends
-        .iter()
-        .map(|(_, [a, b])| (b - a).norm())
-        .collect();
-    let mut message = calibrated(&calibration, &bar_lengths_m, bar_length_m, None)?;
+    let mut message = calibrated(&calibration, bar_length_m, None)?;
     message["source"] = json!("wand files");
     post(scope, &message);
     Ok(())
@@ -516,10 +511,10 @@ fn end_stream_job(scope: &DedicatedWorkerGlobalScope, skin_levels: usize) -> Res
                 bar_length_m,
                 ..CalibrateConfig::default()
             };
-            let (calibration, bar_lengths_m) = builder
+            let (calibration, _) = builder
                 .finish(Vec::new(), &config, &mut iteration_poster(scope))
                 .map_err(|e| format!("calibration from {sets} sets ({usable} usable): {e}"))?;
-            let mut message = calibrated(&calibration, &bar_lengths_m, bar_length_m, None)?;
+            let mut message = calibrated(&calibration, bar_length_m, None)?;
             message["source"] = json!(source);
             message["sets"] = json!(sets);
             if let Some(stream_cameras) = stream_cameras {
@@ -620,14 +615,14 @@ fn points_file(motion: &SyntheticMotion) -> Value {
     json!({"format": "bodycap-points", "version": 1, "frames": frames})
 }
 
-/// The `calibrated` message: the report, the rig in two formats, per
-/// camera figures, the bar lengths and residuals for the plots, and the
+/// The `calibrated` message: the report, the rig as JSON, TOML and DLT
+/// coefficients, per camera figures, the freely triangulated bar lengths and
+/// the residuals for the plots, the wand score and verdict, and the
 /// errors against the truth's cameras when known (`truth_errors`: per
 /// camera the principal distance's relative error and the centre's
 /// distance, metres).
 fn calibrated(
     calibration: &solver::calibrate::Calibration,
-    bar_lengths_m: &[f64],
     bar_length_m: f64,
     truth_errors: Option<&[(f64, f64)]>,
 ) -> Result<Value, String> {
@@ -648,7 +643,6 @@ fn calibrated(
         "bar_mean_mm": report.bar_mean_m * 1e3,
         "bar_spread_mm": report.bar_spread_m * 1e3,
         "bar_spread_percent": report.bar_spread_m / bar_length_m * 100.0,
-        "bar_lengths_mm": bar_lengths_m.iter().map(|l| l * 1e3).collect::<Vec<_>>(),
         "residuals_px": report.bundle.residuals_px.iter()
             .flat_map(|r| [r.x, r.y]).collect::<Vec<_>>(),
         "iterations": report.bundle.iterations,
@@ -668,10 +662,8 @@ fn calibrated(
 /// The calibration's DLT coefficients (DLTdv's layout, y up from the
 /// bottom), or `null` where a camera has none.
 fn dlt_text(calibration: &solver::calibrate::Calibration) -> Value {
-    let (cameras, _) =
-        solver::wand_files::dlt_cameras(&calibration.cameras, calibration.wand_centre());
-    solver::wand_files::write_dlt_csv(&cameras, solver::wand_files::CsvOrigin::BottomLeft)
-        .map_or(Value::Null, Value::from)
+    solver::wand_files::calibration_dlt_csv(calibration, solver::wand_files::CsvOrigin::BottomLeft)
+        .map_or(Value::Null, |(text, _)| Value::from(text))
 }
 
 /// Degrees-of-freedom shown as curves: flexions of the legs and arms.
