@@ -201,22 +201,40 @@ fn unknown_intrinsics_calibrate_or_say_what_is_missing() {
         }
     }
     println!("unknown intrinsics: {calibrated} of {SEEDS} seeds calibrated, {good} reported good");
+    // Refusing is allowed, but a chain that refused everything would pass
+    // the loop above unseen: most seeds calibrate (20 of 20 when written).
+    assert!(calibrated >= 15, "{calibrated} of {SEEDS} calibrated");
 }
 
-/// Intrinsics that are wrong (one camera's principal distance 12 % off, held)
-/// cannot be reported as a good calibration.
+/// Intrinsics that are wrong (one camera's principal distance 4 % or 12 %
+/// off, held) cannot be reported as a good calibration: they are refused,
+/// or calibrated and called doubtful. At 4 % every seed calibrated when this
+/// was written (only freeing the held principal distance gives it away on
+/// most); at 12 % every seed was refused.
 #[test]
 fn wrong_intrinsics_are_not_reported_good() {
-    for seed in 1..=5 {
-        let outcome = run_with(seed, true, &|config| {
-            if let Some(known) = config.known_interiors.as_mut() {
-                known[1].principal_distance_px *= 1.12;
+    let mut judged = 0;
+    for factor in [1.04, 1.12] {
+        for seed in 1..=5 {
+            let outcome = run_with(seed, true, &|config| {
+                if let Some(known) = config.known_interiors.as_mut() {
+                    known[1].principal_distance_px *= factor;
+                }
+            });
+            match outcome {
+                Ok(outcome) => {
+                    judged += 1;
+                    assert!(
+                        !outcome.good,
+                        "seed {seed}: intrinsics {factor}× off reported good"
+                    );
+                }
+                Err(error) => println!("seed {seed}: intrinsics {factor}× off refused: {error}"),
             }
-        });
-        if let Ok(outcome) = outcome {
-            assert!(!outcome.good, "seed {seed}: wrong intrinsics reported good");
         }
     }
+    // Refusing wrong intrinsics is fine, but the verdict must be tested.
+    assert!(judged >= 1, "no seed calibrated with the wrong intrinsics");
 }
 
 /// Without background points the wand alone must carry the geometry: about
