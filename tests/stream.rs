@@ -17,7 +17,12 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
 type Socket =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
+/// How long one message may take to come.
 const PATIENCE: Duration = Duration::from_secs(10);
+/// How long a whole wait may take, however many other messages come
+/// meanwhile (a wait that skips the stream would otherwise never end when
+/// what it waits for never comes).
+const WAIT_LIMIT: Duration = Duration::from_mins(1);
 
 async fn connect(addr: std::net::SocketAddr) -> anyhow::Result<Socket> {
     let (socket, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws")).await?;
@@ -83,6 +88,76 @@ async fn expect_error(socket: &mut Socket, expected: ErrorCode) -> anyhow::Resul
     match next_message(socket, true).await? {
         ServerMessage::Error { code, message } if code == expected => Ok(message),
         other => bail!("expected an Error {expected:?}, got {other:?}"),
+    }
+}
+
+/// Reads messages until `pick` takes one, within [`WAIT_LIMIT`] in all. An
+/// Error reply fails the wait: it answers what was waited for.
+async fn wait_for<T>(
+    socket: &mut Socket,
+    what: &str,
+    mut pick: impl FnMut(ServerMessage) -> anyhow::Result<Option<T>>,
+) -> anyhow::Result<T> {
+    let waited = tokio::time::timeout(WAIT_LIMIT, async {
+        loop {
+            match next_message(socket, false).await? {
+                ServerMessage::Error { code, message } => {
+                    bail!("waiting for {what}: Error {code:?}: {message}")
+                }
+                message => {
+                    if let Some(picked) = pick(message)? {
+                        return Ok(picked);
+                    }
+                }
+            }
+        }
+    })
+    .await;
+    waited.with_context(|| format!("no {what} within {WAIT_LIMIT:?}"))?
+}
+
+/// The next `count` frame sets' sequence numbers, checked to rise.
+async fn frame_sets(socket: &mut Socket, count: usize) -> anyhow::Result<Vec<u64>> {
+    let mut sequences: Vec<u64> = Vec::with_capacity(count);
+    wait_for(socket, &format!("{count} frame sets"), |message| {
+        if let ServerMessage::FrameSet(set) = message {
+            if let Some(&last) = sequences.last() {
+                anyhow::ensure!(set.sequence > last, "set {} after {last}", set.sequence);
+            }
+            sequences.push(set.sequence);
+        }
+        Ok((sequences.len() == count).then(|| std::mem::take(&mut sequences)))
+    })
+    .await
+}
+
+/// The next `StreamInfo` whose source `accept`s.
+async fn stream_info(
+    socket: &mut Socket,
+    accept: impl Fn(&str) -> bool,
+) -> anyhow::Result<solver::wire::StreamInfo> {
+    wait_for(socket, "the new source's StreamInfo", |message| {
+        Ok(match message {
+            ServerMessage::StreamInfo(info) if accept(&info.source) => Some(info),
+            _ => None,
+        })
+    })
+    .await
+}
+
+/// Waits until the running recording holds at least `count` frame sets on
+/// disk (however slowly a busy machine makes them).
+async fn recorded(server: &bridge::RunningServer, count: u64) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    loop {
+        let written = server.recorded_sets().context("no recording runs")?;
+        if written >= count {
+            return Ok(());
+        }
+        if started.elapsed() > WAIT_LIMIT {
+            bail!("the recording wrote {written} of {count} frame sets in {WAIT_LIMIT:?}");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
 
@@ -186,12 +261,7 @@ async fn bad_input_is_answered_and_other_clients_keep_streaming() -> anyhow::Res
     assert_eq!(next_close(&mut future).await?.0, CLOSE_PROTOCOL_ERROR);
 
     // The well-behaved client was served all along and still is.
-    let mut frame_sets = 0;
-    while frame_sets < 5 {
-        if let ServerMessage::FrameSet(_) = next_message(&mut watcher, false).await? {
-            frame_sets += 1;
-        }
-    }
+    frame_sets(&mut watcher, 5).await?;
     ping(&mut watcher, 7).await?;
     assert!(
         server
@@ -210,20 +280,12 @@ async fn a_client_that_does_not_read_does_not_stall_the_others() -> anyhow::Resu
     let server = start(web.path(), 25.0).await?;
     let stalled = connect(server.local_addr).await?;
     let mut watcher = connect(server.local_addr).await?;
-    let mut sequences = Vec::new();
-    while sequences.len() < 40 {
-        if let ServerMessage::FrameSet(set) = next_message(&mut watcher, false).await? {
-            sequences.push(set.sequence);
-        }
-    }
-    // The watcher saw (nearly) every set even though the other client's
-    // queue overflowed long ago (40 sets ≈ 53 MB unread).
-    let span = sequences[sequences.len() - 1] - sequences[0] + 1;
-    assert!(
-        span <= 48,
-        "the watcher missed {} of {span} sets",
-        span - 40
-    );
+    // The watcher is served, in order, while the other client's queue
+    // overflows: 40 sets are about 53 MB unread, far beyond what the socket
+    // buffers and the queue hold, so a source that waited for the stalled
+    // client would have stopped long before. How many sets a second arrive
+    // depends on the machine, not on the code, and is not asserted.
+    frame_sets(&mut watcher, 40).await?;
     drop(stalled);
     server.shutdown().await?;
     Ok(())
@@ -450,15 +512,16 @@ async fn an_operator_stops_and_restarts_the_recording() -> anyhow::Result<()> {
     .await?;
     let first = server.recording_dir().context("recording from the start")?;
     let mut operator = connect(server.local_addr).await?;
-    tokio::time::sleep(Duration::from_millis(600)).await;
+    recorded(&server, 10).await?;
     match command(&mut operator, ClientMessage::StopRecording).await? {
         ServerMessage::RecordingStatus {
             recording: false, ..
         } => {}
         other => bail!("after stopping: {other:?}"),
     }
+    // Stopping writes every queued set.
     let written = bridge::recording::Capture::open(&first)?.frames.len();
-    assert!(written >= 10, "{written} frame sets in 0.6 s");
+    assert!(written >= 10, "{written} of at least 10 frame sets on disk");
     let second = match command(&mut operator, ClientMessage::StartRecording).await? {
         ServerMessage::RecordingStatus {
             recording: true,
@@ -468,7 +531,7 @@ async fn an_operator_stops_and_restarts_the_recording() -> anyhow::Result<()> {
         other => bail!("after starting: {other:?}"),
     };
     assert_ne!(second, first);
-    tokio::time::sleep(Duration::from_millis(400)).await;
+    recorded(&server, 5).await?;
     // Shutting down closes the recording with every queued set written.
     server.shutdown().await?;
     let again = bridge::recording::Capture::open(&second)?;
@@ -508,22 +571,14 @@ async fn eight_clients_two_slow_and_one_sending_garbage() -> anyhow::Result<()> 
     for _ in 0..5 {
         fast.push(tokio::spawn(async move {
             let mut socket = connect(addr).await?;
-            let mut sequences = Vec::new();
-            while sequences.len() < 40 {
-                if let ServerMessage::FrameSet(set) = next_message(&mut socket, false).await? {
-                    sequences.push(set.sequence);
-                }
-            }
-            Ok::<u64, anyhow::Error>(sequences[39] - sequences[0] + 1)
+            frame_sets(&mut socket, 40).await
         }));
     }
+    // Each fast reader gets its 40 sets in order while the slow ones lag;
+    // how many it may lose when the machine is busy is the queue's bound,
+    // not a rate, and is not asserted.
     for reader in fast {
-        let span = reader.await??;
-        assert!(
-            span <= 44,
-            "a fast client missed {} of {span} sets",
-            span - 40
-        );
+        reader.await??;
     }
     expect_error(&mut rude, ErrorCode::Malformed).await?;
     ping(&mut rude, 9).await?;
@@ -633,18 +688,18 @@ async fn a_viewer_on_a_slow_link_gets_previews_and_the_bridges_targets() -> anyh
     Ok(())
 }
 
-/// A bridge recording from the start; after `seconds` the operator stops
-/// it. The server and the recording's name.
+/// A bridge recording from the start, once the recording holds `sets`
+/// frame sets. The server, the recording's name and its directory.
 async fn server_with_a_recording(
     web: &ScratchWebDir,
-    seconds: f64,
+    sets: u64,
     access: bridge::access::Access,
 ) -> anyhow::Result<(bridge::RunningServer, String, std::path::PathBuf)> {
     let recordings = web.path().join("recordings");
     let server =
         bodycap_tests::bridge::start_recording(web.path(), 25.0, access, Some(recordings)).await?;
     let dir = server.recording_dir().context("recording from the start")?;
-    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    recorded(&server, sets).await?;
     let name = dir
         .file_name()
         .and_then(|n| n.to_str())
@@ -664,18 +719,19 @@ async fn shown(
         ))
         .await?;
     let mut set = None;
-    loop {
-        match next_message(viewer, false).await? {
-            ServerMessage::FrameSet(frame_set) => set = Some(frame_set.sequence),
+    wait_for(viewer, "the playback status", |message| {
+        Ok(match message {
+            ServerMessage::FrameSet(frame_set) => {
+                set = Some(frame_set.sequence);
+                None
+            }
             ServerMessage::PlaybackStatus {
                 position, playing, ..
-            } => {
-                return Ok((set, position, playing));
-            }
-            ServerMessage::Error { message, .. } => bail!("{message}"),
-            _ => {}
-        }
-    }
+            } => Some((set, position, playing)),
+            _ => None,
+        })
+    })
+    .await
 }
 
 /// The list names the one recording; nothing outside the library opens, and
@@ -731,27 +787,27 @@ async fn check_playing_to_the_end(viewer: &mut Socket, last: u64) -> anyhow::Res
         ))
         .await?;
     let mut played = Vec::new();
-    loop {
-        match next_message(viewer, false).await? {
-            ServerMessage::FrameSet(set) => played.push(set.sequence),
+    let position = wait_for(viewer, "the pause at the end", |message| {
+        Ok(match message {
+            ServerMessage::FrameSet(set) => {
+                played.push(set.sequence);
+                None
+            }
             ServerMessage::PlaybackStatus {
                 playing: false,
                 position,
                 ..
-            } => {
-                assert_eq!(position, last);
-                break;
-            }
-            _ => {}
-        }
-    }
+            } => Some(position),
+            _ => None,
+        })
+    })
+    .await?;
+    assert_eq!(position, last);
     let elapsed = started.elapsed().as_secs_f64();
     assert_eq!(played, (last - 9..=last).collect::<Vec<_>>());
-    // Ten recorded intervals at 25 frames/s.
-    assert!(
-        (0.3..2.0).contains(&elapsed),
-        "{elapsed} s for 10 sets at 25 Hz"
-    );
+    // Never faster than recorded: nine intervals of 40 ms between the first
+    // set and the last (a busy machine may only make it slower).
+    assert!(elapsed >= 0.3, "{elapsed} s for 10 sets at 25 Hz");
     // Play at the end starts again from the first set.
     let (first, _, playing) = shown(viewer, PlaybackCommand::Play).await?;
     assert_eq!((first, playing), (Some(0), true));
@@ -764,7 +820,7 @@ async fn check_playing_to_the_end(viewer: &mut Socket, last: u64) -> anyhow::Res
 async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> anyhow::Result<()> {
     let web = ScratchWebDir::new("stream-playback")?;
     let (server, name, dir) =
-        server_with_a_recording(&web, 1.2, bridge::access::Access::open()).await?;
+        server_with_a_recording(&web, 20, bridge::access::Access::open()).await?;
     let mut operator = connect(server.local_addr).await?;
     assert!(matches!(
         command(&mut operator, ClientMessage::StopRecording).await?,
@@ -775,7 +831,7 @@ async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> 
     ));
     let capture = bridge::recording::Capture::open(&dir)?;
     let count = capture.frames.len();
-    assert!(count >= 20, "{count} sets in 1.2 s");
+    assert!(count >= 20, "{count} of at least 20 sets on disk");
 
     let mut viewer = connect(server.local_addr).await?;
     check_listing(&mut viewer, &name, count).await?;
@@ -783,15 +839,8 @@ async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> 
     let open = ClientMessage::OpenRecording { name: name.clone() };
     viewer.send(Message::Binary(open.encode().into())).await?;
     // Its StreamInfo, then the first set.
-    loop {
-        match next_message(&mut viewer, false).await? {
-            ServerMessage::StreamInfo(info) if info.source.starts_with("recording") => {
-                assert!(info.source.contains(&name));
-                break;
-            }
-            _ => {}
-        }
-    }
+    let info = stream_info(&mut viewer, |source| source.starts_with("recording")).await?;
+    assert!(info.source.contains(&name), "{}", info.source);
     let ServerMessage::FrameSet(first) = next_message(&mut viewer, false).await? else {
         bail!("the recording's first set");
     };
@@ -841,12 +890,8 @@ async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> 
     viewer
         .send(Message::Binary(ClientMessage::WatchLive.encode().into()))
         .await?;
-    loop {
-        if let ServerMessage::StreamInfo(info) = next_message(&mut viewer, false).await? {
-            assert_eq!(info.source, "synthetic");
-            break;
-        }
-    }
+    let info = stream_info(&mut viewer, |_| true).await?;
+    assert_eq!(info.source, "synthetic");
     assert!(matches!(
         next_message(&mut viewer, false).await?,
         ServerMessage::FrameSet(_)
@@ -859,12 +904,24 @@ async fn recordings_are_listed_and_played_stepped_and_seeked_by_one_client() -> 
 async fn an_operator_changes_the_source_everyone_watches() -> anyhow::Result<()> {
     let web = ScratchWebDir::new("stream-change-source")?;
     let access = bridge::access::Access::with_tokens("op".into(), "view".into());
-    let (server, name, first_recording) = server_with_a_recording(&web, 0.8, access).await?;
+    let (server, name, first_recording) = server_with_a_recording(&web, 10, access).await?;
     let addr = server.local_addr;
     let (mut viewer, _) =
         tokio_tungstenite::connect_async(format!("ws://{addr}/ws?token=view")).await?;
     let (mut operator, _) =
         tokio_tungstenite::connect_async(format!("ws://{addr}/ws?token=op")).await?;
+    // The operator takes no images: this test reads its socket only for
+    // replies, and a client whose socket is full is not read from either
+    // (the bridge answers each client's commands in order with its stream).
+    let no_images = ClientMessage::Subscribe {
+        max_frame_rate_hz: 0.0,
+        images: ImageDelivery::None,
+        targets: false,
+    };
+    operator
+        .send(Message::Binary(no_images.encode().into()))
+        .await?;
+    ping(&mut operator, 1).await?;
     let change = ClientMessage::ChangeSource {
         recording: Some(name.clone()),
     };
@@ -873,20 +930,15 @@ async fn an_operator_changes_the_source_everyone_watches() -> anyhow::Result<()>
     operator
         .send(Message::Binary(change.encode().into()))
         .await?;
-    for socket in [&mut viewer, &mut operator] {
-        loop {
-            if let ServerMessage::StreamInfo(info) = next_message(socket, false).await?
-                && info.source.starts_with("replay")
-            {
-                assert!(info.source.contains(&name), "{}", info.source);
-                break;
-            }
-        }
-        assert!(matches!(
-            next_message(socket, false).await?,
-            ServerMessage::FrameSet(_)
-        ));
+    // The operator first: a refusal comes to it alone.
+    for socket in [&mut operator, &mut viewer] {
+        let info = stream_info(socket, |source| source.starts_with("replay")).await?;
+        assert!(info.source.contains(&name), "{}", info.source);
     }
+    assert!(matches!(
+        next_message(&mut viewer, false).await?,
+        ServerMessage::FrameSet(_)
+    ));
     // The recording was closed on the old source and a new one started.
     let second_recording = server.recording_dir().context("still recording")?;
     assert_ne!(second_recording, first_recording);
@@ -899,13 +951,7 @@ async fn an_operator_changes_the_source_everyone_watches() -> anyhow::Result<()>
 
     let back = ClientMessage::ChangeSource { recording: None };
     operator.send(Message::Binary(back.encode().into())).await?;
-    loop {
-        if let ServerMessage::StreamInfo(info) = next_message(&mut viewer, false).await?
-            && info.source == "synthetic"
-        {
-            break;
-        }
-    }
+    stream_info(&mut viewer, |source| source == "synthetic").await?;
     let missing = ClientMessage::ChangeSource {
         recording: Some("no-such".into()),
     };

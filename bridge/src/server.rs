@@ -180,6 +180,13 @@ impl RunningServer {
         self.state.recorder.account().map(|(_, _, dir)| dir)
     }
 
+    /// Frame sets the running recording has written to disk so far, if one
+    /// runs.
+    #[must_use]
+    pub fn recorded_sets(&self) -> Option<u64> {
+        self.state.recorder.account().map(|(written, _, _)| written)
+    }
+
     /// Serves until `signal` completes, then shuts down as [`Self::shutdown`];
     /// returns early if the server fails.
     pub async fn serve_until(mut self, signal: impl Future<Output = ()>) -> std::io::Result<()> {

@@ -17,7 +17,7 @@
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
 
@@ -29,6 +29,11 @@ const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// The Khronos glTF validator, from npm.
 const GLTF_VALIDATOR_VERSION: &str = "2.0.0-dev.3.10";
 const CHROMIUM: &str = "/usr/bin/chromium";
+/// The longest each test step may run, building included (about three
+/// times what a fresh two-core machine takes).
+const NATIVE_TESTS_LIMIT: Duration = Duration::from_mins(40);
+const WASM_TESTS_LIMIT: Duration = Duration::from_mins(15);
+const BROWSER_TESTS_LIMIT: Duration = Duration::from_mins(20);
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args_os().skip(1);
@@ -132,10 +137,12 @@ impl Xtask {
 
         step("native unit and integration tests");
         let bvh_check = self.root.join("target/bvh-check");
-        run(self
-            .cargo()
-            .args(["test", "--release", "--workspace", "--exclude", "web"])
-            .env("BODYCAP_BVH_CHECK_DIR", &bvh_check))?;
+        run_within(
+            self.cargo()
+                .args(["test", "--release", "--workspace", "--exclude", "web"])
+                .env("BODYCAP_BVH_CHECK_DIR", &bvh_check),
+            NATIVE_TESTS_LIMIT,
+        )?;
 
         step("the fitted BVH through an independent reader (PyPI bvhio)");
         let python = self.python_env(&["bvhio"])?;
@@ -146,35 +153,39 @@ impl Xtask {
         self.check_gltf(&bvh_check)?;
 
         step("solver tests compiled to wasm, in headless Chromium");
-        run(self
-            .cargo()
-            .args([
-                "test",
-                "--release",
-                "--package",
-                "solver",
-                "--target",
-                WASM_TARGET,
-            ])
-            .env("CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER", &runner)
-            .env("CHROMEDRIVER", CHROMEDRIVER)
-            .env("WASM_BINDGEN_TEST_TIMEOUT", "300"))?;
+        run_within(
+            self.cargo()
+                .args([
+                    "test",
+                    "--release",
+                    "--package",
+                    "solver",
+                    "--target",
+                    WASM_TARGET,
+                ])
+                .env("CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER", &runner)
+                .env("CHROMEDRIVER", CHROMEDRIVER)
+                .env("WASM_BINDGEN_TEST_TIMEOUT", "300"),
+            WASM_TESTS_LIMIT,
+        )?;
 
         step("browser end-to-end tests (WebGPU and WebGL2)");
-        run(self
-            .cargo()
-            .args([
-                "test",
-                "--release",
-                "--package",
-                "bodycap-tests",
-                "--test",
-                "browser",
-            ])
-            .args(["--", "--ignored", "--test-threads=1", "--nocapture"])
-            .env("BODYCAP_WEB_DIR", &dist)
-            .env("CHROMEDRIVER", CHROMEDRIVER)
-            .env("CHROMIUM", CHROMIUM))?;
+        run_within(
+            self.cargo()
+                .args([
+                    "test",
+                    "--release",
+                    "--package",
+                    "bodycap-tests",
+                    "--test",
+                    "browser",
+                ])
+                .args(["--", "--ignored", "--test-threads=1", "--nocapture"])
+                .env("BODYCAP_WEB_DIR", &dist)
+                .env("CHROMEDRIVER", CHROMEDRIVER)
+                .env("CHROMIUM", CHROMIUM),
+            BROWSER_TESTS_LIMIT,
+        )?;
 
         step(&format!(
             "all tests passed in {:.0} s",
@@ -412,6 +423,72 @@ fn run(command: &mut Command) -> anyhow::Result<()> {
         bail!("{command:?} failed ({status})");
     }
     Ok(())
+}
+
+/// [`run`], stopped (with everything it started) once it has run for
+/// `limit`: a hanging test fails the run with its step named, rather than
+/// holding CI until its own time-out.
+fn run_within(command: &mut Command, limit: Duration) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let mut child = command
+        .spawn()
+        .with_context(|| format!("cannot start {}", command.get_program().display()))?;
+    loop {
+        if let Some(status) = child.try_wait()? {
+            if !status.success() {
+                bail!("{command:?} failed ({status})");
+            }
+            return Ok(());
+        }
+        if started.elapsed() > limit {
+            // The test binaries and browsers cargo started, then cargo.
+            let mut doomed = descendants(child.id());
+            doomed.push(child.id());
+            for pid in doomed {
+                let _ = Command::new("kill")
+                    .args(["-KILL", &pid.to_string()])
+                    .status();
+            }
+            let _ = child.wait();
+            bail!(
+                "{command:?} was stopped after {} min: a test hangs (the one reported above \
+                 as running for over 60 seconds)",
+                limit.as_secs() / 60
+            );
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}
+
+/// Every process below `root`, from `/proc` (none where it cannot be read).
+fn descendants(root: u32) -> Vec<u32> {
+    let parents: Vec<(u32, u32)> = std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|entry| {
+            let pid: u32 = entry.file_name().to_str()?.parse().ok()?;
+            let stat = std::fs::read_to_string(entry.path().join("stat")).ok()?;
+            // `pid (name) state ppid …`; the name may hold spaces and parens.
+            let after_name = &stat[stat.rfind(')')? + 1..];
+            let parent = after_name.split_whitespace().nth(1)?.parse().ok()?;
+            Some((pid, parent))
+        })
+        .collect();
+    let mut found = vec![root];
+    let mut index = 0;
+    while index < found.len() {
+        let parent = found[index];
+        found.extend(
+            parents
+                .iter()
+                .filter(|&&(_, p)| p == parent)
+                .map(|&(pid, _)| pid),
+        );
+        index += 1;
+    }
+    found.remove(0);
+    found
 }
 
 fn ensure_wasm_target(root: &Path) -> anyhow::Result<()> {
