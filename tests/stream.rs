@@ -340,6 +340,69 @@ async fn the_web_app_is_served_over_http() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Issue 24, finding 13: requests whose headers never finish (and
+/// connections that never send one) are closed after the header time-out,
+/// and held ones do not delay the shutdown.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn incomplete_requests_are_timed_out_and_do_not_hold_the_shutdown() -> anyhow::Result<()> {
+    let web = ScratchWebDir::new("slowloris")?;
+    let server = start(web.path(), 25.0).await?;
+    let addr = server.local_addr;
+    let mut held = Vec::new();
+    for index in 0..40 {
+        let mut stream = tokio::net::TcpStream::connect(addr).await?;
+        if index % 2 == 0 {
+            // A request line and part of a header, then nothing.
+            stream
+                .write_all(
+                    format!(
+                        "GET / HTTP/1.1\r\nHost: 127.0.0.1:{}\r\nX-Slow",
+                        addr.port()
+                    )
+                    .as_bytes(),
+                )
+                .await?;
+        }
+        held.push(stream);
+    }
+    // The server closes each (with or without a 408) within the time-out
+    // and some slack; the read would otherwise wait for ever.
+    let limit = bridge::server::HEADER_TIMEOUT + Duration::from_secs(10);
+    for (index, stream) in held.iter_mut().enumerate() {
+        let mut rest = Vec::new();
+        tokio::time::timeout(limit, stream.read_to_end(&mut rest))
+            .await
+            .with_context(|| format!("connection {index} still open after {limit:?}"))??;
+        let text = String::from_utf8_lossy(&rest);
+        assert!(
+            rest.is_empty() || text.starts_with("HTTP/1.1 408"),
+            "connection {index}: {text}"
+        );
+    }
+    // The server still serves.
+    let mut watcher = connect(addr).await?;
+    frame_sets(&mut watcher, 2).await?;
+
+    // Fresh incomplete requests, then a shutdown: it ends within its limit
+    // (the test allows slack for a busy machine), not after the time-out.
+    let mut again = Vec::new();
+    for _ in 0..20 {
+        let mut stream = tokio::net::TcpStream::connect(addr).await?;
+        stream.write_all(b"GET / HTTP/1.1\r\nHost: 127.").await?;
+        again.push(stream);
+    }
+    let asked = std::time::Instant::now();
+    tokio::time::timeout(bridge::server::HEADER_TIMEOUT, server.shutdown())
+        .await
+        .context("the shutdown waited for incomplete requests")??;
+    println!(
+        "shutdown with 20 incomplete requests and a client: {:.0} ms",
+        asked.elapsed().as_secs_f64() * 1e3
+    );
+    drop(again);
+    Ok(())
+}
+
 /// DNS rebinding (issue 24, finding 14): a page of `attacker.example`, its
 /// name pointed at 127.0.0.1, sends `Host` and `Origin` naming itself. The
 /// loopback bridge refuses the handshake and the static files with 403.

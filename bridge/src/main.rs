@@ -155,7 +155,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         recordings: args.record,
     };
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
-    runtime.block_on(async {
+    let served = runtime.block_on(async {
         // Listen before announcing the address, so that a Ctrl-C right after
         // the announcement already shuts down cleanly.
         let stop = stop_signal()?;
@@ -177,7 +177,11 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             ),
         };
         server.serve_until(stop).await.context("the server failed")
-    })
+    });
+    // Whatever still runs (a blocking read of a camera that stopped
+    // delivering) does not hold the process.
+    runtime.shutdown_timeout(std::time::Duration::from_millis(200));
+    served
 }
 
 /// Completes on Ctrl-C (SIGINT) or SIGTERM; the handlers are installed when

@@ -153,9 +153,20 @@ pub struct RunningServer {
 impl RunningServer {
     /// Stops accepting, closes every connection, closes the recording (every
     /// queued set written) and waits for the server task.
+    ///
+    /// Connections get [`SHUTDOWN_GRACE`], clients their close handshake
+    /// within what is left of [`SHUTDOWN_LIMIT`]; only the recording's queue
+    /// is waited for in full (it holds a few seconds of video at most, and
+    /// is never dropped).
     pub async fn shutdown(mut self) -> std::io::Result<()> {
+        let deadline = tokio::time::Instant::now() + SHUTDOWN_LIMIT;
         self.stopping.send_replace(true);
-        let served = (&mut self.task).await;
+        let served = if let Ok(served) = tokio::time::timeout_at(deadline, &mut self.task).await {
+            served
+        } else {
+            self.task.abort();
+            Ok(Ok(()))
+        };
         let state = Arc::clone(&self.state);
         let closed = tokio::task::spawn_blocking(move || {
             let source = state.sources.borrow().clone();
@@ -170,7 +181,7 @@ impl RunningServer {
         }
         // Let every client finish its close handshake before the runtime goes.
         drop(self.state);
-        let _ = tokio::time::timeout(2 * CLOSE_TIMEOUT, self.all_gone.recv()).await;
+        let _ = tokio::time::timeout_at(deadline, self.all_gone.recv()).await;
         served.unwrap_or_else(|error| Err(std::io::Error::other(error)))
     }
 
@@ -263,17 +274,7 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
             host_guard,
         ))
         .with_state(Arc::clone(&state));
-    let task = tokio::spawn(async move {
-        axum::serve(
-            listener,
-            app.into_make_service_with_connect_info::<SocketAddr>(),
-        )
-        .with_graceful_shutdown(async {
-            let mut stopping = stopping_signal;
-            let _ = stopping.wait_for(|&stop| stop).await;
-        })
-        .await
-    });
+    let task = tokio::spawn(serve_connections(listener, app, stopping_signal));
     Ok(RunningServer {
         local_addr,
         state: Arc::clone(&state),
@@ -282,6 +283,100 @@ pub async fn serve(config: ServeConfig) -> Result<RunningServer, ServeError> {
         all_gone,
         task,
     })
+}
+
+/// How long a client may take to send a request's headers, from its first
+/// byte (or from the connection) to the blank line; then the connection is
+/// closed. Incomplete requests would otherwise hold a connection for ever.
+pub const HEADER_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// How long [`RunningServer::shutdown`] takes at most, the recording's
+/// queue aside.
+pub const SHUTDOWN_LIMIT: Duration = Duration::from_secs(1);
+
+/// How long connections may take to finish once the server stops, before
+/// they are dropped (a request still arriving, a response still leaving).
+pub const SHUTDOWN_GRACE: Duration = Duration::from_millis(500);
+
+/// Accepts and serves HTTP/1 connections (upgrades to WebSocket included)
+/// until `stopping`; then stops accepting, lets the open connections finish
+/// within [`SHUTDOWN_GRACE`] and drops the rest.
+async fn serve_connections(
+    listener: tokio::net::TcpListener,
+    app: Router,
+    mut stopping: watch::Receiver<bool>,
+) -> std::io::Result<()> {
+    let mut connections = tokio::task::JoinSet::new();
+    loop {
+        tokio::select! {
+            () = stopped(&mut stopping) => break,
+            Some(_) = connections.join_next() => {}
+            accepted = listener.accept() => match accepted {
+                Ok((stream, peer)) => {
+                    connections.spawn(serve_connection(stream, peer, app.clone(), stopping.clone()));
+                }
+                // Out of descriptors and the like: the listener stays, the
+                // next accept may succeed.
+                Err(error) => {
+                    tracing::warn!(%error, "accepting a connection failed");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+            },
+        }
+    }
+    drop(listener);
+    let finished = tokio::time::timeout(SHUTDOWN_GRACE, async {
+        while connections.join_next().await.is_some() {}
+    })
+    .await;
+    if finished.is_err() {
+        tracing::info!(
+            connections = connections.len(),
+            "connections still open at shutdown were dropped"
+        );
+        connections.shutdown().await;
+    }
+    Ok(())
+}
+
+/// Completes once `stopping` turns `true` (or its sender is gone).
+async fn stopped(stopping: &mut watch::Receiver<bool>) {
+    let _ = stopping.wait_for(|&stop| stop).await;
+}
+
+/// One connection: its requests through `app` (which sees the peer as
+/// `ConnectInfo`), headers within [`HEADER_TIMEOUT`]; on `stopping`, no
+/// further request on it.
+async fn serve_connection(
+    stream: tokio::net::TcpStream,
+    peer: SocketAddr,
+    app: Router,
+    mut stopping: watch::Receiver<bool>,
+) {
+    let service = hyper::service::service_fn(move |mut request: hyper::Request<_>| {
+        request.extensions_mut().insert(ConnectInfo(peer));
+        tower_service::Service::call(&mut app.clone(), request)
+    });
+    let mut builder = hyper::server::conn::http1::Builder::new();
+    builder
+        .timer(hyper_util::rt::TokioTimer::new())
+        .header_read_timeout(HEADER_TIMEOUT);
+    let connection = builder
+        .serve_connection(hyper_util::rt::TokioIo::new(stream), service)
+        .with_upgrades();
+    tokio::pin!(connection);
+    tokio::select! {
+        served = connection.as_mut() => {
+            if let Err(error) = served {
+                tracing::debug!(%peer, %error, "connection ended");
+            }
+        }
+        () = stopped(&mut stopping) => {
+            connection.as_mut().graceful_shutdown();
+            // The caller drops it after the grace.
+            let _ = connection.await;
+        }
+    }
 }
 
 /// The slowest frame rate a source runs at and a client may ask for,

@@ -750,12 +750,25 @@ fn run_cameras(
     );
 }
 
+/// How long a stopped source's thread may take to end before it is left
+/// to end on its own (a camera that no longer delivers blocks its read).
+const SOURCE_STOP_WAIT: Duration = Duration::from_millis(500);
+
 impl Drop for RunningSource {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take()
-            && thread.join().is_err()
-        {
+        let Some(thread) = self.thread.take() else {
+            return;
+        };
+        let asked = Instant::now();
+        while !thread.is_finished() && asked.elapsed() < SOURCE_STOP_WAIT {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if !thread.is_finished() {
+            tracing::warn!(
+                "the source thread did not stop within {SOURCE_STOP_WAIT:?}; it is left to end on its own"
+            );
+        } else if thread.join().is_err() {
             tracing::error!("the source thread panicked");
         }
     }

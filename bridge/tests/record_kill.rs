@@ -41,18 +41,16 @@ fn a_recording_killed_with_sigkill_keeps_its_frames() -> anyhow::Result<()> {
     BufReader::new(stdout).read_line(&mut line)?;
     anyhow::ensure!(line.contains("http://"), "unexpected first line {line:?}");
     let started = Instant::now();
-    std::thread::sleep(Duration::from_secs(3));
+    std::thread::sleep(Duration::from_secs(2));
+    let dir = recording_in(&recordings)?;
+    // Everything on disk a second before the kill is kept (counted so,
+    // rather than from the frame rate, which a busy machine does not keep).
+    let promised = Capture::open(&dir)?.frames.len();
+    std::thread::sleep(Duration::from_secs(1));
     let recorded_for = started.elapsed();
     child.kill()?; // SIGKILL on Unix: no chance to close anything.
     child.wait()?;
-    let dir = std::fs::read_dir(&recordings)?
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .find(|p| p.join("capture.json").is_file())
-        .ok_or_else(|| anyhow::anyhow!("no recording in {}", recordings.display()))?;
     let capture = Capture::open(&dir)?;
-    // Everything written more than a second before the kill: 25 frames/s.
-    let promised = ((recorded_for.as_secs_f64() - 1.0) * 25.0).floor() as usize;
     println!(
         "killed after {:.1} s: {} frame sets kept ({} promised), {} torn lines skipped",
         recorded_for.as_secs_f64(),
@@ -60,6 +58,7 @@ fn a_recording_killed_with_sigkill_keeps_its_frames() -> anyhow::Result<()> {
         promised,
         capture.skipped.len()
     );
+    assert!(promised > 0, "nothing recorded in 2 s");
     assert!(
         capture.frames.len() >= promised,
         "{} < {promised}",
@@ -118,6 +117,99 @@ fn a_recording_killed_with_sigkill_keeps_its_frames() -> anyhow::Result<()> {
         started.elapsed()
     );
     drop(replay);
+    let _ = std::fs::remove_dir_all(&scratch);
+    Ok(())
+}
+
+/// The recording under `recordings` (the first with a header).
+fn recording_in(recordings: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
+    std::fs::read_dir(recordings)?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .find(|p| p.join("capture.json").is_file())
+        .ok_or_else(|| anyhow::anyhow!("no recording in {}", recordings.display()))
+}
+
+/// Issue 24: SIGTERM ends a recording bridge within 2 s, even with
+/// incomplete HTTP requests and a WebSocket client that never reads held
+/// open, and the recording is closed cleanly (no torn line).
+#[test]
+fn sigterm_stops_a_busy_bridge_promptly_and_closes_its_recording() -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let scratch = std::env::temp_dir().join(format!("bodycap-sigterm-{}", std::process::id()));
+    let web = scratch.join("web");
+    std::fs::create_dir_all(&web)?;
+    std::fs::write(web.join("index.html"), "<!doctype html><title>test</title>")?;
+    let recordings = scratch.join("recordings");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bodycap"))
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--fps",
+            "25",
+            "--record",
+        ])
+        .arg(&recordings)
+        .arg("--web-dir")
+        .arg(&web)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()?;
+    let stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow::anyhow!("no stdout"))?;
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line)?;
+    let addr = line
+        .split("http://")
+        .nth(1)
+        .and_then(|rest| rest.split('/').next())
+        .ok_or_else(|| anyhow::anyhow!("no address in {line:?}"))?
+        .to_owned();
+    let mut held = Vec::new();
+    for _ in 0..10 {
+        let mut stream = std::net::TcpStream::connect(&addr)?;
+        stream.write_all(b"GET / HTTP/1.1\r\nHost: 127.0.0.1")?;
+        held.push(stream);
+    }
+    // A WebSocket handshake, then never a read: its socket fills up.
+    let mut silent = std::net::TcpStream::connect(&addr)?;
+    write!(
+        silent,
+        "GET /ws HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n"
+    )?;
+    held.push(silent);
+    let dir = recording_in(&recordings)?;
+    let deadline = Instant::now() + Duration::from_mins(1);
+    while Capture::open(&dir)?.frames.len() < 10 {
+        anyhow::ensure!(Instant::now() < deadline, "fewer than 10 sets in 60 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()?;
+    anyhow::ensure!(status.success(), "kill -TERM failed");
+    let asked = Instant::now();
+    let exit = loop {
+        if let Some(exit) = child.try_wait()? {
+            break exit;
+        }
+        if asked.elapsed() > Duration::from_secs(10) {
+            child.kill()?;
+            anyhow::bail!("still running 10 s after SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let took = asked.elapsed();
+    println!("SIGTERM to exit: {:.0} ms", took.as_secs_f64() * 1e3);
+    assert!(exit.success(), "{exit}");
+    assert!(took < Duration::from_secs(2), "{took:?} after SIGTERM");
+    let capture = Capture::open(&dir)?;
+    assert!(capture.frames.len() >= 10 && capture.skipped.is_empty());
+    drop(held);
     let _ = std::fs::remove_dir_all(&scratch);
     Ok(())
 }
