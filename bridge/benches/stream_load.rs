@@ -21,6 +21,11 @@
 //! on CPU over the wall time, from `/proc/PID/stat`); and what the
 //! recorder wrote and lost.
 //!
+//! The bridge's resident memory is sampled every [`RSS_INTERVAL`] and
+//! printed as a curve, with its spread after the warm-up (the first sixth
+//! of the run, at least 10 s): a soak is this benchmark run long,
+//! `BODYCAP_LOAD_SECONDS=600`.
+//!
 //! `cargo bench -p bridge --bench stream_load`
 
 use std::io::{BufRead as _, BufReader};
@@ -141,6 +146,34 @@ async fn recorder_account(addr: &str) -> anyhow::Result<(u64, u64)> {
 
 /// CPU time of process `pid` so far, all its threads (`/proc/PID/stat`'s
 /// user and system time, in the kernel's 100 Hz ticks), nanoseconds.
+/// How often the bridge's resident memory is sampled.
+const RSS_INTERVAL: Duration = Duration::from_secs(10);
+
+/// The resident set of process `pid`, bytes (`VmRSS` of `/proc/PID/status`).
+fn rss_bytes(pid: u32) -> anyhow::Result<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+    let kib: u64 = text
+        .lines()
+        .find_map(|line| line.strip_prefix("VmRSS:"))
+        .and_then(|rest| rest.trim().trim_end_matches("kB").trim().parse().ok())
+        .context("no VmRSS")?;
+    Ok(kib * 1024)
+}
+
+/// Samples the resident memory of `pid` every [`RSS_INTERVAL`] until
+/// `until`: (seconds since the start, bytes).
+fn sample_rss(pid: u32, until: Instant) -> Vec<(f64, u64)> {
+    let started = Instant::now();
+    let mut samples = Vec::new();
+    while Instant::now() < until {
+        if let Ok(bytes) = rss_bytes(pid) {
+            samples.push((started.elapsed().as_secs_f64(), bytes));
+        }
+        std::thread::sleep(RSS_INTERVAL.min(until.saturating_duration_since(Instant::now())));
+    }
+    samples
+}
+
 fn cpu_ns(pid: u32) -> anyhow::Result<u64> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
     // Fields after the command name in parentheses: state is the first,
@@ -245,6 +278,7 @@ fn main() -> anyhow::Result<()> {
         .build()?;
     let (cpu_start, wall_start) = (cpu_ns(pid)?, Instant::now());
     let until = Instant::now() + Duration::from_secs(seconds);
+    let rss = std::thread::spawn(move || sample_rss(pid, until));
     let mut results = runtime.block_on(async {
         let clients = if with_preview { CLIENTS + 1 } else { CLIENTS };
         let tasks: Vec<_> = (0..clients)
@@ -260,6 +294,9 @@ fn main() -> anyhow::Result<()> {
         Ok::<_, anyhow::Error>(results)
     })?;
     let cpu = (cpu_ns(pid)? - cpu_start) as f64 / wall_start.elapsed().as_nanos() as f64;
+    let rss = rss
+        .join()
+        .map_err(|_| anyhow::anyhow!("the memory sampler panicked"))?;
     // The recorder's account, from an operator's StopRecording.
     let status = if record {
         runtime.block_on(recorder_account(&addr))?
@@ -306,6 +343,39 @@ fn main() -> anyhow::Result<()> {
         status.0,
         status.1
     );
+    report_rss(&rss, seconds);
     let _ = std::fs::remove_dir_all(&scratch);
     Ok(())
+}
+
+/// The memory curve, and its spread after the warm-up around its mean.
+fn report_rss(samples: &[(f64, u64)], seconds: u64) {
+    let curve: Vec<String> = samples
+        .iter()
+        .map(|(t, bytes)| format!("{t:.0} s {:.0} MB", *bytes as f64 / 1e6))
+        .collect();
+    println!(
+        "bridge RSS every {} s: {}",
+        RSS_INTERVAL.as_secs(),
+        curve.join(", ")
+    );
+    let warm_up_s = (seconds as f64 / 6.0).max(10.0);
+    let settled: Vec<f64> = samples
+        .iter()
+        .filter(|(t, _)| *t >= warm_up_s)
+        .map(|&(_, bytes)| bytes as f64)
+        .collect();
+    if settled.len() >= 2 {
+        let mean = settled.iter().sum::<f64>() / settled.len() as f64;
+        let (low, high) = settled
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), &v| (l.min(v), h.max(v)));
+        println!(
+            "after the {warm_up_s:.0} s warm-up: RSS {:.0} MB mean, {:+.1} % to {:+.1} % of it over {} samples",
+            mean / 1e6,
+            (low / mean - 1.0) * 100.0,
+            (high / mean - 1.0) * 100.0,
+            settled.len()
+        );
+    }
 }

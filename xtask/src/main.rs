@@ -7,6 +7,8 @@
 //!   browser end-to-end tests.
 //! - `cargo xtask build` builds the web app into `target/dist` only.
 //! - `cargo xtask lint` checks formatting and runs clippy natively and for wasm.
+//! - `cargo xtask fuzz [--seconds N] [TARGET…]` runs the fuzz targets
+//!   (`tests/fuzz.rs`) for N seconds each.
 //!
 //! Each installs what it lacks where it can (the wasm32 target through rustup;
 //! Chromium, chromedriver and libclang through apt-get when running as root)
@@ -50,6 +52,7 @@ fn main() -> anyhow::Result<()> {
         "lint" => xtask.lint(),
         "bench-detect" => xtask.bench_detect(),
         "bench-calibrate" => xtask.bench_calibrate(),
+        "fuzz" => xtask.fuzz(&rest),
         _ => {
             eprintln!(
                 "usage: cargo xtask <task>\n\n\
@@ -60,7 +63,8 @@ fn main() -> anyhow::Result<()> {
                  build         build the web app into target/dist\n  \
                  lint          rustfmt check and clippy (native and wasm)\n  \
                  bench-detect  detection benchmark, then OpenCV on the same frames\n  \
-                 bench-calibrate  calibration benchmark, then scipy and Ceres (pycolmap) on the same problems"
+                 bench-calibrate  calibration benchmark, then scipy and Ceres (pycolmap) on the same problems\n  \
+                 fuzz [--seconds N] [TARGET…]  run every fuzz target (or those named) for N s each (default 60)"
             );
             if task.is_empty() || task == "help" || task == "--help" {
                 Ok(())
@@ -192,6 +196,49 @@ impl Xtask {
             started.elapsed().as_secs_f64()
         ));
         Ok(())
+    }
+
+    /// The fuzz targets of `tests/fuzz.rs`, one after another, each for
+    /// `--seconds` (bolero's random engine; the counts are printed).
+    fn fuzz(&self, args: &[OsString]) -> anyhow::Result<()> {
+        let mut seconds: u64 = 60;
+        let mut targets = Vec::new();
+        let mut args = args.iter().filter_map(|a| a.to_str());
+        while let Some(arg) = args.next() {
+            if arg == "--seconds" {
+                seconds = args
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .filter(|&v| v > 0)
+                    .context("--seconds takes a whole number of seconds above 0")?;
+            } else {
+                targets.push(arg.to_owned());
+            }
+        }
+        ensure_system_packages(&[SystemPackage::LIBCLANG])?;
+        step(&format!(
+            "fuzz targets{}, {seconds} s each",
+            if targets.is_empty() {
+                String::new()
+            } else {
+                format!(" {}", targets.join(", "))
+            }
+        ));
+        run(self
+            .cargo()
+            .args([
+                "test",
+                "--release",
+                "--package",
+                "bodycap-tests",
+                "--test",
+                "fuzz",
+                "--",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .args(&targets)
+            .env("BOLERO_RANDOM_TEST_TIME_MS", (seconds * 1000).to_string()))
     }
 
     fn lint(&self) -> anyhow::Result<()> {

@@ -231,32 +231,49 @@ struct TrajectoryRecord {
     points_m: Vec<Option<[f64; 3]>>,
 }
 
-/// Our own reconstruction: its anonymous trajectories named with `set`
-/// by the body model ([`solver::fit::labelling`]); world frame already.
-fn read_reconstruction(
-    path: &std::path::Path,
-    set: &MarkerSet,
-) -> anyhow::Result<(MarkerFrames, f64)> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let file: TrajectoriesFile =
-        serde_json::from_str(&text).with_context(|| path.display().to_string())?;
+/// The most frames a `trajectories.json` may state (over 11 hours at
+/// 25 frames/s): the frame count sizes the marker table before any
+/// trajectory reaches that far.
+pub const MAX_TRAJECTORY_FRAMES: usize = 1_000_000;
+
+/// The trajectories of a `trajectories.json` (`bodycap reconstruct`'s), its
+/// frame count and frame rate. Non-finite points are gaps.
+///
+/// # Errors
+/// Not that format or version, a rate that is not positive, more frames than
+/// [`MAX_TRAJECTORY_FRAMES`], or a trajectory reaching past the frame count.
+pub fn parse_trajectories(text: &str) -> anyhow::Result<(Vec<Trajectory>, usize, f64)> {
+    let file: TrajectoriesFile = serde_json::from_str(text)?;
     if file.format != "bodycap-trajectories" || file.version != 1 {
         bail!(
-            "{}: format {:?} version {}, expected bodycap-trajectories version 1",
-            path.display(),
+            "format {:?} version {}, expected bodycap-trajectories version 1",
             file.format,
             file.version
         );
     }
     if !(file.frame_rate_hz > 0.0 && file.frame_rate_hz.is_finite()) {
+        bail!("frame_rate_hz {} is not a rate", file.frame_rate_hz);
+    }
+    if file.frames > MAX_TRAJECTORY_FRAMES {
         bail!(
-            "{}: frame_rate_hz {} is not a rate",
-            path.display(),
-            file.frame_rate_hz
+            "{} frames, more than the {MAX_TRAJECTORY_FRAMES} a trajectories file may hold",
+            file.frames
         );
     }
-    let trajectories: Vec<Trajectory> = file
+    for (index, trajectory) in file.trajectories.iter().enumerate() {
+        let end = trajectory
+            .start_frame
+            .checked_add(trajectory.points_m.len());
+        if end.is_none_or(|end| end > file.frames) {
+            bail!(
+                "trajectory {index} runs from frame {} for {} frames, past the file's {} frames",
+                trajectory.start_frame,
+                trajectory.points_m.len(),
+                file.frames
+            );
+        }
+    }
+    let trajectories = file
         .trajectories
         .into_iter()
         .map(|t| Trajectory {
@@ -271,15 +288,22 @@ fn read_reconstruction(
                 .collect(),
         })
         .collect();
+    Ok((trajectories, file.frames, file.frame_rate_hz))
+}
+
+/// Our own reconstruction: its anonymous trajectories named with `set`
+/// by the body model ([`solver::fit::labelling`]); world frame already.
+fn read_reconstruction(
+    path: &std::path::Path,
+    set: &MarkerSet,
+) -> anyhow::Result<(MarkerFrames, f64)> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let (trajectories, frames, frame_rate_hz) =
+        parse_trajectories(&text).with_context(|| path.display().to_string())?;
     let model = BodyModel::standard();
-    let labels = label(
-        &model,
-        set,
-        &trajectories,
-        file.frames,
-        &LabelConfig::default(),
-    )
-    .with_context(|| format!("{}: cannot name the trajectories", path.display()))?;
+    let labels = label(&model, set, &trajectories, frames, &LabelConfig::default())
+        .with_context(|| format!("{}: cannot name the trajectories", path.display()))?;
     let named = labels.marker_of.iter().flatten().count();
     eprintln!(
         "fit: named {named} of {} trajectories with the marker set (from frame {}, {:.1} mm RMS)",
@@ -288,8 +312,8 @@ fn read_reconstruction(
         labels.first_rms_m * 1e3
     );
     Ok((
-        labels.marker_frames(&trajectories, set.markers.len(), file.frames),
-        file.frame_rate_hz,
+        labels.marker_frames(&trajectories, set.markers.len(), frames),
+        frame_rate_hz,
     ))
 }
 
