@@ -13,33 +13,7 @@ use solver::wire::ServerMessage;
 #[test]
 fn a_recording_killed_with_sigkill_keeps_its_frames() -> anyhow::Result<()> {
     let scratch = std::env::temp_dir().join(format!("bodycap-record-kill-{}", std::process::id()));
-    let web = scratch.join("web");
-    std::fs::create_dir_all(&web)?;
-    std::fs::write(web.join("index.html"), "<!doctype html><title>test</title>")?;
-    let recordings = scratch.join("recordings");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bodycap"))
-        .args([
-            "serve",
-            "--listen",
-            "127.0.0.1:0",
-            "--fps",
-            "25",
-            "--record",
-        ])
-        .arg(&recordings)
-        .arg("--web-dir")
-        .arg(&web)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()?;
-    // Serving (and recording) once the address is announced.
-    let stdout = child
-        .stdout
-        .take()
-        .ok_or_else(|| anyhow::anyhow!("no stdout"))?;
-    let mut line = String::new();
-    BufReader::new(stdout).read_line(&mut line)?;
-    anyhow::ensure!(line.contains("http://"), "unexpected first line {line:?}");
+    let (mut child, _, recordings) = recording_bridge(&scratch)?;
     let started = Instant::now();
     std::thread::sleep(Duration::from_secs(2));
     let dir = recording_in(&recordings)?;
@@ -121,22 +95,12 @@ fn a_recording_killed_with_sigkill_keeps_its_frames() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The recording under `recordings` (the first with a header).
-fn recording_in(recordings: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
-    std::fs::read_dir(recordings)?
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .find(|p| p.join("capture.json").is_file())
-        .ok_or_else(|| anyhow::anyhow!("no recording in {}", recordings.display()))
-}
-
-/// Issue 24: SIGTERM ends a recording bridge within 2 s, even with
-/// incomplete HTTP requests and a WebSocket client that never reads held
-/// open, and the recording is closed cleanly (no torn line).
-#[test]
-fn sigterm_stops_a_busy_bridge_promptly_and_closes_its_recording() -> anyhow::Result<()> {
-    use std::io::Write as _;
-    let scratch = std::env::temp_dir().join(format!("bodycap-sigterm-{}", std::process::id()));
+/// `bodycap serve` at 25 frames/s recording into `scratch/recordings`, once
+/// it serves (it announces its address): the process, the address and the
+/// recordings directory.
+fn recording_bridge(
+    scratch: &std::path::Path,
+) -> anyhow::Result<(std::process::Child, String, std::path::PathBuf)> {
     let web = scratch.join("web");
     std::fs::create_dir_all(&web)?;
     std::fs::write(web.join("index.html"), "<!doctype html><title>test</title>")?;
@@ -168,6 +132,26 @@ fn sigterm_stops_a_busy_bridge_promptly_and_closes_its_recording() -> anyhow::Re
         .and_then(|rest| rest.split('/').next())
         .ok_or_else(|| anyhow::anyhow!("no address in {line:?}"))?
         .to_owned();
+    Ok((child, addr, recordings))
+}
+
+/// The recording under `recordings` (the first with a header).
+fn recording_in(recordings: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
+    std::fs::read_dir(recordings)?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .find(|p| p.join("capture.json").is_file())
+        .ok_or_else(|| anyhow::anyhow!("no recording in {}", recordings.display()))
+}
+
+/// Issue 24: SIGTERM ends a recording bridge within 2 s, even with
+/// incomplete HTTP requests and a WebSocket client that never reads held
+/// open, and the recording is closed cleanly (no torn line).
+#[test]
+fn sigterm_stops_a_busy_bridge_promptly_and_closes_its_recording() -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let scratch = std::env::temp_dir().join(format!("bodycap-sigterm-{}", std::process::id()));
+    let (mut child, addr, recordings) = recording_bridge(&scratch)?;
     let mut held = Vec::new();
     for _ in 0..10 {
         let mut stream = std::net::TcpStream::connect(&addr)?;
