@@ -404,6 +404,19 @@ struct Seeds {
 fn seeds() -> &'static Seeds {
     static SEEDS: OnceLock<Seeds> = OnceLock::new();
     SEEDS.get_or_init(|| {
+        // Seeds of runs that have ended go first.
+        for entry in std::fs::read_dir(fuzz_dir())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if let Some(pid) = name.strip_prefix("seeds-")
+                && !Path::new("/proc").join(pid).exists()
+            {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
         let base = fuzz_dir().join(format!("seeds-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&base);
         let capture_dir = base.join("walk");
@@ -687,8 +700,15 @@ fn trc() {
 #[test]
 fn c3d() {
     let seed = solver::c3d::write_c3d(&trajectories()).unwrap_or_else(|e| panic!("{e}"));
+    let gave_up = fuzz_dir().join("c3d.parser-gave-up");
     fuzz("c3d", &[seed], |_, bytes| {
-        solver::c3d::read_c3d(bytes).is_ok()
+        let read = solver::c3d::read_c3d(bytes);
+        // An input the third-party parser panicked on (caught): kept for a
+        // regression test of the reader that replaces it.
+        if matches!(&read, Err(solver::c3d::C3dError::Parse(m)) if m.contains("gave up")) {
+            let _ = std::fs::write(&gave_up, bytes);
+        }
+        read.is_ok()
     });
 }
 

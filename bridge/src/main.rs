@@ -83,6 +83,25 @@ struct ServeArgs {
 }
 
 fn main() -> std::process::ExitCode {
+    // A panic the code catches (inside a third-party parser) is reported as
+    // that file's error, so it prints nothing; any other is a bug, said in
+    // one line with where it happened.
+    std::panic::set_hook(Box::new(|info| {
+        if solver::c3d::panic_is_caught() {
+            return;
+        }
+        let message = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        let place = info
+            .location()
+            .map(|l| format!(" at {}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        eprintln!("bodycap: internal error{place}: {message} (a bug: please report it)");
+    }));
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) => {

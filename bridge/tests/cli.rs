@@ -152,3 +152,43 @@ fn a_closed_standard_output_is_no_panic() {
     assert!(output.status.success(), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 24: a C3D on which the third-party parser panics (found by the
+/// `c3d` fuzz target; the panic is caught) is one line naming the file,
+/// exit 1, and no panic text or backtrace.
+#[test]
+fn a_c3d_the_parser_panics_on_is_one_clear_line() {
+    let dir = std::env::temp_dir().join(format!("bodycap-cli-c3d-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let model = solver::body::BodyModel::standard();
+    let markers = dir.join("markers.json");
+    std::fs::write(
+        &markers,
+        solver::fit::markers::MarkerSet::standard(&model).to_json(&model),
+    )
+    .expect("write");
+    let c3d = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/c3d-the-parser-panics-on.c3d");
+    let output = bodycap()
+        .arg("fit")
+        .arg(&c3d)
+        .arg("--markers")
+        .arg(&markers)
+        .arg("--out")
+        .arg(dir.join("out.bvh"))
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .expect("bodycap runs");
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("backtrace"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("c3d-the-parser-panics-on.c3d") && stderr.contains("C3D"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -56,11 +56,14 @@ pub fn read_c3d(bytes: &[u8]) -> Result<MarkerTrajectories, C3dError> {
     // The parser indexes into the bytes it is given; a file truncated in the
     // wrong place must be an error, not a panic of the caller (the header's
     // pointers it trusts are checked above, so this is a last resort).
+    PANIC_IS_CAUGHT.with(|caught| caught.set(true));
     let parsed = std::panic::catch_unwind(|| {
         c3dio::C3d::from_bytes(bytes).map_err(|error| format!("{error:?}"))
-    })
-    .map_err(|_| C3dError::Parse("malformed file (the parser gave up)".into()))?
-    .map_err(C3dError::Parse)?;
+    });
+    PANIC_IS_CAUGHT.with(|caught| caught.set(false));
+    let parsed = parsed
+        .map_err(|_| C3dError::Parse("malformed file (the parser gave up)".into()))?
+        .map_err(C3dError::Parse)?;
     let points = &parsed.points;
     let units: String = points
         .units
@@ -109,6 +112,18 @@ pub fn read_c3d(bytes: &[u8]) -> Result<MarkerTrajectories, C3dError> {
             .collect(),
         frames,
     })
+}
+
+std::thread_local! {
+    static PANIC_IS_CAUGHT: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether this thread is inside the C3D parser, whose panics [`read_c3d`]
+/// catches and returns as [`C3dError::Parse`]: a panic hook stays silent
+/// then, since the caller reports the error in its own words.
+#[must_use]
+pub fn panic_is_caught() -> bool {
+    PANIC_IS_CAUGHT.with(std::cell::Cell::get)
 }
 
 /// A C3D block, bytes.

@@ -7,8 +7,8 @@
 //!   browser end-to-end tests.
 //! - `cargo xtask build` builds the web app into `target/dist` only.
 //! - `cargo xtask lint` checks formatting and runs clippy natively and for wasm.
-//! - `cargo xtask fuzz [--seconds N] [TARGET…]` runs the fuzz targets
-//!   (`tests/fuzz.rs`) for N seconds each.
+//! - `cargo xtask fuzz [--seconds N] [--jobs J] [TARGET…]` runs the fuzz
+//!   targets (`tests/fuzz.rs`) for N seconds each, J at a time.
 //!
 //! Each installs what it lacks where it can (the wasm32 target through rustup;
 //! Chromium, chromedriver and libclang through apt-get when running as root)
@@ -64,7 +64,7 @@ fn main() -> anyhow::Result<()> {
                  lint          rustfmt check and clippy (native and wasm)\n  \
                  bench-detect  detection benchmark, then OpenCV on the same frames\n  \
                  bench-calibrate  calibration benchmark, then scipy and Ceres (pycolmap) on the same problems\n  \
-                 fuzz [--seconds N] [TARGET…]  run every fuzz target (or those named) for N s each (default 60)"
+                 fuzz [--seconds N] [--jobs J] [TARGET…]  every fuzz target (or those named), N s each (60), J at a time (1)"
             );
             if task.is_empty() || task == "help" || task == "--help" {
                 Ok(())
@@ -198,26 +198,31 @@ impl Xtask {
         Ok(())
     }
 
-    /// The fuzz targets of `tests/fuzz.rs`, one after another, each for
-    /// `--seconds` (bolero's random engine; the counts are printed).
+    /// The fuzz targets of `tests/fuzz.rs`, `--jobs` at a time (default 1),
+    /// each for `--seconds` (bolero's random engine; the counts are printed).
     fn fuzz(&self, args: &[OsString]) -> anyhow::Result<()> {
-        let mut seconds: u64 = 60;
+        let (mut seconds, mut jobs): (u64, u64) = (60, 1);
         let mut targets = Vec::new();
         let mut args = args.iter().filter_map(|a| a.to_str());
         while let Some(arg) = args.next() {
-            if arg == "--seconds" {
-                seconds = args
+            if arg == "--seconds" || arg == "--jobs" {
+                let value = args
                     .next()
                     .and_then(|v| v.parse().ok())
                     .filter(|&v| v > 0)
-                    .context("--seconds takes a whole number of seconds above 0")?;
+                    .with_context(|| format!("{arg} takes a whole number above 0"))?;
+                if arg == "--seconds" {
+                    seconds = value;
+                } else {
+                    jobs = value;
+                }
             } else {
                 targets.push(arg.to_owned());
             }
         }
         ensure_system_packages(&[SystemPackage::LIBCLANG])?;
         step(&format!(
-            "fuzz targets{}, {seconds} s each",
+            "fuzz targets{}, {seconds} s each, {jobs} at a time",
             if targets.is_empty() {
                 String::new()
             } else {
@@ -235,8 +240,8 @@ impl Xtask {
                 "fuzz",
                 "--",
                 "--nocapture",
-                "--test-threads=1",
             ])
+            .arg(format!("--test-threads={jobs}"))
             .args(&targets)
             .env("BOLERO_RANDOM_TEST_TIME_MS", (seconds * 1000).to_string()))
     }
