@@ -1069,7 +1069,9 @@ pub fn read_openptv_targets(text: &str) -> Result<Vec<Target>, OpenPtvFileError>
         .trim()
         .parse()
         .map_err(|e| bad(1, format!("{first:?} is not a count: {e}")))?;
-    let mut targets = Vec::with_capacity(count);
+    // Reserved only as far as the file has lines for: the count is the
+    // file's word, checked against what it holds below.
+    let mut targets = Vec::with_capacity(count.min(text.lines().count()));
     for (index, line) in lines.filter(|(_, l)| !l.trim().is_empty()) {
         let fields: Vec<&str> = line.split_whitespace().collect();
         if fields.len() != 8 {
@@ -1238,6 +1240,13 @@ mod tests {
         assert!(matches!(
             read_openptv_targets("1\n   0 1.0 x 4 2 2 200 -1\n"),
             Err(OpenPtvFileError::Line { line: 2, .. })
+        ));
+        // Issue 24 (found by the `openptv-targets` fuzz target): a count of
+        // 2³² − 1 reserved 171 GB and aborted; now it is only compared with
+        // the lines the file holds.
+        assert!(matches!(
+            read_openptv_targets("4294967295\n   0 1.0 2.0 4 2 2 200 -1\n"),
+            Err(OpenPtvFileError::Line { line: 1, .. })
         ));
     }
 
