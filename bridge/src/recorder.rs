@@ -11,7 +11,10 @@
 //! its line is appended (and flushed) to `frames.jsonl`, and a torn last line
 //! is skipped on reading, so a bridge killed outright (SIGKILL) leaves a
 //! capture of every set written before — the operating system keeps what a
-//! dead process wrote.
+//! dead process wrote. The writer also syncs every half second of video to
+//! the disk ([`crate::recording::CaptureWriter::append`]), so that a machine
+//! that loses power keeps all but the last moments, and the dirty pages of a
+//! long recording never pile up into writeback stalls of the whole process.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
