@@ -26,6 +26,15 @@ pub enum ImageIoError {
         /// The cause (in the message, so not also a `source`).
         cause: image::ImageError,
     },
+    /// The image's stated size is beyond what bodycap reads, or beyond what
+    /// the file's bytes can hold.
+    #[error("{}: {reason}", .path.display())]
+    Size {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with the size.
+        reason: String,
+    },
     /// The image is not 8-bit grey.
     #[error("{}: {found} image; bodycap reads 8-bit grey images (convert it, e.g. to 8-bit grey PNG)", .path.display())]
     NotGray8 {
@@ -45,20 +54,56 @@ pub fn read_gray8(path: &Path) -> Result<GrayImage, ImageIoError> {
     decode_gray8(&bytes, path)
 }
 
+/// The longest side of an image bodycap reads, pixels.
+pub const MAX_IMAGE_SIDE_PX: u32 = 16384;
+/// The most a decoder may allocate for one image, bytes.
+const MAX_DECODE_BYTES: u64 = 256 << 20;
+
 /// Decodes an 8-bit grey TIFF, PNG or PGM held in memory; `path` names it in
-/// errors.
+/// errors. The stated size is checked before the pixels are allocated: each
+/// side at most [`MAX_IMAGE_SIDE_PX`], and an uncompressed PGM no larger
+/// than its bytes.
 pub fn decode_gray8(bytes: &[u8], path: &Path) -> Result<GrayImage, ImageIoError> {
-    let decoded = image::ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|cause| ImageIoError::Io {
-            path: path.into(),
-            cause,
-        })?
-        .decode()
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|cause| ImageIoError::Io {
+                path: path.into(),
+                cause,
+            })
+    };
+    let size_error = |reason: String| ImageIoError::Size {
+        path: path.into(),
+        reason,
+    };
+    let format = reader()?.format();
+    let (width, height) = reader()?
+        .into_dimensions()
         .map_err(|cause| ImageIoError::Decode {
             path: path.into(),
             cause,
         })?;
+    if width > MAX_IMAGE_SIDE_PX || height > MAX_IMAGE_SIDE_PX {
+        return Err(size_error(format!(
+            "{width} × {height} pixels: bodycap reads images of at most {MAX_IMAGE_SIDE_PX} pixels a side"
+        )));
+    }
+    if format == Some(image::ImageFormat::Pnm)
+        && u64::from(width) * u64::from(height) > bytes.len() as u64
+    {
+        return Err(size_error(format!(
+            "{width} × {height} pixels in {} bytes: the file is cut short",
+            bytes.len()
+        )));
+    }
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(MAX_DECODE_BYTES);
+    let mut decoding = reader()?;
+    decoding.limits(limits);
+    let decoded = decoding.decode().map_err(|cause| ImageIoError::Decode {
+        path: path.into(),
+        cause,
+    })?;
     let image::DynamicImage::ImageLuma8(gray) = decoded else {
         return Err(ImageIoError::NotGray8 {
             path: path.into(),
@@ -129,5 +174,15 @@ mod tests {
 
         let truncated = b"P5\n4 4\n255\n\x01\x02";
         assert!(decode_gray8(truncated, Path::new("short.pgm")).is_err());
+
+        // Issue 24 (found by the `images` fuzz target in a 10-minute run):
+        // 19 bytes stating 1 × 294967295 pixels allocated 295 MB before the
+        // read failed; the size is now refused first.
+        let error =
+            decode_gray8(b"P5\n1 294967295\n255\n", Path::new("tall.pgm")).expect_err("too tall");
+        assert!(error.to_string().contains("16384"), "{error}");
+        let error =
+            decode_gray8(b"P5\n4000 4000\n255\n\x01", Path::new("cut.pgm")).expect_err("cut short");
+        assert!(error.to_string().contains("cut short"), "{error}");
     }
 }
