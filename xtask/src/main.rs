@@ -31,11 +31,12 @@ const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// The Khronos glTF validator, from npm.
 const GLTF_VALIDATOR_VERSION: &str = "2.0.0-dev.3.10";
 const CHROMIUM: &str = "/usr/bin/chromium";
-/// The longest each test step may run, building included (about three
-/// times what a fresh two-core machine takes).
-const NATIVE_TESTS_LIMIT: Duration = Duration::from_mins(40);
-const WASM_TESTS_LIMIT: Duration = Duration::from_mins(15);
-const BROWSER_TESTS_LIMIT: Duration = Duration::from_mins(20);
+/// The longest each test step may run, building included (several times
+/// what a fresh two-core machine takes: a slow machine must not be taken
+/// for a hang).
+const NATIVE_TESTS_LIMIT: Duration = Duration::from_mins(60);
+const WASM_TESTS_LIMIT: Duration = Duration::from_mins(20);
+const BROWSER_TESTS_LIMIT: Duration = Duration::from_mins(30);
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args_os().skip(1);
