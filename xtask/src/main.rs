@@ -34,7 +34,7 @@ const CHROMIUM: &str = "/usr/bin/chromium";
 /// The longest each test step may run, building included (several times
 /// what a fresh two-core machine takes: a slow machine must not be taken
 /// for a hang).
-const NATIVE_TESTS_LIMIT: Duration = Duration::from_mins(60);
+const NATIVE_TESTS_LIMIT: Duration = Duration::from_hours(1);
 const WASM_TESTS_LIMIT: Duration = Duration::from_mins(20);
 const BROWSER_TESTS_LIMIT: Duration = Duration::from_mins(30);
 
