@@ -144,8 +144,6 @@ async fn recorder_account(addr: &str) -> anyhow::Result<(u64, u64)> {
     bail!("no recording status")
 }
 
-/// CPU time of process `pid` so far, all its threads (`/proc/PID/stat`'s
-/// user and system time, in the kernel's 100 Hz ticks), nanoseconds.
 /// How often the bridge's resident memory is sampled.
 const RSS_INTERVAL: Duration = Duration::from_secs(10);
 
@@ -174,6 +172,8 @@ fn sample_rss(pid: u32, until: Instant) -> Vec<(f64, u64)> {
     samples
 }
 
+/// CPU time of process `pid` so far, all its threads (`/proc/PID/stat`'s
+/// user and system time, in the kernel's 100 Hz ticks), nanoseconds.
 fn cpu_ns(pid: u32) -> anyhow::Result<u64> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
     // Fields after the command name in parentheses: state is the first,

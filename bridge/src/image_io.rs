@@ -76,7 +76,8 @@ pub fn decode_gray8(bytes: &[u8], path: &Path) -> Result<GrayImage, ImageIoError
         path: path.into(),
         reason,
     };
-    let format = reader()?.format();
+    let mut decoding = reader()?;
+    let format = decoding.format();
     let (width, height) = reader()?
         .into_dimensions()
         .map_err(|cause| ImageIoError::Decode {
@@ -98,7 +99,6 @@ pub fn decode_gray8(bytes: &[u8], path: &Path) -> Result<GrayImage, ImageIoError
     }
     let mut limits = image::Limits::default();
     limits.max_alloc = Some(MAX_DECODE_BYTES);
-    let mut decoding = reader()?;
     decoding.limits(limits);
     let decoded = decoding.decode().map_err(|cause| ImageIoError::Decode {
         path: path.into(),
