@@ -101,6 +101,7 @@ fn args(dir: &std::path::Path) -> FitArgs {
         sigma: 0.0005,
         shape_frames: 10,
         smoothness: None,
+        keep_placement: false,
         max_gap_s: 0.2,
         static_trial: None,
         markers_out: None,

@@ -28,6 +28,7 @@ fn run_args(dir: &std::path::Path) -> FitArgs {
         static_trial: Some(data("subject02_static.trc")),
         markers_out: None,
         smoothness: None,
+        keep_placement: false,
         max_gap_s: 0.2,
     }
 }
@@ -62,18 +63,18 @@ fn a_real_run_fits_close_to_opensims_inverse_kinematics() -> anyhow::Result<()> 
         summary.rms_m * 1e3
     );
     // The bounds are 3° for these and 15 mm for the residual; what
-    // holds today is guarded here, a little above what was measured
-    // (hip flexion 3.1°, knee 2.9–3.7°, ankle 2.8–3.0°, 23.5 mm).
+    // holds today is guarded here, a little above what was measured (hip
+    // flexion 2.0°, knee 2.8–3.0°, ankle 2.5–3.0°, 6.5 mm).
+    for name in ["hip_flexion_r", "hip_flexion_l"] {
+        assert!(rms(name) <= 2.5, "{name}: {:.2}° RMS", rms(name));
+    }
     for name in [
-        "hip_flexion_r",
-        "hip_flexion_l",
+        "knee_angle_r",
+        "knee_angle_l",
         "ankle_angle_r",
         "ankle_angle_l",
     ] {
-        assert!(rms(name) <= 3.5, "{name}: {:.2}° RMS", rms(name));
-    }
-    for name in ["knee_angle_r", "knee_angle_l"] {
-        assert!(rms(name) <= 4.2, "{name}: {:.2}° RMS", rms(name));
+        assert!(rms(name) <= 3.2, "{name}: {:.2}° RMS", rms(name));
     }
     for name in [
         "hip_adduction_r",
@@ -99,7 +100,7 @@ fn a_real_run_fits_close_to_opensims_inverse_kinematics() -> anyhow::Result<()> 
             .map_or(0.0, |c| c.correlation);
         assert!(r > 0.98, "{name}: r = {r:.3}");
     }
-    assert!(summary.rms_m < 0.026, "{:.1} mm", summary.rms_m * 1e3);
+    assert!(summary.rms_m < 0.010, "{:.1} mm", summary.rms_m * 1e3);
     Ok(())
 }
 

@@ -240,6 +240,7 @@ fn our_reconstruction_fits_the_body(
         static_trial: None,
         markers_out: None,
         smoothness: None,
+        keep_placement: false,
         max_gap_s: 0.2,
     })?;
     let model = solver::body::BodyModel::standard();

@@ -33,6 +33,7 @@ fn fit_a_real_run(c: &mut Criterion) {
         static_trial: Some(data("subject02_static.trc")),
         markers_out: None,
         smoothness: None,
+        keep_placement: false,
         max_gap_s: 0.2,
     };
     let mut group = c.benchmark_group("fit_opensim");

@@ -36,6 +36,7 @@ use solver::camera::Point3;
 use solver::export::to_bvh;
 use solver::fit::labelling::{LabelConfig, Trajectory, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
+use solver::fit::placement::{PlacementConfig, refine};
 use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
 use solver::fit::static_trial::{StaticTrial, StaticTrialConfig};
 use solver::fit::{FitConfig, ObservationType};
@@ -89,6 +90,14 @@ pub struct FitArgs {
     /// through the frames either side); 0 fills none.
     #[arg(long = "max-gap", default_value_t = 0.2)]
     pub max_gap_s: f64,
+    /// Keep the markers where the static trial (or the set) placed them on
+    /// their bones. By default each marker's placement is refined on the
+    /// motion itself after a first pass (the mean of where every frame sees
+    /// it on its bone, the first placement as a prior of σ 20 mm), and the
+    /// motion is fitted again: skin and the shoulder girdle move between a
+    /// static trial and the motion.
+    #[arg(long)]
+    pub keep_placement: bool,
     /// Temporal smoothness: σ of a frame's departure from constant angular
     /// velocity, degrees (the root's translation takes the same value in
     /// radians as metres: 1° is 17 mm). Off by default; 1–3° steadies noisy
@@ -135,16 +144,17 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     //    together over the first frames.
     let chosen = shape_frames(&observed, &config)?;
     let shape = fit_shape(args, &model, &mut set, &chosen, &config.fit)?;
+    // 2. The markers placed on the motion (a first pass over every few
+    //    frames).
+    if !args.keep_placement {
+        set = place_on_motion(&model, &set, &shape, &observed, &config)?;
+    }
     if let Some(path) = &args.markers_out {
         std::fs::write(path, set.to_json(&model))
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
-    // 2. Every frame with that shape, warm started.
-    let Tracked {
-        mut poses,
-        skipped,
-        undetermined_dofs,
-    } = fit_poses(
+    // 3. Every frame with that shape, warm started.
+    let tracked = fit_poses(
         &model,
         &set,
         &shape,
@@ -157,6 +167,11 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
             }
         },
     )?;
+    let Tracked {
+        mut poses,
+        skipped,
+        undetermined_dofs,
+    } = tracked;
     let held = FitConfig {
         fit_shape: false,
         ..config.fit
@@ -207,6 +222,19 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         rms_m * 1e3 / 3_f64.sqrt(),
         args.out.display()
     );
+    let mut worst: Vec<(f64, &str)> = set
+        .rms_per_marker_m(&model, &shape, &poses, &observed)
+        .iter()
+        .zip(&set.markers)
+        .filter_map(|(rms, marker)| Some(((*rms)?, marker.name.as_str())))
+        .collect();
+    worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+    if !worst.is_empty() {
+        eprintln!(
+            "fit: largest marker residuals (mm, 3-D RMS): {}",
+            listing(worst.iter().map(|&(rms, name)| (name, rms)))
+        );
+    }
     Ok(FitSummary {
         frames: poses.len(),
         skipped,
@@ -216,6 +244,80 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         undetermined_dofs,
     })
 }
+
+/// How many markers a report names.
+const MARKERS_LISTED: usize = 6;
+
+/// Markers named with a length in millimetres, the first
+/// [`MARKERS_LISTED`].
+fn listing<'a>(markers: impl Iterator<Item = (&'a str, f64)>) -> String {
+    markers
+        .take(MARKERS_LISTED)
+        .map(|(name, length_m)| format!("{name} {:.1}", length_m * 1e3))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Step 2 of [`run`]: every marker's placement refined on the motion
+/// ([`solver::fit::placement`]) tracked over every few frames (about
+/// [`PLACEMENT_FRAMES`] of them, which place a marker as well as all do), and
+/// the moves reported.
+fn place_on_motion(
+    model: &BodyModel,
+    set: &MarkerSet,
+    shape: &[f64],
+    observed: &[Vec<Option<Point3<f64>>>],
+    config: &MotionFitConfig,
+) -> anyhow::Result<MarkerSet> {
+    let stride = (observed.len() / PLACEMENT_FRAMES).max(1);
+    let sampled: Vec<Vec<Option<Point3<f64>>>> = observed.iter().step_by(stride).cloned().collect();
+    let first = fit_poses(model, set, shape, &sampled, config, &mut |done, frames| {
+        if done % frames.div_ceil(10).max(1) == 0 || done == frames {
+            eprintln!("fit: placing the markers on the motion, {done}/{frames} frames");
+        }
+    })?;
+    let placement = refine(
+        model,
+        shape,
+        set,
+        &first.poses,
+        &sampled,
+        &first.skipped,
+        &PlacementConfig {
+            sigma_m: config.sigma_m,
+            ..PlacementConfig::default()
+        },
+    );
+    let moved = placement.moved_beyond(REPORTED_MOVE_M);
+    if moved.is_empty() {
+        eprintln!(
+            "fit: marker placement refined on the motion: none moved more than {:.0} mm",
+            REPORTED_MOVE_M * 1e3
+        );
+    } else {
+        eprintln!(
+            "fit: marker placement refined on the motion, moved more than {:.0} mm (mm): {}{}",
+            REPORTED_MOVE_M * 1e3,
+            listing(
+                moved
+                    .iter()
+                    .map(|&(m, d)| (placement.set.markers[m].name.as_str(), d))
+            ),
+            if moved.len() > MARKERS_LISTED {
+                format!(" and {} more", moved.len() - MARKERS_LISTED)
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(placement.set)
+}
+
+/// About how many frames the placement is refined on.
+const PLACEMENT_FRAMES: usize = 200;
+
+/// Placement moves reported, metres.
+const REPORTED_MOVE_M: f64 = 0.015;
 
 /// The numbers among the arguments, each in its range.
 fn check_settings(args: &FitArgs) -> anyhow::Result<()> {
@@ -505,11 +607,19 @@ fn report_static(
             model.joints[set.markers[m].joint].name
         );
     }
-    let moved = calibrated.moved_m.iter().copied().fold(0.0_f64, f64::max);
-    eprintln!(
-        "fit: markers placed, moved up to {:.1} mm from the set's offsets",
-        moved * 1e3
-    );
+    if let Some((m, moved)) = calibrated
+        .moved_m
+        .iter()
+        .copied()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+    {
+        eprintln!(
+            "fit: markers placed, moved up to {:.1} mm from the set's offsets ({})",
+            moved * 1e3,
+            set.markers[m].name
+        );
+    }
 }
 
 /// Per frame, per marker of the set, its world position or `None`.

@@ -513,20 +513,57 @@ impl MarkerSet {
         poses: &[Vec<f64>],
         frames: &[Vec<Option<Point3<f64>>>],
     ) -> f64 {
-        let (mut squared, mut count) = (0.0, 0_usize);
+        let (squared, count) = self
+            .squared_distances(model, shape, poses, frames)
+            .iter()
+            .fold((0.0, 0_usize), |(s, c), &(ms, mc)| (s + ms, c + mc));
+        (squared / count.max(1) as f64).sqrt()
+    }
+
+    /// Per marker, the RMS distance from the body of `shape` in `poses` over
+    /// the frames that see it, metres (`None` when none does).
+    #[must_use]
+    pub fn rms_per_marker_m(
+        &self,
+        model: &BodyModel,
+        shape: &[f64],
+        poses: &[Vec<f64>],
+        frames: &[Vec<Option<Point3<f64>>>],
+    ) -> Vec<Option<f64>> {
+        self.squared_distances(model, shape, poses, frames)
+            .into_iter()
+            .map(|(squared, count)| (count > 0).then(|| (squared / count as f64).sqrt()))
+            .collect()
+    }
+
+    /// Per marker, the sum of its squared distances from the body and the
+    /// number of frames that see it.
+    fn squared_distances(
+        &self,
+        model: &BodyModel,
+        shape: &[f64],
+        poses: &[Vec<f64>],
+        frames: &[Vec<Option<Point3<f64>>>],
+    ) -> Vec<(f64, usize)> {
+        let mut sums = vec![(0.0, 0_usize); self.markers.len()];
         for (pose, positions) in poses.iter().zip(frames) {
             let state = BodyState {
                 shape: shape.to_vec(),
                 pose: pose.clone(),
             };
-            for (found, seen) in self.positions(model, &state).iter().zip(positions) {
+            for ((found, seen), sum) in self
+                .positions(model, &state)
+                .iter()
+                .zip(positions)
+                .zip(&mut sums)
+            {
                 if let Some(seen) = seen {
-                    squared += (found - seen).norm_squared();
-                    count += 1;
+                    sum.0 += (found - seen).norm_squared();
+                    sum.1 += 1;
                 }
             }
         }
-        (squared / count.max(1) as f64).sqrt()
+        sums
     }
 
     /// The markers' world positions on a body in `state`.

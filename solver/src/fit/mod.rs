@@ -35,6 +35,7 @@ pub mod labelling;
 pub mod marker_sets;
 pub mod markers;
 pub mod opensim;
+pub mod placement;
 pub mod retarget;
 pub mod sequence;
 pub mod silhouettes;

@@ -26,9 +26,13 @@
 //!    (σ [`StaticTrialConfig::marker_sigma_m`], wide: the offsets are only the
 //!    set's) and the joint centres, with a standing prior instead of a fixed
 //!    rest pose: every posture angle near 0 with σ
-//!    [`StaticTrialConfig::standing_sigma_rad`], the arms' with σ
-//!    [`StaticTrialConfig::arm_sigma_rad`] (static trials hold them anywhere
-//!    from the sides to a T), the root free.
+//!    [`StaticTrialConfig::standing_sigma_rad`], the shoulders' flexion and
+//!    abduction with σ [`StaticTrialConfig::arm_sigma_rad`] (static trials
+//!    hold the arms anywhere from the sides to a T), the root free. The
+//!    humerus' twist, the elbow and the forearm keep the standing σ: with a
+//!    marker or two per bone the trial cannot tell them, and a person holding
+//!    the arms out keeps the elbows straight and the palms as they were (the
+//!    coordinate tasks of OpenSim's marker placement say the same).
 //! 4. **Marker placement.** With that pose, every marker seen is placed where
 //!    it was observed, in its bone's frame, `R_jᵀ (x − p_j)`. A marker not
 //!    seen keeps the set's offset; one that moved farther than
@@ -60,7 +64,7 @@ pub struct StaticTrialConfig {
     pub regression_sigma_m: f64,
     /// σ of a posture angle about the rest pose, radians.
     pub standing_sigma_rad: f64,
-    /// σ of an arm's angle about the rest pose, radians.
+    /// σ of a shoulder's flexion and abduction about the rest pose, radians.
     pub arm_sigma_rad: f64,
     /// A placed marker farther than this from the set's offset is reported,
     /// metres.
@@ -322,7 +326,10 @@ fn pose_static(
         .iter()
         .map(|dof| {
             let joint = &model.joints[dof.joint].name;
-            if joint.contains("Arm") || joint.contains("Hand") {
+            let lifts_the_arm = joint.ends_with("Arm")
+                && !joint.ends_with("ForeArm")
+                && (dof.name.ends_with(".flex") || dof.name.ends_with(".abduct"));
+            if lifts_the_arm {
                 config.arm_sigma_rad
             } else {
                 config.standing_sigma_rad
