@@ -105,6 +105,7 @@ fn args(dir: &std::path::Path) -> FitArgs {
         max_gap_s: 0.2,
         static_trial: None,
         markers_out: None,
+        functional: None,
     }
 }
 

@@ -27,6 +27,7 @@ fn run_args(dir: &std::path::Path) -> FitArgs {
         shape_frames: 10,
         static_trial: Some(data("subject02_static.trc")),
         markers_out: None,
+        functional: None,
         smoothness: None,
         keep_placement: false,
         max_gap_s: 0.2,
@@ -101,6 +102,41 @@ fn a_real_run_fits_close_to_opensims_inverse_kinematics() -> anyhow::Result<()> 
         assert!(r > 0.98, "{name}: r = {r:.3}");
     }
     assert!(summary.rms_m < 0.010, "{:.1} mm", summary.rms_m * 1e3);
+    Ok(())
+}
+
+#[test]
+fn functional_hips_and_knees_from_the_run_itself_keep_the_angles_close() -> anyhow::Result<()> {
+    // The run moves the hips and knees through their range: SCoRE and SARA
+    // find their centres in it (what `--functional` adds to the static
+    // trial's landmarks).
+    let scratch = ScratchWebDir::new("opensim-functional")?;
+    let mot = scratch.path().join("run.mot");
+    let summary = fit(&FitArgs {
+        angles: Some(mot.clone()),
+        functional: Some(data("subject02_running.trc")),
+        ..run_args(scratch.path())
+    })?;
+    assert!(summary.skipped.is_empty() && summary.rms_m < 0.010);
+    let table = compare(&CompareArgs {
+        ours: mot,
+        reference: data("subject02_running_ik.mot"),
+        coordinates: Vec::new(),
+    })?;
+    // Measured: knee 2.6–3.0°, hip flexion 3.9° (SCoRE's hip sits elsewhere
+    // than OpenSim's scaled generic pelvis puts it).
+    for (name, bound) in [
+        ("knee_angle_r", 3.2),
+        ("knee_angle_l", 3.2),
+        ("hip_flexion_r", 4.5),
+        ("hip_flexion_l", 4.5),
+    ] {
+        let rms = table
+            .iter()
+            .find(|c| c.name == name)
+            .map_or(f64::INFINITY, |c| c.rms);
+        assert!(rms <= bound, "{name}: {rms:.2}° RMS");
+    }
     Ok(())
 }
 

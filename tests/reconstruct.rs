@@ -239,6 +239,7 @@ fn our_reconstruction_fits_the_body(
         shape_frames: 10,
         static_trial: None,
         markers_out: None,
+        functional: None,
         smoothness: None,
         keep_placement: false,
         max_gap_s: 0.2,

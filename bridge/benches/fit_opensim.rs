@@ -32,6 +32,7 @@ fn fit_a_real_run(c: &mut Criterion) {
         shape_frames: 10,
         static_trial: Some(data("subject02_static.trc")),
         markers_out: None,
+        functional: None,
         smoothness: None,
         keep_placement: false,
         max_gap_s: 0.2,

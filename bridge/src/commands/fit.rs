@@ -20,7 +20,13 @@
 //! posture: the body's dimensions, the joint centres from the set's
 //! landmarks (Harrington's hips, epicondyle and malleolus midpoints) and each
 //! marker's place on its bone come from it ([`solver::fit::static_trial`]),
-//! and the motion is fitted with them held.
+//! and the motion is fitted with them held. With a functional trial as well
+//! (`--functional TRIAL`), the hips come from SCoRE and the knees from their
+//! SARA axes ([`solver::fit::functional`]).
+//!
+//! Marker placement on the motion: unless `--keep-placement`, a first pass
+//! over every few frames places each marker where the motion sees it on its
+//! bone ([`solver::fit::placement`]), then every frame is fitted.
 //!
 //! Temporal smoothness (`--smoothness σ`): after the tracking pass, the
 //! poses' second differences are added to the cost
@@ -34,6 +40,9 @@ use solver::body::BodyModel;
 use solver::c3d::read_c3d;
 use solver::camera::Point3;
 use solver::export::to_bvh;
+use solver::fit::functional::{
+    FunctionalCentre, FunctionalConfig, FunctionalMethod, functional_centres,
+};
 use solver::fit::labelling::{LabelConfig, Trajectory, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
 use solver::fit::placement::{PlacementConfig, refine};
@@ -82,6 +91,13 @@ pub struct FitArgs {
     /// offsets serving as the start.
     #[arg(long = "static")]
     pub static_trial: Option<PathBuf>,
+    /// A functional trial (TRC or C3D, the same markers) that moves the hips
+    /// and knees through their range (a star arc, squats, walking or
+    /// running; the motion trial itself serves): with `--static`, the hip
+    /// centres by SCoRE and the knees' by their SARA axis replace the
+    /// regression's and the midpoints' (`solver::fit::functional`).
+    #[arg(long)]
+    pub functional: Option<PathBuf>,
     /// Write the marker set with the offsets used (fitted with `--static`).
     #[arg(long)]
     pub markers_out: Option<PathBuf>,
@@ -222,8 +238,27 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         rms_m * 1e3 / 3_f64.sqrt(),
         args.out.display()
     );
+    report_worst_markers(&model, &set, &shape, &poses, &observed);
+    Ok(FitSummary {
+        frames: poses.len(),
+        skipped,
+        rms_m,
+        shape,
+        poses,
+        undetermined_dofs,
+    })
+}
+
+/// Names the markers with the largest residuals.
+fn report_worst_markers(
+    model: &BodyModel,
+    set: &MarkerSet,
+    shape: &[f64],
+    poses: &[Vec<f64>],
+    observed: &[Vec<Option<Point3<f64>>>],
+) {
     let mut worst: Vec<(f64, &str)> = set
-        .rms_per_marker_m(&model, &shape, &poses, &observed)
+        .rms_per_marker_m(model, shape, poses, observed)
         .iter()
         .zip(&set.markers)
         .filter_map(|(rms, marker)| Some(((*rms)?, marker.name.as_str())))
@@ -235,14 +270,6 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
             listing(worst.iter().map(|&(rms, name)| (name, rms)))
         );
     }
-    Ok(FitSummary {
-        frames: poses.len(),
-        skipped,
-        rms_m,
-        shape,
-        poses,
-        undetermined_dofs,
-    })
 }
 
 /// How many markers a report names.
@@ -491,6 +518,35 @@ impl InputFormat {
     }
 }
 
+/// The functional joint centres of the trial at `path`, each reported.
+fn functional_trial(
+    path: &std::path::Path,
+    args: &FitArgs,
+    model: &BodyModel,
+    set: &MarkerSet,
+) -> anyhow::Result<Vec<FunctionalCentre>> {
+    let (frames, _) = read_observed(path, set, args.up.as_deref())
+        .with_context(|| format!("functional trial {}", path.display()))?;
+    let report = functional_centres(model, set, &frames, &FunctionalConfig::default());
+    for centre in &report.centres {
+        eprintln!(
+            "fit: functional trial: {} by {} over {} frames, the two segments' centres {:.1} mm apart (RMS), σ {:.1} mm",
+            model.joints[centre.joint].name,
+            match centre.method {
+                FunctionalMethod::Score => "SCoRE",
+                FunctionalMethod::Sara => "SARA",
+            },
+            centre.frames,
+            centre.rms_m * 1e3,
+            centre.sigma_m * 1e3
+        );
+    }
+    for (joint, why) in &report.failed {
+        eprintln!("fit: functional trial: no centre for {joint}: {why}");
+    }
+    Ok(report.centres)
+}
+
 /// The body's dimensions over the `chosen` frames, or with `--static` from
 /// the static trial, which also places the markers of `set`
 /// ([`solver::fit::static_trial`]).
@@ -505,10 +561,15 @@ fn fit_shape(
         return Ok(set.fit_sequence(model, chosen, args.sigma, config)?.shape);
     };
     let (trial, _) = read_observed(path, set, args.up.as_deref())?;
-    let calibrated = solver::fit::static_trial::calibrate(
+    let functional = match &args.functional {
+        Some(functional_path) => functional_trial(functional_path, args, model, set)?,
+        None => Vec::new(),
+    };
+    let calibrated = solver::fit::static_trial::calibrate_with_functional(
         model,
         set,
         &trial,
+        &functional,
         &StaticTrialConfig::default(),
         config,
     )

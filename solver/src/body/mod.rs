@@ -24,6 +24,34 @@
 //! anatomical frame has `z` along its bone (towards its child), `x` the axis of
 //! flexion.
 //!
+//! ## Joint ranges
+//!
+//! Every rotation is kept inside the range of a healthy adult joint; the fit
+//! clamps to it ([`crate::fit`]). Signs as the DOFs turn (flexion of the
+//! hip, shoulder and elbow is negative, of the knee positive):
+//!
+//! | DOF | range (°) | source |
+//! |---|---|---|
+//! | `Spine.flex` / `.bend` / `.twist` | −40…90 / ±40 / ±50 | thoracolumbar flexion 80, extension 25–30, lateral 35, rotation 45 (AAOS 1965), with the pelvis's share |
+//! | `Neck.flex` / `.twist` | −50…60 / ±70 | cervical flexion and extension 45–60, rotation 60–80 (AAOS 1965) |
+//! | `Head.flex` / `.bend` | ±40 / ±40 | the upper cervical joints' share of the same |
+//! | `*Arm.flex` | −180…60 | shoulder flexion 180, extension 60 (AAOS 1965) |
+//! | `*Arm.abduct` | −40…180 (outward) | abduction 180, adduction 30–50 (AAOS 1965) |
+//! | `*Arm.twist` | ±90 | internal rotation 70, external 90 (AAOS 1965) |
+//! | `*ForeArm.flex` | −160…0 | elbow flexion 150 (AAOS 1965), 140–146 active (Soucie 2011); the 0–5° of hyperextension some reach is left out |
+//! | `*ForeArm.twist` | ±90 | pronation and supination 80 (AAOS 1965) |
+//! | `*Hand.flex` / `.bend` | ±80 / ±30 | wrist flexion 80, extension 70, ulnar 30, radial 20 (AAOS 1965) |
+//! | `*UpLeg.flex` | −120…30 | hip flexion 120, extension 30 (AAOS 1965) |
+//! | `*UpLeg.abduct` / `.twist` | ±45 / ±45 | abduction 45, adduction 30; internal and external rotation 45 (AAOS 1965) |
+//! | `*Leg.flex` | −10…150 | knee flexion 150 (AAOS 1965), 142–144 active (Soucie 2011); hyperextension 2–5° in healthy adults, beyond in hypermobile ones (Soucie 2011) |
+//! | `*Foot.flex` / `.bend` | −45…30 / ±30 | ankle plantar flexion 50, dorsiflexion 20; inversion 35, eversion 15–25 (AAOS 1965; Soucie 2011) |
+//!
+//! AAOS 1965: American Academy of Orthopaedic Surgeons, *Joint motion:
+//! method of measuring and recording*. Soucie et al. 2011, *Range of motion
+//! measurements: reference values and a database for comparison studies*,
+//! Haemophilia 17:500. The root's turns (`Hips.*`) are not a joint's and
+//! have wide limits.
+//!
 //! World frame as in [`crate::camera`]: metres, `z` up; the standard body
 //! stands at the origin facing `−y` (towards the synthetic rig's cameras).
 //!

@@ -68,7 +68,7 @@
 //! pass costs `O(1)` per missing frame. In total the work is linear in
 //! frames × markers for a fixed `max_gap`.
 
-use nalgebra::{Matrix3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Vector3};
 
 use super::markers::MarkerSet;
 
@@ -502,9 +502,19 @@ fn rigid_fill(
 }
 
 /// `point` moved by the rigid motion that best takes each pair's first
-/// point to its second (Kabsch, no scale). `None` for fewer than three
-/// pairs, nearly collinear ones, or a non-finite result.
+/// point to its second ([`rigid_motion`]). `None` where that is.
 fn carry_rigidly<I>(pairs: I, point: &Point3<f64>) -> Option<Point3<f64>>
+where
+    I: Iterator<Item = (Point3<f64>, Point3<f64>)> + Clone,
+{
+    let carried = rigid_motion(pairs)? * point;
+    is_finite(&carried).then_some(carried)
+}
+
+/// The rigid motion that best takes each pair's first point to its second
+/// (Kabsch, no scale, never a reflection: the module documentation). `None`
+/// for fewer than three pairs, nearly collinear ones, or non-finite values.
+pub fn rigid_motion<I>(pairs: I) -> Option<Isometry3<f64>>
 where
     I: Iterator<Item = (Point3<f64>, Point3<f64>)> + Clone,
 {
@@ -561,8 +571,13 @@ where
         rotation += v.column(i) * u.column(i).transpose() * sign;
     }
     let translation = centroid_y - rotation * centroid_x;
-    let carried = Point3::from(rotation * point.coords + translation);
-    is_finite(&carried).then_some(carried)
+    let rotation = Rotation3::from_matrix_unchecked(rotation);
+    let motion = Isometry3::from_parts(Translation3::from(translation), rotation.into());
+    motion
+        .to_homogeneous()
+        .iter()
+        .all(|v| v.is_finite())
+        .then_some(motion)
 }
 
 /// Fills each run of `gap` still missing by the cubic through the two known

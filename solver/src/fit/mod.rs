@@ -30,6 +30,7 @@
 //! for that step (an active set), so that the fit does not crawl along it.
 
 pub mod attractors;
+pub mod functional;
 pub mod gaps;
 pub mod labelling;
 pub mod marker_sets;

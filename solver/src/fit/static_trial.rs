@@ -17,6 +17,10 @@
 //!    - knees and ankles: the midpoint of the lateral and medial epicondyles
 //!      and malleoli; elbows of the humeral epicondyles; wrists of the
 //!      styloids;
+//!    - from a functional trial ([`super::functional`]), when one is given:
+//!      the hips by SCoRE and the knees on their SARA axis (at the
+//!      epicondyles' midpoint along it, where the trial has them), in place
+//!      of the above;
 //!    - without the landmarks, the joint stays where the model's shape puts
 //!      it (the report says which method served each joint).
 //!
@@ -47,6 +51,7 @@
 use nalgebra::Point3;
 use thiserror::Error;
 
+use super::functional::{FunctionalCentre, FunctionalMethod};
 use super::markers::{Landmark, Marker, MarkerObservations, MarkerSet, ReferencePose};
 use super::{BodyState, FitConfig, FitError, ObservationType};
 use crate::body::BodyModel;
@@ -96,6 +101,12 @@ pub enum CentreMethod {
     HarringtonSacrum,
     /// The midpoint of two landmarks.
     Midpoint(Landmark, Landmark),
+    /// SCoRE in a functional trial ([`super::functional`]).
+    Score,
+    /// The SARA axis of a functional trial, at its point nearest to the
+    /// midpoint of two landmarks, or (`None`) to the middle between the
+    /// segments.
+    Sara(Option<(Landmark, Landmark)>),
 }
 
 impl std::fmt::Display for CentreMethod {
@@ -104,6 +115,15 @@ impl std::fmt::Display for CentreMethod {
             Self::Harrington => write!(f, "Harrington 2007 (ASIS, PSIS)"),
             Self::HarringtonSacrum => write!(f, "Harrington 2007 (ASIS, sacrum as mid-PSIS)"),
             Self::Midpoint(a, b) => write!(f, "midpoint of {a:?} and {b:?}"),
+            Self::Score => write!(f, "SCoRE (Ehrig 2006) in the functional trial"),
+            Self::Sara(Some((a, b))) => write!(
+                f,
+                "SARA axis (Ehrig 2007) in the functional trial, at the midpoint of {a:?} and {b:?}"
+            ),
+            Self::Sara(None) => write!(
+                f,
+                "SARA axis (Ehrig 2007) in the functional trial, between the segments"
+            ),
         }
     }
 }
@@ -207,6 +227,25 @@ pub fn calibrate(
     config: &StaticTrialConfig,
     fit_config: &FitConfig,
 ) -> Result<StaticTrial, StaticTrialError> {
+    calibrate_with_functional(model, set, frames, &[], config, fit_config)
+}
+
+/// As [`calibrate`], with joint centres from a functional trial
+/// ([`super::functional`]): each placed in the static trial by its parent
+/// segment's markers, in place of the landmarks' centre for its joint (a
+/// knee's axis keeps the epicondyles' midpoint along it where the trial has
+/// them). One whose segment the static trial does not see is left out.
+///
+/// # Errors
+/// As [`calibrate`].
+pub fn calibrate_with_functional(
+    model: &BodyModel,
+    set: &MarkerSet,
+    frames: &[Vec<Option<Point3<f64>>>],
+    functional: &[FunctionalCentre],
+    config: &StaticTrialConfig,
+    fit_config: &FitConfig,
+) -> Result<StaticTrial, StaticTrialError> {
     let observed = median_frame(frames, set.markers.len());
     let seen = observed.iter().flatten().count();
     let unseen: Vec<usize> = (0..set.markers.len())
@@ -223,7 +262,13 @@ pub fn calibrate(
                 .join(", "),
         });
     }
-    let centres = joint_centres(model, set, &observed);
+    let mut centres = joint_centres(model, set, &observed);
+    for found in functional {
+        if let Some(centre) = functional_centre(found, &observed, &centres) {
+            centres.retain(|c| c.joint != found.joint);
+            centres.push(centre);
+        }
+    }
     let scales = segment_scales(model, set, &observed, &centres);
     let mut scaled = set.clone();
     for marker in &mut scaled.markers {
@@ -328,7 +373,7 @@ fn pose_static(
             let joint = &model.joints[dof.joint].name;
             let lifts_the_arm = joint.ends_with("Arm")
                 && !joint.ends_with("ForeArm")
-                && (dof.name.ends_with(".flex") || dof.name.ends_with(".abduct"));
+                && matches!(dof.name.rsplit('.').next(), Some("flex" | "abduct"));
             if lifts_the_arm {
                 config.arm_sigma_rad
             } else {
@@ -553,6 +598,46 @@ fn joint_centres(
         }
     }
     centres
+}
+
+/// A functional centre placed in the static trial's `observed` markers; a
+/// knee's axis at its point nearest to the landmarks' midpoint among
+/// `landmark_centres`, where one is.
+fn functional_centre(
+    found: &FunctionalCentre,
+    observed: &[Option<Point3<f64>>],
+    landmark_centres: &[JointCentre],
+) -> Option<JointCentre> {
+    let pose = found.parent.pose(observed)?;
+    let at = pose * found.centre;
+    let (position, method) = match found.method {
+        FunctionalMethod::Score => (at, CentreMethod::Score),
+        FunctionalMethod::Sara => {
+            let midpoint = landmark_centres.iter().find_map(|c| match c.method {
+                CentreMethod::Midpoint(a, b) if c.joint == found.joint => Some((c.position, a, b)),
+                _ => None,
+            });
+            match (midpoint, found.axis) {
+                (Some((mid, a, b)), Some(axis)) => {
+                    let axis = pose.rotation * axis.into_inner();
+                    (
+                        at + axis * axis.dot(&(mid - at)),
+                        CentreMethod::Sara(Some((a, b))),
+                    )
+                }
+                _ => (at, CentreMethod::Sara(None)),
+            }
+        }
+    };
+    position
+        .coords
+        .iter()
+        .all(|v| v.is_finite())
+        .then_some(JointCentre {
+            joint: found.joint,
+            method,
+            position,
+        })
 }
 
 /// Harrington 2007's hip centres `[right, left]` (world, metres) from the
