@@ -378,11 +378,7 @@ impl Outputs {
         // stream goes on.
         let feed = self.recorder.lock().ok().and_then(|guard| guard.clone());
         if let Some(feed) = feed {
-            feed.offer(RecordedSet {
-                sequence,
-                capture_time_us,
-                images: images.to_vec(),
-            });
+            feed.offer_copy(sequence, capture_time_us, images);
         }
     }
 }
