@@ -292,7 +292,7 @@ mod tests {
             }
         }
         // One set of buffers served all twelve.
-        let spares = feed.spares.lock().map_or(usize::MAX, |s| s.len());
+        let spares = feed.spares.lock().map(|s| s.len()).unwrap_or(usize::MAX);
         assert_eq!(spares, 1);
         drop(feed);
         let dir = recording.dir.clone();

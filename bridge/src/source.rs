@@ -23,7 +23,7 @@ use solver::synth::{SynthConfig, SyntheticScene};
 use solver::wire::{CameraImage, FrameSet, ServerMessage, StreamInfo, WireError};
 use tokio::sync::broadcast;
 
-use crate::recorder::RecorderFeed;
+use crate::recorder::{RecordedSet, RecorderFeed};
 use crate::recording::{Capture, CaptureCamera};
 
 /// Frame sets a client may fall behind before it loses the oldest.
