@@ -17,9 +17,9 @@
 //! long recording never pile up into writeback stalls of the whole process.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
-use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use anyhow::Context as _;
@@ -52,22 +52,11 @@ pub struct RecordingCounters {
     pub lost: AtomicU64,
 }
 
-/// Image sets the writer has finished with, for the feed to fill again.
-///
-/// The backlog between the source and the disk grows and shrinks with the
-/// disk's pace. Were each set's copy allocated and freed, the allocator would
-/// hand the memory back whenever the backlog shrank and take it again when
-/// it grew, and the bridge's resident memory would follow the disk. Reused,
-/// the buffers stay what the largest backlog so far needed (at most
-/// [`RECORDER_QUEUE_FRAME_SETS`] sets), and the memory stays flat.
-type Spares = Arc<Mutex<Vec<Vec<GrayImage>>>>;
-
 /// The source's end of a recording: hand it every set.
 #[derive(Clone)]
 pub struct RecorderFeed {
     sender: SyncSender<RecordedSet>,
     counters: Arc<RecordingCounters>,
-    spares: Spares,
 }
 
 impl RecorderFeed {
@@ -80,35 +69,6 @@ impl RecorderFeed {
             }
         }
     }
-
-    /// Queues a copy of `images`, made in buffers the writer has finished
-    /// with when their sizes match ([`Spares`]); never blocks.
-    pub fn offer_copy(&self, sequence: u64, capture_time_us: u64, images: &[GrayImage]) {
-        // A poisoned lock only costs the reuse.
-        let spare = self.spares.lock().ok().and_then(|mut spares| spares.pop());
-        let images = match spare {
-            Some(mut buffers) if same_sizes(&buffers, images) => {
-                for (buffer, image) in buffers.iter_mut().zip(images) {
-                    buffer.pixels_mut().copy_from_slice(image.pixels());
-                }
-                buffers
-            }
-            _ => images.to_vec(),
-        };
-        self.offer(RecordedSet {
-            sequence,
-            capture_time_us,
-            images,
-        });
-    }
-}
-
-/// Whether two image sets have the same number of images, of the same sizes.
-fn same_sizes(a: &[GrayImage], b: &[GrayImage]) -> bool {
-    a.len() == b.len()
-        && a.iter()
-            .zip(b)
-            .all(|(x, y)| x.width() == y.width() && x.height() == y.height())
 }
 
 /// A running recording.
@@ -161,13 +121,11 @@ impl Recording {
         }
         let (sender, receiver) = sync_channel(RECORDER_QUEUE_FRAME_SETS);
         let counters = Arc::new(RecordingCounters::default());
-        let spares = Spares::default();
         let thread = {
             let counters = Arc::clone(&counters);
-            let spares = Arc::clone(&spares);
             std::thread::Builder::new()
                 .name("recorder".into())
-                .spawn(move || write_sets(writer, &receiver, &counters, &spares))
+                .spawn(move || write_sets(writer, &receiver, &counters))
                 .context("cannot start the recorder thread")?
         };
         tracing::info!(dir = %dir.display(), "recording started");
@@ -177,11 +135,7 @@ impl Recording {
                 counters: Arc::clone(&counters),
                 thread: Some(thread),
             },
-            RecorderFeed {
-                sender,
-                counters,
-                spares,
-            },
+            RecorderFeed { sender, counters },
         ))
     }
 
@@ -211,17 +165,11 @@ fn write_sets(
     mut writer: CaptureWriter,
     receiver: &Receiver<RecordedSet>,
     counters: &RecordingCounters,
-    spares: &Mutex<Vec<Vec<GrayImage>>>,
 ) -> anyhow::Result<()> {
     // Ends when every feed is gone and the queue is empty.
     while let Ok(set) = receiver.recv() {
         writer.append(set.sequence, set.capture_time_us, &set.images)?;
         counters.written.fetch_add(1, Ordering::Relaxed);
-        if let Ok(mut spares) = spares.lock()
-            && spares.len() < RECORDER_QUEUE_FRAME_SETS
-        {
-            spares.push(set.images);
-        }
     }
     writer.finish()
 }
@@ -258,61 +206,6 @@ mod tests {
         assert_eq!(capture.frames.len(), 20);
         assert_eq!(capture.images(7)?[1].pixels()[0], 7);
         let _ = std::fs::remove_dir_all(&base);
-        Ok(())
-    }
-
-    #[test]
-    fn copies_reuse_the_writers_buffers_and_keep_every_set() -> anyhow::Result<()> {
-        let base =
-            std::env::temp_dir().join(format!("bodycap-recorder-reuse-{}", std::process::id()));
-        let cameras = vec![
-            CaptureCamera {
-                name: "left".into(),
-                width_px: 8,
-                height_px: 4,
-            };
-            2
-        ];
-        let (recording, feed) = Recording::start(&base, 25.0, cameras, &[])?;
-        for sequence in 0..12_u64 {
-            let images = vec![
-                GrayImage::from_pixels(8, 4, vec![sequence as u8; 32])?,
-                GrayImage::from_pixels(8, 4, vec![100 + sequence as u8; 32])?,
-            ];
-            feed.offer_copy(sequence, sequence * 40_000, &images);
-            // Each set written before the next is offered: the next copy
-            // goes into its buffers.
-            let waited = std::time::Instant::now();
-            while recording.counters.written.load(Ordering::Relaxed) <= sequence {
-                anyhow::ensure!(
-                    waited.elapsed().as_secs() < 10,
-                    "set {sequence} not written"
-                );
-                std::thread::sleep(std::time::Duration::from_millis(1));
-            }
-        }
-        // One set of buffers served all twelve.
-        let spares = feed.spares.lock().map(|s| s.len()).unwrap_or(usize::MAX);
-        assert_eq!(spares, 1);
-        drop(feed);
-        let dir = recording.dir.clone();
-        recording.finish()?;
-        let capture = Capture::open(&dir)?;
-        assert_eq!(capture.frames.len(), 12);
-        for k in 0..12 {
-            let images = capture.images(k)?;
-            assert_eq!(images[0].pixels()[31], k as u8);
-            assert_eq!(images[1].pixels()[0], 100 + k as u8);
-        }
-        let _ = std::fs::remove_dir_all(&base);
-        // Buffers of other sizes are not filled: a copy is made anew.
-        let set = [GrayImage::new(8, 4), GrayImage::new(8, 4)];
-        assert!(same_sizes(&set, &set.clone()));
-        assert!(!same_sizes(
-            &set,
-            &[GrayImage::new(4, 8), GrayImage::new(8, 4)]
-        ));
-        assert!(!same_sizes(&set, &set[..1]));
         Ok(())
     }
 }

@@ -378,7 +378,11 @@ impl Outputs {
         // stream goes on.
         let feed = self.recorder.lock().ok().and_then(|guard| guard.clone());
         if let Some(feed) = feed {
-            feed.offer_copy(sequence, capture_time_us, images);
+            feed.offer(RecordedSet {
+                sequence,
+                capture_time_us,
+                images: images.to_vec(),
+            });
         }
     }
 }
