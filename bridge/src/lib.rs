@@ -14,6 +14,7 @@
 //! | [`recorder`] | recording the live stream, lossless and crash-safe |
 //! | [`recording`] | the capture directory format (images + an append-only index) |
 //! | [`source`] | frame-set sources (the synthetic capture) publishing encoded [`solver::wire`] messages |
+//! | [`products`] | what is made once per set for every client that asks: JPEG previews, detected targets |
 //! | [`triplets`] | frames of free-running cameras grouped into sets by time |
 //! | [`server`] | HTTP for the web app and the WebSocket stream, one bounded queue per client |
 

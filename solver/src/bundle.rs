@@ -45,7 +45,7 @@
 //! An iteration has converged when the cost fell by less than
 //! [`BundleConfig::cost_tolerance`] (relative), or when what further steps
 //! can still gain — extrapolated from the contraction of the last two
-//! decreases — is below it (`crate::damping::Decreases`): the step that
+//! decreases — is below it (`crate::lsq::damping::Decreases`): the step that
 //! would only confirm the minimum is not paid for. Close to the minimum
 //! (the last decrease below 10 %) a step is first tried with the last
 //! system's factors held for the new gradient (a chord step: no `U`, `W`,
@@ -76,7 +76,8 @@ use nalgebra::{
 use thiserror::Error;
 
 use crate::camera::{Camera, Interior};
-use crate::damping::{Damping, Decreases, TRUSTED_CONTRACTION, Verdict};
+use crate::lsq::damping::{Damping, Decreases, TRUSTED_CONTRACTION, Verdict};
+use crate::lsq::robust::Loss;
 
 /// Unknowns per camera: 6 pose + 10 interior.
 pub const CAMERA_PARAMETERS: usize = 16;
@@ -1145,15 +1146,10 @@ impl Weights {
 
     /// Huber's `ρ(s²)` for a residual of `s` σ, and its IRLS weight `ρ'`.
     fn huber(&self, s2: f64) -> (f64, f64) {
-        let s = s2.sqrt();
-        if s <= self.huber {
-            (s2, 1.0)
-        } else {
-            (
-                2.0 * self.huber * s - self.huber * self.huber,
-                self.huber / s,
-            )
-        }
+        let loss = Loss::Huber {
+            threshold: self.huber,
+        };
+        (loss.rho(s2), loss.weight(s2))
     }
 }
 

@@ -20,6 +20,7 @@
 //! | [`pipeline`] | the stages chained over frame sets, as the bridge and the browser run them |
 //! | [`workflow`] | the standalone synthetic workflow, calibration to animation (the browser app without a bridge) |
 //! | [`calibrate`] | system calibration from a moving bar: initial values, adjustment, report |
+//! | [`lsq`] | the least-squares core: one Levenberg–Marquardt driver, robust losses, a Jacobian checker |
 //! | [`bundle`] | self-calibrating bundle adjustment with a reference bar |
 //! | [`track`] | 3-D tracking over three frames, with gaps bridged |
 //! | [`body`] | the articulated body model: skeleton of DOFs about local z, one ellipsoid per bone; the complete animation model (metaballs, B-spline skin) |
@@ -32,6 +33,8 @@
 //! | [`stereo`] | correlation stereo: rectified pairs, sub-pixel disparities, 3-D attractors with a σ each |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`trc`] | OpenSim TRC marker trajectories |
+//! | [`c3d`] | C3D marker files as Vicon, Qualisys, Motion Analysis and Codamotion write them, read and written |
+//! | [`wand_files`] | wand (bar) observations from other tools' CSV files |
 //! | [`wire`] | the binary messages between bridge and browser |
 //!
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
@@ -43,13 +46,13 @@ pub mod c3d;
 pub mod calibrate;
 pub mod camera;
 pub mod correspond;
-mod damping;
 pub mod detect;
 pub mod export;
 pub mod fit;
 pub mod gltf;
 pub mod image;
 pub mod intersect;
+pub mod lsq;
 pub mod markerless;
 pub mod orient;
 pub mod pipeline;

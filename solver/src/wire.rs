@@ -17,7 +17,9 @@
 //!
 //! **`0x0001` `StreamInfo`** — sent first on every connection and again when the
 //! source changes.
-//! `source: string`, `frame_rate_hz: f64`, `camera_count: u8` (1 to
+//! `source: string`, `frame_rate_hz: f64`, `started_unix_us: u64` (the
+//! bridge's wall-clock time of `capture_time_us = 0`, microseconds since
+//! 1970: frames placed in real time, latency measured), `camera_count: u8` (1 to
 //! [`MAX_CAMERAS`]), then per camera: `name: string`, `width_px: u16`,
 //! `height_px: u16`, the interior orientation `f64 × 10` in the order of
 //! [`crate::camera::INTERIOR_PARAMETERS`] (c, u₀, v₀ in pixels; k₁, k₂, k₃, p₁,

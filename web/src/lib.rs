@@ -14,6 +14,7 @@
 //! | [`scene`] | the wgpu 3-D view: ground grid and camera frustums |
 //! | [`orbit`] | the orbiting viewpoint of the 3-D view |
 //! | [`motion_view`] | the fitted motion in 3-D: points, trajectories, ellipsoid body |
+//! | [`skin_view`] | the animation model's skin in the 3-D view |
 //! | [`workflow`] | the workflow panel: jobs, progress, report, plots, downloads |
 //! | [`sketch`] | the markerless panel's buttons and the sketch tool on the camera views |
 //! | [`worker`] | the solver in a Web Worker (`worker.js` starts it) |

@@ -26,6 +26,8 @@ use thiserror::Error;
 
 use super::Kinematics;
 use super::metaballs::{MetaballBody, THRESHOLD};
+use crate::lsq::robust::Loss;
+use crate::lsq::{LmConfig, Problem, Termination, dense_step, minimise};
 
 /// Surface points seen in one pose.
 #[derive(Clone, Copy, Debug)]
@@ -81,6 +83,8 @@ pub struct RefineReport {
     pub rejected: usize,
     /// Points used.
     pub points: usize,
+    /// How the adjustment ended.
+    pub termination: Termination,
 }
 
 /// Why the refinement could not run.
@@ -151,7 +155,6 @@ impl MetaballBody {
             return Err(RefineError::Settings(config.sigma_m));
         }
         let total: usize = observations.iter().map(|o| o.points.len()).sum();
-        let n = self.metaballs.len();
         let start: Vec<f64> = self.metaballs.iter().map(|b| b.thickness.ln()).collect();
         let in_reach = observations
             .iter()
@@ -162,41 +165,22 @@ impl MetaballBody {
             return Err(RefineError::NoPointsInReach(total));
         }
         let before = self.clone();
-        let mut lambda = 1e-3;
-        let mut current = cost(self, observations, config, &start);
-        let mut iterations = 0;
-        for _ in 0..config.max_iterations {
-            iterations += 1;
-            let (normal, rhs) = normal_equations(self, observations, config, &start);
-            let mut improved = false;
-            for _ in 0..10 {
-                let mut damped = normal.clone();
-                for i in 0..n {
-                    damped[(i, i)] *= 1.0 + lambda;
-                }
-                let Some(step) = damped.cholesky().map(|c| c.solve(&rhs)) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let mut trial = self.clone();
-                for (ball, du) in trial.metaballs.iter_mut().zip(step.iter()) {
-                    ball.thickness *= du.clamp(-0.5, 0.5).exp();
-                }
-                let trial_cost = cost(&trial, observations, config, &start);
-                if trial_cost < current {
-                    let converged = (current - trial_cost) < 1e-6 * current.max(1e-12);
-                    *self = trial;
-                    current = trial_cost;
-                    lambda = (lambda * 0.3).max(1e-7);
-                    improved = !converged;
-                    break;
-                }
-                lambda *= 10.0;
-            }
-            if !improved {
-                break;
-            }
-        }
+        let problem = ThicknessProblem {
+            observations,
+            config,
+            start: &start,
+        };
+        let minimum = minimise(
+            &problem,
+            self.clone(),
+            &LmConfig {
+                max_iterations: config.max_iterations,
+                initial_damping: 1e-3,
+                max_refusals: 10,
+            },
+        );
+        *self = minimum.state;
+        let iterations = minimum.iterations;
         let (rms_after_m, kept) = distance_rms(self, observations, config);
         // The "before" figure over the same points the refined skin keeps.
         let (rms_before_m, _) = distance_rms(&before, observations, config);
@@ -206,9 +190,60 @@ impl MetaballBody {
             rms_after_m,
             rejected: total - kept,
             points: total,
+            termination: minimum.termination,
         })
     }
 }
+
+/// The thicknesses (as `u = ln t`, through the body) as a problem of the
+/// least-squares core.
+struct ThicknessProblem<'a> {
+    observations: &'a [SurfacePoints<'a>],
+    config: &'a RefineConfig,
+    /// `u₀`, the prior's centre.
+    start: &'a [f64],
+}
+
+impl Problem for ThicknessProblem<'_> {
+    type State = MetaballBody;
+    type Evaluation = f64;
+    type Normals = (DMatrix<f64>, DVector<f64>);
+
+    fn evaluate(&self, body: &MetaballBody) -> f64 {
+        cost(body, self.observations, self.config, self.start)
+    }
+
+    fn cost(&self, evaluation: &f64) -> f64 {
+        *evaluation
+    }
+
+    fn linearise(&self, body: &MetaballBody, _cost: &f64) -> Self::Normals {
+        normal_equations(body, self.observations, self.config, self.start)
+    }
+
+    fn propose(
+        &self,
+        body: &MetaballBody,
+        (normal, rhs): &Self::Normals,
+        lambda: f64,
+    ) -> Option<(MetaballBody, f64)> {
+        let (step, predicted) = dense_step(normal, rhs, lambda)?;
+        let mut trial = body.clone();
+        for (ball, du) in trial.metaballs.iter_mut().zip(step.iter()) {
+            // At most a factor e^0.5 a step: the field is far from linear
+            // in the thickness.
+            ball.thickness *= du.clamp(-0.5, 0.5).exp();
+        }
+        Some((trial, predicted))
+    }
+
+    fn tolerance(&self, cost: f64) -> f64 {
+        REFINE_TOLERANCE * (1e-12 / cost.max(f64::MIN_POSITIVE)).max(1.0)
+    }
+}
+
+/// Relative decrease of the cost below which the refinement has converged.
+const REFINE_TOLERANCE: f64 = 1e-6;
 
 /// RMS distance of the points from the skin (first order) over those
 /// within [`RefineConfig::reject_m`], and how many those are.
@@ -243,10 +278,11 @@ fn cost(
     for o in observations {
         for p in o.points {
             if let Some(scale) = point_scale(body, o.kinematics, p, config.sigma_m) {
-                sum += huber(
-                    row(body, o.kinematics, p, scale).residual,
-                    config.huber_threshold,
-                );
+                let r = row(body, o.kinematics, p, scale).residual;
+                sum += Loss::Huber {
+                    threshold: config.huber_threshold,
+                }
+                .rho(r * r);
             }
         }
     }
@@ -275,7 +311,10 @@ fn normal_equations(
                 continue;
             };
             let r = row(body, o.kinematics, p, scale);
-            let w = huber_weight(r.residual, config.huber_threshold);
+            let w = Loss::Huber {
+                threshold: config.huber_threshold,
+            }
+            .weight(r.residual * r.residual);
             for &(i, gi) in &r.gradient {
                 rhs[i] -= w * gi * r.residual;
                 for &(j, gj) in &r.gradient {
@@ -290,18 +329,6 @@ fn normal_equations(
         rhs[i] -= prior_weight * (body.metaballs[i].thickness.ln() - u0);
     }
     (normal, rhs)
-}
-
-/// Huber's ρ for a residual in σ (ρ(0) = 0, ρ′(0) = 0, quadratic inside).
-fn huber(r: f64, k: f64) -> f64 {
-    let a = r.abs();
-    if a <= k { r * r } else { 2.0 * k * a - k * k }
-}
-
-/// The IRLS weight of Huber's loss: 1 inside, `k / |r|` beyond.
-fn huber_weight(r: f64, k: f64) -> f64 {
-    let a = r.abs();
-    if a <= k { 1.0 } else { k / a }
 }
 
 #[cfg(test)]

@@ -46,7 +46,8 @@ use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
 use crate::body::{BodyModel, Kinematics};
-use crate::damping::{Damping, Verdict};
+use crate::lsq::robust::Loss;
+use crate::lsq::{LmConfig, Problem, dense_step, minimise};
 
 /// A body's state: shape and pose.
 #[derive(Clone, Debug, PartialEq)]
@@ -186,16 +187,8 @@ pub enum FitError {
     NoObservations,
 }
 
-/// How a fit ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FitTermination {
-    /// The cost stopped falling.
-    Converged,
-    /// [`FitConfig::max_iterations`] reached.
-    MaxIterations,
-    /// No step lowered the cost.
-    NoProgress,
-}
+/// How a fit ended: the least-squares core's verdict.
+pub use crate::lsq::Termination as FitTermination;
 
 /// What a fit did.
 #[derive(Clone, Debug, PartialEq)]
@@ -337,11 +330,11 @@ pub(crate) fn cost_of(residuals: &[Residual], observed: usize, huber: f64) -> f6
         .iter()
         .enumerate()
         .map(|(k, r)| {
-            let s = r.value.abs();
-            if k < observed && s > huber {
-                2.0 * huber * s - huber * huber
+            let squared = r.value * r.value;
+            if k < observed {
+                Loss::Huber { threshold: huber }.rho(squared)
             } else {
-                r.value * r.value
+                squared
             }
         })
         .sum()
@@ -372,9 +365,8 @@ pub(crate) fn normal_equations(
     let mut last = 0;
     let (mut indices, mut values) = (Vec::new(), Vec::new());
     for (k, r) in residuals.iter().enumerate() {
-        let s = r.value.abs();
-        let weight = if k < observed && s > huber {
-            huber / s
+        let weight = if k < observed {
+            Loss::Huber { threshold: huber }.weight(r.value * r.value)
         } else {
             1.0
         };
@@ -435,6 +427,109 @@ pub(crate) fn normal_equations(
     (h, g, observed_information)
 }
 
+/// The residuals of a state, per observation type, for the fit's
+/// [`Problem`].
+struct Evaluated {
+    /// Every residual, observation types first, priors last.
+    residuals: Vec<Residual>,
+    /// Residuals per observation type.
+    counts: Vec<usize>,
+    /// Residuals of the observation types (the first `observed`; the
+    /// priors' are never robust).
+    observed: usize,
+}
+
+/// The body fit as a problem of the least-squares core.
+struct BodyProblem<'a> {
+    model: &'a BodyModel,
+    start: &'a BodyState,
+    observations: &'a [&'a dyn ObservationType],
+    config: &'a FitConfig,
+    /// Unknowns: the pose, then the shape when it is fitted.
+    n: usize,
+}
+
+impl Problem for BodyProblem<'_> {
+    type State = BodyState;
+    type Evaluation = Evaluated;
+    type Normals = (DMatrix<f64>, DVector<f64>);
+
+    fn evaluate(&self, state: &BodyState) -> Evaluated {
+        let (residuals, counts) = all_residuals(
+            self.model,
+            state,
+            self.start,
+            self.observations,
+            self.config,
+        );
+        let observed = counts.iter().sum();
+        Evaluated {
+            residuals,
+            counts,
+            observed,
+        }
+    }
+
+    fn cost(&self, evaluation: &Evaluated) -> f64 {
+        cost_of(
+            &evaluation.residuals,
+            evaluation.observed,
+            self.config.huber_threshold,
+        )
+    }
+
+    fn linearise(&self, state: &BodyState, evaluation: &Evaluated) -> Self::Normals {
+        let (mut h, mut g, _) = normal_equations(
+            &evaluation.residuals,
+            evaluation.observed,
+            self.n,
+            self.config.huber_threshold,
+        );
+        // Active set: a DOF at a limit that the step would push beyond stays
+        // there (projecting such steps crawls).
+        for (k, dof) in self.model.dofs.iter().enumerate() {
+            let (low, high) = dof.limits;
+            let value = state.pose[k];
+            let pinned = (value <= low + LIMIT_SLACK && g[k] < 0.0)
+                || (value >= high - LIMIT_SLACK && g[k] > 0.0);
+            if pinned {
+                h.row_mut(k).fill(0.0);
+                h.column_mut(k).fill(0.0);
+                h[(k, k)] = 1.0;
+                g[k] = 0.0;
+            }
+        }
+        (h, g)
+    }
+
+    fn propose(
+        &self,
+        state: &BodyState,
+        (h, g): &Self::Normals,
+        lambda: f64,
+    ) -> Option<(BodyState, f64)> {
+        let (step, predicted) = dense_step(h, g, lambda)?;
+        let mut candidate = state.clone();
+        for (k, value) in candidate.pose.iter_mut().enumerate() {
+            let (low, high) = self.model.dofs[k].limits;
+            *value = (*value + step[k]).clamp(low, high);
+        }
+        if self.config.fit_shape {
+            let n_pose = self.model.dofs.len();
+            for (q, value) in candidate.shape.iter_mut().enumerate() {
+                *value = self
+                    .config
+                    .bounded_shape(self.model, q, *value + step[n_pose + q]);
+            }
+        }
+        Some((candidate, predicted))
+    }
+
+    fn tolerance(&self, cost: f64) -> f64 {
+        self.config.tolerance_at(cost)
+    }
+}
+
 /// Fits the body to `observations` from `start` (see the module
 /// documentation).
 ///
@@ -463,84 +558,39 @@ pub fn fit(
         return Err(FitError::BadStart("a value is not finite".into()));
     }
     let n = n_pose + if config.fit_shape { n_shape } else { 0 };
-    let mut state = start.clone();
-    let (mut residuals, mut counts) = all_residuals(model, &state, start, observations, config);
-    let mut observed: usize = counts.iter().sum();
+    let problem = BodyProblem {
+        model,
+        start,
+        observations,
+        config,
+        n,
+    };
+    let minimum = minimise(
+        &problem,
+        start.clone(),
+        &LmConfig {
+            max_iterations: config.max_iterations,
+            initial_damping: 1e-3,
+            max_refusals: 30,
+        },
+    );
+    let Evaluated {
+        residuals,
+        counts,
+        observed,
+    } = minimum.evaluation;
     if observed == 0 {
         return Err(FitError::NoObservations);
     }
-    let mut cost = cost_of(&residuals, observed, config.huber_threshold);
-    let mut damping = Damping::new(1e-3);
-    let mut termination = FitTermination::MaxIterations;
-    let mut iterations = 0;
+    let (state, cost, termination, iterations) = (
+        minimum.state,
+        minimum.cost,
+        minimum.termination,
+        minimum.iterations,
+    );
     let normals = |residuals: &[Residual], observed: usize| {
         normal_equations(residuals, observed, n, config.huber_threshold)
     };
-    for _ in 0..config.max_iterations {
-        iterations += 1;
-        let (mut h, mut g, _) = normals(&residuals, observed);
-        // Active set: a DOF at a limit that the step would push beyond stays
-        // there (projecting such steps crawls).
-        for (k, dof) in model.dofs.iter().enumerate() {
-            let (low, high) = dof.limits;
-            let value = state.pose[k];
-            let pinned = (value <= low + LIMIT_SLACK && g[k] < 0.0)
-                || (value >= high - LIMIT_SLACK && g[k] > 0.0);
-            if pinned {
-                h.row_mut(k).fill(0.0);
-                h.column_mut(k).fill(0.0);
-                h[(k, k)] = 1.0;
-                g[k] = 0.0;
-            }
-        }
-        let mut accepted = false;
-        for _ in 0..30 {
-            let Some(cholesky) = damping.damped(&h).cholesky() else {
-                damping.lambda *= 10.0;
-                continue;
-            };
-            let step = cholesky.solve(&g);
-            let mut candidate = state.clone();
-            for (k, value) in candidate.pose.iter_mut().enumerate() {
-                let (low, high) = model.dofs[k].limits;
-                *value = (*value + step[k]).clamp(low, high);
-            }
-            if config.fit_shape {
-                for (q, value) in candidate.shape.iter_mut().enumerate() {
-                    *value = config.bounded_shape(model, q, *value + step[n_pose + q]);
-                }
-            }
-            let (candidate_residuals, candidate_counts) =
-                all_residuals(model, &candidate, start, observations, config);
-            let candidate_observed: usize = candidate_counts.iter().sum();
-            let candidate_cost = cost_of(
-                &candidate_residuals,
-                candidate_observed,
-                config.huber_threshold,
-            );
-            if let Verdict::Accepted { converged } =
-                damping.judge(cost, candidate_cost, config.tolerance_at(cost))
-            {
-                state = candidate;
-                residuals = candidate_residuals;
-                counts = candidate_counts;
-                observed = candidate_observed;
-                cost = candidate_cost;
-                accepted = true;
-                if converged {
-                    termination = FitTermination::Converged;
-                }
-                break;
-            }
-        }
-        if !accepted {
-            termination = FitTermination::Converged;
-            break;
-        }
-        if termination == FitTermination::Converged {
-            break;
-        }
-    }
     // Precision and what the observations determine, at the solution.
     let (h, _, information) = normals(&residuals, observed);
     let redundancy = residuals.len().saturating_sub(n).max(1);

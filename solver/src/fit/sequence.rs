@@ -25,7 +25,8 @@ use super::{
     cost_of, normal_equations,
 };
 use crate::body::BodyModel;
-use crate::damping::{Damping, Verdict};
+use crate::lsq::damping::Damping;
+use crate::lsq::{LmConfig, Problem, minimise};
 
 /// The result of [`fit_sequence`].
 #[derive(Clone, Debug, PartialEq)]
@@ -80,16 +81,175 @@ fn shape_prior(model: &BodyModel, shape: &[f64], config: &FitConfig) -> Vec<Resi
         .collect()
 }
 
+/// The unknowns of a sequence: the shared shape and a pose per frame.
+#[derive(Clone)]
+struct SequenceState {
+    shape: Vec<f64>,
+    poses: Vec<Vec<f64>>,
+}
+
+/// Per frame its residuals and observation count, and the total cost.
+struct SequenceEvaluation {
+    per_frame: Vec<(Vec<Residual>, usize)>,
+    cost: f64,
+}
+
+/// The arrow-shaped normal equations: the shape block, and per frame its
+/// pose block, its coupling to the shape and its gradient.
+struct ArrowNormals {
+    h_ss: DMatrix<f64>,
+    g_s: DVector<f64>,
+    blocks: Vec<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)>,
+}
+
+/// Shape and motion as a problem of the least-squares core.
+struct SequenceProblem<'a> {
+    model: &'a BodyModel,
+    start_poses: &'a [Vec<f64>],
+    frames: &'a [Vec<&'a dyn ObservationType>],
+    config: &'a FitConfig,
+    frame_config: FitConfig,
+}
+
+impl Problem for SequenceProblem<'_> {
+    type State = SequenceState;
+    type Evaluation = SequenceEvaluation;
+    type Normals = ArrowNormals;
+
+    fn evaluate(&self, state: &SequenceState) -> SequenceEvaluation {
+        let per_frame: Vec<(Vec<Residual>, usize)> = state
+            .poses
+            .iter()
+            .zip(self.start_poses)
+            .zip(self.frames)
+            .map(|((pose, start), observations)| {
+                frame_residuals(
+                    self.model,
+                    &state.shape,
+                    pose,
+                    start,
+                    observations,
+                    &self.frame_config,
+                )
+            })
+            .collect();
+        let huber = self.config.huber_threshold;
+        let cost = per_frame
+            .iter()
+            .map(|(r, observed)| cost_of(r, *observed, huber))
+            .sum::<f64>()
+            + cost_of(
+                &shape_prior(self.model, &state.shape, self.config),
+                0,
+                huber,
+            );
+        SequenceEvaluation { per_frame, cost }
+    }
+
+    fn cost(&self, evaluation: &SequenceEvaluation) -> f64 {
+        evaluation.cost
+    }
+
+    fn linearise(&self, state: &SequenceState, evaluation: &SequenceEvaluation) -> ArrowNormals {
+        let (n_pose, n_shape) = (self.model.dofs.len(), self.model.standard_shape.len());
+        let n = n_pose + n_shape;
+        let huber = self.config.huber_threshold;
+        let mut h_ss = DMatrix::<f64>::zeros(n_shape, n_shape);
+        let mut g_s = DVector::<f64>::zeros(n_shape);
+        let (prior_h, prior_g, _) = normal_equations(
+            &shape_prior(self.model, &state.shape, self.config),
+            0,
+            n,
+            huber,
+        );
+        h_ss += prior_h.view((n_pose, n_pose), (n_shape, n_shape));
+        g_s += prior_g.rows(n_pose, n_shape);
+        let blocks = evaluation
+            .per_frame
+            .iter()
+            .map(|(residuals, observed)| {
+                let (h, g, _) = normal_equations(residuals, *observed, n, huber);
+                h_ss += h.view((n_pose, n_pose), (n_shape, n_shape));
+                g_s += g.rows(n_pose, n_shape);
+                (
+                    h.view((0, 0), (n_pose, n_pose)).into_owned(),
+                    h.view((0, n_pose), (n_pose, n_shape)).into_owned(),
+                    g.rows(0, n_pose).into_owned(),
+                )
+            })
+            .collect();
+        ArrowNormals { h_ss, g_s, blocks }
+    }
+
+    fn propose(
+        &self,
+        state: &SequenceState,
+        normals: &ArrowNormals,
+        lambda: f64,
+    ) -> Option<(SequenceState, f64)> {
+        let damping = Damping::new(lambda);
+        // Eliminate the poses.
+        let mut reduced = damping.damped(&normals.h_ss);
+        let mut rhs = normals.g_s.clone();
+        let mut factors = Vec::with_capacity(normals.blocks.len());
+        for (h_ff, h_fs, g_f) in &normals.blocks {
+            let cholesky = damping.damped(h_ff).cholesky()?;
+            let x = cholesky.solve(h_fs);
+            let y = cholesky.solve(g_f);
+            reduced -= h_fs.transpose() * &x;
+            rhs -= h_fs.transpose() * &y;
+            factors.push((x, y));
+        }
+        let step_shape = reduced.cholesky()?.solve(&rhs);
+        // The Gauss–Newton model's decrease, 2 gᵀδ − δᵀHδ, over the arrow.
+        let mut predicted =
+            2.0 * normals.g_s.dot(&step_shape) - step_shape.dot(&(&normals.h_ss * &step_shape));
+        for ((h_ff, h_fs, g_f), (x, y)) in normals.blocks.iter().zip(&factors) {
+            let step = y - x * &step_shape;
+            predicted += 2.0 * g_f.dot(&step)
+                - step.dot(&(h_ff * &step))
+                - 2.0 * step.dot(&(h_fs * &step_shape));
+        }
+        let (model, config) = (self.model, self.config);
+        let shape: Vec<f64> = state
+            .shape
+            .iter()
+            .zip(step_shape.iter())
+            .enumerate()
+            .map(|(q, (v, d))| config.bounded_shape(model, q, v + d))
+            .collect();
+        // The poses follow the shape step as taken (inside the bounds).
+        let step_shape = DVector::from_iterator(
+            shape.len(),
+            shape.iter().zip(&state.shape).map(|(c, v)| c - v),
+        );
+        let poses = state
+            .poses
+            .iter()
+            .zip(&factors)
+            .map(|(pose, (x, y))| {
+                let step = y - x * &step_shape;
+                pose.iter()
+                    .zip(step.iter())
+                    .zip(&model.dofs)
+                    .map(|((v, d), dof)| (v + d).clamp(dof.limits.0, dof.limits.1))
+                    .collect()
+            })
+            .collect();
+        Some((SequenceState { shape, poses }, predicted))
+    }
+
+    fn tolerance(&self, cost: f64) -> f64 {
+        self.config.tolerance_at(cost)
+    }
+}
+
 /// Fits one shape and a pose per frame to `frames` (each frame's
 /// observation types) from `shape` and `start_poses`.
 ///
 /// # Errors
 /// Start poses that do not match the frames or the model, or no frame with
 /// an observation.
-#[allow(
-    clippy::too_many_lines,
-    reason = "one Levenberg–Marquardt loop over the arrow-shaped system"
-)]
 pub fn fit_sequence(
     model: &BodyModel,
     shape: &[f64],
@@ -109,146 +269,43 @@ pub fn fit_sequence(
             frames.len()
         )));
     }
-    let frame_config = FitConfig {
-        fit_shape: false,
-        ..*config
+    let problem = SequenceProblem {
+        model,
+        start_poses,
+        frames,
+        config,
+        frame_config: FitConfig {
+            fit_shape: false,
+            ..*config
+        },
     };
-    let n = n_pose + n_shape;
-    let evaluate = |shape: &[f64], poses: &[Vec<f64>]| -> (Vec<(Vec<Residual>, usize)>, f64) {
-        let per_frame: Vec<(Vec<Residual>, usize)> = poses
-            .iter()
-            .zip(start_poses)
-            .zip(frames)
-            .map(|((pose, start), observations)| {
-                frame_residuals(model, shape, pose, start, observations, &frame_config)
-            })
-            .collect();
-        let cost = per_frame
-            .iter()
-            .map(|(r, observed)| cost_of(r, *observed, config.huber_threshold))
-            .sum::<f64>()
-            + cost_of(
-                &shape_prior(model, shape, config),
-                0,
-                config.huber_threshold,
-            );
-        (per_frame, cost)
+    let start = SequenceState {
+        shape: shape.to_vec(),
+        poses: start_poses.to_vec(),
     };
-    let mut shape = shape.to_vec();
-    let mut poses = start_poses.to_vec();
-    let (mut per_frame, mut cost) = evaluate(&shape, &poses);
-    if per_frame.iter().all(|(_, observed)| *observed == 0) {
+    let minimum = minimise(
+        &problem,
+        start,
+        &LmConfig {
+            max_iterations: config.max_iterations,
+            initial_damping: 1e-3,
+            max_refusals: 30,
+        },
+    );
+    if minimum
+        .evaluation
+        .per_frame
+        .iter()
+        .all(|(_, observed)| *observed == 0)
+    {
         return Err(FitError::NoObservations);
     }
-    let mut damping = Damping::new(1e-3);
-    let mut termination = FitTermination::MaxIterations;
-    let mut iterations = 0;
-    for _ in 0..config.max_iterations {
-        iterations += 1;
-        // Per frame: H_ff, H_fs, g_f; the shape block accumulates.
-        let mut h_ss = DMatrix::<f64>::zeros(n_shape, n_shape);
-        let mut g_s = DVector::<f64>::zeros(n_shape);
-        let (prior_h, prior_g, _) = normal_equations(
-            &shape_prior(model, &shape, config),
-            0,
-            n,
-            config.huber_threshold,
-        );
-        h_ss += prior_h.view((n_pose, n_pose), (n_shape, n_shape));
-        g_s += prior_g.rows(n_pose, n_shape);
-        let blocks: Vec<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> = per_frame
-            .iter()
-            .map(|(residuals, observed)| {
-                let (h, g, _) = normal_equations(residuals, *observed, n, config.huber_threshold);
-                h_ss += h.view((n_pose, n_pose), (n_shape, n_shape));
-                g_s += g.rows(n_pose, n_shape);
-                (
-                    h.view((0, 0), (n_pose, n_pose)).into_owned(),
-                    h.view((0, n_pose), (n_pose, n_shape)).into_owned(),
-                    g.rows(0, n_pose).into_owned(),
-                )
-            })
-            .collect();
-        let mut accepted = false;
-        for _ in 0..30 {
-            let damp = |m: &DMatrix<f64>| damping.damped(m);
-            // Eliminate the poses.
-            let mut reduced = damp(&h_ss);
-            let mut rhs = g_s.clone();
-            let mut factors = Vec::with_capacity(blocks.len());
-            let mut singular = false;
-            for (h_ff, h_fs, g_f) in &blocks {
-                let Some(cholesky) = damp(h_ff).cholesky() else {
-                    singular = true;
-                    break;
-                };
-                let x = cholesky.solve(h_fs);
-                let y = cholesky.solve(g_f);
-                reduced -= h_fs.transpose() * &x;
-                rhs -= h_fs.transpose() * &y;
-                factors.push((x, y));
-            }
-            let step_shape = if singular {
-                None
-            } else {
-                reduced.cholesky().map(|c| c.solve(&rhs))
-            };
-            let Some(step_shape) = step_shape else {
-                damping.lambda *= 10.0;
-                continue;
-            };
-            let candidate_shape: Vec<f64> = shape
-                .iter()
-                .zip(step_shape.iter())
-                .enumerate()
-                .map(|(q, (v, d))| config.bounded_shape(model, q, v + d))
-                .collect();
-            // The poses follow the shape step as taken (inside the bounds).
-            let step_shape = DVector::from_iterator(
-                candidate_shape.len(),
-                candidate_shape.iter().zip(&shape).map(|(c, v)| c - v),
-            );
-            let candidate_poses: Vec<Vec<f64>> = poses
-                .iter()
-                .zip(&factors)
-                .map(|(pose, (x, y))| {
-                    let step = y - x * &step_shape;
-                    pose.iter()
-                        .zip(step.iter())
-                        .zip(&model.dofs)
-                        .map(|((v, d), dof)| (v + d).clamp(dof.limits.0, dof.limits.1))
-                        .collect()
-                })
-                .collect();
-            let (candidate_frames, candidate_cost) = evaluate(&candidate_shape, &candidate_poses);
-            if let Verdict::Accepted { converged } =
-                damping.judge(cost, candidate_cost, config.tolerance_at(cost))
-            {
-                shape = candidate_shape;
-                poses = candidate_poses;
-                per_frame = candidate_frames;
-                cost = candidate_cost;
-                accepted = true;
-                if converged {
-                    termination = FitTermination::Converged;
-                }
-                break;
-            }
-        }
-        if !accepted {
-            termination = FitTermination::Converged;
-            break;
-        }
-        if termination == FitTermination::Converged {
-            break;
-        }
-    }
     Ok(SequenceSolution {
-        shape,
-        poses,
-        termination,
-        iterations,
-        cost,
+        shape: minimum.state.shape,
+        poses: minimum.state.poses,
+        termination: minimum.termination,
+        iterations: minimum.iterations,
+        cost: minimum.cost,
     })
 }
 

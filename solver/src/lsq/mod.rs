@@ -1,0 +1,324 @@
+//! The least-squares core: one Levenberg–Marquardt driver, the problem apart
+//! from it, as Ceres and tiny-solver split them.
+//!
+//! A [`Problem`] knows its state, how to evaluate its (robust) cost, how to
+//! linearise it into normal equations, and how to turn those equations,
+//! damped, into a candidate state — a dense Cholesky solve
+//! ([`dense_step`]), or one that eliminates a block structure first. The
+//! driver ([`minimise`]) owns the iteration and nothing else:
+//!
+//! 1. linearise at the current state;
+//! 2. propose a step with the damping `λ`; a singular damped system raises
+//!    `λ` tenfold, a step that does not lower the cost raises it fourfold
+//!    ([`damping`]), at most [`LmConfig::max_refusals`] times;
+//! 3. take the first step that lowers the cost (then `λ` shrinks by 3); the
+//!    iteration has converged when it lowered the cost by less than the
+//!    problem's relative tolerance.
+//!
+//! It ends with one [`Termination`], reported as it happened:
+//!
+//! - **converged** — a step lowered the cost by less than the tolerance, or
+//!   no step could, and the Gauss–Newton model predicted less than the
+//!   tolerance to gain (the start was the minimum);
+//! - **no progress** — no step lowered the cost, though the model predicted
+//!   more than the tolerance (stuck: a bad linearisation, or a cost the
+//!   model does not describe);
+//! - **iteration limit** — [`LmConfig::max_iterations`] linearisations;
+//! - **non-finite** — the start's cost is not a finite number.
+//!
+//! The predicted decrease of a step `δ` of `H δ = g` (with `g = −½ ∇C`, as
+//! the normal equations `Jᵀ W J δ = Jᵀ W r` give it) is `2 gᵀδ − δᵀ H δ`.
+//!
+//! [`robust`] holds the losses the problems use; [`check`] the numerical
+//! Jacobian checker their tests use.
+
+pub mod check;
+pub(crate) mod damping;
+pub mod robust;
+
+use nalgebra::{DMatrix, DVector};
+
+use damping::{Damping, Verdict};
+
+/// A least-squares problem, for [`minimise`].
+pub trait Problem {
+    /// The unknowns.
+    type State: Clone;
+    /// What an evaluation computed (residuals and their gradients), kept for
+    /// the linearisation.
+    type Evaluation;
+    /// The normal equations at a state, in whatever form [`Problem::propose`]
+    /// solves.
+    type Normals;
+
+    /// Evaluates the problem at `state`.
+    fn evaluate(&self, state: &Self::State) -> Self::Evaluation;
+    /// The cost of an evaluation (`Σ ρ(r²)` with the residuals in σ).
+    fn cost(&self, evaluation: &Self::Evaluation) -> f64;
+    /// The normal equations at `state`.
+    fn linearise(&self, state: &Self::State, evaluation: &Self::Evaluation) -> Self::Normals;
+    /// The candidate state of the normal equations damped by `lambda`, with
+    /// the decrease of the cost the Gauss–Newton model predicts for it;
+    /// `None` where the damped system is singular.
+    fn propose(
+        &self,
+        state: &Self::State,
+        normals: &Self::Normals,
+        lambda: f64,
+    ) -> Option<(Self::State, f64)>;
+    /// The relative decrease below which a step has converged, at `cost`.
+    fn tolerance(&self, cost: f64) -> f64;
+}
+
+/// Settings of [`minimise`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LmConfig {
+    /// Most linearisations.
+    pub max_iterations: usize,
+    /// The damping `λ` to start with.
+    pub initial_damping: f64,
+    /// Most refused or singular steps in one iteration.
+    pub max_refusals: usize,
+}
+
+impl Default for LmConfig {
+    fn default() -> Self {
+        Self {
+            max_iterations: 50,
+            initial_damping: 1e-3,
+            max_refusals: 30,
+        }
+    }
+}
+
+/// How a minimisation ended (see the module documentation).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Termination {
+    /// The cost stopped falling: at a minimum.
+    Converged,
+    /// No step lowered the cost, though the model promised it would.
+    NoProgress,
+    /// The iteration limit was reached.
+    IterationLimit,
+    /// The start's cost is not finite.
+    NonFinite,
+}
+
+impl std::fmt::Display for Termination {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Converged => "converged",
+            Self::NoProgress => "no progress",
+            Self::IterationLimit => "iteration limit",
+            Self::NonFinite => "non-finite cost",
+        })
+    }
+}
+
+/// Where [`minimise`] ended.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Minimum<S, E> {
+    /// The state.
+    pub state: S,
+    /// Its evaluation.
+    pub evaluation: E,
+    /// Its cost.
+    pub cost: f64,
+    /// Linearisations made.
+    pub iterations: usize,
+    /// How it ended.
+    pub termination: Termination,
+}
+
+/// Minimises `problem` from `start` by Levenberg–Marquardt (see the module
+/// documentation).
+pub fn minimise<P: Problem>(
+    problem: &P,
+    start: P::State,
+    config: &LmConfig,
+) -> Minimum<P::State, P::Evaluation> {
+    let mut state = start;
+    let mut evaluation = problem.evaluate(&state);
+    let mut cost = problem.cost(&evaluation);
+    if !cost.is_finite() {
+        return Minimum {
+            state,
+            evaluation,
+            cost,
+            iterations: 0,
+            termination: Termination::NonFinite,
+        };
+    }
+    let mut damping = Damping::new(config.initial_damping);
+    let mut termination = Termination::IterationLimit;
+    let mut iterations = 0;
+    while iterations < config.max_iterations {
+        iterations += 1;
+        let normals = problem.linearise(&state, &evaluation);
+        let tolerance = problem.tolerance(cost);
+        // The least damped step's prediction, for a verdict when none is
+        // taken.
+        let mut predicted = None;
+        let mut outcome = None;
+        for _ in 0..config.max_refusals {
+            let Some((candidate, decrease)) = problem.propose(&state, &normals, damping.lambda)
+            else {
+                damping.lambda *= 10.0;
+                continue;
+            };
+            predicted.get_or_insert(decrease);
+            let candidate_evaluation = problem.evaluate(&candidate);
+            let candidate_cost = problem.cost(&candidate_evaluation);
+            if let Verdict::Accepted { converged } = damping.judge(cost, candidate_cost, tolerance)
+            {
+                outcome = Some((candidate, candidate_evaluation, candidate_cost, converged));
+                break;
+            }
+        }
+        let Some((candidate, candidate_evaluation, candidate_cost, converged)) = outcome else {
+            let at_minimum = predicted
+                .is_some_and(|d| d.is_finite() && d <= tolerance * cost.max(f64::MIN_POSITIVE));
+            termination = if at_minimum {
+                Termination::Converged
+            } else {
+                Termination::NoProgress
+            };
+            break;
+        };
+        state = candidate;
+        evaluation = candidate_evaluation;
+        cost = candidate_cost;
+        if converged {
+            termination = Termination::Converged;
+            break;
+        }
+    }
+    Minimum {
+        state,
+        evaluation,
+        cost,
+        iterations,
+        termination,
+    }
+}
+
+/// The step `δ` of the dense normal equations `H δ = g` damped by `lambda`
+/// (Marquardt's `λ · max(H_ii, 10⁻⁹)` on the diagonal), with its predicted
+/// decrease `2 gᵀδ − δᵀ H δ`; `None` where the damped `H` is not positive
+/// definite.
+#[must_use]
+pub fn dense_step(h: &DMatrix<f64>, g: &DVector<f64>, lambda: f64) -> Option<(DVector<f64>, f64)> {
+    let step = Damping::new(lambda).damped(h).cholesky()?.solve(g);
+    let predicted = 2.0 * g.dot(&step) - step.dot(&(h * &step));
+    Some((step, predicted))
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use super::*;
+
+    /// Rosenbrock's valley as residuals `(10 (y − x²), 1 − x)`.
+    struct Rosenbrock;
+
+    impl Problem for Rosenbrock {
+        type State = DVector<f64>;
+        type Evaluation = DVector<f64>;
+        type Normals = (DMatrix<f64>, DVector<f64>);
+
+        fn evaluate(&self, x: &DVector<f64>) -> DVector<f64> {
+            DVector::from_vec(vec![10.0 * (x[1] - x[0] * x[0]), 1.0 - x[0]])
+        }
+        fn cost(&self, r: &DVector<f64>) -> f64 {
+            r.norm_squared()
+        }
+        fn linearise(&self, x: &DVector<f64>, r: &DVector<f64>) -> Self::Normals {
+            let j = DMatrix::from_row_slice(2, 2, &[-20.0 * x[0], 10.0, -1.0, 0.0]);
+            (j.transpose() * &j, -(j.transpose() * r))
+        }
+        fn propose(
+            &self,
+            x: &DVector<f64>,
+            (h, g): &Self::Normals,
+            lambda: f64,
+        ) -> Option<(DVector<f64>, f64)> {
+            let (step, predicted) = dense_step(h, g, lambda)?;
+            Some((x + step, predicted))
+        }
+        fn tolerance(&self, cost: f64) -> f64 {
+            // Relative, with an absolute floor (as the body fit's): at a
+            // zero-residual minimum rounding ends the decrease.
+            (1e-24 / cost.max(f64::MIN_POSITIVE)).max(1e-12)
+        }
+    }
+
+    #[test]
+    fn the_driver_finds_rosenbrocks_minimum_and_says_so() {
+        let start = DVector::from_vec(vec![-1.2, 1.0]);
+        let minimum = minimise(&Rosenbrock, start, &LmConfig::default());
+        assert_eq!(minimum.termination, Termination::Converged);
+        assert!((minimum.state[0] - 1.0).abs() < 1e-6, "{}", minimum.state);
+        assert!((minimum.state[1] - 1.0).abs() < 1e-6);
+        assert!(minimum.cost < 1e-12);
+    }
+
+    #[test]
+    fn a_start_at_the_minimum_converges_and_a_short_budget_says_so() {
+        let at = DVector::from_vec(vec![1.0, 1.0]);
+        let minimum = minimise(&Rosenbrock, at, &LmConfig::default());
+        assert_eq!(minimum.termination, Termination::Converged);
+        assert_eq!(minimum.iterations, 1);
+        let short = LmConfig {
+            max_iterations: 2,
+            ..LmConfig::default()
+        };
+        let far = DVector::from_vec(vec![-1.2, 1.0]);
+        assert_eq!(
+            minimise(&Rosenbrock, far, &short).termination,
+            Termination::IterationLimit
+        );
+        let nan = DVector::from_vec(vec![f64::NAN, 1.0]);
+        assert_eq!(
+            minimise(&Rosenbrock, nan, &LmConfig::default()).termination,
+            Termination::NonFinite
+        );
+    }
+
+    /// A cost the model does not describe: the residuals say one thing, the
+    /// linearisation (a wrong sign) another.
+    struct Misled;
+
+    impl Problem for Misled {
+        type State = f64;
+        type Evaluation = f64;
+        type Normals = (f64, f64);
+
+        fn evaluate(&self, x: &f64) -> f64 {
+            x - 3.0
+        }
+        fn cost(&self, r: &f64) -> f64 {
+            r * r
+        }
+        fn linearise(&self, _x: &f64, r: &f64) -> (f64, f64) {
+            // The true g is −r; this one points uphill.
+            (1.0, *r)
+        }
+        fn propose(&self, x: &f64, &(h, g): &(f64, f64), lambda: f64) -> Option<(f64, f64)> {
+            let step = g / (h * (1.0 + lambda));
+            Some((x + step, 2.0 * g * step - h * step * step))
+        }
+        fn tolerance(&self, _cost: f64) -> f64 {
+            1e-9
+        }
+    }
+
+    #[test]
+    fn a_misleading_linearisation_is_no_progress_not_convergence() {
+        let minimum = minimise(&Misled, 0.0, &LmConfig::default());
+        assert_eq!(minimum.termination, Termination::NoProgress);
+        assert!((minimum.state - 0.0).abs() < 1e-12);
+        assert_eq!(format!("{}", minimum.termination), "no progress");
+    }
+}
