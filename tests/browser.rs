@@ -1382,12 +1382,21 @@ async fn calibrate_wand_files(
         .await?
         .send_keys(&paths.join("\n"))
         .await?;
-    wait_for_workflow(client, "calibrated", WORKFLOW_PATIENCE).await?;
-    let source = chrome::attribute(client, "workflow", "data-calibration-source").await?;
-    ensure!(
-        source.as_deref() == Some("wand files"),
-        "calibrated from {source:?}"
-    );
+    // The page is "calibrated" already, from the files before: wait for
+    // this calibration's source, not only the state.
+    let waited = Instant::now();
+    loop {
+        wait_for_workflow(client, "calibrated", WORKFLOW_PATIENCE).await?;
+        let source = chrome::attribute(client, "workflow", "data-calibration-source").await?;
+        if source.as_deref() == Some("wand files") {
+            break;
+        }
+        ensure!(
+            waited.elapsed() < WORKFLOW_PATIENCE,
+            "calibrated from {source:?}, not the wand files"
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
     let score = workflow_number(client, "data-wand-score-percent").await?;
     ensure!(score > 0.0 && score < 1.5, "wand score {score} %");
     let verdict = chrome::attribute(client, "workflow", "data-calibration-verdict")

@@ -103,6 +103,143 @@
 //! was started with. Every client gets a new `StreamInfo`; a running
 //! recording is closed and a new one started on the new source.
 //!
+//! ## Examples
+//!
+//! Every message kind once, as the codec writes it (hex, 16 bytes a line);
+//! the test `the_specs_examples_are_the_codecs_bytes` checks each against
+//! the encoder and the decoder.
+//!
+//! Example `StreamInfo`: source `synthetic`, 25 frames/s, `started_unix_us` 1 765 000 000 000 000, one camera `c0` of 4 × 2 pixels, c = 800 px, principal point (2, 1), no distortion, at the origin unturned.
+//!
+//! ```text
+//! 42 43 41 50 02 00 01 00 09 00 73 79 6e 74 68 65
+//! 74 69 63 00 00 00 00 00 00 39 40 00 50 07 16 42
+//! 45 06 00 01 02 00 63 30 04 00 02 00 00 00 00 00
+//! 00 00 89 40 00 00 00 00 00 00 00 40 00 00 00 00
+//! 00 00 f0 3f 00 00 00 00 00 00 00 00 00 00 00 00
+//! 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00
+//! 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00
+//! 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00
+//! 00 00 f0 3f 00 00 00 00 00 00 00 00 00 00 00 00
+//! 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00
+//! 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00 00
+//! 00 00 00 00
+//! ```
+//!
+//! Example `FrameSet`: sequence 2 at 80 000 µs, camera 0's 2 × 2 image with pixels 0, 64, 128, 255.
+//!
+//! ```text
+//! 42 43 41 50 02 00 02 00 02 00 00 00 00 00 00 00
+//! 80 38 01 00 00 00 00 00 01 00 01 02 00 02 00 00
+//! 40 80 ff
+//! ```
+//!
+//! Example `Error`: code 3 (`UnknownKind`), message `no`.
+//!
+//! ```text
+//! 42 43 41 50 02 00 03 00 03 00 02 00 6e 6f
+//! ```
+//!
+//! Example `Pong`: nonce 1.
+//!
+//! ```text
+//! 42 43 41 50 02 00 04 00 01 00 00 00 00 00 00 00
+//! ```
+//!
+//! Example `RecordingStatus`: recording, 12 sets written, 0 lost, directory `rec-1`.
+//!
+//! ```text
+//! 42 43 41 50 02 00 05 00 01 0c 00 00 00 00 00 00
+//! 00 00 00 00 00 00 00 00 00 05 00 72 65 63 2d 31
+//! ```
+//!
+//! Example `PreviewSet`: sequence 9 at 360 000 µs, camera 1 reduced 2×, a 2 × 1 preview whose JPEG stream is the 4 bytes `ff d8 ff d9`.
+//!
+//! ```text
+//! 42 43 41 50 02 00 06 00 09 00 00 00 00 00 00 00
+//! 40 7e 05 00 00 00 00 00 01 01 02 02 02 00 01 00
+//! 04 00 00 00 ff d8 ff d9
+//! ```
+//!
+//! Example `TargetSet`: sequence 9 at 360 000 µs, camera 0 with one target at (10.5, 20.25) px of 7 pixels.
+//!
+//! ```text
+//! 42 43 41 50 02 00 07 00 09 00 00 00 00 00 00 00
+//! 40 7e 05 00 00 00 00 00 01 00 01 00 00 00 00 00
+//! 00 00 00 00 25 40 00 00 00 00 00 40 34 40 07 00
+//! 00 00
+//! ```
+//!
+//! Example `RecordingList`: one recording, `rec-1`: 90 sets, 3.6 s, 25 frames/s, 3 cameras.
+//!
+//! ```text
+//! 42 43 41 50 02 00 08 00 01 00 05 00 72 65 63 2d
+//! 31 5a 00 00 00 00 00 00 00 cd cc cc cc cc cc 0c
+//! 40 00 00 00 00 00 00 39 40 03
+//! ```
+//!
+//! Example `PlaybackStatus`: `rec-1` at set 4 of 90, playing.
+//!
+//! ```text
+//! 42 43 41 50 02 00 09 00 05 00 72 65 63 2d 31 04
+//! 00 00 00 00 00 00 00 5a 00 00 00 00 00 00 00 01
+//! ```
+//!
+//! Example `Subscribe`: every set (`max_frame_rate_hz` 0), previews reduced 4× at JPEG quality 70, with targets.
+//!
+//! ```text
+//! 42 43 41 50 02 00 01 01 00 00 00 00 02 04 46 01
+//! ```
+//!
+//! Example `Ping`: nonce 7.
+//!
+//! ```text
+//! 42 43 41 50 02 00 02 01 07 00 00 00 00 00 00 00
+//! ```
+//!
+//! Example `StartRecording`: no fields.
+//!
+//! ```text
+//! 42 43 41 50 02 00 03 01
+//! ```
+//!
+//! Example `StopRecording`: no fields.
+//!
+//! ```text
+//! 42 43 41 50 02 00 04 01
+//! ```
+//!
+//! Example `ListRecordings`: no fields.
+//!
+//! ```text
+//! 42 43 41 50 02 00 05 01
+//! ```
+//!
+//! Example `OpenRecording`: `rec-1`.
+//!
+//! ```text
+//! 42 43 41 50 02 00 06 01 05 00 72 65 63 2d 31
+//! ```
+//!
+//! Example `Playback`: step two sets back (`command` 2, `value` −2).
+//!
+//! ```text
+//! 42 43 41 50 02 00 07 01 02 fe ff ff ff ff ff ff
+//! ff
+//! ```
+//!
+//! Example `WatchLive`: no fields.
+//!
+//! ```text
+//! 42 43 41 50 02 00 08 01
+//! ```
+//!
+//! Example `ChangeSource`: replay `rec-1` to every client.
+//!
+//! ```text
+//! 42 43 41 50 02 00 09 01 05 00 72 65 63 2d 31
+//! ```
+//!
 //! ## Limits and errors
 //!
 //! A client message longer than [`MAX_CLIENT_MESSAGE_BYTES`] is answered by a
@@ -1750,5 +1887,224 @@ mod tests {
         });
         let bytes = frame_set.encode().expect("encodable");
         assert_eq!(bytes.len(), HEADER_BYTES + 8 + 8 + 1 + 3 * (6 + 768 * 576));
+    }
+
+    /// The messages the specification's examples show, by the name each
+    /// example gives.
+    #[allow(
+        clippy::too_many_lines,
+        reason = "one value per message kind, as the spec lists them"
+    )]
+    fn spec_messages() -> Vec<(&'static str, Vec<u8>)> {
+        let camera = Camera {
+            name: "c0".into(),
+            width_px: 4,
+            height_px: 2,
+            interior: Interior::pinhole(800.0, nalgebra::Point2::new(2.0, 1.0)),
+            world_from_camera: WorldFromCamera(Isometry3::identity()),
+        };
+        let image =
+            GrayImage::from_pixels(2, 2, vec![0, 64, 128, 255]).unwrap_or_else(|e| panic!("{e}"));
+        let server = [
+            (
+                "StreamInfo",
+                ServerMessage::StreamInfo(StreamInfo {
+                    source: "synthetic".into(),
+                    frame_rate_hz: 25.0,
+                    started_unix_us: 1_765_000_000_000_000,
+                    cameras: vec![camera],
+                }),
+            ),
+            (
+                "FrameSet",
+                ServerMessage::FrameSet(FrameSet {
+                    sequence: 2,
+                    capture_time_us: 80_000,
+                    images: vec![CameraImage {
+                        camera_index: 0,
+                        image,
+                    }],
+                }),
+            ),
+            (
+                "Error",
+                ServerMessage::Error {
+                    code: ErrorCode::UnknownKind,
+                    message: "no".into(),
+                },
+            ),
+            ("Pong", ServerMessage::Pong { nonce: 1 }),
+            (
+                "RecordingStatus",
+                ServerMessage::RecordingStatus {
+                    recording: true,
+                    frame_sets_written: 12,
+                    frame_sets_lost: 0,
+                    directory: "rec-1".into(),
+                },
+            ),
+            (
+                "PreviewSet",
+                ServerMessage::PreviewSet(PreviewSet {
+                    sequence: 9,
+                    capture_time_us: 360_000,
+                    images: vec![PreviewImage {
+                        camera_index: 1,
+                        downscale: 2,
+                        width_px: 2,
+                        height_px: 1,
+                        jpeg: vec![0xff, 0xd8, 0xff, 0xd9],
+                    }],
+                }),
+            ),
+            (
+                "TargetSet",
+                ServerMessage::TargetSet(TargetSet {
+                    sequence: 9,
+                    capture_time_us: 360_000,
+                    cameras: vec![CameraTargets {
+                        camera_index: 0,
+                        targets: vec![WireTarget {
+                            x_px: 10.5,
+                            y_px: 20.25,
+                            pixel_count: 7,
+                        }],
+                    }],
+                }),
+            ),
+            (
+                "RecordingList",
+                ServerMessage::RecordingList(vec![RecordingSummary {
+                    name: "rec-1".into(),
+                    frame_sets: 90,
+                    duration_s: 3.6,
+                    frame_rate_hz: 25.0,
+                    camera_count: 3,
+                }]),
+            ),
+            (
+                "PlaybackStatus",
+                ServerMessage::PlaybackStatus {
+                    name: "rec-1".into(),
+                    position: 4,
+                    frame_sets: 90,
+                    playing: true,
+                },
+            ),
+        ];
+        let client = [
+            (
+                "Subscribe",
+                ClientMessage::Subscribe {
+                    max_frame_rate_hz: 0.0,
+                    images: ImageDelivery::Preview {
+                        downscale: 4,
+                        jpeg_quality: 70,
+                    },
+                    targets: true,
+                },
+            ),
+            ("Ping", ClientMessage::Ping { nonce: 7 }),
+            ("StartRecording", ClientMessage::StartRecording),
+            ("StopRecording", ClientMessage::StopRecording),
+            ("ListRecordings", ClientMessage::ListRecordings),
+            (
+                "OpenRecording",
+                ClientMessage::OpenRecording {
+                    name: "rec-1".into(),
+                },
+            ),
+            (
+                "Playback",
+                ClientMessage::Playback(PlaybackCommand::Step(-2)),
+            ),
+            ("WatchLive", ClientMessage::WatchLive),
+            (
+                "ChangeSource",
+                ClientMessage::ChangeSource {
+                    recording: Some("rec-1".into()),
+                },
+            ),
+        ];
+        let mut all: Vec<(&'static str, Vec<u8>)> = server
+            .into_iter()
+            .map(|(name, message)| {
+                let bytes = message.encode().unwrap_or_else(|e| panic!("{name}: {e}"));
+                assert_eq!(
+                    ServerMessage::decode(&bytes).as_ref(),
+                    Ok(&message),
+                    "{name}"
+                );
+                (name, bytes)
+            })
+            .collect();
+        all.extend(client.into_iter().map(|(name, message)| {
+            let bytes = message.encode();
+            assert_eq!(
+                ClientMessage::decode(&bytes).as_ref(),
+                Ok(&message),
+                "{name}"
+            );
+            (name, bytes)
+        }));
+        all
+    }
+
+    /// The examples of this module's documentation: per "Example `NAME`",
+    /// the bytes of the hex block that follows it.
+    fn spec_examples() -> Vec<(String, Vec<u8>)> {
+        let mut examples: Vec<(String, Vec<u8>)> = Vec::new();
+        let mut in_block = false;
+        for line in include_str!("wire.rs").lines() {
+            let Some(doc) = line.strip_prefix("//!") else {
+                continue;
+            };
+            let doc = doc.trim();
+            if let Some(rest) = doc.strip_prefix("Example `") {
+                let name = rest.split('`').next().unwrap_or_default();
+                examples.push((name.to_owned(), Vec::new()));
+            } else if doc.starts_with("```") {
+                in_block = !in_block && !examples.is_empty();
+            } else if in_block && let Some((_, bytes)) = examples.last_mut() {
+                for hex in doc.split_whitespace() {
+                    bytes
+                        .push(u8::from_str_radix(hex, 16).unwrap_or_else(|e| panic!("{hex}: {e}")));
+                }
+            }
+        }
+        examples
+    }
+
+    #[test]
+    fn the_specs_examples_are_the_codecs_bytes() {
+        let messages = spec_messages();
+        let examples = spec_examples();
+        if std::env::var_os("BODYCAP_PRINT_WIRE_EXAMPLES").is_some() {
+            for (name, bytes) in &messages {
+                println!("{name}");
+                for row in bytes.chunks(16) {
+                    let hex: Vec<String> = row.iter().map(|b| format!("{b:02x}")).collect();
+                    println!("{}", hex.join(" "));
+                }
+            }
+        }
+        assert_eq!(
+            examples.len(),
+            messages.len(),
+            "one example per message kind"
+        );
+        for ((name, bytes), (example_name, example)) in messages.iter().zip(&examples) {
+            assert_eq!(name, example_name, "examples in the order of the kinds");
+            assert_eq!(
+                bytes, example,
+                "{name}: the spec's bytes differ from the codec's"
+            );
+        }
+        // Every kind has its example.
+        let kinds: std::collections::BTreeSet<u16> = messages
+            .iter()
+            .map(|(_, bytes)| u16::from_le_bytes([bytes[6], bytes[7]]))
+            .collect();
+        assert_eq!(kinds.len(), messages.len());
     }
 }
