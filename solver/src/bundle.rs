@@ -492,11 +492,12 @@ pub struct BundleReport {
     /// Points dropped (left in fewer than two views, or an end of a dropped
     /// bar), sorted.
     pub dropped_points: Vec<usize>,
-    /// Adjusted length of each bar, metres (`NaN` for dropped bars).
-    pub bar_lengths_m: Vec<f64>,
+    /// Adjusted length of each bar, metres (`None` for a dropped bar).
+    pub bar_lengths_m: Vec<Option<f64>>,
     /// Image residuals `(u, v)` of every observation, pixels (after the
-    /// adjustment; rejected ones included).
-    pub residuals_px: Vec<Vector2<f64>>,
+    /// adjustment; rejected ones included; `None` where a point cannot be
+    /// projected, behind its camera or dropped).
+    pub residuals_px: Vec<Option<Vector2<f64>>>,
 }
 
 /// A point block: one bar (two points) or one lone point.
@@ -953,23 +954,20 @@ fn adjust_sized<const P: usize>(
             let bar = block.bar?;
             let length = match block.points {
                 [Some(a), Some(b)] if block.active => {
-                    (estimate.points[a] - estimate.points[b]).norm()
+                    Some((estimate.points[a] - estimate.points[b]).norm())
                 }
-                _ => f64::NAN,
+                _ => None,
             };
             Some((bar, length))
         })
         .fold(
-            vec![f64::NAN; problem.bars.len()],
+            vec![None; problem.bars.len()],
             |mut lengths, (bar, length)| {
                 lengths[bar] = length;
                 lengths
             },
         );
-    let residuals_px = final_residuals
-        .iter()
-        .map(|r| r.unwrap_or_else(|| Vector2::repeat(f64::NAN)))
-        .collect();
+    let residuals_px = final_residuals;
     rejected.sort_unstable();
     dropped_bars.sort_unstable();
     let mut dropped_points: Vec<usize> = blocks
@@ -2060,8 +2058,8 @@ mod tests {
             .report
             .bar_lengths_m
             .iter()
+            .flatten()
             .copied()
-            .filter(|l| l.is_finite())
             .collect();
         let mean = lengths.iter().sum::<f64>() / lengths.len() as f64;
         let spread =

@@ -922,8 +922,8 @@ fn robust_sigma_px(report: &BundleReport, problem: &BundleProblem, free: Paramet
         .residuals_px
         .iter()
         .enumerate()
-        .filter(|(k, r)| !rejected.contains(k) && r.x.is_finite() && r.y.is_finite())
-        .map(|(_, r)| r.norm())
+        .filter(|(k, _)| !rejected.contains(k))
+        .filter_map(|(_, r)| r.map(|r| r.norm()))
         .collect();
     if lengths.is_empty() {
         return 0.0;
@@ -1448,7 +1448,7 @@ fn quality_report(
                 if tie == 0 {
                     frames.insert(observation.point / 2);
                 }
-                if let Some(r) = bundle.residuals_px.get(index) {
+                if let Some(Some(r)) = bundle.residuals_px.get(index) {
                     sums[tie].0 += r.norm_squared();
                     sums[tie].1 += 1;
                 }
@@ -1491,12 +1491,7 @@ fn quality_report(
             }
         })
         .collect();
-    let lengths: Vec<f64> = bundle
-        .bar_lengths_m
-        .iter()
-        .copied()
-        .filter(|l| l.is_finite())
-        .collect();
+    let lengths: Vec<f64> = bundle.bar_lengths_m.iter().flatten().copied().collect();
     let (bar_mean_m, bar_spread_m) = mean_and_deviation(&lengths);
     if bar_spread_m / bar_length_m > WEAK_BAR_SPREAD {
         warnings.push(format!(

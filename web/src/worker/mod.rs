@@ -643,7 +643,7 @@ fn calibrated(
         "bar_mean_mm": report.bar_mean_m * 1e3,
         "bar_spread_mm": report.bar_spread_m * 1e3,
         "bar_spread_percent": report.bar_spread_m / bar_length_m * 100.0,
-        "residuals_px": report.bundle.residuals_px.iter()
+        "residuals_px": report.bundle.residuals_px.iter().flatten()
             .flat_map(|r| [r.x, r.y]).collect::<Vec<_>>(),
         "iterations": report.bundle.iterations,
         "frames_used": report.frames_used,
