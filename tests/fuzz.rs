@@ -724,7 +724,7 @@ fn marker_set() {
 #[test]
 fn reconstruction_trajectories() {
     fuzz("trajectories", &[trajectories_json_seed()], |_, bytes| {
-        bridge::commands::fit::parse_trajectories(&text(bytes)).is_ok()
+        solver::formats::trajectories::TrajectoriesFile::from_json(&text(bytes)).is_ok()
     });
 }
 

@@ -33,6 +33,7 @@
 //! | [`stereo`] | correlation stereo: rectified pairs, sub-pixel disparities, 3-D attractors with a σ each |
 //! | [`synth`] | the synthetic capture with exactly known truth |
 //! | [`trc`] | OpenSim TRC marker trajectories |
+//! | [`formats`] | the files the command line, the bridge and the page share (`trajectories.json`) |
 //! | [`c3d`] | C3D marker files as Vicon, Qualisys, Motion Analysis and Codamotion write them, read and written |
 //! | [`wand_files`] | wand (bar) observations from other tools' CSV files |
 //! | [`wire`] | the binary messages between bridge and browser |
@@ -49,6 +50,7 @@ pub mod correspond;
 pub mod detect;
 pub mod export;
 pub mod fit;
+pub mod formats;
 pub mod gltf;
 pub mod image;
 pub mod intersect;

@@ -35,7 +35,6 @@
 use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
-use serde::Deserialize;
 use solver::body::BodyModel;
 use solver::c3d::read_c3d;
 use solver::camera::Point3;
@@ -43,12 +42,13 @@ use solver::export::to_bvh;
 use solver::fit::functional::{
     FunctionalCentre, FunctionalConfig, FunctionalMethod, functional_centres,
 };
-use solver::fit::labelling::{LabelConfig, Trajectory, label};
+use solver::fit::labelling::{LabelConfig, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
 use solver::fit::placement::{PlacementConfig, refine};
 use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
 use solver::fit::static_trial::{StaticTrial, StaticTrialConfig};
 use solver::fit::{FitConfig, ObservationType};
+use solver::formats::trajectories::TrajectoriesFile;
 use solver::pipeline::{MotionFitConfig, fit_poses, shape_frames};
 use solver::trc::read_trc;
 
@@ -390,84 +390,6 @@ fn fill_gaps(set: &MarkerSet, observed: &mut MarkerFrames, data_rate_hz: f64, ma
     }
 }
 
-/// `trajectories.json` of `bodycap reconstruct`.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TrajectoriesFile {
-    format: String,
-    version: u32,
-    frame_rate_hz: f64,
-    frames: usize,
-    trajectories: Vec<TrajectoryRecord>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TrajectoryRecord {
-    start_frame: usize,
-    points_m: Vec<Option<[f64; 3]>>,
-}
-
-/// The most frames a `trajectories.json` may state (over 11 hours at
-/// 25 frames/s): the frame count sizes the marker table before any
-/// trajectory reaches that far.
-pub const MAX_TRAJECTORY_FRAMES: usize = 1_000_000;
-
-/// The trajectories of a `trajectories.json` (`bodycap reconstruct`'s), its
-/// frame count and frame rate. Non-finite points are gaps.
-///
-/// # Errors
-/// Not that format or version, a rate that is not positive, more frames than
-/// [`MAX_TRAJECTORY_FRAMES`], or a trajectory reaching past the frame count.
-pub fn parse_trajectories(text: &str) -> anyhow::Result<(Vec<Trajectory>, usize, f64)> {
-    let file: TrajectoriesFile = serde_json::from_str(text)?;
-    if file.format != "bodycap-trajectories" || file.version != 1 {
-        bail!(
-            "format {:?} version {}, expected bodycap-trajectories version 1",
-            file.format,
-            file.version
-        );
-    }
-    if !(file.frame_rate_hz > 0.0 && file.frame_rate_hz.is_finite()) {
-        bail!("frame_rate_hz {} is not a rate", file.frame_rate_hz);
-    }
-    if file.frames > MAX_TRAJECTORY_FRAMES {
-        bail!(
-            "{} frames, more than the {MAX_TRAJECTORY_FRAMES} a trajectories file may hold",
-            file.frames
-        );
-    }
-    for (index, trajectory) in file.trajectories.iter().enumerate() {
-        let end = trajectory
-            .start_frame
-            .checked_add(trajectory.points_m.len());
-        if end.is_none_or(|end| end > file.frames) {
-            bail!(
-                "trajectory {index} runs from frame {} for {} frames, past the file's {} frames",
-                trajectory.start_frame,
-                trajectory.points_m.len(),
-                file.frames
-            );
-        }
-    }
-    let trajectories = file
-        .trajectories
-        .into_iter()
-        .map(|t| Trajectory {
-            start_frame: t.start_frame,
-            points: t
-                .points_m
-                .into_iter()
-                .map(|p| {
-                    p.filter(|p| p.iter().all(|v| v.is_finite()))
-                        .map(Point3::from)
-                })
-                .collect(),
-        })
-        .collect();
-    Ok((trajectories, file.frames, file.frame_rate_hz))
-}
-
 /// Our own reconstruction: its anonymous trajectories named with `set`
 /// by the body model ([`solver::fit::labelling`]); world frame already.
 fn read_reconstruction(
@@ -476,8 +398,11 @@ fn read_reconstruction(
 ) -> anyhow::Result<(MarkerFrames, f64)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let (trajectories, frames, frame_rate_hz) =
-        parse_trajectories(&text).with_context(|| path.display().to_string())?;
+    let TrajectoriesFile {
+        frame_rate_hz,
+        frames,
+        trajectories,
+    } = TrajectoriesFile::from_json(&text).with_context(|| path.display().to_string())?;
     let model = BodyModel::standard();
     let labels = label(&model, set, &trajectories, frames, &LabelConfig::default())
         .with_context(|| format!("{}: cannot name the trajectories", path.display()))?;

@@ -13,10 +13,9 @@
 //!   target had several candidates;
 //! - `trajectories.csv`: `trajectory,frame,sequence,x_m,y_m,z_m`, one row per
 //!   point of a trajectory;
-//! - `trajectories.json`: `{"format": "bodycap-trajectories", "version": 1,
-//!   "frame_rate_hz": 25.0, "frames": 50,
-//!   "trajectories": [{"start_frame": 0, "points_m": [[x, y, z] or null, …]}]}`
-//!   (`bodycap fit` reads it, naming the trajectories with a marker set).
+//! - `trajectories.json` ([`solver::formats::trajectories`]: per trajectory
+//!   its first frame and a point or `null` per frame; `bodycap fit` reads
+//!   it, naming the trajectories with a marker set).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -24,6 +23,7 @@ use std::path::PathBuf;
 use anyhow::{Context as _, bail};
 use serde::Serialize;
 use solver::correspond::CorrespondConfig;
+use solver::formats::trajectories::TrajectoriesFile;
 use solver::pipeline::{ReconstructionTotals, Reconstructor};
 use solver::rig::Rig;
 use solver::track::{TrackConfig, Trajectory, track};
@@ -73,21 +73,6 @@ struct PointRecord {
     sigma_m: f64,
     ray_rms_m: f64,
     targets: Vec<Option<usize>>,
-}
-
-#[derive(Serialize)]
-struct TrajectoriesFile {
-    format: &'static str,
-    version: u32,
-    frame_rate_hz: f64,
-    frames: usize,
-    trajectories: Vec<TrajectoryRecord>,
-}
-
-#[derive(Serialize)]
-struct TrajectoryRecord {
-    start_frame: usize,
-    points_m: Vec<Option<[f64; 3]>>,
 }
 
 /// What a reconstruction found.
@@ -282,13 +267,6 @@ fn write_outputs(
     };
     write("points.json", serde_json::to_string(points)?)?;
     let mut csv = String::from("trajectory,frame,sequence,x_m,y_m,z_m\n");
-    let mut file = TrajectoriesFile {
-        format: "bodycap-trajectories",
-        version: 1,
-        frame_rate_hz: capture.header.frame_rate_hz,
-        frames: capture.frames.len(),
-        trajectories: Vec::new(),
-    };
     for (id, trajectory) in trajectories.iter().enumerate() {
         for (offset, point) in trajectory.points.iter().enumerate() {
             if let Some(p) = point {
@@ -297,15 +275,18 @@ fn write_outputs(
                 let _ = writeln!(csv, "{id},{frame},{sequence},{},{},{}", p.x, p.y, p.z);
             }
         }
-        file.trajectories.push(TrajectoryRecord {
-            start_frame: trajectory.start_frame,
-            points_m: trajectory
-                .points
-                .iter()
-                .map(|p| p.map(|p| [p.x, p.y, p.z]))
-                .collect(),
-        });
     }
+    let file = TrajectoriesFile {
+        frame_rate_hz: capture.header.frame_rate_hz,
+        frames: capture.frames.len(),
+        trajectories: trajectories
+            .iter()
+            .map(|t| solver::fit::labelling::Trajectory {
+                start_frame: t.start_frame,
+                points: t.points.clone(),
+            })
+            .collect(),
+    };
     write("trajectories.csv", csv)?;
-    write("trajectories.json", serde_json::to_string(&file)?)
+    write("trajectories.json", file.to_json()?)
 }

@@ -70,6 +70,8 @@ use solver::body::skin::SkinMesh;
 use solver::body::untangle::FrameOffsets;
 use solver::calibrate::CalibrateConfig;
 use solver::camera::Camera;
+use solver::fit::labelling::Trajectory;
+use solver::formats::trajectories::TrajectoriesFile;
 use solver::pipeline::FramePoints;
 use solver::rig::Rig;
 use solver::synth::SyntheticScene;
@@ -689,15 +691,19 @@ fn fitted(model: &BodyModel, motion: &SyntheticMotion, cameras: &str) -> Value {
             }))
         })
         .collect();
-    let trajectories: Vec<Value> = motion
-        .tracks
-        .trajectories
-        .iter()
-        .map(|t| {
-            json!({"start_frame": t.start_frame,
-                   "points_m": t.points.iter().map(|p| p.map(|p| [p.x, p.y, p.z])).collect::<Vec<_>>()})
-        })
-        .collect();
+    let trajectories = TrajectoriesFile {
+        frame_rate_hz: 1.0 / motion.frame_time_s,
+        frames: motion.points.len(),
+        trajectories: motion
+            .tracks
+            .trajectories
+            .iter()
+            .map(|t| Trajectory {
+                start_frame: t.start_frame,
+                points: t.points.clone(),
+            })
+            .collect(),
+    };
     json!({
         "kind": "fitted",
         "cameras": cameras,
@@ -711,10 +717,8 @@ fn fitted(model: &BodyModel, motion: &SyntheticMotion, cameras: &str) -> Value {
         "bvh": solver::export::to_bvh(model, &fitted.shape, &fitted.poses, motion.frame_time_s),
         "angles_csv": solver::export::angles_csv(model, &fitted.poses, motion.frame_time_s),
         "points_json": points_file(motion).to_string(),
-        "trajectories_json": json!({"format": "bodycap-trajectories", "version": 1,
-                                    "frame_rate_hz": 1.0 / motion.frame_time_s,
-                                    "frames": motion.points.len(),
-                                    "trajectories": trajectories}).to_string(),
+        // Serialising numbers and nulls cannot fail.
+        "trajectories_json": trajectories.to_json().unwrap_or_default(),
         "ray_rms_mm": motion.ray_rms_m.iter().flatten().map(|r| r * 1e3).collect::<Vec<_>>(),
         "curves": curves,
     })
