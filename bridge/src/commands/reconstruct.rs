@@ -3,14 +3,9 @@
 //!
 //! Writes to `--out` (default `CAPTURE/reconstruction`):
 //!
-//! - `points.json`: `{"format": "bodycap-points", "version": 1, "frames":
-//!   [{"sequence": 0, "points": [{"position_m": [x, y, z], "sigma_m": …,
-//!   "ray_rms_m": …, "targets": [index or null per camera]}],
-//!   "unmatched": [[index, …] per camera], "ambiguous_pairs": 0}]}` — the
-//!   target indices refer to each image's targets sorted by `y` (as `bodycap
-//!   detect` lists them); `unmatched` are the targets in no point, kept for
-//!   inspection, and `ambiguous_pairs` the two-view pairs refused because a
-//!   target had several candidates;
+//! - `points.json` ([`solver::formats::points`]: per frame set its points
+//!   with their σ, ray RMS and the target of each view, the targets in no
+//!   point, and the two-view pairs refused as ambiguous);
 //! - `trajectories.csv`: `trajectory,frame,sequence,x_m,y_m,z_m`, one row per
 //!   point of a trajectory;
 //! - `trajectories.json` ([`solver::formats::trajectories`]: per trajectory
@@ -21,8 +16,8 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
-use serde::Serialize;
 use solver::correspond::CorrespondConfig;
+use solver::formats::points::{PointRecord, PointsFile, PointsFrame};
 use solver::formats::trajectories::TrajectoriesFile;
 use solver::pipeline::{ReconstructionTotals, Reconstructor};
 use solver::rig::Rig;
@@ -50,29 +45,6 @@ pub struct ReconstructArgs {
     /// Largest marker acceleration, m/s².
     #[arg(long, default_value_t = TrackConfig::default().max_acceleration_m_per_s2)]
     pub max_acceleration: f64,
-}
-
-#[derive(Serialize)]
-struct PointsFile {
-    format: &'static str,
-    version: u32,
-    frames: Vec<PointsFrame>,
-}
-
-#[derive(Serialize)]
-struct PointsFrame {
-    sequence: u64,
-    points: Vec<PointRecord>,
-    unmatched: Vec<Vec<usize>>,
-    ambiguous_pairs: usize,
-}
-
-#[derive(Serialize)]
-struct PointRecord {
-    position_m: [f64; 3],
-    sigma_m: f64,
-    ray_rms_m: f64,
-    targets: Vec<Option<usize>>,
 }
 
 /// What a reconstruction found.
@@ -213,11 +185,7 @@ fn points_per_frame(
     );
     let mut result = FramePoints {
         points: Vec::with_capacity(capture.frames.len()),
-        file: PointsFile {
-            format: "bodycap-points",
-            version: 1,
-            frames: Vec::new(),
-        },
+        file: PointsFile::default(),
         totals: reconstructor.totals.clone(),
     };
     for (index, record) in capture.frames.iter().enumerate() {
@@ -230,7 +198,7 @@ fn points_per_frame(
             points.push(p);
             records.push(PointRecord {
                 position_m: [p.x, p.y, p.z],
-                sigma_m: matched.intersection.sigma_m(),
+                sigma_m: Some(matched.intersection.sigma_m()),
                 ray_rms_m: matched.intersection.ray_rms_m,
                 targets: matched.targets,
             });
@@ -239,7 +207,7 @@ fn points_per_frame(
             sequence: record.sequence,
             points: records,
             unmatched: found.unmatched,
-            ambiguous_pairs: found.ambiguous_pairs,
+            ambiguous_pairs: Some(found.ambiguous_pairs),
         });
         result.points.push(points);
         if (index + 1) % 25 == 0 || index + 1 == capture.frames.len() {
@@ -265,7 +233,7 @@ fn write_outputs(
         std::fs::write(out.join(name), text)
             .with_context(|| format!("cannot write {}", out.join(name).display()))
     };
-    write("points.json", serde_json::to_string(points)?)?;
+    write("points.json", points.to_json()?)?;
     let mut csv = String::from("trajectory,frame,sequence,x_m,y_m,z_m\n");
     for (id, trajectory) in trajectories.iter().enumerate() {
         for (offset, point) in trajectory.points.iter().enumerate() {

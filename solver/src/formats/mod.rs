@@ -4,10 +4,12 @@
 //!
 //! | module | file |
 //! |---|---|
+//! | [`points`] | `points.json`: the 3-D points of every frame set, with their precision and targets (`bodycap reconstruct`, the page) |
 //! | [`trajectories`] | `trajectories.json`: anonymous 3-D trajectories (`bodycap reconstruct`, the page; read by `bodycap fit`) |
 //!
 //! Formats of other tools live with their subject: [`crate::trc`],
 //! [`crate::c3d`], [`crate::bvh`], [`crate::rig_formats`],
 //! [`crate::wand_files`].
 
+pub mod points;
 pub mod trajectories;

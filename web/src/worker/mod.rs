@@ -71,6 +71,7 @@ use solver::body::untangle::FrameOffsets;
 use solver::calibrate::CalibrateConfig;
 use solver::camera::Camera;
 use solver::fit::labelling::Trajectory;
+use solver::formats::points::{PointRecord, PointsFile, PointsFrame};
 use solver::formats::trajectories::TrajectoriesFile;
 use solver::pipeline::FramePoints;
 use solver::rig::Rig;
@@ -601,20 +602,24 @@ fn points_json(points: &[Vec<solver::camera::Point3<f64>>]) -> Value {
 
 /// The points as `bodycap reconstruct`'s `points.json` has them (without
 /// the per-view target indices).
-fn points_file(motion: &SyntheticMotion) -> Value {
-    let frames: Vec<Value> = motion
-        .points
-        .iter()
-        .zip(&motion.ray_rms_m)
-        .enumerate()
-        .map(|(sequence, (points, rays))| {
-            json!({"sequence": sequence,
-                   "points": points.iter().zip(rays).map(|(p, r)| json!({
-                       "position_m": [p.x, p.y, p.z], "ray_rms_m": r,
-                   })).collect::<Vec<_>>()})
-        })
-        .collect();
-    json!({"format": "bodycap-points", "version": 1, "frames": frames})
+fn points_file(motion: &SyntheticMotion) -> PointsFile {
+    PointsFile {
+        frames: motion
+            .points
+            .iter()
+            .zip(&motion.ray_rms_m)
+            .enumerate()
+            .map(|(sequence, (points, rays))| PointsFrame {
+                sequence: sequence as u64,
+                points: points
+                    .iter()
+                    .zip(rays)
+                    .map(|(p, r)| PointRecord::at(p, *r))
+                    .collect(),
+                ..PointsFrame::default()
+            })
+            .collect(),
+    }
 }
 
 /// The `calibrated` message: the report, the rig as JSON, TOML and DLT
@@ -716,7 +721,7 @@ fn fitted(model: &BodyModel, motion: &SyntheticMotion, cameras: &str) -> Value {
         "skipped": fitted.skipped,
         "bvh": solver::export::to_bvh(model, &fitted.shape, &fitted.poses, motion.frame_time_s),
         "angles_csv": solver::export::angles_csv(model, &fitted.poses, motion.frame_time_s),
-        "points_json": points_file(motion).to_string(),
+        "points_json": points_file(motion).to_json().unwrap_or_default(),
         // Serialising numbers and nulls cannot fail.
         "trajectories_json": trajectories.to_json().unwrap_or_default(),
         "ray_rms_mm": motion.ray_rms_m.iter().flatten().map(|r| r * 1e3).collect::<Vec<_>>(),
