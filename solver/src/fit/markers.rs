@@ -763,6 +763,56 @@ mod tests {
     }
 
     #[test]
+    fn marker_gradients_match_central_differences() {
+        use nalgebra::{DMatrix, DVector};
+
+        use crate::lsq::check::{central_differences, compare};
+        let model = BodyModel::standard();
+        let set = MarkerSet::standard(&model);
+        let state = random_state(&model, 11);
+        // Seen somewhere else than the body puts them: nonzero residuals.
+        let positions: Vec<Option<Point3<f64>>> = set
+            .positions(&model, &random_state(&model, 12))
+            .into_iter()
+            .map(Some)
+            .collect();
+        let observations = MarkerObservations {
+            set: &set,
+            positions: &positions,
+            sigma_m: 0.004,
+        };
+        let n_pose = model.dofs.len();
+        let unknowns = n_pose + model.standard_shape.len();
+        let residuals_at = |x: &DVector<f64>| -> Vec<Residual> {
+            let state = BodyState {
+                pose: x.rows(0, n_pose).iter().copied().collect(),
+                shape: x.rows(n_pose, unknowns - n_pose).iter().copied().collect(),
+            };
+            let kinematics = model.forward(&state.shape, &state.pose);
+            let mut out = Vec::new();
+            observations.residuals(&model, &state, &kinematics, &mut out);
+            out
+        };
+        let x = DVector::from_iterator(unknowns, state.pose.iter().chain(&state.shape).copied());
+        let residuals = residuals_at(&x);
+        // The gradients are the model's, f(S)/σ: minus the residual's.
+        let mut analytic = DMatrix::zeros(residuals.len(), unknowns);
+        for (i, r) in residuals.iter().enumerate() {
+            for &(j, g) in &r.gradient {
+                analytic[(i, j)] = -g;
+            }
+        }
+        let numerical = central_differences(
+            &mut |x| {
+                DVector::from_iterator(residuals.len(), residuals_at(x).iter().map(|r| r.value))
+            },
+            &x,
+        );
+        let worst = compare(&analytic, &numerical).unwrap_or_else(|| panic!("shapes"));
+        assert!(worst.relative < 1e-6, "{worst:?}");
+    }
+
+    #[test]
     fn markers_recover_pose_and_bone_lengths() {
         let model = BodyModel::standard();
         let set = MarkerSet::standard(&model);
