@@ -13,3 +13,36 @@
 
 pub mod points;
 pub mod trajectories;
+
+/// A file whose `format` and `version` fields are not the ones expected.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("format {found:?} version {version}, expected {expected} version {expected_version}")]
+pub struct FormatMismatch {
+    /// Its `format`.
+    pub found: String,
+    /// Its `version`.
+    pub version: u32,
+    /// The format expected.
+    pub expected: &'static str,
+    /// The version expected.
+    pub expected_version: u32,
+}
+
+/// `Ok` when `found` and `version` are `expected` and `expected_version`.
+pub(crate) fn check_format(
+    found: String,
+    version: u32,
+    expected: &'static str,
+    expected_version: u32,
+) -> Result<(), FormatMismatch> {
+    if found == expected && version == expected_version {
+        Ok(())
+    } else {
+        Err(FormatMismatch {
+            found,
+            version,
+            expected,
+            expected_version,
+        })
+    }
+}

@@ -22,6 +22,8 @@
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
+use super::{FormatMismatch, check_format};
+
 /// The format's name, as its `format` field says.
 pub const FORMAT: &str = "bodycap-points";
 /// The version written.
@@ -94,13 +96,8 @@ pub enum PointsError {
     #[error("{0}")]
     Json(#[from] serde_json::Error),
     /// Another format or version.
-    #[error("format {format:?} version {version}, expected {FORMAT} version {VERSION}")]
-    Format {
-        /// Its `format`.
-        format: String,
-        /// Its `version`.
-        version: u32,
-    },
+    #[error(transparent)]
+    Format(#[from] FormatMismatch),
 }
 
 impl PointsFile {
@@ -129,12 +126,7 @@ impl PointsFile {
     /// Not JSON of this shape, or another format or version.
     pub fn from_json(text: &str) -> Result<Self, PointsError> {
         let file: FileRecord = serde_json::from_str(text)?;
-        if file.format != FORMAT || file.version != VERSION {
-            return Err(PointsError::Format {
-                format: file.format,
-                version: file.version,
-            });
-        }
+        check_format(file.format, file.version, FORMAT, VERSION)?;
         Ok(Self {
             frames: file.frames,
         })

@@ -17,6 +17,8 @@
 
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
+
+use super::{FormatMismatch, check_format};
 use thiserror::Error;
 
 use crate::fit::labelling::Trajectory;
@@ -46,13 +48,8 @@ pub enum TrajectoriesError {
     #[error("{0}")]
     Json(#[from] serde_json::Error),
     /// Another format or version.
-    #[error("format {format:?} version {version}, expected {FORMAT} version {VERSION}")]
-    Format {
-        /// Its `format`.
-        format: String,
-        /// Its `version`.
-        version: u32,
-    },
+    #[error(transparent)]
+    Format(#[from] FormatMismatch),
     /// A frame rate that is not a positive number.
     #[error("frame_rate_hz {0} is not a rate")]
     Rate(f64),
@@ -131,12 +128,7 @@ impl TrajectoriesFile {
     /// frame count.
     pub fn from_json(text: &str) -> Result<Self, TrajectoriesError> {
         let file: FileRecord = serde_json::from_str(text)?;
-        if file.format != FORMAT || file.version != VERSION {
-            return Err(TrajectoriesError::Format {
-                format: file.format,
-                version: file.version,
-            });
-        }
+        check_format(file.format, file.version, FORMAT, VERSION)?;
         if !(file.frame_rate_hz > 0.0 && file.frame_rate_hz.is_finite()) {
             return Err(TrajectoriesError::Rate(file.frame_rate_hz));
         }
