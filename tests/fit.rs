@@ -655,7 +655,7 @@ fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
         skin,
         ..
     } = walk()?;
-    let untangled = solver::body::untangle::FrameOffsets::of_motion(model, shape, skin, poses);
+    let untangled = skin.untangling_offsets(model, shape, poses);
     let glb = solver::gltf::to_glb_untangled(model, shape, skin, poses, &untangled, 4.0 / 120.0)?;
     let json_length = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
     let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length])?;

@@ -242,7 +242,7 @@ pub fn to_glb(
     frame_time_s: f64,
 ) -> Result<Vec<u8>, GltfError> {
     check(model, skin, poses, frame_time_s)?;
-    let untangled = FrameOffsets::of_motion(model, shape, skin, poses);
+    let untangled = skin.untangling_offsets(model, shape, poses);
     to_glb_untangled(model, shape, skin, poses, &untangled, frame_time_s)
 }
 
@@ -269,7 +269,7 @@ fn check(
 }
 
 /// [`to_glb`] with the motion's untangling already done (what the app's
-/// worker sends the page, [`FrameOffsets::of_motion`]), which costs more
+/// worker sends the page, [`SkinMesh::untangling_offsets`]), which costs more
 /// than the rest of the file.
 ///
 /// # Errors

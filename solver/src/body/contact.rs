@@ -40,8 +40,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::metaballs::{Metaball, MetaballBody, THRESHOLD};
-use super::skin::INFLUENCES;
-use super::{BodyModel, Kinematics};
+use super::{BodyModel, INFLUENCES, Kinematics};
 
 /// Half the gap left between the two skins pressed together, metres.
 pub const CONTACT_GAP_M: f64 = 0.002;

@@ -82,6 +82,11 @@
 //! adjusted to observed skin points; [`mesh`]: the checks of that mesh
 //! (closed, self-intersections).
 
+/// Joint influences per vertex of the skin (glTF's `JOINTS_0` /
+/// `WEIGHTS_0`): a constant of the body's leaf, so that the skin, the
+/// contact and the untangling share it without importing each other.
+pub const INFLUENCES: usize = 4;
+
 pub mod contact;
 pub mod mesh;
 pub mod metaballs;

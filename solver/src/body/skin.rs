@@ -51,7 +51,7 @@ use thiserror::Error;
 
 use super::contact::{HingeContact, SideContact};
 use super::metaballs::{MetaballBody, THRESHOLD, bisect};
-use super::untangle::{Untangle, Untangled};
+use super::untangle::{FrameOffsets, Untangle, Untangled};
 use super::{BodyModel, Kinematics};
 
 /// What can go wrong building the skin.
@@ -154,8 +154,7 @@ impl Default for SkinConfig {
     }
 }
 
-/// Joint influences per vertex (glTF's `JOINTS_0` / `WEIGHTS_0`).
-pub const INFLUENCES: usize = 4;
+pub use super::INFLUENCES;
 
 /// The tessellated skin, bound to the skeleton.
 #[derive(Clone, Debug, PartialEq)]
@@ -1713,6 +1712,42 @@ pub(crate) fn standard_skin(levels: usize) -> (BodyModel, Vec<f64>, MetaballBody
     let fixture = (model, shape, body, skin);
     built.push((levels, fixture.clone()));
     fixture
+}
+
+impl SkinMesh {
+    /// Its untangling ([`super::untangle`]) in every frame of `poses` of
+    /// `model` with `shape`: the offsets the untangling adds to the pressed
+    /// skin, per frame.
+    #[must_use]
+    pub fn untangling_offsets(
+        &self,
+        model: &BodyModel,
+        shape: &[f64],
+        poses: &[Vec<f64>],
+    ) -> FrameOffsets {
+        let skin = self;
+        let mut out = FrameOffsets::default();
+        for pose in poses {
+            let kinematics = model.forward(shape, pose);
+            let mut positions = skin.pose_linear(&kinematics);
+            skin.press(&kinematics.world_from_joint, &mut positions);
+            let pressed = positions.clone();
+            skin.untangle(&mut positions);
+            let mut count = 0_u32;
+            for (v, (after, before)) in positions.iter().zip(&pressed).enumerate() {
+                let offset = after - before;
+                if offset != Vector3::zeros()
+                    && let Ok(v) = u32::try_from(v)
+                {
+                    out.vertices.push(v);
+                    out.offsets_m.extend(offset.iter().map(|&d| d as f32));
+                    count += 1;
+                }
+            }
+            out.counts.push(count);
+        }
+        out
+    }
 }
 
 #[cfg(test)]

@@ -50,9 +50,8 @@
 
 use nalgebra::{Point3, Vector3};
 
-use super::BodyModel;
 use super::mesh::{intersections_of_active, vertex_neighbours};
-use super::skin::{INFLUENCES, SkinMesh};
+use super::{BodyModel, INFLUENCES};
 
 /// The least weight of both the trunk's and the limb's joint that puts a
 /// vertex in a shoulder's or a hip's band.
@@ -109,7 +108,7 @@ pub struct Untangled {
 
 impl Untangle {
     /// The bands of a skin on `model` with `triangles` and `influences`
-    /// (per vertex, as [`super::skin::SkinMesh`] has them).
+    /// (per vertex, as the skin ([`super::skin`]) has them).
     #[must_use]
     pub fn of_skin(
         model: &BodyModel,
@@ -308,37 +307,6 @@ pub struct FrameOffsets {
 }
 
 impl FrameOffsets {
-    /// The skin's untangling over `poses` of `model` with `shape`.
-    #[must_use]
-    pub fn of_motion(
-        model: &BodyModel,
-        shape: &[f64],
-        skin: &SkinMesh,
-        poses: &[Vec<f64>],
-    ) -> Self {
-        let mut out = Self::default();
-        for pose in poses {
-            let kinematics = model.forward(shape, pose);
-            let mut positions = skin.pose_linear(&kinematics);
-            skin.press(&kinematics.world_from_joint, &mut positions);
-            let pressed = positions.clone();
-            skin.untangle(&mut positions);
-            let mut count = 0_u32;
-            for (v, (after, before)) in positions.iter().zip(&pressed).enumerate() {
-                let offset = after - before;
-                if offset != Vector3::zeros()
-                    && let Ok(v) = u32::try_from(v)
-                {
-                    out.vertices.push(v);
-                    out.offsets_m.extend(offset.iter().map(|&d| d as f32));
-                    count += 1;
-                }
-            }
-            out.counts.push(count);
-        }
-        out
-    }
-
     /// Adds frame `frame`'s offsets to a skin posed and pressed at
     /// `positions`; `false` (nothing moved) if the arrays disagree or name a
     /// vertex beyond `positions`.
@@ -561,7 +529,7 @@ mod tests {
             lowered[model.dof_index(dof).expect("dof")] = f64::to_radians(degrees);
         }
         let poses = [skin.bind_pose.clone(), lowered];
-        let offsets = FrameOffsets::of_motion(&model, &shape, &skin, &poses);
+        let offsets = skin.untangling_offsets(&model, &shape, &poses);
         assert_eq!(offsets.counts.len(), 2);
         assert_eq!(offsets.counts[0], 0, "the bind pose crosses nowhere");
         for (frame, pose) in poses.iter().enumerate() {

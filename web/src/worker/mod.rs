@@ -1045,7 +1045,7 @@ pub(crate) fn post_skin(
 }
 
 /// The skin with its untangling in each frame of `poses`, done once
-/// ([`FrameOffsets::of_motion`]: the page and the `.glb` export share it)
+/// ([`SkinMesh::untangling_offsets`]: the page and the `.glb` export share it)
 /// and said so in a progress message. Called before the stage's summary
 /// message, which the progress would overwrite.
 pub(crate) fn untangle_motion(
@@ -1062,7 +1062,7 @@ pub(crate) fn untangle_motion(
                 "stage": "untangling the skin's shoulders and hips in each frame",
                 "done": 0, "total": poses.len()}),
     );
-    let untangled = FrameOffsets::of_motion(model, shape, &skin, poses);
+    let untangled = skin.untangling_offsets(model, shape, poses);
     Ok((skin, untangled))
 }
 
