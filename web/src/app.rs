@@ -27,6 +27,7 @@ use web_sys::{
 };
 
 use crate::camera_views::{CameraView, Painter};
+use crate::dom::element;
 use crate::motion_view::{Layers, MotionView};
 use crate::orbit::Orbit;
 use crate::scene::{BackendChoice, Scene};
@@ -235,15 +236,6 @@ impl LongWork {
             .collect::<Vec<_>>()
             .join(", ")
     }
-}
-
-/// The page's element `id` as a `T`, or what is wrong.
-pub(crate) fn element<T: JsCast>(document: &Document, id: &str) -> Result<T, JsValue> {
-    document
-        .get_element_by_id(id)
-        .ok_or_else(|| JsValue::from_str(&format!("the page has no element #{id}")))?
-        .dyn_into::<T>()
-        .map_err(|_| JsValue::from_str(&format!("#{id} is not the expected kind of element")))
 }
 
 /// Local files opened in the page.

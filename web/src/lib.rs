@@ -18,6 +18,7 @@
 //! | [`workflow`] | the workflow panel: jobs, progress, report, plots, downloads |
 //! | [`sketch`] | the markerless panel's buttons and the sketch tool on the camera views |
 //! | [`worker`] | the solver in a Web Worker (`worker.js` starts it) |
+//! | `dom` | small DOM helpers every panel uses (a leaf) |
 //! | [`plots`] | SVG curves and histograms |
 //!
 //! URL parameters: `bridge=ws://HOST:PORT/ws` (default: the page's own host),
@@ -31,6 +32,7 @@
 
 pub mod app;
 pub mod camera_views;
+mod dom;
 pub mod local_files;
 pub mod motion_view;
 pub mod orbit;

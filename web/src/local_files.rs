@@ -36,7 +36,8 @@ use web_sys::{
     HtmlVideoElement, Window,
 };
 
-use crate::app::{App, element};
+use crate::app::App;
+use crate::dom::element;
 
 /// Image file extensions the page decodes (the browser's own formats).
 const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "webp", "gif", "avif"];

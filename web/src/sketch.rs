@@ -13,7 +13,8 @@ use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{Document, HtmlElement, HtmlInputElement, PointerEvent};
 
-use crate::app::{App, element};
+use crate::app::App;
+use crate::dom::element;
 
 /// Points of a sketch are at least this far apart, canvas pixels.
 const SKETCH_STEP_PX: f64 = 3.0;

@@ -33,7 +33,7 @@ use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{Document, HtmlElement, MessageEvent, Worker, WorkerOptions, WorkerType};
 
-use crate::app::element;
+use crate::dom::element;
 use crate::motion_view::MotionView;
 use crate::plots;
 use crate::skin_view::typed;
