@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use anyhow::Context as _;
 use bodycap_tests::bridge::ScratchWebDir;
-use bridge::commands::fit::{self, FitArgs};
+use bridge::commands::fit::{self, FitArgs, HipCentreArg};
 use solver::body::{BodyModel, DofKind};
 use solver::fit::BodyState;
 use solver::fit::markers::MarkerSet;
@@ -106,6 +106,7 @@ fn args(dir: &std::path::Path) -> FitArgs {
         static_trial: None,
         markers_out: None,
         functional: None,
+        hip_centre: HipCentreArg::Harrington,
     }
 }
 

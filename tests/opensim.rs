@@ -6,7 +6,7 @@
 
 use bodycap_tests::bridge::ScratchWebDir;
 use bridge::commands::compare::{CompareArgs, run as compare};
-use bridge::commands::fit::{FitArgs, run as fit};
+use bridge::commands::fit::{FitArgs, HipCentreArg, run as fit};
 
 fn data(name: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -28,6 +28,7 @@ fn run_args(dir: &std::path::Path) -> FitArgs {
         static_trial: Some(data("subject02_static.trc")),
         markers_out: None,
         functional: None,
+        hip_centre: HipCentreArg::Harrington,
         smoothness: None,
         keep_placement: false,
         max_gap_s: 0.2,
@@ -130,6 +131,42 @@ fn functional_hips_and_knees_from_the_run_itself_keep_the_angles_close() -> anyh
         ("knee_angle_l", 3.2),
         ("hip_flexion_r", 4.5),
         ("hip_flexion_l", 4.5),
+    ] {
+        let rms = table
+            .iter()
+            .find(|c| c.name == name)
+            .map_or(f64::INFINITY, |c| c.rms);
+        assert!(rms <= bound, "{name}: {rms:.2}° RMS");
+    }
+    Ok(())
+}
+
+#[test]
+fn the_sets_own_pelvis_puts_the_hips_where_opensim_measures_the_knee_from() -> anyhow::Result<()> {
+    // `--hip-centre set`: the hips where opensim-gait's pelvis markers (the
+    // generic model's) put them, not Harrington's regression. The femur's
+    // axis then runs as OpenSim's does, and the knees' bias shrinks.
+    let scratch = ScratchWebDir::new("opensim-set-hips")?;
+    let mot = scratch.path().join("run.mot");
+    let summary = fit(&FitArgs {
+        angles: Some(mot.clone()),
+        hip_centre: HipCentreArg::Set,
+        ..run_args(scratch.path())
+    })?;
+    assert!(summary.skipped.is_empty() && summary.rms_m < 0.010);
+    let table = compare(&CompareArgs {
+        ours: mot,
+        reference: data("subject02_running_ik.mot"),
+        coordinates: Vec::new(),
+    })?;
+    // Measured: knee 2.1 / 2.5°, ankle 2.4 / 2.4°, hip flexion 3.0 / 3.1°.
+    for (name, bound) in [
+        ("knee_angle_r", 2.7),
+        ("knee_angle_l", 2.7),
+        ("ankle_angle_r", 2.7),
+        ("ankle_angle_l", 2.7),
+        ("hip_flexion_r", 3.5),
+        ("hip_flexion_l", 3.5),
     ] {
         let rms = table
             .iter()

@@ -227,7 +227,7 @@ fn our_reconstruction_fits_the_body(
     capture: &std::path::Path,
     truth: &Value,
 ) -> anyhow::Result<()> {
-    use bridge::commands::fit::{self, FitArgs};
+    use bridge::commands::fit::{self, FitArgs, HipCentreArg};
     let out = capture.join("motion.bvh");
     let summary = fit::run(&FitArgs {
         input: capture.join("reconstruction/trajectories.json"),
@@ -240,6 +240,7 @@ fn our_reconstruction_fits_the_body(
         static_trial: None,
         markers_out: None,
         functional: None,
+        hip_centre: HipCentreArg::Harrington,
         smoothness: None,
         keep_placement: false,
         max_gap_s: 0.2,

@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 
-use bridge::commands::fit::{FitArgs, run};
+use bridge::commands::fit::{FitArgs, HipCentreArg, run};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn data(name: &str) -> PathBuf {
@@ -33,6 +33,7 @@ fn fit_a_real_run(c: &mut Criterion) {
         static_trial: Some(data("subject02_static.trc")),
         markers_out: None,
         functional: None,
+        hip_centre: HipCentreArg::Harrington,
         smoothness: None,
         keep_placement: false,
         max_gap_s: 0.2,

@@ -46,7 +46,7 @@ use solver::fit::labelling::{LabelConfig, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
 use solver::fit::placement::{PlacementConfig, refine};
 use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
-use solver::fit::static_trial::{StaticTrial, StaticTrialConfig};
+use solver::fit::static_trial::{HipCentre, StaticTrial, StaticTrialConfig};
 use solver::fit::{FitConfig, ObservationType};
 use solver::formats::trajectories::TrajectoriesFile;
 use solver::pipeline::{MotionFitConfig, fit_poses, shape_frames};
@@ -91,6 +91,13 @@ pub struct FitArgs {
     /// offsets serving as the start.
     #[arg(long = "static")]
     pub static_trial: Option<PathBuf>,
+    /// Where the static trial puts the hip centres: `harrington`
+    /// (Harrington 2007's regression from the ASIS and PSIS or sacrum) or
+    /// `set` (where the marker set's own pelvis markers put them; for
+    /// `opensim-gait`, OpenSim's scaled generic pelvis, to compare like with
+    /// like with OpenSim's inverse kinematics).
+    #[arg(long, value_enum, default_value_t = HipCentreArg::Harrington)]
+    pub hip_centre: HipCentreArg,
     /// A functional trial (TRC or C3D, the same markers) that moves the hips
     /// and knees through their range (a star arc, squats, walking or
     /// running; the motion trial itself serves): with `--static`, the hip
@@ -120,6 +127,24 @@ pub struct FitArgs {
     /// markers without visible lag.
     #[arg(long)]
     pub smoothness: Option<f64>,
+}
+
+/// `--hip-centre`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum HipCentreArg {
+    /// Harrington 2007's regression.
+    Harrington,
+    /// The marker set's pelvis geometry.
+    Set,
+}
+
+impl From<HipCentreArg> for HipCentre {
+    fn from(arg: HipCentreArg) -> Self {
+        match arg {
+            HipCentreArg::Harrington => Self::Harrington,
+            HipCentreArg::Set => Self::MarkerSet,
+        }
+    }
 }
 
 /// Fewest markers for a frame to be fitted.
@@ -495,10 +520,18 @@ fn fit_shape(
         set,
         &trial,
         &functional,
-        &StaticTrialConfig::default(),
+        &StaticTrialConfig {
+            hip_centre: args.hip_centre.into(),
+            ..StaticTrialConfig::default()
+        },
         config,
     )
     .with_context(|| path.display().to_string())?;
+    if args.hip_centre == HipCentreArg::Set && args.functional.is_none() {
+        eprintln!(
+            "fit: hip centres where the marker set's pelvis markers put them (--hip-centre set)"
+        );
+    }
     report_static(model, set, &calibrated, path);
     if !calibrated.centres.is_empty() {
         *set = calibrated.set;

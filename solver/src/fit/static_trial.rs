@@ -17,6 +17,8 @@
 //!    - knees and ankles: the midpoint of the lateral and medial epicondyles
 //!      and malleoli; elbows of the humeral epicondyles; wrists of the
 //!      styloids;
+//!    - or, with [`HipCentre::MarkerSet`], the hips where the set's pelvis
+//!      markers put them (no regression);
 //!    - from a functional trial ([`super::functional`]), when one is given:
 //!      the hips by SCoRE and the knees on their SARA axis (at the
 //!      epicondyles' midpoint along it, where the trial has them), in place
@@ -76,6 +78,22 @@ pub struct StaticTrialConfig {
     pub implausible_move_m: f64,
     /// Fewest markers seen for a trial to be used.
     pub min_markers: usize,
+    /// Where the hip centres come from.
+    pub hip_centre: HipCentre,
+}
+
+/// Where a static trial puts the hip centres.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum HipCentre {
+    /// Harrington 2007's regression from the ASIS and the mid-PSIS (or
+    /// sacrum), where the set names them.
+    #[default]
+    Harrington,
+    /// Where the marker set's pelvis markers put them: no regression, the
+    /// set's own pelvis geometry scaled to the trial. For `opensim-gait`
+    /// that is OpenSim's scaled generic pelvis, the hip its inverse
+    /// kinematics measures the thigh from.
+    MarkerSet,
 }
 
 impl Default for StaticTrialConfig {
@@ -88,6 +106,7 @@ impl Default for StaticTrialConfig {
             arm_sigma_rad: 90_f64.to_radians(),
             implausible_move_m: 0.06,
             min_markers: 6,
+            hip_centre: HipCentre::Harrington,
         }
     }
 }
@@ -262,7 +281,7 @@ pub fn calibrate_with_functional(
                 .join(", "),
         });
     }
-    let mut centres = joint_centres(model, set, &observed);
+    let mut centres = joint_centres(model, set, &observed, config.hip_centre);
     for found in functional {
         if let Some(centre) = functional_centre(found, &observed, &centres) {
             centres.retain(|c| c.joint != found.joint);
@@ -535,6 +554,7 @@ fn joint_centres(
     model: &BodyModel,
     set: &MarkerSet,
     observed: &[Option<Point3<f64>>],
+    hip_centre: HipCentre,
 ) -> Vec<JointCentre> {
     let at = |landmark: Landmark| {
         set.markers
@@ -553,7 +573,9 @@ fn joint_centres(
             });
         }
     };
-    if let (Some(asis_r), Some(asis_l)) = (at(Landmark::AsisR), at(Landmark::AsisL)) {
+    if hip_centre == HipCentre::Harrington
+        && let (Some(asis_r), Some(asis_l)) = (at(Landmark::AsisR), at(Landmark::AsisL))
+    {
         let back = match (
             at(Landmark::PsisR),
             at(Landmark::PsisL),
