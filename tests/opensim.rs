@@ -6,7 +6,8 @@
 
 use bodycap_tests::bridge::ScratchWebDir;
 use bridge::commands::compare::{CompareArgs, run as compare};
-use bridge::commands::fit::{FitArgs, HipCentreArg, run as fit};
+use bridge::commands::fit::{FitArgs, FitSummary, HipCentreArg, run as fit};
+use solver::fit::opensim::CoordinateComparison;
 
 fn data(name: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -35,31 +36,51 @@ fn run_args(dir: &std::path::Path) -> FitArgs {
     }
 }
 
+/// `args` with `--angles DIR/run.mot`, fitted, then `bodycap compare`d with
+/// OpenSim's IK: the fit's summary and the table.
+fn fit_and_compare(
+    dir: &std::path::Path,
+    args: FitArgs,
+) -> anyhow::Result<(FitSummary, Vec<CoordinateComparison>)> {
+    let mot = dir.join("run.mot");
+    let summary = fit(&FitArgs {
+        angles: Some(mot.clone()),
+        ..args
+    })?;
+    let table = compare(&CompareArgs {
+        ours: mot,
+        reference: data("subject02_running_ik.mot"),
+        coordinates: Vec::new(),
+    })?;
+    Ok((summary, table))
+}
+
+/// The RMS of coordinate `name` in `table` (infinite when missing).
+fn rms(table: &[CoordinateComparison], name: &str) -> f64 {
+    table
+        .iter()
+        .find(|c| c.name == name)
+        .map_or(f64::INFINITY, |c| c.rms)
+}
+
+/// Asserts each coordinate's RMS within its bound, degrees.
+fn assert_within(table: &[CoordinateComparison], bounds: &[(&str, f64)]) {
+    for &(name, bound) in bounds {
+        let rms = rms(table, name);
+        assert!(rms <= bound, "{name}: {rms:.2}° RMS");
+    }
+}
+
 #[test]
 fn a_real_run_fits_close_to_opensims_inverse_kinematics() -> anyhow::Result<()> {
     let scratch = ScratchWebDir::new("opensim-run")?;
-    let mot = scratch.path().join("run.mot");
-    let summary = fit(&FitArgs {
-        angles: Some(mot.clone()),
-        ..run_args(scratch.path())
-    })?;
+    let (summary, table) = fit_and_compare(scratch.path(), run_args(scratch.path()))?;
     assert_eq!(summary.frames, 600);
     assert!(
         summary.skipped.is_empty(),
         "frames lost: {:?}",
         summary.skipped
     );
-    let table = compare(&CompareArgs {
-        ours: mot,
-        reference: data("subject02_running_ik.mot"),
-        coordinates: Vec::new(),
-    })?;
-    let rms = |name: &str| {
-        table
-            .iter()
-            .find(|c| c.name == name)
-            .map_or(f64::INFINITY, |c| c.rms)
-    };
     println!(
         "opensim: marker residual {:.1} mm 3-D RMS",
         summary.rms_m * 1e3
@@ -67,28 +88,24 @@ fn a_real_run_fits_close_to_opensims_inverse_kinematics() -> anyhow::Result<()> 
     // The bounds are 3° for these and 15 mm for the residual; what
     // holds today is guarded here, a little above what was measured (hip
     // flexion 2.0°, knee 2.8–3.0°, ankle 2.5–3.0°, 6.5 mm).
-    for name in ["hip_flexion_r", "hip_flexion_l"] {
-        assert!(rms(name) <= 2.5, "{name}: {:.2}° RMS", rms(name));
-    }
-    for name in [
-        "knee_angle_r",
-        "knee_angle_l",
-        "ankle_angle_r",
-        "ankle_angle_l",
-    ] {
-        assert!(rms(name) <= 3.2, "{name}: {:.2}° RMS", rms(name));
-    }
-    for name in [
-        "hip_adduction_r",
-        "hip_adduction_l",
-        "hip_rotation_r",
-        "hip_rotation_l",
-        "pelvis_tilt",
-        "pelvis_list",
-        "pelvis_rotation",
-    ] {
-        assert!(rms(name) <= 6.0, "{name}: {:.2}° RMS", rms(name));
-    }
+    assert_within(
+        &table,
+        &[
+            ("hip_flexion_r", 2.5),
+            ("hip_flexion_l", 2.5),
+            ("knee_angle_r", 3.2),
+            ("knee_angle_l", 3.2),
+            ("ankle_angle_r", 3.2),
+            ("ankle_angle_l", 3.2),
+            ("hip_adduction_r", 6.0),
+            ("hip_adduction_l", 6.0),
+            ("hip_rotation_r", 6.0),
+            ("hip_rotation_l", 6.0),
+            ("pelvis_tilt", 6.0),
+            ("pelvis_list", 6.0),
+            ("pelvis_rotation", 6.0),
+        ],
+    );
     // Every leg coordinate moves with OpenSim's.
     for name in [
         "hip_flexion_r",
@@ -112,32 +129,25 @@ fn functional_hips_and_knees_from_the_run_itself_keep_the_angles_close() -> anyh
     // find their centres in it (what `--functional` adds to the static
     // trial's landmarks).
     let scratch = ScratchWebDir::new("opensim-functional")?;
-    let mot = scratch.path().join("run.mot");
-    let summary = fit(&FitArgs {
-        angles: Some(mot.clone()),
-        functional: Some(data("subject02_running.trc")),
-        ..run_args(scratch.path())
-    })?;
+    let (summary, table) = fit_and_compare(
+        scratch.path(),
+        FitArgs {
+            functional: Some(data("subject02_running.trc")),
+            ..run_args(scratch.path())
+        },
+    )?;
     assert!(summary.skipped.is_empty() && summary.rms_m < 0.010);
-    let table = compare(&CompareArgs {
-        ours: mot,
-        reference: data("subject02_running_ik.mot"),
-        coordinates: Vec::new(),
-    })?;
     // Measured: knee 2.6–3.0°, hip flexion 3.9° (SCoRE's hip sits elsewhere
     // than OpenSim's scaled generic pelvis puts it).
-    for (name, bound) in [
-        ("knee_angle_r", 3.2),
-        ("knee_angle_l", 3.2),
-        ("hip_flexion_r", 4.5),
-        ("hip_flexion_l", 4.5),
-    ] {
-        let rms = table
-            .iter()
-            .find(|c| c.name == name)
-            .map_or(f64::INFINITY, |c| c.rms);
-        assert!(rms <= bound, "{name}: {rms:.2}° RMS");
-    }
+    assert_within(
+        &table,
+        &[
+            ("knee_angle_r", 3.2),
+            ("knee_angle_l", 3.2),
+            ("hip_flexion_r", 4.5),
+            ("hip_flexion_l", 4.5),
+        ],
+    );
     Ok(())
 }
 
@@ -147,33 +157,26 @@ fn the_sets_own_pelvis_puts_the_hips_where_opensim_measures_the_knee_from() -> a
     // generic model's) put them, not Harrington's regression. The femur's
     // axis then runs as OpenSim's does, and the knees' bias shrinks.
     let scratch = ScratchWebDir::new("opensim-set-hips")?;
-    let mot = scratch.path().join("run.mot");
-    let summary = fit(&FitArgs {
-        angles: Some(mot.clone()),
-        hip_centre: HipCentreArg::Set,
-        ..run_args(scratch.path())
-    })?;
+    let (summary, table) = fit_and_compare(
+        scratch.path(),
+        FitArgs {
+            hip_centre: HipCentreArg::Set,
+            ..run_args(scratch.path())
+        },
+    )?;
     assert!(summary.skipped.is_empty() && summary.rms_m < 0.010);
-    let table = compare(&CompareArgs {
-        ours: mot,
-        reference: data("subject02_running_ik.mot"),
-        coordinates: Vec::new(),
-    })?;
     // Measured: knee 2.1 / 2.5°, ankle 2.4 / 2.4°, hip flexion 3.0 / 3.1°.
-    for (name, bound) in [
-        ("knee_angle_r", 2.7),
-        ("knee_angle_l", 2.7),
-        ("ankle_angle_r", 2.7),
-        ("ankle_angle_l", 2.7),
-        ("hip_flexion_r", 3.5),
-        ("hip_flexion_l", 3.5),
-    ] {
-        let rms = table
-            .iter()
-            .find(|c| c.name == name)
-            .map_or(f64::INFINITY, |c| c.rms);
-        assert!(rms <= bound, "{name}: {rms:.2}° RMS");
-    }
+    assert_within(
+        &table,
+        &[
+            ("knee_angle_r", 2.7),
+            ("knee_angle_l", 2.7),
+            ("ankle_angle_r", 2.7),
+            ("ankle_angle_l", 2.7),
+            ("hip_flexion_r", 3.5),
+            ("hip_flexion_l", 3.5),
+        ],
+    );
     Ok(())
 }
 
