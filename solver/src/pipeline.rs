@@ -244,11 +244,11 @@ pub enum PipelineError {
 
 /// The tracker's trajectories as the labelling takes them.
 #[must_use]
-pub fn anonymous_trajectories(
-    trajectories: &[Trajectory],
+pub fn anonymous_trajectories<'a>(
+    trajectories: impl IntoIterator<Item = &'a Trajectory>,
 ) -> Vec<crate::fit::labelling::Trajectory> {
     trajectories
-        .iter()
+        .into_iter()
         .map(|t| crate::fit::labelling::Trajectory {
             start_frame: t.start_frame,
             points: t.points.clone(),

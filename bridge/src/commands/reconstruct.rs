@@ -19,7 +19,7 @@ use anyhow::{Context as _, bail};
 use solver::correspond::CorrespondConfig;
 use solver::formats::points::{PointRecord, PointsFile, PointsFrame};
 use solver::formats::trajectories::TrajectoriesFile;
-use solver::pipeline::{ReconstructionTotals, Reconstructor};
+use solver::pipeline::{ReconstructionTotals, Reconstructor, anonymous_trajectories};
 use solver::rig::Rig;
 use solver::track::{TrackConfig, Trajectory, track};
 
@@ -247,13 +247,7 @@ fn write_outputs(
     let file = TrajectoriesFile {
         frame_rate_hz: capture.header.frame_rate_hz,
         frames: capture.frames.len(),
-        trajectories: trajectories
-            .iter()
-            .map(|t| solver::fit::labelling::Trajectory {
-                start_frame: t.start_frame,
-                points: t.points.clone(),
-            })
-            .collect(),
+        trajectories: anonymous_trajectories(trajectories.iter().copied()),
     };
     write("trajectories.csv", csv)?;
     write("trajectories.json", file.to_json()?)

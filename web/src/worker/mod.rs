@@ -70,10 +70,9 @@ use solver::body::skin::SkinMesh;
 use solver::body::untangle::FrameOffsets;
 use solver::calibrate::CalibrateConfig;
 use solver::camera::Camera;
-use solver::fit::labelling::Trajectory;
 use solver::formats::points::{PointRecord, PointsFile, PointsFrame};
 use solver::formats::trajectories::TrajectoriesFile;
-use solver::pipeline::FramePoints;
+use solver::pipeline::{FramePoints, anonymous_trajectories};
 use solver::rig::Rig;
 use solver::synth::SyntheticScene;
 use solver::synth::walker::AngleErrors;
@@ -699,15 +698,7 @@ fn fitted(model: &BodyModel, motion: &SyntheticMotion, cameras: &str) -> Value {
     let trajectories = TrajectoriesFile {
         frame_rate_hz: 1.0 / motion.frame_time_s,
         frames: motion.points.len(),
-        trajectories: motion
-            .tracks
-            .trajectories
-            .iter()
-            .map(|t| Trajectory {
-                start_frame: t.start_frame,
-                points: t.points.clone(),
-            })
-            .collect(),
+        trajectories: anonymous_trajectories(&motion.tracks.trajectories),
     };
     json!({
         "kind": "fitted",
