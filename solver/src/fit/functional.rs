@@ -438,15 +438,6 @@ pub struct FunctionalCentre {
     pub frames: usize,
 }
 
-impl FunctionalCentre {
-    /// The centre in the world of `frame` (per marker of the set), by the
-    /// parent's markers seen there.
-    #[must_use]
-    pub fn in_frame(&self, frame: &[Option<Point3<f64>>]) -> Option<Point3<f64>> {
-        Some(self.parent.pose(frame)? * self.centre)
-    }
-}
-
 /// What [`functional_centres`] found and what it could not.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FunctionalReport {

@@ -390,21 +390,9 @@ impl MarkerSet {
             let fitted = super::sequence::fit_sequence(model, &shape, &poses, &per_frame, config)?;
             shape.clone_from(&fitted.shape);
             poses.clone_from(&fitted.poses);
-            let kinematics: Vec<Kinematics> = poses
-                .iter()
-                .map(|pose| model.forward(&shape, pose))
-                .collect();
+            let sums = super::placement::sums_on_bones(model, &shape, &set, &poses, &all, &[]);
             let mut largest_move: f64 = 0.0;
-            for (m, marker) in set.markers.iter_mut().enumerate() {
-                let (mut sum, mut seen) = (Vector3::zeros(), 0_usize);
-                for (frame, posed) in all.iter().zip(&kinematics) {
-                    if let Some(Some(x)) = frame.get(m) {
-                        sum += posed.world_from_joint[marker.joint]
-                            .inverse_transform_point(x)
-                            .coords;
-                        seen += 1;
-                    }
-                }
+            for (marker, &(sum, seen)) in set.markers.iter_mut().zip(&sums) {
                 if seen > 0 {
                     // Over-relaxed: the rounds creep along the valley where a
                     // bone's length and its markers' offsets trade off.

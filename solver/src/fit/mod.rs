@@ -47,7 +47,7 @@ use thiserror::Error;
 
 use crate::body::{BodyModel, Kinematics};
 use crate::lsq::robust::Loss;
-use crate::lsq::{LmConfig, Problem, dense_step, minimise};
+use crate::lsq::{LmConfig, Minimum, Problem, dense_step, minimise};
 
 /// A body's state: shape and pose.
 #[derive(Clone, Debug, PartialEq)]
@@ -538,7 +538,7 @@ impl Problem for BodyProblem<'_> {
 /// observations that give no residual.
 #[allow(
     clippy::too_many_lines,
-    reason = "one Levenberg–Marquardt loop with its report"
+    reason = "the minimisation and its report (precisions, what the data determine) in one place"
 )]
 pub fn fit(
     model: &BodyModel,
@@ -565,7 +565,18 @@ pub fn fit(
         config,
         n,
     };
-    let minimum = minimise(
+    let Minimum {
+        state,
+        evaluation:
+            Evaluated {
+                residuals,
+                counts,
+                observed,
+            },
+        cost,
+        iterations,
+        termination,
+    } = minimise(
         &problem,
         start.clone(),
         &LmConfig {
@@ -574,25 +585,11 @@ pub fn fit(
             max_refusals: 30,
         },
     );
-    let Evaluated {
-        residuals,
-        counts,
-        observed,
-    } = minimum.evaluation;
     if observed == 0 {
         return Err(FitError::NoObservations);
     }
-    let (state, cost, termination, iterations) = (
-        minimum.state,
-        minimum.cost,
-        minimum.termination,
-        minimum.iterations,
-    );
-    let normals = |residuals: &[Residual], observed: usize| {
-        normal_equations(residuals, observed, n, config.huber_threshold)
-    };
     // Precision and what the observations determine, at the solution.
-    let (h, _, information) = normals(&residuals, observed);
+    let (h, _, information) = normal_equations(&residuals, observed, n, config.huber_threshold);
     let redundancy = residuals.len().saturating_sub(n).max(1);
     let sigma0 = (cost / redundancy as f64).sqrt().max(f64::MIN_POSITIVE);
     // Only the variances: with H = L Lᵀ, (H⁻¹)_ii = |column i of L⁻¹|².

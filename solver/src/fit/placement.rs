@@ -97,25 +97,7 @@ pub fn refine(
     skipped: &[usize],
     config: &PlacementConfig,
 ) -> Placement {
-    let markers = set.markers.len();
-    let mut sums = vec![(Vector3::zeros(), 0_usize); markers];
-    for (f, (pose, positions)) in poses.iter().zip(frames).enumerate() {
-        if skipped.contains(&f) || pose.len() != model.dofs.len() {
-            continue;
-        }
-        let posed = model.forward(shape, pose);
-        for ((marker, seen), sum) in set.markers.iter().zip(positions).zip(&mut sums) {
-            let Some(x) = seen else { continue };
-            let Some(bone) = posed.world_from_joint.get(marker.joint) else {
-                continue;
-            };
-            let local = bone.inverse_transform_point(x).coords;
-            if local.iter().all(|v| v.is_finite()) {
-                sum.0 += local;
-                sum.1 += 1;
-            }
-        }
-    }
+    let sums = sums_on_bones(model, shape, set, poses, frames, skipped);
     let observation_weight = 1.0 / config.sigma_m.powi(2);
     let prior_weight = 1.0 / config.prior_sigma_m.powi(2);
     let mut refined = set.clone();
@@ -138,6 +120,38 @@ pub fn refine(
         set: refined,
         moved_m,
     }
+}
+
+/// Per marker of `set`, the sum of its positions in its bone's frame,
+/// `R_jᵀ (x − p_j)`, over the frames that see it (finite) and are not in
+/// `skipped`, and how many those are: the body of `shape` in `poses`.
+pub(crate) fn sums_on_bones(
+    model: &BodyModel,
+    shape: &[f64],
+    set: &MarkerSet,
+    poses: &[Vec<f64>],
+    frames: &[Vec<Option<Point3<f64>>>],
+    skipped: &[usize],
+) -> Vec<(Vector3<f64>, usize)> {
+    let mut sums = vec![(Vector3::zeros(), 0_usize); set.markers.len()];
+    for (f, (pose, positions)) in poses.iter().zip(frames).enumerate() {
+        if skipped.contains(&f) || pose.len() != model.dofs.len() {
+            continue;
+        }
+        let posed = model.forward(shape, pose);
+        for ((marker, seen), sum) in set.markers.iter().zip(positions).zip(&mut sums) {
+            let Some(x) = seen else { continue };
+            let Some(bone) = posed.world_from_joint.get(marker.joint) else {
+                continue;
+            };
+            let local = bone.inverse_transform_point(x).coords;
+            if local.iter().all(|v| v.is_finite()) {
+                sum.0 += local;
+                sum.1 += 1;
+            }
+        }
+    }
+    sums
 }
 
 #[cfg(test)]
