@@ -165,18 +165,19 @@ impl MetaballBody {
             return Err(RefineError::NoPointsInReach(total));
         }
         let before = self.clone();
-        let problem = ThicknessProblem {
+        let mut problem = ThicknessProblem {
             observations,
             config,
             start: &start,
         };
         let minimum = minimise(
-            &problem,
+            &mut problem,
             self.clone(),
             &LmConfig {
                 max_iterations: config.max_iterations,
                 initial_damping: 1e-3,
                 max_refusals: 10,
+                extrapolate_convergence: false,
             },
         );
         *self = minimum.state;
@@ -217,12 +218,12 @@ impl Problem for ThicknessProblem<'_> {
         *evaluation
     }
 
-    fn linearise(&self, body: &MetaballBody, _cost: &f64) -> Self::Normals {
+    fn linearise(&mut self, body: &MetaballBody, _cost: &f64) -> Self::Normals {
         normal_equations(body, self.observations, self.config, self.start)
     }
 
     fn propose(
-        &self,
+        &mut self,
         body: &MetaballBody,
         (normal, rhs): &Self::Normals,
         lambda: f64,

@@ -478,7 +478,7 @@ impl Problem for BodyProblem<'_> {
         )
     }
 
-    fn linearise(&self, state: &BodyState, evaluation: &Evaluated) -> Self::Normals {
+    fn linearise(&mut self, state: &BodyState, evaluation: &Evaluated) -> Self::Normals {
         let (mut h, mut g, _) = normal_equations(
             &evaluation.residuals,
             evaluation.observed,
@@ -503,7 +503,7 @@ impl Problem for BodyProblem<'_> {
     }
 
     fn propose(
-        &self,
+        &mut self,
         state: &BodyState,
         (h, g): &Self::Normals,
         lambda: f64,
@@ -558,7 +558,7 @@ pub fn fit(
         return Err(FitError::BadStart("a value is not finite".into()));
     }
     let n = n_pose + if config.fit_shape { n_shape } else { 0 };
-    let problem = BodyProblem {
+    let mut problem = BodyProblem {
         model,
         start,
         observations,
@@ -577,12 +577,13 @@ pub fn fit(
         iterations,
         termination,
     } = minimise(
-        &problem,
+        &mut problem,
         start.clone(),
         &LmConfig {
             max_iterations: config.max_iterations,
             initial_damping: 1e-3,
             max_refusals: 30,
+            extrapolate_convergence: false,
         },
     );
     if observed == 0 {

@@ -150,7 +150,11 @@ impl Problem for SequenceProblem<'_> {
         evaluation.cost
     }
 
-    fn linearise(&self, state: &SequenceState, evaluation: &SequenceEvaluation) -> ArrowNormals {
+    fn linearise(
+        &mut self,
+        state: &SequenceState,
+        evaluation: &SequenceEvaluation,
+    ) -> ArrowNormals {
         let (n_pose, n_shape) = (self.model.dofs.len(), self.model.standard_shape.len());
         let n = n_pose + n_shape;
         let huber = self.config.huber_threshold;
@@ -182,7 +186,7 @@ impl Problem for SequenceProblem<'_> {
     }
 
     fn propose(
-        &self,
+        &mut self,
         state: &SequenceState,
         normals: &ArrowNormals,
         lambda: f64,
@@ -269,7 +273,7 @@ pub fn fit_sequence(
             frames.len()
         )));
     }
-    let problem = SequenceProblem {
+    let mut problem = SequenceProblem {
         model,
         start_poses,
         frames,
@@ -284,12 +288,13 @@ pub fn fit_sequence(
         poses: start_poses.to_vec(),
     };
     let minimum = minimise(
-        &problem,
+        &mut problem,
         start,
         &LmConfig {
             max_iterations: config.max_iterations,
             initial_damping: 1e-3,
             max_refusals: 30,
+            extrapolate_convergence: false,
         },
     );
     if minimum

@@ -75,11 +75,6 @@ pub(crate) struct Decreases {
 pub(crate) const TRUSTED_CONTRACTION: f64 = 0.1;
 
 impl Decreases {
-    /// The last recorded relative decrease.
-    pub(crate) fn last(&self) -> Option<f64> {
-        self.last
-    }
-
     /// Records an accepted step's relative decrease; `true` when what is
     /// left to gain, extrapolated, is below `tolerance`.
     pub(crate) fn rest_below(&mut self, relative: f64, tolerance: f64) -> bool {

@@ -38,12 +38,17 @@ pub mod robust;
 
 use nalgebra::{DMatrix, DVector};
 
-use damping::{Damping, Verdict};
+use damping::{Damping, Decreases, Verdict};
 
 /// A least-squares problem, for [`minimise`].
+///
+/// The first five methods are the problem; the rest are hooks with
+/// defaults, for a problem that re-weights its residuals as it goes, keeps
+/// a factorisation for cheaper steps, or reports its progress (the bundle
+/// adjustment does all three).
 pub trait Problem {
     /// The unknowns.
-    type State: Clone;
+    type State;
     /// What an evaluation computed (residuals and their gradients), kept for
     /// the linearisation.
     type Evaluation;
@@ -56,18 +61,67 @@ pub trait Problem {
     /// The cost of an evaluation (`Σ ρ(r²)` with the residuals in σ).
     fn cost(&self, evaluation: &Self::Evaluation) -> f64;
     /// The normal equations at `state`.
-    fn linearise(&self, state: &Self::State, evaluation: &Self::Evaluation) -> Self::Normals;
+    fn linearise(&mut self, state: &Self::State, evaluation: &Self::Evaluation) -> Self::Normals;
     /// The candidate state of the normal equations damped by `lambda`, with
     /// the decrease of the cost the Gauss–Newton model predicts for it;
     /// `None` where the damped system is singular.
     fn propose(
-        &self,
+        &mut self,
         state: &Self::State,
         normals: &Self::Normals,
         lambda: f64,
     ) -> Option<(Self::State, f64)>;
     /// The relative decrease below which a step has converged, at `cost`.
     fn tolerance(&self, cost: f64) -> f64;
+
+    /// A cheaper candidate to try before linearising (a chord step with a
+    /// factorisation held from an earlier iteration); the driver takes it
+    /// when it lowers the cost and linearises otherwise. None by default.
+    fn shortcut(
+        &mut self,
+        _state: &Self::State,
+        _evaluation: &Self::Evaluation,
+    ) -> Option<Self::State> {
+        None
+    }
+    /// The driver moved to `evaluation`'s state, by `step` (`None` at the
+    /// start): the cost to go on from. A problem that adapts its weights to
+    /// the residuals (IRLS, a robust scale) does so here and measures the
+    /// cost in the new weights. By default, `cost`: the evaluation's
+    /// [`Problem::cost`].
+    fn took(&mut self, _evaluation: &Self::Evaluation, cost: f64, _step: Option<&Taken>) -> f64 {
+        cost
+    }
+    /// An iteration is done with its normal equations: a problem may keep
+    /// them (their memory, or a factorisation for [`Problem::shortcut`]).
+    fn retire(&mut self, _normals: Self::Normals) {}
+    /// Hears of every iteration, once it is over.
+    fn iterated(&mut self, _iteration: &Iteration) {}
+}
+
+/// A step [`minimise`] took, as [`Problem::took`] hears of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Taken {
+    /// `(C − C') / C`, in the weights the step was judged in.
+    pub relative_decrease: f64,
+    /// The damping the step was proposed with (that of the held system for
+    /// a shortcut).
+    pub lambda: f64,
+    /// Whether it was [`Problem::shortcut`]'s.
+    pub shortcut: bool,
+}
+
+/// One iteration of [`minimise`], as [`Problem::iterated`] hears of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Iteration {
+    /// 1 first.
+    pub number: usize,
+    /// The cost after it (that of the start when no step was taken).
+    pub cost: f64,
+    /// The damping `λ` after it.
+    pub lambda: f64,
+    /// Whether a step was taken.
+    pub accepted: bool,
 }
 
 /// Settings of [`minimise`].
@@ -79,6 +133,11 @@ pub struct LmConfig {
     pub initial_damping: f64,
     /// Most refused or singular steps in one iteration.
     pub max_refusals: usize,
+    /// Converge also when what further steps can gain, extrapolated from
+    /// the contraction of the last two decreases, is below the tolerance
+    /// ([`damping::Decreases`]): it saves the linearisation that would
+    /// only show it.
+    pub extrapolate_convergence: bool,
 }
 
 impl Default for LmConfig {
@@ -87,9 +146,14 @@ impl Default for LmConfig {
             max_iterations: 50,
             initial_damping: 1e-3,
             max_refusals: 30,
+            extrapolate_convergence: false,
         }
     }
 }
+
+/// The damping beyond which a system no step could be solved for is
+/// [`Termination::Singular`].
+const MAX_DAMPING: f64 = 1e16;
 
 /// How a minimisation ended (see the module documentation).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,8 +164,11 @@ pub enum Termination {
     NoProgress,
     /// The iteration limit was reached.
     IterationLimit,
-    /// The start's cost is not finite.
+    /// The cost is not finite at the start.
     NonFinite,
+    /// No damping made the normal equations solvable: the observations
+    /// leave some unknowns undetermined.
+    Singular,
 }
 
 impl std::fmt::Display for Termination {
@@ -111,6 +178,7 @@ impl std::fmt::Display for Termination {
             Self::NoProgress => "no progress",
             Self::IterationLimit => "iteration limit",
             Self::NonFinite => "non-finite cost",
+            Self::Singular => "singular",
         })
     }
 }
@@ -124,22 +192,43 @@ pub struct Minimum<S, E> {
     pub evaluation: E,
     /// Its cost.
     pub cost: f64,
-    /// Linearisations made.
+    /// Iterations made (each a linearisation or a shortcut).
     pub iterations: usize,
     /// How it ended.
     pub termination: Termination,
 }
 
+/// A candidate the driver took: its state, evaluation and cost, the step,
+/// and whether it converged.
+struct Accepted<P: Problem> {
+    state: P::State,
+    evaluation: P::Evaluation,
+    cost: f64,
+    step: Taken,
+    converged: bool,
+}
+
+/// What became of one iteration's damped solves.
+enum Outcome<P: Problem> {
+    Took(Accepted<P>),
+    /// None lowered the cost; the least damped one's predicted decrease.
+    Refused(Option<f64>),
+    Singular,
+}
+
 /// Minimises `problem` from `start` by Levenberg–Marquardt (see the module
 /// documentation).
 pub fn minimise<P: Problem>(
-    problem: &P,
+    problem: &mut P,
     start: P::State,
     config: &LmConfig,
 ) -> Minimum<P::State, P::Evaluation> {
     let mut state = start;
     let mut evaluation = problem.evaluate(&state);
     let mut cost = problem.cost(&evaluation);
+    if cost.is_finite() {
+        cost = problem.took(&evaluation, cost, None);
+    }
     if !cost.is_finite() {
         return Minimum {
             state,
@@ -150,46 +239,59 @@ pub fn minimise<P: Problem>(
         };
     }
     let mut damping = Damping::new(config.initial_damping);
+    let mut decreases = Decreases::default();
     let mut termination = Termination::IterationLimit;
     let mut iterations = 0;
     while iterations < config.max_iterations {
         iterations += 1;
-        let normals = problem.linearise(&state, &evaluation);
         let tolerance = problem.tolerance(cost);
-        // The least damped step's prediction, for a verdict when none is
-        // taken.
-        let mut predicted = None;
-        let mut outcome = None;
-        for _ in 0..config.max_refusals {
-            let Some((candidate, decrease)) = problem.propose(&state, &normals, damping.lambda)
-            else {
-                damping.lambda *= 10.0;
-                continue;
-            };
-            predicted.get_or_insert(decrease);
-            let candidate_evaluation = problem.evaluate(&candidate);
-            let candidate_cost = problem.cost(&candidate_evaluation);
-            if let Verdict::Accepted { converged } = damping.judge(cost, candidate_cost, tolerance)
-            {
-                outcome = Some((candidate, candidate_evaluation, candidate_cost, converged));
-                break;
-            }
-        }
-        let Some((candidate, candidate_evaluation, candidate_cost, converged)) = outcome else {
-            let at_minimum = predicted
-                .is_some_and(|d| d.is_finite() && d <= tolerance * cost.max(f64::MIN_POSITIVE));
-            termination = if at_minimum {
-                Termination::Converged
-            } else {
-                Termination::NoProgress
-            };
-            break;
+        let outcome = match shortcut(problem, &state, &evaluation, cost, tolerance, &mut damping) {
+            Some(accepted) => Outcome::Took(accepted),
+            None => damped_step(
+                problem,
+                &state,
+                &evaluation,
+                cost,
+                tolerance,
+                &mut damping,
+                config,
+            ),
         };
-        state = candidate;
-        evaluation = candidate_evaluation;
-        cost = candidate_cost;
-        if converged {
-            termination = Termination::Converged;
+        let (accepted, stop) = match outcome {
+            Outcome::Took(mut accepted) => {
+                let rest_below = config.extrapolate_convergence
+                    && decreases.rest_below(accepted.step.relative_decrease, tolerance);
+                state = accepted.state;
+                cost = problem.took(&accepted.evaluation, accepted.cost, Some(&accepted.step));
+                evaluation = accepted.evaluation;
+                accepted.converged |= rest_below;
+                if accepted.converged {
+                    termination = Termination::Converged;
+                }
+                (true, accepted.converged)
+            }
+            Outcome::Refused(predicted) => {
+                let at_minimum = predicted
+                    .is_some_and(|d| d.is_finite() && d <= tolerance * cost.max(f64::MIN_POSITIVE));
+                termination = if at_minimum {
+                    Termination::Converged
+                } else {
+                    Termination::NoProgress
+                };
+                (false, true)
+            }
+            Outcome::Singular => {
+                termination = Termination::Singular;
+                (false, true)
+            }
+        };
+        problem.iterated(&Iteration {
+            number: iterations,
+            cost,
+            lambda: damping.lambda,
+            accepted,
+        });
+        if stop {
             break;
         }
     }
@@ -199,6 +301,92 @@ pub fn minimise<P: Problem>(
         cost,
         iterations,
         termination,
+    }
+}
+
+/// The problem's shortcut, when it offers one that lowers the cost.
+fn shortcut<P: Problem>(
+    problem: &mut P,
+    state: &P::State,
+    evaluation: &P::Evaluation,
+    cost: f64,
+    tolerance: f64,
+    damping: &mut Damping,
+) -> Option<Accepted<P>> {
+    let candidate = problem.shortcut(state, evaluation)?;
+    let candidate_evaluation = problem.evaluate(&candidate);
+    let candidate_cost = problem.cost(&candidate_evaluation);
+    // A shortcut that does not help costs no damping: the full step is
+    // tried next at the same λ.
+    if !(candidate_cost.is_finite() && candidate_cost < cost) {
+        return None;
+    }
+    let lambda = damping.lambda;
+    let Verdict::Accepted { converged } = damping.judge(cost, candidate_cost, tolerance) else {
+        return None;
+    };
+    Some(Accepted {
+        state: candidate,
+        evaluation: candidate_evaluation,
+        cost: candidate_cost,
+        step: Taken {
+            relative_decrease: (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE),
+            lambda,
+            shortcut: true,
+        },
+        converged,
+    })
+}
+
+/// Linearises and tries damped steps until one lowers the cost.
+fn damped_step<P: Problem>(
+    problem: &mut P,
+    state: &P::State,
+    evaluation: &P::Evaluation,
+    cost: f64,
+    tolerance: f64,
+    damping: &mut Damping,
+    config: &LmConfig,
+) -> Outcome<P> {
+    let normals = problem.linearise(state, evaluation);
+    // The least damped step's prediction, for a verdict when none is taken.
+    let mut predicted = None;
+    let mut outcome = None;
+    for _ in 0..config.max_refusals {
+        let lambda = damping.lambda;
+        let Some((candidate, decrease)) = problem.propose(state, &normals, lambda) else {
+            damping.lambda *= 10.0;
+            if damping.lambda > MAX_DAMPING {
+                break;
+            }
+            continue;
+        };
+        predicted.get_or_insert(decrease);
+        let candidate_evaluation = problem.evaluate(&candidate);
+        let candidate_cost = problem.cost(&candidate_evaluation);
+        if let Verdict::Accepted { converged } = damping.judge(cost, candidate_cost, tolerance) {
+            outcome = Some(Accepted {
+                state: candidate,
+                evaluation: candidate_evaluation,
+                cost: candidate_cost,
+                step: Taken {
+                    relative_decrease: (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE),
+                    lambda,
+                    shortcut: false,
+                },
+                converged,
+            });
+            break;
+        }
+        if damping.lambda > MAX_DAMPING {
+            break;
+        }
+    }
+    problem.retire(normals);
+    match (outcome, predicted) {
+        (Some(accepted), _) => Outcome::Took(accepted),
+        (None, None) => Outcome::Singular,
+        (None, predicted) => Outcome::Refused(predicted),
     }
 }
 
@@ -234,12 +422,12 @@ mod tests {
         fn cost(&self, r: &DVector<f64>) -> f64 {
             r.norm_squared()
         }
-        fn linearise(&self, x: &DVector<f64>, r: &DVector<f64>) -> Self::Normals {
+        fn linearise(&mut self, x: &DVector<f64>, r: &DVector<f64>) -> Self::Normals {
             let j = DMatrix::from_row_slice(2, 2, &[-20.0 * x[0], 10.0, -1.0, 0.0]);
             (j.transpose() * &j, -(j.transpose() * r))
         }
         fn propose(
-            &self,
+            &mut self,
             x: &DVector<f64>,
             (h, g): &Self::Normals,
             lambda: f64,
@@ -257,7 +445,7 @@ mod tests {
     #[test]
     fn the_driver_finds_rosenbrocks_minimum_and_says_so() {
         let start = DVector::from_vec(vec![-1.2, 1.0]);
-        let minimum = minimise(&Rosenbrock, start, &LmConfig::default());
+        let minimum = minimise(&mut Rosenbrock, start, &LmConfig::default());
         assert_eq!(minimum.termination, Termination::Converged);
         assert!((minimum.state[0] - 1.0).abs() < 1e-6, "{}", minimum.state);
         assert!((minimum.state[1] - 1.0).abs() < 1e-6);
@@ -267,7 +455,7 @@ mod tests {
     #[test]
     fn a_start_at_the_minimum_converges_and_a_short_budget_says_so() {
         let at = DVector::from_vec(vec![1.0, 1.0]);
-        let minimum = minimise(&Rosenbrock, at, &LmConfig::default());
+        let minimum = minimise(&mut Rosenbrock, at, &LmConfig::default());
         assert_eq!(minimum.termination, Termination::Converged);
         assert_eq!(minimum.iterations, 1);
         let short = LmConfig {
@@ -276,12 +464,12 @@ mod tests {
         };
         let far = DVector::from_vec(vec![-1.2, 1.0]);
         assert_eq!(
-            minimise(&Rosenbrock, far, &short).termination,
+            minimise(&mut Rosenbrock, far, &short).termination,
             Termination::IterationLimit
         );
         let nan = DVector::from_vec(vec![f64::NAN, 1.0]);
         assert_eq!(
-            minimise(&Rosenbrock, nan, &LmConfig::default()).termination,
+            minimise(&mut Rosenbrock, nan, &LmConfig::default()).termination,
             Termination::NonFinite
         );
     }
@@ -301,11 +489,11 @@ mod tests {
         fn cost(&self, r: &f64) -> f64 {
             r * r
         }
-        fn linearise(&self, _x: &f64, r: &f64) -> (f64, f64) {
+        fn linearise(&mut self, _x: &f64, r: &f64) -> (f64, f64) {
             // The true g is −r; this one points uphill.
             (1.0, *r)
         }
-        fn propose(&self, x: &f64, &(h, g): &(f64, f64), lambda: f64) -> Option<(f64, f64)> {
+        fn propose(&mut self, x: &f64, &(h, g): &(f64, f64), lambda: f64) -> Option<(f64, f64)> {
             let step = g / (h * (1.0 + lambda));
             Some((x + step, 2.0 * g * step - h * step * step))
         }
@@ -316,7 +504,7 @@ mod tests {
 
     #[test]
     fn a_misleading_linearisation_is_no_progress_not_convergence() {
-        let minimum = minimise(&Misled, 0.0, &LmConfig::default());
+        let minimum = minimise(&mut Misled, 0.0, &LmConfig::default());
         assert_eq!(minimum.termination, Termination::NoProgress);
         assert!((minimum.state - 0.0).abs() < 1e-12);
         assert_eq!(format!("{}", minimum.termination), "no progress");
