@@ -29,6 +29,18 @@
 //! The predicted decrease of a step `δ` of `H δ = g` (with `g = −½ ∇C`, as
 //! the normal equations `Jᵀ W J δ = Jᵀ W r` give it) is `2 gᵀδ − δᵀ H δ`.
 //!
+//! A problem may also take part through hooks with defaults:
+//! [`Problem::shortcut`] offers a cheaper candidate before each
+//! linearisation (the bundle's chord step with held factors),
+//! [`Problem::took`] re-weights after each step taken (IRLS with a robust
+//! scale: the cost to go on from is then measured in the new weights),
+//! [`Problem::retire`] keeps an iteration's normal equations, and
+//! [`Problem::iterated`] hears of every iteration. With
+//! [`LmConfig::extrapolate_convergence`] an iteration has also converged
+//! when what further steps can gain, extrapolated from the last two
+//! decreases, is below the tolerance. A system that no damping up to 10¹⁶
+//! makes solvable ends the minimisation as **singular**.
+//!
 //! [`robust`] holds the losses the problems use; [`check`] the numerical
 //! Jacobian checker their tests use.
 
@@ -508,5 +520,105 @@ mod tests {
         assert_eq!(minimum.termination, Termination::NoProgress);
         assert!((minimum.state - 0.0).abs() < 1e-12);
         assert_eq!(format!("{}", minimum.termination), "no progress");
+    }
+
+    /// Rosenbrock with a shortcut that offers the exact minimum once, a
+    /// re-weighting that halves the cost, and a count of what it heard.
+    struct Hooked {
+        shortcuts: usize,
+        took: Vec<bool>,
+        iterations: usize,
+        retired: usize,
+    }
+
+    impl Problem for Hooked {
+        type State = DVector<f64>;
+        type Evaluation = DVector<f64>;
+        type Normals = (DMatrix<f64>, DVector<f64>);
+
+        fn evaluate(&self, x: &DVector<f64>) -> DVector<f64> {
+            Rosenbrock.evaluate(x)
+        }
+        fn cost(&self, r: &DVector<f64>) -> f64 {
+            Rosenbrock.cost(r)
+        }
+        fn linearise(&mut self, x: &DVector<f64>, r: &DVector<f64>) -> Self::Normals {
+            Rosenbrock.linearise(x, r)
+        }
+        fn propose(
+            &mut self,
+            x: &DVector<f64>,
+            normals: &Self::Normals,
+            lambda: f64,
+        ) -> Option<(DVector<f64>, f64)> {
+            Rosenbrock.propose(x, normals, lambda)
+        }
+        fn tolerance(&self, cost: f64) -> f64 {
+            Rosenbrock.tolerance(cost)
+        }
+        fn shortcut(&mut self, _x: &DVector<f64>, _r: &DVector<f64>) -> Option<DVector<f64>> {
+            self.shortcuts += 1;
+            (self.shortcuts == 2).then(|| DVector::from_vec(vec![1.0, 1.0]))
+        }
+        fn took(&mut self, _r: &DVector<f64>, cost: f64, step: Option<&Taken>) -> f64 {
+            self.took.push(step.is_some_and(|s| s.shortcut));
+            cost
+        }
+        fn retire(&mut self, _normals: Self::Normals) {
+            self.retired += 1;
+        }
+        fn iterated(&mut self, iteration: &Iteration) {
+            self.iterations = iteration.number;
+        }
+    }
+
+    #[test]
+    fn the_hooks_hear_of_every_step_and_a_taken_shortcut_skips_the_linearisation() {
+        let mut hooked = Hooked {
+            shortcuts: 0,
+            took: Vec::new(),
+            iterations: 0,
+            retired: 0,
+        };
+        let start = DVector::from_vec(vec![-1.2, 1.0]);
+        let minimum = minimise(&mut hooked, start, &LmConfig::default());
+        assert_eq!(minimum.termination, Termination::Converged);
+        assert!(minimum.cost < 1e-20, "{}", minimum.cost);
+        // The start, a damped step, the shortcut to the minimum, then a last
+        // linearisation that finds nothing to gain.
+        assert_eq!(hooked.took, [false, false, true]);
+        assert_eq!(hooked.iterations, minimum.iterations);
+        assert_eq!(hooked.retired, minimum.iterations - 1);
+    }
+
+    /// A problem no damping makes solvable.
+    struct Unsolvable;
+
+    impl Problem for Unsolvable {
+        type State = f64;
+        type Evaluation = f64;
+        type Normals = ();
+
+        fn evaluate(&self, x: &f64) -> f64 {
+            *x
+        }
+        fn cost(&self, r: &f64) -> f64 {
+            r * r
+        }
+        fn linearise(&mut self, _x: &f64, _r: &f64) {}
+        fn propose(&mut self, _x: &f64, (): &(), _lambda: f64) -> Option<(f64, f64)> {
+            None
+        }
+        fn tolerance(&self, _cost: f64) -> f64 {
+            1e-9
+        }
+    }
+
+    #[test]
+    fn a_system_no_damping_solves_is_singular() {
+        let minimum = minimise(&mut Unsolvable, 1.0, &LmConfig::default());
+        assert_eq!(minimum.termination, Termination::Singular);
+        assert_eq!(minimum.iterations, 1);
+        assert_eq!(format!("{}", minimum.termination), "singular");
     }
 }
