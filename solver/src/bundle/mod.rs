@@ -79,6 +79,7 @@ mod weights;
 
 use nalgebra::{SMatrix, SVector};
 
+pub use crate::lsq::Termination;
 use crate::lsq::{LmConfig, minimise};
 use problem::{Block, Estimate, Layout, check_counts, counts, drop_weak_blocks, validate, widest};
 pub use problem::{
@@ -89,8 +90,6 @@ pub use report::{BundleReport, BundleSolution, CameraReport, IterationReport};
 use round::Round;
 use schur::camera_covariance;
 use weights::{median, residuals_px};
-
-pub use crate::lsq::Termination;
 
 /// Unknowns per camera: 6 pose + 10 interior.
 pub const CAMERA_PARAMETERS: usize = 16;

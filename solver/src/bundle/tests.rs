@@ -1,11 +1,9 @@
 //! Tests of the bundle adjustment.
 
+use nalgebra::{Point3, Vector2, Vector3};
+use rand::{Rng, SeedableRng, rngs::SmallRng};
 #[cfg(target_arch = "wasm32")]
 use wasm_bindgen_test::wasm_bindgen_test as test;
-
-use rand::{Rng, SeedableRng, rngs::SmallRng};
-
-use nalgebra::{Point3, Vector2, Vector3};
 
 use super::normals::{bar_length_with_jacobian, gradient, linearise};
 use super::schur::{cholesky_factor_inverse, solve_held, solve_step};
