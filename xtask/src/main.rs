@@ -51,8 +51,8 @@ fn main() -> anyhow::Result<()> {
         "test" => xtask.test(),
         "build" => xtask.build_web().map(|_| ()),
         "lint" => xtask.lint(),
-        "bench-detect" => xtask.bench_detect(),
-        "bench-calibrate" => xtask.bench_calibrate(),
+        "bench-detect" => xtask.bench_against_references(&ReferenceBench::DETECT),
+        "bench-calibrate" => xtask.bench_against_references(&ReferenceBench::CALIBRATE),
         "fuzz" => xtask.fuzz(&rest),
         _ => {
             eprintln!(
@@ -280,37 +280,21 @@ impl Xtask {
         Ok(())
     }
 
-    /// The detection benchmark, then OpenCV (one thread) on the same frames,
-    /// so that the ratio is measured in one run.
-    fn bench_detect(&self) -> anyhow::Result<()> {
-        let frames = self.root.join("target/bench-frames");
-        step("criterion: solver detection benchmark");
+    /// A solver benchmark, then the reference implementations on the inputs
+    /// it wrote, so that the ratios are measured in one run.
+    fn bench_against_references(&self, bench: &ReferenceBench) -> anyhow::Result<()> {
+        let inputs = self.root.join(bench.inputs_dir);
+        step(bench.criterion_step);
         run(self
             .cargo()
-            .args(["bench", "--package", "solver", "--bench", "detect"])
-            .env("BODYCAP_BENCH_FRAMES", &frames))?;
-        let python = self.python_env(&["opencv-python-headless", "numpy"])?;
-        step("OpenCV on the same frames (one thread)");
+            .args(["bench", "--package", "solver", "--bench", bench.name])
+            .env(bench.inputs_variable, &inputs))?;
+        let python = self.python_env(bench.packages)?;
+        step(bench.reference_step);
         run(Command::new(&python)
-            .arg(self.root.join("solver/benches/opencv_detect.py"))
-            .arg(&frames))
-    }
-
-    /// The calibration benchmark, then the same bundle problems through scipy
-    /// and Ceres (pycolmap), so that the ratios are measured in one run.
-    fn bench_calibrate(&self) -> anyhow::Result<()> {
-        let problems = self.root.join("target/bench-bundle");
-        step("criterion: solver calibration benchmark");
-        run(self
-            .cargo()
-            .args(["bench", "--package", "solver", "--bench", "calibrate"])
-            .env("BODYCAP_BENCH_BUNDLE", &problems))?;
-        let python = self.python_env(&["scipy", "pycolmap", "numpy"])?;
-        step("scipy least_squares and Ceres (pycolmap) on the same problems (one thread)");
-        run(Command::new(&python)
-            .arg(self.root.join("solver/benches/bundle_reference.py"))
-            .arg(&problems)
-            .env("OMP_NUM_THREADS", "1"))
+            .arg(self.root.join(bench.reference_script))
+            .arg(&inputs)
+            .envs(bench.reference_env.iter().copied()))
     }
 
     /// The benchmarks' Python environment under `target/`, with `packages`
@@ -567,6 +551,50 @@ fn ensure_wasm_target(root: &Path) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// A criterion benchmark of `solver` that writes its inputs for the
+/// reference implementations, and the Python script that runs them.
+struct ReferenceBench {
+    /// The benchmark (`solver/benches/NAME.rs`).
+    name: &'static str,
+    criterion_step: &'static str,
+    /// Where the benchmark writes its inputs (below the root), and the
+    /// environment variable that tells it.
+    inputs_dir: &'static str,
+    inputs_variable: &'static str,
+    /// The Python packages the references need.
+    packages: &'static [&'static str],
+    reference_step: &'static str,
+    /// The references' script (below the root), given the inputs' folder.
+    reference_script: &'static str,
+    reference_env: &'static [(&'static str, &'static str)],
+}
+
+impl ReferenceBench {
+    /// The detection benchmark, then OpenCV (one thread) on the same frames.
+    const DETECT: Self = Self {
+        name: "detect",
+        criterion_step: "criterion: solver detection benchmark",
+        inputs_dir: "target/bench-frames",
+        inputs_variable: "BODYCAP_BENCH_FRAMES",
+        packages: &["opencv-python-headless", "numpy"],
+        reference_step: "OpenCV on the same frames (one thread)",
+        reference_script: "solver/benches/opencv_detect.py",
+        reference_env: &[],
+    };
+    /// The calibration benchmark, then the same bundle problems through
+    /// scipy and Ceres (pycolmap).
+    const CALIBRATE: Self = Self {
+        name: "calibrate",
+        criterion_step: "criterion: solver calibration benchmark",
+        inputs_dir: "target/bench-bundle",
+        inputs_variable: "BODYCAP_BENCH_BUNDLE",
+        packages: &["scipy", "pycolmap", "numpy"],
+        reference_step: "scipy least_squares and Ceres (pycolmap) on the same problems (one thread)",
+        reference_script: "solver/benches/bundle_reference.py",
+        reference_env: &[("OMP_NUM_THREADS", "1")],
+    };
 }
 
 /// A Debian package (or several, space-separated) the tasks need, and how to tell it is there.
