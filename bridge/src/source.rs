@@ -139,15 +139,9 @@ pub trait Source: Send + 'static {
     fn frame_rate_hz(&self) -> f64;
     /// The cameras' calibration as the stream describes it.
     fn cameras(&self) -> Vec<Camera>;
-    /// Produces sets into `outputs` until `stop`; capture times count from
-    /// `started`.
-    fn run(
-        self: Box<Self>,
-        outputs: &Outputs,
-        stats: &SourceStats,
-        stop: &AtomicBool,
-        started: Instant,
-    );
+    /// Produces sets into `thread.outputs` until `thread.stop`; capture
+    /// times count from `thread.started`.
+    fn run(self: Box<Self>, thread: SourceThread<'_>);
 }
 
 /// Opens the source `kind` names (cameras are opened here, so a missing
@@ -197,14 +191,8 @@ impl Source for Synthetic {
         self.0.cameras().to_vec()
     }
 
-    fn run(
-        mut self: Box<Self>,
-        outputs: &Outputs,
-        stats: &SourceStats,
-        stop: &AtomicBool,
-        started: Instant,
-    ) {
-        run_synthetic(&mut self.0, outputs, stats, stop, started);
+    fn run(mut self: Box<Self>, thread: SourceThread<'_>) {
+        run_synthetic(&mut self.0, thread);
     }
 }
 
@@ -224,14 +212,8 @@ impl Source for Replay {
         replay_calibration(&self.0)
     }
 
-    fn run(
-        self: Box<Self>,
-        outputs: &Outputs,
-        stats: &SourceStats,
-        stop: &AtomicBool,
-        started: Instant,
-    ) {
-        run_replay(&self.0, outputs, stats, stop, started);
+    fn run(self: Box<Self>, thread: SourceThread<'_>) {
+        run_replay(&self.0, thread);
     }
 }
 
@@ -245,12 +227,9 @@ impl RunningSource {
     pub fn run(source: Box<dyn Source>) -> Result<Self, SourceError> {
         let (name, frame_rate_hz, calibration) =
             (source.name(), source.frame_rate_hz(), source.cameras());
-        Self::spawn(
-            name,
-            frame_rate_hz,
-            calibration,
-            move |outputs, stats, stop, started| source.run(outputs, stats, stop, started),
-        )
+        Self::spawn(name, frame_rate_hz, calibration, move |thread| {
+            source.run(thread);
+        })
     }
 
     /// Describes the stream and runs `produce` on the source thread.
@@ -258,7 +237,7 @@ impl RunningSource {
         name: String,
         frame_rate_hz: f64,
         calibration: Vec<Camera>,
-        produce: impl FnOnce(&Outputs, &SourceStats, &AtomicBool, Instant) + Send + 'static,
+        produce: impl FnOnce(SourceThread<'_>) + Send + 'static,
     ) -> Result<Self, SourceError> {
         // `capture_time_us = 0`, on both clocks.
         let (started, started_unix_us) = (Instant::now(), unix_now_us());
@@ -282,7 +261,14 @@ impl RunningSource {
             let (stats, stop) = (Arc::clone(&stats), Arc::clone(&stop));
             std::thread::Builder::new()
                 .name("source".into())
-                .spawn(move || produce(&outputs, &stats, &stop, started))?
+                .spawn(move || {
+                    produce(SourceThread {
+                        outputs: &outputs,
+                        stats: &stats,
+                        stop: &stop,
+                        started,
+                    });
+                })?
         };
         Ok(Self {
             stream_info: stream_info.into(),
@@ -347,6 +333,20 @@ fn replay_calibration(capture: &Capture) -> Vec<Camera> {
     }
 }
 
+/// What a source's thread runs with: where its sets go, its counters, the
+/// flag that tells it to stop, and the instant its capture times count from.
+#[derive(Clone, Copy)]
+pub struct SourceThread<'a> {
+    /// Where the sets go.
+    pub outputs: &'a Outputs,
+    /// The source's counters.
+    pub stats: &'a SourceStats,
+    /// Set when the source is to stop.
+    pub stop: &'a AtomicBool,
+    /// The instant of `capture_time_us = 0`.
+    pub started: Instant,
+}
+
 /// Where a source's sets go: the recorder (when one runs) and the clients.
 pub struct Outputs {
     frames: broadcast::Sender<PublishedFrameSet>,
@@ -390,21 +390,15 @@ impl Outputs {
 /// Renders and publishes frame sets at the scene's frame rate until `stop`.
 /// Capture times are the nominal slot times, so they are exact multiples of
 /// the frame period even when the thread wakes late.
-fn run_synthetic(
-    scene: &mut SyntheticScene,
-    outputs: &Outputs,
-    stats: &SourceStats,
-    stop: &AtomicBool,
-    started: Instant,
-) {
+fn run_synthetic(scene: &mut SyntheticScene, thread: SourceThread<'_>) {
     let frame_rate_hz = scene.config().frame_rate_hz;
     let period = Duration::from_secs_f64(1.0 / frame_rate_hz);
-    let mut next_slot = started;
+    let mut next_slot = thread.started;
     let mut sequence = 0_u64;
-    while !stop.load(Ordering::Relaxed) {
-        let capture_time_us = (next_slot - started).as_micros() as u64;
-        outputs.emit(
-            stats,
+    while !thread.stop.load(Ordering::Relaxed) {
+        let capture_time_us = (next_slot - thread.started).as_micros() as u64;
+        thread.outputs.emit(
+            thread.stats,
             sequence,
             capture_time_us,
             scene.render_frame(sequence),
@@ -415,7 +409,7 @@ fn run_synthetic(
         if now > next_slot + period {
             // Fell behind by more than a frame: skip the missed slots.
             let missed = ((now - next_slot).as_secs_f64() * frame_rate_hz) as u64;
-            stats.late.fetch_add(missed, Ordering::Relaxed);
+            thread.stats.late.fetch_add(missed, Ordering::Relaxed);
             sequence += missed;
             next_slot += period * missed as u32;
         }
@@ -427,13 +421,7 @@ fn run_synthetic(
 
 /// Plays `capture` at its recorded speed, from the start again at its end,
 /// until `stop`; sequence numbers and capture times keep counting up.
-fn run_replay(
-    capture: &Capture,
-    outputs: &Outputs,
-    stats: &SourceStats,
-    stop: &AtomicBool,
-    started: Instant,
-) {
+fn run_replay(capture: &Capture, thread: SourceThread<'_>) {
     let rate_hz = capture.header.frame_rate_hz;
     let rate_hz = if rate_hz.is_finite() && rate_hz > 0.0 {
         rate_hz.clamp(crate::server::MIN_FRAME_RATE_HZ, 1000.0)
@@ -446,7 +434,7 @@ fn run_replay(
     let loop_us = offsets.last().copied().unwrap_or(0) + period_us;
     if offsets.is_empty() {
         // Nothing to play: wait for the stop.
-        while !stop.load(Ordering::Relaxed) {
+        while !thread.stop.load(Ordering::Relaxed) {
             std::thread::sleep(STOP_POLL);
         }
         return;
@@ -455,12 +443,15 @@ fn run_replay(
     for round in 0_u64.. {
         for (index, offset_us) in offsets.iter().enumerate() {
             let capture_time_us = round.saturating_mul(loop_us).saturating_add(*offset_us);
-            let Some(due) = started.checked_add(Duration::from_micros(capture_time_us)) else {
+            let Some(due) = thread
+                .started
+                .checked_add(Duration::from_micros(capture_time_us))
+            else {
                 return;
             };
             // Sleep in short slices, so that a stop is heard at once.
             loop {
-                if stop.load(Ordering::Relaxed) {
+                if thread.stop.load(Ordering::Relaxed) {
                     return;
                 }
                 let Some(wait) = due.checked_duration_since(Instant::now()) else {
@@ -469,11 +460,13 @@ fn run_replay(
                 std::thread::sleep(wait.min(STOP_POLL));
             }
             match capture.images(index) {
-                Ok(images) => outputs.emit(stats, sequence, capture_time_us, images),
+                Ok(images) => thread
+                    .outputs
+                    .emit(thread.stats, sequence, capture_time_us, images),
                 Err(error) => {
                     // Logged at the first and then every hundredth, not 25 a
                     // second.
-                    let unread = stats.late.fetch_add(1, Ordering::Relaxed);
+                    let unread = thread.stats.late.fetch_add(1, Ordering::Relaxed);
                     if unread.is_multiple_of(UNREAD_LOG_EVERY) {
                         tracing::warn!(
                             error = format!("{error:#}"),
@@ -585,28 +578,14 @@ impl Source for Cameras {
         self.calibration.clone()
     }
 
-    fn run(
-        self: Box<Self>,
-        outputs: &Outputs,
-        stats: &SourceStats,
-        stop: &AtomicBool,
-        started: Instant,
-    ) {
+    fn run(self: Box<Self>, thread: SourceThread<'_>) {
         let Self {
             streams,
             names,
             frame_rate_hz,
             ..
         } = *self;
-        run_cameras(
-            streams,
-            &names,
-            frame_rate_hz,
-            outputs,
-            stats,
-            stop,
-            started,
-        );
+        run_cameras(streams, &names, frame_rate_hz, thread);
     }
 }
 
@@ -668,10 +647,7 @@ fn run_cameras(
     streams: Vec<crate::cameras::CameraStream>,
     names: &[String],
     frame_rate_hz: f64,
-    outputs: &Outputs,
-    stats: &SourceStats,
-    stop: &AtomicBool,
-    started: Instant,
+    thread: SourceThread<'_>,
 ) {
     use crate::triplets::{Grouper, TimedFrame};
     let (sender, receiver) = std::sync::mpsc::channel();
@@ -698,7 +674,7 @@ fn run_cameras(
     drop(sender);
     let mut grouper = Grouper::new(names.len(), frame_rate_hz);
     let (mut first_us, mut sequence) = (None, 0_u64);
-    while !stop.load(Ordering::Relaxed) {
+    while !thread.stop.load(Ordering::Relaxed) {
         let Ok((camera, frame)) = receiver.recv_timeout(Duration::from_millis(200)) else {
             continue;
         };
@@ -715,18 +691,18 @@ fn run_cameras(
                     // set (taken as captured when it arrived).
                     let start = *first_us.get_or_insert_with(|| {
                         set.capture_time_us
-                            .saturating_sub(started.elapsed().as_micros() as u64)
+                            .saturating_sub(thread.started.elapsed().as_micros() as u64)
                     });
                     let time_us = set.capture_time_us.saturating_sub(start);
                     let images: Vec<GrayImage> =
                         set.images.iter().map(|(_, i)| i.clone()).collect();
-                    outputs.record(sequence, time_us, &images);
-                    publish(outputs, stats, sequence, time_us, set.images);
+                    thread.outputs.record(sequence, time_us, &images);
+                    publish(thread.outputs, thread.stats, sequence, time_us, set.images);
                     sequence += 1;
                 }
             }
             Err(error) => {
-                stats.cameras_lost.fetch_add(1, Ordering::Relaxed);
+                thread.stats.cameras_lost.fetch_add(1, Ordering::Relaxed);
                 tracing::error!(
                     camera = names[camera],
                     error = format!("{error:#}"),
