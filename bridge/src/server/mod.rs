@@ -57,8 +57,9 @@ use client::run_client;
 use operator::RecorderControl;
 
 /// Largest WebSocket message the transport buffers before it gives up on the
-/// connection, bytes. Messages between [`MAX_CLIENT_MESSAGE_BYTES`] and this
-/// get a close with a reason; larger ones end the connection at once.
+/// connection, bytes. Messages between
+/// [`solver::wire::MAX_CLIENT_MESSAGE_BYTES`] and this get a close with a
+/// reason; larger ones end the connection at once.
 const TRANSPORT_MESSAGE_LIMIT_BYTES: usize = 1 << 20;
 
 /// Settings of `bodycap serve`.
