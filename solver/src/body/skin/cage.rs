@@ -4,11 +4,8 @@
 
 use nalgebra::{Point3, Vector3};
 
-use super::Unit;
+use super::{MAX_RAY_M, RAY_STEP_M, SkinError, Unit};
 use crate::body::metaballs::{MetaballBody, THRESHOLD, bisect};
-use crate::body::skin::MAX_RAY_M;
-use crate::body::skin::RAY_STEP_M;
-use crate::body::skin::SkinError;
 use crate::body::{BodyModel, Kinematics};
 
 /// One sampling ray of the control net.

@@ -6,9 +6,9 @@ use std::collections::HashMap;
 
 use nalgebra::Point3;
 
+use super::CELL_M;
 use crate::body::Kinematics;
 use crate::body::metaballs::{MetaballBody, THRESHOLD};
-use crate::body::skin::CELL_M;
 
 /// A distance statistic over the skin's vertices.
 #[derive(Clone, Copy, Debug, PartialEq)]

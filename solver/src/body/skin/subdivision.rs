@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use nalgebra::{Point3, Vector3};
 
-use crate::body::skin::SkinConfig;
+use super::SkinConfig;
 
 /// A polygon mesh for Catmull–Clark subdivision.
 #[derive(Clone, Debug)]

@@ -4,9 +4,8 @@
 
 use nalgebra::Point3;
 
-use crate::body::INFLUENCES;
-use crate::body::Kinematics;
 use crate::body::metaballs::MetaballBody;
+use crate::body::{INFLUENCES, Kinematics};
 
 /// The most Laplacian passes the weights get (a blend far wider than the
 /// mesh's edges).

@@ -41,21 +41,28 @@
 //! A starting pair that fails at any step hands over to the next one in the
 //! graph's order; when every pair fails, the error lists what each had.
 
+mod ransac;
+mod resection;
+
 use std::fmt::Write as _;
 
 use nalgebra::{
-    Isometry3, Matrix3, Point2, Point3, Rotation3, SMatrix, SVector, Translation3, UnitQuaternion,
-    Vector3,
+    Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
 };
-use rand::{Rng, rngs::SmallRng};
+use rand::rngs::SmallRng;
 
-use super::{ImageSize, Reconstructed, UsableFrame, camera_with, is_planar, reprojection_px};
-use crate::camera::{Camera, Interior, WorldFromCamera};
-use crate::intersect::{Ray, intersect};
-use crate::orient::{
-    decompose_essential, decompose_projection, fundamental_eight_point, intrinsic_matrix,
-    resect_dlt, sampson_px2, triangulate_normalised,
+use super::ImageSize;
+use super::frames::{
+    Reconstructed, UsableFrame, camera_with, golden_section, is_planar, reprojection_px,
+    triangulate_frames,
 };
+use crate::camera::{Camera, Interior, WorldFromCamera};
+use crate::orient::{
+    decompose_essential, fundamental_eight_point, intrinsic_matrix, sampson_px2,
+    triangulate_normalised,
+};
+use ransac::{Correspondences, Estimator, Item, PairFailures, PairItems, RansacFit, ransac};
+use resection::{refine_pose, resected_camera, robust_triangulation};
 
 /// Fewest correspondences a starting pair must share.
 pub(super) const MIN_PAIR_CORRESPONDENCES: usize = 16;
@@ -82,227 +89,6 @@ const SEARCH_FRAMES: usize = 120;
 /// the wand's constancy; with fewer the essential matrix's singular values
 /// decide.
 const MIN_SEARCH_FRAMES: usize = 8;
-
-/// One correspondence unit: a point, or a frame's two ends.
-#[derive(Clone, Copy, Debug)]
-enum Item<P: Copy, Q: Copy> {
-    /// A point seen on both sides.
-    Point(P, Q),
-    /// A frame's two ends; `true`: labelled (the pairing is known).
-    Ends([P; 2], [Q; 2], bool),
-}
-
-impl<P: Copy, Q: Copy> Item<P, Q> {
-    fn size(&self) -> usize {
-        match self {
-            Self::Point(..) => 1,
-            Self::Ends(..) => 2,
-        }
-    }
-
-    fn labelled(&self) -> bool {
-        match self {
-            Self::Point(..) => true,
-            Self::Ends(_, _, labelled) => *labelled,
-        }
-    }
-
-    /// Its correspondences under the pairing `swap`.
-    fn push_pairs(&self, swap: bool, out: &mut Vec<(P, Q)>) {
-        match *self {
-            Self::Point(p, q) => out.push((p, q)),
-            Self::Ends(p, q, _) => {
-                let q = if swap { [q[1], q[0]] } else { q };
-                out.push((p[0], q[0]));
-                out.push((p[1], q[1]));
-            }
-        }
-    }
-
-    /// Its error under `error` and the pairing that gives it.
-    fn error(&self, error: &dyn Fn(&P, &Q) -> f64) -> (f64, bool) {
-        match self {
-            Self::Point(p, q) => (error(p, q), false),
-            Self::Ends(p, q, labelled) => {
-                let straight = error(&p[0], &q[0]).max(error(&p[1], &q[1]));
-                if *labelled {
-                    return (straight, false);
-                }
-                let swapped = error(&p[0], &q[1]).max(error(&p[1], &q[0]));
-                if swapped < straight {
-                    (swapped, true)
-                } else {
-                    (straight, false)
-                }
-            }
-        }
-    }
-}
-
-/// A model found by [`ransac`]: per item whether it fits and its pairing.
-struct RansacFit<M> {
-    model: M,
-    inliers: Vec<bool>,
-    swaps: Vec<bool>,
-    /// Correspondences of the inlier items.
-    inlier_pairs: usize,
-}
-
-impl<M> RansacFit<M> {
-    /// The inlier items' correspondences in their pairing.
-    fn pairs<P: Copy, Q: Copy>(&self, items: &[Item<P, Q>]) -> Vec<(P, Q)> {
-        let mut pairs = Vec::new();
-        for ((item, inlier), swap) in items.iter().zip(&self.inliers).zip(&self.swaps) {
-            if *inlier {
-                item.push_pairs(*swap, &mut pairs);
-            }
-        }
-        pairs
-    }
-}
-
-/// A model fitted to some correspondences.
-type FitFn<'a, P, Q, M> = &'a dyn Fn(&[(P, Q)]) -> Option<M>;
-/// Correspondences of two views.
-type Correspondences = Vec<(Point2<f64>, Point2<f64>)>;
-/// World points with their image positions.
-type WorldMatches = Vec<(Point3<f64>, Point2<f64>)>;
-/// Per starting pair tried, why it failed.
-pub(super) type PairFailures = Vec<((usize, usize), PairFailure)>;
-/// A pair's correspondence items with the pixel positions they came from.
-type PairItems = (Vec<Item<Point2<f64>, Point2<f64>>>, Vec<[Pixels; 2]>);
-
-/// Everything [`ransac`] needs to know of a model.
-struct Estimator<'a, P, Q, M> {
-    /// Correspondences a minimal sample holds.
-    minimal: usize,
-    /// The model of some correspondences.
-    fit: FitFn<'a, P, Q, M>,
-    /// A correspondence's error under a model.
-    error: &'a dyn Fn(&M, &P, &Q) -> f64,
-    /// Largest error of an inlier.
-    threshold: f64,
-    /// Most samples.
-    max_samples: usize,
-}
-
-/// The model that most items fit (ties broken by the truncated squared
-/// error), refined twice on its inliers.
-#[allow(
-    clippy::too_many_lines,
-    reason = "sampling, pairings, scoring and the adaptive stop read best as one loop"
-)]
-fn ransac<P: Copy, Q: Copy, M>(
-    items: &[Item<P, Q>],
-    estimator: &Estimator<'_, P, Q, M>,
-    rng: &mut SmallRng,
-) -> Option<RansacFit<M>> {
-    let total: usize = items.iter().map(Item::size).sum();
-    if total < estimator.minimal || items.is_empty() {
-        return None;
-    }
-    let threshold2 = estimator.threshold * estimator.threshold;
-    let score = |model: &M| -> (usize, f64, Vec<bool>, Vec<bool>) {
-        let error = |p: &P, q: &Q| (estimator.error)(model, p, q);
-        let (mut count, mut cost) = (0, 0.0);
-        let mut inliers = Vec::with_capacity(items.len());
-        let mut swaps = Vec::with_capacity(items.len());
-        for item in items {
-            let (e, swap) = item.error(&error);
-            let inlier = e < estimator.threshold;
-            if inlier {
-                count += item.size();
-            }
-            cost += (e * e).min(threshold2) * item.size() as f64;
-            inliers.push(inlier);
-            swaps.push(swap);
-        }
-        (count, cost, inliers, swaps)
-    };
-    let mut best: Option<(M, usize, f64)> = None;
-    let mut needed = estimator.max_samples;
-    let mut sample = Vec::new();
-    let mut pairs = Vec::new();
-    let mut drawn = 0;
-    while drawn < needed.min(estimator.max_samples) {
-        drawn += 1;
-        sample.clear();
-        let mut size = 0;
-        let mut attempts = 0;
-        while size < estimator.minimal && attempts < 8 * estimator.minimal {
-            attempts += 1;
-            let pick = rng.random_range(0..items.len());
-            if !sample.contains(&pick) {
-                sample.push(pick);
-                size += items[pick].size();
-            }
-        }
-        if size < estimator.minimal {
-            continue;
-        }
-        let ambiguous: Vec<usize> = sample
-            .iter()
-            .copied()
-            .filter(|&k| !items[k].labelled())
-            .collect();
-        for combination in 0..(1_u32 << ambiguous.len().min(6)) {
-            pairs.clear();
-            for &k in &sample {
-                let swap = ambiguous
-                    .iter()
-                    .position(|&a| a == k)
-                    .is_some_and(|bit| combination & (1 << bit) != 0);
-                items[k].push_pairs(swap, &mut pairs);
-            }
-            let Some(model) = (estimator.fit)(&pairs) else {
-                continue;
-            };
-            let (count, cost, _, _) = score(&model);
-            if best
-                .as_ref()
-                .is_none_or(|b| count > b.1 || (count == b.1 && cost < b.2))
-            {
-                best = Some((model, count, cost));
-                let share = count as f64 / total as f64;
-                let all_good = share.powi(i32::try_from(estimator.minimal).unwrap_or(i32::MAX));
-                needed = if share >= ENOUGH_INLIERS {
-                    drawn
-                } else if all_good <= f64::EPSILON {
-                    estimator.max_samples
-                } else {
-                    (((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - all_good).ln()).ceil() as usize)
-                        .max(MIN_RANSAC_SAMPLES)
-                };
-            }
-        }
-    }
-    let (mut model, mut count, _) = best?;
-    for _ in 0..2 {
-        let (_, _, inliers, swaps) = score(&model);
-        let fit = RansacFit {
-            model,
-            inliers,
-            swaps,
-            inlier_pairs: count,
-        };
-        let refined = (estimator.fit)(&fit.pairs(items));
-        model = fit.model;
-        if let Some(refined) = refined {
-            let refined_count = score(&refined).0;
-            if refined_count >= count {
-                model = refined;
-                count = refined_count;
-            }
-        }
-    }
-    let (inlier_pairs, _, inliers, swaps) = score(&model);
-    Some(RansacFit {
-        model,
-        inliers,
-        swaps,
-        inlier_pairs,
-    })
-}
 
 /// What the chain starts from.
 pub(super) struct Setup<'a> {
@@ -706,7 +492,7 @@ impl Setup<'_> {
             grid[best.saturating_sub(1)],
             grid[(best + 1).min(grid.len() - 1)],
         );
-        let relative = super::golden_section(low.ln(), high.ln(), |x| score(x.exp())).exp();
+        let relative = golden_section(low.ln(), high.ln(), |x| score(x.exp())).exp();
         let criterion = if by_wand {
             format!("wand length spread {:.2} %", score(relative) * 100.0)
         } else {
@@ -864,7 +650,7 @@ impl State {
                     .collect();
             }
         } else {
-            super::triangulate_frames(setup.frames, &self.cameras, &mut self.frames, drop_px / 4.0);
+            triangulate_frames(setup.frames, &self.cameras, &mut self.frames, drop_px / 4.0);
         }
     }
 
@@ -995,161 +781,6 @@ impl State {
             tie_points,
             description,
         }
-    }
-}
-
-/// A camera of `size` from the DLT of `matches`: with a known interior the
-/// DLT is solved in its normalised coordinates and only the pose is kept,
-/// else the interior is the decomposition's principal distance with the
-/// principal point at the image centre.
-fn resected_camera(
-    matches: &[(Point3<f64>, Pixels)],
-    size: &ImageSize,
-    known: Option<Interior>,
-) -> Option<Camera> {
-    let (observed, interior): (WorldMatches, Option<Interior>) = match known {
-        Some(interior) => (
-            matches
-                .iter()
-                .filter_map(|(p, uv)| Some((*p, interior.normalised_from_image(uv)?)))
-                .collect(),
-            Some(interior),
-        ),
-        None => (matches.to_vec(), None),
-    };
-    let d = decompose_projection(&resect_dlt(&observed)?)?;
-    if !(d.principal_distance_px > 0.0 && d.principal_distance_px.is_finite()) {
-        return None;
-    }
-    let interior = interior.unwrap_or_else(|| {
-        Interior::pinhole(
-            d.principal_distance_px,
-            Point2::new(
-                (f64::from(size.width_px) - 1.0) / 2.0,
-                (f64::from(size.height_px) - 1.0) / 2.0,
-            ),
-        )
-    });
-    Some(Camera {
-        world_from_camera: WorldFromCamera(Isometry3::from_parts(
-            Translation3::from(d.centre_in_world.coords),
-            UnitQuaternion::from_rotation_matrix(&d.camera_from_world.inverse()),
-        )),
-        ..camera_with(size, interior)
-    })
-}
-
-/// Gauss–Newton iterations of the pose refinement.
-const POSE_ITERATIONS: usize = 15;
-
-/// `camera`'s pose refined to `matches` by damped Gauss–Newton with Huber
-/// weights at `huber_px`: `r = uv − project(camera, X)`, `∂r/∂pose = −∂(u,
-/// v)/∂pose` (2 × 6, the increment of [`crate::camera`]).
-pub(super) fn refine_pose(
-    camera: &Camera,
-    matches: &[(Point3<f64>, Pixels)],
-    huber_px: f64,
-) -> Camera {
-    let cost = |camera: &Camera| -> f64 {
-        matches
-            .iter()
-            .map(|(p, uv)| {
-                let e = reprojection_px(camera, p, uv);
-                if e <= huber_px {
-                    e * e
-                } else {
-                    2.0 * huber_px * e - huber_px * huber_px
-                }
-            })
-            .sum()
-    };
-    let mut camera = camera.clone();
-    let mut current = cost(&camera);
-    let mut lambda = 1e-3;
-    for _ in 0..POSE_ITERATIONS {
-        let mut normal = SMatrix::<f64, 6, 6>::zeros();
-        let mut gradient = SVector::<f64, 6>::zeros();
-        for (point, uv) in matches {
-            let Some(projection) = camera.project_with_jacobians(point) else {
-                continue;
-            };
-            let residual = uv - projection.uv_px;
-            let length = residual.norm();
-            let weight = if length <= huber_px {
-                1.0
-            } else {
-                huber_px / length
-            };
-            let j = projection.d_pose;
-            normal += j.transpose() * j * weight;
-            gradient += j.transpose() * residual * weight;
-        }
-        let mut improved = false;
-        for _ in 0..6 {
-            let mut damped = normal;
-            for k in 0..6 {
-                damped[(k, k)] *= 1.0 + lambda;
-            }
-            let Some(step) = damped.cholesky().map(|c| c.solve(&gradient)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let mut trial = camera.clone();
-            let pose = &mut trial.world_from_camera.0;
-            pose.rotation *=
-                UnitQuaternion::from_scaled_axis(Vector3::new(step[0], step[1], step[2]));
-            pose.translation.vector += Vector3::new(step[3], step[4], step[5]);
-            let trial_cost = cost(&trial);
-            if trial_cost < current {
-                let converged = current - trial_cost < 1e-10 * current.max(1e-12);
-                camera = trial;
-                current = trial_cost;
-                lambda = (lambda / 10.0).max(1e-9);
-                improved = !converged;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
-    }
-    camera
-}
-
-/// A point triangulated from `views`, the view farthest off left out while
-/// it is more than `drop_px` off and three or more remain; `None` where the
-/// rays do not meet within `drop_px` in front of every camera.
-fn robust_triangulation(views: &[(&Camera, Pixels)], drop_px: f64) -> Option<Point3<f64>> {
-    let mut kept: Vec<(&Camera, Pixels)> = views.to_vec();
-    loop {
-        if kept.len() < 2 {
-            return None;
-        }
-        let rays: Vec<Ray> = kept
-            .iter()
-            .filter_map(|(camera, uv)| Ray::from_image(camera, uv, 1.0))
-            .collect();
-        if rays.len() != kept.len() {
-            return None;
-        }
-        let point = intersect(&rays).ok()?.point_in_world;
-        let errors: Vec<f64> = kept
-            .iter()
-            .map(|(camera, uv)| reprojection_px(camera, &point, uv))
-            .collect();
-        let (worst, error) = errors
-            .iter()
-            .copied()
-            .enumerate()
-            .max_by(|x, y| x.1.total_cmp(&y.1))?;
-        if error <= drop_px {
-            return Some(point);
-        }
-        if kept.len() <= 2 {
-            return None;
-        }
-        kept.remove(worst);
     }
 }
 
