@@ -32,7 +32,8 @@ use crate::motion_view::{Layers, MotionView};
 use crate::orbit::Orbit;
 use crate::scene::{BackendChoice, Scene};
 use crate::stream::{Stream, StreamEvent};
-use crate::workflow::{WorkerEvent, Workflow};
+use crate::worker_protocol::CalibrationSource;
+use crate::workflow::{SyntheticJob, WorkerEvent, Workflow};
 
 thread_local! {
     /// The page's one app; it lives as long as the page does.
@@ -527,7 +528,12 @@ impl App {
         };
         match bar_length_m {
             Some(length) => {
-                workflow.begin_stream_calibration(&info.cameras, length, "stream", true);
+                workflow.begin_stream_calibration(
+                    &info.cameras,
+                    length,
+                    CalibrationSource::Stream,
+                    true,
+                );
             }
             None => {
                 workflow.begin_stream(&info.cameras, info.frame_rate_hz, "the stream's cameras");
@@ -1522,11 +1528,11 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
     crate::sketch::install(app, &document)?;
     crate::local_files::install(app, &document)?;
     for (id, job) in [
-        ("run-calibration", "calibrate"),
-        ("run-motion", "motion"),
-        ("run-bench", "bench"),
-        ("run-stream", "stream"),
-        ("run-stream-calibration", "stream-calibration"),
+        ("run-calibration", Some(SyntheticJob::Calibrate)),
+        ("run-motion", Some(SyntheticJob::Motion)),
+        ("run-bench", Some(SyntheticJob::Bench)),
+        ("run-stream", None),
+        ("run-stream-calibration", None),
     ] {
         let weak = Rc::downgrade(app);
         let bar_length: HtmlInputElement = element(&document, "bar-length-m")?;
@@ -1534,18 +1540,22 @@ fn start_workflow(app: &Rc<RefCell<App>>) -> Result<(), JsValue> {
         let on_click = Closure::<dyn FnMut()>::new(move || {
             let Some(app) = weak.upgrade() else { return };
             let mut app = app.borrow_mut();
-            if job == "stream" {
-                app.start_collecting(STREAM_SETS, None);
-            } else if job == "stream-calibration" {
-                let length = bar_length.value_as_number();
-                if length.is_finite() && length > 0.0 {
-                    app.start_collecting(CALIBRATION_STREAM_SETS, Some(length));
-                } else {
-                    app.controls
-                        .notice("the bar length must be a positive number of metres");
+            match job {
+                Some(job) => {
+                    if let Some(workflow) = &mut app.workflow {
+                        workflow.run(job);
+                    }
                 }
-            } else if let Some(workflow) = &mut app.workflow {
-                workflow.run(job);
+                None if id == "run-stream" => app.start_collecting(STREAM_SETS, None),
+                None => {
+                    let length = bar_length.value_as_number();
+                    if length.is_finite() && length > 0.0 {
+                        app.start_collecting(CALIBRATION_STREAM_SETS, Some(length));
+                    } else {
+                        app.controls
+                            .notice("the bar length must be a positive number of metres");
+                    }
+                }
             }
         });
         button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;

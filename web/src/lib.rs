@@ -18,6 +18,7 @@
 //! | [`workflow`] | the workflow panel: jobs, progress, report, plots, downloads |
 //! | [`sketch`] | the markerless panel's buttons and the sketch tool on the camera views |
 //! | [`worker`] | the solver in a Web Worker (`worker.js` starts it) |
+//! | [`worker_protocol`] | the typed messages between the page and the worker (a leaf) |
 //! | `dom` | small DOM helpers every panel uses (a leaf) |
 //! | [`plots`] | SVG curves and histograms |
 //!
@@ -42,6 +43,7 @@ pub mod sketch;
 pub mod skin_view;
 pub mod stream;
 pub mod worker;
+pub mod worker_protocol;
 pub mod workflow;
 
 use wasm_bindgen::prelude::*;

@@ -38,6 +38,7 @@ use web_sys::{
 
 use crate::app::App;
 use crate::dom::element;
+use crate::worker_protocol::CalibrationSource;
 
 /// Image file extensions the page decodes (the browser's own formats).
 const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "webp", "gif", "avif"];
@@ -712,7 +713,12 @@ async fn run(app: &Weak<RefCell<App>>, purpose: Purpose) -> Result<(), String> {
             .ok_or("the solver's worker is not running")?;
         match purpose {
             Purpose::Calibrate(length) => {
-                workflow.begin_stream_calibration(&cameras, length, "files", calibration.is_some());
+                workflow.begin_stream_calibration(
+                    &cameras,
+                    length,
+                    CalibrationSource::Files,
+                    calibration.is_some(),
+                );
             }
             Purpose::Motion => {
                 let label = calibration.ok_or(

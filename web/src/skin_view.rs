@@ -58,27 +58,18 @@ fn frame(v: &[f32]) -> Option<Affine3A> {
     ))
 }
 
-/// The typed array `name` of a worker's message `object`.
-pub(crate) fn typed<T: JsCast>(object: &JsValue, name: &str) -> Option<T> {
-    js_sys::Reflect::get(object, &JsValue::from_str(name))
-        .ok()?
-        .dyn_into::<T>()
-        .ok()
+/// The typed array `name` of a worker's message payload `object`.
+fn typed<T: JsCast>(object: &JsValue, name: &str) -> Option<T> {
+    crate::worker_protocol::field(object, name).ok()
 }
 
 impl SkinView {
-    /// From the worker's `skin` message (an object of typed arrays, see the
-    /// worker's `post_skin`): `None` if it has no skin (its `error` is then
-    /// logged) or its arrays do not agree.
+    /// From the payload of the worker's
+    /// [`crate::worker_protocol::Reply::Skin`] (an object of typed arrays,
+    /// see the worker's `post_skin`): `None` if its arrays are missing or do
+    /// not agree.
     #[must_use]
     pub fn from_object(message: &JsValue) -> Option<Self> {
-        if let Some(error) = js_sys::Reflect::get(message, &JsValue::from_str("error"))
-            .ok()
-            .and_then(|e| e.as_string())
-        {
-            web_sys::console::warn_1(&format!("bodycap: no skin to show: {error}").into());
-            return None;
-        }
         let positions = typed::<js_sys::Float32Array>(message, "positions_bind")?.to_vec();
         let positions_bind: Vec<Vec3> = positions.chunks_exact(3).map(Vec3::from_slice).collect();
         let triangles = typed::<js_sys::Uint32Array>(message, "triangles")?.to_vec();

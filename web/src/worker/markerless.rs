@@ -4,7 +4,6 @@
 //! refined (`outline`); and the frame fitted again with them (`refit`).
 //! The frame stays in the worker between the jobs.
 
-use serde_json::{Value, json};
 use solver::GrayImage;
 use solver::body::BodyModel;
 use solver::body::surface::BodySurface;
@@ -21,7 +20,11 @@ use solver::synth::surface::{OutlineErrors, SurfaceRendering, outline_errors, tr
 use solver::workflow::WorkflowConfig;
 use web_sys::DedicatedWorkerGlobalScope;
 
-use super::{LAST_FIT, now_ms, post, post_images};
+use super::{WorkerState, now_ms, post, post_images, post_progress};
+use crate::worker_protocol::{
+    Markerless, Outline, OutlineDistances, OutlineFrom, Reply, SkinRefined, StereoPair, TypeCost,
+    WidthError,
+};
 
 /// Attractors sent to the page at most (the cloud thinned evenly).
 const SHOWN_ATTRACTORS: usize = 4000;
@@ -33,7 +36,7 @@ const SHOWN_ATTRACTORS: usize = 4000;
 const TRACKING_PRIOR_RAD: f64 = 0.3;
 
 /// The frame the markerless jobs work on.
-struct MarkerlessFrame {
+pub(super) struct MarkerlessFrame {
     /// Its index in the fitted motion.
     frame: usize,
     model: BodyModel,
@@ -52,53 +55,37 @@ struct MarkerlessFrame {
     use_markers: bool,
 }
 
-thread_local! {
-    /// The markerless jobs' frame, once the `markerless` job made it.
-    static FRAME: std::cell::RefCell<Option<MarkerlessFrame>> =
-        const { std::cell::RefCell::new(None) };
-}
-
-/// `{"job": "markerless", "frame": k, "stereo": true, "silhouettes": true,
-/// "markers": false}`: the last fitted motion's body at frame `k`, dressed
+/// [`crate::worker_protocol::Request::Markerless`]: the last fitted
+/// motion's body at frame `frame` (clamped to the motion), dressed
 /// in textured clothing, rendered in the synthetic rig with its clean
 /// plates; its stereo attractors and silhouettes observed
 /// ([`solver::markerless`]) and fitted with the chosen types from a start
 /// 3° off in every angle with the sequence's shape (a tracked frame's),
 /// against that body as truth.
-/// Posts `markerless` (counts, timings, the fit's errors, the thinned cloud)
-/// and the three views as a `set` with the cloud and the outlines.
+/// Posts [`Reply::Markerless`] (counts, timings, the fit's errors, the
+/// thinned cloud) and the three views as a [`Reply::Set`] with the cloud
+/// and the outlines.
 pub(super) fn markerless_job(
     scope: &DedicatedWorkerGlobalScope,
-    job: &Value,
+    state: &mut WorkerState,
+    frame: usize,
+    switches: ObservationSwitches,
+    use_markers: bool,
 ) -> Result<(), String> {
-    let flag =
-        |name: &str, default: bool| job.get(name).and_then(Value::as_bool).unwrap_or(default);
-    let switches = ObservationSwitches {
-        stereo: flag("stereo", true),
-        silhouettes: flag("silhouettes", true),
-    };
-    let (shape, poses) = LAST_FIT
-        .with(|last| last.borrow().clone())
+    let (shape, poses) = state
+        .last_fit
+        .as_ref()
         .ok_or("fit a motion first (2 · Reconstruct & fit): its body is the truth here")?;
-    let frame = job
-        .get("frame")
-        .and_then(Value::as_u64)
-        .map_or(0, |f| f as usize)
-        .min(poses.len().saturating_sub(1));
+    let frame = frame.min(poses.len().saturating_sub(1));
     let pose = poses.get(frame).ok_or("the fitted motion has no frames")?;
     let model = BodyModel::standard();
     let truth = BodyState {
-        shape,
+        shape: shape.clone(),
         pose: pose.clone(),
     };
     let scene = SyntheticScene::new(WorkflowConfig::default().scene);
     let cameras = scene.cameras().to_vec();
-    let step = |stage: &'static str, done: usize| {
-        post(
-            scope,
-            &json!({"kind": "progress", "stage": stage, "done": done, "total": 3}),
-        );
-    };
+    let step = |stage: &str, done: usize| post_progress(scope, stage, done, 3);
     let started = now_ms(scope);
     step("markerless: rendering the textured body", 0);
     let truth_surface = BodySurface::new(&model, &truth.shape, &truth.pose);
@@ -114,12 +101,11 @@ pub(super) fn markerless_job(
     };
     // The pairs' rectification maps depend on the cameras alone: the last
     // frame's serve again (copied: that frame stays until this one is made).
-    let previous_rig = FRAME.with(|slot| {
-        slot.borrow()
-            .as_ref()
-            .filter(|previous| previous.cameras == cameras)
-            .map(|previous| previous.rig.clone())
-    });
+    let previous_rig = state
+        .markerless
+        .as_ref()
+        .filter(|previous| previous.cameras == cameras)
+        .map(|previous| previous.rig.clone());
     let rig = match previous_rig {
         Some(rig) => rig,
         None => MarkerlessRig::new(&cameras).map_err(|e| e.to_string())?,
@@ -130,7 +116,7 @@ pub(super) fn markerless_job(
         .map_err(|e| e.to_string())?;
     let observed = now_ms(scope);
     step("markerless: fitting", 2);
-    let mut state = MarkerlessFrame {
+    let mut made = MarkerlessFrame {
         frame,
         model,
         truth,
@@ -142,32 +128,28 @@ pub(super) fn markerless_job(
         cameras,
         observations,
         switches,
-        use_markers: flag("markers", false),
+        use_markers,
     };
-    let result = fit_and_post(scope, &mut state, [rendered - started, observed - rendered]);
-    FRAME.with(|slot| *slot.borrow_mut() = Some(state));
+    let result = fit_and_post(scope, &mut made, [rendered - started, observed - rendered]);
+    state.markerless = Some(made);
     result
 }
 
-/// `{"job": "refit"}`: the markerless frame fitted again from the same
-/// start with its observations as they now are.
-pub(super) fn refit_job(scope: &DedicatedWorkerGlobalScope) -> Result<(), String> {
-    with_frame(|state| {
-        post(
-            scope,
-            &json!({"kind": "progress", "stage": "markerless: fitting again", "done": 0, "total": 1}),
-        );
-        fit_and_post(scope, state, [0.0, 0.0])
-    })
+/// [`crate::worker_protocol::Request::Refit`]: the markerless frame fitted
+/// again from the same start with its observations as they now are.
+pub(super) fn refit_job(
+    scope: &DedicatedWorkerGlobalScope,
+    state: &mut WorkerState,
+) -> Result<(), String> {
+    let frame = frame_of(&mut state.markerless)?;
+    post_progress(scope, "markerless: fitting again", 0, 1);
+    fit_and_post(scope, frame, [0.0, 0.0])
 }
 
-/// Runs `work` on the markerless frame.
-fn with_frame(work: impl FnOnce(&mut MarkerlessFrame) -> Result<(), String>) -> Result<(), String> {
-    FRAME.with(|slot| match slot.borrow_mut().as_mut() {
-        Some(state) => work(state),
-        None => Err(
-            "run 3 · Stereo & silhouettes first: its frame is what is outlined and fitted".into(),
-        ),
+/// The markerless frame, once the markerless job made it.
+fn frame_of(frame: &mut Option<MarkerlessFrame>) -> Result<&mut MarkerlessFrame, String> {
+    frame.as_mut().ok_or_else(|| {
+        "run 3 · Stereo & silhouettes first: its frame is what is outlined and fitted".into()
     })
 }
 
@@ -207,201 +189,191 @@ fn fit_and_post(
     let timings = [render_ms, observe_ms, now_ms(scope) - before];
     let (message, cloud) = markerless_message(state, &solution, timings);
     state.fitted = Some(solution.state);
-    post(scope, &message);
+    post(scope, &Reply::Markerless(Box::new(message)));
     post_views(scope, &state.images, &cloud, &state.observations.outlines);
     Ok(())
 }
 
-/// `{"job": "outline", "camera": c, "points": [[x, y], …]}`: the sketch
-/// (camera `c`'s pixels) refined to the edges of that view; without
-/// `points`, the last fit's body projected into camera `c` (every camera
-/// when no `camera` is given) and its outline refined. Either way the
-/// outline replaces the view's in the frame's observations, and one
-/// `outline` message per camera gives its points and its errors against
+/// [`crate::worker_protocol::Request::Outline`]: the sketch `points`
+/// (camera `camera`'s pixels) refined to the edges of that view; without
+/// them, the last fit's body projected into camera `camera` (every camera
+/// when none is given) and its outline refined. Either way the outline
+/// replaces the view's in the frame's observations, and one
+/// [`Reply::Outline`] per camera gives its points and its errors against
 /// the truth's outline.
-pub(super) fn outline_job(scope: &DedicatedWorkerGlobalScope, job: &Value) -> Result<(), String> {
-    let camera = match job.get("camera") {
-        None => None,
-        Some(value) => Some(
-            value
-                .as_u64()
-                .map(|c| c as usize)
-                .ok_or_else(|| format!("camera {value} is not a camera index"))?,
-        ),
-    };
-    let sketch = match job.get("points") {
-        None => None,
-        Some(points) => Some(sketch_points(points)?),
-    };
-    with_frame(|state| {
-        let count = state.cameras.len();
-        let chosen: Vec<usize> = match (camera, &sketch) {
-            (Some(c), _) if c >= count => {
-                return Err(format!("no camera {c}: the rig has {count}"));
-            }
-            (Some(c), _) => vec![c],
-            (None, Some(_)) => return Err("a sketch needs the camera it was drawn on".into()),
-            (None, None) => (0..count).collect(),
-        };
-        let body = state.fitted.as_ref().unwrap_or(&state.start);
-        let model_surface = BodySurface::new(&state.model, &body.shape, &body.pose);
-        for c in chosen {
-            let started = now_ms(scope);
-            let start = match &sketch {
-                Some(points) => points.clone(),
-                None => model_outline_start(&state.cameras[c], &model_surface)
-                    .map_err(|e| format!("camera {c}: the model's outline: {e}"))?,
-            };
-            let config = OutlineRefinement::default();
-            let outline = refine_outline(&start, &state.images[c], &config)
-                .map_err(|e| format!("camera {c}: the outline: {e}"))?;
-            let refined_ms = now_ms(scope) - started;
-            let camera = &state.cameras[c];
-            let before = Snake::through(&start, &config.snake)
-                .map(|s| outline_errors(&s, &state.truth_surface, camera))
-                .ok();
-            let after = outline_errors(&outline.snake, &state.truth_surface, camera);
-            let message = json!({
-                "kind": "outline",
-                "camera": c,
-                "from": if sketch.is_some() { "sketch" } else { "model" },
-                "points": outline.points.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>(),
-                "iterations": outline.report.iterations,
-                "observed": outline.report.observed,
-                "samples": outline.report.samples,
-                "start_errors": before.map(|e| errors_json(&e)),
-                "errors": errors_json(&after),
-                "refine_ms": refined_ms,
-            });
-            state
-                .rig
-                .replace_outline(&mut state.observations, c, outline)
-                .map_err(|e| e.to_string())?;
-            post(scope, &message);
+pub(super) fn outline_job(
+    scope: &DedicatedWorkerGlobalScope,
+    state: &mut WorkerState,
+    camera: Option<usize>,
+    points: Option<&[[f64; 2]]>,
+) -> Result<(), String> {
+    let sketch = points.map(sketch_points).transpose()?;
+    let state = frame_of(&mut state.markerless)?;
+    let count = state.cameras.len();
+    let chosen: Vec<usize> = match (camera, &sketch) {
+        (Some(c), _) if c >= count => {
+            return Err(format!("no camera {c}: the rig has {count}"));
         }
-        Ok(())
-    })
+        (Some(c), _) => vec![c],
+        (None, Some(_)) => return Err("a sketch needs the camera it was drawn on".into()),
+        (None, None) => (0..count).collect(),
+    };
+    let body = state.fitted.as_ref().unwrap_or(&state.start);
+    let model_surface = BodySurface::new(&state.model, &body.shape, &body.pose);
+    for c in chosen {
+        let started = now_ms(scope);
+        let start = match &sketch {
+            Some(points) => points.clone(),
+            None => model_outline_start(&state.cameras[c], &model_surface)
+                .map_err(|e| format!("camera {c}: the model's outline: {e}"))?,
+        };
+        let config = OutlineRefinement::default();
+        let outline = refine_outline(&start, &state.images[c], &config)
+            .map_err(|e| format!("camera {c}: the outline: {e}"))?;
+        let refined_ms = now_ms(scope) - started;
+        let camera = &state.cameras[c];
+        let before = Snake::through(&start, &config.snake)
+            .map(|s| outline_errors(&s, &state.truth_surface, camera))
+            .ok();
+        let after = outline_errors(&outline.snake, &state.truth_surface, camera);
+        let message = Outline {
+            camera: c,
+            from: if sketch.is_some() {
+                OutlineFrom::Sketch
+            } else {
+                OutlineFrom::Model
+            },
+            points: outline.points.iter().map(|p| [p.x, p.y]).collect(),
+            iterations: outline.report.iterations,
+            observed: outline.report.observed,
+            samples: outline.report.samples,
+            start_errors: before.as_ref().map(distances),
+            errors: distances(&after),
+            refine_ms: refined_ms,
+        };
+        state
+            .rig
+            .replace_outline(&mut state.observations, c, outline)
+            .map_err(|e| e.to_string())?;
+        post(scope, &Reply::Outline(Box::new(message)));
+    }
+    Ok(())
 }
 
-/// `{"job": "refine_skin", "skin_levels": 2}`: the complete model's
+/// [`crate::worker_protocol::Request::RefineSkin`]: the complete model's
 /// metaballs, initialised from the fitted body, refined against the
 /// markerless frame's stereo attractors in its fitted pose
 /// ([`solver::body::refine`]), and the skin built again from them. Posts
-/// `skin_refined`: the refinement's report and timings, then the new skin as
-/// a `skin` with the motion's joint frames (as after `fitted`).
+/// [`Reply::SkinRefined`]: the refinement's report and timings, then the
+/// new skin as a [`Reply::Skin`] with the motion's joint frames (as after
+/// the fit).
 pub(super) fn refine_skin_job(
     scope: &DedicatedWorkerGlobalScope,
+    state: &mut WorkerState,
     skin_levels: usize,
 ) -> Result<(), String> {
     use solver::body::metaballs::MetaballBody;
     use solver::body::refine::{RefineConfig, SurfacePoints};
     use solver::body::skin::{SkinConfig, SkinMesh};
-    let (_, poses) = LAST_FIT
-        .with(|last| last.borrow().clone())
-        .ok_or("fit a motion first")?;
-    with_frame(|state| {
-        let fitted = state
-            .fitted
-            .as_ref()
-            .ok_or("the markerless frame has no fit yet")?;
-        let started = now_ms(scope);
-        post(
-            scope,
-            &json!({"kind": "progress", "stage": "refining the metaballs against the stereo cloud", "done": 0, "total": 2}),
-        );
-        let kinematics = state.model.forward(&fitted.shape, &fitted.pose);
-        let points: Vec<_> = state
-            .observations
-            .attractors
-            .iter()
-            .map(|a| a.point_in_world)
-            .collect();
-        let mut body = MetaballBody::standard(&state.model, &fitted.shape);
-        let report = body
-            .refine_thickness(
-                &[SurfacePoints {
-                    kinematics: &kinematics,
-                    points: &points,
-                }],
-                &RefineConfig::default(),
-            )
-            .map_err(|e| e.to_string())?;
-        let refined = now_ms(scope);
-        post(
-            scope,
-            &json!({"kind": "progress", "stage": "building the refined skin", "done": 1, "total": 2}),
-        );
-        let config = SkinConfig {
-            subdivision_levels: skin_levels,
-            ..SkinConfig::default()
-        };
-        let skin =
-            SkinMesh::build(&state.model, &fitted.shape, &body, &config).map_err(|e| e.to_string());
-        let built = now_ms(scope);
-        let skin = super::untangle_motion(scope, &state.model, skin, &fitted.shape, &poses);
-        post(
-            scope,
-            &json!({
-                "kind": "skin_refined",
-                "iterations": report.iterations,
-                "points": report.points,
-                "rejected": report.rejected,
-                "rms_before_mm": report.rms_before_m * 1e3,
-                "rms_after_mm": report.rms_after_m * 1e3,
-                "timings_ms": {"refine": refined - started, "skin": built - refined},
-            }),
-        );
-        super::post_skin(scope, &state.model, &skin, &fitted.shape, &poses);
-        Ok(())
-    })
+    let (_, poses) = state.last_fit.as_ref().ok_or("fit a motion first")?;
+    let state = frame_of(&mut state.markerless)?;
+    let fitted = state
+        .fitted
+        .as_ref()
+        .ok_or("the markerless frame has no fit yet")?;
+    let started = now_ms(scope);
+    post_progress(
+        scope,
+        "refining the metaballs against the stereo cloud",
+        0,
+        2,
+    );
+    let kinematics = state.model.forward(&fitted.shape, &fitted.pose);
+    let points: Vec<_> = state
+        .observations
+        .attractors
+        .iter()
+        .map(|a| a.point_in_world)
+        .collect();
+    let mut body = MetaballBody::standard(&state.model, &fitted.shape);
+    let report = body
+        .refine_thickness(
+            &[SurfacePoints {
+                kinematics: &kinematics,
+                points: &points,
+            }],
+            &RefineConfig::default(),
+        )
+        .map_err(|e| e.to_string())?;
+    let refined = now_ms(scope);
+    post_progress(scope, "building the refined skin", 1, 2);
+    let config = SkinConfig {
+        subdivision_levels: skin_levels,
+        ..SkinConfig::default()
+    };
+    let skin =
+        SkinMesh::build(&state.model, &fitted.shape, &body, &config).map_err(|e| e.to_string());
+    let built = now_ms(scope);
+    let skin = super::fitted::untangle_motion(scope, &state.model, skin, &fitted.shape, poses);
+    post(
+        scope,
+        &Reply::SkinRefined(SkinRefined {
+            iterations: report.iterations,
+            points: report.points,
+            rejected: report.rejected,
+            rms_before_mm: report.rms_before_m * 1e3,
+            rms_after_mm: report.rms_after_m * 1e3,
+            refine_ms: refined - started,
+            skin_ms: built - refined,
+        }),
+    );
+    super::fitted::post_skin(scope, &state.model, &skin, &fitted.shape, poses);
+    Ok(())
 }
 
-/// A sketch's points: `[[x, y], …]`, pixels, at least four.
-fn sketch_points(points: &Value) -> Result<Vec<Point2<f64>>, String> {
-    let list = points
-        .as_array()
-        .ok_or("points: a list of [x, y] pixel pairs")?;
-    let parsed: Vec<Point2<f64>> = list
+/// A sketch's points: `[x, y]` pixels, finite, at least four.
+fn sketch_points(points: &[[f64; 2]]) -> Result<Vec<Point2<f64>>, String> {
+    if let Some((k, p)) = points
         .iter()
         .enumerate()
-        .map(|(k, p)| {
-            let x = p.get(0).and_then(Value::as_f64);
-            let y = p.get(1).and_then(Value::as_f64);
-            match (x, y) {
-                (Some(x), Some(y)) if x.is_finite() && y.is_finite() => Ok(Point2::new(x, y)),
-                _ => Err(format!("points[{k}] {p} is not an [x, y] pixel pair")),
-            }
-        })
-        .collect::<Result<_, _>>()?;
-    if parsed.len() < 4 {
+        .find(|(_, p)| !(p[0].is_finite() && p[1].is_finite()))
+    {
+        return Err(format!("points[{k}] {p:?} is not an [x, y] pixel pair"));
+    }
+    if points.len() < 4 {
         return Err(format!(
             "a sketch of {} points is too short: draw around the body",
-            parsed.len()
+            points.len()
         ));
     }
-    Ok(parsed)
+    Ok(points.iter().map(|&[x, y]| Point2::new(x, y)).collect())
 }
 
-fn errors_json(errors: &OutlineErrors) -> Value {
-    json!({"median_px": errors.median_px, "p90_px": errors.p90_px,
-           "within_1px": errors.within_1px, "count": errors.count})
+fn distances(errors: &OutlineErrors) -> OutlineDistances {
+    OutlineDistances {
+        median_px: errors.median_px,
+        p90_px: errors.p90_px,
+        within_1px: errors.within_1px,
+        count: errors.count,
+    }
 }
 
-/// The `markerless` message: counts, the fit's errors against the truth,
+/// The [`Markerless`] reply: counts, the fit's errors against the truth,
 /// timings (render, observe, fit, ms) and the thinned cloud (returned too).
 fn markerless_message(
     state: &MarkerlessFrame,
     solution: &FitSolution,
     [render_ms, observe_ms, fit_ms]: [f64; 3],
-) -> (Value, Vec<[f64; 3]>) {
+) -> (Markerless, Vec<[f64; 3]>) {
     let (model, truth, observations) = (&state.model, &state.truth, &state.observations);
     let (rms, determined) = solver::fit::determined_angle_rms(model, &truth.pose, solution);
-    let widths: Vec<Value> = model
+    let width_errors = model
         .joints
         .iter()
-        .map(|j| {
-            json!({"joint": j.name,
-                   "percent": 100.0 * (solution.state.shape[j.width] - truth.shape[j.width]) / truth.shape[j.width]})
+        .map(|j| WidthError {
+            joint: j.name.clone(),
+            percent: 100.0 * (solution.state.shape[j.width] - truth.shape[j.width])
+                / truth.shape[j.width],
         })
         .collect();
     let every = observations
@@ -415,24 +387,42 @@ fn markerless_message(
         .step_by(every)
         .map(|a| [a.point_in_world.x, a.point_in_world.y, a.point_in_world.z])
         .collect();
-    let message = json!({
-        "kind": "markerless",
-        "frame": state.frame,
-        "attractors": observations.attractors.len(),
-        "rays": observations.rays.len(),
-        "pairs": observations.pairs.iter().map(|p| json!({"cameras": [p.cameras.0, p.cameras.1], "matched": p.counts.matched, "searched": p.counts.searched})).collect::<Vec<_>>(),
-        "angle_rms_deg": rms,
-        "determined": determined,
-        "width_errors": widths,
-        "cost_by_type": solution.report.cost_by_type.iter().map(|(name, count, cost)| json!({"type": name, "count": count, "cost": cost})).collect::<Vec<_>>(),
-        "timings_ms": {"render": render_ms, "observe": observe_ms, "fit": fit_ms},
-        "cloud": cloud,
-    });
+    let message = Markerless {
+        frame: state.frame,
+        attractors: observations.attractors.len(),
+        rays: observations.rays.len(),
+        pairs: observations
+            .pairs
+            .iter()
+            .map(|p| StereoPair {
+                cameras: [p.cameras.0, p.cameras.1],
+                matched: p.counts.matched,
+                searched: p.counts.searched,
+            })
+            .collect(),
+        angle_rms_deg: rms,
+        determined,
+        width_errors,
+        cost_by_type: solution
+            .report
+            .cost_by_type
+            .iter()
+            .map(|(name, count, cost)| TypeCost {
+                name: name.clone(),
+                count: *count,
+                cost: *cost,
+            })
+            .collect(),
+        render_ms,
+        observe_ms,
+        fit_ms,
+        cloud: cloud.clone(),
+    };
     (message, cloud)
 }
 
-/// The markerless views as a `set`: the images, the cloud (reprojected by
-/// the page) and per view its outline.
+/// The markerless views as a [`Reply::Set`]: the images, the cloud
+/// (reprojected by the page) and per view its outline.
 fn post_views(
     scope: &DedicatedWorkerGlobalScope,
     images: &[GrayImage],
@@ -441,12 +431,13 @@ fn post_views(
 ) {
     post_images(
         scope,
-        json!({
-            "index": 0,
-            "targets": images.iter().map(|_| Vec::<[f64; 2]>::new()).collect::<Vec<_>>(),
-            "points": cloud,
-            "outlines": outlines.iter().map(|o| o.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>()).collect::<Vec<_>>(),
-        }),
+        0,
+        images.iter().map(|_| Vec::new()).collect(),
+        cloud.to_vec(),
+        outlines
+            .iter()
+            .map(|o| o.iter().map(|p| [p.x, p.y]).collect())
+            .collect(),
         images,
     );
 }
