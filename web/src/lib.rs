@@ -7,7 +7,11 @@
 //!
 //! | module | what it does |
 //! |---|---|
-//! | [`app`] | page state, the animation loop, the status line |
+//! | [`app`] | page state, the animation loop; the worker's results for the whole page |
+//! | `status` | the status line and its `data-` attributes (a leaf) |
+//! | `controls` | the recording and playback controls (a leaf) |
+//! | `timeline` | the fitted motion's timeline and layer switches (a leaf) |
+//! | `params` | the page's URL parameters (a leaf) |
 //! | [`stream`] | the WebSocket connection to the bridge |
 //! | [`camera_views`] | one 2-D canvas per camera |
 //! | [`local_files`] | image sequences opened in the page, decoded by the browser |
@@ -33,15 +37,19 @@
 
 pub mod app;
 pub mod camera_views;
+mod controls;
 mod dom;
 pub mod local_files;
 pub mod motion_view;
 pub mod orbit;
+mod params;
 pub mod plots;
 pub mod scene;
 pub mod sketch;
 pub mod skin_view;
+mod status;
 pub mod stream;
+mod timeline;
 pub mod worker;
 pub mod worker_protocol;
 pub mod workflow;

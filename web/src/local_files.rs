@@ -36,9 +36,26 @@ use web_sys::{
     HtmlVideoElement, Window,
 };
 
-use crate::app::App;
 use crate::dom::element;
 use crate::worker_protocol::CalibrationSource;
+use crate::workflow::HasWorkflow;
+
+/// What the local-file controls need of the page (the app has it), so that
+/// this panel does not import the app.
+pub trait LocalFilesHost: HasWorkflow {
+    /// The page's window and document.
+    fn window_and_document(&self) -> (Window, Document);
+    /// Shows opened local files in the views with their first set; a
+    /// summary of them.
+    fn open_local(&mut self, sequence: Rc<LocalSequence>, first: &[GrayImage]) -> String;
+    /// The opened local files, their cameras and whose calibration those
+    /// are (`None`: nominal).
+    fn local_files(&self) -> Option<(Rc<LocalSequence>, Vec<Camera>, Option<&'static str>)>;
+    /// Shows one set of the local files in the views.
+    fn show_local_set(&mut self, images: &[GrayImage]);
+    /// Closes the local files: the views go back to what they showed.
+    fn close_local(&mut self);
+}
 
 /// Image file extensions the page decodes (the browser's own formats).
 const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "webp", "gif", "avif"];
@@ -537,7 +554,10 @@ enum Purpose {
 
 /// Wires the local-file controls: the file and folder pickers, the two
 /// runs over the opened files, and closing them.
-pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValue> {
+pub fn install<H: LocalFilesHost + 'static>(
+    app: &Rc<RefCell<H>>,
+    document: &Document,
+) -> Result<(), JsValue> {
     let summary: HtmlElement = element(document, "local-files")?;
     for id in ["open-files", "open-folder"] {
         let input: HtmlInputElement = element(document, id)?;
@@ -618,7 +638,10 @@ fn picked(input: &HtmlInputElement) -> Vec<File> {
 /// Wires the wand-file picker: the picked texts (wand points, and where
 /// given background points and a camera profile) go to the worker's
 /// `calibrate_wand` with the image size and bar length beside it.
-fn install_wand_files(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValue> {
+fn install_wand_files<H: LocalFilesHost + 'static>(
+    app: &Rc<RefCell<H>>,
+    document: &Document,
+) -> Result<(), JsValue> {
     let input: HtmlInputElement = element(document, "wand-files")?;
     let size: HtmlInputElement = element(document, "wand-image-size")?;
     let bar_length: HtmlInputElement = element(document, "bar-length-m")?;
@@ -662,7 +685,7 @@ fn install_wand_files(app: &Rc<RefCell<App>>, document: &Document) -> Result<(),
 }
 
 /// Shows `text` as the workflow's failure.
-fn fail(app: &Weak<RefCell<App>>, text: &str) {
+fn fail<H: LocalFilesHost>(app: &Weak<RefCell<H>>, text: &str) {
     if let Some(app) = app.upgrade()
         && let Some(workflow) = app.borrow_mut().workflow_mut()
     {
@@ -671,8 +694,8 @@ fn fail(app: &Weak<RefCell<App>>, text: &str) {
 }
 
 /// Groups the picked files, decodes their first set and shows them.
-async fn open_in_page(
-    app: &Weak<RefCell<App>>,
+async fn open_in_page<H: LocalFilesHost>(
+    app: &Weak<RefCell<H>>,
     files: Vec<File>,
     summary: &HtmlElement,
 ) -> Result<(), String> {
@@ -699,7 +722,7 @@ async fn open_in_page(
 
 /// Passes every set of the opened files to the worker — decoded one by
 /// one, each shown as it goes — for a calibration or the motion step.
-async fn run(app: &Weak<RefCell<App>>, purpose: Purpose) -> Result<(), String> {
+async fn run<H: LocalFilesHost>(app: &Weak<RefCell<H>>, purpose: Purpose) -> Result<(), String> {
     let app_rc = app.upgrade().ok_or("the page is gone")?;
     let (window, document) = app_rc.borrow().window_and_document();
     let (sequence, cameras, calibration) = app_rc

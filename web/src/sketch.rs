@@ -13,8 +13,8 @@ use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{Document, HtmlElement, HtmlInputElement, PointerEvent};
 
-use crate::app::App;
 use crate::dom::element;
+use crate::workflow::HasWorkflow;
 
 /// Points of a sketch are at least this far apart, canvas pixels.
 const SKETCH_STEP_PX: f64 = 3.0;
@@ -63,8 +63,24 @@ impl SketchTool {
     }
 }
 
+/// What the markerless panel and the sketch tool need of the page (the app
+/// has it), so that this panel does not import the app.
+pub trait SketchHost: HasWorkflow {
+    /// The frame the timeline shows.
+    fn timeline_frame(&self) -> usize;
+    /// The page's sketch tool.
+    fn sketch_tool(&mut self) -> &mut SketchTool;
+    /// The element that holds the camera views.
+    fn camera_container(&self) -> HtmlElement;
+    /// Camera `camera`'s image pixel under the viewport position
+    /// `(client_x, client_y)`, if the view exists.
+    fn canvas_px_at_client(&self, camera: usize, client_x: f64, client_y: f64) -> Option<[f64; 2]>;
+    /// Shows the sketch being drawn on camera `camera`'s view (none: empty).
+    fn show_sketch(&mut self, camera: usize, points: &[[f64; 2]]);
+}
+
 /// What a pointer event on camera `.1`'s view at image pixel `.2` does.
-type PointerHandler = fn(&mut App, usize, [f64; 2], &PointerEvent);
+type PointerHandler<H> = fn(&mut H, usize, [f64; 2], &PointerEvent);
 
 /// The camera index of a pointer event's canvas (`camera-N`).
 fn camera_of(event: &PointerEvent) -> Option<usize> {
@@ -74,7 +90,10 @@ fn camera_of(event: &PointerEvent) -> Option<usize> {
 
 /// Wires the markerless panel's buttons and the sketch tool's pointer
 /// handling on the camera views.
-pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValue> {
+pub fn install<H: SketchHost + 'static>(
+    app: &Rc<RefCell<H>>,
+    document: &Document,
+) -> Result<(), JsValue> {
     let switches: [HtmlInputElement; 3] = [
         element(document, "use-stereo")?,
         element(document, "use-silhouettes")?,
@@ -106,17 +125,18 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
     let container = app.borrow().camera_container();
     let (shown_toggle, shown_container) = (toggle.clone(), container.clone());
     on_click(app, document, "sketch-outline", move |app| {
-        app.sketch.enabled = !app.sketch.enabled;
-        let enabled = app.sketch.enabled;
+        let tool = app.sketch_tool();
+        tool.enabled = !tool.enabled;
+        let enabled = tool.enabled;
         let _ = shown_toggle.set_attribute("aria-pressed", &enabled.to_string());
         let _ = shown_container
             .class_list()
             .toggle_with_force("sketching", enabled);
     })?;
     let _ = toggle.set_attribute("aria-pressed", "false");
-    let handlers: [(&str, PointerHandler); 2] = [
+    let handlers: [(&str, PointerHandler<H>); 2] = [
         ("pointerdown", |app, camera, at, event| {
-            if !app.sketch.enabled() {
+            if !app.sketch_tool().enabled() {
                 return;
             }
             event.prevent_default();
@@ -128,11 +148,11 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
                 // synthetic event's pointer cannot be captured.
                 let _ = canvas.set_pointer_capture(event.pointer_id());
             }
-            app.sketch.begin(camera, at);
+            app.sketch_tool().begin(camera, at);
             app.show_sketch(camera, &[at]);
         }),
         ("pointermove", |app, camera, at, _| {
-            if let Some(points) = app.sketch.extend(camera, at).map(<[_]>::to_vec) {
+            if let Some(points) = app.sketch_tool().extend(camera, at).map(<[_]>::to_vec) {
                 app.show_sketch(camera, &points);
             }
         }),
@@ -161,7 +181,7 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
     let on_up = Closure::<dyn FnMut(PointerEvent)>::new(move |_event: PointerEvent| {
         let Some(app) = weak.upgrade() else { return };
         let mut app = app.borrow_mut();
-        let Some((camera, points)) = app.sketch.finish() else {
+        let Some((camera, points)) = app.sketch_tool().finish() else {
             return;
         };
         app.show_sketch(camera, &[]);
@@ -177,11 +197,11 @@ pub fn install(app: &Rc<RefCell<App>>, document: &Document) -> Result<(), JsValu
 }
 
 /// Runs `action` on the app when the button `id` is clicked.
-fn on_click(
-    app: &Rc<RefCell<App>>,
+fn on_click<H: 'static>(
+    app: &Rc<RefCell<H>>,
     document: &Document,
     id: &str,
-    mut action: impl FnMut(&mut App) + 'static,
+    mut action: impl FnMut(&mut H) + 'static,
 ) -> Result<(), JsValue> {
     let weak = Rc::downgrade(app);
     let button: HtmlElement = element(document, id)?;

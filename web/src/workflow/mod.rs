@@ -122,6 +122,13 @@ pub struct Workflow {
     pub skin_levels: u8,
 }
 
+/// What holds the workflow panel (the app does): the panels that start
+/// jobs get the panel through it, not through the app.
+pub trait HasWorkflow {
+    /// The solver's worker and its panel, once started.
+    fn workflow_mut(&mut self) -> Option<&mut Workflow>;
+}
+
 /// The skin's subdivision levels unless the page asks otherwise.
 pub const DEFAULT_SKIN_LEVELS: u8 = 2;
 
