@@ -42,7 +42,6 @@ use crate::stream::{Stream, StreamEvent};
 use crate::timeline::{Timeline, TimelineEvent};
 use crate::worker_protocol::CalibrationSource;
 use crate::workflow::Workflow;
-use panels::LocalFiles;
 
 thread_local! {
     /// The page's one app; it lives as long as the page does.
@@ -126,6 +125,13 @@ pub struct App {
     long_work: LongWork,
 }
 
+/// Local files opened in the page.
+struct LocalFiles {
+    sequence: Rc<crate::local_files::LocalSequence>,
+    /// Whose calibration the views' cameras are (`None`: nominal).
+    calibration: Option<&'static str>,
+}
+
 impl App {
     /// Finds the page's elements, connects to the bridge, starts the 3-D view
     /// and the animation loop.
@@ -194,7 +200,7 @@ impl App {
             long_work: LongWork::default(),
         }));
         APP.with(|slot| *slot.borrow_mut() = Some(Rc::clone(&app)));
-        panels::start_workflow(&app, params.skin_levels).map_err(|e| js_error(&e))?;
+        Self::start_workflow(&app, params.skin_levels).map_err(|e| js_error(&e))?;
         if !standalone {
             connect(&app);
         }

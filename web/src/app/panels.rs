@@ -13,18 +13,11 @@ use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{Document, HtmlElement, HtmlInputElement, Window};
 
-use super::{App, BridgeMode, CALIBRATION_STREAM_SETS, STREAM_SETS};
+use super::{App, BridgeMode, CALIBRATION_STREAM_SETS, LocalFiles, STREAM_SETS};
 use crate::dom::element;
 use crate::local_files::{self, LocalFilesHost, LocalSequence};
 use crate::sketch::{self, SketchHost, SketchTool};
 use crate::workflow::{DEFAULT_SKIN_LEVELS, HasWorkflow, SyntheticJob, Workflow};
-
-/// Local files opened in the page.
-pub(super) struct LocalFiles {
-    pub(super) sequence: Rc<LocalSequence>,
-    /// Whose calibration the views' cameras are (`None`: nominal).
-    pub(super) calibration: Option<&'static str>,
-}
 
 /// A camera of nominal geometry for images of `width` × `height` (a
 /// principal distance of one image width, at the origin): enough to show
@@ -186,57 +179,59 @@ impl LocalFilesHost for App {
     }
 }
 
-/// Starts the solver's worker and wires the workflow buttons to its jobs.
-pub(super) fn start_workflow(
-    app: &Rc<RefCell<App>>,
-    skin_levels: Option<u8>,
-) -> Result<(), JsValue> {
-    let document = app.borrow().document.clone();
-    let weak = Rc::downgrade(app);
-    let workflow = Workflow::start(&document, move |event: web_sys::MessageEvent| {
-        if let Some(app) = weak.upgrade() {
-            app.borrow_mut().on_worker_message(&event.data());
-        }
-    })?;
-    let mut workflow = workflow;
-    workflow.skin_levels = skin_levels.map_or(DEFAULT_SKIN_LEVELS, |levels| levels.min(2));
-    app.borrow_mut().workflow = Some(workflow);
-    sketch::install(app, &document)?;
-    local_files::install(app, &document)?;
-    for (id, job) in [
-        ("run-calibration", Some(SyntheticJob::Calibrate)),
-        ("run-motion", Some(SyntheticJob::Motion)),
-        ("run-bench", Some(SyntheticJob::Bench)),
-        ("run-stream", None),
-        ("run-stream-calibration", None),
-    ] {
+impl App {
+    /// Starts the solver's worker and wires the workflow buttons to its jobs.
+    pub(super) fn start_workflow(
+        app: &Rc<RefCell<Self>>,
+        skin_levels: Option<u8>,
+    ) -> Result<(), JsValue> {
+        let document = app.borrow().document.clone();
         let weak = Rc::downgrade(app);
-        let bar_length: HtmlInputElement = element(&document, "bar-length-m")?;
-        let button: HtmlElement = element(&document, id)?;
-        let on_click = Closure::<dyn FnMut()>::new(move || {
-            let Some(app) = weak.upgrade() else { return };
-            let mut app = app.borrow_mut();
-            match job {
-                Some(job) => {
-                    if let Some(workflow) = &mut app.workflow {
-                        workflow.run(job);
-                    }
-                }
-                None if id == "run-stream" => app.start_collecting(STREAM_SETS, None),
-                None => {
-                    let length = bar_length.value_as_number();
-                    if length.is_finite() && length > 0.0 {
-                        app.start_collecting(CALIBRATION_STREAM_SETS, Some(length));
-                    } else {
-                        app.controls
-                            .notice("the bar length must be a positive number of metres");
-                    }
-                }
+        let workflow = Workflow::start(&document, move |event: web_sys::MessageEvent| {
+            if let Some(app) = weak.upgrade() {
+                app.borrow_mut().on_worker_message(&event.data());
             }
-        });
-        button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;
-        // The listeners live as long as the page.
-        on_click.forget();
+        })?;
+        let mut workflow = workflow;
+        workflow.skin_levels = skin_levels.map_or(DEFAULT_SKIN_LEVELS, |levels| levels.min(2));
+        app.borrow_mut().workflow = Some(workflow);
+        sketch::install(app, &document)?;
+        local_files::install(app, &document)?;
+        for (id, job) in [
+            ("run-calibration", Some(SyntheticJob::Calibrate)),
+            ("run-motion", Some(SyntheticJob::Motion)),
+            ("run-bench", Some(SyntheticJob::Bench)),
+            ("run-stream", None),
+            ("run-stream-calibration", None),
+        ] {
+            let weak = Rc::downgrade(app);
+            let bar_length: HtmlInputElement = element(&document, "bar-length-m")?;
+            let button: HtmlElement = element(&document, id)?;
+            let on_click = Closure::<dyn FnMut()>::new(move || {
+                let Some(app) = weak.upgrade() else { return };
+                let mut app = app.borrow_mut();
+                match job {
+                    Some(job) => {
+                        if let Some(workflow) = &mut app.workflow {
+                            workflow.run(job);
+                        }
+                    }
+                    None if id == "run-stream" => app.start_collecting(STREAM_SETS, None),
+                    None => {
+                        let length = bar_length.value_as_number();
+                        if length.is_finite() && length > 0.0 {
+                            app.start_collecting(CALIBRATION_STREAM_SETS, Some(length));
+                        } else {
+                            app.controls
+                                .notice("the bar length must be a positive number of metres");
+                        }
+                    }
+                }
+            });
+            button.add_event_listener_with_callback("click", on_click.as_ref().unchecked_ref())?;
+            // The listeners live as long as the page.
+            on_click.forget();
+        }
+        Ok(())
     }
-    Ok(())
 }
