@@ -7,7 +7,7 @@ use solver::camera::Camera;
 use solver::rig::Rig;
 use web_sys::DedicatedWorkerGlobalScope;
 
-use super::{iteration_poster, post};
+use crate::worker::reply::{iteration_poster, post};
 use crate::worker_protocol::{
     AgainstStream, Baseline, Calibrated, CalibrationSource, CameraFigures, Reply, TruthError,
     Verdict,

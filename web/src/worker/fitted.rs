@@ -14,7 +14,7 @@ use solver::workflow::SyntheticMotion;
 use wasm_bindgen::JsValue;
 use web_sys::DedicatedWorkerGlobalScope;
 
-use super::{WorkerState, post_progress};
+use crate::worker::reply::post_progress;
 use crate::worker_protocol::{self, AngleCurve, FITTED_TEXTS, Fitted, Payload, Reply, TruthAngles};
 
 /// The points as `bodycap reconstruct`'s `points.json` has them (without
@@ -96,18 +96,20 @@ fn fitted_texts(model: &BodyModel, motion: &SyntheticMotion) -> [String; 4] {
     ]
 }
 
+/// A fitted motion's body: its shape and one pose per frame.
+pub(super) type FittedBody = (Vec<f64>, Vec<Vec<f64>>);
+
 /// Builds the skin, posts [`Reply::Fitted`] and [`Reply::Skin`], then the
-/// animated body as [`Reply::Glb`]; remembers the fitted body in `state`.
+/// animated body as [`Reply::Glb`]; returns the fitted body.
 /// `truth`: the fit against the synthetic walker's joint angles, when the
 /// sets are the built-in scene's.
 pub(super) fn post_fitted(
     scope: &DedicatedWorkerGlobalScope,
-    state: &mut WorkerState,
     motion: &SyntheticMotion,
     cameras: &str,
     truth: Option<AngleErrors>,
     skin_levels: usize,
-) {
+) -> FittedBody {
     post_progress(
         scope,
         "building the skin (metaballs, B-spline patches)",
@@ -121,7 +123,6 @@ pub(super) fn post_fitted(
         subdivision_levels: skin_levels,
         ..solver::body::skin::SkinConfig::default()
     };
-    state.last_fit = Some((shape.clone(), motion.fitted.poses.clone()));
     let skin = SkinMesh::build(&model, shape, &body, &config).map_err(|e| e.to_string());
     let skin = untangle_motion(scope, &model, skin, shape, &motion.fitted.poses);
     let ellipsoids = body_frames(&model, shape, &motion.fitted.poses);
@@ -139,18 +140,20 @@ pub(super) fn post_fitted(
     }
     worker_protocol::post_or_warn(scope, &Reply::Fitted(Box::new(report)), parts);
     post_skin(scope, &model, &skin, shape, &motion.fitted.poses);
-    let Ok((skin, untangled)) = &skin else { return };
-    match solver::gltf::to_glb_untangled(
-        &model,
-        shape,
-        skin,
-        &motion.fitted.poses,
-        untangled,
-        motion.frame_time_s,
-    ) {
-        Ok(glb) => worker_protocol::post_or_warn(scope, &Reply::Glb, Payload::bytes(&glb)),
-        Err(error) => web_sys::console::warn_1(&format!("bodycap: no glTF: {error}").into()),
+    if let Ok((skin, untangled)) = &skin {
+        match solver::gltf::to_glb_untangled(
+            &model,
+            shape,
+            skin,
+            &motion.fitted.poses,
+            untangled,
+            motion.frame_time_s,
+        ) {
+            Ok(glb) => worker_protocol::post_or_warn(scope, &Reply::Glb, Payload::bytes(&glb)),
+            Err(error) => web_sys::console::warn_1(&format!("bodycap: no glTF: {error}").into()),
+        }
     }
+    (shape.clone(), motion.fitted.poses.clone())
 }
 
 /// A rigid frame as `[tx, ty, tz, qi, qj, qk, qw]`.

@@ -15,7 +15,8 @@ use solver::synth::{SynthConfig, SyntheticScene};
 use solver::workflow::SyntheticMotion;
 use web_sys::DedicatedWorkerGlobalScope;
 
-use super::{WorkerState, post, post_images, xyz_list};
+use crate::worker::fitted::FittedBody;
+use crate::worker::reply::{post, post_images, xyz_list};
 use crate::worker_protocol::Reply;
 
 /// Every how many outline pixels one is sent.
@@ -52,10 +53,11 @@ impl ObservedMotion {
 /// everywhere before a motion is fitted).
 pub(super) fn frame_view_job(
     scope: &DedicatedWorkerGlobalScope,
-    state: &WorkerState,
+    observed: Option<&ObservedMotion>,
+    fitted: Option<&FittedBody>,
     frame: usize,
 ) {
-    let (frame, outlines) = outlines_at(scope, state, frame);
+    let (frame, outlines) = outlines_at(scope, observed, fitted, frame);
     post(scope, &Reply::FrameView { frame, outlines });
 }
 
@@ -63,10 +65,11 @@ pub(super) fn frame_view_job(
 /// synthetic frame's images posted on the way.
 fn outlines_at(
     scope: &DedicatedWorkerGlobalScope,
-    state: &WorkerState,
+    observed: Option<&ObservedMotion>,
+    fitted: Option<&FittedBody>,
     frame: usize,
 ) -> (usize, Vec<Vec<[f64; 2]>>) {
-    let (Some(observed), Some((shape, poses))) = (&state.observed, &state.last_fit) else {
+    let (Some(observed), Some((shape, poses))) = (observed, fitted) else {
         return (frame, Vec::new());
     };
     let frame = frame.min(poses.len().saturating_sub(1));

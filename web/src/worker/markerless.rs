@@ -20,7 +20,8 @@ use solver::synth::surface::{OutlineErrors, SurfaceRendering, outline_errors, tr
 use solver::workflow::WorkflowConfig;
 use web_sys::DedicatedWorkerGlobalScope;
 
-use super::{WorkerState, now_ms, post, post_images, post_progress};
+use crate::worker::fitted::{self, FittedBody};
+use crate::worker::reply::{now_ms, post, post_images, post_progress};
 use crate::worker_protocol::{
     Markerless, Outline, OutlineDistances, OutlineFrom, Reply, SkinRefined, StereoPair, TypeCost,
     WidthError,
@@ -67,15 +68,14 @@ pub(super) struct MarkerlessFrame {
 /// and the outlines.
 pub(super) fn markerless_job(
     scope: &DedicatedWorkerGlobalScope,
-    state: &mut WorkerState,
+    slot: &mut Option<MarkerlessFrame>,
+    last_fit: Option<&FittedBody>,
     frame: usize,
     switches: ObservationSwitches,
     use_markers: bool,
 ) -> Result<(), String> {
-    let (shape, poses) = state
-        .last_fit
-        .as_ref()
-        .ok_or("fit a motion first (2 · Reconstruct & fit): its body is the truth here")?;
+    let (shape, poses) =
+        last_fit.ok_or("fit a motion first (2 · Reconstruct & fit): its body is the truth here")?;
     let frame = frame.min(poses.len().saturating_sub(1));
     let pose = poses.get(frame).ok_or("the fitted motion has no frames")?;
     let model = BodyModel::standard();
@@ -101,8 +101,7 @@ pub(super) fn markerless_job(
     };
     // The pairs' rectification maps depend on the cameras alone: the last
     // frame's serve again (copied: that frame stays until this one is made).
-    let previous_rig = state
-        .markerless
+    let previous_rig = slot
         .as_ref()
         .filter(|previous| previous.cameras == cameras)
         .map(|previous| previous.rig.clone());
@@ -131,7 +130,7 @@ pub(super) fn markerless_job(
         use_markers,
     };
     let result = fit_and_post(scope, &mut made, [rendered - started, observed - rendered]);
-    state.markerless = Some(made);
+    *slot = Some(made);
     result
 }
 
@@ -139,9 +138,9 @@ pub(super) fn markerless_job(
 /// again from the same start with its observations as they now are.
 pub(super) fn refit_job(
     scope: &DedicatedWorkerGlobalScope,
-    state: &mut WorkerState,
+    slot: &mut Option<MarkerlessFrame>,
 ) -> Result<(), String> {
-    let frame = frame_of(&mut state.markerless)?;
+    let frame = frame_of(slot)?;
     post_progress(scope, "markerless: fitting again", 0, 1);
     fit_and_post(scope, frame, [0.0, 0.0])
 }
@@ -203,12 +202,12 @@ fn fit_and_post(
 /// the truth's outline.
 pub(super) fn outline_job(
     scope: &DedicatedWorkerGlobalScope,
-    state: &mut WorkerState,
+    slot: &mut Option<MarkerlessFrame>,
     camera: Option<usize>,
     points: Option<&[[f64; 2]]>,
 ) -> Result<(), String> {
     let sketch = points.map(sketch_points).transpose()?;
-    let state = frame_of(&mut state.markerless)?;
+    let state = frame_of(slot)?;
     let count = state.cameras.len();
     let chosen: Vec<usize> = match (camera, &sketch) {
         (Some(c), _) if c >= count => {
@@ -269,14 +268,15 @@ pub(super) fn outline_job(
 /// the fit).
 pub(super) fn refine_skin_job(
     scope: &DedicatedWorkerGlobalScope,
-    state: &mut WorkerState,
+    slot: &mut Option<MarkerlessFrame>,
+    last_fit: Option<&FittedBody>,
     skin_levels: usize,
 ) -> Result<(), String> {
     use solver::body::metaballs::MetaballBody;
     use solver::body::refine::{RefineConfig, SurfacePoints};
     use solver::body::skin::{SkinConfig, SkinMesh};
-    let (_, poses) = state.last_fit.as_ref().ok_or("fit a motion first")?;
-    let state = frame_of(&mut state.markerless)?;
+    let (_, poses) = last_fit.ok_or("fit a motion first")?;
+    let state = frame_of(slot)?;
     let fitted = state
         .fitted
         .as_ref()
@@ -314,7 +314,7 @@ pub(super) fn refine_skin_job(
     let skin =
         SkinMesh::build(&state.model, &fitted.shape, &body, &config).map_err(|e| e.to_string());
     let built = now_ms(scope);
-    let skin = super::fitted::untangle_motion(scope, &state.model, skin, &fitted.shape, poses);
+    let skin = fitted::untangle_motion(scope, &state.model, skin, &fitted.shape, poses);
     post(
         scope,
         &Reply::SkinRefined(SkinRefined {
@@ -327,7 +327,7 @@ pub(super) fn refine_skin_job(
             skin_ms: built - refined,
         }),
     );
-    super::fitted::post_skin(scope, &state.model, &skin, &fitted.shape, poses);
+    fitted::post_skin(scope, &state.model, &skin, &fitted.shape, poses);
     Ok(())
 }
 

@@ -15,6 +15,7 @@ mod calibration;
 mod fitted;
 mod frame_view;
 mod markerless;
+mod reply;
 mod stream;
 
 use std::cell::RefCell;
@@ -25,17 +26,17 @@ use solver::pipeline::FramePoints;
 use solver::rig::Rig;
 use solver::synth::SyntheticScene;
 use solver::workflow::{
-    Progress, WorkflowConfig, calibrate_synthetic, reconstruct_and_fit, render_walk,
-    walk_angle_errors,
+    WorkflowConfig, calibrate_synthetic, reconstruct_and_fit, render_walk, walk_angle_errors,
 };
 use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use web_sys::{DedicatedWorkerGlobalScope, MessageEvent};
 
-use crate::worker_protocol::{self, Bench, Payload, Reply, Request, SetMeta};
-
-/// A fitted motion's body: its shape and one pose per frame.
-type FittedBody = (Vec<f64>, Vec<Vec<f64>>);
+use crate::worker_protocol::{self, Bench, Reply, Request};
+use reply::{
+    iteration_poster, now_ms, post, post_images, post_progress, progress_poster, xyz_list,
+};
+use stream::cameras_of;
 
 /// Everything the worker keeps between jobs.
 struct WorkerState {
@@ -43,7 +44,7 @@ struct WorkerState {
     stream: Option<stream::StreamJob>,
     /// The last fitted motion's body: shape and one pose per frame (the
     /// truth of the markerless job's synthetic views).
-    last_fit: Option<FittedBody>,
+    last_fit: Option<fitted::FittedBody>,
     /// What the last fitted motion was observed with.
     observed: Option<frame_view::ObservedMotion>,
     /// The markerless jobs' frame, once the markerless job made it.
@@ -115,64 +116,6 @@ fn rig_json(cameras: &[Camera]) -> Result<String, String> {
     .map_err(|e| e.to_string())
 }
 
-/// The cameras of a rig file's JSON.
-fn cameras_of(rig_json: &str) -> Result<Vec<Camera>, String> {
-    Ok(Rig::from_json(rig_json)
-        .map_err(|e| format!("rig_json: {e}"))?
-        .cameras)
-}
-
-/// Posts `reply` (without a payload).
-fn post(scope: &DedicatedWorkerGlobalScope, reply: &Reply) {
-    worker_protocol::post_or_warn(scope, reply, Payload::none());
-}
-
-/// Posts how far a job is.
-fn post_progress(scope: &DedicatedWorkerGlobalScope, stage: &str, done: usize, total: usize) {
-    post(
-        scope,
-        &Reply::Progress {
-            stage: stage.to_owned(),
-            done,
-            total,
-        },
-    );
-}
-
-/// Milliseconds on the worker's clock.
-fn now_ms(scope: &DedicatedWorkerGlobalScope) -> f64 {
-    scope.performance().map_or(0.0, |p| p.now())
-}
-
-/// A progress reporter posting at most every 100 ms (and at each end).
-fn progress_poster(scope: &DedicatedWorkerGlobalScope) -> impl FnMut(Progress) + '_ {
-    let mut last_ms = f64::NEG_INFINITY;
-    move |progress: Progress| {
-        let now = now_ms(scope);
-        if now - last_ms >= 100.0 || progress.done == progress.total {
-            last_ms = now;
-            post_progress(scope, progress.stage, progress.done, progress.total);
-        }
-    }
-}
-
-/// Posts each bundle adjustment iteration as [`Reply::Iteration`].
-fn iteration_poster(
-    scope: &DedicatedWorkerGlobalScope,
-) -> impl FnMut(&solver::bundle::IterationReport) + '_ {
-    move |step| {
-        post(
-            scope,
-            &Reply::Iteration {
-                round: step.round,
-                iteration: step.iteration,
-                cost: step.cost,
-                rms_px: step.rms_px,
-            },
-        );
-    }
-}
-
 /// `value` (`default` when absent) if it is a count from 1 to [`MAX_SETS`].
 fn count(name: &str, value: Option<usize>, default: usize) -> Result<usize, String> {
     match value {
@@ -222,6 +165,39 @@ fn run_job(
         Request::Bench { walk_sets } => {
             bench_job(scope, count("walk_sets", walk_sets, BENCH_SETS)?)
         }
+        Request::CalibrateWand {
+            files,
+            image_size,
+            bar_length_m,
+        } => calibration::calibrate_wand_job(scope, &files, &image_size, bar_length_m),
+        Request::FrameView { frame } => {
+            frame_view::frame_view_job(
+                scope,
+                state.observed.as_ref(),
+                state.last_fit.as_ref(),
+                frame,
+            );
+            Ok(())
+        }
+        request @ (Request::Markerless { .. }
+        | Request::Outline { .. }
+        | Request::Refit
+        | Request::RefineSkin { .. }) => markerless_request(scope, state, request),
+        request @ (Request::StreamMotion { .. }
+        | Request::StreamCalibration { .. }
+        | Request::StreamSet { .. }
+        | Request::StreamEnd { .. }) => stream_request(scope, state, request, payload),
+    }
+}
+
+/// The markerless jobs' requests.
+fn markerless_request(
+    scope: &DedicatedWorkerGlobalScope,
+    state: &mut WorkerState,
+    request: Request,
+) -> Result<(), String> {
+    let slot = &mut state.markerless;
+    match request {
         Request::Markerless {
             frame,
             stereo,
@@ -229,7 +205,8 @@ fn run_job(
             markers,
         } => markerless::markerless_job(
             scope,
-            state,
+            slot,
+            state.last_fit.as_ref(),
             frame,
             solver::markerless::ObservationSwitches {
                 stereo,
@@ -238,37 +215,55 @@ fn run_job(
             markers,
         ),
         Request::Outline { camera, points } => {
-            markerless::outline_job(scope, state, camera, points.as_deref())
+            markerless::outline_job(scope, slot, camera, points.as_deref())
         }
-        Request::Refit => markerless::refit_job(scope, state),
+        Request::Refit => markerless::refit_job(scope, slot),
         Request::RefineSkin {
             skin_levels: levels,
-        } => markerless::refine_skin_job(scope, state, skin_levels(levels)),
-        Request::FrameView { frame } => {
-            frame_view::frame_view_job(scope, state, frame);
-            Ok(())
-        }
-        Request::CalibrateWand {
-            files,
-            image_size,
-            bar_length_m,
-        } => calibration::calibrate_wand_job(scope, &files, &image_size, bar_length_m),
+        } => markerless::refine_skin_job(scope, slot, state.last_fit.as_ref(), skin_levels(levels)),
+        other => Err(format!("{} is no markerless job", other.name())),
+    }
+}
+
+/// The stream jobs' requests; a set's images are in `payload`.
+fn stream_request(
+    scope: &DedicatedWorkerGlobalScope,
+    state: &mut WorkerState,
+    request: Request,
+    payload: &JsValue,
+) -> Result<(), String> {
+    match request {
         Request::StreamMotion {
             rig_json,
             frame_rate_hz,
             cameras_label,
-        } => stream::begin_motion(state, &rig_json, frame_rate_hz, cameras_label),
+        } => {
+            state.stream = Some(stream::motion(&rig_json, frame_rate_hz, cameras_label)?);
+        }
         Request::StreamCalibration {
             rig_json,
             bar_length_m,
             source,
             compare,
-        } => stream::begin_calibration(state, &rig_json, bar_length_m, source, compare),
-        Request::StreamSet { sizes } => stream::stream_set(scope, state, &sizes, payload),
+        } => {
+            let job = stream::calibration(&rig_json, bar_length_m, source, compare)?;
+            state.stream = Some(job);
+        }
+        Request::StreamSet { sizes } => {
+            stream::stream_set(scope, state.stream.as_mut(), &sizes, payload)?;
+        }
         Request::StreamEnd {
             skin_levels: levels,
-        } => stream::end_stream_job(scope, state, skin_levels(levels)),
+        } => {
+            let fitted = stream::end_stream_job(scope, state.stream.take(), skin_levels(levels))?;
+            if let Some((observed, body)) = fitted {
+                state.observed = Some(observed);
+                state.last_fit = Some(body);
+            }
+        }
+        other => return Err(format!("{} is no stream job", other.name())),
     }
+    Ok(())
 }
 
 /// [`Request::Motion`]: the synthetic walk reconstructed and fitted.
@@ -310,14 +305,13 @@ fn motion_job(
         &motion,
     ));
     let truth = walk_angle_errors(&config, &motion.fitted);
-    fitted::post_fitted(
+    state.last_fit = Some(fitted::post_fitted(
         scope,
-        state,
         &motion,
         calibrated,
         truth,
         skin_levels(levels),
-    );
+    ));
     Ok(())
 }
 
@@ -354,11 +348,6 @@ fn bench_job(scope: &DedicatedWorkerGlobalScope, walk_sets: usize) -> Result<(),
     Ok(())
 }
 
-/// Points as `[x, y, z]`.
-fn xyz_list(points: &[solver::camera::Point3<f64>]) -> Vec<[f64; 3]> {
-    points.iter().map(|p| [p.x, p.y, p.z]).collect()
-}
-
 /// A reconstructed set for showing: its images and targets.
 fn post_set(
     scope: &DedicatedWorkerGlobalScope,
@@ -379,23 +368,4 @@ fn post_set(
         Vec::new(),
         images,
     );
-}
-
-/// Posts `images` to show as a [`Reply::Set`] with what to draw over them.
-fn post_images(
-    scope: &DedicatedWorkerGlobalScope,
-    index: usize,
-    targets: Vec<Vec<[f64; 2]>>,
-    points: Vec<[f64; 3]>,
-    outlines: Vec<Vec<[f64; 2]>>,
-    images: &[GrayImage],
-) {
-    let meta = SetMeta {
-        index,
-        sizes: images.iter().map(|i| [i.width(), i.height()]).collect(),
-        targets,
-        points,
-        outlines,
-    };
-    worker_protocol::post_or_warn(scope, &Reply::Set(Box::new(meta)), Payload::images(images));
 }

@@ -5,14 +5,23 @@
 
 use solver::calibrate::CalibrateConfig;
 use solver::camera::Camera;
+use solver::rig::Rig;
 use solver::workflow::{CalibrationBuilder, MotionBuilder, image_sizes};
 use wasm_bindgen::JsValue;
 use web_sys::DedicatedWorkerGlobalScope;
 
-use super::{
-    WorkerState, calibration, cameras_of, fitted, frame_view, iteration_poster, post, post_progress,
-};
+use crate::worker::calibration;
+use crate::worker::fitted::{self, FittedBody};
+use crate::worker::frame_view::ObservedMotion;
+use crate::worker::reply::{iteration_poster, post, post_progress, progress_poster};
 use crate::worker_protocol::{self, CalibrationSource, Reply};
+
+/// The cameras of a rig file's JSON.
+pub(super) fn cameras_of(rig_json: &str) -> Result<Vec<Camera>, String> {
+    Ok(Rig::from_json(rig_json)
+        .map_err(|e| format!("rig_json: {e}"))?
+        .cameras)
+}
 
 /// A stream job under way.
 pub(super) enum StreamJob {
@@ -32,61 +41,53 @@ pub(super) enum StreamJob {
 
 /// [`crate::worker_protocol::Request::StreamMotion`]: a motion builder for
 /// the sets to come.
-pub(super) fn begin_motion(
-    state: &mut WorkerState,
+pub(super) fn motion(
     rig_json: &str,
     frame_rate_hz: f64,
     cameras_label: String,
-) -> Result<(), String> {
+) -> Result<StreamJob, String> {
     let cameras = cameras_of(rig_json)?;
     if !(frame_rate_hz > 0.0 && frame_rate_hz.is_finite()) {
         return Err("stream_motion needs a positive frame_rate_hz".into());
     }
-    state.stream = Some(StreamJob::Motion(
+    Ok(StreamJob::Motion(
         MotionBuilder::new(cameras),
         1.0 / frame_rate_hz,
         cameras_label,
-    ));
-    Ok(())
+    ))
 }
 
 /// [`crate::worker_protocol::Request::StreamCalibration`]: a calibration
 /// builder for the sets to come.
-pub(super) fn begin_calibration(
-    state: &mut WorkerState,
+pub(super) fn calibration(
     rig_json: &str,
     bar_length_m: f64,
     source: CalibrationSource,
     compare: bool,
-) -> Result<(), String> {
+) -> Result<StreamJob, String> {
     let cameras = cameras_of(rig_json)?;
     if !(bar_length_m > 0.0 && bar_length_m.is_finite()) {
         return Err("the bar length must be a positive number of metres".into());
     }
-    state.stream = Some(StreamJob::Calibration(
+    Ok(StreamJob::Calibration(
         Box::new(CalibrationBuilder::new(image_sizes(&cameras))),
         bar_length_m,
         compare.then_some(cameras),
         source,
-    ));
-    Ok(())
+    ))
 }
 
 /// [`crate::worker_protocol::Request::StreamSet`]: one set of the stream
-/// job, its images in `payload`.
+/// job `job`, its images in `payload`.
 pub(super) fn stream_set(
     scope: &DedicatedWorkerGlobalScope,
-    state: &mut WorkerState,
+    job: Option<&mut StreamJob>,
     sizes: &[[u32; 2]],
     payload: &JsValue,
 ) -> Result<(), String> {
     let images =
         worker_protocol::images_of(payload, sizes).map_err(|e| format!("stream_set: {e}"))?;
-    match state
-        .stream
-        .as_mut()
-        .ok_or("stream_set before the stream job began")?
-    {
+    match job.ok_or("stream_set before the stream job began")? {
         StreamJob::Motion(builder, ..) => {
             builder.push(&images).map_err(|e| e.to_string())?;
             post_progress(
@@ -113,24 +114,22 @@ pub(super) fn stream_set(
 }
 
 /// [`crate::worker_protocol::Request::StreamEnd`]: tracking and fit of the
-/// sets that came, or the calibration from them.
+/// sets that came, or the calibration from them; a fitted motion's
+/// cameras and body, for the jobs after it.
 pub(super) fn end_stream_job(
     scope: &DedicatedWorkerGlobalScope,
-    state: &mut WorkerState,
+    job: Option<StreamJob>,
     skin_levels: usize,
-) -> Result<(), String> {
-    let stream_job = state
-        .stream
-        .take()
-        .ok_or("stream_end before the stream job began")?;
-    match stream_job {
+) -> Result<Option<(ObservedMotion, FittedBody)>, String> {
+    match job.ok_or("stream_end before the stream job began")? {
         StreamJob::Motion(builder, frame_time_s, label) => {
             let cameras = builder.cameras().to_vec();
             let motion = builder
-                .finish(frame_time_s, &mut super::progress_poster(scope))
+                .finish(frame_time_s, &mut progress_poster(scope))
                 .map_err(|e| e.to_string())?;
-            state.observed = Some(frame_view::ObservedMotion::of(cameras, None, &motion));
-            fitted::post_fitted(scope, state, &motion, &label, None, skin_levels);
+            let observed = ObservedMotion::of(cameras, None, &motion);
+            let body = fitted::post_fitted(scope, &motion, &label, None, skin_levels);
+            Ok(Some((observed, body)))
         }
         StreamJob::Calibration(builder, bar_length_m, stream_cameras, source) => {
             let (sets, usable) = (builder.len(), builder.usable());
@@ -147,7 +146,7 @@ pub(super) fn end_stream_job(
             reply.against_stream = stream_cameras
                 .map(|cameras| calibration::against_stream(&calibration.cameras, &cameras));
             post(scope, &Reply::Calibrated(Box::new(reply)));
+            Ok(None)
         }
     }
-    Ok(())
 }
