@@ -186,7 +186,7 @@ fn run_job(
         request @ (Request::StreamMotion { .. }
         | Request::StreamCalibration { .. }
         | Request::StreamSet { .. }
-        | Request::StreamEnd { .. }) => stream_request(scope, state, request, payload),
+        | Request::StreamEnd { .. }) => stream_request(state, scope, request, payload),
     }
 }
 
@@ -227,8 +227,8 @@ fn markerless_request(
 
 /// The stream jobs' requests; a set's images are in `payload`.
 fn stream_request(
-    scope: &DedicatedWorkerGlobalScope,
     state: &mut WorkerState,
+    scope: &DedicatedWorkerGlobalScope,
     request: Request,
     payload: &JsValue,
 ) -> Result<(), String> {
