@@ -98,7 +98,7 @@ pub struct App {
     /// The markerless job's stereo cloud, drawn over the motion.
     cloud: Vec<crate::scene::Segment>,
     /// The sketch tool of the camera views.
-    pub(crate) sketch: crate::sketch::SketchTool,
+    sketch: crate::sketch::SketchTool,
     /// Local files opened in the page: while open, the views are theirs.
     local: Option<LocalFiles>,
     /// The bridge's stream description that came while local files were

@@ -179,6 +179,17 @@ impl LocalFilesHost for App {
     }
 }
 
+/// What a workflow button does.
+#[derive(Clone, Copy)]
+enum Button {
+    /// A step of the synthetic workflow.
+    Synthetic(SyntheticJob),
+    /// The motion step on the stream's next sets.
+    StreamMotion,
+    /// A calibration from the bar in the stream's next sets.
+    StreamCalibration,
+}
+
 impl App {
     /// Starts the solver's worker and wires the workflow buttons to its jobs.
     pub(super) fn start_workflow(
@@ -187,22 +198,24 @@ impl App {
     ) -> Result<(), JsValue> {
         let document = app.borrow().document.clone();
         let weak = Rc::downgrade(app);
-        let workflow = Workflow::start(&document, move |event: web_sys::MessageEvent| {
+        let mut workflow = Workflow::start(&document, move |event: web_sys::MessageEvent| {
             if let Some(app) = weak.upgrade() {
                 app.borrow_mut().on_worker_message(&event.data());
             }
         })?;
-        let mut workflow = workflow;
         workflow.skin_levels = skin_levels.map_or(DEFAULT_SKIN_LEVELS, |levels| levels.min(2));
         app.borrow_mut().workflow = Some(workflow);
         sketch::install(app, &document)?;
         local_files::install(app, &document)?;
-        for (id, job) in [
-            ("run-calibration", Some(SyntheticJob::Calibrate)),
-            ("run-motion", Some(SyntheticJob::Motion)),
-            ("run-bench", Some(SyntheticJob::Bench)),
-            ("run-stream", None),
-            ("run-stream-calibration", None),
+        for (id, button_does) in [
+            (
+                "run-calibration",
+                Button::Synthetic(SyntheticJob::Calibrate),
+            ),
+            ("run-motion", Button::Synthetic(SyntheticJob::Motion)),
+            ("run-bench", Button::Synthetic(SyntheticJob::Bench)),
+            ("run-stream", Button::StreamMotion),
+            ("run-stream-calibration", Button::StreamCalibration),
         ] {
             let weak = Rc::downgrade(app);
             let bar_length: HtmlInputElement = element(&document, "bar-length-m")?;
@@ -210,14 +223,14 @@ impl App {
             let on_click = Closure::<dyn FnMut()>::new(move || {
                 let Some(app) = weak.upgrade() else { return };
                 let mut app = app.borrow_mut();
-                match job {
-                    Some(job) => {
+                match button_does {
+                    Button::Synthetic(job) => {
                         if let Some(workflow) = &mut app.workflow {
                             workflow.run(job);
                         }
                     }
-                    None if id == "run-stream" => app.start_collecting(STREAM_SETS, None),
-                    None => {
+                    Button::StreamMotion => app.start_collecting(STREAM_SETS, None),
+                    Button::StreamCalibration => {
                         let length = bar_length.value_as_number();
                         if length.is_finite() && length > 0.0 {
                             app.start_collecting(CALIBRATION_STREAM_SETS, Some(length));
