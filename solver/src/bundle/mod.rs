@@ -77,32 +77,18 @@ mod round;
 mod schur;
 mod weights;
 
-use nalgebra::{SMatrix, SVector};
-
 pub use crate::lsq::Termination;
 use crate::lsq::{LmConfig, minimise};
 use problem::{Block, Estimate, Layout, check_counts, counts, drop_weak_blocks, validate, widest};
 pub use problem::{
-    BundleConfig, BundleError, BundleProblem, GROUP_NAMES, Observation, ParameterGroups,
+    BundleConfig, BundleError, BundleProblem, CAMERA_PARAMETER_NAMES, CAMERA_PARAMETERS,
+    GROUP_NAMES, Observation, ParameterGroups,
 };
 use report::Adjusted;
 pub use report::{BundleReport, BundleSolution, CameraReport, IterationReport};
 use round::Round;
 use schur::camera_covariance;
 use weights::{median, residuals_px};
-
-/// Unknowns per camera: 6 pose + 10 interior.
-pub const CAMERA_PARAMETERS: usize = 16;
-
-/// Names of a camera's unknowns, in their order.
-pub const CAMERA_PARAMETER_NAMES: [&str; CAMERA_PARAMETERS] = [
-    "rx", "ry", "rz", "tx", "ty", "tz", "c", "u0", "v0", "k1", "k2", "k3", "p1", "p2", "b1", "b2",
-];
-
-/// A camera's full parameter vector (all 16, fixed ones zero in a step).
-type CameraVector = SVector<f64, CAMERA_PARAMETERS>;
-type BlockMatrix = SMatrix<f64, 6, 6>;
-type BlockVector = SVector<f64, 6>;
 
 /// Adjusts `problem`; `progress` hears of every iteration.
 ///

@@ -4,9 +4,8 @@
 
 use nalgebra::{DMatrix, Point3, SMatrix, SVector, Vector3};
 
-use super::problem::{Block, Estimate, Layout};
+use super::problem::{Block, BlockMatrix, BlockVector, BundleProblem, Estimate, Layout};
 use super::weights::Weights;
-use super::{BlockMatrix, BlockVector, BundleProblem};
 use crate::camera::Camera;
 
 /// The linearised system at the current estimate, `P` unknowns per camera.

@@ -2,11 +2,23 @@
 //! settings — and its checks; the point blocks and the layout of the
 //! unknowns that the normal equations are built on.
 
-use nalgebra::{Point2, Point3};
+use nalgebra::{Point2, Point3, SMatrix, SVector};
 use thiserror::Error;
 
-use super::CAMERA_PARAMETERS;
 use crate::camera::Camera;
+
+/// Unknowns per camera: 6 pose + 10 interior.
+pub const CAMERA_PARAMETERS: usize = 16;
+
+/// Names of a camera's unknowns, in their order.
+pub const CAMERA_PARAMETER_NAMES: [&str; CAMERA_PARAMETERS] = [
+    "rx", "ry", "rz", "tx", "ty", "tz", "c", "u0", "v0", "k1", "k2", "k3", "p1", "p2", "b1", "b2",
+];
+
+/// A camera's full parameter vector (all 16, fixed ones zero in a step).
+pub(super) type CameraVector = SVector<f64, CAMERA_PARAMETERS>;
+pub(super) type BlockMatrix = SMatrix<f64, 6, 6>;
+pub(super) type BlockVector = SVector<f64, 6>;
 
 /// One image observation: camera `camera` sees point `point` at `uv_px`.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -2,10 +2,10 @@
 
 use nalgebra::{DMatrix, Point3, Vector2};
 
-use super::problem::{Block, Estimate, Layout};
+use super::problem::{Block, BundleConfig, BundleProblem, CAMERA_PARAMETERS, Estimate, Layout};
 use super::weights::{Residuals, Weights, image_rms_px};
-use super::{BundleConfig, BundleProblem, CAMERA_PARAMETERS, Termination};
 use crate::camera::Camera;
+use crate::lsq::Termination;
 
 /// One iteration, as handed to the progress callback.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -137,7 +137,7 @@ impl Adjusted {
             &a_priori,
         )
         .cost(&a_priori);
-        let (scalar_observations, unknowns) = super::counts(blocks, active, masks);
+        let (scalar_observations, unknowns) = super::problem::counts(blocks, active, masks);
         let redundancy = scalar_observations.saturating_sub(unknowns).max(1);
         let sigma0 = (cost / redundancy as f64).sqrt();
         let cameras = (0..problem.cameras.len())

@@ -8,10 +8,10 @@ use nalgebra::Dyn;
 use nalgebra::linalg::Cholesky;
 
 use super::normals::{Normals, gradient, linearise};
-use super::problem::{Block, Estimate, Layout};
+use super::problem::{Block, BundleConfig, BundleProblem, Estimate, Layout};
+use super::report::IterationReport;
 use super::schur::{Factored, apply_step, solve_held, solve_step};
 use super::weights::{Residuals, Weights};
-use super::{BundleConfig, BundleProblem, IterationReport};
 use crate::lsq::damping::TRUSTED_CONTRACTION;
 use crate::lsq::{Iteration, Problem, Taken};
 

@@ -5,8 +5,7 @@
 use nalgebra::{DMatrix, DVector, SMatrix, SVector, UnitQuaternion, Vector3};
 
 use super::normals::Normals;
-use super::problem::{Block, Estimate, Layout};
-use super::{BlockMatrix, BlockVector, CameraVector};
+use super::problem::{Block, BlockMatrix, BlockVector, CameraVector, Estimate, Layout};
 use crate::camera::Interior;
 
 /// A step of the unknowns: per camera, per block.

@@ -6,6 +6,7 @@ use rand::{Rng, SeedableRng, rngs::SmallRng};
 use wasm_bindgen_test::wasm_bindgen_test as test;
 
 use super::normals::{bar_length_with_jacobian, gradient, linearise};
+use super::problem::BlockMatrix;
 use super::schur::{cholesky_factor_inverse, solve_held, solve_step};
 use super::weights::{Residuals, Weights};
 use super::*;

@@ -4,8 +4,7 @@
 
 use nalgebra::{Matrix2, Vector2};
 
-use super::problem::{Block, Estimate, Observation};
-use super::{BundleConfig, BundleProblem};
+use super::problem::{Block, BundleConfig, BundleProblem, Estimate, Observation};
 use crate::camera::Camera;
 use crate::lsq::robust::Loss;
 

@@ -4,7 +4,7 @@
 
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 
-use super::{BarObservations, CalibrateError, ImageSize};
+use super::input::{BarObservations, CalibrateError, ImageSize};
 use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::intersect::{Ray, intersect};
 use crate::orient::{homography_dlt, sampson_px2};

@@ -8,8 +8,8 @@ use nalgebra::Point2;
 
 use super::frames::{UsableFrame, reprojection_px};
 use super::initial;
+use super::input::{BarObservations, CalibrateConfig, CalibrateError};
 use super::report::UsedObservations;
-use super::{BarObservations, CalibrateConfig, CalibrateError};
 use crate::bundle::{BundleProblem, BundleReport, Observation, ParameterGroups};
 use crate::camera::Camera;
 
@@ -23,9 +23,6 @@ pub(super) const LEFT_OUT_THRESHOLDS: f64 = 20.0;
 /// The residuals' robust σ replaces the a-priori one when it is this much
 /// larger.
 pub(super) const SIGMA_UPDATE_RATIO: f64 = 1.2;
-/// A wand position whose free length is this many of its σ from the wand's
-/// length is dropped.
-pub const BAR_OUTLIER_SIGMAS: f64 = 5.0;
 /// A radial distortion less certain than this (`σ k₁`, dimensionless) is not
 /// determined by the data.
 pub(super) const WEAK_K1_SIGMA: f64 = 0.03;

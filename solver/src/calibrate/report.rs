@@ -6,8 +6,9 @@ use std::fmt::Write as _;
 
 use nalgebra::{Point2, Point3, Vector3};
 
-use super::problem::BAR_OUTLIER_SIGMAS;
-use super::{BarObservations, initial};
+use super::initial;
+use super::input::BarObservations;
+
 use crate::bundle::{self, BundleProblem, BundleReport, BundleSolution};
 use crate::camera::Camera;
 use crate::intersect::{Ray, intersect};
@@ -672,3 +673,7 @@ pub(super) const WEAK_COVERAGE: f64 = 0.5;
 pub(super) const WEAK_PRINCIPAL_DISTANCE: f64 = 0.005;
 /// A bar spread above this fraction of its length is suspicious.
 pub(super) const WEAK_BAR_SPREAD: f64 = 0.002;
+
+/// A wand position whose free length is this many of its σ from the wand's
+/// length is dropped.
+pub const BAR_OUTLIER_SIGMAS: f64 = 5.0;

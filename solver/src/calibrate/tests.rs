@@ -1,6 +1,6 @@
 //! Tests of the calibration.
 
-use nalgebra::Vector3;
+use nalgebra::{Point2, Vector3};
 use rand_distr::{Distribution, Normal};
 #[cfg(target_arch = "wasm32")]
 use wasm_bindgen_test::wasm_bindgen_test as test;

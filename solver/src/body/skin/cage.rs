@@ -4,7 +4,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use super::{MAX_RAY_M, RAY_STEP_M, SkinError, Unit};
+use super::config::{MAX_RAY_M, RAY_STEP_M, SkinError, Unit};
 use crate::body::metaballs::{MetaballBody, THRESHOLD, bisect};
 use crate::body::{BodyModel, Kinematics};
 

@@ -45,126 +45,27 @@
 //! against each other ([`super::contact`]).
 
 mod cage;
+mod config;
 mod refine;
 mod subdivision;
 mod weights;
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use thiserror::Error;
 
+pub use super::INFLUENCES;
 use super::contact::{HingeContact, SideContact};
 use super::metaballs::MetaballBody;
 use super::untangle::{FrameOffsets, Untangle, Untangled};
 use super::{BodyModel, Kinematics};
 use cage::{Cage, arm, leg, trunk};
+use config::CELL_M;
+pub use config::{SkinConfig, SkinError};
 pub use refine::{Deviation, FACE_TOLERANCE_M, SNAP_TOLERANCE_M, face_deviation};
 use refine::{
     MAX_FAR_SHARE, MAX_REFINE_ROUNDS, deviation, far_faces, snap_without_crossings, split_edges,
 };
 use subdivision::tessellate;
 use weights::{is_limb_joint, skin_weights};
-
-/// What can go wrong building the skin.
-#[derive(Debug, Error, PartialEq)]
-pub enum SkinError {
-    /// A joint the construction needs is missing from the model.
-    #[error("the body model has no joint named {0}")]
-    MissingJoint(String),
-    /// A cross-section's centre lies outside the skin (a bone too thin for
-    /// its metaballs, or a shape far from human).
-    #[error("the cross-section of {joint} at {centre:?} starts outside the skin (F = {field:.3})")]
-    OutsideSkin {
-        /// The joint of the part.
-        joint: String,
-        /// The centre, world metres (bind pose).
-        centre: [f64; 3],
-        /// The field there.
-        field: f64,
-    },
-    /// A ray never left the skin.
-    #[error("a ray of {joint} does not leave the skin within {0} m", MAX_RAY_M)]
-    RayDoesNotExit {
-        /// The joint of the part.
-        joint: String,
-    },
-}
-
-/// Unit vectors without NaN: a zero vector (which the construction never
-/// makes) becomes `z`.
-trait Unit {
-    fn unit(self) -> Vector3<f64>;
-}
-
-impl Unit for Vector3<f64> {
-    fn unit(self) -> Vector3<f64> {
-        self.try_normalize(1e-12).unwrap_or_else(Vector3::z)
-    }
-}
-
-/// Farthest a sample may lie from its cross-section's centre, metres.
-const MAX_RAY_M: f64 = 0.6;
-/// Ray marching step before bisection, metres.
-const RAY_STEP_M: f64 = 0.002;
-
-/// How finely the skin is built.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SkinConfig {
-    /// Catmull–Clark levels: 2 gives about 28 000 triangles, 1 about 7 000.
-    pub subdivision_levels: usize,
-    /// Iterations of the interpolation of the samples.
-    pub interpolation_iterations: usize,
-    /// How far the skin weights are blended across the mesh, metres: the
-    /// joints' densities are smoothed by Laplacian passes, as many as make a
-    /// diffusion this wide on the mesh's edges (`(d / ℓ)²` passes for mean
-    /// edge `ℓ`), so that the blend is the same at every subdivision level.
-    /// Wider blends bend joints more softly (the knee's and the shoulder's
-    /// skin then cross itself less when they bend far) at the price of
-    /// volume.
-    pub weight_blend_m: f64,
-    /// The blend on the limbs (the skin that moves mostly with the thighs,
-    /// shanks, feet, upper arms, forearms and hands), metres: the knee and
-    /// the elbow bend far over a thin limb and want a wider blend than the
-    /// trunk, whose wide blends pull the belly and the back through each
-    /// other. Vertices between trunk and limb mix the two blends in the
-    /// share of their limb weight.
-    pub limb_weight_blend_m: f64,
-    /// Whether the tessellated vertices are finally brought within
-    /// [`SNAP_TOLERANCE_M`] of the implicit surface along the field's
-    /// gradient: the B-spline surface interpolates the samples but strays up
-    /// to centimetres between sparse rings (the shoulders). Where moving
-    /// would make the skin cross itself (gradient lines converge in concave
-    /// corners, the front of the neck), the vertices move less, or stay on
-    /// the B-spline surface.
-    pub snap_to_skin: bool,
-    /// Whether, after the snap, the faces whose centres still lie farther
-    /// than [`FACE_TOLERANCE_M`] from the implicit surface have their long
-    /// edges split and the new vertices snapped, up to four rounds. Such
-    /// faces are slivers over the shoulders' curve, from the neck to the
-    /// arm, and faces bridging the armpits' creases, between vertices on
-    /// the skin: on the CMU walk's body 0.3 % of the faces, up to 24 mm
-    /// off, all within 8.3 mm after three rounds, for 1.5 % more triangles
-    /// and about half as much build time again. The armpits' new vertices
-    /// sit in the creases, which linear blend skinning folds when the arms
-    /// come down: the untangling ([`super::untangle`]) takes those apart.
-    /// Edges under 1 cm are not split, and a body with far faces everywhere
-    /// (over 1 %: lumpy metaballs) is not refined.
-    pub refine_far_faces: bool,
-}
-
-impl Default for SkinConfig {
-    fn default() -> Self {
-        Self {
-            subdivision_levels: 2,
-            interpolation_iterations: 3,
-            weight_blend_m: 0.12,
-            limb_weight_blend_m: 0.16,
-            snap_to_skin: true,
-            refine_far_faces: true,
-        }
-    }
-}
-
-pub use super::INFLUENCES;
 
 /// The tessellated skin, bound to the skeleton.
 #[derive(Clone, Debug, PartialEq)]
@@ -417,9 +318,6 @@ impl SkinMesh {
         out
     }
 }
-
-/// Grid cell of the self-intersection search, metres.
-const CELL_M: f64 = 0.02;
 
 /// The standard body's skin at `levels` of subdivision, for tests: built
 /// once per level and handed out as copies (several tests share a level,

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 
 use nalgebra::Point3;
 
-use super::CELL_M;
+use super::config::CELL_M;
 use crate::body::Kinematics;
 use crate::body::metaballs::{MetaballBody, THRESHOLD};
 

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use nalgebra::{Point3, Vector3};
 
-use super::SkinConfig;
+use super::config::SkinConfig;
 
 /// A polygon mesh for Catmull–Clark subdivision.
 #[derive(Clone, Debug)]

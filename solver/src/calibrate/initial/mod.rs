@@ -51,16 +51,18 @@ use nalgebra::{
 };
 use rand::rngs::SmallRng;
 
-use super::ImageSize;
 use super::frames::{
     Reconstructed, UsableFrame, camera_with, golden_section, is_planar, reprojection_px,
     triangulate_frames,
 };
+use super::input::ImageSize;
 use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::orient::{
     decompose_essential, fundamental_eight_point, intrinsic_matrix, sampson_px2,
     triangulate_normalised,
 };
+pub(super) use ransac::PairFailure;
+use ransac::Pixels;
 use ransac::{Correspondences, Estimator, Item, PairFailures, PairItems, RansacFit, ransac};
 use resection::{refine_pose, resected_camera, robust_triangulation};
 
@@ -70,12 +72,6 @@ pub(super) const MIN_PAIR_CORRESPONDENCES: usize = 16;
 const MIN_RESECTION_POINTS: usize = 12;
 /// Smallest median angle between a starting pair's rays, radians (1°).
 pub(super) const MIN_PARALLAX_RAD: f64 = 0.017_453_292_519_943_295;
-/// RANSAC's confidence that one sample was all inliers.
-const RANSAC_CONFIDENCE: f64 = 0.999;
-/// Fewest RANSAC samples drawn whatever the inlier share.
-const MIN_RANSAC_SAMPLES: usize = 8;
-/// A model this share of the correspondences fit ends the sampling.
-const ENOUGH_INLIERS: f64 = 0.95;
 /// Without known interiors the distortion is not yet modelled: it bends the
 /// epipolar lines by up to this fraction of the image diagonal (a `k₁` of
 /// 0.15 at a 0.75 normalised radius), so the thresholds are at least this.
@@ -123,17 +119,6 @@ pub(super) struct Initial {
     pub description: String,
 }
 
-/// Why a starting pair could not start the chain.
-pub(super) enum PairFailure {
-    /// Its points lie in one plane.
-    Planar,
-    /// It shares this many correspondences, fewer than
-    /// [`MIN_PAIR_CORRESPONDENCES`].
-    TooFew(usize),
-    /// Anything else, in words.
-    Other(String),
-}
-
 /// The chain of the module documentation: from the best starting pair that
 /// works, every camera; per starting pair tried and failed, its names and
 /// why.
@@ -147,9 +132,6 @@ pub(super) fn initialise(setup: &Setup<'_>, rng: &mut SmallRng) -> Result<Initia
     }
     Err(failures)
 }
-
-/// The observed image positions of one camera in one correspondence.
-type Pixels = Point2<f64>;
 
 impl Setup<'_> {
     fn camera_count(&self) -> usize {

@@ -6,8 +6,6 @@
 use nalgebra::{Point2, Point3};
 use rand::{Rng, rngs::SmallRng};
 
-use super::{ENOUGH_INLIERS, MIN_RANSAC_SAMPLES, PairFailure, Pixels, RANSAC_CONFIDENCE};
-
 /// One correspondence unit: a point, or a frame's two ends.
 #[derive(Clone, Copy, Debug)]
 pub(super) enum Item<P: Copy, Q: Copy> {
@@ -228,3 +226,26 @@ pub(super) fn ransac<P: Copy, Q: Copy, M>(
         inlier_pairs,
     })
 }
+
+/// RANSAC's confidence that one sample was all inliers.
+pub(super) const RANSAC_CONFIDENCE: f64 = 0.999;
+
+/// Fewest RANSAC samples drawn whatever the inlier share.
+pub(super) const MIN_RANSAC_SAMPLES: usize = 8;
+
+/// A model this share of the correspondences fit ends the sampling.
+pub(super) const ENOUGH_INLIERS: f64 = 0.95;
+
+/// Why a starting pair could not start the chain.
+pub enum PairFailure {
+    /// Its points lie in one plane.
+    Planar,
+    /// It shares this many correspondences, fewer than
+    /// [`MIN_PAIR_CORRESPONDENCES`].
+    TooFew(usize),
+    /// Anything else, in words.
+    Other(String),
+}
+
+/// The observed image positions of one camera in one correspondence.
+pub(super) type Pixels = Point2<f64>;

@@ -5,10 +5,9 @@ use nalgebra::{
     Isometry3, Point2, Point3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3,
 };
 
-use super::Pixels;
-use super::ransac::WorldMatches;
-use crate::calibrate::ImageSize;
+use super::ransac::{Pixels, WorldMatches};
 use crate::calibrate::frames::{camera_with, reprojection_px};
+use crate::calibrate::input::ImageSize;
 use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::intersect::{Ray, intersect};
 use crate::orient::{decompose_projection, resect_dlt};
