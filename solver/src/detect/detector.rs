@@ -4,7 +4,7 @@
 use nalgebra::Point2;
 
 use super::regions::{Highpass, RegionGrower, candidates_above};
-use super::{Field, Target};
+use super::target::{Field, Target};
 use crate::image::GrayImage;
 
 /// Settings of the default detector. Every field carries its unit.

@@ -8,7 +8,7 @@ use nalgebra::Point2;
 use thiserror::Error;
 
 use super::regions::{RegionGrower, RegionStats, candidates_above};
-use super::{Field, Target};
+use super::target::{Field, Target};
 use crate::image::GrayImage;
 
 /// OpenPTV's `targ_rec.par` settings for one camera.

@@ -44,7 +44,7 @@
 
 use nalgebra::{Matrix2, Point2, Vector2};
 
-use super::SilhouetteError;
+use super::foreground::SilhouetteError;
 use crate::image::{GrayImage, Mask};
 
 /// Settings of a snake. Every field carries its unit.

@@ -43,9 +43,8 @@ use nalgebra::{Point2, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 
+use super::random::SceneRng;
 use crate::camera::{Camera, Distortion, Interior, WorldFromCamera};
-
-use super::SceneRng;
 
 /// Settings of [`field_wand`]; units as named.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -6,7 +6,7 @@ use nalgebra::Point2;
 use rand::SeedableRng as _;
 use rand_distr::{Distribution as _, Normal};
 
-use super::SceneRng;
+use super::random::SceneRng;
 use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::image::GrayImage;
 

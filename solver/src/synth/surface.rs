@@ -29,7 +29,7 @@
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use rand::SeedableRng as _;
 
-use super::{Gaussian, SceneRng};
+use super::random::{Gaussian, SceneRng};
 use crate::body::BodyModel;
 use crate::body::surface::Spheroid;
 pub use crate::body::surface::{BodySurface, SurfaceHit};
