@@ -221,7 +221,7 @@ mod linux {
     use v4l::io::traits::CaptureStream as _;
     use v4l::video::Capture as _;
 
-    use super::{DeviceInfo, FormatInfo, PixelFormat, to_gray};
+    use crate::cameras::{DeviceInfo, FormatInfo, PixelFormat, to_gray};
 
     pub(super) fn list_devices() -> Vec<DeviceInfo> {
         let mut devices: Vec<DeviceInfo> = v4l::context::enum_devices()

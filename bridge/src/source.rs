@@ -424,7 +424,7 @@ fn run_synthetic(scene: &mut SyntheticScene, thread: SourceThread<'_>) {
 fn run_replay(capture: &Capture, thread: SourceThread<'_>) {
     let rate_hz = capture.header.frame_rate_hz;
     let rate_hz = if rate_hz.is_finite() && rate_hz > 0.0 {
-        rate_hz.clamp(crate::server::MIN_FRAME_RATE_HZ, 1000.0)
+        rate_hz.clamp(MIN_FRAME_RATE_HZ, 1000.0)
     } else {
         DEFAULT_REPLAY_RATE_HZ
     };
@@ -749,6 +749,10 @@ impl Drop for RunningSource {
         }
     }
 }
+
+/// The slowest frame rate a source runs at and a client may ask for,
+/// frames/s (one set every 100 s).
+pub const MIN_FRAME_RATE_HZ: f64 = 0.01;
 
 #[cfg(test)]
 mod tests {

@@ -12,11 +12,11 @@ use solver::wire::{
 };
 use tokio::sync::broadcast;
 
-use super::AppState;
 use super::operator::{OperatorCommand, run_command};
 use super::playback::{Playback, WatchRequest, advance, watch_request};
 use super::preferences::{ClientPreferences, min_interval_us};
 use super::reply::send_server_message;
+use super::state::AppState;
 use crate::access::Role;
 
 pub(super) async fn run_client(

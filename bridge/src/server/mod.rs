@@ -32,12 +32,13 @@ mod operator;
 mod playback;
 mod preferences;
 mod reply;
+mod state;
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use axum::Router;
@@ -52,9 +53,11 @@ use tower_http::services::ServeDir;
 use crate::access::{Access, Denied};
 use crate::products::ProductCache;
 use crate::recording::Library;
+pub use crate::source::MIN_FRAME_RATE_HZ;
 use crate::source::{RunningSource, SourceError, SourceKind};
 use client::run_client;
-use operator::RecorderControl;
+pub use state::ServerStats;
+use state::{AppState, RecorderControl};
 
 /// Largest WebSocket message the transport buffers before it gives up on the
 /// connection, bytes. Messages between
@@ -106,43 +109,6 @@ pub enum ServeError {
     /// The recording could not start.
     #[error("cannot record: {0}")]
     Recording(String),
-}
-
-/// Counters over all clients.
-#[derive(Debug, Default)]
-pub struct ServerStats {
-    /// Clients connected now.
-    pub clients: AtomicU64,
-    /// Frame sets sent, all clients together.
-    pub frame_sets_sent: AtomicU64,
-    /// Frame sets dropped from client queues, all clients together.
-    pub frame_sets_dropped: AtomicU64,
-    /// Client messages refused (malformed, unknown, oversized, text, or an
-    /// operator's command from a viewer).
-    pub messages_refused: AtomicU64,
-    /// Connections refused (no or a wrong token, cross-origin).
-    pub connections_refused: AtomicU64,
-}
-
-struct AppState {
-    /// The live source; replaced when an operator changes it.
-    sources: watch::Sender<Arc<RunningSource>>,
-    /// The source the bridge was started with.
-    home_source: SourceKind,
-    frame_rate_hz: f64,
-    /// Where recordings are listed and opened from.
-    library: Option<Library>,
-    products: ProductCache,
-    access: Access,
-    /// The port the bridge listens on (a loopback `Host` must name it).
-    port: u16,
-    recorder: Arc<RecorderControl>,
-    stats: Arc<ServerStats>,
-    /// Becomes `true` when the server shuts down, so clients get a close frame.
-    stopping: watch::Receiver<bool>,
-    /// Held by every task that holds the state; its receiver learns when the
-    /// last one is gone.
-    _alive: mpsc::Sender<()>,
 }
 
 /// A server that is accepting connections.
@@ -385,10 +351,6 @@ async fn serve_connection(
         }
     }
 }
-
-/// The slowest frame rate a source runs at and a client may ask for,
-/// frames/s (one set every 100 s).
-pub const MIN_FRAME_RATE_HZ: f64 = 0.01;
 
 /// How often the counters are logged.
 const COUNTER_LOG_INTERVAL: Duration = Duration::from_secs(10);

@@ -7,10 +7,9 @@ use std::sync::atomic::Ordering;
 
 use solver::wire::{ErrorCode, ServerMessage};
 
-use super::AppState;
 use super::reply::refusal;
+use super::state::AppState;
 use crate::access::Role;
-use crate::recorder::Recording;
 use crate::source::{RunningSource, SourceKind};
 
 /// Commands only operators may give.
@@ -111,74 +110,6 @@ fn change_source(state: &AppState, name: Option<&str>) -> anyhow::Result<()> {
     // The old source's thread stops when the last client lets go of it.
     drop(replaced);
     Ok(())
-}
-
-/// The recorder of a server: where recordings go and the running one.
-pub(super) struct RecorderControl {
-    pub(super) base: Option<PathBuf>,
-    pub(super) running: std::sync::Mutex<Option<Recording>>,
-}
-
-impl RecorderControl {
-    /// Starts a recording unless one runs.
-    pub(super) fn start(&self, source: &RunningSource) -> anyhow::Result<()> {
-        let Some(base) = &self.base else {
-            anyhow::bail!("no recordings directory");
-        };
-        let mut running = self
-            .running
-            .lock()
-            .map_err(|_| anyhow::anyhow!("the recorder's lock is poisoned"))?;
-        if running.is_some() {
-            return Ok(());
-        }
-        let (recording, feed) = Recording::start(
-            base,
-            source.frame_rate_hz,
-            source.cameras.clone(),
-            &source.calibration,
-        )?;
-        *source
-            .recorder
-            .lock()
-            .map_err(|_| anyhow::anyhow!("the source's recorder lock is poisoned"))? = Some(feed);
-        *running = Some(recording);
-        Ok(())
-    }
-
-    /// Stops the running recording, if any, once every queued set is
-    /// written; its final (sets written, lost, directory).
-    pub(super) fn stop(
-        &self,
-        source: &RunningSource,
-    ) -> anyhow::Result<Option<(u64, u64, PathBuf)>> {
-        // The source lets go of its feed first, so the writer's queue ends.
-        if let Ok(mut feed) = source.recorder.lock() {
-            feed.take();
-        }
-        let Some(recording) = self.running.lock().ok().and_then(|mut r| r.take()) else {
-            return Ok(None);
-        };
-        let (counters, dir) = (Arc::clone(&recording.counters), recording.dir.clone());
-        recording.finish()?;
-        Ok(Some((
-            counters.written.load(Ordering::Relaxed),
-            counters.lost.load(Ordering::Relaxed),
-            dir,
-        )))
-    }
-
-    /// (frame sets written, lost, directory) of the running recording.
-    pub(super) fn account(&self) -> Option<(u64, u64, PathBuf)> {
-        let running = self.running.lock().ok()?;
-        running.as_ref().map(|r| {
-            (
-                r.counters.written.load(Ordering::Relaxed),
-                r.counters.lost.load(Ordering::Relaxed),
-                r.dir.clone(),
-            )
-        })
-    }
 }
 
 /// A [`ServerMessage::RecordingStatus`] from a recording's account.

@@ -13,9 +13,9 @@ use solver::wire::{
     CameraImage, ErrorCode, FrameSet, ImageDelivery, PlaybackCommand, ServerMessage,
 };
 
-use super::AppState;
 use super::preferences::ClientPreferences;
 use super::reply::{refusal, send_server_message};
+use super::state::AppState;
 use crate::recording::{Capture, Library};
 
 /// A client's own playback of a recording.

@@ -3,8 +3,8 @@
 
 use solver::wire::ImageDelivery;
 
-use super::MIN_FRAME_RATE_HZ;
 use crate::products::Product;
+use crate::source::MIN_FRAME_RATE_HZ;
 
 /// The least interval between the sets a client that asked for at most
 /// `max_frame_rate_hz` gets, microseconds (0: every set). A rate below the
