@@ -95,7 +95,12 @@ fn a_rendered_bar_sequence_calibrates_the_rig() -> anyhow::Result<()> {
             assert!((u - v).norm() < 1e-6, "{}: {u} vs {v}", path.display());
         }
     }
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
+    let report_text = std::fs::read_to_string(&report)?;
+    // The report reads back through its one definition.
+    let parsed = solver::formats::calibration_report::CalibrationReportFile::parse(&report_text)?;
+    assert_eq!(parsed.cameras.len(), written.cameras.len());
+    assert_eq!(parsed.termination, "Converged");
+    let report: serde_json::Value = serde_json::from_str(&report_text)?;
     assert_eq!(report["format"], "bodycap-calibration-report");
     assert!(
         report["cameras"][1]["sigmas"]["c"]

@@ -796,6 +796,42 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
+/// A calibration's `report.json` (`solver::formats::calibration_report`).
+#[test]
+fn calibration_report() {
+    use solver::formats::calibration_report::{
+        CalibrationReportFile, CameraReportFile, FORMAT, VERSION,
+    };
+    let seed = CalibrationReportFile {
+        format: FORMAT.into(),
+        version: VERSION,
+        initialisation: "relative orientation of left and right".into(),
+        frames_used: 480,
+        frames_skipped: 20,
+        iterations: 6,
+        termination: "Converged".into(),
+        sigma0: 1.01,
+        bar_mean_m: 0.5,
+        bar_spread_m: 3e-4,
+        cameras: vec![CameraReportFile {
+            name: "left".into(),
+            frames: 470,
+            rms_px: 0.07,
+            coverage: 0.62,
+            rejected: 2,
+            sigmas: [("rx".to_owned(), 1e-4), ("c".to_owned(), 0.3)].into(),
+        }],
+        rejected_observations: vec![17],
+        dropped_bars: Vec::new(),
+        warnings: vec!["weak coverage".into()],
+    }
+    .to_json()
+    .unwrap_or_else(|e| panic!("{e}"));
+    fuzz("calibration-report", &[seed.into_bytes()], |_, bytes| {
+        CalibrationReportFile::parse(&text(bytes)).is_ok()
+    });
+}
+
 #[test]
 fn images() {
     fuzz("images", &image_seeds(), |_, bytes| {

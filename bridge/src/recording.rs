@@ -1,14 +1,6 @@
-//! The capture (recording) format, version 1: a directory.
-//!
-//! ```text
-//! CAPTURE/
-//!   capture.json     {"format": "bodycap-capture", "version": 1,
-//!                     "frame_rate_hz": 25.0,
-//!                     "cameras": [{"name": "left", "width_px": 768, "height_px": 576}, …]}
-//!   frames.jsonl     one line per frame set, appended as it is written:
-//!                    {"sequence": 0, "capture_time_us": 0, "images": ["cam1/000000.png", …]}
-//!   cam1/000000.png  8-bit grey PNG, one folder per camera (1-based, capture order)
-//! ```
+//! Capture directories written and read: the format is
+//! [`solver::formats::capture`] (`capture.json`, `frames.jsonl` and one
+//! folder of PNGs per camera); this module does the files.
 //!
 //! `capture.json` is written first, each frame set's images before its line,
 //! so a capture cut short (a crash, a full disk) keeps every frame set whose
@@ -18,81 +10,30 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail};
-use serde::{Deserialize, Serialize};
 use solver::GrayImage;
 
 use crate::image_io::{read_gray8, write_png};
 
-/// The `format` field of `capture.json`.
-pub const FORMAT: &str = "bodycap-capture";
-/// The version written and read.
-pub const VERSION: u32 = 1;
+pub use solver::formats::capture::{CaptureCamera, CaptureHeader, FORMAT, FrameRecord, VERSION};
 
-/// One camera of a capture.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CaptureCamera {
-    /// Name ("left").
-    pub name: String,
-    /// Image width, pixels.
-    pub width_px: u32,
-    /// Image height, pixels.
-    pub height_px: u32,
-}
-
-impl CaptureCamera {
-    /// Reads an 8-bit grey image of this camera, which must have its size.
-    pub fn read_image(&self, path: &Path) -> anyhow::Result<GrayImage> {
-        let image = read_gray8(path)?;
-        if (image.width(), image.height()) != (self.width_px, self.height_px) {
-            bail!(
-                "{}: {}×{} px, but camera {} is {}×{}",
-                path.display(),
-                image.width(),
-                image.height(),
-                self.name,
-                self.width_px,
-                self.height_px
-            );
-        }
-        Ok(image)
+/// Reads an 8-bit grey image of `camera`, which must have its size.
+///
+/// # Errors
+/// An image that cannot be read, or of another size.
+pub fn read_camera_image(camera: &CaptureCamera, path: &Path) -> anyhow::Result<GrayImage> {
+    let image = read_gray8(path)?;
+    if (image.width(), image.height()) != (camera.width_px, camera.height_px) {
+        bail!(
+            "{}: {}×{} px, but camera {} is {}×{}",
+            path.display(),
+            image.width(),
+            image.height(),
+            camera.name,
+            camera.width_px,
+            camera.height_px
+        );
     }
-}
-
-impl From<&solver::camera::Camera> for CaptureCamera {
-    fn from(camera: &solver::camera::Camera) -> Self {
-        Self {
-            name: camera.name.clone(),
-            width_px: camera.width_px,
-            height_px: camera.height_px,
-        }
-    }
-}
-
-/// `capture.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CaptureHeader {
-    /// Always [`FORMAT`].
-    pub format: String,
-    /// Always [`VERSION`].
-    pub version: u32,
-    /// Nominal frame rate, frames per second.
-    pub frame_rate_hz: f64,
-    /// The cameras, in capture order.
-    pub cameras: Vec<CaptureCamera>,
-}
-
-/// One line of `frames.jsonl`.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FrameRecord {
-    /// Frame set number from the source.
-    pub sequence: u64,
-    /// Capture time, microseconds since the capture started.
-    pub capture_time_us: u64,
-    /// Image paths relative to the capture directory, in camera order.
-    pub images: Vec<String>,
+    Ok(image)
 }
 
 /// Writes a capture directory.
@@ -174,12 +115,7 @@ impl CaptureWriter {
             std::fs::create_dir_all(&folder)
                 .with_context(|| format!("cannot create {}", folder.display()))?;
         }
-        let header = CaptureHeader {
-            format: FORMAT.into(),
-            version: VERSION,
-            frame_rate_hz,
-            cameras,
-        };
+        let header = CaptureHeader::new(frame_rate_hz, cameras);
         std::fs::write(
             dir.join("capture.json"),
             serde_json::to_string_pretty(&header)?,
@@ -314,16 +250,8 @@ impl Capture {
                 dir.display()
             )
         })?;
-        let header: CaptureHeader = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a bodycap capture header", header_path.display()))?;
-        if header.format != FORMAT || header.version != VERSION {
-            bail!(
-                "{}: {} version {}; this build reads {FORMAT} version {VERSION}",
-                header_path.display(),
-                header.format,
-                header.version
-            );
-        }
+        let header = CaptureHeader::parse(&text)
+            .with_context(|| format!("{}: cannot open the capture", header_path.display()))?;
         let index_path = dir.join("frames.jsonl");
         let index = std::fs::read_to_string(&index_path)
             .with_context(|| format!("cannot read {}", index_path.display()))?;
@@ -333,15 +261,7 @@ impl Capture {
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())
         {
-            match serde_json::from_str::<FrameRecord>(line) {
-                Ok(record) if record.images.len() != header.cameras.len() => skipped.push((
-                    number + 1,
-                    format!(
-                        "{} images for {} cameras",
-                        record.images.len(),
-                        header.cameras.len()
-                    ),
-                )),
+            match FrameRecord::parse_line(line, header.cameras.len()) {
                 Ok(record) => match record.images.iter().find_map(|name| inside(name).err()) {
                     Some(reason) => skipped.push((number + 1, reason)),
                     None => frames.push(record),
@@ -366,7 +286,7 @@ impl Capture {
         let record = self.frames.get(index).context("frame index out of range")?;
         let mut images = Vec::with_capacity(record.images.len());
         for (name, camera) in record.images.iter().zip(&self.header.cameras) {
-            images.push(camera.read_image(&self.confined(name)?)?);
+            images.push(read_camera_image(camera, &self.confined(name)?)?);
         }
         Ok(images)
     }

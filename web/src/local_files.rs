@@ -345,36 +345,40 @@ async fn text_of(file: &File) -> Result<String, String> {
 
 /// What a JSON file among the opened ones is.
 enum JsonFile {
-    /// `capture.json`, with its frame rate if it gives one.
-    Capture(Option<f64>),
+    /// `capture.json`, with its frame rate, frames/s.
+    Capture(f64),
     /// A calibration's cameras.
     Calibration(Vec<Camera>),
     /// Something else (`truth.json`, say).
     Other,
 }
 
-/// Reads the JSON file at `path`, of text `text`.
+/// The fields that tell the JSON files apart.
+#[derive(serde::Deserialize)]
+struct JsonKind {
+    format: Option<String>,
+    cameras: Option<serde::de::IgnoredAny>,
+}
+
+/// Reads the JSON file at `path`, of text `text`: a capture header
+/// ([`solver::formats::capture`]), a calibration ([`solver::rig`]), or
+/// something else.
 fn read_json(path: &str, text: &str) -> Result<JsonFile, String> {
-    let value: serde_json::Value =
+    let kind: JsonKind =
         serde_json::from_str(text).map_err(|e| format!("{path}: not JSON: {e}"))?;
-    Ok(
-        match value.get("format").and_then(serde_json::Value::as_str) {
-            Some("bodycap-capture") => JsonFile::Capture(
-                value
-                    .get("frame_rate_hz")
-                    .and_then(serde_json::Value::as_f64)
-                    .filter(|r| *r > 0.0 && r.is_finite()),
-            ),
-            _ if value.get("cameras").is_some() && !path.ends_with("truth.json") => {
-                JsonFile::Calibration(
-                    solver::rig::Rig::from_json(text)
-                        .map_err(|e| format!("{path}: not a calibration: {e}"))?
-                        .cameras,
-                )
-            }
-            _ => JsonFile::Other,
-        },
-    )
+    Ok(match kind.format.as_deref() {
+        Some(solver::formats::capture::FORMAT) => JsonFile::Capture(
+            solver::formats::capture::CaptureHeader::parse(text)
+                .map_err(|e| format!("{path}: {e}"))?
+                .frame_rate_hz,
+        ),
+        _ if kind.cameras.is_some() && !path.ends_with("truth.json") => JsonFile::Calibration(
+            solver::rig::Rig::from_json(text)
+                .map_err(|e| format!("{path}: not a calibration: {e}"))?
+                .cameras,
+        ),
+        _ => JsonFile::Other,
+    })
 }
 
 /// Groups `files` into a sequence (see the module doc), reading the
@@ -405,8 +409,7 @@ pub async fn open(files: Vec<File>, default_rate_hz: f64) -> Result<LocalSequenc
             continue;
         }
         match read_json(&path, &text_of(&file).await?)? {
-            JsonFile::Capture(Some(rate)) => frame_rate_hz = Some(rate),
-            JsonFile::Capture(None) => {}
+            JsonFile::Capture(rate) => frame_rate_hz = Some(rate),
             JsonFile::Calibration(cameras) => rig = Some(cameras),
             JsonFile::Other => ignored.push(path),
         }

@@ -27,12 +27,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail};
-use serde::Serialize;
-use solver::bundle::{BundleConfig, CAMERA_PARAMETER_NAMES, ParameterGroups};
+use solver::bundle::{BundleConfig, ParameterGroups};
 use solver::calibrate::{
     BarObservations, CalibrateConfig, Calibration, ImageSize, WorldFrame, calibrate,
 };
 use solver::camera::Point2;
+use solver::formats::calibration_report::CalibrationReportFile;
 use solver::pipeline::BarDetector;
 use solver::rig::Rig;
 use solver::wand_files;
@@ -179,11 +179,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<Calibration> {
     }
     eprint!("{}", calibration.report_text(args.bar_length));
     if let Some(path) = &args.report {
-        std::fs::write(
-            path,
-            serde_json::to_string_pretty(&ReportFile::new(&calibration))?,
-        )
-        .with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(path, CalibrationReportFile::new(&calibration).to_json()?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     eprintln!("calibrate: wrote {}", args.out.display());
     Ok(calibration)
@@ -276,74 +273,6 @@ fn config_for(
         world,
         ..CalibrateConfig::default()
     })
-}
-
-/// The report as JSON.
-#[derive(Serialize)]
-struct ReportFile {
-    format: &'static str,
-    version: u32,
-    initialisation: String,
-    frames_used: usize,
-    frames_skipped: usize,
-    iterations: usize,
-    termination: String,
-    sigma0: f64,
-    bar_mean_m: f64,
-    bar_spread_m: f64,
-    cameras: Vec<CameraReportFile>,
-    rejected_observations: Vec<usize>,
-    dropped_bars: Vec<usize>,
-    warnings: Vec<String>,
-}
-
-#[derive(Serialize)]
-struct CameraReportFile {
-    name: String,
-    frames: usize,
-    rms_px: f64,
-    coverage: f64,
-    rejected: usize,
-    /// Standard deviations by parameter name (held ones left out).
-    sigmas: std::collections::BTreeMap<&'static str, f64>,
-}
-
-impl ReportFile {
-    fn new(calibration: &Calibration) -> Self {
-        let report = &calibration.report;
-        Self {
-            format: "bodycap-calibration-report",
-            version: 1,
-            initialisation: report.initialisation.clone(),
-            frames_used: report.frames_used,
-            frames_skipped: report.frames_skipped,
-            iterations: report.bundle.iterations,
-            termination: format!("{:?}", report.bundle.termination),
-            sigma0: report.bundle.sigma0,
-            bar_mean_m: report.bar_mean_m,
-            bar_spread_m: report.bar_spread_m,
-            cameras: report
-                .cameras
-                .iter()
-                .zip(&report.bundle.cameras)
-                .map(|(quality, bundle)| CameraReportFile {
-                    name: quality.name.clone(),
-                    frames: quality.frames,
-                    rms_px: quality.rms_px,
-                    coverage: quality.coverage,
-                    rejected: quality.rejected,
-                    sigmas: CAMERA_PARAMETER_NAMES
-                        .iter()
-                        .zip(&bundle.sigmas)
-                        .filter_map(|(name, sigma)| Some((*name, (*sigma)?)))
-                        .collect(),
-                })
-                .collect(),
-            rejected_observations: report.bundle.rejected_observations.clone(),
-            dropped_bars: report.bundle.dropped_bars.clone(),
-            warnings: report.warnings.clone(),
-        }
-    }
 }
 
 /// Detects every frame set of a capture; views with exactly two targets are

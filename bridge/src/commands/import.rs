@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, bail};
 
 use crate::image_io::read_gray8;
-use crate::recording::{CaptureCamera, CaptureWriter};
+use crate::recording::{CaptureCamera, CaptureWriter, read_camera_image};
 
 /// Arguments of `bodycap import`.
 #[derive(Clone, Debug, clap::Args)]
@@ -136,7 +136,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<ImportSummary> {
     for (sequence, frame) in complete.iter().enumerate() {
         let mut images = Vec::with_capacity(layout.len());
         for (files, camera) in layout.iter().zip(&cameras) {
-            images.push(camera.read_image(&files[frame])?);
+            images.push(read_camera_image(camera, &files[frame])?);
         }
         let time_us = (sequence as f64 * 1e6 / args.fps).round() as u64;
         writer.append(sequence as u64, time_us, &images)?;

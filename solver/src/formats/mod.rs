@@ -4,6 +4,8 @@
 //!
 //! | module | file |
 //! |---|---|
+//! | [`calibration_report`] | `report.json` of a calibration: per camera residuals, coverage and precision, the warnings (`bodycap calibrate --report`, the page) |
+//! | [`capture`] | a capture directory's `capture.json` and `frames.jsonl` (the bridge's recordings; `bodycap`, the page) |
 //! | [`points`] | `points.json`: the 3-D points of every frame set, with their precision and targets (`bodycap reconstruct`, the page) |
 //! | [`trajectories`] | `trajectories.json`: anonymous 3-D trajectories (`bodycap reconstruct`, the page; read by `bodycap fit`) |
 //!
@@ -11,6 +13,8 @@
 //! [`crate::c3d`], [`crate::bvh`], [`crate::rig_formats`],
 //! [`crate::wand_files`].
 
+pub mod calibration_report;
+pub mod capture;
 pub mod points;
 pub mod trajectories;
 

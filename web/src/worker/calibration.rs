@@ -141,6 +141,9 @@ pub(super) fn calibrated(
         )
         .ok()
         .map(|(text, _)| text),
+        report_json: solver::formats::calibration_report::CalibrationReportFile::new(calibration)
+            .to_json()
+            .map_err(|e| e.to_string())?,
         cameras: report
             .cameras
             .iter()

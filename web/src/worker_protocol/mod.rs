@@ -293,6 +293,9 @@ pub struct Calibrated {
     pub rig_toml: String,
     /// The DLT coefficients (DLTdv's layout), where every camera has them.
     pub rig_dlt_csv: Option<String>,
+    /// The report file, as `bodycap calibrate --report` writes it
+    /// ([`solver::formats::calibration_report`]).
+    pub report_json: String,
     /// Per camera.
     pub cameras: Vec<CameraFigures>,
     /// The bar's length, mm.

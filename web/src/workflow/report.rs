@@ -169,8 +169,14 @@ impl Workflow {
     }
 
     /// The calibration's downloads: the rig as JSON, TOML and (where
-    /// defined) DLT coefficients.
+    /// defined) DLT coefficients, and its report file.
     fn add_calibration_downloads(&mut self, calibrated: &Calibrated) {
+        self.downloads.add_text(
+            "download-calibration-report",
+            "report.json",
+            "application/json",
+            &calibrated.report_json,
+        );
         self.downloads.add_text(
             "download-calibration-json",
             "calibration.json",
