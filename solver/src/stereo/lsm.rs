@@ -22,9 +22,6 @@
 //!
 //! of the model's derivative (the residual's is their negative).
 //!
-//! ```text
-//! ```
-//!
 //! `s₀` is the disparity at the window's centre itself, not its average
 //! over the window (which a curved limb biases towards the far side). Its
 //! standard deviation is the adjustment's own,
@@ -454,4 +451,207 @@ fn correlation_of(moments: &[f64; 5], n: f64) -> Option<f64> {
     let cov = slr - sl * sr / n;
     let (vl, vr) = (sll - sl * sl / n, srr - sr * sr / n);
     (vl > 0.0 && vr > 0.0).then(|| cov / (vl * vr).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    #[cfg(target_arch = "wasm32")]
+    use wasm_bindgen_test::wasm_bindgen_test as test;
+
+    use nalgebra::{DMatrix, DVector};
+
+    use super::*;
+    use crate::lsq::check::{central_differences, compare};
+
+    const WIDTH: usize = 64;
+    const HEIGHT: usize = 32;
+
+    /// A fully covered image of `grey(x, y)`.
+    fn image(grey: impl Fn(f64, f64) -> f64) -> RectifiedImage {
+        let values = (0..HEIGHT)
+            .flat_map(|y| (0..WIDTH).map(move |x| (x, y)))
+            .map(|(x, y)| grey(x as f64, y as f64) as f32)
+            .collect();
+        RectifiedImage {
+            width: WIDTH,
+            height: HEIGHT,
+            values,
+            covered_box: [0, WIDTH, 0, HEIGHT],
+            covered: vec![true; WIDTH * HEIGHT],
+        }
+    }
+
+    /// A smooth texture of a few wavelengths of 9 to 17 pixels.
+    fn texture(x: f64, y: f64) -> f64 {
+        100.0
+            + 30.0 * (0.37 * x + 0.21 * y).sin()
+            + 20.0 * (0.71 * x - 0.45 * y + 1.0).sin()
+            + 10.0 * (0.53 * y).cos()
+    }
+
+    /// The window's residuals `e` at `p` (left pixel `(x, y)`), and its
+    /// analytic Jacobian of the model `r₀ + r₁ R(…)` (the residual's
+    /// negative): per pixel `d · (1, i, j, i², j²), 1, R`.
+    fn residuals_and_jacobian(
+        left: &RectifiedImage,
+        right: &RightImage<'_>,
+        window: &mut Window,
+        (x, y): (usize, usize),
+        p: &Parameters,
+    ) -> (DVector<f64>, DMatrix<f64>) {
+        for (k, &(i, j)) in window.offsets.iter().enumerate() {
+            window.scratch.observed[k] =
+                left.values[(y as i64 + j) as usize * left.width + (x as i64 + i) as usize];
+        }
+        window
+            .warp(right, (x, y), p)
+            .unwrap_or_else(|| panic!("inside"));
+        let n = window.count;
+        let scratch = &window.scratch;
+        let e = DVector::from_iterator(n, scratch.e[..n].iter().map(|&v| f64::from(v)));
+        let jacobian = DMatrix::from_fn(n, PARAMETERS, |k, column| match column {
+            OFFSET => 1.0,
+            GAIN => f64::from(scratch.value[k]),
+            a => f64::from(scratch.d[k] * window.terms[a][k]),
+        });
+        (e, jacobian)
+    }
+
+    /// Some states of the adjustment: shifts between pixels, slanted and
+    /// curved windows, a gain and an offset.
+    fn states() -> [Parameters; 3] {
+        [
+            Parameters::from_column_slice(&[4.3, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
+            Parameters::from_column_slice(&[3.62, 0.4, -0.3, 0.25, -0.2, 5.0, 0.9]),
+            Parameters::from_column_slice(&[5.17, -0.6, 0.5, -0.3, 0.35, -8.0, 1.2]),
+        ]
+    }
+
+    /// The residual's Jacobian against central differences, on a right
+    /// image linear along its rows (slope and level varying from row to
+    /// row): there the bilinear interpolation is exact and its derivative
+    /// is the sampled gradient, so the two must agree to rounding.
+    #[test]
+    fn the_jacobian_matches_central_differences_where_rows_are_linear() {
+        let left = image(texture);
+        let right_image = image(|x, y| 40.0 + 3.0 * y + (1.5 + 0.1 * y) * x);
+        let right = RightImage::new(&right_image);
+        let mut window = Window::new(4);
+        let at = (30, 15);
+        for p in states() {
+            let (_, analytic) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
+            // The residuals are `f32`: the parameters are scaled by 10³ so
+            // that the checker's step is 10⁻³ in them, far above rounding.
+            let scale = 1e3;
+            let mut residual = |q: &DVector<f64>| {
+                let p = Parameters::from_iterator(q.iter().map(|v| v * scale));
+                let (e, _) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
+                -e
+            };
+            let q = DVector::from_iterator(PARAMETERS, p.iter().map(|v| v / scale));
+            let numerical = central_differences(&mut residual, &q) / scale;
+            let worst = compare(&analytic, &numerical).unwrap_or_else(|| panic!("shapes"));
+            // Measured: below 7·10⁻⁵ (f32 rounding of the residuals).
+            assert!(worst.relative < 3e-4, "{p:?}: {worst:?}");
+        }
+    }
+
+    /// On a smooth texture the model's derivative uses the interpolated
+    /// central-difference gradient, not the bilinear interpolant's own
+    /// (a step function of the column): they differ by the texture's
+    /// curvature over a pixel, a few per cent at these wavelengths.
+    #[test]
+    fn the_jacobian_follows_central_differences_on_a_smooth_texture() {
+        let left = image(texture);
+        let right_image = image(|x, y| texture(x + 4.3, y));
+        let right = RightImage::new(&right_image);
+        let mut window = Window::new(4);
+        let at = (30, 15);
+        for p in states() {
+            let (_, analytic) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
+            let scale = 1e3;
+            let mut residual = |q: &DVector<f64>| {
+                let p = Parameters::from_iterator(q.iter().map(|v| v * scale));
+                let (e, _) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
+                -e
+            };
+            let q = DVector::from_iterator(PARAMETERS, p.iter().map(|v| v / scale));
+            let numerical = central_differences(&mut residual, &q) / scale;
+            let worst = compare(&analytic, &numerical).unwrap_or_else(|| panic!("shapes"));
+            // Measured: 0.022 to 0.038, all in the shift's columns.
+            assert!(worst.relative < 0.06, "{p:?}: {worst:?}");
+        }
+    }
+
+    /// The normal equations assembled from the window's dot products are
+    /// `JᵀJ` and `Jᵀe` of the dense Jacobian.
+    #[test]
+    fn the_normal_equations_are_those_of_the_jacobian() {
+        let left = image(texture);
+        let right_image = image(|x, y| 0.8 * texture(x + 4.3, y) + 12.0);
+        let right = RightImage::new(&right_image);
+        let mut window = Window::new(3);
+        let at = (28, 14);
+        for p in states() {
+            let (e, jacobian) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
+            let (normal, rhs) = window.normal_equations();
+            let dense_normal = jacobian.transpose() * &jacobian;
+            let dense_rhs = jacobian.transpose() * &e;
+            let normal = DMatrix::from_column_slice(PARAMETERS, PARAMETERS, normal.as_slice());
+            let rhs = DVector::from_column_slice(rhs.as_slice());
+            let scale = dense_normal.amax();
+            // Sums in f32 lanes: measured below 4·10⁻⁸ of the largest entry.
+            assert!((normal - dense_normal).amax() < 1e-6 * scale, "{p:?}");
+            assert!((rhs - &dense_rhs).amax() < 1e-6 * scale.max(dense_rhs.amax()));
+        }
+    }
+
+    /// A texture seen shifted by a known disparity that varies over the
+    /// window (slanted: `s = s₀ + a (x − x_c)`), with another gain and
+    /// offset: the adjustment, started at the correlation's integer shift,
+    /// recovers `s₀` to a small part of a pixel and the slant.
+    #[test]
+    fn a_known_subpixel_shift_and_slant_are_recovered() {
+        let half = 5;
+        let (x, y) = (32, 16);
+        let left = image(texture);
+        for (shift_px, slant) in [(4.37, 0.0), (3.71, 0.04), (6.18, -0.05)] {
+            // L(x) = r₀ + r₁ R(x − s(x)): R(u) = (L(x(u)) − r₀) / r₁ with
+            // u = x − s₀ − a (x − x_c).
+            let (offset, gain) = (6.0, 1.1);
+            let right_image = image(|u, v| {
+                let at = (u + shift_px - slant * x as f64) / (1.0 - slant);
+                (texture(at, v) - offset) / gain
+            });
+            let right = RightImage::new(&right_image);
+            let mut window = Window::new(half);
+            let refined = refine(&left, &right, (x, y), &mut window, shift_px.round(), None)
+                .unwrap_or_else(|| panic!("refines {shift_px}"));
+            // Measured: s₀ within 0.005 px, the slant within 0.005, the level
+            // within 0.41 grey levels, correlation above 0.9998.
+            assert!(
+                (refined.shift_px - shift_px).abs() < 0.01,
+                "{shift_px} {slant}: {refined:?}"
+            );
+            let slant_found = refined.parameters[1] / half as f64;
+            assert!((slant_found - slant).abs() < 0.01, "{slant}: {refined:?}");
+            // Offset and gain trade against each other over a window whose
+            // mean is about 100: their model at that level is what is fixed.
+            let level = |offset: f64, gain: f64| offset + gain * 100.0;
+            let level_found = level(refined.parameters[OFFSET], refined.parameters[GAIN]);
+            assert!(
+                (level_found - level(offset, gain)).abs() < 1.0,
+                "{refined:?}"
+            );
+            assert!(
+                (refined.parameters[GAIN] - gain).abs() < 0.05,
+                "{refined:?}"
+            );
+            assert!(refined.correlation > 0.999, "{refined:?}");
+            assert!(
+                refined.sigma_px > 0.0 && refined.sigma_px < 0.05,
+                "{refined:?}"
+            );
+        }
+    }
 }
