@@ -31,7 +31,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use super::{BodyState, ObservationType, Residual};
+use super::{BodyState, ObservationType, Posed, Residual};
 use crate::body::{BodyModel, Kinematics};
 
 /// The residual, in σ, of a point beyond [`AttractorObservations::max_value`]
@@ -235,13 +235,12 @@ impl ObservationType for AttractorObservations<'_> {
         "attractors"
     }
 
-    fn residuals(
-        &self,
-        model: &BodyModel,
-        state: &BodyState,
-        kinematics: &Kinematics,
-        out: &mut Vec<Residual>,
-    ) {
+    fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>) {
+        let Posed {
+            model,
+            state,
+            kinematics,
+        } = *posed;
         let shape = &state.shape;
         let bounds = Bounds::new(model, shape, kinematics);
         let mut scratch = vec![0.0; bounds.joints.len()];
@@ -357,7 +356,7 @@ mod tests {
     use rand::{Rng, SeedableRng, rngs::SmallRng};
     use rand_distr::{Distribution, Normal};
 
-    use super::super::FitConfig;
+    use super::super::{FitConfig, FitSolution, determined_angle_rms};
     use super::*;
     use crate::body::DofKind;
 
@@ -397,6 +396,28 @@ mod tests {
             }
         }
         points
+    }
+
+    /// The attractors of a [`stereo_cloud`]: its 3 mm σ, saturating at 4,
+    /// no cutoff (the annealing sets it).
+    fn stereo_attractors(points: &[Point3<f64>]) -> AttractorObservations<'_> {
+        AttractorObservations {
+            points,
+            sigma_m: 0.003,
+            max_value: 4.0,
+            cutoff_sigma: f64::INFINITY,
+        }
+    }
+
+    /// [`fit_annealed`] from `start` with the cutoff narrowing over 30, 10
+    /// and 4 σ, no other observations.
+    fn fit_annealing(
+        model: &BodyModel,
+        start: &BodyState,
+        observations: &AttractorObservations<'_>,
+        config: &FitConfig,
+    ) -> FitSolution {
+        fit_annealed(model, start, observations, &[], &[30.0, 10.0, 4.0], config).expect("fits")
     }
 
     /// A stereo-like cloud of `state`: 190 surface points per bone with
@@ -449,34 +470,11 @@ mod tests {
             *value *= rng.random_range(0.96..1.04);
         }
         let points = stereo_cloud(&model, &truth, &Vector3::zeros(), &mut rng);
-        let observations = AttractorObservations {
-            points: &points,
-            sigma_m: 0.003,
-            max_value: 4.0,
-            cutoff_sigma: f64::INFINITY,
-        };
+        let observations = stereo_attractors(&points);
         // From the standard body at rest: no hint of the pose.
         let start = BodyState::standard(&model);
-        let solution = fit_annealed(
-            &model,
-            &start,
-            &observations,
-            &[],
-            &[30.0, 10.0, 4.0],
-            &FitConfig::default(),
-        )
-        .expect("fits");
-        let (mut squared, mut count) = (0.0, 0);
-        for (k, dof) in model.dofs.iter().enumerate() {
-            if matches!(dof.kind, DofKind::Rotation(_))
-                && !solution.report.undetermined_dofs.contains(&k)
-            {
-                let error = (solution.state.pose[k] - truth.pose[k]).to_degrees();
-                squared += error * error;
-                count += 1;
-            }
-        }
-        let rms = (squared / f64::from(count)).sqrt();
+        let solution = fit_annealing(&model, &start, &observations, &FitConfig::default());
+        let (rms, count) = determined_angle_rms(&model, &truth.pose, &solution);
         let width_errors: Vec<f64> = model
             .joints
             .iter()
@@ -570,25 +568,12 @@ mod tests {
             // The box follows the walker (its hips).
             let hips = model.joint_positions(&truth_state.shape, &truth_state.pose)[0].coords;
             let points = stereo_cloud(&model, &truth_state, &hips, &mut rng);
-            let observations = AttractorObservations {
-                points: &points,
-                sigma_m: 0.003,
-                max_value: 4.0,
-                cutoff_sigma: f64::INFINITY,
-            };
+            let observations = stereo_attractors(&points);
             let start = match state.take() {
                 Some(previous) => previous,
                 None => initial_state(&model, &observations, 30.0, &config).expect("starts"),
             };
-            let solution = fit_annealed(
-                &model,
-                &start,
-                &observations,
-                &[],
-                &[30.0, 10.0, 4.0],
-                &config,
-            )
-            .expect("fits");
+            let solution = fit_annealing(&model, &start, &observations, &config);
             for (k, dof) in model.dofs.iter().enumerate() {
                 if !matches!(dof.kind, DofKind::Rotation(_)) {
                     continue;

@@ -9,8 +9,8 @@ use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
 use thiserror::Error;
 
-use super::{BodyState, ObservationType, Residual};
-use crate::body::{BodyModel, Kinematics};
+use super::{BodyState, ObservationType, Posed, Residual};
+use crate::body::BodyModel;
 
 /// A marker on a bone.
 #[derive(Clone, Debug, PartialEq)]
@@ -631,13 +631,8 @@ impl ObservationType for ReferencePose<'_> {
         "reference pose"
     }
 
-    fn residuals(
-        &self,
-        model: &BodyModel,
-        state: &BodyState,
-        _kinematics: &Kinematics,
-        out: &mut Vec<Residual>,
-    ) {
+    fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>) {
+        let Posed { model, state, .. } = *posed;
         for (k, dof) in model.dofs.iter().enumerate() {
             let (Some(target), Some(&sigma), Some(value)) =
                 (self.pose.get(k), self.sigmas_rad.get(k), state.pose.get(k))
@@ -683,13 +678,10 @@ impl ObservationType for MarkerObservations<'_> {
         "markers"
     }
 
-    fn residuals(
-        &self,
-        model: &BodyModel,
-        _state: &BodyState,
-        kinematics: &Kinematics,
-        out: &mut Vec<Residual>,
-    ) {
+    fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>) {
+        let Posed {
+            model, kinematics, ..
+        } = *posed;
         let n_pose = model.dofs.len();
         for (marker, observed) in self.set.markers.iter().zip(self.positions) {
             let Some(observed) = observed else {
@@ -727,7 +719,7 @@ mod tests {
     use rand::{Rng, SeedableRng, rngs::SmallRng};
     use rand_distr::{Distribution, Normal};
 
-    use super::super::{FitConfig, fit};
+    use super::super::{FitConfig, determined_angle_errors_deg, fit};
     use super::*;
     use crate::body::DofKind;
 
@@ -778,7 +770,14 @@ mod tests {
             };
             let kinematics = model.forward(&state.shape, &state.pose);
             let mut out = Vec::new();
-            observations.residuals(&model, &state, &kinematics, &mut out);
+            observations.residuals(
+                &Posed {
+                    model: &model,
+                    state: &state,
+                    kinematics: &kinematics,
+                },
+                &mut out,
+            );
             out
         };
         let x = DVector::from_iterator(unknowns, state.pose.iter().chain(&state.shape).copied());
@@ -813,15 +812,7 @@ mod tests {
             let observed: Vec<Option<Point3<f64>>> = set
                 .positions(&model, &truth)
                 .into_iter()
-                .map(|p| {
-                    Some(
-                        p + Vector3::new(
-                            noise.sample(&mut rng),
-                            noise.sample(&mut rng),
-                            noise.sample(&mut rng),
-                        ),
-                    )
-                })
+                .map(|p| Some(super::super::jittered(p, &noise, &mut rng)))
                 .collect();
             let start = set.initial_state(&model, &observed);
             let observations = MarkerObservations {
@@ -831,14 +822,9 @@ mod tests {
             };
             let solution =
                 fit(&model, &start, &[&observations], &FitConfig::default()).expect("fits");
-            for (k, dof) in model.dofs.iter().enumerate() {
-                if matches!(dof.kind, DofKind::Rotation(_))
-                    && !solution.report.undetermined_dofs.contains(&k)
-                {
-                    let error = (solution.state.pose[k] - truth.pose[k]).to_degrees();
-                    angle_sq += error * error;
-                    angles += 1;
-                }
+            for error in determined_angle_errors_deg(&model, &truth.pose, &solution) {
+                angle_sq += error * error;
+                angles += 1;
             }
             // Bones between two marked joints: within 1 %.
             for joint in &model.joints {

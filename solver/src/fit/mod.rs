@@ -91,20 +91,26 @@ pub struct Residual {
     pub gradient: Vec<(usize, f64)>,
 }
 
+/// A state of the model and its pose: what every observation type's
+/// residuals are evaluated at.
+#[derive(Clone, Copy, Debug)]
+pub struct Posed<'a> {
+    /// The body model.
+    pub model: &'a BodyModel,
+    /// The state `[pose | shape]`.
+    pub state: &'a BodyState,
+    /// `state` posed: the joints' world transforms.
+    pub kinematics: &'a Kinematics,
+}
+
 /// An observation type: residuals of the state, already divided by the
 /// type's σ (Eq. 7).
 pub trait ObservationType {
     /// A name for the report.
     fn name(&self) -> &str;
-    /// Appends this type's residuals at the state `state` (posed as
-    /// `kinematics`); gradients index the state vector `[pose | shape]`.
-    fn residuals(
-        &self,
-        model: &BodyModel,
-        state: &BodyState,
-        kinematics: &Kinematics,
-        out: &mut Vec<Residual>,
-    );
+    /// Appends this type's residuals at `posed`; gradients index the state
+    /// vector `[pose | shape]`.
+    fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>);
 }
 
 /// Settings of [`fit`].
@@ -228,17 +234,42 @@ pub fn determined_angle_rms(
     solution: &FitSolution,
 ) -> (f64, usize) {
     let (mut squared, mut count) = (0.0, 0);
-    for (k, dof) in model.dofs.iter().enumerate() {
-        if matches!(dof.kind, crate::body::DofKind::Rotation(_))
-            && !solution.report.undetermined_dofs.contains(&k)
-        {
-            let error =
-                (solution.state.pose[k] - truth_pose.get(k).copied().unwrap_or(0.0)).to_degrees();
-            squared += error * error;
-            count += 1;
-        }
+    for error in determined_angle_errors_deg(model, truth_pose, solution) {
+        squared += error * error;
+        count += 1;
     }
     ((squared / count.max(1) as f64).sqrt(), count)
+}
+
+/// The errors, degrees, of the angles `solution` determines against
+/// `truth_pose`, in DOF order: what [`determined_angle_rms`] sums.
+pub(crate) fn determined_angle_errors_deg<'a>(
+    model: &'a BodyModel,
+    truth_pose: &'a [f64],
+    solution: &'a FitSolution,
+) -> impl Iterator<Item = f64> + 'a {
+    model
+        .dofs
+        .iter()
+        .enumerate()
+        .filter(move |(k, dof)| {
+            matches!(dof.kind, crate::body::DofKind::Rotation(_))
+                && !solution.report.undetermined_dofs.contains(k)
+        })
+        .map(move |(k, _)| {
+            (solution.state.pose[k] - truth_pose.get(k).copied().unwrap_or(0.0)).to_degrees()
+        })
+}
+
+/// `p` with noise drawn from `noise` added to each coordinate in turn.
+#[cfg(test)]
+pub(crate) fn jittered(
+    p: nalgebra::Point3<f64>,
+    noise: &rand_distr::Normal<f64>,
+    rng: &mut impl rand::Rng,
+) -> nalgebra::Point3<f64> {
+    use rand_distr::Distribution;
+    p + nalgebra::Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng))
 }
 
 /// Asserts that the gradient of `observations`' first residual at `state`
@@ -252,12 +283,13 @@ pub(crate) fn assert_gradient_matches(
 ) {
     let residual_at = |state: &BodyState| {
         let mut out = Vec::new();
-        observations.residuals(
+        let kinematics = model.forward(&state.shape, &state.pose);
+        let posed = Posed {
             model,
             state,
-            &model.forward(&state.shape, &state.pose),
-            &mut out,
-        );
+            kinematics: &kinematics,
+        };
+        observations.residuals(&posed, &mut out);
         out.swap_remove(0)
     };
     let analytic = residual_at(state);
@@ -296,11 +328,16 @@ pub(crate) fn all_residuals(
     config: &FitConfig,
 ) -> (Vec<Residual>, Vec<usize>) {
     let kinematics = model.forward(&state.shape, &state.pose);
+    let posed = Posed {
+        model,
+        state,
+        kinematics: &kinematics,
+    };
     let mut residuals = Vec::new();
     let mut counts = Vec::with_capacity(observations.len());
     for observation in observations {
         let before = residuals.len();
-        observation.residuals(model, state, &kinematics, &mut residuals);
+        observation.residuals(&posed, &mut residuals);
         counts.push(residuals.len() - before);
     }
     let n_pose = model.dofs.len();

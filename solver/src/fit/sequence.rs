@@ -398,9 +398,9 @@ mod tests {
     #[cfg(target_arch = "wasm32")]
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
-    use nalgebra::{Point3, Vector3};
+    use nalgebra::Point3;
     use rand::{Rng, SeedableRng, rngs::SmallRng};
-    use rand_distr::{Distribution, Normal};
+    use rand_distr::Normal;
 
     use super::*;
     use crate::body::DofKind;
@@ -443,15 +443,7 @@ mod tests {
                 };
                 set.positions(model, &state)
                     .into_iter()
-                    .map(|p| {
-                        Some(
-                            p + Vector3::new(
-                                noise.sample(&mut rng),
-                                noise.sample(&mut rng),
-                                noise.sample(&mut rng),
-                            ),
-                        )
-                    })
+                    .map(|p| Some(super::super::jittered(p, &noise, &mut rng)))
                     .collect()
             })
             .collect();

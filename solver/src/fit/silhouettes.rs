@@ -32,7 +32,7 @@
 use nalgebra::{Point3, Vector3};
 
 use super::attractors::saturating_surface_residual;
-use super::{BodyState, ObservationType, Residual};
+use super::{BodyState, ObservationType, Posed, Residual};
 use crate::body::{BodyModel, Kinematics};
 pub use crate::silhouette::SilhouetteRay;
 
@@ -112,13 +112,12 @@ impl ObservationType for SilhouetteObservations<'_> {
         "silhouettes"
     }
 
-    fn residuals(
-        &self,
-        model: &BodyModel,
-        state: &BodyState,
-        kinematics: &Kinematics,
-        out: &mut Vec<Residual>,
-    ) {
+    fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>) {
+        let Posed {
+            model,
+            state,
+            kinematics,
+        } = *posed;
         let shape = &state.shape;
         for ray in self.rays {
             let Some(Tangency {
@@ -218,7 +217,12 @@ mod tests {
             cutoff_sigma: f64::INFINITY,
         };
         let mut out = Vec::new();
-        observations.residuals(&model, &state, &kinematics, &mut out);
+        let posed = Posed {
+            model: &model,
+            state: &state,
+            kinematics: &kinematics,
+        };
+        observations.residuals(&posed, &mut out);
         assert_eq!(out.len(), 8);
         assert!(
             out.iter().all(|r| r.value.abs() < 1e-9),
@@ -237,7 +241,7 @@ mod tests {
             ..observations
         };
         let mut moved = Vec::new();
-        observations.residuals(&model, &state, &kinematics, &mut moved);
+        observations.residuals(&posed, &mut moved);
         assert!(moved[0].value.abs() > 0.1);
         super::super::assert_gradient_matches(&model, &state, &observations);
     }
