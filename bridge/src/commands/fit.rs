@@ -44,7 +44,7 @@ use solver::fit::functional::{
 };
 use solver::fit::labelling::{LabelConfig, label};
 use solver::fit::markers::{MarkerObservations, MarkerSet, Tracked};
-use solver::fit::placement::{PlacementConfig, refine};
+use solver::fit::placement::{FittedMotion, PlacementConfig, refine};
 use solver::fit::sequence::{SMOOTHING_SWEEPS, smooth_poses};
 use solver::fit::static_trial::{HipCentre, StaticTrial, StaticTrialConfig};
 use solver::fit::{FitConfig, ObservationType};
@@ -328,13 +328,16 @@ fn place_on_motion(
             eprintln!("fit: placing the markers on the motion, {done}/{frames} frames");
         }
     })?;
-    let placement = refine(
+    let motion = FittedMotion {
         model,
         shape,
+        poses: &first.poses,
+        frames: &sampled,
+        skipped: &first.skipped,
+    };
+    let placement = refine(
         set,
-        &first.poses,
-        &sampled,
-        &first.skipped,
+        &motion,
         &PlacementConfig {
             sigma_m: config.sigma_m,
             ..PlacementConfig::default()

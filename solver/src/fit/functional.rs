@@ -239,13 +239,9 @@ pub fn score(
     child: &[Option<Isometry3<f64>>],
     config: &FunctionalConfig,
 ) -> Result<Centre, FunctionalError> {
-    let (n, g, bb, frames) = normal_equations(parent, child);
-    enough_frames(frames, config)?;
-    let eigen = sorted_eigen(&n).ok_or(FunctionalError::NonFinite)?;
-    let (x, squared) = solve_from(&eigen, 0, &n, &g, bb);
-    let s = (squared / (3 * frames - 6) as f64).sqrt();
-    let sigma_m = s / eigen[0].0.max(f64::MIN_POSITIVE).sqrt();
-    check_sigma(sigma_m, config)?;
+    let problem = Eigenproblem::new(parent, child, config)?;
+    let (x, squared, sigma_m) = problem.solve(0, config)?;
+    let frames = problem.frames;
     Ok(Centre {
         in_parent: Point3::new(x[0], x[1], x[2]),
         in_child: Point3::new(x[3], x[4], x[5]),
@@ -265,17 +261,14 @@ pub fn sara(
     child: &[Option<Isometry3<f64>>],
     config: &FunctionalConfig,
 ) -> Result<Axis, FunctionalError> {
-    let (n, g, bb, frames) = normal_equations(parent, child);
-    enough_frames(frames, config)?;
-    let eigen = sorted_eigen(&n).ok_or(FunctionalError::NonFinite)?;
+    let problem = Eigenproblem::new(parent, child, config)?;
+    let eigen = &problem.eigen;
     let ratio = eigen[1].0 / eigen[0].0.max(f64::MIN_POSITIVE);
     if ratio < config.min_axis_ratio {
         return Err(FunctionalError::NotAHinge { ratio });
     }
-    let (x, squared) = solve_from(&eigen, 1, &n, &g, bb);
-    let s = (squared / (3 * frames - 5) as f64).sqrt();
-    let sigma_m = s / eigen[1].0.max(f64::MIN_POSITIVE).sqrt();
-    check_sigma(sigma_m, config)?;
+    let (x, squared, sigma_m) = problem.solve(1, config)?;
+    let frames = problem.frames;
     let v = eigen[0].1;
     let in_parent = Unit::try_new(Vector3::new(v[0], v[1], v[2]), 1e-9);
     let in_child = Unit::try_new(Vector3::new(v[3], v[4], v[5]), 1e-9);
@@ -291,6 +284,59 @@ pub fn sara(
         sigma_m,
         frames,
     })
+}
+
+/// The normal equations of SCoRE and SARA and the eigenvectors of `N`
+/// they are solved in.
+struct Eigenproblem {
+    n: Matrix6<f64>,
+    g: Vector6<f64>,
+    /// `Σ|b_f|²`.
+    bb: f64,
+    frames: usize,
+    /// Eigenvalues of `N` ascending, with their eigenvectors.
+    eigen: Vec<(f64, Vector6<f64>)>,
+}
+
+impl Eigenproblem {
+    /// # Errors
+    /// Too few frames, or non-finite poses.
+    fn new(
+        parent: &[Option<Isometry3<f64>>],
+        child: &[Option<Isometry3<f64>>],
+        config: &FunctionalConfig,
+    ) -> Result<Self, FunctionalError> {
+        let (n, g, bb, frames) = normal_equations(parent, child);
+        enough_frames(frames, config)?;
+        let eigen = sorted_eigen(&n).ok_or(FunctionalError::NonFinite)?;
+        Ok(Self {
+            n,
+            g,
+            bb,
+            frames,
+            eigen,
+        })
+    }
+
+    /// The solution without the eigenvectors below `from` (the axis, for
+    /// SARA), its residual `|Ax − b|²`, and its σ along the weakest
+    /// eigenvector kept: `σ̂₀ / √λ_from` with `σ̂₀² = |Ax − b|² / (3n − u)`,
+    /// `u = 6 − from` unknowns.
+    ///
+    /// # Errors
+    /// A σ beyond the configuration's: too little motion.
+    fn solve(
+        &self,
+        from: usize,
+        config: &FunctionalConfig,
+    ) -> Result<(Vector6<f64>, f64, f64), FunctionalError> {
+        let (x, squared) = solve_from(&self.eigen, from, &self.n, &self.g, self.bb);
+        let s = (squared / (3 * self.frames - (6 - from)) as f64).sqrt();
+        let weakest = self.eigen.get(from).map_or(0.0, |pair| pair.0);
+        let sigma_m = s / weakest.max(f64::MIN_POSITIVE).sqrt();
+        check_sigma(sigma_m, config)?;
+        Ok((x, squared, sigma_m))
+    }
 }
 
 fn enough_frames(frames: usize, config: &FunctionalConfig) -> Result<(), FunctionalError> {

@@ -29,34 +29,26 @@ pub struct NamedSet {
     pub json: &'static str,
 }
 
+/// The sets shipped, `name: description`, each read from
+/// `marker_sets/<name>.json`.
+macro_rules! shipped {
+    ($($name:literal: $description:literal,)*) => {
+        &[$(NamedSet {
+            name: $name,
+            description: $description,
+            json: include_str!(concat!("marker_sets/", $name, ".json")),
+        },)*]
+    };
+}
+
 /// Every set shipped.
-pub const NAMED_SETS: &[NamedSet] = &[
-    NamedSet {
-        name: "opensim-gait",
-        description: "OpenSim's full-body gait markers (Hamner 2010 / gait2392 names: R.ASIS, V.Sacral, R.Knee.Lat …)",
-        json: include_str!("marker_sets/opensim-gait.json"),
-    },
-    NamedSet {
-        name: "plug-in-gait-lower",
-        description: "Vicon Plug-in Gait lower body (LASI, LPSI or SACR, LTHI, LKNE, LTIB, LANK, LHEE, LTOE …; medial LKNM, LMMA optional)",
-        json: include_str!("marker_sets/plug-in-gait-lower.json"),
-    },
-    NamedSet {
-        name: "plug-in-gait-full",
-        description: "Vicon Plug-in Gait full body (the lower body plus C7, T10, CLAV, STRN, RBAK, LSHO, LELB, LWRA, LWRB, LFIN, LFHD …)",
-        json: include_str!("marker_sets/plug-in-gait-full.json"),
-    },
-    NamedSet {
-        name: "isb-anatomical",
-        description: "ISB bony landmarks in Qualisys/CAST names (L_IAS, L_IPS, L_FLE, L_FME, L_FAL, L_TAM, L_FCC, L_FM1, L_SAE, L_HLE, L_RSP …)",
-        json: include_str!("marker_sets/isb-anatomical.json"),
-    },
-    NamedSet {
-        name: "cluster",
-        description: "CAST-style rigid clusters of four on the pelvis, thighs and shanks (L_THIGH_1…4), feet markers, static-trial landmarks",
-        json: include_str!("marker_sets/cluster.json"),
-    },
-];
+pub const NAMED_SETS: &[NamedSet] = shipped! {
+    "opensim-gait": "OpenSim's full-body gait markers (Hamner 2010 / gait2392 names: R.ASIS, V.Sacral, R.Knee.Lat …)",
+    "plug-in-gait-lower": "Vicon Plug-in Gait lower body (LASI, LPSI or SACR, LTHI, LKNE, LTIB, LANK, LHEE, LTOE …; medial LKNM, LMMA optional)",
+    "plug-in-gait-full": "Vicon Plug-in Gait full body (the lower body plus C7, T10, CLAV, STRN, RBAK, LSHO, LELB, LWRA, LWRB, LFIN, LFHD …)",
+    "isb-anatomical": "ISB bony landmarks in Qualisys/CAST names (L_IAS, L_IPS, L_FLE, L_FME, L_FAL, L_TAM, L_FCC, L_FM1, L_SAE, L_HLE, L_RSP …)",
+    "cluster": "CAST-style rigid clusters of four on the pelvis, thighs and shanks (L_THIGH_1…4), feet markers, static-trial landmarks",
+};
 
 /// The set shipped as `name`, or `None`.
 ///

@@ -390,7 +390,14 @@ impl MarkerSet {
             let fitted = super::sequence::fit_sequence(model, &shape, &poses, &per_frame, config)?;
             shape.clone_from(&fitted.shape);
             poses.clone_from(&fitted.poses);
-            let sums = super::placement::sums_on_bones(model, &shape, &set, &poses, &all, &[]);
+            let motion = super::placement::FittedMotion {
+                model,
+                shape: &shape,
+                poses: &poses,
+                frames: &all,
+                skipped: &[],
+            };
+            let sums = super::placement::sums_on_bones(&set, &motion);
             let mut largest_move: f64 = 0.0;
             for (marker, &(sum, seen)) in set.markers.iter_mut().zip(&sums) {
                 if seen > 0 {

@@ -84,20 +84,27 @@ impl Placement {
     }
 }
 
-/// The placements of `set`'s markers refined on `frames` (per frame, per
-/// marker, its world position) of a body of `shape` in `poses`: see the
-/// module documentation. Frames in `skipped` (not fitted) are left out.
+/// A trial's markers and the motion fitted to them, which placements are
+/// refined on.
+#[derive(Clone, Copy, Debug)]
+pub struct FittedMotion<'a> {
+    /// The body model.
+    pub model: &'a BodyModel,
+    /// The body's shape.
+    pub shape: &'a [f64],
+    /// One pose per frame.
+    pub poses: &'a [Vec<f64>],
+    /// Per frame, per marker, its observed world position, metres.
+    pub frames: &'a [Vec<Option<Point3<f64>>>],
+    /// Frames not fitted, left out.
+    pub skipped: &'a [usize],
+}
+
+/// The placements of `set`'s markers refined on `motion`: see the module
+/// documentation.
 #[must_use]
-pub fn refine(
-    model: &BodyModel,
-    shape: &[f64],
-    set: &MarkerSet,
-    poses: &[Vec<f64>],
-    frames: &[Vec<Option<Point3<f64>>>],
-    skipped: &[usize],
-    config: &PlacementConfig,
-) -> Placement {
-    let sums = sums_on_bones(model, shape, set, poses, frames, skipped);
+pub fn refine(set: &MarkerSet, motion: &FittedMotion<'_>, config: &PlacementConfig) -> Placement {
+    let sums = sums_on_bones(set, motion);
     let observation_weight = 1.0 / config.sigma_m.powi(2);
     let prior_weight = 1.0 / config.prior_sigma_m.powi(2);
     let mut refined = set.clone();
@@ -123,16 +130,19 @@ pub fn refine(
 }
 
 /// Per marker of `set`, the sum of its positions in its bone's frame,
-/// `R_jᵀ (x − p_j)`, over the frames that see it (finite) and are not in
-/// `skipped`, and how many those are: the body of `shape` in `poses`.
+/// `R_jᵀ (x − p_j)`, over the frames of `motion` that see it (finite) and
+/// are not skipped, and how many those are.
 pub(crate) fn sums_on_bones(
-    model: &BodyModel,
-    shape: &[f64],
     set: &MarkerSet,
-    poses: &[Vec<f64>],
-    frames: &[Vec<Option<Point3<f64>>>],
-    skipped: &[usize],
+    motion: &FittedMotion<'_>,
 ) -> Vec<(Vector3<f64>, usize)> {
+    let FittedMotion {
+        model,
+        shape,
+        poses,
+        frames,
+        skipped,
+    } = *motion;
     let mut sums = vec![(Vector3::zeros(), 0_usize); set.markers.len()];
     for (f, (pose, positions)) in poses.iter().zip(frames).enumerate() {
         if skipped.contains(&f) || pose.len() != model.dofs.len() {
@@ -213,15 +223,14 @@ mod tests {
             .track(&model, &shape, &frames, 0.01, 6, &config, &mut |_, _| {})
             .unwrap_or_else(|e| panic!("{e}"));
         let before = believed.rms_m(&model, &shape, &first.poses, &frames);
-        let placement = refine(
-            &model,
-            &shape,
-            &believed,
-            &first.poses,
-            &frames,
-            &first.skipped,
-            &PlacementConfig::default(),
-        );
+        let motion = FittedMotion {
+            model: &model,
+            shape: &shape,
+            poses: &first.poses,
+            frames: &frames,
+            skipped: &first.skipped,
+        };
+        let placement = refine(&believed, &motion, &PlacementConfig::default());
         // The two displaced markers move most, by about their displacement.
         let moved = placement.moved_beyond(0.01);
         let names: Vec<usize> = moved.iter().map(|&(m, _)| m).collect();
@@ -245,24 +254,24 @@ mod tests {
         let mut frames: Vec<Vec<Option<Point3<f64>>>> = vec![vec![None; set.markers.len()]; 5];
         frames[0][0] = Some(Point3::new(f64::NAN, 0.0, 0.0));
         let short_pose = vec![vec![0.0; 2]];
-        let placement = refine(
-            &model,
-            &shape,
-            &set,
-            &short_pose,
-            &frames,
-            &[],
-            &PlacementConfig::default(),
-        );
+        let motion = FittedMotion {
+            model: &model,
+            shape: &shape,
+            poses: &short_pose,
+            frames: &frames,
+            skipped: &[],
+        };
+        let placement = refine(&set, &motion, &PlacementConfig::default());
         assert!(placement.moved_m.iter().all(Option::is_none));
         assert_eq!(placement.set, set);
+        let motion = FittedMotion {
+            poses: &poses,
+            skipped: &[0],
+            ..motion
+        };
         let placement = refine(
-            &model,
-            &shape,
             &set,
-            &poses,
-            &frames,
-            &[0],
+            &motion,
             &PlacementConfig {
                 min_frames: 0,
                 ..PlacementConfig::default()
