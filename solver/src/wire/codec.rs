@@ -132,51 +132,87 @@ impl Writer {
         Ok(())
     }
 
-    pub(super) fn frame_set(&mut self, frame_set: &FrameSet) -> Result<(), WireError> {
-        self.header(kind::FRAME_SET);
-        self.u64(frame_set.sequence);
-        self.u64(frame_set.capture_time_us);
-        self.count("image_count", frame_set.images.len(), 0, MAX_CAMERAS)?;
-        for camera_image in &frame_set.images {
-            self.u8(camera_image.camera_index);
-            self.u8(pixel_format::GRAY8);
-            self.dimension("width_px", camera_image.image.width())?;
-            self.dimension("height_px", camera_image.image.height())?;
-            self.bytes(camera_image.image.pixels());
+    /// A set message of kind `kind`: its header, the set's sequence number
+    /// and capture time, the count of its per-camera entries (`count_field`,
+    /// at most [`MAX_CAMERAS`]) and the entries, each written by `entry`.
+    fn set<T>(
+        &mut self,
+        kind: u16,
+        (sequence, capture_time_us): (u64, u64),
+        count_field: &'static str,
+        entries: &[T],
+        mut entry: impl FnMut(&mut Self, &T) -> Result<(), WireError>,
+    ) -> Result<(), WireError> {
+        self.header(kind);
+        self.u64(sequence);
+        self.u64(capture_time_us);
+        self.count(count_field, entries.len(), 0, MAX_CAMERAS)?;
+        for item in entries {
+            entry(self, item)?;
         }
         Ok(())
+    }
+
+    pub(super) fn frame_set(&mut self, set: &FrameSet) -> Result<(), WireError> {
+        let stamp = (set.sequence, set.capture_time_us);
+        self.set(
+            kind::FRAME_SET,
+            stamp,
+            "image_count",
+            &set.images,
+            Self::camera_image,
+        )
     }
 
     pub(super) fn preview_set(&mut self, set: &PreviewSet) -> Result<(), WireError> {
-        self.header(kind::PREVIEW_SET);
-        self.u64(set.sequence);
-        self.u64(set.capture_time_us);
-        self.count("image_count", set.images.len(), 0, MAX_CAMERAS)?;
-        for image in &set.images {
-            self.u8(image.camera_index);
-            self.u8(pixel_format::JPEG);
-            self.u8(image.downscale);
-            self.dimension("width_px", image.width_px)?;
-            self.dimension("height_px", image.height_px)?;
-            self.length("byte_count", image.jpeg.len(), MAX_PREVIEW_BYTES)?;
-            self.bytes(&image.jpeg);
-        }
-        Ok(())
+        let stamp = (set.sequence, set.capture_time_us);
+        self.set(
+            kind::PREVIEW_SET,
+            stamp,
+            "image_count",
+            &set.images,
+            Self::preview_image,
+        )
     }
 
     pub(super) fn target_set(&mut self, set: &TargetSet) -> Result<(), WireError> {
-        self.header(kind::TARGET_SET);
-        self.u64(set.sequence);
-        self.u64(set.capture_time_us);
-        self.count("camera_count", set.cameras.len(), 0, MAX_CAMERAS)?;
-        for camera in &set.cameras {
-            self.u8(camera.camera_index);
-            self.length("target_count", camera.targets.len(), MAX_TARGETS_PER_CAMERA)?;
-            for target in &camera.targets {
-                self.f64(target.x_px);
-                self.f64(target.y_px);
-                self.u32(target.pixel_count);
-            }
+        let stamp = (set.sequence, set.capture_time_us);
+        self.set(
+            kind::TARGET_SET,
+            stamp,
+            "camera_count",
+            &set.cameras,
+            Self::camera_targets,
+        )
+    }
+
+    fn camera_image(&mut self, camera_image: &CameraImage) -> Result<(), WireError> {
+        self.u8(camera_image.camera_index);
+        self.u8(pixel_format::GRAY8);
+        self.dimension("width_px", camera_image.image.width())?;
+        self.dimension("height_px", camera_image.image.height())?;
+        self.bytes(camera_image.image.pixels());
+        Ok(())
+    }
+
+    fn preview_image(&mut self, image: &PreviewImage) -> Result<(), WireError> {
+        self.u8(image.camera_index);
+        self.u8(pixel_format::JPEG);
+        self.u8(image.downscale);
+        self.dimension("width_px", image.width_px)?;
+        self.dimension("height_px", image.height_px)?;
+        self.length("byte_count", image.jpeg.len(), MAX_PREVIEW_BYTES)?;
+        self.bytes(&image.jpeg);
+        Ok(())
+    }
+
+    fn camera_targets(&mut self, camera: &CameraTargets) -> Result<(), WireError> {
+        self.u8(camera.camera_index);
+        self.length("target_count", camera.targets.len(), MAX_TARGETS_PER_CAMERA)?;
+        for target in &camera.targets {
+            self.f64(target.x_px);
+            self.f64(target.y_px);
+            self.u32(target.pixel_count);
         }
         Ok(())
     }
@@ -201,15 +237,7 @@ impl<'a> Reader<'a> {
         field: &'static str,
         needed: usize,
     ) -> Result<&'a [u8], WireError> {
-        let available = self.bytes.len() - self.offset;
-        if needed > available {
-            return Err(WireError::Truncated {
-                field,
-                offset: self.offset,
-                needed,
-                available,
-            });
-        }
+        self.ensure(field, needed)?;
         let slice = &self.bytes[self.offset..self.offset + needed];
         self.offset += needed;
         Ok(slice)
@@ -405,13 +433,32 @@ impl<'a> Reader<'a> {
         })
     }
 
-    pub(super) fn preview_set(&mut self) -> Result<PreviewSet, WireError> {
+    /// A set message's body after its header: the sequence number, the
+    /// capture time and the per-camera entries (their count `count_field`,
+    /// at most [`MAX_CAMERAS`]), each read by `entry`.
+    pub(super) fn set<T>(
+        &mut self,
+        count_field: &'static str,
+        mut entry: impl FnMut(&mut Self) -> Result<T, WireError>,
+    ) -> Result<(u64, u64, Vec<T>), WireError> {
         let sequence = self.u64("sequence")?;
         let capture_time_us = self.u64("capture_time_us")?;
-        let image_count = self.count("image_count", 0, MAX_CAMERAS)?;
-        let images = (0..image_count)
-            .map(|_| self.preview_image())
-            .collect::<Result<_, _>>()?;
+        let count = self.count(count_field, 0, MAX_CAMERAS)?;
+        let entries = (0..count).map(|_| entry(self)).collect::<Result<_, _>>()?;
+        Ok((sequence, capture_time_us, entries))
+    }
+
+    pub(super) fn frame_set(&mut self) -> Result<FrameSet, WireError> {
+        let (sequence, capture_time_us, images) = self.set("image_count", Self::camera_image)?;
+        Ok(FrameSet {
+            sequence,
+            capture_time_us,
+            images,
+        })
+    }
+
+    pub(super) fn preview_set(&mut self) -> Result<PreviewSet, WireError> {
+        let (sequence, capture_time_us, images) = self.set("image_count", Self::preview_image)?;
         Ok(PreviewSet {
             sequence,
             capture_time_us,
@@ -420,34 +467,33 @@ impl<'a> Reader<'a> {
     }
 
     pub(super) fn target_set(&mut self) -> Result<TargetSet, WireError> {
-        let sequence = self.u64("sequence")?;
-        let capture_time_us = self.u64("capture_time_us")?;
-        let camera_count = self.count("camera_count", 0, MAX_CAMERAS)?;
-        let mut cameras = Vec::with_capacity(camera_count);
-        for _ in 0..camera_count {
-            let camera_index = self.u8("camera_index")?;
-            let count = self.length("target_count", MAX_TARGETS_PER_CAMERA)?;
-            // 20 bytes a target: a count the message cannot hold is refused
-            // before anything is allocated for it.
-            self.ensure("targets", count * 20)?;
-            let targets = (0..count)
-                .map(|_| {
-                    Ok(WireTarget {
-                        x_px: self.f64("x_px")?,
-                        y_px: self.f64("y_px")?,
-                        pixel_count: self.u32("pixel_count")?,
-                    })
-                })
-                .collect::<Result<_, WireError>>()?;
-            cameras.push(CameraTargets {
-                camera_index,
-                targets,
-            });
-        }
+        let (sequence, capture_time_us, cameras) =
+            self.set("camera_count", Self::camera_targets)?;
         Ok(TargetSet {
             sequence,
             capture_time_us,
             cameras,
+        })
+    }
+
+    fn camera_targets(&mut self) -> Result<CameraTargets, WireError> {
+        let camera_index = self.u8("camera_index")?;
+        let count = self.length("target_count", MAX_TARGETS_PER_CAMERA)?;
+        // 20 bytes a target: a count the message cannot hold is refused
+        // before anything is allocated for it.
+        self.ensure("targets", count * 20)?;
+        let targets = (0..count)
+            .map(|_| {
+                Ok(WireTarget {
+                    x_px: self.f64("x_px")?,
+                    y_px: self.f64("y_px")?,
+                    pixel_count: self.u32("pixel_count")?,
+                })
+            })
+            .collect::<Result<_, WireError>>()?;
+        Ok(CameraTargets {
+            camera_index,
+            targets,
         })
     }
 

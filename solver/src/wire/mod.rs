@@ -536,19 +536,7 @@ impl ServerMessage {
                     cameras,
                 })
             }
-            kind::FRAME_SET => {
-                let sequence = reader.u64("sequence")?;
-                let capture_time_us = reader.u64("capture_time_us")?;
-                let image_count = reader.count("image_count", 0, MAX_CAMERAS)?;
-                let images = (0..image_count)
-                    .map(|_| reader.camera_image())
-                    .collect::<Result<_, _>>()?;
-                Self::FrameSet(FrameSet {
-                    sequence,
-                    capture_time_us,
-                    images,
-                })
-            }
+            kind::FRAME_SET => Self::FrameSet(reader.frame_set()?),
             kind::ERROR => {
                 let code = ErrorCode::from_u16(reader.u16("code")?);
                 let message = reader.string("message")?;
