@@ -23,27 +23,73 @@ pub enum ImageError {
     },
 }
 
-/// Whether a row-major buffer of `actual` values fits `width × height`.
-fn check_length(width: u32, height: u32, actual: usize) -> Result<(), ImageError> {
-    let expected = width as usize * height as usize;
-    if actual == expected {
-        Ok(())
-    } else {
-        Err(ImageError::SizeMismatch {
+/// A row-major `width × height` buffer of values, no padding between rows:
+/// what [`GrayImage`] and [`Mask`] hold.
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct Grid<T> {
+    width: u32,
+    height: u32,
+    values: Vec<T>,
+}
+
+impl<T: Clone> Grid<T> {
+    fn filled(width: u32, height: u32, value: T) -> Self {
+        Self {
             width,
             height,
-            expected,
-            actual,
+            values: vec![value; width as usize * height as usize],
+        }
+    }
+}
+
+impl<T> Grid<T> {
+    /// The grid of `values`, which must be exactly `width × height`.
+    fn new(width: u32, height: u32, values: Vec<T>) -> Result<Self, ImageError> {
+        let expected = width as usize * height as usize;
+        if values.len() != expected {
+            return Err(ImageError::SizeMismatch {
+                width,
+                height,
+                expected,
+                actual: values.len(),
+            });
+        }
+        Ok(Self {
+            width,
+            height,
+            values,
         })
     }
+
+    /// The value at `(x, y)`, or `None` outside the grid.
+    fn get(&self, x: u32, y: u32) -> Option<&T> {
+        (x < self.width && y < self.height)
+            .then(|| &self.values[y as usize * self.width as usize + x as usize])
+    }
+}
+
+/// `width()` and `height()` of a type that holds its pixels in a [`Grid`]
+/// named `grid`.
+macro_rules! grid_dimensions {
+    () => {
+        /// Width in pixels.
+        #[must_use]
+        pub fn width(&self) -> u32 {
+            self.grid.width
+        }
+
+        /// Height in pixels.
+        #[must_use]
+        pub fn height(&self) -> u32 {
+            self.grid.height
+        }
+    };
 }
 
 /// An 8-bit grey image, row-major, no padding between rows.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct GrayImage {
-    width: u32,
-    height: u32,
-    pixels: Vec<u8>,
+    grid: Grid<u8>,
 }
 
 impl GrayImage {
@@ -51,59 +97,39 @@ impl GrayImage {
     #[must_use]
     pub fn new(width: u32, height: u32) -> Self {
         Self {
-            width,
-            height,
-            pixels: vec![0; width as usize * height as usize],
+            grid: Grid::filled(width, height, 0),
         }
     }
 
     /// An image from a row-major pixel buffer of exactly `width × height` bytes.
     pub fn from_pixels(width: u32, height: u32, pixels: Vec<u8>) -> Result<Self, ImageError> {
-        check_length(width, height, pixels.len())?;
-        Ok(Self {
-            width,
-            height,
-            pixels,
-        })
+        Grid::new(width, height, pixels).map(|grid| Self { grid })
     }
 
-    /// Width in pixels.
-    #[must_use]
-    pub fn width(&self) -> u32 {
-        self.width
-    }
-
-    /// Height in pixels.
-    #[must_use]
-    pub fn height(&self) -> u32 {
-        self.height
-    }
+    grid_dimensions!();
 
     /// The row-major pixel buffer.
     #[must_use]
     pub fn pixels(&self) -> &[u8] {
-        &self.pixels
+        &self.grid.values
     }
 
     /// The row-major pixel buffer, mutable.
     pub fn pixels_mut(&mut self) -> &mut [u8] {
-        &mut self.pixels
+        &mut self.grid.values
     }
 
     /// The grey value at `(x, y)`, or `None` outside the image.
     #[must_use]
     pub fn get(&self, x: u32, y: u32) -> Option<u8> {
-        (x < self.width && y < self.height)
-            .then(|| self.pixels[y as usize * self.width as usize + x as usize])
+        self.grid.get(x, y).copied()
     }
 }
 
 /// A binary image (a foreground mask, say), row-major like [`GrayImage`].
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Mask {
-    width: u32,
-    height: u32,
-    bits: Vec<bool>,
+    grid: Grid<bool>,
 }
 
 impl Mask {
@@ -111,52 +137,33 @@ impl Mask {
     #[must_use]
     pub fn filled(width: u32, height: u32, value: bool) -> Self {
         Self {
-            width,
-            height,
-            bits: vec![value; width as usize * height as usize],
+            grid: Grid::filled(width, height, value),
         }
     }
 
     /// A mask from a row-major buffer of exactly `width × height` values.
     pub fn from_bits(width: u32, height: u32, bits: Vec<bool>) -> Result<Self, ImageError> {
-        check_length(width, height, bits.len())?;
-        Ok(Self {
-            width,
-            height,
-            bits,
-        })
+        Grid::new(width, height, bits).map(|grid| Self { grid })
     }
 
-    /// Width in pixels.
-    #[must_use]
-    pub fn width(&self) -> u32 {
-        self.width
-    }
-
-    /// Height in pixels.
-    #[must_use]
-    pub fn height(&self) -> u32 {
-        self.height
-    }
+    grid_dimensions!();
 
     /// The row-major values.
     #[must_use]
     pub fn bits(&self) -> &[bool] {
-        &self.bits
+        &self.grid.values
     }
 
     /// Whether `(x, y)` is set (`false` outside the mask).
     #[must_use]
     pub fn get(&self, x: u32, y: u32) -> bool {
-        x < self.width
-            && y < self.height
-            && self.bits[y as usize * self.width as usize + x as usize]
+        self.grid.get(x, y).copied().unwrap_or(false)
     }
 
     /// How many pixels are set.
     #[must_use]
     pub fn count(&self) -> usize {
-        self.bits.iter().filter(|b| **b).count()
+        self.grid.values.iter().filter(|b| **b).count()
     }
 
     /// Set where any pixel of the `(2r + 1)²` square around it is set.
@@ -176,8 +183,8 @@ impl Mask {
     /// (by an integral image, so any radius costs the same).
     fn square_filter(&self, radius_px: u32, keep: impl Fn(u32, u32) -> bool) -> Self {
         let (w, h, r) = (
-            self.width as usize,
-            self.height as usize,
+            self.grid.width as usize,
+            self.grid.height as usize,
             radius_px as usize,
         );
         let stride = w + 1;
@@ -185,7 +192,7 @@ impl Mask {
         for y in 0..h {
             let mut row = 0;
             for x in 0..w {
-                row += u32::from(self.bits[y * w + x]);
+                row += u32::from(self.grid.values[y * w + x]);
                 sums[(y + 1) * stride + x + 1] = sums[y * stride + x + 1] + row;
             }
         }
@@ -201,9 +208,11 @@ impl Mask {
             }
         }
         Self {
-            width: self.width,
-            height: self.height,
-            bits,
+            grid: Grid {
+                width: self.grid.width,
+                height: self.grid.height,
+                values: bits,
+            },
         }
     }
 }
