@@ -315,28 +315,37 @@ fn camera_from_file(index: usize, file: CameraV1) -> Result<Camera, RigFileError
     })
 }
 
+/// The synthetic scene's rig with every interior term a file must carry:
+/// `distortion` on camera 1, an affinity of 10⁻³ on `affine_camera`, a shear
+/// of −5·10⁻⁴ on camera 2.
+#[cfg(test)]
+pub(crate) fn synthetic_rig_with(distortion: Distortion, affine_camera: usize) -> Rig {
+    use crate::synth::{SynthConfig, SyntheticScene};
+    let mut cameras = SyntheticScene::new(SynthConfig::default())
+        .cameras()
+        .to_vec();
+    cameras[1].interior.distortion = distortion;
+    cameras[affine_camera].interior.affinity = 1e-3;
+    cameras[2].interior.shear = -5e-4;
+    Rig { cameras }
+}
+
 #[cfg(test)]
 mod tests {
     #[cfg(target_arch = "wasm32")]
     use wasm_bindgen_test::wasm_bindgen_test as test;
 
     use super::*;
-    use crate::synth::{SynthConfig, SyntheticScene};
 
     fn rig() -> Rig {
-        let mut cameras = SyntheticScene::new(SynthConfig::default())
-            .cameras()
-            .to_vec();
-        cameras[1].interior.distortion = Distortion {
+        let distortion = Distortion {
             k1: -0.2,
             k2: 0.05,
             k3: 0.0,
             p1: 1e-3,
             p2: -2e-3,
         };
-        cameras[1].interior.affinity = 1e-3;
-        cameras[2].interior.shear = -5e-4;
-        Rig { cameras }
+        synthetic_rig_with(distortion, 1)
     }
 
     /// Issue 24, finding 17: a rig without cameras is neither read nor

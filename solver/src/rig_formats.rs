@@ -401,19 +401,14 @@ mod tests {
     use crate::synth::{SynthConfig, SyntheticScene};
 
     fn rig() -> Rig {
-        let mut cameras = SyntheticScene::new(SynthConfig::default())
-            .cameras()
-            .to_vec();
-        cameras[1].interior.distortion = Distortion {
+        let distortion = Distortion {
             k1: -0.12,
             k2: 0.03,
             k3: 0.001,
             p1: 1e-4,
             p2: -2e-4,
         };
-        cameras[2].interior.affinity = 1e-3;
-        cameras[2].interior.shear = -5e-4;
-        Rig { cameras }
+        crate::rig::synthetic_rig_with(distortion, 2)
     }
 
     fn assert_same_projections(a: &Rig, b: &Rig) {
