@@ -516,27 +516,40 @@ impl Library {
     }
 }
 
+/// For tests: `bodycap-<name>-<process id>` in the temporary folder, emptied.
+#[cfg(test)]
+pub(crate) fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bodycap-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// For tests: a capture in `dir` of one camera `a`, 4 × 3 px at 25 Hz, one
+/// frame set per image of `images`, 40 ms apart.
+#[cfg(test)]
+pub(crate) fn write_one_camera_capture(dir: &Path, images: &[GrayImage]) {
+    let camera = CaptureCamera {
+        name: "a".into(),
+        width_px: 4,
+        height_px: 3,
+    };
+    let mut writer = CaptureWriter::create(dir, 25.0, vec![camera]).expect("creates");
+    for (k, image) in (0..).zip(images) {
+        writer
+            .append(k, k * 40_000, std::slice::from_ref(image))
+            .expect("appends");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn a_library_lists_its_captures_and_resolves_only_their_names() {
-        let base = std::env::temp_dir().join(format!("bodycap-library-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&base);
-        let camera = CaptureCamera {
-            name: "a".into(),
-            width_px: 4,
-            height_px: 3,
-        };
+        let base = scratch_dir("library");
         let image = GrayImage::from_pixels(4, 3, vec![9; 12]).expect("sized");
-        let mut writer =
-            CaptureWriter::create(&base.join("rec-1"), 25.0, vec![camera]).expect("creates");
-        for k in 0..3 {
-            writer
-                .append(k, k * 40_000, std::slice::from_ref(&image))
-                .expect("appends");
-        }
+        write_one_camera_capture(&base.join("rec-1"), &vec![image; 3]);
         std::fs::create_dir_all(base.join("not-a-capture")).expect("dir");
         let library = Library { dir: base.clone() };
         let list = library.list().expect("lists");
@@ -560,8 +573,7 @@ mod tests {
 
     #[test]
     fn round_trip_and_a_torn_last_line_is_skipped() {
-        let dir = std::env::temp_dir().join(format!("bodycap-recording-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = scratch_dir("recording");
         let cameras = vec![
             CaptureCamera {
                 name: "a".into(),
@@ -615,20 +627,10 @@ mod tests {
     /// refused; the frames that stay inside still read.
     #[test]
     fn image_paths_stay_inside_the_capture() {
-        let base = std::env::temp_dir().join(format!("bodycap-confined-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&base);
+        let base = scratch_dir("confined");
         let dir = base.join("capture");
-        let camera = CaptureCamera {
-            name: "a".into(),
-            width_px: 4,
-            height_px: 3,
-        };
-        let mut writer = CaptureWriter::create(&dir, 25.0, vec![camera]).expect("creates");
         let image = GrayImage::from_pixels(4, 3, (0..12).collect()).expect("sized");
-        writer
-            .append(0, 0, std::slice::from_ref(&image))
-            .expect("appends");
-        drop(writer);
+        write_one_camera_capture(&dir, std::slice::from_ref(&image));
         // A secret beside the capture, and a link to it inside.
         write_png(&image, &base.join("secret.png")).expect("secret");
         #[cfg(unix)]

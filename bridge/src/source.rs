@@ -810,23 +810,12 @@ mod tests {
     /// streamed as nothing.
     #[test]
     fn a_recording_that_cannot_be_read_is_refused() {
-        use crate::recording::{CaptureCamera, CaptureWriter};
-        let base = std::env::temp_dir().join(format!("bodycap-unreadable-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&base);
-        let camera = CaptureCamera {
-            name: "a".into(),
-            width_px: 4,
-            height_px: 3,
-        };
+        use crate::recording::{scratch_dir, write_one_camera_capture};
+        let base = scratch_dir("unreadable");
         let image = GrayImage::from_pixels(4, 3, vec![0; 12]).expect("sized");
         let wrong = GrayImage::from_pixels(5, 3, vec![0; 15]).expect("sized");
         let missing = base.join("missing");
-        let mut writer =
-            CaptureWriter::create(&missing, 25.0, vec![camera.clone()]).expect("creates");
-        writer
-            .append(0, 0, std::slice::from_ref(&image))
-            .expect("appends");
-        drop(writer);
+        write_one_camera_capture(&missing, &[image]);
         for entry in std::fs::read_dir(missing.join("cam1"))
             .expect("folder")
             .flatten()
@@ -834,11 +823,7 @@ mod tests {
             std::fs::remove_file(entry.path()).expect("removes");
         }
         let sized = base.join("sized");
-        let mut writer = CaptureWriter::create(&sized, 25.0, vec![camera]).expect("creates");
-        writer
-            .append(0, 0, std::slice::from_ref(&wrong))
-            .expect("appends");
-        drop(writer);
+        write_one_camera_capture(&sized, &[wrong]);
         for dir in [missing, sized] {
             let error = RunningSource::start(SourceKind::Replay(dir.clone()), 25.0)
                 .err()
