@@ -236,12 +236,8 @@ impl ObservationType for AttractorObservations<'_> {
     }
 
     fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>) {
-        let Posed {
-            model,
-            state,
-            kinematics,
-        } = *posed;
-        let shape = &state.shape;
+        let (model, kinematics) = (posed.model, posed.kinematics);
+        let shape = &posed.state.shape;
         let bounds = Bounds::new(model, shape, kinematics);
         let mut scratch = vec![0.0; bounds.joints.len()];
         for point in self.points {
@@ -487,12 +483,7 @@ mod tests {
             solution.report.termination,
             solution.report.iterations,
             width_errors.iter().fold(0.0_f64, |a, &b| a.max(b)) * 100.0,
-            solution
-                .report
-                .undetermined_dofs
-                .iter()
-                .map(|&k| model.dofs[k].name.as_str())
-                .collect::<Vec<_>>()
+            solution.report.undetermined_dof_names(&model)
         );
         assert!(rms < 3.0, "joint-angle RMS {rms}°");
         // A bone whose every DOF is undetermined (a hand, whose points a

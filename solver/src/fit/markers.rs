@@ -686,9 +686,7 @@ impl ObservationType for MarkerObservations<'_> {
     }
 
     fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>) {
-        let Posed {
-            model, kinematics, ..
-        } = *posed;
+        let (model, kinematics) = (posed.model, posed.kinematics);
         let n_pose = model.dofs.len();
         for (marker, observed) in self.set.markers.iter().zip(self.positions) {
             let Some(observed) = observed else {
@@ -855,12 +853,7 @@ mod tests {
                 "seed {seed}: {:?} after {} iterations; undetermined {:?}",
                 solution.report.termination,
                 solution.report.iterations,
-                solution
-                    .report
-                    .undetermined_dofs
-                    .iter()
-                    .map(|&k| model.dofs[k].name.as_str())
-                    .collect::<Vec<_>>()
+                solution.report.undetermined_dof_names(&model)
             );
         }
         let rms = (angle_sq / f64::from(angles)).sqrt();

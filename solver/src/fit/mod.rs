@@ -215,6 +215,18 @@ pub struct FitReport {
     pub undetermined_shape: Vec<usize>,
 }
 
+impl FitReport {
+    /// The names of the DOFs of `model` the report names undetermined.
+    #[must_use]
+    pub fn undetermined_dof_names<'a>(&self, model: &'a BodyModel) -> Vec<&'a str> {
+        self.undetermined_dofs
+            .iter()
+            .filter_map(|&k| model.dofs.get(k))
+            .map(|dof| dof.name.as_str())
+            .collect()
+    }
+}
+
 /// The fitted state and its report.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitSolution {

@@ -113,12 +113,8 @@ impl ObservationType for SilhouetteObservations<'_> {
     }
 
     fn residuals(&self, posed: &Posed<'_>, out: &mut Vec<Residual>) {
-        let Posed {
-            model,
-            state,
-            kinematics,
-        } = *posed;
-        let shape = &state.shape;
+        let (model, kinematics) = (posed.model, posed.kinematics);
+        let shape = &posed.state.shape;
         for ray in self.rays {
             let Some(Tangency {
                 joint: j,

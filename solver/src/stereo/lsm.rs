@@ -461,7 +461,7 @@ mod tests {
     use nalgebra::{DMatrix, DVector};
 
     use super::*;
-    use crate::lsq::check::{central_differences, compare};
+    use crate::lsq::check::{Disagreement, central_differences, compare};
 
     const WIDTH: usize = 64;
     const HEIGHT: usize = 32;
@@ -527,30 +527,41 @@ mod tests {
         ]
     }
 
+    /// Per state of [`states`], the worst disagreement of the analytic
+    /// Jacobian with central differences of the residuals, the left image
+    /// [`texture`] matched against `right_image`.
+    fn disagreements(right_image: &RectifiedImage) -> Vec<(Parameters, Disagreement)> {
+        let left = image(texture);
+        let right = RightImage::new(right_image);
+        let mut window = Window::new(4);
+        let at = (30, 15);
+        // The residuals are `f32`: the parameters are scaled by 10³ so that
+        // the checker's step is 10⁻³ in them, far above rounding.
+        let scale = 1e3;
+        states()
+            .into_iter()
+            .map(|p| {
+                let (_, analytic) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
+                let mut residual = |q: &DVector<f64>| {
+                    let p = Parameters::from_iterator(q.iter().map(|v| v * scale));
+                    -residuals_and_jacobian(&left, &right, &mut window, at, &p).0
+                };
+                let q = DVector::from_iterator(PARAMETERS, p.iter().map(|v| v / scale));
+                let numerical = central_differences(&mut residual, &q) / scale;
+                let worst = compare(&analytic, &numerical).unwrap_or_else(|| panic!("shapes"));
+                (p, worst)
+            })
+            .collect()
+    }
+
     /// The residual's Jacobian against central differences, on a right
     /// image linear along its rows (slope and level varying from row to
     /// row): there the bilinear interpolation is exact and its derivative
     /// is the sampled gradient, so the two must agree to rounding.
     #[test]
     fn the_jacobian_matches_central_differences_where_rows_are_linear() {
-        let left = image(texture);
-        let right_image = image(|x, y| 40.0 + 3.0 * y + (1.5 + 0.1 * y) * x);
-        let right = RightImage::new(&right_image);
-        let mut window = Window::new(4);
-        let at = (30, 15);
-        for p in states() {
-            let (_, analytic) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
-            // The residuals are `f32`: the parameters are scaled by 10³ so
-            // that the checker's step is 10⁻³ in them, far above rounding.
-            let scale = 1e3;
-            let mut residual = |q: &DVector<f64>| {
-                let p = Parameters::from_iterator(q.iter().map(|v| v * scale));
-                let (e, _) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
-                -e
-            };
-            let q = DVector::from_iterator(PARAMETERS, p.iter().map(|v| v / scale));
-            let numerical = central_differences(&mut residual, &q) / scale;
-            let worst = compare(&analytic, &numerical).unwrap_or_else(|| panic!("shapes"));
+        let right = image(|x, y| 40.0 + 3.0 * y + (1.5 + 0.1 * y) * x);
+        for (p, worst) in disagreements(&right) {
             // Measured: below 7·10⁻⁵ (f32 rounding of the residuals).
             assert!(worst.relative < 3e-4, "{p:?}: {worst:?}");
         }
@@ -562,22 +573,8 @@ mod tests {
     /// curvature over a pixel, a few per cent at these wavelengths.
     #[test]
     fn the_jacobian_follows_central_differences_on_a_smooth_texture() {
-        let left = image(texture);
-        let right_image = image(|x, y| texture(x + 4.3, y));
-        let right = RightImage::new(&right_image);
-        let mut window = Window::new(4);
-        let at = (30, 15);
-        for p in states() {
-            let (_, analytic) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
-            let scale = 1e3;
-            let mut residual = |q: &DVector<f64>| {
-                let p = Parameters::from_iterator(q.iter().map(|v| v * scale));
-                let (e, _) = residuals_and_jacobian(&left, &right, &mut window, at, &p);
-                -e
-            };
-            let q = DVector::from_iterator(PARAMETERS, p.iter().map(|v| v / scale));
-            let numerical = central_differences(&mut residual, &q) / scale;
-            let worst = compare(&analytic, &numerical).unwrap_or_else(|| panic!("shapes"));
+        let right = image(|x, y| texture(x + 4.3, y));
+        for (p, worst) in disagreements(&right) {
             // Measured: 0.022 to 0.038, all in the shift's columns.
             assert!(worst.relative < 0.06, "{p:?}: {worst:?}");
         }
