@@ -97,6 +97,14 @@ impl Xtask {
         command
     }
 
+    /// `cargo <subcommand> --release` (everything is built, tested and
+    /// linted in release, as CI does).
+    fn cargo_release(&self, subcommand: &str) -> Command {
+        let mut command = self.cargo();
+        command.args([subcommand, "--release"]);
+        command
+    }
+
     fn dist_dir(&self) -> PathBuf {
         self.root.join("target/dist")
     }
@@ -106,14 +114,9 @@ impl Xtask {
         ensure_system_packages(&[SystemPackage::LIBCLANG])?;
         let dist = self.build_web()?;
         step("building the bridge (release)");
-        run(self.cargo().args([
-            "build",
-            "--release",
-            "--package",
-            "bridge",
-            "--bin",
-            "bodycap",
-        ]))?;
+        run(self
+            .cargo_release("build")
+            .args(["--package", "bridge", "--bin", "bodycap"]))?;
         let bodycap = self.root.join("target/release/bodycap");
         let mut command = Command::new(&bodycap);
         command.current_dir(&self.root).arg("serve");
@@ -143,8 +146,8 @@ impl Xtask {
         step("native unit and integration tests");
         let bvh_check = self.root.join("target/bvh-check");
         run_within(
-            self.cargo()
-                .args(["test", "--release", "--workspace", "--exclude", "web"])
+            self.cargo_release("test")
+                .args(["--workspace", "--exclude", "web"])
                 .env("BODYCAP_BVH_CHECK_DIR", &bvh_check),
             NATIVE_TESTS_LIMIT,
         )?;
@@ -159,15 +162,8 @@ impl Xtask {
 
         step("solver tests compiled to wasm, in headless Chromium");
         run_within(
-            self.cargo()
-                .args([
-                    "test",
-                    "--release",
-                    "--package",
-                    "solver",
-                    "--target",
-                    WASM_TARGET,
-                ])
+            self.cargo_release("test")
+                .args(["--package", "solver", "--target", WASM_TARGET])
                 .env("CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER", &runner)
                 .env("CHROMEDRIVER", CHROMEDRIVER)
                 .env("WASM_BINDGEN_TEST_TIMEOUT", "300"),
@@ -176,15 +172,8 @@ impl Xtask {
 
         step("browser end-to-end tests (WebGPU and WebGL2)");
         run_within(
-            self.cargo()
-                .args([
-                    "test",
-                    "--release",
-                    "--package",
-                    "bodycap-tests",
-                    "--test",
-                    "browser",
-                ])
+            self.cargo_release("test")
+                .args(["--package", "bodycap-tests", "--test", "browser"])
                 .args(["--", "--ignored", "--test-threads=1", "--nocapture"])
                 .env("BODYCAP_WEB_DIR", &dist)
                 .env("CHROMEDRIVER", CHROMEDRIVER)
@@ -231,10 +220,8 @@ impl Xtask {
             }
         ));
         run(self
-            .cargo()
+            .cargo_release("test")
             .args([
-                "test",
-                "--release",
                 "--package",
                 "bodycap-tests",
                 "--test",
@@ -252,9 +239,7 @@ impl Xtask {
         step("rustfmt");
         run(self.cargo().args(["fmt", "--all", "--", "--check"]))?;
         step("clippy (native)");
-        run(self.cargo().args([
-            "clippy",
-            "--release",
+        run(self.cargo_release("clippy").args([
             "--workspace",
             "--exclude",
             "web",
@@ -264,9 +249,7 @@ impl Xtask {
             "warnings",
         ]))?;
         step("clippy (wasm)");
-        run(self.cargo().args([
-            "clippy",
-            "--release",
+        run(self.cargo_release("clippy").args([
             "--package",
             "web",
             "--package",
@@ -373,14 +356,9 @@ impl Xtask {
     fn build_web(&self) -> anyhow::Result<PathBuf> {
         ensure_wasm_target(&self.root)?;
         step("building the web app (wasm, release)");
-        run(self.cargo().args([
-            "build",
-            "--release",
-            "--package",
-            "web",
-            "--target",
-            WASM_TARGET,
-        ]))?;
+        run(self
+            .cargo_release("build")
+            .args(["--package", "web", "--target", WASM_TARGET]))?;
         let wasm = self
             .root
             .join("target")
