@@ -70,10 +70,26 @@ use thiserror::Error;
 const BLOCK_BYTES: usize = 512;
 /// Byte 2 of the header and of the parameter section.
 const KEY: u8 = 0x50;
-/// Processor types (byte 4 of the parameter section).
-const PROCESSOR_INTEL: u8 = 84;
-const PROCESSOR_DEC: u8 = 85;
-const PROCESSOR_MIPS: u8 = 86;
+
+/// How a file's numbers are stored: its processor type, byte 4 of the
+/// parameter section.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+enum Processor {
+    Intel = 84,
+    Dec = 85,
+    Mips = 86,
+}
+
+impl Processor {
+    /// The processor of type byte `code`, or `None` for another byte.
+    fn from_code(code: u8) -> Option<Self> {
+        [Self::Intel, Self::Dec, Self::Mips]
+            .into_iter()
+            .find(|processor| *processor as u8 == code)
+    }
+}
+
 /// A label or description list's entries per parameter (its count is one
 /// `u8` dimension); more go in `LABELS2`, `LABELS3`, …
 const ENTRIES_PER_PARAMETER: usize = 255;

@@ -3,20 +3,12 @@
 
 use nalgebra::Point3;
 
-use super::{BLOCK_BYTES, C3dError, PROCESSOR_DEC, PROCESSOR_INTEL, PROCESSOR_MIPS};
+use super::{BLOCK_BYTES, C3dError, Processor};
 use crate::trc::MarkerTrajectories;
 
 /// The header's frame words are 16-bit: a last frame of 65 535 may stand
 /// for more.
 const HEADER_FRAMES_SATURATED: u16 = u16::MAX;
-
-/// How a file's numbers are stored.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Processor {
-    Intel,
-    Dec,
-    Mips,
-}
 
 /// A file's bytes with their number format; every read is checked and
 /// gives `None` past the end.
@@ -338,10 +330,7 @@ fn read_header(bytes: &[u8]) -> Result<(Header, Bytes<'_>), C3dError> {
     let parameter_start = usize::from(block).saturating_sub(1) * BLOCK_BYTES;
     let processor = match bytes.get(parameter_start + 3) {
         _ if block < 2 => None,
-        Some(&PROCESSOR_INTEL) => Some(Processor::Intel),
-        Some(&PROCESSOR_DEC) => Some(Processor::Dec),
-        Some(&PROCESSOR_MIPS) => Some(Processor::Mips),
-        Some(&other) => return Err(C3dError::Processor(other)),
+        Some(&code) => Some(Processor::from_code(code).ok_or(C3dError::Processor(code))?),
         None => None,
     };
     let Some(processor) = processor else {

@@ -1,6 +1,6 @@
 //! The writer: Intel byte order, float data, millimetres.
 
-use super::{BLOCK_BYTES, C3dError, ENTRIES_PER_PARAMETER, KEY, PROCESSOR_INTEL};
+use super::{BLOCK_BYTES, C3dError, ENTRIES_PER_PARAMETER, KEY, Processor};
 use crate::trc::MarkerTrajectories;
 
 /// The parameter section's block count is one byte.
@@ -14,11 +14,26 @@ const EVENT_LABELS_KEY: u16 = 12_345;
 /// Millimetres per metre: the file's unit.
 const MM_PER_M: f64 = 1e3;
 
-/// Group ids.
-const POINT: i8 = 1;
-const ANALOG: i8 = 2;
-const TRIAL: i8 = 3;
-const FORCE_PLATFORM: i8 = 4;
+/// The parameter groups written, with their ids.
+#[derive(Clone, Copy)]
+#[repr(i8)]
+enum Group {
+    Point = 1,
+    Analog = 2,
+    Trial = 3,
+    ForcePlatform = 4,
+}
+
+impl Group {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Point => "POINT",
+            Self::Analog => "ANALOG",
+            Self::Trial => "TRIAL",
+            Self::ForcePlatform => "FORCE_PLATFORM",
+        }
+    }
+}
 
 /// Parameter records, Intel byte order, each followed by an empty
 /// description.
@@ -43,37 +58,37 @@ impl Records {
         self.bytes.push(0);
     }
 
-    fn group(&mut self, name: &str, id: i8) {
-        self.record(name, -id, &[]);
+    fn group(&mut self, group: Group) {
+        self.record(group.name(), -(group as i8), &[]);
     }
 
-    fn parameter(&mut self, group: i8, name: &str, kind: i8, dimensions: &[u8], data: &[u8]) {
+    fn parameter(&mut self, group: Group, name: &str, kind: i8, dimensions: &[u8], data: &[u8]) {
         let mut body = vec![kind as u8, dimensions.len() as u8];
         body.extend_from_slice(dimensions);
         body.extend_from_slice(data);
-        self.record(name, group, &body);
+        self.record(name, group as i8, &body);
     }
 
-    fn int(&mut self, group: i8, name: &str, value: u16) {
+    fn int(&mut self, group: Group, name: &str, value: u16) {
         self.parameter(group, name, 2, &[], &value.to_le_bytes());
     }
 
-    fn ints(&mut self, group: i8, name: &str, values: &[u16]) {
+    fn ints(&mut self, group: Group, name: &str, values: &[u16]) {
         let data: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         self.parameter(group, name, 2, &[values.len() as u8], &data);
     }
 
-    fn float(&mut self, group: i8, name: &str, value: f32) {
+    fn float(&mut self, group: Group, name: &str, value: f32) {
         self.parameter(group, name, 4, &[], &value.to_le_bytes());
     }
 
-    fn text(&mut self, group: i8, name: &str, value: &str) {
+    fn text(&mut self, group: Group, name: &str, value: &str) {
         self.parameter(group, name, -1, &[value.len() as u8], value.as_bytes());
     }
 
     /// `NAME`, `NAME2`, `NAME3`, …: lists of `width`-byte entries, space
     /// padded, each list within a record's size and 255 entries.
-    fn lists(&mut self, group: i8, name: &str, width: usize, entries: &[&str]) {
+    fn lists(&mut self, group: Group, name: &str, width: usize, entries: &[&str]) {
         let per_list = ENTRIES_PER_PARAMETER.min((MAX_RECORD_BYTES - 64) / width);
         for (n, chunk) in entries.chunks(per_list).enumerate() {
             let mut data = Vec::with_capacity(width * chunk.len());
@@ -105,7 +120,7 @@ impl Records {
             1,
             KEY,
             blocks.min(MAX_PARAMETER_BLOCKS) as u8,
-            PROCESSOR_INTEL,
+            Processor::Intel as u8,
         ];
         out.extend_from_slice(&self.bytes);
         out.resize(blocks * BLOCK_BYTES, 0);
@@ -123,35 +138,35 @@ fn section_blocks(record_bytes: usize) -> usize {
 /// `data_block`.
 fn records(labels: &[&str], width: usize, frames: usize, rate_hz: f32, data_block: u16) -> Records {
     let mut r = Records::default();
-    r.group("POINT", POINT);
+    r.group(Group::Point);
     // Counts past `i16::MAX` as their unsigned bits, as Vicon writes them.
-    r.int(POINT, "USED", labels.len() as u16);
-    r.float(POINT, "SCALE", -1.0);
-    r.float(POINT, "RATE", rate_hz);
-    r.int(POINT, "DATA_START", data_block);
+    r.int(Group::Point, "USED", labels.len() as u16);
+    r.float(Group::Point, "SCALE", -1.0);
+    r.float(Group::Point, "RATE", rate_hz);
+    r.int(Group::Point, "DATA_START", data_block);
     match u16::try_from(frames) {
-        Ok(frames) => r.int(POINT, "FRAMES", frames),
+        Ok(frames) => r.int(Group::Point, "FRAMES", frames),
         // Vicon's way past 16 bits.
-        Err(_) => r.float(POINT, "FRAMES", frames as f32),
+        Err(_) => r.float(Group::Point, "FRAMES", frames as f32),
     }
-    r.text(POINT, "UNITS", "mm");
-    r.lists(POINT, "LABELS", width, labels);
-    r.lists(POINT, "DESCRIPTIONS", 1, &vec![""; labels.len()]);
-    r.group("ANALOG", ANALOG);
-    r.int(ANALOG, "USED", 0);
-    r.float(ANALOG, "RATE", rate_hz);
-    r.group("FORCE_PLATFORM", FORCE_PLATFORM);
-    r.int(FORCE_PLATFORM, "USED", 0);
-    r.group("TRIAL", TRIAL);
+    r.text(Group::Point, "UNITS", "mm");
+    r.lists(Group::Point, "LABELS", width, labels);
+    r.lists(Group::Point, "DESCRIPTIONS", 1, &vec![""; labels.len()]);
+    r.group(Group::Analog);
+    r.int(Group::Analog, "USED", 0);
+    r.float(Group::Analog, "RATE", rate_hz);
+    r.group(Group::ForcePlatform);
+    r.int(Group::ForcePlatform, "USED", 0);
+    r.group(Group::Trial);
     // 32-bit frame numbers as (low, high) words.
     let last = frames as u32;
-    r.ints(TRIAL, "ACTUAL_START_FIELD", &[1, 0]);
+    r.ints(Group::Trial, "ACTUAL_START_FIELD", &[1, 0]);
     r.ints(
-        TRIAL,
+        Group::Trial,
         "ACTUAL_END_FIELD",
         &[(last & 0xffff) as u16, (last >> 16) as u16],
     );
-    r.float(TRIAL, "CAMERA_RATE", rate_hz);
+    r.float(Group::Trial, "CAMERA_RATE", rate_hz);
     r
 }
 
