@@ -407,15 +407,23 @@ impl<'a> Reader<'a> {
         })
     }
 
-    pub(super) fn camera_image(&mut self) -> Result<CameraImage, WireError> {
+    /// An image's camera index, then its pixel format, which must be
+    /// `format` (`named`: which that is, for the error).
+    fn camera_index_in(&mut self, format: u8, named: &str) -> Result<u8, WireError> {
         let camera_index = self.u8("camera_index")?;
-        let format = self.u8("pixel_format")?;
-        if format != pixel_format::GRAY8 {
+        let found = self.u8("pixel_format")?;
+        if found != format {
             return Err(WireError::Invalid {
                 field: "pixel_format",
-                reason: format!("{format} is not a known format (1 = 8-bit grey)"),
+                reason: format!("{found} is not {named}"),
             });
         }
+        Ok(camera_index)
+    }
+
+    pub(super) fn camera_image(&mut self) -> Result<CameraImage, WireError> {
+        let camera_index =
+            self.camera_index_in(pixel_format::GRAY8, "a known format (1 = 8-bit grey)")?;
         let width_px = u32::from(self.u16("width_px")?);
         let height_px = u32::from(self.u16("height_px")?);
         let pixels = self
@@ -519,14 +527,8 @@ impl<'a> Reader<'a> {
     }
 
     pub(super) fn preview_image(&mut self) -> Result<PreviewImage, WireError> {
-        let camera_index = self.u8("camera_index")?;
-        let format = self.u8("pixel_format")?;
-        if format != pixel_format::JPEG {
-            return Err(WireError::Invalid {
-                field: "pixel_format",
-                reason: format!("{format} is not a preview format (2 = JPEG)"),
-            });
-        }
+        let camera_index =
+            self.camera_index_in(pixel_format::JPEG, "a preview format (2 = JPEG)")?;
         let downscale = self.u8("downscale")?;
         if !(1..=MAX_PREVIEW_DOWNSCALE).contains(&downscale) {
             return Err(WireError::Invalid {
