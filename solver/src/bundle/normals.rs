@@ -20,14 +20,28 @@ pub(super) struct Normals<const P: usize> {
     pub(super) w_start: Vec<usize>,
 }
 
-/// Builds the normal equations at `estimate`.
+/// What a linearisation reads besides the estimate: the problem, its
+/// blocks and active observations, the layout of the unknowns, the weights.
+#[derive(Clone, Copy)]
+pub(super) struct Linearisation<'a> {
+    pub(super) problem: &'a BundleProblem,
+    pub(super) blocks: &'a [Block],
+    pub(super) active: &'a [bool],
+    pub(super) layout: &'a Layout,
+    pub(super) weights: &'a Weights,
+}
+
+/// Builds the normal equations at `estimate`; `recycled`, an earlier
+/// system, lends its memory.
 pub(super) fn linearise<const P: usize>(
-    problem: &BundleProblem,
+    Linearisation {
+        problem,
+        blocks,
+        active,
+        layout,
+        weights,
+    }: Linearisation<'_>,
     estimate: &Estimate,
-    blocks: &[Block],
-    active: &[bool],
-    layout: &Layout,
-    weights: &Weights,
     recycled: Option<Normals<P>>,
 ) -> Normals<P> {
     let camera_count = problem.cameras.len();
@@ -212,12 +226,14 @@ fn bar_term(
 /// camera and per block, for a step with a held system: the projections'
 /// Jacobians without the products that build `U`, `W` and `V`.
 pub(super) fn gradient<const P: usize>(
-    problem: &BundleProblem,
+    Linearisation {
+        problem,
+        blocks,
+        active,
+        layout,
+        weights,
+    }: Linearisation<'_>,
     estimate: &Estimate,
-    blocks: &[Block],
-    active: &[bool],
-    layout: &Layout,
-    weights: &Weights,
 ) -> (Vec<SVector<f64, P>>, Vec<BlockVector>) {
     let mut g_camera = vec![SVector::<f64, P>::zeros(); estimate.cameras.len()];
     let mut g_block = vec![BlockVector::zeros(); blocks.len()];

@@ -7,7 +7,7 @@
 use nalgebra::Dyn;
 use nalgebra::linalg::Cholesky;
 
-use super::normals::{Normals, gradient, linearise};
+use super::normals::{Linearisation, Normals, gradient, linearise};
 use super::problem::{Block, BundleConfig, BundleProblem, Estimate, Layout};
 use super::report::IterationReport;
 use super::schur::{Factored, apply_step, solve_held, solve_step};
@@ -94,30 +94,34 @@ impl<'a, const P: usize> Round<'a, P> {
         }
     }
 
+    /// What a linearisation at this round's weights reads.
+    fn linearisation(&self) -> Linearisation<'_> {
+        Linearisation {
+            problem: self.problem,
+            blocks: self.blocks,
+            active: self.active,
+            layout: self.layout,
+            weights: &self.weights,
+        }
+    }
+
     /// The round is over at `estimate`: the normal equations there (those
     /// of the last linearisation when it `converged`, its last step being
     /// tiny), and the converging step's reduced system where it serves the
     /// precision.
     pub(super) fn finish(
-        self,
+        mut self,
         estimate: &Estimate,
         converged: bool,
     ) -> (Normals<P>, Option<Cholesky<f64, Dyn>>) {
         let converging = self
             .held
+            .take()
             .filter(|_| converged && self.held_serves_covariance)
             .map(|factored| factored.reduced);
-        let normals = match self.normals {
-            Some(normals) if converged => normals,
-            recycled => linearise::<P>(
-                self.problem,
-                estimate,
-                self.blocks,
-                self.active,
-                self.layout,
-                &self.weights,
-                recycled,
-            ),
+        let normals = match (self.normals.take(), converged) {
+            (Some(normals), true) => normals,
+            (recycled, _) => linearise::<P>(self.linearisation(), estimate, recycled),
         };
         (normals, converging)
     }
@@ -147,15 +151,8 @@ impl<const P: usize> Problem for Round<'_, P> {
         self.held = None;
         self.held_serves_covariance = false;
         // One system alive at a time: the last one's memory serves.
-        linearise::<P>(
-            self.problem,
-            estimate,
-            self.blocks,
-            self.active,
-            self.layout,
-            &self.weights,
-            self.normals.take(),
-        )
+        let recycled = self.normals.take();
+        linearise::<P>(self.linearisation(), estimate, recycled)
     }
 
     fn propose(
@@ -183,14 +180,7 @@ impl<const P: usize> Problem for Round<'_, P> {
         let (Some(factored), Some(normals)) = (&self.held, &self.normals) else {
             return None;
         };
-        let gradient = gradient::<P>(
-            self.problem,
-            estimate,
-            self.blocks,
-            self.active,
-            self.layout,
-            &self.weights,
-        );
+        let gradient = gradient::<P>(self.linearisation(), estimate);
         let step = solve_held(normals, factored, self.blocks, self.layout, &gradient)?;
         Some(apply_step(estimate, self.blocks, &step))
     }

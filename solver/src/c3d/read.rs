@@ -3,7 +3,7 @@
 
 use nalgebra::Point3;
 
-use super::{BLOCK_BYTES, C3dError, Processor};
+use super::format::{BLOCK_BYTES, C3dError, Processor};
 use crate::trc::MarkerTrajectories;
 
 /// The header's frame words are 16-bit: a last frame of 65 535 may stand

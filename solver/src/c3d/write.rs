@@ -1,6 +1,6 @@
 //! The writer: Intel byte order, float data, millimetres.
 
-use super::{BLOCK_BYTES, C3dError, ENTRIES_PER_PARAMETER, KEY, Processor};
+use super::format::{BLOCK_BYTES, C3dError, ENTRIES_PER_PARAMETER, KEY, Processor};
 use crate::trc::MarkerTrajectories;
 
 /// The parameter section's block count is one byte.

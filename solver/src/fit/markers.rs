@@ -312,116 +312,8 @@ impl MarkerSet {
         super::sequence::fit_sequence(model, &model.standard_shape, &starts, &per_frame, config)
     }
 
-    /// Shape, motion and the markers' offsets on their bones together, for
-    /// markers whose placement is only roughly known — the way OpenSim's
-    /// marker placement and Vicon's subject calibration treat them, from a
-    /// static trial in a known pose.
-    ///
-    /// Markers alone cannot tell a bone's frame from its markers' placement:
-    /// turning a bone's offsets and its angles in every frame by the same
-    /// rotation changes no marker. The static trial (`static_frame`, the
-    /// subject standing in `reference_pose` — the model's rest pose, arms
-    /// down, is the usual choice) fixes that: it joins the sequence as one
-    /// more frame whose angles are held at the reference ([`ReferencePose`];
-    /// its root is free). The cost is then lowered in turn over shape and
-    /// poses ([`super::sequence::fit_sequence`]) and over the offsets — each
-    /// marker's in closed form, the mean over the frames that see it of its
-    /// position in its bone's frame, `R_jᵀ (x − p_j)` — until no offset
-    /// moves by more than 0.1 mm (at most `rounds` rounds). Both halves lower
-    /// the same cost, so the rounds converge.
-    ///
-    /// # Errors
-    /// A reference pose of the wrong size, or as
-    /// [`super::sequence::fit_sequence`].
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the trial, the motion and the fit's settings"
-    )]
-    pub fn fit_sequence_with_offsets(
-        &self,
-        model: &BodyModel,
-        static_frame: &[Option<Point3<f64>>],
-        reference_pose: &[f64],
-        frames: &[Vec<Option<Point3<f64>>>],
-        sigma_m: f64,
-        config: &super::FitConfig,
-        rounds: usize,
-    ) -> Result<(Self, super::sequence::SequenceSolution), super::FitError> {
-        if reference_pose.len() != model.dofs.len() {
-            return Err(super::FitError::BadStart(format!(
-                "a reference pose of {} values for a model of {} DOFs",
-                reference_pose.len(),
-                model.dofs.len()
-            )));
-        }
-        let held = vec![1e-3; model.dofs.len()];
-        let reference = ReferencePose {
-            pose: reference_pose,
-            sigmas_rad: &held,
-        };
-        let all: Vec<Vec<Option<Point3<f64>>>> = std::iter::once(static_frame.to_vec())
-            .chain(frames.iter().cloned())
-            .collect();
-        let mut set = self.clone();
-        let mut shape = model.standard_shape.clone();
-        let mut poses: Vec<Vec<f64>> = all
-            .iter()
-            .map(|positions| set.initial_state(model, positions).pose)
-            .collect();
-        for (k, dof) in model.dofs.iter().enumerate() {
-            if !dof.places_the_body() {
-                poses[0][k] = reference_pose[k];
-            }
-        }
-        let mut solution = None;
-        for _ in 0..rounds.max(1) {
-            let observations = set.per_frame_observations(&all, sigma_m);
-            let per_frame: Vec<Vec<&dyn ObservationType>> = observations
-                .iter()
-                .enumerate()
-                .map(|(f, o)| {
-                    let mut types: Vec<&dyn ObservationType> = vec![o];
-                    if f == 0 {
-                        types.push(&reference);
-                    }
-                    types
-                })
-                .collect();
-            let fitted = super::sequence::fit_sequence(model, &shape, &poses, &per_frame, config)?;
-            shape.clone_from(&fitted.shape);
-            poses.clone_from(&fitted.poses);
-            let motion = super::placement::FittedMotion {
-                model,
-                shape: &shape,
-                poses: &poses,
-                frames: &all,
-                skipped: &[],
-            };
-            let sums = super::placement::sums_on_bones(&set, &motion);
-            let mut largest_move: f64 = 0.0;
-            for (marker, &(sum, seen)) in set.markers.iter_mut().zip(&sums) {
-                if seen > 0 {
-                    // Over-relaxed: the rounds creep along the valley where a
-                    // bone's length and its markers' offsets trade off.
-                    let offset = Point3::from(sum / seen as f64);
-                    let step = (offset - marker.local_m) * OFFSET_OVER_RELAXATION;
-                    largest_move = largest_move.max(step.norm());
-                    marker.local_m += step;
-                }
-            }
-            solution = Some(fitted);
-            if largest_move < 1e-4 {
-                break;
-            }
-        }
-        let mut solution = solution.ok_or(super::FitError::NoObservations)?;
-        // The motion frames only.
-        solution.poses.remove(0);
-        Ok((set, solution))
-    }
-
     /// One [`MarkerObservations`] per frame.
-    fn per_frame_observations<'a>(
+    pub(super) fn per_frame_observations<'a>(
         &'a self,
         frames: &'a [Vec<Option<Point3<f64>>>],
         sigma_m: f64,
@@ -617,10 +509,6 @@ impl MarkerSet {
 /// The farthest a marker may sit from its bone's origin, metres: longer
 /// than any human bone, so only an absurd file exceeds it.
 pub const MAX_MARKER_OFFSET_M: f64 = 1.0;
-
-/// Over-relaxation of the offsets' closed-form update in
-/// [`MarkerSet::fit_sequence_with_offsets`].
-const OFFSET_OVER_RELAXATION: f64 = 1.8;
 
 /// A pose held by a prior: every angle near `pose` (σ per DOF), the root
 /// (heading and translation) free — a static trial's known posture, or a

@@ -326,11 +326,24 @@ fn shortcut<P: Problem>(
     damping: &mut Damping,
 ) -> Option<Accepted<P>> {
     let candidate = problem.shortcut(state, evaluation)?;
-    let candidate_evaluation = problem.evaluate(&candidate);
-    let candidate_cost = problem.cost(&candidate_evaluation);
-    // A shortcut that does not help costs no damping: the full step is
-    // tried next at the same λ.
-    if !(candidate_cost.is_finite() && candidate_cost < cost) {
+    judged(problem, candidate, cost, tolerance, damping, true)
+}
+
+/// `candidate` evaluated and judged from `cost`: taken when it lowers the
+/// cost. A refused damped step raises the damping ([`Damping::judge`]); a
+/// refused `shortcut` costs none, the full step being tried next at the
+/// same `λ`.
+fn judged<P: Problem>(
+    problem: &P,
+    candidate: P::State,
+    cost: f64,
+    tolerance: f64,
+    damping: &mut Damping,
+    shortcut: bool,
+) -> Option<Accepted<P>> {
+    let evaluation = problem.evaluate(&candidate);
+    let candidate_cost = problem.cost(&evaluation);
+    if shortcut && !(candidate_cost.is_finite() && candidate_cost < cost) {
         return None;
     }
     let lambda = damping.lambda;
@@ -339,12 +352,12 @@ fn shortcut<P: Problem>(
     };
     Some(Accepted {
         state: candidate,
-        evaluation: candidate_evaluation,
+        evaluation,
         cost: candidate_cost,
         step: Taken {
             relative_decrease: (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE),
             lambda,
-            shortcut: true,
+            shortcut,
         },
         converged,
     })
@@ -374,20 +387,8 @@ fn damped_step<P: Problem>(
             continue;
         };
         predicted.get_or_insert(decrease);
-        let candidate_evaluation = problem.evaluate(&candidate);
-        let candidate_cost = problem.cost(&candidate_evaluation);
-        if let Verdict::Accepted { converged } = damping.judge(cost, candidate_cost, tolerance) {
-            outcome = Some(Accepted {
-                state: candidate,
-                evaluation: candidate_evaluation,
-                cost: candidate_cost,
-                step: Taken {
-                    relative_decrease: (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE),
-                    lambda,
-                    shortcut: false,
-                },
-                converged,
-            });
+        outcome = judged(problem, candidate, cost, tolerance, damping, false);
+        if outcome.is_some() {
             break;
         }
         if damping.lambda > MAX_DAMPING {

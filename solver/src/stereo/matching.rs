@@ -32,9 +32,9 @@
 //! ([`super::StereoConfig::subpixel_floor_px`]). The loss of correlation by
 //! foreshortening on slanted surfaces raises `σ_d` there, as it should.
 
+use super::config::{StereoConfig, StereoError};
 use super::lsm;
 use super::rectify::RectifiedImage;
-use super::{StereoConfig, StereoError};
 
 /// Per pixel of a rectified image, its window's mean and norm — stored over
 /// the covered pixels' bounding box only (with a foreground mask, a small

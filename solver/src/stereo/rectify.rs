@@ -23,7 +23,7 @@
 
 use nalgebra::{Point2, Point3, Rotation3, UnitQuaternion, Vector3};
 
-use super::StereoError;
+use super::config::StereoError;
 use crate::camera::{Camera, Interior, WorldFromCamera};
 use crate::image::{GrayImage, Mask};
 
