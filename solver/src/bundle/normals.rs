@@ -34,16 +34,17 @@ pub(super) struct Linearisation<'a> {
 /// Builds the normal equations at `estimate`; `recycled`, an earlier
 /// system, lends its memory.
 pub(super) fn linearise<const P: usize>(
-    Linearisation {
+    linearisation: Linearisation<'_>,
+    estimate: &Estimate,
+    recycled: Option<Normals<P>>,
+) -> Normals<P> {
+    let Linearisation {
         problem,
         blocks,
         active,
         layout,
         weights,
-    }: Linearisation<'_>,
-    estimate: &Estimate,
-    recycled: Option<Normals<P>>,
-) -> Normals<P> {
+    } = linearisation;
     let camera_count = problem.cameras.len();
     let mut w_start = Vec::with_capacity(blocks.len() + 1);
     let mut total = 0;
@@ -222,50 +223,52 @@ fn bar_term(
     Some((j, problem.bar_length_m - length))
 }
 
-/// The gradient half `Jᵀ W e` of the normal equations at `estimate`, per
-/// camera and per block, for a step with a held system: the projections'
-/// Jacobians without the products that build `U`, `W` and `V`.
-pub(super) fn gradient<const P: usize>(
-    Linearisation {
-        problem,
-        blocks,
-        active,
-        layout,
-        weights,
-    }: Linearisation<'_>,
-    estimate: &Estimate,
-) -> (Vec<SVector<f64, P>>, Vec<BlockVector>) {
-    let mut g_camera = vec![SVector::<f64, P>::zeros(); estimate.cameras.len()];
-    let mut g_block = vec![BlockVector::zeros(); blocks.len()];
-    let projectors: Vec<_> = estimate.cameras.iter().map(Camera::projector).collect();
-    for (observation, _) in problem.observations.iter().zip(active).filter(|(_, a)| **a) {
-        let (block_index, slot) = layout.slot_of_point[observation.point];
-        if !blocks[block_index].active {
-            continue;
+impl Linearisation<'_> {
+    /// The gradient half `Jᵀ W e` of the normal equations at `estimate`, per
+    /// camera and per block, for a step with a held system: the projections'
+    /// Jacobians without the products that build `U`, `W` and `V`.
+    pub(super) fn gradient<const P: usize>(
+        &self,
+        estimate: &Estimate,
+    ) -> (Vec<SVector<f64, P>>, Vec<BlockVector>) {
+        let mut g_camera = vec![SVector::<f64, P>::zeros(); estimate.cameras.len()];
+        let mut g_block = vec![BlockVector::zeros(); self.blocks.len()];
+        let projectors: Vec<_> = estimate.cameras.iter().map(Camera::projector).collect();
+        for (observation, _) in self
+            .problem
+            .observations
+            .iter()
+            .zip(self.active)
+            .filter(|(_, a)| **a)
+        {
+            let (block_index, slot) = self.layout.slot_of_point[observation.point];
+            if !self.blocks[block_index].active {
+                continue;
+            }
+            let c = observation.camera;
+            let Some(projection) =
+                projectors[c].project_with_jacobians(&estimate.points[observation.point])
+            else {
+                continue;
+            };
+            let e = observation.uv_px - projection.uv_px;
+            let weighted_e = e * self.weights.image_weights(&e).1;
+            let jacobian = free_jacobian::<P>(&self.layout.columns[c], &projection);
+            for (slot, value) in g_camera[c].iter_mut().enumerate() {
+                *value += jacobian[0][slot] * weighted_e.x + jacobian[1][slot] * weighted_e.y;
+            }
+            let mut g_view = g_block[block_index].fixed_rows_mut::<3>(3 * slot);
+            g_view += projection.d_point.transpose() * weighted_e;
         }
-        let c = observation.camera;
-        let Some(projection) =
-            projectors[c].project_with_jacobians(&estimate.points[observation.point])
-        else {
-            continue;
-        };
-        let e = observation.uv_px - projection.uv_px;
-        let weighted_e = e * weights.image_weights(&e).1;
-        let jacobian = free_jacobian::<P>(&layout.columns[c], &projection);
-        for (slot, value) in g_camera[c].iter_mut().enumerate() {
-            *value += jacobian[0][slot] * weighted_e.x + jacobian[1][slot] * weighted_e.y;
+        for (block, g) in self.blocks.iter().zip(&mut g_block) {
+            if !block.active {
+                *g = BlockVector::zeros();
+            } else if let Some((j, e)) = bar_term(self.problem, estimate, block) {
+                *g += j * (e * self.weights.bar);
+            }
         }
-        let mut g_view = g_block[block_index].fixed_rows_mut::<3>(3 * slot);
-        g_view += projection.d_point.transpose() * weighted_e;
+        (g_camera, g_block)
     }
-    for (block, g) in blocks.iter().zip(&mut g_block) {
-        if !block.active {
-            *g = BlockVector::zeros();
-        } else if let Some((j, e)) = bar_term(problem, estimate, block) {
-            *g += j * (e * weights.bar);
-        }
-    }
-    (g_camera, g_block)
 }
 
 /// The rest of the system: zero where no observation reached `W`, and

@@ -7,7 +7,7 @@
 use nalgebra::Dyn;
 use nalgebra::linalg::Cholesky;
 
-use super::normals::{Linearisation, Normals, gradient, linearise};
+use super::normals::{Linearisation, Normals, linearise};
 use super::problem::{Block, BundleConfig, BundleProblem, Estimate, Layout};
 use super::report::IterationReport;
 use super::schur::{Factored, apply_step, solve_held, solve_step};
@@ -180,7 +180,7 @@ impl<const P: usize> Problem for Round<'_, P> {
         let (Some(factored), Some(normals)) = (&self.held, &self.normals) else {
             return None;
         };
-        let gradient = gradient::<P>(self.linearisation(), estimate);
+        let gradient = self.linearisation().gradient::<P>(estimate);
         let step = solve_held(normals, factored, self.blocks, self.layout, &gradient)?;
         Some(apply_step(estimate, self.blocks, &step))
     }

@@ -5,7 +5,7 @@ use rand::{Rng, SeedableRng, rngs::SmallRng};
 #[cfg(target_arch = "wasm32")]
 use wasm_bindgen_test::wasm_bindgen_test as test;
 
-use super::normals::{Linearisation, bar_length_with_jacobian, gradient, linearise};
+use super::normals::{Linearisation, bar_length_with_jacobian, linearise};
 use super::problem::BlockMatrix;
 use super::schur::{cholesky_factor_inverse, solve_held, solve_step};
 use super::weights::{Residuals, Weights};
@@ -189,7 +189,7 @@ fn a_held_system_at_its_own_estimate_gives_the_full_step() {
     let normals = linearise::<11>(linearisation, &estimate, None);
     let (full, factored, _) =
         solve_step(&normals, &blocks, &layout, 1e-3).expect("a positive definite system");
-    let gradient = gradient::<11>(linearisation, &estimate);
+    let gradient = linearisation.gradient::<11>(&estimate);
     for (g, expected) in gradient.0.iter().zip(&normals.g_camera) {
         assert!(
             (g - expected).norm() <= 1e-9 * expected.norm(),

@@ -257,7 +257,12 @@ pub fn minimise<P: Problem>(
     while iterations < config.max_iterations {
         iterations += 1;
         let tolerance = problem.tolerance(cost);
-        let outcome = match shortcut(problem, &state, &evaluation, cost, tolerance, &mut damping) {
+        // The problem's shortcut first, when it offers one that lowers the
+        // cost.
+        let shortcut = problem
+            .shortcut(&state, &evaluation)
+            .and_then(|candidate| judged(problem, candidate, cost, tolerance, &mut damping, true));
+        let outcome = match shortcut {
             Some(accepted) => Outcome::Took(accepted),
             None => damped_step(
                 problem,
@@ -314,19 +319,6 @@ pub fn minimise<P: Problem>(
         iterations,
         termination,
     }
-}
-
-/// The problem's shortcut, when it offers one that lowers the cost.
-fn shortcut<P: Problem>(
-    problem: &mut P,
-    state: &P::State,
-    evaluation: &P::Evaluation,
-    cost: f64,
-    tolerance: f64,
-    damping: &mut Damping,
-) -> Option<Accepted<P>> {
-    let candidate = problem.shortcut(state, evaluation)?;
-    judged(problem, candidate, cost, tolerance, damping, true)
 }
 
 /// `candidate` evaluated and judged from `cost`: taken when it lowers the
