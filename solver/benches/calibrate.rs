@@ -71,7 +71,8 @@ fn problems(positions: usize) -> (BundleProblem, BarObservations) {
         &recording.views,
         &starts,
         scene.config().bar_length_m,
-    );
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let observations = BarObservations {
         cameras: scene.cameras().iter().map(ImageSize::from).collect(),
         frames: recording.unordered_views(5),
@@ -116,7 +117,8 @@ fn field_problems() -> (BundleProblem, BarObservations, CalibrateConfig) {
         &wand.clean_frames,
         &starts,
         FieldWandSettings::default().bar_length_m,
-    );
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     // Frames seen by fewer than two cameras are no bars.
     let seen: Vec<usize> = wand
         .clean_frames

@@ -239,13 +239,33 @@ impl BundleProblem {
     /// The problem of a bar sequence: per position its two ends (start
     /// values) and per camera the ends' image positions in the same order
     /// (`None`: not seen); point `2k` and `2k + 1` are position `k`'s ends.
-    #[must_use]
+    ///
+    /// # Errors
+    /// Another count of positions in `views` than in `ends`, or a position
+    /// with more views than cameras.
     pub fn from_bar_views(
         cameras: Vec<Camera>,
         views: &[Vec<Option<[Point2<f64>; 2]>>],
         ends: &[[Point3<f64>; 2]],
         bar_length_m: f64,
-    ) -> Self {
+    ) -> Result<Self, BundleError> {
+        if views.len() != ends.len() {
+            return Err(BundleError::PositionCount {
+                views: views.len(),
+                ends: ends.len(),
+            });
+        }
+        if let Some((position, frame)) = views
+            .iter()
+            .enumerate()
+            .find(|(_, frame)| frame.len() > cameras.len())
+        {
+            return Err(BundleError::ViewCount {
+                position,
+                views: frame.len(),
+                cameras: cameras.len(),
+            });
+        }
         let mut problem = Self {
             cameras,
             points: Vec::with_capacity(2 * ends.len()),
@@ -267,13 +287,31 @@ impl BundleProblem {
             }
             problem.bars.push([base, base + 1]);
         }
-        problem
+        Ok(problem)
     }
 }
 
 /// Why the adjustment could not run.
 #[derive(Debug, Error, PartialEq)]
 pub enum BundleError {
+    /// Bar views for another number of positions than start values.
+    #[error("bar views of {views} positions but start values for {ends}")]
+    PositionCount {
+        /// Positions in the views.
+        views: usize,
+        /// Positions with start values.
+        ends: usize,
+    },
+    /// A bar position seen by more views than there are cameras.
+    #[error("bar position {position}: {views} views for {cameras} cameras")]
+    ViewCount {
+        /// The position.
+        position: usize,
+        /// Its views.
+        views: usize,
+        /// The cameras.
+        cameras: usize,
+    },
     /// No camera or no observation.
     #[error("nothing to adjust: {0}")]
     Empty(&'static str),

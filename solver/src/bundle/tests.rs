@@ -42,13 +42,13 @@ fn bar_problem(
             ends.map(|end| end + Vector3::new(rng.random(), rng.random(), rng.random()) * 0.02)
         })
         .collect();
-    let mut problem = BundleProblem::from_bar_views(
-        Vec::new(),
+    let problem = BundleProblem::from_bar_views(
+        scene.rough_cameras(),
         &recording.views,
         &starts,
         scene.config().bar_length_m,
-    );
-    problem.cameras = scene.rough_cameras();
+    )
+    .expect("one view per camera and start values per position");
     (problem, truth)
 }
 
@@ -297,6 +297,27 @@ fn the_bar_length_jacobian_matches_central_differences() {
 fn bad_problems_are_refused_with_the_reason() {
     let (problem, _) = bar_problem(20, 0.1, 0.0, 3);
     let config = BundleConfig::default();
+    // Views and start values of different lengths are refused where they
+    // enter, not cut to the shorter.
+    let ends = [[Point3::origin(), Point3::new(0.5, 0.0, 0.0)]; 2];
+    let seen = Some([
+        nalgebra::Point2::new(1.0, 2.0),
+        nalgebra::Point2::new(3.0, 4.0),
+    ]);
+    let two_cameras = problem.cameras[..2].to_vec();
+    assert_eq!(
+        BundleProblem::from_bar_views(two_cameras.clone(), &[vec![seen; 2]], &ends, 0.5).err(),
+        Some(BundleError::PositionCount { views: 1, ends: 2 })
+    );
+    assert_eq!(
+        BundleProblem::from_bar_views(two_cameras, &[vec![seen; 2], vec![seen; 3]], &ends, 0.5)
+            .err(),
+        Some(BundleError::ViewCount {
+            position: 1,
+            views: 3,
+            cameras: 2
+        })
+    );
     let no_bar = BundleProblem {
         bars: Vec::new(),
         ..problem.clone()

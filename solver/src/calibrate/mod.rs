@@ -161,7 +161,7 @@ pub fn calibrate(
             4.0
         };
     let (mut problem, mut layout) =
-        bundle_problem(observations, &frames, &start, config, cap_px, &[]);
+        bundle_problem(observations, &frames, &start, config, cap_px, &[])?;
     if problem.bars.is_empty() {
         return Err(CalibrateError::NoScale);
     }
@@ -217,7 +217,7 @@ pub fn calibrate(
         .collect();
     if !inconsistent.is_empty() && inconsistent.len() < layout.frame_of_bar.len() {
         (problem, layout) =
-            bundle_problem(observations, &frames, &start, config, cap_px, &inconsistent);
+            bundle_problem(observations, &frames, &start, config, cap_px, &inconsistent)?;
         problem.cameras.clone_from(&solution.cameras);
         solution = bundle::adjust(&problem, &bundle_config, progress)?;
     }

@@ -153,7 +153,7 @@ pub(super) fn bundle_problem(
     config: &CalibrateConfig,
     cap_px: f64,
     excluded_frames: &[usize],
-) -> (BundleProblem, ProblemLayout) {
+) -> Result<(BundleProblem, ProblemLayout), CalibrateError> {
     let mut left_out = 0;
     let mut frame_of_bar = Vec::new();
     let mut views = Vec::new();
@@ -189,7 +189,7 @@ pub(super) fn bundle_problem(
         ends.push(frame_ends);
     }
     let mut problem =
-        BundleProblem::from_bar_views(start.cameras.clone(), &views, &ends, config.bar_length_m);
+        BundleProblem::from_bar_views(start.cameras.clone(), &views, &ends, config.bar_length_m)?;
     let bar_points = problem.points.len();
     let mut tie_point_index = Vec::with_capacity(observations.tie_points.len());
     for (views, point) in observations.tie_points.iter().zip(&start.tie_points) {
@@ -224,7 +224,7 @@ pub(super) fn bundle_problem(
         }
         tie_point_index.push(Some(index));
     }
-    (
+    Ok((
         problem,
         ProblemLayout {
             frame_of_bar,
@@ -232,7 +232,7 @@ pub(super) fn bundle_problem(
             tie_point_index,
             left_out,
         },
-    )
+    ))
 }
 
 /// The error of a chain that no starting pair could begin.

@@ -185,9 +185,35 @@ pub const UNDETERMINED_INFORMATION: f64 = 1.0;
 /// Why a fit could not run.
 #[derive(Debug, Error, PartialEq)]
 pub enum FitError {
-    /// A start state of the wrong size or not finite.
-    #[error("start state: {0}")]
-    BadStart(String),
+    /// A pose, a shape or a list of poses of another length than the model
+    /// (or the frames) need.
+    #[error("{what}: {found} values where {expected} are needed")]
+    WrongLength {
+        /// What was given ("start pose", "shape", "start poses, one per frame" …).
+        what: &'static str,
+        /// Its length.
+        found: usize,
+        /// The length needed.
+        expected: usize,
+    },
+    /// One frame's start pose of another length than the model's DOFs.
+    #[error("the start pose of frame {frame} has {found} values; the model has {expected} DOFs")]
+    FramePoseLength {
+        /// The frame.
+        frame: usize,
+        /// Its pose's length.
+        found: usize,
+        /// The model's DOFs.
+        expected: usize,
+    },
+    /// A start value that is not a finite number.
+    #[error("start state: {what} value {index} is not finite")]
+    NotFinite {
+        /// "pose" or "shape".
+        what: &'static str,
+        /// Its index.
+        index: usize,
+    },
     /// No residual at all.
     #[error("no observations to fit")]
     NoObservations,
@@ -579,6 +605,23 @@ impl Problem for BodyProblem<'_> {
     }
 }
 
+/// `Ok` when `what` has the `expected` length.
+pub(crate) fn check_length(
+    what: &'static str,
+    found: usize,
+    expected: usize,
+) -> Result<(), FitError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(FitError::WrongLength {
+            what,
+            found,
+            expected,
+        })
+    }
+}
+
 /// Fits the body to `observations` from `start` (see the module
 /// documentation).
 ///
@@ -596,15 +639,12 @@ pub fn fit(
     config: &FitConfig,
 ) -> Result<FitSolution, FitError> {
     let (n_pose, n_shape) = (model.dofs.len(), model.standard_shape.len());
-    if start.pose.len() != n_pose || start.shape.len() != n_shape {
-        return Err(FitError::BadStart(format!(
-            "{} pose and {} shape values for a model of {n_pose} and {n_shape}",
-            start.pose.len(),
-            start.shape.len()
-        )));
-    }
-    if !start.pose.iter().chain(&start.shape).all(|v| v.is_finite()) {
-        return Err(FitError::BadStart("a value is not finite".into()));
+    check_length("start pose", start.pose.len(), n_pose)?;
+    check_length("start shape", start.shape.len(), n_shape)?;
+    for (what, values) in [("pose", &start.pose), ("shape", &start.shape)] {
+        if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+            return Err(FitError::NotFinite { what, index });
+        }
     }
     let n = n_pose + if config.fit_shape { n_shape } else { 0 };
     let mut problem = BodyProblem {

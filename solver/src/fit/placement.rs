@@ -202,13 +202,7 @@ impl MarkerSet {
         config: &super::FitConfig,
         rounds: usize,
     ) -> Result<(Self, super::sequence::SequenceSolution), super::FitError> {
-        if reference_pose.len() != model.dofs.len() {
-            return Err(super::FitError::BadStart(format!(
-                "a reference pose of {} values for a model of {} DOFs",
-                reference_pose.len(),
-                model.dofs.len()
-            )));
-        }
+        super::check_length("reference pose", reference_pose.len(), model.dofs.len())?;
         let held = vec![1e-3; model.dofs.len()];
         let reference = ReferencePose {
             pose: reference_pose,

@@ -262,16 +262,22 @@ pub fn fit_sequence(
     config: &FitConfig,
 ) -> Result<SequenceSolution, FitError> {
     let (n_pose, n_shape) = (model.dofs.len(), model.standard_shape.len());
-    if start_poses.len() != frames.len()
-        || shape.len() != n_shape
-        || start_poses.iter().any(|p| p.len() != n_pose)
+    super::check_length(
+        "start poses, one per frame",
+        start_poses.len(),
+        frames.len(),
+    )?;
+    super::check_length("shape", shape.len(), n_shape)?;
+    if let Some((frame, pose)) = start_poses
+        .iter()
+        .enumerate()
+        .find(|(_, p)| p.len() != n_pose)
     {
-        return Err(FitError::BadStart(format!(
-            "{} start poses and {} shape values for {} frames of a model of {n_pose} DOFs and {n_shape} shape values",
-            start_poses.len(),
-            shape.len(),
-            frames.len()
-        )));
+        return Err(FitError::FramePoseLength {
+            frame,
+            found: pose.len(),
+            expected: n_pose,
+        });
     }
     let mut problem = SequenceProblem {
         model,
@@ -499,7 +505,7 @@ mod tests {
                 &frames,
                 &FitConfig::default()
             ),
-            Err(FitError::BadStart(_))
+            Err(FitError::WrongLength { .. } | FitError::FramePoseLength { .. })
         ));
     }
 }
