@@ -75,7 +75,12 @@ fn trc_text_with_noise(
             pose: pose.clone(),
         };
         let _ = write!(text, "{}\t{:.4}", f + 1, f as f64 / 25.0);
-        for (m, p) in set.positions(model, &state).iter().enumerate() {
+        for (m, p) in set
+            .positions(model, &state)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .iter()
+            .enumerate()
+        {
             // Deterministic noise; y up: (x, z, −y).
             let n = |axis: usize| noise_m * ((f * 131 + m * 17 + axis * 7) as f64).sin();
             let _ = write!(
@@ -206,7 +211,9 @@ fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
     )?;
     assert_eq!(bvh.frames.len(), 40);
     for (f, pose) in summary.poses.iter().enumerate().step_by(7) {
-        let ours = model.joint_positions(&summary.shape, pose);
+        let ours = model
+            .joint_positions(&summary.shape, pose)
+            .unwrap_or_else(|e| panic!("{e}"));
         let played = bvh.joint_positions(f);
         for (index, joint) in model.joints.iter().enumerate() {
             let b = bvh
@@ -234,7 +241,9 @@ fn a_trc_fits_to_angles_and_plays_back_from_bvh() -> anyhow::Result<()> {
             .poses
             .iter()
             .map(|pose| {
-                let positions = model.joint_positions(&summary.shape, pose);
+                let positions = model
+                    .joint_positions(&summary.shape, pose)
+                    .unwrap_or_else(|e| panic!("{e}"));
                 serde_json::Value::Object(
                     model
                         .joints
@@ -279,6 +288,7 @@ fn c3d_file(
             };
             let markers = set
                 .positions(model, &state)
+                .unwrap_or_else(|e| panic!("{e}"))
                 .iter()
                 .enumerate()
                 .map(|(m, p)| {
@@ -583,7 +593,7 @@ fn a_real_walk_skin_crosses_nowhere_at_the_joints() -> anyhow::Result<()> {
     } = walk()?;
     let mut untangled_frames = 0;
     for (frame, pose) in poses.iter().enumerate() {
-        let kinematics = model.forward(shape, pose);
+        let kinematics = model.forward(shape, pose).unwrap_or_else(|e| panic!("{e}"));
         let mut positions = skin.pose_linear(&kinematics);
         skin.press(&kinematics.world_from_joint, &mut positions);
         let report = skin.untangle(&mut positions);
@@ -618,7 +628,9 @@ fn a_real_walk_skin_lies_within_a_centimetre_of_the_implicit_surface() -> anyhow
         skin,
         ..
     } = walk()?;
-    let kinematics = model.forward(shape, &skin.bind_pose);
+    let kinematics = model
+        .forward(shape, &skin.bind_pose)
+        .unwrap_or_else(|e| panic!("{e}"));
     let faces = solver::body::skin::face_deviation(
         body,
         &kinematics,
@@ -656,7 +668,9 @@ fn a_real_walk_exports_its_contact_as_morph_targets() -> anyhow::Result<()> {
         skin,
         ..
     } = walk()?;
-    let untangled = skin.untangling_offsets(model, shape, poses);
+    let untangled = skin
+        .untangling_offsets(model, shape, poses)
+        .unwrap_or_else(|e| panic!("{e}"));
     let glb = solver::gltf::to_glb_untangled(model, shape, skin, poses, &untangled, 4.0 / 120.0)?;
     let json_length = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
     let document: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_length])?;

@@ -475,7 +475,9 @@ fn trajectories() -> solver::trc::MarkerTrajectories {
     let model = solver::body::BodyModel::standard();
     let set = solver::fit::markers::MarkerSet::standard(&model);
     let state = solver::fit::BodyState::standard(&model);
-    let positions = set.positions(&model, &state);
+    let positions = set
+        .positions(&model, &state)
+        .unwrap_or_else(|e| panic!("the standard state: {e}"));
     solver::trc::MarkerTrajectories {
         data_rate_hz: 100.0,
         names: set.markers.iter().map(|m| m.name.clone()).collect(),

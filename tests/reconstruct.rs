@@ -263,7 +263,7 @@ fn our_reconstruction_fits_the_body(
             shape: summary.shape.clone(),
             pose: pose.clone(),
         };
-        for (marker, fitted) in set.markers.iter().zip(set.positions(&model, &state)) {
+        for (marker, fitted) in set.markers.iter().zip(set.positions(&model, &state)?) {
             let k = names
                 .iter()
                 .position(|n| *n == marker.name)

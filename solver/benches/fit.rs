@@ -33,6 +33,7 @@ fn fitting(c: &mut Criterion) {
     let truth = pose(&model);
     let observed: Vec<Option<Point3<f64>>> = set
         .positions(&model, &truth)
+        .unwrap_or_else(|e| panic!("{e}"))
         .into_iter()
         .enumerate()
         .map(|(k, p)| {
@@ -65,7 +66,9 @@ fn fitting(c: &mut Criterion) {
     });
     // 3000 attractors on the body's surface (3 mm noise), fitted from the
     // previous frame's state.
-    let kinematics = model.forward(&truth.shape, &truth.pose);
+    let kinematics = model
+        .forward(&truth.shape, &truth.pose)
+        .unwrap_or_else(|e| panic!("{e}"));
     let mut points = Vec::new();
     for (j, joint) in model.joints.iter().enumerate() {
         let (l, w) = (0.5 * truth.shape[joint.length], truth.shape[joint.width]);
@@ -117,6 +120,7 @@ fn sequence_fitting(c: &mut Criterion) {
                 *value = (*value + 0.2 * (f64::from(f) * 0.05 + k as f64).sin()).clamp(low, high);
             }
             set.positions(&model, &state)
+                .unwrap_or_else(|e| panic!("{e}"))
                 .into_iter()
                 .map(Some)
                 .collect()

@@ -26,7 +26,7 @@ use solver::synth::{SynthConfig, SyntheticScene};
 fn stereo(c: &mut Criterion) {
     let model = BodyModel::standard();
     let (shape, pose) = (model.standard_shape.clone(), reaching_pose(&model));
-    let surface = BodySurface::new(&model, &shape, &pose);
+    let surface = BodySurface::new(&model, &shape, &pose).unwrap_or_else(|e| panic!("{e}"));
     let scene = SyntheticScene::new(SynthConfig::default());
     let [a, b, ..] = scene.cameras() else {
         return;
@@ -44,7 +44,9 @@ fn stereo(c: &mut Criterion) {
         return;
     };
     let Some(range) = pair.depth_range_of(
-        &model.joint_positions(&shape, &pose),
+        &model
+            .joint_positions(&shape, &pose)
+            .unwrap_or_else(|e| panic!("{e}")),
         MarkerlessConfig::default().depth_margin_m,
     ) else {
         return;
@@ -84,7 +86,8 @@ fn stereo(c: &mut Criterion) {
         },
         3.0,
     );
-    let start_surface = BodySurface::new(&model, &start_state.shape, &start_state.pose);
+    let start_surface = BodySurface::new(&model, &start_state.shape, &start_state.pose)
+        .unwrap_or_else(|e| panic!("{e}"));
     group.bench_function("model's projected outline (one view)", |bench| {
         bench.iter(|| model_outline_start(a, &start_surface).map(|o| o.len()));
     });
@@ -106,9 +109,12 @@ fn fit(c: &mut Criterion) {
     };
     let scene = SyntheticScene::new(SynthConfig::default());
     let (images, plates) = BodySurface::new(&model, &truth.shape, &truth.pose)
+        .unwrap_or_else(|e| panic!("{e}"))
         .render_with_plates(scene.cameras(), &SurfaceRendering::default());
     let config = MarkerlessConfig::default();
-    let joints = model.joint_positions(&truth.shape, &truth.pose);
+    let joints = model
+        .joint_positions(&truth.shape, &truth.pose)
+        .unwrap_or_else(|e| panic!("{e}"));
     let Ok(rig) = MarkerlessRig::new(scene.cameras()) else {
         return;
     };
@@ -116,7 +122,9 @@ fn fit(c: &mut Criterion) {
         return;
     };
     let set = MarkerSet::standard(&model);
-    let positions = set.seen_exactly(&model, &truth);
+    let positions = set
+        .seen_exactly(&model, &truth)
+        .unwrap_or_else(|e| panic!("{e}"));
     let markers = MarkerObservations {
         set: &set,
         positions: &positions,

@@ -29,7 +29,9 @@ fn skin(c: &mut Criterion) {
     if let Some(knee) = model.dof_index("LeftLeg.flex") {
         pose[knee] = 0.8;
     }
-    let kinematics = model.forward(&shape, &pose);
+    let kinematics = model
+        .forward(&shape, &pose)
+        .unwrap_or_else(|e| panic!("{e}"));
     group.bench_function("pose one frame", |b| {
         b.iter(|| black_box(skin.pose(black_box(&kinematics))).len());
     });
@@ -42,7 +44,9 @@ fn skin(c: &mut Criterion) {
     for ball in &mut thicker.metaballs {
         ball.thickness = 1.1;
     }
-    let bind = model.forward(&shape, &skin.bind_pose);
+    let bind = model
+        .forward(&shape, &skin.bind_pose)
+        .unwrap_or_else(|e| panic!("{e}"));
     let points: Vec<_> = skin
         .samples
         .iter()

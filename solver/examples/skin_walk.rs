@@ -63,7 +63,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         skin.triangles.len(),
         shape.is_closed_sphere()
     );
-    let kinematics = model.forward(&walk.shape, &skin.bind_pose);
+    let kinematics = model.forward(&walk.shape, &skin.bind_pose)?;
     let faces = solver::body::skin::face_deviation(
         &body,
         &kinematics,
@@ -145,7 +145,7 @@ fn walk_report(
     let (mut untangle_s, mut untangled_frames, mut most_rounds, mut pressed_pairs) = (0.0, 0, 0, 0);
     let mut most_moved_m = 0.0_f64;
     for pose in poses {
-        let kinematics = model.forward(shape, pose);
+        let kinematics = model.forward(shape, pose)?;
         let mut posed = skin.pose_linear(&kinematics);
         skin.press(&kinematics.world_from_joint, &mut posed);
         pressed_pairs += skin.untangle.crossing_pairs(&posed).len();
@@ -238,7 +238,7 @@ fn dump_bind(
     body: &MetaballBody,
     skin: &SkinMesh,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let kinematics = model.forward(shape, &skin.bind_pose);
+    let kinematics = model.forward(shape, &skin.bind_pose)?;
     let mut out = String::new();
     for x in &skin.positions_bind {
         let d = body

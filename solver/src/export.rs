@@ -16,7 +16,7 @@ use std::fmt::Write as _;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use crate::body::{BodyModel, DofKind};
+use crate::body::{BodyModel, DofKind, PoseLengthError};
 
 /// Metres per BVH unit written (centimetres).
 pub const BVH_METRES_PER_UNIT: f64 = 0.01;
@@ -54,10 +54,31 @@ pub(crate) fn euler_zxy_deg(r: &Matrix3<f64>) -> [f64; 3] {
     [a.to_degrees(), b.to_degrees(), c.to_degrees()]
 }
 
+/// Every pose of `poses` (and `shape`, when given) of `model`'s length.
+fn check_lengths(
+    model: &BodyModel,
+    shape: Option<&[f64]>,
+    poses: &[Vec<f64>],
+) -> Result<(), PoseLengthError> {
+    let shape = shape.unwrap_or(&model.standard_shape);
+    model.check_lengths(shape, &model.rest_pose())?;
+    poses
+        .iter()
+        .try_for_each(|pose| model.check_lengths(shape, pose))
+}
+
 /// Writes the model with shape `shape` and the poses of `frames` as BVH,
 /// `frame_time_s` apart.
-#[must_use]
-pub fn to_bvh(model: &BodyModel, shape: &[f64], frames: &[Vec<f64>], frame_time_s: f64) -> String {
+///
+/// # Errors
+/// A shape or a pose of another length than the model's.
+pub fn to_bvh(
+    model: &BodyModel,
+    shape: &[f64],
+    frames: &[Vec<f64>],
+    frame_time_s: f64,
+) -> Result<String, PoseLengthError> {
+    check_lengths(model, Some(shape), frames)?;
     // Cumulative rest rotations, root to joint.
     let mut cumulative: Vec<Matrix3<f64>> = Vec::with_capacity(model.joints.len());
     for joint in &model.joints {
@@ -85,7 +106,7 @@ pub fn to_bvh(model: &BodyModel, shape: &[f64], frames: &[Vec<f64>], frame_time_
     for pose in frames {
         writer.frame(pose);
     }
-    writer.text
+    Ok(writer.text)
 }
 
 /// The file being written, with the joints in the order of their channels.
@@ -185,8 +206,15 @@ fn shown(dof: &crate::body::Dof, value: f64) -> (f64, &'static str) {
 
 /// Joint angles as CSV: `frame,time_s,<DOF>…`, a row per frame; degrees,
 /// translations in metres.
-#[must_use]
-pub fn angles_csv(model: &BodyModel, poses: &[Vec<f64>], frame_time_s: f64) -> String {
+///
+/// # Errors
+/// A pose of another length than the model's.
+pub fn angles_csv(
+    model: &BodyModel,
+    poses: &[Vec<f64>],
+    frame_time_s: f64,
+) -> Result<String, PoseLengthError> {
+    check_lengths(model, None, poses)?;
     let mut text = String::from("frame,time_s");
     for dof in &model.dofs {
         let _ = write!(text, ",{}", dof.name);
@@ -199,14 +227,21 @@ pub fn angles_csv(model: &BodyModel, poses: &[Vec<f64>], frame_time_s: f64) -> S
         }
         text.push('\n');
     }
-    text
+    Ok(text)
 }
 
 /// Joint angles as JSON: `{"format": "bodycap-joint-angles", "version": 1,
 /// "frame_time_s": …, "dofs": [{"name": "LeftLeg.flex", "unit": "deg"}, …],
 /// "frames": [[…], …]}`; degrees, translations in metres.
-#[must_use]
-pub fn angles_json(model: &BodyModel, poses: &[Vec<f64>], frame_time_s: f64) -> String {
+///
+/// # Errors
+/// A pose of another length than the model's.
+pub fn angles_json(
+    model: &BodyModel,
+    poses: &[Vec<f64>],
+    frame_time_s: f64,
+) -> Result<String, PoseLengthError> {
+    check_lengths(model, None, poses)?;
     let dofs: Vec<serde_json::Value> = model
         .dofs
         .iter()
@@ -223,14 +258,14 @@ pub fn angles_json(model: &BodyModel, poses: &[Vec<f64>], frame_time_s: f64) -> 
                 .collect()
         })
         .collect();
-    serde_json::json!({
+    Ok(serde_json::json!({
         "format": "bodycap-joint-angles",
         "version": 1,
         "frame_time_s": frame_time_s,
         "dofs": dofs,
         "frames": frames,
     })
-    .to_string()
+    .to_string())
 }
 
 #[cfg(test)]
@@ -283,12 +318,12 @@ mod tests {
                     .collect()
             })
             .collect();
-        let text = to_bvh(&model, &shape, &frames, 1.0 / 25.0);
+        let text = to_bvh(&model, &shape, &frames, 1.0 / 25.0).unwrap();
         let motion = Motion::parse(&text, BVH_METRES_PER_UNIT).expect("our BVH parses");
         assert_eq!(motion.frames.len(), 4);
         assert!((motion.frame_time_s - 0.04).abs() < 1e-9);
         for (f, pose) in frames.iter().enumerate() {
-            let ours = model.joint_positions(&shape, pose);
+            let ours = model.joint_positions(&shape, pose).unwrap();
             let played = motion.joint_positions(f);
             for (index, joint) in model.joints.iter().enumerate() {
                 let bvh_index = motion

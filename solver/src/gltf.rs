@@ -34,11 +34,14 @@ use thiserror::Error;
 use crate::body::mesh::vertex_normals;
 use crate::body::skin::SkinMesh;
 use crate::body::untangle::FrameOffsets;
-use crate::body::{BodyModel, Kinematics};
+use crate::body::{BodyModel, Kinematics, PoseLengthError};
 
 /// What can go wrong writing a glTF file.
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum GltfError {
+    /// A shape or a pose of another length than the model's.
+    #[error(transparent)]
+    Lengths(#[from] PoseLengthError),
     /// No frames to animate.
     #[error("no poses to animate")]
     NoFrames,
@@ -241,14 +244,15 @@ pub fn to_glb(
     poses: &[Vec<f64>],
     frame_time_s: f64,
 ) -> Result<Vec<u8>, GltfError> {
-    check(model, skin, poses, frame_time_s)?;
-    let untangled = skin.untangling_offsets(model, shape, poses);
+    check(model, shape, skin, poses, frame_time_s)?;
+    let untangled = skin.untangling_offsets(model, shape, poses)?;
     to_glb_untangled(model, shape, skin, poses, &untangled, frame_time_s)
 }
 
 /// What [`to_glb`] refuses before any work.
 fn check(
     model: &BodyModel,
+    shape: &[f64],
     skin: &SkinMesh,
     poses: &[Vec<f64>],
     frame_time_s: f64,
@@ -264,6 +268,10 @@ fn check(
             skin: skin.world_from_joint_bind.len(),
             model: model.joints.len(),
         });
+    }
+    model.check_lengths(shape, &skin.bind_pose)?;
+    for pose in poses {
+        model.check_lengths(shape, pose)?;
     }
     Ok(())
 }
@@ -283,7 +291,7 @@ pub fn to_glb_untangled(
     untangled: &FrameOffsets,
     frame_time_s: f64,
 ) -> Result<Vec<u8>, GltfError> {
-    check(model, skin, poses, frame_time_s)?;
+    check(model, shape, skin, poses, frame_time_s)?;
     if untangled.counts.len() != poses.len() {
         return Err(GltfError::UntangledFrames {
             untangled: untangled.counts.len(),
@@ -304,9 +312,9 @@ pub fn to_glb_untangled(
         })
         .collect();
     let inverse_bind_accessor = buffer.floats(&inverse_binds, "MAT4", 16, None);
-    let bind_locals = local_frames(model, &model.forward(shape, &skin.bind_pose));
-    let contact = contact_targets(&mut buffer, model, shape, skin, poses, untangled, &convert);
-    let mut animation = animation(&mut buffer, model, shape, poses, frame_time_s);
+    let bind_locals = local_frames(model, &model.forward(shape, &skin.bind_pose)?);
+    let contact = contact_targets(&mut buffer, model, shape, skin, poses, untangled, &convert)?;
+    let mut animation = animation(&mut buffer, model, shape, poses, frame_time_s)?;
     if !contact.is_empty() {
         // Per frame one weight per target, 1 for the frame's own target and
         // 0 for the others: sparse, so that the file grows with the frames,
@@ -490,7 +498,7 @@ fn animation(
     shape: &[f64],
     poses: &[Vec<f64>],
     frame_time_s: f64,
-) -> Animation {
+) -> Result<Animation, PoseLengthError> {
     #[allow(clippy::cast_possible_truncation, reason = "glTF stores f32 times")]
     let times: Vec<f32> = (0..poses.len())
         .map(|k| (k as f64 * frame_time_s) as f32)
@@ -498,8 +506,8 @@ fn animation(
     let input = buffer.bounded_floats(&times, "SCALAR", 1, None);
     let locals: Vec<Vec<Isometry3<f64>>> = poses
         .iter()
-        .map(|pose| local_frames(model, &model.forward(shape, pose)))
-        .collect();
+        .map(|pose| Ok(local_frames(model, &model.forward(shape, pose)?)))
+        .collect::<Result<_, PoseLengthError>>()?;
     let mut channels = Vec::new();
     for (j, joint) in model.joints.iter().enumerate() {
         let mut rotations: Vec<f32> = Vec::with_capacity(4 * poses.len());
@@ -525,11 +533,11 @@ fn animation(
             channels.push((j, "translation", output));
         }
     }
-    Animation {
+    Ok(Animation {
         input,
         channels,
         weights: None,
-    }
+    })
 }
 
 /// The least the contact and the untangling move a vertex for the file to
@@ -553,10 +561,10 @@ fn contact_targets(
     poses: &[Vec<f64>],
     untangled: &FrameOffsets,
     convert: &Isometry3<f64>,
-) -> Vec<(usize, usize)> {
+) -> Result<Vec<(usize, usize)>, PoseLengthError> {
     let mut targets = Vec::new();
     for (frame, pose) in poses.iter().enumerate() {
-        let kinematics = model.forward(shape, pose);
+        let kinematics = model.forward(shape, pose)?;
         let skinned = skin.pose_linear(&kinematics);
         let mut pressed = skinned.clone();
         skin.press(&kinematics.world_from_joint, &mut pressed);
@@ -595,7 +603,7 @@ fn contact_targets(
             ));
         }
     }
-    targets
+    Ok(targets)
 }
 
 /// The GLB container: header, JSON chunk (space-padded), BIN chunk
@@ -780,7 +788,7 @@ mod tests {
                 .expect("ibm") as usize,
         );
         let frame = 1;
-        let kinematics = model.forward(&shape, &bent);
+        let kinematics = model.forward(&shape, &bent).unwrap();
         let expected = skin.pose_linear(&kinematics);
         let convert = Isometry3::from_parts(nalgebra::Translation3::identity(), z_up_to_y_up());
         let global = global_matrices(&document, &bin, &model, frame);

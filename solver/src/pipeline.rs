@@ -280,7 +280,10 @@ pub fn fit_trajectories(
             undetermined_dofs,
         },
     ) = fit_marker_frames(model, set, &marker_frames, config, progress)?;
-    let rms_m = set.rms_m(model, &shape, &poses, &marker_frames) / 3_f64.sqrt();
+    let rms_m = set
+        .rms_m(model, &shape, &poses, &marker_frames)
+        .map_err(FitError::from)?
+        / 3_f64.sqrt();
     Ok(FittedMotion {
         labels,
         marker_frames,

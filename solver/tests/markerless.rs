@@ -58,11 +58,14 @@ impl Scene {
         let scene = SyntheticScene::new(SynthConfig::default());
         let cameras = scene.cameras();
         let (images, plates) = BodySurface::new(&model, &truth.shape, &truth.pose)
+            .unwrap_or_else(|e| panic!("{e}"))
             .render_with_plates(cameras, &SurfaceRendering::default());
         let rig = MarkerlessRig::new(cameras).expect("rig");
         let config = MarkerlessConfig::default();
         let start = tracked_start(&model, &truth, degrees);
-        let joints = model.joint_positions(&start.shape, &start.pose);
+        let joints = model
+            .joint_positions(&start.shape, &start.pose)
+            .unwrap_or_else(|e| panic!("{e}"));
         let observations = rig
             .observe(&images, &plates, &joints, &config)
             .expect("observed");
@@ -148,7 +151,9 @@ fn markers_stereo_and_silhouettes_fit_together_from_a_wider_start() {
         ..
     } = Scene::observed(6.0);
     let set = MarkerSet::standard(&model);
-    let positions = set.seen_exactly(&model, &truth);
+    let positions = set
+        .seen_exactly(&model, &truth)
+        .unwrap_or_else(|e| panic!("{e}"));
     let markers = MarkerObservations {
         set: &set,
         positions: &positions,

@@ -31,7 +31,8 @@ fn view() -> View {
         shape: model.standard_shape.clone(),
         pose: reaching_pose(&model),
     };
-    let surface = BodySurface::new(&model, &truth.shape, &truth.pose);
+    let surface =
+        BodySurface::new(&model, &truth.shape, &truth.pose).unwrap_or_else(|e| panic!("{e}"));
     let scene = SyntheticScene::new(SynthConfig::default());
     let camera = scene.cameras()[0].clone();
     let image = surface.render(&camera, &SurfaceRendering::default());
@@ -99,7 +100,7 @@ fn the_models_projected_outline_is_refined_to_the_body_outline_in_the_image() {
     let start = tracked_start(&model, &truth, 3.0);
     let projected = model_outline_start(
         &camera,
-        &BodySurface::new(&model, &start.shape, &start.pose),
+        &BodySurface::new(&model, &start.shape, &start.pose).unwrap_or_else(|e| panic!("{e}")),
     )
     .expect("in view");
     let config = OutlineRefinement::default();

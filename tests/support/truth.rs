@@ -16,7 +16,7 @@ pub fn fitted_bvh(motion: &SyntheticMotion) -> anyhow::Result<Motion> {
         &motion.fitted.shape,
         &motion.fitted.poses,
         motion.frame_time_s,
-    );
+    )?;
     Ok(Motion::parse(&bvh, 1.0)?)
 }
 
@@ -53,7 +53,7 @@ pub fn bvh_against_walker(found: &Motion) -> anyhow::Result<BvhAngleErrors> {
         walker.shape(),
         &poses,
         1.0 / config.scene.frame_rate_hz,
-    );
+    )?;
     let truth = Motion::parse(&text, 1.0)?;
     let pairs: Vec<(usize, usize)> = found
         .joints

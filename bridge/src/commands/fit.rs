@@ -254,7 +254,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
     if let Some(path) = &args.angles {
         write_angles(path, &model, &shape, &poses, frame_time_s)?;
     }
-    let rms_m = set.rms_m(&model, &shape, &poses, &observed);
+    let rms_m = set.rms_m(&model, &shape, &poses, &observed)?;
     eprintln!(
         "fit: {} frames, {} kept the previous pose; marker residual {:.2} mm 3-D RMS ({:.2} mm per coordinate); wrote {}",
         poses.len(),
@@ -263,7 +263,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<FitSummary> {
         rms_m * 1e3 / 3_f64.sqrt(),
         args.out.display()
     );
-    report_worst_markers(&model, &set, &shape, &poses, &observed);
+    report_worst_markers(&model, &set, &shape, &poses, &observed)?;
     Ok(FitSummary {
         frames: poses.len(),
         skipped,
@@ -281,9 +281,9 @@ fn report_worst_markers(
     shape: &[f64],
     poses: &[Vec<f64>],
     observed: &[Vec<Option<Point3<f64>>>],
-) {
+) -> anyhow::Result<()> {
     let mut worst: Vec<(f64, &str)> = set
-        .rms_per_marker_m(model, shape, poses, observed)
+        .rms_per_marker_m(model, shape, poses, observed)?
         .iter()
         .zip(&set.markers)
         .filter_map(|(rms, marker)| Some(((*rms)?, marker.name.as_str())))
@@ -295,6 +295,7 @@ fn report_worst_markers(
             listing(worst.iter().map(|&(rms, name)| (name, rms)))
         );
     }
+    Ok(())
 }
 
 /// How many markers a report names.
@@ -747,7 +748,7 @@ fn write_angles(
         .map(|e| e.to_string_lossy().to_lowercase())
         .unwrap_or_default();
     let text = match extension.as_str() {
-        "json" => solver::export::angles_json(model, poses, frame_time_s),
+        "json" => solver::export::angles_json(model, poses, frame_time_s)?,
         "mot" => {
             let motion = solver::fit::opensim::motion(model, shape, poses, frame_time_s)?;
             let name = path
@@ -755,7 +756,7 @@ fn write_angles(
                 .map_or_else(|| "bodycap".into(), |s| s.to_string_lossy().into_owned());
             solver::fit::opensim::to_mot(&motion, &name)
         }
-        _ => solver::export::angles_csv(model, poses, frame_time_s),
+        _ => solver::export::angles_csv(model, poses, frame_time_s)?,
     };
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
@@ -773,7 +774,7 @@ fn motion_file(
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
     if !is_glb {
-        return Ok(to_bvh(model, shape, poses, frame_time_s).into_bytes());
+        return Ok(to_bvh(model, shape, poses, frame_time_s)?.into_bytes());
     }
     eprintln!("fit: building the skin (metaballs, B-spline patches)");
     let body = solver::body::metaballs::MetaballBody::standard(model, shape);

@@ -530,7 +530,7 @@ mod tests {
         ] {
             pose[model.dof_index(dof).expect("dof")] = f64::to_radians(degrees);
         }
-        let kinematics = model.forward(&shape, &pose);
+        let kinematics = model.forward(&shape, &pose).unwrap();
         let linear = skin.crossings(&model, &skin.pose_linear(&kinematics));
         let pressed = skin.crossings(&model, &skin.pose(&kinematics));
         // Skinning alone passes the calves into the thighs and the forearms
@@ -576,7 +576,7 @@ mod tests {
         ] {
             pose[model.dof_index(dof).expect("dof")] = f64::to_radians(degrees);
         }
-        let kinematics = model.forward(&shape, &pose);
+        let kinematics = model.forward(&shape, &pose).unwrap();
         let (spine, arm) = (
             model.joint_index("Spine").expect("spine"),
             model.joint_index("RightArm").expect("arm"),
@@ -612,7 +612,7 @@ mod tests {
             }
         }
         // In the bind pose nothing moves (beyond rounding).
-        let bind = model.forward(&shape, &skin.bind_pose);
+        let bind = model.forward(&shape, &skin.bind_pose).unwrap();
         let moved = skin
             .pose(&bind)
             .iter()

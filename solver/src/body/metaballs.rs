@@ -529,7 +529,7 @@ mod tests {
         let body = MetaballBody::standard(&model, shape);
         let mut pose = model.rest_pose();
         pose[model.dof_index("LeftLeg.flex").expect("knee")] = 0.8;
-        let kinematics = model.forward(shape, &pose);
+        let kinematics = model.forward(shape, &pose).unwrap();
         let knee = Point3::from(
             kinematics.world_from_joint[model.joint_index("LeftLeg").expect("knee")]
                 .translation

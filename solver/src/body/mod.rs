@@ -206,6 +206,33 @@ pub struct BodyModel {
     pub standard_shape: Vec<f64>,
 }
 
+/// A shape or pose of another length than the model's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the {what} has {found} values; the model needs {expected}")]
+pub struct PoseLengthError {
+    /// "shape" or "pose".
+    pub what: &'static str,
+    /// Its length.
+    pub found: usize,
+    /// The model's.
+    pub expected: usize,
+}
+
+impl PoseLengthError {
+    /// `Ok` when `found == expected`.
+    fn check(what: &'static str, found: usize, expected: usize) -> Result<(), Self> {
+        if found == expected {
+            Ok(())
+        } else {
+            Err(Self {
+                what,
+                found,
+                expected,
+            })
+        }
+    }
+}
+
 /// Joint frames of one posed body.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Kinematics {
@@ -492,11 +519,25 @@ impl BodyModel {
         vec![0.0; self.dofs.len()]
     }
 
-    /// The body posed: joint frames and DOF axes. `shape` and `pose` must
-    /// have this model's lengths (missing values count as 0).
-    #[must_use]
-    pub fn forward(&self, shape: &[f64], pose: &[f64]) -> Kinematics {
-        let value = |v: &[f64], k: usize| v.get(k).copied().unwrap_or(0.0);
+    /// Whether `shape` and `pose` have this model's lengths.
+    ///
+    /// # Errors
+    /// [`PoseLengthError`] naming the first of the two that does not.
+    pub fn check_lengths(&self, shape: &[f64], pose: &[f64]) -> Result<(), PoseLengthError> {
+        PoseLengthError::check("shape", shape.len(), self.standard_shape.len())?;
+        PoseLengthError::check("pose", pose.len(), self.dofs.len())
+    }
+
+    /// The body posed: joint frames and DOF axes.
+    ///
+    /// # Errors
+    /// [`PoseLengthError`] when `shape` or `pose` is not of this model's
+    /// length: a short pose is refused, never read as zeros.
+    pub fn forward(&self, shape: &[f64], pose: &[f64]) -> Result<Kinematics, PoseLengthError> {
+        self.check_lengths(shape, pose)?;
+        // In range after the check: every offset names a shape value and
+        // every DOF index is below `dofs.len()` by construction.
+        let value = |v: &[f64], k: usize| v.get(k).copied().unwrap_or(f64::NAN);
         let mut world_from_joint: Vec<Isometry3<f64>> = Vec::with_capacity(self.joints.len());
         let mut parent_rotation = Vec::with_capacity(self.joints.len());
         let mut dof_axes = vec![(Vector3::zeros(), Point3::origin()); self.dofs.len()];
@@ -545,11 +586,11 @@ impl BodyModel {
                 UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation)),
             ));
         }
-        Kinematics {
+        Ok(Kinematics {
             world_from_joint,
             dof_axes,
             parent_rotation,
-        }
+        })
     }
 
     /// Joints whose DOFs move joint `joint`: itself and its ancestors.
@@ -598,27 +639,50 @@ impl BodyModel {
     }
 
     /// Joint positions (frame origins) in the world.
-    #[must_use]
-    pub fn joint_positions(&self, shape: &[f64], pose: &[f64]) -> Vec<Point3<f64>> {
-        self.forward(shape, pose)
+    ///
+    /// # Errors
+    /// As [`BodyModel::forward`].
+    pub fn joint_positions(
+        &self,
+        shape: &[f64],
+        pose: &[f64],
+    ) -> Result<Vec<Point3<f64>>, PoseLengthError> {
+        Ok(self
+            .forward(shape, pose)?
             .world_from_joint
             .iter()
             .map(|frame| Point3::from(frame.translation.vector))
-            .collect()
+            .collect())
     }
 
     /// Eq. 3 for joint `joint`'s ellipsoid at a point in the joint's frame:
     /// `(x/ω)² + (y/ω)² + ((z − l)/l)²`, 1 on the surface (`l` half the bone
     /// length, `ω` its half width).
-    #[must_use]
-    pub fn ellipsoid(&self, shape: &[f64], joint: usize, local: &Point3<f64>) -> f64 {
+    ///
+    /// # Errors
+    /// [`PoseLengthError`] when `shape` is not of this model's length.
+    pub fn ellipsoid(
+        &self,
+        shape: &[f64],
+        joint: usize,
+        local: &Point3<f64>,
+    ) -> Result<f64, PoseLengthError> {
+        PoseLengthError::check("shape", shape.len(), self.standard_shape.len())?;
         let j = &self.joints[joint];
-        let half_length = 0.5 * shape.get(j.length).copied().unwrap_or(0.0);
-        let half_width = shape.get(j.width).copied().unwrap_or(0.0);
-        (local.x / half_width).powi(2)
-            + (local.y / half_width).powi(2)
-            + ((local.z - half_length) / half_length).powi(2)
+        Ok(ellipsoid_value(
+            0.5 * shape[j.length],
+            shape[j.width],
+            local,
+        ))
     }
+}
+
+/// Eq. 3 for an ellipsoid of half length `half_length` and half width
+/// `half_width` along `z` from the origin, at `local`.
+pub(crate) fn ellipsoid_value(half_length: f64, half_width: f64, local: &Point3<f64>) -> f64 {
+    (local.x / half_width).powi(2)
+        + (local.y / half_width).powi(2)
+        + ((local.z - half_length) / half_length).powi(2)
 }
 
 #[cfg(test)]
@@ -663,7 +727,7 @@ mod tests {
             assert!(model.joint_index(name).is_some(), "{name}");
         }
         let shape = &model.standard_shape;
-        let joints = model.joint_positions(shape, &model.rest_pose());
+        let joints = model.joint_positions(shape, &model.rest_pose()).unwrap();
         let at = |name: &str| joints[model.joint_index(name).expect("joint")];
         // Feet below the hips, head above, arms hanging at the sides.
         assert!(
@@ -687,7 +751,7 @@ mod tests {
                     pose[dof] = angle;
                     let hand = model.joint_index(&format!("{side}Hand")).expect("hand");
                     let arm = model.joint_index(&format!("{side}Arm")).expect("arm");
-                    let at = model.joint_positions(shape, &pose);
+                    let at = model.joint_positions(shape, &pose).unwrap();
                     (at[hand].x - at[arm].x) * outward_x > 0.25
                 })
                 .expect("a sideways raise");
@@ -699,8 +763,45 @@ mod tests {
         // Knee flexion bends the shank backwards (+y: the body faces −y).
         let mut pose = model.rest_pose();
         pose[model.dof_index("LeftLeg.flex").expect("knee")] = 1.0;
-        let bent = model.joint_positions(shape, &pose);
+        let bent = model.joint_positions(shape, &pose).unwrap();
         assert!(bent[model.joint_index("LeftFoot").expect("foot")].y > 0.3);
+    }
+
+    #[test]
+    fn a_pose_or_shape_of_another_length_is_refused_not_read_as_zeros() {
+        let model = BodyModel::standard();
+        let shape = &model.standard_shape;
+        let (dofs, values) = (model.dofs.len(), shape.len());
+        let short_pose = vec![0.1; dofs - 1];
+        assert_eq!(
+            model.forward(shape, &short_pose).err(),
+            Some(PoseLengthError {
+                what: "pose",
+                found: dofs - 1,
+                expected: dofs
+            })
+        );
+        let long_shape = vec![0.3; values + 2];
+        assert_eq!(
+            model.joint_positions(&long_shape, &model.rest_pose()).err(),
+            Some(PoseLengthError {
+                what: "shape",
+                found: values + 2,
+                expected: values
+            })
+        );
+        let error = model.ellipsoid(&[], 0, &Point3::origin()).unwrap_err();
+        assert_eq!((error.what, error.found), ("shape", 0));
+        assert_eq!(
+            error.to_string(),
+            format!("the shape has 0 values; the model needs {values}")
+        );
+        assert!(model.forward(shape, &model.rest_pose()).is_ok());
+        let surface = surface::BodySurface::new(&model, shape, &short_pose);
+        assert!(surface.is_err());
+        let bvh = crate::export::to_bvh(&model, shape, &[model.rest_pose(), short_pose], 0.04);
+        assert_eq!(bvh.unwrap_err().found, dofs - 1);
+        assert!(crate::export::angles_csv(&model, &[vec![0.0; dofs + 1]], 0.04).is_err());
     }
 
     #[test]
@@ -708,7 +809,7 @@ mod tests {
         let model = BodyModel::standard();
         let shape: Vec<f64> = model.standard_shape.iter().map(|v| v * 1.05).collect();
         let pose = some_pose(&model);
-        let kinematics = model.forward(&shape, &pose);
+        let kinematics = model.forward(&shape, &pose).unwrap();
         let h = 1e-6;
         for joint in [
             model.joint_index("LeftHand"),
@@ -721,7 +822,7 @@ mod tests {
             let local = Point3::new(0.02, -0.03, 0.07);
             let analytic = model.point_jacobian(&kinematics, joint, &local);
             let at = |shape: &[f64], pose: &[f64]| {
-                model.forward(shape, pose).world_from_joint[joint] * local
+                model.forward(shape, pose).unwrap().world_from_joint[joint] * local
             };
             for k in 0..pose.len() {
                 let (mut plus, mut minus) = (pose.clone(), pose.clone());
@@ -784,8 +885,13 @@ mod tests {
             Point3::new(0.0, 0.0, 2.0 * l),
             Point3::origin(),
         ] {
-            assert!((model.ellipsoid(shape, thigh, &local) - 1.0).abs() < 1e-12);
+            assert!((model.ellipsoid(shape, thigh, &local).unwrap() - 1.0).abs() < 1e-12);
         }
-        assert!(model.ellipsoid(shape, thigh, &Point3::new(0.0, 0.0, l)) < 1e-12);
+        assert!(
+            model
+                .ellipsoid(shape, thigh, &Point3::new(0.0, 0.0, l))
+                .unwrap()
+                < 1e-12
+        );
     }
 }

@@ -348,7 +348,7 @@ mod tests {
         let model = BodyModel::standard();
         let shape = &model.standard_shape;
         let body = MetaballBody::standard(&model, shape);
-        let kinematics = model.forward(shape, &model.rest_pose());
+        let kinematics = model.forward(shape, &model.rest_pose()).unwrap();
         let knee = model.joint_index("LeftLeg").expect("knee");
         let point = kinematics.world_from_joint[knee] * Point3::new(0.05, 0.01, 0.08);
         let scale = point_scale(&body, &kinematics, &point, 0.003).expect("in reach");
@@ -391,8 +391,11 @@ mod tests {
         bent[model.dof_index("LeftLeg.flex").expect("knee")] = 0.7;
         bent[model.dof_index("RightForeArm.flex").expect("elbow")] = -0.8;
         let poses = [skin.bind_pose.clone(), bent];
-        let frames: Vec<Kinematics> = poses.iter().map(|p| model.forward(&shape, p)).collect();
-        let bind = model.forward(&shape, &skin.bind_pose);
+        let frames: Vec<Kinematics> = poses
+            .iter()
+            .map(|p| model.forward(&shape, p).unwrap())
+            .collect();
+        let bind = model.forward(&shape, &skin.bind_pose).unwrap();
         let clouds: Vec<Vec<Point3<f64>>> = frames
             .iter()
             .map(|kinematics| {
@@ -468,7 +471,7 @@ mod tests {
         let model = BodyModel::standard();
         let shape = &model.standard_shape;
         let mut body = MetaballBody::standard(&model, shape);
-        let kinematics = model.forward(shape, &model.rest_pose());
+        let kinematics = model.forward(shape, &model.rest_pose()).unwrap();
         let far = [Point3::new(5.0, 5.0, 5.0)];
         let observations = [SurfacePoints {
             kinematics: &kinematics,

@@ -14,7 +14,7 @@
 
 use nalgebra::{Isometry3, Point2, Point3, Vector2, Vector3};
 
-use super::BodyModel;
+use super::{BodyModel, PoseLengthError};
 use crate::camera::Camera;
 use crate::image::Mask;
 
@@ -101,9 +101,12 @@ pub struct BodySurface {
 
 impl BodySurface {
     /// The body `model` of shape `shape` (metres) in pose `pose`.
-    #[must_use]
-    pub fn new(model: &BodyModel, shape: &[f64], pose: &[f64]) -> Self {
-        let kinematics = model.forward(shape, pose);
+    ///
+    /// # Errors
+    /// A shape or pose of another length than the model's.
+    pub fn new(model: &BodyModel, shape: &[f64], pose: &[f64]) -> Result<Self, PoseLengthError> {
+        let kinematics = model.forward(shape, pose)?;
+        // In range: `forward` checked the shape's length.
         let value = |k: usize| shape.get(k).copied().unwrap_or(0.0);
         let spheroids = model
             .joints
@@ -120,7 +123,7 @@ impl BodySurface {
                 })
             })
             .collect();
-        Self { spheroids }
+        Ok(Self { spheroids })
     }
 
     /// No body: the empty scene (the background alone, a clean plate).

@@ -529,11 +529,11 @@ mod tests {
             lowered[model.dof_index(dof).expect("dof")] = f64::to_radians(degrees);
         }
         let poses = [skin.bind_pose.clone(), lowered];
-        let offsets = skin.untangling_offsets(&model, &shape, &poses);
+        let offsets = skin.untangling_offsets(&model, &shape, &poses).unwrap();
         assert_eq!(offsets.counts.len(), 2);
         assert_eq!(offsets.counts[0], 0, "the bind pose crosses nowhere");
         for (frame, pose) in poses.iter().enumerate() {
-            let kinematics = model.forward(&shape, pose);
+            let kinematics = model.forward(&shape, pose).unwrap();
             let mut positions = skin.pose_linear(&kinematics);
             skin.press(&kinematics.world_from_joint, &mut positions);
             assert!(offsets.apply(frame, &mut positions));

@@ -32,7 +32,7 @@
 use nalgebra::{Point3, Vector3};
 
 use super::{BodyState, ObservationType, Posed, Residual};
-use crate::body::{BodyModel, Kinematics};
+use crate::body::{BodyModel, Kinematics, ellipsoid_value};
 
 /// The residual, in σ, of a point beyond [`AttractorObservations::max_value`]
 /// of every ellipsoid (where no cutoff is narrower).
@@ -207,7 +207,9 @@ impl AttractorObservations<'_> {
         }
         let measure = |j: usize| {
             let local = kinematics.world_from_joint[j].inverse_transform_point(point);
-            let value = model.ellipsoid(shape, j, &local);
+            // The fit checked the shape's length on entry.
+            let joint = &model.joints[j];
+            let value = ellipsoid_value(0.5 * shape[joint.length], shape[joint.width], &local);
             let distance = (1.0 - value.max(0.0).sqrt()).abs() * bounds.joints[j].2;
             (local, value, distance)
         };
@@ -379,7 +381,7 @@ mod tests {
         per_bone: usize,
         rng: &mut SmallRng,
     ) -> Vec<Point3<f64>> {
-        let kinematics = model.forward(&state.shape, &state.pose);
+        let kinematics = model.forward(&state.shape, &state.pose).unwrap();
         let mut points = Vec::new();
         for (j, joint) in model.joints.iter().enumerate() {
             let (l, w) = (0.5 * state.shape[joint.length], state.shape[joint.width]);
@@ -557,7 +559,10 @@ mod tests {
                 pose: pose.clone(),
             };
             // The box follows the walker (its hips).
-            let hips = model.joint_positions(&truth_state.shape, &truth_state.pose)[0].coords;
+            let hips = model
+                .joint_positions(&truth_state.shape, &truth_state.pose)
+                .unwrap()[0]
+                .coords;
             let points = stereo_cloud(&model, &truth_state, &hips, &mut rng);
             let observations = stereo_attractors(&points);
             let start = match state.take() {

@@ -155,14 +155,14 @@ fn fit_unlabelled(
             .fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.z), h.max(p.z)));
         high - low
     };
-    let (standard_height, seen_height) = (height(&set.positions(model, &rest)), height(points));
+    let (standard_height, seen_height) = (height(&set.positions(model, &rest)?), height(points));
     if standard_height > 0.0 && seen_height > 0.0 {
         let scale = (seen_height / standard_height).clamp(0.6, 1.4);
         for value in &mut rest.shape {
             *value *= scale;
         }
     }
-    let rest_centre = centroid(&set.positions(model, &rest));
+    let rest_centre = centroid(&set.positions(model, &rest)?);
     let centre = centroid(points);
     let mut candidates: Vec<(f64, Vec<Option<usize>>, BodyState)> = Vec::new();
     for k in 0..HEADINGS {
@@ -175,7 +175,7 @@ fn fit_unlabelled(
         for round in 0..config.rounds.max(1) {
             // Wide gate first, narrowing: the start is only roughly placed.
             let gate = config.gate_m * (4.0 - 0.75 * round as f64).max(1.0);
-            pairs = pair(points, &set.positions(model, &state), gate);
+            pairs = pair(points, &set.positions(model, &state)?, gate);
             let mut positions = vec![None; set.markers.len()];
             for (point, marker) in points.iter().zip(&pairs) {
                 if let Some(m) = marker {
@@ -192,7 +192,7 @@ fn fit_unlabelled(
             };
             state = fit(model, &state, &[&observations], &fit_config)?.state;
         }
-        let predicted = set.positions(model, &state);
+        let predicted = set.positions(model, &state)?;
         // Unpaired points cost the gate: more pairs, closer, win.
         let score: f64 = points
             .iter()
@@ -278,7 +278,7 @@ pub fn label(
         ) else {
             continue;
         };
-        let rms = set.rms_m(model, &state.shape, &tracked.poses, &frames_of);
+        let rms = set.rms_m(model, &state.shape, &tracked.poses, &frames_of)?;
         if best.as_ref().is_none_or(|(b, _, _)| rms < *b) {
             best = Some((rms, pairs, state));
         }
@@ -286,7 +286,7 @@ pub fn label(
     let (_, pairs, state) = best.ok_or(FitError::NoObservations)?;
     // 2. The first frame's pairs name their trajectories.
     let mut marker_of = vec![None; trajectories.len()];
-    let predicted = set.positions(model, &state);
+    let predicted = set.positions(model, &state)?;
     let (mut squared, mut count) = (0.0, 0_usize);
     for ((t, point), marker) in present.iter().zip(&pairs) {
         if let Some(m) = marker {
@@ -342,6 +342,19 @@ fn name_the_rest(
             &FitConfig::default(),
             &mut |_, _| {},
         )?;
+        // The markers where the named ones put the body, per frame tracked.
+        let predicted = (0..frames)
+            .map(|f| {
+                if tracked.skipped.contains(&f) {
+                    return Ok(None);
+                }
+                let body = BodyState {
+                    shape: shape.to_vec(),
+                    pose: tracked.poses[f].clone(),
+                };
+                set.positions(model, &body).map(Some)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         for &t in &unnamed {
             let trajectory = &trajectories[t];
@@ -349,16 +362,10 @@ fn name_the_rest(
                 if holders_overlap(trajectories, marker_of, m, trajectory) {
                     continue;
                 }
-                let mut distances: Vec<f64> = (0..frames)
-                    .filter(|f| !tracked.skipped.contains(f))
-                    .filter_map(|f| {
-                        let point = trajectory.at(f)?;
-                        let body = BodyState {
-                            shape: shape.to_vec(),
-                            pose: tracked.poses[f].clone(),
-                        };
-                        Some((point - set.positions(model, &body)[m]).norm())
-                    })
+                let mut distances: Vec<f64> = predicted
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(f, at)| Some((trajectory.at(f)? - at.as_ref()?[m]).norm()))
                     .collect();
                 if distances.is_empty() {
                     continue;
@@ -461,6 +468,7 @@ mod tests {
                         pose: pose.clone(),
                     },
                 )
+                .unwrap()
             })
             .collect();
         // Trajectory t carries marker (t · 37) mod 60; every fifth is cut at

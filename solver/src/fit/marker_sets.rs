@@ -94,7 +94,9 @@ mod tests {
 
     /// Per marker name, its world position on the standard body at rest.
     fn at_rest<'a>(model: &'a BodyModel, set: &'a MarkerSet) -> impl Fn(&str) -> Point3<f64> + 'a {
-        let posed = model.forward(&model.standard_shape, &model.rest_pose());
+        let posed = model
+            .forward(&model.standard_shape, &model.rest_pose())
+            .unwrap();
         move |name: &str| {
             let marker = set
                 .markers
@@ -152,7 +154,9 @@ mod tests {
     #[test]
     fn the_anatomical_sets_put_left_markers_left_and_pairs_across_their_joints() {
         let model = BodyModel::standard();
-        let posed = model.forward(&model.standard_shape, &model.rest_pose());
+        let posed = model
+            .forward(&model.standard_shape, &model.rest_pose())
+            .unwrap();
         let origin = |joint: &str| {
             let j = model
                 .joint_index(joint)
@@ -171,7 +175,8 @@ mod tests {
         ];
         for name in ANATOMICAL {
             let set = read(name, &model);
-            let world: Vec<Point3<f64>> = set.positions(&model, &BodyState::standard(&model));
+            let world: Vec<Point3<f64>> =
+                set.positions(&model, &BodyState::standard(&model)).unwrap();
             for (marker, x) in set.markers.iter().zip(&world) {
                 match side_of(&marker.name) {
                     Some(side) => assert!(x.x * side > 0.02, "{name}: {} at {x}", marker.name),
@@ -338,6 +343,7 @@ mod tests {
             let set = read(name, &model);
             let frame: Vec<Option<Point3<f64>>> = set
                 .positions(&model, &truth)
+                .unwrap()
                 .into_iter()
                 .map(|x| {
                     let offset = Vector3::new(noise(), noise(), noise());
@@ -357,7 +363,7 @@ mod tests {
             // Each where the truth has its joint: the landmarks agree with
             // the static trial's rules (Harrington's hips, the midpoints) on
             // the standard body.
-            let posed = model.forward(&truth.shape, &truth.pose);
+            let posed = model.forward(&truth.shape, &truth.pose).unwrap();
             for centre in &trial.centres {
                 let error_m = (centre.position.coords
                     - posed.world_from_joint[centre.joint].translation.vector)

@@ -10,7 +10,7 @@ use serde::Deserialize;
 use thiserror::Error;
 
 use super::{BodyState, ObservationType, Posed, Residual};
-use crate::body::BodyModel;
+use crate::body::{BodyModel, PoseLengthError};
 
 /// A marker on a bone.
 #[derive(Clone, Debug, PartialEq)]
@@ -392,35 +392,40 @@ impl MarkerSet {
 
     /// RMS distance of the seen markers from the body of `shape` in `poses`,
     /// metres.
-    #[must_use]
+    ///
+    /// # Errors
+    /// A shape or a pose of another length than the model's.
     pub fn rms_m(
         &self,
         model: &BodyModel,
         shape: &[f64],
         poses: &[Vec<f64>],
         frames: &[Vec<Option<Point3<f64>>>],
-    ) -> f64 {
+    ) -> Result<f64, PoseLengthError> {
         let (squared, count) = self
-            .squared_distances(model, shape, poses, frames)
+            .squared_distances(model, shape, poses, frames)?
             .iter()
             .fold((0.0, 0_usize), |(s, c), &(ms, mc)| (s + ms, c + mc));
-        (squared / count.max(1) as f64).sqrt()
+        Ok((squared / count.max(1) as f64).sqrt())
     }
 
     /// Per marker, the RMS distance from the body of `shape` in `poses` over
     /// the frames that see it, metres (`None` when none does).
-    #[must_use]
+    ///
+    /// # Errors
+    /// A shape or a pose of another length than the model's.
     pub fn rms_per_marker_m(
         &self,
         model: &BodyModel,
         shape: &[f64],
         poses: &[Vec<f64>],
         frames: &[Vec<Option<Point3<f64>>>],
-    ) -> Vec<Option<f64>> {
-        self.squared_distances(model, shape, poses, frames)
+    ) -> Result<Vec<Option<f64>>, PoseLengthError> {
+        Ok(self
+            .squared_distances(model, shape, poses, frames)?
             .into_iter()
             .map(|(squared, count)| (count > 0).then(|| (squared / count as f64).sqrt()))
-            .collect()
+            .collect())
     }
 
     /// Per marker, the sum of its squared distances from the body and the
@@ -431,7 +436,7 @@ impl MarkerSet {
         shape: &[f64],
         poses: &[Vec<f64>],
         frames: &[Vec<Option<Point3<f64>>>],
-    ) -> Vec<(f64, usize)> {
+    ) -> Result<Vec<(f64, usize)>, PoseLengthError> {
         let mut sums = vec![(0.0, 0_usize); self.markers.len()];
         for (pose, positions) in poses.iter().zip(frames) {
             let state = BodyState {
@@ -439,7 +444,7 @@ impl MarkerSet {
                 pose: pose.clone(),
             };
             for ((found, seen), sum) in self
-                .positions(model, &state)
+                .positions(model, &state)?
                 .iter()
                 .zip(positions)
                 .zip(&mut sums)
@@ -450,24 +455,41 @@ impl MarkerSet {
                 }
             }
         }
-        sums
+        Ok(sums)
     }
 
     /// The markers' world positions on a body in `state`.
-    #[must_use]
-    pub fn positions(&self, model: &BodyModel, state: &BodyState) -> Vec<Point3<f64>> {
-        let kinematics = model.forward(&state.shape, &state.pose);
-        self.markers
+    ///
+    /// # Errors
+    /// A state of another length than the model's.
+    pub fn positions(
+        &self,
+        model: &BodyModel,
+        state: &BodyState,
+    ) -> Result<Vec<Point3<f64>>, PoseLengthError> {
+        let kinematics = model.forward(&state.shape, &state.pose)?;
+        Ok(self
+            .markers
             .iter()
             .map(|m| kinematics.world_from_joint[m.joint] * m.local_m)
-            .collect()
+            .collect())
     }
 
     /// Every marker seen at its exact place on the body in `state` (the
     /// observations of synthetic truth).
-    #[must_use]
-    pub fn seen_exactly(&self, model: &BodyModel, state: &BodyState) -> Vec<Option<Point3<f64>>> {
-        self.positions(model, state).into_iter().map(Some).collect()
+    ///
+    /// # Errors
+    /// A state of another length than the model's.
+    pub fn seen_exactly(
+        &self,
+        model: &BodyModel,
+        state: &BodyState,
+    ) -> Result<Vec<Option<Point3<f64>>>, PoseLengthError> {
+        Ok(self
+            .positions(model, state)?
+            .into_iter()
+            .map(Some)
+            .collect())
     }
 
     /// An automatic start for a person standing roughly upright: the
@@ -476,7 +498,10 @@ impl MarkerSet {
     #[must_use]
     pub fn initial_state(&self, model: &BodyModel, observed: &[Option<Point3<f64>>]) -> BodyState {
         let mut state = BodyState::standard(model);
-        let rest = self.positions(model, &state);
+        // The standard state has the model's lengths; were the model's own
+        // standard shape altered, the start stays unplaced and the fit
+        // refuses it by its length.
+        let rest = self.positions(model, &state).unwrap_or_default();
         let pairs: Vec<(Point3<f64>, Point3<f64>)> = rest
             .iter()
             .zip(observed)
@@ -646,6 +671,7 @@ mod tests {
         // Seen somewhere else than the body puts them: nonzero residuals.
         let positions: Vec<Option<Point3<f64>>> = set
             .positions(&model, &random_state(&model, 12))
+            .unwrap()
             .into_iter()
             .map(Some)
             .collect();
@@ -661,7 +687,7 @@ mod tests {
                 pose: x.rows(0, n_pose).iter().copied().collect(),
                 shape: x.rows(n_pose, unknowns - n_pose).iter().copied().collect(),
             };
-            let kinematics = model.forward(&state.shape, &state.pose);
+            let kinematics = model.forward(&state.shape, &state.pose).unwrap();
             let mut out = Vec::new();
             observations.residuals(
                 &Posed {
@@ -704,6 +730,7 @@ mod tests {
             let truth = random_state(&model, seed);
             let observed: Vec<Option<Point3<f64>>> = set
                 .positions(&model, &truth)
+                .unwrap()
                 .into_iter()
                 .map(|p| Some(super::super::jittered(p, &noise, &mut rng)))
                 .collect();
@@ -775,6 +802,7 @@ mod tests {
                 };
                 placed
                     .positions(&model, &state)
+                    .unwrap()
                     .into_iter()
                     .map(|p| Some(p + Vector3::from_fn(|_, _| noise.sample(&mut rng))))
                     .collect()
@@ -809,6 +837,7 @@ mod tests {
                     pose: standing,
                 },
             )
+            .unwrap()
             .into_iter()
             .map(|p| Some(p + Vector3::from_fn(|_, _| noise.sample(&mut rng))))
             .collect();
@@ -880,7 +909,7 @@ mod tests {
         let model = BodyModel::standard();
         let set = MarkerSet::standard(&model);
         let truth = random_state(&model, 9);
-        let mut observed = set.seen_exactly(&model, &truth);
+        let mut observed = set.seen_exactly(&model, &truth).unwrap();
         for k in (0..observed.len()).step_by(5) {
             observed[k] = None;
         }

@@ -45,7 +45,7 @@ pub mod static_trial;
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
-use crate::body::{BodyModel, Kinematics};
+use crate::body::{BodyModel, Kinematics, PoseLengthError};
 use crate::lsq::robust::Loss;
 use crate::lsq::{LmConfig, Minimum, Problem, dense_step, minimise};
 
@@ -219,6 +219,16 @@ pub enum FitError {
     NoObservations,
 }
 
+impl From<PoseLengthError> for FitError {
+    fn from(error: PoseLengthError) -> Self {
+        Self::WrongLength {
+            what: error.what,
+            found: error.found,
+            expected: error.expected,
+        }
+    }
+}
+
 /// How a fit ended: the least-squares core's verdict.
 pub use crate::lsq::Termination as FitTermination;
 
@@ -321,7 +331,7 @@ pub(crate) fn assert_gradient_matches(
 ) {
     let residual_at = |state: &BodyState| {
         let mut out = Vec::new();
-        let kinematics = model.forward(&state.shape, &state.pose);
+        let kinematics = model.forward(&state.shape, &state.pose).unwrap();
         let posed = Posed {
             model,
             state,
@@ -365,7 +375,16 @@ pub(crate) fn all_residuals(
     observations: &[&dyn ObservationType],
     config: &FitConfig,
 ) -> (Vec<Residual>, Vec<usize>) {
-    let kinematics = model.forward(&state.shape, &state.pose);
+    let Ok(kinematics) = model.forward(&state.shape, &state.pose) else {
+        // Not reached: the fits check the lengths on entry and the steps
+        // keep them. A NaN cost ends a fit as non-finite instead of reading
+        // missing values as zeros.
+        let nan = Residual {
+            value: f64::NAN,
+            gradient: Vec::new(),
+        };
+        return (vec![nan], vec![0; observations.len()]);
+    };
     let posed = Posed {
         model,
         state,

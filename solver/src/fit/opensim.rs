@@ -272,13 +272,17 @@ pub enum OpenSimError {
     /// The model lacks a bone the coordinates are measured on.
     #[error("the body model has no joint {0:?}, which OpenSim's coordinates are measured on")]
     MissingJoint(String),
+    /// A shape or a pose of another length than the model's.
+    #[error(transparent)]
+    Lengths(#[from] crate::body::PoseLengthError),
 }
 
 /// The OpenSim coordinates of `poses` (`frame_time_s` apart) of `model` with
 /// `shape`.
 ///
 /// # Errors
-/// A model without the standard body's joints.
+/// A model without the standard body's joints, or a shape or pose of
+/// another length than the model's.
 pub fn motion(
     model: &BodyModel,
     shape: &[f64],
@@ -315,7 +319,7 @@ pub fn motion(
     let rows = poses
         .iter()
         .map(|pose| {
-            let posed = model.forward(shape, pose);
+            let posed = model.forward(shape, pose)?;
             let frame_of = |segment: Option<(usize, Frame)>| -> Matrix3<f64> {
                 segment.map_or(ground, |(j, frame)| {
                     posed.world_from_joint[j]
@@ -325,7 +329,8 @@ pub fn motion(
                         * frame.axes()
                 })
             };
-            list.iter()
+            Ok(list
+                .iter()
                 .zip(&resolved)
                 .map(|((_, measure), &(parent, child))| {
                     let relative = frame_of(parent).transpose() * frame_of(child);
@@ -359,9 +364,9 @@ pub fn motion(
                         }
                     }
                 })
-                .collect()
+                .collect())
         })
-        .collect();
+        .collect::<Result<_, OpenSimError>>()?;
     Ok(Motion {
         names: list.into_iter().map(|(name, _)| name).collect(),
         times_s: (0..poses.len()).map(|k| k as f64 * frame_time_s).collect(),

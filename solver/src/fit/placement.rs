@@ -147,10 +147,13 @@ pub(crate) fn sums_on_bones(
     } = *motion;
     let mut sums = vec![(Vector3::zeros(), 0_usize); set.markers.len()];
     for (f, (pose, positions)) in poses.iter().zip(frames).enumerate() {
-        if skipped.contains(&f) || pose.len() != model.dofs.len() {
+        if skipped.contains(&f) {
             continue;
         }
-        let posed = model.forward(shape, pose);
+        // A frame of another length than the model's says nothing of it.
+        let Ok(posed) = model.forward(shape, pose) else {
+            continue;
+        };
         for ((marker, seen), sum) in set.markers.iter().zip(positions).zip(&mut sums) {
             let Some(x) = seen else { continue };
             let Some(bone) = posed.world_from_joint.get(marker.joint) else {
@@ -322,7 +325,7 @@ mod tests {
                     shape: shape.clone(),
                     pose: pose.clone(),
                 };
-                truth.seen_exactly(&model, &state)
+                truth.seen_exactly(&model, &state).unwrap()
             })
             .collect();
         let config = FitConfig {
@@ -332,7 +335,9 @@ mod tests {
         let first = believed
             .track(&model, &shape, &frames, 0.01, 6, &config, &mut |_, _| {})
             .unwrap_or_else(|e| panic!("{e}"));
-        let before = believed.rms_m(&model, &shape, &first.poses, &frames);
+        let before = believed
+            .rms_m(&model, &shape, &first.poses, &frames)
+            .unwrap();
         let motion = FittedMotion {
             model: &model,
             shape: &shape,
@@ -350,7 +355,10 @@ mod tests {
             .set
             .track(&model, &shape, &frames, 0.01, 6, &config, &mut |_, _| {})
             .unwrap_or_else(|e| panic!("{e}"));
-        let after = placement.set.rms_m(&model, &shape, &poses, &frames);
+        let after = placement
+            .set
+            .rms_m(&model, &shape, &poses, &frames)
+            .unwrap();
         assert!(after < before * 0.5, "{before} → {after}");
         assert!(after < 0.004, "{after}");
     }

@@ -202,7 +202,9 @@ pub fn retarget(
         &config,
         &mut |_, _| {},
     )?;
-    let rms_m = set.rms_m(model, &shape, &tracked.poses, &observed);
+    let rms_m = set
+        .rms_m(model, &shape, &tracked.poses, &observed)
+        .map_err(FitError::from)?;
     Ok(Retargeted {
         shape,
         poses: tracked.poses,
@@ -262,6 +264,7 @@ mod tests {
                     pose: pose.clone(),
                 };
                 set.positions(&model, &state)
+                    .unwrap()
                     .into_iter()
                     .map(|p| Some(p + Vector3::from_fn(|_, _| noise.sample(&mut rng))))
                     .collect()

@@ -448,6 +448,7 @@ mod tests {
                     pose: pose.clone(),
                 };
                 set.positions(model, &state)
+                    .unwrap()
                     .into_iter()
                     .map(|p| Some(super::super::jittered(p, &noise, &mut rng)))
                     .collect()

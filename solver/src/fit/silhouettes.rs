@@ -138,7 +138,8 @@ impl ObservationType for SilhouetteObservations<'_> {
 
 /// Rays from `centre` tangent to joint `joint`'s spheroid of `state` (its
 /// contour generator seen from there, `count` of them), for tests and
-/// synthetic truth; `None` where the centre is inside the spheroid.
+/// synthetic truth; `None` where the centre is inside the spheroid, or
+/// where `state` is not of the model's lengths.
 #[must_use]
 pub fn tangent_rays(
     model: &BodyModel,
@@ -147,7 +148,7 @@ pub fn tangent_rays(
     centre: &Point3<f64>,
     count: usize,
 ) -> Option<Vec<SilhouetteRay>> {
-    let kinematics = model.forward(&state.shape, &state.pose);
+    let kinematics = model.forward(&state.shape, &state.pose).ok()?;
     let j = model.joints.get(joint)?;
     let (half_length, half_width) = (0.5 * state.shape[j.length], state.shape[j.width]);
     let frame = &kinematics.world_from_joint[joint];
@@ -206,7 +207,7 @@ mod tests {
         let forearm = model.joint_index("LeftForeArm").expect("forearm");
         let centre = Point3::new(0.8, -3.0, 0.4);
         let rays = tangent_rays(&model, &state, forearm, &centre, 8).expect("outside");
-        let kinematics = model.forward(&state.shape, &state.pose);
+        let kinematics = model.forward(&state.shape, &state.pose).unwrap();
         let observations = SilhouetteObservations {
             rays: &rays,
             sigma_m: 0.002,

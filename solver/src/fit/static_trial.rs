@@ -297,13 +297,15 @@ pub fn calibrate_with_functional(
     let (solution, posing, excluded) =
         pose_static(model, set, &observed, &centres, config, fit_config)?;
     let BodyState { shape, pose } = solution.state;
-    let posed = model.forward(&shape, &pose);
-    let residual_m = set.rms_m(
-        model,
-        &shape,
-        std::slice::from_ref(&pose),
-        std::slice::from_ref(&posing),
-    );
+    let posed = model.forward(&shape, &pose).map_err(FitError::from)?;
+    let residual_m = set
+        .rms_m(
+            model,
+            &shape,
+            std::slice::from_ref(&pose),
+            std::slice::from_ref(&posing),
+        )
+        .map_err(FitError::from)?;
     // Placement.
     let mut placed = set.clone();
     let mut moved_m = vec![0.0; set.markers.len()];
@@ -444,7 +446,7 @@ fn pose_static(
             &standing,
         ];
         let solution = super::fit(model, &start, &observations, &fit_config)?;
-        let posed = model.forward(&solution.state.shape, &solution.state.pose);
+        let posed = model.forward(&solution.state.shape, &solution.state.pose)?;
         let far: Vec<usize> = (0..set.markers.len())
             .filter(|&m| {
                 posing[m].is_some_and(|x| {

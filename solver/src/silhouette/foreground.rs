@@ -116,7 +116,7 @@ mod tests {
         let model = BodyModel::standard();
         let mut pose = model.rest_pose();
         pose[model.dof_index("Hips.z").expect("z")] = 0.95;
-        let surface = BodySurface::new(&model, &model.standard_shape, &pose);
+        let surface = BodySurface::new(&model, &model.standard_shape, &pose).unwrap();
         let empty = BodySurface::empty();
         let scene = SyntheticScene::new(SynthConfig::default());
         let camera = &scene.cameras()[1];

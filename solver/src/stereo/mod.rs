@@ -173,7 +173,7 @@ mod tests {
     fn stereo_attractors_lie_on_the_rendered_body_within_their_sigma() {
         let model = BodyModel::standard();
         let (shape, pose) = (model.standard_shape.clone(), reaching_pose(&model));
-        let surface = BodySurface::new(&model, &shape, &pose);
+        let surface = BodySurface::new(&model, &shape, &pose).unwrap();
         let scene = SyntheticScene::new(SynthConfig::default());
         let [a, b, ..] = scene.cameras() else {
             panic!("three cameras");
@@ -181,7 +181,7 @@ mod tests {
         let settings = SurfaceRendering::default();
         let (image_a, image_b) = (surface.render(a, &settings), surface.render(b, &settings));
         let pair = RectifiedPair::new(a, b).expect("rectified");
-        let joints = model.joint_positions(&shape, &pose);
+        let joints = model.joint_positions(&shape, &pose).unwrap();
         let range = pair.depth_range_of(&joints, 0.3).expect("in front");
         let empty = BodySurface::empty();
         let clean = |camera, seed| empty.render(camera, &SurfaceRendering { seed, ..settings });

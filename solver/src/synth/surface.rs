@@ -338,14 +338,14 @@ mod tests {
     #[test]
     fn a_ray_meets_the_spheroid_where_its_equation_is_one() {
         let (model, shape, pose) = standing();
-        let surface = BodySurface::new(&model, &shape, &pose);
-        let kinematics = model.forward(&shape, &pose);
+        let surface = BodySurface::new(&model, &shape, &pose).unwrap();
+        let kinematics = model.forward(&shape, &pose).unwrap();
         let origin = Point3::new(0.05, -3.0, 1.1);
         let direction = Vector3::y();
         let hit = surface.first_hit(&origin, &direction).expect("the trunk");
         let local =
             kinematics.world_from_joint[hit.joint].inverse_transform_point(&hit.point_in_world);
-        assert!((model.ellipsoid(&shape, hit.joint, &local) - 1.0).abs() < 1e-9);
+        assert!((model.ellipsoid(&shape, hit.joint, &local).unwrap() - 1.0).abs() < 1e-9);
         // Facing the ray, and no other spheroid in front of the point.
         assert!(hit.normal_in_world.dot(&direction) < 0.0);
         assert!(surface.first_hit(&origin, &-direction).is_none());
@@ -354,7 +354,7 @@ mod tests {
     #[test]
     fn the_rendered_body_is_textured_and_the_background_flat() {
         let (model, shape, pose) = standing();
-        let surface = BodySurface::new(&model, &shape, &pose);
+        let surface = BodySurface::new(&model, &shape, &pose).unwrap();
         let scene = SyntheticScene::new(SynthConfig::default());
         let camera = &scene.cameras()[0];
         let settings = SurfaceRendering::default();

@@ -170,8 +170,11 @@ impl Walker {
     /// of [`super::TARGET_NAMES`].
     #[must_use]
     pub fn targets_at(&self, time_s: f64, gait_period_s: f64) -> Vec<Point3<f64>> {
+        // Never an error: the walker's shape and poses are made for its own
+        // model, and its fields are private.
         self.markers
             .positions(&self.model, &self.state_at(time_s, gait_period_s))
+            .unwrap_or_default()
     }
 }
 

@@ -80,27 +80,30 @@ fn fitted(model: &BodyModel, motion: &SyntheticMotion, cameras: &str, limbs: usi
 }
 
 /// The [`FITTED_TEXTS`] of `motion`, in their order.
-fn fitted_texts(model: &BodyModel, motion: &SyntheticMotion) -> [String; 4] {
+fn fitted_texts(model: &BodyModel, motion: &SyntheticMotion) -> Result<[String; 4], String> {
     let fitted = &motion.fitted;
     let trajectories = TrajectoriesFile {
         frame_rate_hz: 1.0 / motion.frame_time_s,
         frames: motion.points.len(),
         trajectories: anonymous_trajectories(&motion.tracks.trajectories),
     };
-    [
-        solver::export::to_bvh(model, &fitted.shape, &fitted.poses, motion.frame_time_s),
-        solver::export::angles_csv(model, &fitted.poses, motion.frame_time_s),
+    let refused = |e: solver::body::PoseLengthError| format!("the fitted motion: {e}");
+    Ok([
+        solver::export::to_bvh(model, &fitted.shape, &fitted.poses, motion.frame_time_s)
+            .map_err(refused)?,
+        solver::export::angles_csv(model, &fitted.poses, motion.frame_time_s).map_err(refused)?,
         points_file(motion).to_json().unwrap_or_default(),
         // Serialising numbers and nulls cannot fail.
         trajectories.to_json().unwrap_or_default(),
-    ]
+    ])
 }
 
 /// A fitted motion's body: its shape and one pose per frame.
 pub(super) type FittedBody = (Vec<f64>, Vec<Vec<f64>>);
 
 /// Builds the skin, posts [`Reply::Fitted`] and [`Reply::Skin`], then the
-/// animated body as [`Reply::Glb`]; returns the fitted body.
+/// animated body as [`Reply::Glb`]; returns the fitted body, or why the
+/// fitted motion cannot be exported.
 /// `truth`: the fit against the synthetic walker's joint angles, when the
 /// sets are the built-in scene's.
 pub(super) fn post_fitted(
@@ -109,7 +112,7 @@ pub(super) fn post_fitted(
     cameras: &str,
     truth: Option<AngleErrors>,
     skin_levels: usize,
-) -> FittedBody {
+) -> Result<FittedBody, String> {
     post_progress(
         scope,
         "building the skin (metaballs, B-spline patches)",
@@ -135,7 +138,7 @@ pub(super) fn post_fitted(
         compared: truth.compared,
     });
     let parts = fitted_parts(motion, &ellipsoids, limbs);
-    for (text, value) in FITTED_TEXTS.iter().zip(fitted_texts(&model, motion)) {
+    for (text, value) in FITTED_TEXTS.iter().zip(fitted_texts(&model, motion)?) {
         parts.set(text.field, &JsValue::from_str(&value));
     }
     worker_protocol::post_or_warn(scope, &Reply::Fitted(Box::new(report)), parts);
@@ -153,7 +156,7 @@ pub(super) fn post_fitted(
             Err(error) => web_sys::console::warn_1(&format!("bodycap: no glTF: {error}").into()),
         }
     }
-    (shape.clone(), motion.fitted.poses.clone())
+    Ok((shape.clone(), motion.fitted.poses.clone()))
 }
 
 /// A rigid frame as `[tx, ty, tz, qi, qj, qk, qw]`.
@@ -245,7 +248,13 @@ pub(super) fn post_skin(
             );
             let per_frame: Vec<f32> = poses
                 .iter()
-                .flat_map(|pose| frames(&model.forward(shape, pose).world_from_joint))
+                // Every pose's length was checked by the untangling.
+                .flat_map(|pose| {
+                    model
+                        .forward(shape, pose)
+                        .map(|k| frames(&k.world_from_joint))
+                        .unwrap_or_default()
+                })
                 .collect();
             message.typed("joint_frames", js_sys::Float32Array::from(&per_frame[..]));
             let parents: Vec<i32> = model
@@ -329,7 +338,9 @@ pub(super) fn untangle_motion(
         0,
         poses.len(),
     );
-    let untangled = skin.untangling_offsets(model, shape, poses);
+    let untangled = skin
+        .untangling_offsets(model, shape, poses)
+        .map_err(|e| e.to_string())?;
     Ok((skin, untangled))
 }
 
@@ -340,7 +351,10 @@ fn body_frames(model: &BodyModel, shape: &[f64], poses: &[Vec<f64>]) -> Vec<Vec<
     poses
         .iter()
         .map(|pose| {
-            let kinematics = model.forward(shape, pose);
+            // A pose of another length than the model's has no ellipsoids.
+            let Ok(kinematics) = model.forward(shape, pose) else {
+                return Vec::new();
+            };
             model
                 .joints
                 .iter()

@@ -97,7 +97,9 @@ fn outlines_at(
             .collect();
         post_images(scope, frame, targets, points, Vec::new(), &images);
     }
-    let surface = BodySurface::new(&BodyModel::standard(), shape, pose);
+    let Ok(surface) = BodySurface::new(&BodyModel::standard(), shape, pose) else {
+        return (frame, Vec::new());
+    };
     let outlines: Vec<Vec<[f64; 2]>> = observed
         .cameras
         .iter()

@@ -88,7 +88,8 @@ pub(super) fn markerless_job(
     let step = |stage: &str, done: usize| post_progress(scope, stage, done, 3);
     let started = now_ms(scope);
     step("markerless: rendering the textured body", 0);
-    let truth_surface = BodySurface::new(&model, &truth.shape, &truth.pose);
+    let truth_surface =
+        BodySurface::new(&model, &truth.shape, &truth.pose).map_err(|e| e.to_string())?;
     let (images, plates) = truth_surface.render_with_plates(&cameras, &SurfaceRendering::default());
     let rendered = now_ms(scope);
     step("markerless: stereo of three pairs, three outlines", 1);
@@ -109,7 +110,9 @@ pub(super) fn markerless_job(
         Some(rig) => rig,
         None => MarkerlessRig::new(&cameras).map_err(|e| e.to_string())?,
     };
-    let joints = model.joint_positions(&start.shape, &start.pose);
+    let joints = model
+        .joint_positions(&start.shape, &start.pose)
+        .map_err(|e| e.to_string())?;
     let observations = rig
         .observe(&images, &plates, &joints, &MarkerlessConfig::default())
         .map_err(|e| e.to_string())?;
@@ -161,7 +164,9 @@ fn fit_and_post(
 ) -> Result<(), String> {
     let before = now_ms(scope);
     let set = MarkerSet::standard(&state.model);
-    let positions = set.seen_exactly(&state.model, &state.truth);
+    let positions = set
+        .seen_exactly(&state.model, &state.truth)
+        .map_err(|e| e.to_string())?;
     let markers = MarkerObservations {
         set: &set,
         positions: &positions,
@@ -218,7 +223,8 @@ pub(super) fn outline_job(
         (None, None) => (0..count).collect(),
     };
     let body = state.fitted.as_ref().unwrap_or(&state.start);
-    let model_surface = BodySurface::new(&state.model, &body.shape, &body.pose);
+    let model_surface =
+        BodySurface::new(&state.model, &body.shape, &body.pose).map_err(|e| e.to_string())?;
     for c in chosen {
         let started = now_ms(scope);
         let start = match &sketch {
@@ -288,7 +294,10 @@ pub(super) fn refine_skin_job(
         0,
         2,
     );
-    let kinematics = state.model.forward(&fitted.shape, &fitted.pose);
+    let kinematics = state
+        .model
+        .forward(&fitted.shape, &fitted.pose)
+        .map_err(|e| e.to_string())?;
     let points: Vec<_> = state
         .observations
         .attractors

@@ -311,7 +311,7 @@ fn motion_job(
         calibrated,
         truth,
         skin_levels(levels),
-    ));
+    )?);
     Ok(())
 }
 

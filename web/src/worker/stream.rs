@@ -128,7 +128,7 @@ pub(super) fn end_stream_job(
                 .finish(frame_time_s, &mut progress_poster(scope))
                 .map_err(|e| e.to_string())?;
             let observed = ObservedMotion::of(cameras, None, &motion);
-            let body = fitted::post_fitted(scope, &motion, &label, None, skin_levels);
+            let body = fitted::post_fitted(scope, &motion, &label, None, skin_levels)?;
             Ok(Some((observed, body)))
         }
         StreamJob::Calibration(builder, bar_length_m, stream_cameras, source) => {

@@ -6,6 +6,9 @@ use thiserror::Error;
 /// What can go wrong building the skin.
 #[derive(Debug, Error, PartialEq)]
 pub enum SkinError {
+    /// A shape of another length than the model's.
+    #[error(transparent)]
+    Lengths(#[from] crate::body::PoseLengthError),
     /// A joint the construction needs is missing from the model.
     #[error("the body model has no joint named {0}")]
     MissingJoint(String),

@@ -56,7 +56,7 @@ pub use super::INFLUENCES;
 use super::contact::{HingeContact, SideContact};
 use super::metaballs::MetaballBody;
 use super::untangle::{FrameOffsets, Untangle, Untangled};
-use super::{BodyModel, Kinematics};
+use super::{BodyModel, Kinematics, PoseLengthError};
 use cage::{Cage, arm, leg, trunk};
 use config::CELL_M;
 pub use config::{SkinConfig, SkinError};
@@ -100,8 +100,10 @@ pub struct SkinMesh {
 
 /// The bind pose: every DOF at zero but the arms lowered halfway from
 /// horizontal (45° from the trunk) and the legs 15° apart each.
-#[must_use]
-pub fn bind_pose(model: &BodyModel, shape: &[f64]) -> Vec<f64> {
+///
+/// # Errors
+/// A shape of another length than the model's.
+pub fn bind_pose(model: &BodyModel, shape: &[f64]) -> Result<Vec<f64>, PoseLengthError> {
     let mut pose = model.rest_pose();
     for (joint, distal, angle) in [
         ("LeftArm", "LeftHand", 45.0_f64),
@@ -116,30 +118,31 @@ pub fn bind_pose(model: &BodyModel, shape: &[f64]) -> Vec<f64> {
             continue;
         };
         // Outward is away from the body's midline, whichever sign that is.
-        let rest_x = model.joint_positions(shape, &pose)[end].x;
+        let rest_x = model.joint_positions(shape, &pose)?[end].x;
         pose[dof] = angle.to_radians();
-        let turned_x = model.joint_positions(shape, &pose)[end].x;
+        let turned_x = model.joint_positions(shape, &pose)?[end].x;
         if (turned_x - rest_x) * rest_x.signum() < 0.0 {
             pose[dof] = -pose[dof];
         }
     }
-    pose
+    Ok(pose)
 }
 
 impl SkinMesh {
     /// Builds the skin of `body` on the skeleton `model` of shape `shape`.
     ///
     /// # Errors
-    /// A joint of the standard skeleton missing, or a cross-section that
-    /// does not start inside the skin ([`SkinError`]).
+    /// A shape of another length than the model's, a joint of the standard
+    /// skeleton missing, or a cross-section that does not start inside the
+    /// skin ([`SkinError`]).
     pub fn build(
         model: &BodyModel,
         shape: &[f64],
         body: &MetaballBody,
         config: &SkinConfig,
     ) -> Result<Self, SkinError> {
-        let bind = bind_pose(model, shape);
-        let kinematics = model.forward(shape, &bind);
+        let bind = bind_pose(model, shape)?;
+        let kinematics = model.forward(shape, &bind)?;
         let mut cage = Cage {
             model,
             body,
@@ -350,17 +353,19 @@ impl SkinMesh {
     /// Its untangling ([`super::untangle`]) in every frame of `poses` of
     /// `model` with `shape`: the offsets the untangling adds to the pressed
     /// skin, per frame.
-    #[must_use]
+    ///
+    /// # Errors
+    /// A shape or a pose of another length than the model's.
     pub fn untangling_offsets(
         &self,
         model: &BodyModel,
         shape: &[f64],
         poses: &[Vec<f64>],
-    ) -> FrameOffsets {
+    ) -> Result<FrameOffsets, PoseLengthError> {
         let skin = self;
         let mut out = FrameOffsets::default();
         for pose in poses {
-            let kinematics = model.forward(shape, pose);
+            let kinematics = model.forward(shape, pose)?;
             let mut positions = skin.pose_linear(&kinematics);
             skin.press(&kinematics.world_from_joint, &mut positions);
             let pressed = positions.clone();
@@ -378,7 +383,7 @@ impl SkinMesh {
             }
             out.counts.push(count);
         }
-        out
+        Ok(out)
     }
 }
 
@@ -397,7 +402,7 @@ mod tests {
     #[test]
     fn far_faces_split_bring_every_face_within_a_centimetre_of_the_skin() {
         let (model, shape, body, refined) = standard_skin(SkinConfig::default().subdivision_levels);
-        let kinematics = model.forward(&shape, &refined.bind_pose);
+        let kinematics = model.forward(&shape, &refined.bind_pose).unwrap();
         let config = SkinConfig {
             refine_far_faces: false,
             ..SkinConfig::default()
@@ -466,7 +471,7 @@ mod tests {
         assert!((15_000..30_000).contains(&skin.triangles.len()));
         // The samples lie on the implicit surface, and the tessellation
         // passes through them.
-        let kinematics = model.forward(&shape, &skin.bind_pose);
+        let kinematics = model.forward(&shape, &skin.bind_pose).unwrap();
         for sample in &skin.samples {
             let field = body.field(&kinematics, sample);
             assert!((field - THRESHOLD).abs() < 1e-6, "{field}");
@@ -511,7 +516,7 @@ mod tests {
     #[test]
     fn a_wider_limb_blend_widens_the_knee_and_leaves_the_trunk() {
         let (model, shape, body, skin) = standard_skin(1);
-        let kinematics = model.forward(&shape, &skin.bind_pose);
+        let kinematics = model.forward(&shape, &skin.bind_pose).unwrap();
         let limbs: Vec<bool> = model
             .joints
             .iter()
@@ -574,7 +579,7 @@ mod tests {
     #[test]
     fn the_skeleton_alone_deforms_the_skin() {
         let (model, shape, _, skin) = standard_skin(1);
-        let at_bind = skin.pose(&model.forward(&shape, &skin.bind_pose));
+        let at_bind = skin.pose(&model.forward(&shape, &skin.bind_pose).unwrap());
         for (a, b) in at_bind.iter().zip(&skin.positions_bind) {
             assert!((a - b).norm() < 1e-9);
         }
@@ -582,7 +587,7 @@ mod tests {
         // leaves the right leg where it was.
         let mut pose = skin.bind_pose.clone();
         pose[model.dof_index("LeftLeg.flex").expect("knee")] = 1.2;
-        let kinematics = model.forward(&shape, &pose);
+        let kinematics = model.forward(&shape, &pose).unwrap();
         let bent = skin.pose(&kinematics);
         let foot = model.joint_index("LeftFoot").expect("foot");
         let right_foot = model.joint_index("RightFoot").expect("foot");
