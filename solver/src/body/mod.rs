@@ -245,6 +245,40 @@ pub struct Kinematics {
     pub parent_rotation: Vec<Rotation3<f64>>,
 }
 
+impl Kinematics {
+    /// The derivatives of a point at world `point` carried by joint `joint`
+    /// (see the module documentation), as `(index, ∂x/∂value)` with `index`
+    /// a pose index below `model.dofs.len()` or `model.dofs.len()` plus a
+    /// shape index; a shape index may come more than once (the columns add).
+    pub fn point_columns(
+        &self,
+        model: &BodyModel,
+        joint: usize,
+        point: &Point3<f64>,
+        mut column: impl FnMut(usize, Vector3<f64>),
+    ) {
+        let n_pose = model.dofs.len();
+        let mut current = Some(joint);
+        while let Some(j) = current {
+            let chain_joint = &model.joints[j];
+            for &k in &chain_joint.dofs {
+                let (axis, pivot) = self.dof_axes[k];
+                column(
+                    k,
+                    match model.dofs[k].kind {
+                        DofKind::Rotation(_) => axis.cross(&(point - pivot)),
+                        DofKind::Translation(_) => axis,
+                    },
+                );
+            }
+            for (q, v) in &chain_joint.offset {
+                column(n_pose + q, self.parent_rotation[j] * v);
+            }
+            current = chain_joint.parent;
+        }
+    }
+}
+
 /// A point's world position and its derivatives.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PointJacobian {
@@ -593,17 +627,6 @@ impl BodyModel {
         })
     }
 
-    /// Joints whose DOFs move joint `joint`: itself and its ancestors.
-    fn chain(&self, joint: usize) -> Vec<usize> {
-        let mut chain = vec![joint];
-        let mut current = joint;
-        while let Some(parent) = self.joints[current].parent {
-            chain.push(parent);
-            current = parent;
-        }
-        chain
-    }
-
     /// A point fixed in joint `joint`'s frame at `local`, in the world, with
     /// its derivatives (see the module documentation).
     #[must_use]
@@ -614,23 +637,17 @@ impl BodyModel {
         local: &Point3<f64>,
     ) -> PointJacobian {
         let position = kinematics.world_from_joint[joint] * local;
-        let mut d_pose = DMatrix::zeros(3, self.dofs.len());
+        let n_pose = self.dofs.len();
+        let mut d_pose = DMatrix::zeros(3, n_pose);
         let mut d_shape = DMatrix::zeros(3, self.standard_shape.len());
-        for j in self.chain(joint) {
-            for &k in &self.joints[j].dofs {
-                let (axis, pivot) = kinematics.dof_axes[k];
-                let column = match self.dofs[k].kind {
-                    DofKind::Rotation(_) => axis.cross(&(position - pivot)),
-                    DofKind::Translation(_) => axis,
-                };
-                d_pose.set_column(k, &column);
-            }
-            for (q, v) in &self.joints[j].offset {
-                let direction = kinematics.parent_rotation[j] * v;
-                let mut column = d_shape.column_mut(*q);
-                column += direction;
-            }
-        }
+        kinematics.point_columns(self, joint, &position, |index, derivative| {
+            let mut column = if index < n_pose {
+                d_pose.column_mut(index)
+            } else {
+                d_shape.column_mut(index - n_pose)
+            };
+            column += derivative;
+        });
         PointJacobian {
             position,
             d_pose,

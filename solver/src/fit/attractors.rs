@@ -317,23 +317,9 @@ pub(super) fn surface_residual(
     // ∂E/∂u · R_jᵀ c = (R_j ∂E/∂u) · c, one rotation per point.
     let d_e_dx = kinematics.world_from_joint[j].rotation * d_e_du;
     let mut gradient = Vec::with_capacity(24);
-    let mut current = Some(j);
-    while let Some(c) = current {
-        let chain_joint = &model.joints[c];
-        for &k in &chain_joint.dofs {
-            let (axis, pivot) = kinematics.dof_axes[k];
-            let column = match model.dofs[k].kind {
-                crate::body::DofKind::Rotation(_) => axis.cross(&(point - pivot)),
-                crate::body::DofKind::Translation(_) => axis,
-            };
-            gradient.push((k, -chain * d_e_dx.dot(&column)));
-        }
-        for (q, v) in &chain_joint.offset {
-            let column = kinematics.parent_rotation[c] * v;
-            gradient.push((n_pose + q, -chain * d_e_dx.dot(&column)));
-        }
-        current = chain_joint.parent;
-    }
+    kinematics.point_columns(model, j, point, |index, column| {
+        gradient.push((index, -chain * d_e_dx.dot(&column)));
+    });
     // E's own dependence on the bone's length (l = L/2) and width.
     let z_over_l = u.z / half_length;
     let d_length = (z_over_l - 1.0) * (-u.z / (half_length * half_length));
@@ -365,14 +351,22 @@ mod tests {
         for (k, value) in state.pose.iter_mut().enumerate() {
             *value = 0.2 * (k as f64 * 0.7).sin();
         }
-        let point = [Point3::new(0.12, -0.03, -0.35)];
-        let observations = AttractorObservations {
-            points: &point,
-            sigma_m: 0.003,
-            max_value: f64::INFINITY,
-            cutoff_sigma: f64::INFINITY,
-        };
-        super::super::assert_gradient_matches(&model, &state, &observations);
+        let knee = model.dof_index("LeftLeg.flex").expect("knee");
+        state.pose[knee] = 0.9;
+        // Near the thigh, and near the shank below a bent knee (two joints
+        // further down the chain).
+        let shank = model.joint_index("LeftLeg").expect("shank");
+        let kinematics = model.forward(&state.shape, &state.pose).unwrap();
+        let below_the_knee = kinematics.world_from_joint[shank] * Point3::new(0.07, 0.02, 0.15);
+        for point in [Point3::new(0.12, -0.03, -0.35), below_the_knee] {
+            let observations = AttractorObservations {
+                points: &[point],
+                sigma_m: 0.003,
+                max_value: f64::INFINITY,
+                cutoff_sigma: f64::INFINITY,
+            };
+            super::super::assert_gradient_matches(&model, &state, &observations);
+        }
     }
     /// Points on the ellipsoids of `state`, `per_bone` each.
     fn surface_points(
