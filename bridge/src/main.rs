@@ -33,7 +33,7 @@ enum Command {
     Fit(bridge::commands::fit::FitArgs),
     /// Compare two motions of OpenSim coordinates (.mot): RMS, max, bias, correlation each.
     Compare(bridge::commands::compare::CompareArgs),
-    /// Convert a calibration between bodycap JSON, Anipose/Pose2Sim TOML and OpenCV-style JSON.
+    /// Convert a calibration between bodycap JSON, Anipose/Pose2Sim TOML and OpenCV-style JSON, or from Qualisys, Vicon and EasyMocap.
     Convert(bridge::commands::convert::ConvertArgs),
     /// List the video (V4L2) cameras and their formats.
     Devices,

@@ -60,7 +60,7 @@ pub struct CalibrateArgs {
     #[arg(long, value_delimiter = ',')]
     pub free: Vec<String>,
     /// Known intrinsics: a calibration file (bodycap JSON, Anipose/Pose2Sim
-    /// TOML, OpenCV-style JSON) or an easyWand camera profile (`.txt` or
+    /// TOML, OpenCV-style JSON, Qualisys, Vicon, EasyMocap) or an easyWand camera profile (`.txt` or
     /// `.csv`: `camera f w h u0 v0 AR k1 k2 t1 t2 k3` per line, principal
     /// point in the `--csv-origin` convention) whose interior orientations
     /// are used and held (free them again with `--free`).

@@ -1,6 +1,8 @@
 //! `bodycap convert`: a calibration from one file format to another —
 //! bodycap JSON, Anipose / Pose2Sim TOML (`.toml`), OpenCV-style JSON
-//! (`.opencv.json`), chosen by the file names (see [`crate::calib_files`]).
+//! (`.opencv.json`), or from Qualisys (`.qca.txt`), Vicon (`.xcp`) and
+//! EasyMocap (`intri.yml` + `extri.yml`), chosen by the file names (see
+//! [`crate::calib_files`]).
 
 use std::path::PathBuf;
 

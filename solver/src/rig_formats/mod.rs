@@ -40,10 +40,19 @@
 //!   "dist_coeffs": [k1, k2, p1, p2, k3], "rvec": [...], "tvec": [...]}]}
 //! ```
 
-use std::collections::BTreeMap;
+mod anipose;
+mod easymocap;
+mod opencv_json;
+mod qualisys;
+mod vicon;
 
 use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, UnitQuaternion, Vector3};
-use serde::{Deserialize, Serialize};
+
+pub use anipose::{from_anipose_toml, to_anipose_toml};
+pub use easymocap::from_easymocap_yml;
+pub use opencv_json::{OPENCV_FORMAT, from_opencv_json, to_opencv_json};
+pub use qualisys::from_qualisys_qca;
+pub use vicon::from_vicon_xcp;
 
 use crate::camera::{Camera, Distortion, Interior, WorldFromCamera};
 use crate::rig::{Rig, RigFileError};
@@ -188,202 +197,17 @@ fn rig_from_opencv(cameras: &[OpenCvCamera]) -> Result<Rig, RigFileError> {
     Rig::from_json(&Rig { cameras }.to_json()?)
 }
 
-#[derive(Serialize, Deserialize)]
-struct AniposeCamera {
-    name: String,
-    size: [u32; 2],
-    matrix: [[f64; 3]; 3],
-    distortions: Vec<f64>,
-    rotation: [f64; 3],
-    translation: [f64; 3],
-    #[serde(default)]
-    fisheye: bool,
-}
-
-#[derive(Serialize)]
-struct AniposeMetadata {
-    adjusted: bool,
-    error: f64,
-}
-
-/// Writes Anipose / Pose2Sim TOML (metres).
-///
-/// # Errors
-/// Serialisation failure (not expected for finite cameras).
-pub fn to_anipose_toml(rig: &Rig) -> Result<String, RigFileError> {
-    let mut sections: BTreeMap<String, toml::Value> = BTreeMap::new();
-    for (index, camera) in rig.cameras.iter().enumerate() {
-        let cv = OpenCvCamera::from_camera(camera);
-        let section = AniposeCamera {
-            name: cv.name,
-            size: cv.image_size,
-            matrix: cv.camera_matrix,
-            distortions: cv.dist_coeffs.to_vec(),
-            rotation: cv.rvec,
-            translation: cv.tvec,
-            fisheye: false,
-        };
-        sections.insert(
-            format!("cam_{index}"),
-            toml::Value::try_from(section).map_err(|e| RigFileError::Other(e.to_string()))?,
-        );
+/// OpenCV's `(k1, k2, p1, p2[, k3])` as five coefficients; `what` names
+/// the camera in the error.
+fn distortion_of(coefficients: &[f64], what: &str) -> Result<[f64; 5], RigFileError> {
+    match *coefficients {
+        [k1, k2, p1, p2] => Ok([k1, k2, p1, p2, 0.0]),
+        [k1, k2, p1, p2, k3] => Ok([k1, k2, p1, p2, k3]),
+        _ => Err(RigFileError::Other(format!(
+            "{what}: {} distortion coefficients; expected 4 or 5 (k1, k2, p1, p2[, k3])",
+            coefficients.len()
+        ))),
     }
-    sections.insert(
-        "metadata".into(),
-        toml::Value::try_from(AniposeMetadata {
-            adjusted: false,
-            error: 0.0,
-        })
-        .map_err(|e| RigFileError::Other(e.to_string()))?,
-    );
-    toml::to_string(&sections).map_err(|e| RigFileError::Other(e.to_string()))
-}
-
-/// Reads Anipose / Pose2Sim TOML; translations are multiplied by
-/// `metres_per_unit` (1 for Pose2Sim).
-///
-/// # Errors
-/// Not TOML, a `[cam_N]` section of another shape, a fisheye camera, a
-/// distortion vector of another length, or a camera the rig checks refuse.
-pub fn from_anipose_toml(text: &str, metres_per_unit: f64) -> Result<Rig, RigFileError> {
-    let table: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| RigFileError::Other(format!("TOML: {e}")))?;
-    let mut sections: Vec<(u32, AniposeCamera)> = Vec::new();
-    for (key, value) in table {
-        let Some(number) = key.strip_prefix("cam_") else {
-            continue;
-        };
-        let index: u32 = number
-            .parse()
-            .map_err(|_| RigFileError::Other(format!("TOML: section [{key}]: not cam_<number>")))?;
-        let camera: AniposeCamera = value
-            .try_into()
-            .map_err(|e: toml::de::Error| RigFileError::Other(format!("TOML: [{key}]: {e}")))?;
-        sections.push((index, camera));
-    }
-    if sections.is_empty() {
-        return Err(RigFileError::Other("TOML: no [cam_N] section".into()));
-    }
-    sections.sort_by_key(|(index, _)| *index);
-    let cameras = sections
-        .into_iter()
-        .map(|(index, camera)| {
-            if camera.fisheye {
-                return Err(RigFileError::Other(format!(
-                    "TOML: [cam_{index}] {}: fisheye cameras are not supported",
-                    camera.name
-                )));
-            }
-            let dist_coeffs = match camera.distortions.as_slice() {
-                &[k1, k2, p1, p2] => [k1, k2, p1, p2, 0.0],
-                &[k1, k2, p1, p2, k3] => [k1, k2, p1, p2, k3],
-                other => {
-                    return Err(RigFileError::Other(format!(
-                        "TOML: [cam_{index}] {}: {} distortion coefficients; expected 4 or 5 (k1, k2, p1, p2[, k3])",
-                        camera.name,
-                        other.len()
-                    )));
-                }
-            };
-            Ok(OpenCvCamera {
-                name: camera.name,
-                image_size: camera.size,
-                camera_matrix: camera.matrix,
-                dist_coeffs,
-                rvec: camera.rotation,
-                tvec: camera.translation.map(|t| t * metres_per_unit),
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    rig_from_opencv(&cameras)
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct OpenCvFile {
-    format: String,
-    cameras: Vec<OpenCvCameraFile>,
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct OpenCvCameraFile {
-    name: String,
-    image_size: [u32; 2],
-    camera_matrix: [[f64; 3]; 3],
-    dist_coeffs: Vec<f64>,
-    rvec: [f64; 3],
-    tvec: [f64; 3],
-}
-
-/// The `format` of OpenCV-style JSON.
-pub const OPENCV_FORMAT: &str = "opencv-cameras";
-
-/// Writes OpenCV-style JSON.
-///
-/// # Errors
-/// Serialisation failure.
-pub fn to_opencv_json(rig: &Rig) -> Result<String, RigFileError> {
-    let file = OpenCvFile {
-        format: OPENCV_FORMAT.into(),
-        cameras: rig
-            .cameras
-            .iter()
-            .map(|camera| {
-                let cv = OpenCvCamera::from_camera(camera);
-                OpenCvCameraFile {
-                    name: cv.name,
-                    image_size: cv.image_size,
-                    camera_matrix: cv.camera_matrix,
-                    dist_coeffs: cv.dist_coeffs.to_vec(),
-                    rvec: cv.rvec,
-                    tvec: cv.tvec,
-                }
-            })
-            .collect(),
-    };
-    Ok(serde_json::to_string_pretty(&file)?)
-}
-
-/// Reads OpenCV-style JSON (4, 5 coefficients; more are refused).
-///
-/// # Errors
-/// Another shape or format, or a camera the rig checks refuse.
-pub fn from_opencv_json(text: &str) -> Result<Rig, RigFileError> {
-    let file: OpenCvFile = serde_json::from_str(text)?;
-    if file.format != OPENCV_FORMAT {
-        return Err(RigFileError::Other(format!(
-            "format is {:?}, expected {OPENCV_FORMAT:?}",
-            file.format
-        )));
-    }
-    let cameras = file
-        .cameras
-        .into_iter()
-        .map(|c| {
-            let dist_coeffs = match c.dist_coeffs.as_slice() {
-                &[k1, k2, p1, p2] => [k1, k2, p1, p2, 0.0],
-                &[k1, k2, p1, p2, k3] => [k1, k2, p1, p2, k3],
-                other => {
-                    return Err(RigFileError::Other(format!(
-                        "camera {}: {} distortion coefficients; this model takes 4 or 5",
-                        c.name,
-                        other.len()
-                    )));
-                }
-            };
-            Ok(OpenCvCamera {
-                name: c.name,
-                image_size: c.image_size,
-                camera_matrix: c.camera_matrix,
-                dist_coeffs,
-                rvec: c.rvec,
-                tvec: c.tvec,
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    rig_from_opencv(&cameras)
 }
 
 /// `R` of a Rodrigues vector (for tests and callers holding matrices).
@@ -399,6 +223,7 @@ mod tests {
 
     use super::*;
     use crate::synth::{SynthConfig, SyntheticScene};
+    use nalgebra::Vector3;
 
     fn rig() -> Rig {
         let distortion = Distortion {
