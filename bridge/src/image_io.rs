@@ -54,6 +54,16 @@ pub fn read_gray8(path: &Path) -> Result<GrayImage, ImageIoError> {
     decode_gray8(&bytes, path)
 }
 
+/// Reads a photo (JPEG, PNG, TIFF, PGM; grey or colour) as its luma: what
+/// a checkerboard calibration reads from a phone or a webcam.
+pub fn read_luma8(path: &Path) -> Result<GrayImage, ImageIoError> {
+    let bytes = std::fs::read(path).map_err(|cause| ImageIoError::Io {
+        path: path.into(),
+        cause,
+    })?;
+    decode(&bytes, path, true)
+}
+
 /// The longest side of an image bodycap reads, pixels.
 pub const MAX_IMAGE_SIDE_PX: u32 = 16384;
 /// The most a decoder may allocate for one image, bytes.
@@ -64,6 +74,12 @@ const MAX_DECODE_BYTES: u64 = 256 << 20;
 /// side at most [`MAX_IMAGE_SIDE_PX`], and an uncompressed PGM no larger
 /// than its bytes.
 pub fn decode_gray8(bytes: &[u8], path: &Path) -> Result<GrayImage, ImageIoError> {
+    decode(bytes, path, false)
+}
+
+/// [`decode_gray8`], with colour images turned to their luma when
+/// `colour_as_luma`.
+fn decode(bytes: &[u8], path: &Path, colour_as_luma: bool) -> Result<GrayImage, ImageIoError> {
     let reader = || {
         image::ImageReader::new(std::io::Cursor::new(bytes))
             .with_guessed_format()
@@ -104,11 +120,15 @@ pub fn decode_gray8(bytes: &[u8], path: &Path) -> Result<GrayImage, ImageIoError
         path: path.into(),
         cause,
     })?;
-    let image::DynamicImage::ImageLuma8(gray) = decoded else {
-        return Err(ImageIoError::NotGray8 {
-            path: path.into(),
-            found: format!("{:?}", decoded.color()),
-        });
+    let gray = match decoded {
+        image::DynamicImage::ImageLuma8(gray) => gray,
+        colour if colour_as_luma => colour.into_luma8(),
+        other => {
+            return Err(ImageIoError::NotGray8 {
+                path: path.into(),
+                found: format!("{:?}", other.color()),
+            });
+        }
     };
     let (width, height) = gray.dimensions();
     GrayImage::from_pixels(width, height, gray.into_raw()).map_err(|error| ImageIoError::NotGray8 {

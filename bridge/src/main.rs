@@ -29,6 +29,9 @@ enum Command {
     Reconstruct(bridge::commands::reconstruct::ReconstructArgs),
     /// Calibrate the cameras from a moving reference bar (capture or easyWand/Argus CSV).
     Calibrate(bridge::commands::calibrate::CalibrateArgs),
+    /// A camera's intrinsics from photos of a checkerboard.
+    #[command(name = "calibrate-board")]
+    CalibrateBoard(bridge::commands::board::BoardArgs),
     /// Fit the body model to marker trajectories (TRC) and write BVH.
     Fit(bridge::commands::fit::FitArgs),
     /// Compare two motions of OpenSim coordinates (.mot): RMS, max, bias, correlation each.
@@ -128,6 +131,7 @@ fn run() -> anyhow::Result<()> {
         Command::Reconstruct(args) => bridge::commands::reconstruct::run(&args).map(|_| ()),
         Command::Calibrate(args) => bridge::commands::calibrate::run(&args).map(|_| ()),
         Command::Convert(args) => bridge::commands::convert::run(&args),
+        Command::CalibrateBoard(args) => bridge::commands::board::run(&args).map(|_| ()),
         Command::Fit(args) => bridge::commands::fit::run(&args).map(|_| ()),
         Command::Compare(args) => bridge::commands::compare::run(&args).map(|_| ()),
         Command::Import(args) => bridge::commands::import::run(&args).map(|_| ()),

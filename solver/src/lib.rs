@@ -40,6 +40,7 @@
 //!
 //! Dependency rule: `bridge` and `web` depend on `solver`, never the other way.
 
+pub mod board;
 pub mod body;
 pub mod bundle;
 pub mod bvh;

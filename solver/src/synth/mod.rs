@@ -26,6 +26,7 @@
 //! [`spot_field`] draws spots alone, with their exact centres, for testing
 //! and benchmarking detection.
 
+pub mod board;
 pub mod field;
 mod random;
 mod spots;
