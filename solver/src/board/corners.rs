@@ -167,15 +167,19 @@ impl Plane {
         let (w, h) = (self.width, self.height);
         let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1).unsigned_abs();
         let mut across = vec![0.0_f32; w * h];
+        // Each row padded by its end values, so the taps need no bounds.
+        let mut padded = vec![0.0_f32; w + 2 * radius];
         for y in 0..h {
             let row = &self.values[y * w..(y + 1) * w];
-            for x in 0..w {
-                let mut sum = 0.0;
-                for (k, weight) in kernel.iter().enumerate() {
-                    let xx = clamp(x as isize + k as isize - radius as isize, w);
-                    sum += weight * row[xx];
-                }
-                across[y * w + x] = sum;
+            for (k, slot) in padded.iter_mut().enumerate() {
+                *slot = row[clamp(k as isize - radius as isize, w)];
+            }
+            for (x, out) in across[y * w..(y + 1) * w].iter_mut().enumerate() {
+                *out = kernel
+                    .iter()
+                    .zip(&padded[x..x + kernel.len()])
+                    .map(|(k, v)| k * v)
+                    .sum();
             }
         }
         let mut down = vec![0.0_f32; w * h];
@@ -223,11 +227,15 @@ fn local_maxima(
     radius: usize,
     most: usize,
 ) -> Vec<(usize, usize)> {
+    // Saddles a thousandth as strong as the strongest are left out: the
+    // strength goes as the contrast squared, so that is a corner of a
+    // thirtieth of the strongest one's contrast, below any board's.
+    let floor = strength.iter().copied().fold(0.0_f32, f32::max) * MIN_RELATIVE_STRENGTH;
     let mut maxima: Vec<(f32, usize, usize)> = Vec::new();
     for y in radius..height.saturating_sub(radius) {
         for x in radius..width.saturating_sub(radius) {
             let value = strength[y * width + x];
-            if value <= 0.0 {
+            if value <= floor || value <= 0.0 {
                 continue;
             }
             let mut is_max = true;
@@ -250,6 +258,9 @@ fn local_maxima(
     maxima.truncate(most);
     maxima.into_iter().map(|(_, x, y)| (x, y)).collect()
 }
+
+/// The weakest saddle kept, as a fraction of the strongest one's strength.
+const MIN_RELATIVE_STRENGTH: f32 = 1e-3;
 
 /// Samples on the circle test's circle.
 const CIRCLE_SAMPLES: usize = 32;
