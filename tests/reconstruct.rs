@@ -392,9 +392,9 @@ fn image_folders_import_as_captures() -> anyhow::Result<()> {
     // OpenPTV's layout: the cavity images, camN.1000K side by side.
     let cavity = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/openptv_cavity/img");
     let summary = import::run(&ImportArgs {
-        images: cavity,
+        images: vec![cavity],
         out: scratch.path().join("cavity"),
-        fps: 25.0,
+        fps: Some(25.0),
     })?;
     assert_eq!((summary.cameras, summary.frame_sets), (4, 2));
     let capture = bridge::recording::Capture::open(&scratch.path().join("cavity"))?;
@@ -411,9 +411,9 @@ fn image_folders_import_as_captures() -> anyhow::Result<()> {
         }
     }
     let summary = import::run(&ImportArgs {
-        images: folders,
+        images: vec![folders],
         out: scratch.path().join("from-folders"),
-        fps: 30.0,
+        fps: Some(30.0),
     })?;
     assert_eq!((summary.cameras, summary.frame_sets), (3, 2));
     assert_eq!(summary.incomplete, vec![2]);
@@ -423,9 +423,9 @@ fn image_folders_import_as_captures() -> anyhow::Result<()> {
     let empty = scratch.path().join("empty");
     std::fs::create_dir_all(&empty)?;
     let error = import::run(&ImportArgs {
-        images: empty,
+        images: vec![empty],
         out: scratch.path().join("none"),
-        fps: 25.0,
+        fps: Some(25.0),
     })
     .expect_err("no images")
     .to_string();

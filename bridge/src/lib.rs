@@ -29,6 +29,7 @@ pub mod recording;
 pub mod server;
 pub mod source;
 pub mod triplets;
+pub mod video;
 
 pub use server::{RunningServer, ServeConfig, serve};
 pub use source::{SourceKind, SourceStats};
