@@ -37,7 +37,7 @@ use crate::body::untangle::FrameOffsets;
 use crate::body::{BodyModel, Kinematics, PoseLengthError};
 
 /// What can go wrong writing a glTF file.
-#[derive(Debug, Error, PartialEq, Eq)]
+#[derive(Debug, Error, PartialEq)]
 pub enum GltfError {
     /// A shape or a pose of another length than the model's.
     #[error(transparent)]
@@ -46,8 +46,11 @@ pub enum GltfError {
     #[error("no poses to animate")]
     NoFrames,
     /// The frame time is not a positive number.
-    #[error("the frame time {0} s is not positive")]
-    FrameTime(String),
+    #[error("the frame time {seconds} s is not positive")]
+    FrameTime {
+        /// The frame time given, seconds.
+        seconds: f64,
+    },
     /// The skin was built for another skeleton.
     #[error("the skin binds {skin} joints but the model has {model}")]
     JointCount {
@@ -261,7 +264,9 @@ fn check(
         return Err(GltfError::NoFrames);
     }
     if !(frame_time_s > 0.0 && frame_time_s.is_finite()) {
-        return Err(GltfError::FrameTime(frame_time_s.to_string()));
+        return Err(GltfError::FrameTime {
+            seconds: frame_time_s,
+        });
     }
     if skin.world_from_joint_bind.len() != model.joints.len() {
         return Err(GltfError::JointCount {
@@ -873,7 +878,7 @@ mod tests {
         );
         assert!(matches!(
             to_glb(&model, &shape, &skin, &[model.rest_pose()], 0.0),
-            Err(GltfError::FrameTime(_))
+            Err(GltfError::FrameTime { .. })
         ));
     }
 }

@@ -85,8 +85,13 @@ pub enum WandFileError {
     #[error("empty file; expected {0}")]
     Empty(&'static str),
     /// The header is not the one expected.
-    #[error("line 1: {0}")]
-    Header(String),
+    #[error(
+        "line 1: expected the header pt1_cam1_X, pt1_cam1_Y, …, pt2_camN_Y (4 columns per camera, at most {MAX_CAMERAS} cameras), found {columns} columns"
+    )]
+    Header {
+        /// Its columns.
+        columns: usize,
+    },
     /// A row with a wrong field.
     #[error("line {line}: {reason}")]
     Row {
@@ -95,9 +100,31 @@ pub enum WandFileError {
         /// What is wrong.
         reason: String,
     },
-    /// Image sizes that do not fit the cameras.
-    #[error("{0}")]
-    Sizes(String),
+    /// Image sizes given for another number of cameras.
+    #[error("{sizes} image sizes for {cameras} cameras: give one for all or one per camera")]
+    SizeCount {
+        /// Sizes given.
+        sizes: usize,
+        /// Cameras in the file.
+        cameras: usize,
+    },
+    /// No image size, and no profile that holds one.
+    #[error("no image size: give it (WxH), or a camera profile that holds it")]
+    NoImageSize,
+    /// A profile of another number of cameras than the wand file.
+    #[error("the profile has {profile} cameras, the wand points {wand}")]
+    ProfileCameras {
+        /// Cameras of the profile.
+        profile: usize,
+        /// Cameras of the wand file.
+        wand: usize,
+    },
+    /// An image size that is not `WxH`.
+    #[error("image size {text:?}: expected WxH, e.g. 2560x1600")]
+    BadSize {
+        /// What was given.
+        text: String,
+    },
 }
 
 /// The most cameras a file may name (columns are checked against it before
@@ -138,9 +165,7 @@ fn per_camera(sizes: &[(u32, u32)], cameras: usize) -> Result<Vec<(u32, u32)>, W
     match sizes.len() {
         1 => Ok(vec![sizes[0]; cameras]),
         n if n == cameras => Ok(sizes.to_vec()),
-        n => Err(WandFileError::Sizes(format!(
-            "{n} image sizes for {cameras} cameras: give one for all or one per camera"
-        ))),
+        n => Err(WandFileError::SizeCount { sizes: n, cameras }),
     }
 }
 
@@ -164,9 +189,7 @@ pub fn read_wand_csv(
         || columns / 4 > MAX_CAMERAS
         || !header.to_ascii_lowercase().contains("pt1_cam1_x")
     {
-        return Err(WandFileError::Header(format!(
-            "expected the header pt1_cam1_X, pt1_cam1_Y, …, pt2_camN_Y (4 columns per camera, at most {MAX_CAMERAS} cameras), found {columns} columns"
-        )));
+        return Err(WandFileError::Header { columns });
     }
     let camera_count = columns / 4;
     let sizes = per_camera(sizes, camera_count)?;
@@ -531,11 +554,7 @@ pub fn read_wand_input(
         profile
             .as_ref()
             .map(|p| p.iter().map(|c| (c.width_px, c.height_px)).collect())
-            .ok_or_else(|| {
-                WandFileError::Sizes(
-                    "no image size: give it (WxH), or a camera profile that holds it".into(),
-                )
-            })?
+            .ok_or(WandFileError::NoImageSize)?
     } else {
         image_sizes.to_vec()
     };
@@ -543,11 +562,10 @@ pub fn read_wand_input(
     if let Some(profile) = &profile
         && profile.len() != observations.cameras.len()
     {
-        return Err(WandFileError::Sizes(format!(
-            "the profile has {} cameras, the wand points {}",
-            profile.len(),
-            observations.cameras.len()
-        )));
+        return Err(WandFileError::ProfileCameras {
+            profile: profile.len(),
+            wand: observations.cameras.len(),
+        });
     }
     if let Some(text) = background_csv {
         observations.tie_points = read_points_csv(text, &observations.cameras, origin)?;
@@ -563,7 +581,9 @@ pub fn read_wand_input(
 /// # Errors
 /// Not two positive whole numbers around an `x`.
 pub fn parse_image_size(text: &str) -> Result<(u32, u32), WandFileError> {
-    let bad = || WandFileError::Sizes(format!("image size {text:?}: expected WxH, e.g. 2560x1600"));
+    let bad = || WandFileError::BadSize {
+        text: text.to_owned(),
+    };
     let (w, h) = text.trim().split_once(['x', 'X']).ok_or_else(bad)?;
     let w: u32 = w.trim().parse().map_err(|_| bad())?;
     let h: u32 = h.trim().parse().map_err(|_| bad())?;
@@ -760,7 +780,7 @@ mod tests {
         );
         assert!(matches!(
             read_wand_csv("x,y\n1,2\n", &sizes, CsvOrigin::BottomLeft),
-            Err(WandFileError::Header(_))
+            Err(WandFileError::Header { .. })
         ));
         let header = "pt1_cam1_X,pt1_cam1_Y,pt1_cam2_X,pt1_cam2_Y,pt2_cam1_X,pt2_cam1_Y,pt2_cam2_X,pt2_cam2_Y";
         let error = read_wand_csv(
@@ -795,7 +815,7 @@ mod tests {
         let wide = vec!["pt1_cam1_X"; 4 * (MAX_CAMERAS + 1)].join(",");
         assert!(matches!(
             read_wand_csv(&wide, &sizes, CsvOrigin::BottomLeft),
-            Err(WandFileError::Header(_))
+            Err(WandFileError::Header { .. })
         ));
     }
 
@@ -881,7 +901,7 @@ mod tests {
         // Without a profile they must be given.
         assert!(matches!(
             read_wand_input(&wand_csv, None, None, &[], origin),
-            Err(WandFileError::Sizes(_))
+            Err(WandFileError::NoImageSize)
         ));
         assert_eq!(parse_image_size(" 2560x1600 "), Ok((2560, 1600)));
         assert!(parse_image_size("2560").is_err() && parse_image_size("0x5").is_err());
