@@ -840,3 +840,100 @@ fn images() {
         bridge::image_io::decode_gray8(bytes, Path::new("fuzzed")).is_ok()
     });
 }
+
+/// One file of each 2-D keypoint format: an OpenPose frame (`BODY_25`, two
+/// people), MMPose's predictions (two frames of COCO-17), a multi-animal
+/// DeepLabCut CSV, a MediaPipe frame.
+fn keypoint_seeds() -> Vec<Vec<u8>> {
+    let values = |count: usize, per: usize| -> Vec<String> {
+        (0..count)
+            .map(|k| {
+                let (x, y) = (640.0 + 9.5 * k as f64, 180.0 + 27.25 * k as f64);
+                match per {
+                    3 => format!("{x:.3},{y:.3},{:.4}", 0.95 - 0.01 * k as f64),
+                    _ => format!("[{x:.3},{y:.3}]"),
+                }
+            })
+            .collect()
+    };
+    let openpose = format!(
+        r#"{{"version":1.3,"people":[{{"person_id":[-1],"pose_keypoints_2d":[{}],"face_keypoints_2d":[]}},{{"person_id":[-1],"pose_keypoints_2d":[{}]}}]}}"#,
+        values(25, 3).join(","),
+        values(25, 3)
+            .join(",")
+            .replacen("640.000,180.000,0.9500", "0,0,0", 1)
+    );
+    let instance = format!(
+        r#"{{"keypoints":[{}],"keypoint_scores":[{}],"bbox":[[600.0,150.0,820.0,650.0]],"bbox_score":0.98}}"#,
+        values(17, 2).join(","),
+        (0..17)
+            .map(|k| format!("{:.3}", 0.9 - 0.01 * f64::from(k)))
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    let mmpose =
+        format!(r#"[{{"instances":[{instance}]}},{{"instances":[{instance},{instance}]}}]"#);
+    let mut dlc = String::from("scorer");
+    let mut rows = [
+        String::from("individuals"),
+        String::from("bodyparts"),
+        String::from("coords"),
+    ];
+    let mut data = [String::from("0"), String::from("1")];
+    for individual in ["person1", "person2"] {
+        for part in ["nose", "neck", "LeftShoulder"] {
+            for coord in ["x", "y", "likelihood"] {
+                dlc.push_str(",DLC_dlcrnetms5_pairsMar3shuffle1_50000");
+                rows[0].push(',');
+                rows[0].push_str(individual);
+                rows[1].push(',');
+                rows[1].push_str(part);
+                rows[2].push(',');
+                rows[2].push_str(coord);
+                data[0].push_str(if coord == "likelihood" {
+                    ",0.97"
+                } else {
+                    ",412.25"
+                });
+                // The second frame sees none of them.
+                data[1].push(',');
+            }
+        }
+    }
+    for row in rows.iter().chain(&data) {
+        dlc.push('\n');
+        dlc.push_str(row);
+    }
+    dlc.push('\n');
+    let landmarks: Vec<String> = (0..33)
+        .map(|k| {
+            format!(
+                r#"{{"x":{:.5},"y":{:.5},"z":-0.1,"visibility":{:.4}}}"#,
+                0.4 + 0.005 * f64::from(k),
+                0.15 + 0.02 * f64::from(k),
+                0.99 - 0.02 * f64::from(k)
+            )
+        })
+        .collect();
+    let mediapipe = format!(r#"{{"landmarks":[[{}]]}}"#, landmarks.join(","));
+    [openpose, mmpose, dlc, mediapipe]
+        .into_iter()
+        .map(String::into_bytes)
+        .collect()
+}
+
+#[test]
+fn keypoints() {
+    use solver::formats::keypoints::{
+        read_deeplabcut_csv, read_mediapipe_json, read_mmpose_json, read_openpose_json,
+    };
+    fuzz("keypoints", &keypoint_seeds(), |which, bytes| {
+        let text = text(bytes);
+        match which {
+            0 => read_openpose_json(&text, "fuzzed.json").is_ok(),
+            1 => read_mmpose_json(&text, "fuzzed.json").is_ok(),
+            2 => read_deeplabcut_csv(&text, "fuzzed.csv").is_ok(),
+            _ => read_mediapipe_json(&text, "fuzzed.json", (1920, 1080)).is_ok(),
+        }
+    });
+}

@@ -32,6 +32,7 @@
 pub mod attractors;
 pub mod functional;
 pub mod gaps;
+pub mod keypoints;
 pub mod labelling;
 pub mod marker_sets;
 pub mod markers;

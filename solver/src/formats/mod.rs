@@ -6,6 +6,7 @@
 //! |---|---|
 //! | [`calibration_report`] | `report.json` of a calibration: per camera residuals, coverage and precision, the warnings (`bodycap calibrate --report`, the page) |
 //! | [`capture`] | a capture directory's `capture.json` and `frames.jsonl` (the bridge's recordings; `bodycap`, the page) |
+//! | [`keypoints`] | other tools' 2-D keypoints of people (OpenPose, Pose2Sim, MMPose/RTMPose, DeepLabCut, MediaPipe) read into one type, and where their landmarks sit on the body model (fitted by [`crate::fit::keypoints`]) |
 //! | [`points`] | `points.json`: the 3-D points of every frame set, with their precision and targets (`bodycap reconstruct`, the page) |
 //! | [`trajectories`] | `trajectories.json`: anonymous 3-D trajectories (`bodycap reconstruct`, the page; read by `bodycap fit`) |
 //!
@@ -15,6 +16,7 @@
 
 pub mod calibration_report;
 pub mod capture;
+pub mod keypoints;
 pub mod points;
 pub mod trajectories;
 
