@@ -36,7 +36,7 @@ pub enum KeypointLayout {
     Body25,
     /// COCO's 17 keypoints ([`COCO17`]): MMPose, RTMPose, Pose2Sim's `COCO_17`.
     Coco17,
-    /// HALPE's 26 ([`HALPE26`]): COCO-17 and the head, neck, hip and feet
+    /// HALPE's 26 ([`COCO17`] then [`HALPE26_BEYOND_COCO`]): COCO-17 and the head, neck, hip and feet
     /// (RTMPose's body8-halpe26, Pose2Sim's default).
     Halpe26,
     /// MediaPipe Pose's (BlazePose's) 33 landmarks ([`MEDIAPIPE33`]).
@@ -118,25 +118,9 @@ pub const COCO17: [&str; 17] = [
     "right_ankle",
 ];
 
-/// HALPE's 26 keypoints, in their order.
-pub const HALPE26: [&str; 26] = [
-    "nose",
-    "left_eye",
-    "right_eye",
-    "left_ear",
-    "right_ear",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
+/// HALPE's 26 keypoints beyond COCO's 17 (HALPE-26 is [`COCO17`] and
+/// these, in this order).
+pub const HALPE26_BEYOND_COCO: [&str; 9] = [
     "head",
     "neck",
     "hip",
@@ -192,7 +176,7 @@ impl KeypointLayout {
         match self {
             Self::Body25 => BODY25.to_vec(),
             Self::Coco17 => COCO17.to_vec(),
-            Self::Halpe26 => HALPE26.to_vec(),
+            Self::Halpe26 => COCO17.iter().chain(&HALPE26_BEYOND_COCO).copied().collect(),
             Self::MediaPipe33 => MEDIAPIPE33.to_vec(),
             Self::Named(names) => names.iter().map(String::as_str).collect(),
         }
@@ -204,7 +188,7 @@ impl KeypointLayout {
         match self {
             Self::Body25 => BODY25.len(),
             Self::Coco17 => COCO17.len(),
-            Self::Halpe26 => HALPE26.len(),
+            Self::Halpe26 => COCO17.len() + HALPE26_BEYOND_COCO.len(),
             Self::MediaPipe33 => MEDIAPIPE33.len(),
             Self::Named(names) => names.len(),
         }

@@ -61,8 +61,8 @@ use thiserror::Error;
 pub use deeplabcut::{MAX_GRID_PER_COLUMN_GROUP, read_deeplabcut_csv};
 pub use json::{read_mediapipe_json, read_mmpose_json, read_openpose_json};
 pub use layouts::{
-    BODY25, BodyPoint, COCO17, HALPE26, KeypointLayout, LANDMARKS_ON_BODY, LandmarkOnBody,
-    MEDIAPIPE33, OPENPOSE_COCO18, landmark_on_body,
+    BODY25, BodyPoint, COCO17, HALPE26_BEYOND_COCO, KeypointLayout, LANDMARKS_ON_BODY,
+    LandmarkOnBody, MEDIAPIPE33, OPENPOSE_COCO18, landmark_on_body,
 };
 
 /// One detected keypoint.
