@@ -12,10 +12,12 @@
 //! | [`image`] | 8-bit grey images as they come from a camera |
 //! | [`camera`] | camera model: collinearity, Brown distortion, affinity, Jacobians |
 //! | [`rig`] | the calibrated cameras of a capture and their JSON calibration file |
-//! | [`rig_formats`] | Anipose / Pose2Sim TOML and OpenCV-style calibration files |
+//! | [`rig_formats`] | other tools' calibrations: Anipose / Pose2Sim / Caliscope TOML, OpenCV-style JSON, Qualisys, Vicon, EasyMocap |
+//! | [`board`] | intrinsics from checkerboard photos: corners, grid, Zhang's closed form, refinement |
 //! | [`detect`] | target detection: high-pass, threshold, regions, centroids |
 //! | [`correspond`] | multi-view correspondence in epipolar bands, confirmed in further views |
 //! | [`intersect`] | forward intersection of rays with a precision per point |
+//! | [`keypoints3d`] | 2-D keypoints of several views: the tracked person, left/right swaps, landmarks in 3-D |
 //! | [`orient`] | initial approximations: relative orientation, resection |
 //! | [`pipeline`] | the stages chained over frame sets, as the bridge and the browser run them |
 //! | [`workflow`] | the standalone synthetic workflow, calibration to animation (the browser app without a bridge) |
@@ -55,6 +57,7 @@ pub mod formats;
 pub mod gltf;
 pub mod image;
 pub mod intersect;
+pub mod keypoints3d;
 pub mod lsq;
 pub mod markerless;
 pub mod orient;
