@@ -34,7 +34,9 @@ use nalgebra::{
 
 /// Hartley's normalisation of image points: `T` with the points' centroid at
 /// the origin and their mean distance √2.
-fn normalisation(points: impl Iterator<Item = Point2<f64>> + Clone) -> Option<Matrix3<f64>> {
+pub(crate) fn normalisation(
+    points: impl Iterator<Item = Point2<f64>> + Clone,
+) -> Option<Matrix3<f64>> {
     let count = points.clone().count() as f64;
     if count < 1.0 {
         return None;

@@ -84,10 +84,7 @@ impl BoardConfig {
     /// The board's corners in its own frame, row by row, metres.
     #[must_use]
     pub fn board_points_m(&self) -> Vec<Point3<f64>> {
-        (0..self.rows)
-            .flat_map(|r| (0..self.columns).map(move |c| (c, r)))
-            .map(|(c, r)| Point3::new(c as f64 * self.square_m, r as f64 * self.square_m, 0.0))
-            .collect()
+        corner_points_m(self.columns, self.rows, self.square_m)
     }
 
     fn check(&self) -> Result<(), BoardError> {
@@ -115,6 +112,16 @@ impl BoardConfig {
         }
         Ok(())
     }
+}
+
+/// The inner corners of a board of `columns × rows` of them `square_m`
+/// apart, in its own frame, row by row, metres.
+#[must_use]
+pub fn corner_points_m(columns: usize, rows: usize, square_m: f64) -> Vec<Point3<f64>> {
+    (0..rows)
+        .flat_map(|r| (0..columns).map(move |c| (c, r)))
+        .map(|(c, r)| Point3::new(c as f64 * square_m, r as f64 * square_m, 0.0))
+        .collect()
 }
 
 /// Why a board calibration could not be made.

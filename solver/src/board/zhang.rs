@@ -23,6 +23,8 @@
 
 use nalgebra::{DMatrix, Matrix3, Point2, Rotation3, Vector3};
 
+use crate::orient::normalisation;
+
 /// The homography taking `from[i]` to `to[i]` (four points or more), by
 /// the normalised DLT; `None` for fewer points or a degenerate set.
 #[must_use]
@@ -30,34 +32,10 @@ pub fn homography(from: &[Point2<f64>], to: &[Point2<f64>]) -> Option<Matrix3<f6
     if from.len() < 4 || from.len() != to.len() {
         return None;
     }
-    let normaliser = |points: &[Point2<f64>]| -> Option<Matrix3<f64>> {
-        let n = points.len() as f64;
-        let centre = points
-            .iter()
-            .fold(Vector3::zeros(), |s, p| s + p.to_homogeneous())
-            / n;
-        let spread = points
-            .iter()
-            .map(|p| ((p.x - centre.x).powi(2) + (p.y - centre.y).powi(2)).sqrt())
-            .sum::<f64>()
-            / n;
-        if spread <= f64::EPSILON {
-            return None;
-        }
-        let s = std::f64::consts::SQRT_2 / spread;
-        Some(Matrix3::new(
-            s,
-            0.0,
-            -s * centre.x,
-            0.0,
-            s,
-            -s * centre.y,
-            0.0,
-            0.0,
-            1.0,
-        ))
-    };
-    let (t_from, t_to) = (normaliser(from)?, normaliser(to)?);
+    let (t_from, t_to) = (
+        normalisation(from.iter().copied())?,
+        normalisation(to.iter().copied())?,
+    );
     let mut a = DMatrix::zeros(2 * from.len(), 9);
     for (k, (p, q)) in from.iter().zip(to).enumerate() {
         let p = t_from * p.to_homogeneous();

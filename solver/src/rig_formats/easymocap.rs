@@ -31,7 +31,7 @@
 
 use std::collections::BTreeMap;
 
-use super::{OpenCvCamera, rig_from_opencv};
+use super::{OpenCvCamera, rig_from_opencv, whole_pixels};
 use crate::rig::{Rig, RigFileError};
 
 /// A `FileStorage` file's top-level values this reader knows.
@@ -214,16 +214,12 @@ pub fn from_easymocap_yml(intri: &str, extri: &str) -> Result<Rig, RigFileError>
             };
             let r = extrinsics.matrix(&format!("R_{name}"), 3, "extri.yml")?;
             let t = extrinsics.matrix(&format!("T_{name}"), 3, "extri.yml")?;
-            let size = |principal: f64| -> Result<u32, RigFileError> {
-                let twice = (2.0 * principal).round();
-                if twice >= 1.0 && twice <= f64::from(u16::MAX) {
-                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                    Ok(twice as u32)
-                } else {
-                    Err(RigFileError::Other(format!(
+            let size = |principal: f64| {
+                whole_pixels((2.0 * principal).round()).ok_or_else(|| {
+                    RigFileError::Other(format!(
                         "EasyMocap intri.yml: K_{name}'s principal point {principal} gives no image size"
-                    )))
-                }
+                    ))
+                })
             };
             Ok(OpenCvCamera {
                 name: name.clone(),

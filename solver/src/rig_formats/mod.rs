@@ -210,6 +210,14 @@ fn distortion_of(coefficients: &[f64], what: &str) -> Result<[f64; 5], RigFileEr
     }
 }
 
+/// `value` as a count of pixels along an image side: a whole number from 1
+/// to 65 535, else `None`.
+fn whole_pixels(value: f64) -> Option<u32> {
+    // Kept only in range and whole, where the cast is exact.
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    (value >= 1.0 && value <= f64::from(u16::MAX) && value.fract() == 0.0).then_some(value as u32)
+}
+
 /// `R` of a Rodrigues vector (for tests and callers holding matrices).
 #[must_use]
 pub fn rotation_of_rodrigues(rvec: &[f64; 3]) -> Rotation3<f64> {

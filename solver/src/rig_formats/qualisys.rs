@@ -38,7 +38,7 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use super::{OpenCvCamera, rig_from_opencv};
+use super::{OpenCvCamera, rig_from_opencv, whole_pixels};
 use crate::rig::{Rig, RigFileError};
 
 /// Sub-pixels per pixel in Qualisys's intrinsics.
@@ -107,16 +107,12 @@ fn camera_of(camera: roxmltree::Node<'_, '_>, serial: &str) -> Result<OpenCvCame
         ["left", "top", "right", "bottom"].map(|name| number(fov, serial, name));
     let (left, top) = (left?, top?);
     let (width, height) = (right? - left + 1.0, bottom? - top + 1.0);
-    let size = |v: f64| -> Result<u32, RigFileError> {
-        if v >= 1.0 && v <= f64::from(u16::MAX) && v.fract() == 0.0 {
-            // In range and whole: the cast is exact.
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            Ok(v as u32)
-        } else {
-            Err(RigFileError::Other(format!(
+    let size = |v: f64| {
+        whole_pixels(v).ok_or_else(|| {
+            RigFileError::Other(format!(
                 "Qualisys: camera {serial:?}: <fov_video> spans {v} pixels"
-            )))
-        }
+            ))
+        })
     };
     let intrinsic = child(camera, serial, "intrinsic")?;
     let value = |name: &str| number(intrinsic, serial, name).map(|v| v / SUBPIXELS_PER_PIXEL);

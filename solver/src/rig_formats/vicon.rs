@@ -28,7 +28,7 @@
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::qualisys::natural_key;
-use super::{OpenCvCamera, rig_from_opencv};
+use super::{OpenCvCamera, rig_from_opencv, whole_pixels};
 use crate::rig::{Rig, RigFileError};
 
 /// The numbers of attribute `name` of `node`, exactly `count` of them
@@ -77,15 +77,12 @@ fn camera_of(
     let aspect = one(camera, "PIXEL_ASPECT_RATIO")?;
     let centre = numbers(key, name, "PRINCIPAL_POINT", Some(2))?;
     let sensor = numbers(camera, name, "SENSOR_SIZE", Some(2))?;
-    let whole = |v: f64| -> Result<u32, RigFileError> {
-        if v >= 1.0 && v <= f64::from(u16::MAX) && v.fract() == 0.0 {
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            Ok(v as u32)
-        } else {
-            Err(RigFileError::Other(format!(
+    let whole = |v: f64| {
+        whole_pixels(v).ok_or_else(|| {
+            RigFileError::Other(format!(
                 "Vicon: camera {name:?}: SENSOR_SIZE {v} is not a whole number of pixels"
-            )))
-        }
+            ))
+        })
     };
     let image_size = match image_size_px {
         Some(size) => size,

@@ -99,10 +99,7 @@ impl BoardPhoto {
     /// The board's corners, row by row, in the board's frame (metres).
     #[must_use]
     pub fn corners_m(&self) -> Vec<Point3<f64>> {
-        (0..self.rows)
-            .flat_map(|r| (0..self.columns).map(move |c| (c, r)))
-            .map(|(c, r)| Point3::new(c as f64 * self.square_m, r as f64 * self.square_m, 0.0))
-            .collect()
+        crate::board::corner_points_m(self.columns, self.rows, self.square_m)
     }
 
     /// The photo `camera` takes of the board (its world is the board's
